@@ -1,0 +1,69 @@
+//! Typed errors of the library.
+//!
+//! Every error names the item at fault (a matrix, a key, an agent) so that the
+//! CLI can print it as-is. [`Error::is_input_error`] separates bad input
+//! (exit code 2) from a computation that failed (exit code 1).
+
+use thiserror::Error;
+
+/// Result alias used throughout the crate.
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+/// Everything that can go wrong in etfc.
+#[derive(Debug, Error)]
+pub enum Error {
+    /// The agent model is malformed (sizes, NaN, empty vertex list, ...).
+    #[error("invalid agent model: {0}")]
+    Model(String),
+    /// The communication graph is malformed or disconnected.
+    #[error("invalid graph: {0}")]
+    Graph(String),
+    /// A design parameter is out of range.
+    #[error("invalid design parameter `{name}`: {message}")]
+    Design {
+        /// The parameter's name as in the scenario file.
+        name: &'static str,
+        /// What is wrong and what was expected.
+        message: String,
+    },
+    /// The synthesis did not produce a certified controller.
+    #[error("synthesis failed ({status}): {message}")]
+    Synthesis {
+        /// Machine-readable status (`infeasible`, `solver-failure`, `check-failed`, ...).
+        status: String,
+        /// Plain-language explanation and what to try.
+        message: String,
+    },
+    /// A gains file does not parse or does not fit the model.
+    #[error("gains: {0}")]
+    Gains(String),
+    /// A scenario file is malformed.
+    #[error("{0}")]
+    Scenario(String),
+    /// A simulation set-up is inconsistent (agent or channel out of range, CLE on an incomplete graph, ...).
+    #[error("simulation set-up: {0}")]
+    Simulation(String),
+    /// Reading or writing a file failed.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The underlying I/O error.
+        source: std::io::Error,
+    },
+}
+
+impl Error {
+    /// `true` when the user's input is at fault (exit code 2), `false` when a
+    /// computation failed on valid input (exit code 1).
+    pub fn is_input_error(&self) -> bool {
+        !matches!(self, Error::Synthesis { .. })
+    }
+
+    pub(crate) fn design(name: &'static str, message: impl Into<String>) -> Self {
+        Error::Design {
+            name,
+            message: message.into(),
+        }
+    }
+}

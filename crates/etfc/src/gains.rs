@@ -1,0 +1,257 @@
+//! Vertex gains and the gains file, the interchange format of SPEC §8.
+//!
+//! ```json
+//! {"vertices": [{"theta": [-1.0], "Fx": [[...], [...]], "Fzeta": [[...], [...]]},
+//!               {"theta": [1.0],  "Fx": [[...], [...]], "Fzeta": [[...], [...]]}],
+//!  "gamma": 12.3, "sigma": 0.001}
+//! ```
+//!
+//! One entry per vertex in the vertex order of [`crate::model`], matrices
+//! row-major (`nu` rows; `Fx` has `nx` columns, `Fzeta` has `ny`). Files written by
+//! etfc also carry the synthesis certificate `(S, G1, G2, K1, t)` so that anyone
+//! can re-check them; readers ignore fields they do not know.
+
+use crate::error::{Error, Result};
+use crate::model::LpvModel;
+use crate::synthesis::Certificate;
+use nalgebra::DMatrix;
+use serde::{Deserialize, Serialize};
+
+/// The gains `(F_x^l, F_ζ^l) = K_1^l (G_1^l)⁻¹` at one vertex (Theorem 1).
+#[derive(Debug, Clone, PartialEq)]
+pub struct VertexGains {
+    /// The vertex's scheduling vector.
+    pub theta: Vec<f64>,
+    /// `F_x^l` (nu × nx).
+    pub fx: DMatrix<f64>,
+    /// `F_ζ^l` (nu × ny).
+    pub fzeta: DMatrix<f64>,
+}
+
+/// A gain-scheduled controller: vertex gains plus what they were designed for.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Gains {
+    /// One entry per vertex.
+    pub vertices: Vec<VertexGains>,
+    /// The ℓ2 bound `γ` the synthesis certified (NaN when unknown).
+    pub gamma: f64,
+    /// The trigger level `σ` the gains were designed for.
+    pub sigma: f64,
+}
+
+type Rows = Vec<Vec<f64>>;
+
+#[derive(Serialize, Deserialize)]
+struct VertexFile {
+    theta: Vec<f64>,
+    #[serde(rename = "Fx")]
+    fx: Rows,
+    #[serde(rename = "Fzeta")]
+    fzeta: Rows,
+}
+
+#[derive(Serialize, Deserialize)]
+struct CertificateFile {
+    #[serde(rename = "S")]
+    s: Rows,
+    #[serde(rename = "G1")]
+    g1: Vec<Rows>,
+    #[serde(rename = "G2")]
+    g2: Vec<Rows>,
+    #[serde(rename = "K1")]
+    k1: Vec<Rows>,
+    t: f64,
+}
+
+#[derive(Serialize, Deserialize)]
+struct GainsFile {
+    vertices: Vec<VertexFile>,
+    #[serde(default = "nan")]
+    gamma: f64,
+    #[serde(default = "nan")]
+    sigma: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    certificate: Option<CertificateFile>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    synthesis: Option<serde_json::Value>,
+}
+
+fn nan() -> f64 {
+    f64::NAN
+}
+
+/// Row-major nested arrays of a matrix.
+pub fn to_rows(m: &DMatrix<f64>) -> Rows {
+    (0..m.nrows())
+        .map(|i| (0..m.ncols()).map(|j| m[(i, j)]).collect())
+        .collect()
+}
+
+/// A matrix from row-major nested arrays; `what` names it in errors.
+pub fn from_rows(rows: &Rows, what: &str) -> Result<DMatrix<f64>> {
+    let nr = rows.len();
+    let nc = rows.first().map_or(0, |r| r.len());
+    for (i, r) in rows.iter().enumerate() {
+        if r.len() != nc {
+            return Err(Error::Gains(format!(
+                "{what}: row {} has {} entries, row 1 has {nc}",
+                i + 1,
+                r.len()
+            )));
+        }
+        if let Some(j) = r.iter().position(|v| !v.is_finite()) {
+            return Err(Error::Gains(format!(
+                "{what}: entry ({}, {}) is not finite",
+                i + 1,
+                j + 1
+            )));
+        }
+    }
+    Ok(DMatrix::from_fn(nr, nc, |i, j| rows[i][j]))
+}
+
+impl Gains {
+    /// Checks that the gains fit `model`: vertex count, theta, matrix sizes.
+    pub fn validate_for(&self, model: &LpvModel) -> Result<()> {
+        let s = model.n_vertices();
+        if self.vertices.len() != s {
+            return Err(Error::Gains(format!(
+                "{} vertices in the gains, but the model has {s}",
+                self.vertices.len()
+            )));
+        }
+        for (l, v) in self.vertices.iter().enumerate() {
+            let want = model.vertex_theta(l);
+            if v.theta.len() != want.len()
+                || v.theta
+                    .iter()
+                    .zip(&want)
+                    .any(|(a, b)| (a - b).abs() > 1e-9 * b.abs().max(1.0))
+            {
+                return Err(Error::Gains(format!(
+                    "vertex {}: theta {:?} does not match the model's vertex {:?} (vertex order: \
+                     first scheduling variable varies fastest, min before max)",
+                    l + 1,
+                    v.theta,
+                    want
+                )));
+            }
+            if v.fx.shape() != (model.nu(), model.nx()) {
+                return Err(Error::Gains(format!(
+                    "vertex {}: Fx is {}×{}, the model needs nu × nx = {}×{}",
+                    l + 1,
+                    v.fx.nrows(),
+                    v.fx.ncols(),
+                    model.nu(),
+                    model.nx()
+                )));
+            }
+            if v.fzeta.shape() != (model.nu(), model.ny()) {
+                return Err(Error::Gains(format!(
+                    "vertex {}: Fzeta is {}×{}, the model needs nu × ny = {}×{}",
+                    l + 1,
+                    v.fzeta.nrows(),
+                    v.fzeta.ncols(),
+                    model.nu(),
+                    model.ny()
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// Serializes to the SPEC §8 JSON, with the certificate and a free-form
+    /// synthesis summary when given.
+    pub fn to_json(
+        &self,
+        certificate: Option<&Certificate>,
+        synthesis: Option<serde_json::Value>,
+    ) -> String {
+        let file = GainsFile {
+            vertices: self
+                .vertices
+                .iter()
+                .map(|v| VertexFile {
+                    theta: v.theta.clone(),
+                    fx: to_rows(&v.fx),
+                    fzeta: to_rows(&v.fzeta),
+                })
+                .collect(),
+            gamma: self.gamma,
+            sigma: self.sigma,
+            certificate: certificate.map(|c| CertificateFile {
+                s: to_rows(&c.s),
+                g1: c.g1.iter().map(to_rows).collect(),
+                g2: c.g2.iter().map(to_rows).collect(),
+                k1: c.k1.iter().map(to_rows).collect(),
+                t: c.t,
+            }),
+            synthesis,
+        };
+        serde_json::to_string_pretty(&file).expect("gains serialize")
+    }
+
+    /// Parses a gains file (any tool's); returns the gains and the certificate if present.
+    pub fn from_json(text: &str) -> Result<(Gains, Option<Certificate>)> {
+        let f: GainsFile = serde_json::from_str(text).map_err(|e| {
+            Error::Gains(format!(
+                "not a gains file (line {}, column {}): {e}",
+                e.line(),
+                e.column()
+            ))
+        })?;
+        if f.vertices.is_empty() {
+            return Err(Error::Gains("the vertex list is empty".into()));
+        }
+        let mut vertices = Vec::new();
+        for (l, v) in f.vertices.iter().enumerate() {
+            if v.theta.iter().any(|x| !x.is_finite()) {
+                return Err(Error::Gains(format!(
+                    "vertex {}: theta is not finite",
+                    l + 1
+                )));
+            }
+            vertices.push(VertexGains {
+                theta: v.theta.clone(),
+                fx: from_rows(&v.fx, &format!("vertex {} Fx", l + 1))?,
+                fzeta: from_rows(&v.fzeta, &format!("vertex {} Fzeta", l + 1))?,
+            });
+        }
+        let cert = match f.certificate {
+            None => None,
+            Some(c) => {
+                let mats = |v: &Vec<Rows>, name: &str| -> Result<Vec<DMatrix<f64>>> {
+                    v.iter()
+                        .enumerate()
+                        .map(|(l, m)| from_rows(m, &format!("certificate {name} {}", l + 1)))
+                        .collect()
+                };
+                Some(Certificate {
+                    s: from_rows(&c.s, "certificate S")?,
+                    g1: mats(&c.g1, "G1")?,
+                    g2: mats(&c.g2, "G2")?,
+                    k1: mats(&c.k1, "K1")?,
+                    t: c.t,
+                })
+            }
+        };
+        Ok((
+            Gains {
+                vertices,
+                gamma: f.gamma,
+                sigma: f.sigma,
+            },
+            cert,
+        ))
+    }
+
+    /// `F_x(θ)` and `F_ζ(θ)` written into `fx`/`fz` for convex coordinates `alpha`.
+    pub fn interpolate_into(&self, alpha: &[f64], fx: &mut DMatrix<f64>, fz: &mut DMatrix<f64>) {
+        fx.fill(0.0);
+        fz.fill(0.0);
+        for (a, v) in alpha.iter().zip(&self.vertices) {
+            *fx += &v.fx * *a;
+            *fz += &v.fzeta * *a;
+        }
+    }
+}

@@ -1,0 +1,22 @@
+//! # etfc — event-triggered formation control of polytopic LPV agents
+//!
+//! An implementation of Gebhardt, Saadabadi & Werner, *Event-Triggered ℓ2-Optimal
+//! Formation Control with State-Estimation for Agents Modeled as LPV Systems*
+//! (CDC 2022), with the gaps the paper leaves closed by `SPEC.md`.
+//!
+//! Data flows one way: [`model`] + [`graph`] → [`synthesis`] → [`gains`] →
+//! simulation → metrics.
+
+#![warn(missing_docs)]
+
+pub mod error;
+pub mod estimator;
+pub mod gains;
+pub mod graph;
+pub mod metrics;
+pub mod model;
+pub mod simulation;
+pub mod synthesis;
+pub mod trigger;
+
+pub use error::{Error, Result};

@@ -1,0 +1,561 @@
+//! Polytopic LPV agent models (paper §III-A, eq. (1)–(3); SPEC §1–§2).
+//!
+//! An agent is `x⁺ = A(θ)x + B_w(θ)w + B_u(θ)u`, `y = C_y(θ)x`, with the matrices
+//! given at the `s = 2^nθ` corners of a box `Θ = [θ_min, θ_max]`, or in affine form
+//! `M(θ) = M_0 + Σ_j θ_j M_j` (converted to the corners on construction).
+//!
+//! **Vertex order.** Vertex `l` (0-based) is the corner whose coordinate `j` is
+//! `θ_max[j]` when bit `j` of `l` is set and `θ_min[j]` otherwise: the first
+//! scheduling variable varies fastest. For one variable: `[θ_min, θ_max]`.
+//! Gains files list vertices in this order.
+//!
+//! **Convex coordinates** are multilinear over the box (eq. (3)); for one variable
+//! `α_min(θ) = (θ_max − θ)/(θ_max − θ_min)`. The plant always uses its model at the
+//! true `θ`, i.e. the multilinear (affine for `nθ = 1`) extension outside `Θ`: that
+//! is the physics. The controller may clamp instead (see [`Scheduling`]).
+//!
+//! **Rotating output frame** (optional, needed by the unicycle): a heading `φ` with
+//! `φ⁺ = φ + c_φᵀx`; the output `y` lives in the agent's rotated frame and its world
+//! position is `p = R(φ)ᵀ y`, with `R(φ) = [[cos φ, sin φ], [−sin φ, cos φ]]` acting on
+//! consecutive output pairs.
+
+use crate::error::{Error, Result};
+use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+
+/// The model matrices at one vertex of `Θ` (eq. (3)).
+#[derive(Debug, Clone, PartialEq)]
+pub struct VertexMatrices {
+    /// State matrix `A^l` (nx × nx).
+    pub a: DMatrix<f64>,
+    /// Input matrix `B_u^l` (nx × nu).
+    pub bu: DMatrix<f64>,
+    /// Disturbance matrix `B_w^l` (nx × nw).
+    pub bw: DMatrix<f64>,
+    /// Output matrix `C_y^l` (ny × nx).
+    pub cy: DMatrix<f64>,
+}
+
+/// How the controller evaluates `F(θ) = Σ α_l(θ) F^l` when `θ` leaves `Θ` (SPEC §1).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Scheduling {
+    /// Clamp `θ` to `Θ` first (default; the gains stay inside their convex hull).
+    #[default]
+    Clamp,
+    /// Use the multilinear formula with unclipped coordinates (as the published code).
+    Extrapolate,
+}
+
+/// Parameters of the paper's dynamic unicycle with handle point (paper §V, SPEC §2).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct UnicycleParams {
+    /// Mass `m` in kg.
+    pub mass: f64,
+    /// Moment of inertia `I` in kg·m².
+    pub inertia: f64,
+    /// Handle distance `d` in m.
+    pub handle: f64,
+    /// Scheduling range `[min, max]` of the lateral velocity `v_t` in m/s.
+    pub theta_range: [f64; 2],
+    /// Sampling time `T_s` in s (Euler discretization).
+    pub ts: f64,
+}
+
+impl Default for UnicycleParams {
+    /// The paper's values: m = 1, I = 1, d = 0.6, Θ = [−1, 1], Ts = 0.01 s.
+    fn default() -> Self {
+        UnicycleParams {
+            mass: 1.0,
+            inertia: 1.0,
+            handle: 0.6,
+            theta_range: [-1.0, 1.0],
+            ts: 0.01,
+        }
+    }
+}
+
+/// A polytopic LPV agent model over a box scheduling set.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LpvModel {
+    /// Sampling time in seconds.
+    pub ts: f64,
+    /// Lower corner of `Θ` (one entry per scheduling variable).
+    pub theta_min: Vec<f64>,
+    /// Upper corner of `Θ`.
+    pub theta_max: Vec<f64>,
+    /// Matrices at the `2^nθ` vertices, in the vertex order of the module docs.
+    pub vertices: Vec<VertexMatrices>,
+    /// Scheduling map `θ = C_θ x` (nθ × nx).
+    pub c_theta: DMatrix<f64>,
+    /// Heading rate `c_φ` of the rotating output frame (`φ⁺ = φ + c_φᵀx`), if any.
+    pub heading_rate: Option<DVector<f64>>,
+}
+
+fn check_finite(name: &str, m: &DMatrix<f64>) -> Result<()> {
+    if let Some(pos) = m.iter().position(|v| !v.is_finite()) {
+        let (r, c) = (pos % m.nrows(), pos / m.nrows());
+        return Err(Error::Model(format!(
+            "{name} has a non-finite entry at row {}, column {}",
+            r + 1,
+            c + 1
+        )));
+    }
+    Ok(())
+}
+
+fn check_shape(name: &str, m: &DMatrix<f64>, rows: usize, cols: usize) -> Result<()> {
+    if m.nrows() != rows || m.ncols() != cols {
+        return Err(Error::Model(format!(
+            "{name} is {}×{}, expected {rows}×{cols}",
+            m.nrows(),
+            m.ncols()
+        )));
+    }
+    check_finite(name, m)
+}
+
+impl LpvModel {
+    /// Builds a model from vertex matrices, validating every size and entry.
+    pub fn from_vertices(
+        ts: f64,
+        theta_min: Vec<f64>,
+        theta_max: Vec<f64>,
+        vertices: Vec<VertexMatrices>,
+        c_theta: DMatrix<f64>,
+        heading_rate: Option<DVector<f64>>,
+    ) -> Result<Self> {
+        if !(ts.is_finite() && ts > 0.0) {
+            return Err(Error::Model(format!("ts must be > 0 (got {ts})")));
+        }
+        let nth = theta_min.len();
+        if nth == 0 {
+            return Err(Error::Model(
+                "theta_min is empty: at least one scheduling variable is needed".into(),
+            ));
+        }
+        if theta_max.len() != nth {
+            return Err(Error::Model(format!(
+                "theta_min has {nth} entries but theta_max has {}",
+                theta_max.len()
+            )));
+        }
+        for j in 0..nth {
+            let (lo, hi) = (theta_min[j], theta_max[j]);
+            if !(lo.is_finite() && hi.is_finite()) {
+                return Err(Error::Model(format!(
+                    "scheduling variable {} has a non-finite bound",
+                    j + 1
+                )));
+            }
+            if lo >= hi {
+                return Err(Error::Model(format!(
+                    "scheduling variable {}: theta_min ({lo}) must be < theta_max ({hi})",
+                    j + 1
+                )));
+            }
+        }
+        if nth > 16 {
+            return Err(Error::Model(format!(
+                "{nth} scheduling variables give 2^{nth} vertices: at most 16 are supported"
+            )));
+        }
+        let s = 1usize << nth;
+        if vertices.is_empty() {
+            return Err(Error::Model("the vertex list is empty".into()));
+        }
+        if vertices.len() != s {
+            return Err(Error::Model(format!(
+                "{} vertices given, but {nth} scheduling variable(s) need 2^{nth} = {s}",
+                vertices.len()
+            )));
+        }
+        let v0 = &vertices[0];
+        let nx = v0.a.nrows();
+        let nu = v0.bu.ncols();
+        let nw = v0.bw.ncols();
+        let ny = v0.cy.nrows();
+        if nx == 0 || nu == 0 || ny == 0 {
+            return Err(Error::Model(format!(
+                "empty dimensions: nx = {nx}, nu = {nu}, ny = {ny} (each must be ≥ 1)"
+            )));
+        }
+        for (l, v) in vertices.iter().enumerate() {
+            let l = l + 1;
+            check_shape(&format!("A at vertex {l}"), &v.a, nx, nx)?;
+            check_shape(&format!("Bu at vertex {l}"), &v.bu, nx, nu)?;
+            check_shape(&format!("Bw at vertex {l}"), &v.bw, nx, nw)?;
+            check_shape(&format!("Cy at vertex {l}"), &v.cy, ny, nx)?;
+        }
+        check_shape("scheduling map C_theta", &c_theta, nth, nx)?;
+        if let Some(c) = &heading_rate {
+            if c.len() != nx {
+                return Err(Error::Model(format!(
+                    "frame.heading_rate has {} entries, expected nx = {nx}",
+                    c.len()
+                )));
+            }
+            if c.iter().any(|v| !v.is_finite()) {
+                return Err(Error::Model(
+                    "frame.heading_rate has a non-finite entry".into(),
+                ));
+            }
+            if ny % 2 != 0 {
+                return Err(Error::Model(format!(
+                    "a rotating frame acts on output pairs, but ny = {ny} is odd"
+                )));
+            }
+        }
+        Ok(LpvModel {
+            ts,
+            theta_min,
+            theta_max,
+            vertices,
+            c_theta,
+            heading_rate,
+        })
+    }
+
+    /// Builds a model from the affine form `M(θ) = M_0 + Σ_j θ_j M_j`.
+    ///
+    /// `terms[0]` holds `M_0`, `terms[j]` the coefficient matrices of `θ_j`.
+    pub fn from_affine(
+        ts: f64,
+        theta_min: Vec<f64>,
+        theta_max: Vec<f64>,
+        terms: Vec<VertexMatrices>,
+        c_theta: DMatrix<f64>,
+        heading_rate: Option<DVector<f64>>,
+    ) -> Result<Self> {
+        let nth = theta_min.len();
+        if terms.len() != nth + 1 {
+            return Err(Error::Model(format!(
+                "the affine form needs {} terms (M0 and one per scheduling variable), got {}",
+                nth + 1,
+                terms.len()
+            )));
+        }
+        let t0 = &terms[0];
+        for (j, t) in terms.iter().enumerate() {
+            let ok = t.a.shape() == t0.a.shape()
+                && t.bu.shape() == t0.bu.shape()
+                && t.bw.shape() == t0.bw.shape()
+                && t.cy.shape() == t0.cy.shape();
+            if !ok {
+                return Err(Error::Model(format!(
+                    "affine term {j} has matrix sizes different from term 0"
+                )));
+            }
+        }
+        if theta_max.len() != nth {
+            return Err(Error::Model(format!(
+                "theta_min has {nth} entries but theta_max has {}",
+                theta_max.len()
+            )));
+        }
+        let s = 1usize << nth.min(16);
+        let mut vertices = Vec::with_capacity(s);
+        for l in 0..s {
+            let mut v = t0.clone();
+            for j in 0..nth {
+                let th = if l >> j & 1 == 1 {
+                    theta_max[j]
+                } else {
+                    theta_min[j]
+                };
+                let t = &terms[j + 1];
+                v.a += &t.a * th;
+                v.bu += &t.bu * th;
+                v.bw += &t.bw * th;
+                v.cy += &t.cy * th;
+            }
+            vertices.push(v);
+        }
+        Self::from_vertices(ts, theta_min, theta_max, vertices, c_theta, heading_rate)
+    }
+
+    /// The paper's dynamic unicycle with handle point, Euler-discretized (SPEC §2).
+    ///
+    /// `x = (x̃^d, ỹ^d, v_n, v_t)`, `θ = v_t`, `c_φ = (0, 0, 0, Ts/d)`,
+    /// `A(θ) = I + Ts·[[0, θ/d, 1, 0], [−θ/d, 0, 0, 1], 0, 0]`,
+    /// `B_u = Ts·[[0,0],[0,0],[1/m,0],[0,d/I]]`, `B_w = Ts·I₄`, `C_y = [I₂ 0]`.
+    pub fn unicycle(p: &UnicycleParams) -> Result<Self> {
+        for (name, v) in [
+            ("mass", p.mass),
+            ("inertia", p.inertia),
+            ("handle", p.handle),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(Error::Model(format!(
+                    "unicycle {name} must be > 0 (got {v})"
+                )));
+            }
+        }
+        let ts = p.ts;
+        if !(ts.is_finite() && ts > 0.0) {
+            return Err(Error::Model(format!("ts must be > 0 (got {ts})")));
+        }
+        let d = p.handle;
+        let mut a0 = DMatrix::<f64>::identity(4, 4);
+        a0[(0, 2)] = ts;
+        a0[(1, 3)] = ts;
+        let mut a1 = DMatrix::<f64>::zeros(4, 4);
+        a1[(0, 1)] = ts / d;
+        a1[(1, 0)] = -ts / d;
+        let mut bu = DMatrix::<f64>::zeros(4, 2);
+        bu[(2, 0)] = ts / p.mass;
+        bu[(3, 1)] = ts * d / p.inertia;
+        let bw = DMatrix::<f64>::identity(4, 4) * ts;
+        let mut cy = DMatrix::<f64>::zeros(2, 4);
+        cy[(0, 0)] = 1.0;
+        cy[(1, 1)] = 1.0;
+        let zero = |r, c| DMatrix::<f64>::zeros(r, c);
+        let terms = vec![
+            VertexMatrices { a: a0, bu, bw, cy },
+            VertexMatrices {
+                a: a1,
+                bu: zero(4, 2),
+                bw: zero(4, 4),
+                cy: zero(2, 4),
+            },
+        ];
+        let mut c_theta = DMatrix::<f64>::zeros(1, 4);
+        c_theta[(0, 3)] = 1.0;
+        let heading = DVector::from_vec(vec![0.0, 0.0, 0.0, ts / d]);
+        Self::from_affine(
+            ts,
+            vec![p.theta_range[0]],
+            vec![p.theta_range[1]],
+            terms,
+            c_theta,
+            Some(heading),
+        )
+    }
+
+    /// State dimension `nx`.
+    pub fn nx(&self) -> usize {
+        self.vertices[0].a.nrows()
+    }
+    /// Input dimension `nu`.
+    pub fn nu(&self) -> usize {
+        self.vertices[0].bu.ncols()
+    }
+    /// Disturbance dimension `nw`.
+    pub fn nw(&self) -> usize {
+        self.vertices[0].bw.ncols()
+    }
+    /// Output dimension `ny`.
+    pub fn ny(&self) -> usize {
+        self.vertices[0].cy.nrows()
+    }
+    /// Number of scheduling variables `nθ`.
+    pub fn ntheta(&self) -> usize {
+        self.theta_min.len()
+    }
+    /// Number of vertices `s = 2^nθ`.
+    pub fn n_vertices(&self) -> usize {
+        self.vertices.len()
+    }
+    /// Whether the model has a rotating output frame.
+    pub fn has_frame(&self) -> bool {
+        self.heading_rate.is_some()
+    }
+
+    /// The scheduling vector of vertex `l` (vertex order of the module docs).
+    pub fn vertex_theta(&self, l: usize) -> Vec<f64> {
+        (0..self.ntheta())
+            .map(|j| {
+                if l >> j & 1 == 1 {
+                    self.theta_max[j]
+                } else {
+                    self.theta_min[j]
+                }
+            })
+            .collect()
+    }
+
+    /// `θ = C_θ x` (SPEC §1), written into `theta`.
+    pub fn scheduling_into(&self, x: &[f64], theta: &mut [f64]) {
+        let c = &self.c_theta;
+        for (j, th) in theta.iter_mut().enumerate() {
+            let mut s = 0.0;
+            for (k, xk) in x.iter().enumerate() {
+                s += c[(j, k)] * xk;
+            }
+            *th = s;
+        }
+    }
+
+    /// Whether `θ` lies in `Θ` (the boundary is inside).
+    pub fn contains(&self, theta: &[f64]) -> bool {
+        theta
+            .iter()
+            .zip(self.theta_min.iter().zip(&self.theta_max))
+            .all(|(t, (lo, hi))| *t >= *lo && *t <= *hi)
+    }
+
+    /// Multilinear convex coordinates `α_l(θ)` (eq. (3)), written into `alpha`
+    /// (length `s`). With `clamp`, `θ` is first clipped to `Θ`; without, the
+    /// coordinates extrapolate (they still sum to one but may be negative).
+    pub fn convex_coordinates_into(&self, theta: &[f64], clamp: bool, alpha: &mut [f64]) {
+        let nth = self.ntheta();
+        for (l, a) in alpha.iter_mut().enumerate() {
+            let mut prod = 1.0;
+            for j in 0..nth {
+                let (lo, hi) = (self.theta_min[j], self.theta_max[j]);
+                let mut th = theta[j];
+                if clamp {
+                    th = th.clamp(lo, hi);
+                }
+                let up = (th - lo) / (hi - lo);
+                prod *= if l >> j & 1 == 1 { up } else { 1.0 - up };
+            }
+            *a = prod;
+        }
+    }
+
+    /// Convenience wrapper of [`Self::convex_coordinates_into`].
+    pub fn convex_coordinates(&self, theta: &[f64], clamp: bool) -> Vec<f64> {
+        let mut a = vec![0.0; self.n_vertices()];
+        self.convex_coordinates_into(theta, clamp, &mut a);
+        a
+    }
+
+    /// The model matrices at `θ` (extension outside `Θ`, as the plant uses them).
+    pub fn matrices_at(&self, theta: &[f64]) -> VertexMatrices {
+        let alpha = self.convex_coordinates(theta, false);
+        let v0 = &self.vertices[0];
+        let mut m = VertexMatrices {
+            a: DMatrix::zeros(v0.a.nrows(), v0.a.ncols()),
+            bu: DMatrix::zeros(v0.bu.nrows(), v0.bu.ncols()),
+            bw: DMatrix::zeros(v0.bw.nrows(), v0.bw.ncols()),
+            cy: DMatrix::zeros(v0.cy.nrows(), v0.cy.ncols()),
+        };
+        for (al, v) in alpha.iter().zip(&self.vertices) {
+            m.a += &v.a * *al;
+            m.bu += &v.bu * *al;
+            m.bw += &v.bw * *al;
+            m.cy += &v.cy * *al;
+        }
+        m
+    }
+}
+
+/// `R(φ)·v` on consecutive pairs, in place: `[[c, s], [−s, c]]` (SPEC §1).
+#[inline]
+pub fn rotate_into_frame(phi: f64, v: &mut [f64]) {
+    let (s, c) = phi.sin_cos();
+    for pair in v.chunks_exact_mut(2) {
+        let (a, b) = (pair[0], pair[1]);
+        pair[0] = c * a + s * b;
+        pair[1] = -s * a + c * b;
+    }
+}
+
+/// `R(φ)ᵀ·v` on consecutive pairs, in place (frame → world).
+#[inline]
+pub fn rotate_to_world(phi: f64, v: &mut [f64]) {
+    rotate_into_frame(-phi, v);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unicycle_matches_spec_matrices() {
+        let m = LpvModel::unicycle(&UnicycleParams::default()).unwrap();
+        assert_eq!(
+            (m.nx(), m.nu(), m.nw(), m.ny(), m.n_vertices()),
+            (4, 2, 4, 2, 2)
+        );
+        let a = m.matrices_at(&[0.3]).a;
+        assert!((a[(0, 1)] - 0.01 * 0.3 / 0.6).abs() < 1e-15);
+        assert!((a[(1, 0)] + 0.01 * 0.3 / 0.6).abs() < 1e-15);
+        assert!((a[(0, 2)] - 0.01).abs() < 1e-15);
+        assert_eq!(m.vertices[1].bu[(3, 1)], 0.01 * 0.6);
+        assert_eq!(m.vertex_theta(0), vec![-1.0]);
+        assert_eq!(m.vertex_theta(1), vec![1.0]);
+    }
+
+    #[test]
+    fn convex_coordinates_clamp_and_extrapolate() {
+        let m = LpvModel::unicycle(&UnicycleParams::default()).unwrap();
+        assert_eq!(m.convex_coordinates(&[0.5], true), vec![0.25, 0.75]);
+        assert_eq!(m.convex_coordinates(&[3.0], true), vec![0.0, 1.0]);
+        assert_eq!(m.convex_coordinates(&[3.0], false), vec![-1.0, 2.0]);
+        // The affine extension reproduces A(θ) exactly outside Θ.
+        let a = m.matrices_at(&[3.0]).a;
+        assert!((a[(0, 1)] - 0.01 * 3.0 / 0.6).abs() < 1e-15);
+    }
+
+    #[test]
+    fn multilinear_coordinates_sum_to_one() {
+        let z = |r, c| DMatrix::<f64>::zeros(r, c);
+        let v = VertexMatrices {
+            a: z(1, 1),
+            bu: z(1, 1),
+            bw: z(1, 1),
+            cy: z(1, 1),
+        };
+        let m = LpvModel::from_vertices(
+            1.0,
+            vec![0.0, -1.0],
+            vec![1.0, 1.0],
+            vec![v.clone(), v.clone(), v.clone(), v],
+            z(2, 1),
+            None,
+        )
+        .unwrap();
+        let a = m.convex_coordinates(&[0.25, 0.5], true);
+        assert!((a.iter().sum::<f64>() - 1.0).abs() < 1e-15);
+        // vertex 3 = (max, max): 0.25 * 0.75
+        assert!((a[3] - 0.25 * 0.75).abs() < 1e-15);
+        assert_eq!(m.vertex_theta(2), vec![0.0, 1.0]);
+    }
+
+    #[test]
+    fn bad_models_are_rejected_with_names() {
+        let p = UnicycleParams {
+            theta_range: [1.0, -1.0],
+            ..Default::default()
+        };
+        let e = LpvModel::unicycle(&p).unwrap_err().to_string();
+        assert!(e.contains("theta_min"), "{e}");
+        let mut m = LpvModel::unicycle(&UnicycleParams::default()).unwrap();
+        m.vertices[1].a[(2, 2)] = f64::NAN;
+        let e = LpvModel::from_vertices(
+            m.ts,
+            m.theta_min.clone(),
+            m.theta_max.clone(),
+            m.vertices.clone(),
+            m.c_theta.clone(),
+            None,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("A at vertex 2") && e.contains("row 3"), "{e}");
+        let e = LpvModel::from_vertices(
+            m.ts,
+            m.theta_min.clone(),
+            m.theta_max.clone(),
+            vec![],
+            m.c_theta.clone(),
+            None,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("empty"), "{e}");
+    }
+
+    #[test]
+    fn rotation_round_trip() {
+        let mut v = [1.0, 2.0];
+        rotate_into_frame(0.7, &mut v);
+        rotate_to_world(0.7, &mut v);
+        assert!((v[0] - 1.0).abs() < 1e-15 && (v[1] - 2.0).abs() < 1e-15);
+        let mut w = [1.0, 0.0];
+        rotate_into_frame(std::f64::consts::FRAC_PI_2, &mut w);
+        assert!((w[0]).abs() < 1e-15 && (w[1] + 1.0).abs() < 1e-15);
+    }
+}

@@ -1,0 +1,211 @@
+//! The independent check of a synthesis answer (SPEC §4, "After solving").
+//!
+//! Everything is recomputed in f64 from the returned `(S, G, K, t)` and gains,
+//! without the solver: each LMI's smallest eigenvalue (raw, and after a
+//! unit-diagonal Jacobi scaling `D^{-1/2} F D^{-1/2}`, which is what certifies
+//! positivity when raw entries span many decades), `S`'s smallest eigenvalue, the
+//! spectral radius of every closed loop `A_OL + B_F [F^l 0]` (λ2, λN, every
+//! vertex), and the agreement mode `ρ(A^l + B_u^l F_x^l)`, which the LMI does not
+//! constrain.
+
+use super::lmi::{Certificate, LmiProblem};
+use crate::gains::Gains;
+use crate::model::LpvModel;
+use nalgebra::DMatrix;
+use serde::Serialize;
+
+/// Smallest Jacobi-scaled eigenvalue an LMI must have to count as certified.
+///
+/// After scaling, the matrix has a unit diagonal and its entries are O(1); f64
+/// rounding in assembling and decomposing it is ~1e−14, so 1e−10 leaves four
+/// decades of headroom.
+pub const CERT_TOL: f64 = 1e-10;
+
+/// Check of one LMI.
+#[derive(Debug, Clone, Serialize)]
+pub struct LmiCheck {
+    /// Vertex (1-based, as in files).
+    pub vertex: usize,
+    /// Laplacian eigenvalue of this LMI.
+    pub lambda: f64,
+    /// Smallest eigenvalue of the LMI as assembled.
+    pub min_eigenvalue: f64,
+    /// Smallest eigenvalue after unit-diagonal scaling.
+    pub min_scaled_eigenvalue: f64,
+}
+
+/// Closed-loop spectral radius at one vertex and `λ`.
+#[derive(Debug, Clone, Serialize)]
+pub struct LoopCheck {
+    /// Vertex (1-based).
+    pub vertex: usize,
+    /// Laplacian eigenvalue (0 for the agreement mode).
+    pub lambda: f64,
+    /// Spectral radius.
+    pub spectral_radius: f64,
+}
+
+/// Everything the check measured.
+#[derive(Debug, Clone, Serialize)]
+pub struct CheckReport {
+    /// Per LMI.
+    pub lmis: Vec<LmiCheck>,
+    /// Smallest raw eigenvalue over all LMIs.
+    pub min_lmi_eigenvalue: f64,
+    /// Smallest scaled eigenvalue over all LMIs.
+    pub min_lmi_scaled_eigenvalue: f64,
+    /// Smallest eigenvalue of `S`.
+    pub s_min_eigenvalue: f64,
+    /// Per vertex and λ ∈ {λ2, λN}.
+    pub loops: Vec<LoopCheck>,
+    /// Largest closed-loop spectral radius.
+    pub spectral_radius: f64,
+    /// `ρ(A^l + B_u^l F_x^l)` per vertex (the agreement mode, λ1 = 0).
+    pub agreement: Vec<LoopCheck>,
+    /// Largest agreement-mode spectral radius.
+    pub agreement_radius: f64,
+    /// Whether every item passed.
+    pub passed: bool,
+    /// What failed, in words.
+    pub failures: Vec<String>,
+    /// What deserves attention without failing.
+    pub warnings: Vec<String>,
+}
+
+/// Smallest eigenvalue of a symmetric matrix (raw) and of its Jacobi scaling.
+pub fn min_eigenvalues(f: &DMatrix<f64>) -> (f64, f64) {
+    let raw = f.clone().symmetric_eigenvalues().min();
+    let n = f.nrows();
+    let d: Vec<f64> = (0..n).map(|i| f[(i, i)]).collect();
+    if d.iter().any(|&x| !(x > 0.0)) {
+        // A non-positive diagonal entry already proves indefiniteness.
+        return (
+            raw,
+            d.iter().copied().fold(f64::INFINITY, f64::min).min(raw),
+        );
+    }
+    let mut s = f.clone();
+    for i in 0..n {
+        for j in 0..n {
+            s[(i, j)] /= (d[i] * d[j]).sqrt();
+        }
+    }
+    (raw, s.symmetric_eigenvalues().min())
+}
+
+/// Spectral radius of a square matrix.
+pub fn spectral_radius(a: &DMatrix<f64>) -> f64 {
+    a.clone()
+        .complex_eigenvalues()
+        .iter()
+        .map(|z| z.norm())
+        .fold(0.0, f64::max)
+}
+
+/// The closed-loop matrix `A_OL + B_F [F^l 0]` of LMI `i` for given gains.
+pub fn closed_loop(p: &LmiProblem, i: usize, gains: &Gains) -> DMatrix<f64> {
+    let d = &p.lmis[i];
+    let g = &gains.vertices[d.vertex];
+    let mut f = DMatrix::zeros(p.nu, p.npsi);
+    f.view_mut((0, 0), (p.nu, p.nx)).copy_from(&g.fx);
+    f.view_mut((0, p.nx), (p.nu, p.ny)).copy_from(&g.fzeta);
+    &d.a_ol + &d.b_f_u * f
+}
+
+/// Runs the independent check. `certificate` may be absent (gains from another tool).
+pub fn check(
+    model: &LpvModel,
+    p: &LmiProblem,
+    certificate: Option<&Certificate>,
+    gains: &Gains,
+) -> CheckReport {
+    let mut failures = Vec::new();
+    let mut warnings = Vec::new();
+    let mut lmis = Vec::new();
+    let (mut min_raw, mut min_scaled, mut s_min) = (f64::INFINITY, f64::INFINITY, f64::INFINITY);
+    if let Some(c) = certificate {
+        for i in 0..p.lmis.len() {
+            let f = p.lmi_matrix(i, c, true);
+            let (raw, scaled) = min_eigenvalues(&f);
+            min_raw = min_raw.min(raw);
+            min_scaled = min_scaled.min(scaled);
+            let d = &p.lmis[i];
+            if !(scaled > CERT_TOL) || !(raw > 0.0) {
+                failures.push(format!(
+                    "LMI (M4i1) at vertex {} and λ = {:.6} is not certified: smallest eigenvalue \
+                     {raw:.3e} (scaled {scaled:.3e}, needs > {CERT_TOL:e})",
+                    d.vertex + 1,
+                    d.lambda
+                ));
+            }
+            lmis.push(LmiCheck {
+                vertex: d.vertex + 1,
+                lambda: d.lambda,
+                min_eigenvalue: raw,
+                min_scaled_eigenvalue: scaled,
+            });
+        }
+        let (raw, scaled) = min_eigenvalues(&c.s);
+        s_min = raw;
+        if !(scaled > CERT_TOL) || !(raw > 0.0) {
+            failures.push(format!(
+                "S is not positive definite: smallest eigenvalue {raw:.3e}"
+            ));
+        }
+        if !(c.t > 0.0) {
+            failures.push(format!("t = γ² = {} is not positive", c.t));
+        }
+    }
+    let mut loops = Vec::new();
+    let mut rho_max: f64 = 0.0;
+    for i in 0..p.lmis.len() {
+        let rho = spectral_radius(&closed_loop(p, i, gains));
+        let d = &p.lmis[i];
+        if !(rho < 1.0) {
+            failures.push(format!(
+                "the closed loop at vertex {} and λ = {:.6} is not stable: spectral radius {rho:.6}",
+                d.vertex + 1,
+                d.lambda
+            ));
+        }
+        rho_max = rho_max.max(rho);
+        loops.push(LoopCheck {
+            vertex: d.vertex + 1,
+            lambda: d.lambda,
+            spectral_radius: rho,
+        });
+    }
+    let mut agreement = Vec::new();
+    let mut agree_max: f64 = 0.0;
+    for (l, v) in model.vertices.iter().enumerate() {
+        let a = &v.a + &v.bu * &gains.vertices[l].fx;
+        let rho = spectral_radius(&a);
+        agree_max = agree_max.max(rho);
+        agreement.push(LoopCheck {
+            vertex: l + 1,
+            lambda: 0.0,
+            spectral_radius: rho,
+        });
+    }
+    if !(agree_max < 1.0) {
+        warnings.push(format!(
+            "WARNING: the agreement mode is not stable: ρ(A + B_u F_x) = {agree_max:.6} ≥ 1. The \
+             formation error converges, but the formation's centroid drifts away (the LMI does \
+             not constrain λ1 = 0)."
+        ));
+    }
+    let passed = failures.is_empty();
+    CheckReport {
+        lmis,
+        min_lmi_eigenvalue: min_raw,
+        min_lmi_scaled_eigenvalue: min_scaled,
+        s_min_eigenvalue: s_min,
+        loops,
+        spectral_radius: rho_max,
+        agreement,
+        agreement_radius: agree_max,
+        passed,
+        failures,
+        warnings,
+    }
+}

@@ -1,0 +1,304 @@
+//! The LMIs posed for Clarabel's PSD-triangle cone.
+//!
+//! Clarabel solves `min ½xᵀPx + qᵀx` s.t. `Ax + s = b`, `s ∈ K`. An LMI
+//! `F(v) = C + Σ v_k B_k ⪰ ε I` becomes `s = svec(F(v) − εI)`, i.e.
+//! `b = svec(C − εI)` and column `k` of `A` is `−svec(B_k)`.
+//!
+//! `svec` is Clarabel's layout (checked by a test against the discrete Lyapunov
+//! equation): the **upper triangle in column-major order** `(0,0), (0,1), (1,1),
+//! (0,2), …`, off-diagonal entries multiplied by `√2`.
+
+use super::lmi::AffineLmi;
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{
+    DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
+};
+use std::time::Instant;
+
+/// Index of entry `(i, j)`, `i ≤ j`, in the svec of an `n × n` matrix.
+#[inline]
+pub fn svec_index(i: usize, j: usize) -> usize {
+    debug_assert!(i <= j);
+    j * (j + 1) / 2 + i
+}
+
+/// `svec(M)` in Clarabel's layout (upper triangle, column-major, `√2` off-diagonal).
+pub fn svec(m: &nalgebra::DMatrix<f64>) -> Vec<f64> {
+    let n = m.nrows();
+    let mut v = vec![0.0; n * (n + 1) / 2];
+    for j in 0..n {
+        for i in 0..=j {
+            let s = if i == j {
+                1.0
+            } else {
+                std::f64::consts::SQRT_2
+            };
+            v[svec_index(i, j)] = s * 0.5 * (m[(i, j)] + m[(j, i)]);
+        }
+    }
+    v
+}
+
+/// Inverse of [`svec`].
+pub fn smat(v: &[f64], n: usize) -> nalgebra::DMatrix<f64> {
+    let mut m = nalgebra::DMatrix::zeros(n, n);
+    for j in 0..n {
+        for i in 0..=j {
+            let s = if i == j {
+                1.0
+            } else {
+                std::f64::consts::FRAC_1_SQRT_2
+            };
+            let x = s * v[svec_index(i, j)];
+            m[(i, j)] = x;
+            m[(j, i)] = x;
+        }
+    }
+    m
+}
+
+/// What to optimize.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ConicObjective {
+    /// No objective (feasibility): `q = 0`.
+    Feasibility,
+    /// Minimize variable `index` (here `t = γ²`).
+    Minimize(usize),
+    /// Maximize a common margin `s`: every block `⪰ s·I`, `s ≤ 1`.
+    MaxMargin,
+}
+
+/// One conic problem: affine PSD blocks, linear lower bounds, equalities.
+#[derive(Debug, Clone)]
+pub struct ConicProblem<'a> {
+    /// Number of decision variables.
+    pub n_vars: usize,
+    /// PSD blocks, each `⪰ margin·I`.
+    pub blocks: &'a [AffineLmi],
+    /// Margin `ε` applied to every block.
+    pub margin: f64,
+    /// Lower bounds `v_k ≥ b`.
+    pub lower_bounds: Vec<(usize, f64)>,
+    /// Equalities `v_k = b`.
+    pub equalities: Vec<(usize, f64)>,
+    /// The objective.
+    pub objective: ConicObjective,
+}
+
+/// What Clarabel returned.
+#[derive(Debug, Clone)]
+pub struct ConicOutcome {
+    /// Clarabel's status, as its `Debug` name (`Solved`, `PrimalInfeasible`, …).
+    pub status: String,
+    /// Whether the status is `Solved` or `AlmostSolved`.
+    pub solved: bool,
+    /// Whether Clarabel reported (almost) primal infeasibility.
+    pub infeasible: bool,
+    /// Interior-point iterations.
+    pub iterations: u32,
+    /// Wall time of set-up and solve, in seconds.
+    pub seconds: f64,
+    /// The primal solution (decision variables; for `MaxMargin` without the margin).
+    pub x: Vec<f64>,
+    /// The margin reached (for `MaxMargin`).
+    pub margin_value: f64,
+}
+
+/// Builds the problem data and calls Clarabel.
+pub fn solve(p: &ConicProblem<'_>) -> Result<ConicOutcome, String> {
+    let started = Instant::now();
+    let extra = usize::from(p.objective == ConicObjective::MaxMargin);
+    let n = p.n_vars + extra;
+    let mut cols: Vec<Vec<(usize, f64)>> = vec![Vec::new(); n];
+    let mut b: Vec<f64> = Vec::new();
+    let mut cones = Vec::new();
+    let mut row = 0;
+
+    if !p.equalities.is_empty() {
+        for &(k, val) in &p.equalities {
+            cols[k].push((row, 1.0));
+            b.push(val);
+            row += 1;
+        }
+        cones.push(SupportedConeT::ZeroConeT(p.equalities.len()));
+    }
+    let n_lin = p.lower_bounds.len() + extra;
+    if n_lin > 0 {
+        // v_k ≥ lb  ⇔  s = v_k − lb ≥ 0  ⇔  A = −1, b = −lb.
+        for &(k, lb) in &p.lower_bounds {
+            cols[k].push((row, -1.0));
+            b.push(-lb);
+            row += 1;
+        }
+        if extra == 1 {
+            // margin ≤ 1  ⇔  s = 1 − m ≥ 0.
+            cols[p.n_vars].push((row, 1.0));
+            b.push(1.0);
+            row += 1;
+        }
+        cones.push(SupportedConeT::NonnegativeConeT(n_lin));
+    }
+    for blk in p.blocks {
+        let m = blk.dim();
+        let mut c = blk.constant.clone();
+        for i in 0..m {
+            c[(i, i)] -= p.margin;
+        }
+        b.extend(svec(&c));
+        for (k, entries) in &blk.terms {
+            for &(r, cc, val) in entries {
+                let (i, j) = (cc, r); // lower (r ≥ c) → upper (i ≤ j)
+                let s = if i == j {
+                    1.0
+                } else {
+                    std::f64::consts::SQRT_2
+                };
+                cols[*k].push((row + svec_index(i, j), -s * val));
+            }
+        }
+        if extra == 1 {
+            for i in 0..m {
+                cols[p.n_vars].push((row + svec_index(i, i), 1.0));
+            }
+        }
+        row += m * (m + 1) / 2;
+        cones.push(SupportedConeT::PSDTriangleConeT(m));
+    }
+
+    let mut colptr = Vec::with_capacity(n + 1);
+    let mut rowval = Vec::new();
+    let mut nzval = Vec::new();
+    colptr.push(0);
+    for mut col in cols {
+        col.sort_by_key(|&(r, _)| r);
+        // merge duplicates (none expected, but keep the matrix canonical)
+        let mut last: Option<usize> = None;
+        for (r, v) in col {
+            if last == Some(r) {
+                *nzval.last_mut().unwrap() += v;
+            } else {
+                rowval.push(r);
+                nzval.push(v);
+                last = Some(r);
+            }
+        }
+        colptr.push(rowval.len());
+    }
+    let a = CscMatrix::new(row, n, colptr, rowval, nzval);
+    let pm = CscMatrix::zeros((n, n));
+    let mut q = vec![0.0; n];
+    match p.objective {
+        ConicObjective::Feasibility => {}
+        ConicObjective::Minimize(k) => q[k] = 1.0,
+        ConicObjective::MaxMargin => q[p.n_vars] = -1.0,
+    }
+    let settings = DefaultSettingsBuilder::default()
+        .verbose(false)
+        .max_iter(200)
+        .build()
+        .map_err(|e| format!("Clarabel settings: {e:?}"))?;
+    let mut solver = DefaultSolver::new(&pm, &q, &a, &b, &cones, settings)
+        .map_err(|e| format!("Clarabel rejected the problem data: {e:?}"))?;
+    solver.solve();
+    let sol = &solver.solution;
+    let status = sol.status;
+    let solved = matches!(status, SolverStatus::Solved | SolverStatus::AlmostSolved);
+    let infeasible = matches!(
+        status,
+        SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible
+    );
+    let x = sol.x[..p.n_vars].to_vec();
+    let margin_value = if extra == 1 {
+        sol.x[p.n_vars]
+    } else {
+        p.margin
+    };
+    Ok(ConicOutcome {
+        status: format!("{status:?}"),
+        solved,
+        infeasible,
+        iterations: sol.iterations,
+        seconds: started.elapsed().as_secs_f64(),
+        x,
+        margin_value,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::DMatrix;
+
+    #[test]
+    fn svec_round_trip_and_layout() {
+        let m = DMatrix::from_row_slice(3, 3, &[1., 2., 4., 2., 3., 5., 4., 5., 6.]);
+        let v = svec(&m);
+        let r2 = std::f64::consts::SQRT_2;
+        let want = [1., 2. * r2, 3., 4. * r2, 5. * r2, 6.];
+        for (a, b) in v.iter().zip(want) {
+            assert!((a - b).abs() < 1e-15);
+        }
+        assert!((smat(&v, 3) - m).abs().max() < 1e-15);
+    }
+
+    /// Discrete Lyapunov inequality `P − AᵀPA ⪰ I`, `P ⪰ 0`, `min tr P`: its
+    /// optimum is the solution of the Lyapunov equation `P − AᵀPA = I`.
+    #[test]
+    fn lyapunov_inequality_matches_equation() {
+        let a = DMatrix::from_row_slice(2, 2, &[0.5, 0.3, -0.2, 0.7]);
+        // variables: svec-free packing of symmetric P: p00, p01, p11
+        let idx = [(0, 0), (0, 1), (1, 1)];
+        let mut terms = Vec::new();
+        let mut terms_p = Vec::new();
+        for (k, &(i, j)) in idx.iter().enumerate() {
+            let mut e = DMatrix::<f64>::zeros(2, 2);
+            e[(i, j)] = 1.0;
+            e[(j, i)] = 1.0;
+            let f = &e - a.transpose() * &e * &a;
+            let mut ent = Vec::new();
+            for c in 0..2 {
+                for r in c..2 {
+                    if f[(r, c)] != 0.0 {
+                        ent.push((r, c, f[(r, c)]));
+                    }
+                }
+            }
+            terms.push((k, ent));
+            terms_p.push((k, vec![(j, i, 1.0)]));
+        }
+        let lyap = AffineLmi {
+            constant: -DMatrix::<f64>::identity(2, 2),
+            terms,
+        };
+        let pos = AffineLmi {
+            constant: DMatrix::zeros(2, 2),
+            terms: terms_p,
+        };
+        // Every feasible P satisfies P ⪰ P* (the equation's solution), so
+        // min p00 is attained at p00 = P*_00.
+        let blocks = [lyap, pos];
+        let out = solve(&ConicProblem {
+            n_vars: 3,
+            blocks: &blocks,
+            margin: 0.0,
+            lower_bounds: vec![],
+            equalities: vec![],
+            objective: ConicObjective::Minimize(0),
+        })
+        .unwrap();
+        assert!(out.solved, "{}", out.status);
+        // Solve P − AᵀPA = I by fixed-point iteration P = Σ (Aᵀ)^k A^k.
+        let mut p = DMatrix::<f64>::identity(2, 2);
+        let mut term = DMatrix::<f64>::identity(2, 2);
+        for _ in 0..400 {
+            term = a.transpose() * &term * &a;
+            p += &term;
+        }
+        assert!(
+            (out.x[0] - p[(0, 0)]).abs() < 1e-6,
+            "{} vs {}",
+            out.x[0],
+            p[(0, 0)]
+        );
+    }
+}

@@ -1,0 +1,404 @@
+//! Assembly of the synthesis LMI (M4i1) with the data of (M4i3), one per vertex
+//! `l` and Laplacian eigenvalue `λ ∈ {λ2, λN}`.
+//!
+//! Block rows/columns: `[ψ (nψ) | e (ny) | f (nf) | ψ⁺ (nψ) | η̂ (ny) | z (ny)]`,
+//! `nψ = nx + 2·ny`, `nf = ny` (`f = r`) or `ny + nw` (`f = [r; w]`).
+//!
+//! ```text
+//! ⎡ G+Gᵀ−S/r²                                   ⎤
+//! ⎢ 0          I                    *           ⎥
+//! ⎢ 0          0      t·I                       ⎥  ≻ 0
+//! ⎢ A_OL G+B_F K  B_e   B_f     S               ⎥
+//! ⎢ C_η̂ G      D_η̂e  D_η̂f    0    σ⁻¹ I        ⎥
+//! ⎣ C_z G      0      0       0    0      I     ⎦
+//! ```
+//! with `G = diag(G1, G2)`, `K = [K1 0]`, and `r = 1` for the published LMI.
+
+use crate::model::LpvModel;
+use nalgebra::DMatrix;
+
+/// The decision variables of the LMI: the synthesis certificate `(S, G, K, t)`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Certificate {
+    /// `S = Sᵀ ≻ 0` (nψ × nψ), the inverse Lyapunov matrix.
+    pub s: DMatrix<f64>,
+    /// `G1^l` ((nx+ny) × (nx+ny)) per vertex.
+    pub g1: Vec<DMatrix<f64>>,
+    /// `G2^l` (ny × ny) per vertex.
+    pub g2: Vec<DMatrix<f64>>,
+    /// `K1^l` (nu × (nx+ny)) per vertex.
+    pub k1: Vec<DMatrix<f64>>,
+    /// `t = γ²`.
+    pub t: f64,
+}
+
+/// The fixed matrices of (M4i3) at one vertex and one `λ`.
+#[derive(Debug, Clone)]
+pub struct LmiData {
+    /// Vertex index `l` (0-based).
+    pub vertex: usize,
+    /// Laplacian eigenvalue `λ_i`.
+    pub lambda: f64,
+    /// `A_OL^{li}` (nψ × nψ).
+    pub a_ol: DMatrix<f64>,
+    /// `B_F^l = [B_u^l; 0]` (nψ × nu).
+    pub b_f_u: DMatrix<f64>,
+    /// `B_e^i` (nψ × ny).
+    pub b_e: DMatrix<f64>,
+    /// `B_f^{li}` (nψ × nf).
+    pub b_f: DMatrix<f64>,
+    /// `C_η̂^{li}` (ny × nψ).
+    pub c_eta: DMatrix<f64>,
+    /// `D_η̂e^i` (ny × ny).
+    pub d_eta_e: DMatrix<f64>,
+    /// `D_η̂f^i` (ny × nf).
+    pub d_eta_f: DMatrix<f64>,
+    /// `C_z^i` (ny × nψ).
+    pub c_z: DMatrix<f64>,
+}
+
+/// All LMIs of one synthesis problem and the layout of its variable vector.
+#[derive(Debug, Clone)]
+pub struct LmiProblem {
+    /// State dimension.
+    pub nx: usize,
+    /// Input dimension.
+    pub nu: usize,
+    /// Output dimension.
+    pub ny: usize,
+    /// `nψ = nx + 2 ny`.
+    pub npsi: usize,
+    /// `nf`: `ny` or `ny + nw`.
+    pub nf: usize,
+    /// Number of vertices.
+    pub s: usize,
+    /// Trigger level `σ`.
+    pub sigma: f64,
+    /// Decay rate `r` (None: the published LMI, `r = 1`).
+    pub decay_rate: Option<f64>,
+    /// One entry per (vertex, distinct λ).
+    pub lmis: Vec<LmiData>,
+}
+
+/// An affine symmetric matrix function `F(v) = C + Σ_k v_k B_k`, with each `B_k`
+/// stored as its lower-triangle non-zeros `(row, col, value)`, `row ≥ col`.
+#[derive(Debug, Clone)]
+pub struct AffineLmi {
+    /// Constant part `C`.
+    pub constant: DMatrix<f64>,
+    /// `(variable index, lower-triangle entries)` for every variable that appears.
+    pub terms: Vec<(usize, Vec<(usize, usize, f64)>)>,
+}
+
+impl AffineLmi {
+    /// Size of the (square) matrix.
+    pub fn dim(&self) -> usize {
+        self.constant.nrows()
+    }
+
+    /// Evaluates `F(v)` densely.
+    pub fn eval(&self, v: &[f64]) -> DMatrix<f64> {
+        let mut f = self.constant.clone();
+        for (k, entries) in &self.terms {
+            let x = v[*k];
+            if x == 0.0 {
+                continue;
+            }
+            for &(r, c, b) in entries {
+                f[(r, c)] += x * b;
+                if r != c {
+                    f[(c, r)] += x * b;
+                }
+            }
+        }
+        f
+    }
+
+    /// Substitutes variable `k = value` into the constant and removes it.
+    pub fn fix_variable(&mut self, k: usize, value: f64) {
+        if let Some(pos) = self.terms.iter().position(|(j, _)| *j == k) {
+            let (_, entries) = self.terms.remove(pos);
+            for (r, c, b) in entries {
+                self.constant[(r, c)] += value * b;
+                if r != c {
+                    self.constant[(c, r)] += value * b;
+                }
+            }
+        }
+    }
+}
+
+impl LmiProblem {
+    /// Builds the problem for `model`, the distinct values of `{λ2, λN}`, the
+    /// filter `(α_z, β_z)`, trigger level `σ`, and the choice of `f`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        model: &LpvModel,
+        lambdas: &[f64],
+        sigma: f64,
+        alpha_z: f64,
+        beta_z: f64,
+        include_disturbance: bool,
+        decay_rate: Option<f64>,
+    ) -> Self {
+        let (nx, nu, ny, nw) = (model.nx(), model.nu(), model.ny(), model.nw());
+        let npsi = nx + 2 * ny;
+        let nf = if include_disturbance { ny + nw } else { ny };
+        let mut lams: Vec<f64> = Vec::new();
+        for &l in lambdas {
+            if !lams
+                .iter()
+                .any(|&m| (m - l).abs() <= 1e-12 * l.abs().max(1.0))
+            {
+                lams.push(l);
+            }
+        }
+        let mut lmis = Vec::new();
+        for (l, v) in model.vertices.iter().enumerate() {
+            for &lam in &lams {
+                let iy = DMatrix::<f64>::identity(ny, ny);
+                let mut a_ol = DMatrix::zeros(npsi, npsi);
+                a_ol.view_mut((0, 0), (nx, nx)).copy_from(&v.a);
+                a_ol.view_mut((nx, 0), (ny, nx)).copy_from(&(&v.cy * -lam));
+                a_ol.view_mut((nx, nx), (ny, ny)).copy_from(&iy);
+                a_ol.view_mut((nx + ny, 0), (ny, nx))
+                    .copy_from(&(&v.cy * -beta_z));
+                a_ol.view_mut((nx + ny, nx + ny), (ny, ny))
+                    .copy_from(&(&iy * -alpha_z));
+                let mut b_f_u = DMatrix::zeros(npsi, nu);
+                b_f_u.view_mut((0, 0), (nx, nu)).copy_from(&v.bu);
+                let mut b_e = DMatrix::zeros(npsi, ny);
+                b_e.view_mut((nx, 0), (ny, ny)).copy_from(&(&iy * -lam));
+                let mut b_f = DMatrix::zeros(npsi, nf);
+                b_f.view_mut((nx, 0), (ny, ny)).copy_from(&(&iy * lam));
+                b_f.view_mut((nx + ny, 0), (ny, ny))
+                    .copy_from(&(&iy * beta_z));
+                if include_disturbance {
+                    b_f.view_mut((0, ny), (nx, nw)).copy_from(&v.bw);
+                }
+                let mut c_eta = DMatrix::zeros(ny, npsi);
+                c_eta.view_mut((0, 0), (ny, nx)).copy_from(&(&v.cy * -lam));
+                let d_eta_e = &iy * -lam;
+                let mut d_eta_f = DMatrix::zeros(ny, nf);
+                d_eta_f.view_mut((0, 0), (ny, ny)).copy_from(&(&iy * lam));
+                let mut c_z = DMatrix::zeros(ny, npsi);
+                c_z.view_mut((0, nx + ny), (ny, ny)).copy_from(&(&iy * lam));
+                lmis.push(LmiData {
+                    vertex: l,
+                    lambda: lam,
+                    a_ol,
+                    b_f_u,
+                    b_e,
+                    b_f,
+                    c_eta,
+                    d_eta_e,
+                    d_eta_f,
+                    c_z,
+                });
+            }
+        }
+        LmiProblem {
+            nx,
+            nu,
+            ny,
+            npsi,
+            nf,
+            s: model.n_vertices(),
+            sigma,
+            decay_rate,
+            lmis,
+        }
+    }
+
+    /// Size of each LMI: `2 nψ + 3 ny + nf`.
+    pub fn lmi_dim(&self) -> usize {
+        2 * self.npsi + 3 * self.ny + self.nf
+    }
+
+    fn n_s(&self) -> usize {
+        self.npsi * (self.npsi + 1) / 2
+    }
+    fn n_g1(&self) -> usize {
+        (self.nx + self.ny).pow(2)
+    }
+    fn n_per_vertex(&self) -> usize {
+        self.n_g1() + self.ny * self.ny + self.nu * (self.nx + self.ny)
+    }
+    /// Offset of vertex `l`'s variables in the packed vector.
+    pub fn vertex_offset(&self, l: usize) -> usize {
+        self.n_s() + l * self.n_per_vertex()
+    }
+    /// Index of `t` in the packed variable vector (the last one).
+    pub fn t_index(&self) -> usize {
+        self.n_s() + self.s * self.n_per_vertex()
+    }
+    /// Length of the packed variable vector.
+    pub fn n_vars(&self) -> usize {
+        self.t_index() + 1
+    }
+
+    /// Packs a certificate: `S` (upper triangle, column by column), then per vertex
+    /// `G1`, `G2`, `K1` (column-major), then `t`.
+    pub fn pack(&self, c: &Certificate) -> Vec<f64> {
+        let mut v = Vec::with_capacity(self.n_vars());
+        for j in 0..self.npsi {
+            for i in 0..=j {
+                v.push(c.s[(i, j)]);
+            }
+        }
+        for l in 0..self.s {
+            v.extend(c.g1[l].iter());
+            v.extend(c.g2[l].iter());
+            v.extend(c.k1[l].iter());
+        }
+        v.push(c.t);
+        v
+    }
+
+    /// Inverse of [`Self::pack`].
+    pub fn unpack(&self, v: &[f64]) -> Certificate {
+        let n = self.npsi;
+        let mut s = DMatrix::zeros(n, n);
+        let mut k = 0;
+        for j in 0..n {
+            for i in 0..=j {
+                s[(i, j)] = v[k];
+                s[(j, i)] = v[k];
+                k += 1;
+            }
+        }
+        let n1 = self.nx + self.ny;
+        let (mut g1, mut g2, mut k1) = (Vec::new(), Vec::new(), Vec::new());
+        for _ in 0..self.s {
+            g1.push(DMatrix::from_column_slice(n1, n1, &v[k..k + n1 * n1]));
+            k += n1 * n1;
+            g2.push(DMatrix::from_column_slice(
+                self.ny,
+                self.ny,
+                &v[k..k + self.ny * self.ny],
+            ));
+            k += self.ny * self.ny;
+            k1.push(DMatrix::from_column_slice(
+                self.nu,
+                n1,
+                &v[k..k + self.nu * n1],
+            ));
+            k += self.nu * n1;
+        }
+        Certificate {
+            s,
+            g1,
+            g2,
+            k1,
+            t: v[k],
+        }
+    }
+
+    /// Rebuilds LMI `i` (M4i1) densely from a certificate. With `constants =
+    /// false` only the part linear in the variables is kept.
+    pub fn lmi_matrix(&self, i: usize, c: &Certificate, constants: bool) -> DMatrix<f64> {
+        let d = &self.lmis[i];
+        let (nx, ny, npsi, nf) = (self.nx, self.ny, self.npsi, self.nf);
+        let l = d.vertex;
+        let n1 = nx + ny;
+        let mut g = DMatrix::zeros(npsi, npsi);
+        g.view_mut((0, 0), (n1, n1)).copy_from(&c.g1[l]);
+        g.view_mut((n1, n1), (ny, ny)).copy_from(&c.g2[l]);
+        let mut k = DMatrix::zeros(self.nu, npsi);
+        k.view_mut((0, 0), (self.nu, n1)).copy_from(&c.k1[l]);
+        let r2 = self.decay_rate.map_or(1.0, |r| r * r);
+
+        let m = self.lmi_dim();
+        let (o_e, o_f) = (npsi, npsi + ny);
+        let (o_p, o_eta) = (npsi + ny + nf, 2 * npsi + ny + nf);
+        let o_z = o_eta + ny;
+        let mut f = DMatrix::zeros(m, m);
+        let m11 = &g + g.transpose() - &c.s / r2;
+        f.view_mut((0, 0), (npsi, npsi)).copy_from(&m11);
+        for j in 0..nf {
+            f[(o_f + j, o_f + j)] = c.t;
+        }
+        let m41 = &d.a_ol * &g + &d.b_f_u * &k;
+        f.view_mut((o_p, 0), (npsi, npsi)).copy_from(&m41);
+        f.view_mut((o_p, o_p), (npsi, npsi)).copy_from(&c.s);
+        f.view_mut((o_eta, 0), (ny, npsi))
+            .copy_from(&(&d.c_eta * &g));
+        f.view_mut((o_z, 0), (ny, npsi)).copy_from(&(&d.c_z * &g));
+        if constants {
+            for j in 0..ny {
+                f[(o_e + j, o_e + j)] = 1.0;
+                f[(o_eta + j, o_eta + j)] = 1.0 / self.sigma;
+                f[(o_z + j, o_z + j)] = 1.0;
+            }
+            f.view_mut((o_p, o_e), (npsi, ny)).copy_from(&d.b_e);
+            f.view_mut((o_p, o_f), (npsi, nf)).copy_from(&d.b_f);
+            f.view_mut((o_eta, o_e), (ny, ny)).copy_from(&d.d_eta_e);
+            f.view_mut((o_eta, o_f), (ny, nf)).copy_from(&d.d_eta_f);
+        }
+        // Mirror the lower triangle (the blocks above were written below the diagonal).
+        for jj in 0..m {
+            for ii in jj + 1..m {
+                let v = f[(ii, jj)];
+                f[(jj, ii)] = v;
+            }
+        }
+        f
+    }
+
+    /// The variables that can appear in LMI `i`: `S`, the vertex's `G`, `K`, and `t`.
+    fn lmi_variables(&self, i: usize) -> Vec<usize> {
+        let l = self.lmis[i].vertex;
+        let off = self.vertex_offset(l);
+        (0..self.n_s())
+            .chain(off..off + self.n_per_vertex())
+            .chain(std::iter::once(self.t_index()))
+            .collect()
+    }
+
+    /// LMI `i` as an affine function of the packed variables.
+    pub fn affine_lmi(&self, i: usize) -> AffineLmi {
+        let n = self.n_vars();
+        let zero = self.unpack(&vec![0.0; n]);
+        let constant = self.lmi_matrix(i, &zero, true);
+        let mut unit = vec![0.0; n];
+        let mut terms = Vec::new();
+        for k in self.lmi_variables(i) {
+            unit[k] = 1.0;
+            let b = self.lmi_matrix(i, &self.unpack(&unit), false);
+            unit[k] = 0.0;
+            terms.push((k, lower_nonzeros(&b)));
+        }
+        terms.retain(|(_, e)| !e.is_empty());
+        AffineLmi { constant, terms }
+    }
+
+    /// `S` itself as an affine function of the packed variables (for `S ≻ 0`).
+    pub fn affine_s(&self) -> AffineLmi {
+        let n = self.npsi;
+        let mut terms = Vec::new();
+        let mut k = 0;
+        for j in 0..n {
+            for i in 0..=j {
+                terms.push((k, vec![(j, i, 1.0)]));
+                k += 1;
+            }
+        }
+        AffineLmi {
+            constant: DMatrix::zeros(n, n),
+            terms,
+        }
+    }
+}
+
+fn lower_nonzeros(b: &DMatrix<f64>) -> Vec<(usize, usize, f64)> {
+    let mut e = Vec::new();
+    for c in 0..b.ncols() {
+        for r in c..b.nrows() {
+            let v = b[(r, c)];
+            if v != 0.0 {
+                e.push((r, c, v));
+            }
+        }
+    }
+    e
+}

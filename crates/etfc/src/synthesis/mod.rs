@@ -1,0 +1,610 @@
+//! Controller synthesis: the paper's LMI (M4i1)/(M4i3), of the size of ONE agent,
+//! solved with Clarabel and checked independently (paper §IV, SPEC §4).
+//!
+//! # Why the default objective is not the published one
+//!
+//! The paper states a *feasibility* problem (margins `ε = 1e−10`, no objective).
+//! That problem does not define a controller: from any feasible point, adding
+//! `s·Q` to the integrator (ζ) block of both `S` and `G1`, with `K` unchanged,
+//! keeps every LMI feasible for all `s ≥ 0` while `F_ζ → 0` and the spectral radius
+//! tends to 1. The feasible set is unbounded towards "no integral action" at every
+//! `γ`, and the filter's pole at `−α_z = −0.01` makes the performance weight almost
+//! flat in frequency, so the ℓ2 bound does not reward tracking speed. Each solver
+//! stops somewhere else along that ray: measured independently, Clarabel, SCS and
+//! CVXOPT give γ ≈ 7–8.5, |F_x| ≈ 3·10³ and ≈ 1800 ZOH events instead of the
+//! paper's 362. Plain min-γ is degenerate in the same way.
+//!
+//! The default, [`Objective::Centered`], makes the problem well-posed:
+//! 1. a decay rate `r < 1` replaces `G + Gᵀ − S` by `G + Gᵀ − S/r²` (certifies
+//!    `V(ψ⁺) ≤ r² V(ψ) + …`, i.e. spectral radius ≤ r, and bounds the feasible set);
+//! 2. `γ_min(r)`: minimize `t` under the decay-rate LMIs (Clarabel);
+//! 3. back off: fix `t = ((1 + δ)·γ_min(r))²`;
+//! 4. the analytic centre of `{LMI_i ≻ 0, S ≻ 0}` at that `t`, by damped Newton
+//!    ([`center`]): unique, so the same gains from every solver and start.
+//!
+//! With `r = 0.997`, `δ = 0.3` this reproduces the paper's table (see README).
+
+pub mod center;
+pub mod check;
+pub mod conic;
+pub mod lmi;
+
+pub use check::{CheckReport, CERT_TOL};
+pub use lmi::{AffineLmi, Certificate, LmiProblem};
+
+use crate::error::{Error, Result};
+use crate::gains::{Gains, VertexGains};
+use crate::graph::Graph;
+use crate::model::LpvModel;
+use conic::{ConicObjective, ConicOutcome, ConicProblem};
+use nalgebra::DMatrix;
+use serde::{Deserialize, Serialize};
+use std::time::Instant;
+
+/// The synthesis objective (SPEC §4).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Objective {
+    /// Decay rate, γ_min(r), back-off δ, analytic centre: unique (the default).
+    #[default]
+    Centered,
+    /// As published: margins ε, no objective (solver-dependent answer).
+    Feasibility,
+    /// Minimize `t = γ²` (optionally with the decay rate; solver-dependent gains).
+    MinGamma,
+}
+
+impl Objective {
+    /// The name used in files and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Objective::Centered => "centered",
+            Objective::Feasibility => "feasibility",
+            Objective::MinGamma => "min-gamma",
+        }
+    }
+}
+
+impl std::str::FromStr for Objective {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "centered" => Ok(Objective::Centered),
+            "feasibility" => Ok(Objective::Feasibility),
+            "min-gamma" => Ok(Objective::MinGamma),
+            _ => Err(format!(
+                "unknown objective `{s}` (expected centered, feasibility or min-gamma)"
+            )),
+        }
+    }
+}
+
+/// Design parameters of the synthesis (scenario section `[design]`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Design {
+    /// Trigger level `σ > 0` of (ETC); `σ_x = 1/σ` in the LMI.
+    pub sigma: f64,
+    /// Filter pole parameter `α_z` of `W_z(z) = β_z/(z + α_z)`.
+    pub alpha_z: f64,
+    /// Filter gain `β_z`.
+    pub beta_z: f64,
+    /// The objective.
+    pub objective: Objective,
+    /// Decay rate `r ∈ (0, 1)`: always used by `centered` (None = 0.997), by
+    /// `min-gamma` only when given, never by `feasibility` (as published).
+    pub decay_rate: Option<f64>,
+    /// Back-off `δ ≥ 0` of `centered`: `γ = (1 + δ)·γ_min(r)`.
+    pub backoff: f64,
+    /// Margin `ε ≥ 0` of `feasibility`/`min-gamma` (`LMI ⪰ εI`); None = default
+    /// (1e−10 as published for feasibility, 1e−9 for min-gamma).
+    pub margin: Option<f64>,
+    /// `f = [r; w]` (true) or `f = r` (false, as published).
+    pub include_disturbance: bool,
+}
+
+impl Default for Design {
+    /// The paper's design: σ = 1e−3, α_z = 0.01, β_z = 0.1, centered, r = 0.997, δ = 0.3, f = r.
+    fn default() -> Self {
+        Design {
+            sigma: 1e-3,
+            alpha_z: 0.01,
+            beta_z: 0.1,
+            objective: Objective::Centered,
+            decay_rate: None,
+            backoff: 0.3,
+            margin: None,
+            include_disturbance: false,
+        }
+    }
+}
+
+/// Default decay rate of the `centered` objective.
+pub const DEFAULT_DECAY_RATE: f64 = 0.997;
+
+impl Design {
+    /// Validates ranges; errors name the parameter.
+    pub fn validate(&self) -> Result<()> {
+        let fin = |name: &'static str, v: f64| {
+            if v.is_finite() {
+                Ok(())
+            } else {
+                Err(Error::design(name, format!("must be finite (got {v})")))
+            }
+        };
+        fin("sigma", self.sigma)?;
+        fin("alpha_z", self.alpha_z)?;
+        fin("beta_z", self.beta_z)?;
+        fin("backoff", self.backoff)?;
+        if self.sigma <= 0.0 {
+            return Err(Error::design(
+                "sigma",
+                format!("must be > 0 (got {})", self.sigma),
+            ));
+        }
+        if self.alpha_z.abs() >= 1.0 {
+            return Err(Error::design(
+                "alpha_z",
+                format!(
+                    "the filter pole −α_z must lie inside the unit circle: |α_z| < 1 (got {})",
+                    self.alpha_z
+                ),
+            ));
+        }
+        if self.beta_z == 0.0 {
+            return Err(Error::design("beta_z", "must be non-zero (got 0)"));
+        }
+        if let Some(r) = self.decay_rate {
+            if !(r.is_finite() && r > 0.0 && r < 1.0) {
+                return Err(Error::design(
+                    "decay_rate",
+                    format!("must lie in (0, 1) (got {r})"),
+                ));
+            }
+        }
+        if self.backoff < 0.0 {
+            return Err(Error::design(
+                "backoff",
+                format!("must be ≥ 0 (got {})", self.backoff),
+            ));
+        }
+        if let Some(e) = self.margin {
+            if !(e.is_finite() && e >= 0.0) {
+                return Err(Error::design("margin", format!("must be ≥ 0 (got {e})")));
+            }
+        }
+        Ok(())
+    }
+
+    /// The decay rate actually used by the objective.
+    pub fn effective_decay_rate(&self) -> Option<f64> {
+        match self.objective {
+            Objective::Centered => Some(self.decay_rate.unwrap_or(DEFAULT_DECAY_RATE)),
+            Objective::MinGamma => self.decay_rate,
+            Objective::Feasibility => None,
+        }
+    }
+}
+
+/// Solver bookkeeping.
+#[derive(Debug, Clone, Serialize)]
+pub struct SolverReport {
+    /// Status of the last Clarabel solve.
+    pub status: String,
+    /// Interior-point iterations over all Clarabel solves.
+    pub iterations: u32,
+    /// Number of Clarabel solves (back-offs and phase-I included).
+    pub solves: usize,
+    /// Wall time inside Clarabel (set-up and solve), seconds.
+    pub seconds: f64,
+    /// Newton iterations of the centring step (0 for other objectives).
+    pub newton_iterations: usize,
+    /// Final Newton decrement (NaN for other objectives).
+    pub newton_decrement: f64,
+    /// The margin ε of the accepted solve (0 for `centered`).
+    pub margin: f64,
+}
+
+/// A certified controller.
+#[derive(Debug, Clone)]
+pub struct Synthesis {
+    /// The objective that produced it.
+    pub objective: Objective,
+    /// The certified ℓ2 bound `γ = √t`.
+    pub gamma: f64,
+    /// `γ_min(r)` of the centred objective.
+    pub gamma_min: Option<f64>,
+    /// Decay rate used (None: the published LMI).
+    pub decay_rate: Option<f64>,
+    /// The vertex gains.
+    pub gains: Gains,
+    /// The certificate `(S, G, K, t)`.
+    pub certificate: Certificate,
+    /// `λ2` and `λN` of the graph.
+    pub lambda2: f64,
+    /// See `lambda2`.
+    pub lambda_n: f64,
+    /// Solver bookkeeping.
+    pub solver: SolverReport,
+    /// The independent check.
+    pub check: CheckReport,
+    /// Total wall time of the synthesis, seconds.
+    pub solve_seconds: f64,
+    /// The problem that was solved (for re-checks and H∞ analysis).
+    pub problem: LmiProblem,
+}
+
+/// `S = Sᵀ`-sized description of the LMI set-up, for `etfc check`.
+#[derive(Debug, Clone, Serialize)]
+pub struct ProblemSize {
+    /// Number of LMIs (vertices × distinct λ).
+    pub n_lmis: usize,
+    /// Size of each LMI block.
+    pub lmi_dim: usize,
+    /// Size of `S`.
+    pub npsi: usize,
+    /// Number of scalar decision variables (including t).
+    pub n_vars: usize,
+}
+
+/// Sizes of the synthesis problem without solving it.
+pub fn problem_size(model: &LpvModel, graph: &Graph, design: &Design) -> Result<ProblemSize> {
+    let (l2, ln) = graph.lambda2_lambda_n()?;
+    let p = LmiProblem::new(
+        model,
+        &[l2, ln],
+        design.sigma,
+        design.alpha_z,
+        design.beta_z,
+        design.include_disturbance,
+        design.effective_decay_rate(),
+    );
+    Ok(ProblemSize {
+        n_lmis: p.lmis.len(),
+        lmi_dim: p.lmi_dim(),
+        npsi: p.npsi,
+        n_vars: p.n_vars(),
+    })
+}
+
+fn gains_from(p: &LmiProblem, model: &LpvModel, c: &Certificate, sigma: f64) -> Result<Gains> {
+    let mut vertices = Vec::with_capacity(p.s);
+    for l in 0..p.s {
+        let g1inv = c.g1[l]
+            .clone()
+            .try_inverse()
+            .ok_or_else(|| Error::Synthesis {
+                status: "check-failed".into(),
+                message: format!("G1 at vertex {} is singular: no gains K1·G1⁻¹", l + 1),
+            })?;
+        let f = &c.k1[l] * g1inv;
+        vertices.push(VertexGains {
+            theta: model.vertex_theta(l),
+            fx: f.columns(0, p.nx).into_owned(),
+            fzeta: f.columns(p.nx, p.ny).into_owned(),
+        });
+    }
+    Ok(Gains {
+        vertices,
+        gamma: c.t.sqrt(),
+        sigma,
+    })
+}
+
+fn infeasible_message(design: &Design, l2: f64, ln: f64, what: &str) -> String {
+    let mut msg = format!(
+        "the LMI (M4i1) has no solution ({what}) for σ = {}, α_z = {}, β_z = {}, λ2 = {l2:.6}, \
+         λN = {ln:.6} (λN/λ2 = {:.3})",
+        design.sigma,
+        design.alpha_z,
+        design.beta_z,
+        ln / l2
+    );
+    if design.sigma * ln * ln >= 1.0 {
+        msg.push_str(&format!(
+            ". The e→η̂ block [[I, −λI], [−λI, σ⁻¹I]] needs σ·λN² < 1, but σ·λN² = {:.4}: use \
+             σ < {:.3e}, or scale the graph's weights down",
+            design.sigma * ln * ln,
+            1.0 / (ln * ln)
+        ));
+    } else {
+        msg.push_str(
+            ". Try a smaller σ, another α_z/β_z, a larger decay rate r (closer to 1), or a graph \
+             with a smaller λN/λ2 (the LMI must hold at λ2 and λN at once)",
+        );
+    }
+    msg
+}
+
+/// Sets OpenBLAS (used inside Clarabel) to one thread: bit-for-bit repeatable
+/// answers, and no thread start-up cost on these small problems.
+fn single_threaded_blas() {
+    extern "C" {
+        fn openblas_set_num_threads(n: std::ffi::c_int);
+    }
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    // SAFETY: a plain setter of OpenBLAS' global thread count, called once.
+    ONCE.call_once(|| unsafe { openblas_set_num_threads(1) });
+}
+
+struct Solves {
+    iterations: u32,
+    solves: usize,
+    seconds: f64,
+    last_status: String,
+}
+
+impl Solves {
+    fn run(&mut self, p: &ConicProblem<'_>) -> Result<ConicOutcome> {
+        let out = conic::solve(p).map_err(|m| Error::Synthesis {
+            status: "solver-failure".into(),
+            message: m,
+        })?;
+        self.iterations += out.iterations;
+        self.solves += 1;
+        self.seconds += out.seconds;
+        self.last_status = out.status.clone();
+        Ok(out)
+    }
+}
+
+/// Synthesizes gain-scheduled vertex gains for `model` on `graph` (paper §IV).
+///
+/// Returns a controller only if it passes the independent check; infeasibility,
+/// solver trouble and failed checks are [`Error::Synthesis`] with a status and a
+/// plain-language message.
+pub fn synthesize(model: &LpvModel, graph: &Graph, design: &Design) -> Result<Synthesis> {
+    design.validate()?;
+    single_threaded_blas();
+    let started = Instant::now();
+    let (l2, ln) = graph.lambda2_lambda_n()?;
+    if !(l2 > 1e-12) {
+        return Err(Error::Graph(format!(
+            "λ2 = {l2:e}: the graph is not connected"
+        )));
+    }
+    let decay = design.effective_decay_rate();
+    let p = LmiProblem::new(
+        model,
+        &[l2, ln],
+        design.sigma,
+        design.alpha_z,
+        design.beta_z,
+        design.include_disturbance,
+        decay,
+    );
+    let n = p.n_vars();
+    let ti = p.t_index();
+    let mut blocks: Vec<AffineLmi> = (0..p.lmis.len()).map(|i| p.affine_lmi(i)).collect();
+    blocks.push(p.affine_s());
+    let mut solves = Solves {
+        iterations: 0,
+        solves: 0,
+        seconds: 0.0,
+        last_status: String::new(),
+    };
+
+    let (cert, gamma_min, margin, newton) = match design.objective {
+        Objective::Centered => {
+            // Step 2: γ_min(r).
+            let out = solves.run(&ConicProblem {
+                n_vars: n,
+                blocks: &blocks,
+                margin: 0.0,
+                lower_bounds: vec![],
+                equalities: vec![],
+                objective: ConicObjective::Minimize(ti),
+            })?;
+            if out.infeasible {
+                return Err(Error::Synthesis {
+                    status: "infeasible".into(),
+                    message: infeasible_message(design, l2, ln, &out.status),
+                });
+            }
+            if !out.solved {
+                return Err(Error::Synthesis {
+                    status: "solver-failure".into(),
+                    message: format!(
+                        "Clarabel stopped with status {} while computing γ_min(r) for r = {}; \
+                         try a decay rate closer to 1 or rescale the model",
+                        out.status,
+                        decay.unwrap_or(1.0)
+                    ),
+                });
+            }
+            let t_min = out.x[ti].max(0.0);
+            let gmin = t_min.sqrt();
+            let t_c = ((1.0 + design.backoff) * gmin).powi(2);
+            // Step 4: the analytic centre at fixed t, started at the γ_min point
+            // with t raised (strictly feasible when δ > 0), or at a max-margin point.
+            let mut fixed = blocks.clone();
+            for b in &mut fixed {
+                b.fix_variable(ti, t_c);
+            }
+            let free: Vec<usize> = (0..n).filter(|&k| k != ti).collect();
+            let reduce = |x: &[f64]| -> Vec<f64> { free.iter().map(|&k| x[k]).collect() };
+            let mut start = reduce(&out.x);
+            if center::strictly_feasible(&fixed, &start).is_err() {
+                let mm = solves.run(&ConicProblem {
+                    n_vars: n,
+                    blocks: &blocks,
+                    margin: 0.0,
+                    lower_bounds: vec![],
+                    equalities: vec![(ti, t_c)],
+                    objective: ConicObjective::MaxMargin,
+                })?;
+                if !mm.solved || !(mm.margin_value > 0.0) {
+                    return Err(Error::Synthesis {
+                        status: "solver-failure".into(),
+                        message: format!(
+                            "no strictly feasible point at γ = (1 + δ)·γ_min = {:.6} (Clarabel: \
+                             {}, margin {:.3e}); try a larger backoff δ",
+                            t_c.sqrt(),
+                            mm.status,
+                            mm.margin_value
+                        ),
+                    });
+                }
+                start = reduce(&mm.x);
+            }
+            // Renumber variables of the fixed blocks to the reduced vector.
+            let mut map = vec![usize::MAX; n];
+            for (j, &k) in free.iter().enumerate() {
+                map[k] = j;
+            }
+            for b in &mut fixed {
+                for (k, _) in &mut b.terms {
+                    *k = map[*k];
+                }
+            }
+            let nw = center::analytic_center(&fixed, &start, 1e-9, 200).map_err(|e| {
+                Error::Synthesis {
+                    status: "solver-failure".into(),
+                    message: format!(
+                        "the analytic centre (Newton) did not converge: {e:?}; with a decay rate \
+                         r the feasible set is bounded, so try r further from 1"
+                    ),
+                }
+            })?;
+            let mut x = vec![0.0; n];
+            for (j, &k) in free.iter().enumerate() {
+                x[k] = nw.v[j];
+            }
+            x[ti] = t_c;
+            (p.unpack(&x), Some(gmin), 0.0, Some(nw))
+        }
+        Objective::Feasibility | Objective::MinGamma => {
+            let default_margin = if design.objective == Objective::Feasibility {
+                1e-10
+            } else {
+                1e-9
+            };
+            let mut margin = design.margin.unwrap_or(default_margin);
+            let mut tried = Vec::new();
+            loop {
+                let objective = if design.objective == Objective::Feasibility {
+                    ConicObjective::Feasibility
+                } else {
+                    ConicObjective::Minimize(ti)
+                };
+                let lower = if design.objective == Objective::Feasibility {
+                    vec![(ti, margin)]
+                } else {
+                    vec![]
+                };
+                let out = solves.run(&ConicProblem {
+                    n_vars: n,
+                    blocks: &blocks,
+                    margin,
+                    lower_bounds: lower,
+                    equalities: vec![],
+                    objective,
+                })?;
+                if out.infeasible {
+                    return Err(Error::Synthesis {
+                        status: "infeasible".into(),
+                        message: infeasible_message(design, l2, ln, &out.status),
+                    });
+                }
+                let cert = p.unpack(&out.x);
+                let ok = out.solved
+                    && gains_from(&p, model, &cert, design.sigma)
+                        .map(|g| check::check(model, &p, Some(&cert), &g).passed)
+                        .unwrap_or(false);
+                tried.push(format!("ε = {margin:e}: {}", out.status));
+                if ok {
+                    break (cert, None, margin, None);
+                }
+                // Back off: the answer violates ⪰ εI by the solver's tolerance.
+                margin = if margin < 1e-8 { 1e-8 } else { margin * 100.0 };
+                if margin > 1e-3 {
+                    return Err(Error::Synthesis {
+                        status: "check-failed".into(),
+                        message: format!(
+                            "no answer passed the independent check ({}); the margins are below \
+                             what the solver can certify. Try the `centered` objective",
+                            tried.join("; ")
+                        ),
+                    });
+                }
+            }
+        }
+    };
+    let gains = gains_from(&p, model, &cert, design.sigma)?;
+    let report = check::check(model, &p, Some(&cert), &gains);
+    if !report.passed {
+        return Err(Error::Synthesis {
+            status: "check-failed".into(),
+            message: format!(
+                "the answer failed the independent check: {}",
+                report.failures.join("; ")
+            ),
+        });
+    }
+    Ok(Synthesis {
+        objective: design.objective,
+        gamma: cert.t.sqrt(),
+        gamma_min,
+        decay_rate: decay,
+        gains,
+        lambda2: l2,
+        lambda_n: ln,
+        solver: SolverReport {
+            status: solves.last_status,
+            iterations: solves.iterations,
+            solves: solves.solves,
+            seconds: solves.seconds,
+            newton_iterations: newton.as_ref().map_or(0, |n| n.iterations),
+            newton_decrement: newton.as_ref().map_or(f64::NAN, |n| n.decrement),
+            margin,
+        },
+        certificate: cert,
+        check: report,
+        solve_seconds: started.elapsed().as_secs_f64(),
+        problem: p,
+    })
+}
+
+/// Re-checks gains (and, if given, a certificate) against a model, graph and design.
+pub fn recheck(
+    model: &LpvModel,
+    graph: &Graph,
+    design: &Design,
+    gains: &Gains,
+    certificate: Option<&Certificate>,
+) -> Result<CheckReport> {
+    gains.validate_for(model)?;
+    let (l2, ln) = graph.lambda2_lambda_n()?;
+    let p = LmiProblem::new(
+        model,
+        &[l2, ln],
+        design.sigma,
+        design.alpha_z,
+        design.beta_z,
+        design.include_disturbance,
+        design.effective_decay_rate(),
+    );
+    if let Some(c) = certificate {
+        let n1 = p.nx + p.ny;
+        let ok = c.s.shape() == (p.npsi, p.npsi)
+            && c.g1.len() == p.s
+            && c.g2.len() == p.s
+            && c.k1.len() == p.s
+            && c.g1.iter().all(|m| m.shape() == (n1, n1))
+            && c.g2.iter().all(|m| m.shape() == (p.ny, p.ny))
+            && c.k1.iter().all(|m| m.shape() == (p.nu, n1));
+        if !ok {
+            return Err(Error::Gains(
+                "the certificate's matrix sizes do not fit the scenario".into(),
+            ));
+        }
+    }
+    Ok(check::check(model, &p, certificate, gains))
+}
+
+/// Dense matrix helper shared with tests: `diag(a, b)`.
+pub fn block_diag(a: &DMatrix<f64>, b: &DMatrix<f64>) -> DMatrix<f64> {
+    let mut m = DMatrix::zeros(a.nrows() + b.nrows(), a.ncols() + b.ncols());
+    m.view_mut((0, 0), a.shape()).copy_from(a);
+    m.view_mut(a.shape(), b.shape()).copy_from(b);
+    m
+}
