@@ -50,6 +50,16 @@ pub struct StepView<'a> {
     pub headings: &'a [f64],
     /// Whether some agent's θ lies outside Θ.
     pub outside_theta: bool,
+    /// Post-message estimates `p̂^i` as every holder has them (N × ny).
+    pub estimates: &'a [f64],
+    /// `e^iᵀe^i` with the post-message estimates (`e = p̂ − p`).
+    pub error_sq: &'a [f64],
+    /// `η̂^iᵀη̂^i` of the formation error actually used by the controller.
+    pub eta_hat_sq: &'a [f64],
+    /// True integrator states `ζ^i` (N × ny), before the update of this step.
+    pub zeta: &'a [f64],
+    /// The shared estimates `ζ̂^i` (CLE; equal to the predictions otherwise unused).
+    pub zeta_hat: &'a [f64],
 }
 
 /// Receives every step of a simulation (streaming output, recorders).

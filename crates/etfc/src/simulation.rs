@@ -376,6 +376,8 @@ pub fn simulate(
     let mut u = vec![0.0; nu];
     let mut buf_y = vec![0.0; ny];
     let mut rr = vec![0.0; ny];
+    let mut err_sq = vec![0.0; n];
+    let mut eta_sq = vec![0.0; n];
     let mut x_next = vec![0.0; nx];
     let mut zl = vec![0.0; n * ny];
     let mut events_per_agent = vec![0u64; n];
@@ -504,6 +506,15 @@ pub fn simulate(
         z2 += sq(&zl);
         f2 += r_sq + if cfg.include_disturbance { sq(&w) } else { 0.0 };
 
+        for i in 0..n {
+            let s = ny * i..ny * (i + 1);
+            err_sq[i] = p_hat[s.clone()]
+                .iter()
+                .zip(&p[s.clone()])
+                .map(|(a, b)| (a - b) * (a - b))
+                .sum();
+            eta_sq[i] = sq(&lap[s]);
+        }
         observer.step(&StepView {
             k,
             t,
@@ -512,6 +523,11 @@ pub fn simulate(
             positions: &p,
             headings: &phi,
             outside_theta: any_outside,
+            estimates: &p_hat,
+            error_sq: &err_sq,
+            eta_hat_sq: &eta_sq,
+            zeta: &zeta,
+            zeta_hat: &zeta_hat,
         });
 
         // 5 (first, it reads the estimates of step k): predictions for k + 1.
