@@ -1,5 +1,108 @@
-//! `etfc`: the command-line interface (a thin layer over the `etfc` library).
-#![allow(dead_code)]
+//! `etfc`: event-triggered formation control from the command line.
+//!
+//! A thin layer over the `etfc` library: argument parsing, files, tables,
+//! figures and progress bars. Exit codes: 0 success, 1 a computation failed
+//! (infeasible LMI, solver failure, failed check), 2 bad input.
+
+mod commands;
+mod output;
 mod plots;
 
-fn main() {}
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// Event-triggered ℓ2-optimal formation control of polytopic LPV agents
+/// (Gebhardt, Saadabadi & Werner, CDC 2022).
+#[derive(Parser, Debug)]
+#[command(name = "etfc", version, about, long_about = None)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+/// The commands.
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Synthesize gain-scheduled vertex gains and the ℓ2 bound γ (paper §IV).
+    Synthesize {
+        /// Scenario file (TOML); default: the built-in paper scenario.
+        scenario: Option<PathBuf>,
+        /// Objective: centered (default), feasibility (as published) or min-gamma.
+        #[arg(long)]
+        objective: Option<String>,
+        /// Write the gains (SPEC §8 JSON, with the certificate) to this file.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Overwrite an existing output file.
+        #[arg(long)]
+        force: bool,
+        /// Print machine-readable JSON on stdout.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Simulate the closed-loop network with event-triggered communication.
+    Simulate {
+        /// Scenario file (TOML); default: the built-in paper scenario.
+        scenario: Option<PathBuf>,
+        /// Gains file (SPEC §8 JSON) from any tool; default: synthesize first.
+        #[arg(long)]
+        gains: Option<PathBuf>,
+        /// zoh, ole, cle or all (default: the scenario's list).
+        #[arg(long)]
+        estimator: Option<String>,
+        /// Write CSV time series, results.json and figures into this directory.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Overwrite existing files in the output directory.
+        #[arg(long)]
+        force: bool,
+        /// Print machine-readable JSON on stdout.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Reproduce the paper end to end: synthesis, the three estimators, Table I.
+    Paper {
+        /// Write CSV time series, results.json, gains.json and figures here.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Overwrite existing files in the output directory.
+        #[arg(long)]
+        force: bool,
+        /// Print machine-readable JSON on stdout.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Validate a scenario and print the derived problem without solving.
+    Check {
+        /// Scenario file (TOML); default: the built-in paper scenario.
+        scenario: Option<PathBuf>,
+        /// Print machine-readable JSON on stdout.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Scenario files: print the annotated example.
+    Scenario {
+        /// Print the annotated example scenario (the paper's) on stdout.
+        #[arg(long)]
+        example: bool,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            let code = if e.use_stderr() { 2 } else { 0 };
+            let _ = e.print();
+            return ExitCode::from(code);
+        }
+    };
+    match commands::run(cli.command) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {}", e.message);
+            ExitCode::from(e.code)
+        }
+    }
+}

@@ -15,6 +15,7 @@ pub mod gains;
 pub mod graph;
 pub mod metrics;
 pub mod model;
+pub mod scenario;
 pub mod simulation;
 pub mod synthesis;
 pub mod trigger;

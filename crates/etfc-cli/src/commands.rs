@@ -1,0 +1,423 @@
+//! The commands: each reads its inputs, calls the library, and reports.
+
+use crate::output::{self, CsvObserver, PlotRecorder, Progress, Tee};
+use crate::Command;
+use etfc::estimator::EstimatorKind;
+use etfc::gains::Gains;
+use etfc::metrics::Metrics;
+use etfc::scenario::Scenario;
+use etfc::simulation::simulate;
+use etfc::synthesis::{self, Objective, Synthesis};
+use serde_json::json;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// A failed command: exit code and message.
+#[derive(Debug)]
+pub struct Failure {
+    /// 1: a computation failed; 2: bad input.
+    pub code: u8,
+    /// What to print.
+    pub message: String,
+}
+
+impl From<etfc::Error> for Failure {
+    fn from(e: etfc::Error) -> Self {
+        Failure {
+            code: if e.is_input_error() { 2 } else { 1 },
+            message: e.to_string(),
+        }
+    }
+}
+
+fn input(message: impl Into<String>) -> Failure {
+    Failure {
+        code: 2,
+        message: message.into(),
+    }
+}
+
+fn failed(message: impl Into<String>) -> Failure {
+    Failure {
+        code: 1,
+        message: message.into(),
+    }
+}
+
+/// Runs one command.
+pub fn run(cmd: Command) -> Result<(), Failure> {
+    match cmd {
+        Command::Synthesize {
+            scenario,
+            objective,
+            out,
+            force,
+            json,
+        } => cmd_synthesize(scenario.as_deref(), objective, out, force, json),
+        Command::Simulate {
+            scenario,
+            gains,
+            estimator,
+            out,
+            force,
+            json,
+        } => {
+            let sc = load(scenario.as_deref())?;
+            cmd_simulate(sc, gains.as_deref(), estimator, out, force, json, false)
+        }
+        Command::Paper { out, force, json } => {
+            cmd_simulate(Scenario::paper(), None, None, out, force, json, true)
+        }
+        Command::Check { scenario, json } => cmd_check(scenario.as_deref(), json),
+        Command::Scenario { example } => {
+            if !example {
+                return Err(input(
+                    "nothing to do: `etfc scenario --example` prints the annotated example",
+                ));
+            }
+            print!("{}", etfc::scenario::PAPER_TOML);
+            Ok(())
+        }
+    }
+}
+
+fn load(path: Option<&Path>) -> Result<Scenario, Failure> {
+    match path {
+        None => Ok(Scenario::paper()),
+        Some(p) => Ok(Scenario::from_file(p)?),
+    }
+}
+
+fn synth(sc: &Scenario, json: bool) -> Result<Synthesis, Failure> {
+    synthesis::synthesize(&sc.model, &sc.graph, &sc.design).map_err(|e| {
+        if json {
+            let status = match &e {
+                etfc::Error::Synthesis { status, .. } => status.clone(),
+                _ => "bad-input".into(),
+            };
+            println!(
+                "{}",
+                serde_json::to_string_pretty(&json!({"status": status, "error": e.to_string()}))
+                    .expect("json")
+            );
+        }
+        Failure::from(e)
+    })
+}
+
+fn cmd_synthesize(
+    scenario: Option<&Path>,
+    objective: Option<String>,
+    out: Option<PathBuf>,
+    force: bool,
+    json: bool,
+) -> Result<(), Failure> {
+    let mut sc = load(scenario)?;
+    if let Some(o) = objective {
+        sc.design.objective = o.parse::<Objective>().map_err(input)?;
+    }
+    if let Some(p) = &out {
+        if p.exists() && !force {
+            return Err(input(format!(
+                "{} exists; not overwriting it (pass --force to replace it)",
+                p.display()
+            )));
+        }
+    }
+    let s = synth(&sc, json)?;
+    if let Some(p) = &out {
+        write_gains(p, &s, force)?;
+    }
+    if json {
+        let mut v = output::synthesis_json(&s);
+        if let Some(p) = &out {
+            v["gains_file"] = json!(p.display().to_string());
+        }
+        println!("{}", serde_json::to_string_pretty(&v).expect("json"));
+    } else {
+        output::print_synthesis(&s);
+        if let Some(p) = &out {
+            println!("gains written to {}", p.display());
+        }
+    }
+    Ok(())
+}
+
+fn write_gains(p: &Path, s: &Synthesis, force: bool) -> Result<(), Failure> {
+    use std::io::Write;
+    let summary = json!({
+        "objective": s.objective.name(),
+        "decay_rate": s.decay_rate,
+        "gamma_min": s.gamma_min,
+        "lambda2": s.lambda2,
+        "lambda_n": s.lambda_n,
+        "min_lmi_scaled_eigenvalue": s.check.min_lmi_scaled_eigenvalue,
+        "spectral_radius": s.check.spectral_radius,
+        "agreement_radius": s.check.agreement_radius,
+    });
+    let text = s.gains.to_json(Some(&s.certificate), Some(summary));
+    let mut f = output::create(p, force).map_err(input)?;
+    f.write_all(text.as_bytes())
+        .and_then(|_| f.flush())
+        .map_err(|e| failed(format!("writing {}: {e}", p.display())))
+}
+
+fn cmd_check(scenario: Option<&Path>, json: bool) -> Result<(), Failure> {
+    let sc = load(scenario)?;
+    let (l2, ln) = sc.graph.lambda2_lambda_n()?;
+    let size = synthesis::problem_size(&sc.model, &sc.graph, &sc.design)?;
+    let m = &sc.model;
+    let sigma_ok = sc.design.sigma * ln * ln < 1.0;
+    if json {
+        let v = json!({
+            "name": sc.name,
+            "agents": sc.graph.n(),
+            "edges": sc.graph.n_edges(),
+            "graph": format!("{:?}", sc.graph.kind()).to_lowercase(),
+            "nx": m.nx(), "nu": m.nu(), "nw": m.nw(), "ny": m.ny(), "ntheta": m.ntheta(),
+            "vertices": m.n_vertices(),
+            "lambda2": l2, "lambda_n": ln, "lambda_ratio": ln / l2,
+            "sigma_lambda_n_sq": sc.design.sigma * ln * ln,
+            "lmis": size.n_lmis, "lmi_dim": size.lmi_dim, "npsi": size.npsi, "variables": size.n_vars,
+            "estimators": sc.estimators.iter().map(|e| e.name()).collect::<Vec<_>>(),
+            "steps": sc.sim.steps(m.ts),
+        });
+        println!("{}", serde_json::to_string_pretty(&v).expect("json"));
+        return Ok(());
+    }
+    println!("scenario `{}`: valid", sc.name);
+    println!(
+        "  agents N = {} ({:?} graph, {} edges); nx = {}, nu = {}, nw = {}, ny = {}, nθ = {} ({} vertices)",
+        sc.graph.n(),
+        sc.graph.kind(),
+        sc.graph.n_edges(),
+        m.nx(),
+        m.nu(),
+        m.nw(),
+        m.ny(),
+        m.ntheta(),
+        m.n_vertices()
+    );
+    println!("  λ2 = {l2:.6}, λN = {ln:.6}, λN/λ2 = {:.4}", ln / l2);
+    println!(
+        "  synthesis: {} LMIs of size {} (S is {}×{}), {} scalar variables — independent of N",
+        size.n_lmis, size.lmi_dim, size.npsi, size.npsi, size.n_vars
+    );
+    println!(
+        "  σ·λN² = {:.4e} {}",
+        sc.design.sigma * ln * ln,
+        if sigma_ok {
+            "< 1 (necessary for feasibility)"
+        } else {
+            "≥ 1: the LMI is infeasible (the e→η̂ block needs σ·λN² < 1)"
+        }
+    );
+    println!(
+        "  simulation: {} steps of {} s; estimators {}",
+        sc.sim.steps(m.ts),
+        m.ts,
+        sc.estimators
+            .iter()
+            .map(|e| e.name())
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    Ok(())
+}
+
+fn parse_estimators(arg: Option<String>, sc: &Scenario) -> Result<Vec<EstimatorKind>, Failure> {
+    match arg.as_deref() {
+        None => Ok(sc.estimators.clone()),
+        Some("all") => Ok(if sc.graph.is_complete() {
+            EstimatorKind::ALL.to_vec()
+        } else {
+            vec![EstimatorKind::Zoh, EstimatorKind::Ole]
+        }),
+        Some(list) => {
+            let mut v = Vec::new();
+            for s in list.split(',') {
+                let e: EstimatorKind = s.trim().parse().map_err(|m: String| input(format!("--estimator: {m}")))?;
+                if e == EstimatorKind::Cle && !sc.graph.is_complete() {
+                    return Err(input(
+                        "--estimator cle needs a complete graph (every agent simulates the \
+                         whole network); this scenario's graph is not complete",
+                    ));
+                }
+                if !v.contains(&e) {
+                    v.push(e);
+                }
+            }
+            Ok(v)
+        }
+    }
+}
+
+fn cmd_simulate(
+    sc: Scenario,
+    gains_file: Option<&Path>,
+    estimator: Option<String>,
+    out: Option<PathBuf>,
+    force: bool,
+    json: bool,
+    paper: bool,
+) -> Result<(), Failure> {
+    let started = Instant::now();
+    let estimators = parse_estimators(estimator, &sc)?;
+    let n = sc.graph.n();
+    let ny = sc.model.ny();
+    if let Some(dir) = &out {
+        let mut names: Vec<String> = estimators.iter().map(|e| format!("{}.csv", e.name())).collect();
+        names.push("results.json".into());
+        for f in ["spatial", "formation_error", "paths"] {
+            names.push(format!("{f}.png"));
+            names.push(format!("{f}.svg"));
+        }
+        if gains_file.is_none() {
+            names.push("gains.json".into());
+        }
+        output::ensure_writable(dir, &names, force).map_err(input)?;
+    }
+    // Gains: from a file (any tool), or synthesized now.
+    let (gains, synthesis) = match gains_file {
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .map_err(|e| input(format!("{}: {e}", p.display())))?;
+            let (g, cert) = Gains::from_json(&text)
+                .map_err(|e| input(format!("{}: {e}", p.display())))?;
+            g.validate_for(&sc.model)
+                .map_err(|e| input(format!("{}: {e}", p.display())))?;
+            let report = synthesis::recheck(&sc.model, &sc.graph, &sc.design, &g, cert.as_ref())
+                .map_err(|e| input(format!("{}: {e}", p.display())))?;
+            for f in report.failures.iter().chain(&report.warnings) {
+                eprintln!("warning: gains from {}: {f}", p.display());
+            }
+            (g, None)
+        }
+        None => {
+            let s = synth(&sc, json)?;
+            (s.gains.clone(), Some(s))
+        }
+    };
+    if !json {
+        if paper {
+            println!(
+                "etfc paper — the paper's scenario (SPEC §7): {} agents, complete graph, dynamic \
+                 unicycles, σ = {}, T = {} s",
+                n, sc.design.sigma, sc.sim.t_final
+            );
+        }
+        match &synthesis {
+            Some(s) => output::print_synthesis(s),
+            None => println!("gains from {} (γ = {})", gains_file.unwrap().display(), gains.gamma),
+        }
+        println!();
+    }
+    let mut results: Vec<Metrics> = Vec::new();
+    let mut records = Vec::new();
+    let mut written: Vec<PathBuf> = Vec::new();
+    for &e in &estimators {
+        let steps = sc.sim.steps(sc.model.ts);
+        let mut rec = PlotRecorder::new(n, ny);
+        let mut prog = Progress::new(e.name(), steps, steps * n);
+        let mut csv = match &out {
+            Some(dir) => Some(
+                CsvObserver::new(&dir.join(format!("{}.csv", e.name())), force).map_err(input)?,
+            ),
+            None => None,
+        };
+        let m = {
+            let mut obs: Vec<&mut dyn etfc::metrics::Observer> = vec![&mut prog];
+            if out.is_some() {
+                obs.push(&mut rec);
+            }
+            if let Some(c) = csv.as_mut() {
+                obs.push(c);
+            }
+            let mut tee = Tee(obs);
+            simulate(&sc.model, &sc.graph, &gains, &sc.sim, e, &mut tee)?
+        };
+        prog.finish();
+        if let Some(c) = csv {
+            written.push(c.finish().map_err(failed)?);
+        }
+        results.push(m);
+        records.push((e, rec.rec));
+    }
+    if let Some(dir) = &out {
+        let title = if paper { "paper scenario".to_string() } else { sc.name.clone() };
+        let figs = figures(dir, &title, &records)?;
+        written.extend(figs);
+        if let Some(s) = &synthesis {
+            let p = dir.join("gains.json");
+            write_gains(&p, s, force)?;
+            written.push(p);
+        }
+    }
+    let summary = results_json(&sc, &gains, synthesis.as_ref(), &results, paper, started);
+    if let Some(dir) = &out {
+        use std::io::Write;
+        let p = dir.join("results.json");
+        let mut f = output::create(&p, force).map_err(input)?;
+        f.write_all(serde_json::to_string_pretty(&summary).expect("json").as_bytes())
+            .and_then(|_| f.flush())
+            .map_err(|e| failed(format!("writing {}: {e}", p.display())))?;
+        written.push(p);
+    }
+    if json {
+        println!("{}", serde_json::to_string_pretty(&summary).expect("json"));
+    } else {
+        output::print_table(&results, paper);
+        if paper {
+            println!(
+                "\nThe paper's gains came from SDPT3's answer to a feasibility problem that does not \
+                 define a unique controller;\netfc uses the `centered` objective (SPEC §4), so the \
+                 digits are a target: mean ‖η‖ within 5 %, events within 10 %."
+            );
+        }
+        if !written.is_empty() {
+            println!("\nwritten:");
+            for p in &written {
+                println!("  {}", p.display());
+            }
+        }
+        println!("total {:.1} ms", started.elapsed().as_secs_f64() * 1e3);
+    }
+    Ok(())
+}
+
+fn results_json(
+    sc: &Scenario,
+    gains: &Gains,
+    synthesis: Option<&Synthesis>,
+    results: &[Metrics],
+    paper: bool,
+    started: Instant,
+) -> serde_json::Value {
+    let mut est = serde_json::Map::new();
+    for m in results {
+        let mut v = output::metrics_json(m);
+        if paper {
+            let (pe, pv, pr) = output::paper_numbers(m.estimator);
+            v["paper"] = json!({"mean_eta": pe, "events": pv, "rate": pr});
+        }
+        est.insert(m.estimator.name().into(), v);
+    }
+    json!({
+        "scenario": sc.name,
+        "agents": sc.graph.n(),
+        "gamma": gains.gamma,
+        "sigma": sc.design.sigma,
+        "synthesis": synthesis.map(output::synthesis_json),
+        "estimators": est,
+        "total_seconds": started.elapsed().as_secs_f64(),
+    })
+}
+
+/// Figures of the runs (PNG + SVG). PLACEHOLDER until plots.rs lands.
+fn figures(
+    _dir: &Path,
+    _title: &str,
+    _records: &[(EstimatorKind, etfc::metrics::Recorder)],
+) -> Result<Vec<PathBuf>, Failure> {
+    Ok(vec![])
+}

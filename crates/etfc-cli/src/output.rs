@@ -1,0 +1,344 @@
+//! Files, tables and JSON of the CLI: nothing here computes anything.
+
+use etfc::estimator::EstimatorKind;
+use etfc::metrics::{Metrics, Observer, Recorder, StepView};
+use etfc::synthesis::Synthesis;
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use serde_json::{json, Value};
+use std::fs::File;
+use std::io::{BufWriter, IsTerminal, Write};
+use std::path::{Path, PathBuf};
+
+/// At most this many agents are kept for figures (all of them go to the CSV).
+pub const PLOT_AGENTS: usize = 12;
+
+/// Creates `path` for writing; refuses to overwrite unless `force`.
+pub fn create(path: &Path, force: bool) -> Result<BufWriter<File>, String> {
+    if path.exists() && !force {
+        return Err(format!(
+            "{} exists; not overwriting it (pass --force to replace it)",
+            path.display()
+        ));
+    }
+    if let Some(dir) = path.parent() {
+        if !dir.as_os_str().is_empty() {
+            std::fs::create_dir_all(dir)
+                .map_err(|e| format!("cannot create directory {}: {e}", dir.display()))?;
+        }
+    }
+    File::create(path)
+        .map(BufWriter::new)
+        .map_err(|e| format!("cannot write {}: {e}", path.display()))
+}
+
+/// Checks up front that none of `names` exists in `dir` (unless `force`).
+pub fn ensure_writable(dir: &Path, names: &[String], force: bool) -> Result<(), String> {
+    if force {
+        return Ok(());
+    }
+    for n in names {
+        let p = dir.join(n);
+        if p.exists() {
+            return Err(format!(
+                "{} exists; not overwriting it (pass --force to replace the files in {})",
+                p.display(),
+                dir.display()
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The synthesis summary as JSON (the keys of `etfc synthesize --json`).
+pub fn synthesis_json(s: &Synthesis) -> Value {
+    let vertices: Vec<Value> = s
+        .gains
+        .vertices
+        .iter()
+        .map(|v| {
+            json!({
+                "theta": v.theta,
+                "Fx": etfc::gains::to_rows(&v.fx),
+                "Fzeta": etfc::gains::to_rows(&v.fzeta),
+            })
+        })
+        .collect();
+    json!({
+        "status": "certified",
+        "objective": s.objective.name(),
+        "gamma": s.gamma,
+        "gamma_min": s.gamma_min,
+        "decay_rate": s.decay_rate,
+        "sigma": s.gains.sigma,
+        "lambda2": s.lambda2,
+        "lambda_n": s.lambda_n,
+        "min_lmi_eigenvalue": s.check.min_lmi_eigenvalue,
+        "min_lmi_scaled_eigenvalue": s.check.min_lmi_scaled_eigenvalue,
+        "s_min_eigenvalue": s.check.s_min_eigenvalue,
+        "spectral_radius": s.check.spectral_radius,
+        "agreement_radius": s.check.agreement_radius,
+        "solve_seconds": s.solve_seconds,
+        "solver": s.solver,
+        "check": s.check,
+        "warnings": s.check.warnings,
+        "vertices": vertices,
+    })
+}
+
+/// One estimator's metrics as JSON.
+pub fn metrics_json(m: &Metrics) -> Value {
+    json!({
+        "mean_eta": m.mean_eta,
+        "events": m.events,
+        "rate": m.rate,
+        "steps_outside_theta": m.steps_outside_theta,
+        "l2_ratio": m.l2_ratio,
+        "steps": m.steps,
+        "agents": m.agents,
+        "events_per_agent": m.events_per_agent,
+        "wall_seconds": m.wall_seconds,
+    })
+}
+
+/// Human-readable synthesis summary.
+pub fn print_synthesis(s: &Synthesis) {
+    let obj = match (s.objective, s.decay_rate, s.gamma_min) {
+        (etfc::synthesis::Objective::Centered, Some(r), Some(g)) => {
+            format!("centered, r = {r}, γ_min(r) = {g:.6}")
+        }
+        (o, Some(r), _) => format!("{}, r = {r}", o.name()),
+        (o, None, _) => o.name().to_string(),
+    };
+    println!("synthesis ({obj}): γ = {:.6}, certified", s.gamma);
+    println!(
+        "  λ2 = {:.6}, λN = {:.6}; {} LMIs of size {}, {} variables",
+        s.lambda2,
+        s.lambda_n,
+        s.problem.lmis.len(),
+        s.problem.lmi_dim(),
+        s.problem.n_vars()
+    );
+    println!(
+        "  check: smallest LMI eigenvalue {:.3e} (Jacobi-scaled {:.3e} > {:e}), S ≻ 0 ({:.3e}), \
+         spectral radius {:.6}, agreement mode ρ(A + B_u F_x) = {:.6}",
+        s.check.min_lmi_eigenvalue,
+        s.check.min_lmi_scaled_eigenvalue,
+        etfc::synthesis::CERT_TOL,
+        s.check.s_min_eigenvalue,
+        s.check.spectral_radius,
+        s.check.agreement_radius
+    );
+    let newton = if s.solver.newton_iterations > 0 {
+        format!(
+            "; Newton {} iterations, decrement {:.1e}",
+            s.solver.newton_iterations, s.solver.newton_decrement
+        )
+    } else {
+        String::new()
+    };
+    println!(
+        "  solved in {:.1} ms (Clarabel {:.1} ms, {} solve(s), {} IPM iterations, {}{newton})",
+        s.solve_seconds * 1e3,
+        s.solver.seconds * 1e3,
+        s.solver.solves,
+        s.solver.iterations,
+        s.solver.status
+    );
+    for w in &s.check.warnings {
+        eprintln!("{w}");
+    }
+}
+
+/// Keeps the first [`PLOT_AGENTS`] agents' records for figures.
+pub struct PlotRecorder {
+    /// The records.
+    pub rec: Recorder,
+    keep: usize,
+}
+
+impl PlotRecorder {
+    /// A recorder for `n` agents with outputs of dimension `ny`.
+    pub fn new(n: usize, ny: usize) -> Self {
+        PlotRecorder {
+            rec: Recorder::new(ny),
+            keep: n.min(PLOT_AGENTS),
+        }
+    }
+}
+
+impl Observer for PlotRecorder {
+    fn step(&mut self, v: &StepView<'_>) {
+        let r = &mut self.rec;
+        let ny = r.ny;
+        r.t.push(v.t);
+        r.eta_norm.push(v.eta_norm);
+        r.messages.push(v.sent.iter().filter(|s| **s).count() as u32);
+        r.sent.push(v.sent[..self.keep].to_vec());
+        r.positions.push(v.positions[..self.keep * ny].to_vec());
+        r.headings.push(v.headings[..self.keep].to_vec());
+    }
+}
+
+/// Streams per-step records to a CSV file: `t, eta_norm, messages`, then per
+/// agent `p<i>_<q>` (world output), `phi<i>`, `sent<i>`.
+pub struct CsvObserver {
+    out: BufWriter<File>,
+    header: bool,
+    /// The first write error, if any.
+    pub error: Option<String>,
+    path: PathBuf,
+}
+
+impl CsvObserver {
+    /// Streams into `path`.
+    pub fn new(path: &Path, force: bool) -> Result<Self, String> {
+        Ok(CsvObserver {
+            out: create(path, force)?,
+            header: false,
+            error: None,
+            path: path.to_path_buf(),
+        })
+    }
+
+    /// Flushes; returns the first error.
+    pub fn finish(mut self) -> Result<PathBuf, String> {
+        if let Err(e) = self.out.flush() {
+            self.error.get_or_insert(e.to_string());
+        }
+        match self.error {
+            Some(e) => Err(format!("writing {}: {e}", self.path.display())),
+            None => Ok(self.path),
+        }
+    }
+}
+
+impl Observer for CsvObserver {
+    fn step(&mut self, v: &StepView<'_>) {
+        if self.error.is_some() {
+            return;
+        }
+        let n = v.sent.len();
+        let ny = v.positions.len() / n.max(1);
+        let mut line = String::with_capacity(16 * (3 + n * (ny + 2)));
+        use std::fmt::Write as _;
+        if !self.header {
+            line.push_str("t,eta_norm,messages");
+            for i in 1..=n {
+                for q in 1..=ny {
+                    let _ = write!(line, ",p{i}_{q}");
+                }
+                let _ = write!(line, ",phi{i},sent{i}");
+            }
+            line.push('\n');
+            self.header = true;
+        }
+        let msgs = v.sent.iter().filter(|s| **s).count();
+        let _ = write!(line, "{},{},{msgs}", v.t, v.eta_norm);
+        for i in 0..n {
+            for q in 0..ny {
+                let _ = write!(line, ",{}", v.positions[i * ny + q]);
+            }
+            let _ = write!(line, ",{},{}", v.headings[i], u8::from(v.sent[i]));
+        }
+        line.push('\n');
+        if let Err(e) = self.out.write_all(line.as_bytes()) {
+            self.error = Some(e.to_string());
+        }
+    }
+}
+
+/// A progress bar over simulation steps, drawn only when stderr is a terminal.
+pub struct Progress {
+    bar: Option<ProgressBar>,
+}
+
+impl Progress {
+    /// A bar for `steps` steps of `label`, shown when `agent_steps` is large
+    /// enough to take about a second.
+    pub fn new(label: &str, steps: usize, agent_steps: usize) -> Self {
+        let show = std::io::stderr().is_terminal() && agent_steps > 20_000_000;
+        let bar = show.then(|| {
+            let b = ProgressBar::with_draw_target(Some(steps as u64), ProgressDrawTarget::stderr());
+            b.set_style(
+                ProgressStyle::with_template("{msg:>6} [{bar:40}] {pos}/{len} steps ({eta})")
+                    .expect("template")
+                    .progress_chars("=> "),
+            );
+            b.set_message(label.to_string());
+            b
+        });
+        Progress { bar }
+    }
+    /// Ends the bar.
+    pub fn finish(&self) {
+        if let Some(b) = &self.bar {
+            b.finish_and_clear();
+        }
+    }
+}
+
+impl Observer for Progress {
+    fn step(&mut self, v: &StepView<'_>) {
+        if let Some(b) = &self.bar {
+            if v.k % 64 == 0 {
+                b.set_position(v.k as u64);
+            }
+        }
+    }
+}
+
+/// Fans one step out to several observers.
+pub struct Tee<'a>(pub Vec<&'a mut dyn Observer>);
+
+impl Observer for Tee<'_> {
+    fn step(&mut self, v: &StepView<'_>) {
+        for o in self.0.iter_mut() {
+            o.step(v);
+        }
+    }
+}
+
+/// The paper's Table I.
+pub fn paper_numbers(e: EstimatorKind) -> (f64, u64, f64) {
+    match e {
+        EstimatorKind::Zoh => (0.3852, 362, 0.1205),
+        EstimatorKind::Ole => (0.3995, 131, 0.0436),
+        EstimatorKind::Cle => (0.3923, 54, 0.0180),
+    }
+}
+
+/// Prints the metrics table, with the paper's numbers beside ours when `paper`.
+pub fn print_table(results: &[Metrics], paper: bool) {
+    if paper {
+        println!(
+            "{:<9} {:>17} {:>15} {:>17} {:>10} {:>9}",
+            "estimator", "mean ‖η‖₂ (paper)", "events (paper)", "rate (paper)", "θ∉Θ steps", "‖z‖/‖f‖"
+        );
+    } else {
+        println!(
+            "{:<9} {:>10} {:>8} {:>8} {:>10} {:>9} {:>9}",
+            "estimator", "mean ‖η‖₂", "events", "rate", "θ∉Θ steps", "‖z‖/‖f‖", "wall [ms]"
+        );
+    }
+    for m in results {
+        let name = m.estimator.name().to_uppercase();
+        if paper {
+            let (pe, pv, pr) = paper_numbers(m.estimator);
+            println!(
+                "{:<9} {:>8.4} ({:.4}) {:>6} ({:>5}) {:>7.4} ({:.4}) {:>10} {:>9.4}",
+                name, m.mean_eta, pe, m.events, pv, m.rate, pr, m.steps_outside_theta, m.l2_ratio
+            );
+        } else {
+            println!(
+                "{:<9} {:>10.4} {:>8} {:>8.4} {:>10} {:>9.4} {:>9.2}",
+                name,
+                m.mean_eta,
+                m.events,
+                m.rate,
+                m.steps_outside_theta,
+                m.l2_ratio,
+                m.wall_seconds * 1e3
+            );
+        }
+    }
+}

@@ -1,0 +1,856 @@
+//! Scenario files (TOML): agents, graph, design, simulation and disturbances in
+//! one place. The format is documented in `docs/scenario.md`; the paper's
+//! scenario ships as `scenarios/paper.toml` and is embedded as [`PAPER_TOML`].
+//!
+//! Unknown keys are rejected; every error names the file, the key (with the line
+//! where the TOML parser knows it) and what was expected. Agents, channels and
+//! vertices are 1-based in files, 0-based in the library.
+
+use crate::error::{Error, Result};
+use crate::estimator::{CleHeading, EstimatorKind};
+use crate::graph::Graph;
+use crate::model::{LpvModel, Scheduling, UnicycleParams, VertexMatrices};
+use crate::simulation::{Disturbance, SimConfig};
+use crate::synthesis::{Design, Objective};
+use crate::trigger::TriggerMode;
+use nalgebra::{DMatrix, DVector};
+use serde::Deserialize;
+
+/// The paper's scenario (SPEC §7), annotated; also the example of `etfc scenario --example`.
+pub const PAPER_TOML: &str = include_str!("../../../scenarios/paper.toml");
+
+/// A validated scenario: everything the pipeline needs.
+#[derive(Debug, Clone)]
+pub struct Scenario {
+    /// A short name for reports (`name` key, else the file stem).
+    pub name: String,
+    /// The agent model.
+    pub model: LpvModel,
+    /// The communication graph.
+    pub graph: Graph,
+    /// Synthesis parameters.
+    pub design: Design,
+    /// Simulation set-up (σ, α_z, β_z copied from the design).
+    pub sim: SimConfig,
+    /// The estimators to run.
+    pub estimators: Vec<EstimatorKind>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawScenario {
+    name: Option<String>,
+    agent: RawAgent,
+    graph: RawGraph,
+    #[serde(default)]
+    design: RawDesign,
+    #[serde(default)]
+    simulation: RawSimulation,
+    #[serde(default)]
+    disturbance: Vec<RawDisturbance>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawAgent {
+    model: String,
+    mass: Option<f64>,
+    inertia: Option<f64>,
+    handle: Option<f64>,
+    theta_range: Option<Vec<f64>>,
+    ts: Option<f64>,
+    theta_min: Option<Vec<f64>>,
+    theta_max: Option<Vec<f64>>,
+    form: Option<String>,
+    #[serde(rename = "A")]
+    a: Option<toml::Value>,
+    #[serde(rename = "Bu")]
+    bu: Option<toml::Value>,
+    #[serde(rename = "Bw")]
+    bw: Option<toml::Value>,
+    #[serde(rename = "Cy")]
+    cy: Option<toml::Value>,
+    scheduling: Option<Vec<Vec<f64>>>,
+    frame: Option<RawFrame>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawFrame {
+    heading_rate: Vec<f64>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawGraph {
+    kind: String,
+    agents: i64,
+    edges: Option<Vec<Vec<i64>>>,
+    weights: Option<Vec<f64>>,
+    weight: Option<f64>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawDesign {
+    #[serde(default = "d_sigma")]
+    sigma: f64,
+    #[serde(default = "d_alpha")]
+    alpha_z: f64,
+    #[serde(default = "d_beta")]
+    beta_z: f64,
+    #[serde(default)]
+    objective: Option<String>,
+    decay_rate: Option<f64>,
+    #[serde(default = "d_backoff")]
+    backoff: f64,
+    margin: Option<f64>,
+    #[serde(default)]
+    include_disturbance: bool,
+}
+
+fn d_sigma() -> f64 {
+    1e-3
+}
+fn d_alpha() -> f64 {
+    0.01
+}
+fn d_beta() -> f64 {
+    0.1
+}
+fn d_backoff() -> f64 {
+    0.3
+}
+fn d_tfinal() -> f64 {
+    10.0
+}
+
+impl Default for RawDesign {
+    fn default() -> Self {
+        RawDesign {
+            sigma: d_sigma(),
+            alpha_z: d_alpha(),
+            beta_z: d_beta(),
+            objective: None,
+            decay_rate: None,
+            backoff: d_backoff(),
+            margin: None,
+            include_disturbance: false,
+        }
+    }
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSimulation {
+    #[serde(default = "d_tfinal")]
+    t_final: f64,
+    estimators: Option<Vec<String>>,
+    trigger: Option<String>,
+    cle_heading: Option<String>,
+    controller: Option<String>,
+    reference: Option<Vec<Vec<f64>>>,
+    initial_state: Option<Vec<Vec<f64>>>,
+    initial_heading: Option<Vec<f64>>,
+    #[serde(default)]
+    reference_change: Vec<RawReferenceChange>,
+}
+
+impl Default for RawSimulation {
+    fn default() -> Self {
+        RawSimulation {
+            t_final: d_tfinal(),
+            estimators: None,
+            trigger: None,
+            cle_heading: None,
+            controller: None,
+            reference: None,
+            initial_state: None,
+            initial_heading: None,
+            reference_change: vec![],
+        }
+    }
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawReferenceChange {
+    at: f64,
+    reference: Vec<Vec<f64>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawDisturbance {
+    agent: i64,
+    channel: i64,
+    value: f64,
+    from: f64,
+    to: f64,
+}
+
+struct Ctx<'a> {
+    src: &'a str,
+}
+
+impl Ctx<'_> {
+    fn err(&self, key: &str, msg: impl std::fmt::Display) -> Error {
+        Error::Scenario(format!("{}: {key}: {msg}", self.src))
+    }
+}
+
+fn number(v: &toml::Value) -> Option<f64> {
+    match v {
+        toml::Value::Float(f) => Some(*f),
+        toml::Value::Integer(i) => Some(*i as f64),
+        _ => None,
+    }
+}
+
+/// A matrix from rows of numbers.
+fn parse_matrix(ctx: &Ctx<'_>, key: &str, v: &toml::Value) -> Result<DMatrix<f64>> {
+    let rows = v
+        .as_array()
+        .ok_or_else(|| ctx.err(key, "expected a matrix: an array of rows of numbers"))?;
+    if rows.is_empty() {
+        return Err(ctx.err(key, "the matrix has no rows"));
+    }
+    let mut data: Vec<Vec<f64>> = Vec::new();
+    for (i, r) in rows.iter().enumerate() {
+        let r = r
+            .as_array()
+            .ok_or_else(|| ctx.err(key, format!("row {} is not an array of numbers", i + 1)))?;
+        let mut row = Vec::new();
+        for (j, x) in r.iter().enumerate() {
+            let x = number(x).ok_or_else(|| {
+                ctx.err(key, format!("entry ({}, {}) is not a number", i + 1, j + 1))
+            })?;
+            if !x.is_finite() {
+                return Err(ctx.err(key, format!("entry ({}, {}) is not finite", i + 1, j + 1)));
+            }
+            row.push(x);
+        }
+        if let Some(first) = data.first() {
+            if first.len() != row.len() {
+                return Err(ctx.err(
+                    key,
+                    format!(
+                        "row {} has {} entries, row 1 has {}",
+                        i + 1,
+                        row.len(),
+                        first.len()
+                    ),
+                ));
+            }
+        }
+        data.push(row);
+    }
+    let (nr, nc) = (data.len(), data[0].len());
+    Ok(DMatrix::from_fn(nr, nc, |i, j| data[i][j]))
+}
+
+/// One matrix (the same everywhere) or a list of matrices.
+fn parse_matrices(ctx: &Ctx<'_>, key: &str, v: &toml::Value) -> Result<Vec<DMatrix<f64>>> {
+    let is_list = v
+        .as_array()
+        .and_then(|a| a.first())
+        .and_then(|r| r.as_array())
+        .and_then(|r| r.first())
+        .is_some_and(|x| x.is_array());
+    if is_list {
+        let list = v.as_array().expect("checked");
+        list.iter()
+            .enumerate()
+            .map(|(l, m)| parse_matrix(ctx, &format!("{key}[{}]", l + 1), m))
+            .collect()
+    } else {
+        Ok(vec![parse_matrix(ctx, key, v)?])
+    }
+}
+
+fn rows_f64(ctx: &Ctx<'_>, key: &str, rows: &[Vec<f64>]) -> Result<()> {
+    for (i, r) in rows.iter().enumerate() {
+        if let Some(j) = r.iter().position(|x| !x.is_finite()) {
+            return Err(ctx.err(key, format!("row {}, entry {} is not finite", i + 1, j + 1)));
+        }
+    }
+    Ok(())
+}
+
+fn parse_model(ctx: &Ctx<'_>, a: &RawAgent) -> Result<LpvModel> {
+    let unicycle_keys = [
+        ("mass", a.mass.is_some()),
+        ("inertia", a.inertia.is_some()),
+        ("handle", a.handle.is_some()),
+        ("theta_range", a.theta_range.is_some()),
+    ];
+    let lpv_keys = [
+        ("theta_min", a.theta_min.is_some()),
+        ("theta_max", a.theta_max.is_some()),
+        ("form", a.form.is_some()),
+        ("A", a.a.is_some()),
+        ("Bu", a.bu.is_some()),
+        ("Bw", a.bw.is_some()),
+        ("Cy", a.cy.is_some()),
+        ("scheduling", a.scheduling.is_some()),
+        ("frame", a.frame.is_some()),
+    ];
+    let wrap = |e: Error| match e {
+        Error::Model(m) => ctx.err("[agent]", m),
+        other => other,
+    };
+    match a.model.as_str() {
+        "unicycle" => {
+            if let Some((k, _)) = lpv_keys.iter().find(|(_, set)| *set) {
+                return Err(ctx.err(
+                    &format!("[agent].{k}"),
+                    "is a key of model = \"lpv\"; the unicycle takes mass, inertia, handle, \
+                     theta_range, ts",
+                ));
+            }
+            let d = UnicycleParams::default();
+            let range = match &a.theta_range {
+                None => d.theta_range,
+                Some(r) if r.len() == 2 => [r[0], r[1]],
+                Some(r) => {
+                    return Err(ctx.err(
+                        "[agent].theta_range",
+                        format!("expected [min, max] (2 numbers), got {} numbers", r.len()),
+                    ))
+                }
+            };
+            if !(range[0] < range[1]) {
+                return Err(ctx.err(
+                    "[agent].theta_range",
+                    format!("min ({}) must be < max ({})", range[0], range[1]),
+                ));
+            }
+            let p = UnicycleParams {
+                mass: a.mass.unwrap_or(d.mass),
+                inertia: a.inertia.unwrap_or(d.inertia),
+                handle: a.handle.unwrap_or(d.handle),
+                theta_range: range,
+                ts: a.ts.unwrap_or(d.ts),
+            };
+            if !(p.ts > 0.0 && p.ts.is_finite()) {
+                return Err(ctx.err("[agent].ts", format!("must be > 0 (got {})", p.ts)));
+            }
+            LpvModel::unicycle(&p).map_err(wrap)
+        }
+        "lpv" => {
+            if let Some((k, _)) = unicycle_keys.iter().find(|(_, set)| *set) {
+                return Err(ctx.err(
+                    &format!("[agent].{k}"),
+                    "is a key of model = \"unicycle\"; an lpv agent takes ts, theta_min, \
+                     theta_max, form, A, Bu, Bw, Cy, scheduling, frame",
+                ));
+            }
+            let ts = a.ts.ok_or_else(|| ctx.err("[agent].ts", "missing (sampling time [s])"))?;
+            if !(ts > 0.0 && ts.is_finite()) {
+                return Err(ctx.err("[agent].ts", format!("must be > 0 (got {ts})")));
+            }
+            let tmin = a
+                .theta_min
+                .clone()
+                .ok_or_else(|| ctx.err("[agent].theta_min", "missing"))?;
+            let tmax = a
+                .theta_max
+                .clone()
+                .ok_or_else(|| ctx.err("[agent].theta_max", "missing"))?;
+            if tmin.is_empty() {
+                return Err(ctx.err("[agent].theta_min", "needs at least one entry"));
+            }
+            if tmin.len() != tmax.len() {
+                return Err(ctx.err(
+                    "[agent].theta_max",
+                    format!("has {} entries, theta_min has {}", tmax.len(), tmin.len()),
+                ));
+            }
+            for j in 0..tmin.len() {
+                if !(tmin[j] < tmax[j]) {
+                    return Err(ctx.err(
+                        "[agent].theta_min",
+                        format!(
+                            "entry {}: theta_min ({}) must be < theta_max ({})",
+                            j + 1,
+                            tmin[j],
+                            tmax[j]
+                        ),
+                    ));
+                }
+            }
+            if tmin.len() > 8 {
+                return Err(ctx.err(
+                    "[agent].theta_min",
+                    format!("{} scheduling variables: at most 8 are supported", tmin.len()),
+                ));
+            }
+            let nth = tmin.len();
+            let affine = match a.form.as_deref() {
+                None | Some("vertex") => false,
+                Some("affine") => true,
+                Some(f) => {
+                    return Err(ctx.err(
+                        "[agent].form",
+                        format!("unknown form `{f}` (expected vertex or affine)"),
+                    ))
+                }
+            };
+            let count = if affine { nth + 1 } else { 1 << nth };
+            let what = if affine {
+                format!("{count} matrices [M0, M1, …] (affine form, nθ = {nth})")
+            } else {
+                format!("{count} matrices (one per vertex, nθ = {nth})")
+            };
+            let get = |key: &str, v: &Option<toml::Value>| -> Result<Vec<DMatrix<f64>>> {
+                let v = v
+                    .as_ref()
+                    .ok_or_else(|| ctx.err(&format!("[agent].{key}"), "missing"))?;
+                let ms = parse_matrices(ctx, &format!("[agent].{key}"), v)?;
+                if ms.len() == 1 {
+                    // Independent of θ: the same at every vertex (zero affine terms).
+                    let m = ms[0].clone();
+                    return Ok((0..count)
+                        .map(|l| {
+                            if affine && l > 0 {
+                                DMatrix::zeros(m.nrows(), m.ncols())
+                            } else {
+                                m.clone()
+                            }
+                        })
+                        .collect());
+                }
+                if ms.len() != count {
+                    return Err(ctx.err(
+                        &format!("[agent].{key}"),
+                        format!("has {} matrices, expected 1 or {what}", ms.len()),
+                    ));
+                }
+                Ok(ms)
+            };
+            let (am, bum, bwm, cym) = (get("A", &a.a)?, get("Bu", &a.bu)?, get("Bw", &a.bw)?, get("Cy", &a.cy)?);
+            let nx = am[0].nrows();
+            let sched = a.scheduling.clone().ok_or_else(|| {
+                ctx.err("[agent].scheduling", "missing (rows of C_θ, θ = C_θ x)")
+            })?;
+            rows_f64(ctx, "[agent].scheduling", &sched)?;
+            if sched.len() != nth || sched.iter().any(|r| r.len() != nx) {
+                return Err(ctx.err(
+                    "[agent].scheduling",
+                    format!("expected {nth} row(s) of nx = {nx} numbers (C_θ is nθ × nx)"),
+                ));
+            }
+            let c_theta = DMatrix::from_fn(nth, nx, |i, j| sched[i][j]);
+            let frame = a.frame.as_ref().map(|f| DVector::from_vec(f.heading_rate.clone()));
+            let terms: Vec<VertexMatrices> = (0..count)
+                .map(|l| VertexMatrices {
+                    a: am[l].clone(),
+                    bu: bum[l].clone(),
+                    bw: bwm[l].clone(),
+                    cy: cym[l].clone(),
+                })
+                .collect();
+            if affine {
+                LpvModel::from_affine(ts, tmin, tmax, terms, c_theta, frame).map_err(wrap)
+            } else {
+                LpvModel::from_vertices(ts, tmin, tmax, terms, c_theta, frame).map_err(wrap)
+            }
+        }
+        other => Err(ctx.err(
+            "[agent].model",
+            format!("unknown model `{other}` (expected unicycle or lpv)"),
+        )),
+    }
+}
+
+fn parse_graph(ctx: &Ctx<'_>, g: &RawGraph) -> Result<Graph> {
+    if g.agents < 2 {
+        return Err(ctx.err(
+            "[graph].agents",
+            format!("a formation needs N ≥ 2 agents (got {})", g.agents),
+        ));
+    }
+    if g.agents > 10_000_000 {
+        return Err(ctx.err("[graph].agents", format!("{} agents is too many", g.agents)));
+    }
+    let n = g.agents as usize;
+    let wrap = |e: Error| match e {
+        Error::Graph(m) => ctx.err("[graph]", m),
+        other => other,
+    };
+    if g.kind != "edges" && (g.edges.is_some() || g.weights.is_some()) {
+        return Err(ctx.err(
+            "[graph].edges",
+            format!("edges/weights are only for kind = \"edges\" (kind is \"{}\")", g.kind),
+        ));
+    }
+    let graph = match g.kind.as_str() {
+        "complete" => Graph::complete(n),
+        "ring" => Graph::ring(n),
+        "path" => Graph::path(n),
+        "star" => Graph::star(n),
+        "edges" => {
+            let edges = g
+                .edges
+                .as_ref()
+                .ok_or_else(|| ctx.err("[graph].edges", "missing for kind = \"edges\""))?;
+            let weights = match &g.weights {
+                Some(w) if w.len() != edges.len() => {
+                    return Err(ctx.err(
+                        "[graph].weights",
+                        format!("has {} entries but there are {} edges", w.len(), edges.len()),
+                    ))
+                }
+                Some(w) => w.clone(),
+                None => vec![1.0; edges.len()],
+            };
+            let mut list = Vec::with_capacity(edges.len());
+            for (k, e) in edges.iter().enumerate() {
+                if e.len() != 2 {
+                    return Err(ctx.err(
+                        "[graph].edges",
+                        format!("edge {} has {} entries, expected a pair [i, j]", k + 1, e.len()),
+                    ));
+                }
+                for &a in e {
+                    if a < 1 || a > g.agents {
+                        return Err(ctx.err(
+                            "[graph].edges",
+                            format!("edge {} names agent {a}; agents are 1..{n}", k + 1),
+                        ));
+                    }
+                }
+                list.push(((e[0] - 1) as usize, (e[1] - 1) as usize, weights[k]));
+            }
+            Graph::from_weighted_edges(n, &list)
+        }
+        other => {
+            return Err(ctx.err(
+                "[graph].kind",
+                format!("unknown kind `{other}` (expected complete, ring, path, star or edges)"),
+            ))
+        }
+    }
+    .map_err(wrap)?;
+    match g.weight {
+        Some(w) => graph.scaled(w).map_err(|e| match e {
+            Error::Graph(m) => ctx.err("[graph].weight", m),
+            o => o,
+        }),
+        None => Ok(graph),
+    }
+}
+
+fn parse_enum<T: std::str::FromStr>(
+    ctx: &Ctx<'_>,
+    key: &str,
+    v: &Option<String>,
+    allowed: &str,
+) -> Result<Option<T>> {
+    match v {
+        None => Ok(None),
+        Some(s) => s
+            .parse::<T>()
+            .map(Some)
+            .map_err(|_| ctx.err(key, format!("unknown value `{s}` (expected {allowed})"))),
+    }
+}
+
+struct Named<T>(T);
+macro_rules! named_enum {
+    ($t:ty, $($name:literal => $v:expr),*) => {
+        impl std::str::FromStr for Named<$t> {
+            type Err = ();
+            fn from_str(s: &str) -> std::result::Result<Self, ()> {
+                match s { $($name => Ok(Named($v)),)* _ => Err(()) }
+            }
+        }
+    };
+}
+named_enum!(TriggerMode, "single-pass" => TriggerMode::SinglePass, "fixpoint" => TriggerMode::Fixpoint);
+named_enum!(CleHeading, "published" => CleHeading::Published, "estimate" => CleHeading::Estimate);
+named_enum!(Scheduling, "clamp" => Scheduling::Clamp, "extrapolate" => Scheduling::Extrapolate);
+
+impl Scenario {
+    /// The built-in paper scenario (SPEC §7).
+    pub fn paper() -> Scenario {
+        Scenario::from_toml_str(PAPER_TOML, "scenarios/paper.toml")
+            .expect("the embedded paper scenario is valid")
+    }
+
+    /// Reads and validates a scenario file.
+    pub fn from_file(path: &std::path::Path) -> Result<Scenario> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::Io {
+            path: path.display().to_string(),
+            source: e,
+        })?;
+        let mut s = Scenario::from_toml_str(&text, &path.display().to_string())?;
+        if s.name.is_empty() {
+            s.name = path
+                .file_stem()
+                .map_or("scenario".into(), |x| x.to_string_lossy().into_owned());
+        }
+        Ok(s)
+    }
+
+    /// Parses and validates scenario text; `src` names it in errors.
+    pub fn from_toml_str(text: &str, src: &str) -> Result<Scenario> {
+        let ctx = Ctx { src };
+        let raw: RawScenario = toml::from_str(text)
+            .map_err(|e| Error::Scenario(format!("{src}: {}", e.to_string().trim_end())))?;
+        let model = parse_model(&ctx, &raw.agent)?;
+        let graph = parse_graph(&ctx, &raw.graph)?;
+        let n = graph.n();
+        let d = &raw.design;
+        let objective = parse_enum::<Objective>(
+            &ctx,
+            "[design].objective",
+            &d.objective,
+            "centered, feasibility or min-gamma",
+        )?
+        .unwrap_or_default();
+        let design = Design {
+            sigma: d.sigma,
+            alpha_z: d.alpha_z,
+            beta_z: d.beta_z,
+            objective,
+            decay_rate: d.decay_rate,
+            backoff: d.backoff,
+            margin: d.margin,
+            include_disturbance: d.include_disturbance,
+        };
+        design.validate().map_err(|e| match e {
+            Error::Design { name, message } => ctx.err(&format!("[design].{name}"), message),
+            o => o,
+        })?;
+        let s = &raw.simulation;
+        let estimators = match &s.estimators {
+            Some(list) => {
+                if list.is_empty() {
+                    return Err(ctx.err("[simulation].estimators", "the list is empty"));
+                }
+                let mut out = Vec::new();
+                for e in list {
+                    let k: EstimatorKind = e.parse().map_err(|m: String| {
+                        ctx.err("[simulation].estimators", m)
+                    })?;
+                    if !out.contains(&k) {
+                        out.push(k);
+                    }
+                }
+                out
+            }
+            None if graph.is_complete() => EstimatorKind::ALL.to_vec(),
+            None => vec![EstimatorKind::Zoh, EstimatorKind::Ole],
+        };
+        if estimators.contains(&EstimatorKind::Cle) && !graph.is_complete() {
+            return Err(ctx.err(
+                "[simulation].estimators",
+                "cle (closed-loop estimation) needs kind = \"complete\": every agent simulates \
+                 the whole network; remove cle or use a complete graph",
+            ));
+        }
+        let trigger = parse_enum::<Named<TriggerMode>>(
+            &ctx,
+            "[simulation].trigger",
+            &s.trigger,
+            "single-pass or fixpoint",
+        )?
+        .map_or(TriggerMode::Fixpoint, |n| n.0);
+        let cle_heading = parse_enum::<Named<CleHeading>>(
+            &ctx,
+            "[simulation].cle_heading",
+            &s.cle_heading,
+            "published or estimate",
+        )?
+        .map_or(CleHeading::Estimate, |n| n.0);
+        let controller = parse_enum::<Named<Scheduling>>(
+            &ctx,
+            "[simulation].controller",
+            &s.controller,
+            "clamp or extrapolate",
+        )?
+        .map_or(Scheduling::Clamp, |n| n.0);
+        if !(s.t_final.is_finite() && s.t_final > 0.0) {
+            return Err(ctx.err("[simulation].t_final", format!("must be > 0 (got {})", s.t_final)));
+        }
+        if s.t_final / model.ts > 1e8 {
+            return Err(ctx.err(
+                "[simulation].t_final",
+                format!("{} s at Ts = {} s is more than 1e8 steps", s.t_final, model.ts),
+            ));
+        }
+        let mut sim = SimConfig::new(n, &model, s.t_final, design.sigma);
+        sim.alpha_z = design.alpha_z;
+        sim.beta_z = design.beta_z;
+        sim.include_disturbance = design.include_disturbance;
+        sim.trigger = trigger;
+        sim.cle_heading = cle_heading;
+        sim.controller = controller;
+        let check_rows = |key: &str, rows: &Vec<Vec<f64>>, width: usize, what: &str| -> Result<()> {
+            rows_f64(&ctx, key, rows)?;
+            if rows.len() != n {
+                return Err(ctx.err(
+                    key,
+                    format!("has {} rows, expected one per agent (N = {n})", rows.len()),
+                ));
+            }
+            if let Some((i, r)) = rows.iter().enumerate().find(|(_, r)| r.len() != width) {
+                return Err(ctx.err(
+                    key,
+                    format!("row of agent {} has {} values, expected {what} = {width}", i + 1, r.len()),
+                ));
+            }
+            Ok(())
+        };
+        if let Some(r) = &s.reference {
+            check_rows("[simulation].reference", r, model.ny(), "ny")?;
+            sim.references = r.clone();
+        }
+        if let Some(x0) = &s.initial_state {
+            check_rows("[simulation].initial_state", x0, model.nx(), "nx")?;
+            sim.initial_state = x0.clone();
+        }
+        if let Some(h) = &s.initial_heading {
+            if h.len() != n || h.iter().any(|v| !v.is_finite()) {
+                return Err(ctx.err(
+                    "[simulation].initial_heading",
+                    format!("expected {n} finite numbers (one per agent), got {}", h.len()),
+                ));
+            }
+            sim.initial_heading = h.clone();
+        }
+        for (c, rc) in s.reference_change.iter().enumerate() {
+            let key = format!("[[simulation.reference_change]] {}", c + 1);
+            if !(rc.at.is_finite() && rc.at >= 0.0 && rc.at <= s.t_final) {
+                return Err(ctx.err(
+                    &key,
+                    format!("at = {} lies outside the run [0, {}]", rc.at, s.t_final),
+                ));
+            }
+            check_rows(&format!("{key}.reference"), &rc.reference, model.ny(), "ny")?;
+            sim.reference_changes.push((rc.at, rc.reference.clone()));
+        }
+        for (k, d) in raw.disturbance.iter().enumerate() {
+            let key = format!("[[disturbance]] {}", k + 1);
+            if d.agent < 1 || d.agent > n as i64 {
+                return Err(ctx.err(
+                    &format!("{key}.agent"),
+                    format!("agent {} does not exist (agents are 1..{n})", d.agent),
+                ));
+            }
+            if d.channel < 1 || d.channel > model.nw() as i64 {
+                return Err(ctx.err(
+                    &format!("{key}.channel"),
+                    format!(
+                        "channel {} does not exist (w has channels 1..{})",
+                        d.channel,
+                        model.nw()
+                    ),
+                ));
+            }
+            if !(d.value.is_finite() && d.from.is_finite() && d.to.is_finite()) {
+                return Err(ctx.err(&key, "value, from and to must be finite numbers"));
+            }
+            if d.from > d.to {
+                return Err(ctx.err(
+                    &format!("{key}.from"),
+                    format!("from = {} is after to = {}", d.from, d.to),
+                ));
+            }
+            if d.from < 0.0 || d.to > s.t_final {
+                return Err(ctx.err(
+                    &key,
+                    format!(
+                        "window [{}, {}] lies outside the run [0, {}]",
+                        d.from, d.to, s.t_final
+                    ),
+                ));
+            }
+            sim.disturbances.push(Disturbance {
+                agent: (d.agent - 1) as usize,
+                channel: (d.channel - 1) as usize,
+                value: d.value,
+                from: d.from,
+                to: d.to,
+            });
+        }
+        Ok(Scenario {
+            name: raw.name.clone().unwrap_or_default(),
+            model,
+            graph,
+            design,
+            sim,
+            estimators,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn paper_scenario_matches_spec() {
+        let s = Scenario::paper();
+        assert_eq!(s.name, "paper");
+        assert_eq!(s.graph.n(), 3);
+        assert_eq!(s.model.nx(), 4);
+        assert_eq!(
+            s.design,
+            Design {
+                decay_rate: Some(0.997),
+                ..Design::default()
+            }
+        );
+        assert_eq!(s.sim.trigger, TriggerMode::SinglePass);
+        assert_eq!(s.sim.cle_heading, CleHeading::Published);
+        assert_eq!(s.sim.controller, Scheduling::Extrapolate);
+        assert_eq!(s.sim.steps(s.model.ts), 1001);
+        assert_eq!(s.sim.references[2], vec![0.5, -0.5]);
+        assert_eq!(s.sim.disturbances.len(), 1);
+        assert_eq!(s.estimators, EstimatorKind::ALL.to_vec());
+    }
+
+    #[test]
+    fn lpv_vertex_and_affine_forms_agree() {
+        let v = r#"
+[agent]
+model = "lpv"
+ts = 0.1
+theta_min = [-1.0]
+theta_max = [1.0]
+A = [[[1.0, 0.1], [0.0, 0.8]], [[1.0, 0.1], [0.0, 0.6]]]
+Bu = [[0.0], [0.1]]
+Bw = [[0.1], [0.0]]
+Cy = [[1.0, 0.0]]
+scheduling = [[0.0, 1.0]]
+[graph]
+kind = "ring"
+agents = 4
+"#;
+        let a = r#"
+[agent]
+model = "lpv"
+ts = 0.1
+theta_min = [-1.0]
+theta_max = [1.0]
+form = "affine"
+A = [[[1.0, 0.1], [0.0, 0.7]], [[0.0, 0.0], [0.0, -0.1]]]
+Bu = [[0.0], [0.1]]
+Bw = [[0.1], [0.0]]
+Cy = [[1.0, 0.0]]
+scheduling = [[0.0, 1.0]]
+[graph]
+kind = "ring"
+agents = 4
+"#;
+        let sv = Scenario::from_toml_str(v, "v.toml").unwrap();
+        let sa = Scenario::from_toml_str(a, "a.toml").unwrap();
+        for l in 0..2 {
+            assert!((&sv.model.vertices[l].a - &sa.model.vertices[l].a).abs().max() < 1e-15);
+        }
+        assert_eq!(sv.estimators, vec![EstimatorKind::Zoh, EstimatorKind::Ole]);
+        assert_eq!(sv.sim.trigger, TriggerMode::Fixpoint);
+    }
+}
