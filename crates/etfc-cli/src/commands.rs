@@ -1,6 +1,7 @@
 //! The commands: each reads its inputs, calls the library, and reports.
 
 use crate::output::{self, CsvObserver, PlotRecorder, Progress, Tee};
+use crate::plots;
 use crate::Command;
 use etfc::estimator::EstimatorKind;
 use etfc::gains::Gains;
@@ -236,7 +237,10 @@ fn parse_estimators(arg: Option<String>, sc: &Scenario) -> Result<Vec<EstimatorK
         Some(list) => {
             let mut v = Vec::new();
             for s in list.split(',') {
-                let e: EstimatorKind = s.trim().parse().map_err(|m: String| input(format!("--estimator: {m}")))?;
+                let e: EstimatorKind = s
+                    .trim()
+                    .parse()
+                    .map_err(|m: String| input(format!("--estimator: {m}")))?;
                 if e == EstimatorKind::Cle && !sc.graph.is_complete() {
                     return Err(input(
                         "--estimator cle needs a complete graph (every agent simulates the \
@@ -266,7 +270,10 @@ fn cmd_simulate(
     let n = sc.graph.n();
     let ny = sc.model.ny();
     if let Some(dir) = &out {
-        let mut names: Vec<String> = estimators.iter().map(|e| format!("{}.csv", e.name())).collect();
+        let mut names: Vec<String> = estimators
+            .iter()
+            .map(|e| format!("{}.csv", e.name()))
+            .collect();
         names.push("results.json".into());
         for f in ["spatial", "formation_error", "paths"] {
             names.push(format!("{f}.png"));
@@ -280,10 +287,10 @@ fn cmd_simulate(
     // Gains: from a file (any tool), or synthesized now.
     let (gains, synthesis) = match gains_file {
         Some(p) => {
-            let text = std::fs::read_to_string(p)
-                .map_err(|e| input(format!("{}: {e}", p.display())))?;
-            let (g, cert) = Gains::from_json(&text)
-                .map_err(|e| input(format!("{}: {e}", p.display())))?;
+            let text =
+                std::fs::read_to_string(p).map_err(|e| input(format!("{}: {e}", p.display())))?;
+            let (g, cert) =
+                Gains::from_json(&text).map_err(|e| input(format!("{}: {e}", p.display())))?;
             g.validate_for(&sc.model)
                 .map_err(|e| input(format!("{}: {e}", p.display())))?;
             let report = synthesis::recheck(&sc.model, &sc.graph, &sc.design, &g, cert.as_ref())
@@ -308,7 +315,11 @@ fn cmd_simulate(
         }
         match &synthesis {
             Some(s) => output::print_synthesis(s),
-            None => println!("gains from {} (γ = {})", gains_file.unwrap().display(), gains.gamma),
+            None => println!(
+                "gains from {} (γ = {})",
+                gains_file.unwrap().display(),
+                gains.gamma
+            ),
         }
         println!();
     }
@@ -344,7 +355,11 @@ fn cmd_simulate(
         records.push((e, rec.rec));
     }
     if let Some(dir) = &out {
-        let title = if paper { "paper scenario".to_string() } else { sc.name.clone() };
+        let title = if paper {
+            "paper scenario".to_string()
+        } else {
+            sc.name.clone()
+        };
         let figs = figures(dir, &title, &records)?;
         written.extend(figs);
         if let Some(s) = &synthesis {
@@ -358,9 +373,13 @@ fn cmd_simulate(
         use std::io::Write;
         let p = dir.join("results.json");
         let mut f = output::create(&p, force).map_err(input)?;
-        f.write_all(serde_json::to_string_pretty(&summary).expect("json").as_bytes())
-            .and_then(|_| f.flush())
-            .map_err(|e| failed(format!("writing {}: {e}", p.display())))?;
+        f.write_all(
+            serde_json::to_string_pretty(&summary)
+                .expect("json")
+                .as_bytes(),
+        )
+        .and_then(|_| f.flush())
+        .map_err(|e| failed(format!("writing {}: {e}", p.display())))?;
         written.push(p);
     }
     if json {
@@ -413,11 +432,20 @@ fn results_json(
     })
 }
 
-/// Figures of the runs (PNG + SVG). PLACEHOLDER until plots.rs lands.
+/// Figures of the runs (PNG + SVG): spatial response, formation error with
+/// trigger events, and paths in the plane.
 fn figures(
-    _dir: &Path,
-    _title: &str,
-    _records: &[(EstimatorKind, etfc::metrics::Recorder)],
+    dir: &Path,
+    title: &str,
+    records: &[(EstimatorKind, etfc::metrics::Recorder)],
 ) -> Result<Vec<PathBuf>, Failure> {
-    Ok(vec![])
+    let runs: Vec<plots::Run<'_>> = records
+        .iter()
+        .map(|(e, r)| plots::Run {
+            estimator: *e,
+            record: r,
+        })
+        .collect();
+    plots::write_simulation_figures(dir, title, &runs)
+        .map_err(|e| failed(format!("figures: {e:#}")))
 }

@@ -172,7 +172,8 @@ impl Observer for PlotRecorder {
         let ny = r.ny;
         r.t.push(v.t);
         r.eta_norm.push(v.eta_norm);
-        r.messages.push(v.sent.iter().filter(|s| **s).count() as u32);
+        r.messages
+            .push(v.sent.iter().filter(|s| **s).count() as u32);
         r.sent.push(v.sent[..self.keep].to_vec());
         r.positions.push(v.positions[..self.keep * ny].to_vec());
         r.headings.push(v.headings[..self.keep].to_vec());
@@ -312,7 +313,12 @@ pub fn print_table(results: &[Metrics], paper: bool) {
     if paper {
         println!(
             "{:<9} {:>17} {:>15} {:>17} {:>10} {:>9}",
-            "estimator", "mean ‖η‖₂ (paper)", "events (paper)", "rate (paper)", "θ∉Θ steps", "‖z‖/‖f‖"
+            "estimator",
+            "mean ‖η‖₂ (paper)",
+            "events (paper)",
+            "rate (paper)",
+            "θ∉Θ steps",
+            "‖z‖/‖f‖"
         );
     } else {
         println!(

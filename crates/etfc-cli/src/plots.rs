@@ -1,1 +1,1410 @@
-//! Figures (placeholder).
+//! Figures of simulations and σ sweeps, written as PNG and SVG with `plotters`.
+//!
+//! * [`write_simulation_figures`]: `spatial` (paper Fig. 4: world x and y of every
+//!   agent over time, all estimators overlaid), `formation_error` (paper Fig. 5:
+//!   ‖η_k‖₂ and the trigger events per step, one panel per estimator) and `paths`
+//!   (the agents' paths in the plane, equal aspect).
+//! * [`write_sweep_figure`]: `tradeoff` (trigger events and mean ‖η‖₂ against σ).
+//!
+//! Conventions:
+//!
+//! * Agents are told apart by colour, estimators by line style (ZOH: wide
+//!   translucent solid line, OLE: dashed, CLE: dotted); in the per-estimator
+//!   figures the estimator has its own colour.
+//! * At most [`MAX_AGENTS`] agents (the first ones) are drawn; the caption says so
+//!   when agents are left out.
+//! * Time series longer than [`MAX_POINTS`] samples are decimated by keeping the
+//!   minimum and the maximum of every bucket (peaks survive).
+//! * With one output per agent (`ny == 1`) the spatial figure has a single panel
+//!   `p [m]` and no `paths` figure is written; with `ny > 2` only the first two
+//!   components (x, y) are drawn.
+//! * Constant or empty signals get a padded axis range; non-finite samples are
+//!   left out (the line breaks there).
+//! * Text uses the embedded DejaVu Sans (`assets/DejaVuSans.ttf`), registered once
+//!   as `sans-serif`; no system font is needed.
+
+use anyhow::{anyhow, bail, Context, Result};
+use etfc::estimator::EstimatorKind;
+use etfc::metrics::Recorder;
+use plotters::coord::types::RangedCoordf64;
+use plotters::coord::Shift;
+use plotters::element::DashedPathElement;
+use plotters::prelude::*;
+use std::ops::Range;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Once;
+
+/// At most this many agents (the first ones) are drawn in a figure.
+pub const MAX_AGENTS: usize = 12;
+
+/// Time series longer than this are decimated (min/max per bucket) before drawing.
+pub const MAX_POINTS: usize = 5000;
+
+/// One estimator's run, as plotted.
+#[derive(Debug, Clone, Copy)]
+pub struct Run<'a> {
+    /// The estimator that ran.
+    pub estimator: EstimatorKind,
+    /// Its recorded time series.
+    pub record: &'a Recorder,
+}
+
+/// One point of a σ sweep for one estimator (None = infeasible σ, skipped in the plot).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SweepPoint {
+    /// The trigger level σ.
+    pub sigma: f64,
+    /// The estimator.
+    pub estimator: EstimatorKind,
+    /// Total trigger events, `None` when σ is infeasible.
+    pub events: Option<u64>,
+    /// Mean ‖η‖₂, `None` when σ is infeasible.
+    pub mean_eta: Option<f64>,
+}
+
+// ---------------------------------------------------------------------------
+// Fonts, sizes, colours
+// ---------------------------------------------------------------------------
+
+const FONT: &str = "sans-serif";
+static FONT_BYTES: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+
+const CAPTION_SIZE: u32 = 26;
+const PANEL_TITLE_SIZE: u32 = 20;
+const AXIS_DESC_SIZE: u32 = 19;
+const TICK_SIZE: u32 = 15;
+const LEGEND_SIZE: u32 = 17;
+
+/// Width of every figure, pixels.
+const WIDTH: u32 = 1200;
+/// Height of the ordinary figures, pixels.
+const HEIGHT: u32 = 800;
+/// Height of one estimator's block in `formation_error`, pixels.
+const BLOCK_HEIGHT: u32 = 340;
+/// Width of the legend column of `spatial` and `paths`, pixels.
+const LEGEND_WIDTH: u32 = 210;
+
+/// Registers the embedded font once; fails if it could not be parsed.
+fn ensure_font() -> Result<()> {
+    static ONCE: Once = Once::new();
+    static OK: AtomicBool = AtomicBool::new(false);
+    ONCE.call_once(|| {
+        let ok = plotters::style::register_font(FONT, FontStyle::Normal, FONT_BYTES).is_ok();
+        OK.store(ok, Ordering::SeqCst);
+    });
+    if OK.load(Ordering::SeqCst) {
+        Ok(())
+    } else {
+        bail!("the embedded font assets/DejaVuSans.ttf could not be loaded")
+    }
+}
+
+/// Agent colours (tab10 and two more).
+const AGENT_COLORS: [RGBColor; 12] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+    RGBColor(188, 189, 34),
+    RGBColor(23, 190, 207),
+    RGBColor(0, 0, 128),
+    RGBColor(128, 0, 0),
+];
+
+fn agent_color(i: usize) -> RGBColor {
+    AGENT_COLORS[i % AGENT_COLORS.len()]
+}
+
+fn estimator_color(e: EstimatorKind) -> RGBColor {
+    match e {
+        EstimatorKind::Zoh => RGBColor(31, 119, 180),
+        EstimatorKind::Ole => RGBColor(230, 110, 0),
+        EstimatorKind::Cle => RGBColor(34, 139, 34),
+    }
+}
+
+/// Upper-case legend label of an estimator.
+fn label(e: EstimatorKind) -> String {
+    e.name().to_uppercase()
+}
+
+fn font(size: u32) -> TextStyle<'static> {
+    (FONT, size).into_font().color(&BLACK)
+}
+
+/// A plotters error as an `anyhow` error.
+fn pe<E: std::fmt::Display>(e: E) -> anyhow::Error {
+    anyhow!("plotting failed: {e}")
+}
+
+fn with_prefix(title: &str, rest: &str) -> String {
+    if title.trim().is_empty() {
+        rest.to_string()
+    } else {
+        format!("{title}: {rest}")
+    }
+}
+
+// ---------------------------------------------------------------------------
+// Writing one figure to PNG and SVG
+// ---------------------------------------------------------------------------
+
+/// Something drawable on any backend.
+trait Figure {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()>;
+}
+
+/// Draws `fig` into `dir/stem.png` and `dir/stem.svg`, appending the paths to `out`.
+fn write_figure(
+    dir: &Path,
+    stem: &str,
+    size: (u32, u32),
+    fig: &impl Figure,
+    out: &mut Vec<PathBuf>,
+) -> Result<()> {
+    let png = dir.join(format!("{stem}.png"));
+    {
+        let root = BitMapBackend::new(&png, size).into_drawing_area();
+        root.fill(&WHITE)
+            .map_err(pe)
+            .and_then(|_| fig.draw(&root))
+            .and_then(|_| root.present().map_err(pe))
+            .with_context(|| format!("writing {}", png.display()))?;
+    }
+    out.push(png);
+    let svg = dir.join(format!("{stem}.svg"));
+    {
+        let root = SVGBackend::new(&svg, size).into_drawing_area();
+        root.fill(&WHITE)
+            .map_err(pe)
+            .and_then(|_| fig.draw(&root))
+            .and_then(|_| root.present().map_err(pe))
+            .with_context(|| format!("writing {}", svg.display()))?;
+    }
+    out.push(svg);
+    Ok(())
+}
+
+fn prepare_dir(dir: &Path) -> Result<()> {
+    ensure_font()?;
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))
+}
+
+// ---------------------------------------------------------------------------
+// Data helpers: ranges, decimation, segments
+// ---------------------------------------------------------------------------
+
+/// Running minimum and maximum of the finite values seen.
+#[derive(Debug, Clone, Copy)]
+struct Bounds {
+    lo: f64,
+    hi: f64,
+}
+
+impl Bounds {
+    fn new() -> Self {
+        Bounds {
+            lo: f64::INFINITY,
+            hi: f64::NEG_INFINITY,
+        }
+    }
+
+    fn add(&mut self, v: f64) {
+        if v.is_finite() {
+            self.lo = self.lo.min(v);
+            self.hi = self.hi.max(v);
+        }
+    }
+
+    fn is_empty(&self) -> bool {
+        // NaN-safe: an empty bound has lo = +inf > hi = -inf.
+        self.lo > self.hi
+    }
+
+    /// A drawable range: 5 % padding, or a fixed padding for constant data,
+    /// `0..1` when nothing was seen.
+    fn padded(&self) -> Range<f64> {
+        if self.is_empty() {
+            return 0.0..1.0;
+        }
+        let span = self.hi - self.lo;
+        let scale = self.lo.abs().max(self.hi.abs());
+        if span <= 1e-9 * scale || span == 0.0 {
+            let pad = if scale > 0.0 { 0.1 * scale } else { 1.0 };
+            return (self.lo - pad)..(self.hi + pad);
+        }
+        let pad = 0.05 * span;
+        (self.lo - pad)..(self.hi + pad)
+    }
+
+    /// Like [`Bounds::padded`] but starting at 0 when all data are non-negative.
+    fn padded_from_zero(&self) -> Range<f64> {
+        let mut b = *self;
+        if b.is_empty() {
+            return 0.0..1.0;
+        }
+        if b.lo >= 0.0 {
+            b.lo = 0.0;
+            let r = b.padded();
+            return 0.0..r.end;
+        }
+        b.padded()
+    }
+}
+
+/// The `n` samples `get(0..n)`, reduced to at most about `max` points by keeping,
+/// per bucket, the samples with the smallest and the largest finite `y` (in time
+/// order). A bucket without finite samples becomes one `NaN` point (a break).
+fn decimate(n: usize, max: usize, get: impl Fn(usize) -> (f64, f64)) -> Vec<(f64, f64)> {
+    if n <= max {
+        return (0..n).map(get).collect();
+    }
+    let buckets = (max / 2).max(1);
+    let mut out = Vec::with_capacity(2 * buckets);
+    for b in 0..buckets {
+        let lo = b * n / buckets;
+        let hi = ((b + 1) * n / buckets).clamp(lo + 1, n);
+        let mut ext: Option<((usize, f64), (usize, f64))> = None;
+        for i in lo..hi {
+            let y = get(i).1;
+            if !y.is_finite() {
+                continue;
+            }
+            ext = Some(match ext {
+                None => ((i, y), (i, y)),
+                Some((mn, mx)) => (
+                    if y < mn.1 { (i, y) } else { mn },
+                    if y > mx.1 { (i, y) } else { mx },
+                ),
+            });
+        }
+        match ext {
+            Some(((a, _), (c, _))) => {
+                let (first, second) = if a <= c { (a, c) } else { (c, a) };
+                out.push(get(first));
+                if second != first {
+                    out.push(get(second));
+                }
+            }
+            None => out.push((get(lo).0, f64::NAN)),
+        }
+    }
+    out
+}
+
+/// Splits a polyline at non-finite points.
+fn segments(points: &[(f64, f64)]) -> Vec<Vec<(f64, f64)>> {
+    let mut out = Vec::new();
+    let mut cur = Vec::new();
+    for &(x, y) in points {
+        if x.is_finite() && y.is_finite() {
+            cur.push((x, y));
+        } else if !cur.is_empty() {
+            out.push(std::mem::take(&mut cur));
+        }
+    }
+    if !cur.is_empty() {
+        out.push(cur);
+    }
+    out
+}
+
+/// Number of agents of a record (0 without positions).
+fn agents_of(rec: &Recorder) -> usize {
+    if rec.ny == 0 {
+        return 0;
+    }
+    rec.positions.first().map_or(0, |p| p.len() / rec.ny)
+}
+
+/// Number of usable samples of a record.
+fn steps_of(rec: &Recorder) -> usize {
+    rec.t.len()
+}
+
+/// Component `c` of agent `a` over time, decimated.
+fn position_series(rec: &Recorder, a: usize, c: usize) -> Vec<(f64, f64)> {
+    let n = rec.t.len().min(rec.positions.len());
+    let idx = a * rec.ny + c;
+    decimate(n, MAX_POINTS, |k| {
+        (
+            rec.t[k],
+            rec.positions[k].get(idx).copied().unwrap_or(f64::NAN),
+        )
+    })
+}
+
+/// Agent `a`'s path in the plane (components 0 and 1), decimated by stride.
+fn plane_path(rec: &Recorder, a: usize) -> Vec<(f64, f64)> {
+    let n = rec.positions.len();
+    let stride = n.div_ceil(MAX_POINTS).max(1);
+    let (ix, iy) = (a * rec.ny, a * rec.ny + 1);
+    let get = |k: usize| {
+        let p = &rec.positions[k];
+        (
+            p.get(ix).copied().unwrap_or(f64::NAN),
+            p.get(iy).copied().unwrap_or(f64::NAN),
+        )
+    };
+    let mut out: Vec<(f64, f64)> = (0..n).step_by(stride).map(get).collect();
+    if n > 0 && (n - 1) % stride != 0 {
+        out.push(get(n - 1));
+    }
+    out
+}
+
+/// First and last finite point of a path.
+fn endpoints(path: &[(f64, f64)]) -> Option<((f64, f64), (f64, f64))> {
+    let finite = |p: &&(f64, f64)| p.0.is_finite() && p.1.is_finite();
+    let first = path.iter().find(finite)?;
+    let last = path.iter().rev().find(finite)?;
+    Some((*first, *last))
+}
+
+// ---------------------------------------------------------------------------
+// Styled lines and the legend column
+// ---------------------------------------------------------------------------
+
+/// One agent's polyline of one run: `(estimator, agent, points)`.
+type AgentLine = (EstimatorKind, usize, Vec<(f64, f64)>);
+
+/// How one sweep panel reads its value out of a point.
+type SweepValue = Box<dyn Fn(&SweepPoint) -> Option<f64>>;
+
+type F64Chart<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// Draws a polyline in the estimator's line style and the given colour.
+fn draw_styled<DB: DrawingBackend>(
+    chart: &mut F64Chart<'_, DB>,
+    points: &[(f64, f64)],
+    est: EstimatorKind,
+    color: RGBColor,
+) -> Result<()> {
+    for seg in segments(points) {
+        match est {
+            EstimatorKind::Zoh => {
+                chart
+                    .draw_series(LineSeries::new(seg, color.mix(0.45).stroke_width(5)))
+                    .map_err(pe)?;
+            }
+            EstimatorKind::Ole => {
+                chart
+                    .draw_series(std::iter::once(DashedPathElement::new(
+                        seg,
+                        10,
+                        6,
+                        color.stroke_width(2),
+                    )))
+                    .map_err(pe)?;
+            }
+            EstimatorKind::Cle => {
+                chart
+                    .draw_series(std::iter::once(DashedPathElement::new(
+                        seg,
+                        2,
+                        4,
+                        color.stroke_width(2),
+                    )))
+                    .map_err(pe)?;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// One line of the legend column.
+enum LegendItem {
+    /// A bold-ish heading.
+    Header(String),
+    /// A solid line in an agent colour.
+    Agent(usize),
+    /// A sample of the estimator's line style.
+    Estimator(EstimatorKind),
+    /// Start marker (hollow circle).
+    Start,
+    /// End marker (filled circle).
+    End,
+    /// Plain text.
+    Note(String),
+}
+
+fn draw_legend<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    items: &[LegendItem],
+) -> Result<()> {
+    let step = 25;
+    let mut y = 30;
+    let (x0, x1, xt) = (10, 52, 60);
+    for item in items {
+        let mid = y + LEGEND_SIZE as i32 / 2;
+        match item {
+            LegendItem::Header(s) => {
+                area.draw(&Text::new(s.clone(), (x0, y), font(LEGEND_SIZE + 1)))
+                    .map_err(pe)?;
+            }
+            LegendItem::Agent(i) => {
+                area.draw(&PathElement::new(
+                    vec![(x0, mid), (x1, mid)],
+                    agent_color(*i).stroke_width(3),
+                ))
+                .map_err(pe)?;
+                area.draw(&Text::new(
+                    format!("agent {}", i + 1),
+                    (xt, y),
+                    font(LEGEND_SIZE),
+                ))
+                .map_err(pe)?;
+            }
+            LegendItem::Estimator(e) => {
+                let pts = vec![(x0, mid), (x1, mid)];
+                let c = RGBColor(40, 40, 40);
+                match e {
+                    EstimatorKind::Zoh => area
+                        .draw(&PathElement::new(pts, c.mix(0.45).stroke_width(5)))
+                        .map_err(pe)?,
+                    EstimatorKind::Ole => area
+                        .draw(&DashedPathElement::new(pts, 10, 6, c.stroke_width(2)))
+                        .map_err(pe)?,
+                    EstimatorKind::Cle => area
+                        .draw(&DashedPathElement::new(pts, 2, 4, c.stroke_width(2)))
+                        .map_err(pe)?,
+                }
+                area.draw(&Text::new(label(*e), (xt, y), font(LEGEND_SIZE)))
+                    .map_err(pe)?;
+            }
+            LegendItem::Start => {
+                area.draw(&Circle::new(((x0 + x1) / 2, mid), 6, BLACK.stroke_width(2)))
+                    .map_err(pe)?;
+                area.draw(&Text::new("start", (xt, y), font(LEGEND_SIZE)))
+                    .map_err(pe)?;
+            }
+            LegendItem::End => {
+                area.draw(&Circle::new(((x0 + x1) / 2, mid), 6, BLACK.filled()))
+                    .map_err(pe)?;
+                area.draw(&Text::new("end", (xt, y), font(LEGEND_SIZE)))
+                    .map_err(pe)?;
+            }
+            LegendItem::Note(s) => {
+                area.draw(&Text::new(s.clone(), (x0, y), font(LEGEND_SIZE - 2)))
+                    .map_err(pe)?;
+            }
+        }
+        y += step;
+        if matches!(item, LegendItem::Header(_)) {
+            y += 2;
+        }
+    }
+    Ok(())
+}
+
+/// Legend items shared by `spatial` and `paths`.
+fn agent_legend(shown: usize, total: usize, runs: &[Run<'_>]) -> Vec<LegendItem> {
+    let mut items = vec![LegendItem::Header("Agents".into())];
+    items.extend((0..shown).map(LegendItem::Agent));
+    if shown < total {
+        items.push(LegendItem::Note(format!("(first {shown} of {total})")));
+    }
+    if shown == 0 {
+        items.push(LegendItem::Note("(no agents)".into()));
+    }
+    items.push(LegendItem::Header("Estimators".into()));
+    let mut kinds: Vec<EstimatorKind> = runs.iter().map(|r| r.estimator).collect();
+    kinds.sort();
+    kinds.dedup();
+    items.extend(kinds.into_iter().map(LegendItem::Estimator));
+    items
+}
+
+// ---------------------------------------------------------------------------
+// Simulation figures
+// ---------------------------------------------------------------------------
+
+/// Facts shared by the simulation figures.
+struct SimInfo {
+    ny: usize,
+    /// Largest number of agents over the runs.
+    total_agents: usize,
+    /// Agents drawn.
+    shown: usize,
+    /// Time range over all runs.
+    t_range: Range<f64>,
+}
+
+impl SimInfo {
+    fn new(runs: &[Run<'_>]) -> Result<Self> {
+        let ny = runs[0].record.ny;
+        if let Some(r) = runs.iter().find(|r| r.record.ny != ny) {
+            bail!(
+                "runs disagree on the output dimension ({} has ny = {}, {} has ny = {ny})",
+                label(r.estimator),
+                r.record.ny,
+                label(runs[0].estimator)
+            );
+        }
+        let total_agents = runs.iter().map(|r| agents_of(r.record)).max().unwrap_or(0);
+        let mut tb = Bounds::new();
+        for r in runs {
+            if let (Some(a), Some(b)) = (r.record.t.first(), r.record.t.last()) {
+                tb.add(*a);
+                tb.add(*b);
+            }
+        }
+        let t_range = if !tb.is_empty() && tb.hi > tb.lo {
+            tb.lo..tb.hi
+        } else {
+            tb.padded()
+        };
+        Ok(SimInfo {
+            ny,
+            total_agents,
+            shown: total_agents.min(MAX_AGENTS),
+            t_range,
+        })
+    }
+
+    /// Caption suffix when agents are left out.
+    fn agents_note(&self) -> String {
+        if self.shown < self.total_agents {
+            format!(" (first {} of {} agents)", self.shown, self.total_agents)
+        } else {
+            String::new()
+        }
+    }
+}
+
+struct Spatial<'r, 'a> {
+    caption: String,
+    runs: &'r [Run<'a>],
+    info: &'r SimInfo,
+}
+
+impl Figure for Spatial<'_, '_> {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()> {
+        let body = root.titled(&self.caption, font(CAPTION_SIZE)).map_err(pe)?;
+        let (w, _) = body.dim_in_pixel();
+        let (plot, legend) = body.split_horizontally(w.saturating_sub(LEGEND_WIDTH));
+        let comps: Vec<(usize, &str)> = if self.info.ny >= 2 {
+            vec![(0, "x [m]"), (1, "y [m]")]
+        } else {
+            vec![(0, "p [m]")]
+        };
+        let panels = plot.split_evenly((comps.len(), 1));
+        for (&(c, desc), panel) in comps.iter().zip(panels.iter()) {
+            // Series first (decimated), then the range from what is drawn.
+            let mut lines: Vec<AgentLine> = Vec::new();
+            let mut yb = Bounds::new();
+            for run in self.runs {
+                let n = agents_of(run.record).min(self.info.shown);
+                for a in 0..n {
+                    let s = position_series(run.record, a, c);
+                    s.iter().for_each(|p| yb.add(p.1));
+                    lines.push((run.estimator, a, s));
+                }
+            }
+            let mut chart = ChartBuilder::on(panel)
+                .margin(12)
+                .x_label_area_size(50)
+                .y_label_area_size(75)
+                .build_cartesian_2d(self.info.t_range.clone(), yb.padded())
+                .map_err(pe)?;
+            chart
+                .configure_mesh()
+                .x_desc("t [s]")
+                .y_desc(desc)
+                .label_style(font(TICK_SIZE))
+                .axis_desc_style(font(AXIS_DESC_SIZE))
+                .light_line_style(RGBColor(235, 235, 235))
+                .bold_line_style(RGBColor(210, 210, 210))
+                .draw()
+                .map_err(pe)?;
+            // ZOH (wide, translucent) first so the others stay visible on top.
+            let mut order: Vec<&AgentLine> = lines.iter().collect();
+            order.sort_by_key(|l| l.0);
+            for (est, a, s) in order {
+                draw_styled(&mut chart, s, *est, agent_color(*a))?;
+            }
+        }
+        let items = agent_legend(self.info.shown, self.info.total_agents, self.runs);
+        draw_legend(&legend, &items)
+    }
+}
+
+struct FormationError<'r, 'a> {
+    caption: String,
+    runs: &'r [Run<'a>],
+    info: &'r SimInfo,
+}
+
+impl Figure for FormationError<'_, '_> {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()> {
+        let body = root.titled(&self.caption, font(CAPTION_SIZE)).map_err(pe)?;
+        // Shared y ranges so the estimators compare at a glance.
+        let mut eb = Bounds::new();
+        let mut max_msgs = 0u32;
+        let mut prepared = Vec::new();
+        for run in self.runs {
+            let rec = run.record;
+            let n = steps_of(rec).min(rec.eta_norm.len());
+            let eta = decimate(n, MAX_POINTS, |k| (rec.t[k], rec.eta_norm[k]));
+            eta.iter().for_each(|p| eb.add(p.1));
+            let nm = rec.t.len().min(rec.messages.len());
+            let stems = stems_of(&rec.t[..nm], &rec.messages[..nm]);
+            max_msgs = max_msgs.max(stems.iter().map(|s| s.1).max().unwrap_or(0));
+            let events: u64 = rec.messages.iter().map(|&m| u64::from(m)).sum();
+            let finite: Vec<f64> = rec
+                .eta_norm
+                .iter()
+                .copied()
+                .filter(|v| v.is_finite())
+                .collect();
+            let mean = if finite.is_empty() {
+                f64::NAN
+            } else {
+                finite.iter().sum::<f64>() / finite.len() as f64
+            };
+            prepared.push((run.estimator, eta, stems, events, mean));
+        }
+        let eta_range = eb.padded_from_zero();
+        let stem_top = i64::from(max_msgs.max(1)) + 1;
+        let blocks = body.split_evenly((prepared.len().max(1), 1));
+        for ((est, eta, stems, events, mean), block) in prepared.iter().zip(blocks.iter()) {
+            let color = estimator_color(*est);
+            let (_, h) = block.dim_in_pixel();
+            let (top, bottom) = block.split_vertically((h as f64 * 0.6) as u32);
+            let mean_txt = if mean.is_finite() {
+                format!(", mean ‖η‖₂ = {mean:.4}")
+            } else {
+                String::new()
+            };
+            let mut chart = ChartBuilder::on(&top)
+                .caption(
+                    format!("{} — {events} trigger events{mean_txt}", label(*est)),
+                    font(PANEL_TITLE_SIZE),
+                )
+                .margin_left(12)
+                .margin_right(20)
+                .margin_top(4)
+                .x_label_area_size(22)
+                .y_label_area_size(75)
+                .build_cartesian_2d(self.info.t_range.clone(), eta_range.clone())
+                .map_err(pe)?;
+            chart
+                .configure_mesh()
+                .y_desc("‖η‖₂")
+                .y_labels(6)
+                .label_style(font(TICK_SIZE))
+                .axis_desc_style(font(AXIS_DESC_SIZE))
+                .light_line_style(RGBColor(235, 235, 235))
+                .bold_line_style(RGBColor(210, 210, 210))
+                .draw()
+                .map_err(pe)?;
+            for seg in segments(eta) {
+                chart
+                    .draw_series(LineSeries::new(seg, color.stroke_width(2)))
+                    .map_err(pe)?;
+            }
+            let mut sc = ChartBuilder::on(&bottom)
+                .margin_left(12)
+                .margin_right(20)
+                .margin_bottom(6)
+                .x_label_area_size(45)
+                .y_label_area_size(75)
+                .build_cartesian_2d(self.info.t_range.clone(), 0i64..stem_top)
+                .map_err(pe)?;
+            sc.configure_mesh()
+                .x_desc("t [s]")
+                .y_desc("events")
+                .y_labels(stem_top.min(5) as usize + 1)
+                .label_style(font(TICK_SIZE))
+                .axis_desc_style(font(AXIS_DESC_SIZE))
+                .light_line_style(RGBColor(240, 240, 240))
+                .bold_line_style(RGBColor(215, 215, 215))
+                .draw()
+                .map_err(pe)?;
+            sc.draw_series(stems.iter().map(|&(t, m)| {
+                PathElement::new(vec![(t, 0i64), (t, i64::from(m))], color.stroke_width(1))
+            }))
+            .map_err(pe)?;
+        }
+        Ok(())
+    }
+}
+
+/// Steps with trigger events as `(t, count)`; over [`MAX_POINTS`] steps the
+/// maximum of each bucket is kept.
+fn stems_of(t: &[f64], messages: &[u32]) -> Vec<(f64, u32)> {
+    let n = t.len().min(messages.len());
+    let buckets = if n > MAX_POINTS { MAX_POINTS } else { n };
+    let mut out = Vec::new();
+    for b in 0..buckets {
+        let lo = b * n / buckets;
+        let hi = ((b + 1) * n / buckets).clamp(lo + 1, n);
+        let best = (lo..hi).max_by_key(|&k| messages[k]).unwrap_or(lo);
+        if messages[best] > 0 && t[best].is_finite() {
+            out.push((t[best], messages[best]));
+        }
+    }
+    out
+}
+
+struct Paths<'r, 'a> {
+    caption: String,
+    runs: &'r [Run<'a>],
+    info: &'r SimInfo,
+}
+
+impl Figure for Paths<'_, '_> {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()> {
+        let body = root.titled(&self.caption, font(CAPTION_SIZE)).map_err(pe)?;
+        let (w, _) = body.dim_in_pixel();
+        let (plot, legend) = body.split_horizontally(w.saturating_sub(LEGEND_WIDTH));
+        let mut lines: Vec<AgentLine> = Vec::new();
+        let (mut xb, mut yb) = (Bounds::new(), Bounds::new());
+        for run in self.runs {
+            let n = agents_of(run.record).min(self.info.shown);
+            for a in 0..n {
+                let p = plane_path(run.record, a);
+                for q in &p {
+                    if q.0.is_finite() && q.1.is_finite() {
+                        xb.add(q.0);
+                        yb.add(q.1);
+                    }
+                }
+                lines.push((run.estimator, a, p));
+            }
+        }
+        // Equal aspect: widen the tighter range to the pixel ratio of the plot area.
+        const MARGIN: u32 = 15;
+        const XLAB: u32 = 50;
+        const YLAB: u32 = 75;
+        let (pw, ph) = plot.dim_in_pixel();
+        let pw = f64::from(pw.saturating_sub(2 * MARGIN + YLAB).max(1));
+        let ph = f64::from(ph.saturating_sub(2 * MARGIN + XLAB).max(1));
+        let (xr, yr) = (xb.padded(), yb.padded());
+        let (sx, sy) = (xr.end - xr.start, yr.end - yr.start);
+        let scale = (sx / pw).max(sy / ph);
+        let (cx, cy) = ((xr.start + xr.end) / 2.0, (yr.start + yr.end) / 2.0);
+        let (hx, hy) = (scale * pw / 2.0, scale * ph / 2.0);
+        let mut chart = ChartBuilder::on(&plot)
+            .margin(MARGIN)
+            .x_label_area_size(XLAB)
+            .y_label_area_size(YLAB)
+            .build_cartesian_2d((cx - hx)..(cx + hx), (cy - hy)..(cy + hy))
+            .map_err(pe)?;
+        chart
+            .configure_mesh()
+            .x_desc("x [m]")
+            .y_desc("y [m]")
+            .label_style(font(TICK_SIZE))
+            .axis_desc_style(font(AXIS_DESC_SIZE))
+            .light_line_style(RGBColor(235, 235, 235))
+            .bold_line_style(RGBColor(210, 210, 210))
+            .draw()
+            .map_err(pe)?;
+        let mut order: Vec<&AgentLine> = lines.iter().collect();
+        order.sort_by_key(|l| l.0);
+        for (est, a, p) in &order {
+            draw_styled(&mut chart, p, *est, agent_color(*a))?;
+        }
+        for (_, a, p) in &order {
+            if let Some((s, e)) = endpoints(p) {
+                let c = agent_color(*a);
+                chart
+                    .draw_series([
+                        Circle::new(s, 7, c.stroke_width(2)),
+                        Circle::new(e, 6, c.filled()),
+                    ])
+                    .map_err(pe)?;
+            }
+        }
+        let mut items = agent_legend(self.info.shown, self.info.total_agents, self.runs);
+        items.push(LegendItem::Header("Markers".into()));
+        items.push(LegendItem::Start);
+        items.push(LegendItem::End);
+        draw_legend(&legend, &items)
+    }
+}
+
+/// Writes the figures of a simulation into `dir` as PNG and SVG; returns the paths written.
+///
+/// Files (each as `.png` and `.svg`):
+///
+/// * `spatial`: paper Fig. 4, world x and y of every drawn agent over time (one
+///   panel each; one panel `p [m]` when `ny == 1`), agents by colour, estimators by
+///   line style, all estimators overlaid; legend column on the right.
+/// * `formation_error`: paper Fig. 5, one block per run: ‖η_k‖₂ over time and,
+///   in a small panel below, the trigger events per step as stems; the block title
+///   names the estimator, its total events and its mean ‖η‖₂. The y ranges are
+///   shared between blocks. The figure is 60 px + 340 px per run high (at least 800 px).
+/// * `paths`: the agents' paths in the plane (x vs y, equal aspect), start marked
+///   by a hollow circle and end by a filled one. Not written when `ny == 1`.
+///
+/// At most [`MAX_AGENTS`] agents are drawn (the caption says so); series longer
+/// than [`MAX_POINTS`] samples are decimated. `title` is a short caption prefix
+/// (e.g. "paper scenario"). Fails when `runs` is empty, the runs disagree on
+/// `ny`, the directory cannot be created or a file cannot be written.
+pub fn write_simulation_figures(dir: &Path, title: &str, runs: &[Run<'_>]) -> Result<Vec<PathBuf>> {
+    if runs.is_empty() {
+        bail!("no runs to plot");
+    }
+    prepare_dir(dir)?;
+    let info = SimInfo::new(runs)?;
+    let names: Vec<String> = runs.iter().map(|r| label(r.estimator)).collect();
+    let names = names.join(", ");
+    let note = info.agents_note();
+    let mut out = Vec::new();
+
+    let spatial = Spatial {
+        caption: with_prefix(title, &format!("spatial response, {names}{note}")),
+        runs,
+        info: &info,
+    };
+    write_figure(dir, "spatial", (WIDTH, HEIGHT), &spatial, &mut out)?;
+
+    let fe = FormationError {
+        caption: with_prefix(
+            title,
+            "formation error ‖η‖₂ and trigger events per step (whole network)",
+        ),
+        runs,
+        info: &info,
+    };
+    let fe_height = (60 + BLOCK_HEIGHT * runs.len() as u32).max(HEIGHT);
+    write_figure(dir, "formation_error", (WIDTH, fe_height), &fe, &mut out)?;
+
+    if info.ny >= 2 {
+        let paths = Paths {
+            caption: with_prefix(title, &format!("paths in the plane, {names}{note}")),
+            runs,
+            info: &info,
+        };
+        write_figure(dir, "paths", (WIDTH, HEIGHT), &paths, &mut out)?;
+    }
+    Ok(out)
+}
+
+// ---------------------------------------------------------------------------
+// Sweep figure
+// ---------------------------------------------------------------------------
+
+/// Compact tick label for σ: `1e-3`, `2.5e-4`.
+fn fmt_sigma(v: f64) -> String {
+    let s = format!("{v:.2e}");
+    match s.split_once('e') {
+        Some((m, e)) => {
+            let m = if m.contains('.') {
+                m.trim_end_matches('0').trim_end_matches('.')
+            } else {
+                m
+            };
+            format!("{m}e{e}")
+        }
+        None => s,
+    }
+}
+
+struct Tradeoff<'p> {
+    points: &'p [SweepPoint],
+}
+
+impl Tradeoff<'_> {
+    /// Per estimator (sorted), the feasible `(σ, value)` segments between
+    /// infeasible σ, sorted by σ.
+    #[allow(clippy::type_complexity)]
+    fn series(
+        &self,
+        value: impl Fn(&SweepPoint) -> Option<f64>,
+    ) -> Vec<(EstimatorKind, Vec<Vec<(f64, f64)>>)> {
+        let mut kinds: Vec<EstimatorKind> = self.points.iter().map(|p| p.estimator).collect();
+        kinds.sort();
+        kinds.dedup();
+        kinds
+            .into_iter()
+            .map(|k| {
+                let mut pts: Vec<&SweepPoint> = self
+                    .points
+                    .iter()
+                    .filter(|p| p.estimator == k && p.sigma.is_finite() && p.sigma > 0.0)
+                    .collect();
+                pts.sort_by(|a, b| a.sigma.total_cmp(&b.sigma));
+                let line: Vec<(f64, f64)> = pts
+                    .iter()
+                    .map(|p| (p.sigma, value(p).unwrap_or(f64::NAN)))
+                    .collect();
+                (k, segments(&line))
+            })
+            .collect()
+    }
+
+    fn sigma_range(&self) -> Range<f64> {
+        let mut b = Bounds::new();
+        for p in self.points {
+            if p.sigma > 0.0 {
+                b.add(p.sigma);
+            }
+        }
+        if b.is_empty() {
+            1e-4..1e-2
+        } else if b.hi / b.lo < 1.0 + 1e-9 {
+            (b.lo / 2.0)..(b.hi * 2.0)
+        } else {
+            let f = (b.hi / b.lo).powf(0.04);
+            (b.lo / f)..(b.hi * f)
+        }
+    }
+}
+
+impl Figure for Tradeoff<'_> {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()> {
+        let feasible = self
+            .points
+            .iter()
+            .filter(|p| p.events.is_some() || p.mean_eta.is_some())
+            .count();
+        let caption = format!(
+            "σ sweep: trigger events and mean ‖η‖₂ vs σ ({feasible} of {} points feasible)",
+            self.points.len()
+        );
+        let body = root.titled(&caption, font(CAPTION_SIZE)).map_err(pe)?;
+        let panels = body.split_evenly((1, 2));
+        let sr = self.sigma_range();
+        let specs: [(&str, SweepValue, SeriesLabelPosition); 2] = [
+            (
+                "trigger events",
+                Box::new(|p: &SweepPoint| p.events.map(|e| e as f64)),
+                SeriesLabelPosition::UpperRight,
+            ),
+            (
+                "mean ‖η‖₂",
+                Box::new(|p: &SweepPoint| p.mean_eta),
+                SeriesLabelPosition::UpperLeft,
+            ),
+        ];
+        for ((desc, value, pos), panel) in specs.iter().zip(panels.iter()) {
+            let series = self.series(value);
+            let mut yb = Bounds::new();
+            for (_, segs) in &series {
+                segs.iter().flatten().for_each(|p| yb.add(p.1));
+            }
+            let mut chart = ChartBuilder::on(panel)
+                .margin(15)
+                .x_label_area_size(50)
+                .y_label_area_size(80)
+                .build_cartesian_2d(sr.clone().log_scale(), yb.padded_from_zero())
+                .map_err(pe)?;
+            let int_fmt = |v: &f64| format!("{v:.0}");
+            let mut mesh = chart.configure_mesh();
+            mesh.x_desc("σ")
+                .y_desc(*desc)
+                .x_label_formatter(&|v| fmt_sigma(*v))
+                .label_style(font(TICK_SIZE))
+                .axis_desc_style(font(AXIS_DESC_SIZE))
+                .light_line_style(RGBColor(235, 235, 235))
+                .bold_line_style(RGBColor(210, 210, 210));
+            if *desc == "trigger events" {
+                mesh.y_label_formatter(&int_fmt);
+            }
+            mesh.draw().map_err(pe)?;
+            for (k, segs) in &series {
+                let color = estimator_color(*k);
+                let style = color.stroke_width(2);
+                chart
+                    .draw_series(LineSeries::new(std::iter::empty(), style))
+                    .map_err(pe)?
+                    .label(label(*k))
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], style));
+                for seg in segs {
+                    chart
+                        .draw_series(LineSeries::new(seg.iter().copied(), style))
+                        .map_err(pe)?;
+                    let pts = seg.iter().copied();
+                    match k {
+                        EstimatorKind::Zoh => chart
+                            .draw_series(pts.map(|p| Circle::new(p, 5, color.filled())))
+                            .map(|_| ()),
+                        EstimatorKind::Ole => chart
+                            .draw_series(pts.map(|p| TriangleMarker::new(p, 7, color.filled())))
+                            .map(|_| ()),
+                        EstimatorKind::Cle => chart
+                            .draw_series(pts.map(|p| Cross::new(p, 6, color.stroke_width(2))))
+                            .map(|_| ()),
+                    }
+                    .map_err(pe)?;
+                }
+            }
+            if !series.is_empty() {
+                chart
+                    .configure_series_labels()
+                    .position(pos.clone())
+                    .label_font(font(LEGEND_SIZE))
+                    .background_style(WHITE.mix(0.85))
+                    .border_style(RGBColor(160, 160, 160))
+                    .draw()
+                    .map_err(pe)?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Trade-off figure of a σ sweep: `tradeoff.{png,svg}` (1200×800), two panels:
+/// trigger events vs σ and mean ‖η‖₂ vs σ, one line with markers per estimator
+/// (ZOH circles, OLE triangles, CLE crosses), σ on a log axis. Infeasible points
+/// (`None`) are left out and break the line; points with σ ≤ 0 are ignored. An
+/// empty sweep gives empty axes. Returns the paths written.
+pub fn write_sweep_figure(dir: &Path, points: &[SweepPoint]) -> Result<Vec<PathBuf>> {
+    prepare_dir(dir)?;
+    let mut out = Vec::new();
+    write_figure(
+        dir,
+        "tradeoff",
+        (WIDTH, HEIGHT),
+        &Tradeoff { points },
+        &mut out,
+    )?;
+    Ok(out)
+}
+
+// ---------------------------------------------------------------------------
+// Tests
+// ---------------------------------------------------------------------------
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::time::{SystemTime, UNIX_EPOCH};
+
+    /// A fresh directory under the system temp dir.
+    fn temp_dir(name: &str) -> PathBuf {
+        let nanos = SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .map(|d| d.as_nanos())
+            .unwrap_or(0);
+        let d =
+            std::env::temp_dir().join(format!("etfc-plots-{name}-{}-{nanos}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    /// Removes the directory unless `ETFC_KEEP_PLOTS` is set (then prints it).
+    fn cleanup(dir: &Path) {
+        if std::env::var_os("ETFC_KEEP_PLOTS").is_some() {
+            eprintln!("figures kept in {}", dir.display());
+        } else {
+            let _ = std::fs::remove_dir_all(dir);
+        }
+    }
+
+    /// A synthetic record: `n` agents, `k` steps of 0.01 s, sinusoid positions.
+    fn record(n: usize, k: usize, ny: usize, phase: f64, every: usize) -> Recorder {
+        let mut r = Recorder::new(ny);
+        for s in 0..k {
+            let t = s as f64 * 0.01;
+            r.t.push(t);
+            r.eta_norm
+                .push((-t).exp() * (1.0 + 0.2 * (5.0 * t + phase).sin()).abs());
+            let sent: Vec<bool> = (0..n).map(|i| (s + i) % every == 0).collect();
+            r.messages.push(sent.iter().filter(|b| **b).count() as u32);
+            r.sent.push(sent);
+            let mut p = Vec::with_capacity(n * ny);
+            for i in 0..n {
+                for c in 0..ny {
+                    let a = i as f64 + 0.3 * c as f64;
+                    p.push(a + (t * (1.0 + 0.5 * c as f64) + phase + a).sin());
+                }
+            }
+            r.positions.push(p);
+            r.headings.push(vec![0.0; n]);
+        }
+        r
+    }
+
+    fn three_runs(recs: &[Recorder]) -> Vec<Run<'_>> {
+        EstimatorKind::ALL
+            .iter()
+            .zip(recs)
+            .map(|(&estimator, record)| Run { estimator, record })
+            .collect()
+    }
+
+    fn png_size(path: &Path) -> (u32, u32) {
+        let b = std::fs::read(path).unwrap();
+        assert!(b.len() > 24, "{} too short", path.display());
+        assert_eq!(
+            &b[..8],
+            b"\x89PNG\r\n\x1a\n",
+            "{} not a PNG",
+            path.display()
+        );
+        let w = u32::from_be_bytes(b[16..20].try_into().unwrap());
+        let h = u32::from_be_bytes(b[20..24].try_into().unwrap());
+        (w, h)
+    }
+
+    fn read_svg(path: &Path) -> String {
+        let s = std::fs::read_to_string(path).unwrap();
+        let body = s.trim_start();
+        let body = if body.starts_with("<?xml") {
+            &body[body.find("?>").unwrap() + 2..]
+        } else {
+            body
+        };
+        assert!(
+            body.trim_start().starts_with("<svg"),
+            "{} does not start with <svg",
+            path.display()
+        );
+        assert!(s.contains("<text"), "{} has no text", path.display());
+        s
+    }
+
+    fn names(paths: &[PathBuf]) -> Vec<String> {
+        paths
+            .iter()
+            .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+            .collect()
+    }
+
+    /// Checks existence, PNG sizes and SVG text for every returned file.
+    fn check_files(paths: &[PathBuf], labels: &[&str]) {
+        for p in paths {
+            assert!(p.exists(), "{} missing", p.display());
+            match p.extension().and_then(|e| e.to_str()) {
+                Some("png") => {
+                    let (w, h) = png_size(p);
+                    assert_eq!(w, WIDTH, "{}", p.display());
+                    if p.file_stem().unwrap() == "formation_error" {
+                        assert!(h >= HEIGHT, "{}", p.display());
+                    } else {
+                        assert_eq!(h, HEIGHT, "{}", p.display());
+                    }
+                }
+                Some("svg") => {
+                    let s = read_svg(p);
+                    for l in labels {
+                        assert!(s.contains(l), "{} lacks {l}", p.display());
+                    }
+                }
+                other => panic!("unexpected file type {other:?}"),
+            }
+        }
+    }
+
+    #[test]
+    fn simulation_figures_are_written() {
+        let dir = temp_dir("sim");
+        let recs: Vec<Recorder> = (0..3)
+            .map(|j| record(3, 201, 2, 0.1 * j as f64, 7 + j))
+            .collect();
+        let runs = three_runs(&recs);
+        let paths = write_simulation_figures(&dir, "synthetic", &runs).unwrap();
+        let mut got = names(&paths);
+        got.sort();
+        assert_eq!(
+            got,
+            [
+                "formation_error.png",
+                "formation_error.svg",
+                "paths.png",
+                "paths.svg",
+                "spatial.png",
+                "spatial.svg"
+            ]
+        );
+        check_files(&paths, &["ZOH", "OLE", "CLE"]);
+        let fe = read_svg(&dir.join("formation_error.svg"));
+        let events: u64 = recs[0].messages.iter().map(|&m| u64::from(m)).sum();
+        assert!(fe.contains(&format!("{events} trigger events")));
+        assert!(read_svg(&dir.join("spatial.svg")).contains("x [m]"));
+        assert!(read_svg(&dir.join("spatial.svg")).contains("y [m]"));
+        assert_eq!(png_size(&dir.join("formation_error.png")), (WIDTH, 1080));
+        cleanup(&dir);
+    }
+
+    #[test]
+    fn constant_signals_do_not_panic() {
+        let dir = temp_dir("const");
+        let mut r = record(2, 50, 2, 0.0, 1_000_000);
+        for p in &mut r.positions {
+            p.iter_mut().for_each(|v| *v = 0.5);
+        }
+        r.eta_norm.iter_mut().for_each(|v| *v = 0.0);
+        r.messages.iter_mut().for_each(|m| *m = 0);
+        let single = record(1, 1, 2, 0.0, 1);
+        let empty = Recorder::new(2);
+        let runs = [
+            Run {
+                estimator: EstimatorKind::Zoh,
+                record: &r,
+            },
+            Run {
+                estimator: EstimatorKind::Ole,
+                record: &single,
+            },
+            Run {
+                estimator: EstimatorKind::Cle,
+                record: &empty,
+            },
+        ];
+        let paths = write_simulation_figures(&dir, "", &runs).unwrap();
+        assert_eq!(paths.len(), 6);
+        check_files(&paths, &["ZOH", "OLE", "CLE"]);
+        // Non-finite samples are skipped, not fatal.
+        let mut nan = record(2, 30, 2, 0.0, 3);
+        nan.eta_norm[10] = f64::NAN;
+        nan.positions[5][0] = f64::INFINITY;
+        let runs = [Run {
+            estimator: EstimatorKind::Ole,
+            record: &nan,
+        }];
+        let paths = write_simulation_figures(&dir.join("nan"), "nan", &runs).unwrap();
+        check_files(&paths, &["OLE"]);
+        cleanup(&dir);
+    }
+
+    #[test]
+    fn single_output_skips_paths() {
+        let dir = temp_dir("ny1");
+        let recs: Vec<Recorder> = (0..3)
+            .map(|j| record(3, 201, 1, 0.2 * j as f64, 5))
+            .collect();
+        let runs = three_runs(&recs);
+        let paths = write_simulation_figures(&dir, "ny = 1", &runs).unwrap();
+        let mut got = names(&paths);
+        got.sort();
+        assert_eq!(
+            got,
+            [
+                "formation_error.png",
+                "formation_error.svg",
+                "spatial.png",
+                "spatial.svg"
+            ]
+        );
+        check_files(&paths, &["ZOH", "OLE", "CLE"]);
+        assert!(read_svg(&dir.join("spatial.svg")).contains("p [m]"));
+        cleanup(&dir);
+    }
+
+    #[test]
+    fn many_agents_and_long_series_are_reduced() {
+        let dir = temp_dir("big");
+        let rec = record(20, 12_001, 2, 0.0, 9);
+        let runs = [Run {
+            estimator: EstimatorKind::Cle,
+            record: &rec,
+        }];
+        let start = std::time::Instant::now();
+        let paths = write_simulation_figures(&dir, "big", &runs).unwrap();
+        eprintln!("big figures in {:?}", start.elapsed());
+        check_files(&paths, &["CLE"]);
+        for f in ["spatial.svg", "paths.svg"] {
+            assert!(
+                read_svg(&dir.join(f)).contains("first 12 of 20 agents"),
+                "{f}"
+            );
+        }
+        let s = read_svg(&dir.join("spatial.svg"));
+        assert!(s.contains("agent 12") && !s.contains("agent 13"));
+        cleanup(&dir);
+    }
+
+    #[test]
+    fn mismatched_or_missing_runs_fail() {
+        let dir = temp_dir("bad");
+        assert!(write_simulation_figures(&dir, "x", &[]).is_err());
+        let a = record(2, 10, 2, 0.0, 3);
+        let b = record(2, 10, 1, 0.0, 3);
+        let runs = [
+            Run {
+                estimator: EstimatorKind::Zoh,
+                record: &a,
+            },
+            Run {
+                estimator: EstimatorKind::Ole,
+                record: &b,
+            },
+        ];
+        assert!(write_simulation_figures(&dir, "x", &runs).is_err());
+        cleanup(&dir);
+    }
+
+    #[test]
+    fn sweep_figure_is_written() {
+        let dir = temp_dir("sweep");
+        let mut points = Vec::new();
+        for (j, &e) in EstimatorKind::ALL.iter().enumerate() {
+            for i in 0..7 {
+                let sigma = 1e-4 * 10f64.powf(i as f64 * 0.5);
+                let feasible = !(j == 1 && i == 3 || j == 2 && i == 6);
+                points.push(SweepPoint {
+                    sigma,
+                    estimator: e,
+                    events: feasible.then(|| (3000.0 / (1.0 + (i + j) as f64)) as u64),
+                    mean_eta: feasible.then_some(0.3 + 0.05 * i as f64 + 0.01 * j as f64),
+                });
+            }
+        }
+        let paths = write_sweep_figure(&dir, &points).unwrap();
+        assert_eq!(names(&paths), ["tradeoff.png", "tradeoff.svg"]);
+        check_files(&paths, &["ZOH", "OLE", "CLE", "σ"]);
+        cleanup(&dir);
+    }
+
+    #[test]
+    fn degenerate_sweeps_do_not_panic() {
+        let dir = temp_dir("sweep-degenerate");
+        let paths = write_sweep_figure(&dir, &[]).unwrap();
+        check_files(&paths, &[]);
+        let one = [SweepPoint {
+            sigma: 1e-3,
+            estimator: EstimatorKind::Zoh,
+            events: Some(5),
+            mean_eta: Some(0.4),
+        }];
+        check_files(&write_sweep_figure(&dir, &one).unwrap(), &["ZOH"]);
+        let infeasible = [
+            SweepPoint {
+                sigma: 1e-3,
+                estimator: EstimatorKind::Ole,
+                events: None,
+                mean_eta: None,
+            },
+            SweepPoint {
+                sigma: 0.0,
+                estimator: EstimatorKind::Ole,
+                events: Some(1),
+                mean_eta: Some(1.0),
+            },
+        ];
+        check_files(&write_sweep_figure(&dir, &infeasible).unwrap(), &["OLE"]);
+        cleanup(&dir);
+    }
+
+    #[test]
+    fn helpers() {
+        assert_eq!(fmt_sigma(1e-3), "1e-3");
+        assert_eq!(fmt_sigma(2.5e-4), "2.5e-4");
+        let mut b = Bounds::new();
+        assert_eq!(b.padded(), 0.0..1.0);
+        b.add(2.0);
+        let r = b.padded();
+        assert!(r.start < 2.0 && r.end > 2.0);
+        b.add(f64::NAN);
+        assert!(!b.is_empty());
+        let d = decimate(100_000, 1000, |k| (k as f64, (k as f64 * 0.01).sin()));
+        assert!(d.len() <= 1000 && d.len() >= 900);
+        assert!(d.windows(2).all(|w| w[0].0 < w[1].0));
+        let s = stems_of(&vec![0.0; 20_000], &vec![1; 20_000]);
+        assert!(s.len() <= MAX_POINTS);
+        assert_eq!(
+            segments(&[(0.0, 1.0), (1.0, f64::NAN), (2.0, 1.0)]).len(),
+            2
+        );
+    }
+}

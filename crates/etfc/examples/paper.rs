@@ -1,3 +1,5 @@
+//! The paper scenario built with the library API, step by step (the CLI reads
+//! scenarios/paper.toml instead): `cargo run --release -p etfc --example paper`.
 use etfc::estimator::{CleHeading, EstimatorKind};
 use etfc::graph::Graph;
 use etfc::model::{LpvModel, Scheduling, UnicycleParams};

@@ -3,10 +3,42 @@
 //! `L = D − W` for symmetric non-negative edge weights `W`; the graph must be
 //! connected, so `0 = λ1 < λ2 ≤ … ≤ λN`. The synthesis needs only `λ2` and `λN`
 //! (paper Theorem 1); the simulation needs the neighbour lists (`O(N + E)` per step).
+//!
+//! # Families
+//!
+//! Deterministic: [`Graph::complete`], [`Graph::ring`], [`Graph::path`],
+//! [`Graph::star`], [`Graph::torus`], [`Graph::grid`]. Seeded random (same seed,
+//! same edge list on every platform — see the PRNG notes in `graph/random.rs`):
+//! [`Graph::random_regular`] and [`Graph::k_nearest`], whose `λN/λ2` stays
+//! bounded as `N` grows (expanders with high probability), unlike rings, paths and
+//! grids where `λ2 → 0`.
+//!
+//! # Eigenvalues
+//!
+//! [`Graph::lambda2_lambda_n`] uses, in this order: a closed form (complete, ring,
+//! path, star, torus, grid and the ring lattice [`Graph::k_nearest`] with no extra
+//! edges, all with one common edge weight, e.g. after [`Graph::scaled`] or
+//! [`Graph::normalized`]); a dense symmetric eigendecomposition for
+//! `N ≤` [`DENSE_MAX`]; otherwise the sparse Lanczos iteration of
+//! [`Graph::lambda2_lambda_n_lanczos`] (see `graph/lanczos.rs` for the method),
+//! falling back to the dense solver if Lanczos fails and `N ≤` [`DENSE_LIMIT`].
+
+mod lanczos;
+mod random;
 
 use crate::error::{Error, Result};
 use nalgebra::DMatrix;
+use random::Rng;
 use serde::{Deserialize, Serialize};
+
+/// Largest `N` for which [`Graph::lambda2_lambda_n`] uses the dense eigensolver directly.
+pub const DENSE_MAX: usize = 400;
+/// Largest `N` that [`Graph::lambda2_lambda_n_dense`] accepts (`O(N³)` time, `O(N²)` memory).
+pub const DENSE_LIMIT: usize = 4000;
+/// Default relative residual tolerance of the Lanczos iteration: `‖Lv − λv‖ ≤ tol·λN`.
+pub const LANCZOS_TOL: f64 = 1e-10;
+/// Bound on the Lanczos steps of [`Graph::lambda2_lambda_n`] (beyond it: an error).
+pub const LANCZOS_MAX_ITER: usize = 5000;
 
 /// The family a graph was built from (recorded for reports and closed forms).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -22,6 +54,48 @@ pub enum GraphKind {
     Star,
     /// An explicit edge list.
     Edges,
+    /// A seeded random `d`-regular simple graph ([`Graph::random_regular`]).
+    RandomRegular,
+    /// A ring lattice plus seeded random long-range edges ([`Graph::k_nearest`]).
+    KNearest,
+    /// A 2-D torus, the grid with wrap-around ([`Graph::torus`]).
+    Torus,
+    /// A 2-D grid without wrap-around ([`Graph::grid`]).
+    Grid,
+}
+
+/// Which closed form (if any) gives the spectrum of the unit-weight graph.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Spectrum {
+    /// No closed form: dense or Lanczos.
+    General,
+    Complete,
+    Ring,
+    Path,
+    Star,
+    /// Cartesian product of two cycles (a cycle of length 1 is a point, of length 2 an edge).
+    Torus(usize, usize),
+    /// Cartesian product of two paths.
+    Grid(usize, usize),
+    /// Circulant: `i ~ i ± 1, …, i ± k (mod N)`.
+    RingLattice(usize),
+}
+
+/// What [`Graph::lambda2_lambda_n_lanczos`] found, with its convergence diagnostics.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LanczosEigs {
+    /// `λ2`, the Rayleigh quotient of the converged Ritz vector.
+    pub lambda2: f64,
+    /// `λN`, the Rayleigh quotient of the converged Ritz vector.
+    pub lambda_n: f64,
+    /// `‖L v − λ2 v‖` for the unit Ritz vector `v` of `λ2`.
+    pub residual2: f64,
+    /// `‖L v − λN v‖` for the unit Ritz vector `v` of `λN`.
+    pub residual_n: f64,
+    /// Lanczos steps taken (the Krylov dimension).
+    pub iterations: usize,
+    /// Sparse Laplacian products, both passes and the checks included.
+    pub matvecs: usize,
 }
 
 /// An undirected weighted graph on agents `0..n` (1-based in files and output).
@@ -33,7 +107,62 @@ pub struct Graph {
     start: Vec<usize>,
     adj: Vec<(usize, f64)>,
     degree: Vec<f64>,
-    unit_weights: bool,
+    /// `Some(w)` when every edge has weight `w` (closed forms scale by `w`).
+    uniform_weight: Option<f64>,
+    spectrum: Spectrum,
+}
+
+/// `2 − 2 cos θ` without cancellation for small `θ` (`4 sin²(θ/2)` there).
+fn one_minus_cos2(theta: f64) -> f64 {
+    if theta < std::f64::consts::FRAC_PI_2 {
+        let s = (0.5 * theta).sin();
+        4.0 * s * s
+    } else {
+        2.0 - 2.0 * theta.cos()
+    }
+}
+
+/// `(λ2, λmax)` of the cycle `C_m` as a simple graph (`None` for λ2 when `m = 1`).
+fn cycle_extremes(m: usize) -> (Option<f64>, f64) {
+    use std::f64::consts::PI;
+    match m {
+        1 => (None, 0.0),
+        2 => (Some(2.0), 2.0),
+        _ => {
+            let mf = m as f64;
+            (
+                Some(one_minus_cos2(2.0 * PI / mf)),
+                one_minus_cos2(2.0 * PI * (m / 2) as f64 / mf),
+            )
+        }
+    }
+}
+
+/// `(λ2, λmax)` of the path `P_m` (`None` for λ2 when `m = 1`).
+fn path_extremes(m: usize) -> (Option<f64>, f64) {
+    use std::f64::consts::PI;
+    if m == 1 {
+        return (None, 0.0);
+    }
+    let mf = m as f64;
+    (
+        Some(one_minus_cos2(PI / mf)),
+        one_minus_cos2(PI * (mf - 1.0) / mf),
+    )
+}
+
+/// `(λ2, λN)` of a Cartesian product from the factors' extremes.
+fn product_extremes(a: (Option<f64>, f64), b: (Option<f64>, f64)) -> (f64, f64) {
+    let l2 = match (a.0, b.0) {
+        (Some(x), Some(y)) => x.min(y),
+        (Some(x), None) | (None, Some(x)) => x,
+        (None, None) => 0.0,
+    };
+    (l2, a.1 + b.1)
+}
+
+fn graph_err(msg: String) -> Error {
+    Error::Graph(msg)
 }
 
 impl Graph {
@@ -57,7 +186,7 @@ impl Graph {
                 e.push((i, j, 1.0));
             }
         }
-        Self::build(n, &e, GraphKind::Complete)
+        Ok(Self::build(n, &e, GraphKind::Complete)?.with_spectrum(Spectrum::Complete))
     }
 
     /// The ring (cycle) graph; `n ≥ 3`.
@@ -68,83 +197,254 @@ impl Graph {
             )));
         }
         let e: Vec<_> = (0..n).map(|i| (i, (i + 1) % n, 1.0)).collect();
-        Self::build(n, &e, GraphKind::Ring)
+        Ok(Self::build(n, &e, GraphKind::Ring)?.with_spectrum(Spectrum::Ring))
     }
 
     /// The path graph.
     pub fn path(n: usize) -> Result<Self> {
         let e: Vec<_> = (0..n.saturating_sub(1)).map(|i| (i, i + 1, 1.0)).collect();
-        Self::build(n, &e, GraphKind::Path)
+        Ok(Self::build(n, &e, GraphKind::Path)?.with_spectrum(Spectrum::Path))
     }
 
     /// The star graph centred at agent 1.
     pub fn star(n: usize) -> Result<Self> {
         let e: Vec<_> = (1..n).map(|i| (0, i, 1.0)).collect();
-        Self::build(n, &e, GraphKind::Star)
+        Ok(Self::build(n, &e, GraphKind::Star)?.with_spectrum(Spectrum::Star))
+    }
+
+    /// The `rows × cols` torus (grid with wrap-around in both directions), agent
+    /// `r·cols + c` at row `r`, column `c`, unit weights.
+    ///
+    /// Eigenvalues `(2 − 2cos(2πa/rows)) + (2 − 2cos(2πb/cols))`. A dimension of 1
+    /// has no edges along it (`torus(1, n)` is the ring); a dimension of 2 has a
+    /// single edge along it (the wrap-around coincides with the direct edge and is
+    /// kept once, so that factor is the path `P2`, eigenvalues 0 and 2).
+    pub fn torus(rows: usize, cols: usize) -> Result<Self> {
+        let n = Self::grid_size("torus", rows, cols)?;
+        let mut e = Vec::with_capacity(2 * n);
+        for r in 0..rows {
+            for c in 0..cols {
+                let i = r * cols + c;
+                if cols > 1 && !(cols == 2 && c == 1) {
+                    e.push((i, r * cols + (c + 1) % cols, 1.0));
+                }
+                if rows > 1 && !(rows == 2 && r == 1) {
+                    e.push((i, ((r + 1) % rows) * cols + c, 1.0));
+                }
+            }
+        }
+        Ok(Self::build(n, &e, GraphKind::Torus)?.with_spectrum(Spectrum::Torus(rows, cols)))
+    }
+
+    /// The `rows × cols` grid without wrap-around, agent `r·cols + c`, unit weights.
+    ///
+    /// Eigenvalues `(2 − 2cos(πa/rows)) + (2 − 2cos(πb/cols))` (sums of path eigenvalues).
+    pub fn grid(rows: usize, cols: usize) -> Result<Self> {
+        let n = Self::grid_size("grid", rows, cols)?;
+        let mut e = Vec::with_capacity(2 * n);
+        for r in 0..rows {
+            for c in 0..cols {
+                let i = r * cols + c;
+                if c + 1 < cols {
+                    e.push((i, i + 1, 1.0));
+                }
+                if r + 1 < rows {
+                    e.push((i, i + cols, 1.0));
+                }
+            }
+        }
+        Ok(Self::build(n, &e, GraphKind::Grid)?.with_spectrum(Spectrum::Grid(rows, cols)))
+    }
+
+    fn grid_size(what: &str, rows: usize, cols: usize) -> Result<usize> {
+        if rows == 0 || cols == 0 {
+            return Err(graph_err(format!(
+                "{what}: rows and cols must be ≥ 1 (got rows = {rows}, cols = {cols})"
+            )));
+        }
+        match rows.checked_mul(cols) {
+            Some(n) if n >= 2 => Ok(n),
+            Some(n) => Err(graph_err(format!(
+                "{what}: rows·cols = {n}, but a formation needs at least 2 agents \
+                 (got rows = {rows}, cols = {cols})"
+            ))),
+            None => Err(graph_err(format!(
+                "{what}: rows·cols overflows (rows = {rows}, cols = {cols})"
+            ))),
+        }
+    }
+
+    /// A random simple connected `d`-regular graph on `n` agents, from `seed`.
+    ///
+    /// Method: a uniform pairing of the `n·d` half-edges (configuration model),
+    /// self-loops and repeated edges repaired by random edge switches (which never
+    /// create new defects); redrawn if disconnected (at most 100 draws). The result
+    /// is close to, though not exactly, uniform over `d`-regular graphs. `d = 2`
+    /// draws a uniformly random Hamiltonian cycle (the only connected 2-regular
+    /// graphs); `2d ≥ n` draws a random `(n − 1 − d)`-regular graph and takes its
+    /// complement (always connected then). Requires `n ≥ 2`, `1 ≤ d < n`, `n·d` even,
+    /// and `d ≥ 2` unless `n = 2`. Any seed, zero included; the same seed gives the
+    /// same edge list on every platform.
+    pub fn random_regular(n: usize, d: usize, seed: u64) -> Result<Self> {
+        let err = |m: String| Err(graph_err(format!("random_regular(n = {n}, d = {d}): {m}")));
+        if n < 2 {
+            return err(format!("n must be ≥ 2 agents (got n = {n})"));
+        }
+        if d >= n {
+            return err(format!(
+                "the degree d must be < n, a simple graph has at most n − 1 = {} neighbours",
+                n - 1
+            ));
+        }
+        if d == 0 || (d == 1 && n > 2) {
+            return err(format!(
+                "the degree d must be ≥ 2 (a {d}-regular graph on {n} agents is disconnected)"
+            ));
+        }
+        if (n * d) % 2 == 1 {
+            return err(
+                "n·d must be even (the sum of the degrees is twice the number of edges)".into(),
+            );
+        }
+        if n.checked_mul(d).is_none_or(|m| m >= u32::MAX as usize) {
+            return err("n·d is too large (must be < 2³²)".into());
+        }
+        let mut rng = Rng::new(seed);
+        let edges = if 2 * d >= n {
+            let dc = n - 1 - d;
+            let comp = if dc == 0 {
+                Vec::new()
+            } else {
+                (0..100)
+                    .find_map(|_| random::pair_stubs(n, dc, &mut rng, &|_, _| false))
+                    .ok_or_else(|| {
+                        graph_err(format!(
+                            "random_regular(n = {n}, d = {d}): could not draw the complement graph"
+                        ))
+                    })?
+            };
+            let mut nb: Vec<Vec<usize>> = vec![Vec::new(); n];
+            for &(u, v) in &comp {
+                nb[u].push(v);
+                nb[v].push(u);
+            }
+            let mut e = Vec::with_capacity(n * d / 2);
+            for (i, l) in nb.iter_mut().enumerate() {
+                l.sort_unstable();
+                let mut it = l.iter().peekable();
+                for j in i + 1..n {
+                    while it.peek().is_some_and(|&&x| x < j) {
+                        it.next();
+                    }
+                    if it.peek() != Some(&&j) {
+                        e.push((i, j, 1.0));
+                    }
+                }
+            }
+            e
+        } else if d == 2 {
+            let mut p: Vec<usize> = (0..n).collect();
+            rng.shuffle(&mut p);
+            (0..n).map(|i| (p[i], p[(i + 1) % n], 1.0)).collect()
+        } else {
+            let mut found = None;
+            for _ in 0..100 {
+                let Some(pairs) = random::pair_stubs(n, d, &mut rng, &|_, _| false) else {
+                    continue;
+                };
+                let e: Vec<_> = pairs.into_iter().map(|(u, v)| (u, v, 1.0)).collect();
+                let g = Self::build_unchecked(n, &e, GraphKind::RandomRegular)?;
+                if g.unreached_agent().is_none() {
+                    found = Some(g);
+                    break;
+                }
+            }
+            return found.ok_or_else(|| {
+                graph_err(format!(
+                    "random_regular(n = {n}, d = {d}): no simple connected graph in 100 draws \
+                     (try another seed or a larger d)"
+                ))
+            });
+        };
+        Self::build(n, &edges, GraphKind::RandomRegular)
+    }
+
+    /// A ring lattice with seeded random long-range edges (Newman–Watts-like:
+    /// edges are added, never rewired, so the graph stays connected).
+    ///
+    /// Agent `i` links to its `k` nearest agents on each side (`i ± 1, …, i ± k mod n`),
+    /// then `extra` long-range edges per agent are added: a random `extra`-regular
+    /// simple graph that avoids the lattice edges (same pairing-and-switch method as
+    /// [`Graph::random_regular`]; when `n·extra` is odd one agent gets `extra − 1`).
+    /// Degrees are `2k + extra`. With `extra ≥ 1` the graph is an expander with high
+    /// probability (bounded `λN/λ2`); `extra = 0` is the plain ring lattice, whose
+    /// eigenvalues `Σ_{s ≤ k} (2 − 2cos(2πas/n))` are used in closed form. Requires
+    /// `n ≥ 3`, `k ≥ 1`, `2k < n` and `2k + extra ≤ n − 1`.
+    pub fn k_nearest(n: usize, k: usize, extra: usize, seed: u64) -> Result<Self> {
+        let err = |m: String| {
+            Err(graph_err(format!(
+                "k_nearest(n = {n}, k = {k}, extra = {extra}): {m}"
+            )))
+        };
+        if n < 3 {
+            return err(format!("n must be ≥ 3 agents (got n = {n})"));
+        }
+        if k == 0 {
+            return err("k must be ≥ 1 (neighbours on each side of the ring)".into());
+        }
+        if 2 * k >= n {
+            return err(format!(
+                "k is too large: 2k must be < n (k = {k} neighbours on each side of {n} agents)"
+            ));
+        }
+        if 2 * k + extra > n - 1 {
+            return err(format!(
+                "extra is too large: the degree 2k + extra = {} must be ≤ n − 1 = {}",
+                2 * k + extra,
+                n - 1
+            ));
+        }
+        if n.checked_mul(extra).is_none_or(|m| m >= u32::MAX as usize) {
+            return err("n·extra is too large (must be < 2³²)".into());
+        }
+        let mut e = Vec::with_capacity(n * (2 * k + extra) / 2);
+        for i in 0..n {
+            for s in 1..=k {
+                e.push((i, (i + s) % n, 1.0));
+            }
+        }
+        if extra > 0 {
+            let mut rng = Rng::new(seed);
+            let (nn, kk) = (n as u32, k as u32);
+            let lattice = move |u: u32, v: u32| {
+                let d = u.abs_diff(v);
+                d.min(nn - d) <= kk
+            };
+            let pairs = (0..100)
+                .find_map(|_| random::pair_stubs(n, extra, &mut rng, &lattice))
+                .ok_or_else(|| {
+                    graph_err(format!(
+                        "k_nearest(n = {n}, k = {k}, extra = {extra}): could not place the \
+                         extra long-range edges in 100 draws (the graph is too dense; lower extra)"
+                    ))
+                })?;
+            e.extend(pairs.into_iter().map(|(u, v)| (u, v, 1.0)));
+        }
+        let g = Self::build(n, &e, GraphKind::KNearest)?;
+        Ok(if extra == 0 {
+            g.with_spectrum(Spectrum::RingLattice(k))
+        } else {
+            g
+        })
+    }
+
+    fn with_spectrum(mut self, s: Spectrum) -> Self {
+        self.spectrum = s;
+        self
     }
 
     fn build(n: usize, edges: &[(usize, usize, f64)], kind: GraphKind) -> Result<Self> {
-        if n < 2 {
-            return Err(Error::Graph(format!(
-                "a formation needs at least 2 agents (got {n})"
-            )));
-        }
-        let mut lists: Vec<Vec<(usize, f64)>> = vec![Vec::new(); n];
-        let mut unit = true;
-        for (k, &(i, j, w)) in edges.iter().enumerate() {
-            if i >= n || j >= n {
-                return Err(Error::Graph(format!(
-                    "edge {} ({}, {}) names an agent outside 1..{n}",
-                    k + 1,
-                    i + 1,
-                    j + 1
-                )));
-            }
-            if i == j {
-                return Err(Error::Graph(format!(
-                    "edge {} is a self-loop at agent {}",
-                    k + 1,
-                    i + 1
-                )));
-            }
-            if !(w.is_finite() && w > 0.0) {
-                return Err(Error::Graph(format!(
-                    "edge {} ({}, {}) has weight {w}; weights must be finite and > 0",
-                    k + 1,
-                    i + 1,
-                    j + 1
-                )));
-            }
-            if lists[i].iter().any(|&(m, _)| m == j) {
-                return Err(Error::Graph(format!(
-                    "edge {} ({}, {}) is listed twice",
-                    k + 1,
-                    i + 1,
-                    j + 1
-                )));
-            }
-            unit &= w == 1.0;
-            lists[i].push((j, w));
-            lists[j].push((i, w));
-        }
-        let mut start = Vec::with_capacity(n + 1);
-        let mut adj = Vec::with_capacity(2 * edges.len());
-        let mut degree = Vec::with_capacity(n);
-        start.push(0);
-        for mut l in lists {
-            l.sort_by_key(|&(j, _)| j);
-            degree.push(l.iter().map(|&(_, w)| w).sum());
-            adj.extend(l);
-            start.push(adj.len());
-        }
-        let g = Graph {
-            n,
-            kind,
-            start,
-            adj,
-            degree,
-            unit_weights: unit,
-        };
+        let g = Self::build_unchecked(n, edges, kind)?;
         if let Some(comp) = g.unreached_agent() {
             return Err(Error::Graph(format!(
                 "the graph is disconnected (λ2 = 0): agent {} cannot be reached from agent 1; \
@@ -153,6 +453,97 @@ impl Graph {
             )));
         }
         Ok(g)
+    }
+
+    /// Validates the edges and builds the CSR adjacency (rows sorted by neighbour),
+    /// without the connectivity check. Reports the first bad edge in list order.
+    fn build_unchecked(n: usize, edges: &[(usize, usize, f64)], kind: GraphKind) -> Result<Self> {
+        if n < 2 {
+            return Err(Error::Graph(format!(
+                "a formation needs at least 2 agents (got {n})"
+            )));
+        }
+        // First edge that is out of range, a self-loop or badly weighted.
+        let first_invalid = edges
+            .iter()
+            .position(|&(i, j, w)| i >= n || j >= n || i == j || !(w.is_finite() && w > 0.0));
+        let valid = &edges[..first_invalid.unwrap_or(edges.len())];
+        let mut count = vec![0usize; n + 1];
+        for &(i, j, _) in valid {
+            count[i + 1] += 1;
+            count[j + 1] += 1;
+        }
+        for i in 0..n {
+            count[i + 1] += count[i];
+        }
+        let start = count;
+        let mut fill = start.clone();
+        // (neighbour, weight, edge index) per row.
+        let mut slots = vec![(0usize, 0.0f64, 0usize); 2 * valid.len()];
+        for (k, &(i, j, w)) in valid.iter().enumerate() {
+            slots[fill[i]] = (j, w, k);
+            fill[i] += 1;
+            slots[fill[j]] = (i, w, k);
+            fill[j] += 1;
+        }
+        drop(fill);
+        // First repeated edge in list order: the smallest index of a second occurrence.
+        let mut first_dup: Option<usize> = None;
+        for i in 0..n {
+            let row = &mut slots[start[i]..start[i + 1]];
+            row.sort_unstable_by_key(|&(j, _, k)| (j, k));
+            for p in row.windows(2) {
+                if p[0].0 == p[1].0 {
+                    first_dup = Some(first_dup.map_or(p[1].2, |d| d.min(p[1].2)));
+                }
+            }
+        }
+        if let Some(k) = first_dup {
+            let (i, j, _) = edges[k];
+            return Err(Error::Graph(format!(
+                "edge {} ({}, {}) is listed twice",
+                k + 1,
+                i + 1,
+                j + 1
+            )));
+        }
+        if let Some(k) = first_invalid {
+            let (i, j, w) = edges[k];
+            return Err(Error::Graph(if i >= n || j >= n {
+                format!(
+                    "edge {} ({}, {}) names an agent outside 1..{n}",
+                    k + 1,
+                    i + 1,
+                    j + 1
+                )
+            } else if i == j {
+                format!("edge {} is a self-loop at agent {}", k + 1, i + 1)
+            } else {
+                format!(
+                    "edge {} ({}, {}) has weight {w}; weights must be finite and > 0",
+                    k + 1,
+                    i + 1,
+                    j + 1
+                )
+            }));
+        }
+        let adj: Vec<(usize, f64)> = slots.into_iter().map(|(j, w, _)| (j, w)).collect();
+        let degree: Vec<f64> = (0..n)
+            .map(|i| adj[start[i]..start[i + 1]].iter().map(|&(_, w)| w).sum())
+            .collect();
+        let uniform_weight = match adj.first() {
+            Some(&(_, w)) if adj.iter().all(|&(_, x)| x == w) => Some(w),
+            _ => None,
+        };
+        Ok(Graph {
+            n,
+            kind,
+            start,
+            adj,
+            degree,
+            uniform_weight,
+            spectrum: Spectrum::General,
+        })
     }
 
     /// Multiplies every edge weight by `w` (e.g. `3/N` normalizes a complete graph).
@@ -166,8 +557,27 @@ impl Graph {
         for d in &mut self.degree {
             *d *= w;
         }
-        self.unit_weights &= w == 1.0;
+        self.uniform_weight = self.uniform_weight.map(|u| u * w);
         Ok(self)
+    }
+
+    /// Divides every edge weight by the largest weighted degree `d_max`, so `λN ≤ 2`.
+    ///
+    /// For a `d`-regular graph (unit weights) this is `L = I − A/d` exactly, the
+    /// symmetric normalized Laplacian `I − D^{-1/2} A D^{-1/2}`. For other graphs it
+    /// is the uniform scaling by `1/d_max`, not the symmetric normalization (which is
+    /// not the Laplacian of any graph); the eigenvectors are unchanged and every
+    /// eigenvalue is divided by `d_max`, so `λN/λ2` is unchanged.
+    pub fn normalized(mut self) -> Self {
+        let dmax = self.max_degree();
+        for a in &mut self.adj {
+            a.1 /= dmax;
+        }
+        for d in &mut self.degree {
+            *d /= dmax;
+        }
+        self.uniform_weight = self.uniform_weight.map(|u| u / dmax);
+        self
     }
 
     /// Number of agents `N`.
@@ -182,13 +592,32 @@ impl Graph {
     pub fn n_edges(&self) -> usize {
         self.adj.len() / 2
     }
-    /// Neighbours of agent `i` with their weights.
+    /// Neighbours of agent `i` with their weights, sorted by neighbour.
     pub fn neighbors(&self, i: usize) -> &[(usize, f64)] {
         &self.adj[self.start[i]..self.start[i + 1]]
     }
     /// Weighted degree `L_ii`.
     pub fn degree(&self, i: usize) -> f64 {
         self.degree[i]
+    }
+    /// The largest weighted degree (`λN ≤ 2·max_degree`, Gershgorin).
+    pub fn max_degree(&self) -> f64 {
+        self.degree.iter().copied().fold(0.0, f64::max)
+    }
+    /// The undirected edges `(i, j, w)` with `i < j`, sorted (0-based).
+    pub fn edges(&self) -> Vec<(usize, usize, f64)> {
+        (0..self.n)
+            .flat_map(|i| {
+                self.neighbors(i)
+                    .iter()
+                    .filter(move |&&(j, _)| j > i)
+                    .map(move |&(j, w)| (i, j, w))
+            })
+            .collect()
+    }
+    /// `Some(w)` when every edge has the same weight `w`.
+    pub fn uniform_weight(&self) -> Option<f64> {
+        self.uniform_weight
     }
     /// Whether every pair of agents is adjacent (required by the closed-loop estimator).
     pub fn is_complete(&self) -> bool {
@@ -232,35 +661,76 @@ impl Graph {
         l
     }
 
-    /// `(λ2, λN)` of the Laplacian: closed forms for the unweighted families,
-    /// a dense symmetric eigendecomposition otherwise.
-    pub fn lambda2_lambda_n(&self) -> Result<(f64, f64)> {
-        use std::f64::consts::PI;
-        let n = self.n as f64;
-        if self.unit_weights {
-            match self.kind {
-                GraphKind::Complete => return Ok((n, n)),
-                GraphKind::Star => return Ok((1.0, n)),
-                GraphKind::Path => {
-                    return Ok((
-                        2.0 - 2.0 * (PI / n).cos(),
-                        2.0 - 2.0 * (PI * (n - 1.0) / n).cos(),
-                    ))
-                }
-                GraphKind::Ring => {
-                    let half = (self.n / 2) as f64;
-                    return Ok((
-                        2.0 - 2.0 * (2.0 * PI / n).cos(),
-                        2.0 - 2.0 * (2.0 * PI * half / n).cos(),
-                    ));
-                }
-                GraphKind::Edges => {}
-            }
+    /// `y = L x` with the sparse Laplacian (`O(N + E)`); `x` and `y` have length `N`.
+    pub fn laplacian_mul(&self, x: &[f64], y: &mut [f64]) {
+        assert!(
+            x.len() == self.n && y.len() == self.n,
+            "laplacian_mul: length ≠ N"
+        );
+        for i in 0..self.n {
+            let s: f64 = self.neighbors(i).iter().map(|&(j, w)| w * x[j]).sum();
+            y[i] = self.degree[i] * x[i] - s;
         }
-        if self.n > 4000 {
+    }
+
+    /// `(λ2, λN)` of the unit-weight family in closed form, times the common weight.
+    fn closed_form(&self) -> Option<(f64, f64)> {
+        use std::f64::consts::PI;
+        let w = self.uniform_weight?;
+        let n = self.n as f64;
+        let (l2, ln) = match self.spectrum {
+            Spectrum::General => return None,
+            Spectrum::Complete => (n, n),
+            Spectrum::Star => (1.0, n),
+            Spectrum::Path => {
+                let (a, b) = path_extremes(self.n);
+                (a?, b)
+            }
+            Spectrum::Ring => {
+                let (a, b) = cycle_extremes(self.n);
+                (a?, b)
+            }
+            Spectrum::Torus(r, c) => product_extremes(cycle_extremes(r), cycle_extremes(c)),
+            Spectrum::Grid(r, c) => product_extremes(path_extremes(r), path_extremes(c)),
+            Spectrum::RingLattice(k) => {
+                let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
+                for a in 1..=self.n / 2 {
+                    let lam: f64 = (1..=k)
+                        .map(|s| one_minus_cos2(2.0 * PI * ((a * s) % self.n) as f64 / n))
+                        .sum();
+                    lo = lo.min(lam);
+                    hi = hi.max(lam);
+                }
+                (lo, hi)
+            }
+        };
+        Some((w * l2, w * ln))
+    }
+
+    /// `(λ2, λN)` of the Laplacian: closed forms for the regular families with one
+    /// common edge weight, a dense symmetric eigendecomposition for `N ≤ DENSE_MAX`,
+    /// the sparse Lanczos iteration (tolerance [`LANCZOS_TOL`]) above, with the dense
+    /// solver as a fallback up to [`DENSE_LIMIT`] agents.
+    pub fn lambda2_lambda_n(&self) -> Result<(f64, f64)> {
+        if let Some(l) = self.closed_form() {
+            return Ok(l);
+        }
+        if self.n <= DENSE_MAX {
+            return self.lambda2_lambda_n_dense();
+        }
+        match self.lambda2_lambda_n_lanczos(LANCZOS_TOL, LANCZOS_MAX_ITER) {
+            Ok(e) => Ok((e.lambda2, e.lambda_n)),
+            Err(_) if self.n <= DENSE_LIMIT => self.lambda2_lambda_n_dense(),
+            Err(e) => Err(e),
+        }
+    }
+
+    /// `(λ2, λN)` from a dense symmetric eigendecomposition (nalgebra; `N ≤ DENSE_LIMIT`).
+    pub fn lambda2_lambda_n_dense(&self) -> Result<(f64, f64)> {
+        if self.n > DENSE_LIMIT {
             return Err(Error::Graph(format!(
                 "λ2/λN of a general graph with {} agents needs a dense eigendecomposition; \
-                 at most 4000 agents are supported for explicit edge lists",
+                 at most {DENSE_LIMIT} agents are supported by the dense solver",
                 self.n
             )));
         }
@@ -268,6 +738,45 @@ impl Graph {
         let mut ev: Vec<f64> = eig.iter().copied().collect();
         ev.sort_by(|a, b| a.total_cmp(b));
         Ok((ev[1], ev[self.n - 1]))
+    }
+
+    /// `λ2` and `λN` by the sparse Lanczos iteration on `L` restricted to `1⊥`,
+    /// converged when both Ritz residuals satisfy `‖Lv − λv‖ ≤ tol·λN` (`‖v‖ = 1`);
+    /// at most `max_iter` steps, else an [`Error::Graph`]. `O(N + E)` memory.
+    pub fn lambda2_lambda_n_lanczos(&self, tol: f64, max_iter: usize) -> Result<LanczosEigs> {
+        if !(tol.is_finite() && tol > 0.0) {
+            return Err(graph_err(format!(
+                "Lanczos tolerance must be > 0 (got {tol})"
+            )));
+        }
+        if max_iter == 0 {
+            return Err(graph_err("Lanczos max_iter must be ≥ 1".into()));
+        }
+        if self.n > u32::MAX as usize {
+            return Err(graph_err(format!(
+                "{} agents are too many for Lanczos",
+                self.n
+            )));
+        }
+        let op = lanczos::Laplacian {
+            start: &self.start,
+            col: self.adj.iter().map(|&(j, _)| j as u32).collect(),
+            val: match self.uniform_weight {
+                Some(_) => Vec::new(),
+                None => self.adj.iter().map(|&(_, w)| w).collect(),
+            },
+            uniform: self.uniform_weight.unwrap_or(0.0),
+            diag: &self.degree,
+        };
+        let e = lanczos::extremes(&op, tol, max_iter).map_err(graph_err)?;
+        Ok(LanczosEigs {
+            lambda2: e.lambda2,
+            lambda_n: e.lambda_n,
+            residual2: e.residual2,
+            residual_n: e.residual_n,
+            iterations: e.iterations,
+            matvecs: e.matvecs,
+        })
     }
 }
 

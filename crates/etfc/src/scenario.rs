@@ -345,7 +345,8 @@ fn parse_model(ctx: &Ctx<'_>, a: &RawAgent) -> Result<LpvModel> {
                      theta_max, form, A, Bu, Bw, Cy, scheduling, frame",
                 ));
             }
-            let ts = a.ts.ok_or_else(|| ctx.err("[agent].ts", "missing (sampling time [s])"))?;
+            let ts =
+                a.ts.ok_or_else(|| ctx.err("[agent].ts", "missing (sampling time [s])"))?;
             if !(ts > 0.0 && ts.is_finite()) {
                 return Err(ctx.err("[agent].ts", format!("must be > 0 (got {ts})")));
             }
@@ -382,7 +383,10 @@ fn parse_model(ctx: &Ctx<'_>, a: &RawAgent) -> Result<LpvModel> {
             if tmin.len() > 8 {
                 return Err(ctx.err(
                     "[agent].theta_min",
-                    format!("{} scheduling variables: at most 8 are supported", tmin.len()),
+                    format!(
+                        "{} scheduling variables: at most 8 are supported",
+                        tmin.len()
+                    ),
                 ));
             }
             let nth = tmin.len();
@@ -428,11 +432,17 @@ fn parse_model(ctx: &Ctx<'_>, a: &RawAgent) -> Result<LpvModel> {
                 }
                 Ok(ms)
             };
-            let (am, bum, bwm, cym) = (get("A", &a.a)?, get("Bu", &a.bu)?, get("Bw", &a.bw)?, get("Cy", &a.cy)?);
+            let (am, bum, bwm, cym) = (
+                get("A", &a.a)?,
+                get("Bu", &a.bu)?,
+                get("Bw", &a.bw)?,
+                get("Cy", &a.cy)?,
+            );
             let nx = am[0].nrows();
-            let sched = a.scheduling.clone().ok_or_else(|| {
-                ctx.err("[agent].scheduling", "missing (rows of C_θ, θ = C_θ x)")
-            })?;
+            let sched = a
+                .scheduling
+                .clone()
+                .ok_or_else(|| ctx.err("[agent].scheduling", "missing (rows of C_θ, θ = C_θ x)"))?;
             rows_f64(ctx, "[agent].scheduling", &sched)?;
             if sched.len() != nth || sched.iter().any(|r| r.len() != nx) {
                 return Err(ctx.err(
@@ -441,7 +451,10 @@ fn parse_model(ctx: &Ctx<'_>, a: &RawAgent) -> Result<LpvModel> {
                 ));
             }
             let c_theta = DMatrix::from_fn(nth, nx, |i, j| sched[i][j]);
-            let frame = a.frame.as_ref().map(|f| DVector::from_vec(f.heading_rate.clone()));
+            let frame = a
+                .frame
+                .as_ref()
+                .map(|f| DVector::from_vec(f.heading_rate.clone()));
             let terms: Vec<VertexMatrices> = (0..count)
                 .map(|l| VertexMatrices {
                     a: am[l].clone(),
@@ -481,7 +494,10 @@ fn parse_graph(ctx: &Ctx<'_>, g: &RawGraph) -> Result<Graph> {
     if g.kind != "edges" && (g.edges.is_some() || g.weights.is_some()) {
         return Err(ctx.err(
             "[graph].edges",
-            format!("edges/weights are only for kind = \"edges\" (kind is \"{}\")", g.kind),
+            format!(
+                "edges/weights are only for kind = \"edges\" (kind is \"{}\")",
+                g.kind
+            ),
         ));
     }
     let graph = match g.kind.as_str() {
@@ -498,7 +514,11 @@ fn parse_graph(ctx: &Ctx<'_>, g: &RawGraph) -> Result<Graph> {
                 Some(w) if w.len() != edges.len() => {
                     return Err(ctx.err(
                         "[graph].weights",
-                        format!("has {} entries but there are {} edges", w.len(), edges.len()),
+                        format!(
+                            "has {} entries but there are {} edges",
+                            w.len(),
+                            edges.len()
+                        ),
                     ))
                 }
                 Some(w) => w.clone(),
@@ -509,7 +529,11 @@ fn parse_graph(ctx: &Ctx<'_>, g: &RawGraph) -> Result<Graph> {
                 if e.len() != 2 {
                     return Err(ctx.err(
                         "[graph].edges",
-                        format!("edge {} has {} entries, expected a pair [i, j]", k + 1, e.len()),
+                        format!(
+                            "edge {} has {} entries, expected a pair [i, j]",
+                            k + 1,
+                            e.len()
+                        ),
                     ));
                 }
                 for &a in e {
@@ -631,9 +655,9 @@ impl Scenario {
                 }
                 let mut out = Vec::new();
                 for e in list {
-                    let k: EstimatorKind = e.parse().map_err(|m: String| {
-                        ctx.err("[simulation].estimators", m)
-                    })?;
+                    let k: EstimatorKind = e
+                        .parse()
+                        .map_err(|m: String| ctx.err("[simulation].estimators", m))?;
                     if !out.contains(&k) {
                         out.push(k);
                     }
@@ -672,12 +696,18 @@ impl Scenario {
         )?
         .map_or(Scheduling::Clamp, |n| n.0);
         if !(s.t_final.is_finite() && s.t_final > 0.0) {
-            return Err(ctx.err("[simulation].t_final", format!("must be > 0 (got {})", s.t_final)));
+            return Err(ctx.err(
+                "[simulation].t_final",
+                format!("must be > 0 (got {})", s.t_final),
+            ));
         }
         if s.t_final / model.ts > 1e8 {
             return Err(ctx.err(
                 "[simulation].t_final",
-                format!("{} s at Ts = {} s is more than 1e8 steps", s.t_final, model.ts),
+                format!(
+                    "{} s at Ts = {} s is more than 1e8 steps",
+                    s.t_final, model.ts
+                ),
             ));
         }
         let mut sim = SimConfig::new(n, &model, s.t_final, design.sigma);
@@ -687,22 +717,27 @@ impl Scenario {
         sim.trigger = trigger;
         sim.cle_heading = cle_heading;
         sim.controller = controller;
-        let check_rows = |key: &str, rows: &Vec<Vec<f64>>, width: usize, what: &str| -> Result<()> {
-            rows_f64(&ctx, key, rows)?;
-            if rows.len() != n {
-                return Err(ctx.err(
-                    key,
-                    format!("has {} rows, expected one per agent (N = {n})", rows.len()),
-                ));
-            }
-            if let Some((i, r)) = rows.iter().enumerate().find(|(_, r)| r.len() != width) {
-                return Err(ctx.err(
-                    key,
-                    format!("row of agent {} has {} values, expected {what} = {width}", i + 1, r.len()),
-                ));
-            }
-            Ok(())
-        };
+        let check_rows =
+            |key: &str, rows: &Vec<Vec<f64>>, width: usize, what: &str| -> Result<()> {
+                rows_f64(&ctx, key, rows)?;
+                if rows.len() != n {
+                    return Err(ctx.err(
+                        key,
+                        format!("has {} rows, expected one per agent (N = {n})", rows.len()),
+                    ));
+                }
+                if let Some((i, r)) = rows.iter().enumerate().find(|(_, r)| r.len() != width) {
+                    return Err(ctx.err(
+                        key,
+                        format!(
+                            "row of agent {} has {} values, expected {what} = {width}",
+                            i + 1,
+                            r.len()
+                        ),
+                    ));
+                }
+                Ok(())
+            };
         if let Some(r) = &s.reference {
             check_rows("[simulation].reference", r, model.ny(), "ny")?;
             sim.references = r.clone();
@@ -715,7 +750,10 @@ impl Scenario {
             if h.len() != n || h.iter().any(|v| !v.is_finite()) {
                 return Err(ctx.err(
                     "[simulation].initial_heading",
-                    format!("expected {n} finite numbers (one per agent), got {}", h.len()),
+                    format!(
+                        "expected {n} finite numbers (one per agent), got {}",
+                        h.len()
+                    ),
                 ));
             }
             sim.initial_heading = h.clone();
@@ -848,7 +886,12 @@ agents = 4
         let sv = Scenario::from_toml_str(v, "v.toml").unwrap();
         let sa = Scenario::from_toml_str(a, "a.toml").unwrap();
         for l in 0..2 {
-            assert!((&sv.model.vertices[l].a - &sa.model.vertices[l].a).abs().max() < 1e-15);
+            assert!(
+                (&sv.model.vertices[l].a - &sa.model.vertices[l].a)
+                    .abs()
+                    .max()
+                    < 1e-15
+            );
         }
         assert_eq!(sv.estimators, vec![EstimatorKind::Zoh, EstimatorKind::Ole]);
         assert_eq!(sv.sim.trigger, TriggerMode::Fixpoint);

@@ -1,0 +1,59 @@
+//! Criterion benchmarks of the large-graph kernels: construction of the seeded
+//! random families and λ2/λN by the sparse Lanczos iteration.
+//!
+//! `cargo bench -p etfc --bench graph`; the Lanczos step counts and residuals
+//! are printed once before the measurements.
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use etfc::graph::{Graph, LANCZOS_MAX_ITER, LANCZOS_TOL};
+use std::hint::black_box;
+
+const N: usize = 100_000;
+
+fn bench_construction(c: &mut Criterion) {
+    let mut g = c.benchmark_group("graph_construction");
+    g.sample_size(10);
+    g.bench_function("random_regular_100k_d6", |b| {
+        b.iter(|| Graph::random_regular(black_box(N), 6, 1).unwrap())
+    });
+    g.bench_function("k_nearest_100k_k3_extra2", |b| {
+        b.iter(|| Graph::k_nearest(black_box(N), 3, 2, 1).unwrap())
+    });
+    g.bench_function("torus_316x316", |b| {
+        b.iter(|| Graph::torus(black_box(316), 316).unwrap())
+    });
+    g.finish();
+}
+
+fn bench_eigenvalues(c: &mut Criterion) {
+    let cases = [
+        (
+            "random_regular_100k_d6",
+            Graph::random_regular(N, 6, 1).unwrap(),
+        ),
+        (
+            "k_nearest_100k_k3_extra2",
+            Graph::k_nearest(N, 3, 2, 1).unwrap(),
+        ),
+    ];
+    for (name, graph) in &cases {
+        let e = graph
+            .lambda2_lambda_n_lanczos(LANCZOS_TOL, LANCZOS_MAX_ITER)
+            .unwrap();
+        println!(
+            "{name}: λ2 = {:.12} λN = {:.12} (residuals {:.1e}, {:.1e}; {} steps, {} products)",
+            e.lambda2, e.lambda_n, e.residual2, e.residual_n, e.iterations, e.matvecs
+        );
+    }
+    let mut g = c.benchmark_group("graph_lambda2_lambda_n");
+    g.sample_size(10);
+    for (name, graph) in &cases {
+        g.bench_function(*name, |b| {
+            b.iter(|| black_box(graph).lambda2_lambda_n().unwrap())
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench_construction, bench_eigenvalues);
+criterion_main!(benches);

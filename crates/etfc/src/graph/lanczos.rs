@@ -1,0 +1,486 @@
+//! λ2 and λN of a large sparse Laplacian by the Lanczos iteration.
+//!
+//! # Method
+//!
+//! One symmetric Lanczos run on `L` restricted to `1⊥` (the start vector and every
+//! new Lanczos vector are projected onto `1⊥`, i.e. the constant vector `1/√N`,
+//! `L·1 = 0`, is deflated explicitly at each step). Both ends of the spectrum of
+//! `L|1⊥` are `λ2` and `λN`, and Lanczos approximates both extremes at once.
+//!
+//! No reorthogonalization is done against the earlier Lanczos vectors (memory stays
+//! at a few vectors of length `N`, each step costs one sparse product and `O(N)`):
+//! loss of orthogonality only produces duplicate ("ghost") copies of converged
+//! Ritz values, which does not disturb the extreme ones (Paige). The deflation of
+//! `1` is the one reorthogonalization that matters — without it rounding errors
+//! along `1` grow like the Lanczos polynomial at 0 and a spurious Ritz value near
+//! 0 would appear.
+//!
+//! Convergence is judged on the residual `‖L v − λ v‖` of unit Ritz vectors:
+//! 1. Pass 1 runs the recurrence and, every few steps, finds the extreme eigenvalues
+//!    of the tridiagonal `T_k` by bisection (Sturm counts) and their eigenvectors `s`
+//!    by inverse iteration; the residual estimate is `β_k·|s_k| + ‖T_k s − θ s‖`.
+//! 2. Once both estimates are below `tol·λN / 2`, pass 2 regenerates the same
+//!    Lanczos vectors (the recurrence is deterministic, so bit-identical) and forms
+//!    the two Ritz vectors `v = V s`, then returns their Rayleigh quotients and the
+//!    true residuals `‖L v − ρ v‖ / ‖v‖`. An end whose true residual exceeds
+//!    `tol·λN` has its target lowered tenfold and pass 1 resumes.
+//!
+//! A residual `r` guarantees an eigenvalue within `r` of the Ritz value (and, with a
+//! gap `δ` to the next eigenvalue, within `r²/δ`). The iteration is bounded by
+//! `max_iter` steps; running out is an error.
+
+/// The Laplacian in compact CSR form: `y = D x − W x`.
+pub(super) struct Laplacian<'a> {
+    /// Row starts into `col` / `val` (length `n + 1`).
+    pub start: &'a [usize],
+    /// Column indices (`u32` to halve the memory traffic of the product).
+    pub col: Vec<u32>,
+    /// Edge weights, or empty when every edge has weight `uniform`.
+    pub val: Vec<f64>,
+    /// The common edge weight when `val` is empty.
+    pub uniform: f64,
+    /// Weighted degrees (the diagonal).
+    pub diag: &'a [f64],
+}
+
+impl Laplacian<'_> {
+    fn n(&self) -> usize {
+        self.diag.len()
+    }
+
+    /// `y = L x`; returns `xᵀ L x` as a by-product.
+    fn apply(&self, x: &[f64], y: &mut [f64]) -> f64 {
+        let mut quad = 0.0;
+        if self.val.is_empty() {
+            let w = self.uniform;
+            for i in 0..self.n() {
+                let mut s = 0.0;
+                for &j in &self.col[self.start[i]..self.start[i + 1]] {
+                    s += x[j as usize];
+                }
+                let yi = self.diag[i] * x[i] - w * s;
+                y[i] = yi;
+                quad += yi * x[i];
+            }
+        } else {
+            for i in 0..self.n() {
+                let (a, b) = (self.start[i], self.start[i + 1]);
+                let mut s = 0.0;
+                for (&j, &w) in self.col[a..b].iter().zip(&self.val[a..b]) {
+                    s += w * x[j as usize];
+                }
+                let yi = self.diag[i] * x[i] - s;
+                y[i] = yi;
+                quad += yi * x[i];
+            }
+        }
+        quad
+    }
+}
+
+/// What [`extremes`] found.
+pub(super) struct Extremes {
+    pub lambda2: f64,
+    pub lambda_n: f64,
+    pub residual2: f64,
+    pub residual_n: f64,
+    pub iterations: usize,
+    pub matvecs: usize,
+}
+
+/// Subtracts the mean (projects onto `1⊥`); returns the squared norm afterwards.
+fn deflate(x: &mut [f64]) -> f64 {
+    let mean = x.iter().sum::<f64>() / x.len() as f64;
+    let mut nrm = 0.0;
+    for xi in x.iter_mut() {
+        *xi -= mean;
+        nrm += *xi * *xi;
+    }
+    nrm
+}
+
+/// A deterministic start vector in `1⊥` (SplitMix64 values in `[−1, 1)`), unit norm.
+fn start_vector(n: usize) -> Vec<f64> {
+    let mut rng = super::random::Rng::new(0x5EED_1A2C_705F_0001);
+    let mut v: Vec<f64> = (0..n).map(|_| 2.0 * rng.unit_f64() - 1.0).collect();
+    let nrm = deflate(&mut v).sqrt();
+    for x in &mut v {
+        *x /= nrm;
+    }
+    v
+}
+
+/// The three-term recurrence `β_k v_{k+1} = L v_k − α_k v_k − β_{k−1} v_{k−1}` on `1⊥`.
+struct Recurrence<'a, 'b> {
+    op: &'a Laplacian<'b>,
+    v_prev: Vec<f64>,
+    v: Vec<f64>,
+    w: Vec<f64>,
+    beta_prev: f64,
+    alpha: Vec<f64>,
+    beta: Vec<f64>,
+}
+
+impl<'a, 'b> Recurrence<'a, 'b> {
+    fn new(op: &'a Laplacian<'b>) -> Self {
+        let n = op.n();
+        Recurrence {
+            op,
+            v_prev: vec![0.0; n],
+            v: start_vector(n),
+            w: vec![0.0; n],
+            beta_prev: 0.0,
+            alpha: Vec::new(),
+            beta: Vec::new(),
+        }
+    }
+
+    /// One step; afterwards `v` is the next Lanczos vector (unless `β ≈ 0`).
+    fn step(&mut self) {
+        let a = self.op.apply(&self.v, &mut self.w);
+        let bp = self.beta_prev;
+        for ((w, &v), &vp) in self.w.iter_mut().zip(&self.v).zip(&self.v_prev) {
+            *w -= a * v + bp * vp;
+        }
+        let b = deflate(&mut self.w).sqrt();
+        self.alpha.push(a);
+        self.beta.push(b);
+        std::mem::swap(&mut self.v_prev, &mut self.v);
+        std::mem::swap(&mut self.v, &mut self.w);
+        if b > 0.0 {
+            let inv = 1.0 / b;
+            for x in &mut self.v {
+                *x *= inv;
+            }
+        }
+        self.beta_prev = b;
+    }
+}
+
+/// Number of eigenvalues of the tridiagonal `(a, b)` below `x` (Sturm sequence).
+fn sturm_count(a: &[f64], b: &[f64], x: f64, pivmin: f64) -> usize {
+    let mut cnt = 0;
+    let mut q = a[0] - x;
+    for i in 0..a.len() {
+        if i > 0 {
+            q = a[i] - x - b[i - 1] * b[i - 1] / q;
+        }
+        if q.abs() < pivmin {
+            q = -pivmin;
+        }
+        if q < 0.0 {
+            cnt += 1;
+        }
+    }
+    cnt
+}
+
+/// The smallest (`top = false`) or largest eigenvalue of the tridiagonal `(a, b)`, by bisection.
+fn extreme_eigenvalue(a: &[f64], b: &[f64], top: bool) -> f64 {
+    let k = a.len();
+    let mut lo = f64::INFINITY;
+    let mut hi = f64::NEG_INFINITY;
+    let mut bmax: f64 = 0.0;
+    for i in 0..k {
+        let r = if i > 0 { b[i - 1].abs() } else { 0.0 } + if i + 1 < k { b[i].abs() } else { 0.0 };
+        lo = lo.min(a[i] - r);
+        hi = hi.max(a[i] + r);
+        if i + 1 < k {
+            bmax = bmax.max(b[i] * b[i]);
+        }
+    }
+    let scale = lo.abs().max(hi.abs()).max(f64::MIN_POSITIVE);
+    let pivmin = f64::MIN_POSITIVE.max(bmax * f64::MIN_POSITIVE) * 1e3;
+    lo -= 2.0 * f64::EPSILON * scale;
+    hi += 2.0 * f64::EPSILON * scale;
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if mid <= lo || mid >= hi || hi - lo <= 2.0 * f64::EPSILON * scale {
+            break;
+        }
+        let c = sturm_count(a, b, mid, pivmin);
+        let below_target = if top { c == k } else { c >= 1 };
+        if below_target {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
+/// The unit eigenvector of the tridiagonal `(a, b)` for the eigenvalue `theta`, by
+/// inverse iteration (LU with partial pivoting, as LAPACK's `dgttrf`/`dgtts2`).
+fn tridiagonal_eigenvector(a: &[f64], b: &[f64], theta: f64) -> Vec<f64> {
+    let k = a.len();
+    if k == 1 {
+        return vec![1.0];
+    }
+    let scale = a
+        .iter()
+        .chain(b.iter())
+        .fold(0.0f64, |m, x| m.max(x.abs()))
+        .max(f64::MIN_POSITIVE);
+    let tiny = f64::EPSILON * scale;
+    let mut d: Vec<f64> = a.iter().map(|&x| x - theta).collect();
+    let mut dl: Vec<f64> = b[..k - 1].to_vec();
+    let mut du: Vec<f64> = b[..k - 1].to_vec();
+    let mut du2 = vec![0.0; k.saturating_sub(2)];
+    let mut swap = vec![false; k - 1];
+    for i in 0..k - 1 {
+        if d[i].abs() >= dl[i].abs() {
+            if d[i] == 0.0 {
+                d[i] = tiny;
+            }
+            let f = dl[i] / d[i];
+            dl[i] = f;
+            d[i + 1] -= f * du[i];
+        } else {
+            let f = d[i] / dl[i];
+            d[i] = dl[i];
+            dl[i] = f;
+            let t = du[i];
+            du[i] = d[i + 1];
+            d[i + 1] = t - f * d[i + 1];
+            if i + 2 < k {
+                du2[i] = du[i + 1];
+                du[i + 1] = -f * du[i + 1];
+            }
+            swap[i] = true;
+        }
+    }
+    for x in &mut d {
+        if x.abs() < tiny {
+            *x = if *x < 0.0 { -tiny } else { tiny };
+        }
+    }
+    let solve = |z: &mut [f64]| {
+        for i in 0..k - 1 {
+            if swap[i] {
+                let t = z[i];
+                z[i] = z[i + 1];
+                z[i + 1] = t - dl[i] * z[i];
+            } else {
+                z[i + 1] -= dl[i] * z[i];
+            }
+        }
+        z[k - 1] /= d[k - 1];
+        z[k - 2] = (z[k - 2] - du[k - 2] * z[k - 1]) / d[k - 2];
+        for i in (0..k.saturating_sub(2)).rev() {
+            z[i] = (z[i] - du[i] * z[i + 1] - du2[i] * z[i + 2]) / d[i];
+        }
+    };
+    // A start with components of both signs and no symmetry.
+    let mut z: Vec<f64> = (0..k)
+        .map(|i| 1.0 + 0.5 * ((i as f64) * 0.618_033_988_749_895).fract())
+        .collect();
+    for _ in 0..3 {
+        solve(&mut z);
+        let nrm = z.iter().map(|x| x * x).sum::<f64>().sqrt();
+        if !(nrm.is_finite() && nrm > 0.0) {
+            break;
+        }
+        for x in &mut z {
+            *x /= nrm;
+        }
+    }
+    z
+}
+
+/// Ritz value, vector and residual estimate at one end of `T_k`.
+struct Ritz {
+    theta: f64,
+    s: Vec<f64>,
+    estimate: f64,
+}
+
+fn ritz(alpha: &[f64], beta: &[f64], top: bool) -> Ritz {
+    let k = alpha.len();
+    let off = &beta[..k - 1];
+    let theta = extreme_eigenvalue(alpha, off, top);
+    let s = tridiagonal_eigenvector(alpha, off, theta);
+    // ‖T s − θ s‖: inverse iteration error, added to the Lanczos estimate β_k |s_k|.
+    let mut r2 = 0.0;
+    for i in 0..k {
+        let mut t = (alpha[i] - theta) * s[i];
+        if i > 0 {
+            t += off[i - 1] * s[i - 1];
+        }
+        if i + 1 < k {
+            t += off[i] * s[i + 1];
+        }
+        r2 += t * t;
+    }
+    Ritz {
+        theta,
+        estimate: beta[k - 1].abs() * s[k - 1].abs() + r2.sqrt(),
+        s,
+    }
+}
+
+/// λ2 and λN of `op` (a connected graph's Laplacian) to a residual `≤ tol·λN`.
+pub(super) fn extremes(op: &Laplacian<'_>, tol: f64, max_iter: usize) -> Result<Extremes, String> {
+    let n = op.n();
+    if n == 2 {
+        // 1⊥ is one-dimensional: λ2 = λN = L00 + L11 − 2·L01... = 2·w.
+        let mut y = vec![0.0; 2];
+        let x = [
+            std::f64::consts::FRAC_1_SQRT_2,
+            -std::f64::consts::FRAC_1_SQRT_2,
+        ];
+        let q = op.apply(&x, &mut y);
+        return Ok(Extremes {
+            lambda2: q,
+            lambda_n: q,
+            residual2: 0.0,
+            residual_n: 0.0,
+            iterations: 1,
+            matvecs: 1,
+        });
+    }
+    let mut rec = Recurrence::new(op);
+    // Targets for the residual estimates, as fractions of tol·λN.
+    let mut target = [0.5f64, 0.5f64];
+    let mut done: [Option<(usize, Ritz)>; 2] = [None, None];
+    let mut matvecs = 0usize;
+    let mut rounds = 0;
+    let mut stalled = false;
+    loop {
+        // Pass 1: run until both ends meet their targets.
+        while done.iter().any(|d| d.is_none()) {
+            if rec.alpha.len() >= max_iter {
+                let k = rec.alpha.len();
+                let (lo, hi) = (
+                    ritz(&rec.alpha, &rec.beta, false),
+                    ritz(&rec.alpha, &rec.beta, true),
+                );
+                return Err(format!(
+                    "the Lanczos iteration for λ2/λN did not converge in {k} steps \
+                     (N = {n}; residual estimates {:.1e} for λ2 ≈ {:.6e} and {:.1e} for λN ≈ {:.6e}, \
+                     tolerance {:.1e}·λN); the spectrum is probably too clustered near λ2 \
+                     (e.g. a long path or ring)",
+                    lo.estimate, lo.theta, hi.estimate, hi.theta, tol
+                ));
+            }
+            rec.step();
+            matvecs += 1;
+            let k = rec.alpha.len();
+            let exhausted =
+                rec.beta[k - 1] <= 1e-13 * rec.alpha.iter().fold(0.0f64, |m, a| m.max(a.abs()));
+            if !(exhausted || k % 4 == 0 || k < 8) {
+                continue;
+            }
+            let hi = ritz(&rec.alpha, &rec.beta, true);
+            let scale = hi.theta.abs().max(f64::MIN_POSITIVE);
+            if done[0].is_none() {
+                let lo = ritz(&rec.alpha, &rec.beta, false);
+                if exhausted || lo.estimate <= target[0] * tol * scale {
+                    done[0] = Some((k, lo));
+                }
+            }
+            if done[1].is_none() && (exhausted || hi.estimate <= target[1] * tol * scale) {
+                done[1] = Some((k, hi));
+            }
+            stalled = exhausted;
+        }
+        // Pass 2: regenerate the Lanczos vectors and form the two Ritz vectors.
+        let (k2, r2) = done[0].as_ref().expect("set above");
+        let (kn, rn) = done[1].as_ref().expect("set above");
+        let kmax = (*k2).max(*kn);
+        let mut rep = Recurrence::new(op);
+        let mut x2 = vec![0.0; n];
+        let mut xn = vec![0.0; n];
+        for j in 0..kmax {
+            if j > 0 {
+                rep.step();
+                matvecs += 1;
+            }
+            for (x, s, k) in [(&mut x2, &r2.s, *k2), (&mut xn, &rn.s, *kn)] {
+                if j < k {
+                    let c = s[j];
+                    for (xi, &vi) in x.iter_mut().zip(&rep.v) {
+                        *xi += c * vi;
+                    }
+                }
+            }
+        }
+        let mut y = vec![0.0; n];
+        let mut check = |x: &mut Vec<f64>| {
+            let nrm2 = deflate(x);
+            let q = op.apply(x, &mut y);
+            matvecs += 1;
+            let rho = q / nrm2;
+            let res2: f64 = y
+                .iter()
+                .zip(x.iter())
+                .map(|(yi, xi)| (yi - rho * xi).powi(2))
+                .sum();
+            (rho, (res2 / nrm2).sqrt())
+        };
+        let (l2, res2) = check(&mut x2);
+        let (ln, resn) = check(&mut xn);
+        let bound = tol * ln.abs();
+        let ok = [
+            res2 <= bound && res2.is_finite(),
+            resn <= bound && resn.is_finite(),
+        ];
+        if ok[0] && ok[1] {
+            return Ok(Extremes {
+                lambda2: l2,
+                lambda_n: ln,
+                residual2: res2,
+                residual_n: resn,
+                iterations: rec.alpha.len(),
+                matvecs,
+            });
+        }
+        rounds += 1;
+        if rounds > 4 || stalled {
+            return Err(format!(
+                "the Lanczos Ritz vectors for λ2/λN did not reach the residual tolerance \
+                 (N = {n}; residuals {res2:.1e} and {resn:.1e}, tolerance {bound:.1e})"
+            ));
+        }
+        for end in 0..2 {
+            if !ok[end] {
+                target[end] *= 0.1;
+                done[end] = None;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tridiagonal_extremes_match_dense() {
+        let a = [2.0, -1.0, 3.5, 0.25, 1.0, 4.0];
+        let b = [0.5, 1.5, -0.7, 2.0, 0.3];
+        let mut t = nalgebra::DMatrix::zeros(6, 6);
+        for i in 0..6 {
+            t[(i, i)] = a[i];
+            if i < 5 {
+                t[(i, i + 1)] = b[i];
+                t[(i + 1, i)] = b[i];
+            }
+        }
+        let ev = t.clone().symmetric_eigenvalues();
+        let lo = ev.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = ev.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let (l, h) = (
+            extreme_eigenvalue(&a, &b, false),
+            extreme_eigenvalue(&a, &b, true),
+        );
+        assert!(
+            (l - lo).abs() < 1e-13 && (h - hi).abs() < 1e-13,
+            "{l} {lo} {h} {hi}"
+        );
+        for th in [l, h] {
+            let s = nalgebra::DVector::from_vec(tridiagonal_eigenvector(&a, &b, th));
+            let r = &t * &s - &s * th;
+            assert!(r.norm() < 1e-12, "{}", r.norm());
+        }
+    }
+}
