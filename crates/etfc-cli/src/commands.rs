@@ -70,6 +70,13 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
             cmd_simulate(Scenario::paper(), None, None, out, force, json, true)
         }
         Command::Check { scenario, json } => cmd_check(scenario.as_deref(), json),
+        Command::Verify {
+            scenario,
+            gains,
+            seed,
+            runs,
+            json,
+        } => cmd_verify(scenario.as_deref(), gains.as_deref(), seed, runs, json),
         Command::Scenario { example } => {
             if !example {
                 return Err(input(
@@ -448,4 +455,57 @@ fn figures(
         .collect();
     plots::write_simulation_figures(dir, title, &runs)
         .map_err(|e| failed(format!("figures: {e:#}")))
+}
+
+fn read_gains(p: &Path, sc: &Scenario) -> Result<(Gains, Option<etfc::synthesis::Certificate>), Failure> {
+    let text = std::fs::read_to_string(p).map_err(|e| input(format!("{}: {e}", p.display())))?;
+    let (g, cert) = Gains::from_json(&text).map_err(|e| input(format!("{}: {e}", p.display())))?;
+    g.validate_for(&sc.model)
+        .map_err(|e| input(format!("{}: {e}", p.display())))?;
+    Ok((g, cert))
+}
+
+fn cmd_verify(
+    scenario: Option<&Path>,
+    gains_file: Option<&Path>,
+    seed: u64,
+    runs: usize,
+    json: bool,
+) -> Result<(), Failure> {
+    let sc = load(scenario)?;
+    let (gains, cert) = match gains_file {
+        Some(p) => read_gains(p, &sc)?,
+        None => {
+            let s = synth(&sc, json)?;
+            (s.gains, Some(s.certificate))
+        }
+    };
+    let opts = etfc::verify::VerifyOptions {
+        seed,
+        l2_runs: runs,
+        ..Default::default()
+    };
+    let report = etfc::verify::verify(&sc.model, &sc.graph, &sc.design, &gains, cert.as_ref(), &opts)?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&report).expect("json"));
+    } else {
+        println!(
+            "verify `{}`: gains claim γ = {:.6}; the gains-only certificate proves γ = {:.6}",
+            sc.name, report.gamma_claimed, report.gamma_certified
+        );
+        for it in &report.items {
+            println!(
+                "  {} {:<24} {}",
+                if it.passed { "PASS" } else { "FAIL" },
+                it.name,
+                it.detail
+            );
+        }
+        println!("{}", if report.passed { "all checks passed" } else { "SOME CHECKS FAILED" });
+    }
+    if report.passed {
+        Ok(())
+    } else {
+        Err(failed("verification failed (see the FAIL items above)"))
+    }
 }

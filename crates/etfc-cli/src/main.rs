@@ -81,6 +81,23 @@ pub enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Check, don't trust: verify gains from any tool against the paper's guarantees.
+    Verify {
+        /// Scenario file (TOML); default: the built-in paper scenario.
+        scenario: Option<PathBuf>,
+        /// Gains file (SPEC §8 JSON); default: synthesize first.
+        #[arg(long)]
+        gains: Option<PathBuf>,
+        /// Seed of the random signals of the ℓ2 simulation test.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Number of ℓ2 simulation runs.
+        #[arg(long, default_value_t = 6)]
+        runs: usize,
+        /// Print machine-readable JSON on stdout.
+        #[arg(long)]
+        json: bool,
+    },
     /// Scenario files: print the annotated example.
     Scenario {
         /// Print the annotated example scenario (the paper's) on stdout.

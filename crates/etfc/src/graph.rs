@@ -24,7 +24,7 @@
 //! falling back to the dense solver if Lanczos fails and `N ≤` [`DENSE_LIMIT`].
 
 mod lanczos;
-mod random;
+pub(crate) mod random;
 
 use crate::error::{Error, Result};
 use nalgebra::DMatrix;
@@ -81,21 +81,49 @@ enum Spectrum {
     RingLattice(usize),
 }
 
+/// Settings of [`Graph::lambda2_lambda_n_lanczos`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LanczosOptions {
+    /// Relative residual tolerance: converged when `‖Lv − λv‖ ≤ tol·λN` at both ends.
+    pub tol: f64,
+    /// Bound on the Lanczos steps; running out is an [`Error::Graph`].
+    pub max_iter: usize,
+    /// Form the Ritz vectors in a second pass (twice the work) and check the true
+    /// residuals, instead of trusting the Lanczos estimate `β_k·|s_k|`.
+    pub verify: bool,
+    /// Worker threads, `0` = automatic (one thread below 32768 agents). The result
+    /// is bit-for-bit the same for every thread count.
+    pub threads: usize,
+}
+
+impl Default for LanczosOptions {
+    fn default() -> Self {
+        LanczosOptions {
+            tol: LANCZOS_TOL,
+            max_iter: LANCZOS_MAX_ITER,
+            verify: false,
+            threads: 0,
+        }
+    }
+}
+
 /// What [`Graph::lambda2_lambda_n_lanczos`] found, with its convergence diagnostics.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LanczosEigs {
-    /// `λ2`, the Rayleigh quotient of the converged Ritz vector.
+    /// `λ2` (Ritz value, or the Rayleigh quotient of the Ritz vector when verified).
     pub lambda2: f64,
-    /// `λN`, the Rayleigh quotient of the converged Ritz vector.
+    /// `λN` (Ritz value, or the Rayleigh quotient of the Ritz vector when verified).
     pub lambda_n: f64,
-    /// `‖L v − λ2 v‖` for the unit Ritz vector `v` of `λ2`.
+    /// `‖L v − λ2 v‖` for the unit Ritz vector `v` of `λ2` (estimate unless `verified`).
     pub residual2: f64,
-    /// `‖L v − λN v‖` for the unit Ritz vector `v` of `λN`.
+    /// `‖L v − λN v‖` for the unit Ritz vector `v` of `λN` (estimate unless `verified`).
     pub residual_n: f64,
     /// Lanczos steps taken (the Krylov dimension).
     pub iterations: usize,
     /// Sparse Laplacian products, both passes and the checks included.
     pub matvecs: usize,
+    /// Whether the residuals were computed from explicit Ritz vectors.
+    pub verified: bool,
 }
 
 /// An undirected weighted graph on agents `0..n` (1-based in files and output).
@@ -718,7 +746,7 @@ impl Graph {
         if self.n <= DENSE_MAX {
             return self.lambda2_lambda_n_dense();
         }
-        match self.lambda2_lambda_n_lanczos(LANCZOS_TOL, LANCZOS_MAX_ITER) {
+        match self.lambda2_lambda_n_lanczos(&LanczosOptions::default()) {
             Ok(e) => Ok((e.lambda2, e.lambda_n)),
             Err(_) if self.n <= DENSE_LIMIT => self.lambda2_lambda_n_dense(),
             Err(e) => Err(e),
@@ -743,13 +771,14 @@ impl Graph {
     /// `λ2` and `λN` by the sparse Lanczos iteration on `L` restricted to `1⊥`,
     /// converged when both Ritz residuals satisfy `‖Lv − λv‖ ≤ tol·λN` (`‖v‖ = 1`);
     /// at most `max_iter` steps, else an [`Error::Graph`]. `O(N + E)` memory.
-    pub fn lambda2_lambda_n_lanczos(&self, tol: f64, max_iter: usize) -> Result<LanczosEigs> {
+    pub fn lambda2_lambda_n_lanczos(&self, opts: &LanczosOptions) -> Result<LanczosEigs> {
+        let tol = opts.tol;
         if !(tol.is_finite() && tol > 0.0) {
             return Err(graph_err(format!(
                 "Lanczos tolerance must be > 0 (got {tol})"
             )));
         }
-        if max_iter == 0 {
+        if opts.max_iter == 0 {
             return Err(graph_err("Lanczos max_iter must be ≥ 1".into()));
         }
         if self.n > u32::MAX as usize {
@@ -758,17 +787,13 @@ impl Graph {
                 self.n
             )));
         }
-        let op = lanczos::Laplacian {
-            start: &self.start,
-            col: self.adj.iter().map(|&(j, _)| j as u32).collect(),
-            val: match self.uniform_weight {
-                Some(_) => Vec::new(),
-                None => self.adj.iter().map(|&(_, w)| w).collect(),
-            },
-            uniform: self.uniform_weight.unwrap_or(0.0),
-            diag: &self.degree,
+        let op = lanczos::Laplacian::new(&self.start, &self.adj, &self.degree, self.uniform_weight);
+        let threads = match opts.threads {
+            0 => lanczos::default_threads(self.n),
+            t => t,
         };
-        let e = lanczos::extremes(&op, tol, max_iter).map_err(graph_err)?;
+        let e =
+            lanczos::extremes(&op, tol, opts.max_iter, threads, opts.verify).map_err(graph_err)?;
         Ok(LanczosEigs {
             lambda2: e.lambda2,
             lambda_n: e.lambda_n,
@@ -776,6 +801,7 @@ impl Graph {
             residual_n: e.residual_n,
             iterations: e.iterations,
             matvecs: e.matvecs,
+            verified: e.verified,
         })
     }
 }

@@ -19,5 +19,6 @@ pub mod scenario;
 pub mod simulation;
 pub mod synthesis;
 pub mod trigger;
+pub mod verify;
 
 pub use error::{Error, Result};

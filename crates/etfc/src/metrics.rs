@@ -66,11 +66,20 @@ pub struct StepView<'a> {
 pub trait Observer {
     /// Called once per step, after the trigger and before the plant update.
     fn step(&mut self, view: &StepView<'_>);
+
+    /// Whether the per-agent trigger terms (`error_sq`, `eta_hat_sq`) are read;
+    /// `false` saves their computation.
+    fn wants_details(&self) -> bool {
+        true
+    }
 }
 
 /// An observer that ignores everything.
 impl Observer for () {
     fn step(&mut self, _: &StepView<'_>) {}
+    fn wants_details(&self) -> bool {
+        false
+    }
 }
 
 /// Keeps the whole time series in memory (for figures and CSV files).

@@ -20,7 +20,7 @@ use crate::estimator::{CleHeading, EstimatorKind};
 use crate::gains::Gains;
 use crate::graph::Graph;
 use crate::metrics::{Metrics, Observer, StepView};
-use crate::model::{rotate_into_frame, rotate_to_world, LpvModel, Scheduling};
+use crate::model::{LpvModel, Scheduling};
 use crate::trigger::{violated, TriggerMode};
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
@@ -70,6 +70,22 @@ pub struct SimConfig {
     pub initial_heading: Vec<f64>,
     /// Disturbance pulses.
     pub disturbances: Vec<Disturbance>,
+    /// Exogenous signals per step, replacing references, pulses and the
+    /// scheduling map (used by `verify` for the ℓ2 test of Theorem 1).
+    pub exogenous: Option<Exogenous>,
+}
+
+/// Per-step exogenous signals (`K` steps): references, disturbances and,
+/// optionally, a scheduling sequence common to all agents (homogeneous
+/// scheduling, Assumption 1) that replaces `θ = C_θ x` in plant and controller.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Exogenous {
+    /// `r_k`, `K × (N·ny)`, agent-major within a step.
+    pub r: Vec<f64>,
+    /// `w_k`, `K × (N·nw)`.
+    pub w: Vec<f64>,
+    /// `θ_k`, `K × nθ`, common to all agents (None: `θ = C_θ x`).
+    pub theta: Option<Vec<f64>>,
 }
 
 impl SimConfig {
@@ -90,6 +106,7 @@ impl SimConfig {
             initial_state: vec![vec![0.0; model.nx()]; n],
             initial_heading: vec![0.0; n],
             disturbances: vec![],
+            exogenous: None,
         }
     }
 
@@ -188,37 +205,82 @@ impl SimConfig {
                 ));
             }
         }
+        if let Some(x) = &self.exogenous {
+            let kk = self.steps(model.ts);
+            if x.r.len() != kk * n * model.ny() || x.w.len() != kk * n * model.nw() {
+                return e(format!(
+                    "exogenous signals need {kk} steps of N·ny = {} references and N·nw = {} \
+                     disturbances",
+                    n * model.ny(),
+                    n * model.nw()
+                ));
+            }
+            if let Some(th) = &x.theta {
+                if th.len() != kk * model.ntheta() {
+                    return e(format!("exogenous θ needs {kk} × nθ values"));
+                }
+            }
+            if x.r.iter().chain(&x.w).any(|v| !v.is_finite()) {
+                return e("exogenous signals must be finite".into());
+            }
+        }
         Ok(())
     }
 }
 
-/// `out_i = Σ_j L_ij v_j` for blocks of width `w` (eq. (4)'s Laplacian product).
-fn laplacian_apply(g: &Graph, w: usize, v: &[f64], out: &mut [f64], scratch: &mut [f64]) {
-    let n = g.n();
-    if let Some(c) = g.uniform_complete_weight() {
-        let sum = &mut scratch[..w];
-        sum.fill(0.0);
-        for i in 0..n {
-            for q in 0..w {
-                sum[q] += v[i * w + q];
-            }
+/// The Laplacian product `out_i = Σ_j L_ij v_j` on blocks of width `w`
+/// (eq. (4)): `O(N + E)` on sparse graphs, `O(N)` on a complete graph with one
+/// common weight `c`, where `Σ_j L_ij v_j = c·(N·v_i − Σ_j v_j)`.
+struct Laplacian<'a> {
+    g: &'a Graph,
+    complete: Option<f64>,
+    w: usize,
+}
+
+impl<'a> Laplacian<'a> {
+    fn new(g: &'a Graph, w: usize) -> Self {
+        Laplacian {
+            g,
+            complete: g.uniform_complete_weight(),
+            w,
         }
-        let nf = n as f64;
-        for i in 0..n {
-            for q in 0..w {
-                out[i * w + q] = c * (nf * v[i * w + q] - sum[q]);
-            }
-        }
-        return;
     }
-    for i in 0..n {
-        let d = g.degree(i);
-        for q in 0..w {
-            out[i * w + q] = d * v[i * w + q];
+
+    fn apply(&self, v: &[f64], out: &mut [f64]) {
+        let (n, w) = (self.g.n(), self.w);
+        if let Some(c) = self.complete {
+            let mut sum = [0.0f64; 8];
+            let mut big = Vec::new();
+            let sum: &mut [f64] = if w <= 8 {
+                &mut sum[..w]
+            } else {
+                big.resize(w, 0.0);
+                &mut big
+            };
+            for vi in v.chunks_exact(w) {
+                for (s, x) in sum.iter_mut().zip(vi) {
+                    *s += x;
+                }
+            }
+            let nf = n as f64;
+            for (oi, vi) in out.chunks_exact_mut(w).zip(v.chunks_exact(w)) {
+                for q in 0..w {
+                    oi[q] = c * (nf * vi[q] - sum[q]);
+                }
+            }
+            return;
         }
-        for &(j, wij) in g.neighbors(i) {
+        for i in 0..n {
+            let d = self.g.degree(i);
+            let oi = &mut out[i * w..(i + 1) * w];
             for q in 0..w {
-                out[i * w + q] -= wij * v[j * w + q];
+                oi[q] = d * v[i * w + q];
+            }
+            for &(j, wij) in self.g.neighbors(i) {
+                let vj = &v[j * w..(j + 1) * w];
+                for q in 0..w {
+                    oi[q] -= wij * vj[q];
+                }
             }
         }
     }
@@ -245,72 +307,131 @@ fn sq(v: &[f64]) -> f64 {
     v.iter().map(|x| x * x).sum()
 }
 
-/// Per-agent model evaluation with scratch buffers (no allocation per step).
-struct Agent<'a> {
-    model: &'a LpvModel,
-    gains: &'a Gains,
-    controller: Scheduling,
-    theta: Vec<f64>,
-    alpha: Vec<f64>,
+/// `v ← R(φ)·v` on pairs with precomputed `(cos φ, sin φ)`.
+#[inline]
+fn rot_into(cs: (f64, f64), v: &mut [f64]) {
+    let (c, s) = cs;
+    for pair in v.chunks_exact_mut(2) {
+        let (a, b) = (pair[0], pair[1]);
+        pair[0] = c * a + s * b;
+        pair[1] = -s * a + c * b;
+    }
 }
 
-impl<'a> Agent<'a> {
+/// `v ← R(φ)ᵀ·v` on pairs with precomputed `(cos φ, sin φ)`.
+#[inline]
+fn rot_world(cs: (f64, f64), v: &mut [f64]) {
+    rot_into((cs.0, -cs.1), v);
+}
+
+/// The model evaluated for simulation, without allocation per step: matrices
+/// that do not depend on θ are applied once instead of once per vertex.
+struct Eval<'a> {
+    model: &'a LpvModel,
+    gains: &'a Gains,
+    clamp: bool,
+    cy_const: bool,
+    bu_const: bool,
+    bw_const: bool,
+    c_phi: Vec<f64>,
+    theta: Vec<f64>,
+    fixed_theta: bool,
+    fixed_buf: Vec<f64>,
+}
+
+impl<'a> Eval<'a> {
     fn new(model: &'a LpvModel, gains: &'a Gains, controller: Scheduling) -> Self {
-        Agent {
+        let v = &model.vertices;
+        let all = |f: &dyn Fn(&crate::model::VertexMatrices) -> &DMatrix<f64>| {
+            v.iter().all(|m| f(m) == f(&v[0]))
+        };
+        Eval {
             model,
             gains,
-            controller,
+            clamp: controller == Scheduling::Clamp,
+            cy_const: all(&|m| &m.cy),
+            bu_const: all(&|m| &m.bu),
+            bw_const: all(&|m| &m.bw),
+            c_phi: model
+                .heading_rate
+                .as_ref()
+                .map_or(vec![0.0; model.nx()], |c| c.iter().copied().collect()),
             theta: vec![0.0; model.ntheta()],
-            alpha: vec![0.0; model.n_vertices()],
+            fixed_theta: false,
+            fixed_buf: vec![0.0; model.ntheta()],
         }
     }
 
-    /// Plant coordinates (unclipped) at `θ = C_θ x`; returns whether θ ∈ Θ.
-    fn schedule(&mut self, x: &[f64]) -> bool {
-        self.model.scheduling_into(x, &mut self.theta);
+    /// Plant convex coordinates at `θ = C_θ x` (or the common exogenous θ)
+    /// into `alpha`; `true` when θ ∈ Θ.
+    fn coords(&mut self, x: &[f64], alpha: &mut [f64]) -> bool {
+        if self.fixed_theta {
+            self.theta.copy_from_slice(&self.fixed_buf);
+        } else {
+            self.model.scheduling_into(x, &mut self.theta);
+        }
         self.model
-            .convex_coordinates_into(&self.theta, false, &mut self.alpha);
+            .convex_coordinates_into(&self.theta, false, alpha);
         self.model.contains(&self.theta)
     }
 
-    /// World output `R(φ)ᵀ C_y(θ) x` (call `schedule(x)` first).
-    fn world_output(&self, x: &[f64], phi: f64, frame: bool, out: &mut [f64]) {
-        self.frame_output(x, out);
-        if frame {
-            rotate_to_world(phi, out);
+    /// Controller coordinates (clamped or extrapolated) for the last `coords` call.
+    fn control_coords(&self, alpha_plant: &[f64], alpha_c: &mut [f64]) {
+        if self.clamp && !self.model.contains(&self.theta) {
+            self.model
+                .convex_coordinates_into(&self.theta, true, alpha_c);
+        } else {
+            alpha_c.copy_from_slice(alpha_plant);
         }
     }
 
-    /// Own-frame output `C_y(θ) x` (call `schedule(x)` first).
-    fn frame_output(&self, x: &[f64], out: &mut [f64]) {
+    /// `out = C_y(α) x`.
+    fn output(&self, alpha: &[f64], x: &[f64], out: &mut [f64]) {
         out.fill(0.0);
-        for (a, v) in self.alpha.iter().zip(&self.model.vertices) {
-            matvec_acc(out, &v.cy, x, *a);
+        if self.cy_const {
+            matvec_acc(out, &self.model.vertices[0].cy, x, 1.0);
+        } else {
+            for (a, v) in alpha.iter().zip(&self.model.vertices) {
+                matvec_acc(out, &v.cy, x, *a);
+            }
         }
     }
 
-    /// `u = F_x(θ) x + F_ζ(θ) ζ` with the controller's clamp/extrapolate rule.
-    fn control(&self, x: &[f64], zeta: &[f64], u: &mut [f64], alpha_c: &mut [f64]) {
-        let clamp = self.controller == Scheduling::Clamp;
-        self.model
-            .convex_coordinates_into(&self.theta, clamp, alpha_c);
+    /// `u = Σ_l α_l (F_x^l x + F_ζ^l ζ)` (eq. (7)–(8)).
+    fn control(&self, alpha_c: &[f64], x: &[f64], zeta: &[f64], u: &mut [f64]) {
         u.fill(0.0);
-        for (a, v) in alpha_c.iter().zip(&self.gains.vertices) {
-            matvec_acc(u, &v.fx, x, *a);
-            matvec_acc(u, &v.fzeta, zeta, *a);
+        for (a, g) in alpha_c.iter().zip(&self.gains.vertices) {
+            if *a == 0.0 {
+                continue;
+            }
+            matvec_acc(u, &g.fx, x, *a);
+            matvec_acc(u, &g.fzeta, zeta, *a);
         }
     }
 
-    /// `x⁺ = A(θ)x + B_u(θ)u + B_w(θ)w` at the plant coordinates.
-    fn advance(&self, x: &[f64], u: &[f64], w: Option<&[f64]>, out: &mut [f64]) {
+    /// `out = A(α)x + B_u(α)u + B_w(α)w`.
+    fn advance(&self, alpha: &[f64], x: &[f64], u: &[f64], w: Option<&[f64]>, out: &mut [f64]) {
         out.fill(0.0);
-        for (a, v) in self.alpha.iter().zip(&self.model.vertices) {
+        let vs = &self.model.vertices;
+        for (a, v) in alpha.iter().zip(vs) {
             matvec_acc(out, &v.a, x, *a);
-            matvec_acc(out, &v.bu, u, *a);
-            if let Some(w) = w {
+            if !self.bu_const {
+                matvec_acc(out, &v.bu, u, *a);
+            }
+            if let (Some(w), false) = (w, self.bw_const) {
                 matvec_acc(out, &v.bw, w, *a);
             }
         }
+        if self.bu_const {
+            matvec_acc(out, &vs[0].bu, u, 1.0);
+        }
+        if let (Some(w), true) = (w, self.bw_const) {
+            matvec_acc(out, &vs[0].bw, w, 1.0);
+        }
+    }
+
+    fn heading_step(&self, x: &[f64]) -> f64 {
+        self.c_phi.iter().zip(x).map(|(c, v)| c * v).sum()
     }
 }
 
@@ -328,14 +449,15 @@ pub fn simulate(
     let started = Instant::now();
     let n = graph.n();
     let (nx, nu, ny, nw) = (model.nx(), model.nu(), model.ny(), model.nw());
+    let ns = model.n_vertices();
     let frame = model.has_frame();
-    let c_phi: Vec<f64> = model
-        .heading_rate
-        .as_ref()
-        .map_or(vec![0.0; nx], |c| c.iter().copied().collect());
-    let dot = |a: &[f64], b: &[f64]| -> f64 { a.iter().zip(b).map(|(x, y)| x * y).sum() };
     let kk = cfg.steps(model.ts);
     let ts = model.ts;
+    let lap = Laplacian::new(graph, ny);
+    let mut ev = Eval::new(model, gains, cfg.controller);
+    let predicts_state = estimator != EstimatorKind::Zoh;
+    let details = observer.wants_details();
+    const NO_ROT: (f64, f64) = (1.0, 0.0);
 
     // True states.
     let mut x: Vec<f64> = cfg.initial_state.concat();
@@ -347,39 +469,51 @@ pub fn simulate(
     let mut zeta = vec![0.0; n * ny];
     let mut ztil = vec![0.0; n * ny];
     let mut r: Vec<f64> = cfg.references.concat();
-
-    // Shared estimates: post-message (hat) and predictions (tilde).
+    // Per step: plant coordinates, heading trig, own-frame and world outputs, input.
+    let mut alpha = vec![0.0; n * ns];
+    let mut alpha_c = vec![0.0; ns];
+    let mut trig = vec![NO_ROT; n];
+    let mut y = vec![0.0; n * ny];
     let mut p = vec![0.0; n * ny];
-    let mut p_hat = vec![0.0; n * ny];
-    let mut x_hat = x.clone();
-    let mut phi_hat = phi.clone();
-    let mut zeta_hat = zeta.clone();
-    let mut x_til = x.clone();
-    let mut phi_til = phi.clone();
-    let mut zeta_til = zeta.clone();
-    let mut p_til = vec![0.0; n * ny];
+    let mut u = vec![0.0; n * nu];
 
-    let mut ag = Agent::new(model, gains, cfg.controller);
-    let mut alpha_c = vec![0.0; model.n_vertices()];
+    // Shared estimates: post-message (hat) and predictions (tilde, with trig of φ̃).
+    let mut p_hat = vec![0.0; n * ny];
+    let mut p_til = vec![0.0; n * ny];
+    let (mut x_hat, mut phi_hat, mut zeta_hat) = (x.clone(), phi.clone(), zeta.clone());
+    let (mut x_til, mut phi_til, mut zeta_til) = (x.clone(), phi.clone(), zeta.clone());
+    let mut trig_til = vec![NO_ROT; n];
+    let mut alpha_hat = vec![0.0; ns];
+    let mut u_hat = vec![0.0; nu];
+    let mut buf_y = vec![0.0; ny];
+    let mut x_next = vec![0.0; nx];
+    if let Some(th) = cfg.exogenous.as_ref().and_then(|x| x.theta.as_ref()) {
+        ev.fixed_theta = true;
+        ev.fixed_buf.copy_from_slice(&th[..model.ntheta()]);
+    }
     // Initial predictions equal the true initial state (known to all; no message).
     for i in 0..n {
-        let xi = &x[i * nx..(i + 1) * nx];
-        ag.schedule(xi);
-        ag.world_output(xi, phi[i], frame, &mut p_til[i * ny..(i + 1) * ny]);
+        ev.coords(&x[i * nx..(i + 1) * nx], &mut alpha_hat);
+        if frame {
+            trig_til[i] = {
+                let (s, c) = phi[i].sin_cos();
+                (c, s)
+            };
+        }
+        let pi = &mut p_til[i * ny..(i + 1) * ny];
+        ev.output(&alpha_hat, &x[i * nx..(i + 1) * nx], pi);
+        rot_world(trig_til[i], pi);
     }
 
     let mut sent = vec![false; n];
     let mut v = vec![0.0; n * ny];
-    let mut lap = vec![0.0; n * ny];
-    let mut scratch = vec![0.0; ny.max(1)];
+    let mut lap_hat = vec![0.0; n * ny];
+    let mut lap_true = vec![0.0; n * ny];
+    let mut lap_z = vec![0.0; n * ny];
     let mut w = vec![0.0; n * nw];
-    let mut u = vec![0.0; nu];
-    let mut buf_y = vec![0.0; ny];
-    let mut rr = vec![0.0; ny];
+    let mut w_active = vec![false; n];
     let mut err_sq = vec![0.0; n];
     let mut eta_sq = vec![0.0; n];
-    let mut x_next = vec![0.0; nx];
-    let mut zl = vec![0.0; n * ny];
     let mut events_per_agent = vec![0u64; n];
     let mut sum_eta = 0.0;
     let (mut z2, mut f2) = (0.0, 0.0);
@@ -387,8 +521,7 @@ pub fn simulate(
     let mut changes = cfg.reference_changes.clone();
     changes.sort_by(|a, b| a.0.total_cmp(&b.0));
     let mut next_change = 0;
-    let r_sq_of = |r: &[f64]| sq(r);
-    let mut r_sq = r_sq_of(&r);
+    let mut r_sq = sq(&r);
     let windows: Vec<(usize, usize)> = cfg
         .disturbances
         .iter()
@@ -398,122 +531,138 @@ pub fn simulate(
             (a, b)
         })
         .collect();
+    let err2 = |a: &[f64], b: &[f64]| -> f64 {
+        a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum()
+    };
 
     for k in 0..kk {
         let t = k as f64 * ts;
         while next_change < changes.len() && changes[next_change].0 <= t + 1e-9 * ts {
             r = changes[next_change].1.concat();
-            r_sq = r_sq_of(&r);
+            r_sq = sq(&r);
             next_change += 1;
         }
         // Disturbances active at t_k.
-        w.fill(0.0);
-        for (d, &(a, b)) in cfg.disturbances.iter().zip(&windows) {
-            if k >= a && k <= b {
-                w[d.agent * nw + d.channel] += d.value;
+        if let Some(ex) = &cfg.exogenous {
+            r.copy_from_slice(&ex.r[k * n * ny..(k + 1) * n * ny]);
+            r_sq = sq(&r);
+            w.copy_from_slice(&ex.w[k * n * nw..(k + 1) * n * nw]);
+            for i in 0..n {
+                w_active[i] = w[i * nw..(i + 1) * nw].iter().any(|v| *v != 0.0);
+            }
+            if let Some(th) = &ex.theta {
+                let nt = model.ntheta();
+                ev.fixed_theta = true;
+                ev.fixed_buf.copy_from_slice(&th[k * nt..(k + 1) * nt]);
             }
         }
-        // 1. True world outputs and θ ∈ Θ.
+        let any_w = !windows.is_empty() || cfg.exogenous.is_some();
+        if !windows.is_empty() && cfg.exogenous.is_none() {
+            w.fill(0.0);
+            w_active.fill(false);
+            for (d, &(a, b)) in cfg.disturbances.iter().zip(&windows) {
+                if k >= a && k <= b {
+                    w[d.agent * nw + d.channel] += d.value;
+                    w_active[d.agent] = true;
+                }
+            }
+        }
+        // 1. Scheduling, outputs and inputs from the true state (u depends on step k only).
         let mut any_outside = false;
         for i in 0..n {
             let xi = &x[i * nx..(i + 1) * nx];
-            any_outside |= !ag.schedule(xi);
-            ag.world_output(xi, phi[i], frame, &mut p[i * ny..(i + 1) * ny]);
+            let ai = &mut alpha[i * ns..(i + 1) * ns];
+            any_outside |= !ev.coords(xi, ai);
+            ev.control_coords(ai, &mut alpha_c);
+            ev.control(&alpha_c, xi, &zeta[i * ny..(i + 1) * ny], &mut u[i * nu..(i + 1) * nu]);
+            if frame {
+                let (s, c) = phi[i].sin_cos();
+                trig[i] = (c, s);
+            }
+            let yi = &mut y[i * ny..(i + 1) * ny];
+            ev.output(ai, xi, yi);
+            let pi = &mut p[i * ny..(i + 1) * ny];
+            pi.copy_from_slice(yi);
+            rot_world(trig[i], pi);
         }
         if any_outside {
             outside += 1;
         }
-        // 2. Trigger test on the predictions. Rotations do not change norms, so
-        //    the test uses the world-frame Laplacian product directly.
+        // 2. Trigger test on the predictions (rotations keep norms: world frame).
         for q in 0..n * ny {
             v[q] = r[q] - p_til[q];
         }
-        laplacian_apply(graph, ny, &v, &mut lap, &mut scratch);
+        lap.apply(&v, &mut lap_hat);
         p_hat.copy_from_slice(&p_til);
+        let mut any_sent = false;
         for i in 0..n {
             let s = ny * i..ny * (i + 1);
-            let e_sq: f64 = p_til[s.clone()]
-                .iter()
-                .zip(&p[s.clone()])
-                .map(|(a, b)| (a - b) * (a - b))
-                .sum();
-            sent[i] = violated(e_sq, sq(&lap[s]), cfg.sigma);
-        }
-        let apply = |i: usize, p_hat: &mut [f64]| {
-            let s = ny * i..ny * (i + 1);
-            p_hat[s.clone()].copy_from_slice(&p[s]);
-        };
-        for i in 0..n {
+            sent[i] = violated(err2(&p_til[s.clone()], &p[s.clone()]), sq(&lap_hat[s.clone()]), cfg.sigma);
             if sent[i] {
-                apply(i, &mut p_hat);
+                p_hat[s.clone()].copy_from_slice(&p[s]);
+                any_sent = true;
             }
         }
-        if cfg.trigger == TriggerMode::Fixpoint {
-            loop {
-                for q in 0..n * ny {
-                    v[q] = r[q] - p_hat[q];
-                }
-                laplacian_apply(graph, ny, &v, &mut lap, &mut scratch);
-                let mut new = false;
+        // Fixpoint: retest with the updated estimates until nobody new violates.
+        let mut stale = any_sent;
+        while stale {
+            for q in 0..n * ny {
+                v[q] = r[q] - p_hat[q];
+            }
+            lap.apply(&v, &mut lap_hat);
+            stale = false;
+            if cfg.trigger == TriggerMode::Fixpoint {
                 for i in 0..n {
                     if sent[i] {
                         continue;
                     }
                     let s = ny * i..ny * (i + 1);
-                    let e_sq: f64 = p_hat[s.clone()]
-                        .iter()
-                        .zip(&p[s.clone()])
-                        .map(|(a, b)| (a - b) * (a - b))
-                        .sum();
-                    if violated(e_sq, sq(&lap[s]), cfg.sigma) {
+                    if violated(err2(&p_hat[s.clone()], &p[s.clone()]), sq(&lap_hat[s.clone()]), cfg.sigma) {
                         sent[i] = true;
-                        new = true;
-                        apply(i, &mut p_hat);
+                        p_hat[s.clone()].copy_from_slice(&p[s]);
+                        stale = true;
                     }
-                }
-                if !new {
-                    break;
                 }
             }
         }
-        // Estimator state after messages.
+        // lap_hat = L(r − p̂) in the world frame; the post-message estimator state.
         for i in 0..n {
             if sent[i] {
                 events_per_agent[i] += 1;
-                x_hat[i * nx..(i + 1) * nx].copy_from_slice(&x[i * nx..(i + 1) * nx]);
-                phi_hat[i] = phi[i];
-                zeta_hat[i * ny..(i + 1) * ny].copy_from_slice(&zeta[i * ny..(i + 1) * ny]);
-            } else {
-                x_hat[i * nx..(i + 1) * nx].copy_from_slice(&x_til[i * nx..(i + 1) * nx]);
-                phi_hat[i] = phi_til[i];
-                zeta_hat[i * ny..(i + 1) * ny].copy_from_slice(&zeta_til[i * ny..(i + 1) * ny]);
             }
         }
-        // 3. η̂ from the post-message estimates (lap = L(r − p̂) in the world frame).
-        for q in 0..n * ny {
-            v[q] = r[q] - p_hat[q];
+        if predicts_state {
+            for i in 0..n {
+                let xs = i * nx..(i + 1) * nx;
+                let ys = i * ny..(i + 1) * ny;
+                if sent[i] {
+                    x_hat[xs.clone()].copy_from_slice(&x[xs]);
+                    phi_hat[i] = phi[i];
+                    zeta_hat[ys.clone()].copy_from_slice(&zeta[ys]);
+                } else {
+                    x_hat[xs.clone()].copy_from_slice(&x_til[xs]);
+                    phi_hat[i] = phi_til[i];
+                    zeta_hat[ys.clone()].copy_from_slice(&zeta_til[ys]);
+                }
+            }
         }
-        laplacian_apply(graph, ny, &v, &mut lap, &mut scratch);
-        // True formation error for the metric.
+        // 3. Metrics: true formation error and performance output z = L z̃.
         for q in 0..n * ny {
             v[q] = r[q] - p[q];
         }
-        laplacian_apply(graph, ny, &v, &mut zl, &mut scratch);
-        let eta_norm = sq(&zl).sqrt();
+        lap.apply(&v, &mut lap_true);
+        let eta_norm = sq(&lap_true).sqrt();
         sum_eta += eta_norm;
-        // Performance output z = L z̃ and f.
-        laplacian_apply(graph, ny, &ztil, &mut zl, &mut scratch);
-        z2 += sq(&zl);
+        lap.apply(&ztil, &mut lap_z);
+        z2 += sq(&lap_z);
         f2 += r_sq + if cfg.include_disturbance { sq(&w) } else { 0.0 };
 
-        for i in 0..n {
-            let s = ny * i..ny * (i + 1);
-            err_sq[i] = p_hat[s.clone()]
-                .iter()
-                .zip(&p[s.clone()])
-                .map(|(a, b)| (a - b) * (a - b))
-                .sum();
-            eta_sq[i] = sq(&lap[s]);
+        if details {
+            for i in 0..n {
+                let s = ny * i..ny * (i + 1);
+                err_sq[i] = err2(&p_hat[s.clone()], &p[s.clone()]);
+                eta_sq[i] = sq(&lap_hat[s]);
+            }
         }
         observer.step(&StepView {
             k,
@@ -530,87 +679,80 @@ pub fn simulate(
             zeta_hat: &zeta_hat,
         });
 
-        // 5 (first, it reads the estimates of step k): predictions for k + 1.
+        // 5. Predictions for k + 1 from the estimates of step k.
         match estimator {
             EstimatorKind::Zoh => p_til.copy_from_slice(&p_hat),
             EstimatorKind::Ole | EstimatorKind::Cle => {
+                let cle = estimator == EstimatorKind::Cle;
                 for j in 0..n {
                     let xs = j * nx..(j + 1) * nx;
                     let ys = j * ny..(j + 1) * ny;
-                    ag.schedule(&x_hat[xs.clone()]);
-                    if estimator == EstimatorKind::Cle {
-                        ag.control(
-                            &x_hat[xs.clone()],
-                            &zeta_hat[ys.clone()],
-                            &mut u,
-                            &mut alpha_c,
-                        );
+                    let xh = &x_hat[xs.clone()];
+                    ev.coords(xh, &mut alpha_hat);
+                    if cle {
+                        ev.control_coords(&alpha_hat, &mut alpha_c);
+                        ev.control(&alpha_c, xh, &zeta_hat[ys.clone()], &mut u_hat);
                     } else {
-                        u.fill(0.0);
+                        u_hat.fill(0.0);
                     }
-                    ag.advance(&x_hat[xs.clone()], &u, None, &mut x_next);
-                    if estimator == EstimatorKind::Cle {
+                    ev.advance(&alpha_hat, xh, &u_hat, None, &mut x_next);
+                    if cle {
                         // ζ̃ = ζ̂ + R(φ̄) Σ_l L_jl (r^l − p̂^l)
-                        buf_y.copy_from_slice(&lap[ys.clone()]);
+                        buf_y.copy_from_slice(&lap_hat[ys.clone()]);
                         let mut scale = 1.0;
                         if frame {
                             match cfg.cle_heading {
-                                CleHeading::Published => {
-                                    if k == 0 {
-                                        scale = 0.0;
-                                    } else {
-                                        rotate_into_frame(phi_til[j], &mut buf_y);
-                                    }
+                                CleHeading::Published if k == 0 => scale = 0.0,
+                                CleHeading::Published => rot_into(trig_til[j], &mut buf_y),
+                                CleHeading::Estimate => {
+                                    let cs = if sent[j] { trig[j] } else { trig_til[j] };
+                                    rot_into(cs, &mut buf_y)
                                 }
-                                CleHeading::Estimate => rotate_into_frame(phi_hat[j], &mut buf_y),
                             }
                         }
                         for q in 0..ny {
                             zeta_til[j * ny + q] = zeta_hat[j * ny + q] + scale * buf_y[q];
                         }
                     }
-                    phi_til[j] = phi_hat[j] + dot(&c_phi, &x_hat[xs.clone()]);
-                    x_til[xs.clone()].copy_from_slice(&x_next);
-                    ag.schedule(&x_next);
-                    ag.world_output(&x_next, phi_til[j], frame, &mut p_til[ys]);
+                    phi_til[j] = phi_hat[j] + ev.heading_step(xh);
+                    x_til[xs].copy_from_slice(&x_next);
+                    ev.coords(&x_next, &mut alpha_hat);
+                    let pt = &mut p_til[ys];
+                    ev.output(&alpha_hat, &x_next, pt);
+                    if frame {
+                        let (s, c) = phi_til[j].sin_cos();
+                        trig_til[j] = (c, s);
+                        rot_world(trig_til[j], pt);
+                    }
                 }
             }
         }
 
-        // 4. Control and plant update.
+        // 4. Plant, integrator, filter and heading updates.
         for i in 0..n {
             let xs = i * nx..(i + 1) * nx;
             let ys = i * ny..(i + 1) * ny;
-            ag.schedule(&x[xs.clone()]);
-            ag.control(&x[xs.clone()], &zeta[ys.clone()], &mut u, &mut alpha_c);
-            // z̃⁺ = −α_z z̃ + β_z (R(φ) r − y), y = C_y x (own frame)
-            ag.frame_output(&x[xs.clone()], &mut buf_y);
-            rr.copy_from_slice(&r[ys.clone()]);
-            if frame {
-                rotate_into_frame(phi[i], &mut rr);
-            }
+            // z̃⁺ = −α_z z̃ + β_z (R(φ) r − y), y in the agent's own frame
+            buf_y.copy_from_slice(&r[ys.clone()]);
+            rot_into(trig[i], &mut buf_y);
             for q in 0..ny {
                 let zi = i * ny + q;
-                ztil[zi] = -cfg.alpha_z * ztil[zi] + cfg.beta_z * (rr[q] - buf_y[q]);
+                ztil[zi] = -cfg.alpha_z * ztil[zi] + cfg.beta_z * (buf_y[q] - y[zi]);
             }
             // ζ⁺ = ζ + η̂, η̂ = R(φ) L(r − p̂)
-            buf_y.copy_from_slice(&lap[ys.clone()]);
-            if frame {
-                rotate_into_frame(phi[i], &mut buf_y);
-            }
+            buf_y.copy_from_slice(&lap_hat[ys.clone()]);
+            rot_into(trig[i], &mut buf_y);
             for q in 0..ny {
                 zeta[i * ny + q] += buf_y[q];
             }
-            let wi = if w[i * nw..(i + 1) * nw].iter().any(|v| *v != 0.0) {
-                Some(&w[i * nw..(i + 1) * nw])
-            } else {
-                None
-            };
-            ag.advance(&x[xs.clone()], &u, wi, &mut x_next);
-            phi[i] += dot(&c_phi, &x[xs.clone()]);
+            let wi = (any_w && w_active[i]).then(|| &w[i * nw..(i + 1) * nw]);
+            ev.advance(&alpha[i * ns..(i + 1) * ns], &x[xs.clone()], &u[i * nu..(i + 1) * nu], wi, &mut x_next);
+            if frame {
+                phi[i] += ev.heading_step(&x[xs.clone()]);
+            }
             x[xs].copy_from_slice(&x_next);
         }
-        if x.iter().any(|v| !v.is_finite()) {
+        if !x.iter().all(|v| v.is_finite()) {
             return Err(Error::Simulation(format!(
                 "the state became non-finite at t = {t:.4} s: the closed loop diverged"
             )));

@@ -29,52 +29,145 @@
 //! gap `δ` to the next eigenvalue, within `r²/δ`). The iteration is bounded by
 //! `max_iter` steps; running out is an error.
 
-/// The Laplacian in compact CSR form: `y = D x − W x`.
-pub(super) struct Laplacian<'a> {
-    /// Row starts into `col` / `val` (length `n + 1`).
-    pub start: &'a [usize],
-    /// Column indices (`u32` to halve the memory traffic of the product).
-    pub col: Vec<u32>,
-    /// Edge weights, or empty when every edge has weight `uniform`.
-    pub val: Vec<f64>,
-    /// The common edge weight when `val` is empty.
-    pub uniform: f64,
-    /// Weighted degrees (the diagonal).
-    pub diag: &'a [f64],
+/// Rows per block. Every reduction is summed within a block (four interleaved
+/// accumulators) and then over the blocks in order, so the results are bit-for-bit
+/// the same whatever the number of threads.
+const BLOCK: usize = 4096;
+
+/// Below this many agents everything runs on the calling thread.
+const PARALLEL_MIN: usize = 32_768;
+
+/// Applies `f(block index, item)` to every item, on up to `threads` threads
+/// (contiguous runs of blocks per thread), and returns the results in block order.
+fn par_blocks<T: Send, R: Send + Default + Clone>(
+    threads: usize,
+    items: Vec<T>,
+    f: &(dyn Fn(usize, T) -> R + Sync),
+) -> Vec<R> {
+    let nb = items.len();
+    let t = threads.min(nb).max(1);
+    if t == 1 {
+        return items
+            .into_iter()
+            .enumerate()
+            .map(|(b, x)| f(b, x))
+            .collect();
+    }
+    let per = nb.div_ceil(t);
+    let mut out = vec![R::default(); nb];
+    let mut groups: Vec<Vec<(usize, T)>> = Vec::with_capacity(t);
+    for (b, x) in items.into_iter().enumerate() {
+        if b % per == 0 {
+            groups.push(Vec::with_capacity(per));
+        }
+        groups.last_mut().expect("pushed").push((b, x));
+    }
+    std::thread::scope(|s| {
+        let mut outs = out.chunks_mut(per);
+        let mut groups = groups.into_iter();
+        let first = (groups.next(), outs.next());
+        for (g, o) in groups.zip(outs) {
+            s.spawn(move || {
+                for ((b, x), r) in g.into_iter().zip(o) {
+                    *r = f(b, x);
+                }
+            });
+        }
+        if let (Some(g), Some(o)) = first {
+            for ((b, x), r) in g.into_iter().zip(o) {
+                *r = f(b, x);
+            }
+        }
+    });
+    out
 }
 
-impl Laplacian<'_> {
+/// Sum of `f(i)` over `range` with four interleaved accumulators (fixed order).
+#[inline]
+fn lane_sum(len: usize, mut f: impl FnMut(usize) -> f64) -> f64 {
+    let mut acc = [0.0f64; 4];
+    for i in 0..len {
+        acc[i & 3] += f(i);
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3])
+}
+
+/// The Laplacian in compact CSR form, `y = D x − W x`.
+pub(super) struct Laplacian {
+    /// Row starts into `col` / `val` (length `n + 1`).
+    start: Vec<usize>,
+    /// Column indices (`u32` to shrink the memory traffic of the product).
+    col: Vec<u32>,
+    /// Edge weights, or empty when every edge has weight `uniform`.
+    val: Vec<f64>,
+    /// The common edge weight when `val` is empty.
+    uniform: f64,
+    /// Weighted degrees (the diagonal).
+    diag: Vec<f64>,
+}
+
+impl Laplacian {
+    /// From a graph's CSR adjacency (`adj[start[i]..start[i+1]]` = neighbours of `i`).
+    pub(super) fn new(
+        start: &[usize],
+        adj: &[(usize, f64)],
+        degree: &[f64],
+        uniform: Option<f64>,
+    ) -> Self {
+        let mut col = Vec::with_capacity(adj.len());
+        let mut val = Vec::with_capacity(if uniform.is_some() { 0 } else { adj.len() });
+        for &(j, w) in adj {
+            col.push(j as u32);
+            if uniform.is_none() {
+                val.push(w);
+            }
+        }
+        Laplacian {
+            start: start.to_vec(),
+            col,
+            val,
+            uniform: uniform.unwrap_or(0.0),
+            diag: degree.to_vec(),
+        }
+    }
+
     fn n(&self) -> usize {
         self.diag.len()
     }
 
-    /// `y = L x`; returns `xᵀ L x` as a by-product.
-    fn apply(&self, x: &[f64], y: &mut [f64]) -> f64 {
-        let mut quad = 0.0;
+    /// `y[..] = (L x)[r0 .. r0 + y.len()]`; returns the block's part of `xᵀ L x`.
+    fn apply_rows(&self, r0: usize, x: &[f64], y: &mut [f64]) -> f64 {
+        let rows = self.start[r0..=r0 + y.len()].windows(2);
+        let diag = &self.diag[r0..r0 + y.len()];
+        let xs = &x[r0..r0 + y.len()];
+        let mut acc = [0.0f64; 4];
         if self.val.is_empty() {
             let w = self.uniform;
-            for i in 0..self.n() {
-                let mut s = 0.0;
-                for &j in &self.col[self.start[i]..self.start[i + 1]] {
-                    s += x[j as usize];
-                }
-                let yi = self.diag[i] * x[i] - w * s;
-                y[i] = yi;
-                quad += yi * x[i];
+            for (k, (((yk, r), &d), &xk)) in y.iter_mut().zip(rows).zip(diag).zip(xs).enumerate() {
+                let s: f64 = self.col[r[0]..r[1]].iter().map(|&j| x[j as usize]).sum();
+                *yk = d * xk - w * s;
+                acc[k & 3] += *yk * xk;
             }
         } else {
-            for i in 0..self.n() {
-                let (a, b) = (self.start[i], self.start[i + 1]);
-                let mut s = 0.0;
-                for (&j, &w) in self.col[a..b].iter().zip(&self.val[a..b]) {
-                    s += w * x[j as usize];
-                }
-                let yi = self.diag[i] * x[i] - s;
-                y[i] = yi;
-                quad += yi * x[i];
+            for (k, (((yk, r), &d), &xk)) in y.iter_mut().zip(rows).zip(diag).zip(xs).enumerate() {
+                let s: f64 = self.col[r[0]..r[1]]
+                    .iter()
+                    .zip(&self.val[r[0]..r[1]])
+                    .map(|(&j, &w)| w * x[j as usize])
+                    .sum();
+                *yk = d * xk - s;
+                acc[k & 3] += *yk * xk;
             }
         }
-        quad
+        (acc[0] + acc[1]) + (acc[2] + acc[3])
+    }
+
+    /// `y = L x` on `threads` threads; returns `xᵀ L x`.
+    fn apply(&self, threads: usize, x: &[f64], y: &mut [f64]) -> f64 {
+        let items: Vec<&mut [f64]> = y.chunks_mut(BLOCK).collect();
+        par_blocks(threads, items, &|b, yb| self.apply_rows(b * BLOCK, x, yb))
+            .iter()
+            .sum()
     }
 }
 
@@ -86,20 +179,19 @@ pub(super) struct Extremes {
     pub residual_n: f64,
     pub iterations: usize,
     pub matvecs: usize,
+    pub verified: bool,
 }
 
 /// Subtracts the mean (projects onto `1⊥`); returns the squared norm afterwards.
 fn deflate(x: &mut [f64]) -> f64 {
-    let mean = x.iter().sum::<f64>() / x.len() as f64;
-    let mut nrm = 0.0;
+    let mean = lane_sum(x.len(), |i| x[i]) / x.len() as f64;
     for xi in x.iter_mut() {
         *xi -= mean;
-        nrm += *xi * *xi;
     }
-    nrm
+    lane_sum(x.len(), |i| x[i] * x[i])
 }
 
-/// A deterministic start vector in `1⊥` (SplitMix64 values in `[−1, 1)`), unit norm.
+/// A deterministic start vector in `1⊥` (xoshiro256** values in `[−1, 1)`), unit norm.
 fn start_vector(n: usize) -> Vec<f64> {
     let mut rng = super::random::Rng::new(0x5EED_1A2C_705F_0001);
     let mut v: Vec<f64> = (0..n).map(|_| 2.0 * rng.unit_f64() - 1.0).collect();
@@ -111,8 +203,9 @@ fn start_vector(n: usize) -> Vec<f64> {
 }
 
 /// The three-term recurrence `β_k v_{k+1} = L v_k − α_k v_k − β_{k−1} v_{k−1}` on `1⊥`.
-struct Recurrence<'a, 'b> {
-    op: &'a Laplacian<'b>,
+struct Recurrence<'a> {
+    op: &'a Laplacian,
+    threads: usize,
     v_prev: Vec<f64>,
     v: Vec<f64>,
     w: Vec<f64>,
@@ -121,11 +214,12 @@ struct Recurrence<'a, 'b> {
     beta: Vec<f64>,
 }
 
-impl<'a, 'b> Recurrence<'a, 'b> {
-    fn new(op: &'a Laplacian<'b>) -> Self {
+impl<'a> Recurrence<'a> {
+    fn new(op: &'a Laplacian, threads: usize) -> Self {
         let n = op.n();
         Recurrence {
             op,
+            threads,
             v_prev: vec![0.0; n],
             v: start_vector(n),
             w: vec![0.0; n],
@@ -135,24 +229,46 @@ impl<'a, 'b> Recurrence<'a, 'b> {
         }
     }
 
-    /// One step; afterwards `v` is the next Lanczos vector (unless `β ≈ 0`).
+    /// One step; afterwards `v` is the next Lanczos vector (unless `β = 0`).
+    ///
+    /// `w = L v − α v − β_{k−1} v_{k−1}`, then `w − mean(w)·1` (the deflation of
+    /// `1`), `β = ‖w − mean·1‖ = √(Σw² − N·mean²)`, `v ← (w − mean·1)/β`.
     fn step(&mut self) {
-        let a = self.op.apply(&self.v, &mut self.w);
+        let n = self.op.n();
+        let a = self.op.apply(self.threads, &self.v, &mut self.w);
         let bp = self.beta_prev;
-        for ((w, &v), &vp) in self.w.iter_mut().zip(&self.v).zip(&self.v_prev) {
-            *w -= a * v + bp * vp;
-        }
-        let b = deflate(&mut self.w).sqrt();
+        let (v, vp) = (&self.v, &self.v_prev);
+        let items: Vec<&mut [f64]> = self.w.chunks_mut(BLOCK).collect();
+        let sums = par_blocks(self.threads, items, &|b, wb: &mut [f64]| {
+            let r0 = b * BLOCK;
+            let (vb, vpb) = (&v[r0..r0 + wb.len()], &vp[r0..r0 + wb.len()]);
+            let mut acc = [[0.0f64; 2]; 4];
+            for (k, ((wk, &vk), &vpk)) in wb.iter_mut().zip(vb).zip(vpb).enumerate() {
+                let x = *wk - (a * vk + bp * vpk);
+                *wk = x;
+                acc[k & 3][0] += x;
+                acc[k & 3][1] += x * x;
+            }
+            [
+                (acc[0][0] + acc[1][0]) + (acc[2][0] + acc[3][0]),
+                (acc[0][1] + acc[1][1]) + (acc[2][1] + acc[3][1]),
+            ]
+        });
+        let sum: f64 = sums.iter().map(|s| s[0]).sum();
+        let sumsq: f64 = sums.iter().map(|s| s[1]).sum();
+        let mean = sum / n as f64;
+        let b = (sumsq - n as f64 * mean * mean).max(0.0).sqrt();
         self.alpha.push(a);
         self.beta.push(b);
+        let inv = if b > 0.0 { 1.0 / b } else { 1.0 };
+        let items: Vec<&mut [f64]> = self.w.chunks_mut(BLOCK).collect();
+        par_blocks(self.threads, items, &|_, wb: &mut [f64]| {
+            for x in wb.iter_mut() {
+                *x = (*x - mean) * inv;
+            }
+        });
         std::mem::swap(&mut self.v_prev, &mut self.v);
         std::mem::swap(&mut self.v, &mut self.w);
-        if b > 0.0 {
-            let inv = 1.0 / b;
-            for x in &mut self.v {
-                *x *= inv;
-            }
-        }
         self.beta_prev = b;
     }
 }
@@ -175,32 +291,73 @@ fn sturm_count(a: &[f64], b: &[f64], x: f64, pivmin: f64) -> usize {
     cnt
 }
 
-/// The smallest (`top = false`) or largest eigenvalue of the tridiagonal `(a, b)`, by bisection.
-fn extreme_eigenvalue(a: &[f64], b: &[f64], top: bool) -> f64 {
+/// The smallest (`top = false`) or largest eigenvalue of the tridiagonal `(a, b)`,
+/// by bisection on Sturm counts to full precision.
+///
+/// `hint = (θ, δ)` is the same end's eigenvalue of a leading submatrix and its
+/// residual: by interlacing the new smallest eigenvalue is `≤ θ` (the largest
+/// `≥ θ`), and it usually moved by less than `δ`, so the bracket starts there.
+fn extreme_eigenvalue(a: &[f64], b: &[f64], top: bool, hint: Option<(f64, f64)>) -> f64 {
     let k = a.len();
-    let mut lo = f64::INFINITY;
-    let mut hi = f64::NEG_INFINITY;
+    let mut glo = f64::INFINITY;
+    let mut ghi = f64::NEG_INFINITY;
     let mut bmax: f64 = 0.0;
     for i in 0..k {
         let r = if i > 0 { b[i - 1].abs() } else { 0.0 } + if i + 1 < k { b[i].abs() } else { 0.0 };
-        lo = lo.min(a[i] - r);
-        hi = hi.max(a[i] + r);
+        glo = glo.min(a[i] - r);
+        ghi = ghi.max(a[i] + r);
         if i + 1 < k {
             bmax = bmax.max(b[i] * b[i]);
         }
     }
-    let scale = lo.abs().max(hi.abs()).max(f64::MIN_POSITIVE);
+    let scale = glo.abs().max(ghi.abs()).max(f64::MIN_POSITIVE);
     let pivmin = f64::MIN_POSITIVE.max(bmax * f64::MIN_POSITIVE) * 1e3;
-    lo -= 2.0 * f64::EPSILON * scale;
-    hi += 2.0 * f64::EPSILON * scale;
+    let margin = 4.0 * f64::EPSILON * scale;
+    let (mut lo, mut hi) = (glo - margin, ghi + margin);
+    // `inside(x)`: x is on the spectrum's side of the wanted end.
+    let inside = |x: f64| {
+        let c = sturm_count(a, b, x, pivmin);
+        if top {
+            c < k
+        } else {
+            c >= 1
+        }
+    };
+    if let Some((p, delta)) = hint {
+        let mut d = delta.max(margin);
+        if top {
+            let start = p - margin;
+            if start > lo && inside(start) {
+                lo = start;
+                while lo + d < hi {
+                    if !inside(lo + d) {
+                        hi = lo + d;
+                        break;
+                    }
+                    d *= 4.0;
+                }
+            }
+        } else {
+            let start = p + margin;
+            if start < hi && inside(start) {
+                hi = start;
+                while hi - d > lo {
+                    if !inside(hi - d) {
+                        lo = hi - d;
+                        break;
+                    }
+                    d *= 4.0;
+                }
+            }
+        }
+    }
     for _ in 0..200 {
         let mid = 0.5 * (lo + hi);
         if mid <= lo || mid >= hi || hi - lo <= 2.0 * f64::EPSILON * scale {
             break;
         }
-        let c = sturm_count(a, b, mid, pivmin);
-        let below_target = if top { c == k } else { c >= 1 };
-        if below_target {
+        // Invariant: lo is outside (beyond the end), hi inside — or mirrored for top.
+        if inside(mid) != top {
             hi = mid;
         } else {
             lo = mid;
@@ -288,16 +445,17 @@ fn tridiagonal_eigenvector(a: &[f64], b: &[f64], theta: f64) -> Vec<f64> {
 }
 
 /// Ritz value, vector and residual estimate at one end of `T_k`.
+#[derive(Clone)]
 struct Ritz {
     theta: f64,
     s: Vec<f64>,
     estimate: f64,
 }
 
-fn ritz(alpha: &[f64], beta: &[f64], top: bool) -> Ritz {
+fn ritz(alpha: &[f64], beta: &[f64], top: bool, hint: Option<&Ritz>) -> Ritz {
     let k = alpha.len();
     let off = &beta[..k - 1];
-    let theta = extreme_eigenvalue(alpha, off, top);
+    let theta = extreme_eigenvalue(alpha, off, top, hint.map(|r| (r.theta, r.estimate)));
     let s = tridiagonal_eigenvector(alpha, off, theta);
     // ‖T s − θ s‖: inverse iteration error, added to the Lanczos estimate β_k |s_k|.
     let mut r2 = 0.0;
@@ -318,17 +476,34 @@ fn ritz(alpha: &[f64], beta: &[f64], top: bool) -> Ritz {
     }
 }
 
-/// λ2 and λN of `op` (a connected graph's Laplacian) to a residual `≤ tol·λN`.
-pub(super) fn extremes(op: &Laplacian<'_>, tol: f64, max_iter: usize) -> Result<Extremes, String> {
+/// The default thread count: up to 4 for `N ≥ PARALLEL_MIN`, else 1.
+pub(super) fn default_threads(n: usize) -> usize {
+    if n < PARALLEL_MIN {
+        1
+    } else {
+        std::thread::available_parallelism().map_or(1, |p| p.get().min(4))
+    }
+}
+
+/// λ2 and λN of `op` (a connected graph's Laplacian) to a residual `≤ tol·λN`,
+/// on `threads` threads (the result does not depend on `threads`). With `verify`,
+/// the Ritz vectors are formed in a second pass and the true residuals checked.
+pub(super) fn extremes(
+    op: &Laplacian,
+    tol: f64,
+    max_iter: usize,
+    threads: usize,
+    verify: bool,
+) -> Result<Extremes, String> {
     let n = op.n();
     if n == 2 {
-        // 1⊥ is one-dimensional: λ2 = λN = L00 + L11 − 2·L01... = 2·w.
+        // 1⊥ is spanned by (1, −1)/√2: λ2 = λN is its Rayleigh quotient.
         let mut y = vec![0.0; 2];
         let x = [
             std::f64::consts::FRAC_1_SQRT_2,
             -std::f64::consts::FRAC_1_SQRT_2,
         ];
-        let q = op.apply(&x, &mut y);
+        let q = op.apply(1, &x, &mut y);
         return Ok(Extremes {
             lambda2: q,
             lambda_n: q,
@@ -336,58 +511,79 @@ pub(super) fn extremes(op: &Laplacian<'_>, tol: f64, max_iter: usize) -> Result<
             residual_n: 0.0,
             iterations: 1,
             matvecs: 1,
+            verified: true,
         });
     }
-    let mut rec = Recurrence::new(op);
-    // Targets for the residual estimates, as fractions of tol·λN.
-    let mut target = [0.5f64, 0.5f64];
+    let mut rec = Recurrence::new(op, threads);
+    // Targets for the residual estimates, as fractions of tol·λN: with the second
+    // pass a margin of 2, so that the true residuals pass at the first try.
+    let mut target = if verify { [0.5f64, 0.5] } else { [1.0f64, 1.0] };
     let mut done: [Option<(usize, Ritz)>; 2] = [None, None];
     let mut matvecs = 0usize;
     let mut rounds = 0;
     let mut stalled = false;
+    let mut amax = 0.0f64;
+    // The latest Ritz pairs at both ends (bisection hints) and the next check.
+    let mut last: [Option<Ritz>; 2] = [None, None];
+    let mut next_check = 1;
     loop {
         // Pass 1: run until both ends meet their targets.
         while done.iter().any(|d| d.is_none()) {
             if rec.alpha.len() >= max_iter {
                 let k = rec.alpha.len();
                 let (lo, hi) = (
-                    ritz(&rec.alpha, &rec.beta, false),
-                    ritz(&rec.alpha, &rec.beta, true),
+                    ritz(&rec.alpha, &rec.beta, false, None),
+                    ritz(&rec.alpha, &rec.beta, true, None),
                 );
                 return Err(format!(
                     "the Lanczos iteration for λ2/λN did not converge in {k} steps \
-                     (N = {n}; residual estimates {:.1e} for λ2 ≈ {:.6e} and {:.1e} for λN ≈ {:.6e}, \
-                     tolerance {:.1e}·λN); the spectrum is probably too clustered near λ2 \
-                     (e.g. a long path or ring)",
+                     (N = {n}; residual estimates {:.1e} for λ2 ≈ {:.6e} and {:.1e} for \
+                     λN ≈ {:.6e}, tolerance {:.1e}·λN); the spectrum is probably too \
+                     clustered near λ2 (e.g. a long path or ring)",
                     lo.estimate, lo.theta, hi.estimate, hi.theta, tol
                 ));
             }
             rec.step();
             matvecs += 1;
             let k = rec.alpha.len();
-            let exhausted =
-                rec.beta[k - 1] <= 1e-13 * rec.alpha.iter().fold(0.0f64, |m, a| m.max(a.abs()));
-            if !(exhausted || k % 4 == 0 || k < 8) {
+            amax = amax.max(rec.alpha[k - 1].abs());
+            let exhausted = rec.beta[k - 1] <= 1e-13 * amax;
+            if !(exhausted || k >= next_check || k >= max_iter) {
                 continue;
             }
-            let hi = ritz(&rec.alpha, &rec.beta, true);
+            // Check every step at first, then every ~1.5 % of the steps taken.
+            next_check = k + (k / 64).max(if k < 8 { 1 } else { 4 });
+            let hi = ritz(&rec.alpha, &rec.beta, true, last[1].as_ref());
             let scale = hi.theta.abs().max(f64::MIN_POSITIVE);
             if done[0].is_none() {
-                let lo = ritz(&rec.alpha, &rec.beta, false);
+                let lo = ritz(&rec.alpha, &rec.beta, false, last[0].as_ref());
                 if exhausted || lo.estimate <= target[0] * tol * scale {
-                    done[0] = Some((k, lo));
+                    done[0] = Some((k, lo.clone()));
                 }
+                last[0] = Some(lo);
             }
             if done[1].is_none() && (exhausted || hi.estimate <= target[1] * tol * scale) {
-                done[1] = Some((k, hi));
+                done[1] = Some((k, hi.clone()));
             }
+            last[1] = Some(hi);
             stalled = exhausted;
         }
-        // Pass 2: regenerate the Lanczos vectors and form the two Ritz vectors.
         let (k2, r2) = done[0].as_ref().expect("set above");
         let (kn, rn) = done[1].as_ref().expect("set above");
+        if !verify {
+            return Ok(Extremes {
+                lambda2: r2.theta,
+                lambda_n: rn.theta,
+                residual2: r2.estimate,
+                residual_n: rn.estimate,
+                iterations: rec.alpha.len(),
+                matvecs,
+                verified: false,
+            });
+        }
+        // Pass 2: regenerate the Lanczos vectors and form the two Ritz vectors.
         let kmax = (*k2).max(*kn);
-        let mut rep = Recurrence::new(op);
+        let mut rep = Recurrence::new(op, threads);
         let mut x2 = vec![0.0; n];
         let mut xn = vec![0.0; n];
         for j in 0..kmax {
@@ -395,26 +591,25 @@ pub(super) fn extremes(op: &Laplacian<'_>, tol: f64, max_iter: usize) -> Result<
                 rep.step();
                 matvecs += 1;
             }
-            for (x, s, k) in [(&mut x2, &r2.s, *k2), (&mut xn, &rn.s, *kn)] {
-                if j < k {
-                    let c = s[j];
-                    for (xi, &vi) in x.iter_mut().zip(&rep.v) {
-                        *xi += c * vi;
-                    }
+            let c2 = if j < *k2 { r2.s[j] } else { 0.0 };
+            let cn = if j < *kn { rn.s[j] } else { 0.0 };
+            let v = &rep.v;
+            let items: Vec<_> = x2.chunks_mut(BLOCK).zip(xn.chunks_mut(BLOCK)).collect();
+            par_blocks(threads, items, &|b, (a, z): (&mut [f64], &mut [f64])| {
+                let vb = &v[b * BLOCK..b * BLOCK + a.len()];
+                for ((ai, zi), &vi) in a.iter_mut().zip(z.iter_mut()).zip(vb) {
+                    *ai += c2 * vi;
+                    *zi += cn * vi;
                 }
-            }
+            });
         }
         let mut y = vec![0.0; n];
         let mut check = |x: &mut Vec<f64>| {
             let nrm2 = deflate(x);
-            let q = op.apply(x, &mut y);
+            let q = op.apply(threads, x, &mut y);
             matvecs += 1;
             let rho = q / nrm2;
-            let res2: f64 = y
-                .iter()
-                .zip(x.iter())
-                .map(|(yi, xi)| (yi - rho * xi).powi(2))
-                .sum();
+            let res2 = lane_sum(n, |i| (y[i] - rho * x[i]).powi(2));
             (rho, (res2 / nrm2).sqrt())
         };
         let (l2, res2) = check(&mut x2);
@@ -432,6 +627,7 @@ pub(super) fn extremes(op: &Laplacian<'_>, tol: f64, max_iter: usize) -> Result<
                 residual_n: resn,
                 iterations: rec.alpha.len(),
                 matvecs,
+                verified: true,
             });
         }
         rounds += 1;
@@ -470,8 +666,8 @@ mod tests {
         let lo = ev.iter().copied().fold(f64::INFINITY, f64::min);
         let hi = ev.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         let (l, h) = (
-            extreme_eigenvalue(&a, &b, false),
-            extreme_eigenvalue(&a, &b, true),
+            extreme_eigenvalue(&a, &b, false, None),
+            extreme_eigenvalue(&a, &b, true, None),
         );
         assert!(
             (l - lo).abs() < 1e-13 && (h - hi).abs() < 1e-13,

@@ -1,0 +1,547 @@
+//! Verify, don't trust: the paper's guarantees checked for gains from any tool.
+//!
+//! 1. **Gains-only certificate.** With the vertex gains fixed, the closed loop
+//!    `H = [A_CL B_e B_f; C_η̂ D_η̂e D_η̂f; C_z 0 0]` (eq. (Dynsmll), diagonalized) is
+//!    known, and the inequality of the proof,
+//!    `ΔV ≤ −z'z + γ²f'f − σ·η̂'η̂ + e'e` with `V = ψ'Pψ`, is the LMI in `P` and `t = γ²`
+//!    ```text
+//!    diag(P, I, t·I) − [A_CL B_e B_f]ᵀ P [A_CL B_e B_f] − σ ΨᵀΨ − ΩᵀΩ ≻ 0,   P ≻ 0,
+//!    ```
+//!    `Ψ = [C_η̂ D_η̂e D_η̂f]`, `Ω = [C_z 0 0]`, at every vertex and `λ ∈ {λ2, λN}` (it is
+//!    affine in λ). We minimize `t` (Clarabel), back off `γ` by a factor `1 + 10⁻³`,
+//!    take a max-margin `P` there, and recheck it in f64 by eigenvalues after a
+//!    unit-diagonal (Jacobi) scaling: raw entries span 10⁻³…10⁵, unscaled eigenvalues
+//!    mislead. A synthesis certificate `(S, G, K, t)` in the file is rebuilt too.
+//! 2. **Spectral radius** of `A_OL(λ) + B_F [F^l 0]` at every vertex and every
+//!    Laplacian eigenvalue `λ2 … λN` (all of them up to 2000 agents; 256 values
+//!    evenly spread over `[λ2, λN]` beyond).
+//! 3. **H∞ norm** from `f` to `z` of the frozen-vertex closed loop (`e = 0`), mode
+//!    by mode, on the unit circle: a grid plus golden-section refinement at the peak.
+//! 4. **ℓ2 bound in simulation**: agents without a rotating frame, homogeneous
+//!    scheduling (one random θ sequence for all agents, Assumption 1), fixpoint
+//!    trigger, seeded random `r` (and `w` if `f = [r; w]`), zero initial state:
+//!    `‖z‖ ≤ γ‖f‖` on every run; the worst ratio is reported.
+
+use crate::error::{Error, Result};
+use crate::estimator::EstimatorKind;
+use crate::gains::Gains;
+use crate::graph::random::Rng;
+use crate::graph::Graph;
+use crate::model::{LpvModel, Scheduling};
+use crate::simulation::{simulate, Exogenous, SimConfig};
+use crate::synthesis::check::{closed_loop, min_eigenvalues, spectral_radius};
+use crate::synthesis::conic::{self, ConicObjective, ConicProblem};
+use crate::synthesis::{AffineLmi, Certificate, Design, LmiProblem, CERT_TOL};
+use crate::trigger::TriggerMode;
+use nalgebra::{Complex, DMatrix};
+use serde::Serialize;
+
+/// Options of [`verify`].
+#[derive(Debug, Clone)]
+pub struct VerifyOptions {
+    /// Frequency grid points on `[0, π]` for the H∞ norm.
+    pub hinf_grid: usize,
+    /// Number of random ℓ2 simulation runs.
+    pub l2_runs: usize,
+    /// Steps of each ℓ2 run (the signals are non-zero in the first half).
+    pub l2_steps: usize,
+    /// Seed of the random signals.
+    pub seed: u64,
+    /// Relative back-off of γ for the gains-only certificate.
+    pub backoff: f64,
+}
+
+impl Default for VerifyOptions {
+    fn default() -> Self {
+        VerifyOptions {
+            hinf_grid: 2000,
+            l2_runs: 6,
+            l2_steps: 3000,
+            seed: 1,
+            backoff: 1e-3,
+        }
+    }
+}
+
+/// One verified item.
+#[derive(Debug, Clone, Serialize)]
+pub struct Item {
+    /// Short name.
+    pub name: String,
+    /// PASS or FAIL.
+    pub passed: bool,
+    /// The measured value (γ, eigenvalue, radius, norm or ratio).
+    pub value: f64,
+    /// What was checked, in words.
+    pub detail: String,
+}
+
+/// Everything `verify` found.
+#[derive(Debug, Clone, Serialize)]
+pub struct VerifyReport {
+    /// The γ the gains claim (NaN if the file has none).
+    pub gamma_claimed: f64,
+    /// The γ the gains-only certificate proves (NaN if none was found).
+    pub gamma_certified: f64,
+    /// Items in order.
+    pub items: Vec<Item>,
+    /// Whether every item passed.
+    pub passed: bool,
+}
+
+/// The analysis LMI of item 1 at one vertex and λ, as an affine function of
+/// `(svec-free upper-triangle P, t)`; variables: P entries then t.
+fn analysis_lmi(p: &LmiProblem, i: usize, gains: &Gains) -> AffineLmi {
+    let d = &p.lmis[i];
+    let (npsi, ny, nf) = (p.npsi, p.ny, p.nf);
+    let m = npsi + ny + nf;
+    let a_cl = closed_loop(p, i, gains);
+    let mut phi = DMatrix::zeros(npsi, m);
+    phi.view_mut((0, 0), (npsi, npsi)).copy_from(&a_cl);
+    phi.view_mut((0, npsi), (npsi, ny)).copy_from(&d.b_e);
+    phi.view_mut((0, npsi + ny), (npsi, nf)).copy_from(&d.b_f);
+    let mut psi = DMatrix::zeros(ny, m);
+    psi.view_mut((0, 0), (ny, npsi)).copy_from(&d.c_eta);
+    psi.view_mut((0, npsi), (ny, ny)).copy_from(&d.d_eta_e);
+    psi.view_mut((0, npsi + ny), (ny, nf)).copy_from(&d.d_eta_f);
+    let mut om = DMatrix::zeros(ny, m);
+    om.view_mut((0, 0), (ny, npsi)).copy_from(&d.c_z);
+    let mut constant = -(psi.transpose() * &psi) * p.sigma - om.transpose() * &om;
+    for j in 0..ny {
+        constant[(npsi + j, npsi + j)] += 1.0;
+    }
+    let mut terms = Vec::new();
+    let mut k = 0;
+    for jj in 0..npsi {
+        for ii in 0..=jj {
+            let mut e = DMatrix::<f64>::zeros(npsi, npsi);
+            e[(ii, jj)] = 1.0;
+            e[(jj, ii)] = 1.0;
+            let mut b = -(phi.transpose() * &e * &phi);
+            b.view_mut((0, 0), (npsi, npsi)).add_assign_from(&e);
+            terms.push((k, lower(&b)));
+            k += 1;
+        }
+    }
+    let t_entries = (0..nf).map(|j| (npsi + ny + j, npsi + ny + j, 1.0)).collect();
+    terms.push((k, t_entries));
+    AffineLmi { constant, terms }
+}
+
+trait AddAssignFrom {
+    fn add_assign_from(&mut self, other: &DMatrix<f64>);
+}
+impl AddAssignFrom for nalgebra::DMatrixViewMut<'_, f64> {
+    fn add_assign_from(&mut self, other: &DMatrix<f64>) {
+        for j in 0..other.ncols() {
+            for i in 0..other.nrows() {
+                self[(i, j)] += other[(i, j)];
+            }
+        }
+    }
+}
+
+fn lower(b: &DMatrix<f64>) -> Vec<(usize, usize, f64)> {
+    let mut e = Vec::new();
+    for c in 0..b.ncols() {
+        for r in c..b.nrows() {
+            if b[(r, c)] != 0.0 {
+                e.push((r, c, b[(r, c)]));
+            }
+        }
+    }
+    e
+}
+
+fn p_from(v: &[f64], n: usize) -> DMatrix<f64> {
+    let mut p = DMatrix::zeros(n, n);
+    let mut k = 0;
+    for j in 0..n {
+        for i in 0..=j {
+            p[(i, j)] = v[k];
+            p[(j, i)] = v[k];
+            k += 1;
+        }
+    }
+    p
+}
+
+/// Item 1: the certified γ and the recheck's smallest scaled eigenvalue.
+fn gains_certificate(p: &LmiProblem, gains: &Gains, backoff: f64) -> Result<(f64, f64, f64)> {
+    let npsi = p.npsi;
+    let np = npsi * (npsi + 1) / 2;
+    let ti = np;
+    let mut blocks: Vec<AffineLmi> = (0..p.lmis.len()).map(|i| analysis_lmi(p, i, gains)).collect();
+    let mut s_terms = Vec::new();
+    let mut k = 0;
+    for j in 0..npsi {
+        for i in 0..=j {
+            s_terms.push((k, vec![(j, i, 1.0)]));
+            k += 1;
+        }
+    }
+    blocks.push(AffineLmi {
+        constant: DMatrix::zeros(npsi, npsi),
+        terms: s_terms,
+    });
+    let solve = |p: ConicProblem<'_>| {
+        conic::solve(&p).map_err(|m| Error::Synthesis {
+            status: "solver-failure".into(),
+            message: m,
+        })
+    };
+    let out = solve(ConicProblem {
+        n_vars: np + 1,
+        blocks: &blocks,
+        margin: 0.0,
+        lower_bounds: vec![],
+        equalities: vec![],
+        objective: ConicObjective::Minimize(ti),
+    })?;
+    if !out.solved {
+        return Ok((f64::NAN, f64::NAN, f64::NAN));
+    }
+    let t_min = out.x[ti].max(0.0);
+    let t_c = t_min * (1.0 + backoff).powi(2) + 1e-12;
+    let mm = solve(ConicProblem {
+        n_vars: np + 1,
+        blocks: &blocks,
+        margin: 0.0,
+        lower_bounds: vec![],
+        equalities: vec![(ti, t_c)],
+        objective: ConicObjective::MaxMargin,
+    })?;
+    if !mm.solved {
+        return Ok((f64::NAN, t_min.sqrt(), f64::NAN));
+    }
+    // Recheck from P directly, not from the affine representation.
+    let pm = p_from(&mm.x[..np], npsi);
+    let mut worst = min_eigenvalues(&pm).1;
+    for i in 0..p.lmis.len() {
+        let d = &p.lmis[i];
+        let a_cl = closed_loop(p, i, gains);
+        let (ny, nf) = (p.ny, p.nf);
+        let m = npsi + ny + nf;
+        let mut phi = DMatrix::zeros(npsi, m);
+        phi.view_mut((0, 0), (npsi, npsi)).copy_from(&a_cl);
+        phi.view_mut((0, npsi), (npsi, ny)).copy_from(&d.b_e);
+        phi.view_mut((0, npsi + ny), (npsi, nf)).copy_from(&d.b_f);
+        let mut psi = DMatrix::zeros(ny, m);
+        psi.view_mut((0, 0), (ny, npsi)).copy_from(&d.c_eta);
+        psi.view_mut((0, npsi), (ny, ny)).copy_from(&d.d_eta_e);
+        psi.view_mut((0, npsi + ny), (ny, nf)).copy_from(&d.d_eta_f);
+        let mut om = DMatrix::zeros(ny, m);
+        om.view_mut((0, 0), (ny, npsi)).copy_from(&d.c_z);
+        let mut r1 = DMatrix::zeros(m, m);
+        r1.view_mut((0, 0), (npsi, npsi)).copy_from(&pm);
+        for j in 0..ny {
+            r1[(npsi + j, npsi + j)] = 1.0;
+        }
+        for j in 0..nf {
+            r1[(npsi + ny + j, npsi + ny + j)] = t_c;
+        }
+        let f = r1 - phi.transpose() * &pm * &phi - psi.transpose() * &psi * p.sigma - om.transpose() * &om;
+        worst = worst.min(min_eigenvalues(&f).1);
+    }
+    Ok((t_c.sqrt(), t_min.sqrt(), worst))
+}
+
+/// `σ_max(C (e^{jω} I − A)⁻¹ B)`.
+fn gain_at(a: &DMatrix<f64>, b: &DMatrix<f64>, c: &DMatrix<f64>, w: f64) -> f64 {
+    let n = a.nrows();
+    let z = Complex::new(w.cos(), w.sin());
+    let m = DMatrix::from_fn(n, n, |i, j| {
+        let d = if i == j { z } else { Complex::new(0.0, 0.0) };
+        d - Complex::new(a[(i, j)], 0.0)
+    });
+    let bc = b.map(|x| Complex::new(x, 0.0));
+    let Some(x) = m.lu().solve(&bc) else {
+        return f64::INFINITY;
+    };
+    let g = c.map(|x| Complex::new(x, 0.0)) * x;
+    g.svd(false, false)
+        .singular_values
+        .iter()
+        .copied()
+        .fold(0.0, f64::max)
+}
+
+/// H∞ norm on the unit circle: grid on `[0, π]`, then golden-section refinement.
+pub fn hinf_norm(a: &DMatrix<f64>, b: &DMatrix<f64>, c: &DMatrix<f64>, grid: usize) -> (f64, f64) {
+    let grid = grid.max(8);
+    let (mut best, mut wbest, mut kbest) = (0.0, 0.0, 0);
+    for k in 0..=grid {
+        let w = std::f64::consts::PI * k as f64 / grid as f64;
+        let g = gain_at(a, b, c, w);
+        if g > best {
+            (best, wbest, kbest) = (g, w, k);
+        }
+    }
+    let h = std::f64::consts::PI / grid as f64;
+    let (mut lo, mut hi) = (
+        (kbest as f64 - 1.0).max(0.0) * h,
+        ((kbest + 1) as f64 * h).min(std::f64::consts::PI),
+    );
+    let gr = 0.5 * (5f64.sqrt() - 1.0);
+    for _ in 0..60 {
+        let (m1, m2) = (hi - gr * (hi - lo), lo + gr * (hi - lo));
+        let (g1, g2) = (gain_at(a, b, c, m1), gain_at(a, b, c, m2));
+        if g1 > best {
+            (best, wbest) = (g1, m1);
+        }
+        if g2 > best {
+            (best, wbest) = (g2, m2);
+        }
+        if g1 >= g2 {
+            hi = m2;
+        } else {
+            lo = m1;
+        }
+    }
+    (best, wbest)
+}
+
+/// The Laplacian eigenvalues that items 2 and 3 visit.
+fn lambdas(graph: &Graph) -> Result<Vec<f64>> {
+    let (l2, ln) = graph.lambda2_lambda_n()?;
+    let mut v: Vec<f64> = if graph.n() <= 2000 {
+        let mut ev: Vec<f64> = graph.laplacian().symmetric_eigenvalues().iter().copied().collect();
+        ev.sort_by(|a, b| a.total_cmp(b));
+        ev.into_iter().skip(1).collect()
+    } else {
+        (0..256).map(|k| l2 + (ln - l2) * k as f64 / 255.0).collect()
+    };
+    v.dedup_by(|a, b| (*a - *b).abs() <= 1e-9 * b.abs().max(1.0));
+    Ok(v)
+}
+
+/// Runs all four checks. `certificate` is the synthesis certificate if the gains
+/// file carries one. Errors only for input that does not fit; results are items.
+pub fn verify(
+    model: &LpvModel,
+    graph: &Graph,
+    design: &Design,
+    gains: &Gains,
+    certificate: Option<&Certificate>,
+    opts: &VerifyOptions,
+) -> Result<VerifyReport> {
+    gains.validate_for(model)?;
+    design.validate()?;
+    let (l2, ln) = graph.lambda2_lambda_n()?;
+    let mut items = Vec::new();
+    let problem = |lams: &[f64]| {
+        LmiProblem::new(
+            model,
+            lams,
+            design.sigma,
+            design.alpha_z,
+            design.beta_z,
+            design.include_disturbance,
+            None,
+        )
+    };
+    let p = problem(&[l2, ln]);
+
+    // 1. Gains-only certificate.
+    let (g_cert, g_min, eig) = gains_certificate(&p, gains, opts.backoff)?;
+    let ok1 = g_cert.is_finite() && eig > CERT_TOL;
+    items.push(Item {
+        name: "gains-only certificate".into(),
+        passed: ok1,
+        value: g_cert,
+        detail: if g_cert.is_finite() {
+            format!(
+                "analysis LMI in (P, t) at {} vertex×λ pairs: γ_min = {g_min:.6}, certified γ = \
+                 {g_cert:.6} (back-off {:.0e}), smallest Jacobi-scaled eigenvalue {eig:.3e} (needs \
+                 > {CERT_TOL:e})",
+                p.lmis.len(),
+                opts.backoff
+            )
+        } else {
+            "the analysis LMI has no solution: these gains do not satisfy the theorem's \
+             inequality at any γ"
+                .into()
+        },
+    });
+    if let Some(c) = certificate {
+        // The published LMI (r = 1); a decay-rate certificate implies it.
+        let n1 = p.nx + p.ny;
+        let fits = c.s.shape() == (p.npsi, p.npsi)
+            && c.g1.len() == p.s
+            && c.g2.len() == p.s
+            && c.k1.len() == p.s
+            && c.g1.iter().all(|m| m.shape() == (n1, n1))
+            && c.g2.iter().all(|m| m.shape() == (p.ny, p.ny))
+            && c.k1.iter().all(|m| m.shape() == (p.nu, n1));
+        let worst = if fits {
+            (0..p.lmis.len())
+                .map(|i| min_eigenvalues(&p.lmi_matrix(i, c, true)).1)
+                .fold(min_eigenvalues(&c.s).1, f64::min)
+        } else {
+            f64::NAN
+        };
+        items.push(Item {
+            name: "synthesis certificate".into(),
+            passed: fits && worst > CERT_TOL,
+            value: worst,
+            detail: if fits {
+                format!(
+                    "(M4i1) rebuilt from the file's (S, G, K, t): smallest Jacobi-scaled \
+                     eigenvalue {worst:.3e} (needs > {CERT_TOL:e})"
+                )
+            } else {
+                "the file's certificate does not have the sizes of this scenario".into()
+            },
+        });
+    }
+
+    // 2. Spectral radius over all λ and vertices.
+    let lams = lambdas(graph)?;
+    let full = problem(&lams);
+    let mut worst = (0.0f64, 0usize, 0.0f64);
+    for i in 0..full.lmis.len() {
+        let rho = spectral_radius(&closed_loop(&full, i, gains));
+        if rho > worst.0 {
+            worst = (rho, full.lmis[i].vertex + 1, full.lmis[i].lambda);
+        }
+    }
+    items.push(Item {
+        name: "spectral radius".into(),
+        passed: worst.0 < 1.0,
+        value: worst.0,
+        detail: format!(
+            "max over {} vertices × {} Laplacian eigenvalues: {:.6} at vertex {}, λ = {:.6} (needs < 1)",
+            model.n_vertices(),
+            lams.len(),
+            worst.0,
+            worst.1,
+            worst.2
+        ),
+    });
+
+    // 3. H∞ norm of the frozen-vertex closed loop, mode by mode.
+    let gamma_ref = if gains.gamma.is_finite() {
+        gains.gamma
+    } else {
+        g_cert
+    };
+    let hl: Vec<f64> = if lams.len() > 64 {
+        (0..64).map(|k| lams[k * (lams.len() - 1) / 63]).collect()
+    } else {
+        lams.clone()
+    };
+    let hp = problem(&hl);
+    let mut hinf = (0.0f64, 0usize, 0.0f64, 0.0f64);
+    for i in 0..hp.lmis.len() {
+        let a = closed_loop(&hp, i, gains);
+        if spectral_radius(&a) >= 1.0 {
+            hinf = (f64::INFINITY, hp.lmis[i].vertex + 1, hp.lmis[i].lambda, 0.0);
+            break;
+        }
+        let (g, w) = hinf_norm(&a, &hp.lmis[i].b_f, &hp.lmis[i].c_z, opts.hinf_grid);
+        if g > hinf.0 {
+            hinf = (g, hp.lmis[i].vertex + 1, hp.lmis[i].lambda, w);
+        }
+    }
+    items.push(Item {
+        name: "H-infinity norm".into(),
+        passed: hinf.0 <= gamma_ref * (1.0 + 1e-9),
+        value: hinf.0,
+        detail: format!(
+            "‖T_zf‖∞ of the frozen-vertex closed loop (e = 0) = {:.6} at vertex {}, λ = {:.6}, \
+             ω = {:.4} rad/sample; needs ≤ γ = {gamma_ref:.6}",
+            hinf.0, hinf.1, hinf.2, hinf.3
+        ),
+    });
+
+    // 4. ℓ2 bound in simulation (frameless, homogeneous scheduling, fixpoint trigger).
+    let mut frameless = model.clone();
+    frameless.heading_rate = None;
+    let n = graph.n();
+    let (ny, nw, nt) = (model.ny(), model.nw(), model.ntheta());
+    let kk = opts.l2_steps.max(10);
+    let mut rng = Rng::new(opts.seed);
+    let mut worst_ratio: f64 = 0.0;
+    let mut runs = 0;
+    let estimators: Vec<EstimatorKind> = if graph.is_complete() {
+        EstimatorKind::ALL.to_vec()
+    } else {
+        vec![EstimatorKind::Zoh, EstimatorKind::Ole]
+    };
+    let mut failure = None;
+    for run in 0..opts.l2_runs {
+        let mut sym = || 2.0 * rng.unit_f64() - 1.0;
+        let mut r = vec![0.0; kk * n * ny];
+        let mut w = vec![0.0; kk * n * nw];
+        let amp = 0.05 * (1 + run) as f64;
+        for k in 0..kk / 2 {
+            for q in 0..n * ny {
+                r[k * n * ny + q] = amp * sym();
+            }
+            if design.include_disturbance {
+                for q in 0..n * nw {
+                    w[k * n * nw + q] = amp * sym();
+                }
+            }
+        }
+        let mut theta = vec![0.0; kk * nt];
+        let mut th: Vec<f64> = (0..nt)
+            .map(|j| 0.5 * (model.theta_min[j] + model.theta_max[j]))
+            .collect();
+        for k in 0..kk {
+            for j in 0..nt {
+                let (lo, hi) = (model.theta_min[j], model.theta_max[j]);
+                th[j] = (th[j] + 0.05 * (hi - lo) * sym()).clamp(lo, hi);
+                theta[k * nt + j] = th[j];
+            }
+        }
+        let mut cfg = SimConfig::new(n, &frameless, (kk - 1) as f64 * model.ts, design.sigma);
+        cfg.alpha_z = design.alpha_z;
+        cfg.beta_z = design.beta_z;
+        cfg.include_disturbance = design.include_disturbance;
+        cfg.trigger = TriggerMode::Fixpoint;
+        cfg.controller = Scheduling::Clamp;
+        cfg.exogenous = Some(Exogenous {
+            r,
+            w,
+            theta: Some(theta),
+        });
+        if cfg.steps(model.ts) != kk {
+            cfg.t_final = (kk as f64 - 0.5) * model.ts;
+        }
+        let e = estimators[run % estimators.len()];
+        match simulate(&frameless, graph, gains, &cfg, e, &mut ()) {
+            Ok(m) => {
+                runs += 1;
+                worst_ratio = worst_ratio.max(m.l2_ratio);
+            }
+            Err(err) => {
+                failure = Some(err.to_string());
+                worst_ratio = f64::INFINITY;
+                break;
+            }
+        }
+    }
+    items.push(Item {
+        name: "l2 bound in simulation".into(),
+        passed: worst_ratio <= gamma_ref * (1.0 + 1e-9),
+        value: worst_ratio,
+        detail: match failure {
+            Some(f) => format!("a run failed: {f}"),
+            None => format!(
+                "{runs} seeded runs (seed {}), {kk} steps, frameless agents, one θ sequence for \
+                 all agents, fixpoint trigger: worst ‖z‖/‖f‖ = {worst_ratio:.6}; needs ≤ γ = \
+                 {gamma_ref:.6}",
+                opts.seed
+            ),
+        },
+    });
+
+    let passed = items.iter().all(|i| i.passed);
+    Ok(VerifyReport {
+        gamma_claimed: gains.gamma,
+        gamma_certified: g_cert,
+        items,
+        passed,
+    })
+}
