@@ -277,6 +277,12 @@ fn cmd_simulate(
     let n = sc.graph.n();
     let ny = sc.model.ny();
     if let Some(dir) = &out {
+        if dir.exists() && !dir.is_dir() {
+            return Err(input(format!(
+                "--out {}: exists and is not a directory",
+                dir.display()
+            )));
+        }
         let mut names: Vec<String> = estimators
             .iter()
             .map(|e| format!("{}.csv", e.name()))

@@ -106,7 +106,23 @@ pub enum Command {
     },
 }
 
+/// Restores the default SIGPIPE action so that `etfc … | head` ends quietly
+/// instead of panicking on a closed pipe (Rust ignores SIGPIPE by default).
+#[cfg(unix)]
+fn default_sigpipe() {
+    extern "C" {
+        fn signal(signum: i32, handler: usize) -> usize;
+    }
+    // SAFETY: SIGPIPE = 13 and SIG_DFL = 0 on Linux and the BSDs; called
+    // before any thread is started.
+    unsafe {
+        signal(13, 0);
+    }
+}
+
 fn main() -> ExitCode {
+    #[cfg(unix)]
+    default_sigpipe();
     let cli = match Cli::try_parse() {
         Ok(c) => c,
         Err(e) => {

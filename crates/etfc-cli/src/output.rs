@@ -234,16 +234,31 @@ impl Observer for CsvObserver {
             self.header = true;
         }
         let msgs = v.sent.iter().filter(|s| **s).count();
-        let _ = write!(line, "{},{},{msgs}", v.t, v.eta_norm);
+        let _ = write!(line, "{},{},{msgs}", Num(v.t), Num(v.eta_norm));
         for i in 0..n {
             for q in 0..ny {
-                let _ = write!(line, ",{}", v.positions[i * ny + q]);
+                let _ = write!(line, ",{}", Num(v.positions[i * ny + q]));
             }
-            let _ = write!(line, ",{},{}", v.headings[i], u8::from(v.sent[i]));
+            let _ = write!(line, ",{},{}", Num(v.headings[i]), u8::from(v.sent[i]));
         }
         line.push('\n');
         if let Err(e) = self.out.write_all(line.as_bytes()) {
             self.error = Some(e.to_string());
+        }
+    }
+}
+
+/// A number for CSV: the shortest round-trip form, in scientific notation
+/// outside `[1e−4, 1e15)` so that tiny values stay short.
+struct Num(f64);
+
+impl std::fmt::Display for Num {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let a = self.0.abs();
+        if a == 0.0 || (1e-4..1e15).contains(&a) || !a.is_finite() {
+            write!(f, "{}", self.0)
+        } else {
+            write!(f, "{:e}", self.0)
         }
     }
 }

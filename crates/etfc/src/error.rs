@@ -43,6 +43,9 @@ pub enum Error {
     /// A simulation set-up is inconsistent (agent or channel out of range, CLE on an incomplete graph, ...).
     #[error("simulation set-up: {0}")]
     Simulation(String),
+    /// A simulation diverged (a failed computation, not bad input).
+    #[error("simulation diverged: {0}")]
+    Diverged(String),
     /// Reading or writing a file failed.
     #[error("{path}: {source}")]
     Io {
@@ -57,7 +60,7 @@ impl Error {
     /// `true` when the user's input is at fault (exit code 2), `false` when a
     /// computation failed on valid input (exit code 1).
     pub fn is_input_error(&self) -> bool {
-        !matches!(self, Error::Synthesis { .. })
+        !matches!(self, Error::Synthesis { .. } | Error::Diverged(_))
     }
 
     pub(crate) fn design(name: &'static str, message: impl Into<String>) -> Self {

@@ -439,6 +439,19 @@ fn parse_model(ctx: &Ctx<'_>, a: &RawAgent) -> Result<LpvModel> {
                 get("Cy", &a.cy)?,
             );
             let nx = am[0].nrows();
+            for (l, m) in am.iter().enumerate() {
+                if m.nrows() != m.ncols() || m.nrows() != nx {
+                    return Err(ctx.err(
+                        "[agent].A",
+                        format!(
+                            "matrix {} is {}×{}: A must be square nx × nx (nx = {nx} from the first)",
+                            l + 1,
+                            m.nrows(),
+                            m.ncols()
+                        ),
+                    ));
+                }
+            }
             let sched = a
                 .scheduling
                 .clone()
@@ -493,7 +506,11 @@ fn parse_graph(ctx: &Ctx<'_>, g: &RawGraph) -> Result<Graph> {
     };
     if g.kind != "edges" && (g.edges.is_some() || g.weights.is_some()) {
         return Err(ctx.err(
-            "[graph].edges",
+            if g.edges.is_some() {
+                "[graph].edges"
+            } else {
+                "[graph].weights"
+            },
             format!(
                 "edges/weights are only for kind = \"edges\" (kind is \"{}\")",
                 g.kind

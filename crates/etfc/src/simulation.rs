@@ -753,8 +753,10 @@ pub fn simulate(
             x[xs].copy_from_slice(&x_next);
         }
         if !x.iter().all(|v| v.is_finite()) {
-            return Err(Error::Simulation(format!(
-                "the state became non-finite at t = {t:.4} s: the closed loop diverged"
+            return Err(Error::Diverged(format!(
+                "the state became non-finite at t = {t:.4} s with the {} estimator: the closed \
+                 loop diverged (check the gains with `etfc verify`)",
+                estimator.name()
             )));
         }
     }

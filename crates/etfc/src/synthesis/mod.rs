@@ -138,7 +138,7 @@ impl Design {
         if self.sigma <= 0.0 {
             return Err(Error::design(
                 "sigma",
-                format!("must be > 0 (got {})", self.sigma),
+                format!("must be > 0 (got {:e})", self.sigma),
             ));
         }
         if self.alpha_z.abs() >= 1.0 {
@@ -161,10 +161,10 @@ impl Design {
                 ));
             }
         }
-        if self.backoff < 0.0 {
+        if !(0.0..=100.0).contains(&self.backoff) {
             return Err(Error::design(
                 "backoff",
-                format!("must be ≥ 0 (got {})", self.backoff),
+                format!("must lie in [0, 100] (got {:e})", self.backoff),
             ));
         }
         if let Some(e) = self.margin {
