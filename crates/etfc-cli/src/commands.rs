@@ -70,6 +70,18 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
             cmd_simulate(Scenario::paper(), None, None, out, force, json, true)
         }
         Command::Check { scenario, json } => cmd_check(scenario.as_deref(), json),
+        Command::Sweep {
+            scenario,
+            sigma,
+            estimator,
+            out,
+            force,
+            json,
+        } => {
+            let sc = load(scenario.as_deref())?;
+            cmd_sweep(sc, &sigma, estimator, out, force, json)
+        }
+        Command::Bench { quick, json } => crate::bench::run(quick, json),
         Command::Verify {
             scenario,
             gains,
@@ -514,4 +526,123 @@ fn cmd_verify(
     } else {
         Err(failed("verification failed (see the FAIL items above)"))
     }
+}
+
+fn cmd_sweep(
+    sc: Scenario,
+    spec: &str,
+    estimator: Option<String>,
+    out: Option<PathBuf>,
+    force: bool,
+    json: bool,
+) -> Result<(), Failure> {
+    use std::io::Write;
+    let sigmas = etfc::sweep::parse_sigmas(spec).map_err(input)?;
+    let estimators = parse_estimators(estimator, &sc)?;
+    if let Some(dir) = &out {
+        if dir.exists() && !dir.is_dir() {
+            return Err(input(format!("--out {}: exists and is not a directory", dir.display())));
+        }
+        let names: Vec<String> = ["sweep.csv", "sweep.json", "tradeoff.png", "tradeoff.svg"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        output::ensure_writable(dir, &names, force).map_err(input)?;
+    }
+    let started = Instant::now();
+    let bar = output::count_bar("sweep", sigmas.len());
+    let points = etfc::sweep::sweep(&sc, &sigmas, &estimators, &|| {
+        if let Some(b) = &bar {
+            b.inc(1)
+        }
+    });
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    let mut csv = String::from("sigma,status,gamma");
+    for e in &estimators {
+        csv.push_str(&format!(",{0}_mean_eta,{0}_events,{0}_rate", e.name()));
+    }
+    csv.push('\n');
+    for p in &points {
+        csv.push_str(&format!(
+            "{},{},{}",
+            p.sigma,
+            p.status,
+            p.gamma.map_or(String::new(), |g| g.to_string())
+        ));
+        for e in &estimators {
+            match p.results.iter().find(|m| m.estimator == *e) {
+                Some(m) => csv.push_str(&format!(",{},{},{}", m.mean_eta, m.events, m.rate)),
+                None => csv.push_str(",,,"),
+            }
+        }
+        csv.push('\n');
+    }
+    let summary = json!({
+        "scenario": sc.name,
+        "estimators": estimators.iter().map(|e| e.name()).collect::<Vec<_>>(),
+        "points": points,
+        "total_seconds": started.elapsed().as_secs_f64(),
+    });
+    let mut written = Vec::new();
+    if let Some(dir) = &out {
+        for (name, text) in [
+            ("sweep.csv", csv.clone()),
+            ("sweep.json", serde_json::to_string_pretty(&summary).expect("json")),
+        ] {
+            let p = dir.join(name);
+            let mut f = output::create(&p, force).map_err(input)?;
+            f.write_all(text.as_bytes())
+                .and_then(|_| f.flush())
+                .map_err(|e| failed(format!("writing {}: {e}", p.display())))?;
+            written.push(p);
+        }
+        let pts: Vec<plots::SweepPoint> = points
+            .iter()
+            .flat_map(|p| {
+                estimators.iter().map(move |e| {
+                    let m = p.results.iter().find(|m| m.estimator == *e);
+                    plots::SweepPoint {
+                        sigma: p.sigma,
+                        estimator: *e,
+                        events: m.map(|m| m.events),
+                        mean_eta: m.map(|m| m.mean_eta),
+                    }
+                })
+            })
+            .collect();
+        written.extend(
+            plots::write_sweep_figure(dir, &pts).map_err(|e| failed(format!("figure: {e:#}")))?,
+        );
+    }
+    if json {
+        println!("{}", serde_json::to_string_pretty(&summary).expect("json"));
+    } else {
+        print!("{:>10} {:>12} {:>10}", "σ", "status", "γ");
+        for e in &estimators {
+            print!(" {:>9} {:>8}", format!("{} ‖η‖", e.name().to_uppercase()), "events");
+        }
+        println!();
+        for p in &points {
+            print!(
+                "{:>10.3e} {:>12} {:>10}",
+                p.sigma,
+                p.status,
+                p.gamma.map_or("—".into(), |g| format!("{g:.5}"))
+            );
+            for e in &estimators {
+                match p.results.iter().find(|m| m.estimator == *e) {
+                    Some(m) => print!(" {:>9.4} {:>8}", m.mean_eta, m.events),
+                    None => print!(" {:>9} {:>8}", "—", "—"),
+                }
+            }
+            println!();
+        }
+        for p in written {
+            println!("written {}", p.display());
+        }
+        println!("total {:.1} ms", started.elapsed().as_secs_f64() * 1e3);
+    }
+    Ok(())
 }

@@ -4,6 +4,7 @@
 //! figures and progress bars. Exit codes: 0 success, 1 a computation failed
 //! (infeasible LMI, solver failure, failed check), 2 bad input.
 
+mod bench;
 mod commands;
 mod output;
 mod plots;
@@ -94,6 +95,35 @@ pub enum Command {
         /// Number of ℓ2 simulation runs.
         #[arg(long, default_value_t = 6)]
         runs: usize,
+        /// Print machine-readable JSON on stdout.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Sweep the trigger level σ: synthesis and every estimator per σ (in parallel).
+    Sweep {
+        /// Scenario file (TOML); default: the built-in paper scenario.
+        scenario: Option<PathBuf>,
+        /// σ values: `a,b,c`, `START:STOP:COUNT` or `START:STOP:COUNTlog`.
+        #[arg(long)]
+        sigma: String,
+        /// zoh, ole, cle or all (default: the scenario's list).
+        #[arg(long)]
+        estimator: Option<String>,
+        /// Write sweep.csv, sweep.json and the trade-off figure here.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Overwrite existing files in the output directory.
+        #[arg(long)]
+        force: bool,
+        /// Print machine-readable JSON on stdout.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Time synthesis, the paper pipeline and simulations up to N = 10,000.
+    Bench {
+        /// Only N = 3 and 100 (a quick smoke run).
+        #[arg(long)]
+        quick: bool,
         /// Print machine-readable JSON on stdout.
         #[arg(long)]
         json: bool,

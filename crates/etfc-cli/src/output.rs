@@ -363,3 +363,18 @@ pub fn print_table(results: &[Metrics], paper: bool) {
         }
     }
 }
+
+/// A bar over `len` items, drawn only when stderr is a terminal.
+pub fn count_bar(label: &str, len: usize) -> Option<ProgressBar> {
+    if !std::io::stderr().is_terminal() || len < 2 {
+        return None;
+    }
+    let b = ProgressBar::with_draw_target(Some(len as u64), ProgressDrawTarget::stderr());
+    b.set_style(
+        ProgressStyle::with_template("{msg:>6} [{bar:40}] {pos}/{len} ({eta})")
+            .expect("template")
+            .progress_chars("=> "),
+    );
+    b.set_message(label.to_string());
+    Some(b)
+}

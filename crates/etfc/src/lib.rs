@@ -17,6 +17,7 @@ pub mod metrics;
 pub mod model;
 pub mod scenario;
 pub mod simulation;
+pub mod sweep;
 pub mod synthesis;
 pub mod trigger;
 pub mod verify;

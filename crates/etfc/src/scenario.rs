@@ -88,6 +88,14 @@ struct RawGraph {
     edges: Option<Vec<Vec<i64>>>,
     weights: Option<Vec<f64>>,
     weight: Option<f64>,
+    degree: Option<i64>,
+    k: Option<i64>,
+    extra: Option<i64>,
+    seed: Option<u64>,
+    rows: Option<i64>,
+    cols: Option<i64>,
+    #[serde(default)]
+    normalized: bool,
 }
 
 #[derive(Deserialize)]
@@ -150,6 +158,7 @@ struct RawSimulation {
     cle_heading: Option<String>,
     controller: Option<String>,
     reference: Option<Vec<Vec<f64>>>,
+    reference_circle: Option<f64>,
     initial_state: Option<Vec<Vec<f64>>>,
     initial_heading: Option<Vec<f64>>,
     #[serde(default)]
@@ -165,6 +174,7 @@ impl Default for RawSimulation {
             cle_heading: None,
             controller: None,
             reference: None,
+            reference_circle: None,
             initial_state: None,
             initial_heading: None,
             reference_change: vec![],
@@ -517,11 +527,67 @@ fn parse_graph(ctx: &Ctx<'_>, g: &RawGraph) -> Result<Graph> {
             ),
         ));
     }
+    let need = |v: Option<i64>, key: &str, what: &str| -> Result<usize> {
+        match v {
+            None => Err(ctx.err(
+                &format!("[graph].{key}"),
+                format!("missing for kind = \"{}\" ({what})", g.kind),
+            )),
+            Some(x) if x >= 1 => Ok(x as usize),
+            Some(x) => Err(ctx.err(&format!("[graph].{key}"), format!("must be ≥ 1 (got {x})"))),
+        }
+    };
+    let family_keys = [
+        ("degree", g.degree.is_some(), &["random-regular"][..]),
+        ("k", g.k.is_some(), &["k-nearest"][..]),
+        ("extra", g.extra.is_some(), &["k-nearest"][..]),
+        ("seed", g.seed.is_some(), &["random-regular", "k-nearest"][..]),
+        ("rows", g.rows.is_some(), &["torus", "grid"][..]),
+        ("cols", g.cols.is_some(), &["torus", "grid"][..]),
+    ];
+    for (key, set, kinds) in family_keys {
+        if set && !kinds.contains(&g.kind.as_str()) {
+            return Err(ctx.err(
+                &format!("[graph].{key}"),
+                format!("is only for kind = {} (kind is \"{}\")", kinds.join(" or "), g.kind),
+            ));
+        }
+    }
     let graph = match g.kind.as_str() {
         "complete" => Graph::complete(n),
         "ring" => Graph::ring(n),
         "path" => Graph::path(n),
         "star" => Graph::star(n),
+        "random-regular" => {
+            let d = need(g.degree, "degree", "the degree d of every agent")?;
+            Graph::random_regular(n, d, g.seed.unwrap_or(1))
+        }
+        "k-nearest" => {
+            let k = need(g.k, "k", "neighbours on each side of the ring")?;
+            let extra = match g.extra {
+                None => 0,
+                Some(e) if e >= 0 => e as usize,
+                Some(e) => {
+                    return Err(ctx.err("[graph].extra", format!("must be ≥ 0 (got {e})")))
+                }
+            };
+            Graph::k_nearest(n, k, extra, g.seed.unwrap_or(1))
+        }
+        "torus" | "grid" => {
+            let rows = need(g.rows, "rows", "rows of the 2-D lattice")?;
+            let cols = need(g.cols, "cols", "columns of the 2-D lattice")?;
+            if rows.checked_mul(cols) != Some(n) {
+                return Err(ctx.err(
+                    "[graph].agents",
+                    format!("a {rows}×{cols} {} has {} agents, but agents = {n}", g.kind, rows.saturating_mul(cols)),
+                ));
+            }
+            if g.kind == "torus" {
+                Graph::torus(rows, cols)
+            } else {
+                Graph::grid(rows, cols)
+            }
+        }
         "edges" => {
             let edges = g
                 .edges
@@ -568,11 +634,12 @@ fn parse_graph(ctx: &Ctx<'_>, g: &RawGraph) -> Result<Graph> {
         other => {
             return Err(ctx.err(
                 "[graph].kind",
-                format!("unknown kind `{other}` (expected complete, ring, path, star or edges)"),
+                format!("unknown kind `{other}` (expected complete, ring, path, star, edges, random-regular, k-nearest, torus or grid)"),
             ))
         }
     }
     .map_err(wrap)?;
+    let graph = if g.normalized { graph.normalized() } else { graph };
     match g.weight {
         Some(w) => graph.scaled(w).map_err(|e| match e {
             Error::Graph(m) => ctx.err("[graph].weight", m),
@@ -758,6 +825,31 @@ impl Scenario {
         if let Some(r) = &s.reference {
             check_rows("[simulation].reference", r, model.ny(), "ny")?;
             sim.references = r.clone();
+        }
+        if let Some(radius) = s.reference_circle {
+            if s.reference.is_some() {
+                return Err(ctx.err(
+                    "[simulation].reference_circle",
+                    "give either reference or reference_circle, not both",
+                ));
+            }
+            if !(radius.is_finite() && radius >= 0.0) {
+                return Err(ctx.err(
+                    "[simulation].reference_circle",
+                    format!("the radius must be finite and ≥ 0 (got {radius})"),
+                ));
+            }
+            if model.ny() < 2 {
+                return Err(ctx.err(
+                    "[simulation].reference_circle",
+                    format!("places agents on a circle in the first two outputs, but ny = {}", model.ny()),
+                ));
+            }
+            for (i, row) in sim.references.iter_mut().enumerate() {
+                let a = std::f64::consts::TAU * i as f64 / n as f64;
+                row[0] = radius * a.cos();
+                row[1] = radius * a.sin();
+            }
         }
         if let Some(x0) = &s.initial_state {
             check_rows("[simulation].initial_state", x0, model.nx(), "nx")?;
