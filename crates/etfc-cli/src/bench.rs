@@ -34,7 +34,9 @@ pub fn run(quick: bool, json: bool) -> Result<(), Failure> {
         synth_t.push(s.solve_seconds);
         clarabel_t.push(s.solver.seconds);
     }
-    let gains = synthesize(&sc.model, &sc.graph, &sc.design).map_err(fail)?.gains;
+    let gains = synthesize(&sc.model, &sc.graph, &sc.design)
+        .map_err(fail)?
+        .gains;
     let mut paper_t = Vec::new();
     for _ in 0..5 {
         let t0 = Instant::now();
@@ -44,13 +46,19 @@ pub fn run(quick: bool, json: bool) -> Result<(), Failure> {
         }
         paper_t.push(t0.elapsed().as_secs_f64());
     }
-    let sizes: &[usize] = if quick { &[3, 100] } else { &[3, 100, 1000, 10_000] };
+    let sizes: &[usize] = if quick {
+        &[3, 100]
+    } else {
+        &[3, 100, 1000, 10_000]
+    };
     let mut rows = Vec::new();
     for &n in sizes {
         for family in ["sparse", "complete"] {
             let (graph, name) = if family == "complete" {
                 (
-                    Graph::complete(n).and_then(|g| g.scaled(3.0 / n as f64)).map_err(fail)?,
+                    Graph::complete(n)
+                        .and_then(|g| g.scaled(3.0 / n as f64))
+                        .map_err(fail)?,
                     "complete-normalized",
                 )
             } else if n == 3 {

@@ -475,7 +475,10 @@ fn figures(
         .map_err(|e| failed(format!("figures: {e:#}")))
 }
 
-fn read_gains(p: &Path, sc: &Scenario) -> Result<(Gains, Option<etfc::synthesis::Certificate>), Failure> {
+fn read_gains(
+    p: &Path,
+    sc: &Scenario,
+) -> Result<(Gains, Option<etfc::synthesis::Certificate>), Failure> {
     let text = std::fs::read_to_string(p).map_err(|e| input(format!("{}: {e}", p.display())))?;
     let (g, cert) = Gains::from_json(&text).map_err(|e| input(format!("{}: {e}", p.display())))?;
     g.validate_for(&sc.model)
@@ -503,7 +506,14 @@ fn cmd_verify(
         l2_runs: runs,
         ..Default::default()
     };
-    let report = etfc::verify::verify(&sc.model, &sc.graph, &sc.design, &gains, cert.as_ref(), &opts)?;
+    let report = etfc::verify::verify(
+        &sc.model,
+        &sc.graph,
+        &sc.design,
+        &gains,
+        cert.as_ref(),
+        &opts,
+    )?;
     if json {
         println!("{}", serde_json::to_string_pretty(&report).expect("json"));
     } else {
@@ -519,7 +529,14 @@ fn cmd_verify(
                 it.detail
             );
         }
-        println!("{}", if report.passed { "all checks passed" } else { "SOME CHECKS FAILED" });
+        println!(
+            "{}",
+            if report.passed {
+                "all checks passed"
+            } else {
+                "SOME CHECKS FAILED"
+            }
+        );
     }
     if report.passed {
         Ok(())
@@ -541,7 +558,10 @@ fn cmd_sweep(
     let estimators = parse_estimators(estimator, &sc)?;
     if let Some(dir) = &out {
         if dir.exists() && !dir.is_dir() {
-            return Err(input(format!("--out {}: exists and is not a directory", dir.display())));
+            return Err(input(format!(
+                "--out {}: exists and is not a directory",
+                dir.display()
+            )));
         }
         let names: Vec<String> = ["sweep.csv", "sweep.json", "tradeoff.png", "tradeoff.svg"]
             .iter()
@@ -589,7 +609,10 @@ fn cmd_sweep(
     if let Some(dir) = &out {
         for (name, text) in [
             ("sweep.csv", csv.clone()),
-            ("sweep.json", serde_json::to_string_pretty(&summary).expect("json")),
+            (
+                "sweep.json",
+                serde_json::to_string_pretty(&summary).expect("json"),
+            ),
         ] {
             let p = dir.join(name);
             let mut f = output::create(&p, force).map_err(input)?;
@@ -621,7 +644,11 @@ fn cmd_sweep(
     } else {
         print!("{:>10} {:>12} {:>10}", "σ", "status", "γ");
         for e in &estimators {
-            print!(" {:>9} {:>8}", format!("{} ‖η‖", e.name().to_uppercase()), "events");
+            print!(
+                " {:>9} {:>8}",
+                format!("{} ‖η‖", e.name().to_uppercase()),
+                "events"
+            );
         }
         println!();
         for p in &points {

@@ -541,7 +541,11 @@ fn parse_graph(ctx: &Ctx<'_>, g: &RawGraph) -> Result<Graph> {
         ("degree", g.degree.is_some(), &["random-regular"][..]),
         ("k", g.k.is_some(), &["k-nearest"][..]),
         ("extra", g.extra.is_some(), &["k-nearest"][..]),
-        ("seed", g.seed.is_some(), &["random-regular", "k-nearest"][..]),
+        (
+            "seed",
+            g.seed.is_some(),
+            &["random-regular", "k-nearest"][..],
+        ),
         ("rows", g.rows.is_some(), &["torus", "grid"][..]),
         ("cols", g.cols.is_some(), &["torus", "grid"][..]),
     ];
@@ -549,7 +553,11 @@ fn parse_graph(ctx: &Ctx<'_>, g: &RawGraph) -> Result<Graph> {
         if set && !kinds.contains(&g.kind.as_str()) {
             return Err(ctx.err(
                 &format!("[graph].{key}"),
-                format!("is only for kind = {} (kind is \"{}\")", kinds.join(" or "), g.kind),
+                format!(
+                    "is only for kind = {} (kind is \"{}\")",
+                    kinds.join(" or "),
+                    g.kind
+                ),
             ));
         }
     }
@@ -639,7 +647,11 @@ fn parse_graph(ctx: &Ctx<'_>, g: &RawGraph) -> Result<Graph> {
         }
     }
     .map_err(wrap)?;
-    let graph = if g.normalized { graph.normalized() } else { graph };
+    let graph = if g.normalized {
+        graph.normalized()
+    } else {
+        graph
+    };
     match g.weight {
         Some(w) => graph.scaled(w).map_err(|e| match e {
             Error::Graph(m) => ctx.err("[graph].weight", m),
@@ -842,7 +854,10 @@ impl Scenario {
             if model.ny() < 2 {
                 return Err(ctx.err(
                     "[simulation].reference_circle",
-                    format!("places agents on a circle in the first two outputs, but ny = {}", model.ny()),
+                    format!(
+                        "places agents on a circle in the first two outputs, but ny = {}",
+                        model.ny()
+                    ),
                 ));
             }
             for (i, row) in sim.references.iter_mut().enumerate() {

@@ -270,16 +270,81 @@ impl<'a> Laplacian<'a> {
             }
             return;
         }
-        for i in 0..n {
+        match w {
+            1 => self.apply_sparse::<1>(v, out),
+            2 => self.apply_sparse::<2>(v, out),
+            3 => self.apply_sparse::<3>(v, out),
+            4 => self.apply_sparse::<4>(v, out),
+            _ => {
+                for i in 0..n {
+                    let d = self.g.degree(i);
+                    let oi = &mut out[i * w..(i + 1) * w];
+                    for q in 0..w {
+                        oi[q] = d * v[i * w + q];
+                    }
+                    for &(j, wij) in self.g.neighbors(i) {
+                        let vj = &v[j * w..(j + 1) * w];
+                        for q in 0..w {
+                            oi[q] -= wij * vj[q];
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// The sparse product with a block width known at compile time.
+    fn apply_sparse<const W: usize>(&self, v: &[f64], out: &mut [f64]) {
+        let blocks: &[[f64; W]] = as_blocks(v);
+        let outb: &mut [[f64; W]] = as_blocks_mut(out);
+        for (i, oi) in outb.iter_mut().enumerate() {
             let d = self.g.degree(i);
-            let oi = &mut out[i * w..(i + 1) * w];
-            for q in 0..w {
-                oi[q] = d * v[i * w + q];
+            let mut acc = [0.0; W];
+            for q in 0..W {
+                acc[q] = d * blocks[i][q];
             }
             for &(j, wij) in self.g.neighbors(i) {
-                let vj = &v[j * w..(j + 1) * w];
+                let vj = &blocks[j];
+                for q in 0..W {
+                    acc[q] -= wij * vj[q];
+                }
+            }
+            *oi = acc;
+        }
+    }
+
+    /// `out += L·Δv` where `Δv` is non-zero only at the agents `idx` (values
+    /// `dv`, `w` per agent): `O(Σ deg)` on sparse graphs, `O(N)` on a complete one.
+    fn add_delta(&self, idx: &[usize], dv: &[f64], out: &mut [f64]) {
+        let w = self.w;
+        if let Some(c) = self.complete {
+            let nf = self.g.n() as f64;
+            let mut sum = vec![0.0; w];
+            for d in dv.chunks_exact(w) {
                 for q in 0..w {
-                    oi[q] -= wij * vj[q];
+                    sum[q] += d[q];
+                }
+            }
+            for o in out.chunks_exact_mut(w) {
+                for q in 0..w {
+                    o[q] -= c * sum[q];
+                }
+            }
+            for (&i, d) in idx.iter().zip(dv.chunks_exact(w)) {
+                for q in 0..w {
+                    out[i * w + q] += c * nf * d[q];
+                }
+            }
+            return;
+        }
+        for (&i, d) in idx.iter().zip(dv.chunks_exact(w)) {
+            let di = self.g.degree(i);
+            for q in 0..w {
+                out[i * w + q] += di * d[q];
+            }
+            for &(j, wij) in self.g.neighbors(i) {
+                for q in 0..w {
+                    out[j * w + q] -= wij * d[q];
                 }
             }
         }
@@ -287,24 +352,22 @@ impl<'a> Laplacian<'a> {
 }
 
 #[inline]
-fn matvec_acc(out: &mut [f64], m: &DMatrix<f64>, x: &[f64], scale: f64) {
-    let (r, c) = m.shape();
-    let data = m.as_slice();
-    for (j, &xj) in x.iter().enumerate().take(c) {
-        let s = scale * xj;
-        if s == 0.0 {
-            continue;
-        }
-        let col = &data[j * r..(j + 1) * r];
-        for (o, a) in out.iter_mut().zip(col) {
-            *o += a * s;
-        }
-    }
-}
-
-#[inline]
 fn sq(v: &[f64]) -> f64 {
     v.iter().map(|x| x * x).sum()
+}
+
+/// `&[f64]` (length a multiple of `W`) as `&[[f64; W]]`.
+fn as_blocks<const W: usize>(v: &[f64]) -> &[[f64; W]] {
+    let (blocks, rest) = v.as_chunks::<W>();
+    debug_assert!(rest.is_empty());
+    blocks
+}
+
+/// `&mut [f64]` as `&mut [[f64; W]]`.
+fn as_blocks_mut<const W: usize>(v: &mut [f64]) -> &mut [[f64; W]] {
+    let (blocks, rest) = v.as_chunks_mut::<W>();
+    debug_assert!(rest.is_empty());
+    blocks
 }
 
 /// `v ← R(φ)·v` on pairs with precomputed `(cos φ, sin φ)`.
@@ -324,12 +387,22 @@ fn rot_world(cs: (f64, f64), v: &mut [f64]) {
     rot_into((cs.0, -cs.1), v);
 }
 
-/// The model evaluated for simulation, without allocation per step: matrices
-/// that do not depend on θ are applied once instead of once per vertex.
+/// The model evaluated for simulation, without allocation per step.
+///
+/// The vertex matrices are stacked row-major, `[A^1 … A^s]` and
+/// `[F^1 … F^s]` with `F^l = [F_x^l F_ζ^l]`, so that `Σ_l α_l M^l v` is one
+/// dot product per row with the stacked vector `α ⊗ v`; matrices that do not
+/// depend on θ are applied once instead of once per vertex.
 struct Eval<'a> {
     model: &'a LpvModel,
-    gains: &'a Gains,
     clamp: bool,
+    nx: usize,
+    s: usize,
+    a_rows: Vec<f64>,
+    bu_rows: Vec<f64>,
+    bw_rows: Vec<f64>,
+    cy_rows: Vec<f64>,
+    f_rows: Vec<f64>,
     cy_const: bool,
     bu_const: bool,
     bw_const: bool,
@@ -337,6 +410,64 @@ struct Eval<'a> {
     theta: Vec<f64>,
     fixed_theta: bool,
     fixed_buf: Vec<f64>,
+    zbuf: Vec<f64>,
+}
+
+/// Row-major `[M^1 … M^s]` (or just `M^1` when `single`).
+fn stack_rows(ms: &[&DMatrix<f64>], single: bool) -> Vec<f64> {
+    let ms = if single { &ms[..1] } else { ms };
+    let (r, c) = ms[0].shape();
+    let mut out = Vec::with_capacity(r * c * ms.len());
+    for i in 0..r {
+        for m in ms {
+            for j in 0..c {
+                out.push(m[(i, j)]);
+            }
+        }
+    }
+    out
+}
+
+#[inline]
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 4];
+    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for q in 0..4 {
+            acc[q] += x[q] * y[q];
+        }
+    }
+    let mut s = (acc[0] + acc[1]) + (acc[2] + acc[3]);
+    for (x, y) in ra.iter().zip(rb) {
+        s += x * y;
+    }
+    s
+}
+
+/// `out[r] = rows[r]·z` (add when `add`).
+#[inline]
+fn rows_times(rows: &[f64], z: &[f64], out: &mut [f64], add: bool) {
+    let w = z.len();
+    for (o, row) in out.iter_mut().zip(rows.chunks_exact(w)) {
+        let v = dot(row, z);
+        if add {
+            *o += v;
+        } else {
+            *o = v;
+        }
+    }
+}
+
+/// `buf = α ⊗ v` (vertex-major).
+#[inline]
+fn kron_into(alpha: &[f64], v: &[f64], buf: &mut [f64]) {
+    let n = v.len();
+    for (l, a) in alpha.iter().enumerate() {
+        for (b, x) in buf[l * n..(l + 1) * n].iter_mut().zip(v) {
+            *b = a * x;
+        }
+    }
 }
 
 impl<'a> Eval<'a> {
@@ -345,20 +476,45 @@ impl<'a> Eval<'a> {
         let all = |f: &dyn Fn(&crate::model::VertexMatrices) -> &DMatrix<f64>| {
             v.iter().all(|m| f(m) == f(&v[0]))
         };
+        let (cy_const, bu_const, bw_const) = (all(&|m| &m.cy), all(&|m| &m.bu), all(&|m| &m.bw));
+        let pick =
+            |f: &dyn Fn(&crate::model::VertexMatrices) -> &DMatrix<f64>| -> Vec<&DMatrix<f64>> {
+                v.iter().map(f).collect()
+            };
+        let f_full: Vec<DMatrix<f64>> = gains
+            .vertices
+            .iter()
+            .map(|g| {
+                let mut f = DMatrix::zeros(g.fx.nrows(), g.fx.ncols() + g.fzeta.ncols());
+                f.columns_mut(0, g.fx.ncols()).copy_from(&g.fx);
+                f.columns_mut(g.fx.ncols(), g.fzeta.ncols())
+                    .copy_from(&g.fzeta);
+                f
+            })
+            .collect();
+        let f_refs: Vec<&DMatrix<f64>> = f_full.iter().collect();
+        let (nx, nu, nw, ny, s) = (model.nx(), model.nu(), model.nw(), model.ny(), v.len());
         Eval {
             model,
-            gains,
             clamp: controller == Scheduling::Clamp,
-            cy_const: all(&|m| &m.cy),
-            bu_const: all(&|m| &m.bu),
-            bw_const: all(&|m| &m.bw),
+            nx,
+            s,
+            a_rows: stack_rows(&pick(&|m| &m.a), false),
+            bu_rows: stack_rows(&pick(&|m| &m.bu), bu_const),
+            bw_rows: stack_rows(&pick(&|m| &m.bw), bw_const),
+            cy_rows: stack_rows(&pick(&|m| &m.cy), cy_const),
+            f_rows: stack_rows(&f_refs, false),
+            cy_const,
+            bu_const,
+            bw_const,
             c_phi: model
                 .heading_rate
                 .as_ref()
-                .map_or(vec![0.0; model.nx()], |c| c.iter().copied().collect()),
+                .map_or(vec![0.0; nx], |c| c.iter().copied().collect()),
             theta: vec![0.0; model.ntheta()],
             fixed_theta: false,
             fixed_buf: vec![0.0; model.ntheta()],
+            zbuf: vec![0.0; s * (nx + ny).max(nu).max(nw)],
         }
     }
 
@@ -386,52 +542,58 @@ impl<'a> Eval<'a> {
     }
 
     /// `out = C_y(α) x`.
-    fn output(&self, alpha: &[f64], x: &[f64], out: &mut [f64]) {
-        out.fill(0.0);
+    fn output(&mut self, alpha: &[f64], x: &[f64], out: &mut [f64]) {
         if self.cy_const {
-            matvec_acc(out, &self.model.vertices[0].cy, x, 1.0);
+            rows_times(&self.cy_rows, x, out, false);
         } else {
-            for (a, v) in alpha.iter().zip(&self.model.vertices) {
-                matvec_acc(out, &v.cy, x, *a);
-            }
+            let z = &mut self.zbuf[..self.s * self.nx];
+            kron_into(alpha, x, z);
+            rows_times(&self.cy_rows, z, out, false);
         }
     }
 
     /// `u = Σ_l α_l (F_x^l x + F_ζ^l ζ)` (eq. (7)–(8)).
-    fn control(&self, alpha_c: &[f64], x: &[f64], zeta: &[f64], u: &mut [f64]) {
-        u.fill(0.0);
-        for (a, g) in alpha_c.iter().zip(&self.gains.vertices) {
-            if *a == 0.0 {
-                continue;
+    fn control(&mut self, alpha_c: &[f64], x: &[f64], zeta: &[f64], u: &mut [f64]) {
+        let (nx, ny) = (x.len(), zeta.len());
+        let w = nx + ny;
+        let z = &mut self.zbuf[..self.s * w];
+        for (l, a) in alpha_c.iter().enumerate() {
+            let zl = &mut z[l * w..(l + 1) * w];
+            for (b, v) in zl[..nx].iter_mut().zip(x) {
+                *b = a * v;
             }
-            matvec_acc(u, &g.fx, x, *a);
-            matvec_acc(u, &g.fzeta, zeta, *a);
+            for (b, v) in zl[nx..].iter_mut().zip(zeta) {
+                *b = a * v;
+            }
         }
+        rows_times(&self.f_rows, z, u, false);
     }
 
     /// `out = A(α)x + B_u(α)u + B_w(α)w`.
-    fn advance(&self, alpha: &[f64], x: &[f64], u: &[f64], w: Option<&[f64]>, out: &mut [f64]) {
-        out.fill(0.0);
-        let vs = &self.model.vertices;
-        for (a, v) in alpha.iter().zip(vs) {
-            matvec_acc(out, &v.a, x, *a);
-            if !self.bu_const {
-                matvec_acc(out, &v.bu, u, *a);
-            }
-            if let (Some(w), false) = (w, self.bw_const) {
-                matvec_acc(out, &v.bw, w, *a);
-            }
-        }
+    fn advance(&mut self, alpha: &[f64], x: &[f64], u: &[f64], w: Option<&[f64]>, out: &mut [f64]) {
+        let z = &mut self.zbuf[..self.s * self.nx];
+        kron_into(alpha, x, z);
+        rows_times(&self.a_rows, z, out, false);
         if self.bu_const {
-            matvec_acc(out, &vs[0].bu, u, 1.0);
+            rows_times(&self.bu_rows, u, out, true);
+        } else {
+            let z = &mut self.zbuf[..self.s * u.len()];
+            kron_into(alpha, u, z);
+            rows_times(&self.bu_rows, z, out, true);
         }
-        if let (Some(w), true) = (w, self.bw_const) {
-            matvec_acc(out, &vs[0].bw, w, 1.0);
+        if let Some(w) = w {
+            if self.bw_const {
+                rows_times(&self.bw_rows, w, out, true);
+            } else {
+                let z = &mut self.zbuf[..self.s * w.len()];
+                kron_into(alpha, w, z);
+                rows_times(&self.bw_rows, z, out, true);
+            }
         }
     }
 
     fn heading_step(&self, x: &[f64]) -> f64 {
-        self.c_phi.iter().zip(x).map(|(c, v)| c * v).sum()
+        dot(&self.c_phi, x)
     }
 }
 
@@ -446,9 +608,31 @@ pub fn simulate(
 ) -> Result<Metrics> {
     gains.validate_for(model)?;
     cfg.validate(model, graph, estimator)?;
+    // Monomorphize on the output width so that the many per-agent loops over
+    // `0..ny` unroll (ny = 2 for planar formations).
+    match model.ny() {
+        1 => run::<1>(model, graph, gains, cfg, estimator, observer),
+        2 => run::<2>(model, graph, gains, cfg, estimator, observer),
+        3 => run::<3>(model, graph, gains, cfg, estimator, observer),
+        4 => run::<4>(model, graph, gains, cfg, estimator, observer),
+        _ => run::<0>(model, graph, gains, cfg, estimator, observer),
+    }
+}
+
+/// The simulation loop; `NY` is the output width when known at compile time
+/// (0: read it from the model).
+fn run<const NY: usize>(
+    model: &LpvModel,
+    graph: &Graph,
+    gains: &Gains,
+    cfg: &SimConfig,
+    estimator: EstimatorKind,
+    observer: &mut dyn Observer,
+) -> Result<Metrics> {
     let started = Instant::now();
     let n = graph.n();
-    let (nx, nu, ny, nw) = (model.nx(), model.nu(), model.ny(), model.nw());
+    let ny = if NY == 0 { model.ny() } else { NY };
+    let (nx, nu, nw) = (model.nx(), model.nu(), model.nw());
     let ns = model.n_vertices();
     let frame = model.has_frame();
     let kk = cfg.steps(model.ts);
@@ -506,6 +690,9 @@ pub fn simulate(
     }
 
     let mut sent = vec![false; n];
+    let mut dv: Vec<f64> = Vec::new();
+    let mut candidates: Vec<usize> = Vec::new();
+    let mut mark = vec![false; n];
     let mut v = vec![0.0; n * ny];
     let mut lap_hat = vec![0.0; n * ny];
     let mut lap_true = vec![0.0; n * ny];
@@ -531,9 +718,8 @@ pub fn simulate(
             (a, b)
         })
         .collect();
-    let err2 = |a: &[f64], b: &[f64]| -> f64 {
-        a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum()
-    };
+    let err2 =
+        |a: &[f64], b: &[f64]| -> f64 { a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum() };
 
     for k in 0..kk {
         let t = k as f64 * ts;
@@ -574,7 +760,12 @@ pub fn simulate(
             let ai = &mut alpha[i * ns..(i + 1) * ns];
             any_outside |= !ev.coords(xi, ai);
             ev.control_coords(ai, &mut alpha_c);
-            ev.control(&alpha_c, xi, &zeta[i * ny..(i + 1) * ny], &mut u[i * nu..(i + 1) * nu]);
+            ev.control(
+                &alpha_c,
+                xi,
+                &zeta[i * ny..(i + 1) * ny],
+                &mut u[i * nu..(i + 1) * nu],
+            );
             if frame {
                 let (s, c) = phi[i].sin_cos();
                 trig[i] = (c, s);
@@ -594,35 +785,63 @@ pub fn simulate(
         }
         lap.apply(&v, &mut lap_hat);
         p_hat.copy_from_slice(&p_til);
-        let mut any_sent = false;
+        let mut round: Vec<usize> = Vec::new();
         for i in 0..n {
             let s = ny * i..ny * (i + 1);
-            sent[i] = violated(err2(&p_til[s.clone()], &p[s.clone()]), sq(&lap_hat[s.clone()]), cfg.sigma);
+            sent[i] = violated(
+                err2(&p_til[s.clone()], &p[s.clone()]),
+                sq(&lap_hat[s]),
+                cfg.sigma,
+            );
             if sent[i] {
-                p_hat[s.clone()].copy_from_slice(&p[s]);
-                any_sent = true;
+                round.push(i);
             }
         }
-        // Fixpoint: retest with the updated estimates until nobody new violates.
-        let mut stale = any_sent;
-        while stale {
-            for q in 0..n * ny {
-                v[q] = r[q] - p_hat[q];
+        // Messages set the estimates to the truth; L(r − p̂) is updated
+        // incrementally. Fixpoint: retest the agents whose η̂ changed (the
+        // neighbours of this round's senders) until nobody new violates.
+        while !round.is_empty() {
+            dv.clear();
+            for &i in &round {
+                for q in i * ny..(i + 1) * ny {
+                    dv.push(p_hat[q] - p[q]);
+                    p_hat[q] = p[q];
+                }
             }
-            lap.apply(&v, &mut lap_hat);
-            stale = false;
-            if cfg.trigger == TriggerMode::Fixpoint {
-                for i in 0..n {
-                    if sent[i] {
-                        continue;
-                    }
-                    let s = ny * i..ny * (i + 1);
-                    if violated(err2(&p_hat[s.clone()], &p[s.clone()]), sq(&lap_hat[s.clone()]), cfg.sigma) {
-                        sent[i] = true;
-                        p_hat[s.clone()].copy_from_slice(&p[s]);
-                        stale = true;
+            lap.add_delta(&round, &dv, &mut lap_hat);
+            if cfg.trigger != TriggerMode::Fixpoint {
+                break;
+            }
+            candidates.clear();
+            if lap.complete.is_some() {
+                candidates.extend((0..n).filter(|&j| !sent[j]));
+            } else {
+                for &i in &round {
+                    for &(j, _) in graph.neighbors(i) {
+                        if !sent[j] && !mark[j] {
+                            mark[j] = true;
+                            candidates.push(j);
+                        }
                     }
                 }
+                candidates.sort_unstable();
+                for &j in &candidates {
+                    mark[j] = false;
+                }
+            }
+            round.clear();
+            for &j in &candidates {
+                let s = ny * j..ny * (j + 1);
+                if violated(
+                    err2(&p_hat[s.clone()], &p[s.clone()]),
+                    sq(&lap_hat[s]),
+                    cfg.sigma,
+                ) {
+                    round.push(j);
+                }
+            }
+            for &j in &round {
+                sent[j] = true;
             }
         }
         // lap_hat = L(r − p̂) in the world frame; the post-message estimator state.
@@ -746,7 +965,13 @@ pub fn simulate(
                 zeta[i * ny + q] += buf_y[q];
             }
             let wi = (any_w && w_active[i]).then(|| &w[i * nw..(i + 1) * nw]);
-            ev.advance(&alpha[i * ns..(i + 1) * ns], &x[xs.clone()], &u[i * nu..(i + 1) * nu], wi, &mut x_next);
+            ev.advance(
+                &alpha[i * ns..(i + 1) * ns],
+                &x[xs.clone()],
+                &u[i * nu..(i + 1) * nu],
+                wi,
+                &mut x_next,
+            );
             if frame {
                 phi[i] += ev.heading_step(&x[xs.clone()]);
             }

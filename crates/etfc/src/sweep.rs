@@ -38,13 +38,21 @@ pub fn parse_sigmas(spec: &str) -> Result<Vec<f64>, String> {
         if parts.len() != 3 {
             return Err(bad("expected START:STOP:COUNT or START:STOP:COUNTlog"));
         }
-        let start: f64 = parts[0].trim().parse().map_err(|_| bad("START is not a number"))?;
-        let stop: f64 = parts[1].trim().parse().map_err(|_| bad("STOP is not a number"))?;
+        let start: f64 = parts[0]
+            .trim()
+            .parse()
+            .map_err(|_| bad("START is not a number"))?;
+        let stop: f64 = parts[1]
+            .trim()
+            .parse()
+            .map_err(|_| bad("STOP is not a number"))?;
         let (count, log) = match parts[2].trim().strip_suffix("log") {
             Some(c) => (c, true),
             None => (parts[2].trim(), false),
         };
-        let count: usize = count.parse().map_err(|_| bad("COUNT is not a whole number"))?;
+        let count: usize = count
+            .parse()
+            .map_err(|_| bad("COUNT is not a whole number"))?;
         if !(1..=10_000).contains(&count) {
             return Err(bad("COUNT must be between 1 and 10000"));
         }
@@ -53,7 +61,11 @@ pub fn parse_sigmas(spec: &str) -> Result<Vec<f64>, String> {
         }
         (0..count)
             .map(|i| {
-                let f = if count == 1 { 0.0 } else { i as f64 / (count - 1) as f64 };
+                let f = if count == 1 {
+                    0.0
+                } else {
+                    i as f64 / (count - 1) as f64
+                };
                 if log {
                     (start.ln() + f * (stop.ln() - start.ln())).exp()
                 } else {
@@ -63,7 +75,11 @@ pub fn parse_sigmas(spec: &str) -> Result<Vec<f64>, String> {
             .collect()
     } else {
         spec.split(',')
-            .map(|x| x.trim().parse::<f64>().map_err(|_| bad(&format!("`{x}` is not a number"))))
+            .map(|x| {
+                x.trim()
+                    .parse::<f64>()
+                    .map_err(|_| bad(&format!("`{x}` is not a number")))
+            })
             .collect::<Result<_, _>>()?
     };
     if v.is_empty() {
@@ -117,7 +133,12 @@ pub fn sweep(
                     }
                     SweepPoint {
                         sigma,
-                        status: if failure.is_some() { "diverged" } else { "certified" }.into(),
+                        status: if failure.is_some() {
+                            "diverged"
+                        } else {
+                            "certified"
+                        }
+                        .into(),
                         gamma: Some(s.gamma),
                         message: failure,
                         results,

@@ -123,7 +123,9 @@ fn analysis_lmi(p: &LmiProblem, i: usize, gains: &Gains) -> AffineLmi {
             k += 1;
         }
     }
-    let t_entries = (0..nf).map(|j| (npsi + ny + j, npsi + ny + j, 1.0)).collect();
+    let t_entries = (0..nf)
+        .map(|j| (npsi + ny + j, npsi + ny + j, 1.0))
+        .collect();
     terms.push((k, t_entries));
     AffineLmi { constant, terms }
 }
@@ -171,7 +173,9 @@ fn gains_certificate(p: &LmiProblem, gains: &Gains, backoff: f64) -> Result<(f64
     let npsi = p.npsi;
     let np = npsi * (npsi + 1) / 2;
     let ti = np;
-    let mut blocks: Vec<AffineLmi> = (0..p.lmis.len()).map(|i| analysis_lmi(p, i, gains)).collect();
+    let mut blocks: Vec<AffineLmi> = (0..p.lmis.len())
+        .map(|i| analysis_lmi(p, i, gains))
+        .collect();
     let mut s_terms = Vec::new();
     let mut k = 0;
     for j in 0..npsi {
@@ -240,7 +244,10 @@ fn gains_certificate(p: &LmiProblem, gains: &Gains, backoff: f64) -> Result<(f64
         for j in 0..nf {
             r1[(npsi + ny + j, npsi + ny + j)] = t_c;
         }
-        let f = r1 - phi.transpose() * &pm * &phi - psi.transpose() * &psi * p.sigma - om.transpose() * &om;
+        let f = r1
+            - phi.transpose() * &pm * &phi
+            - psi.transpose() * &psi * p.sigma
+            - om.transpose() * &om;
         worst = worst.min(min_eigenvalues(&f).1);
     }
     Ok((t_c.sqrt(), t_min.sqrt(), worst))
@@ -305,11 +312,18 @@ pub fn hinf_norm(a: &DMatrix<f64>, b: &DMatrix<f64>, c: &DMatrix<f64>, grid: usi
 fn lambdas(graph: &Graph) -> Result<Vec<f64>> {
     let (l2, ln) = graph.lambda2_lambda_n()?;
     let mut v: Vec<f64> = if graph.n() <= 2000 {
-        let mut ev: Vec<f64> = graph.laplacian().symmetric_eigenvalues().iter().copied().collect();
+        let mut ev: Vec<f64> = graph
+            .laplacian()
+            .symmetric_eigenvalues()
+            .iter()
+            .copied()
+            .collect();
         ev.sort_by(|a, b| a.total_cmp(b));
         ev.into_iter().skip(1).collect()
     } else {
-        (0..256).map(|k| l2 + (ln - l2) * k as f64 / 255.0).collect()
+        (0..256)
+            .map(|k| l2 + (ln - l2) * k as f64 / 255.0)
+            .collect()
     };
     v.dedup_by(|a, b| (*a - *b).abs() <= 1e-9 * b.abs().max(1.0));
     Ok(v)
