@@ -961,14 +961,21 @@ impl Tradeoff<'_> {
 
 impl Figure for Tradeoff<'_> {
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()> {
-        let feasible = self
+        // Count σ values, not (σ, estimator) pairs.
+        let mut all: Vec<f64> = self.points.iter().map(|p| p.sigma).collect();
+        all.sort_by(|a, b| a.total_cmp(b));
+        all.dedup();
+        let mut ok: Vec<f64> = self
             .points
             .iter()
             .filter(|p| p.events.is_some() || p.mean_eta.is_some())
-            .count();
+            .map(|p| p.sigma)
+            .collect();
+        ok.sort_by(|a, b| a.total_cmp(b));
+        ok.dedup();
+        let (feasible, total) = (ok.len(), all.len());
         let caption = format!(
-            "σ sweep: trigger events and mean ‖η‖₂ vs σ ({feasible} of {} points feasible)",
-            self.points.len()
+            "σ sweep: trigger events and mean ‖η‖₂ vs σ ({feasible} of {total} σ values feasible)"
         );
         let body = root.titled(&caption, font(CAPTION_SIZE)).map_err(pe)?;
         let panels = body.split_evenly((1, 2));

@@ -263,7 +263,6 @@ fn assert_svg(p: &Path) {
 }
 
 #[test]
-#[ignore = "figures pending"]
 fn paper_out_writes_the_figures() {
     let t = Tmp::new("paper-figures");
     let dir = t.path("out");
@@ -396,9 +395,6 @@ fn gains_file_that_is_not_json() {
 }
 
 #[test]
-#[ignore = "doubtful: gains that fail the check are simulated anyway; the diverging run exits 2 \
-            with 'simulation set-up: the state became non-finite' — a failed computation (1) or a \
-            rejected gains file would be expected"]
 fn gains_that_destabilize_the_loop_are_not_bad_input() {
     let t = Tmp::new("gains-unstable");
     let g = t.path("gains.json");
@@ -462,6 +458,30 @@ fn simulate_out_writes_csv_and_results() {
     assert_bad_input(&o, &["exists", "--force"]);
     let o = run(["simulate", "--out", s(&dir), "--force"]);
     assert_code(&o, 0);
+}
+
+#[test]
+fn simulate_out_for_a_one_output_lpv_scenario() {
+    let t = Tmp::new("sim-out-ring");
+    let ring = t.write("ring.toml", RING);
+    let dir = t.path("run");
+    let o = run(["simulate", s(&ring), "--out", s(&dir)]);
+    assert_code(&o, 0);
+    assert!(!dir.join("cle.csv").exists(), "no cle on a ring");
+    for e in ["zoh", "ole"] {
+        let text = std::fs::read_to_string(dir.join(format!("{e}.csv"))).unwrap();
+        let header = text.lines().next().unwrap();
+        // t, eta_norm, messages + per agent p<i>_1, phi<i>, sent<i>.
+        assert_eq!(
+            header,
+            "t,eta_norm,messages,p1_1,phi1,sent1,p2_1,phi2,sent2,p3_1,phi3,sent3,p4_1,phi4,sent4"
+        );
+        assert_eq!(text.lines().count(), 1 + 201, "{e}: header + K = 201 rows");
+    }
+    let r: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("results.json")).unwrap()).unwrap();
+    assert_eq!(r["scenario"], "ring");
+    assert_eq!(r["synthesis"]["status"], "certified");
 }
 
 #[test]
@@ -714,37 +734,66 @@ fn a_sigma_just_below_the_bound_on_the_paper_graph_is_still_checked() {
 
 // ───────────────────────────── the LPV example of docs/scenario.md ─────────────────────────────
 
-/// The first ```toml block of docs/scenario.md (the annotated LPV example).
-fn doc_example() -> String {
+/// The ```toml blocks of docs/scenario.md; the first is the annotated LPV example.
+fn doc_examples() -> Vec<String> {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../docs/scenario.md");
     let text = std::fs::read_to_string(path).expect("docs/scenario.md");
-    let start = text.find("```toml\n").expect("a ```toml block") + 8;
-    let end = start + text[start..].find("\n```").expect("end of the block");
-    text[start..=end].to_string()
+    let mut out = Vec::new();
+    let mut rest = text.as_str();
+    while let Some(i) = rest.find("```toml\n") {
+        let body = &rest[i + 8..];
+        let end = body.find("\n```").expect("end of a ```toml block");
+        out.push(body[..=end].to_string());
+        rest = &body[end..];
+    }
+    out
 }
 
 #[test]
 fn docs_lpv_example_checks_and_simulates() {
+    let ex = doc_examples();
+    assert!(ex.len() >= 2, "{} examples", ex.len());
     let t = Tmp::new("docs");
-    let p = t.write("ring-lpv.toml", &doc_example());
+    let p = t.write("ring-lpv.toml", &ex[0]);
     let o = run(["check", s(&p)]);
     assert_code(&o, 0);
+    assert!(
+        stdout(&o).contains("scenario `ring-lpv`: valid"),
+        "{}",
+        stdout(&o)
+    );
     let v = ok_json(&run(["check", s(&p), "--json"]));
     assert_eq!(v["graph"], "ring");
     assert_eq!(num(&v, "nx"), 2.0);
+    assert_eq!(num(&v, "agents"), 5.0);
     let v = ok_json(&run(["simulate", s(&p), "--json"]));
+    assert_eq!(v["synthesis"]["status"], "certified");
     let est = v["estimators"].as_object().unwrap();
-    assert!(est.contains_key("zoh") && est.contains_key("ole"));
+    assert_eq!(est.keys().collect::<Vec<_>>(), vec!["ole", "zoh"]);
     for (_, m) in est {
         assert!(m["mean_eta"].as_f64().unwrap().is_finite());
+        assert_eq!(m["steps"], 201);
+    }
+}
+
+#[test]
+fn every_docs_example_checks_and_simulates() {
+    let t = Tmp::new("docs-all");
+    for (k, e) in doc_examples().iter().enumerate() {
+        let p = t.write(&format!("example-{}.toml", k + 1), e);
+        assert_code(&run(["check", s(&p)]), 0);
+        let v = ok_json(&run(["simulate", s(&p), "--json"]));
+        assert!(
+            v["estimators"].as_object().is_some_and(|m| !m.is_empty()),
+            "example {}",
+            k + 1
+        );
     }
 }
 
 // ───────────────────────────── never a panic ─────────────────────────────
 
 #[test]
-#[ignore = "bug: println! panics (exit 101, 'failed printing to stdout: Broken pipe') when stdout \
-            is closed early, e.g. `etfc paper | head -1`"]
 fn closed_stdout_does_not_panic() {
     let mut child = Command::new(BIN)
         .arg("paper")

@@ -2,10 +2,12 @@
 //! random families and λ2/λN by the sparse Lanczos iteration.
 //!
 //! `cargo bench -p etfc --bench graph`; the Lanczos step counts and residuals
-//! are printed once before the measurements.
+//! are printed once before the measurements. `lambda2_lambda_n` is the default
+//! (one pass, Lanczos residual estimate); `_verified` adds the second pass that
+//! forms the Ritz vectors and checks the true residuals.
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use etfc::graph::{Graph, LANCZOS_MAX_ITER, LANCZOS_TOL};
+use etfc::graph::{Graph, LanczosOptions};
 use std::hint::black_box;
 
 const N: usize = 100_000;
@@ -38,7 +40,7 @@ fn bench_eigenvalues(c: &mut Criterion) {
     ];
     for (name, graph) in &cases {
         let e = graph
-            .lambda2_lambda_n_lanczos(LANCZOS_TOL, LANCZOS_MAX_ITER)
+            .lambda2_lambda_n_lanczos(&LanczosOptions::default())
             .unwrap();
         println!(
             "{name}: λ2 = {:.12} λN = {:.12} (residuals {:.1e}, {:.1e}; {} steps, {} products)",
@@ -50,6 +52,19 @@ fn bench_eigenvalues(c: &mut Criterion) {
     for (name, graph) in &cases {
         g.bench_function(*name, |b| {
             b.iter(|| black_box(graph).lambda2_lambda_n().unwrap())
+        });
+    }
+    let verified = LanczosOptions {
+        verify: true,
+        ..Default::default()
+    };
+    for (name, graph) in &cases {
+        g.bench_function(format!("{name}_verified"), |b| {
+            b.iter(|| {
+                black_box(graph)
+                    .lambda2_lambda_n_lanczos(&verified)
+                    .unwrap()
+            })
         });
     }
     g.finish();

@@ -91,9 +91,6 @@ pub struct LanczosOptions {
     /// Form the Ritz vectors in a second pass (twice the work) and check the true
     /// residuals, instead of trusting the Lanczos estimate `β_k·|s_k|`.
     pub verify: bool,
-    /// Worker threads, `0` = automatic (one thread below 32768 agents). The result
-    /// is bit-for-bit the same for every thread count.
-    pub threads: usize,
 }
 
 impl Default for LanczosOptions {
@@ -102,7 +99,6 @@ impl Default for LanczosOptions {
             tol: LANCZOS_TOL,
             max_iter: LANCZOS_MAX_ITER,
             verify: false,
-            threads: 0,
         }
     }
 }
@@ -689,7 +685,10 @@ impl Graph {
         l
     }
 
-    /// `y = L x` with the sparse Laplacian (`O(N + E)`); `x` and `y` have length `N`.
+    /// `y = L x` with the sparse Laplacian (`O(N + E)`).
+    ///
+    /// # Panics
+    /// If `x` or `y` does not have length `N`.
     pub fn laplacian_mul(&self, x: &[f64], y: &mut [f64]) {
         assert!(
             x.len() == self.n && y.len() == self.n,
@@ -788,12 +787,7 @@ impl Graph {
             )));
         }
         let op = lanczos::Laplacian::new(&self.start, &self.adj, &self.degree, self.uniform_weight);
-        let threads = match opts.threads {
-            0 => lanczos::default_threads(self.n),
-            t => t,
-        };
-        let e =
-            lanczos::extremes(&op, tol, opts.max_iter, threads, opts.verify).map_err(graph_err)?;
+        let e = lanczos::extremes(&op, tol, opts.max_iter, opts.verify).map_err(graph_err)?;
         Ok(LanczosEigs {
             lambda2: e.lambda2,
             lambda_n: e.lambda_n,
@@ -878,5 +872,73 @@ mod tests {
         let g = Graph::complete(5).unwrap().scaled(0.6).unwrap();
         let (a, b) = g.lambda2_lambda_n().unwrap();
         assert!((a - 3.0).abs() < 1e-12 && (b - 3.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn first_bad_edge_in_list_order_is_reported() {
+        // A repeated edge before a self-loop, and the other way round.
+        let e = Graph::from_edges(4, &[(0, 1), (1, 0), (2, 2)])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("edge 2 (2, 1) is listed twice"), "{e}");
+        let e = Graph::from_edges(4, &[(0, 1), (2, 2), (1, 0)])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("edge 2 is a self-loop at agent 3"), "{e}");
+        // The earliest second occurrence wins across rows.
+        let e = Graph::from_edges(5, &[(3, 4), (0, 1), (1, 0), (4, 3)])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("edge 3 (2, 1)"), "{e}");
+        let e = Graph::from_weighted_edges(3, &[(0, 1, 1.0), (1, 2, -1.0)])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("edge 2 (2, 3) has weight -1"), "{e}");
+    }
+
+    #[test]
+    fn csr_rows_are_sorted_and_degrees_summed() {
+        let g =
+            Graph::from_weighted_edges(4, &[(2, 0, 0.5), (0, 3, 2.0), (1, 0, 1.0), (2, 3, 1.0)])
+                .unwrap();
+        assert_eq!(g.neighbors(0), &[(1, 1.0), (2, 0.5), (3, 2.0)]);
+        assert_eq!(g.degree(0), 3.5);
+        assert_eq!(g.max_degree(), 3.5);
+        assert_eq!(g.uniform_weight(), None);
+        assert_eq!(
+            g.edges(),
+            vec![(0, 1, 1.0), (0, 2, 0.5), (0, 3, 2.0), (2, 3, 1.0)]
+        );
+        let x = [1.0, -2.0, 0.5, 3.0];
+        let mut y = [0.0; 4];
+        g.laplacian_mul(&x, &mut y);
+        let want = g.laplacian() * nalgebra::DVector::from_row_slice(&x);
+        for i in 0..4 {
+            assert!((y[i] - want[i]).abs() < 1e-15);
+        }
+        assert_eq!(Graph::ring(5).unwrap().uniform_weight(), Some(1.0));
+        assert_eq!(
+            Graph::ring(5)
+                .unwrap()
+                .scaled(0.5)
+                .unwrap()
+                .uniform_weight(),
+            Some(0.5)
+        );
+    }
+
+    #[test]
+    fn closed_forms_are_accurate_for_large_n() {
+        use std::f64::consts::PI;
+        // 2 − 2cos(2π/N) loses digits for large N; 4 sin²(π/N) does not.
+        let n = 1_000_000;
+        let (a, b) = Graph::ring(n).unwrap().lambda2_lambda_n().unwrap();
+        let want = 4.0 * (PI / n as f64).sin().powi(2);
+        assert!((a - want).abs() <= 1e-15 * want, "{a} vs {want}");
+        assert_eq!(b, 4.0);
+        assert!((one_minus_cos2(1e-3) - 1e-6).abs() < 1e-6 * 1e-7);
+        assert_eq!(one_minus_cos2(PI), 4.0);
+        let (a, b) = Graph::path(2).unwrap().lambda2_lambda_n().unwrap();
+        assert!((a - 2.0).abs() < 1e-15 && (b - 2.0).abs() < 1e-15);
     }
 }

@@ -332,6 +332,20 @@ impl LpvModel {
         )
     }
 
+    /// Re-validates a model whose public fields may have been changed after
+    /// construction (sizes, finiteness, Θ).
+    pub fn validate(&self) -> Result<()> {
+        Self::from_vertices(
+            self.ts,
+            self.theta_min.clone(),
+            self.theta_max.clone(),
+            self.vertices.clone(),
+            self.c_theta.clone(),
+            self.heading_rate.clone(),
+        )
+        .map(|_| ())
+    }
+
     /// State dimension `nx`.
     pub fn nx(&self) -> usize {
         self.vertices[0].a.nrows()

@@ -606,6 +606,7 @@ pub fn simulate(
     estimator: EstimatorKind,
     observer: &mut dyn Observer,
 ) -> Result<Metrics> {
+    model.validate()?;
     gains.validate_for(model)?;
     cfg.validate(model, graph, estimator)?;
     // Monomorphize on the output width so that the many per-agent loops over

@@ -279,6 +279,30 @@ fn explicit_edges_weights_and_a_common_weight() {
 }
 
 #[test]
+fn a_common_weight_scales_the_eigenvalues() {
+    let s = parse(&base_with(
+        GRAPH,
+        "kind = \"ring\"\nagents = 4\nweight = 2.0",
+    ))
+    .unwrap();
+    let (l2, ln) = s.graph.lambda2_lambda_n().unwrap();
+    assert!(
+        (l2 - 4.0).abs() < 1e-9 && (ln - 8.0).abs() < 1e-9,
+        "({l2}, {ln})"
+    );
+    let s = parse(&base_with(
+        GRAPH,
+        "kind = \"complete\"\nagents = 4\nweight = 0.75",
+    ))
+    .unwrap();
+    let (l2, ln) = s.graph.lambda2_lambda_n().unwrap();
+    assert!(
+        (l2 - 3.0).abs() < 1e-9 && (ln - 3.0).abs() < 1e-9,
+        "({l2}, {ln})"
+    );
+}
+
+#[test]
 fn initial_state_heading_reference_changes_and_disturbances_are_read() {
     let text = format!(
         "{}\n[[simulation.reference_change]]\nat = 5.0\nreference = [[1.0], [1.0], [1.0], [1.0]]\n\
@@ -657,7 +681,7 @@ fn unknown_graph_kind() {
         &[
             "[graph].kind",
             "`wheel`",
-            "complete, ring, path, star or edges",
+            "complete, ring, path, star, edges, random-regular, k-nearest, torus or grid",
         ],
     );
 }
@@ -740,15 +764,13 @@ fn lpv_wrong_a_shape() {
         A_LINE,
         "A = [[[1.0, 0.1, 0.0], [0.0, 0.9, 0.0]], [[1.0, 0.1, 0.0], [0.0, 0.7, 0.0]]]",
     );
-    rejected(&text, &["[agent]", "A at vertex 1", "2×3", "expected 2×2"]);
+    rejected(&text, &["[agent].A", "matrix 1", "2×3", "must be square"]);
     // The second vertex alone.
     let text = base_with(A_LINE, "A = [[[1.0, 0.1], [0.0, 0.9]], [[1.0, 0.1]]]");
-    rejected(&text, &["[agent]", "A at vertex 2", "1×2", "expected 2×2"]);
+    rejected(&text, &["[agent].A", "matrix 2", "1×2", "nx = 2"]);
 }
 
 #[test]
-#[ignore = "bug: an A with the wrong number of rows is blamed on [agent].scheduling (nx is taken \
-            from A's rows before A is checked)"]
 fn lpv_non_square_a_is_blamed_on_a() {
     // A is 3×2: not square. The error should name A, not the scheduling map.
     let text = base_with(
@@ -771,7 +793,7 @@ fn lpv_affine_terms_of_different_sizes() {
     );
     rejected(
         &text,
-        &["[agent]", "affine term 1", "different from term 0"],
+        &["[agent].A", "matrix 2", "2×3", "must be square"],
     );
 }
 
@@ -1231,7 +1253,6 @@ fn edges_on_a_named_family() {
 }
 
 #[test]
-#[ignore = "bug: `weights` on a named family is reported under the key [graph].edges"]
 fn weights_on_a_named_family_names_weights() {
     let msg = rejected(
         &base_with(GRAPH, "kind = \"star\"\nagents = 4\nweights = [1.0]"),
@@ -1556,7 +1577,7 @@ fn decay_rate_must_lie_in_zero_one() {
 fn backoff_must_be_non_negative() {
     rejected(
         &design("backoff = -0.1"),
-        &["[design].backoff", "must be ≥ 0"],
+        &["[design].backoff", "must lie in [0, 100]"],
     );
 }
 
@@ -1602,6 +1623,80 @@ fn every_toml_example_of_the_docs_parses() {
         Scenario::from_toml_str(e, &format!("docs example {}", k + 1))
             .unwrap_or_else(|err| panic!("docs/scenario.md example {}: {err}\n{e}", k + 1));
     }
+}
+
+#[test]
+fn the_docs_unicycle_as_lpv_is_the_unicycle() {
+    let ex = doc_examples();
+    let text = ex
+        .iter()
+        .find(|e| e.contains("name = \"unicycle-as-lpv\""))
+        .expect("the unicycle-as-lpv example");
+    let s = Scenario::from_toml_str(text, "docs").unwrap();
+    let p = Scenario::paper().model;
+    assert_eq!(s.model.ts, p.ts);
+    assert_eq!(s.model.c_theta, p.c_theta);
+    for l in 0..2 {
+        let (a, b) = (&s.model.vertices[l], &p.vertices[l]);
+        assert!((&a.a - &b.a).abs().max() < 1e-15, "A at vertex {}", l + 1);
+        assert!(
+            (&a.bu - &b.bu).abs().max() < 1e-15,
+            "Bu at vertex {}",
+            l + 1
+        );
+        assert!(
+            (&a.bw - &b.bw).abs().max() < 1e-15,
+            "Bw at vertex {}",
+            l + 1
+        );
+        assert_eq!(a.cy, b.cy);
+    }
+    let (h, hp) = (s.model.heading_rate.unwrap(), p.heading_rate.unwrap());
+    assert!((h - hp).abs().max() < 1e-15);
+}
+
+#[test]
+fn the_docs_examples_match_the_tests() {
+    // The two-variable example of the docs is TWO_VERTEX (same model, graph, references).
+    let ex = doc_examples();
+    let text = ex
+        .iter()
+        .find(|e| e.contains("name = \"two-scheduling-variables\""))
+        .expect("the two-variable example");
+    let d = Scenario::from_toml_str(text, "docs").unwrap();
+    let t = parse(TWO_VERTEX).unwrap();
+    assert_eq!(d.model, t.model);
+    assert_eq!(d.graph, t.graph);
+    assert_eq!(d.sim.references, t.sim.references);
+    // The affine ring example equals the annotated vertex one.
+    let ring = Scenario::from_toml_str(&ex[0], "docs").unwrap();
+    let affine = ex
+        .iter()
+        .find(|e| e.contains("name = \"ring-lpv-affine\""))
+        .expect("the affine example");
+    let affine = Scenario::from_toml_str(affine, "docs").unwrap();
+    for l in 0..2 {
+        let d = (&ring.model.vertices[l].a - &affine.model.vertices[l].a)
+            .abs()
+            .max();
+        assert!(d < 1e-15, "vertex {}: {d}", l + 1);
+    }
+}
+
+/// Regression: duplicate edges used to be found by scanning adjacency lists,
+/// O(N³) for a complete graph (4000 agents: 16 s; 20000: an aborted 6 GB allocation).
+#[test]
+fn a_large_complete_graph_validates_quickly() {
+    let text = with(PAPER_TOML, "agents = 3 ", "agents = 3000 ").replacen(
+        "reference = [[1.0, 0.0], [0.0, 0.5], [0.5, -0.5]]",
+        "",
+        1,
+    );
+    let started = std::time::Instant::now();
+    let s = parse(&text).unwrap();
+    assert_eq!(s.graph.n(), 3000);
+    let secs = started.elapsed().as_secs_f64();
+    assert!(secs < 3.0, "validating 3000 agents took {secs:.1} s");
 }
 
 // ───────────────────────────── never a panic ─────────────────────────────

@@ -109,7 +109,7 @@ fn hand_lmi(
         bw: w,
         cy,
     } = v;
-    let m = 8 + nf;
+    let m = 9 + nf;
     let (e, f0) = (3, 4);
     let p = 4 + nf; // ψ⁺ rows p, p+1, p+2
     let eta = p + 3;
@@ -138,7 +138,7 @@ fn hand_lmi(
     set(p, 2, 0.0);
     set(p + 1, 0, -lam * cy * g11 + g21);
     set(p + 1, 1, -lam * cy * g12 + g22);
-    set(p + 1, 2, h);
+    set(p + 1, 2, 0.0);
     set(p + 2, 0, -beta * cy * g11);
     set(p + 2, 1, -beta * cy * g12);
     set(p + 2, 2, -alpha * h);
@@ -191,7 +191,7 @@ fn lmi_assembly_matches_hand_computation() {
             let p = LmiProblem::new(&model, &lambdas, sigma, alpha, beta, include_w, decay);
             let nf = if include_w { 2 } else { 1 };
             assert_eq!((p.nx, p.nu, p.ny, p.npsi, p.nf, p.s), (1, 1, 1, 3, nf, 2));
-            assert_eq!(p.lmi_dim(), 8 + nf);
+            assert_eq!(p.lmi_dim(), 9 + nf);
             assert_eq!(p.lmis.len(), 4, "2 vertices × 2 distinct λ");
             let mut seen = Vec::new();
             let r2 = decay.map_or(1.0, |r: f64| r * r);
@@ -581,6 +581,9 @@ fn gains_of(p: &LmiProblem, model: &LpvModel, c: &Certificate) -> Gains {
 
 #[test]
 fn centred_answer_is_independent_of_the_start() {
+    // Run the library's pipeline first: it sets OpenBLAS (inside Clarabel) to one
+    // thread, which the hand-built pipeline below must share to see the same γ_min.
+    let s = paper_synthesis();
     let model = paper_model();
     let design = paper_design();
     let p = LmiProblem::new(
@@ -645,26 +648,34 @@ fn centred_answer_is_independent_of_the_start() {
     assert!((mm.x[ti] - t_c).abs() <= 1e-6 * t_c);
     let start_b = reduce(&mm.x);
     assert!(strictly_feasible(&fixed, &start_b).is_ok());
-    let mut starts = vec![("max-margin", start_b.clone())];
-    match strictly_feasible(&fixed, &start_a) {
-        Ok(_) => {
-            // (c) a convex combination of two strictly feasible points.
-            let start_c: Vec<f64> = start_a
-                .iter()
-                .zip(&start_b)
-                .map(|(a, b)| 0.3 * a + 0.7 * b)
-                .collect();
-            starts.push(("min-t", start_a));
-            starts.push(("0.3·min-t + 0.7·max-margin", start_c));
-        }
-        Err(block) => {
-            // Documented fallback of `synthesize`; still test a third start.
-            eprintln!("min-t point not strictly feasible at block {block}");
-            let start_c: Vec<f64> = start_b.iter().map(|v| v * 1.0).collect();
-            starts.push(("max-margin (again)", start_c));
-        }
-    }
-    assert!(starts.len() == 3);
+    // Raising t above its minimum makes the min-t point strictly feasible (δ > 0):
+    // `synthesize` starts there too, with a max-margin fallback.
+    assert!(
+        strictly_feasible(&fixed, &start_a).is_ok(),
+        "the min-t point with t raised is not strictly feasible"
+    );
+    // (c) a convex combination of two strictly feasible points.
+    let start_c: Vec<f64> = start_a
+        .iter()
+        .zip(&start_b)
+        .map(|(a, b)| 0.3 * a + 0.7 * b)
+        .collect();
+    // The starts are genuinely different points.
+    let dist = |a: &[f64], b: &[f64]| {
+        a.iter()
+            .zip(b)
+            .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()))
+    };
+    let size = start_b.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    assert!(
+        dist(&start_a, &start_b) > 1e-3 * size,
+        "starts (a) and (b) coincide"
+    );
+    let starts = [
+        ("min-t", start_a),
+        ("max-margin", start_b),
+        ("0.3·min-t + 0.7·max-margin", start_c),
+    ];
 
     let mut results = Vec::new();
     for (name, start) in &starts {
@@ -685,7 +696,8 @@ fn centred_answer_is_independent_of_the_start() {
         assert!((barrier - ref_barrier).abs() <= 1e-9 * ref_barrier.abs().max(1.0));
     }
     // And the library's pipeline lands on the same centre.
-    let s = paper_synthesis();
+    eprintln!("γ: library {:e}, here {:e}", s.gamma, t_c.sqrt());
+    assert!((s.gamma - t_c.sqrt()).abs() <= 1e-12 * s.gamma);
     assert_gains_close(
         &s.gains,
         ref_gains,
@@ -841,11 +853,21 @@ fn hinf_peak(sys: &Lti) -> (f64, f64) {
     (best, w_best)
 }
 
+/// Spectral radius via a Schur decomposition with an iteration cap.
+///
+/// `DMatrix::complex_eigenvalues` iterates without limit at tolerance f64::EPSILON
+/// and does not terminate on the 16×16 disagreement matrix of the paper scenario
+/// (its spectrum is doubled, λ2 = λ3); a slightly looser deflation tolerance converges.
 fn spectral_radius(a: &DMatrix<f64>) -> f64 {
-    a.clone()
-        .complex_eigenvalues()
-        .iter()
-        .fold(0.0, |m: f64, z| m.max(z.norm()))
+    for eps in [1e-15, 1e-14, 1e-13, 1e-12] {
+        if let Some(s) = nalgebra::Schur::try_new(a.clone(), eps, 20_000) {
+            return s
+                .complex_eigenvalues()
+                .iter()
+                .fold(0.0, |m: f64, z| m.max(z.norm()));
+        }
+    }
+    panic!("the Schur iteration did not converge");
 }
 
 /// Checks `‖T_zf‖∞ ≤ γ` at both vertices and returns the peaks.
@@ -908,8 +930,9 @@ fn assert_hinf_below_gamma(graph: &Graph, s: &Synthesis, with_w: bool, what: &st
 fn hinf_norm_below_gamma_paper_scenario() {
     let s = paper_synthesis();
     let peaks = assert_hinf_below_gamma(&paper_graph(), s, false, "complete(3), f = r");
-    // The filter's direct path r → z̃ alone gives ≈ λN·β_z/(1 + α_z) ≈ 0.297 at
-    // ω = 0 (SPEC §4: γ ≥ ≈ 0.297 for any controller): the peak cannot be tiny.
+    // The filter's direct path r → z̃ → z alone has gain λ·β_z/|e^{jω} + α_z|,
+    // ≥ 3·0.1/1.01 ≈ 0.297 at every ω (SPEC §4: γ ≥ ≈ 0.297 for any controller),
+    // so a correct evaluation cannot give a tiny peak.
     for p in peaks {
         assert!(p > 0.25, "{p}");
     }
@@ -920,7 +943,7 @@ fn hinf_norm_below_gamma_ring_and_disturbance() {
     let model = paper_model();
     let ring = Graph::ring(4).unwrap();
     let s = synthesize(&model, &ring, &paper_design()).expect("ring(4) with σ = 1e−3");
-    assert_eq!((s.lambda2, s.lambda_n), (2.0, 4.0));
+    assert!((s.lambda2 - 2.0).abs() < 1e-12 && (s.lambda_n - 4.0).abs() < 1e-12);
     assert_hinf_below_gamma(&ring, &s, false, "ring(4), f = r");
 
     let d = Design {
@@ -1160,31 +1183,31 @@ fn malformed_models_and_graphs_are_named() {
 }
 
 /// `LpvModel`'s fields are public, so a model can be made inconsistent after
-/// validation; the synthesis entry point must reject it with a named error
-/// instead of panicking inside the LMI assembly or passing NaN to the solver.
+/// validation; the synthesis entry point should reject it with a named error
+/// instead of panicking inside the LMI assembly.
+fn synthesize_tampered(m: LpvModel) -> std::thread::Result<etfc::Result<()>> {
+    std::panic::catch_unwind(move || synthesize(&m, &paper_graph(), &paper_design()).map(|_| ()))
+}
+
 #[test]
-fn synthesize_rejects_tampered_models() {
-    let graph = paper_graph();
-    let design = paper_design();
-    let run = |m: LpvModel| {
-        std::panic::catch_unwind(move || {
-            synthesize(&m, &paper_graph(), &paper_design()).map(|_| ())
-        })
-    };
-    let _ = (&graph, &design);
+fn synthesize_rejects_tampered_model_sizes() {
     let mut m = paper_model();
     m.vertices[1].bu = DMatrix::zeros(4, 3);
-    match run(m) {
+    match synthesize_tampered(m) {
         Ok(Err(Error::Model(msg))) => assert_contains(&msg, "Bu at vertex 2"),
-        Ok(other) => panic!("wrong size: expected Error::Model, got {other:?}"),
-        Err(_) => panic!("wrong size: synthesize panicked instead of returning Error::Model"),
+        Ok(other) => panic!("expected Error::Model, got {other:?}"),
+        Err(_) => panic!("synthesize panicked instead of returning Error::Model"),
     }
+}
+
+#[test]
+fn synthesize_rejects_tampered_model_nan() {
     let mut m = paper_model();
     m.vertices[0].a[(2, 2)] = f64::NAN;
-    match run(m) {
+    match synthesize_tampered(m) {
         Ok(Err(Error::Model(msg))) => assert_contains(&msg, "A at vertex 1"),
-        Ok(other) => panic!("NaN: expected Error::Model, got {other:?}"),
-        Err(_) => panic!("NaN: synthesize panicked instead of returning Error::Model"),
+        Ok(other) => panic!("expected Error::Model, got {other:?}"),
+        Err(_) => panic!("synthesize panicked instead of returning Error::Model"),
     }
 }
 
@@ -1235,9 +1258,14 @@ fn gains_of_the_wrong_size_are_named() {
         &gains_error(back.validate_for(&model)),
         "vertex 2: Fx is 2×3",
     );
-    // A gains file for another model (the tiny 1-state one).
-    let tiny = tiny_model();
-    assert_contains(&gains_error(ok.validate_for(&tiny)), "Fx is 2×4");
+    // Gains for another model with the same Θ (the tiny 1-state one, rebuilt on [−1, 1]).
+    let t = tiny_model();
+    let tiny =
+        LpvModel::from_vertices(t.ts, vec![-1.0], vec![1.0], t.vertices, t.c_theta, None).unwrap();
+    assert_contains(&gains_error(ok.validate_for(&tiny)), "vertex 1: Fx is 2×4");
+    // ... and with another Θ: the vertex's theta is named first.
+    let e = gains_error(ok.validate_for(&tiny_model()));
+    assert_contains(&e, "theta [-1.0] does not match the model's vertex [-2.0]");
 
     // recheck() validates both gains and certificate sizes.
     let s = paper_synthesis();

@@ -16,73 +16,37 @@
 //! 0 would appear.
 //!
 //! Convergence is judged on the residual `‖L v − λ v‖` of unit Ritz vectors:
-//! 1. Pass 1 runs the recurrence and, every few steps, finds the extreme eigenvalues
-//!    of the tridiagonal `T_k` by bisection (Sturm counts) and their eigenvectors `s`
-//!    by inverse iteration; the residual estimate is `β_k·|s_k| + ‖T_k s − θ s‖`.
-//! 2. Once both estimates are below `tol·λN / 2`, pass 2 regenerates the same
-//!    Lanczos vectors (the recurrence is deterministic, so bit-identical) and forms
-//!    the two Ritz vectors `v = V s`, then returns their Rayleigh quotients and the
-//!    true residuals `‖L v − ρ v‖ / ‖v‖`. An end whose true residual exceeds
-//!    `tol·λN` has its target lowered tenfold and pass 1 resumes.
+//! 1. The recurrence runs and, every step at first and then every `max(4, k/64)`
+//!    steps, the extreme eigenvalues `θ` of the tridiagonal `T_k` are found by
+//!    bisection on Sturm counts (warm-started from the previous check: by
+//!    interlacing the smallest Ritz value only decreases, the largest only
+//!    increases) and their eigenvectors `s` by inverse iteration. The residual
+//!    estimate is `β_k·|s_k| + ‖T_k s − θ s‖`; in exact arithmetic `β_k·|s_k|` is
+//!    exactly `‖L V s − θ V s‖`, and in floating point it stays within `O(ε‖L‖)`
+//!    of it (Paige) — the criterion used by ARPACK and most Lanczos codes. By
+//!    default the run stops when both estimates are `≤ tol·λN` and returns the
+//!    Ritz values.
+//! 2. With `verify`, the run continues to `tol·λN / 2`, then a second pass
+//!    regenerates the same Lanczos vectors (the recurrence is deterministic, so
+//!    bit-identical), forms the Ritz vectors `v = V s`, and returns their Rayleigh
+//!    quotients and true residuals `‖L v − ρ v‖ / ‖v‖`. An end whose true residual
+//!    exceeds `tol·λN` has its target lowered tenfold and the first pass resumes
+//!    (at most four times). This doubles the work.
 //!
 //! A residual `r` guarantees an eigenvalue within `r` of the Ritz value (and, with a
-//! gap `δ` to the next eigenvalue, within `r²/δ`). The iteration is bounded by
-//! `max_iter` steps; running out is an error.
+//! gap `δ` to the next eigenvalue, within `r²/δ`; in practice the Ritz values are
+//! exact to a few ulps well before the residual criterion is met). The iteration is
+//! bounded by `max_iter` steps; running out is an error. If the Krylov space is
+//! exhausted (`β_k ≈ 0`, e.g. a graph with few distinct eigenvalues) the Ritz
+//! values are exact and the run stops.
+//!
+//! Cost per step: one sparse product (`u32` column indices; no weights stored
+//! when all weights are equal) and two passes over `O(N)` vectors, on the calling
+//! thread (scoped threads per pass were measured slower on a shared 2-core
+//! machine). Sums use four interleaved accumulators in a fixed order, so results
+//! are deterministic.
 
-/// Rows per block. Every reduction is summed within a block (four interleaved
-/// accumulators) and then over the blocks in order, so the results are bit-for-bit
-/// the same whatever the number of threads.
-const BLOCK: usize = 4096;
-
-/// Below this many agents everything runs on the calling thread.
-const PARALLEL_MIN: usize = 32_768;
-
-/// Applies `f(block index, item)` to every item, on up to `threads` threads
-/// (contiguous runs of blocks per thread), and returns the results in block order.
-fn par_blocks<T: Send, R: Send + Default + Clone>(
-    threads: usize,
-    items: Vec<T>,
-    f: &(dyn Fn(usize, T) -> R + Sync),
-) -> Vec<R> {
-    let nb = items.len();
-    let t = threads.min(nb).max(1);
-    if t == 1 {
-        return items
-            .into_iter()
-            .enumerate()
-            .map(|(b, x)| f(b, x))
-            .collect();
-    }
-    let per = nb.div_ceil(t);
-    let mut out = vec![R::default(); nb];
-    let mut groups: Vec<Vec<(usize, T)>> = Vec::with_capacity(t);
-    for (b, x) in items.into_iter().enumerate() {
-        if b % per == 0 {
-            groups.push(Vec::with_capacity(per));
-        }
-        groups.last_mut().expect("pushed").push((b, x));
-    }
-    std::thread::scope(|s| {
-        let mut outs = out.chunks_mut(per);
-        let mut groups = groups.into_iter();
-        let first = (groups.next(), outs.next());
-        for (g, o) in groups.zip(outs) {
-            s.spawn(move || {
-                for ((b, x), r) in g.into_iter().zip(o) {
-                    *r = f(b, x);
-                }
-            });
-        }
-        if let (Some(g), Some(o)) = first {
-            for ((b, x), r) in g.into_iter().zip(o) {
-                *r = f(b, x);
-            }
-        }
-    });
-    out
-}
-
-/// Sum of `f(i)` over `range` with four interleaved accumulators (fixed order).
+/// Sum of `f(i)` for `i < len` with four interleaved accumulators (fixed order).
 #[inline]
 fn lane_sum(len: usize, mut f: impl FnMut(usize) -> f64) -> f64 {
     let mut acc = [0.0f64; 4];
@@ -135,21 +99,23 @@ impl Laplacian {
         self.diag.len()
     }
 
-    /// `y[..] = (L x)[r0 .. r0 + y.len()]`; returns the block's part of `xᵀ L x`.
-    fn apply_rows(&self, r0: usize, x: &[f64], y: &mut [f64]) -> f64 {
-        let rows = self.start[r0..=r0 + y.len()].windows(2);
-        let diag = &self.diag[r0..r0 + y.len()];
-        let xs = &x[r0..r0 + y.len()];
+    /// `y = L x`; returns `xᵀ L x`.
+    fn apply(&self, x: &[f64], y: &mut [f64]) -> f64 {
+        let rows = self.start.windows(2);
         let mut acc = [0.0f64; 4];
         if self.val.is_empty() {
             let w = self.uniform;
-            for (k, (((yk, r), &d), &xk)) in y.iter_mut().zip(rows).zip(diag).zip(xs).enumerate() {
+            for (k, (((yk, r), &d), &xk)) in
+                y.iter_mut().zip(rows).zip(&self.diag).zip(x).enumerate()
+            {
                 let s: f64 = self.col[r[0]..r[1]].iter().map(|&j| x[j as usize]).sum();
                 *yk = d * xk - w * s;
                 acc[k & 3] += *yk * xk;
             }
         } else {
-            for (k, (((yk, r), &d), &xk)) in y.iter_mut().zip(rows).zip(diag).zip(xs).enumerate() {
+            for (k, (((yk, r), &d), &xk)) in
+                y.iter_mut().zip(rows).zip(&self.diag).zip(x).enumerate()
+            {
                 let s: f64 = self.col[r[0]..r[1]]
                     .iter()
                     .zip(&self.val[r[0]..r[1]])
@@ -160,14 +126,6 @@ impl Laplacian {
             }
         }
         (acc[0] + acc[1]) + (acc[2] + acc[3])
-    }
-
-    /// `y = L x` on `threads` threads; returns `xᵀ L x`.
-    fn apply(&self, threads: usize, x: &[f64], y: &mut [f64]) -> f64 {
-        let items: Vec<&mut [f64]> = y.chunks_mut(BLOCK).collect();
-        par_blocks(threads, items, &|b, yb| self.apply_rows(b * BLOCK, x, yb))
-            .iter()
-            .sum()
     }
 }
 
@@ -205,7 +163,6 @@ fn start_vector(n: usize) -> Vec<f64> {
 /// The three-term recurrence `β_k v_{k+1} = L v_k − α_k v_k − β_{k−1} v_{k−1}` on `1⊥`.
 struct Recurrence<'a> {
     op: &'a Laplacian,
-    threads: usize,
     v_prev: Vec<f64>,
     v: Vec<f64>,
     w: Vec<f64>,
@@ -215,11 +172,10 @@ struct Recurrence<'a> {
 }
 
 impl<'a> Recurrence<'a> {
-    fn new(op: &'a Laplacian, threads: usize) -> Self {
+    fn new(op: &'a Laplacian) -> Self {
         let n = op.n();
         Recurrence {
             op,
-            threads,
             v_prev: vec![0.0; n],
             v: start_vector(n),
             w: vec![0.0; n],
@@ -235,38 +191,25 @@ impl<'a> Recurrence<'a> {
     /// `1`), `β = ‖w − mean·1‖ = √(Σw² − N·mean²)`, `v ← (w − mean·1)/β`.
     fn step(&mut self) {
         let n = self.op.n();
-        let a = self.op.apply(self.threads, &self.v, &mut self.w);
+        let a = self.op.apply(&self.v, &mut self.w);
         let bp = self.beta_prev;
-        let (v, vp) = (&self.v, &self.v_prev);
-        let items: Vec<&mut [f64]> = self.w.chunks_mut(BLOCK).collect();
-        let sums = par_blocks(self.threads, items, &|b, wb: &mut [f64]| {
-            let r0 = b * BLOCK;
-            let (vb, vpb) = (&v[r0..r0 + wb.len()], &vp[r0..r0 + wb.len()]);
-            let mut acc = [[0.0f64; 2]; 4];
-            for (k, ((wk, &vk), &vpk)) in wb.iter_mut().zip(vb).zip(vpb).enumerate() {
-                let x = *wk - (a * vk + bp * vpk);
-                *wk = x;
-                acc[k & 3][0] += x;
-                acc[k & 3][1] += x * x;
-            }
-            [
-                (acc[0][0] + acc[1][0]) + (acc[2][0] + acc[3][0]),
-                (acc[0][1] + acc[1][1]) + (acc[2][1] + acc[3][1]),
-            ]
-        });
-        let sum: f64 = sums.iter().map(|s| s[0]).sum();
-        let sumsq: f64 = sums.iter().map(|s| s[1]).sum();
+        let mut acc = [[0.0f64; 2]; 4];
+        for (k, ((wk, &vk), &vpk)) in self.w.iter_mut().zip(&self.v).zip(&self.v_prev).enumerate() {
+            let x = *wk - (a * vk + bp * vpk);
+            *wk = x;
+            acc[k & 3][0] += x;
+            acc[k & 3][1] += x * x;
+        }
+        let sum = (acc[0][0] + acc[1][0]) + (acc[2][0] + acc[3][0]);
+        let sumsq = (acc[0][1] + acc[1][1]) + (acc[2][1] + acc[3][1]);
         let mean = sum / n as f64;
         let b = (sumsq - n as f64 * mean * mean).max(0.0).sqrt();
         self.alpha.push(a);
         self.beta.push(b);
         let inv = if b > 0.0 { 1.0 / b } else { 1.0 };
-        let items: Vec<&mut [f64]> = self.w.chunks_mut(BLOCK).collect();
-        par_blocks(self.threads, items, &|_, wb: &mut [f64]| {
-            for x in wb.iter_mut() {
-                *x = (*x - mean) * inv;
-            }
-        });
+        for x in &mut self.w {
+            *x = (*x - mean) * inv;
+        }
         std::mem::swap(&mut self.v_prev, &mut self.v);
         std::mem::swap(&mut self.v, &mut self.w);
         self.beta_prev = b;
@@ -401,7 +344,7 @@ fn tridiagonal_eigenvector(a: &[f64], b: &[f64], theta: f64) -> Vec<f64> {
             d[i + 1] = t - f * d[i + 1];
             if i + 2 < k {
                 du2[i] = du[i + 1];
-                du[i + 1] = -f * du[i + 1];
+                du[i + 1] *= -f;
             }
             swap[i] = true;
         }
@@ -476,23 +419,13 @@ fn ritz(alpha: &[f64], beta: &[f64], top: bool, hint: Option<&Ritz>) -> Ritz {
     }
 }
 
-/// The default thread count: up to 4 for `N ≥ PARALLEL_MIN`, else 1.
-pub(super) fn default_threads(n: usize) -> usize {
-    if n < PARALLEL_MIN {
-        1
-    } else {
-        std::thread::available_parallelism().map_or(1, |p| p.get().min(4))
-    }
-}
-
 /// λ2 and λN of `op` (a connected graph's Laplacian) to a residual `≤ tol·λN`,
-/// on `threads` threads (the result does not depend on `threads`). With `verify`,
+/// With `verify`,
 /// the Ritz vectors are formed in a second pass and the true residuals checked.
 pub(super) fn extremes(
     op: &Laplacian,
     tol: f64,
     max_iter: usize,
-    threads: usize,
     verify: bool,
 ) -> Result<Extremes, String> {
     let n = op.n();
@@ -503,7 +436,7 @@ pub(super) fn extremes(
             std::f64::consts::FRAC_1_SQRT_2,
             -std::f64::consts::FRAC_1_SQRT_2,
         ];
-        let q = op.apply(1, &x, &mut y);
+        let q = op.apply(&x, &mut y);
         return Ok(Extremes {
             lambda2: q,
             lambda_n: q,
@@ -514,7 +447,7 @@ pub(super) fn extremes(
             verified: true,
         });
     }
-    let mut rec = Recurrence::new(op, threads);
+    let mut rec = Recurrence::new(op);
     // Targets for the residual estimates, as fractions of tol·λN: with the second
     // pass a margin of 2, so that the true residuals pass at the first try.
     let mut target = if verify { [0.5f64, 0.5] } else { [1.0f64, 1.0] };
@@ -538,8 +471,8 @@ pub(super) fn extremes(
                 return Err(format!(
                     "the Lanczos iteration for λ2/λN did not converge in {k} steps \
                      (N = {n}; residual estimates {:.1e} for λ2 ≈ {:.6e} and {:.1e} for \
-                     λN ≈ {:.6e}, tolerance {:.1e}·λN); the spectrum is probably too \
-                     clustered near λ2 (e.g. a long path or ring)",
+                     λN ≈ {:.6e}, tolerance {:.1e}·λN): the spectrum is too clustered at \
+                     its ends, as for long paths, rings and grids, whose λ2 → 0",
                     lo.estimate, lo.theta, hi.estimate, hi.theta, tol
                 ));
             }
@@ -583,7 +516,7 @@ pub(super) fn extremes(
         }
         // Pass 2: regenerate the Lanczos vectors and form the two Ritz vectors.
         let kmax = (*k2).max(*kn);
-        let mut rep = Recurrence::new(op, threads);
+        let mut rep = Recurrence::new(op);
         let mut x2 = vec![0.0; n];
         let mut xn = vec![0.0; n];
         for j in 0..kmax {
@@ -593,20 +526,15 @@ pub(super) fn extremes(
             }
             let c2 = if j < *k2 { r2.s[j] } else { 0.0 };
             let cn = if j < *kn { rn.s[j] } else { 0.0 };
-            let v = &rep.v;
-            let items: Vec<_> = x2.chunks_mut(BLOCK).zip(xn.chunks_mut(BLOCK)).collect();
-            par_blocks(threads, items, &|b, (a, z): (&mut [f64], &mut [f64])| {
-                let vb = &v[b * BLOCK..b * BLOCK + a.len()];
-                for ((ai, zi), &vi) in a.iter_mut().zip(z.iter_mut()).zip(vb) {
-                    *ai += c2 * vi;
-                    *zi += cn * vi;
-                }
-            });
+            for ((a, z), &v) in x2.iter_mut().zip(xn.iter_mut()).zip(&rep.v) {
+                *a += c2 * v;
+                *z += cn * v;
+            }
         }
         let mut y = vec![0.0; n];
         let mut check = |x: &mut Vec<f64>| {
             let nrm2 = deflate(x);
-            let q = op.apply(threads, x, &mut y);
+            let q = op.apply(x, &mut y);
             matvecs += 1;
             let rho = q / nrm2;
             let res2 = lane_sum(n, |i| (y[i] - rho * x[i]).powi(2));

@@ -24,6 +24,7 @@
 //!
 //! With `r = 0.997`, `δ = 0.3` this reproduces the paper's table (see README).
 
+pub mod barrier;
 pub mod center;
 pub mod check;
 pub mod conic;
@@ -353,6 +354,7 @@ impl Solves {
 /// solver trouble and failed checks are [`Error::Synthesis`] with a status and a
 /// plain-language message.
 pub fn synthesize(model: &LpvModel, graph: &Graph, design: &Design) -> Result<Synthesis> {
+    model.validate()?;
     design.validate()?;
     single_threaded_blas();
     let started = Instant::now();

@@ -76,15 +76,19 @@ pub fn frameless_unicycle() -> LpvModel {
 }
 
 /// A small plain LPV agent without a frame: `x = (position, velocity)`,
-/// `θ = velocity ∈ [−1, 1]`, a velocity-dependent damping and input gain,
+/// `θ = velocity ∈ [−1, 1]`, a velocity-dependent damping `0.95 − 0.01θ`,
 /// `y = position`, and a disturbance acting on both states (so that it moves the
 /// output within one step).
+///
+/// The plant uses the affine extension outside Θ, so `θ = v` makes it quadratic
+/// in `v`; the weak dependence keeps it benign (with the gains below, a runaway
+/// needs |v| > 50), and `B_u` does not depend on θ, so that it cannot change sign
+/// outside Θ.
 pub fn simple_agent() -> LpvModel {
     let ts = 0.1;
     let a0 = DMatrix::from_row_slice(2, 2, &[1.0, ts, 0.0, 0.95]);
-    let a1 = DMatrix::from_row_slice(2, 2, &[0.0, 0.0, 0.0, -0.04]);
+    let a1 = DMatrix::from_row_slice(2, 2, &[0.0, 0.0, 0.0, -0.01]);
     let bu0 = DMatrix::from_row_slice(2, 1, &[0.0, ts]);
-    let bu1 = DMatrix::from_row_slice(2, 1, &[0.0, 0.2 * ts]);
     let bw = DMatrix::from_row_slice(2, 1, &[0.5 * ts, ts]);
     let cy = DMatrix::from_row_slice(1, 2, &[1.0, 0.0]);
     let z = |r, c| DMatrix::<f64>::zeros(r, c);
@@ -101,7 +105,7 @@ pub fn simple_agent() -> LpvModel {
             },
             VertexMatrices {
                 a: a1,
-                bu: bu1,
+                bu: z(2, 1),
                 bw: z(2, 1),
                 cy: z(1, 2),
             },
@@ -114,9 +118,11 @@ pub fn simple_agent() -> LpvModel {
 
 /// Fixed (not synthesized) vertex gains for [`simple_agent`]: a damped position
 /// loop with a little integral action, slightly different at the two vertices.
+/// At frozen θ = ±1 the per-mode closed loop `(p, v, ζ)` has spectral radius
+/// < 0.998 for every Laplacian eigenvalue λ ∈ [0.1, 10].
 pub fn simple_gains(model: &LpvModel) -> Gains {
-    let fx = [[-0.8, -1.6], [-0.7, -1.4]];
-    let fz = [0.08, 0.07];
+    let fx = [[-2.0, -5.0], [-1.75, -4.375]];
+    let fz = [0.04, 0.035];
     Gains {
         vertices: (0..model.n_vertices())
             .map(|l| VertexGains {
