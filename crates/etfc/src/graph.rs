@@ -134,7 +134,61 @@ pub struct Graph {
     /// `Some(w)` when every edge has weight `w` (closed forms scale by `w`).
     uniform_weight: Option<f64>,
     spectrum: Spectrum,
+    /// A complete graph stored without its `N(N−1)` adjacency entries
+    /// (`O(N)` memory; every pair is adjacent with weight `uniform_weight`).
+    implicit_complete: bool,
 }
+
+/// Complete graphs with more agents than this are stored implicitly.
+pub const IMPLICIT_COMPLETE_MIN: usize = 512;
+
+/// The neighbours of one agent with their weights, in increasing order.
+#[derive(Debug, Clone)]
+pub enum Neighbors<'a> {
+    /// Stored adjacency (CSR).
+    Stored(std::slice::Iter<'a, (usize, f64)>),
+    /// Every other agent of an implicitly stored complete graph.
+    All {
+        /// The agent whose neighbours these are.
+        of: usize,
+        /// Next candidate.
+        next: usize,
+        /// Number of agents.
+        n: usize,
+        /// The common weight.
+        w: f64,
+    },
+}
+
+impl Iterator for Neighbors<'_> {
+    type Item = (usize, f64);
+    fn next(&mut self) -> Option<(usize, f64)> {
+        match self {
+            Neighbors::Stored(it) => it.next().copied(),
+            Neighbors::All { of, next, n, w } => {
+                if *next == *of {
+                    *next += 1;
+                }
+                if *next >= *n {
+                    return None;
+                }
+                *next += 1;
+                Some((*next - 1, *w))
+            }
+        }
+    }
+    fn size_hint(&self) -> (usize, Option<usize>) {
+        let k = match self {
+            Neighbors::Stored(it) => it.len(),
+            Neighbors::All { of, next, n, .. } => {
+                n.saturating_sub(*next) - usize::from(*of >= *next && *of < *n)
+            }
+        };
+        (k, Some(k))
+    }
+}
+
+impl ExactSizeIterator for Neighbors<'_> {}
 
 /// `2 − 2 cos θ` without cancellation for small `θ` (`4 sin²(θ/2)` there).
 fn one_minus_cos2(theta: f64) -> f64 {
@@ -202,8 +256,21 @@ impl Graph {
         Self::build(n, &e, GraphKind::Edges)
     }
 
-    /// The complete graph, `L = N·I − 11ᵀ`.
+    /// The complete graph, `L = N·I − 11ᵀ`; above [`IMPLICIT_COMPLETE_MIN`] agents
+    /// it is stored implicitly (`O(N)` memory instead of `N(N−1)` entries).
     pub fn complete(n: usize) -> Result<Self> {
+        if n > IMPLICIT_COMPLETE_MIN {
+            return Ok(Graph {
+                n,
+                kind: GraphKind::Complete,
+                start: vec![0; n + 1],
+                adj: Vec::new(),
+                degree: vec![(n - 1) as f64; n],
+                uniform_weight: Some(1.0),
+                spectrum: Spectrum::Complete,
+                implicit_complete: true,
+            });
+        }
         let mut e = Vec::new();
         for i in 0..n {
             for j in i + 1..n {
@@ -567,6 +634,7 @@ impl Graph {
             degree,
             uniform_weight,
             spectrum: Spectrum::General,
+            implicit_complete: false,
         })
     }
 
@@ -614,10 +682,26 @@ impl Graph {
     }
     /// Number of undirected edges.
     pub fn n_edges(&self) -> usize {
+        if self.implicit_complete {
+            return self.n * (self.n - 1) / 2;
+        }
         self.adj.len() / 2
     }
     /// Neighbours of agent `i` with their weights, sorted by neighbour.
-    pub fn neighbors(&self, i: usize) -> &[(usize, f64)] {
+    pub fn neighbors(&self, i: usize) -> Neighbors<'_> {
+        if self.implicit_complete {
+            return Neighbors::All {
+                of: i,
+                next: 0,
+                n: self.n,
+                w: self.uniform_weight.unwrap_or(1.0),
+            };
+        }
+        Neighbors::Stored(self.stored_neighbors(i).iter())
+    }
+    /// The stored (CSR) neighbours of `i`: empty for an implicitly stored
+    /// complete graph, whose products use [`Graph::uniform_complete_weight`].
+    pub(crate) fn stored_neighbors(&self, i: usize) -> &[(usize, f64)] {
         &self.adj[self.start[i]..self.start[i + 1]]
     }
     /// Weighted degree `L_ii`.
@@ -633,9 +717,8 @@ impl Graph {
         (0..self.n)
             .flat_map(|i| {
                 self.neighbors(i)
-                    .iter()
-                    .filter(move |&&(j, _)| j > i)
-                    .map(move |&(j, w)| (i, j, w))
+                    .filter(move |&(j, _)| j > i)
+                    .map(move |(j, w)| (i, j, w))
             })
             .collect()
     }
@@ -645,12 +728,15 @@ impl Graph {
     }
     /// Whether every pair of agents is adjacent (required by the closed-loop estimator).
     pub fn is_complete(&self) -> bool {
-        (0..self.n).all(|i| self.neighbors(i).len() == self.n - 1)
+        self.implicit_complete || (0..self.n).all(|i| self.neighbors(i).len() == self.n - 1)
     }
 
     /// `Some(w)` when the graph is complete with one common edge weight `w`:
     /// then `Σ_j L_ij v_j = w·(N·v_i − Σ_j v_j)`, an `O(N)` product.
     pub fn uniform_complete_weight(&self) -> Option<f64> {
+        if self.implicit_complete {
+            return self.uniform_weight;
+        }
         if !self.is_complete() {
             return None;
         }
@@ -662,8 +748,11 @@ impl Graph {
         let mut seen = vec![false; self.n];
         let mut stack = vec![0];
         seen[0] = true;
+        if self.implicit_complete {
+            return None;
+        }
         while let Some(i) = stack.pop() {
-            for &(j, _) in self.neighbors(i) {
+            for (j, _) in self.neighbors(i) {
                 if !seen[j] {
                     seen[j] = true;
                     stack.push(j);
@@ -678,7 +767,7 @@ impl Graph {
         let mut l = DMatrix::zeros(self.n, self.n);
         for i in 0..self.n {
             l[(i, i)] = self.degree[i];
-            for &(j, w) in self.neighbors(i) {
+            for (j, w) in self.neighbors(i) {
                 l[(i, j)] -= w;
             }
         }
@@ -694,8 +783,16 @@ impl Graph {
             x.len() == self.n && y.len() == self.n,
             "laplacian_mul: length ≠ N"
         );
+        if self.implicit_complete {
+            let w = self.uniform_weight.unwrap_or(1.0);
+            let sum: f64 = x.iter().sum();
+            for i in 0..self.n {
+                y[i] = w * (self.n as f64 * x[i] - sum);
+            }
+            return;
+        }
         for i in 0..self.n {
-            let s: f64 = self.neighbors(i).iter().map(|&(j, w)| w * x[j]).sum();
+            let s: f64 = self.neighbors(i).map(|(j, w)| w * x[j]).sum();
             y[i] = self.degree[i] * x[i] - s;
         }
     }
@@ -771,6 +868,13 @@ impl Graph {
     /// converged when both Ritz residuals satisfy `‖Lv − λv‖ ≤ tol·λN` (`‖v‖ = 1`);
     /// at most `max_iter` steps, else an [`Error::Graph`]. `O(N + E)` memory.
     pub fn lambda2_lambda_n_lanczos(&self, opts: &LanczosOptions) -> Result<LanczosEigs> {
+        if self.implicit_complete {
+            return Err(graph_err(
+                "an implicitly stored complete graph has λ2 = λN = N·w in closed form; \
+                 use lambda2_lambda_n"
+                    .into(),
+            ));
+        }
         let tol = opts.tol;
         if !(tol.is_finite() && tol > 0.0) {
             return Err(graph_err(format!(
@@ -901,7 +1005,10 @@ mod tests {
         let g =
             Graph::from_weighted_edges(4, &[(2, 0, 0.5), (0, 3, 2.0), (1, 0, 1.0), (2, 3, 1.0)])
                 .unwrap();
-        assert_eq!(g.neighbors(0), &[(1, 1.0), (2, 0.5), (3, 2.0)]);
+        assert_eq!(
+            g.neighbors(0).collect::<Vec<_>>(),
+            vec![(1, 1.0), (2, 0.5), (3, 2.0)]
+        );
         assert_eq!(g.degree(0), 3.5);
         assert_eq!(g.max_degree(), 3.5);
         assert_eq!(g.uniform_weight(), None);
@@ -940,5 +1047,37 @@ mod tests {
         assert_eq!(one_minus_cos2(PI), 4.0);
         let (a, b) = Graph::path(2).unwrap().lambda2_lambda_n().unwrap();
         assert!((a - 2.0).abs() < 1e-15 && (b - 2.0).abs() < 1e-15);
+    }
+
+    #[test]
+    fn implicit_complete_graph_behaves_like_the_stored_one() {
+        let n = IMPLICIT_COMPLETE_MIN + 8;
+        let imp = Graph::complete(n).unwrap().scaled(0.5).unwrap();
+        let mut e = Vec::new();
+        for i in 0..n {
+            for j in i + 1..n {
+                e.push((i, j, 0.5));
+            }
+        }
+        let st = Graph::from_weighted_edges(n, &e).unwrap();
+        assert!(imp.is_complete() && st.is_complete());
+        assert_eq!(imp.n_edges(), st.n_edges());
+        assert_eq!(imp.uniform_complete_weight(), Some(0.5));
+        assert_eq!(st.uniform_complete_weight(), Some(0.5));
+        for i in [0, 7, n - 1] {
+            assert_eq!(imp.neighbors(i).len(), n - 1);
+            assert_eq!(imp.neighbors(i).collect::<Vec<_>>(), st.neighbors(i).collect::<Vec<_>>());
+            assert_eq!(imp.degree(i), st.degree(i));
+        }
+        let x: Vec<f64> = (0..n).map(|i| (i as f64 * 0.37).sin()).collect();
+        let (mut a, mut b) = (vec![0.0; n], vec![0.0; n]);
+        imp.laplacian_mul(&x, &mut a);
+        st.laplacian_mul(&x, &mut b);
+        for (p, q) in a.iter().zip(&b) {
+            assert!((p - q).abs() < 1e-9);
+        }
+        let (l2, ln) = imp.lambda2_lambda_n().unwrap();
+        assert!((l2 - 0.5 * n as f64).abs() < 1e-12 && (ln - l2).abs() < 1e-12);
+        assert_eq!(imp.edges().len(), n * (n - 1) / 2);
     }
 }

@@ -282,7 +282,7 @@ impl<'a> Laplacian<'a> {
                     for q in 0..w {
                         oi[q] = d * v[i * w + q];
                     }
-                    for &(j, wij) in self.g.neighbors(i) {
+                    for &(j, wij) in self.g.stored_neighbors(i) {
                         let vj = &v[j * w..(j + 1) * w];
                         for q in 0..w {
                             oi[q] -= wij * vj[q];
@@ -303,7 +303,7 @@ impl<'a> Laplacian<'a> {
             for q in 0..W {
                 acc[q] = d * blocks[i][q];
             }
-            for &(j, wij) in self.g.neighbors(i) {
+            for &(j, wij) in self.g.stored_neighbors(i) {
                 let vj = &blocks[j];
                 for q in 0..W {
                     acc[q] -= wij * vj[q];
@@ -342,7 +342,7 @@ impl<'a> Laplacian<'a> {
             for q in 0..w {
                 out[i * w + q] += di * d[q];
             }
-            for &(j, wij) in self.g.neighbors(i) {
+            for &(j, wij) in self.g.stored_neighbors(i) {
                 for q in 0..w {
                     out[j * w + q] -= wij * d[q];
                 }
@@ -818,7 +818,7 @@ fn run<const NY: usize>(
                 candidates.extend((0..n).filter(|&j| !sent[j]));
             } else {
                 for &i in &round {
-                    for &(j, _) in graph.neighbors(i) {
+                    for &(j, _) in graph.stored_neighbors(i) {
                         if !sent[j] && !mark[j] {
                             mark[j] = true;
                             candidates.push(j);

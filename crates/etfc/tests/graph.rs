@@ -110,7 +110,7 @@ fn simple_degrees(g: &Graph) -> Vec<usize> {
     }
     for (i, &d) in deg.iter().enumerate() {
         assert_eq!(g.neighbors(i).len(), d);
-        assert!(g.neighbors(i).iter().all(|&(j, _)| j != i));
+        assert!(g.neighbors(i).all(|(j, _)| j != i));
     }
     assert_eq!(seen.len(), g.n_edges());
     deg

@@ -93,13 +93,20 @@ pub fn min_eigenvalues(f: &DMatrix<f64>) -> (f64, f64) {
     (raw, s.symmetric_eigenvalues().min())
 }
 
-/// Spectral radius of a square matrix.
+/// Spectral radius of a square matrix (NaN if the Schur iteration does not
+/// converge within its cap, which every caller treats as a failure).
 pub fn spectral_radius(a: &DMatrix<f64>) -> f64 {
-    a.clone()
-        .complex_eigenvalues()
-        .iter()
-        .map(|z| z.norm())
-        .fold(0.0, f64::max)
+    if a.iter().any(|v| !v.is_finite()) {
+        return f64::NAN;
+    }
+    match nalgebra::Schur::try_new(a.clone(), f64::EPSILON, 100_000) {
+        Some(s) => s
+            .complex_eigenvalues()
+            .iter()
+            .map(|z| z.norm())
+            .fold(0.0, f64::max),
+        None => f64::NAN,
+    }
 }
 
 /// The closed-loop matrix `A_OL + B_F [F^l 0]` of LMI `i` for given gains.

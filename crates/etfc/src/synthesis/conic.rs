@@ -104,8 +104,22 @@ pub struct ConicOutcome {
     pub margin_value: f64,
 }
 
+/// Sets OpenBLAS (used inside Clarabel's PSD cones) to one thread: its
+/// multi-threaded kernels sum in another order, which moved γ_min in the fifth
+/// digit; single-threaded, every answer is bit-for-bit repeatable (and these
+/// problems are too small to gain from threads).
+fn single_threaded_blas() {
+    extern "C" {
+        fn openblas_set_num_threads(n: std::ffi::c_int);
+    }
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    // SAFETY: a plain setter of OpenBLAS' global thread count, called once.
+    ONCE.call_once(|| unsafe { openblas_set_num_threads(1) });
+}
+
 /// Builds the problem data and calls Clarabel.
 pub fn solve(p: &ConicProblem<'_>) -> Result<ConicOutcome, String> {
+    single_threaded_blas();
     let started = Instant::now();
     let extra = usize::from(p.objective == ConicObjective::MaxMargin);
     let n = p.n_vars + extra;
@@ -192,6 +206,11 @@ pub fn solve(p: &ConicProblem<'_>) -> Result<ConicOutcome, String> {
         ConicObjective::Minimize(k) => q[k] = 1.0,
         ConicObjective::MaxMargin => q[p.n_vars] = -1.0,
     }
+    // Clarabel's default tolerances (1e-8), deliberately: γ_min(r) of the paper's
+    // decay-rate LMI is approached only slowly as they tighten (0.322065 at 1e-8
+    // and 1e-9, 0.321443 at 1e-10, 0.321268 at 1e-12 — the infimum is not attained
+    // in a bounded region), so the centred γ = (1 + δ)·γ_min(r) is defined at this
+    // tolerance; the metrics move by < 0.1 % across it (README, "γ_min").
     let settings = DefaultSettingsBuilder::default()
         .verbose(false)
         .max_iter(200)

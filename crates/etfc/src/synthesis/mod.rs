@@ -316,17 +316,6 @@ fn infeasible_message(design: &Design, l2: f64, ln: f64, what: &str) -> String {
     msg
 }
 
-/// Sets OpenBLAS (used inside Clarabel) to one thread: bit-for-bit repeatable
-/// answers, and no thread start-up cost on these small problems.
-fn single_threaded_blas() {
-    extern "C" {
-        fn openblas_set_num_threads(n: std::ffi::c_int);
-    }
-    static ONCE: std::sync::Once = std::sync::Once::new();
-    // SAFETY: a plain setter of OpenBLAS' global thread count, called once.
-    ONCE.call_once(|| unsafe { openblas_set_num_threads(1) });
-}
-
 struct Solves {
     iterations: u32,
     solves: usize,
@@ -356,7 +345,6 @@ impl Solves {
 pub fn synthesize(model: &LpvModel, graph: &Graph, design: &Design) -> Result<Synthesis> {
     model.validate()?;
     design.validate()?;
-    single_threaded_blas();
     let started = Instant::now();
     let (l2, ln) = graph.lambda2_lambda_n()?;
     if !(l2 > 1e-12) {
