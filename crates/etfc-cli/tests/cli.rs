@@ -808,3 +808,94 @@ fn closed_stdout_does_not_panic() {
     assert!(!stderr(&o).contains("panicked"), "{}", stderr(&o));
     assert_ne!(o.status.code(), Some(101));
 }
+
+// ───────────────────────────── etfc verify / sweep / bench ─────────────────────────────
+
+#[test]
+fn verify_passes_on_synthesized_gains_and_fails_on_flipped_ones() {
+    let o = run(["verify", "--runs", "2"]);
+    assert_code(&o, 0);
+    assert!(stdout(&o).contains("all checks passed"), "{}", stdout(&o));
+    assert_eq!(stdout(&o).matches("PASS").count(), 5, "{}", stdout(&o));
+
+    let t = Tmp::new("verify-flipped");
+    let g = t.path("gains.json");
+    assert_code(&run(["synthesize", "--out", s(&g)]), 0);
+    let mut v: Value = serde_json::from_str(&std::fs::read_to_string(&g).unwrap()).unwrap();
+    v.as_object_mut().unwrap().remove("certificate");
+    for l in 0..2 {
+        for r in 0..2 {
+            for c in 0..4 {
+                let x = v["vertices"][l]["Fx"][r][c].as_f64().unwrap();
+                v["vertices"][l]["Fx"][r][c] = Value::from(-x);
+            }
+        }
+    }
+    let bad = t.write("flipped.json", &v.to_string());
+    let o = run(["verify", "--gains", s(&bad), "--json", "--runs", "2"]);
+    assert_code(&o, 1);
+    let j: Value = serde_json::from_str(&stdout(&o)).unwrap();
+    assert_eq!(j["passed"], Value::Bool(false));
+    let failed: Vec<&str> = j["items"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|i| i["passed"] == Value::Bool(false))
+        .map(|i| i["name"].as_str().unwrap())
+        .collect();
+    assert!(failed.contains(&"spectral radius"), "{failed:?}");
+}
+
+#[test]
+fn sweep_reports_infeasible_sigma_and_writes_files() {
+    let t = Tmp::new("sweep");
+    let dir = t.path("sw");
+    let o = run([
+        "sweep",
+        "--sigma",
+        "1e-3,0.2",
+        "--estimator",
+        "zoh",
+        "--out",
+        s(&dir),
+        "--json",
+    ]);
+    assert_code(&o, 0);
+    let j: Value = serde_json::from_str(&stdout(&o)).unwrap();
+    let pts = j["points"].as_array().unwrap();
+    assert_eq!(pts[0]["status"], "certified");
+    assert_eq!(pts[1]["status"], "infeasible");
+    assert!(pts[1]["gamma"].is_null());
+    for f in ["sweep.csv", "sweep.json", "tradeoff.png", "tradeoff.svg"] {
+        assert!(dir.join(f).exists(), "{f}");
+    }
+    let csv = std::fs::read_to_string(dir.join("sweep.csv")).unwrap();
+    assert!(
+        csv.starts_with("sigma,status,gamma,zoh_mean_eta,zoh_events,zoh_rate"),
+        "{csv}"
+    );
+    assert_eq!(csv.lines().count(), 3);
+    assert_bad_input(
+        &run(["sweep", "--sigma", "1:2"]),
+        &["--sigma", "START:STOP:COUNT"],
+    );
+}
+
+#[test]
+fn bench_quick_json_has_the_documented_keys() {
+    let o = run(["bench", "--quick", "--json"]);
+    assert_code(&o, 0);
+    let j: Value = serde_json::from_str(&stdout(&o)).unwrap();
+    assert!(j["synthesis_seconds"].as_f64().unwrap() > 0.0);
+    assert!(j["paper_seconds"].as_f64().unwrap() >= j["synthesis_seconds"].as_f64().unwrap() * 0.5);
+    let sims = j["simulate"].as_array().unwrap();
+    assert!(sims
+        .iter()
+        .any(|r| r["graph"] == "complete-normalized" && r["n"] == 100 && r["estimator"] == "cle"));
+    for r in sims {
+        for k in ["graph", "n", "estimator", "steps", "seconds"] {
+            assert!(!r[k].is_null(), "{k} missing in {r}");
+        }
+        assert_eq!(r["steps"], 1001);
+    }
+}

@@ -1,0 +1,134 @@
+//! `verify`: the four checks pass on certified gains and fail, item by item,
+//! on gains that break them.
+
+use etfc::gains::Gains;
+use etfc::scenario::Scenario;
+use etfc::synthesis::{synthesize, Design, Objective};
+use etfc::verify::{hinf_norm, verify, VerifyOptions};
+use nalgebra::DMatrix;
+
+fn quick() -> VerifyOptions {
+    VerifyOptions {
+        hinf_grid: 400,
+        l2_runs: 3,
+        l2_steps: 1500,
+        ..Default::default()
+    }
+}
+
+fn item<'a>(r: &'a etfc::verify::VerifyReport, name: &str) -> &'a etfc::verify::Item {
+    r.items.iter().find(|i| i.name == name).unwrap()
+}
+
+#[test]
+fn certified_gains_pass_every_item_and_the_bounds_are_ordered() {
+    let sc = Scenario::paper();
+    let s = synthesize(&sc.model, &sc.graph, &sc.design).unwrap();
+    let r = verify(
+        &sc.model,
+        &sc.graph,
+        &sc.design,
+        &s.gains,
+        Some(&s.certificate),
+        &quick(),
+    )
+    .unwrap();
+    assert!(r.passed, "{:#?}", r.items);
+    assert_eq!(r.items.len(), 5);
+    // H∞ ≤ certified γ ≤ claimed γ; the ℓ2 ratio of any run is below the H∞ norm's bound.
+    let hinf = item(&r, "H-infinity norm").value;
+    assert!(
+        hinf <= r.gamma_certified + 1e-9,
+        "{hinf} vs {}",
+        r.gamma_certified
+    );
+    assert!(r.gamma_certified <= s.gamma + 1e-9);
+    assert!(item(&r, "l2 bound in simulation").value <= r.gamma_certified);
+    assert!(item(&r, "spectral radius").value < 1.0);
+}
+
+#[test]
+fn gains_of_every_objective_certify() {
+    let sc = Scenario::paper();
+    for obj in [Objective::MinGamma, Objective::Feasibility] {
+        let d = Design {
+            objective: obj,
+            ..sc.design.clone()
+        };
+        let s = synthesize(&sc.model, &sc.graph, &d).unwrap();
+        let r = verify(
+            &sc.model,
+            &sc.graph,
+            &d,
+            &s.gains,
+            Some(&s.certificate),
+            &quick(),
+        )
+        .unwrap();
+        assert!(r.passed, "{obj:?}: {:#?}", r.items);
+    }
+}
+
+#[test]
+fn destabilizing_gains_fail_with_named_items() {
+    let sc = Scenario::paper();
+    let s = synthesize(&sc.model, &sc.graph, &sc.design).unwrap();
+    let mut g: Gains = s.gains.clone();
+    for v in &mut g.vertices {
+        v.fx = -v.fx.clone();
+    }
+    let r = verify(&sc.model, &sc.graph, &sc.design, &g, None, &quick()).unwrap();
+    assert!(!r.passed);
+    assert!(!item(&r, "spectral radius").passed);
+    assert!(!item(&r, "gains-only certificate").passed);
+    assert!(!item(&r, "H-infinity norm").passed);
+    assert!(r.items.iter().all(|i| i.name != "synthesis certificate"));
+}
+
+#[test]
+fn a_certificate_that_does_not_fit_the_gains_fails() {
+    let sc = Scenario::paper();
+    let s = synthesize(&sc.model, &sc.graph, &sc.design).unwrap();
+    let mut c = s.certificate.clone();
+    c.t *= 0.5; // claims a γ the certificate cannot carry
+    let r = verify(
+        &sc.model,
+        &sc.graph,
+        &sc.design,
+        &s.gains,
+        Some(&c),
+        &quick(),
+    )
+    .unwrap();
+    assert!(!item(&r, "synthesis certificate").passed, "{:#?}", r.items);
+}
+
+#[test]
+fn hinf_norm_of_a_first_order_system() {
+    // x⁺ = a x + u, y = x: |1/(e^{jω} − a)| peaks at ω = 0 (a > 0) with 1/(1 − a).
+    let a = DMatrix::from_element(1, 1, 0.8);
+    let b = DMatrix::from_element(1, 1, 1.0);
+    let c = DMatrix::from_element(1, 1, 1.0);
+    let (g, w) = hinf_norm(&a, &b, &c, 100);
+    assert!((g - 5.0).abs() < 1e-9 && w.abs() < 1e-6, "{g} at {w}");
+    // a < 0 peaks at ω = π with 1/(1 + |a|)… i.e. 1/(1 − |a|) as well.
+    let a = DMatrix::from_element(1, 1, -0.5);
+    let (g, w) = hinf_norm(&a, &b, &c, 100);
+    assert!(
+        (g - 2.0).abs() < 1e-9 && (w - std::f64::consts::PI).abs() < 1e-6,
+        "{g} at {w}"
+    );
+}
+
+#[test]
+fn gains_of_the_wrong_size_are_an_input_error() {
+    let sc = Scenario::paper();
+    let s = synthesize(&sc.model, &sc.graph, &sc.design).unwrap();
+    let mut g = s.gains.clone();
+    g.vertices.pop();
+    let e = verify(&sc.model, &sc.graph, &sc.design, &g, None, &quick()).unwrap_err();
+    assert!(
+        e.is_input_error() && e.to_string().contains("vertices"),
+        "{e}"
+    );
+}
