@@ -24,6 +24,7 @@ use crate::model::{LpvModel, Scheduling};
 use crate::trigger::{violated, TriggerMode};
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
+use rayon::prelude::*;
 use std::time::Instant;
 
 /// A rectangular disturbance pulse on one channel of one agent's `w`.
@@ -370,6 +371,11 @@ fn as_blocks_mut<const W: usize>(v: &mut [f64]) -> &mut [[f64; W]] {
     blocks
 }
 
+/// Agents per parallel task.
+const CHUNK: usize = 1024;
+/// Below this many agents the per-agent loops run on the calling thread.
+pub const PARALLEL_MIN_AGENTS: usize = 4096;
+
 /// `v ← R(φ)·v` on pairs with precomputed `(cos φ, sin φ)`.
 #[inline]
 fn rot_into(cs: (f64, f64), v: &mut [f64]) {
@@ -393,6 +399,7 @@ fn rot_world(cs: (f64, f64), v: &mut [f64]) {
 /// `[F^1 … F^s]` with `F^l = [F_x^l F_ζ^l]`, so that `Σ_l α_l M^l v` is one
 /// dot product per row with the stacked vector `α ⊗ v`; matrices that do not
 /// depend on θ are applied once instead of once per vertex.
+#[derive(Clone)]
 struct Eval<'a> {
     model: &'a LpvModel,
     clamp: bool,
@@ -641,6 +648,9 @@ fn run<const NY: usize>(
     let lap = Laplacian::new(graph, ny);
     let mut ev = Eval::new(model, gains, cfg.controller);
     let predicts_state = estimator != EstimatorKind::Zoh;
+    // Per-agent work runs on rayon's pool for large N; every agent's arithmetic
+    // is the same either way, so the results do not depend on it (bit for bit).
+    let parallel = n >= PARALLEL_MIN_AGENTS && rayon::current_num_threads() > 1;
     let details = observer.wants_details();
     const NO_ROT: (f64, f64) = (1.0, 0.0);
 
@@ -656,7 +666,6 @@ fn run<const NY: usize>(
     let mut r: Vec<f64> = cfg.references.concat();
     // Per step: plant coordinates, heading trig, own-frame and world outputs, input.
     let mut alpha = vec![0.0; n * ns];
-    let mut alpha_c = vec![0.0; ns];
     let mut trig = vec![NO_ROT; n];
     let mut y = vec![0.0; n * ny];
     let mut p = vec![0.0; n * ny];
@@ -669,9 +678,6 @@ fn run<const NY: usize>(
     let (mut x_til, mut phi_til, mut zeta_til) = (x.clone(), phi.clone(), zeta.clone());
     let mut trig_til = vec![NO_ROT; n];
     let mut alpha_hat = vec![0.0; ns];
-    let mut u_hat = vec![0.0; nu];
-    let mut buf_y = vec![0.0; ny];
-    let mut x_next = vec![0.0; nx];
     if let Some(th) = cfg.exogenous.as_ref().and_then(|x| x.theta.as_ref()) {
         ev.fixed_theta = true;
         ev.fixed_buf.copy_from_slice(&th[..model.ntheta()]);
@@ -755,28 +761,56 @@ fn run<const NY: usize>(
             }
         }
         // 1. Scheduling, outputs and inputs from the true state (u depends on step k only).
-        let mut any_outside = false;
-        for i in 0..n {
-            let xi = &x[i * nx..(i + 1) * nx];
-            let ai = &mut alpha[i * ns..(i + 1) * ns];
-            any_outside |= !ev.coords(xi, ai);
-            ev.control_coords(ai, &mut alpha_c);
-            ev.control(
-                &alpha_c,
-                xi,
-                &zeta[i * ny..(i + 1) * ny],
-                &mut u[i * nu..(i + 1) * nu],
-            );
-            if frame {
-                let (s, c) = phi[i].sin_cos();
-                trig[i] = (c, s);
+        let step1 = |ev: &mut Eval<'_>,
+                     i0: usize,
+                     ac: &mut [f64],
+                     uc: &mut [f64],
+                     tc: &mut [(f64, f64)],
+                     yc: &mut [f64],
+                     pc: &mut [f64]|
+         -> bool {
+            let mut alpha_c = vec![0.0; ns];
+            let mut outside = false;
+            for li in 0..tc.len() {
+                let i = i0 + li;
+                let xi = &x[i * nx..(i + 1) * nx];
+                let ai = &mut ac[li * ns..(li + 1) * ns];
+                outside |= !ev.coords(xi, ai);
+                ev.control_coords(ai, &mut alpha_c);
+                ev.control(
+                    &alpha_c,
+                    xi,
+                    &zeta[i * ny..(i + 1) * ny],
+                    &mut uc[li * nu..(li + 1) * nu],
+                );
+                if frame {
+                    let (s, c) = phi[i].sin_cos();
+                    tc[li] = (c, s);
+                }
+                let yi = &mut yc[li * ny..(li + 1) * ny];
+                ev.output(ai, xi, yi);
+                let pi = &mut pc[li * ny..(li + 1) * ny];
+                pi.copy_from_slice(yi);
+                rot_world(tc[li], pi);
             }
-            let yi = &mut y[i * ny..(i + 1) * ny];
-            ev.output(ai, xi, yi);
-            let pi = &mut p[i * ny..(i + 1) * ny];
-            pi.copy_from_slice(yi);
-            rot_world(trig[i], pi);
-        }
+            outside
+        };
+        let any_outside = if parallel {
+            alpha
+                .par_chunks_mut(ns * CHUNK)
+                .zip(u.par_chunks_mut(nu * CHUNK))
+                .zip(trig.par_chunks_mut(CHUNK))
+                .zip(y.par_chunks_mut(ny * CHUNK))
+                .zip(p.par_chunks_mut(ny * CHUNK))
+                .enumerate()
+                .map_init(
+                    || ev.clone(),
+                    |ev, (c, ((((ac, uc), tc), yc), pc))| step1(ev, c * CHUNK, ac, uc, tc, yc, pc),
+                )
+                .reduce(|| false, |a, b| a || b)
+        } else {
+            step1(&mut ev, 0, &mut alpha, &mut u, &mut trig, &mut y, &mut p)
+        };
         if any_outside {
             outside += 1;
         }
@@ -904,79 +938,135 @@ fn run<const NY: usize>(
             EstimatorKind::Zoh => p_til.copy_from_slice(&p_hat),
             EstimatorKind::Ole | EstimatorKind::Cle => {
                 let cle = estimator == EstimatorKind::Cle;
-                for j in 0..n {
-                    let xs = j * nx..(j + 1) * nx;
-                    let ys = j * ny..(j + 1) * ny;
-                    let xh = &x_hat[xs.clone()];
-                    ev.coords(xh, &mut alpha_hat);
-                    if cle {
-                        ev.control_coords(&alpha_hat, &mut alpha_c);
-                        ev.control(&alpha_c, xh, &zeta_hat[ys.clone()], &mut u_hat);
-                    } else {
-                        u_hat.fill(0.0);
-                    }
-                    ev.advance(&alpha_hat, xh, &u_hat, None, &mut x_next);
-                    if cle {
-                        // ζ̃ = ζ̂ + R(φ̄) Σ_l L_jl (r^l − p̂^l)
-                        buf_y.copy_from_slice(&lap_hat[ys.clone()]);
-                        let mut scale = 1.0;
-                        if frame {
-                            match cfg.cle_heading {
-                                CleHeading::Published if k == 0 => scale = 0.0,
-                                CleHeading::Published => rot_into(trig_til[j], &mut buf_y),
-                                CleHeading::Estimate => {
-                                    let cs = if sent[j] { trig[j] } else { trig_til[j] };
-                                    rot_into(cs, &mut buf_y)
+                let predict = |ev: &mut Eval<'_>,
+                               j0: usize,
+                               xt: &mut [f64],
+                               zt: &mut [f64],
+                               pht: &mut [f64],
+                               tt: &mut [(f64, f64)],
+                               pt: &mut [f64]| {
+                    let (mut alpha_hat, mut alpha_c) = (vec![0.0; ns], vec![0.0; ns]);
+                    let (mut u_hat, mut x_next, mut buf_y) =
+                        (vec![0.0; nu], vec![0.0; nx], vec![0.0; ny]);
+                    for lj in 0..tt.len() {
+                        let j = j0 + lj;
+                        let xh = &x_hat[j * nx..(j + 1) * nx];
+                        ev.coords(xh, &mut alpha_hat);
+                        if cle {
+                            ev.control_coords(&alpha_hat, &mut alpha_c);
+                            ev.control(&alpha_c, xh, &zeta_hat[j * ny..(j + 1) * ny], &mut u_hat);
+                        } else {
+                            u_hat.fill(0.0);
+                        }
+                        ev.advance(&alpha_hat, xh, &u_hat, None, &mut x_next);
+                        if cle {
+                            // ζ̃ = ζ̂ + R(φ̄) Σ_l L_jl (r^l − p̂^l)
+                            buf_y.copy_from_slice(&lap_hat[j * ny..(j + 1) * ny]);
+                            let mut scale = 1.0;
+                            if frame {
+                                match cfg.cle_heading {
+                                    CleHeading::Published if k == 0 => scale = 0.0,
+                                    CleHeading::Published => rot_into(tt[lj], &mut buf_y),
+                                    CleHeading::Estimate => {
+                                        let cs = if sent[j] { trig[j] } else { tt[lj] };
+                                        rot_into(cs, &mut buf_y)
+                                    }
                                 }
                             }
+                            for q in 0..ny {
+                                zt[lj * ny + q] = zeta_hat[j * ny + q] + scale * buf_y[q];
+                            }
                         }
-                        for q in 0..ny {
-                            zeta_til[j * ny + q] = zeta_hat[j * ny + q] + scale * buf_y[q];
+                        pht[lj] = phi_hat[j] + ev.heading_step(xh);
+                        xt[lj * nx..(lj + 1) * nx].copy_from_slice(&x_next);
+                        ev.coords(&x_next, &mut alpha_hat);
+                        let pj = &mut pt[lj * ny..(lj + 1) * ny];
+                        ev.output(&alpha_hat, &x_next, pj);
+                        if frame {
+                            let (s, c) = pht[lj].sin_cos();
+                            tt[lj] = (c, s);
+                            rot_world(tt[lj], pj);
                         }
                     }
-                    phi_til[j] = phi_hat[j] + ev.heading_step(xh);
-                    x_til[xs].copy_from_slice(&x_next);
-                    ev.coords(&x_next, &mut alpha_hat);
-                    let pt = &mut p_til[ys];
-                    ev.output(&alpha_hat, &x_next, pt);
-                    if frame {
-                        let (s, c) = phi_til[j].sin_cos();
-                        trig_til[j] = (c, s);
-                        rot_world(trig_til[j], pt);
-                    }
+                };
+                if parallel {
+                    x_til
+                        .par_chunks_mut(nx * CHUNK)
+                        .zip(zeta_til.par_chunks_mut(ny * CHUNK))
+                        .zip(phi_til.par_chunks_mut(CHUNK))
+                        .zip(trig_til.par_chunks_mut(CHUNK))
+                        .zip(p_til.par_chunks_mut(ny * CHUNK))
+                        .enumerate()
+                        .for_each_init(
+                            || ev.clone(),
+                            |ev, (c, ((((xt, zt), pht), tt), pt))| {
+                                predict(ev, c * CHUNK, xt, zt, pht, tt, pt)
+                            },
+                        );
+                } else {
+                    predict(
+                        &mut ev,
+                        0,
+                        &mut x_til,
+                        &mut zeta_til,
+                        &mut phi_til,
+                        &mut trig_til,
+                        &mut p_til,
+                    );
                 }
             }
         }
 
         // 4. Plant, integrator, filter and heading updates.
-        for i in 0..n {
-            let xs = i * nx..(i + 1) * nx;
-            let ys = i * ny..(i + 1) * ny;
-            // z̃⁺ = −α_z z̃ + β_z (R(φ) r − y), y in the agent's own frame
-            buf_y.copy_from_slice(&r[ys.clone()]);
-            rot_into(trig[i], &mut buf_y);
-            for q in 0..ny {
-                let zi = i * ny + q;
-                ztil[zi] = -cfg.alpha_z * ztil[zi] + cfg.beta_z * (buf_y[q] - y[zi]);
+        let plant = |ev: &mut Eval<'_>,
+                     i0: usize,
+                     xc: &mut [f64],
+                     zc: &mut [f64],
+                     ztc: &mut [f64],
+                     pc: &mut [f64]| {
+            let (mut x_next, mut buf_y) = (vec![0.0; nx], vec![0.0; ny]);
+            for li in 0..pc.len() {
+                let i = i0 + li;
+                // z̃⁺ = −α_z z̃ + β_z (R(φ) r − y), y in the agent's own frame
+                buf_y.copy_from_slice(&r[i * ny..(i + 1) * ny]);
+                rot_into(trig[i], &mut buf_y);
+                for q in 0..ny {
+                    let zi = li * ny + q;
+                    ztc[zi] = -cfg.alpha_z * ztc[zi] + cfg.beta_z * (buf_y[q] - y[i * ny + q]);
+                }
+                // ζ⁺ = ζ + η̂, η̂ = R(φ) L(r − p̂)
+                buf_y.copy_from_slice(&lap_hat[i * ny..(i + 1) * ny]);
+                rot_into(trig[i], &mut buf_y);
+                for q in 0..ny {
+                    zc[li * ny + q] += buf_y[q];
+                }
+                let wi = (any_w && w_active[i]).then(|| &w[i * nw..(i + 1) * nw]);
+                let xi = &mut xc[li * nx..(li + 1) * nx];
+                ev.advance(
+                    &alpha[i * ns..(i + 1) * ns],
+                    xi,
+                    &u[i * nu..(i + 1) * nu],
+                    wi,
+                    &mut x_next,
+                );
+                if frame {
+                    pc[li] += ev.heading_step(xi);
+                }
+                xi.copy_from_slice(&x_next);
             }
-            // ζ⁺ = ζ + η̂, η̂ = R(φ) L(r − p̂)
-            buf_y.copy_from_slice(&lap_hat[ys.clone()]);
-            rot_into(trig[i], &mut buf_y);
-            for q in 0..ny {
-                zeta[i * ny + q] += buf_y[q];
-            }
-            let wi = (any_w && w_active[i]).then(|| &w[i * nw..(i + 1) * nw]);
-            ev.advance(
-                &alpha[i * ns..(i + 1) * ns],
-                &x[xs.clone()],
-                &u[i * nu..(i + 1) * nu],
-                wi,
-                &mut x_next,
-            );
-            if frame {
-                phi[i] += ev.heading_step(&x[xs.clone()]);
-            }
-            x[xs].copy_from_slice(&x_next);
+        };
+        if parallel {
+            x.par_chunks_mut(nx * CHUNK)
+                .zip(zeta.par_chunks_mut(ny * CHUNK))
+                .zip(ztil.par_chunks_mut(ny * CHUNK))
+                .zip(phi.par_chunks_mut(CHUNK))
+                .enumerate()
+                .for_each_init(
+                    || ev.clone(),
+                    |ev, (c, (((xc, zc), ztc), pc))| plant(ev, c * CHUNK, xc, zc, ztc, pc),
+                );
+        } else {
+            plant(&mut ev, 0, &mut x, &mut zeta, &mut ztil, &mut phi);
         }
         if !x.iter().all(|v| v.is_finite()) {
             return Err(Error::Diverged(format!(
