@@ -136,14 +136,25 @@ pub fn print_synthesis(s: &Synthesis) {
     } else {
         String::new()
     };
-    println!(
-        "  solved in {:.1} ms (Clarabel {:.1} ms, {} solve(s), {} IPM iterations, {}{newton})",
-        s.solve_seconds * 1e3,
-        s.solver.seconds * 1e3,
-        s.solver.solves,
-        s.solver.iterations,
-        s.solver.status
-    );
+    if s.solver.method == "barrier" {
+        println!(
+            "  solved in {:.1} ms (γ_min by the barrier method: {} Newton steps, {:.1} ms, certified \
+             gap {:.1e}{newton})",
+            s.solve_seconds * 1e3,
+            s.solver.barrier_iterations,
+            s.solver.barrier_seconds * 1e3,
+            s.solver.barrier_gap
+        );
+    } else {
+        println!(
+            "  solved in {:.1} ms (Clarabel {:.1} ms, {} solve(s), {} IPM iterations, {}{newton})",
+            s.solve_seconds * 1e3,
+            s.solver.seconds * 1e3,
+            s.solver.solves,
+            s.solver.iterations,
+            s.solver.status
+        );
+    }
     for w in &s.check.warnings {
         eprintln!("{w}");
     }

@@ -388,7 +388,7 @@ fn time_triggered(
     cfg: &SimConfig,
 ) -> (Vec<Vec<f64>>, f64) {
     let n = graph.n();
-    let (nx, ny, nw) = (model.nx(), model.ny(), model.nw());
+    let (ny, nw) = (model.ny(), model.nw());
     let l = graph.laplacian();
     let kk = cfg.steps(model.ts);
     let mut x: Vec<DVector<f64>> = cfg
@@ -459,7 +459,6 @@ fn time_triggered(
             zeta[i] += &eta[i];
             phi[i] += dphi;
             x[i] = xn;
-            assert_eq!(x[i].len(), nx);
         }
     }
     (out, sum_eta / kk as f64)

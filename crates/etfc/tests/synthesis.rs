@@ -540,8 +540,10 @@ fn min_gamma_below_centered_and_backoff_exact() {
     let mg = synth_paper(Objective::MinGamma);
     assert!(mg.gamma <= cen.gamma, "{} > {}", mg.gamma, cen.gamma);
     assert!(mg.gamma_min.is_none());
-    // Without the decay rate the feasible set is larger: γ_mg ≤ γ_min(r) (solver tolerance).
-    assert!(mg.gamma <= gmin * (1.0 + 1e-5), "{} vs {gmin}", mg.gamma);
+    // Without the decay rate the feasible set is larger: γ_mg ≤ γ_min(r) in exact
+    // arithmetic; Clarabel's min-γ (no decay rate: unbounded set, so no barrier)
+    // stops ~0.4 % above the optimum, while γ_min(r) is certified to 1e−9.
+    assert!(mg.gamma <= gmin * 1.01, "{} vs {gmin}", mg.gamma);
     // With the same decay rate, min-γ solves the same problem as step 2 (up to its margin).
     let d = Design {
         objective: Objective::MinGamma,
@@ -599,7 +601,11 @@ fn centred_answer_is_independent_of_the_start() {
     let ti = p.t_index();
     let mut blocks: Vec<AffineLmi> = (0..p.lmis.len()).map(|i| p.affine_lmi(i)).collect();
     blocks.push(p.affine_s());
-    let out = conic::solve(&ConicProblem {
+    // γ_min(r) as the library computes it: the barrier method (certified gap).
+    let out = etfc::synthesis::barrier::minimize(&blocks, n, ti, None, 1e-9).unwrap();
+    let gmin = out.x[ti].max(0.0).sqrt();
+    // Clarabel's min-t point: another solver's answer, used as a fourth start.
+    let clar = conic::solve(&ConicProblem {
         n_vars: n,
         blocks: &blocks,
         margin: 0.0,
@@ -608,8 +614,14 @@ fn centred_answer_is_independent_of_the_start() {
         objective: ConicObjective::Minimize(ti),
     })
     .unwrap();
-    assert!(out.solved, "{}", out.status);
-    let gmin = out.x[ti].max(0.0).sqrt();
+    assert!(clar.solved, "{}", clar.status);
+    // Clarabel's t is an upper bound of the certified minimum.
+    assert!(
+        clar.x[ti] >= out.x[ti] - out.gap,
+        "{} vs {}",
+        clar.x[ti],
+        out.x[ti]
+    );
     let t_c = ((1.0 + design.backoff) * gmin).powi(2);
 
     // Fix t and renumber the remaining variables 0..n−1.
@@ -671,10 +683,13 @@ fn centred_answer_is_independent_of_the_start() {
         dist(&start_a, &start_b) > 1e-3 * size,
         "starts (a) and (b) coincide"
     );
+    let start_d = reduce(&clar.x);
+    assert!(strictly_feasible(&fixed, &start_d).is_ok());
     let starts = [
         ("min-t", start_a),
         ("max-margin", start_b),
         ("0.3·min-t + 0.7·max-margin", start_c),
+        ("Clarabel's min-t point", start_d),
     ];
 
     let mut results = Vec::new();

@@ -1,14 +1,14 @@
-//! A primal barrier (path-following) method for small dense LMI problems
+//! A primal barrier (path-following) method for small dense LMI problems,
 //!
 //! ```text
 //! minimize  v_obj   subject to   F_i(v) = C_i + Σ_k v_k B_ik ≻ 0,   i = 1 … p,
 //! ```
 //!
-//! the classical interior-point method for small dense LMIs (Nesterov–Nemirovskii;
-//! the "Schur complement" matrix `H_kl = Σ_i tr(W_i B_ik W_i B_il)` is the Hessian
-//! of the barrier, as in SDPT3/SDPA), used as the fast path for `γ_min(r)` of the
-//! synthesis (SPEC §4, step 2); Clarabel ([`super::conic`]) stays the reference
-//! and the fallback.
+//! the fast path for `γ_min(r)` of the synthesis (SPEC §4, step 2). The Newton
+//! matrix `H_kl = Σ_i tr(W_i B_ik W_i B_il)` is the "Schur complement" matrix of
+//! SDPA/SDPT3 for this primal form; it is assembled and factored by the same code
+//! as the analytic centre ([`super::center`]). Clarabel ([`super::conic`]) stays
+//! the reference and the fallback.
 //!
 //! # Central path
 //!
@@ -19,25 +19,34 @@
 //! ∂φ/∂v_k = −Σ_i tr(W_i B_ik),     ∂²φ/∂v_k∂v_l = Σ_i tr(W_i B_ik W_i B_il),
 //! ```
 //!
-//! the point `v*(τ)` minimizing `f_τ(v) = τ·v_obj + φ(v)` tends to the optimum as
-//! `τ → ∞`, with `v*_obj(τ) − p* ≤ m/τ`. Each `τ` is followed by damped Newton
-//! steps on `f_τ` (gradient and Hessian assembled as in [`super::center`], from
-//! the few non-zeros of each `B_ik`), then `τ ← μ·τ` (a long-step method, `μ =`
-//! [`TAU_FACTOR`]) once the Newton decrement `λ = √(Δvᵀ H Δv)` is at most
-//! [`CENTRED`]. The first `τ` is the one for which the start is most central,
-//! `τ₀ = argmin_τ ‖τ e_obj + ∇φ‖_{H⁻¹} = −(e_objᵀ H⁻¹ ∇φ)/(e_objᵀ H⁻¹ e_obj)`.
+//! the minimizer `v*(τ)` of `f_τ(v) = τ·v_obj + φ(v)` tends to the optimum as
+//! `τ → ∞`, with `v*_obj(τ) − p* ≤ m/τ`. For each `τ`, Newton steps on `f_τ`
+//! (`H Δv = −(τ e_obj + ∇φ)`, decrement `λ = √(Δvᵀ H Δv)`) until `λ ≤`
+//! [`CENTRED`]; then `τ` grows. The first `τ` is the one for which the start is
+//! most central, `τ₀ = argmin_τ ‖τ e_obj + ∇φ‖_{H⁻¹} = −(e_objᵀ H⁻¹ ∇φ)/(e_objᵀ H⁻¹ e_obj)`.
 //!
-//! Step length: for `λ > 1/4` the exact minimizer of `f_τ` along the Newton
-//! direction `Δv`, from the eigenvalues `μ_ij` of `L_i⁻¹ ΔF_i L_i⁻ᵀ`
-//! (`F_i = L_i L_iᵀ`, `ΔF_i = Σ_k Δv_k B_ik`): `f_τ(v + αΔv) = f_τ(v) + α τ Δv_obj −
-//! Σ log(1 + α μ_ij)`, convex on `1 + α μ_ij > 0`, so the step stays strictly
-//! feasible; for `λ ≤ 1/4`, full steps (quadratic convergence).
+//! **Step length.** For `λ > 1/4` the exact minimizer of `f_τ` along `Δv`, from
+//! the eigenvalues `μ_ij` of `L_i⁻¹ ΔF_i L_i⁻ᵀ` (`F_i = L_i L_iᵀ`,
+//! `ΔF_i = Σ_k Δv_k B_ik`): `f_τ(v + αΔv) = f_τ(v) + α τ Δv_obj − Σ log(1 + α μ_ij)`
+//! is convex on `1 + α μ_ij > 0`, so the step stays strictly feasible; for
+//! `λ ≤ 1/4`, full steps (quadratic convergence).
+//!
+//! **τ schedule: long steps along the tangent.** At a centred point the central
+//! path's tangent is known from the same factorization: with `σ = 1/τ`,
+//! `dv/dσ = τ² H⁻¹ e_obj`, so lowering `σ` by the fraction `θ` moves `v` by `θ·d`,
+//! `d = −τ H⁻¹ e_obj`, and sets `τ ← τ/(1 − θ)`. `θ` is [`PREDICTOR_FRACTION`] of
+//! the largest feasible step along `d` (again from the `μ` of `d`), at most
+//! `1 − 1/`[`MAX_TAU_FACTOR`] (so `τ` grows by at most that factor per step); the
+//! predictor starts from the Newton-corrected point when `λ < 0.9`. If no
+//! feasible predictor step is found, `τ ← `[`TAU_FACTOR`]`·τ` (the plain long-step
+//! rule). `τ` is capped at `τ_stop = 1.1·(m + √m)/(tol·max(1, |v_obj|))`, enough
+//! for the certified gap below at a centred point.
 //!
 //! # Stopping rule: a certified duality gap
 //!
-//! At any `v` with Newton step `Δv` (`H Δv = −(τ e_obj + ∇φ)`),
-//! `Z_i = (W_i − W_i ΔF_i W_i)/τ` satisfies the dual equalities
-//! `Σ_i tr(B_ik Z_i) = [k = obj]` exactly (that is the Newton equation), and
+//! At any `v` with Newton step `Δv`, `Z_i = (W_i − W_i ΔF_i W_i)/τ` satisfies the
+//! dual equalities `Σ_i tr(B_ik Z_i) = [k = obj]` (that is the Newton equation,
+//! up to the residual of the linear solve), and
 //! `Z_i = L_i⁻ᵀ (I − L_i⁻¹ ΔF_i L_i⁻ᵀ) L_i⁻¹ / τ ⪰ 0` whenever every `μ_ij ≤ 1`
 //! (in particular when `λ < 1`, since `λ² = Σ μ_ij²`). Then by weak duality
 //!
@@ -45,9 +54,9 @@
 //! gap = Σ_i tr(F_i(v) Z_i) = (m + ∇φᵀ Δv)/τ   ≥   v_obj − p*,
 //! ```
 //!
-//! and the method stops at the first such `v` with `gap ≤ tol·max(1, |v_obj|)`
-//! (the returned point is that `v`, certified). `τ` is capped at
-//! `1.1·(m + √m)/(tol·max(1, |v_obj|))`, enough for the gap at a centred point.
+//! and the method returns the first such `v` with `gap ≤ tol·max(1, |v_obj|)`,
+//! together with the `Z_i` ([`BarrierOutcome::dual`]) so that the bound can be
+//! checked independently.
 //!
 //! # Phase I
 //!
@@ -58,30 +67,42 @@
 //! ```
 //!
 //! started at `s₀ = 1 − λ_min(F(v₀))` by the same method, stopped at the first
-//! iterate with `s < 0` whose blocks are strictly positive definite (then `s` is
-//! dropped). The bound block `U = v₀_obj + R` (`R = 10³·max(1, |v₀_obj|)` at first)
-//! keeps the phase-I barrier bounded below when the feasible set is unbounded
-//! along a direction that does not decrease `v_obj` (e.g. `t → ∞` in the synthesis
-//! LMI). If a certified lower bound `D = s − gap > 0` is reached, the dual point
-//! `(Z_i, z_U)` proves `v_obj > U + D/z_U` for every `v` with all `F_i(v) ⪰ 0`:
-//! if that bound exceeds `10¹²·max(1, |v₀_obj|)` (or `z_U = 0`) the problem is
-//! reported [`BarrierError::Infeasible`], otherwise `R` grows by 10³ and phase I
-//! continues from the current point.
+//! iterate with `s < 0` whose original blocks are strictly positive definite
+//! (then `s` is dropped). The bound block (`U = v₀_obj + R`,
+//! `R = 10·max(1, |v₀_obj|)` at first) keeps the phase-I barrier bounded below
+//! when the feasible set is unbounded along a direction that does not decrease
+//! `v_obj` (`t → ∞` in the synthesis LMI). If a certified lower bound
+//! `D = s − gap > 0` is reached, the dual point `(Z_i, z_U)` proves
+//! `v_obj ≥ U + D/z_U` for every `v` with all `F_i(v) ⪰ 0`: if that bound exceeds
+//! `10¹²·max(1, |v₀_obj|)` (or `z_U = 0`), [`BarrierError::Infeasible`];
+//! otherwise `R` grows (×10³) and phase I goes on from the current point.
 //!
-//! Deterministic (no threads, no randomness); non-finite data or iterates end in
-//! an error, never a panic.
+//! # Limits
+//!
+//! The central path exists only if the sublevel sets `{F ≻ 0, v_obj ≤ α}` are
+//! bounded (true for the synthesis LMI *with* a decay rate, SPEC §4). Along an
+//! unbounded direction the barrier decreases without bound: the method stops with
+//! [`BarrierError::Stalled`] (an unbounded line search, a diverging iterate, or
+//! the iteration limits) instead of looping. Deterministic (no threads, no
+//! randomness); non-finite data or iterates end in an error, never a panic.
 
-use super::center::{self, LineMin, Prepared};
+use super::center::{self, Evaluation, LineMin, Prepared};
 use super::lmi::AffineLmi;
+use nalgebra::DMatrix;
 use std::time::Instant;
 
-/// Long-step factor: `τ ← TAU_FACTOR·τ` after each centring.
-pub const TAU_FACTOR: f64 = 20.0;
-/// A point counts as centred when its Newton decrement is at most this.
-pub const CENTRED: f64 = 0.5;
-/// Newton steps allowed in total (phase I and II).
-pub const MAX_NEWTON: usize = 400;
-/// Newton steps allowed for one value of `τ`.
+/// A point counts as centred (the predictor may follow) when its Newton
+/// decrement is at most this.
+pub const CENTRED: f64 = 1.0;
+/// The predictor goes this fraction of the way to the boundary along the tangent.
+pub const PREDICTOR_FRACTION: f64 = 0.9;
+/// `τ` grows by at most this factor per predictor step.
+pub const MAX_TAU_FACTOR: f64 = 10.0;
+/// `τ ← TAU_FACTOR·τ` when the predictor finds no feasible step.
+pub const TAU_FACTOR: f64 = 10.0;
+/// Hessian factorizations (Newton iterations) allowed in total, phase I included.
+pub const MAX_NEWTON: usize = 300;
+/// Newton iterations allowed for one value of `τ`.
 pub const MAX_CENTRING: usize = 60;
 
 /// Outcome of the fast path.
@@ -91,14 +112,18 @@ pub struct BarrierOutcome {
     pub x: Vec<f64>,
     /// `x[obj]`.
     pub objective: f64,
-    /// Newton steps, phase I included.
+    /// Newton iterations (Hessian assemblies and factorizations), phase I included.
     pub iterations: usize,
     /// Wall time, seconds.
     pub seconds: f64,
     /// Certified duality gap at `x`: `objective − gap ≤ optimum ≤ objective`.
     pub gap: f64,
-    /// Newton steps of phase I (0 when the start was strictly feasible).
+    /// Newton iterations of phase I (0 when the start was strictly feasible).
     pub phase1_iterations: usize,
+    /// The dual certificate `Z_i ⪰ 0`, one per block: `Σ_i tr(B_ik Z_i) = [k = obj]`
+    /// (up to rounding) and `objective − Σ_i tr(F_i(x) Z_i) = −Σ_i tr(C_i Z_i)`
+    /// is a lower bound on the optimum.
+    pub dual: Vec<DMatrix<f64>>,
 }
 
 /// Why it gave up (the caller then falls back to Clarabel).
@@ -132,29 +157,6 @@ impl std::fmt::Display for BarrierError {
 
 impl std::error::Error for BarrierError {}
 
-/// How one path-following run ended.
-enum PathEnd {
-    /// Certified gap below the tolerance.
-    Converged { v: Vec<f64>, gap: f64 },
-    /// Phase I: an iterate with `v_obj < 0` and strictly feasible original blocks.
-    Reached { v: Vec<f64> },
-    /// Phase I: a certified lower bound `lower > 0` on `s`, with the bound
-    /// block's dual multiplier `z_bound`.
-    ProvedPositive { v: Vec<f64>, lower: f64, z_bound: f64 },
-}
-
-/// Phase-I bookkeeping for [`follow`].
-struct PhaseOne<'a> {
-    /// The original blocks (strict feasibility of the result).
-    original: &'a [AffineLmi],
-    /// Number of original variables.
-    n: usize,
-    /// Index of the original objective.
-    obj: usize,
-    /// The bound `U` of the bound block `U − v_obj + s > 0`.
-    u: f64,
-}
-
 /// Minimize `v[obj]` subject to every block `F_i(v) ≻ 0` (blocks as `AffineLmi`,
 /// `n_vars` variables), to relative accuracy `tol` on the certified duality gap
 /// (`gap ≤ tol·max(1, |v_obj|)`, e.g. `tol = 1e-9`), with phase I from `v = 0`
@@ -169,7 +171,12 @@ pub fn minimize(
 ) -> Result<BarrierOutcome, BarrierError> {
     let started = Instant::now();
     if obj >= n_vars {
-        return Err(invalid(format!("objective index {obj} ≥ n_vars = {n_vars}")));
+        return Err(invalid(format!(
+            "objective index {obj} ≥ n_vars = {n_vars}"
+        )));
+    }
+    if blocks.is_empty() {
+        return Err(invalid("no blocks".into()));
     }
     if !(tol.is_finite() && tol > 0.0) {
         return Err(invalid(format!("tolerance must be > 0 (got {tol})")));
@@ -197,13 +204,14 @@ pub fn minimize(
         (v, iterations)
     };
     match follow(&prep, obj, v1, tol, None, &mut iterations)? {
-        PathEnd::Converged { v, gap } => Ok(BarrierOutcome {
+        PathEnd::Converged { v, gap, dual } => Ok(BarrierOutcome {
             objective: v[obj],
             x: v,
             iterations,
             seconds: started.elapsed().as_secs_f64(),
             gap,
             phase1_iterations: phase1,
+            dual,
         }),
         _ => Err(BarrierError::Stalled("unexpected end of phase II".into())),
     }
@@ -211,6 +219,50 @@ pub fn minimize(
 
 fn invalid(m: String) -> BarrierError {
     BarrierError::Stalled(format!("invalid input: {m}"))
+}
+
+/// How one path-following run ended.
+enum PathEnd {
+    /// Certified gap below the tolerance.
+    Converged {
+        v: Vec<f64>,
+        gap: f64,
+        dual: Vec<DMatrix<f64>>,
+    },
+    /// Phase I: an iterate with `s < 0` whose original blocks are strictly feasible.
+    Reached { v: Vec<f64> },
+    /// Phase I: a certified lower bound `lower > 0` on `s`, with the bound
+    /// block's dual multiplier `z_bound`.
+    ProvedPositive {
+        v: Vec<f64>,
+        lower: f64,
+        z_bound: f64,
+    },
+}
+
+/// Phase-I bookkeeping for [`follow`] (the margin variable `s` is index `n`).
+struct PhaseOne<'a> {
+    /// The original blocks (strict feasibility of the result).
+    original: &'a [AffineLmi],
+    /// Number of original variables.
+    n: usize,
+    /// Index of the original objective.
+    obj: usize,
+    /// The bound `U` of the bound block `U − v_obj + s > 0`.
+    u: f64,
+}
+
+impl PhaseOne<'_> {
+    /// Value `U − v_obj + s` of the bound block at the phase-I point `w`.
+    fn bound_value(&self, w: &[f64]) -> f64 {
+        self.u - w[self.obj] + w[self.n]
+    }
+
+    /// `Some(v)` if the phase-I point `w` has `s < 0` and strictly feasible blocks.
+    fn reached(&self, w: &[f64]) -> Option<Vec<f64>> {
+        (w[self.n] < 0.0 && center::strictly_feasible(self.original, &w[..self.n]).is_ok())
+            .then(|| w[..self.n].to_vec())
+    }
 }
 
 /// Smallest eigenvalue over all blocks at `v` (`None` on non-finite data).
@@ -221,11 +273,9 @@ fn min_eigenvalue(blocks: &[AffineLmi], v: &[f64]) -> Option<f64> {
         if f.iter().any(|x| !x.is_finite()) {
             return None;
         }
-        if f.nrows() == 0 {
-            continue;
+        if f.nrows() > 0 {
+            lo = lo.min(f.symmetric_eigenvalues().min());
         }
-        let e = nalgebra::SymmetricEigen::try_new(f, f64::EPSILON, 10_000)?;
-        lo = lo.min(e.eigenvalues.min());
     }
     Some(lo)
 }
@@ -243,7 +293,7 @@ fn phase_one(
         .ok_or_else(|| BarrierError::Stalled("non-finite block values at the start".into()))?;
     let scale = v0[obj].abs().max(1.0);
     let u_max = 1e12 * scale;
-    let mut radius = radius0() * scale;
+    let mut radius = 10.0 * scale;
     let mut w: Vec<f64> = v0.to_vec();
     w.push(1.0 - lmin);
     // F_i(v) + s·I for every block, then the bound U − v_obj + s.
@@ -257,7 +307,7 @@ fn phase_one(
         })
         .collect();
     ext.push(AffineLmi {
-        constant: nalgebra::DMatrix::from_element(1, 1, 0.0),
+        constant: DMatrix::from_element(1, 1, 0.0),
         terms: vec![(obj, vec![(0, 0, -1.0)]), (n, vec![(0, 0, 1.0)])],
     });
     let bound_block = blocks.len();
@@ -292,6 +342,31 @@ fn phase_one(
     }
 }
 
+/// The first `τ`: the one for which `v` is most central,
+/// `−(e_objᵀ H⁻¹ ∇φ)/(e_objᵀ H⁻¹ e_obj)` (or `m/max(1, |v_obj|)` if that is not
+/// a sensible positive number), at most `tau_stop`.
+fn initial_tau(
+    fac: &center::Factor,
+    ev: &Evaluation,
+    obj: usize,
+    v_obj: f64,
+    m: f64,
+    tau_stop: f64,
+) -> f64 {
+    let mut e = vec![0.0; ev.grad.len()];
+    e[obj] = 1.0;
+    let hc = fac.solve(&e);
+    let hg = fac.solve(&ev.grad);
+    let t0 = -hg[obj] / hc[obj];
+    let fallback = m / v_obj.abs().max(1.0);
+    let tau = if t0.is_finite() && t0 > 1e-3 * fallback {
+        t0
+    } else {
+        fallback
+    };
+    tau.min(tau_stop)
+}
+
 /// Follows the central path of `min v_obj` over `prep`'s blocks from the strictly
 /// feasible `v`. With `phase1`, `obj` is the margin variable `s`: stops as soon
 /// as `s < 0` (and the original blocks are strictly feasible) or `s > 0` is proved.
@@ -305,52 +380,30 @@ fn follow(
 ) -> Result<PathEnd, BarrierError> {
     let n = prep.n;
     let m = prep.total_dim as f64;
-    let mut tau: f64 = f64::NAN;
+    let mut tau = f64::NAN;
     let mut in_centring = 0;
     let vmax = v.iter().fold(1.0f64, |a, x| a.max(x.abs())) * 1e15;
+    let mut e_obj = vec![0.0; n];
+    e_obj[obj] = 1.0;
     loop {
         let ev = prep.evaluate(&v).map_err(|b| {
             BarrierError::Stalled(format!("iterate not strictly feasible (block {b})"))
         })?;
         let fac = prep
             .factor_regularized(&ev.hess, 1e-8)
-            .ok_or(BarrierError::Singular);
-        if trace() {
-            eprintln!(
-                "[barrier] {} it {} τ {:.3e} obj {:.6e} φ {:.4e} fac {}",
-                if phase1.is_some() { "I " } else { "II" },
-                iterations,
-                tau,
-                v[obj],
-                ev.barrier,
-                fac.is_ok()
-            );
-        }
-        let fac = fac?;
+            .ok_or(BarrierError::Singular)?;
+        *iterations += 1;
         let target = tol * v[obj].abs().max(1.0);
         let tau_stop = 1.1 * (m + m.sqrt()) / target;
         if tau.is_nan() {
-            let mut e = vec![0.0; n];
-            e[obj] = 1.0;
-            let hc = fac.solve_refined(&ev.hess, &e);
-            let hg = fac.solve_refined(&ev.hess, &ev.grad);
-            let t0 = -hg[obj] / hc[obj];
-            let fallback = m / v[obj].abs().max(1.0);
-            tau = if t0.is_finite() && t0 > 1e-3 * fallback {
-                t0
-            } else {
-                fallback
-            };
-            if phase1.is_some() {
-                tau *= p1_boost();
-            }
-            tau = tau.min(tau_stop);
+            tau = initial_tau(&fac, &ev, obj, v[obj], m, tau_stop);
         }
+        // Newton step for f_τ.
         let rhs: Vec<f64> = ev
             .grad
             .iter()
-            .enumerate()
-            .map(|(k, g)| -(g + if k == obj { tau } else { 0.0 }))
+            .zip(&e_obj)
+            .map(|(g, c)| -(g + tau * c))
             .collect();
         let dx = fac.solve_refined(&ev.hess, &rhs);
         let lam2: f64 = rhs.iter().zip(&dx).map(|(a, b)| a * b).sum();
@@ -366,6 +419,8 @@ fn follow(
         } else {
             None
         };
+        // The dual point Z = (W − W ΔF W)/τ is ⪰ 0 iff every μ ≤ 1 (λ ≤ 1/4 < 1
+        // implies it).
         let certified = match &mu {
             Some(mu) => mu.iter().flatten().all(|&x| x <= 1.0),
             None => true,
@@ -388,31 +443,24 @@ fn follow(
                 }
             }
             if gap <= target {
-                return Ok(PathEnd::Converged { v, gap });
+                let dual = prep.dual_matrices(&ev, &dx, tau);
+                return Ok(PathEnd::Converged { v, gap, dual });
             }
         }
         if *iterations >= MAX_NEWTON {
             return Err(BarrierError::Stalled(format!(
-                "{MAX_NEWTON} Newton steps (τ = {tau:.3e}, λ = {lam:.3e})"
+                "{MAX_NEWTON} Newton iterations (τ = {tau:.3e}, λ = {lam:.3e})"
             )));
         }
         if in_centring >= MAX_CENTRING {
             return Err(BarrierError::Stalled(format!(
-                "{MAX_CENTRING} Newton steps at τ = {tau:.3e} without centring (λ = {lam:.3e})"
+                "{MAX_CENTRING} Newton iterations at τ = {tau:.3e} without centring (λ = {lam:.3e})"
             )));
         }
-        if lam <= centred() && tau < tau_stop {
-            // Centred: predictor along the tangent of the central path. With
-            // σ = 1/τ, dv/dσ = τ² H⁻¹ e_obj, so lowering σ by the fraction θ moves v
-            // by θ·d, d = −τ H⁻¹ e_obj, and τ ← τ/(1 − θ); θ is a fraction of the
-            // largest feasible step along d, from the Newton-corrected point.
-            let mut e = vec![0.0; n];
-            e[obj] = 1.0;
-            let d: Vec<f64> = fac
-                .solve_refined(&ev.hess, &e)
-                .iter()
-                .map(|x| -tau * x)
-                .collect();
+        if lam <= CENTRED && tau < tau_stop {
+            // Centred: predictor along the tangent, from the Newton-corrected point
+            // (feasible when λ < 1, checked anyway).
+            let d: Vec<f64> = fac.solve(&e_obj).iter().map(|x| -tau * x).collect();
             let mu_d = prep
                 .step_eigenvalues(&ev, &d)
                 .ok_or_else(|| BarrierError::Stalled("eigenvalues of the predictor".into()))?;
@@ -422,10 +470,15 @@ fn follow(
                 .filter(|&&x| x < 0.0)
                 .map(|&x| -1.0 / x)
                 .fold(f64::INFINITY, f64::min);
-            let mut theta = (pred_fraction() * theta_max)
-                .min(1.0 - 1.0 / max_factor())
+            let mut theta = (PREDICTOR_FRACTION * theta_max)
+                .min(1.0 - 1.0 / MAX_TAU_FACTOR)
                 .min(1.0 - tau / tau_stop);
-            let base: Vec<f64> = v.iter().zip(&dx).map(|(a, b)| a + b).collect();
+            let corrected: Vec<f64> = v.iter().zip(&dx).map(|(a, b)| a + b).collect();
+            let base = if lam < 0.9 && center::strictly_feasible(prep.blocks, &corrected).is_ok() {
+                corrected
+            } else {
+                v.clone()
+            };
             let mut next = None;
             while theta > 1e-3 {
                 let trial: Vec<f64> = base.iter().zip(&d).map(|(a, b)| a + theta * b).collect();
@@ -445,101 +498,54 @@ fn follow(
                     tau = (tau * TAU_FACTOR).min(tau_stop);
                 }
             }
-            if trace() {
-                eprintln!("[barrier]    predictor θ {theta:.3e} (max {theta_max:.3e}) → τ {tau:.3e}");
-            }
-            *iterations += 1;
             in_centring = 0;
-            if let Some(ph) = phase1 {
-                if v[obj] < 0.0 && center::strictly_feasible(ph.original, &v[..ph.n]).is_ok() {
-                    return Ok(PathEnd::Reached {
-                        v: v[..ph.n].to_vec(),
-                    });
+        } else {
+            // Corrector: damped Newton with the exact line search.
+            let mut alpha = match &mu {
+                None => 1.0,
+                Some(mu) => {
+                    let all: Vec<f64> = mu.iter().flatten().copied().collect();
+                    match center::line_minimize(tau * dx[obj], &all) {
+                        LineMin::Step(a) if a > 0.0 => a,
+                        LineMin::Step(_) => 1.0 / (1.0 + lam),
+                        LineMin::Unbounded => match phase1 {
+                            // A direction of unbounded margin: step past s = 0.
+                            Some(_) if dx[obj] < 0.0 => (2.0 * v[obj] / -dx[obj]).max(1.0),
+                            _ => {
+                                return Err(BarrierError::Stalled(format!(
+                                    "the barrier is unbounded below along the Newton direction \
+                                     at τ = {tau:.3e}: the feasible set is unbounded (e.g. no \
+                                     decay rate)"
+                                )))
+                            }
+                        },
+                    }
+                }
+            };
+            loop {
+                let trial: Vec<f64> = v.iter().zip(&dx).map(|(a, b)| a + alpha * b).collect();
+                if center::strictly_feasible(prep.blocks, &trial).is_ok() {
+                    v = trial;
+                    break;
+                }
+                alpha *= 0.5;
+                if alpha < 1e-14 {
+                    return Err(BarrierError::Stalled(
+                        "no strictly feasible step along the Newton direction".into(),
+                    ));
                 }
             }
-            continue;
+            in_centring += 1;
         }
-        let mut alpha = match &mu {
-            None => 1.0,
-            Some(mu) => {
-                let all: Vec<f64> = mu.iter().flatten().copied().collect();
-                match center::line_minimize(tau * dx[obj], &all) {
-                    LineMin::Step(a) if a > 0.0 => a,
-                    LineMin::Step(_) => 1.0 / (1.0 + lam),
-                    LineMin::Unbounded => match phase1 {
-                        // A direction of unbounded margin: step past s = 0.
-                        Some(_) if dx[obj] < 0.0 => (2.0 * v[obj] / -dx[obj]).max(1.0),
-                        _ => {
-                            return Err(BarrierError::Stalled(format!(
-                                "the barrier is unbounded below along the Newton direction at \
-                                 τ = {tau:.3e}: the feasible set is unbounded (e.g. no decay rate)"
-                            )))
-                        }
-                    },
-                }
-            }
-        };
-        if trace() {
-            eprintln!("[barrier]    λ {lam:.3e} α {alpha:.3e} certified {certified}");
-        }
-        let mut trial;
-        loop {
-            trial = v
-                .iter()
-                .zip(&dx)
-                .map(|(a, b)| a + alpha * b)
-                .collect::<Vec<f64>>();
-            if center::strictly_feasible(prep.blocks, &trial).is_ok() {
-                break;
-            }
-            alpha *= 0.5;
-            if alpha < 1e-14 {
-                return Err(BarrierError::Stalled(
-                    "no strictly feasible step along the Newton direction".into(),
-                ));
-            }
-        }
-        v = trial;
-        *iterations += 1;
-        in_centring += 1;
         if v.iter().any(|x| !(x.abs() <= vmax)) {
             return Err(BarrierError::Stalled(format!(
                 "the iterate diverges (|v| > {vmax:.1e}): the feasible set is unbounded"
             )));
         }
         if let Some(ph) = phase1 {
-            if v[obj] < 0.0 && center::strictly_feasible(ph.original, &v[..ph.n]).is_ok() {
-                return Ok(PathEnd::Reached {
-                    v: v[..ph.n].to_vec(),
-                });
+            if let Some(x) = ph.reached(&v) {
+                return Ok(PathEnd::Reached { v: x });
             }
         }
     }
-}
-
-impl PhaseOne<'_> {
-    /// Value `U − v_obj + s` of the bound block at the phase-I point `w`.
-    fn bound_value(&self, w: &[f64]) -> f64 {
-        self.u - w[self.obj] + w[self.n]
-    }
-}
-
-fn trace() -> bool {
-    std::env::var_os("ETFC_BARRIER_TRACE").is_some()
-}
-
-fn pred_fraction() -> f64 {
-    std::env::var("ETFC_PF").ok().and_then(|x| x.parse().ok()).unwrap_or(0.9)
-}
-fn max_factor() -> f64 {
-    std::env::var("ETFC_MF").ok().and_then(|x| x.parse().ok()).unwrap_or(100.0)
-}
-fn centred() -> f64 {
-    std::env::var("ETFC_CE").ok().and_then(|x| x.parse().ok()).unwrap_or(CENTRED)
-}
-fn radius0() -> f64 {
-    std::env::var("ETFC_R").ok().and_then(|x| x.parse().ok()).unwrap_or(1e3)
-}
-fn p1_boost() -> f64 {
-    std::env::var("ETFC_P1").ok().and_then(|x| x.parse().ok()).unwrap_or(1.0)
 }

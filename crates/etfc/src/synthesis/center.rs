@@ -1,4 +1,5 @@
-//! The analytic centre of a set of LMIs by a damped Newton method (SPEC §4, step 4).
+//! The analytic centre of a set of LMIs by a damped Newton method (SPEC §4, step 4),
+//! and the Newton machinery it shares with the barrier method ([`super::barrier`]).
 //!
 //! Minimizes the barrier `φ(v) = −Σ_i log det F_i(v)` over the free variables
 //! `v`, with `F_i(v) = C_i + Σ_k v_k B_{ik}`. With `W_i = F_i⁻¹`:
@@ -13,6 +14,19 @@
 //! feasible start; near the centre full steps converge quadratically. On a bounded
 //! feasible set the barrier is strictly convex: the centre is unique, whatever
 //! point (or solver) it started from.
+//!
+//! Implementation (the hot loop of both methods):
+//! - the Hessian is assembled from the few non-zeros of each `B_ik`, written as
+//!   symmetric rank-2 pieces `e_c aᵀ + a e_cᵀ` (`BlockStructure`): with
+//!   `V = W A` and `M = Aᵀ W A` every pair of pieces costs two products, instead
+//!   of the dense `W B_k W` per variable;
+//! - it is factored by a Jacobi-scaled Cholesky in an order that eliminates the
+//!   variables appearing in fewer blocks first, within the block structure of the
+//!   factor (`Pattern`): the per-vertex `G`, `K` of the synthesis LMI do not
+//!   couple across vertices;
+//! - far from the centre (`λ > 1/4`) the step is the exact minimizer of `φ` along
+//!   the Newton direction (`line_minimize`, from the eigenvalues of
+//!   `L⁻¹ ΔF L⁻ᵀ`), which replaces most of the damped `1/(1 + λ)` steps.
 
 use super::lmi::AffineLmi;
 use nalgebra::DMatrix;
@@ -70,28 +84,88 @@ pub fn strictly_feasible(blocks: &[AffineLmi], v: &[f64]) -> Result<f64, usize> 
 
 /// The sparse structure of one block, prepared for the Hessian assembly.
 ///
-/// Each lower-triangle entry `(r, c, b)` of `B_k` is stored as the symmetric pair
-/// `u·(E_rc + E_cr)` with `u = b` off the diagonal and `u = b/2` on it, so that
-/// for two entries `e = (r, c, u)`, `f = (r', c', u')`
+/// Each `B_k` is written as a sum of symmetric rank-2 *pieces*
+/// `e_c aᵀ + a e_cᵀ` with an anchor index `c` and a sparse vector `a`: an entry
+/// `(r, c, b)` of the lower triangle is `b (E_rc + E_cr)` (on the diagonal
+/// `b E_cc = (b/2)(E_cc + E_cc)`), so it joins the piece anchored at `r` or at `c`
+/// (adding `b` or `b/2` to `a`); anchors are chosen
+/// greedily (the index shared by most entries first), e.g. one piece for each
+/// `G`, `K` variable of the synthesis LMI and two for each `S` variable. For two
+/// pieces `π = (c, a)`, `ρ = (c', a')` with `V = W A` (`V_{:π} = W a`) and
+/// `M = Aᵀ W A`,
 ///
 /// ```text
-/// tr(W (E_rc + E_cr) W (E_r'c' + E_c'r')) = 2 (W_rc' W_cr' + W_rr' W_cc')
+/// tr(W (e_c aᵀ + a e_cᵀ) W (e_c' a'ᵀ + a' e_c'ᵀ)) = 2 (V_{c'π} V_{cρ} + M_πρ W_cc'),
+/// tr(W (e_c aᵀ + a e_cᵀ)) = 2 V_{cπ},
 /// ```
 ///
-/// and `H_kl = Σ_{e∈B_k} Σ_{f∈B_l} 2 u u' (W_rc' W_cr' + W_rr' W_cc')`,
-/// `g_k = −Σ_{e∈B_k} 2 u W_rc`: a handful of scalar products per pair of entries
-/// instead of the dense products `W B_k W` (each `B_k` here has ≈ 2–3 non-zeros).
+/// so `H_kl = Σ_i Σ_{π∈B_ik, ρ∈B_il} 2 (V_{c'π} V_{cρ} + M_πρ W_cc')` costs
+/// `O(nnz·m + nnz·P + P²)` per block (`P` pieces) instead of the dense products
+/// `W B_k W`.
 #[derive(Debug, Clone)]
 struct BlockStructure {
-    /// Per entry: index of its term, row, column, `u`, original value `b`.
-    term: Vec<usize>,
+    /// Per entry (for `ΔF = Σ_k dx_k B_k`): variable, row, column, value.
+    evar: Vec<usize>,
     row: Vec<usize>,
     col: Vec<usize>,
-    u: Vec<f64>,
     val: Vec<f64>,
-    /// Per term: the variable, and the start of its entries (`start[terms] = entries`).
-    var: Vec<usize>,
-    start: Vec<usize>,
+    /// Per piece: variable, anchor, start of its vector in `arow`/`acoef`.
+    pvar: Vec<usize>,
+    anchor: Vec<usize>,
+    pstart: Vec<usize>,
+    /// The pieces' sparse vectors `a`.
+    arow: Vec<usize>,
+    acoef: Vec<f64>,
+}
+
+impl BlockStructure {
+    /// Splits the entries of one term into pieces (greedy anchor choice).
+    fn add_term(&mut self, k: usize, entries: &[(usize, usize, f64)]) {
+        let mut left: Vec<(usize, usize, f64)> = entries.to_vec();
+        while !left.is_empty() {
+            // The index shared by most of the remaining entries (smallest on ties).
+            let mut counts: Vec<(usize, usize)> = Vec::new();
+            for &(r, c, _) in &left {
+                for idx in if r == c { vec![r] } else { vec![r, c] } {
+                    match counts.iter_mut().find(|(i, _)| *i == idx) {
+                        Some(e) => e.1 += 1,
+                        None => counts.push((idx, 1)),
+                    }
+                }
+            }
+            let anchor = counts
+                .iter()
+                .max_by(|a, b| a.1.cmp(&b.1).then(b.0.cmp(&a.0)))
+                .map(|e| e.0)
+                .unwrap_or(0);
+            let mut vec_a: Vec<(usize, f64)> = Vec::new();
+            let mut rest = Vec::new();
+            for (r, c, x) in left {
+                let other = if r == anchor {
+                    c
+                } else if c == anchor {
+                    r
+                } else {
+                    rest.push((r, c, x));
+                    continue;
+                };
+                let u = if r == c { 0.5 * x } else { x };
+                match vec_a.iter_mut().find(|(i, _)| *i == other) {
+                    Some(e) => e.1 += u,
+                    None => vec_a.push((other, u)),
+                }
+            }
+            vec_a.sort_by_key(|e| e.0);
+            self.pvar.push(k);
+            self.anchor.push(anchor);
+            self.pstart.push(self.arow.len());
+            for (i, u) in vec_a {
+                self.arow.push(i);
+                self.acoef.push(u);
+            }
+            left = rest;
+        }
+    }
 }
 
 /// A set of blocks prepared for Newton's method on `φ(v) = −Σ_i log det F_i(v)`:
@@ -110,6 +184,8 @@ pub(crate) struct Prepared<'a> {
     pub(crate) n: usize,
     /// Elimination order: position `i` holds variable `order[i]`.
     order: Vec<usize>,
+    /// Structure of the Hessian's Cholesky factor in that order.
+    pattern: std::sync::Arc<Pattern>,
     /// `m = Σ_i dim F_i`: the barrier parameter of `φ`.
     pub(crate) total_dim: usize,
 }
@@ -123,8 +199,8 @@ pub(crate) struct Evaluation {
     pub(crate) grad: Vec<f64>,
     /// `∇²φ(v)` (dense, symmetric).
     pub(crate) hess: DMatrix<f64>,
-    /// Lower Cholesky factor `L_i` of each `F_i(v) = L_i L_iᵀ`.
-    pub(crate) chol: Vec<DMatrix<f64>>,
+    /// `L_i⁻¹` for the lower Cholesky factor of each `F_i(v) = L_i L_iᵀ`.
+    pub(crate) linv: Vec<DMatrix<f64>>,
 }
 
 /// The Jacobi-scaled, reordered Cholesky factor of a Hessian.
@@ -137,6 +213,79 @@ pub(crate) struct Factor {
     scale: Vec<f64>,
     /// Lower factor of `D Pᵀ H P D`, column-major `n × n`.
     l: Vec<f64>,
+    /// Structurally non-zero rows below the diagonal, per column.
+    pattern: std::sync::Arc<Pattern>,
+}
+
+/// The structure of the Cholesky factor in the elimination order: variables with
+/// the same signature (set of blocks they appear in) form contiguous groups; the
+/// Hessian couples two groups only if their signatures share a block, plus the
+/// fill of the elimination. Column `j` of group `g` is non-zero only in the rest of
+/// `g` and in `below[g]`.
+#[derive(Debug, Clone)]
+pub(crate) struct Pattern {
+    /// Group of each position.
+    group_of: Vec<usize>,
+    /// End (exclusive) of each group's positions.
+    group_end: Vec<usize>,
+    /// Row ranges of the later groups coupled to each group (sorted, merged).
+    below: Vec<Vec<(usize, usize)>>,
+    /// Column ranges of the earlier groups coupled to each group (sorted, merged).
+    above: Vec<Vec<(usize, usize)>>,
+}
+
+impl Pattern {
+    fn new(signatures: &[&Vec<usize>]) -> Self {
+        // signatures in elimination order
+        let n = signatures.len();
+        let mut group_of = vec![0; n];
+        let mut group_end: Vec<usize> = Vec::new();
+        let mut group_sig: Vec<&Vec<usize>> = Vec::new();
+        for i in 0..n {
+            if i > 0 && signatures[i] == signatures[i - 1] {
+                group_of[i] = group_end.len() - 1;
+                *group_end.last_mut().unwrap_or(&mut 0) = i + 1;
+            } else {
+                group_of[i] = group_end.len();
+                group_end.push(i + 1);
+                group_sig.push(signatures[i]);
+            }
+        }
+        let q = group_end.len();
+        let mut adj = vec![vec![false; q]; q];
+        for g in 0..q {
+            for h in 0..q {
+                adj[g][h] = group_sig[g].iter().any(|b| group_sig[h].contains(b));
+            }
+        }
+        // Symbolic elimination: the later neighbours of g become coupled.
+        for g in 0..q {
+            let nb: Vec<usize> = (g + 1..q).filter(|&h| adj[g][h]).collect();
+            for &a in &nb {
+                for &b in &nb {
+                    adj[a][b] = true;
+                }
+            }
+        }
+        let below = (0..q)
+            .map(|g| group_ranges(&group_end, (g + 1..q).filter(|&h| adj[g][h])))
+            .collect();
+        let above = (0..q)
+            .map(|g| group_ranges(&group_end, (0..g).filter(|&h| adj[h][g])))
+            .collect();
+        Pattern {
+            group_of,
+            group_end,
+            below,
+            above,
+        }
+    }
+
+    /// Row ranges of column `j` strictly below the diagonal.
+    fn column(&self, j: usize) -> impl Iterator<Item = (usize, usize)> + '_ {
+        let g = self.group_of[j];
+        std::iter::once((j + 1, self.group_end[g])).chain(self.below[g].iter().copied())
+    }
 }
 
 impl Factor {
@@ -149,16 +298,21 @@ impl Factor {
             let zj = y[j] / self.l[j * n + j];
             y[j] = zj;
             if zj != 0.0 {
-                let col = &self.l[j * n + j + 1..j * n + n];
-                for (yi, lij) in y[j + 1..].iter_mut().zip(col) {
-                    *yi -= lij * zj;
+                for (r0, r1) in self.pattern.column(j) {
+                    let col = &self.l[j * n + r0..j * n + r1];
+                    for (yi, lij) in y[r0..r1].iter_mut().zip(col) {
+                        *yi -= lij * zj;
+                    }
                 }
             }
         }
         // Lᵀ x = z
         for j in (0..n).rev() {
-            let col = &self.l[j * n + j + 1..j * n + n];
-            let s: f64 = col.iter().zip(&y[j + 1..]).map(|(a, b)| a * b).sum();
+            let mut s = 0.0;
+            for (r0, r1) in self.pattern.column(j) {
+                let col = &self.l[j * n + r0..j * n + r1];
+                s += col.iter().zip(&y[r0..r1]).map(|(a, b)| a * b).sum::<f64>();
+            }
             y[j] = (y[j] - s) / self.l[j * n + j];
         }
         let mut x = vec![0.0; n];
@@ -189,30 +343,80 @@ impl Factor {
     }
 }
 
-/// In-place Cholesky of the lower triangle of the column-major `n × n` matrix `a`,
-/// skipping the updates by exactly-zero multipliers (structural zeros stay zero).
-fn cholesky_in_place(a: &mut [f64], n: usize) -> bool {
-    for j in 0..n {
-        let d = a[j * n + j];
+/// The position ranges of the (ascending) `groups`, adjacent ones merged.
+fn group_ranges(group_end: &[usize], groups: impl Iterator<Item = usize>) -> Vec<(usize, usize)> {
+    let mut ranges: Vec<(usize, usize)> = Vec::new();
+    for h in groups {
+        let start = if h == 0 { 0 } else { group_end[h - 1] };
+        match ranges.last_mut() {
+            Some(last) if last.1 == start => last.1 = group_end[h],
+            _ => ranges.push((start, group_end[h])),
+        }
+    }
+    ranges
+}
+
+/// In-place Cholesky of the lower triangle of the column-major `n × n` matrix `a`
+/// within the structure `pat` (entries outside it are never read or written):
+/// left-looking, column `k` updated by the earlier columns `j` with `L_kj ≠ 0`,
+/// four at a time (one pass over column `k` per four columns).
+fn cholesky_in_place(a: &mut [f64], n: usize, pat: &Pattern) -> bool {
+    let mut js: Vec<usize> = Vec::new();
+    let mut segs: Vec<(usize, usize)> = Vec::new();
+    for k in 0..n {
+        let g = pat.group_of[k];
+        js.clear();
+        let gstart = if g == 0 { 0 } else { pat.group_end[g - 1] };
+        for (j0, j1) in pat.above[g]
+            .iter()
+            .copied()
+            .chain(std::iter::once((gstart, k)))
+        {
+            for j in j0..j1 {
+                if a[j * n + k] != 0.0 {
+                    js.push(j);
+                }
+            }
+        }
+        segs.clear();
+        segs.push((k, pat.group_end[g]));
+        segs.extend(pat.below[g].iter().copied().filter(|r| r.0 < r.1));
+        let (left, right) = a.split_at_mut(k * n);
+        let colk = &mut right[..n];
+        for &(r0, r1) in &segs {
+            let x = &mut colk[r0..r1];
+            let mut chunks = js.chunks_exact(4);
+            for c in &mut chunks {
+                let (j0, j1, j2, j3) = (c[0] * n, c[1] * n, c[2] * n, c[3] * n);
+                let (l0, l1, l2, l3) = (left[j0 + k], left[j1 + k], left[j2 + k], left[j3 + k]);
+                let c0 = &left[j0 + r0..j0 + r1];
+                let c1 = &left[j1 + r0..j1 + r1];
+                let c2 = &left[j2 + r0..j2 + r1];
+                let c3 = &left[j3 + r0..j3 + r1];
+                for i in 0..x.len() {
+                    x[i] -= l0 * c0[i] + l1 * c1[i] + l2 * c2[i] + l3 * c3[i];
+                }
+            }
+            for &j in chunks.remainder() {
+                let l = left[j * n + k];
+                for (xi, ci) in x.iter_mut().zip(&left[j * n + r0..j * n + r1]) {
+                    *xi -= l * ci;
+                }
+            }
+        }
+        let d = colk[k];
         if !(d > 0.0 && d.is_finite()) {
             return false;
         }
         let d = d.sqrt();
-        a[j * n + j] = d;
+        colk[k] = d;
         let inv = 1.0 / d;
-        for x in &mut a[j * n + j + 1..j * n + n] {
-            *x *= inv;
-        }
-        for k in j + 1..n {
-            let lkj = a[j * n + k];
-            if lkj == 0.0 {
-                continue;
-            }
-            let (left, right) = a.split_at_mut(k * n);
-            let colj = &left[j * n + k..j * n + n];
-            let colk = &mut right[k..n];
-            for (x, y) in colk.iter_mut().zip(colj) {
-                *x -= y * lkj;
+        for &(r0, r1) in &segs {
+            let r0 = r0.max(k + 1);
+            if r0 < r1 {
+                for x in &mut colk[r0..r1] {
+                    *x *= inv;
+                }
             }
         }
     }
@@ -237,6 +441,88 @@ fn chol_logdet(f: DMatrix<f64>) -> Option<(f64, nalgebra::Cholesky<f64, nalgebra
     Some((-logdet, ch))
 }
 
+/// Adds block `st`'s contribution to `∇φ = −tr(W B_k)` and `∇²φ = tr(W B_k W B_l)`
+/// for a symmetric `W` (the piece formulas of [`BlockStructure`]).
+fn assemble(
+    st: &BlockStructure,
+    winv: &DMatrix<f64>,
+    n: usize,
+    grad: &mut [f64],
+    hess: &mut DMatrix<f64>,
+    work: &mut (Vec<f64>, Vec<f64>, Vec<f64>),
+) {
+    let m = winv.nrows();
+    let (vbuf, mrow, vcol) = (&mut work.0, &mut work.1, &mut work.2);
+    let w = winv.as_slice();
+    let np = st.pvar.len();
+    // V = W A stored row-major (vt[i·P + π] = V_iπ): column π = Σ u W[:, r].
+    vbuf.clear();
+    vbuf.resize(m * np, 0.0);
+    for p in 0..np {
+        for q in st.pstart[p]..st.pstart[p + 1] {
+            let (r, u) = (st.arow[q], st.acoef[q]);
+            for (i, wr) in w[r * m..r * m + m].iter().enumerate() {
+                vbuf[i * np + p] += u * wr;
+            }
+        }
+        grad[st.pvar[p]] -= 2.0 * vbuf[st.anchor[p] * np + p];
+    }
+    // The same V column-major, for the gathers V[c_r, p] down one column.
+    vcol.clear();
+    vcol.resize(m * np, 0.0);
+    for p in 0..np {
+        for i in 0..m {
+            vcol[p * m + i] = vbuf[i * np + p];
+        }
+    }
+    let vt = &vbuf;
+    mrow.clear();
+    mrow.resize(np, 0.0);
+    let hs = hess.as_mut_slice();
+    for p in 0..np {
+        let (cp, kp) = (st.anchor[p], st.pvar[p]);
+        // Row p of M = Aᵀ W A from π = p on: Σ u V[r, p..].
+        let mr = &mut mrow[p..];
+        mr.fill(0.0);
+        for q in st.pstart[p]..st.pstart[p + 1] {
+            let (r, u) = (st.arow[q], st.acoef[q]);
+            for (x, y) in mr.iter_mut().zip(&vt[r * np + p..r * np + np]) {
+                *x += u * y;
+            }
+        }
+        let vcp = &vt[cp * np + p..cp * np + np];
+        let wc = &w[cp * m..cp * m + m];
+        let vp = &vcol[p * m..p * m + m];
+        let anchors = &st.anchor[p..];
+        let vars = &st.pvar[p..];
+        for (j, ((&cr, &kr), (&vc, &mpr))) in anchors
+            .iter()
+            .zip(vars)
+            .zip(vcp.iter().zip(mr.iter()))
+            .enumerate()
+        {
+            let h = 2.0 * (vp[cr] * vc + mpr * wc[cr]);
+            if h == 0.0 {
+                continue;
+            }
+            // Lower triangle only (pieces are sorted by variable, so kr ≥ kp): two
+            // distinct pieces of one variable count twice on its diagonal.
+            hs[kr + kp * n] += if j != 0 && kr == kp { 2.0 * h } else { h };
+        }
+    }
+}
+
+/// Copies the lower triangle of a square matrix to the upper one.
+fn mirror_lower(h: &mut DMatrix<f64>) {
+    let n = h.nrows();
+    let hs = h.as_mut_slice();
+    for j in 0..n {
+        for i in j + 1..n {
+            hs[j + i * n] = hs[i + j * n];
+        }
+    }
+}
+
 impl<'a> Prepared<'a> {
     /// Prepares `blocks` over `n` variables. `Err((block, reason))` when a block is
     /// malformed (not square, non-finite data, an entry outside the lower triangle,
@@ -255,21 +541,23 @@ impl<'a> Prepared<'a> {
             }
             total_dim += m;
             let mut st = BlockStructure {
-                term: Vec::new(),
+                evar: Vec::new(),
                 row: Vec::new(),
                 col: Vec::new(),
-                u: Vec::new(),
                 val: Vec::new(),
-                var: Vec::new(),
-                start: Vec::new(),
+                pvar: Vec::new(),
+                anchor: Vec::new(),
+                pstart: Vec::new(),
+                arow: Vec::new(),
+                acoef: Vec::new(),
             };
-            for (k, entries) in &b.terms {
+            // Pieces sorted by variable (the lower-triangle assembly relies on it).
+            let mut terms: Vec<usize> = (0..b.terms.len()).collect();
+            terms.sort_by_key(|&t| b.terms[t].0);
+            for (k, entries) in terms.into_iter().map(|t| &b.terms[t]) {
                 if *k >= n {
                     return Err((bi, format!("variable index {k} ≥ {n}")));
                 }
-                let t = st.var.len();
-                st.var.push(*k);
-                st.start.push(st.row.len());
                 for &(r, c, x) in entries {
                     if !(c <= r && r < m) {
                         return Err((bi, format!("entry ({r}, {c}) outside the lower triangle")));
@@ -277,28 +565,31 @@ impl<'a> Prepared<'a> {
                     if !x.is_finite() {
                         return Err((bi, format!("non-finite coefficient of variable {k}")));
                     }
-                    st.term.push(t);
+                    st.evar.push(*k);
                     st.row.push(r);
                     st.col.push(c);
-                    st.u.push(if r == c { 0.5 * x } else { x });
                     st.val.push(x);
                 }
-                if signature[*k].last() != Some(&bi) {
+                st.add_term(*k, entries);
+                if !entries.is_empty() && !signature[*k].contains(&bi) {
                     signature[*k].push(bi);
                 }
             }
-            st.start.push(st.row.len());
+            st.pstart.push(st.arow.len());
             structs.push(st);
         }
         let mut order: Vec<usize> = (0..n).collect();
         order.sort_by(|&a, &b| {
             (signature[a].len(), &signature[a], a).cmp(&(signature[b].len(), &signature[b], b))
         });
+        let sigs: Vec<&Vec<usize>> = order.iter().map(|&k| &signature[k]).collect();
+        let pattern = std::sync::Arc::new(Pattern::new(&sigs));
         Ok(Prepared {
             blocks,
             structs,
             n,
             order,
+            pattern,
             total_dim,
         })
     }
@@ -310,48 +601,22 @@ impl<'a> Prepared<'a> {
         let mut grad = vec![0.0; n];
         let mut hess = DMatrix::<f64>::zeros(n, n);
         let mut barrier = 0.0;
-        let mut chol = Vec::with_capacity(self.blocks.len());
-        let mut acc: Vec<f64> = Vec::new();
+        let mut linv = Vec::with_capacity(self.blocks.len());
+        let mut work = (Vec::new(), Vec::new(), Vec::new());
         for (bi, (b, st)) in self.blocks.iter().zip(&self.structs).enumerate() {
             let (phi, ch) = chol_logdet(b.eval(v)).ok_or(bi)?;
             barrier += phi;
-            let winv = ch.inverse();
-            chol.push(ch.unpack());
-            let m = winv.nrows();
-            let w = winv.as_slice();
-            let nt = st.var.len();
-            acc.clear();
-            acc.resize(nt, 0.0);
-            let hs = hess.as_mut_slice();
-            for ta in 0..nt {
-                let (e0, e1) = (st.start[ta], st.start[ta + 1]);
-                let ka = st.var[ta];
-                let mut g = 0.0;
-                for e in e0..e1 {
-                    let (re, ce, ue) = (st.row[e], st.col[e], st.u[e]);
-                    let wr = &w[re * m..re * m + m];
-                    let wc = &w[ce * m..ce * m + m];
-                    g += ue * wr[ce];
-                    for f in e0..st.row.len() {
-                        let (rf, cf) = (st.row[f], st.col[f]);
-                        acc[st.term[f]] += ue * st.u[f] * (wr[cf] * wc[rf] + wr[rf] * wc[cf]);
-                    }
-                }
-                grad[ka] -= 2.0 * g;
-                for tb in ta..nt {
-                    let h = 2.0 * acc[tb];
-                    acc[tb] = 0.0;
-                    if h == 0.0 {
-                        continue;
-                    }
-                    let kb = st.var[tb];
-                    hs[ka + kb * n] += h;
-                    if tb != ta {
-                        hs[kb + ka * n] += h;
-                    }
-                }
-            }
+            let m = b.dim();
+            let li = ch
+                .l()
+                .solve_lower_triangular(&DMatrix::identity(m, m))
+                .ok_or(bi)?;
+            let winv = li.tr_mul(&li);
+            linv.push(li);
+            assemble(st, &winv, n, &mut grad, &mut hess, &mut work);
         }
+        mirror_lower(&mut hess);
+        // A non-finite Hessian entry makes the Cholesky of `factor` fail.
         if !(barrier.is_finite() && grad.iter().all(|g| g.is_finite())) {
             return Err(0);
         }
@@ -359,7 +624,7 @@ impl<'a> Prepared<'a> {
             barrier,
             grad,
             hess,
-            chol,
+            linv,
         })
     }
 
@@ -405,12 +670,15 @@ impl<'a> Prepared<'a> {
         let hs = h.as_slice();
         for j in 0..n {
             let cj = self.order[j] * n;
-            for i in j..n {
-                l[j * n + i] = hs[cj + self.order[i]] * scale[i] * scale[j];
+            l[j * n + j] = hs[cj + self.order[j]] * scale[j] * scale[j] + shift;
+            for (r0, r1) in self.pattern.column(j) {
+                for i in r0..r1 {
+                    l[j * n + i] = hs[cj + self.order[i]] * scale[i] * scale[j];
+                }
             }
-            l[j * n + j] += shift;
         }
-        if l.iter().any(|x| !x.is_finite()) || !cholesky_in_place(&mut l, n) {
+        // NaN/∞ anywhere in the lower triangle reaches a pivot and fails there.
+        if !cholesky_in_place(&mut l, n, &self.pattern) {
             return None;
         }
         Some(Factor {
@@ -418,6 +686,7 @@ impl<'a> Prepared<'a> {
             order: self.order.clone(),
             scale,
             l,
+            pattern: self.pattern.clone(),
         })
     }
 
@@ -426,30 +695,56 @@ impl<'a> Prepared<'a> {
     /// non-finite data or a failed eigen-decomposition.
     pub(crate) fn step_eigenvalues(&self, ev: &Evaluation, dx: &[f64]) -> Option<Vec<Vec<f64>>> {
         let mut out = Vec::with_capacity(self.blocks.len());
-        for (st, l) in self.structs.iter().zip(&ev.chol) {
-            let m = l.nrows();
-            let mut df = DMatrix::<f64>::zeros(m, m);
-            for e in 0..st.row.len() {
-                let x = dx[st.var[st.term[e]]] * st.val[e];
-                let (r, c) = (st.row[e], st.col[e]);
-                df[(r, c)] += x;
-                if r != c {
-                    df[(c, r)] += x;
-                }
-            }
+        for (df, li) in self.step_matrices(dx).into_iter().zip(&ev.linv) {
             if df.iter().any(|x| !x.is_finite()) {
                 return None;
             }
-            let x = l.solve_lower_triangular(&df)?;
-            let mt = l.solve_lower_triangular(&x.transpose())?;
+            let mt = li * df * li.transpose();
             let sym = (&mt + mt.transpose()) * 0.5;
             if sym.iter().any(|x| !x.is_finite()) {
                 return None;
             }
-            let eig = nalgebra::SymmetricEigen::try_new(sym, f64::EPSILON, 10_000)?;
-            out.push(eig.eigenvalues.iter().copied().collect());
+            // Finite and symmetric: the implicit symmetric QR (Wilkinson shifts)
+            // converges; eigenvalues only.
+            out.push(sym.symmetric_eigenvalues().iter().copied().collect());
         }
         Some(out)
+    }
+
+    /// `ΔF_i = Σ_k dx_k B_ik` for every block (dense, symmetric).
+    fn step_matrices(&self, dx: &[f64]) -> Vec<DMatrix<f64>> {
+        self.blocks
+            .iter()
+            .zip(&self.structs)
+            .map(|(b, st)| {
+                let m = b.dim();
+                let mut df = DMatrix::<f64>::zeros(m, m);
+                for e in 0..st.row.len() {
+                    let x = dx[st.evar[e]] * st.val[e];
+                    let (r, c) = (st.row[e], st.col[e]);
+                    df[(r, c)] += x;
+                    if r != c {
+                        df[(c, r)] += x;
+                    }
+                }
+                df
+            })
+            .collect()
+    }
+
+    /// The dual point of a Newton step `dx` at barrier weight `τ`:
+    /// `Z_i = (W_i − W_i ΔF_i W_i)/τ = L_i⁻ᵀ (I − L_i⁻¹ ΔF_i L_i⁻ᵀ) L_i⁻¹ / τ`.
+    pub(crate) fn dual_matrices(&self, ev: &Evaluation, dx: &[f64], tau: f64) -> Vec<DMatrix<f64>> {
+        self.step_matrices(dx)
+            .into_iter()
+            .zip(&ev.linv)
+            .map(|(df, li)| {
+                let m = li.nrows();
+                let inner = DMatrix::<f64>::identity(m, m) - li * df * li.transpose();
+                let z = li.transpose() * inner * li / tau;
+                (&z + z.transpose()) * 0.5
+            })
+            .collect()
     }
 }
 
@@ -501,7 +796,7 @@ pub(crate) fn line_minimize(a: f64, mu: &[f64]) -> LineMin {
         } else {
             hi = al;
         }
-        if d1.abs() <= 1e-12 * (a.abs() + d0.abs()) || (hi - lo) <= 1e-15 * hi {
+        if d1.abs() <= 1e-12 * (a.abs() + d0.abs()) || (hi.is_finite() && hi - lo <= 1e-15 * hi) {
             break;
         }
         let mut next = al - d1 / d2;
@@ -532,7 +827,8 @@ pub fn analytic_center(
     max_iter: usize,
 ) -> Result<NewtonOutcome, NewtonError> {
     let n = start.len();
-    let prep = Prepared::new(blocks, n).map_err(|(block, _)| NewtonError::InfeasibleStart { block })?;
+    let prep =
+        Prepared::new(blocks, n).map_err(|(block, _)| NewtonError::InfeasibleStart { block })?;
     let mut v = start.to_vec();
     if let Err(block) = strictly_feasible(blocks, &v) {
         return Err(NewtonError::InfeasibleStart { block });
@@ -652,5 +948,123 @@ mod tests {
             .unwrap_err(),
             NewtonError::InfeasibleStart { block: 0 }
         );
+    }
+
+    /// A deterministic pseudo-random sequence in [−1, 1).
+    fn lcg(state: &mut u64) -> f64 {
+        *state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((*state >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+    }
+
+    /// Random sparse blocks (several entries per variable, diagonal and
+    /// off-diagonal, a variable repeated in two terms, variables shared by some
+    /// blocks only), positive definite at `v = 0` thanks to a large constant.
+    fn random_blocks(n: usize, seed: u64) -> Vec<AffineLmi> {
+        let mut st = seed;
+        let dims = [5usize, 3, 4];
+        dims.iter()
+            .enumerate()
+            .map(|(bi, &m)| {
+                let mut terms = Vec::new();
+                for k in 0..n {
+                    if (k + bi) % 3 == 0 && bi != 0 {
+                        continue; // not every variable in every block
+                    }
+                    let ne = 1 + ((lcg(&mut st) + 1.0) * 2.0) as usize;
+                    let mut e = Vec::new();
+                    for _ in 0..ne {
+                        let r = ((lcg(&mut st) + 1.0) * 0.5 * m as f64) as usize % m;
+                        let c = ((lcg(&mut st) + 1.0) * 0.5 * m as f64) as usize % m;
+                        e.push((r.max(c), r.min(c), lcg(&mut st)));
+                    }
+                    terms.push((k, e));
+                }
+                // a repeated variable
+                terms.push((1, vec![(m - 1, 0, 0.7)]));
+                AffineLmi {
+                    constant: DMatrix::identity(m, m) * 10.0,
+                    terms,
+                }
+            })
+            .collect()
+    }
+
+    /// The sparse piece-wise assembly equals the dense formulas
+    /// `g_k = −Σ tr(W B_k)`, `H_kl = Σ tr(W B_k W B_l)`, and the structured
+    /// Cholesky solves `H x = b` like a dense one.
+    #[test]
+    fn sparse_assembly_and_factor_match_dense() {
+        let n = 7;
+        let blocks = random_blocks(n, 42);
+        let mut st = 7u64;
+        let v: Vec<f64> = (0..n).map(|_| 0.3 * lcg(&mut st)).collect();
+        let prep = Prepared::new(&blocks, n).unwrap();
+        let ev = prep.evaluate(&v).unwrap();
+        let mut g = vec![0.0; n];
+        let mut h = DMatrix::<f64>::zeros(n, n);
+        let dense = |b: &AffineLmi, k: usize| {
+            let m = b.dim();
+            let mut bk = DMatrix::<f64>::zeros(m, m);
+            for (j, e) in &b.terms {
+                if *j == k {
+                    for &(r, c, x) in e {
+                        bk[(r, c)] += x;
+                        if r != c {
+                            bk[(c, r)] += x;
+                        }
+                    }
+                }
+            }
+            bk
+        };
+        for b in &blocks {
+            let w = b.eval(&v).try_inverse().unwrap();
+            for k in 0..n {
+                let bk = dense(b, k);
+                g[k] -= (&w * &bk).trace();
+                for l in 0..n {
+                    h[(k, l)] += (&w * &bk * &w * dense(b, l)).trace();
+                }
+            }
+        }
+        for k in 0..n {
+            assert!((ev.grad[k] - g[k]).abs() <= 1e-12 * (1.0 + g[k].abs()));
+            for l in 0..n {
+                assert!(
+                    (ev.hess[(k, l)] - h[(k, l)]).abs() <= 1e-12 * (1.0 + h[(k, l)].abs()),
+                    "H[{k},{l}]: {} vs {}",
+                    ev.hess[(k, l)],
+                    h[(k, l)]
+                );
+            }
+        }
+        let rhs: Vec<f64> = (0..n).map(|i| 1.0 + i as f64).collect();
+        let x = prep.factor(&ev.hess).unwrap().solve(&rhs);
+        let want = h
+            .clone()
+            .cholesky()
+            .unwrap()
+            .solve(&nalgebra::DVector::from_vec(rhs));
+        for i in 0..n {
+            assert!((x[i] - want[i]).abs() <= 1e-10 * (1.0 + want[i].abs()));
+        }
+    }
+
+    /// `h(α) = −log(1 + α) − log(1 − α/2)` is minimal at α = 1/2; with `a < 0`
+    /// and every `μ ≥ 0` the line search is unbounded.
+    #[test]
+    fn exact_line_search() {
+        match line_minimize(0.0, &[1.0, -0.5]) {
+            LineMin::Step(a) => assert!((a - 0.5).abs() < 1e-12, "{a}"),
+            other => panic!("{other:?}"),
+        }
+        // a·α − log(1 + α): minimum at α = 1/a − 1.
+        match line_minimize(0.25, &[1.0]) {
+            LineMin::Step(a) => assert!((a - 3.0).abs() < 1e-10, "{a}"),
+            other => panic!("{other:?}"),
+        }
+        assert_eq!(line_minimize(-1.0, &[1.0, 0.0]), LineMin::Unbounded);
     }
 }

@@ -119,6 +119,9 @@ impl Default for Design {
     }
 }
 
+/// Relative accuracy of γ_min(r)'s certified duality gap in the barrier method.
+pub const BARRIER_TOL: f64 = 1e-9;
+
 /// Default decay rate of the `centered` objective.
 pub const DEFAULT_DECAY_RATE: f64 = 0.997;
 
@@ -203,6 +206,15 @@ pub struct SolverReport {
     pub newton_decrement: f64,
     /// The margin ε of the accepted solve (0 for `centered`).
     pub margin: f64,
+    /// Which method found the minimum of t: `barrier` (centred objective, with
+    /// a certified duality gap), or `clarabel`.
+    pub method: String,
+    /// Newton iterations of the barrier method (0 when Clarabel was used).
+    pub barrier_iterations: usize,
+    /// Wall time of the barrier method, seconds.
+    pub barrier_seconds: f64,
+    /// Certified duality gap of γ_min² from the barrier method (NaN otherwise).
+    pub barrier_gap: f64,
 }
 
 /// A certified controller.
@@ -366,6 +378,7 @@ pub fn synthesize(model: &LpvModel, graph: &Graph, design: &Design) -> Result<Sy
     let ti = p.t_index();
     let mut blocks: Vec<AffineLmi> = (0..p.lmis.len()).map(|i| p.affine_lmi(i)).collect();
     blocks.push(p.affine_s());
+    let mut barrier_report: Option<(usize, f64, f64)> = None;
     let mut solves = Solves {
         iterations: 0,
         solves: 0,
@@ -375,15 +388,41 @@ pub fn synthesize(model: &LpvModel, graph: &Graph, design: &Design) -> Result<Sy
 
     let (cert, gamma_min, margin, newton) = match design.objective {
         Objective::Centered => {
-            // Step 2: γ_min(r).
-            let out = solves.run(&ConicProblem {
-                n_vars: n,
-                blocks: &blocks,
-                margin: 0.0,
-                lower_bounds: vec![],
-                equalities: vec![],
-                objective: ConicObjective::Minimize(ti),
-            })?;
+            // Step 2: γ_min(r), by the path-following barrier method (a certified
+            // duality gap), with Clarabel as the fallback when it reports trouble.
+            let out = match barrier::minimize(&blocks, n, ti, None, BARRIER_TOL) {
+                Ok(b) => {
+                    barrier_report = Some((b.iterations, b.seconds, b.gap));
+                    ConicOutcome {
+                        status: "barrier".into(),
+                        solved: true,
+                        infeasible: false,
+                        iterations: 0,
+                        seconds: 0.0,
+                        x: b.x,
+                        margin_value: 0.0,
+                    }
+                }
+                Err(barrier::BarrierError::Infeasible) => {
+                    return Err(Error::Synthesis {
+                        status: "infeasible".into(),
+                        message: infeasible_message(
+                            design,
+                            l2,
+                            ln,
+                            "phase I proved no strictly feasible point exists",
+                        ),
+                    })
+                }
+                Err(_) => solves.run(&ConicProblem {
+                    n_vars: n,
+                    blocks: &blocks,
+                    margin: 0.0,
+                    lower_bounds: vec![],
+                    equalities: vec![],
+                    objective: ConicObjective::Minimize(ti),
+                })?,
+            };
             if out.infeasible {
                 return Err(Error::Synthesis {
                     status: "infeasible".into(),
@@ -446,15 +485,34 @@ pub fn synthesize(model: &LpvModel, graph: &Graph, design: &Design) -> Result<Sy
                     *k = map[*k];
                 }
             }
-            let nw = center::analytic_center(&fixed, &start, 1e-9, 200).map_err(|e| {
-                Error::Synthesis {
-                    status: "solver-failure".into(),
-                    message: format!(
-                        "the analytic centre (Newton) did not converge: {e:?}; with a decay rate \
-                         r the feasible set is bounded, so try r further from 1"
-                    ),
+            let nw = match center::analytic_center(&fixed, &start, 1e-9, 200) {
+                Ok(nw) => nw,
+                // Started next to the boundary the Hessian can be numerically
+                // singular: restart from Clarabel's max-margin point at the same t.
+                Err(first) => {
+                    let mm = solves.run(&ConicProblem {
+                        n_vars: n,
+                        blocks: &blocks,
+                        margin: 0.0,
+                        lower_bounds: vec![],
+                        equalities: vec![(ti, t_c)],
+                        objective: ConicObjective::MaxMargin,
+                    })?;
+                    let retry = if mm.solved && mm.margin_value > 0.0 {
+                        center::analytic_center(&fixed, &reduce(&mm.x), 1e-9, 200)
+                    } else {
+                        Err(first.clone())
+                    };
+                    retry.map_err(|e| Error::Synthesis {
+                        status: "solver-failure".into(),
+                        message: format!(
+                            "the analytic centre (Newton) did not converge: {first:?}, then \
+                             {e:?} from a max-margin start; with a decay rate r the feasible \
+                             set is bounded, so try r further from 1 or a larger backoff δ"
+                        ),
+                    })?
                 }
-            })?;
+            };
             let mut x = vec![0.0; n];
             for (j, &k) in free.iter().enumerate() {
                 x[k] = nw.v[j];
@@ -470,51 +528,86 @@ pub fn synthesize(model: &LpvModel, graph: &Graph, design: &Design) -> Result<Sy
             };
             let mut margin = design.margin.unwrap_or(default_margin);
             let mut tried = Vec::new();
-            loop {
-                let objective = if design.objective == Objective::Feasibility {
-                    ConicObjective::Feasibility
-                } else {
-                    ConicObjective::Minimize(ti)
-                };
-                let lower = if design.objective == Objective::Feasibility {
-                    vec![(ti, margin)]
-                } else {
-                    vec![]
-                };
-                let out = solves.run(&ConicProblem {
-                    n_vars: n,
-                    blocks: &blocks,
-                    margin,
-                    lower_bounds: lower,
-                    equalities: vec![],
-                    objective,
-                })?;
-                if out.infeasible {
-                    return Err(Error::Synthesis {
-                        status: "infeasible".into(),
-                        message: infeasible_message(design, l2, ln, &out.status),
-                    });
-                }
-                let cert = p.unpack(&out.x);
-                let ok = out.solved
-                    && gains_from(&p, model, &cert, design.sigma)
-                        .map(|g| check::check(model, &p, Some(&cert), &g).passed)
-                        .unwrap_or(false);
-                tried.push(format!("ε = {margin:e}: {}", out.status));
-                if ok {
-                    break (cert, None, margin, None);
-                }
-                // Back off: the answer violates ⪰ εI by the solver's tolerance.
-                margin = if margin < 1e-8 { 1e-8 } else { margin * 100.0 };
-                if margin > 1e-3 {
-                    return Err(Error::Synthesis {
-                        status: "check-failed".into(),
-                        message: format!(
+            // min-γ: the barrier method first (strictly feasible iterates, a
+            // certified gap); Clarabel with margin back-off when it reports trouble
+            // (e.g. without a decay rate the feasible set is unbounded).
+            let fast = if design.objective == Objective::MinGamma {
+                let shifted: Vec<AffineLmi> = blocks
+                    .iter()
+                    .map(|b| {
+                        let mut b = b.clone();
+                        for i in 0..b.dim() {
+                            b.constant[(i, i)] -= margin;
+                        }
+                        b
+                    })
+                    .collect();
+                barrier::minimize(&shifted, n, ti, None, BARRIER_TOL)
+                    .ok()
+                    .map(|b| {
+                        barrier_report = Some((b.iterations, b.seconds, b.gap));
+                        p.unpack(&b.x)
+                    })
+                    .filter(|c| {
+                        gains_from(&p, model, c, design.sigma)
+                            .map(|g| check::check(model, &p, Some(c), &g).passed)
+                            .unwrap_or(false)
+                    })
+            } else {
+                None
+            };
+            if fast.is_none() {
+                barrier_report = None;
+            }
+            if let Some(c) = fast {
+                (c, None, margin, None)
+            } else {
+                loop {
+                    let objective = if design.objective == Objective::Feasibility {
+                        ConicObjective::Feasibility
+                    } else {
+                        ConicObjective::Minimize(ti)
+                    };
+                    let lower = if design.objective == Objective::Feasibility {
+                        vec![(ti, margin)]
+                    } else {
+                        vec![]
+                    };
+                    let out = solves.run(&ConicProblem {
+                        n_vars: n,
+                        blocks: &blocks,
+                        margin,
+                        lower_bounds: lower,
+                        equalities: vec![],
+                        objective,
+                    })?;
+                    if out.infeasible {
+                        return Err(Error::Synthesis {
+                            status: "infeasible".into(),
+                            message: infeasible_message(design, l2, ln, &out.status),
+                        });
+                    }
+                    let cert = p.unpack(&out.x);
+                    let ok = out.solved
+                        && gains_from(&p, model, &cert, design.sigma)
+                            .map(|g| check::check(model, &p, Some(&cert), &g).passed)
+                            .unwrap_or(false);
+                    tried.push(format!("ε = {margin:e}: {}", out.status));
+                    if ok {
+                        break (cert, None, margin, None);
+                    }
+                    // Back off: the answer violates ⪰ εI by the solver's tolerance.
+                    margin = if margin < 1e-8 { 1e-8 } else { margin * 100.0 };
+                    if margin > 1e-3 {
+                        return Err(Error::Synthesis {
+                            status: "check-failed".into(),
+                            message: format!(
                             "no answer passed the independent check ({}); the margins are below \
                              what the solver can certify. Try the `centered` objective",
                             tried.join("; ")
                         ),
-                    });
+                        });
+                    }
                 }
             }
         }
@@ -546,6 +639,14 @@ pub fn synthesize(model: &LpvModel, graph: &Graph, design: &Design) -> Result<Sy
             newton_iterations: newton.as_ref().map_or(0, |n| n.iterations),
             newton_decrement: newton.as_ref().map_or(f64::NAN, |n| n.decrement),
             margin,
+            method: if barrier_report.is_some() {
+                "barrier".into()
+            } else {
+                "clarabel".into()
+            },
+            barrier_iterations: barrier_report.map_or(0, |b| b.0),
+            barrier_seconds: barrier_report.map_or(0.0, |b| b.1),
+            barrier_gap: barrier_report.map_or(f64::NAN, |b| b.2),
         },
         certificate: cert,
         check: report,
