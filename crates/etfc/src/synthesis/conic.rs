@@ -206,11 +206,11 @@ pub fn solve(p: &ConicProblem<'_>) -> Result<ConicOutcome, String> {
         ConicObjective::Minimize(k) => q[k] = 1.0,
         ConicObjective::MaxMargin => q[p.n_vars] = -1.0,
     }
-    // Clarabel's default tolerances (1e-8), deliberately: γ_min(r) of the paper's
-    // decay-rate LMI is approached only slowly as they tighten (0.322065 at 1e-8
-    // and 1e-9, 0.321443 at 1e-10, 0.321268 at 1e-12 — the infimum is not attained
-    // in a bounded region), so the centred γ = (1 + δ)·γ_min(r) is defined at this
-    // tolerance; the metrics move by < 0.1 % across it (README, "γ_min").
+    // Clarabel's default tolerances. On the paper's decay-rate min-t problem they
+    // stop 0.7 % above the certified γ_min(r) (0.322065 vs 0.319756), and tighter
+    // ones approach it only slowly (0.321443 at 1e-10, 0.321268 at 1e-12): that is
+    // why `synthesize` computes γ_min(r) with the barrier method (`barrier.rs`) and
+    // uses Clarabel as the fallback.
     let settings = DefaultSettingsBuilder::default()
         .verbose(false)
         .max_iter(200)
