@@ -307,7 +307,7 @@ impl Progress {
 impl Observer for Progress {
     fn step(&mut self, v: &StepView<'_>) {
         if let Some(b) = &self.bar {
-            if v.k % 64 == 0 {
+            if v.k.is_multiple_of(64) {
                 b.set_position(v.k as u64);
             }
         }

@@ -352,7 +352,7 @@ fn plane_path(rec: &Recorder, a: usize) -> Vec<(f64, f64)> {
         )
     };
     let mut out: Vec<(f64, f64)> = (0..n).step_by(stride).map(get).collect();
-    if n > 0 && (n - 1) % stride != 0 {
+    if n > 0 && !(n - 1).is_multiple_of(stride) {
         out.push(get(n - 1));
     }
     out

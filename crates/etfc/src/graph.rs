@@ -1066,7 +1066,10 @@ mod tests {
         assert_eq!(st.uniform_complete_weight(), Some(0.5));
         for i in [0, 7, n - 1] {
             assert_eq!(imp.neighbors(i).len(), n - 1);
-            assert_eq!(imp.neighbors(i).collect::<Vec<_>>(), st.neighbors(i).collect::<Vec<_>>());
+            assert_eq!(
+                imp.neighbors(i).collect::<Vec<_>>(),
+                st.neighbors(i).collect::<Vec<_>>()
+            );
             assert_eq!(imp.degree(i), st.degree(i));
         }
         let x: Vec<f64> = (0..n).map(|i| (i as f64 * 0.37).sin()).collect();

@@ -8,6 +8,11 @@
 //! simulation → metrics.
 
 #![warn(missing_docs)]
+// `!(x > 0.0)` is how this crate rejects NaN together with non-positive values:
+// the negated comparison is the point, not an accident.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+// Per-agent loops index several parallel arrays by the agent number.
+#![allow(clippy::needless_range_loop)]
 
 pub mod error;
 pub mod estimator;

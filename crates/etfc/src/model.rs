@@ -200,7 +200,7 @@ impl LpvModel {
                     "frame.heading_rate has a non-finite entry".into(),
                 ));
             }
-            if ny % 2 != 0 {
+            if !ny.is_multiple_of(2) {
                 return Err(Error::Model(format!(
                     "a rotating frame acts on output pairs, but ny = {ny} is odd"
                 )));

@@ -23,8 +23,8 @@ use crate::metrics::{Metrics, Observer, StepView};
 use crate::model::{LpvModel, Scheduling};
 use crate::trigger::{violated, TriggerMode};
 use nalgebra::DMatrix;
-use serde::{Deserialize, Serialize};
 use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
 use std::time::Instant;
 
 /// A rectangular disturbance pulse on one channel of one agent's `w`.

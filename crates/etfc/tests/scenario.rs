@@ -791,10 +791,7 @@ fn lpv_affine_terms_of_different_sizes() {
         A_LINE,
         "form = \"affine\"\nA = [[[1.0, 0.1], [0.0, 0.9]], [[1.0, 0.1, 0.0], [0.0, 0.7, 0.0]]]",
     );
-    rejected(
-        &text,
-        &["[agent].A", "matrix 2", "2×3", "must be square"],
-    );
+    rejected(&text, &["[agent].A", "matrix 2", "2×3", "must be square"]);
 }
 
 #[test]

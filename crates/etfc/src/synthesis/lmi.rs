@@ -80,6 +80,9 @@ pub struct LmiProblem {
     pub lmis: Vec<LmiData>,
 }
 
+/// One lower-triangle non-zero `(row, col, value)` of a coefficient matrix.
+pub type Entry = (usize, usize, f64);
+
 /// An affine symmetric matrix function `F(v) = C + Σ_k v_k B_k`, with each `B_k`
 /// stored as its lower-triangle non-zeros `(row, col, value)`, `row ≥ col`.
 #[derive(Debug, Clone)]
@@ -87,7 +90,7 @@ pub struct AffineLmi {
     /// Constant part `C`.
     pub constant: DMatrix<f64>,
     /// `(variable index, lower-triangle entries)` for every variable that appears.
-    pub terms: Vec<(usize, Vec<(usize, usize, f64)>)>,
+    pub terms: Vec<(usize, Vec<Entry>)>,
 }
 
 impl AffineLmi {
