@@ -89,9 +89,12 @@ pub struct VerifyReport {
     pub passed: bool,
 }
 
-/// The analysis LMI of item 1 at one vertex and λ, as an affine function of
-/// `(svec-free upper-triangle P, t)`; variables: P entries then t.
-fn analysis_lmi(p: &LmiProblem, i: usize, gains: &Gains) -> AffineLmi {
+/// `Φ = [A_CL B_e B_f]`, `Ψ = [C_η̂ D_η̂e D_η̂f]`, `Ω = [C_z 0 0]` of LMI `i` for fixed gains.
+fn closed_loop_rows(
+    p: &LmiProblem,
+    i: usize,
+    gains: &Gains,
+) -> (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>) {
     let d = &p.lmis[i];
     let (npsi, ny, nf) = (p.npsi, p.ny, p.nf);
     let m = npsi + ny + nf;
@@ -106,6 +109,14 @@ fn analysis_lmi(p: &LmiProblem, i: usize, gains: &Gains) -> AffineLmi {
     psi.view_mut((0, npsi + ny), (ny, nf)).copy_from(&d.d_eta_f);
     let mut om = DMatrix::zeros(ny, m);
     om.view_mut((0, 0), (ny, npsi)).copy_from(&d.c_z);
+    (phi, psi, om)
+}
+
+/// The analysis LMI of item 1 at one vertex and λ, as an affine function of
+/// `(svec-free upper-triangle P, t)`; variables: P entries then t.
+fn analysis_lmi(p: &LmiProblem, i: usize, gains: &Gains) -> AffineLmi {
+    let (npsi, ny, nf) = (p.npsi, p.ny, p.nf);
+    let (phi, psi, om) = closed_loop_rows(p, i, gains);
     let mut constant = -(psi.transpose() * &psi) * p.sigma - om.transpose() * &om;
     for j in 0..ny {
         constant[(npsi + j, npsi + j)] += 1.0;
@@ -222,20 +233,9 @@ fn gains_certificate(p: &LmiProblem, gains: &Gains, backoff: f64) -> Result<(f64
     let pm = p_from(&mm.x[..np], npsi);
     let mut worst = min_eigenvalues(&pm).1;
     for i in 0..p.lmis.len() {
-        let d = &p.lmis[i];
-        let a_cl = closed_loop(p, i, gains);
         let (ny, nf) = (p.ny, p.nf);
         let m = npsi + ny + nf;
-        let mut phi = DMatrix::zeros(npsi, m);
-        phi.view_mut((0, 0), (npsi, npsi)).copy_from(&a_cl);
-        phi.view_mut((0, npsi), (npsi, ny)).copy_from(&d.b_e);
-        phi.view_mut((0, npsi + ny), (npsi, nf)).copy_from(&d.b_f);
-        let mut psi = DMatrix::zeros(ny, m);
-        psi.view_mut((0, 0), (ny, npsi)).copy_from(&d.c_eta);
-        psi.view_mut((0, npsi), (ny, ny)).copy_from(&d.d_eta_e);
-        psi.view_mut((0, npsi + ny), (ny, nf)).copy_from(&d.d_eta_f);
-        let mut om = DMatrix::zeros(ny, m);
-        om.view_mut((0, 0), (ny, npsi)).copy_from(&d.c_z);
+        let (phi, psi, om) = closed_loop_rows(p, i, gains);
         let mut r1 = DMatrix::zeros(m, m);
         r1.view_mut((0, 0), (npsi, npsi)).copy_from(&pm);
         for j in 0..ny {
@@ -379,14 +379,7 @@ pub fn verify(
     });
     if let Some(c) = certificate {
         // The published LMI (r = 1); a decay-rate certificate implies it.
-        let n1 = p.nx + p.ny;
-        let fits = c.s.shape() == (p.npsi, p.npsi)
-            && c.g1.len() == p.s
-            && c.g2.len() == p.s
-            && c.k1.len() == p.s
-            && c.g1.iter().all(|m| m.shape() == (n1, n1))
-            && c.g2.iter().all(|m| m.shape() == (p.ny, p.ny))
-            && c.k1.iter().all(|m| m.shape() == (p.nu, n1));
+        let fits = c.fits(&p);
         let worst = if fits {
             (0..p.lmis.len())
                 .map(|i| min_eigenvalues(&p.lmi_matrix(i, c, true)).1)

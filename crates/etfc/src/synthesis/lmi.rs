@@ -32,6 +32,20 @@ pub struct Certificate {
     pub t: f64,
 }
 
+impl Certificate {
+    /// Whether the matrix sizes fit `p` (vertex count, `S`, `G1`, `G2`, `K1`).
+    pub fn fits(&self, p: &LmiProblem) -> bool {
+        let n1 = p.nx + p.ny;
+        self.s.shape() == (p.npsi, p.npsi)
+            && self.g1.len() == p.s
+            && self.g2.len() == p.s
+            && self.k1.len() == p.s
+            && self.g1.iter().all(|m| m.shape() == (n1, n1))
+            && self.g2.iter().all(|m| m.shape() == (p.ny, p.ny))
+            && self.k1.iter().all(|m| m.shape() == (p.nu, n1))
+    }
+}
+
 /// The fixed matrices of (M4i3) at one vertex and one `λ`.
 #[derive(Debug, Clone)]
 pub struct LmiData {

@@ -675,14 +675,7 @@ pub fn recheck(
         design.effective_decay_rate(),
     );
     if let Some(c) = certificate {
-        let n1 = p.nx + p.ny;
-        let ok = c.s.shape() == (p.npsi, p.npsi)
-            && c.g1.len() == p.s
-            && c.g2.len() == p.s
-            && c.k1.len() == p.s
-            && c.g1.iter().all(|m| m.shape() == (n1, n1))
-            && c.g2.iter().all(|m| m.shape() == (p.ny, p.ny))
-            && c.k1.iter().all(|m| m.shape() == (p.nu, n1));
+        let ok = c.fits(&p);
         if !ok {
             return Err(Error::Gains(
                 "the certificate's matrix sizes do not fit the scenario".into(),
