@@ -66,18 +66,16 @@ struct CertificateFile {
 #[derive(Serialize, Deserialize)]
 struct GainsFile {
     vertices: Vec<VertexFile>,
-    #[serde(default = "nan")]
-    gamma: f64,
-    #[serde(default = "nan")]
-    sigma: f64,
+    /// `null` or absent when unknown (NaN in memory).
+    #[serde(default)]
+    gamma: Option<f64>,
+    /// `null` or absent when unknown (NaN in memory).
+    #[serde(default)]
+    sigma: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     certificate: Option<CertificateFile>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     synthesis: Option<serde_json::Value>,
-}
-
-fn nan() -> f64 {
-    f64::NAN
 }
 
 /// Row-major nested arrays of a matrix.
@@ -177,8 +175,8 @@ impl Gains {
                     fzeta: to_rows(&v.fzeta),
                 })
                 .collect(),
-            gamma: self.gamma,
-            sigma: self.sigma,
+            gamma: self.gamma.is_finite().then_some(self.gamma),
+            sigma: self.sigma.is_finite().then_some(self.sigma),
             certificate: certificate.map(|c| CertificateFile {
                 s: to_rows(&c.s),
                 g1: c.g1.iter().map(to_rows).collect(),
@@ -238,8 +236,8 @@ impl Gains {
         Ok((
             Gains {
                 vertices,
-                gamma: f.gamma,
-                sigma: f.sigma,
+                gamma: f.gamma.unwrap_or(f64::NAN),
+                sigma: f.sigma.unwrap_or(f64::NAN),
             },
             cert,
         ))

@@ -239,6 +239,19 @@ fn product_extremes(a: (Option<f64>, f64), b: (Option<f64>, f64)) -> (f64, f64) 
     (l2, a.1 + b.1)
 }
 
+/// Weighted degrees (and so λN ≤ 2·d_max) must stay finite in f64.
+fn check_degrees(degree: &[f64]) -> Result<()> {
+    match degree.iter().position(|d| !(d.is_finite() && *d < 1e150)) {
+        Some(i) => Err(Error::Graph(format!(
+            "agent {}: the weighted degree {:e} overflows (λN would not be finite); scale the \
+             weights down",
+            i + 1,
+            degree[i]
+        ))),
+        None => Ok(()),
+    }
+}
+
 fn graph_err(msg: String) -> Error {
     Error::Graph(msg)
 }
@@ -622,6 +635,7 @@ impl Graph {
         let degree: Vec<f64> = (0..n)
             .map(|i| adj[start[i]..start[i + 1]].iter().map(|&(_, w)| w).sum())
             .collect();
+        check_degrees(&degree)?;
         let uniform_weight = match adj.first() {
             Some(&(_, w)) if adj.iter().all(|&(_, x)| x == w) => Some(w),
             _ => None,
@@ -649,6 +663,7 @@ impl Graph {
         for d in &mut self.degree {
             *d *= w;
         }
+        check_degrees(&self.degree)?;
         self.uniform_weight = self.uniform_weight.map(|u| u * w);
         Ok(self)
     }

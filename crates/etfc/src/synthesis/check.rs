@@ -14,7 +14,10 @@ use crate::model::LpvModel;
 use nalgebra::DMatrix;
 use serde::Serialize;
 
-/// Smallest Jacobi-scaled eigenvalue an LMI must have to count as certified.
+/// Smallest Jacobi-scaled eigenvalue an LMI must have to count as certified
+/// (the scaled matrix is congruent to the LMI, so its positivity is the LMI's;
+/// the raw smallest eigenvalue is reported, not required: at extreme model
+/// scales its rounding error exceeds it).
 ///
 /// After scaling, the matrix has a unit diagonal and its entries are O(1); f64
 /// rounding in assembling and decomposing it is ~1e−14, so 1e−10 leaves four
@@ -137,7 +140,7 @@ pub fn check(
             min_raw = min_raw.min(raw);
             min_scaled = min_scaled.min(scaled);
             let d = &p.lmis[i];
-            if !(scaled > CERT_TOL) || !(raw > 0.0) {
+            if !(scaled > CERT_TOL) {
                 failures.push(format!(
                     "LMI (M4i1) at vertex {} and λ = {:.6} is not certified: smallest eigenvalue \
                      {raw:.3e} (scaled {scaled:.3e}, needs > {CERT_TOL:e})",
@@ -154,7 +157,7 @@ pub fn check(
         }
         let (raw, scaled) = min_eigenvalues(&c.s);
         s_min = raw;
-        if !(scaled > CERT_TOL) || !(raw > 0.0) {
+        if !(scaled > CERT_TOL) {
             failures.push(format!(
                 "S is not positive definite: smallest eigenvalue {raw:.3e}"
             ));
