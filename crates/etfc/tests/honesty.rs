@@ -571,10 +571,6 @@ fn equivalent_models_have_the_mapped_certificate() {
 /// `synthesize` must not claim "the LMI has no solution" for a model that is
 /// feasible (shown by the mapped certificate above).
 #[test]
-#[ignore = "bug: synthesize reports status `infeasible` (\"the LMI (M4i1) has no solution\") on \
-            models equivalent to feasible ones: plain agent with x' = 1e6·x (PrimalInfeasible) and \
-            the unicycle with C_y × 1e-6 (AlmostPrimalInfeasible); Clarabel's infeasibility status \
-            is passed on as a fact"]
 fn no_false_infeasibility_claims_on_equivalent_models() {
     let graph = Graph::complete(3).unwrap();
     let d = Design::default();

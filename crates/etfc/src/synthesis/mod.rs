@@ -328,6 +328,42 @@ fn infeasible_message(design: &Design, l2: f64, ln: f64, what: &str) -> String {
     msg
 }
 
+/// Clarabel says "infeasible": report it as proven only when it is — σ·λN² ≥ 1
+/// (the e→η̂ block), or the barrier method's phase I proves it with a dual
+/// certificate; otherwise it is a solver failure (badly scaled models can make
+/// Clarabel claim infeasibility of a feasible problem).
+fn clarabel_infeasible(
+    blocks: &[AffineLmi],
+    n: usize,
+    ti: usize,
+    design: &Design,
+    l2: f64,
+    ln: f64,
+    status: &str,
+) -> Error {
+    let proven = design.sigma * ln * ln >= 1.0
+        || matches!(
+            barrier::minimize(blocks, n, ti, None, BARRIER_TOL),
+            Err(barrier::BarrierError::Infeasible)
+        );
+    if proven {
+        Error::Synthesis {
+            status: "infeasible".into(),
+            message: infeasible_message(design, l2, ln, status),
+        }
+    } else {
+        Error::Synthesis {
+            status: "solver-failure".into(),
+            message: format!(
+                "Clarabel reports the LMI (M4i1) infeasible ({status}), but this is not proven: \
+                 the barrier method's phase I found no certificate of infeasibility. The model \
+                 may be badly scaled (entries spanning many decades): try rescaling states, \
+                 inputs or outputs to O(1) units"
+            ),
+        }
+    }
+}
+
 struct Solves {
     iterations: u32,
     solves: usize,
@@ -424,10 +460,15 @@ pub fn synthesize(model: &LpvModel, graph: &Graph, design: &Design) -> Result<Sy
                 })?,
             };
             if out.infeasible {
-                return Err(Error::Synthesis {
-                    status: "infeasible".into(),
-                    message: infeasible_message(design, l2, ln, &out.status),
-                });
+                return Err(clarabel_infeasible(
+                    &blocks,
+                    n,
+                    ti,
+                    design,
+                    l2,
+                    ln,
+                    &out.status,
+                ));
             }
             if !out.solved {
                 return Err(Error::Synthesis {
@@ -582,10 +623,15 @@ pub fn synthesize(model: &LpvModel, graph: &Graph, design: &Design) -> Result<Sy
                         objective,
                     })?;
                     if out.infeasible {
-                        return Err(Error::Synthesis {
-                            status: "infeasible".into(),
-                            message: infeasible_message(design, l2, ln, &out.status),
-                        });
+                        return Err(clarabel_infeasible(
+                            &blocks,
+                            n,
+                            ti,
+                            design,
+                            l2,
+                            ln,
+                            &out.status,
+                        ));
                     }
                     let cert = p.unpack(&out.x);
                     let ok = out.solved
