@@ -205,19 +205,33 @@ fn gains_certificate(p: &LmiProblem, gains: &Gains, backoff: f64) -> Result<(f64
             message: m,
         })
     };
-    let out = solve(ConicProblem {
-        n_vars: np + 1,
-        blocks: &blocks,
-        margin: 0.0,
-        lower_bounds: vec![],
-        equalities: vec![],
-        objective: ConicObjective::Minimize(ti),
-    })?;
-    if !out.solved {
-        return Ok((f64::NAN, f64::NAN, f64::NAN));
-    }
-    let t_min = out.x[ti].max(0.0);
+    // min t: the barrier method first (certified gap, strictly feasible iterate),
+    // Clarabel as the fallback.
+    let fast = crate::synthesis::barrier::minimize(&blocks, np + 1, ti, None, 1e-9).ok();
+    let t_min = match &fast {
+        Some(b) => b.x[ti].max(0.0),
+        None => {
+            let out = solve(ConicProblem {
+                n_vars: np + 1,
+                blocks: &blocks,
+                margin: 0.0,
+                lower_bounds: vec![],
+                equalities: vec![],
+                objective: ConicObjective::Minimize(ti),
+            })?;
+            if !out.solved {
+                return Ok((f64::NAN, f64::NAN, f64::NAN));
+            }
+            out.x[ti].max(0.0)
+        }
+    };
     let t_c = t_min * (1.0 + backoff).powi(2) + 1e-12;
+    // Candidate P: the barrier's point (t raised keeps it strictly feasible) and
+    // Clarabel's max-margin point at t_c; the better recheck counts.
+    let mut candidates: Vec<Vec<f64>> = Vec::new();
+    if let Some(b) = &fast {
+        candidates.push(b.x[..np].to_vec());
+    }
     let mm = solve(ConicProblem {
         n_vars: np + 1,
         blocks: &blocks,
@@ -226,30 +240,40 @@ fn gains_certificate(p: &LmiProblem, gains: &Gains, backoff: f64) -> Result<(f64
         equalities: vec![(ti, t_c)],
         objective: ConicObjective::MaxMargin,
     })?;
-    if !mm.solved {
+    if mm.solved {
+        candidates.push(mm.x[..np].to_vec());
+    }
+    if candidates.is_empty() {
         return Ok((f64::NAN, t_min.sqrt(), f64::NAN));
     }
-    // Recheck from P directly, not from the affine representation.
-    let pm = p_from(&mm.x[..np], npsi);
-    let mut worst = min_eigenvalues(&pm).1;
-    for i in 0..p.lmis.len() {
-        let (ny, nf) = (p.ny, p.nf);
-        let m = npsi + ny + nf;
-        let (phi, psi, om) = closed_loop_rows(p, i, gains);
-        let mut r1 = DMatrix::zeros(m, m);
-        r1.view_mut((0, 0), (npsi, npsi)).copy_from(&pm);
-        for j in 0..ny {
-            r1[(npsi + j, npsi + j)] = 1.0;
+    let recheck = |pv: &[f64]| -> f64 {
+        // From P directly, not from the affine representation.
+        let pm = p_from(pv, npsi);
+        let mut worst = min_eigenvalues(&pm).1;
+        for i in 0..p.lmis.len() {
+            let (ny, nf) = (p.ny, p.nf);
+            let m = npsi + ny + nf;
+            let (phi, psi, om) = closed_loop_rows(p, i, gains);
+            let mut r1 = DMatrix::zeros(m, m);
+            r1.view_mut((0, 0), (npsi, npsi)).copy_from(&pm);
+            for j in 0..ny {
+                r1[(npsi + j, npsi + j)] = 1.0;
+            }
+            for j in 0..nf {
+                r1[(npsi + ny + j, npsi + ny + j)] = t_c;
+            }
+            let f = r1
+                - phi.transpose() * &pm * &phi
+                - psi.transpose() * &psi * p.sigma
+                - om.transpose() * &om;
+            worst = worst.min(min_eigenvalues(&f).1);
         }
-        for j in 0..nf {
-            r1[(npsi + ny + j, npsi + ny + j)] = t_c;
-        }
-        let f = r1
-            - phi.transpose() * &pm * &phi
-            - psi.transpose() * &psi * p.sigma
-            - om.transpose() * &om;
-        worst = worst.min(min_eigenvalues(&f).1);
-    }
+        worst
+    };
+    let worst = candidates
+        .iter()
+        .map(|c| recheck(c))
+        .fold(f64::NEG_INFINITY, f64::max);
     Ok((t_c.sqrt(), t_min.sqrt(), worst))
 }
 
