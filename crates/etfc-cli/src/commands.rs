@@ -312,12 +312,7 @@ fn cmd_simulate(
     // Gains: from a file (any tool), or synthesized now.
     let (gains, synthesis) = match gains_file {
         Some(p) => {
-            let text =
-                std::fs::read_to_string(p).map_err(|e| input(format!("{}: {e}", p.display())))?;
-            let (g, cert) =
-                Gains::from_json(&text).map_err(|e| input(format!("{}: {e}", p.display())))?;
-            g.validate_for(&sc.model)
-                .map_err(|e| input(format!("{}: {e}", p.display())))?;
+            let (g, cert) = read_gains(p, &sc)?;
             let report = synthesis::recheck(&sc.model, &sc.graph, &sc.design, &g, cert.as_ref())
                 .map_err(|e| input(format!("{}: {e}", p.display())))?;
             for f in report.failures.iter().chain(&report.warnings) {

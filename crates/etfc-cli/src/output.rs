@@ -283,17 +283,11 @@ impl Progress {
     /// A bar for `steps` steps of `label`, shown when `agent_steps` is large
     /// enough to take about a second.
     pub fn new(label: &str, steps: usize, agent_steps: usize) -> Self {
-        let show = std::io::stderr().is_terminal() && agent_steps > 20_000_000;
-        let bar = show.then(|| {
-            let b = ProgressBar::with_draw_target(Some(steps as u64), ProgressDrawTarget::stderr());
-            b.set_style(
-                ProgressStyle::with_template("{msg:>6} [{bar:40}] {pos}/{len} steps ({eta})")
-                    .expect("template")
-                    .progress_chars("=> "),
-            );
-            b.set_message(label.to_string());
-            b
-        });
+        let bar = if agent_steps > 20_000_000 {
+            count_bar(label, steps)
+        } else {
+            None
+        };
         Progress { bar }
     }
     /// Ends the bar.
