@@ -14,8 +14,10 @@
 // Per-agent loops index several parallel arrays by the agent number.
 #![allow(clippy::needless_range_loop)]
 
+pub mod agent;
 pub mod error;
 pub mod estimator;
+pub mod faults;
 pub mod gains;
 pub mod graph;
 pub mod metrics;

@@ -14,6 +14,8 @@
 //! A state-coordinate change `x' = s·x` (s = 1e−6, 1e6) of the plain agent must
 //! not change the answer: the LMI is transformed by a congruence, the analytic
 //! centre is equivariant, so γ is the same and `F_x' = F_x / s`, `F_ζ' = F_ζ`.
+// `!(x > tol)` is meant: it also rejects NaN.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 mod common;
 

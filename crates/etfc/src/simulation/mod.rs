@@ -17,12 +17,12 @@
 
 use crate::error::{Error, Result};
 use crate::estimator::{CleHeading, EstimatorKind};
+use crate::faults::Faults;
 use crate::gains::Gains;
 use crate::graph::Graph;
 use crate::metrics::{Metrics, Observer, StepView};
 use crate::model::{LpvModel, Scheduling};
 use crate::trigger::{violated, TriggerMode};
-use nalgebra::DMatrix;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
@@ -74,6 +74,8 @@ pub struct SimConfig {
     /// Exogenous signals per step, replacing references, pulses and the
     /// scheduling map (used by `verify` for the ℓ2 test of Theorem 1).
     pub exogenous: Option<Exogenous>,
+    /// Message loss and delay (beyond the paper; none by default).
+    pub faults: Faults,
 }
 
 /// Per-step exogenous signals (`K` steps): references, disturbances and,
@@ -108,6 +110,7 @@ impl SimConfig {
             initial_heading: vec![0.0; n],
             disturbances: vec![],
             exogenous: None,
+            faults: Faults::default(),
         }
     }
 
@@ -206,6 +209,10 @@ impl SimConfig {
                 ));
             }
         }
+        self.faults.validate()?;
+        if self.faults.is_active() && self.exogenous.is_some() {
+            return e("faults and exogenous signals cannot be combined".into());
+        }
         if let Some(x) = &self.exogenous {
             let kk = self.steps(model.ts);
             if x.r.len() != kk * n * model.ny() || x.w.len() != kk * n * model.nw() {
@@ -229,382 +236,19 @@ impl SimConfig {
     }
 }
 
-/// The Laplacian product `out_i = Σ_j L_ij v_j` on blocks of width `w`
-/// (eq. (4)): `O(N + E)` on sparse graphs, `O(N)` on a complete graph with one
-/// common weight `c`, where `Σ_j L_ij v_j = c·(N·v_i − Σ_j v_j)`.
-struct Laplacian<'a> {
-    g: &'a Graph,
-    complete: Option<f64>,
-    w: usize,
-}
+mod agents;
+mod kernels;
 
-impl<'a> Laplacian<'a> {
-    fn new(g: &'a Graph, w: usize) -> Self {
-        Laplacian {
-            g,
-            complete: g.uniform_complete_weight(),
-            w,
-        }
-    }
+pub use agents::{simulate_agents, Assembler, CLE_AGENTS_MAX};
 
-    fn apply(&self, v: &[f64], out: &mut [f64]) {
-        let (n, w) = (self.g.n(), self.w);
-        if let Some(c) = self.complete {
-            let mut sum = [0.0f64; 8];
-            let mut big = Vec::new();
-            let sum: &mut [f64] = if w <= 8 {
-                &mut sum[..w]
-            } else {
-                big.resize(w, 0.0);
-                &mut big
-            };
-            for vi in v.chunks_exact(w) {
-                for (s, x) in sum.iter_mut().zip(vi) {
-                    *s += x;
-                }
-            }
-            let nf = n as f64;
-            for (oi, vi) in out.chunks_exact_mut(w).zip(v.chunks_exact(w)) {
-                for q in 0..w {
-                    oi[q] = c * (nf * vi[q] - sum[q]);
-                }
-            }
-            return;
-        }
-        match w {
-            1 => self.apply_sparse::<1>(v, out),
-            2 => self.apply_sparse::<2>(v, out),
-            3 => self.apply_sparse::<3>(v, out),
-            4 => self.apply_sparse::<4>(v, out),
-            _ => {
-                for i in 0..n {
-                    let d = self.g.degree(i);
-                    let oi = &mut out[i * w..(i + 1) * w];
-                    for q in 0..w {
-                        oi[q] = d * v[i * w + q];
-                    }
-                    for &(j, wij) in self.g.stored_neighbors(i) {
-                        let vj = &v[j * w..(j + 1) * w];
-                        for q in 0..w {
-                            oi[q] -= wij * vj[q];
-                        }
-                    }
-                }
-            }
-        }
-    }
-
-    /// The sparse product with a block width known at compile time.
-    fn apply_sparse<const W: usize>(&self, v: &[f64], out: &mut [f64]) {
-        let blocks: &[[f64; W]] = as_blocks(v);
-        let outb: &mut [[f64; W]] = as_blocks_mut(out);
-        for (i, oi) in outb.iter_mut().enumerate() {
-            let d = self.g.degree(i);
-            let mut acc = [0.0; W];
-            for q in 0..W {
-                acc[q] = d * blocks[i][q];
-            }
-            for &(j, wij) in self.g.stored_neighbors(i) {
-                let vj = &blocks[j];
-                for q in 0..W {
-                    acc[q] -= wij * vj[q];
-                }
-            }
-            *oi = acc;
-        }
-    }
-
-    /// `out += L·Δv` where `Δv` is non-zero only at the agents `idx` (values
-    /// `dv`, `w` per agent): `O(Σ deg)` on sparse graphs, `O(N)` on a complete one.
-    fn add_delta(&self, idx: &[usize], dv: &[f64], out: &mut [f64]) {
-        let w = self.w;
-        if let Some(c) = self.complete {
-            let nf = self.g.n() as f64;
-            let mut sum = vec![0.0; w];
-            for d in dv.chunks_exact(w) {
-                for q in 0..w {
-                    sum[q] += d[q];
-                }
-            }
-            for o in out.chunks_exact_mut(w) {
-                for q in 0..w {
-                    o[q] -= c * sum[q];
-                }
-            }
-            for (&i, d) in idx.iter().zip(dv.chunks_exact(w)) {
-                for q in 0..w {
-                    out[i * w + q] += c * nf * d[q];
-                }
-            }
-            return;
-        }
-        for (&i, d) in idx.iter().zip(dv.chunks_exact(w)) {
-            let di = self.g.degree(i);
-            for q in 0..w {
-                out[i * w + q] += di * d[q];
-            }
-            for &(j, wij) in self.g.stored_neighbors(i) {
-                for q in 0..w {
-                    out[j * w + q] -= wij * d[q];
-                }
-            }
-        }
-    }
-}
-
-#[inline]
-fn sq(v: &[f64]) -> f64 {
-    v.iter().map(|x| x * x).sum()
-}
-
-/// `&[f64]` (length a multiple of `W`) as `&[[f64; W]]`.
-fn as_blocks<const W: usize>(v: &[f64]) -> &[[f64; W]] {
-    let (blocks, rest) = v.as_chunks::<W>();
-    debug_assert!(rest.is_empty());
-    blocks
-}
-
-/// `&mut [f64]` as `&mut [[f64; W]]`.
-fn as_blocks_mut<const W: usize>(v: &mut [f64]) -> &mut [[f64; W]] {
-    let (blocks, rest) = v.as_chunks_mut::<W>();
-    debug_assert!(rest.is_empty());
-    blocks
-}
-
-/// Agents per parallel task.
-const CHUNK: usize = 1024;
-/// Below this many agents the per-agent loops run on the calling thread.
-pub const PARALLEL_MIN_AGENTS: usize = 4096;
-
-/// `v ← R(φ)·v` on pairs with precomputed `(cos φ, sin φ)`.
-#[inline]
-fn rot_into(cs: (f64, f64), v: &mut [f64]) {
-    let (c, s) = cs;
-    for pair in v.chunks_exact_mut(2) {
-        let (a, b) = (pair[0], pair[1]);
-        pair[0] = c * a + s * b;
-        pair[1] = -s * a + c * b;
-    }
-}
-
-/// `v ← R(φ)ᵀ·v` on pairs with precomputed `(cos φ, sin φ)`.
-#[inline]
-fn rot_world(cs: (f64, f64), v: &mut [f64]) {
-    rot_into((cs.0, -cs.1), v);
-}
-
-/// The model evaluated for simulation, without allocation per step.
-///
-/// The vertex matrices are stacked row-major, `[A^1 … A^s]` and
-/// `[F^1 … F^s]` with `F^l = [F_x^l F_ζ^l]`, so that `Σ_l α_l M^l v` is one
-/// dot product per row with the stacked vector `α ⊗ v`; matrices that do not
-/// depend on θ are applied once instead of once per vertex.
-#[derive(Clone)]
-struct Eval<'a> {
-    model: &'a LpvModel,
-    clamp: bool,
-    nx: usize,
-    s: usize,
-    a_rows: Vec<f64>,
-    bu_rows: Vec<f64>,
-    bw_rows: Vec<f64>,
-    cy_rows: Vec<f64>,
-    f_rows: Vec<f64>,
-    cy_const: bool,
-    bu_const: bool,
-    bw_const: bool,
-    c_phi: Vec<f64>,
-    theta: Vec<f64>,
-    fixed_theta: bool,
-    fixed_buf: Vec<f64>,
-    zbuf: Vec<f64>,
-}
-
-/// Row-major `[M^1 … M^s]` (or just `M^1` when `single`).
-fn stack_rows(ms: &[&DMatrix<f64>], single: bool) -> Vec<f64> {
-    let ms = if single { &ms[..1] } else { ms };
-    let (r, c) = ms[0].shape();
-    let mut out = Vec::with_capacity(r * c * ms.len());
-    for i in 0..r {
-        for m in ms {
-            for j in 0..c {
-                out.push(m[(i, j)]);
-            }
-        }
-    }
-    out
-}
-
-#[inline]
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    let mut acc = [0.0f64; 4];
-    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
-    let (ra, rb) = (ca.remainder(), cb.remainder());
-    for (x, y) in ca.zip(cb) {
-        for q in 0..4 {
-            acc[q] += x[q] * y[q];
-        }
-    }
-    let mut s = (acc[0] + acc[1]) + (acc[2] + acc[3]);
-    for (x, y) in ra.iter().zip(rb) {
-        s += x * y;
-    }
-    s
-}
-
-/// `out[r] = rows[r]·z` (add when `add`).
-#[inline]
-fn rows_times(rows: &[f64], z: &[f64], out: &mut [f64], add: bool) {
-    let w = z.len();
-    for (o, row) in out.iter_mut().zip(rows.chunks_exact(w)) {
-        let v = dot(row, z);
-        if add {
-            *o += v;
-        } else {
-            *o = v;
-        }
-    }
-}
-
-/// `buf = α ⊗ v` (vertex-major).
-#[inline]
-fn kron_into(alpha: &[f64], v: &[f64], buf: &mut [f64]) {
-    let n = v.len();
-    for (l, a) in alpha.iter().enumerate() {
-        for (b, x) in buf[l * n..(l + 1) * n].iter_mut().zip(v) {
-            *b = a * x;
-        }
-    }
-}
-
-impl<'a> Eval<'a> {
-    fn new(model: &'a LpvModel, gains: &'a Gains, controller: Scheduling) -> Self {
-        let v = &model.vertices;
-        let all = |f: &dyn Fn(&crate::model::VertexMatrices) -> &DMatrix<f64>| {
-            v.iter().all(|m| f(m) == f(&v[0]))
-        };
-        let (cy_const, bu_const, bw_const) = (all(&|m| &m.cy), all(&|m| &m.bu), all(&|m| &m.bw));
-        let pick =
-            |f: &dyn Fn(&crate::model::VertexMatrices) -> &DMatrix<f64>| -> Vec<&DMatrix<f64>> {
-                v.iter().map(f).collect()
-            };
-        let f_full: Vec<DMatrix<f64>> = gains
-            .vertices
-            .iter()
-            .map(|g| {
-                let mut f = DMatrix::zeros(g.fx.nrows(), g.fx.ncols() + g.fzeta.ncols());
-                f.columns_mut(0, g.fx.ncols()).copy_from(&g.fx);
-                f.columns_mut(g.fx.ncols(), g.fzeta.ncols())
-                    .copy_from(&g.fzeta);
-                f
-            })
-            .collect();
-        let f_refs: Vec<&DMatrix<f64>> = f_full.iter().collect();
-        let (nx, nu, nw, ny, s) = (model.nx(), model.nu(), model.nw(), model.ny(), v.len());
-        Eval {
-            model,
-            clamp: controller == Scheduling::Clamp,
-            nx,
-            s,
-            a_rows: stack_rows(&pick(&|m| &m.a), false),
-            bu_rows: stack_rows(&pick(&|m| &m.bu), bu_const),
-            bw_rows: stack_rows(&pick(&|m| &m.bw), bw_const),
-            cy_rows: stack_rows(&pick(&|m| &m.cy), cy_const),
-            f_rows: stack_rows(&f_refs, false),
-            cy_const,
-            bu_const,
-            bw_const,
-            c_phi: model
-                .heading_rate
-                .as_ref()
-                .map_or(vec![0.0; nx], |c| c.iter().copied().collect()),
-            theta: vec![0.0; model.ntheta()],
-            fixed_theta: false,
-            fixed_buf: vec![0.0; model.ntheta()],
-            zbuf: vec![0.0; s * (nx + ny).max(nu).max(nw)],
-        }
-    }
-
-    /// Plant convex coordinates at `θ = C_θ x` (or the common exogenous θ)
-    /// into `alpha`; `true` when θ ∈ Θ.
-    fn coords(&mut self, x: &[f64], alpha: &mut [f64]) -> bool {
-        if self.fixed_theta {
-            self.theta.copy_from_slice(&self.fixed_buf);
-        } else {
-            self.model.scheduling_into(x, &mut self.theta);
-        }
-        self.model
-            .convex_coordinates_into(&self.theta, false, alpha);
-        self.model.contains(&self.theta)
-    }
-
-    /// Controller coordinates (clamped or extrapolated) for the last `coords` call.
-    fn control_coords(&self, alpha_plant: &[f64], alpha_c: &mut [f64]) {
-        if self.clamp && !self.model.contains(&self.theta) {
-            self.model
-                .convex_coordinates_into(&self.theta, true, alpha_c);
-        } else {
-            alpha_c.copy_from_slice(alpha_plant);
-        }
-    }
-
-    /// `out = C_y(α) x`.
-    fn output(&mut self, alpha: &[f64], x: &[f64], out: &mut [f64]) {
-        if self.cy_const {
-            rows_times(&self.cy_rows, x, out, false);
-        } else {
-            let z = &mut self.zbuf[..self.s * self.nx];
-            kron_into(alpha, x, z);
-            rows_times(&self.cy_rows, z, out, false);
-        }
-    }
-
-    /// `u = Σ_l α_l (F_x^l x + F_ζ^l ζ)` (eq. (7)–(8)).
-    fn control(&mut self, alpha_c: &[f64], x: &[f64], zeta: &[f64], u: &mut [f64]) {
-        let (nx, ny) = (x.len(), zeta.len());
-        let w = nx + ny;
-        let z = &mut self.zbuf[..self.s * w];
-        for (l, a) in alpha_c.iter().enumerate() {
-            let zl = &mut z[l * w..(l + 1) * w];
-            for (b, v) in zl[..nx].iter_mut().zip(x) {
-                *b = a * v;
-            }
-            for (b, v) in zl[nx..].iter_mut().zip(zeta) {
-                *b = a * v;
-            }
-        }
-        rows_times(&self.f_rows, z, u, false);
-    }
-
-    /// `out = A(α)x + B_u(α)u + B_w(α)w`.
-    fn advance(&mut self, alpha: &[f64], x: &[f64], u: &[f64], w: Option<&[f64]>, out: &mut [f64]) {
-        let z = &mut self.zbuf[..self.s * self.nx];
-        kron_into(alpha, x, z);
-        rows_times(&self.a_rows, z, out, false);
-        if self.bu_const {
-            rows_times(&self.bu_rows, u, out, true);
-        } else {
-            let z = &mut self.zbuf[..self.s * u.len()];
-            kron_into(alpha, u, z);
-            rows_times(&self.bu_rows, z, out, true);
-        }
-        if let Some(w) = w {
-            if self.bw_const {
-                rows_times(&self.bw_rows, w, out, true);
-            } else {
-                let z = &mut self.zbuf[..self.s * w.len()];
-                kron_into(alpha, w, z);
-                rows_times(&self.bw_rows, z, out, true);
-            }
-        }
-    }
-
-    fn heading_step(&self, x: &[f64]) -> f64 {
-        dot(&self.c_phi, x)
-    }
-}
+pub use kernels::PARALLEL_MIN_AGENTS;
+pub(crate) use kernels::*;
 
 /// Simulates the network with one estimator; `observer` sees every step.
+///
+/// With faults (`cfg.faults`) the network runs agent by agent
+/// ([`simulate_agents`]); otherwise vectorized, with one shared copy of each
+/// estimate.
 pub fn simulate(
     model: &LpvModel,
     graph: &Graph,
@@ -616,6 +260,10 @@ pub fn simulate(
     model.validate()?;
     gains.validate_for(model)?;
     cfg.validate(model, graph, estimator)?;
+    if cfg.faults.is_active() {
+        // Holders of an estimate can disagree: every agent keeps its own copies.
+        return simulate_agents(model, graph, gains, cfg, estimator, observer);
+    }
     // Monomorphize on the output width so that the many per-agent loops over
     // `0..ny` unroll (ny = 2 for planar formations).
     match model.ny() {
@@ -725,8 +373,6 @@ fn run<const NY: usize>(
             (a, b)
         })
         .collect();
-    let err2 =
-        |a: &[f64], b: &[f64]| -> f64 { a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum() };
 
     for k in 0..kk {
         let t = k as f64 * ts;
@@ -769,29 +415,23 @@ fn run<const NY: usize>(
                      yc: &mut [f64],
                      pc: &mut [f64]|
          -> bool {
-            let mut alpha_c = vec![0.0; ns];
+            let mut sc = Scratch::new(model);
             let mut outside = false;
             for li in 0..tc.len() {
                 let i = i0 + li;
-                let xi = &x[i * nx..(i + 1) * nx];
-                let ai = &mut ac[li * ns..(li + 1) * ns];
-                outside |= !ev.coords(xi, ai);
-                ev.control_coords(ai, &mut alpha_c);
-                ev.control(
-                    &alpha_c,
-                    xi,
+                let (tr, out) = ev.measure(
+                    &x[i * nx..(i + 1) * nx],
                     &zeta[i * ny..(i + 1) * ny],
+                    phi[i],
+                    frame,
+                    &mut ac[li * ns..(li + 1) * ns],
+                    &mut sc,
                     &mut uc[li * nu..(li + 1) * nu],
+                    &mut yc[li * ny..(li + 1) * ny],
+                    &mut pc[li * ny..(li + 1) * ny],
                 );
-                if frame {
-                    let (s, c) = phi[i].sin_cos();
-                    tc[li] = (c, s);
-                }
-                let yi = &mut yc[li * ny..(li + 1) * ny];
-                ev.output(ai, xi, yi);
-                let pi = &mut pc[li * ny..(li + 1) * ny];
-                pi.copy_from_slice(yi);
-                rot_world(tc[li], pi);
+                tc[li] = tr;
+                outside |= out;
             }
             outside
         };
@@ -945,48 +585,25 @@ fn run<const NY: usize>(
                                pht: &mut [f64],
                                tt: &mut [(f64, f64)],
                                pt: &mut [f64]| {
-                    let (mut alpha_hat, mut alpha_c) = (vec![0.0; ns], vec![0.0; ns]);
-                    let (mut u_hat, mut x_next, mut buf_y) =
-                        (vec![0.0; nu], vec![0.0; nx], vec![0.0; ny]);
+                    let mut sc = Scratch::new(model);
                     for lj in 0..tt.len() {
                         let j = j0 + lj;
-                        let xh = &x_hat[j * nx..(j + 1) * nx];
-                        ev.coords(xh, &mut alpha_hat);
-                        if cle {
-                            ev.control_coords(&alpha_hat, &mut alpha_c);
-                            ev.control(&alpha_c, xh, &zeta_hat[j * ny..(j + 1) * ny], &mut u_hat);
-                        } else {
-                            u_hat.fill(0.0);
-                        }
-                        ev.advance(&alpha_hat, xh, &u_hat, None, &mut x_next);
-                        if cle {
-                            // ζ̃ = ζ̂ + R(φ̄) Σ_l L_jl (r^l − p̂^l)
-                            buf_y.copy_from_slice(&lap_hat[j * ny..(j + 1) * ny]);
-                            let mut scale = 1.0;
-                            if frame {
-                                match cfg.cle_heading {
-                                    CleHeading::Published if k == 0 => scale = 0.0,
-                                    CleHeading::Published => rot_into(tt[lj], &mut buf_y),
-                                    CleHeading::Estimate => {
-                                        let cs = if sent[j] { trig[j] } else { tt[lj] };
-                                        rot_into(cs, &mut buf_y)
-                                    }
-                                }
-                            }
-                            for q in 0..ny {
-                                zt[lj * ny + q] = zeta_hat[j * ny + q] + scale * buf_y[q];
-                            }
-                        }
-                        pht[lj] = phi_hat[j] + ev.heading_step(xh);
-                        xt[lj * nx..(lj + 1) * nx].copy_from_slice(&x_next);
-                        ev.coords(&x_next, &mut alpha_hat);
-                        let pj = &mut pt[lj * ny..(lj + 1) * ny];
-                        ev.output(&alpha_hat, &x_next, pj);
-                        if frame {
-                            let (s, c) = pht[lj].sin_cos();
-                            tt[lj] = (c, s);
-                            rot_world(tt[lj], pj);
-                        }
+                        let inp = PredictInput {
+                            x_hat: &x_hat[j * nx..(j + 1) * nx],
+                            zeta_hat: &zeta_hat[j * ny..(j + 1) * ny],
+                            phi_hat: phi_hat[j],
+                            lap_hat: &lap_hat[j * ny..(j + 1) * ny],
+                            sent_trig: sent[j].then_some(trig[j]),
+                            k,
+                        };
+                        let out = PredictOutput {
+                            x_til: &mut xt[lj * nx..(lj + 1) * nx],
+                            zeta_til: &mut zt[lj * ny..(lj + 1) * ny],
+                            phi_til: &mut pht[lj],
+                            trig_til: &mut tt[lj],
+                            p_til: &mut pt[lj * ny..(lj + 1) * ny],
+                        };
+                        ev.predict(cle, cfg.cle_heading, frame, &inp, out, &mut sc);
                     }
                 };
                 if parallel {
@@ -1024,35 +641,25 @@ fn run<const NY: usize>(
                      zc: &mut [f64],
                      ztc: &mut [f64],
                      pc: &mut [f64]| {
-            let (mut x_next, mut buf_y) = (vec![0.0; nx], vec![0.0; ny]);
+            let mut sc = Scratch::new(model);
             for li in 0..pc.len() {
                 let i = i0 + li;
-                // z̃⁺ = −α_z z̃ + β_z (R(φ) r − y), y in the agent's own frame
-                buf_y.copy_from_slice(&r[i * ny..(i + 1) * ny]);
-                rot_into(trig[i], &mut buf_y);
-                for q in 0..ny {
-                    let zi = li * ny + q;
-                    ztc[zi] = -cfg.alpha_z * ztc[zi] + cfg.beta_z * (buf_y[q] - y[i * ny + q]);
-                }
-                // ζ⁺ = ζ + η̂, η̂ = R(φ) L(r − p̂)
-                buf_y.copy_from_slice(&lap_hat[i * ny..(i + 1) * ny]);
-                rot_into(trig[i], &mut buf_y);
-                for q in 0..ny {
-                    zc[li * ny + q] += buf_y[q];
-                }
-                let wi = (any_w && w_active[i]).then(|| &w[i * nw..(i + 1) * nw]);
-                let xi = &mut xc[li * nx..(li + 1) * nx];
-                ev.advance(
-                    &alpha[i * ns..(i + 1) * ns],
-                    xi,
-                    &u[i * nu..(i + 1) * nu],
-                    wi,
-                    &mut x_next,
-                );
-                if frame {
-                    pc[li] += ev.heading_step(xi);
-                }
-                xi.copy_from_slice(&x_next);
+                let inp = PlantInput {
+                    r: &r[i * ny..(i + 1) * ny],
+                    trig: trig[i],
+                    y: &y[i * ny..(i + 1) * ny],
+                    lap_hat: &lap_hat[i * ny..(i + 1) * ny],
+                    alpha: &alpha[i * ns..(i + 1) * ns],
+                    u: &u[i * nu..(i + 1) * nu],
+                    w: (any_w && w_active[i]).then(|| &w[i * nw..(i + 1) * nw]),
+                };
+                let st = PlantState {
+                    x: &mut xc[li * nx..(li + 1) * nx],
+                    zeta: &mut zc[li * ny..(li + 1) * ny],
+                    ztil: &mut ztc[li * ny..(li + 1) * ny],
+                    phi: &mut pc[li],
+                };
+                ev.plant(cfg.alpha_z, cfg.beta_z, frame, &inp, st, &mut sc);
             }
         };
         if parallel {

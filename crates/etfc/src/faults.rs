@@ -1,0 +1,121 @@
+//! Communication faults, which the paper ignores: message loss and delay.
+//!
+//! Every message `κ` from agent `j` to a neighbour `i`, sent at step `k` in
+//! trigger round `r`, is lost with probability `drop`, decided by a hash of
+//! `(seed, j, i, k, r)` — not by a stream of random numbers — so the decision
+//! is the same in the simulator and in the networked runtime, whatever order the
+//! messages are handled in. A message that is not lost arrives `delay` steps
+//! later (0: within the same step, as in the paper) and is applied on arrival as
+//! it was sent: the receiver replaces its prediction of `j` by the message's
+//! content, without ageing it.
+//!
+//! The sender never learns of a loss: it sets its own estimate (the one its
+//! trigger compares with) as if the message had arrived. With faults, the
+//! holders of an agent's estimate can therefore disagree, and each agent keeps
+//! its own copies ([`crate::agent::Agent`]).
+
+use crate::error::{Error, Result};
+use serde::{Deserialize, Serialize};
+
+/// Message loss and delay (SPEC: beyond the paper; off by default).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct Faults {
+    /// Probability in `[0, 1)` that one message to one receiver is lost.
+    #[serde(default)]
+    pub drop: f64,
+    /// Delay in steps (each of `Ts` seconds) before a message is applied.
+    #[serde(default)]
+    pub delay: usize,
+    /// Seed of the loss decisions.
+    #[serde(default)]
+    pub seed: u64,
+}
+
+impl Faults {
+    /// Whether any fault is switched on.
+    pub fn is_active(&self) -> bool {
+        self.drop > 0.0 || self.delay > 0
+    }
+
+    /// Checks the ranges; the error names the field.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.drop.is_finite() && (0.0..1.0).contains(&self.drop)) {
+            return Err(Error::Simulation(format!(
+                "faults.drop must be a probability in [0, 1) (got {})",
+                self.drop
+            )));
+        }
+        if self.delay > 1_000_000 {
+            return Err(Error::Simulation(format!(
+                "faults.delay = {} steps is beyond any run; use at most 1000000",
+                self.delay
+            )));
+        }
+        Ok(())
+    }
+
+    /// Whether the message of `sender` at `(step, round)` is lost for `receiver`.
+    pub fn dropped(&self, sender: usize, receiver: usize, step: u64, round: u32) -> bool {
+        if self.drop <= 0.0 {
+            return false;
+        }
+        let mut h = self.seed;
+        for v in [sender as u64, receiver as u64, step, u64::from(round)] {
+            h = split_mix(h ^ split_mix(v));
+        }
+        ((h >> 11) as f64 * (1.0 / (1u64 << 53) as f64)) < self.drop
+    }
+}
+
+/// The SplitMix64 finalizer (Steele, Lea & Flood): a bijective 64-bit mix.
+fn split_mix(x: u64) -> u64 {
+    let mut z = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn loss_rate_matches_the_probability_and_the_seed_matters() {
+        let f = Faults {
+            drop: 0.2,
+            delay: 0,
+            seed: 7,
+        };
+        let n = 100_000u64;
+        let lost = (0..n).filter(|&k| f.dropped(1, 2, k, 0)).count() as f64;
+        assert!(
+            (lost / n as f64 - 0.2).abs() < 0.01,
+            "rate {}",
+            lost / n as f64
+        );
+        let g = Faults { seed: 8, ..f };
+        let differ = (0..1000).filter(|&k| f.dropped(1, 2, k, 0) != g.dropped(1, 2, k, 0));
+        assert!(differ.count() > 100);
+        // Direction matters: 1→2 and 2→1 are different links.
+        let asym = (0..1000).filter(|&k| f.dropped(1, 2, k, 0) != f.dropped(2, 1, k, 0));
+        assert!(asym.count() > 100);
+        assert!(!Faults::default().dropped(1, 2, 3, 0));
+    }
+
+    #[test]
+    fn ranges_are_checked() {
+        for bad in [-0.1, 1.0, f64::NAN] {
+            let f = Faults {
+                drop: bad,
+                ..Default::default()
+            };
+            assert!(f
+                .validate()
+                .unwrap_err()
+                .to_string()
+                .contains("faults.drop"));
+        }
+        assert!(Faults::default().validate().is_ok());
+    }
+}
