@@ -62,12 +62,23 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
             out,
             force,
             json,
+            faults,
         } => {
-            let sc = load(scenario.as_deref())?;
-            cmd_simulate(sc, gains.as_deref(), estimator, out, force, json, false)
+            let mut sc = load(scenario.as_deref())?;
+            apply_faults(&mut sc, &faults)?;
+            let io = Io { out, force, json };
+            cmd_simulate(
+                sc,
+                gains.as_deref(),
+                estimator,
+                io,
+                false,
+                &Runner::Simulator,
+            )
         }
         Command::Paper { out, force, json } => {
-            cmd_simulate(Scenario::paper(), None, None, out, force, json, true)
+            let io = Io { out, force, json };
+            cmd_simulate(Scenario::paper(), None, None, io, true, &Runner::Simulator)
         }
         Command::Check { scenario, json } => cmd_check(scenario.as_deref(), json),
         Command::Sweep {
@@ -77,9 +88,91 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
             out,
             force,
             json,
+            faults,
         } => {
-            let sc = load(scenario.as_deref())?;
+            let mut sc = load(scenario.as_deref())?;
+            apply_faults(&mut sc, &faults)?;
             cmd_sweep(sc, &sigma, estimator, out, force, json)
+        }
+        #[cfg(feature = "net")]
+        Command::Agent {
+            scenario,
+            gains,
+            id,
+            estimator,
+            listen,
+            connect,
+            run,
+            mode,
+            timeout,
+            out,
+            force,
+            supervised,
+            faults,
+        } => {
+            if supervised {
+                exit_when_stdin_closes();
+            }
+            let mut sc = load(scenario.as_deref())?;
+            apply_faults(&mut sc, &faults)?;
+            cmd_agent(
+                sc,
+                gains.as_deref(),
+                id,
+                estimator,
+                crate::net::Endpoints {
+                    listen,
+                    connect,
+                    run,
+                },
+                mode,
+                timeout,
+                out,
+                force,
+            )
+        }
+        #[cfg(feature = "net")]
+        Command::Launch {
+            scenario,
+            gains,
+            estimator,
+            mode,
+            timeout,
+            deadline,
+            out,
+            force,
+            json,
+            faults,
+        } => {
+            let mut sc = load(scenario.as_deref())?;
+            apply_faults(&mut sc, &faults)?;
+            if !(timeout.is_finite() && timeout > 0.0 && deadline.is_finite() && deadline > 0.0) {
+                return Err(input("--timeout and --deadline must be positive seconds"));
+            }
+            let f = sc.sim.faults;
+            let opts = crate::launch::LaunchOpts {
+                scenario,
+                mode,
+                timeout,
+                deadline,
+                fault_args: vec![
+                    "--drop".into(),
+                    f.drop.to_string(),
+                    "--delay".into(),
+                    f.delay.to_string(),
+                    "--fault-seed".into(),
+                    f.seed.to_string(),
+                ],
+            };
+            let io = Io { out, force, json };
+            cmd_simulate(
+                sc,
+                gains.as_deref(),
+                estimator,
+                io,
+                false,
+                &Runner::Launch(opts),
+            )
         }
         Command::Bench { quick, json } => crate::bench::run(quick, json),
         Command::Verify {
@@ -98,6 +191,122 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
             print!("{}", etfc::scenario::PAPER_TOML);
             Ok(())
         }
+    }
+}
+
+/// Where results go.
+struct Io {
+    out: Option<PathBuf>,
+    force: bool,
+    json: bool,
+}
+
+/// Who runs the network: the simulator, or one process per agent.
+enum Runner {
+    Simulator,
+    #[cfg(feature = "net")]
+    Launch(crate::launch::LaunchOpts),
+}
+
+/// Applies `--drop/--delay/--fault-seed` over the scenario's `[faults]`.
+fn apply_faults(sc: &mut Scenario, f: &crate::FaultArgs) -> Result<(), Failure> {
+    let fs = &mut sc.sim.faults;
+    if let Some(p) = f.drop {
+        fs.drop = p;
+    }
+    if let Some(d) = f.delay {
+        fs.delay = d;
+    }
+    if let Some(s) = f.seed {
+        fs.seed = s;
+    }
+    fs.validate()
+        .map_err(|e| input(e.to_string().replace("faults.drop", "--drop / faults.drop")))
+}
+
+/// A supervised agent exits as soon as its launcher goes away (stdin closes).
+#[cfg(feature = "net")]
+fn exit_when_stdin_closes() {
+    std::thread::spawn(|| {
+        use std::io::Read;
+        let mut buf = [0u8; 64];
+        let mut stdin = std::io::stdin();
+        while matches!(stdin.read(&mut buf), Ok(n) if n > 0) {}
+        eprintln!("error: the launcher went away; agent stopped");
+        std::process::exit(3);
+    });
+}
+
+#[cfg(feature = "net")]
+#[allow(clippy::too_many_arguments)]
+fn cmd_agent(
+    sc: Scenario,
+    gains_file: Option<&Path>,
+    id: usize,
+    estimator: Option<String>,
+    ep: crate::net::Endpoints,
+    mode: crate::net::Mode,
+    timeout: f64,
+    out: Option<PathBuf>,
+    force: bool,
+) -> Result<(), Failure> {
+    if id == 0 || id > sc.graph.n() {
+        return Err(input(format!(
+            "--id {id}: agents are numbered 1..{}",
+            sc.graph.n()
+        )));
+    }
+    if !(timeout.is_finite() && timeout > 0.0) {
+        return Err(input("--timeout must be positive seconds"));
+    }
+    let est = match estimator {
+        Some(e) => e.parse::<EstimatorKind>().map_err(input)?,
+        None => sc.estimators[0],
+    };
+    if let Some(p) = &out {
+        if p.exists() && !force {
+            return Err(input(format!(
+                "{} exists; pass --force to overwrite it",
+                p.display()
+            )));
+        }
+    }
+    let gains = match gains_file {
+        Some(p) => read_gains(p, &sc)?.0,
+        None => synth(&sc, false)?.gains,
+    };
+    let args = crate::net::AgentArgs {
+        scenario: sc,
+        gains,
+        id: id - 1,
+        estimator: est,
+        endpoints: ep,
+        mode,
+        timeout,
+    };
+    let report = crate::net::run_agent(&args)?;
+    let text = serde_json::to_string(&report).expect("json");
+    match out {
+        Some(p) => {
+            use std::io::Write;
+            let mut f = output::create(&p, force).map_err(input)?;
+            f.write_all(text.as_bytes())
+                .and_then(|_| f.flush())
+                .map_err(|e| failed(format!("writing {}: {e}", p.display())))?;
+        }
+        None => println!("{text}"),
+    }
+    Ok(())
+}
+
+/// A temporary directory removed on drop.
+#[cfg(feature = "net")]
+struct TempDir(PathBuf);
+
+#[cfg(feature = "net")]
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
     }
 }
 
@@ -279,11 +488,11 @@ fn cmd_simulate(
     sc: Scenario,
     gains_file: Option<&Path>,
     estimator: Option<String>,
-    out: Option<PathBuf>,
-    force: bool,
-    json: bool,
+    io: Io,
     paper: bool,
+    runner: &Runner,
 ) -> Result<(), Failure> {
+    let Io { out, force, json } = io;
     let started = Instant::now();
     let estimators = parse_estimators(estimator, &sc)?;
     let n = sc.graph.n();
@@ -343,6 +552,29 @@ fn cmd_simulate(
         }
         println!();
     }
+    // Agents read the gains from a file: the given one, or the synthesized ones
+    // written to a temporary directory.
+    #[cfg(feature = "net")]
+    let _tmp;
+    #[cfg(feature = "net")]
+    let gains_path: PathBuf = match (runner, gains_file, &synthesis) {
+        (Runner::Launch(_), None, Some(s)) => {
+            let dir = std::env::temp_dir().join(format!(
+                "etfc-launch-{}-{}",
+                std::process::id(),
+                started.elapsed().as_nanos()
+            ));
+            std::fs::create_dir_all(&dir)
+                .map_err(|e| failed(format!("creating {}: {e}", dir.display())))?;
+            _tmp = TempDir(dir.clone());
+            let p = dir.join("gains.json");
+            write_gains(&p, s, true)?;
+            p
+        }
+        (_, Some(p), _) => p.to_path_buf(),
+        _ => PathBuf::new(),
+    };
+    let mut network: Vec<(EstimatorKind, serde_json::Value)> = Vec::new();
     let mut results: Vec<Metrics> = Vec::new();
     let mut records = Vec::new();
     let mut written: Vec<PathBuf> = Vec::new();
@@ -365,7 +597,16 @@ fn cmd_simulate(
                 obs.push(c);
             }
             let mut tee = Tee(obs);
-            simulate(&sc.model, &sc.graph, &gains, &sc.sim, e, &mut tee)?
+            match runner {
+                Runner::Simulator => simulate(&sc.model, &sc.graph, &gains, &sc.sim, e, &mut tee)?,
+                #[cfg(feature = "net")]
+                Runner::Launch(o) => {
+                    let (m, reports) =
+                        crate::launch::run_network(&sc, &gains_path, e, o, &mut tee)?;
+                    network.push((e, crate::launch::network_summary(&reports)));
+                    m
+                }
+            }
         };
         prog.finish();
         if let Some(c) = csv {
@@ -388,7 +629,13 @@ fn cmd_simulate(
             written.push(p);
         }
     }
-    let summary = results_json(&sc, &gains, synthesis.as_ref(), &results, paper, started);
+    let mut summary = results_json(&sc, &gains, synthesis.as_ref(), &results, paper, started);
+    if sc.sim.faults.is_active() {
+        summary["faults"] = serde_json::to_value(sc.sim.faults).expect("json");
+    }
+    for (e, v) in &network {
+        summary["estimators"][e.name()]["network"] = v.clone();
+    }
     if let Some(dir) = &out {
         use std::io::Write;
         let p = dir.join("results.json");
@@ -405,6 +652,25 @@ fn cmd_simulate(
     if json {
         println!("{}", serde_json::to_string_pretty(&summary).expect("json"));
     } else {
+        let f = sc.sim.faults;
+        if f.is_active() {
+            println!(
+                "faults: each message lost with probability {}, delayed {} steps (seed {})",
+                f.drop, f.delay, f.seed
+            );
+        }
+        for (e, v) in &network {
+            println!(
+                "network ({e}): {} processes over Zenoh, {} messages received, {} rejected, {} \
+                 lost by the fault model, {} late, {:.2} s",
+                v["processes"],
+                v["received"],
+                v["rejected"],
+                v["fault_dropped"],
+                v["late"],
+                v["seconds"].as_f64().unwrap_or(0.0)
+            );
+        }
         output::print_table(&results, paper);
         if paper {
             println!(

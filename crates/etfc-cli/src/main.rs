@@ -6,10 +6,14 @@
 
 mod bench;
 mod commands;
+#[cfg(feature = "net")]
+mod launch;
+#[cfg(feature = "net")]
+mod net;
 mod output;
 mod plots;
 
-use clap::{Parser, Subcommand};
+use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -61,6 +65,8 @@ pub enum Command {
         /// Print machine-readable JSON on stdout.
         #[arg(long)]
         json: bool,
+        #[command(flatten)]
+        faults: FaultArgs,
     },
     /// Reproduce the paper end to end: synthesis, the three estimators, Table I.
     Paper {
@@ -118,6 +124,85 @@ pub enum Command {
         /// Print machine-readable JSON on stdout.
         #[arg(long)]
         json: bool,
+        #[command(flatten)]
+        faults: FaultArgs,
+    },
+    /// Run one agent as a process: its plant, estimates, trigger and controller,
+    /// exchanging its messages with its neighbours over Zenoh.
+    #[cfg(feature = "net")]
+    Agent {
+        /// Scenario file (TOML); default: the built-in paper scenario.
+        #[arg(long)]
+        scenario: Option<PathBuf>,
+        /// Gains file (SPEC §8 JSON); default: synthesize (deterministic, so every
+        /// agent gets the same gains).
+        #[arg(long)]
+        gains: Option<PathBuf>,
+        /// This agent's number, 1..N.
+        #[arg(long)]
+        id: usize,
+        /// zoh, ole or cle (default: the scenario's first estimator).
+        #[arg(long)]
+        estimator: Option<String>,
+        /// Zenoh endpoint to listen on, e.g. tcp/127.0.0.1:7447.
+        #[arg(long)]
+        listen: Option<String>,
+        /// Zenoh endpoints of other agents to connect to (repeatable).
+        #[arg(long)]
+        connect: Vec<String>,
+        /// Name of the run (agents of one network must share it).
+        #[arg(long, default_value = "etfc")]
+        run: String,
+        /// lockstep (a step barrier; equals `simulate`) or realtime (ticks at Ts).
+        #[arg(long, value_enum, default_value = "lockstep")]
+        mode: net::Mode,
+        /// Longest wait for the other agents, seconds (start-up and each barrier).
+        #[arg(long, default_value_t = 30.0)]
+        timeout: f64,
+        /// Write the report (JSON) here instead of stdout.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Overwrite an existing report file.
+        #[arg(long)]
+        force: bool,
+        /// Exit when stdin closes (set by `etfc launch`).
+        #[arg(long, hide = true)]
+        supervised: bool,
+        #[command(flatten)]
+        faults: FaultArgs,
+    },
+    /// Start one process per agent on this machine (Zenoh over loopback), collect
+    /// their results and report as `simulate` does.
+    #[cfg(feature = "net")]
+    Launch {
+        /// Scenario file (TOML); default: the built-in paper scenario.
+        scenario: Option<PathBuf>,
+        /// Gains file (SPEC §8 JSON); default: synthesize first.
+        #[arg(long)]
+        gains: Option<PathBuf>,
+        /// zoh, ole, cle or all (default: the scenario's list).
+        #[arg(long)]
+        estimator: Option<String>,
+        /// lockstep (equals `simulate` bit for bit) or realtime.
+        #[arg(long, value_enum, default_value = "lockstep")]
+        mode: net::Mode,
+        /// Longest wait of an agent for the others, seconds.
+        #[arg(long, default_value_t = 30.0)]
+        timeout: f64,
+        /// Longest run of the whole network, seconds.
+        #[arg(long, default_value_t = 600.0)]
+        deadline: f64,
+        /// Write CSV time series, results.json and figures into this directory.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Overwrite existing files in the output directory.
+        #[arg(long)]
+        force: bool,
+        /// Print machine-readable JSON on stdout.
+        #[arg(long)]
+        json: bool,
+        #[command(flatten)]
+        faults: FaultArgs,
     },
     /// Time synthesis, the paper pipeline and simulations up to N = 10,000.
     Bench {
@@ -134,6 +219,20 @@ pub enum Command {
         #[arg(long)]
         example: bool,
     },
+}
+
+/// Message loss and delay (beyond the paper), overriding the scenario's [faults].
+#[derive(Args, Debug, Clone, Default)]
+pub struct FaultArgs {
+    /// Probability that one message to one neighbour is lost, in [0, 1).
+    #[arg(long = "drop", value_name = "P")]
+    pub drop: Option<f64>,
+    /// Delay of every message, in steps of Ts.
+    #[arg(long = "delay", value_name = "STEPS")]
+    pub delay: Option<usize>,
+    /// Seed of the loss decisions.
+    #[arg(long = "fault-seed", value_name = "SEED")]
+    pub seed: Option<u64>,
 }
 
 /// Restores the default SIGPIPE action so that `etfc … | head` ends quietly
