@@ -337,3 +337,97 @@ fn a_dying_agent_is_reported_in_real_time_and_the_others_finish() {
         assert_eq!(r["records"].as_array().unwrap().len(), 401);
     }
 }
+
+/// Garbage on a neighbour's key is rejected and counted, and the run is still
+/// the simulation's.
+#[test]
+fn invalid_messages_are_dropped_counted_and_change_nothing() {
+    use zenoh::Wait;
+    let tmp = Tmp::new("garbage");
+    let sc = paper_with_t_final(&tmp, 30.0);
+    let out = |i: usize| tmp.path(&format!("agent{i}.json"));
+    let ports = [free_port(), free_port(), free_port()];
+    // An intruder that connects to every agent and floods agent 1's κ key.
+    let mut c = zenoh::Config::default();
+    for (k, v) in [
+        ("mode", "\"peer\"".to_string()),
+        ("scouting/multicast/enabled", "false".to_string()),
+        ("listen/endpoints", "[]".to_string()),
+        (
+            "connect/endpoints",
+            serde_json::to_string(
+                &ports
+                    .iter()
+                    .map(|p| format!("tcp/127.0.0.1:{p}"))
+                    .collect::<Vec<_>>(),
+            )
+            .unwrap(),
+        ),
+    ] {
+        c.insert_json5(k, &v).unwrap();
+    }
+    let session = zenoh::open(c).wait().unwrap();
+    let mut procs = Procs(Vec::new());
+    for i in 0..3 {
+        let file = out(i + 1).to_str().unwrap().to_string();
+        let e = [
+            "--scenario",
+            sc.to_str().unwrap(),
+            "--estimator",
+            "zoh",
+            "--out",
+            file.as_str(),
+        ];
+        procs.0.push(spawn_agent(&agent_args(
+            i + 1,
+            "garbage",
+            ports[i],
+            &ports[..i],
+            &e,
+        )));
+    }
+    let mut bad_size = etfc::agent::Message {
+        sender: 0,
+        step: 0,
+        round: 0,
+        estimator: etfc::estimator::EstimatorKind::Zoh,
+        payload: vec![1.0; 5],
+    }
+    .encode();
+    let nan = etfc::agent::Message {
+        payload: vec![f64::NAN, 0.0],
+        ..etfc::agent::Message::decode(&bad_size).unwrap()
+    }
+    .encode();
+    let end = Instant::now() + Duration::from_secs(60);
+    while procs.0.iter_mut().any(|c| c.try_wait().unwrap().is_none()) {
+        assert!(Instant::now() < end, "agents must finish");
+        for b in [b"not a message".to_vec(), bad_size.clone(), nan.clone()] {
+            session.put("etfc/garbage/k/0", b).wait().unwrap();
+        }
+        bad_size[4] = 99; // also a wrong version from now on
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    for c in procs.0.iter_mut() {
+        assert!(c.wait().unwrap().success());
+    }
+    let sim = json_of(&etfc(&[
+        "simulate",
+        sc.to_str().unwrap(),
+        "--estimator",
+        "zoh",
+        "--json",
+    ]));
+    let per_agent = &sim["estimators"]["zoh"]["events_per_agent"];
+    let mut rejected = 0;
+    for i in 0..3 {
+        let r: Value = serde_json::from_slice(&std::fs::read(out(i + 1)).unwrap()).unwrap();
+        assert_eq!(r["events"], per_agent[i], "agent {}", i + 1);
+        rejected += r["rejected"].as_u64().unwrap();
+        if i > 0 {
+            assert!(r["rejected"].as_u64().unwrap() > 0, "agent {}: {r}", i + 1);
+            assert!(!r["rejections"].as_array().unwrap().is_empty());
+        }
+    }
+    assert!(rejected > 0);
+}
