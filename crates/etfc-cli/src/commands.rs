@@ -84,15 +84,38 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
         Command::Sweep {
             scenario,
             sigma,
+            loss,
+            gains,
             estimator,
             out,
             force,
             json,
             faults,
         } => {
+            // clap enforces these too; the messages here cover any other caller.
+            if loss.is_some() && faults.drop.is_some() {
+                return Err(input(
+                    "--drop and --loss both set the loss probability: a loss sweep takes it \
+                     from --loss",
+                ));
+            }
+            if gains.is_some() && loss.is_none() {
+                return Err(input(
+                    "--gains needs --loss: a σ sweep synthesizes the gains for every σ",
+                ));
+            }
             let mut sc = load(scenario.as_deref())?;
             apply_faults(&mut sc, &faults)?;
-            cmd_sweep(sc, &sigma, estimator, out, force, json)
+            match (sigma, loss) {
+                (Some(sigma), None) => cmd_sweep(sc, &sigma, estimator, out, force, json),
+                (None, Some(loss)) => {
+                    let io = Io { out, force, json };
+                    cmd_loss_sweep(sc, &loss, gains.as_deref(), estimator, io)
+                }
+                _ => Err(input(
+                    "give exactly one of --sigma (a σ sweep) and --loss (a loss sweep)",
+                )),
+            }
         }
         #[cfg(feature = "net")]
         Command::Agent {
@@ -574,6 +597,7 @@ fn cmd_simulate(
         (_, Some(p), _) => p.to_path_buf(),
         _ => PathBuf::new(),
     };
+    #[cfg_attr(not(feature = "net"), allow(unused_mut))]
     let mut network: Vec<(EstimatorKind, serde_json::Value)> = Vec::new();
     let mut results: Vec<Metrics> = Vec::new();
     let mut records = Vec::new();
@@ -814,22 +838,9 @@ fn cmd_sweep(
     force: bool,
     json: bool,
 ) -> Result<(), Failure> {
-    use std::io::Write;
     let sigmas = etfc::sweep::parse_sigmas(spec).map_err(input)?;
     let estimators = parse_estimators(estimator, &sc)?;
-    if let Some(dir) = &out {
-        if dir.exists() && !dir.is_dir() {
-            return Err(input(format!(
-                "--out {}: exists and is not a directory",
-                dir.display()
-            )));
-        }
-        let names: Vec<String> = ["sweep.csv", "sweep.json", "tradeoff.png", "tradeoff.svg"]
-            .iter()
-            .map(|s| s.to_string())
-            .collect();
-        output::ensure_writable(dir, &names, force).map_err(input)?;
-    }
+    check_sweep_out(out.as_deref(), "sweep", plots::SweepAxis::SIGMA, force)?;
     let started = Instant::now();
     let bar = output::count_bar("sweep", sigmas.len());
     let points = etfc::sweep::sweep(&sc, &sigmas, &estimators, &|| {
@@ -868,27 +879,14 @@ fn cmd_sweep(
     });
     let mut written = Vec::new();
     if let Some(dir) = &out {
-        for (name, text) in [
-            ("sweep.csv", csv.clone()),
-            (
-                "sweep.json",
-                serde_json::to_string_pretty(&summary).expect("json"),
-            ),
-        ] {
-            let p = dir.join(name);
-            let mut f = output::create(&p, force).map_err(input)?;
-            f.write_all(text.as_bytes())
-                .and_then(|_| f.flush())
-                .map_err(|e| failed(format!("writing {}: {e}", p.display())))?;
-            written.push(p);
-        }
+        written = write_sweep_files(dir, "sweep", &csv, &summary, force)?;
         let pts: Vec<plots::SweepPoint> = points
             .iter()
             .flat_map(|p| {
                 estimators.iter().map(move |e| {
                     let m = p.results.iter().find(|m| m.estimator == *e);
                     plots::SweepPoint {
-                        sigma: p.sigma,
+                        x: p.sigma,
                         estimator: *e,
                         events: m.map(|m| m.events),
                         mean_eta: m.map(|m| m.mean_eta),
@@ -897,7 +895,8 @@ fn cmd_sweep(
             })
             .collect();
         written.extend(
-            plots::write_sweep_figure(dir, &pts).map_err(|e| failed(format!("figure: {e:#}")))?,
+            plots::write_sweep_figure(dir, &pts, plots::SweepAxis::SIGMA)
+                .map_err(|e| failed(format!("figure: {e:#}")))?,
         );
     }
     if json {
@@ -932,5 +931,210 @@ fn cmd_sweep(
         }
         println!("total {:.1} ms", started.elapsed().as_secs_f64() * 1e3);
     }
+    Ok(())
+}
+
+/// Checks `--out` of a sweep up front: a directory (or nothing yet) without
+/// `{stem}.csv`, `{stem}.json` and the figure, unless `force`.
+fn check_sweep_out(
+    out: Option<&Path>,
+    stem: &str,
+    axis: plots::SweepAxis,
+    force: bool,
+) -> Result<(), Failure> {
+    let Some(dir) = out else {
+        return Ok(());
+    };
+    if dir.exists() && !dir.is_dir() {
+        return Err(input(format!(
+            "--out {}: exists and is not a directory",
+            dir.display()
+        )));
+    }
+    let names = [
+        format!("{stem}.csv"),
+        format!("{stem}.json"),
+        format!("{}.png", axis.stem),
+        format!("{}.svg", axis.stem),
+    ];
+    output::ensure_writable(dir, &names, force).map_err(input)
+}
+
+/// Writes `{stem}.csv` and `{stem}.json` of a sweep into `dir`; returns the paths.
+fn write_sweep_files(
+    dir: &Path,
+    stem: &str,
+    csv: &str,
+    summary: &serde_json::Value,
+    force: bool,
+) -> Result<Vec<PathBuf>, Failure> {
+    use std::io::Write;
+    let mut written = Vec::new();
+    for (name, text) in [
+        (format!("{stem}.csv"), csv.to_string()),
+        (
+            format!("{stem}.json"),
+            serde_json::to_string_pretty(summary).expect("json"),
+        ),
+    ] {
+        let p = dir.join(name);
+        let mut f = output::create(&p, force).map_err(input)?;
+        f.write_all(text.as_bytes())
+            .and_then(|_| f.flush())
+            .map_err(|e| failed(format!("writing {}: {e}", p.display())))?;
+        written.push(p);
+    }
+    Ok(written)
+}
+
+/// A loss probability for the table: 4 decimals, scientific below 1e-3.
+fn fmt_probability(p: f64) -> String {
+    if p != 0.0 && p.abs() < 1e-3 {
+        format!("{p:.2e}")
+    } else {
+        format!("{p:.4}")
+    }
+}
+
+/// `etfc sweep --loss`: one set of gains (synthesized at the scenario's σ, or
+/// `--gains`), then every estimator at every loss probability, with the
+/// scenario's (or `--delay`/`--fault-seed`'s) delay and seed.
+fn cmd_loss_sweep(
+    sc: Scenario,
+    spec: &str,
+    gains_file: Option<&Path>,
+    estimator: Option<String>,
+    io: Io,
+) -> Result<(), Failure> {
+    let Io { out, force, json } = io;
+    let drops = etfc::sweep::parse_probabilities(spec).map_err(input)?;
+    let estimators = parse_estimators(estimator, &sc)?;
+    check_sweep_out(out.as_deref(), "loss", plots::SweepAxis::LOSS, force)?;
+    let started = Instant::now();
+    let gains = match gains_file {
+        Some(p) => {
+            let (g, cert) = read_gains(p, &sc)?;
+            let report = synthesis::recheck(&sc.model, &sc.graph, &sc.design, &g, cert.as_ref())
+                .map_err(|e| input(format!("{}: {e}", p.display())))?;
+            for f in report.failures.iter().chain(&report.warnings) {
+                eprintln!("warning: gains from {}: {f}", p.display());
+            }
+            g
+        }
+        None => synth(&sc, json)?.gains,
+    };
+    let bar = output::count_bar("loss", drops.len());
+    let points = etfc::sweep::loss_sweep(&sc, &gains, &drops, &estimators, &|| {
+        if let Some(b) = &bar {
+            b.inc(1)
+        }
+    });
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    let faults = sc.sim.faults;
+    let mut csv = String::from("drop,status");
+    for e in &estimators {
+        csv.push_str(&format!(
+            ",{0}_mean_eta,{0}_events,{0}_rate,{0}_l2_ratio",
+            e.name()
+        ));
+    }
+    csv.push('\n');
+    for p in &points {
+        csv.push_str(&format!("{},{}", p.drop, p.status));
+        for e in &estimators {
+            match p.result(*e) {
+                Some(m) => csv.push_str(&format!(
+                    ",{},{},{},{}",
+                    m.mean_eta, m.events, m.rate, m.l2_ratio
+                )),
+                None => csv.push_str(",,,,"),
+            }
+        }
+        csv.push('\n');
+    }
+    let summary = json!({
+        "scenario": sc.name,
+        "estimators": estimators.iter().map(|e| e.name()).collect::<Vec<_>>(),
+        "sigma": sc.sim.sigma,
+        "gamma": gains.gamma,
+        "gains_file": gains_file.map(|p| p.display().to_string()),
+        "delay": faults.delay,
+        "fault_seed": faults.seed,
+        "points": points,
+        "total_seconds": started.elapsed().as_secs_f64(),
+    });
+    let mut written = Vec::new();
+    if let Some(dir) = &out {
+        written = write_sweep_files(dir, "loss", &csv, &summary, force)?;
+        let pts: Vec<plots::SweepPoint> = points
+            .iter()
+            .flat_map(|p| {
+                estimators.iter().map(move |e| {
+                    let m = p.result(*e);
+                    plots::SweepPoint {
+                        x: p.drop,
+                        estimator: *e,
+                        events: m.map(|m| m.events),
+                        mean_eta: m.map(|m| m.mean_eta),
+                    }
+                })
+            })
+            .collect();
+        written.extend(
+            plots::write_sweep_figure(dir, &pts, plots::SweepAxis::LOSS)
+                .map_err(|e| failed(format!("figure: {e:#}")))?,
+        );
+    }
+    if json {
+        println!("{}", serde_json::to_string_pretty(&summary).expect("json"));
+        return Ok(());
+    }
+    let source = match gains_file {
+        Some(p) => format!("gains from {}", p.display()),
+        None => format!("gains synthesized at σ = {}", sc.design.sigma),
+    };
+    println!(
+        "loss sweep of {}: {source} (γ = {:.5}); messages delayed {} steps, fault seed {}",
+        sc.name, gains.gamma, faults.delay, faults.seed
+    );
+    println!(
+        "{:>8} {:<9} {:>8} {:>10} {:>8} {:>8} {:>9}",
+        "loss", "estimator", "status", "mean ‖η‖₂", "events", "rate", "‖z‖/‖f‖"
+    );
+    for p in &points {
+        for e in &estimators {
+            let name = e.name().to_uppercase();
+            let loss = fmt_probability(p.drop);
+            match (p.result(*e), p.failure(*e)) {
+                (Some(m), _) => println!(
+                    "{loss:>8} {name:<9} {:>8} {:>10.4} {:>8} {:>8.4} {:>9.4}",
+                    "ok", m.mean_eta, m.events, m.rate, m.l2_ratio
+                ),
+                (None, f) => {
+                    let status = f.map_or("—", |f| f.status.as_str());
+                    println!(
+                        "{loss:>8} {name:<9} {status:>8} {:>10} {:>8} {:>8} {:>9}",
+                        "—", "—", "—", "—"
+                    );
+                }
+            }
+        }
+    }
+    for p in &points {
+        for f in &p.failures {
+            eprintln!(
+                "note: loss {}, {}: {}",
+                fmt_probability(p.drop),
+                f.estimator.name(),
+                f.message
+            );
+        }
+    }
+    for p in written {
+        println!("written {}", p.display());
+    }
+    println!("total {:.1} ms", started.elapsed().as_secs_f64() * 1e3);
     Ok(())
 }

@@ -105,17 +105,34 @@ pub enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// Sweep the trigger level σ: synthesis and every estimator per σ (in parallel).
+    /// Sweep the trigger level σ (synthesis and every estimator per σ) or the
+    /// message-loss probability (one synthesis, every estimator per probability),
+    /// in parallel over the points.
+    #[command(group(clap::ArgGroup::new("axis").required(true).args(["sigma", "loss"])))]
     Sweep {
         /// Scenario file (TOML); default: the built-in paper scenario.
         scenario: Option<PathBuf>,
         /// σ values: `a,b,c`, `START:STOP:COUNT` or `START:STOP:COUNTlog`.
-        #[arg(long)]
-        sigma: String,
+        #[arg(long, allow_hyphen_values = true)]
+        sigma: Option<String>,
+        /// Loss probabilities in [0, 1), same syntax as --sigma; the gains are
+        /// synthesized once at the scenario's σ, --delay and --fault-seed apply
+        /// to every point.
+        #[arg(
+            long,
+            value_name = "LIST",
+            conflicts_with = "drop",
+            allow_hyphen_values = true
+        )]
+        loss: Option<String>,
+        /// With --loss: gains file (SPEC §8 JSON) instead of synthesizing.
+        #[arg(long, requires = "loss")]
+        gains: Option<PathBuf>,
         /// zoh, ole, cle or all (default: the scenario's list).
         #[arg(long)]
         estimator: Option<String>,
-        /// Write sweep.csv, sweep.json and the trade-off figure here.
+        /// Write sweep.csv, sweep.json and tradeoff.{png,svg} (σ), or loss.csv,
+        /// loss.json and loss.{png,svg} (loss) here.
         #[arg(long)]
         out: Option<PathBuf>,
         /// Overwrite existing files in the output directory.

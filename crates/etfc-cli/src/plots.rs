@@ -1,10 +1,13 @@
-//! Figures of simulations and σ sweeps, written as PNG and SVG with `plotters`.
+//! Figures of simulations and sweeps, written as PNG and SVG with `plotters`.
 //!
 //! * [`write_simulation_figures`]: `spatial` (paper Fig. 4: world x and y of every
 //!   agent over time, all estimators overlaid), `formation_error` (paper Fig. 5:
 //!   ‖η_k‖₂ and the trigger events per step, one panel per estimator) and `paths`
 //!   (the agents' paths in the plane, equal aspect).
-//! * [`write_sweep_figure`]: `tradeoff` (trigger events and mean ‖η‖₂ against σ).
+//! * [`write_sweep_figure`]: trigger events and mean ‖η‖₂ against the swept
+//!   quantity, described by a [`SweepAxis`]: `tradeoff` against σ (log axis,
+//!   [`SweepAxis::SIGMA`]) or `loss` against the loss probability (linear,
+//!   [`SweepAxis::LOSS`]).
 //!
 //! Conventions:
 //!
@@ -26,6 +29,7 @@
 use anyhow::{anyhow, bail, Context, Result};
 use etfc::estimator::EstimatorKind;
 use etfc::metrics::Recorder;
+use plotters::coord::ranged1d::ValueFormatter;
 use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::element::DashedPathElement;
@@ -50,17 +54,71 @@ pub struct Run<'a> {
     pub record: &'a Recorder,
 }
 
-/// One point of a σ sweep for one estimator (None = infeasible σ, skipped in the plot).
+/// One point of a sweep for one estimator (None = no result, e.g. an infeasible
+/// σ or a diverged run: skipped in the plot).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SweepPoint {
-    /// The trigger level σ.
-    pub sigma: f64,
+    /// The swept value (σ, or the loss probability).
+    pub x: f64,
     /// The estimator.
     pub estimator: EstimatorKind,
-    /// Total trigger events, `None` when σ is infeasible.
+    /// Total trigger events, `None` without a result.
     pub events: Option<u64>,
-    /// Mean ‖η‖₂, `None` when σ is infeasible.
+    /// Mean ‖η‖₂, `None` without a result.
     pub mean_eta: Option<f64>,
+}
+
+/// The x-axis of a sweep figure: what was swept and how it is drawn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SweepAxis {
+    /// File stem: the figure is written to `{stem}.png` and `{stem}.svg`.
+    pub stem: &'static str,
+    /// Name of the sweep in the caption (`σ sweep`).
+    pub title: &'static str,
+    /// Axis description (`σ`), also used in the caption (`… vs σ`).
+    pub label: &'static str,
+    /// What the x values are called in the caption (`σ values`).
+    pub values: &'static str,
+    /// What a value with a result is called in the caption (`feasible`).
+    pub ok: &'static str,
+    /// Logarithmic axis (x ≤ 0 is then left out); linear otherwise.
+    pub log: bool,
+}
+
+impl SweepAxis {
+    /// The trigger level σ, log axis: `tradeoff.{png,svg}`.
+    pub const SIGMA: SweepAxis = SweepAxis {
+        stem: "tradeoff",
+        title: "σ sweep",
+        label: "σ",
+        values: "σ values",
+        ok: "feasible",
+        log: true,
+    };
+
+    /// The message-loss probability, linear axis: `loss.{png,svg}`.
+    pub const LOSS: SweepAxis = SweepAxis {
+        stem: "loss",
+        title: "loss sweep",
+        label: "loss probability",
+        values: "points",
+        ok: "ran",
+        log: false,
+    };
+
+    /// Tick label of a value on this axis.
+    fn tick(&self, v: f64) -> String {
+        if self.log {
+            fmt_sigma(v)
+        } else {
+            fmt_linear(v)
+        }
+    }
+
+    /// Whether `x` can be drawn on this axis.
+    fn drawable(&self, x: f64) -> bool {
+        x.is_finite() && (!self.log || x > 0.0)
+    }
 }
 
 // ---------------------------------------------------------------------------
@@ -892,7 +950,7 @@ pub fn write_simulation_figures(dir: &Path, title: &str, runs: &[Run<'_>]) -> Re
 // Sweep figure
 // ---------------------------------------------------------------------------
 
-/// Compact tick label for σ: `1e-3`, `2.5e-4`.
+/// Compact tick label for a log axis (σ): `1e-3`, `2.5e-4`.
 fn fmt_sigma(v: f64) -> String {
     let s = format!("{v:.2e}");
     match s.split_once('e') {
@@ -908,13 +966,26 @@ fn fmt_sigma(v: f64) -> String {
     }
 }
 
+/// Compact tick label for a linear axis: `0`, `0.25`, `1e-4` for tiny steps.
+fn fmt_linear(v: f64) -> String {
+    if v == 0.0 {
+        return "0".into();
+    }
+    if v.abs() < 1e-3 || v.abs() >= 1e6 {
+        return fmt_sigma(v);
+    }
+    let s = format!("{v:.4}");
+    s.trim_end_matches('0').trim_end_matches('.').to_string()
+}
+
 struct Tradeoff<'p> {
     points: &'p [SweepPoint],
+    axis: SweepAxis,
 }
 
 impl Tradeoff<'_> {
-    /// Per estimator (sorted), the feasible `(σ, value)` segments between
-    /// infeasible σ, sorted by σ.
+    /// Per estimator (sorted), the `(x, value)` segments between points without a
+    /// result, sorted by x; x that the axis cannot draw are left out.
     #[allow(clippy::type_complexity)]
     fn series(
         &self,
@@ -929,24 +1000,28 @@ impl Tradeoff<'_> {
                 let mut pts: Vec<&SweepPoint> = self
                     .points
                     .iter()
-                    .filter(|p| p.estimator == k && p.sigma.is_finite() && p.sigma > 0.0)
+                    .filter(|p| p.estimator == k && self.axis.drawable(p.x))
                     .collect();
-                pts.sort_by(|a, b| a.sigma.total_cmp(&b.sigma));
+                pts.sort_by(|a, b| a.x.total_cmp(&b.x));
                 let line: Vec<(f64, f64)> = pts
                     .iter()
-                    .map(|p| (p.sigma, value(p).unwrap_or(f64::NAN)))
+                    .map(|p| (p.x, value(p).unwrap_or(f64::NAN)))
                     .collect();
                 (k, segments(&line))
             })
             .collect()
     }
 
-    fn sigma_range(&self) -> Range<f64> {
+    /// The x range: padded by a factor on a log axis, by 5 % on a linear one.
+    fn x_range(&self) -> Range<f64> {
         let mut b = Bounds::new();
         for p in self.points {
-            if p.sigma > 0.0 {
-                b.add(p.sigma);
+            if self.axis.drawable(p.x) {
+                b.add(p.x);
             }
+        }
+        if !self.axis.log {
+            return b.padded();
         }
         if b.is_empty() {
             1e-4..1e-2
@@ -961,25 +1036,27 @@ impl Tradeoff<'_> {
 
 impl Figure for Tradeoff<'_> {
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()> {
-        // Count σ values, not (σ, estimator) pairs.
-        let mut all: Vec<f64> = self.points.iter().map(|p| p.sigma).collect();
+        // Count x values, not (x, estimator) pairs.
+        let mut all: Vec<f64> = self.points.iter().map(|p| p.x).collect();
         all.sort_by(|a, b| a.total_cmp(b));
         all.dedup();
         let mut ok: Vec<f64> = self
             .points
             .iter()
             .filter(|p| p.events.is_some() || p.mean_eta.is_some())
-            .map(|p| p.sigma)
+            .map(|p| p.x)
             .collect();
         ok.sort_by(|a, b| a.total_cmp(b));
         ok.dedup();
         let (feasible, total) = (ok.len(), all.len());
+        let ax = self.axis;
         let caption = format!(
-            "σ sweep: trigger events and mean ‖η‖₂ vs σ ({feasible} of {total} σ values feasible)"
+            "{}: trigger events and mean ‖η‖₂ vs {} ({feasible} of {total} {} {})",
+            ax.title, ax.label, ax.values, ax.ok
         );
         let body = root.titled(&caption, font(CAPTION_SIZE)).map_err(pe)?;
         let panels = body.split_evenly((1, 2));
-        let sr = self.sigma_range();
+        let xr = self.x_range();
         let specs: [(&str, SweepValue, SeriesLabelPosition); 2] = [
             (
                 "trigger events",
@@ -998,80 +1075,205 @@ impl Figure for Tradeoff<'_> {
             for (_, segs) in &series {
                 segs.iter().flatten().for_each(|p| yb.add(p.1));
             }
-            let mut chart = ChartBuilder::on(panel)
+            let yr = yb.padded_from_zero();
+            let legend = legend_position(&series, pos, &xr, &yr, ax.log);
+            let mut builder = ChartBuilder::on(panel);
+            builder
                 .margin(15)
                 .x_label_area_size(50)
-                .y_label_area_size(80)
-                .build_cartesian_2d(sr.clone().log_scale(), yb.padded_from_zero())
-                .map_err(pe)?;
-            let int_fmt = |v: &f64| format!("{v:.0}");
-            let mut mesh = chart.configure_mesh();
-            mesh.x_desc("σ")
-                .y_desc(*desc)
-                .x_label_formatter(&|v| fmt_sigma(*v))
-                .label_style(font(TICK_SIZE))
-                .axis_desc_style(font(AXIS_DESC_SIZE))
-                .light_line_style(RGBColor(235, 235, 235))
-                .bold_line_style(RGBColor(210, 210, 210));
-            if *desc == "trigger events" {
-                mesh.y_label_formatter(&int_fmt);
-            }
-            mesh.draw().map_err(pe)?;
-            for (k, segs) in &series {
-                let color = estimator_color(*k);
-                let style = color.stroke_width(2);
-                chart
-                    .draw_series(LineSeries::new(std::iter::empty(), style))
-                    .map_err(pe)?
-                    .label(label(*k))
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], style));
-                for seg in segs {
-                    chart
-                        .draw_series(LineSeries::new(seg.iter().copied(), style))
-                        .map_err(pe)?;
-                    let pts = seg.iter().copied();
-                    match k {
-                        EstimatorKind::Zoh => chart
-                            .draw_series(pts.map(|p| Circle::new(p, 5, color.filled())))
-                            .map(|_| ()),
-                        EstimatorKind::Ole => chart
-                            .draw_series(pts.map(|p| TriangleMarker::new(p, 7, color.filled())))
-                            .map(|_| ()),
-                        EstimatorKind::Cle => chart
-                            .draw_series(pts.map(|p| Cross::new(p, 6, color.stroke_width(2))))
-                            .map(|_| ()),
-                    }
+                .y_label_area_size(80);
+            let panel = TradeoffPanel {
+                axis: ax,
+                desc,
+                series: &series,
+                legend,
+            };
+            if ax.log {
+                let chart = builder
+                    .build_cartesian_2d(xr.clone().log_scale(), yr)
                     .map_err(pe)?;
-                }
-            }
-            if !series.is_empty() {
-                chart
-                    .configure_series_labels()
-                    .position(pos.clone())
-                    .label_font(font(LEGEND_SIZE))
-                    .background_style(WHITE.mix(0.85))
-                    .border_style(RGBColor(160, 160, 160))
-                    .draw()
-                    .map_err(pe)?;
+                panel.draw(chart)?;
+            } else {
+                let chart = builder.build_cartesian_2d(xr.clone(), yr).map_err(pe)?;
+                panel.draw(chart)?;
             }
         }
         Ok(())
     }
 }
 
-/// Trade-off figure of a σ sweep: `tradeoff.{png,svg}` (1200×800), two panels:
-/// trigger events vs σ and mean ‖η‖₂ vs σ, one line with markers per estimator
-/// (ZOH circles, OLE triangles, CLE crosses), σ on a log axis. Infeasible points
-/// (`None`) are left out and break the line; points with σ ≤ 0 are ignored. An
-/// empty sweep gives empty axes. Returns the paths written.
-pub fn write_sweep_figure(dir: &Path, points: &[SweepPoint]) -> Result<Vec<PathBuf>> {
+/// Where the legend of a sweep panel goes: `preferred` unless the lines or
+/// markers cross its box there, else the candidate place (corners, then the
+/// middles of the sides) that the fewest samples of the lines fall into.
+#[allow(clippy::type_complexity)]
+fn legend_position(
+    series: &[(EstimatorKind, Vec<Vec<(f64, f64)>>)],
+    preferred: &SeriesLabelPosition,
+    xr: &Range<f64>,
+    yr: &Range<f64>,
+    log: bool,
+) -> SeriesLabelPosition {
+    use SeriesLabelPosition::*;
+    // The line samples in plot coordinates, 0..1 on both axes.
+    let fx = |x: f64| {
+        if log {
+            (x.ln() - xr.start.ln()) / (xr.end.ln() - xr.start.ln())
+        } else {
+            (x - xr.start) / (xr.end - xr.start)
+        }
+    };
+    let fy = |y: f64| (y - yr.start) / (yr.end - yr.start);
+    let mut samples = Vec::new();
+    for seg in series.iter().flat_map(|(_, segs)| segs) {
+        let pts: Vec<(f64, f64)> = seg.iter().map(|&(x, y)| (fx(x), fy(y))).collect();
+        samples.extend(pts.iter().copied());
+        for w in pts.windows(2) {
+            for i in 1..16 {
+                let t = i as f64 / 16.0;
+                samples.push((
+                    w[0].0 + t * (w[1].0 - w[0].0),
+                    w[0].1 + t * (w[1].1 - w[0].1),
+                ));
+            }
+        }
+    }
+    // The legend box (with a margin) as a fraction of the plot: about 110 px of
+    // 490 wide, 25 px per line of 680 high.
+    let (w, h) = (0.25, 0.05 + 0.04 * series.len() as f64);
+    let hits = |p: &SeriesLabelPosition| {
+        let x0 = match p {
+            UpperLeft | MiddleLeft | LowerLeft => 0.0,
+            UpperRight | MiddleRight | LowerRight => 1.0 - w,
+            _ => 0.5 - w / 2.0,
+        };
+        let y0 = match p {
+            UpperLeft | UpperMiddle | UpperRight => 1.0 - h,
+            LowerLeft | LowerMiddle | LowerRight => 0.0,
+            _ => 0.5 - h / 2.0,
+        };
+        let (xs, ys) = (x0..x0 + w, y0..y0 + h);
+        samples
+            .iter()
+            .filter(|(x, y)| xs.contains(x) && ys.contains(y))
+            .count()
+    };
+    let candidates = [
+        preferred.clone(),
+        UpperRight,
+        UpperLeft,
+        LowerRight,
+        LowerLeft,
+        MiddleRight,
+        MiddleLeft,
+        UpperMiddle,
+        LowerMiddle,
+    ];
+    let mut best = (usize::MAX, preferred.clone());
+    for c in candidates {
+        let n = hits(&c);
+        if n < best.0 {
+            best = (n, c);
+        }
+        if best.0 == 0 {
+            break;
+        }
+    }
+    best.1
+}
+
+/// One panel of a sweep figure: the mesh, one line with markers per estimator
+/// and the legend, on a log or a linear x coordinate.
+struct TradeoffPanel<'s> {
+    axis: SweepAxis,
+    desc: &'s str,
+    #[allow(clippy::type_complexity)]
+    series: &'s [(EstimatorKind, Vec<Vec<(f64, f64)>>)],
+    legend: SeriesLabelPosition,
+}
+
+impl TradeoffPanel<'_> {
+    fn draw<'a, DB, X>(
+        &self,
+        mut chart: ChartContext<'a, DB, Cartesian2d<X, RangedCoordf64>>,
+    ) -> Result<()>
+    where
+        DB: DrawingBackend + 'a,
+        X: Ranged<ValueType = f64> + ValueFormatter<f64>,
+    {
+        let int_fmt = |v: &f64| format!("{v:.0}");
+        let tick = |v: &f64| self.axis.tick(*v);
+        let mut mesh = chart.configure_mesh();
+        mesh.x_desc(self.axis.label)
+            .y_desc(self.desc)
+            .x_label_formatter(&tick)
+            .label_style(font(TICK_SIZE))
+            .axis_desc_style(font(AXIS_DESC_SIZE))
+            .light_line_style(RGBColor(235, 235, 235))
+            .bold_line_style(RGBColor(210, 210, 210));
+        if self.desc == "trigger events" {
+            mesh.y_label_formatter(&int_fmt);
+        }
+        mesh.draw().map_err(pe)?;
+        for (k, segs) in self.series {
+            let color = estimator_color(*k);
+            let style = color.stroke_width(2);
+            chart
+                .draw_series(LineSeries::new(std::iter::empty(), style))
+                .map_err(pe)?
+                .label(label(*k))
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], style));
+            for seg in segs {
+                chart
+                    .draw_series(LineSeries::new(seg.iter().copied(), style))
+                    .map_err(pe)?;
+                let pts = seg.iter().copied();
+                match k {
+                    EstimatorKind::Zoh => chart
+                        .draw_series(pts.map(|p| Circle::new(p, 5, color.filled())))
+                        .map(|_| ()),
+                    EstimatorKind::Ole => chart
+                        .draw_series(pts.map(|p| TriangleMarker::new(p, 7, color.filled())))
+                        .map(|_| ()),
+                    EstimatorKind::Cle => chart
+                        .draw_series(pts.map(|p| Cross::new(p, 6, color.stroke_width(2))))
+                        .map(|_| ()),
+                }
+                .map_err(pe)?;
+            }
+        }
+        if !self.series.is_empty() {
+            chart
+                .configure_series_labels()
+                .position(self.legend.clone())
+                .label_font(font(LEGEND_SIZE))
+                .background_style(WHITE.mix(0.85))
+                .border_style(RGBColor(160, 160, 160))
+                .draw()
+                .map_err(pe)?;
+        }
+        Ok(())
+    }
+}
+
+/// Figure of a sweep: `{axis.stem}.{png,svg}` (1200×800), two panels: trigger
+/// events vs x and mean ‖η‖₂ vs x, one line with markers per estimator (ZOH
+/// circles, OLE triangles, CLE crosses); x on a log axis ([`SweepAxis::SIGMA`]:
+/// `tradeoff`, points with σ ≤ 0 are ignored) or a linear one
+/// ([`SweepAxis::LOSS`]: `loss`). Points without a result (`None`: an infeasible
+/// σ, a diverged run) are left out and break the line. An empty sweep gives
+/// empty axes. Returns the paths written.
+pub fn write_sweep_figure(
+    dir: &Path,
+    points: &[SweepPoint],
+    axis: SweepAxis,
+) -> Result<Vec<PathBuf>> {
     prepare_dir(dir)?;
     let mut out = Vec::new();
     write_figure(
         dir,
-        "tradeoff",
+        axis.stem,
         (WIDTH, HEIGHT),
-        &Tradeoff { points },
+        &Tradeoff { points, axis },
         &mut out,
     )?;
     Ok(out)
@@ -1350,46 +1552,99 @@ mod tests {
                 let sigma = 1e-4 * 10f64.powf(i as f64 * 0.5);
                 let feasible = !(j == 1 && i == 3 || j == 2 && i == 6);
                 points.push(SweepPoint {
-                    sigma,
+                    x: sigma,
                     estimator: e,
                     events: feasible.then(|| (3000.0 / (1.0 + (i + j) as f64)) as u64),
                     mean_eta: feasible.then_some(0.3 + 0.05 * i as f64 + 0.01 * j as f64),
                 });
             }
         }
-        let paths = write_sweep_figure(&dir, &points).unwrap();
+        let paths = write_sweep_figure(&dir, &points, SweepAxis::SIGMA).unwrap();
         assert_eq!(names(&paths), ["tradeoff.png", "tradeoff.svg"]);
-        check_files(&paths, &["ZOH", "OLE", "CLE", "σ"]);
+        check_files(&paths, &["ZOH", "OLE", "CLE", "σ", "σ values feasible"]);
+        cleanup(&dir);
+    }
+
+    #[test]
+    fn loss_figure_is_written_on_a_linear_axis() {
+        let dir = temp_dir("loss");
+        let mut points = Vec::new();
+        for (j, &e) in EstimatorKind::ALL.iter().enumerate() {
+            for i in 0..6 {
+                let drop = 0.1 * i as f64;
+                let ran = !(j == 0 && i == 5);
+                points.push(SweepPoint {
+                    x: drop,
+                    estimator: e,
+                    events: ran.then(|| 300 + 40 * i as u64 - 100 * j as u64),
+                    mean_eta: ran.then_some(0.38 + 0.02 * i as f64),
+                });
+            }
+        }
+        let paths = write_sweep_figure(&dir, &points, SweepAxis::LOSS).unwrap();
+        assert_eq!(names(&paths), ["loss.png", "loss.svg"]);
+        check_files(
+            &paths,
+            &["ZOH", "OLE", "CLE", "loss probability", "6 of 6 points ran"],
+        );
+        // Linear ticks, x = 0 included (a log axis would drop it).
+        let svg = read_svg(&dir.join("loss.svg"));
+        let texts: Vec<&str> = svg.lines().map(str::trim).collect();
+        assert!(
+            texts.contains(&"0.2") && texts.contains(&"0"),
+            "no linear ticks"
+        );
+        assert!(!svg.contains("e-1"), "log-style ticks on a linear axis");
+        check_files(
+            &write_sweep_figure(&dir, &[], SweepAxis::LOSS).unwrap(),
+            &[],
+        );
+        let one = [SweepPoint {
+            x: 0.0,
+            estimator: EstimatorKind::Cle,
+            events: Some(54),
+            mean_eta: Some(0.39),
+        }];
+        check_files(
+            &write_sweep_figure(&dir, &one, SweepAxis::LOSS).unwrap(),
+            &["CLE"],
+        );
         cleanup(&dir);
     }
 
     #[test]
     fn degenerate_sweeps_do_not_panic() {
         let dir = temp_dir("sweep-degenerate");
-        let paths = write_sweep_figure(&dir, &[]).unwrap();
+        let paths = write_sweep_figure(&dir, &[], SweepAxis::SIGMA).unwrap();
         check_files(&paths, &[]);
         let one = [SweepPoint {
-            sigma: 1e-3,
+            x: 1e-3,
             estimator: EstimatorKind::Zoh,
             events: Some(5),
             mean_eta: Some(0.4),
         }];
-        check_files(&write_sweep_figure(&dir, &one).unwrap(), &["ZOH"]);
+        check_files(
+            &write_sweep_figure(&dir, &one, SweepAxis::SIGMA).unwrap(),
+            &["ZOH"],
+        );
         let infeasible = [
             SweepPoint {
-                sigma: 1e-3,
+                x: 1e-3,
                 estimator: EstimatorKind::Ole,
                 events: None,
                 mean_eta: None,
             },
             SweepPoint {
-                sigma: 0.0,
+                x: 0.0,
                 estimator: EstimatorKind::Ole,
                 events: Some(1),
                 mean_eta: Some(1.0),
             },
         ];
-        check_files(&write_sweep_figure(&dir, &infeasible).unwrap(), &["OLE"]);
+        check_files(
+            &write_sweep_figure(&dir, &infeasible, SweepAxis::SIGMA).unwrap(),
+            &["OLE"],
+        );
         cleanup(&dir);
     }
 
@@ -1397,6 +1652,29 @@ mod tests {
     fn helpers() {
         assert_eq!(fmt_sigma(1e-3), "1e-3");
         assert_eq!(fmt_sigma(2.5e-4), "2.5e-4");
+        assert_eq!(fmt_linear(0.0), "0");
+        assert_eq!(fmt_linear(0.25), "0.25");
+        assert_eq!(fmt_linear(0.30000000000000004), "0.3");
+        assert_eq!(fmt_linear(1.0), "1");
+        assert_eq!(fmt_linear(1e-4), "1e-4");
+        // A legend leaves a corner that a line runs through.
+        let top = vec![(EstimatorKind::Zoh, vec![vec![(0.0, 0.95), (1.0, 0.95)]])];
+        let pos = legend_position(
+            &top,
+            &SeriesLabelPosition::UpperRight,
+            &(0.0..1.0),
+            &(0.0..1.0),
+            false,
+        );
+        assert!(matches!(pos, SeriesLabelPosition::LowerRight), "{pos:?}");
+        let free = legend_position(
+            &top,
+            &SeriesLabelPosition::MiddleLeft,
+            &(0.0..1.0),
+            &(0.0..1.0),
+            false,
+        );
+        assert!(matches!(free, SeriesLabelPosition::MiddleLeft), "{free:?}");
         let mut b = Bounds::new();
         assert_eq!(b.padded(), 0.0..1.0);
         b.add(2.0);

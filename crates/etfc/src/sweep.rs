@@ -1,11 +1,19 @@
-//! Trade-off sweeps over the trigger level σ: for each σ, synthesize and simulate
-//! every estimator (communication vs. performance), in parallel over σ.
+//! Sweeps, in parallel over the points:
 //!
-//! Each σ is independent, so the sweep runs them on rayon's thread pool and
+//! * [`sweep`] over the trigger level σ: for each σ, synthesize and simulate
+//!   every estimator (communication vs. performance). An infeasible σ is a
+//!   point with a status, not an error.
+//! * [`loss_sweep`] over the message-loss probability (`faults.drop`, beyond
+//!   the paper): one set of gains, and for each probability every estimator
+//!   simulated with that loss. A run that diverges is a point with a status, not
+//!   an error.
+//!
+//! Every point is independent, so a sweep runs them on rayon's thread pool and
 //! collects the points in the order given: the result does not depend on the
-//! number of threads. An infeasible σ is a point with a status, not an error.
+//! number of threads.
 
 use crate::estimator::EstimatorKind;
+use crate::gains::Gains;
 use crate::metrics::Metrics;
 use crate::scenario::Scenario;
 use crate::simulation::simulate;
@@ -30,9 +38,40 @@ pub struct SweepPoint {
     pub results: Vec<Metrics>,
 }
 
-/// Parses `a,b,c` or `start:stop:count` (linear) or `start:stop:countlog` (log-spaced).
+/// Parses the σ list of `--sigma`: `a,b,c`, `START:STOP:COUNT` (linear) or
+/// `START:STOP:COUNTlog` (log-spaced); every σ must be finite and > 0.
 pub fn parse_sigmas(spec: &str) -> Result<Vec<f64>, String> {
-    let bad = |m: &str| format!("--sigma `{spec}`: {m}");
+    parse_values(
+        spec,
+        "--sigma",
+        |x| x.is_finite() && x > 0.0,
+        "σ must be finite and > 0",
+    )
+}
+
+/// Parses the loss probabilities of `--loss`, in the syntax of
+/// [`parse_sigmas`]; every probability must lie in `[0, 1)` (a message lost
+/// for sure is no network).
+pub fn parse_probabilities(spec: &str) -> Result<Vec<f64>, String> {
+    parse_values(
+        spec,
+        "--loss",
+        |x| x.is_finite() && (0.0..1.0).contains(&x),
+        "a loss probability must be in [0, 1)",
+    )
+}
+
+/// Parses `a,b,c`, `START:STOP:COUNT` (linear, both ends included) or
+/// `START:STOP:COUNTlog` (log-spaced, needs START, STOP > 0) for the option
+/// `option` (named in every error), and checks every value with `valid`
+/// (`rule` says what it requires).
+fn parse_values(
+    spec: &str,
+    option: &str,
+    valid: impl Fn(f64) -> bool,
+    rule: &str,
+) -> Result<Vec<f64>, String> {
+    let bad = |m: &str| format!("{option} `{spec}`: {m}");
     let v: Vec<f64> = if spec.contains(':') {
         let parts: Vec<&str> = spec.split(':').collect();
         if parts.len() != 3 {
@@ -85,8 +124,8 @@ pub fn parse_sigmas(spec: &str) -> Result<Vec<f64>, String> {
     if v.is_empty() {
         return Err(bad("no values"));
     }
-    if let Some(x) = v.iter().find(|x| !(x.is_finite() && **x > 0.0)) {
-        return Err(bad(&format!("σ must be finite and > 0 (got {x})")));
+    if let Some(x) = v.iter().find(|x| !valid(**x)) {
+        return Err(bad(&format!("{rule} (got {x})")));
     }
     Ok(v)
 }
@@ -151,6 +190,100 @@ pub fn sweep(
         .collect()
 }
 
+/// One loss probability of a [`loss_sweep`].
+#[derive(Debug, Clone, Serialize)]
+pub struct LossPoint {
+    /// The probability that one message to one neighbour is lost.
+    pub drop: f64,
+    /// `ok` when every estimator ran; `diverged` when one diverged; `error` when
+    /// one failed otherwise (and none diverged).
+    pub status: String,
+    /// One entry per estimator that ran, in the order given.
+    pub results: Vec<Metrics>,
+    /// One entry per estimator that did not finish, in the order given.
+    pub failures: Vec<LossFailure>,
+}
+
+/// An estimator whose run at one loss probability did not finish.
+#[derive(Debug, Clone, Serialize)]
+pub struct LossFailure {
+    /// The estimator.
+    pub estimator: EstimatorKind,
+    /// `diverged` (the closed loop blew up) or `error` (any other failure).
+    pub status: String,
+    /// What went wrong, in words.
+    pub message: String,
+}
+
+impl LossPoint {
+    /// The metrics of `estimator`, when it ran.
+    pub fn result(&self, estimator: EstimatorKind) -> Option<&Metrics> {
+        self.results.iter().find(|m| m.estimator == estimator)
+    }
+
+    /// The failure of `estimator`, when it did not finish.
+    pub fn failure(&self, estimator: EstimatorKind) -> Option<&LossFailure> {
+        self.failures.iter().find(|f| f.estimator == estimator)
+    }
+}
+
+/// Sweeps the message-loss probability: for each `drops[i]`, simulates every
+/// estimator with `gains` and the scenario's faults with `drop = drops[i]` (its
+/// `delay` and `seed` apply to every point). The gains are not synthesized
+/// here: a loss sweep keeps one controller and varies the network.
+///
+/// Points run in parallel and come back in the order of `drops`; `tick` is
+/// called once per finished point (for progress bars). A point with
+/// `drop = 0` and no delay runs without faults and equals [`simulate`] on the
+/// scenario bit for bit. An estimator that diverges (or fails otherwise) is
+/// recorded in [`LossPoint::failures`]; the others still run.
+pub fn loss_sweep(
+    sc: &Scenario,
+    gains: &Gains,
+    drops: &[f64],
+    estimators: &[EstimatorKind],
+    tick: &(dyn Fn() + Sync),
+) -> Vec<LossPoint> {
+    drops
+        .par_iter()
+        .map(|&drop| {
+            let mut cfg = sc.sim.clone();
+            cfg.faults.drop = drop;
+            let mut results = Vec::new();
+            let mut failures = Vec::new();
+            for &e in estimators {
+                match simulate(&sc.model, &sc.graph, gains, &cfg, e, &mut ()) {
+                    Ok(m) => results.push(m),
+                    Err(err) => failures.push(LossFailure {
+                        estimator: e,
+                        status: match err {
+                            Error::Diverged(_) => "diverged",
+                            _ => "error",
+                        }
+                        .into(),
+                        message: err.to_string(),
+                    }),
+                }
+            }
+            let status = if failures.is_empty() {
+                "ok"
+            } else if failures.iter().any(|f| f.status == "diverged") {
+                "diverged"
+            } else {
+                "error"
+            };
+            let point = LossPoint {
+                drop,
+                status: status.into(),
+                results,
+                failures,
+            };
+            tick();
+            point
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -175,5 +308,87 @@ mod tests {
         assert_eq!(pts[0].results.len(), 1);
         assert_eq!(pts[1].status, "infeasible");
         assert!(pts[1].gamma.is_none() && pts[1].results.is_empty());
+    }
+
+    #[test]
+    fn probability_lists() {
+        assert_eq!(parse_probabilities("0, 0.3").unwrap(), vec![0.0, 0.3]);
+        let v = parse_probabilities("0:0.5:6").unwrap();
+        assert_eq!(v.len(), 6);
+        assert_eq!((v[0], v[5]), (0.0, 0.5));
+        assert!((v[1] - 0.1).abs() < 1e-15);
+        assert_eq!(parse_probabilities("1e-3:1e-1:3log").unwrap().len(), 3);
+        assert_eq!(parse_probabilities("0.999").unwrap(), vec![0.999]);
+        for bad in [
+            "1.0",
+            "1",
+            "-0.1",
+            "NaN",
+            "nan",
+            "0,inf",
+            "0:1:3",
+            "-0.5:0.5:3",
+        ] {
+            let e = parse_probabilities(bad).unwrap_err();
+            assert!(e.starts_with("--loss `"), "{bad}: {e}");
+            assert!(e.contains("[0, 1)"), "{bad}: {e}");
+        }
+        for bad in [
+            "",
+            "a",
+            "0.1;0.2",
+            "0:1",
+            "0:0.5:x",
+            "0:0.5:0",
+            "0:0.5:3log",
+        ] {
+            let e = parse_probabilities(bad).unwrap_err();
+            assert!(e.starts_with("--loss `"), "{bad}: {e}");
+        }
+        // The shared parser names the option it parses for.
+        assert!(parse_sigmas("0.5:a:3")
+            .unwrap_err()
+            .starts_with("--sigma `"));
+        assert!(parse_sigmas("0")
+            .unwrap_err()
+            .contains("σ must be finite and > 0"));
+    }
+
+    #[test]
+    fn loss_sweep_at_zero_equals_simulate_and_loss_changes_the_run() {
+        let sc = Scenario::paper();
+        let s = synthesize(&sc.model, &sc.graph, &sc.design).unwrap();
+        let est = [EstimatorKind::Zoh, EstimatorKind::Ole];
+        let pts = loss_sweep(&sc, &s.gains, &[0.0, 0.3], &est, &|| {});
+        assert_eq!(pts.len(), 2);
+        for (k, &e) in est.iter().enumerate() {
+            let m = simulate(&sc.model, &sc.graph, &s.gains, &sc.sim, e, &mut ()).unwrap();
+            let p0 = pts[0].result(e).unwrap();
+            assert_eq!((p0.mean_eta, p0.events), (m.mean_eta, m.events), "{e}");
+            assert_eq!(pts[0].results[k].estimator, e);
+            let p1 = pts[1].result(e).unwrap();
+            assert_ne!((p1.mean_eta, p1.events), (m.mean_eta, m.events), "{e}");
+        }
+        assert_eq!((pts[0].drop, pts[1].drop), (0.0, 0.3));
+        assert!(pts
+            .iter()
+            .all(|p| p.status == "ok" && p.failures.is_empty()));
+    }
+
+    #[test]
+    fn a_diverged_run_is_a_point_not_a_crash() {
+        let sc = Scenario::paper();
+        let mut s = synthesize(&sc.model, &sc.graph, &sc.design).unwrap();
+        for v in &mut s.gains.vertices {
+            v.fx *= -1.0;
+        }
+        let pts = loss_sweep(&sc, &s.gains, &[0.0, 0.2], &[EstimatorKind::Zoh], &|| {});
+        for p in &pts {
+            assert_eq!(p.status, "diverged", "{p:?}");
+            assert!(p.results.is_empty());
+            let f = p.failure(EstimatorKind::Zoh).unwrap();
+            assert_eq!(f.status, "diverged");
+            assert!(f.message.contains("diverged"), "{}", f.message);
+        }
     }
 }
