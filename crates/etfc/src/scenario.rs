@@ -115,6 +115,8 @@ struct RawDesign {
     margin: Option<f64>,
     #[serde(default)]
     include_disturbance: bool,
+    #[serde(default)]
+    stabilize_agreement: bool,
 }
 
 fn d_sigma() -> f64 {
@@ -144,6 +146,7 @@ impl Default for RawDesign {
             backoff: d_backoff(),
             margin: None,
             include_disturbance: false,
+            stabilize_agreement: false,
         }
     }
 }
@@ -738,6 +741,7 @@ impl Scenario {
             backoff: d.backoff,
             margin: d.margin,
             include_disturbance: d.include_disturbance,
+            stabilize_agreement: d.stabilize_agreement,
         };
         design.validate().map_err(|e| match e {
             Error::Design { name, message } => ctx.err(&format!("[design].{name}"), message),

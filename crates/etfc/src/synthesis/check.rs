@@ -7,6 +7,12 @@
 //! spectral radius of every closed loop `A_OL + B_F [F^l 0]` (λ2, λN, every
 //! vertex), and the agreement mode `ρ(A^l + B_u^l F_x^l)`, which the LMI does not
 //! constrain.
+//!
+//! When the problem has agreement LMIs (`stabilize_agreement`, beyond the paper;
+//! [`super::lmi`]), the agreement mode is required, not only reported: every
+//! agreement LMI's smallest Jacobi-scaled eigenvalue, from the returned `Q`, must
+//! exceed [`CERT_TOL`] ([`check_with_q`]), and `ρ(A^i + B_u^i F_x^j) < 1` for every
+//! vertex pair of the LMIs.
 
 use super::lmi::{Certificate, LmiProblem};
 use crate::gains::Gains;
@@ -31,6 +37,19 @@ pub struct LmiCheck {
     pub vertex: usize,
     /// Laplacian eigenvalue of this LMI.
     pub lambda: f64,
+    /// Smallest eigenvalue of the LMI as assembled.
+    pub min_eigenvalue: f64,
+    /// Smallest eigenvalue after unit-diagonal scaling.
+    pub min_scaled_eigenvalue: f64,
+}
+
+/// Check of one agreement LMI (beyond the paper).
+#[derive(Debug, Clone, Serialize)]
+pub struct AgreementLmiCheck {
+    /// Vertex `i` of the model matrices (1-based).
+    pub model_vertex: usize,
+    /// Vertex `j` of the gains (1-based).
+    pub gain_vertex: usize,
     /// Smallest eigenvalue of the LMI as assembled.
     pub min_eigenvalue: f64,
     /// Smallest eigenvalue after unit-diagonal scaling.
@@ -67,6 +86,12 @@ pub struct CheckReport {
     pub agreement: Vec<LoopCheck>,
     /// Largest agreement-mode spectral radius.
     pub agreement_radius: f64,
+    /// Per agreement LMI (empty unless `stabilize_agreement` and `Q` was given).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub agreement_lmis: Vec<AgreementLmiCheck>,
+    /// Smallest scaled eigenvalue over the agreement LMIs (None if none was checked).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub min_agreement_lmi_scaled_eigenvalue: Option<f64>,
     /// Whether every item passed.
     pub passed: bool,
     /// What failed, in words.
@@ -123,10 +148,25 @@ pub fn closed_loop(p: &LmiProblem, i: usize, gains: &Gains) -> DMatrix<f64> {
 }
 
 /// Runs the independent check. `certificate` may be absent (gains from another tool).
+/// Without the agreement LMIs' `Q`: see [`check_with_q`].
 pub fn check(
     model: &LpvModel,
     p: &LmiProblem,
     certificate: Option<&Certificate>,
+    gains: &Gains,
+) -> CheckReport {
+    check_with_q(model, p, certificate, None, gains)
+}
+
+/// [`check`], with the agreement LMIs' `Q` when `p` has agreement LMIs. Then the
+/// agreement LMIs are rebuilt from the certificate and `q` and must be certified
+/// (a certificate without `q` leaves them unchecked, with a warning), and
+/// `ρ(A^i + B_u^i F_x^j) ≥ 1` at a pair is a failure instead of a warning.
+pub fn check_with_q(
+    model: &LpvModel,
+    p: &LmiProblem,
+    certificate: Option<&Certificate>,
+    q: Option<&DMatrix<f64>>,
     gains: &Gains,
 ) -> CheckReport {
     let mut failures = Vec::new();
@@ -185,6 +225,59 @@ pub fn check(
             spectral_radius: rho,
         });
     }
+    let mut agreement_lmis = Vec::new();
+    let mut min_agreement: Option<f64> = None;
+    if !p.agreement.is_empty() {
+        let n1 = p.nx + p.ny;
+        match (certificate, q) {
+            (Some(_), Some(q)) if q.shape() != (n1, n1) => failures.push(format!(
+                "the agreement LMIs' Q is {}×{}, expected {n1}×{n1}",
+                q.nrows(),
+                q.ncols()
+            )),
+            (Some(c), Some(q)) => {
+                for k in 0..p.agreement.len() {
+                    let (raw, scaled) = min_eigenvalues(&p.agreement_matrix(k, c, q));
+                    let d = &p.agreement[k];
+                    if !(scaled > CERT_TOL) {
+                        failures.push(format!(
+                            "the agreement LMI at model vertex {} and gain vertex {} is not \
+                             certified: smallest eigenvalue {raw:.3e} (scaled {scaled:.3e}, \
+                             needs > {CERT_TOL:e})",
+                            d.model_vertex + 1,
+                            d.gain_vertex + 1
+                        ));
+                    }
+                    min_agreement = Some(min_agreement.map_or(scaled, |m: f64| m.min(scaled)));
+                    agreement_lmis.push(AgreementLmiCheck {
+                        model_vertex: d.model_vertex + 1,
+                        gain_vertex: d.gain_vertex + 1,
+                        min_eigenvalue: raw,
+                        min_scaled_eigenvalue: scaled,
+                    });
+                }
+            }
+            (Some(_), None) => warnings.push(
+                "the agreement LMIs were not rechecked: the certificate has no Q (gains files do \
+                 not carry it); ρ(A + B_u F_x) < 1 was checked instead"
+                    .into(),
+            ),
+            (None, _) => {}
+        }
+        for d in &p.agreement {
+            let g = &gains.vertices[d.gain_vertex];
+            let v = &model.vertices[d.model_vertex];
+            let rho = spectral_radius(&(&v.a + &v.bu * &g.fx));
+            if !(rho < 1.0) {
+                failures.push(format!(
+                    "the agreement mode is not stable although stabilize_agreement is on: \
+                     ρ(A + B_u F_x) = {rho:.6} at model vertex {} and gain vertex {}",
+                    d.model_vertex + 1,
+                    d.gain_vertex + 1
+                ));
+            }
+        }
+    }
     let mut agreement = Vec::new();
     let mut agree_max: f64 = 0.0;
     for (l, v) in model.vertices.iter().enumerate() {
@@ -197,7 +290,7 @@ pub fn check(
             spectral_radius: rho,
         });
     }
-    if !(agree_max < 1.0) {
+    if !(agree_max < 1.0) && p.agreement.is_empty() {
         warnings.push(format!(
             "WARNING: the agreement mode is not stable: ρ(A + B_u F_x) = {agree_max:.6} ≥ 1. The \
              formation error converges, but the formation's centroid drifts away (the LMI does \
@@ -214,6 +307,8 @@ pub fn check(
         spectral_radius: rho_max,
         agreement,
         agreement_radius: agree_max,
+        agreement_lmis,
+        min_agreement_lmi_scaled_eigenvalue: min_agreement,
         passed,
         failures,
         warnings,

@@ -13,6 +13,35 @@
 //! ⎣ C_z G      0      0       0    0      I     ⎦
 //! ```
 //! with `G = diag(G1, G2)`, `K = [K1 0]`, and `r = 1` for the published LMI.
+//!
+//! # The agreement LMI (optional, beyond the paper)
+//!
+//! With [`LmiProblem::with_agreement`] the problem also certifies that the
+//! agreement mode (λ1 = 0, the formation's centroid), `A(θ) + B_u(θ) F_x(θ)`, is
+//! Schur, which (M4i1) at λ2, λN does not constrain. In the paper's variables
+//! (`(F_x^j F_ζ^j) = K1^j (G1^j)⁻¹`) and one new symmetric `Q` ((nx+ny)²), for
+//! every vertex pair `(i, j)` of [`LmiProblem::agreement`]:
+//!
+//! ```text
+//! ⎡ G1 + G1ᵀ − Q        (Ā G1 + B̄ K1)ᵀ ⎤
+//! ⎣ Ā G1 + B̄ K1        Q              ⎦  ≻ 0,    Ā = diag(A^i, c·I_ny),  B̄ = [B_u^i; 0],
+//! ```
+//!
+//! with `G1 = G1^j`, `K1 = K1^j`, `c` = [`AGREEMENT_ZETA_POLE`]. Since
+//! `Ā G1 + B̄ K1 = M G1` with `M = [[A^i + B_u^i F_x^j, B_u^i F_ζ^j], [0, c·I]]`
+//! and `G1 + G1ᵀ − Q ⪯ G1ᵀ Q⁻¹ G1` (the relaxation the paper uses for (M4i1)),
+//! the congruence `diag(G1⁻¹, I)` gives `[[Q⁻¹, Mᵀ], [M, Q]] ≻ 0`, i.e.
+//! `Q − M Q Mᵀ ≻ 0`: `M` is Schur, and its eigenvalues are those of
+//! `A^i + B_u^i F_x^j` and `c`. The ζ row of `M` is fictitious (in the agreement
+//! mode ζ's centroid is constant): it only lets the LMI use the whole `G1`, as
+//! `F_x` alone is not linear in `(G1, K1)`. `Q` is common to all pairs, so
+//! `ξᵀ Q⁻¹ ξ` is a common Lyapunov function of `ξ⁺ = M ξ`: `[[Q⁻¹, Mᵀ], [M, Q]] ≻ 0`
+//! is affine in `M`, hence holds for every convex combination of the pairs' `M`,
+//! i.e. for `M(θ)` with `A(θ) + B_u(θ) F_x(θ)` at every (time-varying) `θ ∈ Θ`
+//! (`ξ = (e, 0)`: `e⁺ = (A(θ) + B_u(θ) F_x(θ)) e`). The pairs needed for
+//! that are `(l, l)` when `B_u` is the same at every vertex (then
+//! `A(θ) + B_u F_x(θ) = Σ_l α_l (A^l + B_u F_x^l)`, the pairing (M4i1) uses), and
+//! all `(i, j)` otherwise (`B_u(θ) F_x(θ) = Σ_ij α_i α_j B_u^i F_x^j`).
 
 use crate::model::LpvModel;
 use nalgebra::DMatrix;
@@ -44,6 +73,30 @@ impl Certificate {
             && self.g2.iter().all(|m| m.shape() == (p.ny, p.ny))
             && self.k1.iter().all(|m| m.shape() == (p.nu, n1))
     }
+}
+
+/// The fictitious ζ pole `c` of the agreement LMI's augmented matrix
+/// `Ā = diag(A^i, c·I)` (module documentation). Every `c ∈ [0, 1)` makes the
+/// LMI imply "`A^i + B_u^i F_x^j` is Schur"; `c` only changes how conservative
+/// the relaxation is, because `G1` is shared with (M4i1), whose ζ rows have a 1 on
+/// the diagonal. Measured γ_min(r) with the agreement LMIs (unicycle, complete
+/// graph λ = 0.6, r = 0.75, α_z = −0.5; without them 0.5444): c = 0 → 0.6591,
+/// 0.5 → 0.5812, 0.8 → 0.5653, 0.9 → 0.5645, 0.95 → 0.5912, 0.98 → 0.6745; on a
+/// scalar integrator the best c was 0.7 (0.9 within 0.4 %).
+pub const AGREEMENT_ZETA_POLE: f64 = 0.9;
+
+/// The fixed matrices of the agreement LMI for one vertex pair (module
+/// documentation): the model at vertex `i`, the gains of vertex `j`.
+#[derive(Debug, Clone)]
+pub struct AgreementData {
+    /// Vertex `i` (0-based) of the model matrices `A^i`, `B_u^i`.
+    pub model_vertex: usize,
+    /// Vertex `j` (0-based) of the variables `G1^j`, `K1^j` (the gains `F^j`).
+    pub gain_vertex: usize,
+    /// `Ā = diag(A^i, c·I_ny)` ((nx+ny) × (nx+ny)).
+    pub a_aug: DMatrix<f64>,
+    /// `B̄ = [B_u^i; 0]` ((nx+ny) × nu).
+    pub b_aug: DMatrix<f64>,
 }
 
 /// The fixed matrices of (M4i3) at one vertex and one `λ`.
@@ -92,6 +145,10 @@ pub struct LmiProblem {
     pub decay_rate: Option<f64>,
     /// One entry per (vertex, distinct λ).
     pub lmis: Vec<LmiData>,
+    /// The agreement LMIs, one per vertex pair (empty unless
+    /// [`Self::with_agreement`]; beyond the paper). When present, the packed
+    /// variables also hold `Q` (between the vertex variables and `t`).
+    pub agreement: Vec<AgreementData>,
 }
 
 /// One lower-triangle non-zero `(row, col, value)` of a coefficient matrix.
@@ -224,12 +281,53 @@ impl LmiProblem {
             sigma,
             decay_rate,
             lmis,
+            agreement: Vec::new(),
         }
+    }
+
+    /// Adds the agreement LMIs (module documentation; beyond the paper): the
+    /// pairs `(l, l)` if `B_u` is the same at every vertex of `model`, else every
+    /// pair `(i, j)`. Adds `Q` to the variables.
+    pub fn with_agreement(mut self, model: &LpvModel) -> Self {
+        let (nx, ny, nu) = (self.nx, self.ny, self.nu);
+        let n1 = nx + ny;
+        let s = model.n_vertices();
+        let same_bu = model.vertices.iter().all(|v| v.bu == model.vertices[0].bu);
+        let pairs: Vec<(usize, usize)> = if same_bu {
+            (0..s).map(|l| (l, l)).collect()
+        } else {
+            (0..s).flat_map(|i| (0..s).map(move |j| (i, j))).collect()
+        };
+        self.agreement = pairs
+            .into_iter()
+            .map(|(i, j)| {
+                let v = &model.vertices[i];
+                let mut a_aug = DMatrix::zeros(n1, n1);
+                a_aug.view_mut((0, 0), (nx, nx)).copy_from(&v.a);
+                for k in 0..ny {
+                    a_aug[(nx + k, nx + k)] = AGREEMENT_ZETA_POLE;
+                }
+                let mut b_aug = DMatrix::zeros(n1, nu);
+                b_aug.view_mut((0, 0), (nx, nu)).copy_from(&v.bu);
+                AgreementData {
+                    model_vertex: i,
+                    gain_vertex: j,
+                    a_aug,
+                    b_aug,
+                }
+            })
+            .collect();
+        self
     }
 
     /// Size of each LMI: `2 nψ + 3 ny + nf`.
     pub fn lmi_dim(&self) -> usize {
         2 * self.npsi + 3 * self.ny + self.nf
+    }
+
+    /// Size of each agreement LMI: `2 (nx + ny)`.
+    pub fn agreement_dim(&self) -> usize {
+        2 * (self.nx + self.ny)
     }
 
     fn n_s(&self) -> usize {
@@ -245,9 +343,22 @@ impl LmiProblem {
     pub fn vertex_offset(&self, l: usize) -> usize {
         self.n_s() + l * self.n_per_vertex()
     }
+    /// Number of scalar variables of `Q` (0 without agreement LMIs).
+    fn n_q(&self) -> usize {
+        if self.agreement.is_empty() {
+            0
+        } else {
+            let n1 = self.nx + self.ny;
+            n1 * (n1 + 1) / 2
+        }
+    }
+    /// Offset of `Q` (upper triangle, column by column) in the packed vector.
+    pub fn q_offset(&self) -> usize {
+        self.n_s() + self.s * self.n_per_vertex()
+    }
     /// Index of `t` in the packed variable vector (the last one).
     pub fn t_index(&self) -> usize {
-        self.n_s() + self.s * self.n_per_vertex()
+        self.q_offset() + self.n_q()
     }
     /// Length of the packed variable vector.
     pub fn n_vars(&self) -> usize {
@@ -255,8 +366,15 @@ impl LmiProblem {
     }
 
     /// Packs a certificate: `S` (upper triangle, column by column), then per vertex
-    /// `G1`, `G2`, `K1` (column-major), then `t`.
+    /// `G1`, `G2`, `K1` (column-major), then `Q` if there are agreement LMIs
+    /// (zero here: see [`Self::pack_with_q`]), then `t`.
     pub fn pack(&self, c: &Certificate) -> Vec<f64> {
+        self.pack_with_q(c, None)
+    }
+
+    /// [`Self::pack`] with the agreement LMIs' `Q` (ignored without agreement
+    /// LMIs; `None` packs zeros).
+    pub fn pack_with_q(&self, c: &Certificate, q: Option<&DMatrix<f64>>) -> Vec<f64> {
         let mut v = Vec::with_capacity(self.n_vars());
         for j in 0..self.npsi {
             for i in 0..=j {
@@ -268,8 +386,34 @@ impl LmiProblem {
             v.extend(c.g2[l].iter());
             v.extend(c.k1[l].iter());
         }
+        if self.n_q() > 0 {
+            let n1 = self.nx + self.ny;
+            for j in 0..n1 {
+                for i in 0..=j {
+                    v.push(q.map_or(0.0, |q| q[(i, j)]));
+                }
+            }
+        }
         v.push(c.t);
         v
+    }
+
+    /// The agreement LMIs' `Q` from a packed vector (None without agreement LMIs).
+    pub fn unpack_q(&self, v: &[f64]) -> Option<DMatrix<f64>> {
+        if self.n_q() == 0 {
+            return None;
+        }
+        let n1 = self.nx + self.ny;
+        let mut q = DMatrix::zeros(n1, n1);
+        let mut k = self.q_offset();
+        for j in 0..n1 {
+            for i in 0..=j {
+                q[(i, j)] = v[k];
+                q[(j, i)] = v[k];
+                k += 1;
+            }
+        }
+        Some(q)
     }
 
     /// Inverse of [`Self::pack`].
@@ -307,7 +451,7 @@ impl LmiProblem {
             g1,
             g2,
             k1,
-            t: v[k],
+            t: v[k + self.n_q()],
         }
     }
 
@@ -387,6 +531,59 @@ impl LmiProblem {
         }
         terms.retain(|(_, e)| !e.is_empty());
         AffineLmi { constant, terms }
+    }
+
+    /// Rebuilds agreement LMI `k` densely from a certificate and `Q`:
+    /// `[[G1 + G1ᵀ − Q, (Ā G1 + B̄ K1)ᵀ], [Ā G1 + B̄ K1, Q]]` with the gain
+    /// vertex's `G1`, `K1` (linear in the variables: no constant part).
+    pub fn agreement_matrix(&self, k: usize, c: &Certificate, q: &DMatrix<f64>) -> DMatrix<f64> {
+        let d = &self.agreement[k];
+        let n1 = self.nx + self.ny;
+        let g1 = &c.g1[d.gain_vertex];
+        let k1 = &c.k1[d.gain_vertex];
+        let mut f = DMatrix::zeros(2 * n1, 2 * n1);
+        let m11 = g1 + g1.transpose() - q;
+        let m21 = &d.a_aug * g1 + &d.b_aug * k1;
+        f.view_mut((0, 0), (n1, n1)).copy_from(&m11);
+        f.view_mut((n1, 0), (n1, n1)).copy_from(&m21);
+        f.view_mut((0, n1), (n1, n1)).copy_from(&m21.transpose());
+        f.view_mut((n1, n1), (n1, n1)).copy_from(q);
+        f
+    }
+
+    /// Agreement LMI `k` as an affine function of the packed variables.
+    pub fn affine_agreement(&self, k: usize) -> AffineLmi {
+        let n = self.n_vars();
+        let j = self.agreement[k].gain_vertex;
+        let eval = |v: &[f64]| {
+            let c = self.unpack(v);
+            let q = self.unpack_q(v).expect("agreement LMIs have Q");
+            self.agreement_matrix(k, &c, &q)
+        };
+        let constant = eval(&vec![0.0; n]);
+        let off = self.vertex_offset(j);
+        // G1^j and K1^j (G2^j does not appear), then Q.
+        let g1 = off..off + self.n_g1();
+        let k1 = off + self.n_g1() + self.ny * self.ny..off + self.n_per_vertex();
+        let mut unit = vec![0.0; n];
+        let mut terms = Vec::new();
+        for idx in g1.chain(k1).chain(self.q_offset()..self.t_index()) {
+            unit[idx] = 1.0;
+            let b = eval(&unit);
+            unit[idx] = 0.0;
+            terms.push((idx, lower_nonzeros(&b)));
+        }
+        terms.retain(|(_, e)| !e.is_empty());
+        AffineLmi { constant, terms }
+    }
+
+    /// Every block of the synthesis, in the order the solvers get them: each LMI
+    /// (M4i1), each agreement LMI (if any), then `S ≻ 0`.
+    pub fn blocks(&self) -> Vec<AffineLmi> {
+        let mut b: Vec<AffineLmi> = (0..self.lmis.len()).map(|i| self.affine_lmi(i)).collect();
+        b.extend((0..self.agreement.len()).map(|k| self.affine_agreement(k)));
+        b.push(self.affine_s());
+        b
     }
 
     /// `S` itself as an affine function of the packed variables (for `S ≻ 0`).

@@ -23,6 +23,15 @@
 //!    ([`center`]): unique, so the same gains from every solver and start.
 //!
 //! With `r = 0.997`, `δ = 0.3` this reproduces the paper's table (see README).
+//!
+//! # Beyond the paper: stabilizing the agreement mode
+//!
+//! (M4i1) holds at λ2 and λN only; the agreement mode (λ1 = 0, the formation's
+//! centroid) is governed by `A(θ) + B_u(θ) F_x(θ)`, which it does not constrain
+//! (the check reports its spectral radius and warns when it is ≥ 1). With
+//! [`Design::stabilize_agreement`] every solve (barrier, Clarabel, analytic
+//! centre) also gets the agreement LMIs of [`lmi`] in the same `G1`, `K1` and one
+//! new `Q`, and the check verifies them. Off by default and for the paper scenario.
 
 pub mod barrier;
 pub mod center;
@@ -101,10 +110,14 @@ pub struct Design {
     pub margin: Option<f64>,
     /// `f = [r; w]` (true) or `f = r` (false, as published).
     pub include_disturbance: bool,
+    /// Also certify that the agreement mode `A(θ) + B_u(θ) F_x(θ)` is Schur, by
+    /// the agreement LMIs of [`lmi`] (beyond the paper; false as published).
+    pub stabilize_agreement: bool,
 }
 
 impl Default for Design {
-    /// The paper's design: σ = 1e−3, α_z = 0.01, β_z = 0.1, centered, r = 0.997, δ = 0.3, f = r.
+    /// The paper's design: σ = 1e−3, α_z = 0.01, β_z = 0.1, centered, r = 0.997, δ = 0.3, f = r,
+    /// agreement mode not constrained.
     fn default() -> Self {
         Design {
             sigma: 1e-3,
@@ -115,6 +128,7 @@ impl Default for Design {
             backoff: 0.3,
             margin: None,
             include_disturbance: false,
+            stabilize_agreement: false,
         }
     }
 }
@@ -179,6 +193,25 @@ impl Design {
         Ok(())
     }
 
+    /// The synthesis problem for `model` and the Laplacian eigenvalues `λ2`, `λN`:
+    /// (M4i1) at both, plus the agreement LMIs if [`Self::stabilize_agreement`].
+    pub fn problem(&self, model: &LpvModel, l2: f64, ln: f64) -> LmiProblem {
+        let p = LmiProblem::new(
+            model,
+            &[l2, ln],
+            self.sigma,
+            self.alpha_z,
+            self.beta_z,
+            self.include_disturbance,
+            self.effective_decay_rate(),
+        );
+        if self.stabilize_agreement {
+            p.with_agreement(model)
+        } else {
+            p
+        }
+    }
+
     /// The decay rate actually used by the objective.
     pub fn effective_decay_rate(&self) -> Option<f64> {
         match self.objective {
@@ -232,6 +265,8 @@ pub struct Synthesis {
     pub gains: Gains,
     /// The certificate `(S, G, K, t)`.
     pub certificate: Certificate,
+    /// `Q` of the agreement LMIs (None unless `stabilize_agreement`).
+    pub agreement_q: Option<DMatrix<f64>>,
     /// `λ2` and `λN` of the graph.
     pub lambda2: f64,
     /// See `lambda2`.
@@ -255,27 +290,29 @@ pub struct ProblemSize {
     pub lmi_dim: usize,
     /// Size of `S`.
     pub npsi: usize,
-    /// Number of scalar decision variables (including t).
+    /// Number of scalar decision variables (including t, and Q if any).
     pub n_vars: usize,
+    /// Number of agreement LMIs (0 unless `stabilize_agreement`).
+    pub n_agreement_lmis: usize,
+    /// Size of each agreement LMI, `2 (nx + ny)` (0 without them).
+    pub agreement_lmi_dim: usize,
 }
 
 /// Sizes of the synthesis problem without solving it.
 pub fn problem_size(model: &LpvModel, graph: &Graph, design: &Design) -> Result<ProblemSize> {
     let (l2, ln) = graph.lambda2_lambda_n()?;
-    let p = LmiProblem::new(
-        model,
-        &[l2, ln],
-        design.sigma,
-        design.alpha_z,
-        design.beta_z,
-        design.include_disturbance,
-        design.effective_decay_rate(),
-    );
+    let p = design.problem(model, l2, ln);
     Ok(ProblemSize {
         n_lmis: p.lmis.len(),
         lmi_dim: p.lmi_dim(),
         npsi: p.npsi,
         n_vars: p.n_vars(),
+        n_agreement_lmis: p.agreement.len(),
+        agreement_lmi_dim: if p.agreement.is_empty() {
+            0
+        } else {
+            p.agreement_dim()
+        },
     })
 }
 
@@ -323,6 +360,12 @@ fn infeasible_message(design: &Design, l2: f64, ln: f64, what: &str) -> String {
         msg.push_str(
             ". Try a smaller σ, another α_z/β_z, a larger decay rate r (closer to 1), or a graph \
              with a smaller λN/λ2 (the LMI must hold at λ2 and λN at once)",
+        );
+    }
+    if design.stabilize_agreement {
+        msg.push_str(
+            "; stabilize_agreement is on: the agreement LMIs (A + B_u F_x Schur) must hold as \
+             well, so the problem may be feasible without them",
         );
     }
     msg
@@ -401,19 +444,18 @@ pub fn synthesize(model: &LpvModel, graph: &Graph, design: &Design) -> Result<Sy
         )));
     }
     let decay = design.effective_decay_rate();
-    let p = LmiProblem::new(
-        model,
-        &[l2, ln],
-        design.sigma,
-        design.alpha_z,
-        design.beta_z,
-        design.include_disturbance,
-        decay,
-    );
+    let p = design.problem(model, l2, ln);
     let n = p.n_vars();
     let ti = p.t_index();
-    let mut blocks: Vec<AffineLmi> = (0..p.lmis.len()).map(|i| p.affine_lmi(i)).collect();
-    blocks.push(p.affine_s());
+    // (M4i1) at every vertex and λ, the agreement LMIs (if any), S ≻ 0.
+    let blocks = p.blocks();
+    // The independent check of a packed solution (certificate and Q).
+    let passes = |x: &[f64]| {
+        let c = p.unpack(x);
+        gains_from(&p, model, &c, design.sigma)
+            .map(|g| check::check_with_q(model, &p, Some(&c), p.unpack_q(x).as_ref(), &g).passed)
+            .unwrap_or(false)
+    };
     let mut barrier_report: Option<(usize, f64, f64)> = None;
     let mut solves = Solves {
         iterations: 0,
@@ -422,7 +464,7 @@ pub fn synthesize(model: &LpvModel, graph: &Graph, design: &Design) -> Result<Sy
         last_status: String::new(),
     };
 
-    let (cert, gamma_min, margin, newton) = match design.objective {
+    let (x, gamma_min, margin, newton) = match design.objective {
         Objective::Centered => {
             // Step 2: γ_min(r), by the path-following barrier method (a certified
             // duality gap), with Clarabel as the fallback when it reports trouble.
@@ -559,7 +601,7 @@ pub fn synthesize(model: &LpvModel, graph: &Graph, design: &Design) -> Result<Sy
                 x[k] = nw.v[j];
             }
             x[ti] = t_c;
-            (p.unpack(&x), Some(gmin), 0.0, Some(nw))
+            (x, Some(gmin), 0.0, Some(nw))
         }
         Objective::Feasibility | Objective::MinGamma => {
             let default_margin = if design.objective == Objective::Feasibility {
@@ -587,21 +629,17 @@ pub fn synthesize(model: &LpvModel, graph: &Graph, design: &Design) -> Result<Sy
                     .ok()
                     .map(|b| {
                         barrier_report = Some((b.iterations, b.seconds, b.gap));
-                        p.unpack(&b.x)
+                        b.x
                     })
-                    .filter(|c| {
-                        gains_from(&p, model, c, design.sigma)
-                            .map(|g| check::check(model, &p, Some(c), &g).passed)
-                            .unwrap_or(false)
-                    })
+                    .filter(|x| passes(x))
             } else {
                 None
             };
             if fast.is_none() {
                 barrier_report = None;
             }
-            if let Some(c) = fast {
-                (c, None, margin, None)
+            if let Some(x) = fast {
+                (x, None, margin, None)
             } else {
                 loop {
                     let objective = if design.objective == Objective::Feasibility {
@@ -633,14 +671,10 @@ pub fn synthesize(model: &LpvModel, graph: &Graph, design: &Design) -> Result<Sy
                             &out.status,
                         ));
                     }
-                    let cert = p.unpack(&out.x);
-                    let ok = out.solved
-                        && gains_from(&p, model, &cert, design.sigma)
-                            .map(|g| check::check(model, &p, Some(&cert), &g).passed)
-                            .unwrap_or(false);
+                    let ok = out.solved && passes(&out.x);
                     tried.push(format!("ε = {margin:e}: {}", out.status));
                     if ok {
-                        break (cert, None, margin, None);
+                        break (out.x, None, margin, None);
                     }
                     // Back off: the answer violates ⪰ εI by the solver's tolerance.
                     margin = if margin < 1e-8 { 1e-8 } else { margin * 100.0 };
@@ -658,8 +692,10 @@ pub fn synthesize(model: &LpvModel, graph: &Graph, design: &Design) -> Result<Sy
             }
         }
     };
+    let cert = p.unpack(&x);
+    let agreement_q = p.unpack_q(&x);
     let gains = gains_from(&p, model, &cert, design.sigma)?;
-    let report = check::check(model, &p, Some(&cert), &gains);
+    let report = check::check_with_q(model, &p, Some(&cert), agreement_q.as_ref(), &gains);
     if !report.passed {
         return Err(Error::Synthesis {
             status: "check-failed".into(),
@@ -695,6 +731,7 @@ pub fn synthesize(model: &LpvModel, graph: &Graph, design: &Design) -> Result<Sy
             barrier_gap: barrier_report.map_or(f64::NAN, |b| b.2),
         },
         certificate: cert,
+        agreement_q,
         check: report,
         solve_seconds: started.elapsed().as_secs_f64(),
         problem: p,
@@ -702,6 +739,9 @@ pub fn synthesize(model: &LpvModel, graph: &Graph, design: &Design) -> Result<Sy
 }
 
 /// Re-checks gains (and, if given, a certificate) against a model, graph and design.
+/// With `stabilize_agreement` the agreement mode must be stable; the agreement
+/// LMIs themselves need `Q`, which a certificate from a gains file does not carry
+/// (then they are reported as not rechecked).
 pub fn recheck(
     model: &LpvModel,
     graph: &Graph,
@@ -711,15 +751,7 @@ pub fn recheck(
 ) -> Result<CheckReport> {
     gains.validate_for(model)?;
     let (l2, ln) = graph.lambda2_lambda_n()?;
-    let p = LmiProblem::new(
-        model,
-        &[l2, ln],
-        design.sigma,
-        design.alpha_z,
-        design.beta_z,
-        design.include_disturbance,
-        design.effective_decay_rate(),
-    );
+    let p = design.problem(model, l2, ln);
     if let Some(c) = certificate {
         let ok = c.fits(&p);
         if !ok {
