@@ -48,6 +48,9 @@ struct RawScenario {
     simulation: RawSimulation,
     #[serde(default)]
     disturbance: Vec<RawDisturbance>,
+    /// Message loss and delay (beyond the paper).
+    #[serde(default)]
+    faults: Option<crate::faults::Faults>,
 }
 
 #[derive(Deserialize)]
@@ -940,6 +943,14 @@ impl Scenario {
                 from: d.from,
                 to: d.to,
             });
+        }
+        if let Some(f) = raw.faults {
+            f.validate().map_err(|e| {
+                let m = e.to_string();
+                let m = m.split_once(": ").map_or(m.as_str(), |x| x.1).to_string();
+                ctx.err("[faults]", m)
+            })?;
+            sim.faults = f;
         }
         Ok(Scenario {
             name: raw.name.clone().unwrap_or_default(),

@@ -1860,3 +1860,28 @@ proptest! {
         parses_or_names_the_file(&text)?;
     }
 }
+
+#[test]
+fn faults_section_is_read_and_checked() {
+    let sc = parse(&format!(
+        "{BASE}\n[faults]\ndrop = 0.25\ndelay = 2\nseed = 9\n"
+    ))
+    .unwrap();
+    assert_eq!(sc.sim.faults.drop, 0.25);
+    assert_eq!(sc.sim.faults.delay, 2);
+    assert_eq!(sc.sim.faults.seed, 9);
+    assert!(!parse(BASE).unwrap().sim.faults.is_active());
+    for (body, needle) in [
+        ("drop = 1.0", "[faults]"),
+        ("drop = -0.5", "probability"),
+        ("delay = -1", "delay"),
+        ("loss = 0.1", "unknown field"),
+        ("drop = \"high\"", "drop"),
+    ] {
+        let e = parse(&format!("{BASE}\n[faults]\n{body}\n"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains(needle), "{body}: {e}");
+        assert!(e.contains("bad.toml"), "{body}: {e}");
+    }
+}
