@@ -455,6 +455,12 @@ fn cmd_check(scenario: Option<&Path>, json: bool) -> Result<(), Failure> {
         "  synthesis: {} LMIs of size {} (S is {}×{}), {} scalar variables — independent of N",
         size.n_lmis, size.lmi_dim, size.npsi, size.npsi, size.n_vars
     );
+    if size.n_agreement_lmis > 0 {
+        println!(
+            "  agreement mode (stabilize_agreement): {} more LMIs of size {} in one common Q",
+            size.n_agreement_lmis, size.agreement_lmi_dim
+        );
+    }
     println!(
         "  σ·λN² = {:.4e} {}",
         sc.design.sigma * ln * ln,

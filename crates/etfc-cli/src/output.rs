@@ -118,6 +118,13 @@ pub fn print_synthesis(s: &Synthesis) {
         s.problem.lmi_dim(),
         s.problem.n_vars()
     );
+    if !s.problem.agreement.is_empty() {
+        println!(
+            "  agreement mode stabilized: {} more LMIs (one common Q), ρ(A + B_u F_x) = {:.6}",
+            s.problem.agreement.len(),
+            s.check.agreement_radius
+        );
+    }
     println!(
         "  check: smallest LMI eigenvalue {:.3e} (Jacobi-scaled {:.3e} > {:e}), S ≻ 0 ({:.3e}), \
          spectral radius {:.6}, agreement mode ρ(A + B_u F_x) = {:.6}",
