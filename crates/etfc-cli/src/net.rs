@@ -344,34 +344,23 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
     let mut hello: Vec<Option<u64>> = vec![None; n];
     let mut ready = vec![false; n];
     let deadline = Instant::now() + timeout;
+    let say_hello = |ready: bool| {
+        let hello = Status::Hello {
+            nonce: me_nonce,
+            ready,
+        };
+        put(&status_pub, encode_status(a.id, hello))
+    };
     loop {
         let me_ready = hello.iter().all(|h| h.is_some());
-        put(
-            &status_pub,
-            encode_status(
-                a.id,
-                Status::Hello {
-                    nonce: me_nonce,
-                    ready: me_ready,
-                },
-            ),
-        )?;
+        say_hello(me_ready)?;
         let tick = Instant::now() + Duration::from_millis(50);
         while let Some(ev) = net.next_until(tick) {
             if let Some((j, Status::Hello { nonce, ready: r })) = net.handle(ev, &agent)? {
                 if j == a.id && nonce != me_nonce {
                     // Make sure the other process sees this one too, then stop.
                     for _ in 0..4 {
-                        put(
-                            &status_pub,
-                            encode_status(
-                                a.id,
-                                Status::Hello {
-                                    nonce: me_nonce,
-                                    ready: false,
-                                },
-                            ),
-                        )?;
+                        say_hello(false)?;
                         std::thread::sleep(Duration::from_millis(50));
                     }
                     return Err(Failure {
@@ -397,16 +386,7 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
         }
         if ready.iter().enumerate().all(|(j, r)| *r || j == a.id) && me_ready {
             // Tell the others once more that this agent is ready, then start.
-            put(
-                &status_pub,
-                encode_status(
-                    a.id,
-                    Status::Hello {
-                        nonce: me_nonce,
-                        ready: true,
-                    },
-                ),
-            )?;
+            say_hello(true)?;
             break;
         }
         if Instant::now() > deadline {

@@ -2,78 +2,14 @@
 //! `etfc simulate`, loss changes the run, `--out` writes the files (and does not
 //! overwrite them without `--force`), and bad input exits with code 2.
 
+mod common;
+
+use common::*;
 use serde_json::Value;
-use std::path::PathBuf;
-use std::process::{Command, Output, Stdio};
-
-const BIN: &str = env!("CARGO_BIN_EXE_etfc");
-
-/// A temporary directory under `std::env::temp_dir()`, removed on drop.
-struct Tmp(PathBuf);
-
-impl Tmp {
-    fn new(tag: &str) -> Tmp {
-        let p = std::env::temp_dir().join(format!("etfc-loss-test-{}-{tag}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&p);
-        std::fs::create_dir_all(&p).expect("create temp dir");
-        Tmp(p)
-    }
-}
-
-impl Drop for Tmp {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
-
-fn run<I, S>(args: I) -> Output
-where
-    I: IntoIterator<Item = S>,
-    S: AsRef<std::ffi::OsStr>,
-{
-    Command::new(BIN)
-        .args(args)
-        .stdin(Stdio::null())
-        .output()
-        .expect("run etfc")
-}
-
-fn stdout(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stdout).into_owned()
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-fn assert_code(o: &Output, code: i32) {
-    assert_eq!(
-        o.status.code(),
-        Some(code),
-        "exit code\nstdout:\n{}\nstderr:\n{}",
-        stdout(o),
-        stderr(o)
-    );
-}
-
-fn json(o: &Output) -> Value {
-    assert_code(o, 0);
-    serde_json::from_str(&stdout(o)).unwrap_or_else(|e| panic!("{e}: {}", stdout(o)))
-}
-
-/// Exit code 2, no panic, and every `needle` in stderr.
-fn assert_bad_input(o: &Output, needles: &[&str]) {
-    assert_code(o, 2);
-    let err = stderr(o);
-    assert!(!err.contains("panicked"), "{err}");
-    for n in needles {
-        assert!(err.contains(n), "`{n}` not in stderr:\n{err}");
-    }
-}
 
 #[test]
 fn loss_free_point_equals_simulate_and_loss_changes_the_run() {
-    let sweep = json(&run([
+    let sweep = ok_json(&run([
         "sweep",
         "--loss",
         "0,0.3",
@@ -81,7 +17,7 @@ fn loss_free_point_equals_simulate_and_loss_changes_the_run() {
         "zoh",
         "--json",
     ]));
-    let sim = json(&run(["simulate", "--estimator", "zoh", "--json"]));
+    let sim = ok_json(&run(["simulate", "--estimator", "zoh", "--json"]));
     let zoh = &sim["estimators"]["zoh"];
     assert_eq!(sweep["estimators"], serde_json::json!(["zoh"]));
     assert_eq!(sweep["gamma"], sim["gamma"]);
@@ -110,7 +46,7 @@ fn loss_free_point_equals_simulate_and_loss_changes_the_run() {
         assert!(p1[k].as_f64().is_some(), "{k} missing in {p1}");
     }
     // The loss sweep is deterministic and --fault-seed changes the lossy point only.
-    let again = json(&run([
+    let again = ok_json(&run([
         "sweep",
         "--loss",
         "0,0.3",
@@ -119,7 +55,7 @@ fn loss_free_point_equals_simulate_and_loss_changes_the_run() {
         "--json",
     ]));
     assert_eq!(again["points"][1]["results"][0]["mean_eta"], p1["mean_eta"]);
-    let seeded = json(&run([
+    let seeded = ok_json(&run([
         "sweep",
         "--loss",
         "0,0.3",

@@ -6,36 +6,13 @@
 //! it started when it ends.
 #![cfg(feature = "net")]
 
+mod common;
+
+use common::*;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
-
-const BIN: &str = env!("CARGO_BIN_EXE_etfc");
-
-struct Tmp(PathBuf);
-
-impl Tmp {
-    fn new(tag: &str) -> Tmp {
-        static COUNTER: AtomicUsize = AtomicUsize::new(0);
-        let k = COUNTER.fetch_add(1, Ordering::SeqCst);
-        let p =
-            std::env::temp_dir().join(format!("etfc-net-test-{}-{k}-{tag}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&p);
-        std::fs::create_dir_all(&p).unwrap();
-        Tmp(p)
-    }
-    fn path(&self, name: &str) -> PathBuf {
-        self.0.join(name)
-    }
-}
-
-impl Drop for Tmp {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
 
 /// Children killed on drop.
 struct Procs(Vec<Child>);
@@ -47,24 +24,6 @@ impl Drop for Procs {
             let _ = c.wait();
         }
     }
-}
-
-fn etfc(args: &[&str]) -> Output {
-    Command::new(BIN)
-        .args(args)
-        .stdin(Stdio::null())
-        .output()
-        .expect("run etfc")
-}
-
-fn json_of(o: &Output) -> Value {
-    assert!(
-        o.status.success(),
-        "etfc failed: {}\n{}",
-        o.status,
-        String::from_utf8_lossy(&o.stderr)
-    );
-    serde_json::from_slice(&o.stdout).expect("JSON on stdout")
 }
 
 /// The deterministic part of one estimator's results.
@@ -96,7 +55,7 @@ fn free_port() -> u16 {
 
 /// The paper scenario with another final time.
 fn paper_with_t_final(tmp: &Tmp, t_final: f64) -> PathBuf {
-    let text = etfc(&["scenario", "--example"]).stdout;
+    let text = run(["scenario", "--example"]).stdout;
     let text = String::from_utf8(text).unwrap();
     let text = text
         .replacen("t_final = 10.0", &format!("t_final = {t_final:?}"), 1)
@@ -112,8 +71,8 @@ fn paper_with_t_final(tmp: &Tmp, t_final: f64) -> PathBuf {
 fn lockstep_launch_equals_simulate_bit_for_bit_with_the_same_files() {
     let tmp = Tmp::new("lockstep");
     let (a, b) = (tmp.path("sim"), tmp.path("net"));
-    let sim = json_of(&etfc(&["simulate", "--json", "--out", a.to_str().unwrap()]));
-    let net = json_of(&etfc(&["launch", "--json", "--out", b.to_str().unwrap()]));
+    let sim = ok_json(&run(["simulate", "--json", "--out", a.to_str().unwrap()]));
+    let net = ok_json(&run(["launch", "--json", "--out", b.to_str().unwrap()]));
     assert_eq!(key_results(&sim), key_results(&net));
     assert_eq!(sim["estimators"]["zoh"]["events"], 353);
     for e in ["zoh", "ole", "cle"] {
@@ -138,12 +97,12 @@ fn lockstep_launch_equals_simulate_under_message_loss_and_delay() {
     let faults = ["--drop", "0.25", "--delay", "1", "--fault-seed", "17"];
     let mut args = vec!["simulate", "--json"];
     args.extend(faults);
-    let sim = json_of(&etfc(&args));
+    let sim = ok_json(&run(&args));
     args[0] = "launch";
-    let net = json_of(&etfc(&args));
+    let net = ok_json(&run(&args));
     assert_eq!(key_results(&sim), key_results(&net));
     assert_eq!(sim["faults"]["drop"], 0.25);
-    let clean = json_of(&etfc(&["simulate", "--json"]));
+    let clean = ok_json(&run(["simulate", "--json"]));
     assert_ne!(key_results(&sim), key_results(&clean), "faults must matter");
     for e in ["zoh", "ole", "cle"] {
         let n = &net["estimators"][e]["network"];
@@ -165,7 +124,7 @@ fn realtime_mode_runs_on_the_clock_and_reports() {
     let tmp = Tmp::new("realtime");
     let sc = paper_with_t_final(&tmp, 0.5);
     let started = Instant::now();
-    let net = json_of(&etfc(&[
+    let net = ok_json(&run([
         "launch",
         sc.to_str().unwrap(),
         "--mode",
@@ -411,7 +370,7 @@ fn invalid_messages_are_dropped_counted_and_change_nothing() {
     for c in procs.0.iter_mut() {
         assert!(c.wait().unwrap().success());
     }
-    let sim = json_of(&etfc(&[
+    let sim = ok_json(&run([
         "simulate",
         sc.to_str().unwrap(),
         "--estimator",
