@@ -8,10 +8,17 @@
 //!    diag(P, I, t·I) − [A_CL B_e B_f]ᵀ P [A_CL B_e B_f] − σ ΨᵀΨ − ΩᵀΩ ≻ 0,   P ≻ 0,
 //!    ```
 //!    `Ψ = [C_η̂ D_η̂e D_η̂f]`, `Ω = [C_z 0 0]`, at every vertex and `λ ∈ {λ2, λN}` (it is
-//!    affine in λ). We minimize `t` (Clarabel), back off `γ` by a factor `1 + 10⁻³`,
-//!    take a max-margin `P` there, and recheck it in f64 by eigenvalues after a
-//!    unit-diagonal (Jacobi) scaling: raw entries span 10⁻³…10⁵, unscaled eigenvalues
-//!    mislead. A synthesis certificate `(S, G, K, t)` in the file is rebuilt too.
+//!    affine in λ). We minimize `t` (barrier method, Clarabel as the fallback), back
+//!    off `γ` by a factor `1 + 10⁻³`, take candidate `P` there (the barrier's
+//!    iterate, Clarabel's max-margin point, the analytic centre of the LMI at that
+//!    `t`) and recheck them in f64 by eigenvalues after a unit-diagonal (Jacobi)
+//!    scaling: raw entries span 10⁻³…10⁵, unscaled eigenvalues mislead. If no
+//!    candidate passes, the back-off grows (10⁻², 3·10⁻², 0.1, 0.3, never above the
+//!    claimed γ) and the γ actually certified is reported. The solvers work in
+//!    state coordinates scaled by the closed loop's output Gramian (and with a
+//!    bound on the scaled `P`), so that a change of units does not change the
+//!    answer; the recheck uses the original data. A synthesis certificate
+//!    `(S, G, K, t)` in the file is rebuilt too.
 //! 2. **Spectral radius** of `A_OL(λ) + B_F [F^l 0]` at every vertex and every
 //!    Laplacian eigenvalue `λ2 … λN` (all of them up to 2000 agents; 256 values
 //!    evenly spread over `[λ2, λN]` beyond).
@@ -31,6 +38,7 @@ use crate::model::{LpvModel, Scheduling};
 use crate::simulation::{simulate, Exogenous, SimConfig};
 use crate::synthesis::check::{closed_loop, min_eigenvalues, spectral_radius};
 use crate::synthesis::conic::{self, ConicObjective, ConicProblem};
+use crate::synthesis::{barrier, center};
 use crate::synthesis::{AffineLmi, Certificate, Design, LmiProblem, CERT_TOL};
 use crate::trigger::TriggerMode;
 use nalgebra::{Complex, DMatrix};
@@ -47,7 +55,9 @@ pub struct VerifyOptions {
     pub l2_steps: usize,
     /// Seed of the random signals.
     pub seed: u64,
-    /// Relative back-off of γ for the gains-only certificate.
+    /// Relative back-off of γ over γ_min for the gains-only certificate, the first
+    /// one tried: if no `P` passes the recheck there, the larger values of
+    /// [`BACKOFF_SCHEDULE`] follow.
     pub backoff: f64,
 }
 
@@ -89,12 +99,16 @@ pub struct VerifyReport {
     pub passed: bool,
 }
 
-/// `Φ = [A_CL B_e B_f]`, `Ψ = [C_η̂ D_η̂e D_η̂f]`, `Ω = [C_z 0 0]` of LMI `i` for fixed gains.
-fn closed_loop_rows(
-    p: &LmiProblem,
-    i: usize,
-    gains: &Gains,
-) -> (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>) {
+/// `Φ = [A_CL B_e B_f]`, `Ψ = [C_η̂ D_η̂e D_η̂f]`, `Ω = [C_z 0 0]` of one LMI for fixed gains.
+#[derive(Debug, Clone)]
+struct Rows {
+    phi: DMatrix<f64>,
+    psi: DMatrix<f64>,
+    om: DMatrix<f64>,
+}
+
+/// [`Rows`] of LMI `i`.
+fn closed_loop_rows(p: &LmiProblem, i: usize, gains: &Gains) -> Rows {
     let d = &p.lmis[i];
     let (npsi, ny, nf) = (p.npsi, p.ny, p.nf);
     let m = npsi + ny + nf;
@@ -109,15 +123,38 @@ fn closed_loop_rows(
     psi.view_mut((0, npsi + ny), (ny, nf)).copy_from(&d.d_eta_f);
     let mut om = DMatrix::zeros(ny, m);
     om.view_mut((0, 0), (ny, npsi)).copy_from(&d.c_z);
-    (phi, psi, om)
+    Rows { phi, psi, om }
 }
 
-/// The analysis LMI of item 1 at one vertex and λ, as an affine function of
-/// `(svec-free upper-triangle P, t)`; variables: P entries then t.
-fn analysis_lmi(p: &LmiProblem, i: usize, gains: &Gains) -> AffineLmi {
+/// The rows in the state coordinates `ψ̃ = Dψ`, `D = diag(d)`: `Φ̃ = DΦT`, `Ψ̃ = ΨT`,
+/// `Ω̃ = ΩT` with `T = diag(D⁻¹, I, I)`, so that the LMI at `P = D P̃ D` is
+/// `T·F(P)·T = F̃(P̃)`, a congruence (same inertia, same Jacobi-scaled matrix).
+fn scaled_rows(r: &Rows, d: &[f64]) -> Rows {
+    let n = d.len();
+    let col = |mut m: DMatrix<f64>| {
+        for j in 0..n {
+            m.column_mut(j).scale_mut(1.0 / d[j]);
+        }
+        m
+    };
+    let mut phi = col(r.phi.clone());
+    for i in 0..n {
+        phi.row_mut(i).scale_mut(d[i]);
+    }
+    Rows {
+        phi,
+        psi: col(r.psi.clone()),
+        om: col(r.om.clone()),
+    }
+}
+
+/// The analysis LMI of item 1 at one vertex and λ, as an affine function of the
+/// upper triangle of `P` (column by column) and, unless `t_fixed`, `t` (the last
+/// variable).
+fn analysis_lmi(p: &LmiProblem, r: &Rows, t_fixed: Option<f64>) -> AffineLmi {
     let (npsi, ny, nf) = (p.npsi, p.ny, p.nf);
-    let (phi, psi, om) = closed_loop_rows(p, i, gains);
-    let mut constant = -(psi.transpose() * &psi) * p.sigma - om.transpose() * &om;
+    let (phi, psi, om) = (&r.phi, &r.psi, &r.om);
+    let mut constant = -(psi.transpose() * psi) * p.sigma - om.transpose() * om;
     for j in 0..ny {
         constant[(npsi + j, npsi + j)] += 1.0;
     }
@@ -125,33 +162,69 @@ fn analysis_lmi(p: &LmiProblem, i: usize, gains: &Gains) -> AffineLmi {
     let mut k = 0;
     for jj in 0..npsi {
         for ii in 0..=jj {
-            let mut e = DMatrix::<f64>::zeros(npsi, npsi);
-            e[(ii, jj)] = 1.0;
-            e[(jj, ii)] = 1.0;
-            let mut b = -(phi.transpose() * &e * &phi);
-            b.view_mut((0, 0), (npsi, npsi)).add_assign_from(&e);
+            // B = E − Φᵀ E Φ with E = e_ii e_jjᵀ + e_jj e_iiᵀ (E = e_ii e_iiᵀ on the
+            // diagonal): Φᵀ E Φ = φ_iᵀφ_j + φ_jᵀφ_i (φ_i the i-th row of Φ; half of it
+            // on the diagonal).
+            let (ri, rj) = (phi.row(ii), phi.row(jj));
+            let mut b = -(ri.transpose() * rj + rj.transpose() * ri);
+            if ii == jj {
+                b *= 0.5;
+                b[(ii, ii)] += 1.0;
+            } else {
+                b[(ii, jj)] += 1.0;
+                b[(jj, ii)] += 1.0;
+            }
             terms.push((k, lower(&b)));
             k += 1;
         }
     }
-    let t_entries = (0..nf)
-        .map(|j| (npsi + ny + j, npsi + ny + j, 1.0))
-        .collect();
-    terms.push((k, t_entries));
+    match t_fixed {
+        Some(t) => {
+            for j in 0..nf {
+                constant[(npsi + ny + j, npsi + ny + j)] += t;
+            }
+        }
+        None => {
+            let t_entries = (0..nf)
+                .map(|j| (npsi + ny + j, npsi + ny + j, 1.0))
+                .collect();
+            terms.push((k, t_entries));
+        }
+    }
     AffineLmi { constant, terms }
 }
 
-trait AddAssignFrom {
-    fn add_assign_from(&mut self, other: &DMatrix<f64>);
-}
-impl AddAssignFrom for nalgebra::DMatrixViewMut<'_, f64> {
-    fn add_assign_from(&mut self, other: &DMatrix<f64>) {
-        for j in 0..other.ncols() {
-            for i in 0..other.nrows() {
-                self[(i, j)] += other[(i, j)];
-            }
+/// Every analysis LMI, `P ≻ 0` and, with `bound`, `bound·I − P ≻ 0`.
+fn analysis_blocks(
+    p: &LmiProblem,
+    rows: &[Rows],
+    t_fixed: Option<f64>,
+    bound: Option<f64>,
+) -> Vec<AffineLmi> {
+    let npsi = p.npsi;
+    let mut blocks: Vec<AffineLmi> = rows.iter().map(|r| analysis_lmi(p, r, t_fixed)).collect();
+    let mut s_terms = Vec::new();
+    let mut k = 0;
+    for j in 0..npsi {
+        for i in 0..=j {
+            s_terms.push((k, vec![(j, i, 1.0)]));
+            k += 1;
         }
     }
+    if let Some(r) = bound {
+        blocks.push(AffineLmi {
+            constant: DMatrix::identity(npsi, npsi) * r,
+            terms: s_terms
+                .iter()
+                .map(|(k, e)| (*k, vec![(e[0].0, e[0].1, -1.0)]))
+                .collect(),
+        });
+    }
+    blocks.push(AffineLmi {
+        constant: DMatrix::zeros(npsi, npsi),
+        terms: s_terms,
+    });
+    blocks
 }
 
 fn lower(b: &DMatrix<f64>) -> Vec<(usize, usize, f64)> {
@@ -179,102 +252,259 @@ fn p_from(v: &[f64], n: usize) -> DMatrix<f64> {
     p
 }
 
-/// Item 1: the certified γ and the recheck's smallest scaled eigenvalue.
-fn gains_certificate(p: &LmiProblem, gains: &Gains, backoff: f64) -> Result<(f64, f64, f64)> {
+/// The state scaling `d` of the analysis LMI: `d_i = √G_ii` with `G` the sum over
+/// the LMIs of the output Gramians `Σ_k (A_CLᵀ)ᵏ (σ C_η̂ᵀC_η̂ + C_zᵀC_z) A_CLᵏ`, a lower
+/// bound of every feasible `P` (`P − A_CLᵀ P A_CL ⪰ σ C_η̂ᵀC_η̂ + C_zᵀC_z`), so that
+/// `P̃ = D⁻¹PD⁻¹` has a diagonal of order one. It follows the states' units
+/// (`x' = s·x` gives `d' = d/s`), which is the point: Newton's method and the
+/// Jacobi-scaled recheck are invariant under that change of units, the
+/// floating-point arithmetic of the solvers is not. `None` if the Gramian does not
+/// converge (the closed loop is not Schur) or a state is unobservable.
+fn gramian_scaling(p: &LmiProblem, rows: &[Rows]) -> Option<Vec<f64>> {
+    let n = p.npsi;
+    let mut g = DMatrix::<f64>::zeros(n, n);
+    for r in rows {
+        let mut ak = r.phi.view((0, 0), (n, n)).into_owned();
+        let cp = r.psi.view((0, 0), (p.ny, n));
+        let co = r.om.view((0, 0), (p.ny, n));
+        let mut gk = cp.transpose() * cp * p.sigma + co.transpose() * co;
+        // Doubling: G ← G + A_kᵀ G A_k, A_k ← A_k², after k steps G sums 2ᵏ terms.
+        let mut converged = false;
+        for _ in 0..64 {
+            let step = ak.transpose() * &gk * &ak;
+            let big = gk.amax();
+            gk += &step;
+            if !gk.iter().all(|x| x.is_finite()) {
+                return None;
+            }
+            if step.amax() <= 1e-16 * big {
+                converged = true;
+                break;
+            }
+            ak = &ak * &ak;
+        }
+        if !converged {
+            return None;
+        }
+        g += gk;
+    }
+    let d: Vec<f64> = (0..n).map(|i| g[(i, i)].sqrt()).collect();
+    d.iter().all(|x| x.is_finite() && *x > 0.0).then_some(d)
+}
+
+/// Smallest Jacobi-scaled eigenvalue of `P` and of every analysis LMI at `t`,
+/// computed from `P` and the original closed-loop rows (not from the affine
+/// representation the solvers saw). `−∞` for NaN.
+fn recheck(p: &LmiProblem, rows: &[Rows], pm: &DMatrix<f64>, t: f64) -> f64 {
+    let (npsi, ny, nf) = (p.npsi, p.ny, p.nf);
+    let m = npsi + ny + nf;
+    let mut worst = min_eigenvalues(pm).1;
+    for r in rows {
+        let mut r1 = DMatrix::zeros(m, m);
+        r1.view_mut((0, 0), (npsi, npsi)).copy_from(pm);
+        for j in 0..ny {
+            r1[(npsi + j, npsi + j)] = 1.0;
+        }
+        for j in 0..nf {
+            r1[(npsi + ny + j, npsi + ny + j)] = t;
+        }
+        let f = r1
+            - r.phi.transpose() * pm * &r.phi
+            - r.psi.transpose() * &r.psi * p.sigma
+            - r.om.transpose() * &r.om;
+        worst = worst.min(min_eigenvalues(&f).1);
+    }
+    if worst.is_nan() {
+        f64::NEG_INFINITY
+    } else {
+        worst
+    }
+}
+
+/// The back-offs of item 1 after the first ([`VerifyOptions::backoff`]): the larger
+/// of these are tried in turn when no candidate `P` passes the recheck.
+pub const BACKOFF_SCHEDULE: [f64; 5] = [1e-3, 1e-2, 3e-2, 0.1, 0.3];
+
+/// The bound `P̃ ≺ R·I` of the Gramian-scaled problem (where `P̃ ⪰ D⁻¹GD⁻¹`, a unit
+/// diagonal). A slow, weakly reachable closed-loop mode lets `P` grow almost
+/// without bound along it at no cost in `t` (decay rate r = 0.9999: eigenvalues of
+/// `P̃` ≈ 10⁶…10⁷ on the barrier's path while others of the LMI are ≈ 10⁻¹⁰, and the
+/// Newton system is singular in f64); the bound keeps the central path and the
+/// analytic centre bounded and conditioned. An added constraint: every `P` found
+/// under it satisfies the analysis LMI all the same (at worst `γ_min` is larger).
+pub const SCALED_BOUND: f64 = 1e4;
+
+/// Relative duality gap of the barrier's `t_min`: far below the back-off, and
+/// loose enough that the iterate stays ~10⁻¹⁰ inside the LMI's boundary.
+const BARRIER_TOL: f64 = 1e-8;
+
+/// What item 1 found.
+#[derive(Debug, Clone)]
+struct GainsCertificate {
+    /// The certified γ (or, if the recheck failed, the largest γ tried; NaN if no
+    /// `t_min` was found).
+    gamma: f64,
+    /// `√t_min` (NaN if none was found).
+    gamma_min: f64,
+    /// `gamma / gamma_min − 1`.
+    backoff: f64,
+    /// The best recheck (smallest Jacobi-scaled eigenvalue) at `gamma`.
+    eig: f64,
+    /// Why no `t_min` was found (empty otherwise).
+    why: String,
+}
+
+/// Item 1: the smallest `t` of the analysis LMI, then, for growing back-offs
+/// (`backoff`, then the larger values of [`BACKOFF_SCHEDULE`]; after the first, never
+/// above the claimed γ), candidate `P` at `t_c = t_min·(1 + back-off)²`, each
+/// rechecked directly; the first back-off with a passing candidate is certified.
+/// Candidates: the barrier's iterate (or the previous back-off's best point),
+/// Clarabel's max-margin point, and the analytic centre of the analysis LMI at
+/// `t_c` (damped Newton from the most interior of these). All are computed in the
+/// state coordinates of [`gramian_scaling`] with the bound [`SCALED_BOUND`], then,
+/// if that certifies nothing, unscaled and unbounded; the recheck maps `P` back
+/// (`P = D P̃ D`) and uses the original data.
+fn gains_certificate(
+    p: &LmiProblem,
+    gains: &Gains,
+    backoff: f64,
+    gamma_claimed: f64,
+) -> Result<GainsCertificate> {
     let npsi = p.npsi;
     let np = npsi * (npsi + 1) / 2;
     let ti = np;
-    let mut blocks: Vec<AffineLmi> = (0..p.lmis.len())
-        .map(|i| analysis_lmi(p, i, gains))
+    let rows: Vec<Rows> = (0..p.lmis.len())
+        .map(|i| closed_loop_rows(p, i, gains))
         .collect();
-    let mut s_terms = Vec::new();
-    let mut k = 0;
-    for j in 0..npsi {
-        for i in 0..=j {
-            s_terms.push((k, vec![(j, i, 1.0)]));
-            k += 1;
-        }
+    let mut attempts = Vec::new();
+    if let Some(d) = gramian_scaling(p, &rows) {
+        attempts.push((d, Some(SCALED_BOUND)));
     }
-    blocks.push(AffineLmi {
-        constant: DMatrix::zeros(npsi, npsi),
-        terms: s_terms,
-    });
+    attempts.push((vec![1.0; npsi], None));
+    // A back-off ≤ −1 (or NaN) means none; a negative one starts below γ_min, where
+    // no P can pass the recheck (a test of the recheck and of the schedule).
+    let first = if backoff > -1.0 { backoff } else { 0.0 };
+    let mut backoffs = vec![first];
+    backoffs.extend(BACKOFF_SCHEDULE.iter().copied().filter(|&b| b > first));
     let solve = |p: ConicProblem<'_>| {
         conic::solve(&p).map_err(|m| Error::Synthesis {
             status: "solver-failure".into(),
             message: m,
         })
     };
-    // min t: the barrier method first (certified gap, strictly feasible iterate),
-    // Clarabel as the fallback.
-    let fast = crate::synthesis::barrier::minimize(&blocks, np + 1, ti, None, 1e-9).ok();
-    let t_min = match &fast {
-        Some(b) => b.x[ti].max(0.0),
-        None => {
-            let out = solve(ConicProblem {
+    let mut best: Option<GainsCertificate> = None;
+    let mut failures = Vec::new();
+    for (d, bound) in &attempts {
+        let label = match bound {
+            Some(r) => format!("Gramian-scaled, P̃ ≺ {r:.0e}·I"),
+            None => "unscaled".to_string(),
+        };
+        let srows: Vec<Rows> = rows.iter().map(|r| scaled_rows(r, d)).collect();
+        let check = |v: &[f64], t: f64| {
+            let mut pm = p_from(v, npsi);
+            for j in 0..npsi {
+                for i in 0..npsi {
+                    pm[(i, j)] *= d[i] * d[j];
+                }
+            }
+            recheck(p, &rows, &pm, t)
+        };
+        let blocks = analysis_blocks(p, &srows, None, *bound);
+        // min t: the barrier method first (certified gap, strictly feasible
+        // iterate), Clarabel as the fallback.
+        let (mut start, t_min) = match barrier::minimize(&blocks, np + 1, ti, None, BARRIER_TOL) {
+            Ok(b) => (Some(b.x[..np].to_vec()), b.x[ti].max(0.0)),
+            Err(e) => {
+                let out = solve(ConicProblem {
+                    n_vars: np + 1,
+                    blocks: &blocks,
+                    margin: 0.0,
+                    lower_bounds: vec![],
+                    equalities: vec![],
+                    objective: ConicObjective::Minimize(ti),
+                })?;
+                if !out.solved {
+                    failures.push(format!("{label}: barrier: {e}; Clarabel: {}", out.status));
+                    continue;
+                }
+                (None, out.x[ti].max(0.0))
+            }
+        };
+        let mut t_prev = f64::NEG_INFINITY;
+        for &b in &backoffs {
+            let mut t_c = t_min * (1.0 + b).powi(2) + 1e-12;
+            let capped =
+                b > first && gamma_claimed.is_finite() && t_c > gamma_claimed * gamma_claimed;
+            if capped {
+                t_c = gamma_claimed * gamma_claimed;
+            }
+            if t_c <= t_prev {
+                break;
+            }
+            t_prev = t_c;
+            let fixed = analysis_blocks(p, &srows, Some(t_c), *bound);
+            // (point, recheck)
+            let mut cands: Vec<(Vec<f64>, f64)> = Vec::new();
+            if let Some(s) = start.take() {
+                let e = check(&s, t_c);
+                cands.push((s, e));
+            }
+            let mm = solve(ConicProblem {
                 n_vars: np + 1,
                 blocks: &blocks,
                 margin: 0.0,
                 lower_bounds: vec![],
-                equalities: vec![],
-                objective: ConicObjective::Minimize(ti),
+                equalities: vec![(ti, t_c)],
+                objective: ConicObjective::MaxMargin,
             })?;
-            if !out.solved {
-                return Ok((f64::NAN, f64::NAN, f64::NAN));
+            if mm.solved {
+                let v = mm.x[..np].to_vec();
+                let e = check(&v, t_c);
+                cands.push((v, e));
             }
-            out.x[ti].max(0.0)
+            // The analytic centre at t_c, from the most interior strictly feasible
+            // candidate (Newton needs a start well inside: near the boundary the
+            // Hessian is singular in f64).
+            let from = cands
+                .iter()
+                .filter(|(v, _)| center::strictly_feasible(&fixed, v).is_ok())
+                .max_by(|a, b| a.1.total_cmp(&b.1))
+                .map(|(v, _)| v.clone());
+            if let Some(v0) = from {
+                if let Ok(c) = center::analytic_center(&fixed, &v0, 1e-7, 100) {
+                    let e = check(&c.v, t_c);
+                    cands.push((c.v, e));
+                }
+            }
+            let Some((v, eig)) = cands.into_iter().max_by(|a, b| a.1.total_cmp(&b.1)) else {
+                continue;
+            };
+            let c = GainsCertificate {
+                gamma: t_c.sqrt(),
+                gamma_min: t_min.sqrt(),
+                backoff: (t_c / t_min).sqrt() - 1.0,
+                eig,
+                why: String::new(),
+            };
+            if eig > CERT_TOL {
+                return Ok(c);
+            }
+            if best.as_ref().is_none_or(|b| !(b.eig >= eig)) {
+                best = Some(c);
+            }
+            // Strictly feasible at every larger t: the next back-off's start.
+            if center::strictly_feasible(&fixed, &v).is_ok() {
+                start = Some(v);
+            }
         }
-    };
-    let t_c = t_min * (1.0 + backoff).powi(2) + 1e-12;
-    // Candidate P: the barrier's point (t raised keeps it strictly feasible) and
-    // Clarabel's max-margin point at t_c; the better recheck counts.
-    let mut candidates: Vec<Vec<f64>> = Vec::new();
-    if let Some(b) = &fast {
-        candidates.push(b.x[..np].to_vec());
     }
-    let mm = solve(ConicProblem {
-        n_vars: np + 1,
-        blocks: &blocks,
-        margin: 0.0,
-        lower_bounds: vec![],
-        equalities: vec![(ti, t_c)],
-        objective: ConicObjective::MaxMargin,
-    })?;
-    if mm.solved {
-        candidates.push(mm.x[..np].to_vec());
-    }
-    if candidates.is_empty() {
-        return Ok((f64::NAN, t_min.sqrt(), f64::NAN));
-    }
-    let recheck = |pv: &[f64]| -> f64 {
-        // From P directly, not from the affine representation.
-        let pm = p_from(pv, npsi);
-        let mut worst = min_eigenvalues(&pm).1;
-        for i in 0..p.lmis.len() {
-            let (ny, nf) = (p.ny, p.nf);
-            let m = npsi + ny + nf;
-            let (phi, psi, om) = closed_loop_rows(p, i, gains);
-            let mut r1 = DMatrix::zeros(m, m);
-            r1.view_mut((0, 0), (npsi, npsi)).copy_from(&pm);
-            for j in 0..ny {
-                r1[(npsi + j, npsi + j)] = 1.0;
-            }
-            for j in 0..nf {
-                r1[(npsi + ny + j, npsi + ny + j)] = t_c;
-            }
-            let f = r1
-                - phi.transpose() * &pm * &phi
-                - psi.transpose() * &psi * p.sigma
-                - om.transpose() * &om;
-            worst = worst.min(min_eigenvalues(&f).1);
-        }
-        worst
-    };
-    let worst = candidates
-        .iter()
-        .map(|c| recheck(c))
-        .fold(f64::NEG_INFINITY, f64::max);
-    Ok((t_c.sqrt(), t_min.sqrt(), worst))
+    Ok(best.unwrap_or(GainsCertificate {
+        gamma: f64::NAN,
+        gamma_min: f64::NAN,
+        backoff: f64::NAN,
+        eig: f64::NAN,
+        why: failures.join("; "),
+    }))
 }
 
 /// `σ_max(C (e^{jω} I − A)⁻¹ B)`.
@@ -381,24 +611,42 @@ pub fn verify(
     let p = problem(&[l2, ln]);
 
     // 1. Gains-only certificate.
-    let (g_cert, g_min, eig) = gains_certificate(&p, gains, opts.backoff)?;
+    let gc = gains_certificate(&p, gains, opts.backoff, gains.gamma)?;
+    let (g_cert, g_min, eig) = (gc.gamma, gc.gamma_min, gc.eig);
     let ok1 = g_cert.is_finite() && eig > CERT_TOL;
     items.push(Item {
         name: "gains-only certificate".into(),
         passed: ok1,
         value: g_cert,
         detail: if g_cert.is_finite() {
+            let raised = gc.backoff > opts.backoff * (1.0 + 1e-6) + 1e-9;
             format!(
-                "analysis LMI in (P, t) at {} vertex×λ pairs: γ_min = {g_min:.6}, certified γ = \
-                 {g_cert:.6} (back-off {:.0e}), smallest Jacobi-scaled eigenvalue {eig:.3e} (needs \
-                 > {CERT_TOL:e})",
+                "analysis LMI in (P, t) at {} vertex×λ pairs: γ_min = {g_min:.6}, {} γ = \
+                 {g_cert:.6} (back-off {:.1e}{}), smallest Jacobi-scaled eigenvalue {eig:.3e} \
+                 (needs > {CERT_TOL:e})",
                 p.lmis.len(),
-                opts.backoff
+                if ok1 {
+                    "certified"
+                } else {
+                    "no P passes the recheck at any back-off tried (never above the claimed γ); \
+                     best at"
+                },
+                gc.backoff,
+                if ok1 && raised {
+                    format!(
+                        ", raised from {:.0e}: no P passed the recheck below",
+                        opts.backoff
+                    )
+                } else {
+                    String::new()
+                },
             )
         } else {
-            "the analysis LMI has no solution: these gains do not satisfy the theorem's \
-             inequality at any γ"
-                .into()
+            format!(
+                "no solution of the analysis LMI found ({}): these gains are not certified to \
+                 satisfy the theorem's inequality at any γ",
+                gc.why
+            )
         },
     });
     if let Some(c) = certificate {

@@ -568,7 +568,7 @@ fn equivalent_models_have_the_mapped_certificate() {
     }
 }
 
-// ───────────────────────────── known bugs (ignored) ─────────────────────────────
+// ─────────────────────────── formerly known bugs ───────────────────────────
 
 /// `synthesize` must not claim "the LMI has no solution" for a model that is
 /// feasible (shown by the mapped certificate above).
@@ -612,13 +612,19 @@ fn sigma_above_the_limit_is_reported_as_infeasible() {
 }
 
 /// Gains that `synthesize` certified (and whose certificate `verify` itself
-/// re-checks as passing) must pass `verify`'s gains-only certificate.
+/// re-checks as passing) must pass `verify`'s gains-only certificate. (This failed
+/// when `gains_certificate` trusted one Clarabel solve at one fixed back-off, in
+/// raw coordinates: for decay rate r = 0.9999 the barrier's Newton system was
+/// singular — a slow (ρ = 0.99963), weakly reachable closed-loop mode lets `P`
+/// grow to ~4·10⁶ along it at no cost in t (its smallest eigenvalues are ~4·10⁻⁶)
+/// while LMI eigenvalues near the optimum are ~10⁻¹³ — and Clarabel stopped with
+/// `InsufficientProgress`, reported as "the analysis LMI has no solution"; for the
+/// plain agent with x' = 1e−3·x the barrier's iterate sat on the boundary (scaled
+/// eigenvalue ~10⁻¹¹) and Clarabel's max-margin point, its margin absolute in
+/// units spanning 10⁻⁶…10⁶, violated the LMI. Now the solvers work in
+/// Gramian-scaled coordinates with a bound on the scaled `P`, the analytic centre
+/// is a further candidate, and the back-off grows if nothing passes.)
 #[test]
-#[ignore = "bug: verify's gains-only certificate FAILS on controllers that synthesize certified \
-            and whose synthesis certificate verify itself re-checks as passing: decay rate r = 0.9999 \
-            (\"the analysis LMI has no solution: these gains do not satisfy the theorem's inequality \
-            at any γ\") and the plain agent with x' = 1e-3·x (smallest scaled eigenvalue -5.4 at \
-            γ_min·(1 + 1e-3)); gains_certificate trusts one Clarabel solve and one fixed back-off"]
 fn verify_passes_the_gains_only_certificate_of_every_certified_answer() {
     let mut outcomes = run_ill_conditioned();
     outcomes.extend(run_limits());

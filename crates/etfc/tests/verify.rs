@@ -4,7 +4,7 @@
 use etfc::gains::Gains;
 use etfc::scenario::Scenario;
 use etfc::synthesis::{synthesize, Design, Objective};
-use etfc::verify::{hinf_norm, verify, VerifyOptions};
+use etfc::verify::{hinf_norm, verify, VerifyOptions, BACKOFF_SCHEDULE};
 use nalgebra::DMatrix;
 
 fn quick() -> VerifyOptions {
@@ -131,4 +131,92 @@ fn gains_of_the_wrong_size_are_an_input_error() {
         e.is_input_error() && e.to_string().contains("vertices"),
         "{e}"
     );
+}
+
+/// Starting below γ_min (back-off −1 %), where no `P` can exist, the recheck must
+/// fail; the back-off then grows along `BACKOFF_SCHEDULE` and the γ actually
+/// certified (γ_min·1.001, not the first γ tried) is reported.
+#[test]
+fn the_back_off_grows_until_a_p_passes_and_the_certified_gamma_is_reported() {
+    let sc = Scenario::paper();
+    let s = synthesize(&sc.model, &sc.graph, &sc.design).unwrap();
+    let base = verify(&sc.model, &sc.graph, &sc.design, &s.gains, None, &quick()).unwrap();
+    let low = VerifyOptions {
+        backoff: -0.01,
+        ..quick()
+    };
+    let r = verify(&sc.model, &sc.graph, &sc.design, &s.gains, None, &low).unwrap();
+    let it = item(&r, "gains-only certificate");
+    assert!(it.passed, "{}", it.detail);
+    assert!(it.detail.contains("raised from"), "{}", it.detail);
+    assert_eq!(BACKOFF_SCHEDULE[0], 1e-3);
+    // The first back-off of the schedule above −1 %: 1e-3, the default one.
+    assert!(
+        (r.gamma_certified - base.gamma_certified).abs() <= 1e-9 * base.gamma_certified,
+        "{} vs {}",
+        r.gamma_certified,
+        base.gamma_certified
+    );
+    assert!(r.gamma_certified <= s.gamma);
+}
+
+/// Stable gains for which the theorem's inequality has no solution at any γ:
+/// with σ·λN² > 1 the e → η̂ feedthrough alone breaks it. No back-off may rescue
+/// it; the other items do not depend on σ and pass.
+#[test]
+fn stable_gains_without_a_solution_of_the_inequality_fail_at_every_back_off() {
+    let sc = Scenario::paper();
+    let s = synthesize(&sc.model, &sc.graph, &sc.design).unwrap();
+    let (_, ln) = sc.graph.lambda2_lambda_n().unwrap();
+    let d = Design {
+        sigma: 1.2 / (ln * ln),
+        ..sc.design.clone()
+    };
+    let r = verify(&sc.model, &sc.graph, &d, &s.gains, None, &quick()).unwrap();
+    let it = item(&r, "gains-only certificate");
+    assert!(!it.passed, "{}", it.detail);
+    assert!(!r.passed);
+    assert!(item(&r, "spectral radius").passed);
+}
+
+/// A change of state units is a congruence of the analysis LMI: the certified γ
+/// does not change (the solvers work in Gramian-scaled coordinates).
+#[test]
+fn the_gains_only_certificate_does_not_depend_on_state_units() {
+    let sc = Scenario::paper();
+    let s = synthesize(&sc.model, &sc.graph, &sc.design).unwrap();
+    let base = verify(&sc.model, &sc.graph, &sc.design, &s.gains, None, &quick()).unwrap();
+    for k in [1e-3, 1e3] {
+        // x' = k·x: B' = kB, C' = C/k, F_x' = F_x/k.
+        let mut v = sc.model.vertices.clone();
+        for x in &mut v {
+            x.bu *= k;
+            x.bw *= k;
+            x.cy /= k;
+        }
+        let m = sc.model.clone();
+        let model = etfc::model::LpvModel::from_vertices(
+            m.ts,
+            m.theta_min.clone(),
+            m.theta_max.clone(),
+            v,
+            &m.c_theta / k,
+            m.heading_rate.as_ref().map(|c| c / k),
+        )
+        .unwrap();
+        let mut g = s.gains.clone();
+        for v in &mut g.vertices {
+            v.fx /= k;
+        }
+        let r = verify(&model, &sc.graph, &sc.design, &g, None, &quick()).unwrap();
+        let it = item(&r, "gains-only certificate");
+        assert!(it.passed, "x' = {k:e}·x: {}", it.detail);
+        let rel = (r.gamma_certified - base.gamma_certified).abs() / base.gamma_certified;
+        assert!(
+            rel < 1e-6,
+            "x' = {k:e}·x: γ {} vs {}",
+            r.gamma_certified,
+            base.gamma_certified
+        );
+    }
 }
