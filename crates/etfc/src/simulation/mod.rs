@@ -266,18 +266,133 @@ pub fn simulate(
     }
     // Monomorphize on the output width so that the many per-agent loops over
     // `0..ny` unroll (ny = 2 for planar formations).
+    // The shapes with compiled kernels also fix the state, input and vertex
+    // counts (strides of the per-agent rows).
+    if (
+        model.nx(),
+        model.nu(),
+        model.ny(),
+        model.nw(),
+        model.ntheta(),
+    ) == (4, 2, 2, 4, 1)
+    {
+        return run::<2, 4, 2, 2>(model, graph, gains, cfg, estimator, observer);
+    }
     match model.ny() {
-        1 => run::<1>(model, graph, gains, cfg, estimator, observer),
-        2 => run::<2>(model, graph, gains, cfg, estimator, observer),
-        3 => run::<3>(model, graph, gains, cfg, estimator, observer),
-        4 => run::<4>(model, graph, gains, cfg, estimator, observer),
-        _ => run::<0>(model, graph, gains, cfg, estimator, observer),
+        1 => run::<1, 0, 0, 0>(model, graph, gains, cfg, estimator, observer),
+        2 => run::<2, 0, 0, 0>(model, graph, gains, cfg, estimator, observer),
+        3 => run::<3, 0, 0, 0>(model, graph, gains, cfg, estimator, observer),
+        4 => run::<4, 0, 0, 0>(model, graph, gains, cfg, estimator, observer),
+        _ => run::<0, 0, 0, 0>(model, graph, gains, cfg, estimator, observer),
     }
 }
 
-/// The simulation loop; `NY` is the output width when known at compile time
-/// (0: read it from the model).
-fn run<const NY: usize>(
+/// `v[i·w .. (i+1)·w]` (with a constant `w`, the length is known at compile time).
+#[inline(always)]
+fn at(v: &[f64], i: usize, w: usize) -> &[f64] {
+    &v[i * w..][..w]
+}
+
+/// `&mut v[i·w .. (i+1)·w]`.
+#[inline(always)]
+fn at_mut(v: &mut [f64], i: usize, w: usize) -> &mut [f64] {
+    &mut v[i * w..][..w]
+}
+
+/// The rows `i0 .. i0 + m` of width `w` of `v`.
+#[inline(always)]
+fn span(v: &[f64], i0: usize, m: usize, w: usize) -> std::slice::ChunksExact<'_, f64> {
+    v[i0 * w..(i0 + m) * w].chunks_exact(w)
+}
+
+/// `C` when non-zero, else the runtime value.
+#[inline(always)]
+const fn dim(c: usize, runtime: usize) -> usize {
+    if c == 0 {
+        runtime
+    } else {
+        c
+    }
+}
+
+/// `a.zip(b).zip(c)…`: one iterator over several, in lockstep.
+macro_rules! zip {
+    ($a:expr $(, $rest:expr)* $(,)?) => { $a $(.zip($rest))* };
+}
+
+/// The pattern `((a, b), c)…` of the items of [`zip!`].
+macro_rules! zpat {
+    ($a:pat $(, $rest:pat)* $(,)?) => { zpat!(@acc $a $(, $rest)*) };
+    (@acc $acc:pat) => { $acc };
+    (@acc $acc:pat, $b:pat $(, $rest:pat)*) => { zpat!(@acc ($acc, $b) $(, $rest)*) };
+}
+
+/// A chunk of the predictions and event counts: `x̃, ζ̃, φ̃, (cos, sin) φ̃, p̃`, events.
+type TildeChunk<'m> = (
+    &'m mut [f64],
+    &'m mut [f64],
+    &'m mut [f64],
+    &'m mut [(f64, f64)],
+    &'m mut [f64],
+    &'m mut [u64],
+);
+
+/// A chunk of the true states and step-1 outputs: `x, ζ, z̃, φ, α, u,
+/// (cos, sin) φ, y, p` and the Laplacian blocks.
+type OwnChunk<'m> = (
+    &'m mut [f64],
+    &'m mut [f64],
+    &'m mut [f64],
+    &'m mut [f64],
+    &'m mut [f64],
+    &'m mut [f64],
+    &'m mut [(f64, f64)],
+    &'m mut [f64],
+    &'m mut [f64],
+    &'m mut [f64],
+);
+
+/// Step 1's outputs for one agent: convex coordinates, input, heading pair,
+/// own-frame and world outputs, and the agent's Laplacian block.
+type Meas<'m> = (
+    &'m mut [f64],
+    &'m mut [f64],
+    &'m mut (f64, f64),
+    &'m mut [f64],
+    &'m mut [f64],
+    &'m mut [f64],
+);
+
+/// Step 1 for one agent ([`Eval::measure`]) from `(x, ζ, φ, z̃, p̃)`, and its
+/// block `[r − p̃ | r − p | z̃ | p̃ − p]`; returns whether θ ∉ Θ.
+#[inline(always)]
+fn measure_agent(
+    ev: &mut Eval<'_>,
+    sc: &mut Scratch,
+    frame: bool,
+    ri: &[f64],
+    (xi, zi, phii, zti, pti): (&[f64], &[f64], f64, &[f64], &[f64]),
+    (ai, ui, tri, yi, pi, bi): Meas<'_>,
+) -> bool {
+    let (tr, out) = ev.measure(xi, zi, phii, frame, ai, sc, ui, yi, pi);
+    *tri = tr;
+    let ny = ri.len();
+    let (b0, rest) = bi.split_at_mut(ny);
+    let (b1, rest) = rest.split_at_mut(ny);
+    let (b2, b3) = rest.split_at_mut(ny);
+    for q in 0..ny {
+        b0[q] = ri[q] - pti[q];
+        b1[q] = ri[q] - pi[q];
+        b2[q] = zti[q];
+        b3[q] = pti[q] - pi[q];
+    }
+    out
+}
+
+/// The simulation loop; `NY`, `NX`, `NU`, `NS` are the output, state and input
+/// widths and the vertex count when known at compile time (0: read them from
+/// the model).
+fn run<const NY: usize, const NX: usize, const NU: usize, const NS: usize>(
     model: &LpvModel,
     graph: &Graph,
     gains: &Gains,
@@ -287,9 +402,10 @@ fn run<const NY: usize>(
 ) -> Result<Metrics> {
     let started = Instant::now();
     let n = graph.n();
-    let ny = if NY == 0 { model.ny() } else { NY };
-    let (nx, nu, nw) = (model.nx(), model.nu(), model.nw());
-    let ns = model.n_vertices();
+    let ny = dim(NY, model.ny());
+    let (nx, nu, nw) = (dim(NX, model.nx()), dim(NU, model.nu()), model.nw());
+    let ns = dim(NS, model.n_vertices());
+    debug_assert!((ny, nx, nu, ns) == (model.ny(), model.nx(), model.nu(), model.n_vertices()));
     let frame = model.has_frame();
     let kk = cfg.steps(model.ts);
     let ts = model.ts;
@@ -320,9 +436,11 @@ fn run<const NY: usize>(
     let mut u = vec![0.0; n * nu];
 
     // Shared estimates: post-message (hat) and predictions (tilde, with trig of φ̃).
+    // The post-message state and heading x̂, φ̂ are read where the estimator
+    // needs them (the truth for senders, the prediction otherwise).
     let mut p_hat = vec![0.0; n * ny];
     let mut p_til = vec![0.0; n * ny];
-    let (mut x_hat, mut phi_hat, mut zeta_hat) = (x.clone(), phi.clone(), zeta.clone());
+    let mut zeta_hat = zeta.clone();
     let (mut x_til, mut phi_til, mut zeta_til) = (x.clone(), phi.clone(), zeta.clone());
     let mut trig_til = vec![NO_ROT; n];
     let mut alpha_hat = vec![0.0; ns];
@@ -344,16 +462,32 @@ fn run<const NY: usize>(
         rot_world(trig_til[i], pi);
     }
 
+    // Per agent and step, the vectors the Laplacian acts on, side by side in
+    // one block (one cache line for ny = 2) so that a neighbour costs one
+    // access: [r − p̃ | r − p | z̃ | p̃ − p] (trigger test, metrics η and z,
+    // message deltas).
+    let bs = 4 * ny;
+    let mut blk_buf = vec![0.0; n * bs + 8];
+    let off = (blk_buf.as_ptr() as usize / 8).wrapping_neg() % 8;
+    // Row j of a round's L·Δv is gathered from j's neighbour list when the
+    // stored weights are symmetric (always, for graphs built by `Graph`).
+    let gather = lap.complete.is_some() || lap.symmetric();
     let mut sent = vec![false; n];
+    // Per parallel chunk, the chunk's senders of a trigger round (ascending).
+    let mut lists: Vec<Vec<usize>> = vec![Vec::new(); n.div_ceil(CHUNK)];
     let mut dv: Vec<f64> = Vec::new();
+    let mut round: Vec<usize> = Vec::new();
     let mut candidates: Vec<usize> = Vec::new();
     let mut mark = vec![false; n];
-    let mut v = vec![0.0; n * ny];
     let mut lap_hat = vec![0.0; n * ny];
     let mut lap_true = vec![0.0; n * ny];
     let mut lap_z = vec![0.0; n * ny];
+    // Σ_j of the first three vectors of the blocks (complete graph, one weight).
+    let mut sums = vec![0.0; 3 * ny];
+    let mut sum_dv = vec![0.0; ny];
     let mut w = vec![0.0; n * nw];
     let mut w_active = vec![false; n];
+    let mut w_rows: Vec<usize> = Vec::new();
     let mut err_sq = vec![0.0; n];
     let mut eta_sq = vec![0.0; n];
     let mut events_per_agent = vec![0u64; n];
@@ -373,10 +507,17 @@ fn run<const NY: usize>(
             (a, b)
         })
         .collect();
+    let change_due = |next: usize, k: usize| {
+        next < changes.len() && changes[next].0 <= k as f64 * ts + 1e-9 * ts
+    };
+    // Whether the measurements of the current step were taken at the end of
+    // the previous one (with its plant update; same references and θ map).
+    let mut measured: Option<bool> = None;
 
     for k in 0..kk {
         let t = k as f64 * ts;
-        while next_change < changes.len() && changes[next_change].0 <= t + 1e-9 * ts {
+        while change_due(next_change, k) {
+            debug_assert!(measured.is_none());
             r = changes[next_change].1.concat();
             r_sq = sq(&r);
             next_change += 1;
@@ -397,158 +538,306 @@ fn run<const NY: usize>(
         }
         let any_w = !windows.is_empty() || cfg.exogenous.is_some();
         if !windows.is_empty() && cfg.exogenous.is_none() {
-            w.fill(0.0);
-            w_active.fill(false);
+            // Only the rows of the last step's pulses can be non-zero.
+            for &a in &w_rows {
+                at_mut(&mut w, a, nw).fill(0.0);
+                w_active[a] = false;
+            }
+            w_rows.clear();
             for (d, &(a, b)) in cfg.disturbances.iter().zip(&windows) {
                 if k >= a && k <= b {
                     w[d.agent * nw + d.channel] += d.value;
                     w_active[d.agent] = true;
+                    w_rows.push(d.agent);
                 }
             }
         }
-        // 1. Scheduling, outputs and inputs from the true state (u depends on step k only).
-        let step1 = |ev: &mut Eval<'_>,
-                     i0: usize,
-                     ac: &mut [f64],
-                     uc: &mut [f64],
-                     tc: &mut [(f64, f64)],
-                     yc: &mut [f64],
-                     pc: &mut [f64]|
-         -> bool {
-            let mut sc = Scratch::new(model);
-            let mut outside = false;
-            for li in 0..tc.len() {
-                let i = i0 + li;
-                let (tr, out) = ev.measure(
-                    &x[i * nx..(i + 1) * nx],
-                    &zeta[i * ny..(i + 1) * ny],
-                    phi[i],
-                    frame,
-                    &mut ac[li * ns..(li + 1) * ns],
-                    &mut sc,
-                    &mut uc[li * nu..(li + 1) * nu],
-                    &mut yc[li * ny..(li + 1) * ny],
-                    &mut pc[li * ny..(li + 1) * ny],
-                );
-                tc[li] = tr;
-                outside |= out;
+        // 1. Scheduling, outputs and inputs from the true state (u depends on
+        // step k only), and the block of agent i.
+        let blk = &mut blk_buf[off..off + n * bs];
+        let r_ref = &r;
+        let any_outside = match measured.take() {
+            Some(out) => out,
+            None => {
+                let step1 = |ev: &mut Eval<'_>,
+                             i0: usize,
+                             ac: &mut [f64],
+                             uc: &mut [f64],
+                             tc: &mut [(f64, f64)],
+                             yc: &mut [f64],
+                             pc: &mut [f64],
+                             bc: &mut [f64]|
+                 -> bool {
+                    // Captured widths are runtime values in a closure: use the constants.
+                    let (ny, nx, nu, ns) = (dim(NY, ny), dim(NX, nx), dim(NU, nu), dim(NS, ns));
+                    let bs = 4 * ny;
+                    let mut sc = Scratch::new(model);
+                    let mut outside = false;
+                    for li in 0..tc.len() {
+                        let i = i0 + li;
+                        outside |= measure_agent(
+                            ev,
+                            &mut sc,
+                            frame,
+                            at(r_ref, i, ny),
+                            (
+                                at(&x, i, nx),
+                                at(&zeta, i, ny),
+                                phi[i],
+                                at(&ztil, i, ny),
+                                at(&p_til, i, ny),
+                            ),
+                            (
+                                at_mut(ac, li, ns),
+                                at_mut(uc, li, nu),
+                                &mut tc[li],
+                                at_mut(yc, li, ny),
+                                at_mut(pc, li, ny),
+                                at_mut(bc, li, bs),
+                            ),
+                        );
+                    }
+                    outside
+                };
+                if parallel {
+                    (
+                        alpha.par_chunks_mut(ns * CHUNK),
+                        u.par_chunks_mut(nu * CHUNK),
+                        trig.par_chunks_mut(CHUNK),
+                        y.par_chunks_mut(ny * CHUNK),
+                        p.par_chunks_mut(ny * CHUNK),
+                        blk.par_chunks_mut(bs * CHUNK),
+                    )
+                        .into_par_iter()
+                        .enumerate()
+                        .map_init(
+                            || ev.clone(),
+                            |ev, (c, (ac, uc, tc, yc, pc, bc))| {
+                                step1(ev, c * CHUNK, ac, uc, tc, yc, pc, bc)
+                            },
+                        )
+                        .reduce(|| false, |a, b| a || b)
+                } else {
+                    step1(
+                        &mut ev, 0, &mut alpha, &mut u, &mut trig, &mut y, &mut p, blk,
+                    )
+                }
             }
-            outside
-        };
-        let any_outside = if parallel {
-            alpha
-                .par_chunks_mut(ns * CHUNK)
-                .zip(u.par_chunks_mut(nu * CHUNK))
-                .zip(trig.par_chunks_mut(CHUNK))
-                .zip(y.par_chunks_mut(ny * CHUNK))
-                .zip(p.par_chunks_mut(ny * CHUNK))
-                .enumerate()
-                .map_init(
-                    || ev.clone(),
-                    |ev, (c, ((((ac, uc), tc), yc), pc))| step1(ev, c * CHUNK, ac, uc, tc, yc, pc),
-                )
-                .reduce(|| false, |a, b| a || b)
-        } else {
-            step1(&mut ev, 0, &mut alpha, &mut u, &mut trig, &mut y, &mut p)
         };
         if any_outside {
             outside += 1;
         }
-        // 2. Trigger test on the predictions (rotations keep norms: world frame).
-        for q in 0..n * ny {
-            v[q] = r[q] - p_til[q];
-        }
-        lap.apply(&v, &mut lap_hat);
-        p_hat.copy_from_slice(&p_til);
-        let mut round: Vec<usize> = Vec::new();
-        for i in 0..n {
-            let s = ny * i..ny * (i + 1);
-            sent[i] = violated(
-                err2(&p_til[s.clone()], &p[s.clone()]),
-                sq(&lap_hat[s]),
-                cfg.sigma,
-            );
-            if sent[i] {
-                round.push(i);
-            }
-        }
-        // Messages set the estimates to the truth; L(r − p̂) is updated
-        // incrementally. Fixpoint: retest the agents whose η̂ changed (the
-        // neighbours of this round's senders) until nobody new violates.
-        while !round.is_empty() {
-            dv.clear();
-            for &i in &round {
-                for q in i * ny..(i + 1) * ny {
-                    dv.push(p_hat[q] - p[q]);
-                    p_hat[q] = p[q];
+        // 2. Trigger test on the predictions, η̃ = L(r − p̃) (rotations keep
+        // norms: world frame), with the rows of the metrics' η = L(r − p) and
+        // z = L z̃; the post-message p̂, ζ̂ of this test's senders.
+        let blk = &*blk;
+        if lap.complete.is_some() {
+            // Σ_j in agent order, as `Laplacian::apply`.
+            sums.fill(0.0);
+            for bi in blk.chunks_exact(bs) {
+                for (s, v) in sums.iter_mut().zip(&bi[..3 * ny]) {
+                    *s += v;
                 }
             }
-            lap.add_delta(&round, &dv, &mut lap_hat);
-            if cfg.trigger != TriggerMode::Fixpoint {
-                break;
-            }
-            candidates.clear();
-            if lap.complete.is_some() {
-                candidates.extend((0..n).filter(|&j| !sent[j]));
+        }
+        let step2 = |i0: usize,
+                     lhc: &mut [f64],
+                     ltc: &mut [f64],
+                     lzc: &mut [f64],
+                     sc: &mut [bool],
+                     phc: &mut [f64],
+                     zhc: &mut [f64],
+                     list: &mut Vec<usize>| {
+            // Captured widths are runtime values in a closure: use the constants.
+            let ny = dim(NY, ny);
+            let bs = 4 * ny;
+            list.clear();
+            let mut big = vec![0.0; if NY == 0 { 3 * ny } else { 0 }];
+            let mut small = [0.0f64; 12];
+            let acc: &mut [f64] = if NY == 0 {
+                &mut big
             } else {
-                for &i in &round {
-                    for &(j, _) in graph.stored_neighbors(i) {
-                        if !sent[j] && !mark[j] {
-                            mark[j] = true;
-                            candidates.push(j);
+                &mut small[..3 * NY]
+            };
+            let m = sc.len();
+            let rows = zip!(
+                lhc.chunks_exact_mut(ny),
+                ltc.chunks_exact_mut(ny),
+                lzc.chunks_exact_mut(ny),
+                sc.iter_mut(),
+                phc.chunks_exact_mut(ny),
+                span(&p_til, i0, m, ny),
+                span(&p, i0, m, ny),
+                i0..i0 + m
+            );
+            for zpat!(lh, lt, lz, si, ph, pti, pi, i) in rows {
+                lap.rows_of(i, blk, bs, &sums, acc);
+                lh.copy_from_slice(at(acc, 0, ny));
+                lt.copy_from_slice(at(acc, 1, ny));
+                lz.copy_from_slice(at(acc, 2, ny));
+                let fire = violated(err2(pti, pi), sq(lh), cfg.sigma);
+                *si = fire;
+                if fire {
+                    list.push(i);
+                }
+                ph.copy_from_slice(if fire { pi } else { pti });
+            }
+            if predicts_state {
+                let rows = zip!(
+                    zhc.chunks_exact_mut(ny),
+                    sc.iter(),
+                    span(&zeta, i0, m, ny),
+                    span(&zeta_til, i0, m, ny)
+                );
+                for zpat!(zh, si, zi, zti) in rows {
+                    zh.copy_from_slice(if *si { zi } else { zti });
+                }
+            }
+        };
+        if parallel {
+            (
+                lap_hat.par_chunks_mut(ny * CHUNK),
+                lap_true.par_chunks_mut(ny * CHUNK),
+                lap_z.par_chunks_mut(ny * CHUNK),
+                sent.par_chunks_mut(CHUNK),
+                p_hat.par_chunks_mut(ny * CHUNK),
+                zeta_hat.par_chunks_mut(ny * CHUNK),
+                lists.par_iter_mut(),
+            )
+                .into_par_iter()
+                .enumerate()
+                .for_each(|(c, (lhc, ltc, lzc, sc, phc, zhc, list))| {
+                    step2(c * CHUNK, lhc, ltc, lzc, sc, phc, zhc, list)
+                });
+        } else {
+            step2(
+                0,
+                &mut lap_hat,
+                &mut lap_true,
+                &mut lap_z,
+                &mut sent,
+                &mut p_hat,
+                &mut zeta_hat,
+                &mut lists[0],
+            );
+        }
+        // The senders in ascending order (chunk by chunk).
+        round.clear();
+        for l in &lists {
+            round.extend_from_slice(l);
+        }
+        // Messages set the estimates to the truth (p̂ ← p, so Δp̂ = p̃ − p); L(r − p̂)
+        // is updated incrementally. Fixpoint: retest the agents whose η̂ changed
+        // (the neighbours of this round's senders) until nobody new violates.
+        // A large first round is applied row by row (in parallel), with the
+        // senders of each row in ascending order as `add_delta` applies them.
+        let fixpoint = cfg.trigger == TriggerMode::Fixpoint;
+        let mut first = true;
+        while !round.is_empty() {
+            let rows =
+                first && gather && (lap.complete.is_some() || (parallel && round.len() * 8 >= n));
+            first = false;
+            if rows {
+                if lap.complete.is_some() {
+                    sum_dv.fill(0.0);
+                    for &i in &round {
+                        let d = &at(blk, i, bs)[3 * ny..];
+                        for q in 0..ny {
+                            sum_dv[q] += d[q];
                         }
                     }
                 }
-                candidates.sort_unstable();
+                let sent_r = &sent;
+                let sum_dv = &sum_dv;
+                let rows1 = |i0: usize, lhc: &mut [f64], list: &mut Vec<usize>| {
+                    // Captured widths are runtime values in a closure: use the constants.
+                    let ny = dim(NY, ny);
+                    let bs = 4 * ny;
+                    list.clear();
+                    for (li, lh) in lhc.chunks_exact_mut(ny).enumerate() {
+                        let j = i0 + li;
+                        let touched = lap.row_delta(j, sent_r, blk, bs, 3 * ny, sum_dv, lh);
+                        if fixpoint
+                            && touched
+                            && !sent_r[j]
+                            && violated(err2(at(&p_til, j, ny), at(&p, j, ny)), sq(lh), cfg.sigma)
+                        {
+                            list.push(j);
+                        }
+                    }
+                };
+                if parallel {
+                    lap_hat
+                        .par_chunks_mut(ny * CHUNK)
+                        .zip(lists.par_iter_mut())
+                        .enumerate()
+                        .for_each(|(c, (lhc, list))| rows1(c * CHUNK, lhc, list));
+                } else {
+                    rows1(0, &mut lap_hat, &mut lists[0]);
+                }
+                round.clear();
+                for l in &lists {
+                    round.extend_from_slice(l);
+                }
+            } else {
+                dv.clear();
+                for &i in &round {
+                    dv.extend_from_slice(&at(blk, i, bs)[3 * ny..]);
+                }
+                lap.add_delta(&round, &dv, &mut lap_hat);
+                if !fixpoint {
+                    break;
+                }
+                // Each candidate's test reads only its own row, so the order of
+                // the tests does not matter; the new round is sorted afterwards.
+                candidates.clear();
+                if lap.complete.is_some() {
+                    candidates.extend((0..n).filter(|&j| !sent[j]));
+                } else {
+                    for &i in &round {
+                        for &(j, _) in graph.stored_neighbors(i) {
+                            if !sent[j] && !mark[j] {
+                                mark[j] = true;
+                                candidates.push(j);
+                            }
+                        }
+                    }
+                    for &j in &candidates {
+                        mark[j] = false;
+                    }
+                }
+                round.clear();
                 for &j in &candidates {
-                    mark[j] = false;
+                    if violated(
+                        err2(at(&p_hat, j, ny), at(&p, j, ny)),
+                        sq(at(&lap_hat, j, ny)),
+                        cfg.sigma,
+                    ) {
+                        round.push(j);
+                    }
                 }
-            }
-            round.clear();
-            for &j in &candidates {
-                let s = ny * j..ny * (j + 1);
-                if violated(
-                    err2(&p_hat[s.clone()], &p[s.clone()]),
-                    sq(&lap_hat[s]),
-                    cfg.sigma,
-                ) {
-                    round.push(j);
-                }
+                round.sort_unstable();
             }
             for &j in &round {
                 sent[j] = true;
-            }
-        }
-        // lap_hat = L(r − p̂) in the world frame; the post-message estimator state.
-        for i in 0..n {
-            if sent[i] {
-                events_per_agent[i] += 1;
-            }
-        }
-        if predicts_state {
-            for i in 0..n {
-                let xs = i * nx..(i + 1) * nx;
-                let ys = i * ny..(i + 1) * ny;
-                if sent[i] {
-                    x_hat[xs.clone()].copy_from_slice(&x[xs]);
-                    phi_hat[i] = phi[i];
-                    zeta_hat[ys.clone()].copy_from_slice(&zeta[ys]);
-                } else {
-                    x_hat[xs.clone()].copy_from_slice(&x_til[xs]);
-                    phi_hat[i] = phi_til[i];
-                    zeta_hat[ys.clone()].copy_from_slice(&zeta_til[ys]);
+                at_mut(&mut p_hat, j, ny).copy_from_slice(at(&p, j, ny));
+                if predicts_state {
+                    at_mut(&mut zeta_hat, j, ny).copy_from_slice(at(&zeta, j, ny));
                 }
             }
         }
+        // lap_hat = L(r − p̂) in the world frame; p̂, ζ̂ are the post-message estimates.
         // 3. Metrics: true formation error and performance output z = L z̃.
-        for q in 0..n * ny {
-            v[q] = r[q] - p[q];
+        // Σ of squares in order, as `sq` (both sums in one pass; a sum of
+        // squares does not depend on the sign of its initial zero).
+        let (mut eta2, mut zz) = (0.0, 0.0);
+        for (a, b) in lap_true.iter().zip(&lap_z) {
+            eta2 += a * a;
+            zz += b * b;
         }
-        lap.apply(&v, &mut lap_true);
-        let eta_norm = sq(&lap_true).sqrt();
+        let eta_norm = eta2.sqrt();
         sum_eta += eta_norm;
-        lap.apply(&ztil, &mut lap_z);
-        z2 += sq(&lap_z);
+        z2 += zz;
         f2 += r_sq + if cfg.include_disturbance { sq(&w) } else { 0.0 };
 
         if details {
@@ -573,114 +862,181 @@ fn run<const NY: usize>(
             zeta_hat: &zeta_hat,
         });
 
-        // 5. Predictions for k + 1 from the estimates of step k.
-        match estimator {
-            EstimatorKind::Zoh => p_til.copy_from_slice(&p_hat),
-            EstimatorKind::Ole | EstimatorKind::Cle => {
-                let cle = estimator == EstimatorKind::Cle;
-                let predict = |ev: &mut Eval<'_>,
-                               j0: usize,
-                               xt: &mut [f64],
-                               zt: &mut [f64],
-                               pht: &mut [f64],
-                               tt: &mut [(f64, f64)],
-                               pt: &mut [f64]| {
-                    let mut sc = Scratch::new(model);
-                    for lj in 0..tt.len() {
-                        let j = j0 + lj;
-                        let inp = PredictInput {
-                            x_hat: &x_hat[j * nx..(j + 1) * nx],
-                            zeta_hat: &zeta_hat[j * ny..(j + 1) * ny],
-                            phi_hat: phi_hat[j],
-                            lap_hat: &lap_hat[j * ny..(j + 1) * ny],
-                            sent_trig: sent[j].then_some(trig[j]),
-                            k,
-                        };
-                        let out = PredictOutput {
-                            x_til: &mut xt[lj * nx..(lj + 1) * nx],
-                            zeta_til: &mut zt[lj * ny..(lj + 1) * ny],
-                            phi_til: &mut pht[lj],
-                            trig_til: &mut tt[lj],
-                            p_til: &mut pt[lj * ny..(lj + 1) * ny],
-                        };
-                        ev.predict(cle, cfg.cle_heading, frame, &inp, out, &mut sc);
-                    }
-                };
-                if parallel {
-                    x_til
-                        .par_chunks_mut(nx * CHUNK)
-                        .zip(zeta_til.par_chunks_mut(ny * CHUNK))
-                        .zip(phi_til.par_chunks_mut(CHUNK))
-                        .zip(trig_til.par_chunks_mut(CHUNK))
-                        .zip(p_til.par_chunks_mut(ny * CHUNK))
-                        .enumerate()
-                        .for_each_init(
-                            || ev.clone(),
-                            |ev, (c, ((((xt, zt), pht), tt), pt))| {
-                                predict(ev, c * CHUNK, xt, zt, pht, tt, pt)
-                            },
-                        );
+        // 5. Predictions for k + 1 from the estimates of step k, 4. plant,
+        // integrator, filter and heading updates, agent by agent (each reads
+        // and writes only its own rows), and when nothing exogenous changes at
+        // k + 1, step 1 of k + 1 for the same agent.
+        let cle = estimator == EstimatorKind::Cle;
+        let fuse = k + 1 < kk && cfg.exogenous.is_none() && !change_due(next_change, k + 1);
+        let (sent, lap_hat, p_hat, zeta_hat) = (&sent, &lap_hat, &p_hat, &zeta_hat);
+        let (w, w_active) = (&w, &w_active);
+        let step45 = |ev: &mut Eval<'_>,
+                      i0: usize,
+                      (xt, zt, pht, tt, pt, ec): TildeChunk<'_>,
+                      (xc, zc, ztc, pc, ac, uc, tc, yc, pp, bc): OwnChunk<'_>|
+         -> (bool, bool) {
+            // Captured widths are runtime values in a closure: use the constants.
+            let (ny, nx, nu, ns) = (dim(NY, ny), dim(NX, nx), dim(NU, nu), dim(NS, ns));
+            let bs = 4 * ny;
+            let mut sc = Scratch::new(model);
+            let (mut xh_small, mut xh_big) = ([0.0f64; 16], Vec::new());
+            let xh: &mut [f64] = if nx <= 16 {
+                &mut xh_small[..nx]
+            } else {
+                xh_big.resize(nx, 0.0);
+                &mut xh_big
+            };
+            let (mut finite, mut outside) = (true, false);
+            let m = pc.len();
+            let rows = zip!(
+                xt.chunks_exact_mut(nx),
+                zt.chunks_exact_mut(ny),
+                pht.iter_mut(),
+                tt.iter_mut(),
+                pt.chunks_exact_mut(ny),
+                ec.iter_mut(),
+                xc.chunks_exact_mut(nx),
+                zc.chunks_exact_mut(ny),
+                ztc.chunks_exact_mut(ny),
+                pc.iter_mut(),
+                ac.chunks_exact_mut(ns),
+                uc.chunks_exact_mut(nu),
+                tc.iter_mut(),
+                yc.chunks_exact_mut(ny),
+                pp.chunks_exact_mut(ny),
+                bc.chunks_exact_mut(bs),
+                sent[i0..i0 + m].iter(),
+                span(lap_hat, i0, m, ny),
+                span(zeta_hat, i0, m, ny),
+                span(p_hat, i0, m, ny),
+                span(r_ref, i0, m, ny),
+                w_active[i0..i0 + m].iter(),
+                0..m
+            );
+            for zpat!(
+                xt, zt, pht, tt, pt, ec, xc, zc, ztc, pc, ac, uc, tc, yc, pp, bc, sent_i, lh, zh,
+                ph, ri, wa, li
+            ) in rows
+            {
+                let (sent_i, wa) = (*sent_i, *wa);
+                *ec += u64::from(sent_i);
+                if predicts_state {
+                    // The post-message estimate of agent i's state and heading.
+                    let phi_hat = if sent_i {
+                        xh.copy_from_slice(xc);
+                        *pc
+                    } else {
+                        xh.copy_from_slice(xt);
+                        *pht
+                    };
+                    let inp = PredictInput {
+                        x_hat: xh,
+                        zeta_hat: zh,
+                        phi_hat,
+                        lap_hat: lh,
+                        sent_trig: sent_i.then_some(*tc),
+                        k,
+                    };
+                    let out = PredictOutput {
+                        x_til: xt,
+                        zeta_til: zt,
+                        phi_til: pht,
+                        trig_til: tt,
+                        p_til: pt,
+                    };
+                    ev.predict(cle, cfg.cle_heading, frame, &inp, out, &mut sc);
                 } else {
-                    predict(
-                        &mut ev,
-                        0,
-                        &mut x_til,
-                        &mut zeta_til,
-                        &mut phi_til,
-                        &mut trig_til,
-                        &mut p_til,
+                    pt.copy_from_slice(ph);
+                }
+                let inp = PlantInput {
+                    r: ri,
+                    trig: *tc,
+                    y: yc,
+                    lap_hat: lh,
+                    alpha: ac,
+                    u: uc,
+                    w: (any_w && wa).then(|| at(w, i0 + li, nw)),
+                };
+                let st = PlantState {
+                    x: xc,
+                    zeta: zc,
+                    ztil: ztc,
+                    phi: pc,
+                };
+                ev.plant(cfg.alpha_z, cfg.beta_z, frame, &inp, st, &mut sc);
+                finite &= xc.iter().all(|v| v.is_finite());
+                if fuse {
+                    outside |= measure_agent(
+                        ev,
+                        &mut sc,
+                        frame,
+                        ri,
+                        (xc, zc, *pc, ztc, pt),
+                        (ac, uc, tc, yc, pp, bc),
                     );
                 }
             }
-        }
-
-        // 4. Plant, integrator, filter and heading updates.
-        let plant = |ev: &mut Eval<'_>,
-                     i0: usize,
-                     xc: &mut [f64],
-                     zc: &mut [f64],
-                     ztc: &mut [f64],
-                     pc: &mut [f64]| {
-            let mut sc = Scratch::new(model);
-            for li in 0..pc.len() {
-                let i = i0 + li;
-                let inp = PlantInput {
-                    r: &r[i * ny..(i + 1) * ny],
-                    trig: trig[i],
-                    y: &y[i * ny..(i + 1) * ny],
-                    lap_hat: &lap_hat[i * ny..(i + 1) * ny],
-                    alpha: &alpha[i * ns..(i + 1) * ns],
-                    u: &u[i * nu..(i + 1) * nu],
-                    w: (any_w && w_active[i]).then(|| &w[i * nw..(i + 1) * nw]),
-                };
-                let st = PlantState {
-                    x: &mut xc[li * nx..(li + 1) * nx],
-                    zeta: &mut zc[li * ny..(li + 1) * ny],
-                    ztil: &mut ztc[li * ny..(li + 1) * ny],
-                    phi: &mut pc[li],
-                };
-                ev.plant(cfg.alpha_z, cfg.beta_z, frame, &inp, st, &mut sc);
-            }
+            (finite, outside)
         };
-        if parallel {
-            x.par_chunks_mut(nx * CHUNK)
-                .zip(zeta.par_chunks_mut(ny * CHUNK))
-                .zip(ztil.par_chunks_mut(ny * CHUNK))
-                .zip(phi.par_chunks_mut(CHUNK))
+        let blk = &mut blk_buf[off..off + n * bs];
+        let (finite, next_outside) = if parallel {
+            (
+                x_til.par_chunks_mut(nx * CHUNK),
+                zeta_til.par_chunks_mut(ny * CHUNK),
+                phi_til.par_chunks_mut(CHUNK),
+                trig_til.par_chunks_mut(CHUNK),
+                p_til.par_chunks_mut(ny * CHUNK),
+                events_per_agent.par_chunks_mut(CHUNK),
+            )
+                .into_par_iter()
+                .zip(
+                    (
+                        x.par_chunks_mut(nx * CHUNK),
+                        zeta.par_chunks_mut(ny * CHUNK),
+                        ztil.par_chunks_mut(ny * CHUNK),
+                        phi.par_chunks_mut(CHUNK),
+                        alpha.par_chunks_mut(ns * CHUNK),
+                        u.par_chunks_mut(nu * CHUNK),
+                        trig.par_chunks_mut(CHUNK),
+                        y.par_chunks_mut(ny * CHUNK),
+                        p.par_chunks_mut(ny * CHUNK),
+                        blk.par_chunks_mut(bs * CHUNK),
+                    )
+                        .into_par_iter(),
+                )
                 .enumerate()
-                .for_each_init(
+                .map_init(
                     || ev.clone(),
-                    |ev, (c, (((xc, zc), ztc), pc))| plant(ev, c * CHUNK, xc, zc, ztc, pc),
-                );
+                    |ev, (c, (til, own))| step45(ev, c * CHUNK, til, own),
+                )
+                .reduce(|| (true, false), |a, b| (a.0 && b.0, a.1 || b.1))
         } else {
-            plant(&mut ev, 0, &mut x, &mut zeta, &mut ztil, &mut phi);
-        }
-        if !x.iter().all(|v| v.is_finite()) {
+            step45(
+                &mut ev,
+                0,
+                (
+                    &mut x_til,
+                    &mut zeta_til,
+                    &mut phi_til,
+                    &mut trig_til,
+                    &mut p_til,
+                    &mut events_per_agent,
+                ),
+                (
+                    &mut x, &mut zeta, &mut ztil, &mut phi, &mut alpha, &mut u, &mut trig, &mut y,
+                    &mut p, blk,
+                ),
+            )
+        };
+        if !finite {
             return Err(Error::Diverged(format!(
                 "the state became non-finite at t = {t:.4} s with the {} estimator: the closed \
                  loop diverged (check the gains with `etfc verify`)",
                 estimator.name()
             )));
+        }
+        if fuse {
+            measured = Some(next_outside);
         }
     }
     let events: u64 = events_per_agent.iter().sum();
