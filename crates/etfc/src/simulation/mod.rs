@@ -14,6 +14,16 @@
 //! Sparse graphs cost `O(N + E)` per step; a complete graph with one common edge
 //! weight costs `O(N)` (`Σ_j L_ij v_j = w(N v_i − Σ_j v_j)`); the CLE's network
 //! estimate is computed once per step, since every agent holds the same one.
+//!
+//! **Passes.** A step makes two passes over the agents (three when a large
+//! first round of messages is applied row by row), each in parallel chunks for
+//! large N: (a) the Laplacian rows of `r − p̃` (trigger test), `r − p` and `z̃`
+//! (metrics) from one per-agent block, the test and the post-message `p̂, ζ̂`;
+//! (b) per agent, steps 5 and 4 and, unless a reference change or exogenous
+//! signal intervenes, step 1 of `k + 1`. What couples the agents (the sums over
+//! all agents, the order of the trigger rounds) runs in agent order, so every
+//! agent's arithmetic and every reduction is the same as in the plain order of
+//! the steps above, bit for bit, sequential or parallel.
 
 use crate::error::{Error, Result};
 use crate::estimator::{CleHeading, EstimatorKind};
@@ -265,9 +275,8 @@ pub fn simulate(
         return simulate_agents(model, graph, gains, cfg, estimator, observer);
     }
     // Monomorphize on the output width so that the many per-agent loops over
-    // `0..ny` unroll (ny = 2 for planar formations).
-    // The shapes with compiled kernels also fix the state, input and vertex
-    // counts (strides of the per-agent rows).
+    // `0..ny` unroll (ny = 2 for planar formations); the shape with compiled
+    // kernels also fixes the state, input and vertex counts (row strides).
     if (
         model.nx(),
         model.nu(),
