@@ -16,6 +16,9 @@ use std::time::Instant;
 /// A failed command: exit code and message.
 #[derive(Debug)]
 pub struct Failure {
+    /// A machine-readable status for `--json` (`infeasible`, …); `None`:
+    /// `bad-input` or `failed` from the code.
+    pub status: Option<String>,
     /// 1: a computation failed; 2: bad input.
     pub code: u8,
     /// What to print.
@@ -24,22 +27,65 @@ pub struct Failure {
 
 impl From<etfc::Error> for Failure {
     fn from(e: etfc::Error) -> Self {
+        let status = match &e {
+            etfc::Error::Synthesis { status, .. } => Some(status.clone()),
+            etfc::Error::Limit(_) => Some("over-limit".into()),
+            etfc::Error::Diverged(_) => Some("diverged".into()),
+            _ => None,
+        };
         Failure {
+            status,
             code: if e.is_input_error() { 2 } else { 1 },
             message: e.to_string(),
         }
     }
 }
 
+/// A failure of `output::create`: an existing file is the user's to resolve
+/// (exit 2), a directory or file that cannot be created is a failed write (1).
+fn create_failure(e: output::CreateError) -> Failure {
+    match e {
+        output::CreateError::Exists(m) => input(m),
+        output::CreateError::Io(m) => failed(m),
+    }
+}
+
+/// Ctrl-C (and SIGTERM) end the process with exit code 130, the shell's
+/// convention for SIGINT; progress bars are cleared first. `launch` and
+/// `agent` install their own handlers (they stop their processes first).
+pub fn catch_interrupt(cmd: &Command) {
+    #[cfg(feature = "net")]
+    if matches!(cmd, Command::Launch { .. } | Command::Agent { .. }) {
+        return;
+    }
+    let _ = cmd;
+    let _ = ctrlc::set_handler(|| {
+        eprintln!("\ninterrupted");
+        std::process::exit(130);
+    });
+}
+
 fn input(message: impl Into<String>) -> Failure {
     Failure {
+        status: None,
         code: 2,
         message: message.into(),
     }
 }
 
+/// Marks a failure whose command already printed its result (with `--json`,
+/// main then prints no second JSON document).
+fn reported(mut f: Failure) -> Failure {
+    f.status = Some(REPORTED.into());
+    f
+}
+
+/// The status of [`reported`] failures.
+pub const REPORTED: &str = "reported";
+
 fn failed(message: impl Into<String>) -> Failure {
     Failure {
+        status: None,
         code: 1,
         message: message.into(),
     }
@@ -120,6 +166,7 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
         #[cfg(feature = "net")]
         Command::Agent {
             scenario,
+            scenario_opt,
             gains,
             id,
             estimator,
@@ -136,6 +183,7 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
             if supervised {
                 exit_when_stdin_closes();
             }
+            let scenario = scenario.or(scenario_opt);
             let mut sc = load(scenario.as_deref())?;
             apply_faults(&mut sc, &faults)?;
             cmd_agent(
@@ -204,7 +252,15 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
             seed,
             runs,
             json,
-        } => cmd_verify(scenario.as_deref(), gains.as_deref(), seed, runs, json),
+        } => {
+            if runs == 0 {
+                return Err(input(
+                    "--runs 0: the ℓ2 simulation test needs at least one run (a check on zero \
+                     runs would pass vacuously)",
+                ));
+            }
+            cmd_verify(scenario.as_deref(), gains.as_deref(), seed, runs, json)
+        }
         Command::Scenario { example } => {
             if !example {
                 return Err(input(
@@ -214,6 +270,7 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
             print!("{}", etfc::scenario::PAPER_TOML);
             Ok(())
         }
+        Command::Help { .. } => Ok(()),
     }
 }
 
@@ -312,7 +369,7 @@ fn cmd_agent(
     match out {
         Some(p) => {
             use std::io::Write;
-            let mut f = output::create(&p, force).map_err(input)?;
+            let mut f = output::create(&p, force).map_err(create_failure)?;
             f.write_all(text.as_bytes())
                 .and_then(|_| f.flush())
                 .map_err(|e| failed(format!("writing {}: {e}", p.display())))?;
@@ -340,21 +397,27 @@ fn load(path: Option<&Path>) -> Result<Scenario, Failure> {
     }
 }
 
-fn synth(sc: &Scenario, json: bool) -> Result<Synthesis, Failure> {
-    synthesis::synthesize(&sc.model, &sc.graph, &sc.design).map_err(|e| {
-        if json {
-            let status = match &e {
-                etfc::Error::Synthesis { status, .. } => status.clone(),
-                _ => "bad-input".into(),
-            };
-            println!(
-                "{}",
-                serde_json::to_string_pretty(&json!({"status": status, "error": e.to_string()}))
-                    .expect("json")
-            );
-        }
-        Failure::from(e)
-    })
+/// Refuses up front what the synthesis cannot do: a model whose LMI would not
+/// fit in memory, a connected graph whose λ2 is numerically 0.
+fn synthesis_preflight(sc: &Scenario) -> Result<(), Failure> {
+    etfc::limits::check_synthesis(&sc.model, &sc.design)?;
+    sc.graph
+        .lambda2_lambda_n_for_synthesis(sc.design.sigma)
+        .map_err(|e| match e {
+            etfc::Error::Graph(m) => input(format!("[graph]: {m}")),
+            o => Failure::from(o),
+        })?;
+    Ok(())
+}
+
+fn synth(sc: &Scenario, _json: bool) -> Result<Synthesis, Failure> {
+    synthesis_preflight(sc)?;
+    let spinner = output::spinner("synthesis");
+    let r = synthesis::synthesize(&sc.model, &sc.graph, &sc.design);
+    if let Some(b) = spinner {
+        b.finish_and_clear();
+    }
+    Ok(r?)
 }
 
 fn cmd_synthesize(
@@ -408,7 +471,7 @@ fn write_gains(p: &Path, s: &Synthesis, force: bool) -> Result<(), Failure> {
         "agreement_radius": s.check.agreement_radius,
     });
     let text = s.gains.to_json(Some(&s.certificate), Some(summary));
-    let mut f = output::create(p, force).map_err(input)?;
+    let mut f = output::create(p, force).map_err(create_failure)?;
     f.write_all(text.as_bytes())
         .and_then(|_| f.flush())
         .map_err(|e| failed(format!("writing {}: {e}", p.display())))
@@ -417,6 +480,33 @@ fn write_gains(p: &Path, s: &Synthesis, force: bool) -> Result<(), Failure> {
 fn cmd_check(scenario: Option<&Path>, json: bool) -> Result<(), Failure> {
     let sc = load(scenario)?;
     let (l2, ln) = sc.graph.lambda2_lambda_n()?;
+    // A valid scenario can still be out of the synthesis's reach: say so
+    // (simulate and verify with --gains still work), without building the LMI.
+    if let Err(f) = synthesis_preflight(&sc) {
+        eprintln!(
+            "warning: the scenario is valid, but synthesis would be refused: {}",
+            f.message
+        );
+        if json {
+            let (n_vars, n_lmis, lmi_dim, bytes) =
+                etfc::limits::synthesis_estimate(&sc.model, &sc.design);
+            let v = json!({
+                "name": sc.name, "agents": sc.graph.n(), "lambda2": l2, "lambda_n": ln,
+                "synthesis_refused": f.message, "lmis": n_lmis, "lmi_dim": lmi_dim,
+                "variables": n_vars, "synthesis_bytes_estimate": bytes,
+            });
+            println!("{}", serde_json::to_string_pretty(&v).expect("json"));
+        } else {
+            println!(
+                "scenario `{}`: valid; N = {}, λ2 = {}, λN = {}",
+                sc.name,
+                sc.graph.n(),
+                etfc::text::num(l2),
+                etfc::text::num(ln)
+            );
+        }
+        return Ok(());
+    }
     let size = synthesis::problem_size(&sc.model, &sc.graph, &sc.design)?;
     let m = &sc.model;
     let sigma_ok = sc.design.sigma * ln * ln < 1.0;
@@ -526,6 +616,9 @@ fn cmd_simulate(
     let estimators = parse_estimators(estimator, &sc)?;
     let n = sc.graph.n();
     let ny = sc.model.ny();
+    if out.is_some() {
+        check_recording(&sc)?;
+    }
     if let Some(dir) = &out {
         if dir.exists() && !dir.is_dir() {
             return Err(input(format!(
@@ -551,11 +644,7 @@ fn cmd_simulate(
     let (gains, synthesis) = match gains_file {
         Some(p) => {
             let (g, cert) = read_gains(p, &sc)?;
-            let report = synthesis::recheck(&sc.model, &sc.graph, &sc.design, &g, cert.as_ref())
-                .map_err(|e| input(format!("{}: {e}", p.display())))?;
-            for f in report.failures.iter().chain(&report.warnings) {
-                eprintln!("warning: gains from {}: {f}", p.display());
-            }
+            gains_cover_scenario(p, &g, cert.as_ref(), &sc, force)?;
             (g, None)
         }
         None => {
@@ -612,14 +701,16 @@ fn cmd_simulate(
         let steps = sc.sim.steps(sc.model.ts);
         let mut rec = PlotRecorder::new(n, ny);
         let mut prog = Progress::new(e.name(), steps, steps * n);
-        let mut csv = match &out {
-            Some(dir) => Some(
-                CsvObserver::new(&dir.join(format!("{}.csv", e.name())), force).map_err(input)?,
-            ),
+        let csv_path = out
+            .as_ref()
+            .map(|dir| dir.join(format!("{}.csv", e.name())));
+        let mut csv = match &csv_path {
+            Some(p) => Some(CsvObserver::new(p, force).map_err(create_failure)?),
             None => None,
         };
+        let mut watch = output::ThetaWatch::default();
         let m = {
-            let mut obs: Vec<&mut dyn etfc::metrics::Observer> = vec![&mut prog];
+            let mut obs: Vec<&mut dyn etfc::metrics::Observer> = vec![&mut prog, &mut watch];
             if out.is_some() {
                 obs.push(&mut rec);
             }
@@ -628,7 +719,23 @@ fn cmd_simulate(
             }
             let mut tee = Tee(obs);
             match runner {
-                Runner::Simulator => simulate(&sc.model, &sc.graph, &gains, &sc.sim, e, &mut tee)?,
+                Runner::Simulator => {
+                    match simulate(&sc.model, &sc.graph, &gains, &sc.sim, e, &mut tee) {
+                        Ok(m) => m,
+                        Err(err) => {
+                            drop(tee);
+                            prog.finish();
+                            // No partial results: this run's files go.
+                            drop(csv);
+                            let mut gone: Vec<&PathBuf> = written.iter().collect();
+                            gone.extend(csv_path.as_ref());
+                            for p in gone {
+                                let _ = std::fs::remove_file(p);
+                            }
+                            return Err(diverged_failure(err, &watch, &sc));
+                        }
+                    }
+                }
                 #[cfg(feature = "net")]
                 Runner::Launch(o) => {
                     let (m, reports) =
@@ -669,7 +776,7 @@ fn cmd_simulate(
     if let Some(dir) = &out {
         use std::io::Write;
         let p = dir.join("results.json");
-        let mut f = output::create(&p, force).map_err(input)?;
+        let mut f = output::create(&p, force).map_err(create_failure)?;
         f.write_all(
             serde_json::to_string_pretty(&summary)
                 .expect("json")
@@ -748,6 +855,119 @@ fn results_json(
     })
 }
 
+/// `--out` keeps the figures' agents in memory for every step and writes every
+/// agent's outputs per step to CSV: the memory is checked against the limit
+/// up front, and a CSV over 1 GB is announced.
+fn check_recording(sc: &Scenario) -> Result<(), Failure> {
+    let steps = sc.sim.steps(sc.model.ts) as f64;
+    let n = sc.graph.n() as f64;
+    let ny = sc.model.ny() as f64;
+    let keep = n.min(output::PLOT_AGENTS as f64);
+    // t, ‖η‖, messages, then three vectors (24 B headers) of the kept agents.
+    let per_step = 20.0 + 72.0 + keep * (1.0 + 8.0 * ny + 8.0);
+    etfc::limits::check_memory(
+        &format!(
+            "--out: recording {steps} steps of {} agents for the figures",
+            keep as usize
+        ),
+        steps * per_step,
+        "shorten [simulation].t_final or simulate without --out",
+    )?;
+    // About 12 bytes per number: t, ‖η‖, messages, then ny + 2 per agent.
+    let csv = steps * (3.0 + n * (ny + 2.0)) * 12.0;
+    if csv > 1e9 {
+        eprintln!(
+            "note: the CSV time series will take about {} per estimator",
+            etfc::limits::human_bytes(csv)
+        );
+    }
+    Ok(())
+}
+
+/// Checks gains from a file against the scenario before simulating: the σ
+/// they were designed for and the recheck of their certificate at the
+/// scenario's σ and λ range. What is not covered is refused (exit 2) unless
+/// `force`, which turns it into a loud warning.
+fn gains_cover_scenario(
+    p: &Path,
+    g: &Gains,
+    cert: Option<&etfc::synthesis::Certificate>,
+    sc: &Scenario,
+    force: bool,
+) -> Result<(), Failure> {
+    let mut uncovered = Vec::new();
+    if g.sigma.is_finite() && sc.design.sigma > g.sigma * (1.0 + 1e-12) {
+        uncovered.push(format!(
+            "the gains were designed for σ = {}, but the scenario triggers at σ = {}: a larger σ \
+             sends fewer messages than the guarantee allows",
+            g.sigma, sc.design.sigma
+        ));
+    }
+    if etfc::limits::check_synthesis(&sc.model, &sc.design).is_ok() {
+        let report = synthesis::recheck(&sc.model, &sc.graph, &sc.design, g, cert)
+            .map_err(|e| input(format!("{}: {e}", p.display())))?;
+        uncovered.extend(report.failures.iter().cloned());
+        for w in &report.warnings {
+            eprintln!("warning: gains from {}: {w}", p.display());
+        }
+    } else {
+        eprintln!(
+            "warning: gains from {}: not rechecked (the model's LMI is over the memory limit)",
+            p.display()
+        );
+    }
+    if uncovered.is_empty() {
+        return Ok(());
+    }
+    let list = uncovered
+        .iter()
+        .map(|u| format!("\n  - {u}"))
+        .collect::<String>();
+    if !force {
+        return Err(input(format!(
+            "gains from {} do not cover this scenario:{list}\n  synthesize for this scenario, \
+             check with `etfc verify`, or pass --force to simulate anyway",
+            p.display()
+        )));
+    }
+    eprintln!(
+        "WARNING: gains from {} do not cover this scenario (simulating anyway, --force):{list}",
+        p.display()
+    );
+    Ok(())
+}
+
+/// A simulation failure, with the first step at which θ left Θ when that
+/// happened before the divergence (the usual cause: the gains are certified
+/// only inside Θ) and what to change.
+fn diverged_failure(err: etfc::Error, watch: &output::ThetaWatch, sc: &Scenario) -> Failure {
+    let mut f = Failure::from(err);
+    if f.status.as_deref() != Some("diverged") {
+        return f;
+    }
+    f.message
+        .push_str("; the output files of this run were removed");
+    if let Some((k, t, count)) = watch.first {
+        f.message = f
+            .message
+            .replace(" (check the gains with `etfc verify`)", "");
+        f.message.push_str(&format!(
+            "\n  cause: θ left Θ first at step {k} (t = {} s) and was outside Θ at {count} of \
+             the {} steps before the divergence; the gains are certified only for θ in Θ, so \
+             `etfc verify` cannot see this\n  fix: smaller references or initial states, \
+             [simulation].controller = \"clamp\" (the scenario has \"{}\"), or a wider Θ \
+             ([agent].theta_range of the unicycle, theta_min/theta_max of an lpv agent)",
+            etfc::text::num(t),
+            watch.steps,
+            match sc.sim.controller {
+                etfc::model::Scheduling::Clamp => "clamp",
+                etfc::model::Scheduling::Extrapolate => "extrapolate",
+            }
+        ));
+    }
+    f
+}
+
 /// Figures of the runs (PNG + SVG): spatial response, formation error with
 /// trigger events, and paths in the plane.
 fn figures(
@@ -770,8 +990,14 @@ fn read_gains(
     p: &Path,
     sc: &Scenario,
 ) -> Result<(Gains, Option<etfc::synthesis::Certificate>), Failure> {
-    let text = std::fs::read_to_string(p).map_err(|e| input(format!("{}: {e}", p.display())))?;
-    let (g, cert) = Gains::from_json(&text).map_err(|e| input(format!("{}: {e}", p.display())))?;
+    let text = etfc::limits::read_input(p, "gains file")?;
+    let (g, cert) = Gains::from_json(&text).map_err(|e| {
+        input(format!(
+            "{}: {}",
+            p.display(),
+            etfc::text::cut_long_lines(&e.to_string(), None)
+        ))
+    })?;
     g.validate_for(&sc.model)
         .map_err(|e| input(format!("{}: {e}", p.display())))?;
     Ok((g, cert))
@@ -797,6 +1023,9 @@ fn cmd_verify(
         l2_runs: runs,
         ..Default::default()
     };
+    // The gains-only certificate solves an LMI of the synthesis's size.
+    etfc::limits::check_synthesis(&sc.model, &sc.design)?;
+    let spinner = output::spinner("verify");
     let report = etfc::verify::verify(
         &sc.model,
         &sc.graph,
@@ -804,7 +1033,11 @@ fn cmd_verify(
         &gains,
         cert.as_ref(),
         &opts,
-    )?;
+    );
+    if let Some(b) = spinner {
+        b.finish_and_clear();
+    }
+    let report = report?;
     if json {
         println!("{}", serde_json::to_string_pretty(&report).expect("json"));
     } else {
@@ -832,7 +1065,9 @@ fn cmd_verify(
     if report.passed {
         Ok(())
     } else {
-        Err(failed("verification failed (see the FAIL items above)"))
+        Err(reported(failed(
+            "verification failed (see the FAIL items above)",
+        )))
     }
 }
 
@@ -846,6 +1081,7 @@ fn cmd_sweep(
 ) -> Result<(), Failure> {
     let sigmas = etfc::sweep::parse_sigmas(spec).map_err(input)?;
     let estimators = parse_estimators(estimator, &sc)?;
+    synthesis_preflight(&sc)?;
     check_sweep_out(out.as_deref(), "sweep", plots::SweepAxis::SIGMA, force)?;
     let started = Instant::now();
     let bar = output::count_bar("sweep", sigmas.len());
@@ -937,6 +1173,21 @@ fn cmd_sweep(
         }
         println!("total {:.1} ms", started.elapsed().as_secs_f64() * 1e3);
     }
+    every_point_failed(points.iter().map(|p| p.results.is_empty()), "σ")
+}
+
+/// A sweep in which no point produced a result has failed (exit 1), though
+/// its table and files are written.
+fn every_point_failed(
+    mut failed_points: impl Iterator<Item = bool>,
+    axis: &str,
+) -> Result<(), Failure> {
+    if failed_points.all(|f| f) {
+        return Err(reported(failed(format!(
+            "every {axis} point of the sweep failed (see the status column); nothing was \
+             simulated"
+        ))));
+    }
     Ok(())
 }
 
@@ -984,7 +1235,7 @@ fn write_sweep_files(
         ),
     ] {
         let p = dir.join(name);
-        let mut f = output::create(&p, force).map_err(input)?;
+        let mut f = output::create(&p, force).map_err(create_failure)?;
         f.write_all(text.as_bytes())
             .and_then(|_| f.flush())
             .map_err(|e| failed(format!("writing {}: {e}", p.display())))?;
@@ -1093,9 +1344,10 @@ fn cmd_loss_sweep(
                 .map_err(|e| failed(format!("figure: {e:#}")))?,
         );
     }
+    let all_failed = every_point_failed(points.iter().map(|p| p.results.is_empty()), "loss");
     if json {
         println!("{}", serde_json::to_string_pretty(&summary).expect("json"));
-        return Ok(());
+        return all_failed;
     }
     let source = match gains_file {
         Some(p) => format!("gains from {}", p.display()),
@@ -1142,5 +1394,5 @@ fn cmd_loss_sweep(
         println!("written {}", p.display());
     }
     println!("total {:.1} ms", started.elapsed().as_secs_f64() * 1e3);
-    Ok(())
+    all_failed
 }

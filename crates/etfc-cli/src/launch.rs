@@ -60,6 +60,7 @@ impl Drop for Children {
 
 fn fail(message: impl Into<String>) -> Failure {
     Failure {
+        status: None,
         code: 1,
         message: message.into(),
     }
@@ -105,6 +106,7 @@ pub fn run_network(
     let n = sc.graph.n();
     if n > 64 {
         return Err(Failure {
+            status: None,
             code: 2,
             message: format!(
                 "launch starts one process per agent on this machine; {n} agents is more than \
@@ -188,6 +190,7 @@ pub fn run_network(
         }
         if INTERRUPTED.load(Ordering::SeqCst) {
             return Err(Failure {
+                status: None,
                 code: 130,
                 message: "interrupted: stopped every agent".into(),
             });

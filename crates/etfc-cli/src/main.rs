@@ -2,7 +2,9 @@
 //!
 //! A thin layer over the `etfc` library: argument parsing, files, tables,
 //! figures and progress bars. Exit codes: 0 success, 1 a computation failed
-//! (infeasible LMI, solver failure, failed check), 2 bad input.
+//! (infeasible LMI, solver failure, failed check, a failing write), 2 bad input
+//! (including a missing or unreadable input file and input over a documented
+//! size limit), 130 interrupted (Ctrl-C).
 
 mod bench;
 mod commands;
@@ -20,8 +22,25 @@ use std::process::ExitCode;
 /// Event-triggered ℓ2-optimal formation control of polytopic LPV agents
 /// (Gebhardt, Saadabadi & Werner, CDC 2022).
 #[derive(Parser, Debug)]
-#[command(name = "etfc", version, about, long_about = None)]
+#[command(
+    name = "etfc",
+    version,
+    about = "Event-triggered ℓ2-optimal formation control of polytopic LPV agents \
+             (Gebhardt, Saadabadi & Werner, CDC 2022): synthesize gain-scheduled gains \
+             with a certified ℓ2 bound, simulate the network with event-triggered \
+             communication, verify any tool's gains, sweep σ or message loss",
+    long_about = None,
+    after_help = "Scenario and gains arguments take `-` for standard input. Exit codes: 0 \
+                  success, 1 a computation failed, 2 bad input (or input over a size \
+                  limit; ETFC_MAX_INPUT_MB and ETFC_MAX_MEMORY_MB raise the limits), 130 \
+                  interrupted. With --json, errors are printed on stdout too, as \
+                  {\"error\": {...}, \"exit_code\": N}.",
+    disable_help_subcommand = true
+)]
 pub struct Cli {
+    /// No progress bars or spinners (they are drawn only when stderr is a terminal).
+    #[arg(long, global = true)]
+    quiet: bool,
     #[command(subcommand)]
     command: Command,
 }
@@ -98,7 +117,7 @@ pub enum Command {
         /// Seed of the random signals of the ℓ2 simulation test.
         #[arg(long, default_value_t = 1)]
         seed: u64,
-        /// Number of ℓ2 simulation runs.
+        /// Number of ℓ2 simulation runs (at least 1).
         #[arg(long, default_value_t = 6)]
         runs: usize,
         /// Print machine-readable JSON on stdout.
@@ -149,8 +168,14 @@ pub enum Command {
     #[cfg(feature = "net")]
     Agent {
         /// Scenario file (TOML); default: the built-in paper scenario.
-        #[arg(long)]
         scenario: Option<PathBuf>,
+        /// The scenario file, as an option (same as the positional argument).
+        #[arg(
+            long = "scenario",
+            value_name = "SCENARIO",
+            conflicts_with = "scenario"
+        )]
+        scenario_opt: Option<PathBuf>,
         /// Gains file (SPEC §8 JSON); default: synthesize (deterministic, so every
         /// agent gets the same gains).
         #[arg(long)]
@@ -236,6 +261,29 @@ pub enum Command {
         #[arg(long)]
         example: bool,
     },
+    /// Print the help of etfc or of one command.
+    Help {
+        /// The command (default: the overview).
+        command: Option<String>,
+    },
+}
+
+impl Command {
+    /// Whether `--json` was given (errors then also go to stdout as JSON).
+    pub fn json(&self) -> bool {
+        match self {
+            Command::Synthesize { json, .. }
+            | Command::Simulate { json, .. }
+            | Command::Paper { json, .. }
+            | Command::Check { json, .. }
+            | Command::Verify { json, .. }
+            | Command::Sweep { json, .. }
+            | Command::Bench { json, .. } => *json,
+            #[cfg(feature = "net")]
+            Command::Launch { json, .. } => *json,
+            _ => false,
+        }
+    }
 }
 
 /// Message loss and delay (beyond the paper), overriding the scenario's [faults].
@@ -266,6 +314,32 @@ fn default_sigpipe() {
     }
 }
 
+/// `etfc help [COMMAND]` (and `etfc help --help`).
+fn print_help(command: Option<&str>) -> ExitCode {
+    use clap::CommandFactory;
+    let mut cli = Cli::command();
+    let shown = match command {
+        None => cli.print_help(),
+        Some(name) => match cli.find_subcommand_mut(name) {
+            Some(sub) => sub.print_help(),
+            None => {
+                let names: Vec<String> = Cli::command()
+                    .get_subcommands()
+                    .map(|c| c.get_name().to_string())
+                    .collect();
+                eprintln!(
+                    "error: `{}` is not a command (commands: {})",
+                    etfc::text::escape(name),
+                    names.join(", ")
+                );
+                return ExitCode::from(2);
+            }
+        },
+    };
+    let _ = shown;
+    ExitCode::SUCCESS
+}
+
 fn main() -> ExitCode {
     #[cfg(unix)]
     default_sigpipe();
@@ -277,10 +351,31 @@ fn main() -> ExitCode {
             return ExitCode::from(code);
         }
     };
+    if cli.quiet {
+        // SAFETY (edition 2021: safe fn): no other thread runs yet.
+        std::env::set_var("ETFC_QUIET", "1");
+    }
+    if let Command::Help { command } = &cli.command {
+        return print_help(command.as_deref());
+    }
+    commands::catch_interrupt(&cli.command);
+    let json = cli.command.json();
     match commands::run(cli.command) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {}", e.message);
+            if json && e.status.as_deref() != Some(commands::REPORTED) {
+                let status = e
+                    .status
+                    .clone()
+                    .unwrap_or_else(|| if e.code == 2 { "bad-input" } else { "failed" }.into());
+                let v = serde_json::json!({
+                    "status": status,
+                    "error": {"message": e.message, "status": status},
+                    "exit_code": e.code,
+                });
+                println!("{}", serde_json::to_string_pretty(&v).expect("json"));
+            }
             ExitCode::from(e.code)
         }
     }

@@ -174,21 +174,66 @@ pub struct AgentReport {
 
 fn fail(message: impl Into<String>) -> Failure {
     Failure {
+        status: None,
         code: 1,
         message: message.into(),
     }
 }
 
 fn zerr(what: &str, e: zenoh::Error) -> Failure {
-    fail(format!("zenoh: {what}: {e}"))
+    fail(format!(
+        "zenoh: {what}: {}",
+        clean_zenoh_error(&e.to_string())
+    ))
+}
+
+/// A Zenoh error without the source locations it carries (paths inside the
+/// cargo registry mean nothing to a user).
+fn clean_zenoh_error(e: &str) -> String {
+    let mut out = String::new();
+    for part in e.split(" at ") {
+        let location = part.contains(".rs:") || part.contains("/.cargo/") || part.contains("/src/");
+        if out.is_empty() {
+            out.push_str(part);
+        } else if !location {
+            out.push_str(" at ");
+            out.push_str(part);
+        }
+    }
+    etfc::text::escape(out.trim())
+}
+
+/// Checks a `--listen`/`--connect` endpoint: this build speaks TCP only,
+/// `tcp/HOST:PORT`. Bad input (exit 2) before Zenoh sees it.
+pub fn check_endpoint(option: &str, ep: &str) -> Result<(), Failure> {
+    let ok = ep
+        .strip_prefix("tcp/")
+        .and_then(|a| a.rsplit_once(':'))
+        .is_some_and(|(h, p)| !h.is_empty() && !h.contains('/') && p.parse::<u16>().is_ok());
+    if ok {
+        return Ok(());
+    }
+    Err(Failure {
+        status: None,
+        code: 2,
+        message: format!(
+            "{option} {}: expected a TCP endpoint tcp/HOST:PORT, e.g. tcp/127.0.0.1:7447",
+            etfc::text::escape(ep)
+        ),
+    })
 }
 
 /// The Zenoh configuration: peer mode, explicit endpoints, no multicast scouting.
 fn config(listen: Option<&str>, connect: &[String]) -> Result<zenoh::Config, Failure> {
     let mut c = zenoh::Config::default();
     let set = |c: &mut zenoh::Config, k: &str, v: String| {
-        c.insert_json5(k, &v)
-            .map_err(|e| fail(format!("zenoh configuration {k} = {v}: {e}")))
+        c.insert_json5(k, &v).map_err(|e| {
+            fail(format!(
+                "zenoh configuration {k} = {}: {}",
+                etfc::text::escape(&v),
+                clean_zenoh_error(&e.to_string())
+            ))
+        })
     };
     set(&mut c, "mode", "\"peer\"".into())?;
     set(&mut c, "scouting/multicast/enabled", "false".into())?;
@@ -230,6 +275,7 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
     let n = sc.graph.n();
     if a.id >= n {
         return Err(Failure {
+            status: None,
             code: 2,
             message: format!("--id {}: the scenario has agents 1..{n}", a.id + 1),
         });
@@ -249,9 +295,16 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
             .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
     {
         return Err(Failure {
+            status: None,
             code: 2,
             message: format!("--run {:?}: use letters, digits, - and _ only", ep.run),
         });
+    }
+    if let Some(l) = &ep.listen {
+        check_endpoint("--listen", l)?;
+    }
+    for c in &ep.connect {
+        check_endpoint("--connect", c)?;
     }
     let session = zenoh::open(config(ep.listen.as_deref(), &ep.connect)?)
         .wait()
@@ -364,6 +417,7 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
                         std::thread::sleep(Duration::from_millis(50));
                     }
                     return Err(Failure {
+                        status: None,
                         code: 2,
                         message: format!(
                             "two agents run with --id {}: another process on this network uses \
@@ -375,6 +429,7 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
                 if let Some(h) = hello[j] {
                     if h != nonce {
                         return Err(Failure {
+                            status: None,
                             code: 2,
                             message: format!("two agents claim id {} on this network", j + 1),
                         });

@@ -12,23 +12,41 @@ use std::path::{Path, PathBuf};
 /// At most this many agents are kept for figures (all of them go to the CSV).
 pub const PLOT_AGENTS: usize = 12;
 
+/// Why [`create`] refused.
+#[derive(Debug)]
+pub enum CreateError {
+    /// The file exists and `force` was not given (the user decides: exit 2).
+    Exists(String),
+    /// The directory or the file could not be created (a failed write: exit 1).
+    Io(String),
+}
+
+impl std::fmt::Display for CreateError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            CreateError::Exists(m) | CreateError::Io(m) => f.write_str(m),
+        }
+    }
+}
+
 /// Creates `path` for writing; refuses to overwrite unless `force`.
-pub fn create(path: &Path, force: bool) -> Result<BufWriter<File>, String> {
+pub fn create(path: &Path, force: bool) -> Result<BufWriter<File>, CreateError> {
     if path.exists() && !force {
-        return Err(format!(
+        return Err(CreateError::Exists(format!(
             "{} exists; not overwriting it (pass --force to replace it)",
             path.display()
-        ));
+        )));
     }
     if let Some(dir) = path.parent() {
         if !dir.as_os_str().is_empty() {
-            std::fs::create_dir_all(dir)
-                .map_err(|e| format!("cannot create directory {}: {e}", dir.display()))?;
+            std::fs::create_dir_all(dir).map_err(|e| {
+                CreateError::Io(format!("cannot create directory {}: {e}", dir.display()))
+            })?;
         }
     }
     File::create(path)
         .map(BufWriter::new)
-        .map_err(|e| format!("cannot write {}: {e}", path.display()))
+        .map_err(|e| CreateError::Io(format!("cannot write {}: {e}", path.display())))
 }
 
 /// Checks up front that none of `names` exists in `dir` (unless `force`).
@@ -109,11 +127,14 @@ pub fn print_synthesis(s: &Synthesis) {
         (o, Some(r), _) => format!("{}, r = {r}", o.name()),
         (o, None, _) => o.name().to_string(),
     };
-    println!("synthesis ({obj}): γ = {:.6}, certified", s.gamma);
     println!(
-        "  λ2 = {:.6}, λN = {:.6}; {} LMIs of size {}, {} variables",
-        s.lambda2,
-        s.lambda_n,
+        "synthesis ({obj}): γ = {}, certified",
+        etfc::text::num(s.gamma)
+    );
+    println!(
+        "  λ2 = {}, λN = {}; {} LMIs of size {}, {} variables",
+        etfc::text::num(s.lambda2),
+        etfc::text::num(s.lambda_n),
         s.problem.lmis.len(),
         s.problem.lmi_dim(),
         s.problem.n_vars()
@@ -210,7 +231,7 @@ pub struct CsvObserver {
 
 impl CsvObserver {
     /// Streams into `path`.
-    pub fn new(path: &Path, force: bool) -> Result<Self, String> {
+    pub fn new(path: &Path, force: bool) -> Result<Self, CreateError> {
         Ok(CsvObserver {
             out: create(path, force)?,
             header: false,
@@ -315,6 +336,28 @@ impl Observer for Progress {
     }
 }
 
+/// Records the first step at which some agent's θ lay outside Θ, and how many
+/// steps did.
+#[derive(Debug, Default)]
+pub struct ThetaWatch {
+    /// `(step, time, steps outside so far)` once θ has left Θ.
+    pub first: Option<(usize, f64, usize)>,
+    /// Steps seen.
+    pub steps: usize,
+}
+
+impl Observer for ThetaWatch {
+    fn step(&mut self, v: &StepView<'_>) {
+        self.steps = v.k + 1;
+        if v.outside_theta {
+            match &mut self.first {
+                None => self.first = Some((v.k, v.t, 1)),
+                Some((_, _, c)) => *c += 1,
+            }
+        }
+    }
+}
+
 /// Fans one step out to several observers.
 pub struct Tee<'a>(pub Vec<&'a mut dyn Observer>);
 
@@ -376,9 +419,28 @@ pub fn print_table(results: &[Metrics], paper: bool) {
     }
 }
 
+/// Whether progress is drawn: stderr is a terminal and `ETFC_QUIET` is unset
+/// (`--quiet` sets it).
+pub fn progress_enabled() -> bool {
+    std::io::stderr().is_terminal() && std::env::var_os("ETFC_QUIET").is_none()
+}
+
+/// A spinner naming the phase (`synthesis`, `verify`, …), drawn only when
+/// progress is enabled; it appears after about a second.
+pub fn spinner(phase: &str) -> Option<ProgressBar> {
+    if !progress_enabled() {
+        return None;
+    }
+    let b = ProgressBar::with_draw_target(None, ProgressDrawTarget::stderr());
+    b.set_style(ProgressStyle::with_template("{spinner} {msg} ({elapsed})").expect("template"));
+    b.set_message(phase.to_string());
+    b.enable_steady_tick(std::time::Duration::from_millis(200));
+    Some(b)
+}
+
 /// A bar over `len` items, drawn only when stderr is a terminal.
 pub fn count_bar(label: &str, len: usize) -> Option<ProgressBar> {
-    if !std::io::stderr().is_terminal() || len < 2 {
+    if !progress_enabled() || len < 2 {
         return None;
     }
     let b = ProgressBar::with_draw_target(Some(len as u64), ProgressDrawTarget::stderr());

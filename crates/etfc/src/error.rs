@@ -46,7 +46,18 @@ pub enum Error {
     /// A simulation diverged (a failed computation, not bad input).
     #[error("simulation diverged: {0}")]
     Diverged(String),
-    /// Reading or writing a file failed.
+    /// The input is valid but larger than a documented limit (input bytes,
+    /// estimated memory); the message has the estimate and how to raise it.
+    #[error("{0}")]
+    Limit(String),
+    /// A numerical computation on valid input failed (an eigensolver that did not
+    /// converge, ...): exit code 1, not bad input.
+    #[error("{0}")]
+    Computation(String),
+    /// Reading or writing a file failed. A missing, unreadable or malformed file
+    /// is bad input (exit 2); any other I/O failure (a device error, a full
+    /// disk) is a failed computation (exit 1).
+
     #[error("{path}: {source}")]
     Io {
         /// The file.
@@ -60,7 +71,11 @@ impl Error {
     /// `true` when the user's input is at fault (exit code 2), `false` when a
     /// computation failed on valid input (exit code 1).
     pub fn is_input_error(&self) -> bool {
-        !matches!(self, Error::Synthesis { .. } | Error::Diverged(_))
+        match self {
+            Error::Synthesis { .. } | Error::Diverged(_) | Error::Computation(_) => false,
+            Error::Io { source, .. } => io_is_input(source),
+            _ => true,
+        }
     }
 
     pub(crate) fn design(name: &'static str, message: impl Into<String>) -> Self {
@@ -69,4 +84,23 @@ impl Error {
             message: message.into(),
         }
     }
+}
+
+/// Whether an I/O error is the user's to fix (the path, its permissions, its
+/// contents) rather than a failure of the machine.
+pub fn io_is_input(e: &std::io::Error) -> bool {
+    use std::io::ErrorKind as K;
+    matches!(
+        e.kind(),
+        K::NotFound
+            | K::PermissionDenied
+            | K::AlreadyExists
+            | K::InvalidInput
+            | K::InvalidData
+            | K::IsADirectory
+            | K::NotADirectory
+            | K::FileTooLarge
+            | K::InvalidFilename
+            | K::ReadOnlyFilesystem
+    )
 }

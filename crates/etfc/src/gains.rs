@@ -201,6 +201,19 @@ impl Gains {
         if f.vertices.is_empty() {
             return Err(Error::Gains("the vertex list is empty".into()));
         }
+        // `null`/absent means unknown; a value must be a usable bound or level.
+        for (key, v, what) in [
+            ("gamma", f.gamma, "the ℓ2 bound γ"),
+            ("sigma", f.sigma, "the trigger level σ"),
+        ] {
+            if let Some(x) = v {
+                if !(x.is_finite() && x > 0.0) {
+                    return Err(Error::Gains(format!(
+                        "`{key}` = {x}: {what} must be finite and > 0 (or null when unknown)"
+                    )));
+                }
+            }
+        }
         let mut vertices = Vec::new();
         for (l, v) in f.vertices.iter().enumerate() {
             if v.theta.iter().any(|x| !x.is_finite()) {

@@ -86,7 +86,7 @@ enum Spectrum {
 pub struct LanczosOptions {
     /// Relative residual tolerance: converged when `‖Lv − λv‖ ≤ tol·λN` at both ends.
     pub tol: f64,
-    /// Bound on the Lanczos steps; running out is an [`Error::Graph`].
+    /// Bound on the Lanczos steps; running out is an [`Error::Computation`].
     pub max_iter: usize,
     /// Form the Ritz vectors in a second pass (twice the work) and check the true
     /// residuals, instead of trusting the Lanczos estimate `β_k·|s_k|`.
@@ -137,7 +137,26 @@ pub struct Graph {
     /// A complete graph stored without its `N(N−1)` adjacency entries
     /// (`O(N)` memory; every pair is adjacent with weight `uniform_weight`).
     implicit_complete: bool,
+    /// `(λ2, λN)` once computed (the eigen-solve of a large graph is the slow
+    /// part of `check`, synthesis and verify; it is done once per graph).
+    eigs: EigCache,
 }
+
+/// A write-once cache of `(λ2, λN)`; ignored by `==` (a cached and an uncached
+/// copy of one graph are the same graph).
+#[derive(Debug, Clone, Default)]
+struct EigCache(std::sync::OnceLock<(f64, f64)>);
+
+impl PartialEq for EigCache {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
+}
+
+/// Below this `λ2` the synthesis refuses a connected graph: the LMI's
+/// `λ`-dependent blocks are then indistinguishable from the disconnected case
+/// in double precision.
+pub const LAMBDA2_MIN: f64 = 1e-12;
 
 /// Complete graphs with more agents than this are stored implicitly.
 pub const IMPLICIT_COMPLETE_MIN: usize = 512;
@@ -256,6 +275,17 @@ fn graph_err(msg: String) -> Error {
     Error::Graph(msg)
 }
 
+/// Refuses, before building, a graph whose adjacency would not fit in
+/// [`crate::limits::memory_budget`] (an [`Error::Limit`] with the estimate).
+fn check_edge_memory(what: &str, edges: u128) -> Result<()> {
+    let bytes = edges as f64 * crate::limits::BYTES_PER_EDGE as f64;
+    crate::limits::check_memory(
+        &format!("{what} ({edges} edges)"),
+        bytes,
+        "use fewer agents or a smaller degree (formation control needs connectivity, not density)",
+    )
+}
+
 impl Graph {
     /// Builds a graph from an undirected edge list `(i, j, weight)`, 0-based.
     /// Duplicate edges are an error; self-loops are an error.
@@ -282,6 +312,7 @@ impl Graph {
                 uniform_weight: Some(1.0),
                 spectrum: Spectrum::Complete,
                 implicit_complete: true,
+                eigs: EigCache::default(),
             });
         }
         let mut e = Vec::new();
@@ -413,6 +444,11 @@ impl Graph {
         if n.checked_mul(d).is_none_or(|m| m >= u32::MAX as usize) {
             return err("n·d is too large (must be < 2³²)".into());
         }
+        // The complement route holds the complement's edges too.
+        check_edge_memory(
+            &format!("random-regular graph with N = {n}, d = {d}"),
+            (n as u128 * d as u128) / 2 + (n as u128 * (n - 1 - d).min(d) as u128) / 2,
+        )?;
         let mut rng = Rng::new(seed);
         let edges = if 2 * d >= n {
             let dc = n - 1 - d;
@@ -511,6 +547,10 @@ impl Graph {
         if n.checked_mul(extra).is_none_or(|m| m >= u32::MAX as usize) {
             return err("n·extra is too large (must be < 2³²)".into());
         }
+        check_edge_memory(
+            &format!("k-nearest graph with N = {n}, k = {k}, extra = {extra}"),
+            n as u128 * (2 * k + extra) as u128 / 2,
+        )?;
         let mut e = Vec::with_capacity(n * (2 * k + extra) / 2);
         for i in 0..n {
             for s in 1..=k {
@@ -649,6 +689,7 @@ impl Graph {
             uniform_weight,
             spectrum: Spectrum::General,
             implicit_complete: false,
+            eigs: EigCache::default(),
         })
     }
 
@@ -665,6 +706,7 @@ impl Graph {
         }
         check_degrees(&self.degree)?;
         self.uniform_weight = self.uniform_weight.map(|u| u * w);
+        self.eigs = EigCache::default();
         Ok(self)
     }
 
@@ -684,6 +726,7 @@ impl Graph {
             *d /= dmax;
         }
         self.uniform_weight = self.uniform_weight.map(|u| u / dmax);
+        self.eigs = EigCache::default();
         self
     }
 
@@ -850,7 +893,19 @@ impl Graph {
     /// common edge weight, a dense symmetric eigendecomposition for `N ≤ DENSE_MAX`,
     /// the sparse Lanczos iteration (tolerance [`LANCZOS_TOL`]) above, with the dense
     /// solver as a fallback up to [`DENSE_LIMIT`] agents.
+    ///
+    /// The result is computed once per graph and cached. A Lanczos iteration
+    /// that does not converge is an [`Error::Computation`] (a failed computation
+    /// on a valid graph, not bad input).
     pub fn lambda2_lambda_n(&self) -> Result<(f64, f64)> {
+        if let Some(&l) = self.eigs.0.get() {
+            return Ok(l);
+        }
+        let l = self.lambda2_lambda_n_uncached()?;
+        Ok(*self.eigs.0.get_or_init(|| l))
+    }
+
+    fn lambda2_lambda_n_uncached(&self) -> Result<(f64, f64)> {
         if let Some(l) = self.closed_form() {
             return Ok(l);
         }
@@ -862,6 +917,25 @@ impl Graph {
             Err(_) if self.n <= DENSE_LIMIT => self.lambda2_lambda_n_dense(),
             Err(e) => Err(e),
         }
+    }
+
+    /// `(λ2, λN)` for the synthesis at trigger level `sigma`: an [`Error::Graph`]
+    /// when the (connected) graph's `λ2` is below [`LAMBDA2_MIN`], saying so
+    /// rather than calling the graph disconnected.
+    pub fn lambda2_lambda_n_for_synthesis(&self, sigma: f64) -> Result<(f64, f64)> {
+        let (l2, ln) = self.lambda2_lambda_n()?;
+        if !(l2 > LAMBDA2_MIN) {
+            return Err(Error::Graph(format!(
+                "the graph is connected, but λ2 = {} (λN = {}) is too small for synthesis \
+                 with σ = {sigma} (λ2 must exceed {LAMBDA2_MIN:e}; it is numerically \
+                 indistinguishable from a disconnected graph's 0): use fewer agents, a \
+                 better-connected kind (random-regular, k-nearest with extra) or larger \
+                 weights",
+                crate::text::num(l2),
+                crate::text::num(ln)
+            )));
+        }
+        Ok((l2, ln))
     }
 
     /// `(λ2, λN)` from a dense symmetric eigendecomposition (nalgebra; `N ≤ DENSE_LIMIT`).
@@ -881,7 +955,8 @@ impl Graph {
 
     /// `λ2` and `λN` by the sparse Lanczos iteration on `L` restricted to `1⊥`,
     /// converged when both Ritz residuals satisfy `‖Lv − λv‖ ≤ tol·λN` (`‖v‖ = 1`);
-    /// at most `max_iter` steps, else an [`Error::Graph`]. `O(N + E)` memory.
+    /// at most `max_iter` steps, else an [`Error::Computation`] (invalid options
+    /// are an [`Error::Graph`]). `O(N + E)` memory.
     pub fn lambda2_lambda_n_lanczos(&self, opts: &LanczosOptions) -> Result<LanczosEigs> {
         if self.implicit_complete {
             return Err(graph_err(
@@ -906,7 +981,12 @@ impl Graph {
             )));
         }
         let op = lanczos::Laplacian::new(&self.start, &self.adj, &self.degree, self.uniform_weight);
-        let e = lanczos::extremes(&op, tol, opts.max_iter, opts.verify).map_err(graph_err)?;
+        let e = lanczos::extremes(&op, tol, opts.max_iter, opts.verify).map_err(|m| {
+            Error::Computation(format!(
+                "λ2/λN of the {}-agent graph: the Lanczos eigensolver failed: {m}",
+                self.n
+            ))
+        })?;
         Ok(LanczosEigs {
             lambda2: e.lambda2,
             lambda_n: e.lambda_n,

@@ -20,12 +20,14 @@ pub mod estimator;
 pub mod faults;
 pub mod gains;
 pub mod graph;
+pub mod limits;
 pub mod metrics;
 pub mod model;
 pub mod scenario;
 pub mod simulation;
 pub mod sweep;
 pub mod synthesis;
+pub mod text;
 pub mod trigger;
 pub mod verify;
 

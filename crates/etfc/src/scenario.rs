@@ -215,6 +215,26 @@ impl Ctx<'_> {
     }
 }
 
+/// A TOML error as a message: the parser's text with long quoted lines cut
+/// around the error's column, and serde's Rust type names in plain words.
+fn toml_error(text: &str, src: &str, e: &toml::de::Error) -> Error {
+    let column = e.span().map(|sp| {
+        let at = sp.start.min(text.len());
+        let line_start = text[..at].rfind('\n').map_or(0, |i| i + 1);
+        text.get(line_start..at).map_or(0, |l| l.chars().count()) + 1
+    });
+    let msg = e.to_string();
+    let msg = msg
+        .trim_end()
+        .replace("expected i64", "expected an integer")
+        .replace("expected u64", "expected a non-negative integer")
+        .replace("expected f64", "expected a number");
+    Error::Scenario(format!(
+        "{src}: {}",
+        crate::text::cut_long_lines(&msg, column)
+    ))
+}
+
 fn number(v: &toml::Value) -> Option<f64> {
     match v {
         toml::Value::Float(f) => Some(*f),
@@ -265,8 +285,9 @@ fn parse_matrix(ctx: &Ctx<'_>, key: &str, v: &toml::Value) -> Result<DMatrix<f64
     Ok(DMatrix::from_fn(nr, nc, |i, j| data[i][j]))
 }
 
-/// One matrix (the same everywhere) or a list of matrices.
-fn parse_matrices(ctx: &Ctx<'_>, key: &str, v: &toml::Value) -> Result<Vec<DMatrix<f64>>> {
+/// One matrix (the same everywhere) or a list of matrices; the flag says
+/// which was written (a list of one matrix is a list, not a single matrix).
+fn parse_matrices(ctx: &Ctx<'_>, key: &str, v: &toml::Value) -> Result<(Vec<DMatrix<f64>>, bool)> {
     let is_list = v
         .as_array()
         .and_then(|a| a.first())
@@ -275,12 +296,14 @@ fn parse_matrices(ctx: &Ctx<'_>, key: &str, v: &toml::Value) -> Result<Vec<DMatr
         .is_some_and(|x| x.is_array());
     if is_list {
         let list = v.as_array().expect("checked");
-        list.iter()
+        let ms = list
+            .iter()
             .enumerate()
             .map(|(l, m)| parse_matrix(ctx, &format!("{key}[{}]", l + 1), m))
-            .collect()
+            .collect::<Result<Vec<_>>>()?;
+        Ok((ms, true))
     } else {
-        Ok(vec![parse_matrix(ctx, key, v)?])
+        Ok((vec![parse_matrix(ctx, key, v)?], false))
     }
 }
 
@@ -426,8 +449,8 @@ fn parse_model(ctx: &Ctx<'_>, a: &RawAgent) -> Result<LpvModel> {
                 let v = v
                     .as_ref()
                     .ok_or_else(|| ctx.err(&format!("[agent].{key}"), "missing"))?;
-                let ms = parse_matrices(ctx, &format!("[agent].{key}"), v)?;
-                if ms.len() == 1 {
+                let (ms, is_list) = parse_matrices(ctx, &format!("[agent].{key}"), v)?;
+                if !is_list {
                     // Independent of θ: the same at every vertex (zero affine terms).
                     let m = ms[0].clone();
                     return Ok((0..count)
@@ -443,7 +466,11 @@ fn parse_model(ctx: &Ctx<'_>, a: &RawAgent) -> Result<LpvModel> {
                 if ms.len() != count {
                     return Err(ctx.err(
                         &format!("[agent].{key}"),
-                        format!("has {} matrices, expected 1 or {what}", ms.len()),
+                        format!(
+                            "is a list of {} matrices, expected {what} (or one matrix, \
+                             written without the outer list, when it does not depend on θ)",
+                            ms.len()
+                        ),
                     ));
                 }
                 Ok(ms)
@@ -518,6 +545,7 @@ fn parse_graph(ctx: &Ctx<'_>, g: &RawGraph) -> Result<Graph> {
     let n = g.agents as usize;
     let wrap = |e: Error| match e {
         Error::Graph(m) => ctx.err("[graph]", m),
+        Error::Limit(m) => Error::Limit(format!("{}: [graph]: {m}", ctx.src)),
         other => other,
     };
     if g.kind != "edges" && (g.edges.is_some() || g.weights.is_some()) {
@@ -704,14 +732,14 @@ impl Scenario {
             .expect("the embedded paper scenario is valid")
     }
 
-    /// Reads and validates a scenario file.
+    /// Reads and validates a scenario file (`-` reads standard input), at most
+    /// [`crate::limits::max_input_bytes`] bytes.
     pub fn from_file(path: &std::path::Path) -> Result<Scenario> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::Io {
-            path: path.display().to_string(),
-            source: e,
-        })?;
+        let text = crate::limits::read_input(path, "scenario file")?;
         let mut s = Scenario::from_toml_str(&text, &path.display().to_string())?;
-        if s.name.is_empty() {
+        if s.name.is_empty() && path.as_os_str() == "-" {
+            s.name = "stdin".into();
+        } else if s.name.is_empty() {
             s.name = path
                 .file_stem()
                 .map_or("scenario".into(), |x| x.to_string_lossy().into_owned());
@@ -722,8 +750,7 @@ impl Scenario {
     /// Parses and validates scenario text; `src` names it in errors.
     pub fn from_toml_str(text: &str, src: &str) -> Result<Scenario> {
         let ctx = Ctx { src };
-        let raw: RawScenario = toml::from_str(text)
-            .map_err(|e| Error::Scenario(format!("{src}: {}", e.to_string().trim_end())))?;
+        let raw: RawScenario = toml::from_str(text).map_err(|e| toml_error(text, src, &e))?;
         let model = parse_model(&ctx, &raw.agent)?;
         let graph = parse_graph(&ctx, &raw.graph)?;
         let n = graph.n();
@@ -953,7 +980,13 @@ impl Scenario {
             sim.faults = f;
         }
         Ok(Scenario {
-            name: raw.name.clone().unwrap_or_default(),
+            // Control characters escaped and long names cut: the name is
+            // printed on terminals and written into SVG titles.
+            name: raw
+                .name
+                .as_deref()
+                .map(crate::text::escape)
+                .unwrap_or_default(),
             model,
             graph,
             design,

@@ -61,6 +61,9 @@ pub fn parse_probabilities(spec: &str) -> Result<Vec<f64>, String> {
     )
 }
 
+/// Most points of one sweep, for ranges and lists alike.
+pub const MAX_POINTS: usize = 10_000;
+
 /// Parses `a,b,c`, `START:STOP:COUNT` (linear, both ends included) or
 /// `START:STOP:COUNTlog` (log-spaced, needs START, STOP > 0) for the option
 /// `option` (named in every error), and checks every value with `valid`
@@ -71,7 +74,8 @@ fn parse_values(
     valid: impl Fn(f64) -> bool,
     rule: &str,
 ) -> Result<Vec<f64>, String> {
-    let bad = |m: &str| format!("{option} `{spec}`: {m}");
+    let shown = crate::text::escape(spec);
+    let bad = |m: &str| format!("{option} `{shown}`: {m}");
     let v: Vec<f64> = if spec.contains(':') {
         let parts: Vec<&str> = spec.split(':').collect();
         if parts.len() != 3 {
@@ -92,8 +96,8 @@ fn parse_values(
         let count: usize = count
             .parse()
             .map_err(|_| bad("COUNT is not a whole number"))?;
-        if !(1..=10_000).contains(&count) {
-            return Err(bad("COUNT must be between 1 and 10000"));
+        if !(1..=MAX_POINTS).contains(&count) {
+            return Err(bad(&format!("COUNT must be between 1 and {MAX_POINTS}")));
         }
         if log && !(start > 0.0 && stop > 0.0) {
             return Err(bad("a log-spaced range needs START > 0 and STOP > 0"));
@@ -113,11 +117,17 @@ fn parse_values(
             })
             .collect()
     } else {
+        let n = spec.split(',').count();
+        if n > MAX_POINTS {
+            return Err(bad(&format!(
+                "{n} values: a list, like a range, has at most {MAX_POINTS}"
+            )));
+        }
         spec.split(',')
             .map(|x| {
                 x.trim()
                     .parse::<f64>()
-                    .map_err(|_| bad(&format!("`{x}` is not a number")))
+                    .map_err(|_| bad(&format!("`{}` is not a number", crate::text::escape(x))))
             })
             .collect::<Result<_, _>>()?
     };
@@ -127,7 +137,9 @@ fn parse_values(
     if let Some(x) = v.iter().find(|x| !valid(**x)) {
         return Err(bad(&format!("{rule} (got {x})")));
     }
-    Ok(v)
+    // Each value once, in the order given (a repeated point is repeated work).
+    let mut seen = std::collections::HashSet::with_capacity(v.len());
+    Ok(v.into_iter().filter(|x| seen.insert(x.to_bits())).collect())
 }
 
 /// Runs the sweep; `tick` is called once per finished σ (for progress bars).
@@ -298,6 +310,12 @@ mod tests {
         assert!(parse_sigmas("a,b").is_err());
         assert!(parse_sigmas("-1").is_err());
         assert!(parse_sigmas("1:2").is_err());
+        // Lists obey the range's limit, and repeated values are dropped.
+        assert_eq!(parse_sigmas("1e-3,2e-3,1e-3").unwrap(), vec![1e-3, 2e-3]);
+        assert_eq!(parse_sigmas("0.1:0.1:5").unwrap(), vec![0.1]);
+        let long = vec!["1e-3"; MAX_POINTS + 1].join(",");
+        let e = parse_sigmas(&long).unwrap_err();
+        assert!(e.contains("at most 10000") && e.len() < 400, "{}", e.len());
     }
 
     #[test]

@@ -199,7 +199,7 @@ fn lanczos_is_deterministic_and_within_gershgorin() {
 }
 
 #[test]
-fn lanczos_errors_are_graph_errors() {
+fn lanczos_failures_are_computation_errors_and_bad_options_graph_errors() {
     let g = Graph::random_regular(500, 4, 1).unwrap();
     let e = g
         .lambda2_lambda_n_lanczos(&LanczosOptions {
@@ -208,7 +208,7 @@ fn lanczos_errors_are_graph_errors() {
         })
         .unwrap_err();
     assert!(
-        matches!(&e, Error::Graph(m) if m.contains("did not converge in 5 steps")),
+        matches!(&e, Error::Computation(m) if m.contains("did not converge in 5 steps")),
         "{e}"
     );
     // A long weighted path (no closed form, too large for the dense solver).
@@ -221,9 +221,11 @@ fn lanczos_errors_are_graph_errors() {
         .lambda2_lambda_n()
         .unwrap_err();
     assert!(
-        matches!(&e, Error::Graph(m) if m.contains("did not converge in 5000 steps")),
+        matches!(&e, Error::Computation(m) if m.contains("did not converge in 5000 steps")),
         "{e}"
     );
+    // A solver that did not converge is a failed computation (exit 1), not bad input.
+    assert!(!e.is_input_error());
     for (tol, max_iter) in [(0.0, 10), (f64::NAN, 10), (1e-10, 0)] {
         let e = g
             .lambda2_lambda_n_lanczos(&LanczosOptions {

@@ -1,0 +1,238 @@
+//! Size limits, checked before anything large is allocated.
+//!
+//! Every limit here is an estimate of what a piece of work needs, compared
+//! with what the machine can give it; a refusal names the input, the estimate
+//! and how to raise the limit. The limits (documented in `docs/scenario.md`):
+//!
+//! - **input bytes**: a scenario or gains file (or standard input) is read up to
+//!   [`max_input_bytes`], default [`DEFAULT_MAX_INPUT_BYTES`]; environment
+//!   variable `ETFC_MAX_INPUT_MB` raises it.
+//! - **memory**: the graph's adjacency (edges × bytes per edge) and the
+//!   synthesis (the LMI's Newton system and the conic fallback's dense cone
+//!   blocks) must fit in [`memory_budget`]: half the memory the machine reports
+//!   available, at most [`DEFAULT_MEMORY_BUDGET`]; `ETFC_MAX_MEMORY_MB` sets it.
+
+use crate::error::{Error, Result};
+use std::io::Read;
+use std::path::Path;
+
+/// Default cap on the bytes read from one input file (32 MiB).
+pub const DEFAULT_MAX_INPUT_BYTES: u64 = 32 << 20;
+/// Default cap on the memory one estimated allocation may take (4 GiB).
+pub const DEFAULT_MEMORY_BUDGET: u64 = 4 << 30;
+/// Bytes per undirected edge while a graph is built (the edge list, the
+/// two CSR slots with their edge index, the final adjacency).
+pub const BYTES_PER_EDGE: u64 = 104;
+
+fn env_mb(var: &str) -> Option<u64> {
+    let v = std::env::var(var).ok()?;
+    let mb: f64 = v.trim().parse().ok()?;
+    (mb.is_finite() && mb > 0.0).then(|| (mb * 1048576.0).min(u64::MAX as f64) as u64)
+}
+
+/// Bytes one input file may have: `ETFC_MAX_INPUT_MB` (MiB) if set, else
+/// [`DEFAULT_MAX_INPUT_BYTES`].
+pub fn max_input_bytes() -> u64 {
+    env_mb("ETFC_MAX_INPUT_MB").unwrap_or(DEFAULT_MAX_INPUT_BYTES)
+}
+
+/// Memory one estimated piece of work may take: `ETFC_MAX_MEMORY_MB` (MiB) if
+/// set, else half of `MemAvailable` in `/proc/meminfo`, at most
+/// [`DEFAULT_MEMORY_BUDGET`] (which is also the value where that file is absent).
+pub fn memory_budget() -> u64 {
+    if let Some(b) = env_mb("ETFC_MAX_MEMORY_MB") {
+        return b;
+    }
+    let avail = std::fs::read_to_string("/proc/meminfo").ok().and_then(|m| {
+        m.lines()
+            .find(|l| l.starts_with("MemAvailable:"))
+            .and_then(|l| l.split_whitespace().nth(1))
+            .and_then(|kb| kb.parse::<u64>().ok())
+            .map(|kb| kb.saturating_mul(1024))
+    });
+    avail.map_or(DEFAULT_MEMORY_BUDGET, |a| {
+        (a / 2).min(DEFAULT_MEMORY_BUDGET)
+    })
+}
+
+/// `bytes` for people: `3.6 GB`, `120 MB`, `12 kB`.
+pub fn human_bytes(bytes: f64) -> String {
+    let units = ["B", "kB", "MB", "GB", "TB", "PB", "EB"];
+    let mut x = bytes;
+    let mut u = 0;
+    while x >= 1000.0 && u + 1 < units.len() {
+        x /= 1000.0;
+        u += 1;
+    }
+    if u == 0 {
+        format!("{x:.0} B")
+    } else {
+        format!("{x:.1} {}", units[u])
+    }
+}
+
+/// Checks an estimate against [`memory_budget`]; `what` says what needs it and
+/// `fix` what to change. An [`Error::Limit`] on refusal.
+pub fn check_memory(what: &str, bytes: f64, fix: &str) -> Result<()> {
+    let budget = memory_budget();
+    if bytes > budget as f64 {
+        return Err(Error::Limit(format!(
+            "{what} needs about {} of memory, more than the limit of {} (half the available \
+             memory, at most {}; set ETFC_MAX_MEMORY_MB to change it); {fix}",
+            human_bytes(bytes),
+            human_bytes(budget as f64),
+            human_bytes(DEFAULT_MEMORY_BUDGET as f64)
+        )));
+    }
+    Ok(())
+}
+
+/// Reads a UTF-8 input file, `-` for standard input, at most
+/// [`max_input_bytes`] bytes (so `/dev/zero` ends at once); `what` names the
+/// input in errors.
+pub fn read_input(path: &Path, what: &str) -> Result<String> {
+    let limit = max_input_bytes();
+    let shown = path.display().to_string();
+    let io = |e: std::io::Error| Error::Io {
+        path: shown.clone(),
+        source: e,
+    };
+    let mut buf = Vec::new();
+    if path.as_os_str() == "-" {
+        std::io::stdin()
+            .lock()
+            .take(limit + 1)
+            .read_to_end(&mut buf)
+            .map_err(io)?;
+    } else {
+        let f = std::fs::File::open(path).map_err(io)?;
+        if f.metadata().map(|m| m.is_dir()).unwrap_or(false) {
+            return Err(Error::Io {
+                path: shown,
+                source: std::io::Error::new(
+                    std::io::ErrorKind::IsADirectory,
+                    format!("is a directory, expected a {what}"),
+                ),
+            });
+        }
+        f.take(limit + 1).read_to_end(&mut buf).map_err(io)?;
+    }
+    if buf.len() as u64 > limit {
+        return Err(Error::Limit(format!(
+            "{shown}: the {what} is larger than the input limit of {} (set ETFC_MAX_INPUT_MB \
+             to raise it)",
+            human_bytes(limit as f64)
+        )));
+    }
+    String::from_utf8(buf).map_err(|e| Error::Io {
+        path: shown,
+        source: std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!(
+                "not UTF-8 text (invalid byte at offset {}); a {what} is text",
+                e.utf8_error().valid_up_to()
+            ),
+        ),
+    })
+}
+
+/// Estimated peak memory of the synthesis for a model of the given sizes with
+/// `s` vertices and `n_lmis` LMIs of size `lmi_dim`, `n_vars` variables: the
+/// barrier method's dense Newton system (`n_vars²`) and the conic fallback's
+/// dense scaling, KKT and factor blocks per PSD cone (`3·(d(d+1)/2)²` each),
+/// 8 bytes per number.
+pub fn synthesis_bytes(n_vars: usize, n_lmis: usize, lmi_dim: usize) -> f64 {
+    let m = n_vars as f64;
+    let d = lmi_dim as f64;
+    let svec = d * (d + 1.0) / 2.0;
+    8.0 * (m * m + 3.0 * n_lmis as f64 * svec * svec)
+}
+
+/// The synthesis LMI's size for `model` and `design`, from the dimensions
+/// alone (nothing is built): `(variables, LMIs, LMI size, estimated bytes)`.
+/// The LMIs are counted at two Laplacian eigenvalues (λ2 and λN) per vertex.
+pub fn synthesis_estimate(
+    model: &crate::model::LpvModel,
+    design: &crate::synthesis::Design,
+) -> (usize, usize, usize, f64) {
+    let (nx, nu, nw, ny, s) = (
+        model.nx(),
+        model.nu(),
+        model.nw(),
+        model.ny(),
+        model.n_vertices(),
+    );
+    let npsi = nx + 2 * ny;
+    let nf = if design.include_disturbance {
+        ny + nw
+    } else {
+        ny
+    };
+    let lmi_dim = 2 * npsi + 3 * ny + nf;
+    let n1 = nx + ny;
+    let q = if design.stabilize_agreement {
+        n1 * (n1 + 1) / 2
+    } else {
+        0
+    };
+    let n_vars = npsi * (npsi + 1) / 2 + s * (n1 * n1 + ny * ny + nu * n1) + q + 1;
+    let n_lmis = 2 * s;
+    (
+        n_vars,
+        n_lmis,
+        lmi_dim,
+        synthesis_bytes(n_vars, n_lmis, lmi_dim),
+    )
+}
+
+/// Refuses, before anything is built, a synthesis whose estimated memory
+/// exceeds [`memory_budget`] (an [`Error::Limit`] naming the sizes).
+pub fn check_synthesis(
+    model: &crate::model::LpvModel,
+    design: &crate::synthesis::Design,
+) -> Result<()> {
+    let (n_vars, n_lmis, lmi_dim, bytes) = synthesis_estimate(model, design);
+    check_memory(
+        &format!(
+            "[agent]: the synthesis LMI for nx = {}, nu = {}, ny = {}, nθ = {} ({n_lmis} LMIs \
+             of size {lmi_dim} in {n_vars} variables)",
+            model.nx(),
+            model.nu(),
+            model.ny(),
+            model.ntheta()
+        ),
+        bytes,
+        "reduce the state dimension nx (the LMI grows like nx² variables) or synthesize \
+         elsewhere and pass the gains with --gains",
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn estimate_matches_the_built_problem() {
+        let sc = crate::scenario::Scenario::paper();
+        let size = crate::synthesis::problem_size(&sc.model, &sc.graph, &sc.design).unwrap();
+        let (n_vars, n_lmis, lmi_dim, _) = synthesis_estimate(&sc.model, &sc.design);
+        assert_eq!(n_vars, size.n_vars);
+        assert_eq!(lmi_dim, size.lmi_dim);
+        assert!(n_lmis >= size.n_lmis);
+    }
+
+    #[test]
+    fn human_sizes() {
+        assert_eq!(human_bytes(512.0), "512 B");
+        assert_eq!(human_bytes(3.6e9), "3.6 GB");
+        assert_eq!(human_bytes(1.2e11), "120.0 GB");
+    }
+
+    #[test]
+    fn synthesis_estimate_grows_with_the_model() {
+        // The paper's agent (nx = 4): 141 variables, 4 LMIs of size 24: well under 1 MB.
+        assert!(synthesis_bytes(141, 4, 24) < 1e6);
+        // A 60-state agent: gigabytes.
+        assert!(synthesis_bytes(10_025, 4, 136) > 3e9);
+    }
+}
