@@ -952,12 +952,11 @@ fn diverged_failure(err: etfc::Error, watch: &output::ThetaWatch, sc: &Scenario)
             .message
             .replace(" (check the gains with `etfc verify`)", "");
         f.message.push_str(&format!(
-            "\n  cause: θ left Θ first at step {k} (t = {} s) and was outside Θ at {count} of \
+            "\n  cause: θ left Θ first at step {k} (t = {t:.4} s) and was outside Θ at {count} of \
              the {} steps before the divergence; the gains are certified only for θ in Θ, so \
              `etfc verify` cannot see this\n  fix: smaller references or initial states, \
              [simulation].controller = \"clamp\" (the scenario has \"{}\"), or a wider Θ \
              ([agent].theta_range of the unicycle, theta_min/theta_max of an lpv agent)",
-            etfc::text::num(t),
             watch.steps,
             match sc.sim.controller {
                 etfc::model::Scheduling::Clamp => "clamp",

@@ -621,7 +621,8 @@ fn infeasible_scenario_exits_one() {
         let v: Value = serde_json::from_slice(&o.stdout)
             .unwrap_or_else(|e| panic!("{cmd} --json: stdout is not JSON ({e}): {}", stdout(&o)));
         assert_eq!(v["status"], "infeasible", "{cmd}: {v}");
-        assert!(v["error"].as_str().unwrap().contains("σ"));
+        assert!(v["error"]["message"].as_str().unwrap().contains("σ"));
+        assert_eq!(v["exit_code"], 1, "{cmd}: {v}");
     }
     // `check` does not solve; it says why the LMI must fail.
     let o = run(["check", s(&p)]);

@@ -467,9 +467,10 @@ fn parse_model(ctx: &Ctx<'_>, a: &RawAgent) -> Result<LpvModel> {
                     return Err(ctx.err(
                         &format!("[agent].{key}"),
                         format!(
-                            "is a list of {} matrices, expected {what} (or one matrix, \
+                            "is a list of {} {}, expected {what} (or one matrix, \
                              written without the outer list, when it does not depend on θ)",
-                            ms.len()
+                            ms.len(),
+                            if ms.len() == 1 { "matrix" } else { "matrices" }
                         ),
                     ));
                 }

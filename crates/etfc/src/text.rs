@@ -97,6 +97,10 @@ pub fn cut_long_lines(msg: &str, column: Option<usize>) -> String {
         if to < chars.len() {
             out.push('…');
         }
+        let caret_line = chars[gutter..].iter().all(|c| *c == ' ' || *c == '^');
+        if caret_line {
+            continue;
+        }
         out.push_str(&format!(
             " [line of {} characters cut to {}–{}]",
             chars.len() - gutter,
