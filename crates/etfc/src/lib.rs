@@ -20,6 +20,7 @@ pub mod estimator;
 pub mod faults;
 pub mod gains;
 pub mod graph;
+pub mod hinf;
 pub mod metrics;
 pub mod model;
 pub mod scenario;

@@ -41,14 +41,19 @@ use crate::synthesis::conic::{self, ConicObjective, ConicProblem};
 use crate::synthesis::{barrier, center};
 use crate::synthesis::{AffineLmi, Certificate, Design, LmiProblem, CERT_TOL};
 use crate::trigger::TriggerMode;
-use nalgebra::{Complex, DMatrix};
+use nalgebra::DMatrix;
 use serde::Serialize;
+
+pub use crate::hinf::{hinf_norm, sigma_max_at, HinfBound};
 
 /// Options of [`verify`].
 #[derive(Debug, Clone)]
 pub struct VerifyOptions {
-    /// Frequency grid points on `[0, π]` for the H∞ norm.
+    /// Frequency grid points on `[0, π]` that seed the H∞ norm's lower bound (the
+    /// certified iteration of [`crate::hinf`] does the rest).
     pub hinf_grid: usize,
+    /// Relative width `upper/lower − 1` the certified H∞ interval aims at.
+    pub hinf_tol: f64,
     /// Number of random ℓ2 simulation runs.
     pub l2_runs: usize,
     /// Steps of each ℓ2 run (the signals are non-zero in the first half).
@@ -64,7 +69,8 @@ pub struct VerifyOptions {
 impl Default for VerifyOptions {
     fn default() -> Self {
         VerifyOptions {
-            hinf_grid: 2000,
+            hinf_grid: 64,
+            hinf_tol: 1e-10,
             l2_runs: 6,
             l2_steps: 3000,
             seed: 1,
@@ -73,11 +79,43 @@ impl Default for VerifyOptions {
     }
 }
 
+/// For which Laplacian eigenvalues an item's claim holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Scope {
+    /// Proven for every `λ` in the interval `[λ2, λN]` (an LMI in Schur form,
+    /// affine in `λ`, checked at both ends), hence for every graph whose nonzero
+    /// Laplacian eigenvalues lie there.
+    EveryLambdaInInterval,
+    /// Checked at every nonzero Laplacian eigenvalue of this graph: proven for
+    /// this network (each formation-error mode is one of them), not for others.
+    EveryEigenvalue,
+    /// Checked only at some `λ` (a subset of the eigenvalues, or points of
+    /// `[λ2, λN]`): evidence, not proof; the item's name says "sampled".
+    Sampled,
+    /// Simulation runs with seeded random signals: evidence, not proof.
+    SampledSignals,
+}
+
+impl Scope {
+    /// The words printed with the item.
+    pub fn words(self) -> &'static str {
+        match self {
+            Scope::EveryLambdaInInterval => "proven for every λ in [λ2, λN]",
+            Scope::EveryEigenvalue => "at every Laplacian eigenvalue λ2 … λN of this graph",
+            Scope::Sampled => "SAMPLED λ only, not proven",
+            Scope::SampledSignals => "sampled signals, not proven",
+        }
+    }
+}
+
 /// One verified item.
 #[derive(Debug, Clone, Serialize)]
 pub struct Item {
-    /// Short name.
+    /// Short name ("… (sampled λ)" when [`Scope::Sampled`]).
     pub name: String,
+    /// What the claim covers.
+    pub scope: Scope,
     /// PASS or FAIL.
     pub passed: bool,
     /// The measured value (γ, eigenvalue, radius, norm or ratio).
@@ -507,65 +545,12 @@ fn gains_certificate(
     }))
 }
 
-/// `σ_max(C (e^{jω} I − A)⁻¹ B)`.
-fn gain_at(a: &DMatrix<f64>, b: &DMatrix<f64>, c: &DMatrix<f64>, w: f64) -> f64 {
-    let n = a.nrows();
-    let z = Complex::new(w.cos(), w.sin());
-    let m = DMatrix::from_fn(n, n, |i, j| {
-        let d = if i == j { z } else { Complex::new(0.0, 0.0) };
-        d - Complex::new(a[(i, j)], 0.0)
-    });
-    let bc = b.map(|x| Complex::new(x, 0.0));
-    let Some(x) = m.lu().solve(&bc) else {
-        return f64::INFINITY;
-    };
-    let g = c.map(|x| Complex::new(x, 0.0)) * x;
-    g.svd(false, false)
-        .singular_values
-        .iter()
-        .copied()
-        .fold(0.0, f64::max)
-}
-
-/// H∞ norm on the unit circle: grid on `[0, π]`, then golden-section refinement.
-pub fn hinf_norm(a: &DMatrix<f64>, b: &DMatrix<f64>, c: &DMatrix<f64>, grid: usize) -> (f64, f64) {
-    let grid = grid.max(8);
-    let (mut best, mut wbest, mut kbest) = (0.0, 0.0, 0);
-    for k in 0..=grid {
-        let w = std::f64::consts::PI * k as f64 / grid as f64;
-        let g = gain_at(a, b, c, w);
-        if g > best {
-            (best, wbest, kbest) = (g, w, k);
-        }
-    }
-    let h = std::f64::consts::PI / grid as f64;
-    let (mut lo, mut hi) = (
-        (kbest as f64 - 1.0).max(0.0) * h,
-        ((kbest + 1) as f64 * h).min(std::f64::consts::PI),
-    );
-    let gr = 0.5 * (5f64.sqrt() - 1.0);
-    for _ in 0..60 {
-        let (m1, m2) = (hi - gr * (hi - lo), lo + gr * (hi - lo));
-        let (g1, g2) = (gain_at(a, b, c, m1), gain_at(a, b, c, m2));
-        if g1 > best {
-            (best, wbest) = (g1, m1);
-        }
-        if g2 > best {
-            (best, wbest) = (g2, m2);
-        }
-        if g1 >= g2 {
-            hi = m2;
-        } else {
-            lo = m1;
-        }
-    }
-    (best, wbest)
-}
-
-/// The Laplacian eigenvalues that items 2 and 3 visit.
-fn lambdas(graph: &Graph) -> Result<Vec<f64>> {
+/// The Laplacian eigenvalues that item 2 visits, and whether they are all the
+/// nonzero eigenvalues of the graph (else: [`RHO_SAMPLES`] points of `[λ2, λN]`).
+fn lambdas(graph: &Graph) -> Result<(Vec<f64>, bool)> {
     let (l2, ln) = graph.lambda2_lambda_n()?;
-    let mut v: Vec<f64> = if graph.n() <= 2000 {
+    let all = graph.n() <= RHO_ALL_LIMIT;
+    let mut v: Vec<f64> = if all {
         let mut ev: Vec<f64> = graph
             .laplacian()
             .symmetric_eigenvalues()
@@ -575,13 +560,24 @@ fn lambdas(graph: &Graph) -> Result<Vec<f64>> {
         ev.sort_by(|a, b| a.total_cmp(b));
         ev.into_iter().skip(1).collect()
     } else {
-        (0..256)
-            .map(|k| l2 + (ln - l2) * k as f64 / 255.0)
+        (0..RHO_SAMPLES)
+            .map(|k| l2 + (ln - l2) * k as f64 / (RHO_SAMPLES - 1) as f64)
             .collect()
     };
     v.dedup_by(|a, b| (*a - *b).abs() <= 1e-9 * b.abs().max(1.0));
-    Ok(v)
+    Ok((v, all))
 }
+
+/// Up to this many agents item 2 visits every Laplacian eigenvalue (a dense
+/// eigendecomposition); above, [`RHO_SAMPLES`] evenly spaced points of `[λ2, λN]`.
+pub const RHO_ALL_LIMIT: usize = 2000;
+
+/// Points of `[λ2, λN]` item 2 samples above [`RHO_ALL_LIMIT`] agents.
+pub const RHO_SAMPLES: usize = 256;
+
+/// Item 3 visits at most this many of item 2's eigenvalues (evenly spread by
+/// index, both ends included).
+pub const HINF_SAMPLES: usize = 64;
 
 /// Runs all four checks. `certificate` is the synthesis certificate if the gains
 /// file carries one. Errors only for input that does not fit; results are items.
@@ -616,6 +612,7 @@ pub fn verify(
     let ok1 = g_cert.is_finite() && eig > CERT_TOL;
     items.push(Item {
         name: "gains-only certificate".into(),
+        scope: Scope::EveryLambdaInInterval,
         passed: ok1,
         value: g_cert,
         detail: if g_cert.is_finite() {
@@ -661,6 +658,7 @@ pub fn verify(
         };
         items.push(Item {
             name: "synthesis certificate".into(),
+            scope: Scope::EveryLambdaInInterval,
             passed: fits && worst > CERT_TOL,
             value: worst,
             detail: if fits {
@@ -674,63 +672,151 @@ pub fn verify(
         });
     }
 
-    // 2. Spectral radius over all λ and vertices.
-    let lams = lambdas(graph)?;
+    // 2. Spectral radius over the vertices and the λ of `lambdas`.
+    let (lams, all_lams) = lambdas(graph)?;
     let full = problem(&lams);
     let mut worst = (0.0f64, 0usize, 0.0f64);
     for i in 0..full.lmis.len() {
         let rho = spectral_radius(&closed_loop(&full, i, gains));
-        if rho > worst.0 {
-            worst = (rho, full.lmis[i].vertex + 1, full.lmis[i].lambda);
+        if rho > worst.0 || rho.is_nan() {
+            worst = (
+                if rho.is_nan() { f64::INFINITY } else { rho },
+                full.lmis[i].vertex + 1,
+                full.lmis[i].lambda,
+            );
         }
     }
+    let rho_scope = if all_lams {
+        Scope::EveryEigenvalue
+    } else {
+        Scope::Sampled
+    };
     items.push(Item {
-        name: "spectral radius".into(),
+        name: if all_lams {
+            "spectral radius".into()
+        } else {
+            "spectral radius (sampled λ)".into()
+        },
+        scope: rho_scope,
         passed: worst.0 < 1.0,
         value: worst.0,
         detail: format!(
-            "max over {} vertices × {} Laplacian eigenvalues: {:.6} at vertex {}, λ = {:.6} (needs < 1)",
+            "formation-error modes (λ ≠ 0; the ny eigenvalues at 1 of the λ = 0 mode, the \
+             constant average of ζ, are excluded): max over {} vertices (θ frozen) × {}: {:.6} \
+             at vertex {}, λ = {:.6} (needs < 1)",
             model.n_vertices(),
-            lams.len(),
+            if all_lams {
+                format!("all {} distinct Laplacian eigenvalues λ2 … λN", lams.len())
+            } else {
+                format!(
+                    "{} evenly spaced points of [λ2, λN] (N = {} > {RHO_ALL_LIMIT}: sampled)",
+                    lams.len(),
+                    graph.n()
+                )
+            },
             worst.0,
             worst.1,
             worst.2
         ),
     });
 
-    // 3. H∞ norm of the frozen-vertex closed loop, mode by mode.
+    // 3. Certified H∞ norm of the frozen-vertex closed loop, mode by mode.
     let gamma_ref = if gains.gamma.is_finite() {
         gains.gamma
     } else {
         g_cert
     };
-    let hl: Vec<f64> = if lams.len() > 64 {
-        (0..64).map(|k| lams[k * (lams.len() - 1) / 63]).collect()
+    let hinf_all = all_lams && lams.len() <= HINF_SAMPLES;
+    let hl: Vec<f64> = if lams.len() > HINF_SAMPLES {
+        (0..HINF_SAMPLES)
+            .map(|k| lams[k * (lams.len() - 1) / (HINF_SAMPLES - 1)])
+            .collect()
     } else {
         lams.clone()
     };
     let hp = problem(&hl);
-    let mut hinf = (0.0f64, 0usize, 0.0f64, 0.0f64);
+    // (bound, vertex, λ): the largest upper bound over the modes, and the
+    // largest lower bound (the norm of the whole set is at least that).
+    let mut hinf: Option<(HinfBound, usize, f64)> = None;
+    let mut lower = 0.0f64;
     for i in 0..hp.lmis.len() {
         let a = closed_loop(&hp, i, gains);
-        if spectral_radius(&a) >= 1.0 {
-            hinf = (f64::INFINITY, hp.lmis[i].vertex + 1, hp.lmis[i].lambda, 0.0);
-            break;
-        }
-        let (g, w) = hinf_norm(&a, &hp.lmis[i].b_f, &hp.lmis[i].c_z, opts.hinf_grid);
-        if g > hinf.0 {
-            hinf = (g, hp.lmis[i].vertex + 1, hp.lmis[i].lambda, w);
+        let b = hinf_norm(
+            &a,
+            &hp.lmis[i].b_f,
+            &hp.lmis[i].c_z,
+            opts.hinf_grid,
+            opts.hinf_tol,
+        );
+        lower = lower.max(b.lower);
+        let larger = match &hinf {
+            None => true,
+            Some((h, _, _)) => !(b.upper <= h.upper),
+        };
+        if larger {
+            hinf = Some((b, hp.lmis[i].vertex + 1, hp.lmis[i].lambda));
         }
     }
+    let (hb, hv, hlam) = hinf.unwrap_or((
+        HinfBound {
+            lower: f64::NAN,
+            upper: f64::INFINITY,
+            omega: f64::NAN,
+            tests: 0,
+        },
+        0,
+        f64::NAN,
+    ));
+    let upper = hb.upper;
+    let width = if lower > 0.0 {
+        upper / lower - 1.0
+    } else {
+        f64::INFINITY
+    };
     items.push(Item {
-        name: "H-infinity norm".into(),
-        passed: hinf.0 <= gamma_ref * (1.0 + 1e-9),
-        value: hinf.0,
-        detail: format!(
-            "‖T_zf‖∞ of the frozen-vertex closed loop (e = 0) = {:.6} at vertex {}, λ = {:.6}, \
-             ω = {:.4} rad/sample; needs ≤ γ = {gamma_ref:.6}",
-            hinf.0, hinf.1, hinf.2, hinf.3
-        ),
+        name: if hinf_all {
+            "H-infinity norm".into()
+        } else {
+            "H-infinity norm (sampled λ)".into()
+        },
+        scope: if hinf_all {
+            Scope::EveryEigenvalue
+        } else {
+            Scope::Sampled
+        },
+        passed: upper <= gamma_ref * (1.0 + 1e-9),
+        value: upper,
+        detail: if upper.is_finite() {
+            format!(
+                "‖T_zf‖∞ of the frozen-vertex closed loop (e = 0) over {} modes: certified in \
+                 [{lower:.12}, {upper:.12}] (relative width {width:.1e}; lower = σ_max at \
+                 ω = {:.6} rad/sample, upper by the Hamiltonian eigenvalue test), largest at \
+                 vertex {hv}, λ = {hlam:.6}{}; needs upper ≤ γ = {gamma_ref:.6}",
+                if hinf_all {
+                    format!("{} vertices × all {} λ", model.n_vertices(), hl.len())
+                } else {
+                    format!(
+                        "{} vertices × {} of the {} λ (sampled)",
+                        model.n_vertices(),
+                        hl.len(),
+                        lams.len()
+                    )
+                },
+                hb.omega,
+                if hb.lower < lower {
+                    format!(" (whose own lower bound is {:.12})", hb.lower)
+                } else {
+                    String::new()
+                }
+            )
+        } else {
+            format!(
+                "no finite upper bound at vertex {hv}, λ = {hlam:.6}{}: the closed loop is not \
+                 Schur there or the eigenvalue test stayed inconclusive; largest lower bound \
+                 {lower:.6}; needs ≤ γ = {gamma_ref:.6}",
+                if hinf_all { "" } else { " (sampled λ)" }
+            )
+        },
     });
 
     // 4. ℓ2 bound in simulation (frameless, homogeneous scheduling, fixpoint trigger).
@@ -803,6 +889,7 @@ pub fn verify(
     }
     items.push(Item {
         name: "l2 bound in simulation".into(),
+        scope: Scope::SampledSignals,
         passed: worst_ratio <= gamma_ref * (1.0 + 1e-9),
         value: worst_ratio,
         detail: match failure {
