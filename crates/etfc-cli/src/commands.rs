@@ -452,6 +452,11 @@ fn cmd_check(scenario: Option<&Path>, json: bool) -> Result<(), Failure> {
     );
     println!("  λ2 = {l2:.6}, λN = {ln:.6}, λN/λ2 = {:.4}", ln / l2);
     println!(
+        "  stability refers to the formation-error modes λ2 … λN: the λ = 0 mode keeps {} \
+         eigenvalues exactly at 1 (1ᵀL = 0: the average of ζ never changes)",
+        m.ny()
+    );
+    println!(
         "  synthesis: {} LMIs of size {} (S is {}×{}), {} scalar variables — independent of N",
         size.n_lmis, size.lmi_dim, size.npsi, size.npsi, size.n_vars
     );
@@ -814,9 +819,10 @@ fn cmd_verify(
         );
         for it in &report.items {
             println!(
-                "  {} {:<24} {}",
+                "  {} {:<27} [{}] {}",
                 if it.passed { "PASS" } else { "FAIL" },
                 it.name,
+                it.scope.words(),
                 it.detail
             );
         }

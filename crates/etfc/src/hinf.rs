@@ -10,31 +10,39 @@
 //! (reported), so `lower ≤ ‖G‖∞` (up to the rounding of one complex LU solve and
 //! one SVD).
 //!
-//! **Upper bound.** The Cayley (bilinear) map `z = (1 + s)/(1 − s)` sends the
-//! imaginary axis `s = jν` onto the unit circle minus `z = −1` (`ω = 2·atan ν`) and
-//! the open left half-plane into the open unit disc. With `A` Schur (`ρ(A) < 1`,
-//! checked first) `−1` is not an eigenvalue of `A`, so `I + A` is invertible and
+//! **Upper bound.** Pick a frequency `ω∞` (below) and let `φ = ω∞ − π`. With
+//! `A' = e^{−jφ}A`, `B' = e^{−jφ}B`, `G(e^{jφ}w) = C (wI − A')⁻¹ B'`, and the Cayley
+//! map `w = (1 + s)/(1 − s)` sends the imaginary axis `s = jν` onto the unit
+//! circle minus `w = −1` (`ω = φ + 2·atan ν`, every frequency but `ω∞`) and the
+//! open left half-plane into the open unit disc. With `A` Schur (`ρ(A) < 1`,
+//! checked first) `−1` is not an eigenvalue of `A'`, so `I + A'` is invertible and
 //!
 //! ```text
-//! A_c = (I + A)⁻¹ (A − I),  B_c = √2 (I + A)⁻¹ B,  C_c = √2 C (I + A)⁻¹,  D_c = −C (I + A)⁻¹ B
+//! A_c = (I + A')⁻¹ (A' − I),  B_c = √2 (I + A')⁻¹ B',  C_c = √2 C (I + A')⁻¹,  D_c = −C (I + A')⁻¹ B'
 //! ```
 //!
-//! is a continuous-time realization with `G_c(s) = G((1 + s)/(1 − s))`: the same
-//! values on the boundary (`D_c = G(−1)`, the value at `ω = π`), hence the same H∞
-//! norm, and `A_c` is Hurwitz (its eigenvalues are `(a − 1)/(a + 1)` for the
-//! eigenvalues `a` of `A`). For `γ > σ_max(D_c)` let `R = γ²I − D_cᵀD_c` and
+//! is a (complex) continuous-time realization with `G_c(s) = G(e^{jφ}(1 + s)/(1 − s))`:
+//! the same values on the boundary (`D_c = G(e^{jω∞})`), hence the same H∞ norm,
+//! and `A_c` is Hurwitz (its eigenvalues are `(a − 1)/(a + 1)` for the eigenvalues
+//! `a` of `A'`). For `γ > σ_max(D_c)` let `R = γ²I − D_cᴴD_c` and
 //!
 //! ```text
-//! H(γ) = ⎡ A_c + B_c R⁻¹ D_cᵀ C_c              B_c R⁻¹ B_cᵀ             ⎤
-//!        ⎣ −C_cᵀ (I + D_c R⁻¹ D_cᵀ) C_c        −(A_c + B_c R⁻¹ D_cᵀ C_c)ᵀ ⎦
+//! H(γ) = ⎡ A_c + B_c R⁻¹ D_cᴴ C_c              B_c R⁻¹ B_cᴴ             ⎤
+//!        ⎣ −C_cᴴ (I + D_c R⁻¹ D_cᴴ) C_c        −(A_c + B_c R⁻¹ D_cᴴ C_c)ᴴ ⎦
 //! ```
 //!
 //! (Boyd, Balakrishnan & Kabamba 1989): for real `ν`, `jν` is an eigenvalue of
 //! `H(γ)` if and only if `γ` is a singular value of `G_c(jν)`. Since `σ_max(G_c(jν))`
-//! is continuous in `ν`, tends to `σ_max(D_c) < γ` as `ν → ∞` and is below `γ`
-//! somewhere, `‖G‖∞ ≥ γ` would make `σ_max = γ` at some finite `ν`: an imaginary
+//! is continuous in `ν`, tends to `σ_max(D_c) < γ` as `ν → ±∞` and is below `γ`
+//! there, `‖G‖∞ ≥ γ` would make `σ_max = γ` at some finite `ν`: an imaginary
 //! eigenvalue. So **no eigenvalue of `H(γ)` on the imaginary axis proves
 //! `‖G‖∞ < γ`**, and `upper` is such a `γ`.
+//!
+//! `ω∞` is the grid frequency farthest from `A`'s spectrum (largest
+//! `σ_min(e^{jω}I − A)`) among those with gain ≤ 0.9·`lower`: `R` is then well
+//! conditioned and `(I + A')⁻¹` small. (The plain map, `ω∞ = π`, made `‖H‖` ≈ 4·10¹²
+//! on the paper's closed loop, whose peak is at ω = 3.134, and no test decisive
+//! below a relative width of 10⁻¹.)
 //!
 //! # Eigenvalues near the axis
 //!
@@ -49,16 +57,21 @@
 //! δ(μ) = MARGIN_FACTOR · 2n · u · ‖H‖_F · κ(μ),     MARGIN_FACTOR = 10,
 //! ```
 //!
-//! `κ(μ)` estimated from the smallest singular triplet of `H − μI` (its left and
+//! (`2n` the size of `H`, which is first balanced by a diagonal similarity of
+//! powers of two: the same eigenvalues exactly, a smaller `‖H‖`), `κ(μ)` estimated from the smallest singular triplet of `H − μI` (its left and
 //! right singular vectors are the eigenvectors of the nearby matrix that has `μ`
 //! exactly). Every eigenvalue within its margin is treated as if it were on the
 //! axis: it is never taken as evidence for an upper bound, only as a candidate
 //! frequency for the lower bound. The conservative side of a doubtful call is
 //! thus always a wider interval, never a false claim; when the candidates do not
 //! raise the lower bound, the tested `γ` is moved up (the relative gap ×10 per
-//! round, up to [`MAX_WIDTH`]) until the test is decisive. Before all that the
-//! state is balanced by a diagonal similarity of powers of two (exact in floating
-//! point, same transfer function), which keeps `‖H‖` and thus the margin small.
+//! round, up to [`MAX_WIDTH`]) until the test is decisive. The state of `(A, B, C)`
+//! is balanced the same way first (exact, same transfer function). The margin is
+//! a first-order bound: it makes a false "no crossing" require a backward error
+//! ten times the usual `2n·u·‖H‖` or a second-order effect beyond `κ·‖E‖`; it is
+//! not an interval-arithmetic proof. Measured: the paper gains' interval has a
+//! relative width ≤ 10⁻⁹ (`cargo test --release -p etfc --test verify
+//! the_paper_gains`); a pole pair at radius 1 − 10⁻⁶ gets ≈ 1 %.
 //!
 //! # The iteration (Bruinsma–Steinbuch)
 //!

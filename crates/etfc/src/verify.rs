@@ -7,8 +7,13 @@
 //!    ```text
 //!    diag(P, I, t·I) − [A_CL B_e B_f]ᵀ P [A_CL B_e B_f] − σ ΨᵀΨ − ΩᵀΩ ≻ 0,   P ≻ 0,
 //!    ```
-//!    `Ψ = [C_η̂ D_η̂e D_η̂f]`, `Ω = [C_z 0 0]`, at every vertex and `λ ∈ {λ2, λN}` (it is
-//!    affine in λ). We minimize `t` (barrier method, Clarabel as the fallback), back
+//!    `Ψ = [C_η̂ D_η̂e D_η̂f]`, `Ω = [C_z 0 0]`, at every vertex and `λ ∈ {λ2, λN}`.
+//!    As written it is *quadratic* in λ (`Φ`, `Ψ`, `Ω` are affine in λ and appear
+//!    in products); its Schur complement form
+//!    `[[diag(P, I, t·I) − ΩᵀΩ, ΦᵀP, √σ·Ψᵀ], [PΦ, P, 0], [√σ·Ψ, 0, I]] ≻ 0` is
+//!    equivalent for `P ≻ 0` and *affine* in λ for fixed `(P, t)`, so holding at
+//!    `λ2` and `λN` proves it for every `λ ∈ [λ2, λN]` (a convex combination of
+//!    the two end matrices). This item is proven on the whole interval. We minimize `t` (barrier method, Clarabel as the fallback), back
 //!    off `γ` by a factor `1 + 10⁻³`, take candidate `P` there (the barrier's
 //!    iterate, Clarabel's max-margin point, the analytic centre of the LMI at that
 //!    `t`) and recheck them in f64 by eigenvalues after a unit-diagonal (Jacobi)
@@ -19,15 +24,33 @@
 //!    bound on the scaled `P`), so that a change of units does not change the
 //!    answer; the recheck uses the original data. A synthesis certificate
 //!    `(S, G, K, t)` in the file is rebuilt too.
-//! 2. **Spectral radius** of `A_OL(λ) + B_F [F^l 0]` at every vertex and every
-//!    Laplacian eigenvalue `λ2 … λN` (all of them up to 2000 agents; 256 values
-//!    evenly spread over `[λ2, λN]` beyond).
+//! 2. **Spectral radius** of `A_OL(λ) + B_F [F^l 0]` at every vertex (θ frozen)
+//!    and every Laplacian eigenvalue `λ2 … λN` up to [`RHO_ALL_LIMIT`] agents
+//!    (proven for this network's formation-error modes); above, at
+//!    [`RHO_SAMPLES`] points evenly spread over `[λ2, λN]`: the item is then named
+//!    "spectral radius (sampled λ)", since ρ is not convex in λ and a sample
+//!    proves nothing between its points.
 //! 3. **H∞ norm** from `f` to `z` of the frozen-vertex closed loop (`e = 0`), mode
-//!    by mode, on the unit circle: a grid plus golden-section refinement at the peak.
+//!    by mode: a certified interval `[lower, upper]` ([`crate::hinf`]), compared
+//!    by its upper end. At every eigenvalue of item 2 when there are at most
+//!    [`HINF_SAMPLES`], else at that many of them ("H-infinity norm (sampled λ)").
+//!    When item 1 passes, `ρ < 1` and `‖T_zf‖∞ ≤ γ_cert` already follow for every
+//!    `λ ∈ [λ2, λN]` and vertex (the analysis LMI's `(ψ, ψ)` block is a Lyapunov
+//!    inequality, and with `e = 0` the LMI is the bounded real lemma); items 2
+//!    and 3 are the independent, direct checks.
 //! 4. **ℓ2 bound in simulation**: agents without a rotating frame, homogeneous
 //!    scheduling (one random θ sequence for all agents, Assumption 1), fixpoint
 //!    trigger, seeded random `r` (and `w` if `f = [r; w]`), zero initial state:
-//!    `‖z‖ ≤ γ‖f‖` on every run; the worst ratio is reported.
+//!    `‖z‖ ≤ γ‖f‖` on every run; the worst ratio is reported (sampled signals:
+//!    evidence, not proof).
+//!
+//! **The eigenvalues at 1.** The network's closed loop in the coordinates of the
+//! Laplacian's eigenvectors splits into one mode per eigenvalue. The λ1 = 0 mode
+//! has `ny` eigenvalues exactly at 1: `ζ⁺ = ζ + L(r − p̂)` and `1ᵀL = 0`, so the
+//! average of ζ over the agents never changes. "Stable" and "ρ < 1" here are
+//! about the formation-error modes `λ ≠ 0` (what the paper's theorem covers); the
+//! rest of the λ = 0 mode, the group's centroid `A + B_u F_x`, is reported by
+//! the synthesis check as the agreement mode.
 
 use crate::error::{Error, Result};
 use crate::estimator::EstimatorKind;
