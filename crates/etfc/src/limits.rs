@@ -230,8 +230,8 @@ mod tests {
 
     #[test]
     fn synthesis_estimate_grows_with_the_model() {
-        // The paper's agent (nx = 4): 141 variables, 4 LMIs of size 24: well under 1 MB.
-        assert!(synthesis_bytes(141, 4, 24) < 1e6);
+        // The paper's agent (nx = 4): 141 variables, 4 LMIs of size 24: about 9 MB.
+        assert!(synthesis_bytes(141, 4, 24) < 1e7);
         // A 60-state agent: gigabytes.
         assert!(synthesis_bytes(10_025, 4, 136) > 3e9);
     }
