@@ -91,16 +91,41 @@ struct Certificate {
     dual_objective: f64,
     /// `r_k = [k = obj] − Σ_i tr(B_ik Z_i)`.
     residual: Vec<f64>,
+    /// Eigenvalues of every `Z_i`.
+    dual_eigenvalues: Vec<Vec<f64>>,
 }
 
 impl Certificate {
-    /// Lower bound on `v_obj` for the feasible point `v`: `D − Σ_k v_k r_k`.
+    /// Lower bound on `v_obj` for a *feasible* point `v`: `D − Σ_k v_k r_k`.
     fn bound_at(&self, v: &[f64]) -> f64 {
         self.dual_objective
             - v.iter()
                 .zip(&self.residual)
                 .map(|(a, b)| a * b)
                 .sum::<f64>()
+    }
+
+    /// Lower bound on `v_obj` at *any* point `v`, feasible or not.
+    ///
+    /// Expanding `F_i(v) = C_i + Σ_k v_k B_ik` and using the definitions of `D`
+    /// and `r` gives the identity `v_obj = D − Σ_k v_k r_k + Σ_i tr(F_i(v) Z_i)`.
+    /// Weak duality drops the last sum, which is ≥ 0 only when every `F_i(v) ⪰ 0`.
+    /// In general, with `Z_i = Σ_j μ_j q_j q_jᵀ` (orthonormal `q_j`),
+    /// `tr(F Z) = Σ_j μ_j q_jᵀ F q_j` and `q_jᵀ F q_j ∈ [λmin(F), λmax(F)]`, so
+    /// `tr(F_i Z_i) ≥ Σ_j μ_j · (λmin(F_i) if μ_j ≥ 0 else λmax(F_i))`.
+    /// Returns that bound and the correction (the last sum; negative when `v`
+    /// violates a block).
+    fn bound_anywhere(&self, blocks: &[AffineLmi], v: &[f64]) -> (f64, f64) {
+        let mut correction = 0.0;
+        for (b, mu) in blocks.iter().zip(&self.dual_eigenvalues) {
+            let f = b.eval(v).symmetric_eigenvalues();
+            let (lo, hi) = (f.min(), f.max());
+            correction += mu
+                .iter()
+                .map(|&m| if m >= 0.0 { m * lo } else { m * hi })
+                .sum::<f64>();
+        }
+        (self.bound_at(v) + correction, correction)
     }
 }
 
@@ -119,9 +144,12 @@ fn check_answer(blocks: &[AffineLmi], n: usize, obj: usize, out: &BarrierOutcome
     let mut residual = vec![0.0; n];
     residual[obj] = 1.0;
     let mut d = 0.0;
+    let mut dual_eigenvalues = Vec::with_capacity(blocks.len());
     for (b, z) in blocks.iter().zip(&out.dual) {
         let zmax = z.abs().max();
-        let zmin = z.clone().symmetric_eigenvalues().min();
+        let mu = z.clone().symmetric_eigenvalues();
+        let zmin = mu.min();
+        dual_eigenvalues.push(mu.iter().copied().collect());
         assert!(zmin >= -1e-9 * zmax, "Z not ⪰ 0: {zmin:e} (max {zmax:e})");
         for (k, entries) in &b.terms {
             residual[*k] -= tr_bz(entries, z);
@@ -131,6 +159,7 @@ fn check_answer(blocks: &[AffineLmi], n: usize, obj: usize, out: &BarrierOutcome
     let cert = Certificate {
         dual_objective: d,
         residual,
+        dual_eigenvalues,
     };
     let bound = cert.bound_at(&out.x);
     // The recomputed bracket [bound, objective] has the reported width, up to the
@@ -157,23 +186,34 @@ fn paper_min_t_against_clarabel() {
     let out = barrier::minimize(&blocks, n, ti, None, TOL).expect("barrier solves the paper LMI");
     let cert = check_answer(&blocks, n, ti, &out);
     let (g_b, g_c) = (out.objective.sqrt(), cl.x[ti].sqrt());
-    let cl_bound = cert.bound_at(&cl.x);
+    let cl_feasible = strictly_feasible(&blocks, &cl.x).is_ok();
+    let (cl_bound, correction) = cert.bound_anywhere(&blocks, &cl.x);
     eprintln!(
         "paper: γ_min barrier {g_b:.10} (t {:.10e}, certified gap {:.1e}, {} Newton iterations, \
-         {} in phase I); Clarabel {g_c:.10} (t {:.10e}); rel. diff of γ {:.2e}; the dual \
-         certificate bounds t ≥ {:.10e} at Clarabel's point",
+         {} in phase I); Clarabel {g_c:.10} (t {:.10e}, {}{}); rel. diff of γ {:.2e}; the dual \
+         certificate bounds t ≥ {:.10e} at Clarabel's point (correction {correction:.1e})",
         out.objective,
         out.gap,
         out.iterations,
         out.phase1_iterations,
         cl.x[ti],
+        cl.status,
+        if cl_feasible {
+            ""
+        } else {
+            ", point not strictly feasible"
+        },
         rel(g_b, g_c),
         cl_bound
     );
-    // Both answers respect the certified bracket: the barrier's optimum is no
-    // worse than Clarabel's point, and Clarabel's t is above the lower bound.
-    assert!(out.objective <= cl.x[ti] * (1.0 + 1e-9));
-    assert!(cl.x[ti] >= cl_bound - 1e-9);
+    // Both answers respect the certified bracket: Clarabel's t is above the
+    // lower bound at its point (exact for infeasible points too, see
+    // `bound_anywhere`; the tolerance is rounding only), and the barrier's
+    // optimum is no worse than Clarabel's point when that point is feasible.
+    assert!(cl.x[ti] >= cl_bound - 1e-8 * cl.x[ti].abs().max(1.0));
+    if cl_feasible {
+        assert!(out.objective <= cl.x[ti] * (1.0 + 1e-9));
+    }
     // Clarabel's default-tolerance γ_min is 0.7 % above the minimum (SPEC §4's
     // 0.4187 = 1.3 · 0.32206 is defined by it): the barrier's point is strictly
     // feasible with t 1.4 % lower, checked on the dense LMIs of the certificate.
@@ -185,10 +225,16 @@ fn paper_min_t_against_clarabel() {
     assert!(min_eigenvalues(&c.s).0 > 0.0);
     assert!(out.objective < 0.99 * cl.x[ti]);
 
-    // From a strictly feasible start (Clarabel's point with t raised): no phase I,
-    // the same optimum.
+    // From a strictly feasible start (Clarabel's point with t raised, or the
+    // barrier's own if that is not strictly feasible): no phase I, the same
+    // optimum.
     let mut start = cl.x.clone();
     start[ti] *= 1.5;
+    if strictly_feasible(&blocks, &start).is_err() {
+        eprintln!("paper: Clarabel's point with t raised is not strictly feasible; warm start from the barrier's point");
+        start = out.x.clone();
+        start[ti] *= 1.5;
+    }
     assert!(strictly_feasible(&blocks, &start).is_ok());
     let warm = barrier::minimize(&blocks, n, ti, Some(&start), TOL).unwrap();
     assert_eq!(warm.phase1_iterations, 0);
@@ -315,10 +361,26 @@ fn random_lpv_problems_against_clarabel() {
                 ", point not strictly feasible"
             }
         );
-        // The certified bracket holds for Clarabel's point; the barrier is never
-        // worse than a strictly feasible Clarabel point.
-        assert!(cl.x[ti] >= cert.bound_at(&cl.x) - 1e-8 * cl.x[ti].abs().max(1.0));
+        // The certified bracket holds for Clarabel's point, with the exact
+        // correction for a point that violates a block (`bound_anywhere`: weak
+        // duality alone, `cert.bound_at`, holds only at feasible points; an
+        // `AlmostSolved` point may lie outside the feasible set with t below the
+        // minimum). The tolerance is for rounding only. The barrier is never worse
+        // than a strictly feasible Clarabel point.
+        let (bound, correction) = cert.bound_anywhere(&blocks, &cl.x);
+        eprintln!(
+            "case {case}: certified bound at Clarabel's point {bound:.10e} (weak duality \
+             {:.10e}, correction {correction:.1e})",
+            cert.bound_at(&cl.x)
+        );
+        assert!(
+            cl.x[ti] >= bound - 1e-8 * cl.x[ti].abs().max(1.0),
+            "case {case}: Clarabel's t {:e} below the certified bound {bound:e} (correction \
+             {correction:e})",
+            cl.x[ti]
+        );
         if cl_feasible {
+            assert!(correction >= -1e-8 * cl.x[ti].abs().max(1.0), "case {case}");
             assert!(out.objective <= cl.x[ti] * (1.0 + 1e-9), "case {case}");
         }
         compared += 1;
@@ -349,6 +411,9 @@ fn random_unbounded_problems_stop_cleanly() {
         match barrier::minimize(&blocks, n, ti, None, TOL) {
             Ok(out) => {
                 check_answer(&blocks, n, ti, &out);
+                // Within the iteration budget (no timing assertion: a loaded
+                // machine is slow, not wrong).
+                assert!(out.iterations <= barrier::MAX_NEWTON, "case {case}");
                 ok += 1;
             }
             Err(e) => {
@@ -356,7 +421,10 @@ fn random_unbounded_problems_stop_cleanly() {
                 errors += 1;
             }
         }
-        assert!(started.elapsed().as_secs_f64() < 5.0);
+        eprintln!(
+            "case {case}: {:.1} ms",
+            started.elapsed().as_secs_f64() * 1e3
+        );
     }
     eprintln!("partially observed: {ok} certified answers, {errors} errors (fallback)");
 }
