@@ -5,7 +5,7 @@
 //! (CDC 2022), with the gaps the paper leaves closed by `SPEC.md`.
 //!
 //! Data flows one way: [`model`] + [`graph`] → [`synthesis`] → [`gains`] →
-//! simulation → metrics.
+//! simulation → metrics; [`ops`] chains the steps, one call per job.
 
 #![warn(missing_docs)]
 // `!(x > 0.0)` is how this crate rejects NaN together with non-positive values:
@@ -22,6 +22,7 @@ pub mod gains;
 pub mod graph;
 pub mod metrics;
 pub mod model;
+pub mod ops;
 pub mod scenario;
 pub mod simulation;
 pub mod sweep;
