@@ -344,7 +344,7 @@ fn synth(sc: &Scenario, json: bool) -> Result<Synthesis, Failure> {
     synthesis::synthesize(&sc.model, &sc.graph, &sc.design).map_err(|e| {
         if json {
             let status = match &e {
-                etfc::Error::Synthesis { status, .. } => status.clone(),
+                etfc::Error::Synthesis { failure, .. } => failure.status().to_string(),
                 _ => "bad-input".into(),
             };
             println!(

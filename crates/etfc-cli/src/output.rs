@@ -79,6 +79,7 @@ pub fn synthesis_json(s: &Synthesis) -> Value {
         "agreement_radius": s.check.agreement_radius,
         "solve_seconds": s.solve_seconds,
         "solver": s.solver,
+        "step": s.step,
         "check": s.check,
         "warnings": s.check.warnings,
         "vertices": vertices,
@@ -110,6 +111,25 @@ pub fn print_synthesis(s: &Synthesis) {
         (o, None, _) => o.name().to_string(),
     };
     println!("synthesis ({obj}): γ = {:.6}, certified", s.gamma);
+    println!("  step: {} ({})", s.step.step.name(), s.step.why);
+    for t in &s.step.tried {
+        println!("    tried first: {t}");
+    }
+    if let Some(b) = &s.step.norm_bounds {
+        println!(
+            "  norm bounds: ‖S‖, ‖G‖ < {:.3e}, ‖K‖ < {:.3e}",
+            b.c_sg, b.c_k
+        );
+    }
+    if let Some(b) = &s.step.balancing {
+        println!(
+            "  balanced: states × {:?}, outputs × {:e} (rechecked in the model's coordinates)",
+            b.state, b.output
+        );
+    }
+    if let Some(m) = &s.step.margin {
+        println!("  margin: {m}");
+    }
     println!(
         "  λ2 = {:.6}, λN = {:.6}; {} LMIs of size {}, {} variables",
         s.lambda2,
@@ -159,7 +179,7 @@ pub fn print_synthesis(s: &Synthesis) {
             s.solver.seconds * 1e3,
             s.solver.solves,
             s.solver.iterations,
-            s.solver.status
+            s.solver.status.map_or(String::new(), |st| st.to_string())
         );
     }
     for w in &s.check.warnings {

@@ -27,10 +27,10 @@ pub enum Error {
         message: String,
     },
     /// The synthesis did not produce a certified controller.
-    #[error("synthesis failed ({status}): {message}")]
+    #[error("synthesis failed ({}): {message}", failure.status())]
     Synthesis {
-        /// Machine-readable status (`infeasible`, `solver-failure`, `check-failed`, ...).
-        status: String,
+        /// What failed, as a type (decide from this, never from `message`).
+        failure: crate::synthesis::SynthesisFailure,
         /// Plain-language explanation and what to try.
         message: String,
     },

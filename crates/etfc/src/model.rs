@@ -92,6 +92,43 @@ pub struct LpvModel {
     pub heading_rate: Option<DVector<f64>>,
 }
 
+/// Relative tolerance of the PBH rank tests of [`LpvModel::check_stabilizable`]:
+/// after scaling every column, then every row, of the test matrix to unit norm
+/// (which does not change its rank), it counts as rank deficient when its
+/// smallest singular value is at most `PBH_TOL` times its largest. Far above
+/// f64 rounding (~1e−16 relative) and far below any mode that a controller could
+/// use in practice.
+pub const PBH_TOL: f64 = 1e-10;
+
+/// `Some((σ_min, σ_max))` when `m` (rows ≥ `rank`) does not have rank `rank`
+/// within [`PBH_TOL`], after column then row equilibration.
+fn rank_deficiency(
+    mut m: DMatrix<nalgebra::Complex<f64>>,
+    rank: usize,
+) -> Option<(f64, f64)> {
+    for mut c in m.column_iter_mut() {
+        let n = c.norm();
+        if n > 0.0 {
+            c /= nalgebra::Complex::new(n, 0.0);
+        }
+    }
+    for mut r in m.row_iter_mut() {
+        let n = r.norm();
+        if n > 0.0 {
+            r /= nalgebra::Complex::new(n, 0.0);
+        }
+    }
+    let sv = m.singular_values();
+    let hi = sv.iter().copied().fold(0.0, f64::max);
+    if sv.len() < rank {
+        return Some((0.0, hi));
+    }
+    let mut sorted: Vec<f64> = sv.iter().copied().collect();
+    sorted.sort_by(|a, b| b.total_cmp(a));
+    let lo = sorted[rank - 1];
+    (!(lo > PBH_TOL * hi)).then_some((lo, hi))
+}
+
 fn check_finite(name: &str, m: &DMatrix<f64>) -> Result<()> {
     if let Some(pos) = m.iter().position(|v| !v.is_finite()) {
         let (r, c) = (pos % m.nrows(), pos / m.nrows());
@@ -344,6 +381,90 @@ impl LpvModel {
             self.heading_rate.clone(),
         )
         .map(|_| ())
+    }
+
+    /// The necessary conditions of the synthesis LMI, by PBH rank tests at every
+    /// vertex `l` (see [`PBH_TOL`]): `(A^l, B_u^l)` is stabilizable
+    /// (`rank [A^l − μI, B_u^l] = nx` for every eigenvalue `|μ| ≥ 1` of `A^l`), and
+    /// the integral action can settle the outputs (`rank [[A^l − I, B_u^l],
+    /// [C_y^l, 0]] = nx + ny`: no transmission zero at `z = 1`, so `nu ≥ ny`).
+    ///
+    /// Both are necessary: the LMI (M4i1) at vertex `l` certifies that the
+    /// closed loop `[[A + B_u F_x, B_u F_ζ], [−λ C_y, I]]` (with the filter) is
+    /// Schur, and at the eigenvalue `μ = 1` of the integrator the PBH test of that
+    /// augmented pair is the second rank condition; at `μ ≠ 1` it is the first.
+    /// Detectability of `(A, C_y)` is *not* necessary (the design is state
+    /// feedback) and is not required.
+    ///
+    /// Errors ([`Error::Model`], bad input) name the vertex, the test, the
+    /// eigenvalue and the numbers (smallest/largest singular value after
+    /// equilibrating rows and columns, which does not change the rank).
+    pub fn check_stabilizable(&self) -> Result<()> {
+        use nalgebra::Complex;
+        let (nx, nu, ny) = (self.nx(), self.nu(), self.ny());
+        for (l, v) in self.vertices.iter().enumerate() {
+            let vertex = l + 1;
+            for mu in v.a.complex_eigenvalues().iter() {
+                if mu.norm() < 1.0 {
+                    continue;
+                }
+                let mut m = DMatrix::<Complex<f64>>::zeros(nx, nx + nu);
+                for i in 0..nx {
+                    for j in 0..nx {
+                        m[(i, j)] = Complex::new(v.a[(i, j)], 0.0);
+                    }
+                    m[(i, i)] -= mu;
+                    for j in 0..nu {
+                        m[(i, nx + j)] = Complex::new(v.bu[(i, j)], 0.0);
+                    }
+                }
+                if let Some((lo, hi)) = rank_deficiency(m, nx) {
+                    return Err(Error::Model(format!(
+                        "not stabilizable at vertex {vertex} (θ = {:?}): the PBH test \
+                         rank [A − μI, B_u] = nx = {nx} fails at the eigenvalue μ = {:.6}{:+.6}i \
+                         (|μ| = {:.6} ≥ 1): smallest/largest singular value {lo:.3e}/{hi:.3e} \
+                         ≤ {PBH_TOL:e} after row/column equilibration. No gains can make this \
+                         mode decay, so the LMI has no solution: check B_u at that vertex",
+                        self.vertex_theta(l),
+                        mu.re,
+                        mu.im,
+                        mu.norm()
+                    )));
+                }
+            }
+            let mut m = DMatrix::<Complex<f64>>::zeros(nx + ny, nx + nu);
+            for i in 0..nx {
+                for j in 0..nx {
+                    let d = if i == j { 1.0 } else { 0.0 };
+                    m[(i, j)] = Complex::new(v.a[(i, j)] - d, 0.0);
+                }
+                for j in 0..nu {
+                    m[(i, nx + j)] = Complex::new(v.bu[(i, j)], 0.0);
+                }
+            }
+            for i in 0..ny {
+                for j in 0..nx {
+                    m[(nx + i, j)] = Complex::new(v.cy[(i, j)], 0.0);
+                }
+            }
+            if let Some((lo, hi)) = rank_deficiency(m, nx + ny) {
+                let why = if nu < ny {
+                    format!(": nu = {nu} inputs cannot steer ny = {ny} outputs independently")
+                } else {
+                    String::new()
+                };
+                return Err(Error::Model(format!(
+                    "the outputs cannot be regulated at vertex {vertex} (θ = {:?}): the PBH test \
+                     rank [[A − I, B_u], [C_y, 0]] = nx + ny = {} of the integral action (μ = 1) \
+                     fails{why}: smallest/largest singular value {lo:.3e}/{hi:.3e} ≤ {PBH_TOL:e} \
+                     after row/column equilibration. The integrator states ζ cannot be \
+                     stabilized, so the LMI has no solution: check B_u and C_y at that vertex",
+                    self.vertex_theta(l),
+                    nx + ny
+                )));
+            }
+        }
+        Ok(())
     }
 
     /// State dimension `nx`.

@@ -147,7 +147,7 @@ pub fn sweep(
             let point = match synthesize(&sc.model, &sc.graph, &design) {
                 Err(e) => {
                     let status = match &e {
-                        Error::Synthesis { status, .. } => status.clone(),
+                        Error::Synthesis { failure, .. } => failure.status().to_string(),
                         _ => "error".into(),
                     };
                     SweepPoint {

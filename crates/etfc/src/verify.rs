@@ -388,7 +388,10 @@ fn gains_certificate(
     backoffs.extend(BACKOFF_SCHEDULE.iter().copied().filter(|&b| b > first));
     let solve = |p: ConicProblem<'_>| {
         conic::solve(&p).map_err(|m| Error::Synthesis {
-            status: "solver-failure".into(),
+            failure: crate::synthesis::SynthesisFailure::Solver {
+                stage: crate::synthesis::Stage::Verification,
+                cause: crate::synthesis::SolverCause::ClarabelSetup(m.clone()),
+            },
             message: m,
         })
     };

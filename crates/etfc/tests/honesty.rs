@@ -305,7 +305,8 @@ fn run_case(case: &str, model: &LpvModel, graph: &Graph, d: &Design, expect: Exp
             }
             o.synth = Some(s);
         }
-        Ok(Err(Error::Synthesis { status, message })) => {
+        Ok(Err(Error::Synthesis { failure, message })) => {
+            let status = failure.status().to_string();
             o.row.outcome = format!("Err({status})");
             if status.trim().is_empty() || message.trim().len() < 20 {
                 o.problems.push(format!(
@@ -578,7 +579,8 @@ fn no_false_infeasibility_claims_on_equivalent_models() {
     let d = Design::default();
     let mut wrong = Vec::new();
     for (case, scaled, _, _, _) in equivalent_cases() {
-        if let Err(Error::Synthesis { status, message }) = synthesize(&scaled, &graph, &d) {
+        if let Err(Error::Synthesis { failure, message }) = synthesize(&scaled, &graph, &d) {
+            let status = failure.status();
             eprintln!("{case}: {status}: {message}");
             if status == "infeasible" {
                 wrong.push(format!("{case}: {message}"));
@@ -602,7 +604,8 @@ fn sigma_above_the_limit_is_reported_as_infeasible() {
     for sigma in [1.001 / 9.0, 1.0 / 9.0, 0.2, 1.0] {
         let d = design(|d| d.sigma = sigma);
         match synthesize(&paper_model(), &graph, &d) {
-            Err(Error::Synthesis { status, message }) => {
+            Err(Error::Synthesis { failure, message }) => {
+                let status = failure.status();
                 assert_eq!(status, "infeasible", "σ = {sigma}: {message}");
                 assert!(message.contains("σ·λN²"), "σ = {sigma}: {message}");
             }

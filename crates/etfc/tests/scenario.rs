@@ -512,7 +512,8 @@ fn two_scheduling_variables_synthesize_or_fail_cleanly() {
             assert_eq!(syn.gains.vertices[1].theta, vec![1.0, 0.0]);
             assert_eq!(syn.gains.vertices[2].theta, vec![-1.0, 5.0]);
         }
-        Err(Error::Synthesis { status, .. }) => {
+        Err(Error::Synthesis { failure, .. }) => {
+            let status = failure.status();
             assert!(!status.is_empty());
         }
         Err(e) => panic!("expected a certified controller or Error::Synthesis, got {e:?}"),

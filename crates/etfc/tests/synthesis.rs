@@ -989,7 +989,8 @@ fn sigma_lambda_squared_above_one_is_infeasible() {
             ..paper_design()
         };
         match synthesize(&paper_model(), &paper_graph(), &d) {
-            Err(Error::Synthesis { status, message }) => {
+            Err(Error::Synthesis { failure, message }) => {
+                let status = failure.status();
                 assert_eq!(status, "infeasible", "{obj:?}: {message}");
                 assert_contains(&message, "σ·λN²");
                 assert_contains(&message, "1.8");

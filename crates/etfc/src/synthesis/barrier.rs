@@ -217,6 +217,32 @@ pub fn minimize(
     }
 }
 
+/// Phase I only (module documentation): a strictly feasible point of every
+/// block, from `v = 0`, or why there is none ([`BarrierError::Infeasible`] is a
+/// proof). `obj` is the variable of the bound block (the objective of a later
+/// [`minimize`]); returns the point and the Newton iterations used.
+pub fn feasible_point(
+    blocks: &[AffineLmi],
+    n_vars: usize,
+    obj: usize,
+    tol: f64,
+) -> Result<(Vec<f64>, usize), BarrierError> {
+    if obj >= n_vars || blocks.is_empty() || !(tol.is_finite() && tol > 0.0) {
+        return Err(invalid(format!(
+            "phase I with obj = {obj}, n_vars = {n_vars}, {} blocks, tol = {tol}",
+            blocks.len()
+        )));
+    }
+    Prepared::new(blocks, n_vars).map_err(|(b, m)| invalid(format!("block {b}: {m}")))?;
+    let v0 = vec![0.0; n_vars];
+    if center::strictly_feasible(blocks, &v0).is_ok() {
+        return Ok((v0, 0));
+    }
+    let mut iterations = 0;
+    let v = phase_one(blocks, n_vars, obj, &v0, tol, &mut iterations)?;
+    Ok((v, iterations))
+}
+
 fn invalid(m: String) -> BarrierError {
     BarrierError::Stalled(format!("invalid input: {m}"))
 }

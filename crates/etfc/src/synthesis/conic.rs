@@ -88,8 +88,8 @@ pub struct ConicProblem<'a> {
 /// What Clarabel returned.
 #[derive(Debug, Clone)]
 pub struct ConicOutcome {
-    /// Clarabel's status, as its `Debug` name (`Solved`, `PrimalInfeasible`, …).
-    pub status: String,
+    /// Clarabel's status (`Solved`, `PrimalInfeasible`, …).
+    pub status: SolverStatus,
     /// Whether the status is `Solved` or `AlmostSolved`.
     pub solved: bool,
     /// Whether Clarabel reported (almost) primal infeasibility.
@@ -117,8 +117,15 @@ fn single_threaded_blas() {
     ONCE.call_once(|| unsafe { openblas_set_num_threads(1) });
 }
 
-/// Builds the problem data and calls Clarabel.
+/// Builds the problem data and calls Clarabel (no time limit).
 pub fn solve(p: &ConicProblem<'_>) -> Result<ConicOutcome, String> {
+    solve_within(p, f64::INFINITY)
+}
+
+/// [`solve`] with Clarabel's wall-time limit `seconds` (it then stops with
+/// [`SolverStatus::MaxTime`]); the answer is the same as [`solve`]'s whenever the
+/// limit is not reached.
+pub fn solve_within(p: &ConicProblem<'_>, seconds: f64) -> Result<ConicOutcome, String> {
     single_threaded_blas();
     let started = Instant::now();
     let extra = usize::from(p.objective == ConicObjective::MaxMargin);
@@ -214,6 +221,7 @@ pub fn solve(p: &ConicProblem<'_>) -> Result<ConicOutcome, String> {
     let settings = DefaultSettingsBuilder::default()
         .verbose(false)
         .max_iter(200)
+        .time_limit(seconds.max(0.0))
         .build()
         .map_err(|e| format!("Clarabel settings: {e:?}"))?;
     let mut solver = DefaultSolver::new(&pm, &q, &a, &b, &cones, settings)
@@ -233,7 +241,7 @@ pub fn solve(p: &ConicProblem<'_>) -> Result<ConicOutcome, String> {
         p.margin
     };
     Ok(ConicOutcome {
-        status: format!("{status:?}"),
+        status,
         solved,
         infeasible,
         iterations: sol.iterations,

@@ -33,13 +33,17 @@
 //! centre) also gets the agreement LMIs of [`lmi`] in the same `G1`, `K1` and one
 //! new `Q`, and the check verifies them. Off by default and for the paper scenario.
 
+pub mod balance;
 pub mod barrier;
 pub mod center;
 pub mod check;
 pub mod conic;
+pub mod failure;
 pub mod lmi;
 
+pub use balance::Balancing;
 pub use check::{CheckReport, CERT_TOL};
+pub use failure::{InfeasibilityProof, Limit, SolverCause, Stage, SynthesisFailure};
 pub use lmi::{AffineLmi, Certificate, LmiProblem};
 
 use crate::error::{Error, Result};
@@ -47,6 +51,7 @@ use crate::gains::{Gains, VertexGains};
 use crate::graph::Graph;
 use crate::model::LpvModel;
 use conic::{ConicObjective, ConicOutcome, ConicProblem};
+use failure::SolverStatus;
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
@@ -225,8 +230,10 @@ impl Design {
 /// Solver bookkeeping.
 #[derive(Debug, Clone, Serialize)]
 pub struct SolverReport {
-    /// Status of the last Clarabel solve.
-    pub status: String,
+    /// Status of the last Clarabel solve (None: no Clarabel solve; written
+    /// as its name, or `""` for none).
+    #[serde(serialize_with = "status_name")]
+    pub status: Option<SolverStatus>,
     /// Interior-point iterations over all Clarabel solves.
     pub iterations: u32,
     /// Number of Clarabel solves (back-offs and phase-I included).
@@ -248,6 +255,13 @@ pub struct SolverReport {
     pub barrier_seconds: f64,
     /// Certified duality gap of γ_min² from the barrier method (NaN otherwise).
     pub barrier_gap: f64,
+}
+
+fn status_name<S: serde::Serializer>(
+    s: &Option<SolverStatus>,
+    ser: S,
+) -> std::result::Result<S::Ok, S::Error> {
+    ser.serialize_str(&s.map_or(String::new(), |s| s.to_string()))
 }
 
 /// A certified controller.
@@ -275,6 +289,8 @@ pub struct Synthesis {
     pub solver: SolverReport,
     /// The independent check.
     pub check: CheckReport,
+    /// Which design step produced it, and why (docs/synthesis.md).
+    pub step: StepReport,
     /// Total wall time of the synthesis, seconds.
     pub solve_seconds: f64,
     /// The problem that was solved (for re-checks and H∞ analysis).
@@ -316,16 +332,129 @@ pub fn problem_size(model: &LpvModel, graph: &Graph, design: &Design) -> Result<
     })
 }
 
-fn gains_from(p: &LmiProblem, model: &LpvModel, c: &Certificate, sigma: f64) -> Result<Gains> {
+/// Wall-time budget of one synthesis, seconds: Clarabel gets what is left of it
+/// as its time limit, and no fallback step starts after it
+/// ([`Limit::Time`]). Iterations are bounded as well (Clarabel 200 per solve,
+/// [`barrier::MAX_NEWTON`], 200 Newton steps for the centre).
+pub const TIME_LIMIT_SECONDS: f64 = 20.0;
+
+/// The structural norm bounds of the bounded centre: `c = BOUND_FACTOR ×` the
+/// norms at the first strictly feasible point (docs/synthesis.md).
+pub const BOUND_FACTOR: f64 = 10.0;
+
+/// Relative margins `ε` of the feasibility objective after the published
+/// absolute one: every LMI must satisfy `F − ε·Diag(F) ⪰ 0`, i.e. its
+/// Jacobi-scaled smallest eigenvalue `≥ ε`, which is what the independent check
+/// certifies (it needs `>` [`CERT_TOL`]).
+pub const RELATIVE_MARGINS: [f64; 4] = [1e-8, 1e-6, 1e-4, 1e-2];
+
+/// Which step of the synthesis produced the controller (docs/synthesis.md).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+#[non_exhaustive]
+pub enum DesignStep {
+    /// The default: decay rate, γ_min(r), back-off δ, analytic centre.
+    Centered,
+    /// The same with structural norm bounds on `S`, `G`, `K` (the centre of a
+    /// bounded set always exists), at a per-problem decay rate if needed.
+    CenteredBounded,
+    /// The bounded min-γ point with `t` backed off to `((1 + δ)·γ_min)²`.
+    MinGammaBackoff,
+    /// A strictly feasible point of the published LMI (relative margins).
+    Feasibility,
+    /// The `min-gamma` objective as requested.
+    MinGamma,
+}
+
+impl DesignStep {
+    /// The name used in files and messages.
+    pub fn name(self) -> &'static str {
+        match self {
+            DesignStep::Centered => "centered",
+            DesignStep::CenteredBounded => "centered-bounded",
+            DesignStep::MinGammaBackoff => "min-gamma-backoff",
+            DesignStep::Feasibility => "feasibility",
+            DesignStep::MinGamma => "min-gamma",
+        }
+    }
+}
+
+/// The norm bounds `‖S‖, ‖G1^l‖, ‖G2^l‖ < c_sg`, `‖K1^l‖ < c_k` of the bounded steps.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct NormBounds {
+    /// Bound on the spectral norms of `S`, `G1^l` and `G2^l`.
+    pub c_sg: f64,
+    /// Bound on the spectral norms of `K1^l`.
+    pub c_k: f64,
+}
+
+/// The per-problem decay rate (when the default `r` is proven infeasible).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct DecaySearch {
+    /// The decay rate proven infeasible by phase I.
+    pub infeasible_at: f64,
+    /// The best decay rate found feasible by bisection (None: only `r = 1`).
+    pub best: Option<f64>,
+    /// The decay rate used (None: `r = 1`, the published LMI).
+    pub chosen: Option<f64>,
+    /// Phase-I runs of the search.
+    pub phase1_runs: usize,
+}
+
+/// How the controller was obtained: the step, why, and what was tried before.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StepReport {
+    /// The step that produced the certified controller.
+    pub step: DesignStep,
+    /// Why this step was used.
+    pub why: String,
+    /// Earlier steps and why each failed (empty for the first).
+    pub tried: Vec<String>,
+    /// The norm bounds, for the bounded steps.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub norm_bounds: Option<NormBounds>,
+    /// The decay-rate search, if the default rate was infeasible.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub decay_search: Option<DecaySearch>,
+    /// The balancing of the model, if it was applied.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub balancing: Option<Balancing>,
+    /// What the margin of the accepted solve means.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub margin: Option<String>,
+}
+
+fn synthesis_error(failure: SynthesisFailure, message: impl Into<String>) -> Error {
+    Error::Synthesis {
+        failure,
+        message: message.into(),
+    }
+}
+
+/// A failure with its message (not yet an [`Error`]).
+type StepError = (SynthesisFailure, String);
+
+fn into_error(e: StepError) -> Error {
+    synthesis_error(e.0, e.1)
+}
+
+fn gains_from(
+    p: &LmiProblem,
+    model: &LpvModel,
+    c: &Certificate,
+    sigma: f64,
+) -> Result<Gains, StepError> {
     let mut vertices = Vec::with_capacity(p.s);
     for l in 0..p.s {
-        let g1inv = c.g1[l]
-            .clone()
-            .try_inverse()
-            .ok_or_else(|| Error::Synthesis {
-                status: "check-failed".into(),
-                message: format!("G1 at vertex {} is singular: no gains K1·G1⁻¹", l + 1),
-            })?;
+        let Some(g1inv) = c.g1[l].clone().try_inverse() else {
+            let m = format!("G1 at vertex {} is singular: no gains K1·G1⁻¹", l + 1);
+            return Err((
+                SynthesisFailure::CheckFailed {
+                    items: vec![m.clone()],
+                },
+                m,
+            ));
+        };
         let f = &c.k1[l] * g1inv;
         vertices.push(VertexGains {
             theta: model.vertex_theta(l),
@@ -371,68 +500,1039 @@ fn infeasible_message(design: &Design, l2: f64, ln: f64, what: &str) -> String {
     msg
 }
 
-/// Clarabel says "infeasible": report it as proven only when it is — σ·λN² ≥ 1
-/// (the e→η̂ block), or the barrier method's phase I proves it with a dual
-/// certificate; otherwise it is a solver failure (badly scaled models can make
-/// Clarabel claim infeasibility of a feasible problem).
-fn clarabel_infeasible(
-    blocks: &[AffineLmi],
-    n: usize,
-    ti: usize,
-    design: &Design,
-    l2: f64,
-    ln: f64,
-    status: &str,
-) -> Error {
-    let proven = design.sigma * ln * ln >= 1.0
-        || matches!(
-            barrier::minimize(blocks, n, ti, None, BARRIER_TOL),
-            Err(barrier::BarrierError::Infeasible)
-        );
-    if proven {
-        Error::Synthesis {
-            status: "infeasible".into(),
-            message: infeasible_message(design, l2, ln, status),
-        }
+/// The proof that goes with an infeasibility at decay rate `r`.
+fn proof(design: &Design, ln: f64, r: Option<f64>) -> InfeasibilityProof {
+    let v = design.sigma * ln * ln;
+    if v >= 1.0 {
+        InfeasibilityProof::TriggerBlock { sigma_lambda_n2: v }
     } else {
-        Error::Synthesis {
-            status: "solver-failure".into(),
-            message: format!(
-                "Clarabel reports the LMI (M4i1) infeasible ({status}), but this is not proven: \
-                 the barrier method's phase I found no certificate of infeasibility. The model \
-                 may be badly scaled (entries spanning many decades): try rescaling states, \
-                 inputs or outputs to O(1) units"
-            ),
-        }
+        InfeasibilityProof::PhaseOne { decay_rate: r }
     }
 }
 
-struct Solves {
+/// Bookkeeping of one synthesis: the model (original and balanced), the design,
+/// the graph's eigenvalues, the Clarabel solves and the time budget.
+struct Run<'a> {
+    model: &'a LpvModel,
+    work: &'a LpvModel,
+    balance: Option<&'a Balancing>,
+    design: &'a Design,
+    l2: f64,
+    ln: f64,
+    started: Instant,
     iterations: u32,
     solves: usize,
     seconds: f64,
-    last_status: String,
+    last_status: Option<SolverStatus>,
+    barrier_report: Option<(usize, f64, f64)>,
 }
 
-impl Solves {
-    fn run(&mut self, p: &ConicProblem<'_>) -> Result<ConicOutcome> {
-        let out = conic::solve(p).map_err(|m| Error::Synthesis {
-            status: "solver-failure".into(),
-            message: m,
+/// An answer that passed the independent check in the original coordinates.
+struct Accepted {
+    cert: Certificate,
+    q: Option<DMatrix<f64>>,
+    gains: Gains,
+    report: CheckReport,
+    problem: LmiProblem,
+}
+
+/// What one centred attempt produced (also on failure: the min-t point).
+#[derive(Default)]
+struct Reached {
+    /// The min-t point and `t_c`.
+    min_point: Option<(Vec<f64>, f64)>,
+}
+
+struct Centred {
+    x: Vec<f64>,
+    gamma_min: f64,
+    newton: center::NewtonOutcome,
+}
+
+impl Run<'_> {
+    fn remaining(&self) -> f64 {
+        TIME_LIMIT_SECONDS - self.started.elapsed().as_secs_f64()
+    }
+
+    fn out_of_time(&self, stage: Stage) -> Result<(), StepError> {
+        if self.remaining() <= 0.0 {
+            return Err((
+                SynthesisFailure::Limit {
+                    stage,
+                    limit: Limit::Time {
+                        seconds: TIME_LIMIT_SECONDS,
+                    },
+                },
+                format!(
+                    "the synthesis used its time budget of {TIME_LIMIT_SECONDS} s before \
+                     {} finished",
+                    stage.name()
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    fn problem(&self, model: &LpvModel, r: Option<f64>) -> LmiProblem {
+        let d = self.design;
+        let p = LmiProblem::new(
+            model,
+            &[self.l2, self.ln],
+            d.sigma,
+            d.alpha_z,
+            d.beta_z,
+            d.include_disturbance,
+            r,
+        );
+        if d.stabilize_agreement {
+            p.with_agreement(model)
+        } else {
+            p
+        }
+    }
+
+    fn clarabel(&mut self, stage: Stage, p: &ConicProblem<'_>) -> Result<ConicOutcome, StepError> {
+        self.out_of_time(stage)?;
+        let out = conic::solve_within(p, self.remaining()).map_err(|m| {
+            (
+                SynthesisFailure::Solver {
+                    stage,
+                    cause: SolverCause::ClarabelSetup(m.clone()),
+                },
+                m,
+            )
         })?;
         self.iterations += out.iterations;
         self.solves += 1;
         self.seconds += out.seconds;
-        self.last_status = out.status.clone();
+        self.last_status = Some(out.status);
         Ok(out)
+    }
+
+    /// Clarabel says "infeasible": proven only when σ·λN² ≥ 1 or the barrier
+    /// method's phase I proves it with a dual certificate; otherwise a solver
+    /// failure (badly scaled models can make Clarabel claim infeasibility of a
+    /// feasible problem).
+    fn clarabel_infeasible(
+        &self,
+        blocks: &[AffineLmi],
+        n: usize,
+        ti: usize,
+        r: Option<f64>,
+        status: SolverStatus,
+    ) -> StepError {
+        let d = self.design;
+        let proven = d.sigma * self.ln * self.ln >= 1.0
+            || matches!(
+                barrier::minimize(blocks, n, ti, None, BARRIER_TOL),
+                Err(barrier::BarrierError::Infeasible)
+            );
+        if proven {
+            (
+                SynthesisFailure::Infeasible(proof(d, self.ln, r)),
+                infeasible_message(d, self.l2, self.ln, &status.to_string()),
+            )
+        } else {
+            (
+                SynthesisFailure::Solver {
+                    stage: Stage::GammaMin,
+                    cause: SolverCause::UnprovenInfeasibility(status),
+                },
+                format!(
+                    "Clarabel reports the LMI (M4i1) infeasible ({status}), but this is not \
+                     proven: the barrier method's phase I found no certificate of \
+                     infeasibility. The model may be badly scaled (entries spanning many \
+                     decades): try rescaling states, inputs or outputs to O(1) units"
+                ),
+            )
+        }
+    }
+
+    /// Unscales, reads off the gains and runs the independent check in the
+    /// original coordinates. Non-finite values are a solver failure, never
+    /// passed to the check.
+    fn accept(&self, p_work: LmiProblem, x: &[f64]) -> Result<Accepted, StepError> {
+        let nonfinite = |item: &'static str| {
+            (
+                SynthesisFailure::Solver {
+                    stage: Stage::Gains,
+                    cause: SolverCause::NonFinite { item },
+                },
+                format!("the solver returned a non-finite {item}"),
+            )
+        };
+        let ti = p_work.t_index();
+        if !x[ti].is_finite() {
+            return Err(nonfinite("γ"));
+        }
+        if x.iter().any(|v| !v.is_finite()) {
+            return Err(nonfinite("certificate"));
+        }
+        let cert = p_work.unpack(x);
+        let q = p_work.unpack_q(x);
+        let (cert, q, problem) = match self.balance {
+            None => (cert, q, p_work),
+            Some(b) => {
+                let (c, q) = b.unscale(p_work.ny, &cert, q.as_ref());
+                let p = self.problem(self.model, p_work.decay_rate);
+                (c, q, p)
+            }
+        };
+        let finite = |m: &DMatrix<f64>| m.iter().all(|v| v.is_finite());
+        if !(finite(&cert.s)
+            && cert.g1.iter().all(finite)
+            && cert.g2.iter().all(finite)
+            && cert.k1.iter().all(finite)
+            && q.as_ref().is_none_or(finite))
+        {
+            return Err(nonfinite("certificate"));
+        }
+        let gains = gains_from(&problem, self.model, &cert, self.design.sigma)?;
+        if gains
+            .vertices
+            .iter()
+            .any(|v| !(finite(&v.fx) && finite(&v.fzeta)))
+        {
+            return Err(nonfinite("gain"));
+        }
+        let report = check::check_with_q(self.model, &problem, Some(&cert), q.as_ref(), &gains);
+        if !report.passed {
+            let msg = format!(
+                "the answer failed the independent check: {}",
+                report.failures.join("; ")
+            );
+            return Err((
+                SynthesisFailure::CheckFailed {
+                    items: report.failures.clone(),
+                },
+                msg,
+            ));
+        }
+        Ok(Accepted {
+            cert,
+            q,
+            gains,
+            report,
+            problem,
+        })
+    }
+
+    /// The centred design at the problem `p` (steps 2–4 of the module docs).
+    /// With `bounds` (extra blocks on `S`, `G`, `K`) and `start` (strictly
+    /// feasible for every block) it is the bounded variant; without, it is the
+    /// published default path, unchanged.
+    fn centred(
+        &mut self,
+        p: &LmiProblem,
+        blocks: &[AffineLmi],
+        start: Option<&[f64]>,
+        reached: &mut Reached,
+    ) -> Result<Centred, StepError> {
+        let n = p.n_vars();
+        let ti = p.t_index();
+        let r = p.decay_rate;
+        let design = self.design;
+        // Step 2: γ_min(r), by the path-following barrier method (a certified
+        // duality gap), with Clarabel as the fallback when it reports trouble.
+        let (x_min, barrier_used) = match barrier::minimize(blocks, n, ti, start, BARRIER_TOL) {
+            Ok(b) => {
+                self.barrier_report = Some((b.iterations, b.seconds, b.gap));
+                (b.x, true)
+            }
+            Err(barrier::BarrierError::Infeasible) => {
+                return Err((
+                    SynthesisFailure::Infeasible(proof(design, self.ln, r)),
+                    infeasible_message(
+                        design,
+                        self.l2,
+                        self.ln,
+                        "phase I proved no strictly feasible point exists",
+                    ),
+                ))
+            }
+            Err(_) => {
+                let out = self.clarabel(
+                    Stage::GammaMin,
+                    &ConicProblem {
+                        n_vars: n,
+                        blocks,
+                        margin: 0.0,
+                        lower_bounds: vec![],
+                        equalities: vec![],
+                        objective: ConicObjective::Minimize(ti),
+                    },
+                )?;
+                if out.infeasible {
+                    return Err(self.clarabel_infeasible(blocks, n, ti, r, out.status));
+                }
+                if !out.solved {
+                    return Err((
+                        SynthesisFailure::from_clarabel(Stage::GammaMin, out.status),
+                        format!(
+                            "Clarabel stopped with status {} while computing γ_min(r) for r = {}; \
+                             try a decay rate closer to 1 or rescale the model",
+                            out.status,
+                            r.unwrap_or(1.0)
+                        ),
+                    ));
+                }
+                (out.x, false)
+            }
+        };
+        let _ = barrier_used;
+        let t_min = x_min[ti].max(0.0);
+        let gmin = t_min.sqrt();
+        let t_c = ((1.0 + design.backoff) * gmin).powi(2);
+        if !(t_c.is_finite()) {
+            return Err((
+                SynthesisFailure::Solver {
+                    stage: Stage::GammaMin,
+                    cause: SolverCause::NonFinite { item: "γ" },
+                },
+                format!("γ_min(r) is not finite ({gmin})"),
+            ));
+        }
+        reached.min_point = Some((x_min.clone(), t_c));
+        // Step 4: the analytic centre at fixed t, started at the γ_min point
+        // with t raised (strictly feasible when δ > 0), or at a max-margin point.
+        let mut fixed = blocks.to_vec();
+        for b in &mut fixed {
+            b.fix_variable(ti, t_c);
+        }
+        let free: Vec<usize> = (0..n).filter(|&k| k != ti).collect();
+        let reduce = |x: &[f64]| -> Vec<f64> { free.iter().map(|&k| x[k]).collect() };
+        let mut start = reduce(&x_min);
+        let max_margin = ConicProblem {
+            n_vars: n,
+            blocks,
+            margin: 0.0,
+            lower_bounds: vec![],
+            equalities: vec![(ti, t_c)],
+            objective: ConicObjective::MaxMargin,
+        };
+        if center::strictly_feasible(&fixed, &start).is_err() {
+            let mm = self.clarabel(Stage::Interior, &max_margin)?;
+            if !mm.solved || !(mm.margin_value > 0.0) {
+                return Err((
+                    SynthesisFailure::Solver {
+                        stage: Stage::Interior,
+                        cause: if mm.solved {
+                            SolverCause::NoInteriorPoint
+                        } else {
+                            SolverCause::Clarabel(mm.status)
+                        },
+                    },
+                    format!(
+                        "no strictly feasible point at γ = (1 + δ)·γ_min = {:.6} (Clarabel: \
+                         {}, margin {:.3e}); try a larger backoff δ",
+                        t_c.sqrt(),
+                        mm.status,
+                        mm.margin_value
+                    ),
+                ));
+            }
+            start = reduce(&mm.x);
+        }
+        // Renumber variables of the fixed blocks to the reduced vector.
+        let mut map = vec![usize::MAX; n];
+        for (j, &k) in free.iter().enumerate() {
+            map[k] = j;
+        }
+        for b in &mut fixed {
+            for (k, _) in &mut b.terms {
+                *k = map[*k];
+            }
+        }
+        let nw = match center::analytic_center(&fixed, &start, 1e-9, 200) {
+            Ok(nw) => nw,
+            // Started next to the boundary the Hessian can be numerically
+            // singular: restart from Clarabel's max-margin point at the same t.
+            Err(first) => {
+                let mm = self.clarabel(Stage::Centre, &max_margin)?;
+                let retry = if mm.solved && mm.margin_value > 0.0 {
+                    center::analytic_center(&fixed, &reduce(&mm.x), 1e-9, 200)
+                } else {
+                    Err(first.clone())
+                };
+                retry.map_err(|e| {
+                    (
+                        SynthesisFailure::Solver {
+                            stage: Stage::Centre,
+                            cause: SolverCause::Newton(e.clone()),
+                        },
+                        format!(
+                            "the analytic centre (Newton) did not converge: {first:?}, then \
+                             {e:?} from a max-margin start; with a decay rate r the feasible \
+                             set is bounded, so try r further from 1 or a larger backoff δ"
+                        ),
+                    )
+                })?
+            }
+        };
+        let mut x = vec![0.0; n];
+        for (j, &k) in free.iter().enumerate() {
+            x[k] = nw.v[j];
+        }
+        x[ti] = t_c;
+        Ok(Centred {
+            x,
+            gamma_min: gmin,
+            newton: nw,
+        })
+    }
+
+    /// Whether the LMI at decay rate `r` has a strictly feasible point (phase I):
+    /// `Ok(Some(point))`, `Ok(None)` (proven infeasible), or undecided.
+    fn feasible_at(&self, r: Option<f64>) -> Result<Option<Vec<f64>>, barrier::BarrierError> {
+        let p = self.problem(self.work, r);
+        match barrier::feasible_point(&p.blocks(), p.n_vars(), p.t_index(), BARRIER_TOL) {
+            Ok((x, _)) => Ok(Some(x)),
+            Err(barrier::BarrierError::Infeasible) => Ok(None),
+            Err(e) => Err(e),
+        }
+    }
+
+    /// The per-problem decay rate after `r0` was proven infeasible: the published
+    /// LMI (`r = 1`) first (infeasible there is the proof), then a bisection on
+    /// `−log10(1 − r)` for the best `r*`, backed off to `1 − (1 − r*)/2`.
+    fn decay_search(&self, r0: f64) -> Result<(DecaySearch, Vec<f64>), StepError> {
+        let mut runs = 1;
+        let at_one = match self.feasible_at(None) {
+            Ok(Some(x)) => x,
+            Ok(None) => {
+                return Err((
+                    SynthesisFailure::Infeasible(proof(self.design, self.ln, None)),
+                    infeasible_message(
+                        self.design,
+                        self.l2,
+                        self.ln,
+                        &format!(
+                            "phase I proved no strictly feasible point exists at r = {r0} and \
+                             for the published LMI, r = 1"
+                        ),
+                    ),
+                ))
+            }
+            Err(e) => {
+                return Err((
+                    SynthesisFailure::Solver {
+                        stage: Stage::DecayRate,
+                        cause: SolverCause::Barrier(e.clone()),
+                    },
+                    format!(
+                        "the decay rate r = {r0} is proven infeasible, and phase I could not \
+                         decide the published LMI (r = 1): {e}"
+                    ),
+                ))
+            }
+        };
+        let u = |r: f64| -(1.0 - r).log10();
+        let (mut lo, mut hi) = (u(r0), 6.0);
+        let mut best: Option<(f64, Vec<f64>)> = None;
+        runs += 1;
+        if let Ok(Some(x)) = self.feasible_at(Some(1.0 - 10f64.powf(-hi))) {
+            best = Some((hi, x));
+            for _ in 0..5 {
+                if self.remaining() <= 0.0 {
+                    break;
+                }
+                let mid = 0.5 * (lo + hi);
+                runs += 1;
+                match self.feasible_at(Some(1.0 - 10f64.powf(-mid))) {
+                    Ok(Some(x)) => {
+                        hi = mid;
+                        best = Some((mid, x));
+                    }
+                    _ => lo = mid,
+                }
+            }
+        }
+        Ok(match best {
+            Some((h, x)) => {
+                let r_best = 1.0 - 10f64.powf(-h);
+                let chosen = 1.0 - 0.5 * (1.0 - r_best);
+                (
+                    DecaySearch {
+                        infeasible_at: r0,
+                        best: Some(r_best),
+                        chosen: Some(chosen),
+                        phase1_runs: runs,
+                    },
+                    x,
+                )
+            }
+            None => (
+                DecaySearch {
+                    infeasible_at: r0,
+                    best: None,
+                    chosen: None,
+                    phase1_runs: runs,
+                },
+                at_one,
+            ),
+        })
+    }
+}
+
+/// Spectral norm of a matrix (largest singular value).
+fn norm2(m: &DMatrix<f64>) -> f64 {
+    if m.is_empty() {
+        return 0.0;
+    }
+    m.clone().singular_values().max()
+}
+
+/// The norm-bound blocks `c_sg·I − S ≻ 0`, `[[c I, M], [Mᵀ, c I]] ≻ 0` for
+/// `M = G1^l, G2^l` (`c_sg`) and `K1^l` (`c_k`), in `p`'s variable layout.
+fn bound_blocks(p: &LmiProblem, b: NormBounds) -> Vec<AffineLmi> {
+    let mut out = Vec::new();
+    let n = p.npsi;
+    let mut terms = Vec::new();
+    let mut k = 0;
+    for j in 0..n {
+        for i in 0..=j {
+            terms.push((k, vec![(j, i, -1.0)]));
+            k += 1;
+        }
+    }
+    out.push(AffineLmi {
+        constant: DMatrix::identity(n, n) * b.c_sg,
+        terms,
+    });
+    let n1 = p.nx + p.ny;
+    let matrix_bound = |off: usize, rows: usize, cols: usize, c: f64| {
+        let mut terms = Vec::new();
+        for cc in 0..cols {
+            for r in 0..rows {
+                terms.push((off + cc * rows + r, vec![(rows + cc, r, 1.0)]));
+            }
+        }
+        AffineLmi {
+            constant: DMatrix::identity(rows + cols, rows + cols) * c,
+            terms,
+        }
+    };
+    for l in 0..p.s {
+        let off = p.vertex_offset(l);
+        out.push(matrix_bound(off, n1, n1, b.c_sg));
+        out.push(matrix_bound(off + n1 * n1, p.ny, p.ny, b.c_sg));
+        out.push(matrix_bound(off + n1 * n1 + p.ny * p.ny, p.nu, n1, b.c_k));
+    }
+    out
+}
+
+/// The bounds `BOUND_FACTOR ×` the norms of `S`, `G`, `K` at the point `x`.
+fn bounds_from(p: &LmiProblem, x: &[f64]) -> NormBounds {
+    let c = p.unpack(x);
+    let mut sg = norm2(&c.s);
+    let mut k = 0.0f64;
+    for l in 0..p.s {
+        sg = sg.max(norm2(&c.g1[l])).max(norm2(&c.g2[l]));
+        k = k.max(norm2(&c.k1[l]));
+    }
+    let c_sg = BOUND_FACTOR * sg;
+    let c_k = if k > 1e-12 * sg { BOUND_FACTOR * k } else { c_sg };
+    NormBounds { c_sg, c_k }
+}
+
+/// `F − ε·Diag(F)` for every block: `⪰ 0` iff the Jacobi-scaled smallest
+/// eigenvalue is `≥ ε` (a relative margin; affine in the variables).
+fn relative_margin(blocks: &[AffineLmi], eps: f64) -> Vec<AffineLmi> {
+    blocks
+        .iter()
+        .map(|b| {
+            let mut b = b.clone();
+            for i in 0..b.dim() {
+                b.constant[(i, i)] *= 1.0 - eps;
+            }
+            for (_, entries) in &mut b.terms {
+                for e in entries.iter_mut() {
+                    if e.0 == e.1 {
+                        e.2 *= 1.0 - eps;
+                    }
+                }
+            }
+            b
+        })
+        .collect()
+}
+
+/// The outcome of the objective-specific part: the accepted answer and how.
+struct Outcome {
+    accepted: Accepted,
+    gamma_min: Option<f64>,
+    margin: f64,
+    newton: Option<center::NewtonOutcome>,
+    step: StepReport,
+}
+
+fn step_report(step: DesignStep, why: impl Into<String>, tried: Vec<String>) -> StepReport {
+    StepReport {
+        step,
+        why: why.into(),
+        tried,
+        norm_bounds: None,
+        decay_search: None,
+        balancing: None,
+        margin: None,
+    }
+}
+
+/// The `centered` objective with its documented fallbacks (docs/synthesis.md):
+/// centred → centred with norm bounds (at a per-problem decay rate if the
+/// default one is infeasible) → min-γ with back-off → feasibility.
+fn centred_chain<'a>(
+    run: &mut Run<'a>,
+    balanced: Option<(&'a LpvModel, &'a Balancing)>,
+) -> Result<Outcome, StepError> {
+    let design = run.design;
+    let r0 = design.decay_rate.unwrap_or(DEFAULT_DECAY_RATE);
+    let mut tried = Vec::new();
+    // Step A: the default path, unchanged (the paper scenario takes it).
+    let p = run.problem(run.work, Some(r0));
+    let blocks = p.blocks();
+    let mut reached = Reached::default();
+    let first = run.centred(&p, &blocks, None, &mut reached);
+    let mut last_err = match first {
+        Ok(c) => match run.accept(p, &c.x) {
+            Ok(a) => {
+                return Ok(Outcome {
+                    accepted: a,
+                    gamma_min: Some(c.gamma_min),
+                    margin: 0.0,
+                    newton: Some(c.newton),
+                    step: step_report(
+                        DesignStep::Centered,
+                        format!("the default: decay rate r = {r0}, analytic centre at (1 + δ)·γ_min"),
+                        vec![],
+                    ),
+                })
+            }
+            Err(e) => e,
+        },
+        Err(e) => e,
+    };
+    tried.push(format!("centered (r = {r0}): {}", last_err.1));
+    let proven_infeasible = matches!(last_err.0, SynthesisFailure::Infeasible(_));
+    if proven_infeasible && (design.decay_rate.is_some() || design.sigma * run.ln * run.ln >= 1.0)
+    {
+        return Err(last_err);
+    }
+    // A badly scaled model: from here on in balanced coordinates (balance.rs),
+    // the default path first.
+    if let Some((m, b)) = balanced {
+        run.work = m;
+        run.balance = Some(b);
+        if !proven_infeasible {
+            let p = run.problem(run.work, Some(r0));
+            let blocks = p.blocks();
+            reached = Reached::default();
+            let again = run.centred(&p, &blocks, None, &mut reached);
+            match again.and_then(|c| run.accept(p, &c.x).map(|a| (a, c))) {
+                Ok((a, c)) => {
+                    return Ok(Outcome {
+                        accepted: a,
+                        gamma_min: Some(c.gamma_min),
+                        margin: 0.0,
+                        newton: Some(c.newton),
+                        step: step_report(
+                            DesignStep::Centered,
+                            format!(
+                                "the default (decay rate r = {r0}, analytic centre at (1 + δ)·γ_min), \
+                                 in balanced coordinates"
+                            ),
+                            tried,
+                        ),
+                    })
+                }
+                Err(e) => {
+                    tried.push(format!("centered, balanced (r = {r0}): {}", e.1));
+                    if e.0.is_infeasible() {
+                        return Err(e);
+                    }
+                    last_err = e;
+                }
+            }
+        }
+    }
+    // The default rate is proven infeasible: choose one per problem (a rate the
+    // user set is respected, and its infeasibility reported).
+    let mut decay_search = None;
+    let a_min = reached.min_point.take();
+    let mut start_point: Option<Vec<f64>> = a_min.as_ref().map(|(x, _)| x.clone());
+    let mut r = Some(r0);
+    if proven_infeasible {
+        let (search, x) = run.decay_search(r0)?;
+        r = search.chosen;
+        decay_search = Some(search);
+        start_point = Some(x);
+    }
+    // Step B: the analytic centre of the set bounded by norm bounds on S, G, K.
+    let p = run.problem(run.work, r);
+    let blocks = p.blocks();
+    if start_point.is_none() {
+        if let Err(e) = run.out_of_time(Stage::Bounds) {
+            tried.push(e.1.clone());
+            return Err(all_failed(e, &tried));
+        }
+        match barrier::feasible_point(&blocks, p.n_vars(), p.t_index(), BARRIER_TOL) {
+            Ok((x, _)) => start_point = Some(x),
+            Err(barrier::BarrierError::Infeasible) => {
+                return Err((
+                    SynthesisFailure::Infeasible(proof(design, run.ln, r)),
+                    infeasible_message(
+                        design,
+                        run.l2,
+                        run.ln,
+                        "phase I proved no strictly feasible point exists",
+                    ),
+                ))
+            }
+            Err(e) => {
+                tried.push(format!("phase I for the norm bounds: {e}"));
+                last_err = (
+                    SynthesisFailure::Solver {
+                        stage: Stage::Bounds,
+                        cause: SolverCause::Barrier(e),
+                    },
+                    "no strictly feasible point to scale the norm bounds from".into(),
+                );
+            }
+        }
+    }
+    let r_text = r.map_or("r = 1 (published LMI)".to_string(), |r| format!("r = {r}"));
+    let why_b = |first: &str| {
+        format!(
+            "{first}; the norm bounds make the feasible set bounded, so its analytic centre exists"
+        )
+    };
+    let first_reason = match &decay_search {
+        Some(_) => format!("the default decay rate r = {r0} is proven infeasible; {r_text} chosen"),
+        None => format!("the default path failed ({})", last_err.0.status()),
+    };
+    let mut bounded_min: Option<(Vec<f64>, f64, LmiProblem)> = None;
+    let mut bounds_used = None;
+    if let Some(x0) = &start_point {
+        let bounds = bounds_from(&p, x0);
+        bounds_used = Some(bounds);
+        let mut all = blocks.clone();
+        all.extend(bound_blocks(&p, bounds));
+        let mut reached = Reached::default();
+        let attempt = run
+            .out_of_time(Stage::Centre)
+            .and_then(|_| run.centred(&p, &all, Some(x0), &mut reached));
+        match attempt.and_then(|c| run.accept(p.clone(), &c.x).map(|a| (a, c))) {
+            Ok((a, c)) => {
+                let mut st = step_report(
+                    DesignStep::CenteredBounded,
+                    why_b(&first_reason),
+                    tried.clone(),
+                );
+                st.norm_bounds = Some(bounds);
+                st.decay_search = decay_search;
+                return Ok(Outcome {
+                    accepted: a,
+                    gamma_min: Some(c.gamma_min),
+                    margin: 0.0,
+                    newton: Some(c.newton),
+                    step: st,
+                });
+            }
+            Err(e) => {
+                tried.push(format!("centered-bounded ({r_text}): {}", e.1));
+                if e.0.is_infeasible() {
+                    return Err(e);
+                }
+                last_err = e;
+            }
+        }
+        if let Some((x, t_c)) = reached.min_point {
+            bounded_min = Some((x, t_c, p.clone()));
+        }
+    }
+    // Step C: the (bounded) min-γ point with t raised to ((1 + δ)·γ_min)²
+    // (step A's min-t point when step B did not get that far at the same r).
+    let step_c = bounded_min.or_else(|| {
+        a_min
+            .filter(|_| decay_search.is_none())
+            .map(|(x, t)| (x, t, run.problem(run.work, Some(r0))))
+    });
+    if let Some((mut x, t_c, p)) = step_c {
+        let ti = p.t_index();
+        x[ti] = x[ti].max(t_c);
+        match run.accept(p, &x) {
+            Ok(a) => {
+                let mut st = step_report(
+                    DesignStep::MinGammaBackoff,
+                    format!(
+                        "{first_reason}; the centred steps failed, the min-γ point with t backed \
+                         off to ((1 + δ)·γ_min)² passes the check"
+                    ),
+                    tried.clone(),
+                );
+                st.norm_bounds = bounds_used;
+                st.decay_search = decay_search.clone();
+                return Ok(Outcome {
+                    accepted: a,
+                    gamma_min: Some(t_c.sqrt() / (1.0 + design.backoff)),
+                    margin: 0.0,
+                    newton: None,
+                    step: st,
+                });
+            }
+            Err(e) => {
+                tried.push(format!("min-gamma-backoff: {}", e.1));
+                last_err = e;
+            }
+        }
+    }
+    // Step D: a strictly feasible point of the published LMI (r = 1).
+    match feasibility(run, None) {
+        Ok((a, eps, note)) => {
+            let mut st = step_report(
+                DesignStep::Feasibility,
+                format!(
+                    "{first_reason}; the centred and min-γ steps failed, a point of the \
+                     published LMI (r = 1) with a relative margin passes the check"
+                ),
+                tried,
+            );
+            st.decay_search = decay_search;
+            st.margin = Some(note);
+            Ok(Outcome {
+                accepted: a,
+                gamma_min: None,
+                margin: eps,
+                newton: None,
+                step: st,
+            })
+        }
+        Err(e) => {
+            tried.push(format!("feasibility: {}", e.1));
+            if e.0.is_infeasible() {
+                return Err(e);
+            }
+            let _ = last_err;
+            Err(all_failed(e, &tried))
+        }
+    }
+}
+
+fn all_failed(last: StepError, tried: &[String]) -> StepError {
+    (
+        last.0,
+        format!(
+            "no step produced a certified controller: {}",
+            tried.join("; ")
+        ),
+    )
+}
+
+/// A strictly feasible point of the LMI at decay rate `r` that passes the
+/// check: the relative margins [`RELATIVE_MARGINS`] in turn (Clarabel, no
+/// objective). Returns the answer, `ε` and what the margin means.
+fn feasibility(run: &mut Run<'_>, r: Option<f64>) -> Result<(Accepted, f64, String), StepError> {
+    let p = run.problem(run.work, r);
+    let blocks = p.blocks();
+    let (n, ti) = (p.n_vars(), p.t_index());
+    let mut tried = Vec::new();
+    for eps in RELATIVE_MARGINS {
+        let rel = relative_margin(&blocks, eps);
+        let out = run.clarabel(
+            Stage::Feasibility,
+            &ConicProblem {
+                n_vars: n,
+                blocks: &rel,
+                margin: 0.0,
+                lower_bounds: vec![(ti, 0.0)],
+                equalities: vec![],
+                objective: ConicObjective::Feasibility,
+            },
+        )?;
+        if out.infeasible {
+            let e = run.clarabel_infeasible(&blocks, n, ti, r, out.status);
+            if e.0.is_infeasible() {
+                return Err(e);
+            }
+            tried.push(format!("ε = {eps:e}: {}", out.status));
+            continue;
+        }
+        if !out.solved {
+            tried.push(format!("ε = {eps:e}: {}", out.status));
+            continue;
+        }
+        match run.accept(p.clone(), &out.x) {
+            Ok(a) => {
+                let note = format!(
+                    "relative margin ε = {eps:e}: every LMI was solved as F − ε·Diag(F) ⪰ 0, \
+                     i.e. Jacobi-scaled smallest eigenvalue ≥ ε; the check certifies {:.3e} > \
+                     {CERT_TOL:e}",
+                    a.report.min_lmi_scaled_eigenvalue
+                );
+                return Ok((a, eps, note));
+            }
+            Err(e) => tried.push(format!("ε = {eps:e}: {} ({})", out.status, e.0.status())),
+        }
+    }
+    Err((
+        SynthesisFailure::CheckFailed {
+            items: tried.clone(),
+        },
+        format!(
+            "no answer passed the independent check ({}); the margins are below what the \
+             solver can certify. Try the `centered` objective",
+            tried.join("; ")
+        ),
+    ))
+}
+
+/// The `feasibility` and `min-gamma` objectives (as requested by the design).
+fn other_objective(run: &mut Run<'_>) -> Result<Outcome, StepError> {
+    let design = run.design;
+    let decay = design.effective_decay_rate();
+    let p = run.problem(run.work, decay);
+    let n = p.n_vars();
+    let ti = p.t_index();
+    let blocks = p.blocks();
+    let default_margin = if design.objective == Objective::Feasibility {
+        1e-10
+    } else {
+        1e-9
+    };
+    let mut margin = design.margin.unwrap_or(default_margin);
+    let mut tried = Vec::new();
+    let step = if design.objective == Objective::Feasibility {
+        DesignStep::Feasibility
+    } else {
+        DesignStep::MinGamma
+    };
+    let absolute = |m: f64| {
+        format!(
+            "absolute margin ε = {m:e}: every LMI was solved as F ⪰ εI; the check certifies the \
+             Jacobi-scaled smallest eigenvalue > {CERT_TOL:e}"
+        )
+    };
+    // min-γ: the barrier method first (strictly feasible iterates, a
+    // certified gap); Clarabel with margin back-off when it reports trouble
+    // (e.g. without a decay rate the feasible set is unbounded).
+    if design.objective == Objective::MinGamma {
+        let shifted: Vec<AffineLmi> = blocks
+            .iter()
+            .map(|b| {
+                let mut b = b.clone();
+                for i in 0..b.dim() {
+                    b.constant[(i, i)] -= margin;
+                }
+                b
+            })
+            .collect();
+        if let Ok(b) = barrier::minimize(&shifted, n, ti, None, BARRIER_TOL) {
+            if let Ok(a) = run.accept(p.clone(), &b.x) {
+                run.barrier_report = Some((b.iterations, b.seconds, b.gap));
+                let mut st = step_report(step, "the requested objective", vec![]);
+                st.margin = Some(absolute(margin));
+                return Ok(Outcome {
+                    accepted: a,
+                    gamma_min: None,
+                    margin,
+                    newton: None,
+                    step: st,
+                });
+            }
+        }
+    }
+    loop {
+        let objective = if design.objective == Objective::Feasibility {
+            ConicObjective::Feasibility
+        } else {
+            ConicObjective::Minimize(ti)
+        };
+        let lower = if design.objective == Objective::Feasibility {
+            vec![(ti, margin)]
+        } else {
+            vec![]
+        };
+        let out = run.clarabel(
+            Stage::Feasibility,
+            &ConicProblem {
+                n_vars: n,
+                blocks: &blocks,
+                margin,
+                lower_bounds: lower,
+                equalities: vec![],
+                objective,
+            },
+        )?;
+        if out.infeasible {
+            return Err(run.clarabel_infeasible(&blocks, n, ti, decay, out.status));
+        }
+        let accepted = if out.solved {
+            run.accept(p.clone(), &out.x).ok()
+        } else {
+            None
+        };
+        tried.push(format!("ε = {margin:e}: {}", out.status));
+        if let Some(a) = accepted {
+            let mut st = step_report(step, "the requested objective", vec![]);
+            st.margin = Some(absolute(margin));
+            return Ok(Outcome {
+                accepted: a,
+                gamma_min: None,
+                margin,
+                newton: None,
+                step: st,
+            });
+        }
+        if design.objective == Objective::Feasibility {
+            // The published absolute margin failed: relative margins, which are
+            // what the check certifies.
+            return match feasibility(run, decay) {
+                Ok((a, eps, note)) => {
+                    let mut st = step_report(
+                        step,
+                        format!(
+                            "the requested objective; the published absolute margin ε = \
+                             {margin:e} did not pass the check, a relative one did"
+                        ),
+                        tried,
+                    );
+                    st.margin = Some(note);
+                    Ok(Outcome {
+                        accepted: a,
+                        gamma_min: None,
+                        margin: eps,
+                        newton: None,
+                        step: st,
+                    })
+                }
+                Err((f, m)) => Err((f, format!("{m}; before: {}", tried.join("; ")))),
+            };
+        }
+        // Back off: the answer violates ⪰ εI by the solver's tolerance.
+        margin = if margin < 1e-8 { 1e-8 } else { margin * 100.0 };
+        if margin > 1e-3 {
+            return Err((
+                SynthesisFailure::CheckFailed {
+                    items: tried.clone(),
+                },
+                format!(
+                    "no answer passed the independent check ({}); the margins are below what \
+                     the solver can certify. Try the `centered` objective",
+                    tried.join("; ")
+                ),
+            ));
+        }
     }
 }
 
 /// Synthesizes gain-scheduled vertex gains for `model` on `graph` (paper §IV).
 ///
-/// Returns a controller only if it passes the independent check; infeasibility,
-/// solver trouble and failed checks are [`Error::Synthesis`] with a status and a
-/// plain-language message.
+/// Returns a controller only if it passes the independent check (in the
+/// model's own coordinates); infeasibility, solver trouble, limits and failed
+/// checks are [`Error::Synthesis`] with a typed [`SynthesisFailure`] and a
+/// plain-language message. A model that fails the PBH tests of
+/// [`LpvModel::check_stabilizable`] is an input error ([`Error::Model`]) before
+/// any LMI is solved. See docs/synthesis.md for the steps and fallbacks.
 pub fn synthesize(model: &LpvModel, graph: &Graph, design: &Design) -> Result<Synthesis> {
     model.validate()?;
     design.validate()?;
@@ -443,281 +1543,83 @@ pub fn synthesize(model: &LpvModel, graph: &Graph, design: &Design) -> Result<Sy
             "λ2 = {l2:e}: the graph is not connected"
         )));
     }
-    let decay = design.effective_decay_rate();
-    let p = design.problem(model, l2, ln);
-    let n = p.n_vars();
-    let ti = p.t_index();
-    // (M4i1) at every vertex and λ, the agreement LMIs (if any), S ≻ 0.
-    let blocks = p.blocks();
-    // The independent check of a packed solution (certificate and Q).
-    let passes = |x: &[f64]| {
-        let c = p.unpack(x);
-        gains_from(&p, model, &c, design.sigma)
-            .map(|g| check::check_with_q(model, &p, Some(&c), p.unpack_q(x).as_ref(), &g).passed)
-            .unwrap_or(false)
-    };
-    let mut barrier_report: Option<(usize, f64, f64)> = None;
-    let mut solves = Solves {
+    let balance = Balancing::of(model);
+    let balanced = balance.as_ref().map(|b| b.apply(model));
+    balanced.as_ref().unwrap_or(model).check_stabilizable()?;
+    if design.sigma * ln * ln >= 1.0 {
+        return Err(synthesis_error(
+            SynthesisFailure::Infeasible(proof(design, ln, design.effective_decay_rate())),
+            infeasible_message(design, l2, ln, "σ·λN² ≥ 1"),
+        ));
+    }
+    let mut run = Run {
+        model,
+        work: model,
+        balance: None,
+        design,
+        l2,
+        ln,
+        started,
         iterations: 0,
         solves: 0,
         seconds: 0.0,
-        last_status: String::new(),
+        last_status: None,
+        barrier_report: None,
     };
-
-    let (x, gamma_min, margin, newton) = match design.objective {
+    let out = match design.objective {
         Objective::Centered => {
-            // Step 2: γ_min(r), by the path-following barrier method (a certified
-            // duality gap), with Clarabel as the fallback when it reports trouble.
-            let out = match barrier::minimize(&blocks, n, ti, None, BARRIER_TOL) {
-                Ok(b) => {
-                    barrier_report = Some((b.iterations, b.seconds, b.gap));
-                    ConicOutcome {
-                        status: "barrier".into(),
-                        solved: true,
-                        infeasible: false,
-                        iterations: 0,
-                        seconds: 0.0,
-                        x: b.x,
-                        margin_value: 0.0,
-                    }
-                }
-                Err(barrier::BarrierError::Infeasible) => {
-                    return Err(Error::Synthesis {
-                        status: "infeasible".into(),
-                        message: infeasible_message(
-                            design,
-                            l2,
-                            ln,
-                            "phase I proved no strictly feasible point exists",
-                        ),
-                    })
-                }
-                Err(_) => solves.run(&ConicProblem {
-                    n_vars: n,
-                    blocks: &blocks,
-                    margin: 0.0,
-                    lower_bounds: vec![],
-                    equalities: vec![],
-                    objective: ConicObjective::Minimize(ti),
-                })?,
-            };
-            if out.infeasible {
-                return Err(clarabel_infeasible(
-                    &blocks,
-                    n,
-                    ti,
-                    design,
-                    l2,
-                    ln,
-                    &out.status,
-                ));
-            }
-            if !out.solved {
-                return Err(Error::Synthesis {
-                    status: "solver-failure".into(),
-                    message: format!(
-                        "Clarabel stopped with status {} while computing γ_min(r) for r = {}; \
-                         try a decay rate closer to 1 or rescale the model",
-                        out.status,
-                        decay.unwrap_or(1.0)
-                    ),
-                });
-            }
-            let t_min = out.x[ti].max(0.0);
-            let gmin = t_min.sqrt();
-            let t_c = ((1.0 + design.backoff) * gmin).powi(2);
-            // Step 4: the analytic centre at fixed t, started at the γ_min point
-            // with t raised (strictly feasible when δ > 0), or at a max-margin point.
-            let mut fixed = blocks.clone();
-            for b in &mut fixed {
-                b.fix_variable(ti, t_c);
-            }
-            let free: Vec<usize> = (0..n).filter(|&k| k != ti).collect();
-            let reduce = |x: &[f64]| -> Vec<f64> { free.iter().map(|&k| x[k]).collect() };
-            let mut start = reduce(&out.x);
-            if center::strictly_feasible(&fixed, &start).is_err() {
-                let mm = solves.run(&ConicProblem {
-                    n_vars: n,
-                    blocks: &blocks,
-                    margin: 0.0,
-                    lower_bounds: vec![],
-                    equalities: vec![(ti, t_c)],
-                    objective: ConicObjective::MaxMargin,
-                })?;
-                if !mm.solved || !(mm.margin_value > 0.0) {
-                    return Err(Error::Synthesis {
-                        status: "solver-failure".into(),
-                        message: format!(
-                            "no strictly feasible point at γ = (1 + δ)·γ_min = {:.6} (Clarabel: \
-                             {}, margin {:.3e}); try a larger backoff δ",
-                            t_c.sqrt(),
-                            mm.status,
-                            mm.margin_value
-                        ),
-                    });
-                }
-                start = reduce(&mm.x);
-            }
-            // Renumber variables of the fixed blocks to the reduced vector.
-            let mut map = vec![usize::MAX; n];
-            for (j, &k) in free.iter().enumerate() {
-                map[k] = j;
-            }
-            for b in &mut fixed {
-                for (k, _) in &mut b.terms {
-                    *k = map[*k];
-                }
-            }
-            let nw = match center::analytic_center(&fixed, &start, 1e-9, 200) {
-                Ok(nw) => nw,
-                // Started next to the boundary the Hessian can be numerically
-                // singular: restart from Clarabel's max-margin point at the same t.
-                Err(first) => {
-                    let mm = solves.run(&ConicProblem {
-                        n_vars: n,
-                        blocks: &blocks,
-                        margin: 0.0,
-                        lower_bounds: vec![],
-                        equalities: vec![(ti, t_c)],
-                        objective: ConicObjective::MaxMargin,
-                    })?;
-                    let retry = if mm.solved && mm.margin_value > 0.0 {
-                        center::analytic_center(&fixed, &reduce(&mm.x), 1e-9, 200)
-                    } else {
-                        Err(first.clone())
-                    };
-                    retry.map_err(|e| Error::Synthesis {
-                        status: "solver-failure".into(),
-                        message: format!(
-                            "the analytic centre (Newton) did not converge: {first:?}, then \
-                             {e:?} from a max-margin start; with a decay rate r the feasible \
-                             set is bounded, so try r further from 1 or a larger backoff δ"
-                        ),
-                    })?
-                }
-            };
-            let mut x = vec![0.0; n];
-            for (j, &k) in free.iter().enumerate() {
-                x[k] = nw.v[j];
-            }
-            x[ti] = t_c;
-            (x, Some(gmin), 0.0, Some(nw))
+            centred_chain(&mut run, balanced.as_ref().zip(balance.as_ref()))
         }
-        Objective::Feasibility | Objective::MinGamma => {
-            let default_margin = if design.objective == Objective::Feasibility {
-                1e-10
-            } else {
-                1e-9
-            };
-            let mut margin = design.margin.unwrap_or(default_margin);
-            let mut tried = Vec::new();
-            // min-γ: the barrier method first (strictly feasible iterates, a
-            // certified gap); Clarabel with margin back-off when it reports trouble
-            // (e.g. without a decay rate the feasible set is unbounded).
-            let fast = if design.objective == Objective::MinGamma {
-                let shifted: Vec<AffineLmi> = blocks
-                    .iter()
-                    .map(|b| {
-                        let mut b = b.clone();
-                        for i in 0..b.dim() {
-                            b.constant[(i, i)] -= margin;
-                        }
-                        b
-                    })
-                    .collect();
-                barrier::minimize(&shifted, n, ti, None, BARRIER_TOL)
-                    .ok()
-                    .map(|b| {
-                        barrier_report = Some((b.iterations, b.seconds, b.gap));
-                        b.x
-                    })
-                    .filter(|x| passes(x))
-            } else {
-                None
-            };
-            if fast.is_none() {
-                barrier_report = None;
+        // As requested, in the given coordinates; a badly scaled model that
+        // fails there is solved again in balanced coordinates.
+        Objective::Feasibility | Objective::MinGamma => match other_objective(&mut run) {
+            Err(e) if !e.0.is_infeasible() && balanced.is_some() => {
+                run.work = balanced.as_ref().unwrap_or(model);
+                run.balance = balance.as_ref();
+                other_objective(&mut run).map_err(|(f, m)| {
+                    (f, format!("{m} (in balanced coordinates; before, in the model's: {})", e.1))
+                })
             }
-            if let Some(x) = fast {
-                (x, None, margin, None)
-            } else {
-                loop {
-                    let objective = if design.objective == Objective::Feasibility {
-                        ConicObjective::Feasibility
-                    } else {
-                        ConicObjective::Minimize(ti)
-                    };
-                    let lower = if design.objective == Objective::Feasibility {
-                        vec![(ti, margin)]
-                    } else {
-                        vec![]
-                    };
-                    let out = solves.run(&ConicProblem {
-                        n_vars: n,
-                        blocks: &blocks,
-                        margin,
-                        lower_bounds: lower,
-                        equalities: vec![],
-                        objective,
-                    })?;
-                    if out.infeasible {
-                        return Err(clarabel_infeasible(
-                            &blocks,
-                            n,
-                            ti,
-                            design,
-                            l2,
-                            ln,
-                            &out.status,
-                        ));
-                    }
-                    let ok = out.solved && passes(&out.x);
-                    tried.push(format!("ε = {margin:e}: {}", out.status));
-                    if ok {
-                        break (out.x, None, margin, None);
-                    }
-                    // Back off: the answer violates ⪰ εI by the solver's tolerance.
-                    margin = if margin < 1e-8 { 1e-8 } else { margin * 100.0 };
-                    if margin > 1e-3 {
-                        return Err(Error::Synthesis {
-                            status: "check-failed".into(),
-                            message: format!(
-                            "no answer passed the independent check ({}); the margins are below \
-                             what the solver can certify. Try the `centered` objective",
-                            tried.join("; ")
-                        ),
-                        });
-                    }
-                }
-            }
-        }
-    };
-    let cert = p.unpack(&x);
-    let agreement_q = p.unpack_q(&x);
-    let gains = gains_from(&p, model, &cert, design.sigma)?;
-    let report = check::check_with_q(model, &p, Some(&cert), agreement_q.as_ref(), &gains);
-    if !report.passed {
-        return Err(Error::Synthesis {
-            status: "check-failed".into(),
-            message: format!(
-                "the answer failed the independent check: {}",
-                report.failures.join("; ")
-            ),
-        });
+            r => r,
+        },
     }
+    .map_err(into_error)?;
+    let used_balance = run.balance.is_some();
+    let Outcome {
+        accepted,
+        gamma_min,
+        margin,
+        newton,
+        mut step,
+    } = out;
+    step.balancing = if used_balance { balance.clone() } else { None };
+    let Accepted {
+        cert,
+        q,
+        gains,
+        report,
+        problem,
+    } = accepted;
+    let barrier_report = if matches!(step.step, DesignStep::Centered | DesignStep::CenteredBounded)
+        || (step.step == DesignStep::MinGamma && run.solves == 0)
+    {
+        run.barrier_report
+    } else {
+        None
+    };
     Ok(Synthesis {
         objective: design.objective,
         gamma: cert.t.sqrt(),
         gamma_min,
-        decay_rate: decay,
+        decay_rate: problem.decay_rate,
         gains,
         lambda2: l2,
         lambda_n: ln,
         solver: SolverReport {
-            status: solves.last_status,
-            iterations: solves.iterations,
-            solves: solves.solves,
-            seconds: solves.seconds,
+            status: run.last_status,
+            iterations: run.iterations,
+            solves: run.solves,
+            seconds: run.seconds,
             newton_iterations: newton.as_ref().map_or(0, |n| n.iterations),
             newton_decrement: newton.as_ref().map_or(f64::NAN, |n| n.decrement),
             margin,
@@ -731,10 +1633,11 @@ pub fn synthesize(model: &LpvModel, graph: &Graph, design: &Design) -> Result<Sy
             barrier_gap: barrier_report.map_or(f64::NAN, |b| b.2),
         },
         certificate: cert,
-        agreement_q,
+        agreement_q: q,
         check: report,
+        step,
         solve_seconds: started.elapsed().as_secs_f64(),
-        problem: p,
+        problem,
     })
 }
 

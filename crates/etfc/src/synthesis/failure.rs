@@ -1,0 +1,174 @@
+//! Why a synthesis produced no certified controller, as a type.
+//!
+//! Callers decide from [`SynthesisFailure`] (never from the text of a message):
+//! the LMI is infeasible with a proof, a solver failed with its status, a time
+//! or iteration limit was hit, or the answer failed the independent check. The
+//! plain-language explanation travels next to it in
+//! [`crate::Error::Synthesis`]'s `message`.
+
+use super::barrier::BarrierError;
+use super::center::NewtonError;
+pub use clarabel::solver::SolverStatus;
+
+/// A synthesis failure (see the module documentation).
+#[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+pub enum SynthesisFailure {
+    /// The LMI has no solution, and this is proven.
+    Infeasible(InfeasibilityProof),
+    /// A solver stopped without an answer at some step.
+    Solver {
+        /// Which step of the synthesis.
+        stage: Stage,
+        /// What the solver reported.
+        cause: SolverCause,
+    },
+    /// An iteration or time limit was reached.
+    Limit {
+        /// Which step of the synthesis.
+        stage: Stage,
+        /// Which limit.
+        limit: Limit,
+    },
+    /// The answer did not pass the independent check; one entry per failed item.
+    CheckFailed {
+        /// The failed items, in words.
+        items: Vec<String>,
+    },
+}
+
+/// Why the LMI is known to have no solution.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
+pub enum InfeasibilityProof {
+    /// The e→η̂ block `[[I, −λI], [−λI, σ⁻¹I]]` needs `σ·λN² < 1`.
+    TriggerBlock {
+        /// The value of `σ·λN²` (≥ 1).
+        sigma_lambda_n2: f64,
+    },
+    /// The barrier method's phase I found a dual certificate that the largest
+    /// margin is negative (for the LMI with the given decay rate; `None` = the
+    /// published LMI, `r = 1`).
+    PhaseOne {
+        /// The decay rate of the LMI that was proven infeasible.
+        decay_rate: Option<f64>,
+    },
+}
+
+/// A solver's report.
+#[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+pub enum SolverCause {
+    /// Clarabel stopped with this status (neither solved nor a proven infeasibility).
+    Clarabel(SolverStatus),
+    /// Clarabel rejected its settings or the problem data.
+    ClarabelSetup(String),
+    /// The barrier method gave up.
+    Barrier(BarrierError),
+    /// The analytic centre's Newton iteration failed.
+    Newton(NewtonError),
+    /// Clarabel reports primal infeasibility, but neither σ·λN² ≥ 1 nor the
+    /// barrier's phase I proves it (e.g. a badly scaled model).
+    UnprovenInfeasibility(SolverStatus),
+    /// No strictly feasible point at the backed-off `γ` (max-margin solve).
+    NoInteriorPoint,
+    /// A value that must be finite is not (a gain, the certificate, `γ`).
+    NonFinite {
+        /// Which value.
+        item: &'static str,
+    },
+    /// `G1` is singular at a vertex (1-based): no gains `K1·G1⁻¹`.
+    SingularG1 {
+        /// The vertex.
+        vertex: usize,
+    },
+}
+
+/// Which limit was reached.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
+pub enum Limit {
+    /// Clarabel's iteration limit.
+    ClarabelIterations,
+    /// The wall-time budget of the synthesis ([`super::TIME_LIMIT_SECONDS`]).
+    Time {
+        /// The budget, seconds.
+        seconds: f64,
+    },
+}
+
+/// The step of the synthesis in which something failed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum Stage {
+    /// The best decay rate (bisection on `r`).
+    DecayRate,
+    /// `γ_min(r)`: minimize `t`.
+    GammaMin,
+    /// A strictly feasible point at the backed-off `γ`.
+    Interior,
+    /// The analytic centre.
+    Centre,
+    /// The published feasibility problem.
+    Feasibility,
+    /// The structural norm bounds of the fallback.
+    Bounds,
+    /// Reading off the gains.
+    Gains,
+    /// The gains-only certificate of [`crate::verify`].
+    Verification,
+}
+
+impl SynthesisFailure {
+    /// The machine-readable status word (`infeasible`, `solver-failure`,
+    /// `limit-reached`, `check-failed`), as in the CLI's JSON.
+    pub fn status(&self) -> &'static str {
+        match self {
+            SynthesisFailure::Infeasible(_) => "infeasible",
+            SynthesisFailure::Solver { .. } => "solver-failure",
+            SynthesisFailure::Limit { .. } => "limit-reached",
+            SynthesisFailure::CheckFailed { .. } => "check-failed",
+        }
+    }
+
+    /// Whether the failure is a proof that the LMI has no solution.
+    pub fn is_infeasible(&self) -> bool {
+        matches!(self, SynthesisFailure::Infeasible(_))
+    }
+
+    /// A Clarabel outcome that is neither solved nor (almost) primal infeasible.
+    pub(crate) fn from_clarabel(stage: Stage, status: SolverStatus) -> Self {
+        match status {
+            SolverStatus::MaxIterations => SynthesisFailure::Limit {
+                stage,
+                limit: Limit::ClarabelIterations,
+            },
+            SolverStatus::MaxTime => SynthesisFailure::Limit {
+                stage,
+                limit: Limit::Time {
+                    seconds: super::TIME_LIMIT_SECONDS,
+                },
+            },
+            s => SynthesisFailure::Solver {
+                stage,
+                cause: SolverCause::Clarabel(s),
+            },
+        }
+    }
+}
+
+impl Stage {
+    /// A short name for messages and reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Stage::DecayRate => "decay rate",
+            Stage::GammaMin => "γ_min(r)",
+            Stage::Interior => "interior point at (1 + δ)·γ_min",
+            Stage::Centre => "analytic centre",
+            Stage::Feasibility => "feasibility",
+            Stage::Bounds => "norm bounds",
+            Stage::Gains => "gains",
+            Stage::Verification => "gains-only certificate",
+        }
+    }
+}

@@ -1,0 +1,299 @@
+//! A campaign of seeded random LPV agents (issue 18): the default `synthesize`
+//! must certify whenever the paper's LMI is feasible, and say why not otherwise.
+//!
+//! The generator draws `nx ≤ 6`, `nu, ny ≤ 3`, `nθ ≤ 2`, vertex and affine form,
+//! `A(θ) = I + Ts·(random)`, some models badly scaled (states × 1e−6, or
+//! `C_y` × 1e6), on ring, complete and random-regular graphs. For each model an
+//! independent feasibility decision is made on the plain LMI (r = 1): the
+//! barrier method's phase I (a strictly feasible point, or a dual proof) and
+//! Clarabel's max-margin solve; they must not contradict each other. Then:
+//! - where the LMI is feasible, the default `synthesize` certifies ≥ 99 % and
+//!   every design passes `etfc::verify::verify` (fewer ℓ2 runs than the CLI);
+//! - where it is infeasible, the error carries the proof (a typed
+//!   `SynthesisFailure::Infeasible`, or the PBH input error naming the vertex).
+//!
+//! Run with `cargo test --release -p etfc --test campaign -- --nocapture` to
+//! see the success rate and the median and 95th-percentile time per model;
+//! `-- --ignored` runs the larger variant (1000 models).
+
+use etfc::graph::Graph;
+use etfc::model::{LpvModel, VertexMatrices};
+use etfc::synthesis::conic::{self, ConicObjective, ConicProblem};
+use etfc::synthesis::{barrier, synthesize, Design, LmiProblem, SynthesisFailure, BARRIER_TOL};
+use etfc::verify::{verify, VerifyOptions};
+use etfc::Error;
+use nalgebra::DMatrix;
+use std::time::Instant;
+
+/// SplitMix64: a tiny seeded generator (the test's own, so that the models do
+/// not change when the library's generators do).
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    /// Uniform in [−1, 1).
+    fn sym(&mut self) -> f64 {
+        (self.next() >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    }
+    fn below(&mut self, n: u64) -> u64 {
+        self.next() % n
+    }
+    fn mat(&mut self, r: usize, c: usize, scale: f64) -> DMatrix<f64> {
+        DMatrix::from_fn(r, c, |_, _| scale * self.sym())
+    }
+}
+
+/// How a model is (badly) scaled.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Scale {
+    Plain,
+    /// `x' = 1e−6·x`: `B_u × 1e−6`, `C_y × 1e6`.
+    States,
+    /// `C_y × 1e6` (outputs in other units).
+    Outputs,
+}
+
+struct Case {
+    name: String,
+    model: LpvModel,
+    graph: Graph,
+}
+
+fn scale_vertex(v: &mut VertexMatrices, s: Scale) {
+    match s {
+        Scale::Plain => {}
+        Scale::States => {
+            v.bu *= 1e-6;
+            v.bw *= 1e-6;
+            v.cy *= 1e6;
+        }
+        Scale::Outputs => v.cy *= 1e6,
+    }
+}
+
+fn case(seed: u64) -> Case {
+    let mut g = Rng(seed.wrapping_mul(0x2545_F491_4F6C_DD1D) ^ 0x5EED);
+    let nx = 2 + g.below(5) as usize;
+    let nu = 1 + g.below(3) as usize;
+    let ny = 1 + g.below(3) as usize;
+    let nth = 1 + g.below(2) as usize;
+    let affine = g.below(2) == 0;
+    let scale = match g.below(6) {
+        0 => Scale::States,
+        1 => Scale::Outputs,
+        _ => Scale::Plain,
+    };
+    let ts = 0.05;
+    let theta_min = vec![-1.0; nth];
+    let theta_max = vec![1.0; nth];
+    let c_theta = DMatrix::from_fn(nth, nx, |i, j| if i == j { 1.0 } else { 0.0 });
+    let a0 = DMatrix::identity(nx, nx) + g.mat(nx, nx, ts);
+    let b0 = g.mat(nx, nu, ts);
+    let c0 = g.mat(ny, nx, 1.0);
+    let model = if affine {
+        let mut terms = vec![VertexMatrices {
+            a: a0,
+            bu: b0,
+            bw: DMatrix::identity(nx, nx) * ts,
+            cy: c0,
+        }];
+        for _ in 0..nth {
+            terms.push(VertexMatrices {
+                a: g.mat(nx, nx, 0.3 * ts),
+                bu: g.mat(nx, nu, 0.2 * ts),
+                bw: DMatrix::zeros(nx, nx),
+                cy: g.mat(ny, nx, 0.1),
+            });
+        }
+        for t in &mut terms {
+            scale_vertex(t, scale);
+        }
+        LpvModel::from_affine(ts, theta_min, theta_max, terms, c_theta, None)
+    } else {
+        let verts = (0..1usize << nth)
+            .map(|_| {
+                let mut v = VertexMatrices {
+                    a: &a0 + g.mat(nx, nx, 0.3 * ts),
+                    bu: &b0 + g.mat(nx, nu, 0.2 * ts),
+                    bw: DMatrix::identity(nx, nx) * ts,
+                    cy: &c0 + g.mat(ny, nx, 0.1),
+                };
+                scale_vertex(&mut v, scale);
+                v
+            })
+            .collect();
+        LpvModel::from_vertices(ts, theta_min, theta_max, verts, c_theta, None)
+    }
+    .expect("a valid random model");
+    let (graph, gname) = match g.below(3) {
+        0 => {
+            let n = 4 + g.below(3) as usize;
+            (Graph::ring(n), format!("ring({n})"))
+        }
+        1 => {
+            let n = 3 + g.below(3) as usize;
+            (Graph::complete(n), format!("complete({n})"))
+        }
+        _ => (Graph::random_regular(8, 3, seed), "random-regular(8, 3)".into()),
+    };
+    Case {
+        name: format!(
+            "seed {seed}: nx {nx} nu {nu} ny {ny} nθ {nth} {} {scale:?} on {gname}",
+            if affine { "affine" } else { "vertex" }
+        ),
+        model,
+        graph: graph.expect("a valid graph"),
+    }
+}
+
+/// The independent decision on the plain LMI (r = 1): `Some(true)` feasible,
+/// `Some(false)` proven infeasible, `None` undecided.
+fn decide(c: &Case, d: &Design) -> (Option<bool>, String) {
+    let (l2, ln) = c.graph.lambda2_lambda_n().unwrap();
+    if d.sigma * ln * ln >= 1.0 {
+        return (Some(false), "σ·λN² ≥ 1".into());
+    }
+    let p = LmiProblem::new(
+        &c.model,
+        &[l2, ln],
+        d.sigma,
+        d.alpha_z,
+        d.beta_z,
+        d.include_disturbance,
+        None,
+    );
+    let blocks = p.blocks();
+    let phase1 = barrier::feasible_point(&blocks, p.n_vars(), p.t_index(), BARRIER_TOL);
+    let cl = conic::solve(&ConicProblem {
+        n_vars: p.n_vars(),
+        blocks: &blocks,
+        margin: 0.0,
+        lower_bounds: vec![],
+        equalities: vec![],
+        objective: ConicObjective::MaxMargin,
+    })
+    .expect("Clarabel accepts the data");
+    let cl_feasible = cl.solved
+        && cl.margin_value > 0.0
+        && etfc::synthesis::center::strictly_feasible(&blocks, &cl.x).is_ok();
+    let what = format!("phase I {:?}, Clarabel {} (margin {:.2e})", phase1.as_ref().map(|_| "point").map_err(|e| e.to_string()), cl.status, cl.margin_value);
+    match phase1 {
+        Ok(_) => (Some(true), what),
+        Err(barrier::BarrierError::Infeasible) => {
+            assert!(
+                !cl_feasible,
+                "{}: phase I proves infeasibility but Clarabel has a strictly feasible point",
+                c.name
+            );
+            (Some(false), what)
+        }
+        Err(_) if cl_feasible => (Some(true), what),
+        Err(_) => (None, what),
+    }
+}
+
+fn percentile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let k = ((sorted.len() as f64 - 1.0) * q).round() as usize;
+    sorted[k]
+}
+
+fn campaign(n: u64) {
+    let d = Design::default();
+    let opts = VerifyOptions {
+        hinf_grid: 400,
+        l2_runs: 1,
+        l2_steps: 600,
+        ..VerifyOptions::default()
+    };
+    let (mut feasible, mut certified, mut infeasible, mut undecided) = (0, 0, 0, 0);
+    let mut times = Vec::new();
+    let mut problems = Vec::new();
+    let mut steps = std::collections::BTreeMap::<&'static str, usize>::new();
+    for seed in 0..n {
+        let c = case(seed);
+        let (decision, what) = decide(&c, &d);
+        let t0 = Instant::now();
+        let out = synthesize(&c.model, &c.graph, &d);
+        times.push(t0.elapsed().as_secs_f64());
+        match (&out, decision) {
+            (Ok(s), dec) => {
+                if dec == Some(false) {
+                    problems.push(format!("{}: certified although proven infeasible", c.name));
+                }
+                if dec == Some(true) {
+                    feasible += 1;
+                }
+                certified += 1;
+                *steps.entry(s.step.step.name()).or_default() += 1;
+                assert!(s.check.passed && s.gamma.is_finite());
+                let rep = verify(&c.model, &c.graph, &d, &s.gains, Some(&s.certificate), &opts)
+                    .expect("verify runs");
+                if !rep.passed {
+                    let failed: Vec<String> = rep
+                        .items
+                        .iter()
+                        .filter(|i| !i.passed)
+                        .map(|i| format!("{}: {}", i.name, i.detail))
+                        .collect();
+                    problems.push(format!("{}: verify fails: {}", c.name, failed.join("; ")));
+                }
+            }
+            (Err(e), Some(true)) => {
+                feasible += 1;
+                eprintln!("NOT CERTIFIED {} ({what}): {e}", c.name);
+            }
+            (Err(e), Some(false)) => {
+                infeasible += 1;
+                let proven = match e {
+                    Error::Synthesis { failure, .. } => {
+                        matches!(failure, SynthesisFailure::Infeasible(_))
+                    }
+                    Error::Model(m) => m.contains("PBH") && m.contains("vertex"),
+                    _ => false,
+                };
+                if !proven {
+                    problems.push(format!("{}: infeasible, but the error has no proof: {e}", c.name));
+                }
+            }
+            (Err(e), None) => {
+                undecided += 1;
+                eprintln!("undecided {} ({what}): {e}", c.name);
+            }
+        }
+    }
+    times.sort_by(f64::total_cmp);
+    let certified_feasible = certified.min(feasible);
+    let rate = certified_feasible as f64 / feasible.max(1) as f64;
+    println!(
+        "campaign: {n} models, {feasible} feasible (independent decision), {certified} certified \
+         ({:.1} % of the feasible), {infeasible} proven infeasible, {undecided} undecided; \
+         time per model: median {:.1} ms, p95 {:.1} ms, max {:.1} ms; steps used: {steps:?}",
+        100.0 * rate,
+        1e3 * percentile(&times, 0.5),
+        1e3 * percentile(&times, 0.95),
+        1e3 * times.last().copied().unwrap_or(f64::NAN),
+    );
+    assert!(problems.is_empty(), "{}", problems.join("\n"));
+    assert!(feasible >= n as usize / 4, "too few feasible models to judge: {feasible}");
+    assert!(rate >= 0.99, "certified only {certified_feasible} of {feasible} feasible models");
+}
+
+#[test]
+fn random_agents_certify_whenever_the_lmi_is_feasible() {
+    campaign(200);
+}
+
+#[test]
+#[ignore = "about five times the CI campaign; run with --ignored"]
+fn random_agents_larger_campaign() {
+    campaign(1000);
+}
