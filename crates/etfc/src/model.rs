@@ -102,10 +102,7 @@ pub const PBH_TOL: f64 = 1e-10;
 
 /// `Some((σ_min, σ_max))` when `m` (rows ≥ `rank`) does not have rank `rank`
 /// within [`PBH_TOL`], after column then row equilibration.
-fn rank_deficiency(
-    mut m: DMatrix<nalgebra::Complex<f64>>,
-    rank: usize,
-) -> Option<(f64, f64)> {
+fn rank_deficiency(mut m: DMatrix<nalgebra::Complex<f64>>, rank: usize) -> Option<(f64, f64)> {
     for mut c in m.column_iter_mut() {
         let n = c.norm();
         if n > 0.0 {

@@ -173,10 +173,14 @@ impl Balancing {
         let tp = self.t_psi(ny);
         let c2 = self.output * self.output;
         let sym = |m: &DMatrix<f64>| {
-            DMatrix::from_fn(m.nrows(), m.ncols(), |i, j| c2 * m[(i, j)] / (tp[i] * tp[j]))
+            DMatrix::from_fn(m.nrows(), m.ncols(), |i, j| {
+                c2 * m[(i, j)] / (tp[i] * tp[j])
+            })
         };
         let n1 = self.state.len() + ny;
-        let k1 = |m: &DMatrix<f64>| DMatrix::from_fn(m.nrows(), m.ncols(), |i, j| c2 * m[(i, j)] / tp[j]);
+        let k1 = |m: &DMatrix<f64>| {
+            DMatrix::from_fn(m.nrows(), m.ncols(), |i, j| c2 * m[(i, j)] / tp[j])
+        };
         let g2 = |m: &DMatrix<f64>| {
             DMatrix::from_fn(m.nrows(), m.ncols(), |i, j| {
                 c2 * m[(i, j)] / (tp[n1 + i] * tp[n1 + j])

@@ -196,6 +196,20 @@ pub fn check_with_q(
             });
         }
         let (raw, scaled) = min_eigenvalues(&c.s);
+        // S = D^{1/2} Ŝ D^{1/2} (D = Diag S) gives λ_min(S) ≥ λ_min(Ŝ)·min_i S_ii, a
+        // bound that stays accurate when S's entries span many decades (a badly
+        // scaled model), where the raw eigenvalue's rounding error, ~ε·‖S‖, can
+        // exceed λ_min(S) itself. Report the larger of the two (for a well-scaled
+        // S the raw value, unchanged).
+        let dmin = (0..c.s.nrows())
+            .map(|i| c.s[(i, i)])
+            .fold(f64::INFINITY, f64::min);
+        let bound = if scaled > 0.0 && dmin > 0.0 {
+            scaled * dmin
+        } else {
+            f64::NEG_INFINITY
+        };
+        let raw = raw.max(bound);
         s_min = raw;
         if !(scaled > CERT_TOL) {
             failures.push(format!(

@@ -1031,7 +1031,11 @@ fn bounds_from(p: &LmiProblem, x: &[f64]) -> NormBounds {
         k = k.max(norm2(&c.k1[l]));
     }
     let c_sg = BOUND_FACTOR * sg;
-    let c_k = if k > 1e-12 * sg { BOUND_FACTOR * k } else { c_sg };
+    let c_k = if k > 1e-12 * sg {
+        BOUND_FACTOR * k
+    } else {
+        c_sg
+    };
     NormBounds { c_sg, c_k }
 }
 
@@ -1093,29 +1097,29 @@ fn centred_chain<'a>(
     let blocks = p.blocks();
     let mut reached = Reached::default();
     let first = run.centred(&p, &blocks, None, &mut reached);
-    let mut last_err = match first {
-        Ok(c) => match run.accept(p, &c.x) {
-            Ok(a) => {
-                return Ok(Outcome {
+    let mut last_err =
+        match first {
+            Ok(c) => match run.accept(p, &c.x) {
+                Ok(a) => return Ok(Outcome {
                     accepted: a,
                     gamma_min: Some(c.gamma_min),
                     margin: 0.0,
                     newton: Some(c.newton),
                     step: step_report(
                         DesignStep::Centered,
-                        format!("the default: decay rate r = {r0}, analytic centre at (1 + δ)·γ_min"),
+                        format!(
+                            "the default: decay rate r = {r0}, analytic centre at (1 + δ)·γ_min"
+                        ),
                         vec![],
                     ),
-                })
-            }
+                }),
+                Err(e) => e,
+            },
             Err(e) => e,
-        },
-        Err(e) => e,
-    };
+        };
     tried.push(format!("centered (r = {r0}): {}", last_err.1));
     let proven_infeasible = matches!(last_err.0, SynthesisFailure::Infeasible(_));
-    if proven_infeasible && (design.decay_rate.is_some() || design.sigma * run.ln * run.ln >= 1.0)
-    {
+    if proven_infeasible && (design.decay_rate.is_some() || design.sigma * run.ln * run.ln >= 1.0) {
         return Err(last_err);
     }
     // A badly scaled model: from here on in balanced coordinates (balance.rs),
@@ -1129,22 +1133,20 @@ fn centred_chain<'a>(
             reached = Reached::default();
             let again = run.centred(&p, &blocks, None, &mut reached);
             match again.and_then(|c| run.accept(p, &c.x).map(|a| (a, c))) {
-                Ok((a, c)) => {
-                    return Ok(Outcome {
-                        accepted: a,
-                        gamma_min: Some(c.gamma_min),
-                        margin: 0.0,
-                        newton: Some(c.newton),
-                        step: step_report(
-                            DesignStep::Centered,
-                            format!(
-                                "the default (decay rate r = {r0}, analytic centre at (1 + δ)·γ_min), \
+                Ok((a, c)) => return Ok(Outcome {
+                    accepted: a,
+                    gamma_min: Some(c.gamma_min),
+                    margin: 0.0,
+                    newton: Some(c.newton),
+                    step: step_report(
+                        DesignStep::Centered,
+                        format!(
+                            "the default (decay rate r = {r0}, analytic centre at (1 + δ)·γ_min), \
                                  in balanced coordinates"
-                            ),
-                            tried,
                         ),
-                    })
-                }
+                        tried,
+                    ),
+                }),
                 Err(e) => {
                     tried.push(format!("centered, balanced (r = {r0}): {}", e.1));
                     if e.0.is_infeasible() {
@@ -1567,9 +1569,7 @@ pub fn synthesize(model: &LpvModel, graph: &Graph, design: &Design) -> Result<Sy
         barrier_report: None,
     };
     let out = match design.objective {
-        Objective::Centered => {
-            centred_chain(&mut run, balanced.as_ref().zip(balance.as_ref()))
-        }
+        Objective::Centered => centred_chain(&mut run, balanced.as_ref().zip(balance.as_ref())),
         // As requested, in the given coordinates; a badly scaled model that
         // fails there is solved again in balanced coordinates.
         Objective::Feasibility | Objective::MinGamma => match other_objective(&mut run) {
@@ -1577,7 +1577,13 @@ pub fn synthesize(model: &LpvModel, graph: &Graph, design: &Design) -> Result<Sy
                 run.work = balanced.as_ref().unwrap_or(model);
                 run.balance = balance.as_ref();
                 other_objective(&mut run).map_err(|(f, m)| {
-                    (f, format!("{m} (in balanced coordinates; before, in the model's: {})", e.1))
+                    (
+                        f,
+                        format!(
+                            "{m} (in balanced coordinates; before, in the model's: {})",
+                            e.1
+                        ),
+                    )
                 })
             }
             r => r,
@@ -1600,8 +1606,10 @@ pub fn synthesize(model: &LpvModel, graph: &Graph, design: &Design) -> Result<Sy
         report,
         problem,
     } = accepted;
-    let barrier_report = if matches!(step.step, DesignStep::Centered | DesignStep::CenteredBounded)
-        || (step.step == DesignStep::MinGamma && run.solves == 0)
+    let barrier_report = if matches!(
+        step.step,
+        DesignStep::Centered | DesignStep::CenteredBounded
+    ) || (step.step == DesignStep::MinGamma && run.solves == 0)
     {
         run.barrier_report
     } else {
