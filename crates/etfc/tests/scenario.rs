@@ -594,7 +594,7 @@ fn wrong_type_string_for_sigma() {
     rejected_at(
         &text,
         "sigma",
-        &["sigma", "invalid type: string", "expected f64"],
+        &["sigma", "invalid type: string", "expected a number"],
     );
 }
 
@@ -604,7 +604,7 @@ fn wrong_type_float_for_agents() {
     rejected_at(
         &text,
         "agents",
-        &["agents", "invalid type: floating point", "expected i64"],
+        &["agents", "invalid type: floating point", "expected an integer"],
     );
 }
 
@@ -820,8 +820,8 @@ fn lpv_wrong_number_of_vertex_matrices() {
         &text,
         &[
             "[agent].A",
-            "has 3 matrices",
-            "expected 1 or 2",
+            "list of 3 matrices",
+            "expected 2 matrices",
             "one per vertex",
         ],
     );
@@ -829,7 +829,7 @@ fn lpv_wrong_number_of_vertex_matrices() {
         "Bu = [[0.0], [0.1]]",
         "Bu = [[[0.0], [0.1]], [[0.0], [0.1]], [[0.0], [0.1]]]",
     );
-    rejected(&text, &["[agent].Bu", "has 3 matrices", "expected 1 or 2"]);
+    rejected(&text, &["[agent].Bu", "list of 3 matrices", "expected 2 matrices"]);
 }
 
 #[test]
@@ -843,7 +843,7 @@ fn lpv_vertex_count_must_be_two_to_the_ntheta() {
         );
     rejected(
         &text,
-        &["[agent].A", "has 2 matrices", "expected 1 or 4", "nθ = 2"],
+        &["[agent].A", "list of 2 matrices", "expected 4 matrices", "nθ = 2"],
     );
 }
 
@@ -857,8 +857,8 @@ fn lpv_affine_form_needs_ntheta_plus_one_terms() {
         &text,
         &[
             "[agent].A",
-            "has 3 matrices",
-            "expected 1 or 2",
+            "list of 3 matrices",
+            "expected 2 matrices",
             "affine form",
         ],
     );
