@@ -319,7 +319,12 @@ fn gains_that_destabilize_the_loop_are_not_bad_input() {
     let x = v["vertices"][0]["Fx"][0][0].as_f64().unwrap();
     v["vertices"][0]["Fx"][0][0] = Value::from(-x);
     let bad = t.write("flipped.json", &v.to_string());
+    // The recheck sees the unstable loop: refused (the user's to change) ...
     let o = run(["simulate", "--gains", s(&bad), "--json"]);
+    assert_code(&o, 2);
+    assert!(stderr(&o).contains("do not cover"), "{}", stderr(&o));
+    // ... and with --force, simulated: the divergence is a failed computation.
+    let o = run(["simulate", "--gains", s(&bad), "--json", "--force"]);
     assert_code(&o, 1);
     assert!(!stderr(&o).contains("set-up"), "{}", stderr(&o));
 }
