@@ -28,7 +28,7 @@ pub struct Failure {
 impl From<etfc::Error> for Failure {
     fn from(e: etfc::Error) -> Self {
         let status = match &e {
-            etfc::Error::Synthesis { status, .. } => Some(status.clone()),
+            etfc::Error::Synthesis { failure, .. } => Some(failure.status().to_string()),
             etfc::Error::Limit(_) => Some("over-limit".into()),
             etfc::Error::Diverged(_) => Some("diverged".into()),
             _ => None,

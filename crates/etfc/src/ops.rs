@@ -20,7 +20,7 @@ use crate::metrics::{Metrics, Observer, Recorder};
 use crate::scenario::Scenario;
 use crate::simulation::simulate;
 use crate::synthesis::check::CheckReport;
-use crate::synthesis::{self, Certificate, Objective, SolverReport, Synthesis};
+use crate::synthesis::{self, Certificate, Objective, SolverReport, StepReport, Synthesis};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::time::Instant;
@@ -151,10 +151,14 @@ impl FailureKind {
     /// Classifies an error.
     pub fn of(e: &Error) -> FailureKind {
         match e {
-            Error::Synthesis { status, .. } if status == "infeasible" => FailureKind::Infeasible,
+            Error::Synthesis {
+                failure: synthesis::SynthesisFailure::Infeasible(_),
+                ..
+            } => FailureKind::Infeasible,
             Error::Synthesis { .. } => FailureKind::Solver,
             Error::Diverged(_) => FailureKind::Diverged,
-            _ => FailureKind::Input,
+            e if e.is_input_error() => FailureKind::Input,
+            _ => FailureKind::Solver,
         }
     }
 
@@ -224,6 +228,8 @@ pub struct SynthesisSummary {
     pub solve_seconds: f64,
     /// Solver bookkeeping.
     pub solver: SolverReport,
+    /// Which design step produced the answer, and why.
+    pub step: StepReport,
     /// The independent check.
     pub check: CheckReport,
     /// The check's warnings.
@@ -254,6 +260,7 @@ impl SynthesisSummary {
             agreement_radius: s.check.agreement_radius,
             solve_seconds: s.solve_seconds,
             solver: s.solver.clone(),
+            step: s.step.clone(),
             check: s.check.clone(),
             warnings: s.check.warnings.clone(),
             vertices: s
