@@ -63,6 +63,7 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
             force,
             json,
             faults,
+            net,
         } => {
             let mut sc = load(scenario.as_deref())?;
             apply_faults(&mut sc, &faults)?;
@@ -132,6 +133,7 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
             force,
             supervised,
             faults,
+            net,
         } => {
             if supervised {
                 exit_when_stdin_closes();
@@ -147,6 +149,7 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
                     listen,
                     connect,
                     run,
+                    net,
                 },
                 mode,
                 timeout,
@@ -166,6 +169,7 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
             force,
             json,
             faults,
+            net,
         } => {
             let mut sc = load(scenario.as_deref())?;
             apply_faults(&mut sc, &faults)?;
@@ -186,6 +190,7 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
                     "--fault-seed".into(),
                     f.seed.to_string(),
                 ],
+                net,
             };
             let io = Io { out, force, json };
             cmd_simulate(
@@ -197,6 +202,8 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
                 &Runner::Launch(opts),
             )
         }
+        #[cfg(feature = "net")]
+        Command::Router { listen, net } => crate::net::run_router(&listen, &net),
         Command::Bench { quick, json } => crate::bench::run(quick, json),
         Command::Verify {
             scenario,

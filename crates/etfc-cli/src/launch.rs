@@ -1,8 +1,14 @@
 //! `etfc launch`: N agent processes on this machine over loopback, their
 //! results collected into the same metrics, table and files as `simulate`.
 //!
-//! Every child gets its own free port (bound on `127.0.0.1:0`, then released),
-//! listens there and connects to the agents before it; children are killed
+//! The launcher opens a Zenoh router on a free loopback port (a session in
+//! router mode: Zenoh's own router, the one `zenohd` wraps) and every child
+//! connects to it in client mode, so the network is a star of N links rather
+//! than a mesh of N² ones. The run is authenticated by default: the launcher
+//! draws a fresh key from the OS and hands it to its children in the
+//! environment (`ETFC_RUN_KEY`, readable only by the same user, unlike the
+//! command line). Children run in their own process group (Ctrl-C reaches
+//! the launcher only, which then stops them and exits 130) and are killed
 //! when the launcher returns, fails or is interrupted (their stdin is a pipe
 //! from the launcher: when it closes, a supervised agent exits).
 
@@ -33,7 +39,21 @@ pub struct LaunchOpts {
     pub deadline: f64,
     /// Fault options passed on to every agent.
     pub fault_args: Vec<String>,
+    /// Security options.
+    pub net: LaunchNetArgs,
 }
+
+/// Security options of `etfc launch`.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct LaunchNetArgs {
+    /// Run without a run key (frames unsigned: any process on this machine
+    /// that reaches the router can inject messages). Default: a fresh key.
+    #[arg(long)]
+    pub insecure: bool,
+}
+
+/// Most agent processes `launch` starts on one machine.
+pub const MAX_PROCESSES: usize = 256;
 
 /// Set by Ctrl-C / SIGTERM: the launcher stops its agents and cleans up.
 static INTERRUPTED: AtomicBool = AtomicBool::new(false);
@@ -78,6 +98,92 @@ fn free_ports(n: usize) -> Result<Vec<u16>, Failure> {
         .map_err(|e| fail(format!("finding free loopback ports: {e}")))
 }
 
+/// A Zenoh router on `endpoint` (loopback), in this process.
+pub fn open_router(endpoint: &str) -> Result<zenoh::Session, Failure> {
+    use zenoh::Wait;
+    let c = crate::net::config(
+        "router",
+        Some(endpoint),
+        &[],
+        &crate::net::NetArgs::default(),
+        1.0,
+    )?;
+    zenoh::open(c)
+        .wait()
+        .map_err(|e| fail(format!("opening the Zenoh router on {endpoint}: {e}")))
+}
+
+/// Knock-on failures: an agent that stopped because another one did.
+fn knock_on(msg: &str) -> bool {
+    ["left at step", "no word from", "did not arrive within", "launcher went away"]
+        .iter()
+        .any(|p| msg.contains(p))
+}
+
+/// The step a failure message names ("… at step K …"), if any.
+fn step_of(msg: &str) -> Option<u64> {
+    let i = msg.find("at step ")?;
+    msg[i + 8..]
+        .split(|c: char| !c.is_ascii_digit())
+        .next()?
+        .parse()
+        .ok()
+}
+
+/// The first real cause among the failed agents (in the order they exited):
+/// an agent's own failure before knock-on ones, the earliest step first; its
+/// message and the tail of its stderr.
+fn first_cause(
+    failed: &[usize],
+    status: &[Option<std::process::ExitStatus>],
+    texts: &[(String, String)],
+) -> Failure {
+    let last = |i: usize| {
+        texts[i]
+            .1
+            .trim()
+            .lines()
+            .rev()
+            .find(|l| l.starts_with("error: "))
+            .or_else(|| texts[i].1.trim().lines().last())
+            .unwrap_or("(no message)")
+            .trim_start_matches("error: ")
+            .to_string()
+    };
+    let pick = failed
+        .iter()
+        .enumerate()
+        .min_by_key(|&(order, &i)| {
+            let m = last(i);
+            let killed = status[i].as_ref().is_some_and(|s| s.code().is_none());
+            (
+                knock_on(&m) && !killed,
+                step_of(&m).unwrap_or(u64::MAX),
+                order,
+            )
+        })
+        .map(|(_, &i)| i)
+        .unwrap_or(failed[0]);
+    let tail: Vec<&str> = texts[pick].1.trim().lines().rev().take(5).collect();
+    let tail: Vec<&str> = tail.into_iter().rev().collect();
+    let others = failed.len() - 1;
+    Failure {
+        code: 1,
+        message: format!(
+            "agent {} failed ({}): {}{}\n  its stderr (last lines):\n    {}",
+            pick + 1,
+            status[pick].as_ref().expect("exited"),
+            last(pick),
+            if others > 0 {
+                format!(" ({others} other agents stopped after it)")
+            } else {
+                String::new()
+            },
+            tail.join("\n    ")
+        ),
+    }
+}
+
 /// What the network reported besides the metrics (message counts).
 pub fn network_summary(reports: &[AgentReport]) -> serde_json::Value {
     let sum = |f: &dyn Fn(&AgentReport) -> u64| reports.iter().map(f).sum::<u64>();
@@ -88,6 +194,9 @@ pub fn network_summary(reports: &[AgentReport]) -> serde_json::Value {
         "rejected": sum(&|r| r.rejected),
         "fault_dropped": sum(&|r| r.fault_dropped),
         "late": sum(&|r| r.late),
+        "after_end": sum(&|r| r.after_end),
+        "authenticated": reports.iter().all(|r| r.authenticated),
+        "start_skew_max": reports.iter().map(|r| r.start_skew).fold(0.0, f64::max),
         "left": left,
         "seconds": reports.iter().map(|r| r.seconds).fold(0.0, f64::max),
     })
@@ -103,18 +212,25 @@ pub fn run_network(
     observer: &mut dyn Observer,
 ) -> Result<(Metrics, Vec<AgentReport>), Failure> {
     let n = sc.graph.n();
-    if n > 64 {
+    if n > MAX_PROCESSES {
         return Err(Failure {
             code: 2,
             message: format!(
                 "launch starts one process per agent on this machine; {n} agents is more than \
-                 the 64 it allows (use `etfc simulate` for large networks)"
+                 the {MAX_PROCESSES} it allows (use `etfc simulate` for large networks)"
             ),
         });
     }
     catch_interrupts();
     let exe = std::env::current_exe().map_err(|e| fail(format!("finding etfc itself: {e}")))?;
-    let ports = free_ports(n)?;
+    let port = free_ports(1)?[0];
+    let router_ep = format!("tcp/127.0.0.1:{port}");
+    let router = open_router(&router_ep)?;
+    let key = if opts.net.insecure {
+        None
+    } else {
+        Some(crate::protocol::new_key().map_err(fail)?)
+    };
     let run = format!(
         "run{}x{}",
         std::process::id(),
@@ -141,12 +257,16 @@ pub fn run_network(
             .args(["--estimator", e.name()])
             .args(["--run", &run, "--mode", mode])
             .args(["--timeout", &opts.timeout.to_string()])
-            .args(["--listen", &format!("tcp/127.0.0.1:{}", ports[i])])
+            .args(["--client", "--connect", &router_ep])
             .arg("--supervised")
-            .args(&opts.fault_args);
-        for p in &ports[..i] {
-            cmd.args(["--connect", &format!("tcp/127.0.0.1:{p}")]);
+            .args(&opts.fault_args)
+            .env_remove("ZENOH_CONFIG")
+            .env_remove(crate::net::KEY_ENV);
+        if let Some(k) = &key {
+            cmd.env(crate::net::KEY_ENV, k);
         }
+        // Its own process group: Ctrl-C in the terminal reaches the launcher only.
+        std::os::unix::process::CommandExt::process_group(&mut cmd, 0);
         cmd.stdin(Stdio::piped())
             .stdout(Stdio::piped())
             .stderr(Stdio::piped());
@@ -172,7 +292,15 @@ pub fn run_network(
     // Wait for every child, bounded; the first failure stops the others.
     let deadline = Instant::now() + Duration::from_secs_f64(opts.deadline);
     let mut status = vec![None; n];
+    let mut exit_order: Vec<usize> = Vec::new();
+    let mut grace: Option<Instant> = None;
     while status.iter().any(|s| s.is_none()) {
+        if INTERRUPTED.load(Ordering::SeqCst) {
+            return Err(Failure {
+                code: 130,
+                message: "interrupted: stopped every agent".into(),
+            });
+        }
         for (i, c) in children.0.iter_mut().enumerate() {
             if status[i].is_none() {
                 if let Some(st) = c
@@ -180,17 +308,17 @@ pub fn run_network(
                     .map_err(|err| fail(format!("waiting for agent {}: {err}", i + 1)))?
                 {
                     status[i] = Some(st);
+                    exit_order.push(i);
                 }
             }
         }
-        if status.iter().flatten().any(|s| !s.success()) {
-            break;
+        if grace.is_none() && status.iter().flatten().any(|s| !s.success()) {
+            // Let the knock-on failures arrive, so that the first real cause
+            // can be told from them.
+            grace = Some(Instant::now() + Duration::from_millis(300));
         }
-        if INTERRUPTED.load(Ordering::SeqCst) {
-            return Err(Failure {
-                code: 130,
-                message: "interrupted: stopped every agent".into(),
-            });
+        if grace.is_some_and(|g| Instant::now() > g) {
+            break;
         }
         if Instant::now() > deadline {
             return Err(fail(format!(
@@ -201,22 +329,24 @@ pub fn run_network(
         std::thread::sleep(Duration::from_millis(10));
     }
     drop(children);
+    drop(router);
     let texts: Vec<(String, String)> = outs
         .into_iter()
         .map(|(o, e)| (o.join().unwrap_or_default(), e.join().unwrap_or_default()))
         .collect();
-    if let Some(i) = status
+    if INTERRUPTED.load(Ordering::SeqCst) {
+        return Err(Failure {
+            code: 130,
+            message: "interrupted: stopped every agent".into(),
+        });
+    }
+    let failed: Vec<usize> = exit_order
         .iter()
-        .position(|s| s.as_ref().is_some_and(|s| !s.success()))
-    {
-        let err = texts[i].1.trim();
-        let last = err.lines().last().unwrap_or("(no message)");
-        return Err(fail(format!(
-            "agent {} failed ({}): {}",
-            i + 1,
-            status[i].as_ref().unwrap(),
-            last.trim_start_matches("error: ")
-        )));
+        .copied()
+        .filter(|&i| status[i].as_ref().is_some_and(|s| !s.success()))
+        .collect();
+    if !failed.is_empty() {
+        return Err(first_cause(&failed, &status, &texts));
     }
     let mut reports = Vec::with_capacity(n);
     for (i, (out, _)) in texts.iter().enumerate() {

@@ -10,6 +10,8 @@ mod commands;
 mod launch;
 #[cfg(feature = "net")]
 mod net;
+#[cfg(feature = "net")]
+mod protocol;
 mod output;
 mod plots;
 
@@ -187,6 +189,8 @@ pub enum Command {
         supervised: bool,
         #[command(flatten)]
         faults: FaultArgs,
+        #[command(flatten)]
+        net: net::NetArgs,
     },
     /// Start one process per agent on this machine (Zenoh over loopback), collect
     /// their results and report as `simulate` does.
@@ -220,6 +224,18 @@ pub enum Command {
         json: bool,
         #[command(flatten)]
         faults: FaultArgs,
+        #[command(flatten)]
+        net: launch::LaunchNetArgs,
+    },
+    /// A Zenoh router (Zenoh's own, as in `zenohd`) for agents on several
+    /// machines (`etfc agent --client --connect tcp/ROUTER:PORT`).
+    #[cfg(feature = "net")]
+    Router {
+        /// Endpoint to listen on, e.g. tcp/127.0.0.1:7447.
+        #[arg(long, default_value = "tcp/127.0.0.1:7447")]
+        listen: String,
+        #[command(flatten)]
+        net: net::NetArgs,
     },
     /// Time synthesis, the paper pipeline and simulations up to N = 10,000.
     Bench {

@@ -1,45 +1,57 @@
-//! Agents as processes over Zenoh (`etfc agent`, `etfc launch`).
+//! Agents as processes over Zenoh (`etfc agent`, `etfc launch`, `etfc router`).
 //!
 //! Every agent is one process running [`etfc::agent::Agent`] with only local
 //! information; its trigger messages `κ` travel over Zenoh on the key
-//! `etfc/<run>/k/<id>`, to which only its neighbours subscribe.
+//! `etfc/<run>/k/<id>` (ids 0-based), to which only its neighbours subscribe.
+//! Every frame is in the format of [`crate::protocol`]: signed (HMAC-SHA256
+//! with the run's key, or a public key in an unauthenticated run), bound to
+//! the run and to the key it arrives on.
 //!
-//! **Lockstep** (default): a step barrier on `etfc/<run>/s/<id>`. After each
-//! trigger round every agent publishes a status (step, round, sent or not);
-//! an agent moves on once it holds every agent's status of the round and the
-//! messages of its neighbours that sent. Rounds end when nobody sent, so the
+//! **Lockstep** (default): an O(N) barrier. After each trigger round every
+//! agent sends a status (step, round, sent or not) to the coordinator (agent
+//! 0, key `s/<id>`), which publishes the round's outcome — the set of agents
+//! that sent — on `c`. An agent then waits for the κ of each neighbour in
+//! that set and runs the next round; rounds end when nobody sent, so the
 //! fixpoint trigger runs exactly as in the simulator, and the run equals
-//! `etfc simulate` bit for bit. The statuses are synchronization only: they
-//! carry no state, and no agent learns anything about a non-neighbour's plant.
+//! `etfc simulate` bit for bit. The statuses carry no plant state.
 //!
-//! **Real time**: every agent ticks on its own clock at `Ts`, applies whatever
-//! messages have arrived (late ones counted), and never waits; the trigger
-//! is tested once per step.
+//! **Real time**: every agent ticks at `Ts` from a common start instant the
+//! coordinator announces, applies whatever messages have arrived (late ones
+//! counted), and never waits; the trigger is tested once per step.
 //!
-//! Start-up: subscribers first, then a liveliness token and a hello with a
-//! random nonce; an agent starts when every agent has reported that it sees
-//! everyone (so no message is sent before its receivers exist). Two processes
-//! with the same id see each other's nonce and stop with an error; an agent
-//! that leaves is seen by its liveliness token.
+//! Start-up: subscribers first, then a liveliness token and a hello (with a
+//! random nonce) every 50 ms on `h/<id>`. An agent is ready when it has heard
+//! the hello of every agent it receives from and of the coordinator (so their
+//! sessions route to its subscriptions); the coordinator says go when every
+//! agent is ready. Two processes with the same id hear each other's nonce on
+//! their own key and stop with an error.
 
 use crate::commands::Failure;
+use crate::protocol::{self, Auth, Frame, Kind, Reject};
 use etfc::agent::{Agent, Message, StepRecord};
 use etfc::estimator::EstimatorKind;
 use etfc::faults::Faults;
 use etfc::gains::Gains;
 use etfc::scenario::Scenario;
 use serde::{Deserialize, Serialize};
-use std::collections::{BTreeMap, HashMap};
-use std::sync::mpsc;
-use std::time::{Duration, Instant};
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::sync::{mpsc, Arc, Mutex};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use zenoh::qos::CongestionControl;
 use zenoh::sample::SampleKind;
 use zenoh::Wait;
 
-/// Version of the status format and of the agent report.
-const STATUS_VERSION: u8 = 1;
-const STATUS_MAGIC: &[u8; 4] = b"ETFS";
-const STATUS_LEN: usize = 32;
+/// Version of the agent report.
+const REPORT_VERSION: u8 = 2;
+/// Real time: how many steps after its due step a message is still applied
+/// (counted late); older ones are refused as outside the window.
+pub const LATE_WINDOW: u64 = 50;
+/// Frames queued between Zenoh's callbacks and the agent; when full, the
+/// callbacks wait (back-pressure), so a flood cannot grow the queue.
+const QUEUE: usize = 1024;
+/// The environment variable that carries the run key to `launch`'s children.
+pub const KEY_ENV: &str = "ETFC_RUN_KEY";
 
 /// How the agents keep time.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize, Deserialize)]
@@ -47,8 +59,29 @@ const STATUS_LEN: usize = 32;
 pub enum Mode {
     /// A step barrier: all agents advance step k together (equals `simulate`).
     Lockstep,
-    /// Every agent ticks at Ts on its own clock; nothing waits.
+    /// Every agent ticks at Ts from a common start instant; nothing waits.
     Realtime,
+}
+
+/// Network and security options of `etfc agent` (and `etfc router`).
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct NetArgs {
+    /// The run key (at least 16 bytes; e.g. `openssl rand -hex 32 > run.key`):
+    /// every frame is signed and checked with it. Without it (and without
+    /// ETFC_RUN_KEY) the run is unauthenticated.
+    #[arg(long)]
+    pub key_file: Option<PathBuf>,
+    /// A Zenoh configuration file (Zenoh's JSON5: TLS, authentication, access
+    /// control); default: $ZENOH_CONFIG, else peer mode with explicit endpoints.
+    /// --listen / --connect / --client override its endpoints and mode.
+    #[arg(long)]
+    pub zenoh_config: Option<PathBuf>,
+    /// Zenoh client mode: connect through the router(s) given by --connect.
+    #[arg(long)]
+    pub client: bool,
+    /// Allow listening on an address outside loopback (127.0.0.0/8, ::1).
+    #[arg(long)]
+    pub allow_remote: bool,
 }
 
 /// What `etfc agent` needs.
@@ -79,66 +112,8 @@ pub struct Endpoints {
     pub connect: Vec<String>,
     /// Run name (isolates concurrent runs on the same network).
     pub run: String,
-}
-
-/// A status on the barrier key.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Status {
-    /// "I am here" with the process nonce; `ready`: I see every agent.
-    Hello { nonce: u64, ready: bool },
-    /// Round `round` of step `step` is done here; `sent`: I sent in it.
-    Round { step: u64, round: u32, sent: bool },
-    /// Finished every step.
-    Done,
-}
-
-fn encode_status(id: usize, s: Status) -> Vec<u8> {
-    let (kind, step, round, value) = match s {
-        Status::Hello { nonce, ready } => (u8::from(ready), 0, 0, nonce),
-        Status::Round { step, round, sent } => (2, step, round, u64::from(sent)),
-        Status::Done => (3, 0, 0, 0),
-    };
-    let mut b = Vec::with_capacity(STATUS_LEN);
-    b.extend_from_slice(STATUS_MAGIC);
-    b.push(STATUS_VERSION);
-    b.push(kind);
-    b.extend_from_slice(&[0, 0]);
-    b.extend_from_slice(&(id as u32).to_le_bytes());
-    b.extend_from_slice(&step.to_le_bytes());
-    b.extend_from_slice(&round.to_le_bytes());
-    b.extend_from_slice(&value.to_le_bytes());
-    b
-}
-
-fn decode_status(b: &[u8]) -> Option<(usize, Status)> {
-    if b.len() != STATUS_LEN || &b[..4] != STATUS_MAGIC || b[4] != STATUS_VERSION {
-        return None;
-    }
-    let id = u32::from_le_bytes(b[8..12].try_into().ok()?) as usize;
-    let step = u64::from_le_bytes(b[12..20].try_into().ok()?);
-    let round = u32::from_le_bytes(b[20..24].try_into().ok()?);
-    let value = u64::from_le_bytes(b[24..32].try_into().ok()?);
-    let s = match b[5] {
-        0 | 1 => Status::Hello {
-            nonce: value,
-            ready: b[5] == 1,
-        },
-        2 if value <= 1 => Status::Round {
-            step,
-            round,
-            sent: value == 1,
-        },
-        3 => Status::Done,
-        _ => return None,
-    };
-    Some((id, s))
-}
-
-/// What arrives from the network (pushed by Zenoh's callbacks).
-enum Event {
-    Kappa(Vec<u8>),
-    Status(Vec<u8>),
-    Alive(usize, bool),
+    /// Key, Zenoh configuration, client mode, remote listening.
+    pub net: NetArgs,
 }
 
 /// The agent's result, printed as JSON on stdout for `etfc launch`.
@@ -152,18 +127,28 @@ pub struct AgentReport {
     pub estimator: EstimatorKind,
     /// Mode.
     pub mode: Mode,
+    /// Whether the run was authenticated (frames signed with a secret key).
+    pub authenticated: bool,
     /// Messages sent.
     pub events: u64,
     /// Messages received and applied.
     pub received: u64,
-    /// Invalid messages dropped (bad format, not a neighbour, sizes, NaN).
+    /// Frames refused (any reason).
     pub rejected: u64,
+    /// Refused frames by class (malformed, version, auth, run, sender, content,
+    /// bound, window, duplicate).
+    pub rejected_by: BTreeMap<String, u64>,
     /// The first few reasons for rejections.
     pub rejections: Vec<String>,
     /// Messages lost by the seeded fault model.
     pub fault_dropped: u64,
-    /// Real time: messages applied later than the step after they were sent.
+    /// Real time: messages applied later than the step they were due.
     pub late: u64,
+    /// Messages that arrived after this agent's last step (not applied).
+    pub after_end: u64,
+    /// Real time: how far this agent's first tick was from the common start
+    /// instant, seconds (0 in lockstep).
+    pub start_skew: f64,
     /// Real time: agents (1-based) that left before the end, with the step.
     pub left: Vec<(usize, u64)>,
     /// Wall time of the steps, seconds.
@@ -179,49 +164,215 @@ fn fail(message: impl Into<String>) -> Failure {
     }
 }
 
+fn input(message: impl Into<String>) -> Failure {
+    Failure {
+        code: 2,
+        message: message.into(),
+    }
+}
+
 fn zerr(what: &str, e: zenoh::Error) -> Failure {
     fail(format!("zenoh: {what}: {e}"))
 }
 
-/// The Zenoh configuration: peer mode, explicit endpoints, no multicast scouting.
-fn config(listen: Option<&str>, connect: &[String]) -> Result<zenoh::Config, Failure> {
-    let mut c = zenoh::Config::default();
+/// Whether an endpoint's address is on loopback (`tcp/127.x.y.z:p`,
+/// `tcp/[::1]:p`, `tcp/localhost:p`, any protocol).
+pub fn is_loopback(endpoint: &str) -> bool {
+    let addr = endpoint.split('#').next().unwrap_or("");
+    let addr = addr.split_once('/').map(|(_, a)| a).unwrap_or(addr);
+    let host = match addr.rsplit_once(':') {
+        Some((h, _)) => h,
+        None => addr,
+    };
+    let host = host.trim_start_matches('[').trim_end_matches(']');
+    if host.eq_ignore_ascii_case("localhost") {
+        return true;
+    }
+    host.parse::<std::net::IpAddr>()
+        .is_ok_and(|ip| ip.is_loopback())
+}
+
+fn strings_in(v: &serde_json::Value, out: &mut Vec<String>) {
+    match v {
+        serde_json::Value::String(s) => out.push(s.clone()),
+        serde_json::Value::Array(a) => a.iter().for_each(|x| strings_in(x, out)),
+        serde_json::Value::Object(o) => o.values().for_each(|x| strings_in(x, out)),
+        _ => {}
+    }
+}
+
+/// The Zenoh configuration of an agent or router: `--zenoh-config FILE`, else
+/// `$ZENOH_CONFIG`, else peer mode without multicast scouting; then the
+/// command line's mode and endpoints. Refuses listening outside loopback
+/// without `allow_remote`.
+pub fn config(
+    mode: &str,
+    listen: Option<&str>,
+    connect: &[String],
+    net: &NetArgs,
+    timeout: f64,
+) -> Result<zenoh::Config, Failure> {
+    let from_env = std::env::var_os("ZENOH_CONFIG").map(PathBuf::from);
+    let file = net.zenoh_config.clone().or(from_env);
+    let mut c = match &file {
+        Some(p) => zenoh::Config::from_file(p).map_err(|e| {
+            input(format!(
+                "zenoh configuration {}: {e} (a Zenoh JSON5 configuration file is expected)",
+                p.display()
+            ))
+        })?,
+        None => zenoh::Config::default(),
+    };
     let set = |c: &mut zenoh::Config, k: &str, v: String| {
         c.insert_json5(k, &v)
-            .map_err(|e| fail(format!("zenoh configuration {k} = {v}: {e}")))
+            .map_err(|e| input(format!("zenoh configuration {k} = {v}: {e}")))
     };
-    set(&mut c, "mode", "\"peer\"".into())?;
-    set(&mut c, "scouting/multicast/enabled", "false".into())?;
-    let listen: Vec<String> = listen.map(|l| vec![l.to_string()]).unwrap_or_default();
-    set(
-        &mut c,
-        "listen/endpoints",
-        serde_json::to_string(&listen).unwrap(),
-    )?;
-    set(
-        &mut c,
-        "connect/endpoints",
-        serde_json::to_string(connect).unwrap(),
-    )?;
-    // Connect in the background and retry (an agent may start before the
-    // ones it connects to listen); the start-up handshake bounds the wait.
-    set(&mut c, "connect/timeout_ms", "-1".into())?;
-    set(&mut c, "connect/exit_on_failure", "false".into())?;
+    let json = |v: &[String]| serde_json::to_string(v).expect("strings serialize");
+    if file.is_none() || net.client || mode != "peer" {
+        set(&mut c, "mode", format!("\"{mode}\""))?;
+    }
+    if file.is_none() {
+        set(&mut c, "scouting/multicast/enabled", "false".into())?;
+        // Connect in the background and retry (an agent may start before the
+        // ones it connects to listen); the start-up handshake bounds the wait.
+        set(&mut c, "connect/timeout_ms", "-1".into())?;
+        set(&mut c, "connect/exit_on_failure", "false".into())?;
+        if mode == "client" {
+            // A client needs its router now: fail after --timeout, not never.
+            set(
+                &mut c,
+                "connect/timeout_ms",
+                format!("{}", (timeout * 1000.0).ceil() as i64),
+            )?;
+            set(&mut c, "connect/exit_on_failure", "true".into())?;
+        }
+    }
+    if let Some(l) = listen {
+        set(&mut c, "listen/endpoints", json(&[l.to_string()]))?;
+    } else if file.is_none() {
+        set(&mut c, "listen/endpoints", "[]".into())?;
+    }
+    if !connect.is_empty() || file.is_none() {
+        set(&mut c, "connect/endpoints", json(connect))?;
+    }
+    if !net.allow_remote {
+        let mut eps = Vec::new();
+        if let Ok(v) = c.get_json("listen/endpoints") {
+            if let Ok(v) = serde_json::from_str::<serde_json::Value>(&v) {
+                strings_in(&v, &mut eps);
+            }
+        }
+        if let Some(e) = eps.iter().find(|e| !is_loopback(e)) {
+            return Err(input(format!(
+                "listen endpoint {e} is outside loopback{}: pass --allow-remote to accept \
+                 connections from other machines (and use a run key)",
+                file.as_ref()
+                    .map(|p| format!(" (from {})", p.display()))
+                    .unwrap_or_default()
+            )));
+        }
+    }
     Ok(c)
 }
 
-fn nonce(id: usize) -> u64 {
-    let t = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
+/// The run's key: `--key-file`, else `$ETFC_RUN_KEY`, else none (unauthenticated).
+pub fn auth(run: &str, net: &NetArgs) -> Result<Auth, Failure> {
+    if let Some(p) = &net.key_file {
+        let k = protocol::read_key_file(p).map_err(input)?;
+        return Ok(Auth::from_secret(run, &k));
+    }
+    match std::env::var(KEY_ENV) {
+        Ok(k) if k.trim().len() >= 16 => Ok(Auth::from_secret(run, k.trim().as_bytes())),
+        Ok(_) => Err(input(format!(
+            "{KEY_ENV}: a run key needs at least 16 bytes"
+        ))),
+        Err(_) => Ok(Auth::unauthenticated(run)),
+    }
+}
+
+fn nonce() -> u64 {
+    let mut b = [0u8; 8];
+    if getrandom::getrandom(&mut b).is_err() {
+        let t = SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .map(|d| d.as_nanos() as u64)
+            .unwrap_or(0);
+        return t ^ (u64::from(std::process::id()) << 32);
+    }
+    u64::from_le_bytes(b)
+}
+
+fn unix_ns() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
         .map(|d| d.as_nanos() as u64)
-        .unwrap_or(0);
-    let mut h = t ^ (u64::from(std::process::id()) << 32) ^ id as u64;
-    h = (h ^ (h >> 33)).wrapping_mul(0xff51_afd7_ed55_8ccd);
-    h ^ (h >> 33)
+        .unwrap_or(0)
 }
 
 fn last_segment_id(key: &str) -> Option<usize> {
     key.rsplit('/').next()?.parse().ok()
+}
+
+/// Where a frame arrived.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Channel {
+    Kappa,
+    Hello,
+    Status,
+    Coordinator,
+}
+
+/// What arrives from the network (pushed by Zenoh's callbacks, already
+/// authenticated and bound to the key's agent).
+enum Event {
+    Frame(Channel, Frame),
+    Alive(usize, bool),
+}
+
+/// Refusals counted by the callbacks and by the agent.
+#[derive(Default)]
+struct Tally {
+    rejected: u64,
+    by: BTreeMap<String, u64>,
+    reasons: Vec<String>,
+}
+
+impl Tally {
+    fn add(&mut self, r: &Reject) {
+        self.rejected += 1;
+        *self.by.entry(r.class().to_string()).or_default() += 1;
+        if self.reasons.len() < 10 {
+            self.reasons.push(r.to_string());
+        }
+    }
+}
+
+/// The kinds each channel may carry and their payload sizes.
+fn admissible(ch: Channel, f: &Frame, kappa_len: usize, bitmap: usize) -> Result<(), Reject> {
+    let ok = match (ch, f.kind) {
+        (Channel::Kappa, Kind::Kappa) => f.words.len() == kappa_len,
+        (Channel::Hello, Kind::Hello) => f.words.len() == 1 && f.flag <= 1,
+        (Channel::Status, Kind::Status) => f.words.is_empty() && f.flag <= 1,
+        (Channel::Status, Kind::Done) => f.words.is_empty(),
+        (Channel::Coordinator, Kind::Outcome) => f.words.len() == bitmap,
+        (Channel::Coordinator, Kind::Go) => f.words.len() == 1,
+        (Channel::Coordinator, Kind::Done) => f.words.is_empty(),
+        _ => {
+            return Err(Reject::Content(format!(
+                "a {:?} frame on a {:?} key",
+                f.kind, ch
+            )))
+        }
+    };
+    if ok {
+        Ok(())
+    } else {
+        Err(Reject::Content(format!(
+            "{:?} frame with {} payload words",
+            f.kind,
+            f.words.len()
+        )))
+    }
 }
 
 /// Runs one agent to the end; returns its report.
@@ -229,10 +380,10 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
     let sc = &a.scenario;
     let n = sc.graph.n();
     if a.id >= n {
-        return Err(Failure {
-            code: 2,
-            message: format!("--id {}: the scenario has agents 1..{n}", a.id + 1),
-        });
+        return Err(input(format!(
+            "--id {}: the scenario has agents 1..{n}",
+            a.id + 1
+        )));
     }
     let cfg = &sc.sim;
     let mut agent = Agent::new(a.id, &sc.model, &sc.graph, &a.gains, cfg, a.estimator)?;
@@ -240,6 +391,10 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
     let steps = cfg.steps(sc.model.ts) as u64;
     let faults: Faults = cfg.faults;
     let timeout = Duration::from_secs_f64(a.timeout);
+    let bound = protocol::payload_bound(sc);
+    let kappa_len = agent.payload_len();
+    let bitmap = n.div_ceil(64);
+    let coordinator = a.id == 0;
 
     let ep = &a.endpoints;
     if ep.run.is_empty()
@@ -248,37 +403,82 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
             .chars()
             .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
     {
-        return Err(Failure {
-            code: 2,
-            message: format!("--run {:?}: use letters, digits, - and _ only", ep.run),
-        });
+        return Err(input(format!(
+            "--run {:?}: use letters, digits, - and _ only",
+            ep.run
+        )));
     }
-    let session = zenoh::open(config(ep.listen.as_deref(), &ep.connect)?)
-        .wait()
-        .map_err(|e| zerr("opening the session", e))?;
-    let (tx, rx) = mpsc::channel::<Event>();
+    let auth = auth(&ep.run, &ep.net)?;
+    let zmode = if ep.net.client { "client" } else { "peer" };
+    if ep.net.client && ep.connect.is_empty() && ep.net.zenoh_config.is_none() {
+        return Err(input("--client needs --connect tcp/ROUTER:PORT (a Zenoh router)"));
+    }
+    let zc = config(zmode, ep.listen.as_deref(), &ep.connect, &ep.net, a.timeout)?;
+    let session = zenoh::open(zc).wait().map_err(|e| {
+        fail(format!(
+            "agent {}: zenoh: opening the session (listen {:?}, connect {:?}): {e}{}",
+            a.id + 1,
+            ep.listen,
+            ep.connect,
+            if ep.net.client {
+                ": is the router running and reachable?"
+            } else {
+                ""
+            }
+        ))
+    })?;
+    let (tx, rx) = mpsc::sync_channel::<Event>(QUEUE);
+    let tally = Arc::new(Mutex::new(Tally::default()));
     let base = format!("etfc/{}", ep.run);
-    // Subscribers first: one per neighbour for κ, all statuses, liveliness.
-    let mut subs = Vec::new();
-    for &j in &sources {
+
+    // Subscribers first. Each callback authenticates the frame, binds its
+    // sender to the key, checks kind and size, and only then queues it.
+    let subscribe = |key: String, ch: Channel, key_id: Option<usize>| {
         let tx = tx.clone();
-        let s = session
-            .declare_subscriber(format!("{base}/k/{j}"))
+        let tally = tally.clone();
+        let auth = auth.clone();
+        session
+            .declare_subscriber(key)
             .callback(move |s| {
-                let _ = tx.send(Event::Kappa(s.payload().to_bytes().into_owned()));
+                let id = match key_id {
+                    Some(j) => j,
+                    None => match last_segment_id(s.key_expr().as_str()) {
+                        Some(j) if j < n => j,
+                        _ => return,
+                    },
+                };
+                let bytes = s.payload().to_bytes();
+                let r = auth
+                    .open(&bytes, id)
+                    .and_then(|f| admissible(ch, &f, kappa_len, bitmap).map(|_| f));
+                match r {
+                    Ok(f) => {
+                        let _ = tx.send(Event::Frame(ch, f));
+                    }
+                    Err(e) => tally.lock().expect("tally").add(&e),
+                }
             })
             .wait()
-            .map_err(|e| zerr("subscribing", e))?;
-        subs.push(s);
+            .map_err(|e| zerr("subscribing", e))
+    };
+    let mut subs = Vec::new();
+    for &j in &sources {
+        subs.push(subscribe(format!("{base}/k/{j}"), Channel::Kappa, Some(j))?);
     }
-    let txs = tx.clone();
-    let status_sub = session
-        .declare_subscriber(format!("{base}/s/*"))
-        .callback(move |s| {
-            let _ = txs.send(Event::Status(s.payload().to_bytes().into_owned()));
-        })
-        .wait()
-        .map_err(|e| zerr("subscribing", e))?;
+    if coordinator {
+        subs.push(subscribe(format!("{base}/h/*"), Channel::Hello, None)?);
+        subs.push(subscribe(format!("{base}/s/*"), Channel::Status, None)?);
+    } else {
+        let mut heard: Vec<usize> = sources.clone();
+        heard.push(0);
+        heard.push(a.id);
+        heard.sort_unstable();
+        heard.dedup();
+        for j in heard {
+            subs.push(subscribe(format!("{base}/h/{j}"), Channel::Hello, Some(j))?);
+        }
+        subs.push(subscribe(format!("{base}/c"), Channel::Coordinator, Some(0))?);
+    }
     let txl = tx.clone();
     let alive_sub = session
         .liveliness()
@@ -292,16 +492,21 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
         .wait()
         .map_err(|e| zerr("subscribing to liveliness", e))?;
     drop(tx);
-    let kappa_pub = session
-        .declare_publisher(format!("{base}/k/{}", a.id))
-        .congestion_control(CongestionControl::Block)
-        .wait()
-        .map_err(|e| zerr("declaring the publisher", e))?;
-    let status_pub = session
-        .declare_publisher(format!("{base}/s/{}", a.id))
-        .congestion_control(CongestionControl::Block)
-        .wait()
-        .map_err(|e| zerr("declaring the publisher", e))?;
+    let publisher = |key: String| {
+        session
+            .declare_publisher(key)
+            .congestion_control(CongestionControl::Block)
+            .wait()
+            .map_err(|e| zerr("declaring the publisher", e))
+    };
+    let kappa_pub = publisher(format!("{base}/k/{}", a.id))?;
+    let hello_pub = publisher(format!("{base}/h/{}", a.id))?;
+    let status_pub = publisher(format!("{base}/s/{}", a.id))?;
+    let coord_pub = if coordinator {
+        Some(publisher(format!("{base}/c"))?)
+    } else {
+        None
+    };
     let _token = session
         .liveliness()
         .declare_token(format!("{base}/alive/{}", a.id))
@@ -312,93 +517,137 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
         id: a.id,
         n,
         rx,
+        tally: tally.clone(),
         alive: vec![false; n],
-        was_alive: vec![false; n],
-        statuses: HashMap::new(),
-        kappas: HashMap::new(),
         done: vec![false; n],
+        last_kappa: vec![None; n],
+        kappas: BTreeMap::new(),
+        statuses: BTreeMap::new(),
+        outcome: None,
+        go: None,
+        finished: false,
+        bound,
+        steps,
+        delay: faults.delay as u64,
         report: AgentReport {
-            version: STATUS_VERSION,
+            version: REPORT_VERSION,
             id: a.id + 1,
             estimator: a.estimator,
             mode: a.mode,
+            authenticated: auth.authenticated(),
             events: 0,
             received: 0,
             rejected: 0,
+            rejected_by: BTreeMap::new(),
             rejections: Vec::new(),
             fault_dropped: 0,
             late: 0,
+            after_end: 0,
+            start_skew: 0.0,
             left: Vec::new(),
             seconds: 0.0,
-            records: Vec::with_capacity(steps as usize),
+            records: Vec::with_capacity(usize::try_from(steps).unwrap_or(0)),
         },
         step: 0,
+        round: 0,
         realtime_inbox: Vec::new(),
     };
-    let put = |p: &zenoh::pubsub::Publisher<'_>, bytes: Vec<u8>| -> Result<(), Failure> {
-        p.put(bytes).wait().map_err(|e| zerr("publishing", e))
+    let put = |p: &zenoh::pubsub::Publisher<'_>, f: Frame| -> Result<(), Failure> {
+        p.put(auth.seal(&f)).wait().map_err(|e| zerr("publishing", e))
+    };
+    let frame = |kind: Kind, flag: u8, step: u64, round: u32, words: Vec<u64>| Frame {
+        kind,
+        flag,
+        sender: a.id,
+        step,
+        round,
+        words,
     };
 
     // Start-up handshake.
-    let me_nonce = nonce(a.id);
+    let me_nonce = nonce();
     let mut hello: Vec<Option<u64>> = vec![None; n];
     let mut ready = vec![false; n];
+    hello[a.id] = Some(me_nonce);
     let deadline = Instant::now() + timeout;
-    let say_hello = |ready: bool| {
-        let hello = Status::Hello {
-            nonce: me_nonce,
-            ready,
-        };
-        put(&status_pub, encode_status(a.id, hello))
-    };
+    let mut heard_from: Vec<usize> = sources.clone();
+    if !coordinator {
+        heard_from.push(0);
+    }
+    let start_ns: u64;
     loop {
-        let me_ready = hello.iter().all(|h| h.is_some());
-        say_hello(me_ready)?;
+        let me_ready = heard_from.iter().all(|&j| hello[j].is_some());
+        ready[a.id] = me_ready;
+        put(
+            &hello_pub,
+            frame(Kind::Hello, u8::from(me_ready), 0, 0, vec![me_nonce]),
+        )?;
         let tick = Instant::now() + Duration::from_millis(50);
         while let Some(ev) = net.next_until(tick) {
-            if let Some((j, Status::Hello { nonce, ready: r })) = net.handle(ev, &agent)? {
-                if j == a.id && nonce != me_nonce {
-                    // Make sure the other process sees this one too, then stop.
-                    for _ in 0..4 {
-                        say_hello(false)?;
-                        std::thread::sleep(Duration::from_millis(50));
-                    }
-                    return Err(Failure {
-                        code: 2,
-                        message: format!(
+            if let Some((j, nonce, r)) = net.handle(ev, &agent)? {
+                if j == a.id {
+                    if nonce != me_nonce {
+                        // Make sure the other process sees this one too, then stop.
+                        for _ in 0..4 {
+                            put(&hello_pub, frame(Kind::Hello, 0, 0, 0, vec![me_nonce]))?;
+                            std::thread::sleep(Duration::from_millis(50));
+                        }
+                        return Err(input(format!(
                             "two agents run with --id {}: another process on this network uses \
                              the same id",
                             a.id + 1
-                        ),
-                    });
-                }
-                if let Some(h) = hello[j] {
-                    if h != nonce {
-                        return Err(Failure {
-                            code: 2,
-                            message: format!("two agents claim id {} on this network", j + 1),
-                        });
+                        )));
                     }
+                    continue;
+                }
+                if hello[j].is_some_and(|h| h != nonce) {
+                    // A restarted or duplicated agent j: it stops itself
+                    // (it hears the other nonce); keep the first one seen.
+                    continue;
                 }
                 hello[j] = Some(nonce);
                 ready[j] |= r;
             }
         }
-        if ready.iter().enumerate().all(|(j, r)| *r || j == a.id) && me_ready {
-            // Tell the others once more that this agent is ready, then start.
-            say_hello(true)?;
+        if coordinator && me_ready && ready.iter().all(|r| *r) {
+            let at = unix_ns().saturating_add(if a.mode == Mode::Realtime {
+                // Time for the go to reach everyone before the first tick.
+                200_000_000
+            } else {
+                0
+            });
+            put(
+                coord_pub.as_ref().expect("coordinator"),
+                frame(Kind::Go, 0, 0, 0, vec![at]),
+            )?;
+            start_ns = at;
+            break;
+        }
+        if let Some(at) = net.go {
+            start_ns = at;
             break;
         }
         if Instant::now() > deadline {
             let missing: Vec<String> = (0..n)
-                .filter(|&j| hello[j].is_none() || (!ready[j] && j != a.id))
+                .filter(|&j| {
+                    if coordinator {
+                        !ready[j]
+                    } else {
+                        heard_from.contains(&j) && hello[j].is_none()
+                    }
+                })
                 .map(|j| (j + 1).to_string())
                 .collect();
             return Err(fail(format!(
-                "agent {}: agents {} not reachable after {:.0} s (listen {:?}, connect {:?}): \
-                 check the endpoints and that every agent was started",
+                "agent {}: {} not reachable after {:.0} s (listen {:?}, connect {:?}): check the \
+                 endpoints, the run key and that every agent was started",
                 a.id + 1,
-                missing.join(", "),
+                if missing.is_empty() {
+                    "the coordinator (agent 1) never started the run: another agent was"
+                        .to_string()
+                } else {
+                    format!("agents {} were", missing.join(", "))
+                },
                 a.timeout,
                 ep.listen,
                 ep.connect
@@ -406,10 +655,19 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
         }
     }
 
-    let started = Instant::now();
+    // Real time: the common start instant on this machine's monotonic clock.
+    let now_ns = unix_ns();
+    let started = if start_ns > now_ns {
+        Instant::now() + Duration::from_nanos(start_ns - now_ns)
+    } else {
+        Instant::now()
+            .checked_sub(Duration::from_nanos(now_ns - start_ns))
+            .unwrap_or_else(Instant::now)
+    };
     let mut delayed: BTreeMap<u64, Vec<Message>> = BTreeMap::new();
     for k in 0..steps {
         net.step = k;
+        net.round = 0;
         match a.mode {
             Mode::Lockstep => {
                 let due = delayed.remove(&k).unwrap_or_default();
@@ -417,54 +675,78 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
                 let mut msg = agent.begin_step(k, &due);
                 let mut round = 0u32;
                 loop {
+                    net.round = round;
                     let sent = msg.is_some();
                     if let Some(m) = msg.take() {
-                        put(&kappa_pub, m.encode())?;
+                        put(&kappa_pub, protocol::kappa_frame(&m))?;
                     }
-                    put(
-                        &status_pub,
-                        encode_status(
-                            a.id,
-                            Status::Round {
-                                step: k,
-                                round,
-                                sent,
-                            },
-                        ),
-                    )?;
-                    let any = net.barrier(k, round, &sources, timeout, &agent)?;
-                    if !any {
+                    let senders = if coordinator {
+                        net.record_status(a.id, k, round, sent);
+                        let bits = net.collect(k, round, timeout, &agent)?;
+                        put(
+                            coord_pub.as_ref().expect("coordinator"),
+                            frame(Kind::Outcome, 0, k, round, bits.clone()),
+                        )?;
+                        bits
+                    } else {
+                        put(
+                            &status_pub,
+                            frame(Kind::Status, u8::from(sent), k, round, Vec::new()),
+                        )?;
+                        net.await_outcome(k, round, timeout, &agent)?
+                    };
+                    if senders.iter().all(|w| *w == 0) {
                         break;
                     }
+                    let arrived = net.await_kappas(k, round, &senders, &sources, timeout, &agent)?;
                     let mut inbox = Vec::new();
-                    let mut arrived = net.kappas.remove(&(k, round)).unwrap_or_default();
-                    arrived.sort_by_key(|m| m.sender);
                     for m in arrived {
                         if faults.dropped(m.sender, a.id, k, round) {
                             net.report.fault_dropped += 1;
                         } else if faults.delay > 0 {
-                            delayed.entry(k + faults.delay as u64).or_default().push(m);
+                            let at = k.checked_add(faults.delay as u64).unwrap_or(u64::MAX);
+                            delayed.entry(at).or_default().push(m);
                         } else {
                             inbox.push(m);
                         }
                     }
                     net.report.received += inbox.len() as u64;
                     msg = agent.deliver(&inbox);
-                    round += 1;
+                    round = round
+                        .checked_add(1)
+                        .filter(|r| *r as usize <= n)
+                        .ok_or_else(|| {
+                            fail(format!(
+                                "agent {}: more than {n} trigger rounds at step {k}",
+                                a.id + 1
+                            ))
+                        })?;
                 }
-                net.statuses.retain(|key, _| key.0 > k);
             }
             Mode::Realtime => {
                 let at = started + Duration::from_secs_f64(k as f64 * sc.model.ts);
-                while let Some(ev) = net.next_until(at) {
-                    net.handle(ev, &agent)?;
+                if k == 0 {
+                    let now = Instant::now();
+                    while let Some(ev) = net.next_until(at) {
+                        net.handle(ev, &agent)?;
+                    }
+                    net.report.start_skew = if now > at {
+                        (now - at).as_secs_f64()
+                    } else {
+                        Instant::now().saturating_duration_since(at).as_secs_f64()
+                    };
+                } else {
+                    while let Some(ev) = net.next_until(at) {
+                        net.handle(ev, &agent)?;
+                    }
                 }
+                let lag = faults.delay.max(1) as u64;
                 for m in std::mem::take(&mut net.realtime_inbox) {
                     if faults.dropped(m.sender, a.id, m.step, m.round) {
                         net.report.fault_dropped += 1;
                         continue;
                     }
-                    let due_at = m.step + faults.delay.max(1) as u64;
+                    let due_at = m.step.saturating_add(lag);
                     delayed.entry(due_at.max(k)).or_default().push(m);
                 }
                 let mut due = delayed.remove(&k).unwrap_or_default();
@@ -473,17 +755,17 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
                     if s > k {
                         break;
                     }
-                    due.extend(delayed.pop_first().unwrap().1);
+                    due.extend(delayed.pop_first().map(|e| e.1).unwrap_or_default());
                 }
                 for m in &due {
-                    if k > m.step + faults.delay.max(1) as u64 {
+                    if k > m.step.saturating_add(lag) {
                         net.report.late += 1;
                     }
                 }
                 due.sort_by_key(|m| (m.step, m.round, m.sender));
                 net.report.received += due.len() as u64;
                 if let Some(m) = agent.begin_step(k, &due) {
-                    put(&kappa_pub, m.encode())?;
+                    put(&kappa_pub, protocol::kappa_frame(&m))?;
                 }
                 agent.deliver(&[]);
             }
@@ -493,26 +775,56 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
     }
     net.report.events = agent.events();
     net.report.seconds = started.elapsed().as_secs_f64();
-    // Say goodbye and wait (bounded) for the others, so that nobody mistakes a
-    // finished agent for a dead one and every last message is delivered.
-    put(&status_pub, encode_status(a.id, Status::Done))?;
-    net.done[a.id] = true;
-    let deadline = Instant::now() + timeout.min(Duration::from_secs(10));
-    while !net.done.iter().all(|d| *d) && Instant::now() < deadline {
-        match net.next_until(deadline) {
-            Some(ev) => {
-                if let Err(e) = net.handle(ev, &agent) {
-                    // Lockstep: a peer leaving after its last step is not a failure.
-                    if a.mode == Mode::Lockstep && !e.message.contains("left") {
-                        return Err(e);
-                    }
+    // Messages still queued for later steps arrived but were never applied.
+    net.report.after_end += delayed.values().map(|v| v.len() as u64).sum::<u64>();
+    net.step = steps;
+    // Say goodbye; the coordinator waits (bounded) for everyone's done and
+    // tells them to finish, so nobody mistakes a finished agent for a dead
+    // one and the last messages are delivered and counted.
+    if coordinator {
+        net.done[0] = true;
+        let deadline = Instant::now() + timeout.min(Duration::from_secs(10));
+        while !(0..n).all(|j| net.done[j] || !net.alive[j]) && Instant::now() < deadline {
+            match net.next_until(deadline) {
+                Some(ev) => {
+                    net.finishing(ev, &agent, a.mode)?;
                 }
+                None => break,
             }
-            None => break,
+        }
+        put(
+            coord_pub.as_ref().expect("coordinator"),
+            frame(Kind::Done, 0, steps, 0, Vec::new()),
+        )?;
+        // Stay until the others have gone (they leave once they hear it).
+        let deadline = Instant::now() + Duration::from_secs(2);
+        while (1..n).any(|j| net.alive[j]) && Instant::now() < deadline {
+            if let Some(ev) = net.next_until(deadline) {
+                net.finishing(ev, &agent, a.mode)?;
+            }
+        }
+    } else {
+        put(&status_pub, frame(Kind::Done, 0, steps, 0, Vec::new()))?;
+        let deadline = Instant::now() + timeout.min(Duration::from_secs(10));
+        while !net.finished && net.alive[0] && Instant::now() < deadline {
+            match net.next_until(deadline) {
+                Some(ev) => {
+                    net.finishing(ev, &agent, a.mode)?;
+                }
+                None => break,
+            }
         }
     }
-    drop((subs, status_sub, alive_sub, kappa_pub, status_pub));
+    // Drain what is already queued.
+    while let Some(ev) = net.next_until(Instant::now()) {
+        let _ = net.finishing(ev, &agent, a.mode);
+    }
+    drop((subs, alive_sub, kappa_pub, hello_pub, status_pub, coord_pub));
     let _ = session.close().wait();
+    let t = tally.lock().expect("tally");
+    net.report.rejected = t.rejected;
+    net.report.rejected_by = t.by.clone();
+    net.report.rejections = t.reasons.clone();
     Ok(net.report)
 }
 
@@ -521,15 +833,27 @@ struct Net {
     id: usize,
     n: usize,
     rx: mpsc::Receiver<Event>,
+    tally: Arc<Mutex<Tally>>,
     alive: Vec<bool>,
-    was_alive: Vec<bool>,
-    /// (step, round) → per agent: None (not yet) or Some(sent).
-    statuses: HashMap<(u64, u32), Vec<Option<bool>>>,
-    /// (step, round) → checked messages from neighbours.
-    kappas: HashMap<(u64, u32), Vec<Message>>,
     done: Vec<bool>,
+    /// Per sender: the (step, round) of the last κ accepted (they only grow).
+    last_kappa: Vec<Option<(u64, u32)>>,
+    /// (step, round) → checked messages from neighbours (within the window).
+    kappas: BTreeMap<(u64, u32), Vec<Message>>,
+    /// Coordinator: (step, round) → per agent: None (not yet) or Some(sent).
+    statuses: BTreeMap<(u64, u32), Vec<Option<bool>>>,
+    /// The outcome of the round being waited for.
+    outcome: Option<Vec<u64>>,
+    /// The common start instant (ns since the epoch), once the go arrived.
+    go: Option<u64>,
+    /// The coordinator said every agent is done.
+    finished: bool,
+    bound: f64,
+    steps: u64,
+    delay: u64,
     report: AgentReport,
     step: u64,
+    round: u32,
     realtime_inbox: Vec<Message>,
 }
 
@@ -542,50 +866,120 @@ impl Net {
         self.rx.recv_timeout(t - now).ok()
     }
 
-    fn reject(&mut self, why: String) {
-        self.report.rejected += 1;
-        if self.report.rejections.len() < 10 {
-            self.report.rejections.push(why);
+    fn reject(&mut self, r: Reject) {
+        self.tally.lock().expect("tally").add(&r);
+    }
+
+    /// Whether a κ of (step, round) is acceptable now: lockstep the current
+    /// step (this or a later round) or round 0 of the next; real time from
+    /// `LATE_WINDOW` steps past due up to the next step.
+    fn in_window(&self, step: u64, round: u32) -> bool {
+        let (k, n) = (self.step, self.n as u64);
+        match self.report.mode {
+            Mode::Lockstep => {
+                (step == k && round >= self.round && u64::from(round) <= n)
+                    || (Some(step) == k.checked_add(1) && round == 0)
+            }
+            Mode::Realtime => {
+                round == 0
+                    && step <= k.saturating_add(1)
+                    && step
+                        .saturating_add(self.delay.max(1))
+                        .saturating_add(LATE_WINDOW)
+                        >= k
+            }
         }
     }
 
-    /// Files one event; returns a hello for the start-up handshake. An agent
-    /// leaving is an error in lockstep and a note in real time.
-    fn handle(&mut self, ev: Event, agent: &Agent<'_>) -> Result<Option<(usize, Status)>, Failure> {
+    /// Files one event; returns a hello (sender, nonce, ready) for the
+    /// start-up handshake. An agent leaving is an error in lockstep and a
+    /// note in real time.
+    fn handle(&mut self, ev: Event, agent: &Agent<'_>) -> Result<Option<(usize, u64, bool)>, Failure> {
         match ev {
-            Event::Kappa(b) => match Message::decode(&b).and_then(|m| agent.check(&m).map(|_| m)) {
-                Ok(m) => {
-                    if self.report.mode == Mode::Realtime {
-                        self.realtime_inbox.push(m);
+            Event::Frame(Channel::Kappa, f) => {
+                if self.step >= self.steps {
+                    self.report.after_end += 1;
+                    return Ok(None);
+                }
+                let m = match protocol::kappa_message(&f, self.bound).and_then(|m| {
+                    agent
+                        .check(&m)
+                        .map(|_| m)
+                        .map_err(|e| Reject::Content(e.to_string()))
+                }) {
+                    Ok(m) => m,
+                    Err(e) => {
+                        self.reject(e);
+                        return Ok(None);
+                    }
+                };
+                if !self.in_window(m.step, m.round) {
+                    self.reject(Reject::Window {
+                        step: m.step,
+                        round: m.round,
+                    });
+                    return Ok(None);
+                }
+                if self.last_kappa[m.sender].is_some_and(|l| l >= (m.step, m.round)) {
+                    self.reject(Reject::Duplicate {
+                        sender: m.sender + 1,
+                        step: m.step,
+                        round: m.round,
+                    });
+                    return Ok(None);
+                }
+                self.last_kappa[m.sender] = Some((m.step, m.round));
+                if self.report.mode == Mode::Realtime {
+                    self.realtime_inbox.push(m);
+                } else {
+                    self.kappas.entry((m.step, m.round)).or_default().push(m);
+                }
+            }
+            Event::Frame(Channel::Hello, f) => {
+                return Ok(Some((f.sender, f.words[0], f.flag == 1)));
+            }
+            Event::Frame(Channel::Status, f) => match f.kind {
+                Kind::Done => self.done[f.sender] = true,
+                _ => {
+                    let (k, r, n) = (self.step, self.round, self.n as u64);
+                    let ok = (f.step == k && f.round >= r && u64::from(f.round) <= n)
+                        || (Some(f.step) == k.checked_add(1) && f.round == 0);
+                    if !ok {
+                        self.reject(Reject::Window {
+                            step: f.step,
+                            round: f.round,
+                        });
                     } else {
-                        self.kappas.entry((m.step, m.round)).or_default().push(m);
+                        self.record_status(f.sender, f.step, f.round, f.flag == 1);
                     }
                 }
-                Err(e) => self.reject(e.to_string()),
             },
-            Event::Status(b) => match decode_status(&b) {
-                Some((j, _)) if j >= self.n => self.reject(format!("status from agent {}", j + 1)),
-                Some((j, s)) => match s {
-                    Status::Round { step, round, sent } => {
-                        let n = self.n;
-                        self.statuses
-                            .entry((step, round))
-                            .or_insert_with(|| vec![None; n])[j] = Some(sent);
+            Event::Frame(Channel::Coordinator, f) => match f.kind {
+                Kind::Go => {
+                    if self.go.is_none() {
+                        self.go = Some(f.words[0]);
                     }
-                    Status::Done => self.done[j] = true,
-                    Status::Hello { .. } => return Ok(Some((j, s))),
-                },
-                None => self.reject("malformed status".into()),
+                }
+                Kind::Done => self.finished = true,
+                _ => {
+                    if (f.step, f.round) == (self.step, self.round) && self.outcome.is_none() {
+                        self.outcome = Some(f.words);
+                    } else {
+                        self.reject(Reject::Window {
+                            step: f.step,
+                            round: f.round,
+                        });
+                    }
+                }
             },
             Event::Alive(j, up) if j < self.n => {
                 if up {
                     self.alive[j] = true;
-                    self.was_alive[j] = true;
                 } else if self.alive[j] {
                     self.alive[j] = false;
-                    if !self.done[j] && j != self.id {
+                    if !self.done[j] && !self.finished && j != self.id {
                         self.report.left.push((j + 1, self.step));
-                        if self.report.mode == Mode::Lockstep {
+                        if self.report.mode == Mode::Lockstep && self.step < self.steps {
                             return Err(fail(format!(
                                 "agent {}: agent {} left at step {}; a lockstep run cannot \
                                  continue without it",
@@ -594,6 +988,7 @@ impl Net {
                                 self.step
                             )));
                         }
+                        self.done[j] = true;
                     }
                 }
             }
@@ -602,27 +997,54 @@ impl Net {
         Ok(None)
     }
 
-    /// Waits until every agent's status of `(k, round)` and the messages of
-    /// the neighbours that sent have arrived; returns whether anybody sent.
-    fn barrier(
+    /// After the last step: departures are no longer errors.
+    fn finishing(&mut self, ev: Event, agent: &Agent<'_>, mode: Mode) -> Result<(), Failure> {
+        match self.handle(ev, agent) {
+            Err(e) if mode == Mode::Lockstep && e.message.contains("left") => Ok(()),
+            Err(e) => Err(e),
+            Ok(_) => Ok(()),
+        }
+    }
+
+    /// Coordinator: notes agent `j`'s status of `(k, round)` (once).
+    fn record_status(&mut self, j: usize, k: u64, round: u32, sent: bool) {
+        let n = self.n;
+        let st = self
+            .statuses
+            .entry((k, round))
+            .or_insert_with(|| vec![None; n]);
+        if st[j].is_some() {
+            self.reject(Reject::Duplicate {
+                sender: j + 1,
+                step: k,
+                round,
+            });
+        } else {
+            st[j] = Some(sent);
+        }
+    }
+
+    /// Coordinator: waits for every status of `(k, round)`; returns the
+    /// bitmap of the agents that sent.
+    fn collect(
         &mut self,
         k: u64,
         round: u32,
-        sources: &[usize],
         timeout: Duration,
         agent: &Agent<'_>,
-    ) -> Result<bool, Failure> {
+    ) -> Result<Vec<u64>, Failure> {
         let deadline = Instant::now() + timeout;
         loop {
             if let Some(st) = self.statuses.get(&(k, round)) {
                 if st.iter().all(|s| s.is_some()) {
-                    let have = self.kappas.get(&(k, round));
-                    let complete = sources.iter().all(|&j| {
-                        st[j] != Some(true) || have.is_some_and(|v| v.iter().any(|m| m.sender == j))
-                    });
-                    if complete {
-                        return Ok(st.contains(&Some(true)));
+                    let mut bits = vec![0u64; self.n.div_ceil(64)];
+                    for (j, s) in st.iter().enumerate() {
+                        if *s == Some(true) {
+                            bits[j / 64] |= 1 << (j % 64);
+                        }
                     }
+                    self.statuses.retain(|key, _| *key > (k, round));
+                    return Ok(bits);
                 }
             }
             match self.next_until(deadline) {
@@ -636,20 +1058,121 @@ impl Net {
                         .map(|j| (j + 1).to_string())
                         .collect();
                     return Err(fail(format!(
-                        "agent {}: no word from agents {} for {:.0} s at step {k}, round \
-                         {round}: stopped (lockstep)",
+                        "agent {} (coordinator): no word from agents {} for {:.0} s at step {k}, \
+                         round {round}: stopped (lockstep)",
                         self.id + 1,
-                        if missing.is_empty() {
-                            "(messages)".to_string()
-                        } else {
-                            missing.join(", ")
-                        },
+                        missing.join(", "),
                         timeout.as_secs_f64()
                     )));
                 }
             }
         }
     }
+
+    /// Waits for the coordinator's outcome of `(k, round)`.
+    fn await_outcome(
+        &mut self,
+        k: u64,
+        round: u32,
+        timeout: Duration,
+        agent: &Agent<'_>,
+    ) -> Result<Vec<u64>, Failure> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Some(o) = self.outcome.take() {
+                return Ok(o);
+            }
+            match self.next_until(deadline) {
+                Some(ev) => {
+                    self.handle(ev, agent)?;
+                }
+                None => {
+                    return Err(fail(format!(
+                        "agent {}: no word from the coordinator (agent 1) for {:.0} s at step \
+                         {k}, round {round}: stopped (lockstep)",
+                        self.id + 1,
+                        timeout.as_secs_f64()
+                    )))
+                }
+            }
+        }
+    }
+
+    /// Waits for the κ of every source in `senders`; returns them by sender.
+    /// κ of `(k, round)` from agents that did not send are dropped and counted.
+    fn await_kappas(
+        &mut self,
+        k: u64,
+        round: u32,
+        senders: &[u64],
+        sources: &[usize],
+        timeout: Duration,
+        agent: &Agent<'_>,
+    ) -> Result<Vec<Message>, Failure> {
+        let sent = |j: usize| senders[j / 64] >> (j % 64) & 1 == 1;
+        let want: Vec<usize> = sources.iter().copied().filter(|&j| sent(j)).collect();
+        let deadline = Instant::now() + timeout;
+        loop {
+            let have = self.kappas.get(&(k, round));
+            if want
+                .iter()
+                .all(|&j| have.is_some_and(|v| v.iter().any(|m| m.sender == j)))
+            {
+                break;
+            }
+            match self.next_until(deadline) {
+                Some(ev) => {
+                    self.handle(ev, agent)?;
+                }
+                None => {
+                    let missing: Vec<String> = want
+                        .iter()
+                        .filter(|&&j| !have.is_some_and(|v| v.iter().any(|m| m.sender == j)))
+                        .map(|j| (j + 1).to_string())
+                        .collect();
+                    return Err(fail(format!(
+                        "agent {}: the messages of agents {} (step {k}, round {round}) did not \
+                         arrive within {:.0} s: stopped (lockstep)",
+                        self.id + 1,
+                        missing.join(", "),
+                        timeout.as_secs_f64()
+                    )));
+                }
+            }
+        }
+        let mut arrived = self.kappas.remove(&(k, round)).unwrap_or_default();
+        self.kappas.retain(|key, _| *key > (k, round));
+        let (mut keep, extra): (Vec<Message>, Vec<Message>) =
+            arrived.drain(..).partition(|m| sent(m.sender));
+        for m in extra {
+            self.reject(Reject::Content(format!(
+                "κ of agent {} for step {}, round {} although it did not send",
+                m.sender + 1,
+                m.step,
+                m.round
+            )));
+        }
+        keep.sort_by_key(|m| m.sender);
+        Ok(keep)
+    }
+}
+
+/// `etfc router`: a Zenoh router (Zenoh's own implementation, as in
+/// `zenohd`) on `listen`, until Ctrl-C or SIGTERM.
+pub fn run_router(listen: &str, net: &NetArgs) -> Result<(), Failure> {
+    let c = config("router", Some(listen), &[], net, 1.0)?;
+    let session = zenoh::open(c)
+        .wait()
+        .map_err(|e| fail(format!("opening the Zenoh router on {listen}: {e}")))?;
+    let (tx, rx) = mpsc::channel::<()>();
+    ctrlc::set_handler(move || {
+        let _ = tx.send(());
+    })
+    .map_err(|e| fail(format!("installing the Ctrl-C handler: {e}")))?;
+    eprintln!("etfc router: listening on {listen} (Ctrl-C stops it)");
+    let _ = rx.recv();
+    let _ = session.close().wait();
+    Ok(())
 }
 
 #[cfg(test)]
@@ -657,31 +1180,38 @@ mod tests {
     use super::*;
 
     #[test]
-    fn statuses_round_trip_and_garbage_is_refused() {
-        for s in [
-            Status::Hello {
-                nonce: 0xdead_beef,
-                ready: true,
-            },
-            Status::Hello {
-                nonce: 1,
-                ready: false,
-            },
-            Status::Round {
-                step: 99,
-                round: 2,
-                sent: true,
-            },
-            Status::Done,
+    fn loopback_endpoints_are_recognized() {
+        for e in [
+            "tcp/127.0.0.1:7447",
+            "tcp/127.3.4.5:1",
+            "tcp/[::1]:7447",
+            "tcp/localhost:7447",
+            "tls/127.0.0.1:7447#iface=lo",
         ] {
-            assert_eq!(decode_status(&encode_status(7, s)), Some((7, s)));
+            assert!(is_loopback(e), "{e}");
         }
-        assert_eq!(decode_status(b"ETFS"), None);
-        let mut b = encode_status(1, Status::Done);
-        b[4] = 9;
-        assert_eq!(decode_status(&b), None);
-        let mut b = encode_status(1, Status::Done);
-        b[5] = 77;
-        assert_eq!(decode_status(&b), None);
+        for e in [
+            "tcp/0.0.0.0:7447",
+            "tcp/[::]:0",
+            "tcp/192.168.1.2:7447",
+            "tcp/example.org:7447",
+            "garbage",
+        ] {
+            assert!(!is_loopback(e), "{e}");
+        }
+    }
+
+    #[test]
+    fn a_remote_listen_needs_allow_remote() {
+        let net = NetArgs::default();
+        let e = config("peer", Some("tcp/0.0.0.0:7447"), &[], &net, 1.0).unwrap_err();
+        assert_eq!(e.code, 2);
+        assert!(e.message.contains("tcp/0.0.0.0:7447"), "{}", e.message);
+        let ok = NetArgs {
+            allow_remote: true,
+            ..NetArgs::default()
+        };
+        assert!(config("peer", Some("tcp/0.0.0.0:7447"), &[], &ok, 1.0).is_ok());
+        assert!(config("peer", Some("tcp/127.0.0.1:7447"), &[], &net, 1.0).is_ok());
     }
 }

@@ -1,6 +1,9 @@
 //! Agents as processes over Zenoh: `etfc launch` against `etfc simulate` (bit
 //! for bit in lockstep, with and without faults), real-time mode, and the
 //! failures: an unreachable endpoint, two agents with one id, an agent dying.
+//! Attacks are injected by a separate Zenoh session opened here (not an
+//! agent), which builds its frames from the documented format
+//! (docs/network.md) with its own HMAC code.
 //!
 //! Every test uses fresh loopback ports and its own run name, and kills what
 //! it started when it ends.
@@ -297,16 +300,43 @@ fn a_dying_agent_is_reported_in_real_time_and_the_others_finish() {
     }
 }
 
-/// Garbage on a neighbour's key is rejected and counted, and the run is still
-/// the simulation's.
-#[test]
-fn invalid_messages_are_dropped_counted_and_change_nothing() {
+/// The frame format of docs/network.md, built independently of the binary.
+#[allow(clippy::too_many_arguments)]
+fn seal(
+    key: &[u8],
+    run: &str,
+    kind: u8,
+    flag: u8,
+    sender: u32,
+    step: u64,
+    round: u32,
+    words: &[u64],
+) -> Vec<u8> {
+    use hmac::{Hmac, Mac};
+    use sha2::{Digest, Sha256};
+    let run_id = &Sha256::digest(run.as_bytes())[..8];
+    let mut b = b"ETFC".to_vec();
+    b.extend_from_slice(&[2, kind, flag, 0]);
+    b.extend_from_slice(run_id);
+    b.extend_from_slice(&sender.to_le_bytes());
+    b.extend_from_slice(&step.to_le_bytes());
+    b.extend_from_slice(&round.to_le_bytes());
+    b.extend_from_slice(&(words.len() as u32).to_le_bytes());
+    for w in words {
+        b.extend_from_slice(&w.to_le_bytes());
+    }
+    let mut mac = Hmac::<Sha256>::new_from_slice(key).unwrap();
+    mac.update(&b);
+    b.extend_from_slice(&mac.finalize().into_bytes());
+    b
+}
+
+/// The public key of unauthenticated runs (docs/network.md).
+const PUBLIC_KEY: &[u8] = b"etfc unauthenticated run";
+
+/// A Zenoh session that is not an agent, connected to `ports`.
+fn intruder(ports: &[u16]) -> zenoh::Session {
     use zenoh::Wait;
-    let tmp = Tmp::new("garbage");
-    let sc = paper_with_t_final(&tmp, 30.0);
-    let out = |i: usize| tmp.path(&format!("agent{i}.json"));
-    let ports = [free_port(), free_port(), free_port()];
-    // An intruder that connects to every agent and floods agent 1's κ key.
     let mut c = zenoh::Config::default();
     for (k, v) in [
         ("mode", "\"peer\"".to_string()),
@@ -325,50 +355,51 @@ fn invalid_messages_are_dropped_counted_and_change_nothing() {
     ] {
         c.insert_json5(k, &v).unwrap();
     }
-    let session = zenoh::open(c).wait().unwrap();
+    zenoh::open(c).wait().unwrap()
+}
+
+/// Runs agents 1..3 (ZOH, paper scenario over 30 s) in a mesh while `attack`
+/// publishes through a foreign session every 5 ms; returns their reports.
+fn attacked_run(
+    tag: &str,
+    key: Option<&Path>,
+    attack: &dyn Fn(&zenoh::Session, &str, u64),
+) -> (Vec<Value>, Value) {
+    let tmp = Tmp::new(tag);
+    let sc = paper_with_t_final(&tmp, 30.0);
+    let out = |i: usize| tmp.path(&format!("agent{i}.json"));
+    let ports = [free_port(), free_port(), free_port()];
+    let session = intruder(&ports);
     let mut procs = Procs(Vec::new());
     for i in 0..3 {
         let file = out(i + 1).to_str().unwrap().to_string();
-        let e = [
-            "--scenario",
-            sc.to_str().unwrap(),
-            "--estimator",
-            "zoh",
-            "--out",
-            file.as_str(),
+        let mut e = vec![
+            "--scenario".to_string(),
+            sc.to_str().unwrap().to_string(),
+            "--estimator".into(),
+            "zoh".into(),
+            "--out".into(),
+            file,
         ];
-        procs.0.push(spawn_agent(&agent_args(
-            i + 1,
-            "garbage",
-            ports[i],
-            &ports[..i],
-            &e,
-        )));
+        if let Some(k) = key {
+            e.extend(["--key-file".into(), k.to_str().unwrap().to_string()]);
+        }
+        let e: Vec<&str> = e.iter().map(|s| s.as_str()).collect();
+        procs
+            .0
+            .push(spawn_agent(&agent_args(i + 1, tag, ports[i], &ports[..i], &e)));
     }
-    let mut bad_size = etfc::agent::Message {
-        sender: 0,
-        step: 0,
-        round: 0,
-        estimator: etfc::estimator::EstimatorKind::Zoh,
-        payload: vec![1.0; 5],
-    }
-    .encode();
-    let nan = etfc::agent::Message {
-        payload: vec![f64::NAN, 0.0],
-        ..etfc::agent::Message::decode(&bad_size).unwrap()
-    }
-    .encode();
-    let end = Instant::now() + Duration::from_secs(60);
+    let end = Instant::now() + Duration::from_secs(90);
+    let mut i = 0u64;
     while procs.0.iter_mut().any(|c| c.try_wait().unwrap().is_none()) {
         assert!(Instant::now() < end, "agents must finish");
-        for b in [b"not a message".to_vec(), bad_size.clone(), nan.clone()] {
-            session.put("etfc/garbage/k/0", b).wait().unwrap();
-        }
-        bad_size[4] = 99; // also a wrong version from now on
+        attack(&session, tag, i);
+        i += 1;
         std::thread::sleep(Duration::from_millis(5));
     }
     for c in procs.0.iter_mut() {
-        assert!(c.wait().unwrap().success());
+        let st = c.wait().unwrap();
+        assert!(st.success(), "{st}");
     }
     let sim = ok_json(&run([
         "simulate",
@@ -377,16 +408,242 @@ fn invalid_messages_are_dropped_counted_and_change_nothing() {
         "zoh",
         "--json",
     ]));
+    let reports = (1..=3)
+        .map(|i| serde_json::from_slice(&std::fs::read(out(i)).unwrap()).unwrap())
+        .collect();
+    (reports, sim)
+}
+
+fn rejected(reports: &[Value], class: &str) -> u64 {
+    reports
+        .iter()
+        .map(|r| r["rejected_by"][class].as_u64().unwrap_or(0))
+        .sum()
+}
+
+/// Every agent's events are the simulation's.
+fn assert_as_simulated(reports: &[Value], sim: &Value) {
     let per_agent = &sim["estimators"]["zoh"]["events_per_agent"];
-    let mut rejected = 0;
-    for i in 0..3 {
-        let r: Value = serde_json::from_slice(&std::fs::read(out(i + 1)).unwrap()).unwrap();
-        assert_eq!(r["events"], per_agent[i], "agent {}", i + 1);
-        rejected += r["rejected"].as_u64().unwrap();
-        if i > 0 {
-            assert!(r["rejected"].as_u64().unwrap() > 0, "agent {}: {r}", i + 1);
-            assert!(!r["rejections"].as_array().unwrap().is_empty());
-        }
+    for (i, r) in reports.iter().enumerate() {
+        assert_eq!(r["events"], per_agent[i], "agent {}: {r}", i + 1);
+        assert_eq!(
+            r["records"].as_array().unwrap().len(),
+            sim["estimators"]["zoh"]["steps"].as_u64().unwrap() as usize
+        );
     }
-    assert!(rejected > 0);
+}
+
+/// Well-formed forgeries of every kind, signed with a key that is not the
+/// run's: a κ claiming a neighbour, a cross-key κ, round statuses, outcomes,
+/// go and done, hellos with another nonce, a 1e300 payload and a flood of
+/// future steps. All are refused by the tag; the run is the simulation's.
+#[test]
+fn forgeries_cannot_change_an_authenticated_run() {
+    let tmp = Tmp::new("authkey");
+    let key = tmp.write("run.key", "0123456789abcdef0123456789abcdef\n");
+    let attack = |s: &zenoh::Session, run: &str, i: u64| {
+        use zenoh::Wait;
+        let k = |suffix: &str| format!("etfc/{run}/{suffix}");
+        let sign = |kind, flag, sender, step, round, words: &[u64]| {
+            seal(PUBLIC_KEY, run, kind, flag, sender, step, round, words)
+        };
+        let p = [0.5f64.to_bits(), (-0.25f64).to_bits()];
+        let big = [1e300f64.to_bits(), 0];
+        for (key, b) in [
+            (k("k/0"), sign(0, 0, 0, i / 4, 0, &p)),
+            (k("k/1"), sign(0, 0, 2, i / 4, 0, &p)),
+            (k("k/2"), sign(0, 0, 2, i / 4, 0, &big)),
+            (k("k/0"), sign(0, 0, 0, i + 1_000_000, 0, &p)),
+            (k("k/0"), sign(0, 0, 0, u64::MAX, u32::MAX, &p)),
+            (k("s/1"), sign(2, 1, 1, i / 4, 0, &[])),
+            (k("s/2"), sign(5, 0, 2, 0, 0, &[])),
+            (k("c"), sign(3, 0, 0, i / 4, 0, &[0])),
+            (k("c"), sign(4, 0, 0, 0, 0, &[0])),
+            (k("c"), sign(5, 0, 0, 0, 0, &[])),
+            (k("h/2"), sign(1, 1, 2, 0, 0, &[i])),
+            (k("h/0"), sign(1, 1, 0, 0, 0, &[i])),
+        ] {
+            s.put(key, b).wait().unwrap();
+        }
+    };
+    let (reports, sim) = attacked_run("authrun", Some(&key), &attack);
+    assert_as_simulated(&reports, &sim);
+    for r in &reports {
+        assert_eq!(r["authenticated"], true);
+        // Nothing but the tag was needed to refuse them.
+        let by = r["rejected_by"].as_object().unwrap();
+        assert!(by.keys().all(|c| c == "auth"), "{r}");
+    }
+    assert!(rejected(&reports, "auth") > 0);
+}
+
+/// Without a run key (public tag), the bindings still hold: a κ or hello
+/// claiming another agent on a key is refused (sender), a 1e300 payload
+/// is refused (bound), and κ and statuses for far-future steps are refused
+/// (window) — the run is still the simulation's.
+#[test]
+fn an_unauthenticated_run_binds_senders_and_bounds_payloads_and_steps() {
+    let attack = |s: &zenoh::Session, run: &str, i: u64| {
+        use zenoh::Wait;
+        let k = |suffix: &str| format!("etfc/{run}/{suffix}");
+        let sign = |kind, flag, sender, step, round, words: &[u64]| {
+            seal(PUBLIC_KEY, run, kind, flag, sender, step, round, words)
+        };
+        let p = [0.5f64.to_bits(), (-0.25f64).to_bits()];
+        let big = [1e300f64.to_bits(), 0];
+        for (key, b) in [
+            // Cross-key: agent 3's claim on agent 2's key.
+            (k("k/1"), sign(0, 0, 2, i / 4, 0, &p)),
+            (k("h/1"), sign(1, 1, 2, 0, 0, &[i])),
+            (k("s/1"), sign(2, 1, 0, i / 4, 0, &[])),
+            // A 1e300 payload on a neighbour's own key.
+            (k("k/0"), sign(0, 0, 0, i / 4, 0, &big)),
+            // Future steps (a flood) and the largest step.
+            (k("k/0"), sign(0, 0, 0, i + 1_000_000, 0, &p)),
+            (k("k/2"), sign(0, 0, 2, u64::MAX, u32::MAX, &p)),
+            (k("s/2"), sign(2, 1, 2, u64::MAX - i, 0, &[])),
+            // Garbage and another format version.
+            (k("k/0"), b"not a message".to_vec()),
+        ] {
+            s.put(key, b).wait().unwrap();
+        }
+    };
+    let (reports, sim) = attacked_run("unauthrun", None, &attack);
+    assert_as_simulated(&reports, &sim);
+    for r in &reports {
+        assert_eq!(r["authenticated"], false);
+    }
+    for class in ["sender", "bound", "window", "malformed"] {
+        assert!(rejected(&reports, class) > 0, "{class}: {reports:?}");
+    }
+    assert_eq!(rejected(&reports, "auth"), 0);
+}
+
+/// Agents in client mode through `etfc router` (a Zenoh router session, the
+/// implementation zenohd wraps) equal the simulation.
+#[test]
+fn agents_through_a_router_equal_simulate() {
+    let tmp = Tmp::new("router");
+    let sc = paper_with_t_final(&tmp, 2.0);
+    let key = tmp.write("run.key", "router-test-key-0123456789");
+    let port = free_port();
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let mut procs = Procs(vec![Command::new(BIN)
+        .args(["router", "--listen", &ep])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()]);
+    let out = |i: usize| tmp.path(&format!("agent{i}.json"));
+    let mut agents = Vec::new();
+    for i in 1..=3 {
+        agents.push(
+            Command::new(BIN)
+                .arg("agent")
+                .args(["--id", &i.to_string(), "--run", "viarouter"])
+                .args(["--client", "--connect", &ep])
+                .args(["--key-file", key.to_str().unwrap()])
+                .args(["--scenario", sc.to_str().unwrap(), "--estimator", "ole"])
+                .args(["--out", out(i).to_str().unwrap(), "--timeout", "30"])
+                .stdin(Stdio::null())
+                .stdout(Stdio::piped())
+                .stderr(Stdio::piped())
+                .spawn()
+                .unwrap(),
+        );
+    }
+    for c in agents {
+        let o = wait_output(c, Duration::from_secs(60)).expect("agents must finish");
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    drop(procs.0.pop());
+    let sim = ok_json(&run([
+        "simulate",
+        sc.to_str().unwrap(),
+        "--estimator",
+        "ole",
+        "--json",
+    ]));
+    let per_agent = &sim["estimators"]["ole"]["events_per_agent"];
+    for i in 1..=3 {
+        let r: Value = serde_json::from_slice(&std::fs::read(out(i)).unwrap()).unwrap();
+        assert_eq!(r["events"], per_agent[i - 1], "agent {i}: {r}");
+        assert_eq!(r["rejected"], 0);
+    }
+}
+
+/// 64 processes in lockstep (a ring of 64, 0.5 s) equal the simulation.
+#[test]
+fn sixty_four_agents_in_lockstep_equal_simulate() {
+    let tmp = Tmp::new("sixtyfour");
+    let sc = ring_scenario(64, 0.5);
+    let p = tmp.write("ring64.toml", &sc);
+    let sim = ok_json(&run(["simulate", p.to_str().unwrap(), "--json", "--estimator", "ole"]));
+    let net = ok_json(&run(["launch", p.to_str().unwrap(), "--json", "--estimator", "ole"]));
+    assert_eq!(key_results(&sim), key_results(&net));
+    let n = &net["estimators"]["ole"]["network"];
+    assert_eq!(n["processes"], 64);
+    assert_eq!(n["rejected"], 0);
+    assert_eq!(n["authenticated"], true);
+}
+
+/// A ring of `n` unicycles on a circle of references, with a pulse.
+fn ring_scenario(n: usize, t_final: f64) -> String {
+    format!(
+        "name = \"ring-{n}\"\n[agent]\nmodel = \"unicycle\"\n[graph]\nkind = \"ring\"\n\
+         agents = {n}\n[design]\nsigma = 1e-3\n[simulation]\nt_final = {t_final:?}\n\
+         estimators = [\"ole\"]\nreference_circle = 0.5\n[[disturbance]]\nagent = 1\n\
+         channel = 1\nvalue = 10.0\nfrom = 0.1\nto = 0.2\n"
+    )
+}
+
+/// Real time from a common start instant: on a clean loopback run almost no
+/// message is late, and the first ticks are within a few ms of the instant.
+#[test]
+fn realtime_agents_share_a_start_instant() {
+    let tmp = Tmp::new("clock");
+    let sc = paper_with_t_final(&tmp, 1.0);
+    let net = ok_json(&run([
+        "launch",
+        sc.to_str().unwrap(),
+        "--mode",
+        "realtime",
+        "--estimator",
+        "zoh",
+        "--json",
+    ]));
+    let n = &net["estimators"]["zoh"]["network"];
+    let received = n["received"].as_u64().unwrap();
+    let late = n["late"].as_u64().unwrap();
+    assert!(received > 20, "{n}");
+    assert!(late * 20 <= received, "more than 5 % late: {n}");
+    assert!(n["start_skew_max"].as_f64().unwrap() < 0.1, "{n}");
+}
+
+#[test]
+fn bad_network_input_is_named() {
+    let tmp = Tmp::new("badnet");
+    let cfg = tmp.write("zenoh.json5", "{ mode: ");
+    let o = run(["agent", "--id", "1", "--zenoh-config", cfg.to_str().unwrap()]);
+    assert_bad_input(&o, &["zenoh.json5"]);
+    let missing = tmp.path("nokey");
+    let o = run(["agent", "--id", "1", "--key-file", missing.to_str().unwrap()]);
+    assert_bad_input(&o, &["--key-file", "nokey"]);
+    let short = tmp.write("short.key", "abc");
+    let o = run(["agent", "--id", "1", "--key-file", short.to_str().unwrap()]);
+    assert_bad_input(&o, &["short.key", "16"]);
+    let o = run(["agent", "--id", "1", "--listen", "tcp/0.0.0.0:7447"]);
+    assert_bad_input(&o, &["tcp/0.0.0.0:7447", "--allow-remote"]);
+    let o = run(["router", "--listen", "tcp/0.0.0.0:7447"]);
+    assert_bad_input(&o, &["--allow-remote"]);
+    // A router nobody runs: exit 1 after --timeout, naming it.
+    let dead = format!("tcp/127.0.0.1:{}", free_port());
+    let started = Instant::now();
+    let o = run([
+        "agent", "--id", "1", "--client", "--connect", &dead, "--timeout", "2",
+    ]);
+    assert_code(&o, 1);
+    assert!(stderr(&o).contains(&dead), "{}", stderr(&o));
+    assert!(started.elapsed() < Duration::from_secs(30));
 }

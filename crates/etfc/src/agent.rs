@@ -30,12 +30,8 @@ use crate::simulation::{
 use crate::trigger::{violated, TriggerMode};
 use serde::{Deserialize, Serialize};
 
-/// Version of the message format ([`Message::encode`]).
-pub const PROTOCOL_VERSION: u8 = 1;
-const MAGIC: &[u8; 4] = b"ETFC";
-const HEADER: usize = 4 + 1 + 1 + 2 + 4 + 8 + 4 + 4;
-
 /// A trigger message `κ^j` (paper §III-C): what agent `j` sends when its trigger fires.
+/// (Its wire format is the networked runtime's, in the CLI's `protocol` module.)
 ///
 /// Payload by estimator: ZOH `p^j` (world output); OLE `x^j, θ^j, φ^j`; CLE
 /// `x^j, θ^j, ζ^j, φ^j` (`φ` only with a rotating frame).
@@ -56,12 +52,6 @@ pub struct Message {
 /// Why a message was refused (it is then dropped and counted, never applied).
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum Reject {
-    /// Not an etfc message, or cut short.
-    #[error("malformed message: {0}")]
-    Malformed(String),
-    /// Another version of the format.
-    #[error("message format version {0}, expected {PROTOCOL_VERSION}")]
-    Version(u8),
     /// The sender is not a neighbour of the receiver.
     #[error("agent {sender} is not a neighbour of agent {receiver}")]
     NotNeighbour {
@@ -89,80 +79,6 @@ pub enum Reject {
     /// NaN or infinity in the payload.
     #[error("non-finite value in the payload")]
     NonFinite,
-}
-
-impl Message {
-    /// The compact little-endian wire format: `"ETFC"`, version, estimator,
-    /// 2 reserved bytes, sender (u32), step (u64), round (u32), payload length
-    /// (u32), then the payload as f64.
-    pub fn encode(&self) -> Vec<u8> {
-        let mut b = Vec::with_capacity(HEADER + 8 * self.payload.len());
-        b.extend_from_slice(MAGIC);
-        b.push(PROTOCOL_VERSION);
-        b.push(estimator_code(self.estimator));
-        b.extend_from_slice(&[0, 0]);
-        b.extend_from_slice(&(self.sender as u32).to_le_bytes());
-        b.extend_from_slice(&self.step.to_le_bytes());
-        b.extend_from_slice(&self.round.to_le_bytes());
-        b.extend_from_slice(&(self.payload.len() as u32).to_le_bytes());
-        for v in &self.payload {
-            b.extend_from_slice(&v.to_le_bytes());
-        }
-        b
-    }
-
-    /// Parses [`Message::encode`]'s format; checks magic, version, sizes and
-    /// that every number is finite.
-    pub fn decode(b: &[u8]) -> std::result::Result<Message, Reject> {
-        if b.len() < HEADER || &b[..4] != MAGIC {
-            return Err(Reject::Malformed(format!(
-                "{} bytes without the etfc header",
-                b.len()
-            )));
-        }
-        if b[4] != PROTOCOL_VERSION {
-            return Err(Reject::Version(b[4]));
-        }
-        let estimator = match b[5] {
-            0 => EstimatorKind::Zoh,
-            1 => EstimatorKind::Ole,
-            2 => EstimatorKind::Cle,
-            c => return Err(Reject::Malformed(format!("unknown estimator code {c}"))),
-        };
-        let u32_at = |o: usize| u32::from_le_bytes(b[o..o + 4].try_into().unwrap());
-        let sender = u32_at(8) as usize;
-        let step = u64::from_le_bytes(b[12..20].try_into().unwrap());
-        let round = u32_at(20);
-        let len = u32_at(24) as usize;
-        if b.len() != HEADER + 8 * len {
-            return Err(Reject::Malformed(format!(
-                "{} bytes for a payload of {len} values",
-                b.len()
-            )));
-        }
-        let payload: Vec<f64> = b[HEADER..]
-            .chunks_exact(8)
-            .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
-            .collect();
-        if payload.iter().any(|v| !v.is_finite()) {
-            return Err(Reject::NonFinite);
-        }
-        Ok(Message {
-            sender,
-            step,
-            round,
-            estimator,
-            payload,
-        })
-    }
-}
-
-fn estimator_code(e: EstimatorKind) -> u8 {
-    match e {
-        EstimatorKind::Zoh => 0,
-        EstimatorKind::Ole => 1,
-        EstimatorKind::Cle => 2,
-    }
 }
 
 /// What one agent records of one step (before its plant update).
