@@ -63,7 +63,6 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
             force,
             json,
             faults,
-            net,
         } => {
             let mut sc = load(scenario.as_deref())?;
             apply_faults(&mut sc, &faults)?;

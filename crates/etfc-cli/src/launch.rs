@@ -115,9 +115,14 @@ pub fn open_router(endpoint: &str) -> Result<zenoh::Session, Failure> {
 
 /// Knock-on failures: an agent that stopped because another one did.
 fn knock_on(msg: &str) -> bool {
-    ["left at step", "no word from", "did not arrive within", "launcher went away"]
-        .iter()
-        .any(|p| msg.contains(p))
+    [
+        "left at step",
+        "no word from",
+        "did not arrive within",
+        "launcher went away",
+    ]
+    .iter()
+    .any(|p| msg.contains(p))
 }
 
 /// The step a failure message names ("… at step K …"), if any.

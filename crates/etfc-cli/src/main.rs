@@ -10,10 +10,10 @@ mod commands;
 mod launch;
 #[cfg(feature = "net")]
 mod net;
-#[cfg(feature = "net")]
-mod protocol;
 mod output;
 mod plots;
+#[cfg(feature = "net")]
+mod protocol;
 
 use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;

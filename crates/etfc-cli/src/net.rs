@@ -411,7 +411,9 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
     let auth = auth(&ep.run, &ep.net)?;
     let zmode = if ep.net.client { "client" } else { "peer" };
     if ep.net.client && ep.connect.is_empty() && ep.net.zenoh_config.is_none() {
-        return Err(input("--client needs --connect tcp/ROUTER:PORT (a Zenoh router)"));
+        return Err(input(
+            "--client needs --connect tcp/ROUTER:PORT (a Zenoh router)",
+        ));
     }
     let zc = config(zmode, ep.listen.as_deref(), &ep.connect, &ep.net, a.timeout)?;
     let session = zenoh::open(zc).wait().map_err(|e| {
@@ -477,7 +479,11 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
         for j in heard {
             subs.push(subscribe(format!("{base}/h/{j}"), Channel::Hello, Some(j))?);
         }
-        subs.push(subscribe(format!("{base}/c"), Channel::Coordinator, Some(0))?);
+        subs.push(subscribe(
+            format!("{base}/c"),
+            Channel::Coordinator,
+            Some(0),
+        )?);
     }
     let txl = tx.clone();
     let alive_sub = session
@@ -553,7 +559,9 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
         realtime_inbox: Vec::new(),
     };
     let put = |p: &zenoh::pubsub::Publisher<'_>, f: Frame| -> Result<(), Failure> {
-        p.put(auth.seal(&f)).wait().map_err(|e| zerr("publishing", e))
+        p.put(auth.seal(&f))
+            .wait()
+            .map_err(|e| zerr("publishing", e))
     };
     let frame = |kind: Kind, flag: u8, step: u64, round: u32, words: Vec<u64>| Frame {
         kind,
@@ -643,8 +651,7 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
                  endpoints, the run key and that every agent was started",
                 a.id + 1,
                 if missing.is_empty() {
-                    "the coordinator (agent 1) never started the run: another agent was"
-                        .to_string()
+                    "the coordinator (agent 1) never started the run: another agent was".to_string()
                 } else {
                     format!("agents {} were", missing.join(", "))
                 },
@@ -698,7 +705,8 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
                     if senders.iter().all(|w| *w == 0) {
                         break;
                     }
-                    let arrived = net.await_kappas(k, round, &senders, &sources, timeout, &agent)?;
+                    let arrived =
+                        net.await_kappas(k, round, &senders, &sources, timeout, &agent)?;
                     let mut inbox = Vec::new();
                     for m in arrived {
                         if faults.dropped(m.sender, a.id, k, round) {
@@ -894,7 +902,11 @@ impl Net {
     /// Files one event; returns a hello (sender, nonce, ready) for the
     /// start-up handshake. An agent leaving is an error in lockstep and a
     /// note in real time.
-    fn handle(&mut self, ev: Event, agent: &Agent<'_>) -> Result<Option<(usize, u64, bool)>, Failure> {
+    fn handle(
+        &mut self,
+        ev: Event,
+        agent: &Agent<'_>,
+    ) -> Result<Option<(usize, u64, bool)>, Failure> {
         match ev {
             Event::Frame(Channel::Kappa, f) => {
                 if self.step >= self.steps {

@@ -95,7 +95,7 @@ pub struct Frame {
 
 /// Why a frame was refused. Each class is counted separately in the agent's
 /// report (`rejected_by`).
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum Reject {
     /// Not an etfc frame, or cut short, or too large.
     #[error("malformed frame: {0}")]
@@ -303,7 +303,9 @@ pub fn kappa_message(f: &Frame, bound: f64) -> Result<Message, Reject> {
     };
     let payload: Vec<f64> = f.words.iter().map(|w| f64::from_bits(*w)).collect();
     if let Some(v) = payload.iter().find(|v| !v.is_finite()) {
-        return Err(Reject::Content(format!("non-finite value {v} in the payload")));
+        return Err(Reject::Content(format!(
+            "non-finite value {v} in the payload"
+        )));
     }
     if let Some(v) = payload.iter().find(|v| v.abs() > bound) {
         return Err(Reject::Bound { value: *v, bound });

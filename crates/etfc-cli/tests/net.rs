@@ -385,9 +385,13 @@ fn attacked_run(
             e.extend(["--key-file".into(), k.to_str().unwrap().to_string()]);
         }
         let e: Vec<&str> = e.iter().map(|s| s.as_str()).collect();
-        procs
-            .0
-            .push(spawn_agent(&agent_args(i + 1, tag, ports[i], &ports[..i], &e)));
+        procs.0.push(spawn_agent(&agent_args(
+            i + 1,
+            tag,
+            ports[i],
+            &ports[..i],
+            &e,
+        )));
     }
     let end = Instant::now() + Duration::from_secs(90);
     let mut i = 0u64;
@@ -579,8 +583,20 @@ fn sixty_four_agents_in_lockstep_equal_simulate() {
     let tmp = Tmp::new("sixtyfour");
     let sc = ring_scenario(64, 0.5);
     let p = tmp.write("ring64.toml", &sc);
-    let sim = ok_json(&run(["simulate", p.to_str().unwrap(), "--json", "--estimator", "ole"]));
-    let net = ok_json(&run(["launch", p.to_str().unwrap(), "--json", "--estimator", "ole"]));
+    let sim = ok_json(&run([
+        "simulate",
+        p.to_str().unwrap(),
+        "--json",
+        "--estimator",
+        "ole",
+    ]));
+    let net = ok_json(&run([
+        "launch",
+        p.to_str().unwrap(),
+        "--json",
+        "--estimator",
+        "ole",
+    ]));
     assert_eq!(key_results(&sim), key_results(&net));
     let n = &net["estimators"]["ole"]["network"];
     assert_eq!(n["processes"], 64);
@@ -625,10 +641,22 @@ fn realtime_agents_share_a_start_instant() {
 fn bad_network_input_is_named() {
     let tmp = Tmp::new("badnet");
     let cfg = tmp.write("zenoh.json5", "{ mode: ");
-    let o = run(["agent", "--id", "1", "--zenoh-config", cfg.to_str().unwrap()]);
+    let o = run([
+        "agent",
+        "--id",
+        "1",
+        "--zenoh-config",
+        cfg.to_str().unwrap(),
+    ]);
     assert_bad_input(&o, &["zenoh.json5"]);
     let missing = tmp.path("nokey");
-    let o = run(["agent", "--id", "1", "--key-file", missing.to_str().unwrap()]);
+    let o = run([
+        "agent",
+        "--id",
+        "1",
+        "--key-file",
+        missing.to_str().unwrap(),
+    ]);
     assert_bad_input(&o, &["--key-file", "nokey"]);
     let short = tmp.write("short.key", "abc");
     let o = run(["agent", "--id", "1", "--key-file", short.to_str().unwrap()]);
@@ -641,7 +669,14 @@ fn bad_network_input_is_named() {
     let dead = format!("tcp/127.0.0.1:{}", free_port());
     let started = Instant::now();
     let o = run([
-        "agent", "--id", "1", "--client", "--connect", &dead, "--timeout", "2",
+        "agent",
+        "--id",
+        "1",
+        "--client",
+        "--connect",
+        &dead,
+        "--timeout",
+        "2",
     ]);
     assert_code(&o, 1);
     assert!(stderr(&o).contains(&dead), "{}", stderr(&o));
