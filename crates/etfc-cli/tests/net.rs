@@ -359,12 +359,13 @@ fn intruder(ports: &[u16]) -> zenoh::Session {
 }
 
 /// Runs agents 1..3 (ZOH, paper scenario over 30 s) in a mesh while `attack`
-/// publishes through a foreign session every 5 ms; returns their reports.
+/// publishes through a foreign session every 5 ms; returns their reports,
+/// the simulation's results and the agents' peak resident memory (kB).
 fn attacked_run(
     tag: &str,
     key: Option<&Path>,
     attack: &dyn Fn(&zenoh::Session, &str, u64),
-) -> (Vec<Value>, Value) {
+) -> (Vec<Value>, Value, u64) {
     let tmp = Tmp::new(tag);
     let sc = paper_with_t_final(&tmp, 30.0);
     let out = |i: usize| tmp.path(&format!("agent{i}.json"));
@@ -395,10 +396,21 @@ fn attacked_run(
     }
     let end = Instant::now() + Duration::from_secs(90);
     let mut i = 0u64;
+    let mut peak_kb = 0u64;
     while procs.0.iter_mut().any(|c| c.try_wait().unwrap().is_none()) {
         assert!(Instant::now() < end, "agents must finish");
         attack(&session, tag, i);
         i += 1;
+        for c in &procs.0 {
+            let status = std::fs::read_to_string(format!("/proc/{}/status", c.id()));
+            if let Some(kb) = status.ok().and_then(|t| {
+                t.lines()
+                    .find(|l| l.starts_with("VmRSS:"))
+                    .and_then(|l| l.split_whitespace().nth(1)?.parse::<u64>().ok())
+            }) {
+                peak_kb = peak_kb.max(kb);
+            }
+        }
         std::thread::sleep(Duration::from_millis(5));
     }
     for c in procs.0.iter_mut() {
@@ -415,7 +427,7 @@ fn attacked_run(
     let reports = (1..=3)
         .map(|i| serde_json::from_slice(&std::fs::read(out(i)).unwrap()).unwrap())
         .collect();
-    (reports, sim)
+    (reports, sim, peak_kb)
 }
 
 fn rejected(reports: &[Value], class: &str) -> u64 {
@@ -470,7 +482,7 @@ fn forgeries_cannot_change_an_authenticated_run() {
             s.put(key, b).wait().unwrap();
         }
     };
-    let (reports, sim) = attacked_run("authrun", Some(&key), &attack);
+    let (reports, sim, _) = attacked_run("authrun", Some(&key), &attack);
     assert_as_simulated(&reports, &sim);
     for r in &reports {
         assert_eq!(r["authenticated"], true);
@@ -506,13 +518,21 @@ fn an_unauthenticated_run_binds_senders_and_bounds_payloads_and_steps() {
             (k("k/0"), sign(0, 0, 0, i + 1_000_000, 0, &p)),
             (k("k/2"), sign(0, 0, 2, u64::MAX, u32::MAX, &p)),
             (k("s/2"), sign(2, 1, 2, u64::MAX - i, 0, &[])),
-            // Garbage and another format version.
+            // Garbage.
             (k("k/0"), b"not a message".to_vec()),
         ] {
             s.put(key, b).wait().unwrap();
         }
+        // A flood of well-formed κ for future steps.
+        for d in 0..200u64 {
+            let b = sign(0, 0, 0, 1_000 + i * 200 + d, 0, &p);
+            s.put(k("k/0"), b).wait().unwrap();
+        }
     };
-    let (reports, sim) = attacked_run("unauthrun", None, &attack);
+    let (reports, sim, peak_kb) = attacked_run("unauthrun", None, &attack);
+    // Memory stays bounded under the flood (measured: docs/network.md).
+    eprintln!("peak agent RSS under the flood: {peak_kb} kB");
+    assert!(peak_kb < 200_000, "{peak_kb} kB");
     assert_as_simulated(&reports, &sim);
     for r in &reports {
         assert_eq!(r["authenticated"], false);
@@ -577,12 +597,12 @@ fn agents_through_a_router_equal_simulate() {
     }
 }
 
-/// 64 processes in lockstep (a ring of 64, 0.5 s) equal the simulation.
+/// 64 processes in lockstep (random 6-regular, 0.5 s) equal the simulation.
 #[test]
 fn sixty_four_agents_in_lockstep_equal_simulate() {
     let tmp = Tmp::new("sixtyfour");
-    let sc = ring_scenario(64, 0.5);
-    let p = tmp.write("ring64.toml", &sc);
+    let sc = regular_scenario(64, 0.5);
+    let p = tmp.write("regular64.toml", &sc);
     let sim = ok_json(&run([
         "simulate",
         p.to_str().unwrap(),
@@ -604,11 +624,13 @@ fn sixty_four_agents_in_lockstep_equal_simulate() {
     assert_eq!(n["authenticated"], true);
 }
 
-/// A ring of `n` unicycles on a circle of references, with a pulse.
-fn ring_scenario(n: usize, t_final: f64) -> String {
+/// `n` unicycles on a random 6-regular graph (normalized weights), a circle
+/// of references and a pulse.
+fn regular_scenario(n: usize, t_final: f64) -> String {
     format!(
-        "name = \"ring-{n}\"\n[agent]\nmodel = \"unicycle\"\n[graph]\nkind = \"ring\"\n\
-         agents = {n}\n[design]\nsigma = 1e-3\n[simulation]\nt_final = {t_final:?}\n\
+        "name = \"regular-{n}\"\n[agent]\nmodel = \"unicycle\"\n[graph]\n\
+         kind = \"random-regular\"\nagents = {n}\ndegree = 6\nseed = 1\nnormalized = true\n\
+         [design]\nsigma = 1e-3\n[simulation]\nt_final = {t_final:?}\n\
          estimators = [\"ole\"]\nreference_circle = 0.5\n[[disturbance]]\nagent = 1\n\
          channel = 1\nvalue = 10.0\nfrom = 0.1\nto = 0.2\n"
     )
