@@ -309,6 +309,15 @@ fn unix_ns() -> u64 {
         .unwrap_or(0)
 }
 
+/// At most 10 ids, then how many in all.
+fn ids_list(ids: &[String]) -> String {
+    if ids.len() <= 10 {
+        ids.join(", ")
+    } else {
+        format!("{}, … ({} in all)", ids[..10].join(", "), ids.len())
+    }
+}
+
 fn last_segment_id(key: &str) -> Option<usize> {
     key.rsplit('/').next()?.parse().ok()
 }
@@ -646,6 +655,7 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
                 })
                 .map(|j| (j + 1).to_string())
                 .collect();
+            let missing = ids_list(&missing);
             return Err(fail(format!(
                 "agent {}: {} not reachable after {:.0} s (listen {:?}, connect {:?}): check the \
                  endpoints, the run key and that every agent was started",
@@ -653,7 +663,7 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
                 if missing.is_empty() {
                     "the coordinator (agent 1) never started the run: another agent was".to_string()
                 } else {
-                    format!("agents {} were", missing.join(", "))
+                    format!("agents {missing} were")
                 },
                 a.timeout,
                 ep.listen,
@@ -1073,7 +1083,7 @@ impl Net {
                         "agent {} (coordinator): no word from agents {} for {:.0} s at step {k}, \
                          round {round}: stopped (lockstep)",
                         self.id + 1,
-                        missing.join(", "),
+                        ids_list(&missing),
                         timeout.as_secs_f64()
                     )));
                 }
