@@ -179,6 +179,7 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
             force,
             supervised,
             faults,
+            net,
         } => {
             if supervised {
                 exit_when_stdin_closes();
@@ -195,6 +196,7 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
                     listen,
                     connect,
                     run,
+                    net,
                 },
                 mode,
                 timeout,
@@ -214,6 +216,7 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
             force,
             json,
             faults,
+            net,
         } => {
             let mut sc = load(scenario.as_deref())?;
             apply_faults(&mut sc, &faults)?;
@@ -234,6 +237,7 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
                     "--fault-seed".into(),
                     f.seed.to_string(),
                 ],
+                net,
             };
             let io = Io { out, force, json };
             cmd_simulate(
@@ -245,6 +249,8 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
                 &Runner::Launch(opts),
             )
         }
+        #[cfg(feature = "net")]
+        Command::Router { listen, net } => crate::net::run_router(&listen, &net),
         Command::Bench { quick, json } => crate::bench::run(quick, json),
         Command::Verify {
             scenario,

@@ -605,7 +605,11 @@ fn wrong_type_float_for_agents() {
     rejected_at(
         &text,
         "agents",
-        &["agents", "invalid type: floating point", "expected an integer"],
+        &[
+            "agents",
+            "invalid type: floating point",
+            "expected an integer",
+        ],
     );
 }
 
@@ -830,7 +834,10 @@ fn lpv_wrong_number_of_vertex_matrices() {
         "Bu = [[0.0], [0.1]]",
         "Bu = [[[0.0], [0.1]], [[0.0], [0.1]], [[0.0], [0.1]]]",
     );
-    rejected(&text, &["[agent].Bu", "list of 3 matrices", "expected 2 matrices"]);
+    rejected(
+        &text,
+        &["[agent].Bu", "list of 3 matrices", "expected 2 matrices"],
+    );
 }
 
 #[test]
@@ -844,7 +851,12 @@ fn lpv_vertex_count_must_be_two_to_the_ntheta() {
         );
     rejected(
         &text,
-        &["[agent].A", "list of 2 matrices", "expected 4 matrices", "nθ = 2"],
+        &[
+            "[agent].A",
+            "list of 2 matrices",
+            "expected 4 matrices",
+            "nθ = 2",
+        ],
     );
 }
 

@@ -1097,10 +1097,10 @@ fn centred_chain<'a>(
     let blocks = p.blocks();
     let mut reached = Reached::default();
     let first = run.centred(&p, &blocks, None, &mut reached);
-    let mut last_err =
-        match first {
-            Ok(c) => match run.accept(p, &c.x) {
-                Ok(a) => return Ok(Outcome {
+    let mut last_err = match first {
+        Ok(c) => match run.accept(p, &c.x) {
+            Ok(a) => {
+                return Ok(Outcome {
                     accepted: a,
                     gamma_min: Some(c.gamma_min),
                     margin: 0.0,
@@ -1112,11 +1112,12 @@ fn centred_chain<'a>(
                         ),
                         vec![],
                     ),
-                }),
-                Err(e) => e,
-            },
+                })
+            }
             Err(e) => e,
-        };
+        },
+        Err(e) => e,
+    };
     tried.push(format!("centered (r = {r0}): {}", last_err.1));
     let proven_infeasible = matches!(last_err.0, SynthesisFailure::Infeasible(_));
     if proven_infeasible && (design.decay_rate.is_some() || design.sigma * run.ln * run.ln >= 1.0) {
@@ -1133,20 +1134,22 @@ fn centred_chain<'a>(
             reached = Reached::default();
             let again = run.centred(&p, &blocks, None, &mut reached);
             match again.and_then(|c| run.accept(p, &c.x).map(|a| (a, c))) {
-                Ok((a, c)) => return Ok(Outcome {
-                    accepted: a,
-                    gamma_min: Some(c.gamma_min),
-                    margin: 0.0,
-                    newton: Some(c.newton),
-                    step: step_report(
-                        DesignStep::Centered,
-                        format!(
+                Ok((a, c)) => {
+                    return Ok(Outcome {
+                        accepted: a,
+                        gamma_min: Some(c.gamma_min),
+                        margin: 0.0,
+                        newton: Some(c.newton),
+                        step: step_report(
+                            DesignStep::Centered,
+                            format!(
                             "the default (decay rate r = {r0}, analytic centre at (1 + δ)·γ_min), \
                                  in balanced coordinates"
                         ),
-                        tried,
-                    ),
-                }),
+                            tried,
+                        ),
+                    })
+                }
                 Err(e) => {
                     tried.push(format!("centered, balanced (r = {r0}): {}", e.1));
                     if e.0.is_infeasible() {
