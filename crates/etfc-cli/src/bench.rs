@@ -20,6 +20,10 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
+fn io_fail(message: String) -> Failure {
+    Failure { code: 1, message }
+}
+
 fn fail(e: etfc::Error) -> Failure {
     Failure::from(e)
 }
@@ -139,6 +143,90 @@ pub fn run(quick: bool, json: bool) -> Result<(), Failure> {
             r["steps"],
             r["seconds"].as_f64().unwrap(),
             r["agent_steps_per_second"].as_f64().unwrap()
+        );
+    }
+    Ok(())
+}
+
+/// `etfc bench --recording`: the cost of `--mcap` at N = 10,000 (random
+/// 6-regular graph, normalized, references on a circle, 1001 steps): per
+/// estimator (ZOH, OLE), the median of 3 simulations without an observer and
+/// of 3 with the MCAP recorder writing to a temporary file, and their ratio.
+pub fn recording(json: bool) -> Result<(), Failure> {
+    let sc = Scenario::paper();
+    let n = 10_000;
+    let graph = Graph::random_regular(n, 6, 1).map_err(fail)?.normalized();
+    let gains = synthesize(&sc.model, &graph, &sc.design)
+        .map_err(fail)?
+        .gains;
+    let mut cfg = SimConfig::new(n, &sc.model, 10.0, sc.design.sigma);
+    for (i, r) in cfg.references.iter_mut().enumerate() {
+        let a = std::f64::consts::TAU * i as f64 / n as f64;
+        r[0] = 0.5 * a.cos();
+        r[1] = 0.5 * a.sin();
+    }
+    cfg.disturbances = sc.sim.disturbances.clone();
+    let dir = std::env::temp_dir().join(format!("etfc-bench-recording-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).map_err(|e| io_fail(format!("{}: {e}", dir.display())))?;
+    let path = dir.join("bench.mcap");
+    let mut rows = Vec::new();
+    for e in [EstimatorKind::Zoh, EstimatorKind::Ole] {
+        let (mut plain, mut rec, mut bytes) = (Vec::new(), Vec::new(), 0u64);
+        for _ in 0..3 {
+            let m = simulate(&sc.model, &graph, &gains, &cfg, e, &mut ()).map_err(fail)?;
+            plain.push(m.wall_seconds);
+            let t0 = Instant::now();
+            let info = crate::mcap::RecordingInfo {
+                graph: &graph,
+                sim: &cfg,
+                ts: sc.model.ts,
+                ny: sc.model.ny(),
+                name: "bench",
+                scenario_text: "",
+                synthesis: None,
+                metadata: vec![],
+            };
+            let mut r =
+                crate::mcap::Recording::create(&path, true, info).map_err(|m| io_fail(m))?;
+            {
+                let mut o = r.observer(e).map_err(|m| io_fail(m))?;
+                simulate(&sc.model, &graph, &gains, &cfg, e, &mut o).map_err(fail)?;
+            }
+            r.finish().map_err(|m| io_fail(m))?;
+            rec.push(t0.elapsed().as_secs_f64());
+            bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+        }
+        let (p, r) = (median(plain), median(rec));
+        rows.push(json!({
+            "estimator": e.name(),
+            "n": n,
+            "simulate_seconds": p,
+            "with_recording_seconds": r,
+            "ratio": r / p,
+            "file_bytes": bytes,
+        }));
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    if json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&json!({"recording": rows})).expect("json")
+        );
+        return Ok(());
+    }
+    println!("--mcap recording at N = {n} (random 6-regular, 1001 steps), median of 3:");
+    println!(
+        "{:<4} {:>12} {:>16} {:>7} {:>10}",
+        "est", "simulate [s]", "+ recording [s]", "ratio", "file [MB]"
+    );
+    for r in &rows {
+        println!(
+            "{:<4} {:>12.3} {:>16.3} {:>7.2} {:>10.1}",
+            r["estimator"].as_str().unwrap(),
+            r["simulate_seconds"].as_f64().unwrap(),
+            r["with_recording_seconds"].as_f64().unwrap(),
+            r["ratio"].as_f64().unwrap(),
+            r["file_bytes"].as_f64().unwrap() / 1e6
         );
     }
     Ok(())

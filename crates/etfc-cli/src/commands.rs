@@ -60,13 +60,19 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
             gains,
             estimator,
             out,
+            mcap,
             force,
             json,
             faults,
         } => {
             let mut sc = load(scenario.as_deref())?;
             apply_faults(&mut sc, &faults)?;
-            let io = Io { out, force, json };
+            let io = Io {
+                out,
+                force,
+                json,
+                mcap: mcap.map(|p| (p, scenario_text(scenario.as_deref()))),
+            };
             cmd_simulate(
                 sc,
                 gains.as_deref(),
@@ -76,8 +82,18 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
                 &Runner::Simulator,
             )
         }
-        Command::Paper { out, force, json } => {
-            let io = Io { out, force, json };
+        Command::Paper {
+            out,
+            mcap,
+            force,
+            json,
+        } => {
+            let io = Io {
+                out,
+                force,
+                json,
+                mcap: mcap.map(|p| (p, etfc::scenario::PAPER_TOML.to_string())),
+            };
             cmd_simulate(Scenario::paper(), None, None, io, true, &Runner::Simulator)
         }
         Command::Check { scenario, json } => cmd_check(scenario.as_deref(), json),
@@ -109,7 +125,12 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
             match (sigma, loss) {
                 (Some(sigma), None) => cmd_sweep(sc, &sigma, estimator, out, force, json),
                 (None, Some(loss)) => {
-                    let io = Io { out, force, json };
+                    let io = Io {
+                        out,
+                        force,
+                        json,
+                        mcap: None,
+                    };
                     cmd_loss_sweep(sc, &loss, gains.as_deref(), estimator, io)
                 }
                 _ => Err(input(
@@ -163,6 +184,7 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
             timeout,
             deadline,
             out,
+            mcap,
             force,
             json,
             faults,
@@ -173,6 +195,7 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
                 return Err(input("--timeout and --deadline must be positive seconds"));
             }
             let f = sc.sim.faults;
+            let mcap = mcap.map(|p| (p, scenario_text(scenario.as_deref())));
             let opts = crate::launch::LaunchOpts {
                 scenario,
                 mode,
@@ -187,7 +210,12 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
                     f.seed.to_string(),
                 ],
             };
-            let io = Io { out, force, json };
+            let io = Io {
+                out,
+                force,
+                json,
+                mcap,
+            };
             cmd_simulate(
                 sc,
                 gains.as_deref(),
@@ -197,7 +225,17 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
                 &Runner::Launch(opts),
             )
         }
-        Command::Bench { quick, json } => crate::bench::run(quick, json),
+        Command::Bench {
+            quick,
+            recording,
+            json,
+        } => {
+            if recording {
+                crate::bench::recording(json)
+            } else {
+                crate::bench::run(quick, json)
+            }
+        }
         Command::Verify {
             scenario,
             gains,
@@ -222,6 +260,16 @@ struct Io {
     out: Option<PathBuf>,
     force: bool,
     json: bool,
+    /// `--mcap FILE` and the scenario's text (attached to the recording).
+    mcap: Option<(PathBuf, String)>,
+}
+
+/// The text of the scenario file (the built-in paper scenario without one).
+fn scenario_text(path: Option<&Path>) -> String {
+    match path {
+        Some(p) => std::fs::read_to_string(p).unwrap_or_default(),
+        None => etfc::scenario::PAPER_TOML.to_string(),
+    }
 }
 
 /// Who runs the network: the simulator, or one process per agent.
@@ -521,7 +569,12 @@ fn cmd_simulate(
     paper: bool,
     runner: &Runner,
 ) -> Result<(), Failure> {
-    let Io { out, force, json } = io;
+    let Io {
+        out,
+        force,
+        json,
+        mcap,
+    } = io;
     let started = Instant::now();
     let estimators = parse_estimators(estimator, &sc)?;
     let n = sc.graph.n();
@@ -547,6 +600,14 @@ fn cmd_simulate(
         }
         output::ensure_writable(dir, &names, force).map_err(input)?;
     }
+    if let Some((p, _)) = &mcap {
+        if p.exists() && !force {
+            return Err(input(format!(
+                "--mcap: {} exists; not overwriting it (pass --force to replace it)",
+                p.display()
+            )));
+        }
+    }
     // Gains: from a file (any tool), or synthesized now.
     let (gains, synthesis) = match gains_file {
         Some(p) => {
@@ -562,6 +623,17 @@ fn cmd_simulate(
             let s = synth(&sc, json)?;
             (s.gains.clone(), Some(s))
         }
+    };
+    let mut recording = match &mcap {
+        Some((p, text)) => Some(open_recording(
+            p,
+            text,
+            force,
+            &sc,
+            &gains,
+            synthesis.as_ref(),
+        )?),
+        None => None,
     };
     if !json {
         if paper {
@@ -608,9 +680,11 @@ fn cmd_simulate(
     let mut results: Vec<Metrics> = Vec::new();
     let mut records = Vec::new();
     let mut written: Vec<PathBuf> = Vec::new();
+    // The agents drawn in figures: all of them, or a few spread over the formation.
+    let drawn = crate::select::spread_agents(&sc.sim.references, output::PLOT_AGENTS);
     for &e in &estimators {
         let steps = sc.sim.steps(sc.model.ts);
-        let mut rec = PlotRecorder::new(n, ny);
+        let mut rec = PlotRecorder::with_agents(ny, drawn.clone());
         let mut prog = Progress::new(e.name(), steps, steps * n);
         let mut csv = match &out {
             Some(dir) => Some(
@@ -625,6 +699,13 @@ fn cmd_simulate(
             }
             if let Some(c) = csv.as_mut() {
                 obs.push(c);
+            }
+            let mut mcap_rec = match recording.as_mut() {
+                Some(r) => Some(r.observer(e).map_err(failed)?),
+                None => None,
+            };
+            if let Some(r) = mcap_rec.as_mut() {
+                obs.push(r);
             }
             let mut tee = Tee(obs);
             match runner {
@@ -645,13 +726,16 @@ fn cmd_simulate(
         results.push(m);
         records.push((e, rec.rec));
     }
+    if let Some(r) = recording {
+        written.push(r.finish().map_err(failed)?);
+    }
     if let Some(dir) = &out {
         let title = if paper {
             "paper scenario".to_string()
         } else {
             sc.name.clone()
         };
-        let figs = figures(dir, &title, &records)?;
+        let figs = figures(dir, &title, &records, &sc, &drawn)?;
         written.extend(figs);
         if let Some(s) = &synthesis {
             let p = dir.join("gains.json");
@@ -720,6 +804,31 @@ fn cmd_simulate(
     Ok(())
 }
 
+/// Opens the `--mcap` recording (exit 2 when the file cannot be created).
+fn open_recording<'a>(
+    path: &Path,
+    text: &'a str,
+    force: bool,
+    sc: &'a Scenario,
+    gains: &Gains,
+    synthesis: Option<&Synthesis>,
+) -> Result<crate::mcap::Recording<'a>, Failure> {
+    let info = crate::mcap::RecordingInfo {
+        graph: &sc.graph,
+        sim: &sc.sim,
+        ts: sc.model.ts,
+        ny: sc.model.ny(),
+        name: &sc.name,
+        scenario_text: text,
+        synthesis: synthesis.map(output::synthesis_json),
+        metadata: vec![
+            ("sigma".into(), sc.design.sigma.to_string()),
+            ("gamma".into(), gains.gamma.to_string()),
+        ],
+    };
+    crate::mcap::Recording::create(path, force, info).map_err(input)
+}
+
 fn results_json(
     sc: &Scenario,
     gains: &Gains,
@@ -749,11 +858,13 @@ fn results_json(
 }
 
 /// Figures of the runs (PNG + SVG): spatial response, formation error with
-/// trigger events, and paths in the plane.
+/// trigger events, and paths in the plane with the target formation.
 fn figures(
     dir: &Path,
     title: &str,
     records: &[(EstimatorKind, etfc::metrics::Recorder)],
+    sc: &Scenario,
+    agents: &[usize],
 ) -> Result<Vec<PathBuf>, Failure> {
     let runs: Vec<plots::Run<'_>> = records
         .iter()
@@ -762,7 +873,27 @@ fn figures(
             record: r,
         })
         .collect();
-    plots::write_simulation_figures(dir, title, &runs)
+    let references: Vec<Vec<f64>> = agents
+        .iter()
+        .map(|&i| sc.sim.references[i].clone())
+        .collect();
+    let mut edges = Vec::new();
+    for (a, &i) in agents.iter().enumerate() {
+        for (j, _) in sc.graph.neighbors(i) {
+            if let Some(b) = agents.iter().position(|&x| x == j) {
+                if a < b {
+                    edges.push((a, b));
+                }
+            }
+        }
+    }
+    let drawn = plots::Drawn {
+        agents,
+        total: sc.graph.n(),
+        references: &references,
+        edges: &edges,
+    };
+    plots::write_simulation_figures(dir, title, &runs, &drawn)
         .map_err(|e| failed(format!("figures: {e:#}")))
 }
 
@@ -896,6 +1027,10 @@ fn cmd_sweep(
                         estimator: *e,
                         events: m.map(|m| m.events),
                         mean_eta: m.map(|m| m.mean_eta),
+                        failed: match m {
+                            Some(_) => None,
+                            None => Some(plots::failure_kind(&p.status)),
+                        },
                     }
                 })
             })
@@ -1012,7 +1147,9 @@ fn cmd_loss_sweep(
     estimator: Option<String>,
     io: Io,
 ) -> Result<(), Failure> {
-    let Io { out, force, json } = io;
+    let Io {
+        out, force, json, ..
+    } = io;
     let drops = etfc::sweep::parse_probabilities(spec).map_err(input)?;
     let estimators = parse_estimators(estimator, &sc)?;
     check_sweep_out(out.as_deref(), "loss", plots::SweepAxis::LOSS, force)?;
@@ -1084,6 +1221,13 @@ fn cmd_loss_sweep(
                         estimator: *e,
                         events: m.map(|m| m.events),
                         mean_eta: m.map(|m| m.mean_eta),
+                        failed: match m {
+                            Some(_) => None,
+                            None => Some(plots::failure_kind(
+                                p.failure(*e)
+                                    .map_or(p.status.as_str(), |f| f.status.as_str()),
+                            )),
+                        },
                     }
                 })
             })

@@ -8,10 +8,12 @@ mod bench;
 mod commands;
 #[cfg(feature = "net")]
 mod launch;
+mod mcap;
 #[cfg(feature = "net")]
 mod net;
 mod output;
 mod plots;
+mod select;
 
 use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
@@ -59,6 +61,10 @@ pub enum Command {
         /// Write CSV time series, results.json and figures into this directory.
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Record the run as an MCAP file (Foxglove: poses, references, trigger
+        /// events, formation errors; docs/visualize.md).
+        #[arg(long, value_name = "FILE")]
+        mcap: Option<PathBuf>,
         /// Overwrite existing files in the output directory.
         #[arg(long)]
         force: bool,
@@ -73,6 +79,10 @@ pub enum Command {
         /// Write CSV time series, results.json, gains.json and figures here.
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Record the run as an MCAP file (Foxglove: poses, references, trigger
+        /// events, formation errors; docs/visualize.md).
+        #[arg(long, value_name = "FILE")]
+        mcap: Option<PathBuf>,
         /// Overwrite existing files in the output directory.
         #[arg(long)]
         force: bool,
@@ -212,6 +222,10 @@ pub enum Command {
         /// Write CSV time series, results.json and figures into this directory.
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Record the run as an MCAP file (Foxglove: poses, references, trigger
+        /// events, formation errors; docs/visualize.md).
+        #[arg(long, value_name = "FILE")]
+        mcap: Option<PathBuf>,
         /// Overwrite existing files in the output directory.
         #[arg(long)]
         force: bool,
@@ -226,6 +240,10 @@ pub enum Command {
         /// Only N = 3 and 100 (a quick smoke run).
         #[arg(long)]
         quick: bool,
+        /// Only the cost of `--mcap` recording at N = 10,000 (simulation alone
+        /// vs simulation with the recording written to a temporary file).
+        #[arg(long, conflicts_with = "quick")]
+        recording: bool,
         /// Print machine-readable JSON on stdout.
         #[arg(long)]
         json: bool,

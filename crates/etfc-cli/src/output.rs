@@ -167,19 +167,21 @@ pub fn print_synthesis(s: &Synthesis) {
     }
 }
 
-/// Keeps the first [`PLOT_AGENTS`] agents' records for figures.
+/// Keeps the records of a few agents (at most [`PLOT_AGENTS`], spread over the
+/// formation) for figures.
 pub struct PlotRecorder {
-    /// The records.
+    /// The records (columns in the order of `agents`).
     pub rec: Recorder,
-    keep: usize,
+    /// The agents kept (0-based).
+    pub agents: Vec<usize>,
 }
 
 impl PlotRecorder {
-    /// A recorder for `n` agents with outputs of dimension `ny`.
-    pub fn new(n: usize, ny: usize) -> Self {
+    /// A recorder of `agents` (0-based) with outputs of dimension `ny`.
+    pub fn with_agents(ny: usize, agents: Vec<usize>) -> Self {
         PlotRecorder {
             rec: Recorder::new(ny),
-            keep: n.min(PLOT_AGENTS),
+            agents,
         }
     }
 }
@@ -192,9 +194,20 @@ impl Observer for PlotRecorder {
         r.eta_norm.push(v.eta_norm);
         r.messages
             .push(v.sent.iter().filter(|s| **s).count() as u32);
-        r.sent.push(v.sent[..self.keep].to_vec());
-        r.positions.push(v.positions[..self.keep * ny].to_vec());
-        r.headings.push(v.headings[..self.keep].to_vec());
+        r.sent
+            .push(self.agents.iter().map(|&i| v.sent[i]).collect());
+        r.positions.push(
+            self.agents
+                .iter()
+                .flat_map(|&i| v.positions[i * ny..(i + 1) * ny].iter().copied())
+                .collect(),
+        );
+        r.headings
+            .push(self.agents.iter().map(|&i| v.headings[i]).collect());
+    }
+
+    fn wants_details(&self) -> bool {
+        false
     }
 }
 

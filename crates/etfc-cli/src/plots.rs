@@ -54,8 +54,38 @@ pub struct Run<'a> {
     pub record: &'a Recorder,
 }
 
+/// The agents drawn in the simulation figures and the formation they should reach.
+#[derive(Debug, Clone, Copy)]
+pub struct Drawn<'a> {
+    /// The drawn agents' numbers (0-based), in the order of the records' columns.
+    pub agents: &'a [usize],
+    /// The number of agents of the run.
+    pub total: usize,
+    /// The references `r^i` of the drawn agents (rows of ny): the target formation.
+    pub references: &'a [Vec<f64>],
+    /// Graph edges among the drawn agents, as positions in `agents`.
+    pub edges: &'a [(usize, usize)],
+}
+
+impl Drawn<'_> {
+    /// The agent of record column `c` (0-based), `c` itself when unknown.
+    fn agent(&self, c: usize) -> usize {
+        self.agents.get(c).copied().unwrap_or(c)
+    }
+}
+
+/// The kind of a failed sweep point from its status: `infeasible` (the synthesis
+/// found no controller), `diverged` (the closed loop blew up) or `failed`.
+pub fn failure_kind(status: &str) -> &'static str {
+    match status {
+        "infeasible" => "infeasible",
+        "diverged" => "diverged",
+        _ => "failed",
+    }
+}
+
 /// One point of a sweep for one estimator (None = no result, e.g. an infeasible
-/// σ or a diverged run: skipped in the plot).
+/// σ or a diverged run: marked on the x axis and counted in the caption).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SweepPoint {
     /// The swept value (σ, or the loss probability).
@@ -66,6 +96,8 @@ pub struct SweepPoint {
     pub events: Option<u64>,
     /// Mean ‖η‖₂, `None` without a result.
     pub mean_eta: Option<f64>,
+    /// Why there is no result ([`failure_kind`]), `None` when it ran.
+    pub failed: Option<&'static str>,
 }
 
 /// The x-axis of a sweep figure: what was swept and how it is drawn.
@@ -178,6 +210,12 @@ fn agent_color(i: usize) -> RGBColor {
     AGENT_COLORS[i % AGENT_COLORS.len()]
 }
 
+/// The colour of agent `i` (0-based) as RGB bytes, shared with the recordings.
+pub fn agent_rgb(i: usize) -> (u8, u8, u8) {
+    let c = agent_color(i);
+    (c.0, c.1, c.2)
+}
+
 fn estimator_color(e: EstimatorKind) -> RGBColor {
     match e {
         EstimatorKind::Zoh => RGBColor(31, 119, 180),
@@ -193,6 +231,35 @@ fn label(e: EstimatorKind) -> String {
 
 fn font(size: u32) -> TextStyle<'static> {
     (FONT, size).into_font().color(&BLACK)
+}
+
+/// A tick formatter for a linear f64 axis over `range`: as many decimals as the
+/// tick spacing needs, no trailing `.`, and never `-0`.
+fn tick_fmt(range: &Range<f64>) -> impl Fn(&f64) -> String {
+    let span = (range.end - range.start).abs();
+    let step = if span.is_finite() && span > 0.0 {
+        span / 10.0
+    } else {
+        1.0
+    };
+    let decimals = (-step.log10().floor()).clamp(0.0, 12.0) as usize;
+    move |v: &f64| fmt_tick(*v, decimals)
+}
+
+/// `v` with `decimals` decimals, trailing zeros and `.` trimmed, `-0` as `0`;
+/// large magnitudes in scientific notation.
+fn fmt_tick(v: f64, decimals: usize) -> String {
+    if v.abs() >= 1e5 {
+        return fmt_sigma(v);
+    }
+    let mut s = format!("{v:.decimals$}");
+    if s.contains('.') {
+        s = s.trim_end_matches('0').trim_end_matches('.').to_string();
+    }
+    if s == "-0" {
+        s = "0".into();
+    }
+    s
 }
 
 /// A plotters error as an `anyhow` error.
@@ -487,6 +554,10 @@ enum LegendItem {
     Start,
     /// End marker (filled circle).
     End,
+    /// Target formation marker (hollow square).
+    Target,
+    /// A graph edge (dashed grey).
+    Edge,
     /// Plain text.
     Note(String),
 }
@@ -547,6 +618,27 @@ fn draw_legend<DB: DrawingBackend>(
                 area.draw(&Text::new("end", (xt, y), font(LEGEND_SIZE)))
                     .map_err(pe)?;
             }
+            LegendItem::Target => {
+                let c = ((x0 + x1) / 2, mid);
+                area.draw(&Rectangle::new(
+                    [(c.0 - 7, c.1 - 7), (c.0 + 7, c.1 + 7)],
+                    BLACK.stroke_width(2),
+                ))
+                .map_err(pe)?;
+                area.draw(&Text::new("target", (xt, y), font(LEGEND_SIZE)))
+                    .map_err(pe)?;
+            }
+            LegendItem::Edge => {
+                area.draw(&DashedPathElement::new(
+                    vec![(x0, mid), (x1, mid)],
+                    6,
+                    4,
+                    RGBColor(150, 150, 150).stroke_width(1),
+                ))
+                .map_err(pe)?;
+                area.draw(&Text::new("graph edge", (xt, y), font(LEGEND_SIZE)))
+                    .map_err(pe)?;
+            }
             LegendItem::Note(s) => {
                 area.draw(&Text::new(s.clone(), (x0, y), font(LEGEND_SIZE - 2)))
                     .map_err(pe)?;
@@ -561,20 +653,28 @@ fn draw_legend<DB: DrawingBackend>(
 }
 
 /// Legend items shared by `spatial` and `paths`.
-fn agent_legend(shown: usize, total: usize, runs: &[Run<'_>]) -> Vec<LegendItem> {
+fn agent_legend(info: &SimInfo, runs: &[Run<'_>], styles: bool) -> Vec<LegendItem> {
     let mut items = vec![LegendItem::Header("Agents".into())];
-    items.extend((0..shown).map(LegendItem::Agent));
-    if shown < total {
-        items.push(LegendItem::Note(format!("(first {shown} of {total})")));
+    items.extend(
+        (0..info.shown).map(|c| LegendItem::Agent(info.drawn_agents.get(c).copied().unwrap_or(c))),
+    );
+    if info.shown < info.total_agents {
+        items.push(LegendItem::Note(format!(
+            "({} of {}, spread",
+            info.shown, info.total_agents
+        )));
+        items.push(LegendItem::Note("over the formation)".into()));
     }
-    if shown == 0 {
+    if info.shown == 0 {
         items.push(LegendItem::Note("(no agents)".into()));
     }
-    items.push(LegendItem::Header("Estimators".into()));
-    let mut kinds: Vec<EstimatorKind> = runs.iter().map(|r| r.estimator).collect();
-    kinds.sort();
-    kinds.dedup();
-    items.extend(kinds.into_iter().map(LegendItem::Estimator));
+    if styles {
+        items.push(LegendItem::Header("Estimators".into()));
+        let mut kinds: Vec<EstimatorKind> = runs.iter().map(|r| r.estimator).collect();
+        kinds.sort();
+        kinds.dedup();
+        items.extend(kinds.into_iter().map(LegendItem::Estimator));
+    }
     items
 }
 
@@ -585,16 +685,18 @@ fn agent_legend(shown: usize, total: usize, runs: &[Run<'_>]) -> Vec<LegendItem>
 /// Facts shared by the simulation figures.
 struct SimInfo {
     ny: usize,
-    /// Largest number of agents over the runs.
+    /// Number of agents of the run.
     total_agents: usize,
-    /// Agents drawn.
+    /// Record columns drawn.
     shown: usize,
+    /// The agent (0-based) of each drawn column.
+    drawn_agents: Vec<usize>,
     /// Time range over all runs.
     t_range: Range<f64>,
 }
 
 impl SimInfo {
-    fn new(runs: &[Run<'_>]) -> Result<Self> {
+    fn new(runs: &[Run<'_>], drawn: &Drawn<'_>) -> Result<Self> {
         let ny = runs[0].record.ny;
         if let Some(r) = runs.iter().find(|r| r.record.ny != ny) {
             bail!(
@@ -604,7 +706,7 @@ impl SimInfo {
                 label(runs[0].estimator)
             );
         }
-        let total_agents = runs.iter().map(|r| agents_of(r.record)).max().unwrap_or(0);
+        let columns = runs.iter().map(|r| agents_of(r.record)).max().unwrap_or(0);
         let mut tb = Bounds::new();
         for r in runs {
             if let (Some(a), Some(b)) = (r.record.t.first(), r.record.t.last()) {
@@ -617,22 +719,37 @@ impl SimInfo {
         } else {
             tb.padded()
         };
+        let shown = columns.min(MAX_AGENTS);
         Ok(SimInfo {
             ny,
-            total_agents,
-            shown: total_agents.min(MAX_AGENTS),
+            total_agents: drawn.total.max(columns),
+            shown,
+            drawn_agents: (0..shown).map(|c| drawn.agent(c)).collect(),
             t_range,
         })
     }
 
-    /// Caption suffix when agents are left out.
+    /// Caption suffix when agents are left out: which ones are drawn.
     fn agents_note(&self) -> String {
         if self.shown < self.total_agents {
-            format!(" (first {} of {} agents)", self.shown, self.total_agents)
+            format!(
+                " — agents {}",
+                crate::select::describe(&self.drawn_agents, self.total_agents)
+            )
         } else {
             String::new()
         }
     }
+}
+
+/// Mesh styling shared by every panel.
+fn style_mesh<DB: DrawingBackend, X: Ranged, Y: Ranged>(
+    m: &mut plotters::chart::MeshStyle<'_, '_, X, Y, DB>,
+) {
+    m.label_style(font(TICK_SIZE))
+        .axis_desc_style(font(AXIS_DESC_SIZE))
+        .light_line_style(RGBColor(235, 235, 235))
+        .bold_line_style(RGBColor(210, 210, 210));
 }
 
 struct Spatial<'r, 'a> {
@@ -651,43 +768,59 @@ impl Figure for Spatial<'_, '_> {
         } else {
             vec![(0, "p [m]")]
         };
-        let panels = plot.split_evenly((comps.len(), 1));
-        for (&(c, desc), panel) in comps.iter().zip(panels.iter()) {
-            // Series first (decimated), then the range from what is drawn.
-            let mut lines: Vec<AgentLine> = Vec::new();
+        // One column per estimator, one row per component; shared y per row.
+        let cols = self.runs.len().max(1);
+        let panels = plot.split_evenly((comps.len(), cols));
+        for (row, &(c, desc)) in comps.iter().enumerate() {
+            let mut series = Vec::new();
             let mut yb = Bounds::new();
             for run in self.runs {
                 let n = agents_of(run.record).min(self.info.shown);
-                for a in 0..n {
-                    let s = position_series(run.record, a, c);
-                    s.iter().for_each(|p| yb.add(p.1));
-                    lines.push((run.estimator, a, s));
+                let lines: Vec<(usize, Vec<(f64, f64)>)> = (0..n)
+                    .map(|a| (a, position_series(run.record, a, c)))
+                    .collect();
+                lines.iter().flat_map(|l| &l.1).for_each(|p| yb.add(p.1));
+                series.push(lines);
+            }
+            let yr = yb.padded();
+            for (col, (run, lines)) in self.runs.iter().zip(&series).enumerate() {
+                let panel = &panels[row * cols + col];
+                let mut b = ChartBuilder::on(panel);
+                b.margin_left(8)
+                    .margin_right(24)
+                    .margin_top(6)
+                    .margin_bottom(4)
+                    .x_label_area_size(45)
+                    .y_label_area_size(if col == 0 { 70 } else { 45 });
+                if row == 0 {
+                    b.caption(label(run.estimator), font(PANEL_TITLE_SIZE));
+                }
+                let mut chart = b
+                    .build_cartesian_2d(self.info.t_range.clone(), yr.clone())
+                    .map_err(pe)?;
+                let (tf, yf) = (tick_fmt(&self.info.t_range), tick_fmt(&yr));
+                let mut mesh = chart.configure_mesh();
+                mesh.x_desc("t [s]")
+                    .x_labels(6)
+                    .y_labels(8)
+                    .x_label_formatter(&tf)
+                    .y_label_formatter(&yf);
+                if col == 0 {
+                    mesh.y_desc(desc);
+                }
+                style_mesh(&mut mesh);
+                mesh.draw().map_err(pe)?;
+                for (a, s) in lines {
+                    let color = agent_color(self.info.drawn_agents[*a]);
+                    for seg in segments(s) {
+                        chart
+                            .draw_series(LineSeries::new(seg, color.stroke_width(2)))
+                            .map_err(pe)?;
+                    }
                 }
             }
-            let mut chart = ChartBuilder::on(panel)
-                .margin(12)
-                .x_label_area_size(50)
-                .y_label_area_size(75)
-                .build_cartesian_2d(self.info.t_range.clone(), yb.padded())
-                .map_err(pe)?;
-            chart
-                .configure_mesh()
-                .x_desc("t [s]")
-                .y_desc(desc)
-                .label_style(font(TICK_SIZE))
-                .axis_desc_style(font(AXIS_DESC_SIZE))
-                .light_line_style(RGBColor(235, 235, 235))
-                .bold_line_style(RGBColor(210, 210, 210))
-                .draw()
-                .map_err(pe)?;
-            // ZOH (wide, translucent) first so the others stay visible on top.
-            let mut order: Vec<&AgentLine> = lines.iter().collect();
-            order.sort_by_key(|l| l.0);
-            for (est, a, s) in order {
-                draw_styled(&mut chart, s, *est, agent_color(*a))?;
-            }
         }
-        let items = agent_legend(self.info.shown, self.info.total_agents, self.runs);
+        let items = agent_legend(self.info, self.runs, false);
         draw_legend(&legend, &items)
     }
 }
@@ -725,67 +858,119 @@ impl Figure for FormationError<'_, '_> {
             } else {
                 finite.iter().sum::<f64>() / finite.len() as f64
             };
-            prepared.push((run.estimator, eta, stems, events, mean));
+            prepared.push((run, eta, stems, events, mean));
         }
         let eta_range = eb.padded_from_zero();
         let stem_top = i64::from(max_msgs.max(1)) + 1;
+        let shown = self.info.shown;
         let blocks = body.split_evenly((prepared.len().max(1), 1));
-        for ((est, eta, stems, events, mean), block) in prepared.iter().zip(blocks.iter()) {
-            let color = estimator_color(*est);
+        for ((run, eta, stems, events, mean), block) in prepared.iter().zip(blocks.iter()) {
+            let est = run.estimator;
+            let color = estimator_color(est);
             let (_, h) = block.dim_in_pixel();
-            let (top, bottom) = block.split_vertically((h as f64 * 0.6) as u32);
+            let h = f64::from(h);
+            let (top, rest) = block.split_vertically((h * 0.45) as u32);
+            let (mid, bottom) = rest.split_vertically((h * 0.22) as u32);
             let mean_txt = if mean.is_finite() {
                 format!(", mean ‖η‖₂ = {mean:.4}")
             } else {
                 String::new()
             };
+            // ‖η‖ (no x tick labels: the panels below carry the time axis).
             let mut chart = ChartBuilder::on(&top)
                 .caption(
-                    format!("{} — {events} trigger events{mean_txt}", label(*est)),
+                    format!("{} — {events} trigger events{mean_txt}", label(est)),
                     font(PANEL_TITLE_SIZE),
                 )
                 .margin_left(12)
-                .margin_right(20)
+                .margin_right(30)
                 .margin_top(4)
-                .x_label_area_size(22)
+                .x_label_area_size(6)
                 .y_label_area_size(75)
                 .build_cartesian_2d(self.info.t_range.clone(), eta_range.clone())
                 .map_err(pe)?;
-            chart
-                .configure_mesh()
-                .y_desc("‖η‖₂")
-                .y_labels(6)
-                .label_style(font(TICK_SIZE))
-                .axis_desc_style(font(AXIS_DESC_SIZE))
-                .light_line_style(RGBColor(235, 235, 235))
-                .bold_line_style(RGBColor(210, 210, 210))
-                .draw()
-                .map_err(pe)?;
+            let yf = tick_fmt(&eta_range);
+            let none = |_: &f64| String::new();
+            let mut mesh = chart.configure_mesh();
+            mesh.y_desc("‖η‖₂")
+                .y_labels(5)
+                .x_label_formatter(&none)
+                .y_label_formatter(&yf);
+            style_mesh(&mut mesh);
+            mesh.draw().map_err(pe)?;
             for seg in segments(eta) {
                 chart
                     .draw_series(LineSeries::new(seg, color.stroke_width(2)))
                     .map_err(pe)?;
             }
-            let mut sc = ChartBuilder::on(&bottom)
+            // Messages per step (whole network).
+            let mut sc = ChartBuilder::on(&mid)
                 .margin_left(12)
-                .margin_right(20)
-                .margin_bottom(6)
-                .x_label_area_size(45)
+                .margin_right(30)
+                .margin_top(8)
+                .x_label_area_size(6)
                 .y_label_area_size(75)
                 .build_cartesian_2d(self.info.t_range.clone(), 0i64..stem_top)
                 .map_err(pe)?;
-            sc.configure_mesh()
-                .x_desc("t [s]")
-                .y_desc("events")
-                .y_labels(stem_top.min(5) as usize + 1)
-                .label_style(font(TICK_SIZE))
-                .axis_desc_style(font(AXIS_DESC_SIZE))
-                .light_line_style(RGBColor(240, 240, 240))
-                .bold_line_style(RGBColor(215, 215, 215))
-                .draw()
-                .map_err(pe)?;
+            let int = |v: &i64| v.to_string();
+            let mut mesh = sc.configure_mesh();
+            mesh.y_desc("msgs")
+                .y_labels(3)
+                .x_label_formatter(&none)
+                .y_label_formatter(&int);
+            style_mesh(&mut mesh);
+            mesh.draw().map_err(pe)?;
             sc.draw_series(stems.iter().map(|&(t, m)| {
                 PathElement::new(vec![(t, 0i64), (t, i64::from(m))], color.stroke_width(1))
+            }))
+            .map_err(pe)?;
+            // Event raster: who sent when (drawn agents, top = first).
+            let rows = shown.max(1) as f64;
+            let mut rc = ChartBuilder::on(&bottom)
+                .margin_left(12)
+                .margin_right(30)
+                .margin_top(8)
+                .margin_bottom(4)
+                .x_label_area_size(40)
+                .y_label_area_size(75)
+                .build_cartesian_2d(self.info.t_range.clone(), 0.0..rows)
+                .map_err(pe)?;
+            let ids = self.info.drawn_agents.clone();
+            let agent_tick = move |v: &f64| {
+                let r = (rows - v - 0.5).round();
+                if (rows - v - 0.5 - r).abs() < 1e-6 && r >= 0.0 && (r as usize) < ids.len() {
+                    format!("{}", ids[r as usize] + 1)
+                } else {
+                    String::new()
+                }
+            };
+            let tf = tick_fmt(&self.info.t_range);
+            let mut mesh = rc.configure_mesh();
+            mesh.x_desc("t [s]")
+                .y_desc("agent")
+                .x_labels(8)
+                .y_labels(shown.min(12) * 2 + 1)
+                .x_label_formatter(&tf)
+                .y_label_formatter(&agent_tick)
+                .disable_y_mesh();
+            style_mesh(&mut mesh);
+            mesh.draw().map_err(pe)?;
+            let rec = run.record;
+            let nk = rec.t.len().min(rec.sent.len());
+            let mut marks = Vec::new();
+            for k in 0..nk {
+                for (c, &sent) in rec.sent[k].iter().enumerate().take(shown) {
+                    if sent && rec.t[k].is_finite() {
+                        let y0 = rows - c as f64 - 0.9;
+                        marks.push((rec.t[k], y0, y0 + 0.8, c));
+                    }
+                }
+            }
+            rc.draw_series(marks.into_iter().map(|(t, a, b, c)| {
+                PathElement::new(
+                    vec![(t, a), (t, b)],
+                    agent_color(self.info.drawn_agents[c]).stroke_width(1),
+                )
             }))
             .map_err(pe)?;
         }
@@ -814,6 +999,33 @@ struct Paths<'r, 'a> {
     caption: String,
     runs: &'r [Run<'a>],
     info: &'r SimInfo,
+    drawn: &'r Drawn<'a>,
+}
+
+impl Paths<'_, '_> {
+    /// The target formation of a run: the references of the drawn agents moved
+    /// to the centroid of their final positions (the formation is defined up to
+    /// a common offset).
+    fn targets(&self, rec: &Recorder) -> Option<Vec<(f64, f64)>> {
+        let n = agents_of(rec).min(self.info.shown);
+        let last = rec.positions.last()?;
+        let refs = self.drawn.references;
+        if n == 0 || refs.len() < n || refs.iter().take(n).any(|r| r.len() < 2) {
+            return None;
+        }
+        let (mut px, mut py, mut rx, mut ry) = (0.0, 0.0, 0.0, 0.0);
+        for a in 0..n {
+            px += last[a * rec.ny];
+            py += last[a * rec.ny + 1];
+            rx += refs[a][0];
+            ry += refs[a][1];
+        }
+        let (dx, dy) = ((px - rx) / n as f64, (py - ry) / n as f64);
+        let t: Vec<(f64, f64)> = (0..n).map(|a| (refs[a][0] + dx, refs[a][1] + dy)).collect();
+        t.iter()
+            .all(|p| p.0.is_finite() && p.1.is_finite())
+            .then_some(t)
+    }
 }
 
 impl Figure for Paths<'_, '_> {
@@ -823,6 +1035,7 @@ impl Figure for Paths<'_, '_> {
         let (plot, legend) = body.split_horizontally(w.saturating_sub(LEGEND_WIDTH));
         let mut lines: Vec<AgentLine> = Vec::new();
         let (mut xb, mut yb) = (Bounds::new(), Bounds::new());
+        let mut targets = Vec::new();
         for run in self.runs {
             let n = agents_of(run.record).min(self.info.shown);
             for a in 0..n {
@@ -835,43 +1048,65 @@ impl Figure for Paths<'_, '_> {
                 }
                 lines.push((run.estimator, a, p));
             }
+            if let Some(t) = self.targets(run.record) {
+                for q in &t {
+                    xb.add(q.0);
+                    yb.add(q.1);
+                }
+                targets.push((run.estimator, t));
+            }
         }
         // Equal aspect: widen the tighter range to the pixel ratio of the plot area.
         const MARGIN: u32 = 15;
         const XLAB: u32 = 50;
         const YLAB: u32 = 75;
         let (pw, ph) = plot.dim_in_pixel();
-        let pw = f64::from(pw.saturating_sub(2 * MARGIN + YLAB).max(1));
+        let pw = f64::from(pw.saturating_sub(2 * MARGIN + YLAB + 15).max(1));
         let ph = f64::from(ph.saturating_sub(2 * MARGIN + XLAB).max(1));
         let (xr, yr) = (xb.padded(), yb.padded());
         let (sx, sy) = (xr.end - xr.start, yr.end - yr.start);
         let scale = (sx / pw).max(sy / ph);
         let (cx, cy) = ((xr.start + xr.end) / 2.0, (yr.start + yr.end) / 2.0);
         let (hx, hy) = (scale * pw / 2.0, scale * ph / 2.0);
+        let (xr, yr) = ((cx - hx)..(cx + hx), (cy - hy)..(cy + hy));
         let mut chart = ChartBuilder::on(&plot)
             .margin(MARGIN)
+            .margin_right(MARGIN + 15)
             .x_label_area_size(XLAB)
             .y_label_area_size(YLAB)
-            .build_cartesian_2d((cx - hx)..(cx + hx), (cy - hy)..(cy + hy))
+            .build_cartesian_2d(xr.clone(), yr.clone())
             .map_err(pe)?;
-        chart
-            .configure_mesh()
-            .x_desc("x [m]")
+        let (xf, yf) = (tick_fmt(&xr), tick_fmt(&yr));
+        let mut mesh = chart.configure_mesh();
+        mesh.x_desc("x [m]")
             .y_desc("y [m]")
-            .label_style(font(TICK_SIZE))
-            .axis_desc_style(font(AXIS_DESC_SIZE))
-            .light_line_style(RGBColor(235, 235, 235))
-            .bold_line_style(RGBColor(210, 210, 210))
-            .draw()
-            .map_err(pe)?;
+            .x_label_formatter(&xf)
+            .y_label_formatter(&yf);
+        style_mesh(&mut mesh);
+        mesh.draw().map_err(pe)?;
+        // The graph among the drawn agents, on the first run's target formation.
+        if let Some((_, t)) = targets.first() {
+            for &(a, b) in self.drawn.edges {
+                if a < t.len() && b < t.len() {
+                    chart
+                        .draw_series(std::iter::once(DashedPathElement::new(
+                            vec![t[a], t[b]],
+                            6,
+                            4,
+                            RGBColor(150, 150, 150).stroke_width(1),
+                        )))
+                        .map_err(pe)?;
+                }
+            }
+        }
         let mut order: Vec<&AgentLine> = lines.iter().collect();
         order.sort_by_key(|l| l.0);
         for (est, a, p) in &order {
-            draw_styled(&mut chart, p, *est, agent_color(*a))?;
+            draw_styled(&mut chart, p, *est, agent_color(self.info.drawn_agents[*a]))?;
         }
         for (_, a, p) in &order {
             if let Some((s, e)) = endpoints(p) {
-                let c = agent_color(*a);
+                let c = agent_color(self.info.drawn_agents[*a]);
                 chart
                     .draw_series([
                         Circle::new(s, 7, c.stroke_width(2)),
@@ -880,10 +1115,24 @@ impl Figure for Paths<'_, '_> {
                     .map_err(pe)?;
             }
         }
-        let mut items = agent_legend(self.info.shown, self.info.total_agents, self.runs);
+        for (_, t) in &targets {
+            chart
+                .draw_series(t.iter().enumerate().map(|(a, &q)| {
+                    let c = agent_color(self.info.drawn_agents[a]);
+                    EmptyElement::at(q) + Rectangle::new([(-9, -9), (9, 9)], c.stroke_width(2))
+                }))
+                .map_err(pe)?;
+        }
+        let mut items = agent_legend(self.info, self.runs, true);
         items.push(LegendItem::Header("Markers".into()));
         items.push(LegendItem::Start);
         items.push(LegendItem::End);
+        if !targets.is_empty() {
+            items.push(LegendItem::Target);
+            if !self.drawn.edges.is_empty() {
+                items.push(LegendItem::Edge);
+            }
+        }
         draw_legend(&legend, &items)
     }
 }
@@ -892,26 +1141,36 @@ impl Figure for Paths<'_, '_> {
 ///
 /// Files (each as `.png` and `.svg`):
 ///
-/// * `spatial`: paper Fig. 4, world x and y of every drawn agent over time (one
-///   panel each; one panel `p [m]` when `ny == 1`), agents by colour, estimators by
-///   line style, all estimators overlaid; legend column on the right.
-/// * `formation_error`: paper Fig. 5, one block per run: ‖η_k‖₂ over time and,
-///   in a small panel below, the trigger events per step as stems; the block title
-///   names the estimator, its total events and its mean ‖η‖₂. The y ranges are
-///   shared between blocks. The figure is 60 px + 340 px per run high (at least 800 px).
+/// * `spatial`: paper Fig. 4, world x and y of every drawn agent over time, one
+///   column of panels per estimator (one row `p [m]` when `ny == 1`), agents by
+///   colour, y ranges shared along a row; legend column on the right.
+/// * `formation_error`: paper Fig. 5, one block per run: ‖η_k‖₂ over time, the
+///   messages per step as stems, and an event raster (a tick per message of every
+///   drawn agent); the block title names the estimator, its total events and its
+///   mean ‖η‖₂. The y ranges are shared between blocks. The figure is 60 px +
+///   340 px per run high (at least 800 px).
 /// * `paths`: the agents' paths in the plane (x vs y, equal aspect), start marked
-///   by a hollow circle and end by a filled one. Not written when `ny == 1`.
+///   by a hollow circle and end by a filled one, estimators by line style; the
+///   target formation (the references moved to the agents' final centroid) as
+///   squares and the graph's edges among the drawn agents as dashed lines. Not
+///   written when `ny == 1`.
 ///
-/// At most [`MAX_AGENTS`] agents are drawn (the caption says so); series longer
-/// than [`MAX_POINTS`] samples are decimated. `title` is a short caption prefix
-/// (e.g. "paper scenario"). Fails when `runs` is empty, the runs disagree on
-/// `ny`, the directory cannot be created or a file cannot be written.
-pub fn write_simulation_figures(dir: &Path, title: &str, runs: &[Run<'_>]) -> Result<Vec<PathBuf>> {
+/// The record columns are the agents `drawn.agents` (at most [`MAX_AGENTS`] are
+/// drawn); the caption names them when some are left out. Series longer than
+/// [`MAX_POINTS`] samples are decimated. `title` is a short caption prefix (e.g.
+/// "paper scenario"). Fails when `runs` is empty, the runs disagree on `ny`, the
+/// directory cannot be created or a file cannot be written.
+pub fn write_simulation_figures(
+    dir: &Path,
+    title: &str,
+    runs: &[Run<'_>],
+    drawn: &Drawn<'_>,
+) -> Result<Vec<PathBuf>> {
     if runs.is_empty() {
         bail!("no runs to plot");
     }
     prepare_dir(dir)?;
-    let info = SimInfo::new(runs)?;
+    let info = SimInfo::new(runs, drawn)?;
     let names: Vec<String> = runs.iter().map(|r| label(r.estimator)).collect();
     let names = names.join(", ");
     let note = info.agents_note();
@@ -927,7 +1186,7 @@ pub fn write_simulation_figures(dir: &Path, title: &str, runs: &[Run<'_>]) -> Re
     let fe = FormationError {
         caption: with_prefix(
             title,
-            "formation error ‖η‖₂ and trigger events per step (whole network)",
+            &format!("formation error ‖η‖₂ (network), messages per step, events{note}"),
         ),
         runs,
         info: &info,
@@ -940,6 +1199,7 @@ pub fn write_simulation_figures(dir: &Path, title: &str, runs: &[Run<'_>]) -> Re
             caption: with_prefix(title, &format!("paths in the plane, {names}{note}")),
             runs,
             info: &info,
+            drawn,
         };
         write_figure(dir, "paths", (WIDTH, HEIGHT), &paths, &mut out)?;
     }
@@ -1040,21 +1300,60 @@ impl Figure for Tradeoff<'_> {
         let mut all: Vec<f64> = self.points.iter().map(|p| p.x).collect();
         all.sort_by(|a, b| a.total_cmp(b));
         all.dedup();
-        let mut ok: Vec<f64> = self
-            .points
+        // x values where every estimator has a result.
+        let failed = |p: &SweepPoint| p.events.is_none() && p.mean_eta.is_none();
+        let complete = all
             .iter()
-            .filter(|p| p.events.is_some() || p.mean_eta.is_some())
-            .map(|p| p.x)
-            .collect();
-        ok.sort_by(|a, b| a.total_cmp(b));
-        ok.dedup();
-        let (feasible, total) = (ok.len(), all.len());
+            .filter(|&&x| !self.points.iter().any(|p| p.x == x && failed(p)))
+            .count();
+        let total = all.len();
         let ax = self.axis;
-        let caption = format!(
-            "{}: trigger events and mean ‖η‖₂ vs {} ({feasible} of {total} {} {})",
-            ax.title, ax.label, ax.values, ax.ok
-        );
+        let caption = format!("{}: trigger events and mean ‖η‖₂ vs {}", ax.title, ax.label);
         let body = root.titled(&caption, font(CAPTION_SIZE)).map_err(pe)?;
+        // Second line: how many points ran, and which did not, per estimator.
+        let mut kinds: Vec<EstimatorKind> = self.points.iter().map(|p| p.estimator).collect();
+        kinds.sort();
+        kinds.dedup();
+        let mut missing = Vec::new();
+        for k in &kinds {
+            let mut by: Vec<(&str, usize)> = Vec::new();
+            for p in self
+                .points
+                .iter()
+                .filter(|p| p.estimator == *k && failed(p))
+            {
+                let why = p.failed.unwrap_or("no result");
+                match by.iter_mut().find(|b| b.0 == why) {
+                    Some(b) => b.1 += 1,
+                    None => by.push((why, 1)),
+                }
+            }
+            if !by.is_empty() {
+                let parts: Vec<String> = by.iter().map(|(w, c)| format!("{c} {w}")).collect();
+                missing.push(format!("{} {}", label(*k), parts.join(", ")));
+            }
+        }
+        let mut counts = format!(
+            "{complete} of {total} {} {} for every estimator",
+            ax.values, ax.ok
+        );
+        if !missing.is_empty() {
+            counts.push_str(&format!(
+                "; without a result (× on the axis): {}",
+                missing.join("; ")
+            ));
+        }
+        let (bw, _) = body.dim_in_pixel();
+        let (line, body) = body.split_vertically(30);
+        line.draw(&Text::new(
+            counts,
+            (bw as i32 / 2, 4),
+            font(LEGEND_SIZE).pos(plotters::style::text_anchor::Pos::new(
+                plotters::style::text_anchor::HPos::Center,
+                plotters::style::text_anchor::VPos::Top,
+            )),
+        ))
+        .map_err(pe)?;
         let panels = body.split_evenly((1, 2));
         let xr = self.x_range();
         let specs: [(&str, SweepValue, SeriesLabelPosition); 2] = [
@@ -1082,11 +1381,20 @@ impl Figure for Tradeoff<'_> {
                 .margin(15)
                 .x_label_area_size(50)
                 .y_label_area_size(80);
+            let mut failures: Vec<(EstimatorKind, f64)> = self
+                .points
+                .iter()
+                .filter(|p| failed(p) && ax.drawable(p.x))
+                .map(|p| (p.estimator, p.x))
+                .collect();
+            failures.sort_by(|a, b| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1)));
             let panel = TradeoffPanel {
                 axis: ax,
                 desc,
                 series: &series,
                 legend,
+                failures: &failures,
+                y0: yr.start,
             };
             if ax.log {
                 let chart = builder
@@ -1189,6 +1497,10 @@ struct TradeoffPanel<'s> {
     #[allow(clippy::type_complexity)]
     series: &'s [(EstimatorKind, Vec<Vec<(f64, f64)>>)],
     legend: SeriesLabelPosition,
+    /// Points without a result: `(estimator, x)`, marked × on the x axis.
+    failures: &'s [(EstimatorKind, f64)],
+    /// The bottom of the y range (where the × marks go).
+    y0: f64,
 }
 
 impl TradeoffPanel<'_> {
@@ -1200,7 +1512,7 @@ impl TradeoffPanel<'_> {
         DB: DrawingBackend + 'a,
         X: Ranged<ValueType = f64> + ValueFormatter<f64>,
     {
-        let int_fmt = |v: &f64| format!("{v:.0}");
+        let int_fmt = |v: &f64| fmt_tick(*v, 0);
         let tick = |v: &f64| self.axis.tick(*v);
         let mut mesh = chart.configure_mesh();
         mesh.x_desc(self.axis.label)
@@ -1240,6 +1552,18 @@ impl TradeoffPanel<'_> {
                 }
                 .map_err(pe)?;
             }
+        }
+        if !self.failures.is_empty() {
+            let y0 = self.y0;
+            chart
+                .draw_series(
+                    self.failures
+                        .iter()
+                        .map(|&(k, x)| Cross::new((x, y0), 7, estimator_color(k).stroke_width(3))),
+                )
+                .map_err(pe)?
+                .label("no result")
+                .legend(|(x, y)| Cross::new((x + 12, y), 6, RGBColor(90, 90, 90).stroke_width(3)));
         }
         if !self.series.is_empty() {
             chart
@@ -1333,6 +1657,31 @@ mod tests {
         r
     }
 
+    /// Every column of an `n`-agent record drawn, references on a line, a path graph.
+    struct Formation {
+        agents: Vec<usize>,
+        refs: Vec<Vec<f64>>,
+        edges: Vec<(usize, usize)>,
+    }
+
+    impl Formation {
+        fn new(n: usize) -> Self {
+            Formation {
+                agents: (0..n).collect(),
+                refs: (0..n).map(|i| vec![i as f64, 0.5]).collect(),
+                edges: (1..n).map(|i| (i - 1, i)).collect(),
+            }
+        }
+        fn drawn(&self) -> Drawn<'_> {
+            Drawn {
+                agents: &self.agents,
+                total: self.agents.len(),
+                references: &self.refs,
+                edges: &self.edges,
+            }
+        }
+    }
+
     fn three_runs(recs: &[Recorder]) -> Vec<Run<'_>> {
         EstimatorKind::ALL
             .iter()
@@ -1411,7 +1760,8 @@ mod tests {
             .map(|j| record(3, 201, 2, 0.1 * j as f64, 7 + j))
             .collect();
         let runs = three_runs(&recs);
-        let paths = write_simulation_figures(&dir, "synthetic", &runs).unwrap();
+        let paths =
+            write_simulation_figures(&dir, "synthetic", &runs, &Formation::new(3).drawn()).unwrap();
         let mut got = names(&paths);
         got.sort();
         assert_eq!(
@@ -1460,7 +1810,7 @@ mod tests {
                 record: &empty,
             },
         ];
-        let paths = write_simulation_figures(&dir, "", &runs).unwrap();
+        let paths = write_simulation_figures(&dir, "", &runs, &Formation::new(3).drawn()).unwrap();
         assert_eq!(paths.len(), 6);
         check_files(&paths, &["ZOH", "OLE", "CLE"]);
         // Non-finite samples are skipped, not fatal.
@@ -1471,7 +1821,9 @@ mod tests {
             estimator: EstimatorKind::Ole,
             record: &nan,
         }];
-        let paths = write_simulation_figures(&dir.join("nan"), "nan", &runs).unwrap();
+        let paths =
+            write_simulation_figures(&dir.join("nan"), "nan", &runs, &Formation::new(3).drawn())
+                .unwrap();
         check_files(&paths, &["OLE"]);
         cleanup(&dir);
     }
@@ -1483,7 +1835,8 @@ mod tests {
             .map(|j| record(3, 201, 1, 0.2 * j as f64, 5))
             .collect();
         let runs = three_runs(&recs);
-        let paths = write_simulation_figures(&dir, "ny = 1", &runs).unwrap();
+        let paths =
+            write_simulation_figures(&dir, "ny = 1", &runs, &Formation::new(3).drawn()).unwrap();
         let mut got = names(&paths);
         got.sort();
         assert_eq!(
@@ -1508,25 +1861,33 @@ mod tests {
             estimator: EstimatorKind::Cle,
             record: &rec,
         }];
+        // 20 recorded columns of a 10,000-agent run, agents 1, 501, 1001, …
+        let mut f = Formation::new(20);
+        f.agents = (0..20).map(|i| 500 * i).collect();
+        let drawn = Drawn {
+            total: 10_000,
+            ..f.drawn()
+        };
         let start = std::time::Instant::now();
-        let paths = write_simulation_figures(&dir, "big", &runs).unwrap();
+        let paths = write_simulation_figures(&dir, "big", &runs, &drawn).unwrap();
         eprintln!("big figures in {:?}", start.elapsed());
         check_files(&paths, &["CLE"]);
-        for f in ["spatial.svg", "paths.svg"] {
+        for f in ["spatial.svg", "paths.svg", "formation_error.svg"] {
             assert!(
-                read_svg(&dir.join(f)).contains("first 12 of 20 agents"),
+                read_svg(&dir.join(f)).contains("agents 1, 501, 1001, …, 5501 (12 of 10000)"),
                 "{f}"
             );
         }
         let s = read_svg(&dir.join("spatial.svg"));
-        assert!(s.contains("agent 12") && !s.contains("agent 13"));
+        assert!(s.contains("agent 5501") && !s.contains("agent 6001"));
+        assert!(!s.contains("agent 2<"));
         cleanup(&dir);
     }
 
     #[test]
     fn mismatched_or_missing_runs_fail() {
         let dir = temp_dir("bad");
-        assert!(write_simulation_figures(&dir, "x", &[]).is_err());
+        assert!(write_simulation_figures(&dir, "x", &[], &Formation::new(2).drawn()).is_err());
         let a = record(2, 10, 2, 0.0, 3);
         let b = record(2, 10, 1, 0.0, 3);
         let runs = [
@@ -1539,7 +1900,7 @@ mod tests {
                 record: &b,
             },
         ];
-        assert!(write_simulation_figures(&dir, "x", &runs).is_err());
+        assert!(write_simulation_figures(&dir, "x", &runs, &Formation::new(3).drawn()).is_err());
         cleanup(&dir);
     }
 
@@ -1556,12 +1917,24 @@ mod tests {
                     estimator: e,
                     events: feasible.then(|| (3000.0 / (1.0 + (i + j) as f64)) as u64),
                     mean_eta: feasible.then_some(0.3 + 0.05 * i as f64 + 0.01 * j as f64),
+                    failed: (!feasible).then_some("diverged"),
                 });
             }
         }
         let paths = write_sweep_figure(&dir, &points, SweepAxis::SIGMA).unwrap();
         assert_eq!(names(&paths), ["tradeoff.png", "tradeoff.svg"]);
-        check_files(&paths, &["ZOH", "OLE", "CLE", "σ", "σ values feasible"]);
+        check_files(
+            &paths,
+            &[
+                "ZOH",
+                "OLE",
+                "CLE",
+                "σ",
+                "5 of 7 σ values feasible for every estimator",
+                "OLE 1 diverged; CLE 1 diverged",
+                "no result",
+            ],
+        );
         cleanup(&dir);
     }
 
@@ -1578,6 +1951,7 @@ mod tests {
                     estimator: e,
                     events: ran.then(|| 300 + 40 * i as u64 - 100 * j as u64),
                     mean_eta: ran.then_some(0.38 + 0.02 * i as f64),
+                    failed: None,
                 });
             }
         }
@@ -1585,7 +1959,14 @@ mod tests {
         assert_eq!(names(&paths), ["loss.png", "loss.svg"]);
         check_files(
             &paths,
-            &["ZOH", "OLE", "CLE", "loss probability", "6 of 6 points ran"],
+            &[
+                "ZOH",
+                "OLE",
+                "CLE",
+                "loss probability",
+                "5 of 6 points ran for every estimator",
+                "ZOH 1 no result",
+            ],
         );
         // Linear ticks, x = 0 included (a log axis would drop it).
         let svg = read_svg(&dir.join("loss.svg"));
@@ -1604,6 +1985,7 @@ mod tests {
             estimator: EstimatorKind::Cle,
             events: Some(54),
             mean_eta: Some(0.39),
+            failed: None,
         }];
         check_files(
             &write_sweep_figure(&dir, &one, SweepAxis::LOSS).unwrap(),
@@ -1622,6 +2004,7 @@ mod tests {
             estimator: EstimatorKind::Zoh,
             events: Some(5),
             mean_eta: Some(0.4),
+            failed: None,
         }];
         check_files(
             &write_sweep_figure(&dir, &one, SweepAxis::SIGMA).unwrap(),
@@ -1633,12 +2016,14 @@ mod tests {
                 estimator: EstimatorKind::Ole,
                 events: None,
                 mean_eta: None,
+                failed: None,
             },
             SweepPoint {
                 x: 0.0,
                 estimator: EstimatorKind::Ole,
                 events: Some(1),
                 mean_eta: Some(1.0),
+                failed: None,
             },
         ];
         check_files(
@@ -1657,6 +2042,12 @@ mod tests {
         assert_eq!(fmt_linear(0.30000000000000004), "0.3");
         assert_eq!(fmt_linear(1.0), "1");
         assert_eq!(fmt_linear(1e-4), "1e-4");
+        let f = tick_fmt(&(-1.0..1.0));
+        assert_eq!(f(&-1e-17), "0");
+        assert_eq!(f(&-0.0), "0");
+        assert_eq!(f(&0.4), "0.4");
+        assert_eq!(tick_fmt(&(0.0..100_000.0))(&100_000.0), "1e5");
+        assert_eq!(tick_fmt(&(0.0..10.0))(&10.0), "10");
         // A legend leaves a corner that a line runs through.
         let top = vec![(EstimatorKind::Zoh, vec![vec![(0.0, 0.95), (1.0, 0.95)]])];
         let pos = legend_position(

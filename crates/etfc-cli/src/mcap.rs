@@ -1,0 +1,721 @@
+//! MCAP recordings of simulations (`--mcap FILE`), for Foxglove and any MCAP reader.
+//!
+//! Every message is JSON with a JSON Schema (`jsonschema` encoding), so no
+//! protobuf build is needed and Foxglove decodes it without configuration. The
+//! log time of a message is the simulated time `t_k` in nanoseconds. Channels,
+//! per estimator `E` (`zoh`, `ole`, `cle`; the runs of several estimators share
+//! one file and one time axis):
+//!
+//! * `/E/scene` — `foxglove.SceneUpdate`, one per step: entity `agents` (an arrow
+//!   per drawn agent at its world position, pointing along its heading φ),
+//!   `events` (a sphere on every drawn agent that sent within the last
+//!   [`FLASH_SECONDS`]), `references` (the references r^i) and `targets` (the
+//!   target formation: the references moved to the agents' centroid, where the
+//!   formation converges to).
+//! * `/E/agents` — `foxglove.PointCloud`, one per step, of **all** agents: packed
+//!   little-endian fields `x`, `y`, `heading`, `formation_error` (f32), `agent`
+//!   (u32, 1-based) and `sent` (u8).
+//! * `/E/metrics` — `etfc.Metrics`: `eta_norm` (‖η_k‖₂), `messages`,
+//!   `outside_theta`.
+//! * `/E/formation_error` — `etfc.FormationError`: `max`, `mean` and `a<i>` =
+//!   ‖η^i_k‖₂ of every drawn agent (`η^i = Σ_j L_ij (r^j − p^j)`, rotation
+//!   invariant, so the world frame serves).
+//! * `/events` — `etfc.TriggerEvent`, one message per sent message κ: `estimator`,
+//!   `agent` (1-based), `k`, `t`.
+//!
+//! The scenario (`scenario.toml`) and, when synthesized, the synthesis summary
+//! (`synthesis.json`, the keys of `etfc synthesize --json`) are attachments; a
+//! metadata record `etfc` holds the run's parameters and which agents are drawn.
+//!
+//! Cost: the per-step scene and per-agent error hold at most [`SCENE_AGENTS`]
+//! agents (picked spread over the formation, see [`crate::select`]); only the
+//! point cloud grows with N, at 24 bytes per agent (base64 in JSON).
+
+use base64::Engine as _;
+use etfc::estimator::EstimatorKind;
+use etfc::graph::Graph;
+use etfc::metrics::{Observer, StepView};
+use etfc::simulation::SimConfig;
+use mcap::records::MessageHeader;
+use std::borrow::Cow;
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+/// At most this many agents are drawn in the scene and get a formation-error value.
+pub const SCENE_AGENTS: usize = 1000;
+
+/// How long a sphere marks an agent after it sent a message (seconds).
+pub const FLASH_SECONDS: f64 = 0.2;
+
+/// Bytes per agent in the point cloud.
+const POINT_STRIDE: usize = 24;
+
+/// What a recording needs to know about the run.
+pub struct RecordingInfo<'a> {
+    /// The graph (for the per-agent formation error).
+    pub graph: &'a Graph,
+    /// The simulation settings (references and their changes).
+    pub sim: &'a SimConfig,
+    /// Sampling time Ts.
+    pub ts: f64,
+    /// Output dimension ny.
+    pub ny: usize,
+    /// The scenario's name.
+    pub name: &'a str,
+    /// The scenario file's text.
+    pub scenario_text: &'a str,
+    /// The synthesis summary, when the gains were synthesized.
+    pub synthesis: Option<serde_json::Value>,
+    /// More metadata (key, value).
+    pub metadata: Vec<(String, String)>,
+}
+
+/// An open MCAP recording: one file, any number of estimator runs.
+pub struct Recording<'a> {
+    writer: mcap::Writer<BufWriter<File>>,
+    path: PathBuf,
+    info: RecordingInfo<'a>,
+    schemas: Schemas,
+    events: u16,
+    events_seq: u32,
+    shown: Vec<usize>,
+    error: Option<String>,
+}
+
+struct Schemas {
+    scene: u16,
+    points: u16,
+    metrics: u16,
+    formation_error: u16,
+}
+
+fn err(path: &Path, e: impl std::fmt::Display) -> String {
+    format!("writing {}: {e}", path.display())
+}
+
+impl<'a> Recording<'a> {
+    /// Creates `path` (refusing to overwrite it unless `force`) and writes the
+    /// schemas, the metadata and the attachments. Errors name `--mcap`.
+    pub fn create(path: &Path, force: bool, info: RecordingInfo<'a>) -> Result<Self, String> {
+        let file = crate::output::create(path, force).map_err(|e| format!("--mcap: {e}"))?;
+        let opts = mcap::WriteOptions::new()
+            .compression(None)
+            .profile("")
+            .library(format!("etfc {}", env!("CARGO_PKG_VERSION")));
+        let mut w = opts.create(file).map_err(|e| err(path, e))?;
+        let js = "jsonschema";
+        let scene = w
+            .add_schema("foxglove.SceneUpdate", js, SCENE_SCHEMA.as_bytes())
+            .map_err(|e| err(path, e))?;
+        let points = w
+            .add_schema("foxglove.PointCloud", js, POINT_CLOUD_SCHEMA.as_bytes())
+            .map_err(|e| err(path, e))?;
+        let metrics = w
+            .add_schema("etfc.Metrics", js, METRICS_SCHEMA.as_bytes())
+            .map_err(|e| err(path, e))?;
+        let formation_error = w
+            .add_schema("etfc.FormationError", js, FORMATION_ERROR_SCHEMA.as_bytes())
+            .map_err(|e| err(path, e))?;
+        let ev_schema = w
+            .add_schema("etfc.TriggerEvent", js, EVENT_SCHEMA.as_bytes())
+            .map_err(|e| err(path, e))?;
+        let events = w
+            .add_channel(ev_schema, "/events", "json", &BTreeMap::new())
+            .map_err(|e| err(path, e))?;
+        let shown = crate::select::spread_agents(&info.sim.references, SCENE_AGENTS);
+        let n = info.graph.n();
+        let mut meta = BTreeMap::new();
+        meta.insert("scenario".into(), info.name.to_string());
+        meta.insert("agents".into(), n.to_string());
+        meta.insert("ts".into(), info.ts.to_string());
+        meta.insert("drawn_agents".into(), crate::select::describe(&shown, n));
+        meta.insert("log_time".into(), "simulated time t_k = k·Ts".into());
+        meta.insert("version".into(), env!("CARGO_PKG_VERSION").into());
+        for (k, v) in &info.metadata {
+            meta.insert(k.clone(), v.clone());
+        }
+        w.write_metadata(&mcap::records::Metadata {
+            name: "etfc".into(),
+            metadata: meta,
+        })
+        .map_err(|e| err(path, e))?;
+        w.attach(&mcap::Attachment {
+            log_time: 0,
+            create_time: 0,
+            name: "scenario.toml".into(),
+            media_type: "application/toml".into(),
+            data: Cow::Borrowed(info.scenario_text.as_bytes()),
+        })
+        .map_err(|e| err(path, e))?;
+        if let Some(s) = &info.synthesis {
+            let text = serde_json::to_string_pretty(s).expect("json");
+            w.attach(&mcap::Attachment {
+                log_time: 0,
+                create_time: 0,
+                name: "synthesis.json".into(),
+                media_type: "application/json".into(),
+                data: Cow::Owned(text.into_bytes()),
+            })
+            .map_err(|e| err(path, e))?;
+        }
+        Ok(Recording {
+            writer: w,
+            path: path.to_path_buf(),
+            info,
+            schemas: Schemas {
+                scene,
+                points,
+                metrics,
+                formation_error,
+            },
+            events,
+            events_seq: 0,
+            shown,
+            error: None,
+        })
+    }
+
+    /// The observer that records one run of estimator `e`.
+    pub fn observer(&mut self, e: EstimatorKind) -> Result<RunRecorder<'_, 'a>, String> {
+        let name = e.name();
+        let mut chan = |schema: u16, topic: &str| {
+            self.writer
+                .add_channel(
+                    schema,
+                    &format!("/{name}/{topic}"),
+                    "json",
+                    &BTreeMap::new(),
+                )
+                .map_err(|e| err(&self.path, e))
+        };
+        let ch = [
+            chan(self.schemas.scene, "scene")?,
+            chan(self.schemas.points, "agents")?,
+            chan(self.schemas.metrics, "metrics")?,
+            chan(self.schemas.formation_error, "formation_error")?,
+        ];
+        let n = self.info.graph.n();
+        let ny = self.info.ny;
+        let mut changes = self.info.sim.reference_changes.clone();
+        changes.sort_by(|a, b| a.0.total_cmp(&b.0));
+        Ok(RunRecorder {
+            rec: self,
+            estimator: e,
+            channels: ch,
+            seq: [0; 4],
+            refs: self_refs(n, ny, &[]),
+            changes,
+            next_change: 0,
+            started: false,
+            last_sent: vec![None; n],
+            d: vec![vec![0.0; n]; ny],
+            ld: vec![vec![0.0; n]; ny],
+            err: vec![0.0; n],
+            json: String::new(),
+            bytes: Vec::new(),
+            b64: String::new(),
+        })
+    }
+
+    /// Writes the summary and index and closes the file; returns its path or the
+    /// first write error.
+    pub fn finish(mut self) -> Result<PathBuf, String> {
+        if let Some(e) = self.error.take() {
+            return Err(e);
+        }
+        self.writer.finish().map_err(|e| err(&self.path, e))?;
+        let mut inner = self.writer.into_inner();
+        std::io::Write::flush(&mut inner).map_err(|e| err(&self.path, e))?;
+        Ok(self.path)
+    }
+}
+
+fn self_refs(n: usize, ny: usize, rows: &[Vec<f64>]) -> Vec<f64> {
+    let mut r = vec![0.0; n * ny];
+    for (i, row) in rows.iter().enumerate().take(n) {
+        for (q, v) in row.iter().enumerate().take(ny) {
+            r[i * ny + q] = *v;
+        }
+    }
+    r
+}
+
+/// Records one estimator's run into a [`Recording`] (an [`Observer`]).
+pub struct RunRecorder<'r, 'a> {
+    rec: &'r mut Recording<'a>,
+    estimator: EstimatorKind,
+    /// scene, agents, metrics, formation_error
+    channels: [u16; 4],
+    seq: [u32; 4],
+    refs: Vec<f64>,
+    changes: Vec<(f64, Vec<Vec<f64>>)>,
+    next_change: usize,
+    started: bool,
+    last_sent: Vec<Option<usize>>,
+    d: Vec<Vec<f64>>,
+    ld: Vec<Vec<f64>>,
+    err: Vec<f64>,
+    json: String,
+    bytes: Vec<u8>,
+    b64: String,
+}
+
+/// A JSON number (null when not finite).
+fn num(s: &mut String, v: f64) {
+    if v.is_finite() {
+        s.push_str(ryu::Buffer::new().format_finite(v));
+    } else {
+        s.push_str("null");
+    }
+}
+
+/// A JSON number in single precision (geometry), null when not finite.
+fn num32(s: &mut String, v: f64) {
+    let f = v as f32;
+    if f.is_finite() {
+        s.push_str(ryu::Buffer::new().format_finite(f));
+    } else {
+        s.push_str("null");
+    }
+}
+
+fn stamp(s: &mut String, ns: u64) {
+    use std::fmt::Write as _;
+    let _ = write!(
+        s,
+        "{{\"sec\":{},\"nsec\":{}}}",
+        ns / 1_000_000_000,
+        ns % 1_000_000_000
+    );
+}
+
+/// The agent palette (matches the figures), as RGB in [0, 1].
+fn agent_rgb(i: usize) -> (f32, f32, f32) {
+    let (r, g, b) = crate::plots::agent_rgb(i);
+    (r as f32 / 255.0, g as f32 / 255.0, b as f32 / 255.0)
+}
+
+fn color(s: &mut String, (r, g, b): (f32, f32, f32), a: f32) {
+    s.push_str("{\"r\":");
+    num32(s, r as f64);
+    s.push_str(",\"g\":");
+    num32(s, g as f64);
+    s.push_str(",\"b\":");
+    num32(s, b as f64);
+    s.push_str(",\"a\":");
+    num32(s, a as f64);
+    s.push('}');
+}
+
+/// A pose at (x, y, 0) rotated by `phi` about z.
+fn pose(s: &mut String, x: f64, y: f64, phi: f64) {
+    s.push_str("{\"position\":{\"x\":");
+    num32(s, x);
+    s.push_str(",\"y\":");
+    num32(s, y);
+    s.push_str(",\"z\":0},\"orientation\":{\"x\":0,\"y\":0,\"z\":");
+    num32(s, (0.5 * phi).sin());
+    s.push_str(",\"w\":");
+    num32(s, (0.5 * phi).cos());
+    s.push_str("}}");
+}
+
+impl RunRecorder<'_, '_> {
+    fn write(&mut self, which: usize, ns: u64) {
+        if self.rec.error.is_some() {
+            return;
+        }
+        let h = MessageHeader {
+            channel_id: self.channels[which],
+            sequence: self.seq[which],
+            log_time: ns,
+            publish_time: ns,
+        };
+        self.seq[which] = self.seq[which].wrapping_add(1);
+        if let Err(e) = self
+            .rec
+            .writer
+            .write_to_known_channel(&h, self.json.as_bytes())
+        {
+            self.rec.error = Some(err(&self.rec.path, e));
+        }
+    }
+
+    fn update_refs(&mut self, k: usize, n: usize, ny: usize) {
+        let ts = self.rec.info.ts;
+        if !self.started {
+            self.refs = self_refs(n, ny, &self.rec.info.sim.references);
+            self.started = true;
+        }
+        while self.next_change < self.changes.len()
+            && self.changes[self.next_change].0 <= k as f64 * ts + 1e-9 * ts
+        {
+            self.refs = self_refs(n, ny, &self.changes[self.next_change].1);
+            self.next_change += 1;
+        }
+    }
+
+    /// ‖η^i‖ of every agent: `η^i = Σ_j L_ij (r^j − p^j)` per component.
+    fn formation_errors(&mut self, v: &StepView<'_>, n: usize, ny: usize) {
+        for q in 0..ny {
+            for i in 0..n {
+                self.d[q][i] = self.refs[i * ny + q] - v.positions[i * ny + q];
+            }
+            self.rec
+                .info
+                .graph
+                .laplacian_mul(&self.d[q], &mut self.ld[q]);
+        }
+        for i in 0..n {
+            self.err[i] = (0..ny)
+                .map(|q| self.ld[q][i] * self.ld[q][i])
+                .sum::<f64>()
+                .sqrt();
+        }
+    }
+
+    fn xy(v: &StepView<'_>, i: usize, ny: usize) -> (f64, f64) {
+        let x = v.positions[i * ny];
+        let y = if ny > 1 { v.positions[i * ny + 1] } else { 0.0 };
+        (x, y)
+    }
+
+    fn scene(&mut self, v: &StepView<'_>, ns: u64, n: usize, ny: usize) {
+        let flash = ((FLASH_SECONDS / self.rec.info.ts).round() as usize).max(1);
+        let shown = std::mem::take(&mut self.rec.shown);
+        let mut s = std::mem::take(&mut self.json);
+        s.clear();
+        // Size of the marks: a fraction of the formation's extent.
+        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+        for i in 0..n {
+            let rx = self.refs[i * ny];
+            let ry = if ny > 1 { self.refs[i * ny + 1] } else { 0.0 };
+            lo = [lo[0].min(rx), lo[1].min(ry)];
+            hi = [hi[0].max(rx), hi[1].max(ry)];
+        }
+        let extent = (hi[0] - lo[0]).max(hi[1] - lo[1]);
+        let spacing = if n > 1 {
+            extent / (n as f64).sqrt()
+        } else {
+            extent
+        };
+        let size = if spacing.is_finite() && spacing > 0.0 {
+            (0.3 * spacing).min(0.15)
+        } else {
+            0.15
+        };
+        let entity = |s: &mut String, id: &str, first: bool| {
+            if !first {
+                s.push(',');
+            }
+            s.push_str("{\"timestamp\":");
+            stamp(s, ns);
+            s.push_str(",\"frame_id\":\"world\",\"id\":\"");
+            s.push_str(id);
+            s.push_str("\",\"lifetime\":{\"sec\":0,\"nsec\":0},\"frame_locked\":false,");
+        };
+        s.push_str("{\"deletions\":[],\"entities\":[");
+        // Agents: arrows along the heading.
+        entity(&mut s, "agents", true);
+        s.push_str("\"arrows\":[");
+        for (c, &i) in shown.iter().enumerate() {
+            if c > 0 {
+                s.push(',');
+            }
+            let (x, y) = Self::xy(v, i, ny);
+            s.push_str("{\"pose\":");
+            pose(&mut s, x, y, v.headings[i]);
+            s.push_str(",\"shaft_length\":");
+            num32(&mut s, size);
+            s.push_str(",\"shaft_diameter\":");
+            num32(&mut s, 0.25 * size);
+            s.push_str(",\"head_length\":");
+            num32(&mut s, 0.6 * size);
+            s.push_str(",\"head_diameter\":");
+            num32(&mut s, 0.6 * size);
+            s.push_str(",\"color\":");
+            color(&mut s, agent_rgb(i), 1.0);
+            s.push('}');
+        }
+        s.push_str("]}");
+        // Events: a fading sphere on every drawn agent that sent recently.
+        entity(&mut s, "events", false);
+        s.push_str("\"spheres\":[");
+        let mut first = true;
+        for &i in &shown {
+            let Some(last) = self.last_sent[i] else {
+                continue;
+            };
+            let age = v.k - last;
+            if age >= flash {
+                continue;
+            }
+            if !first {
+                s.push(',');
+            }
+            first = false;
+            let (x, y) = Self::xy(v, i, ny);
+            s.push_str("{\"pose\":");
+            pose(&mut s, x, y, 0.0);
+            s.push_str(",\"size\":{\"x\":");
+            num32(&mut s, 1.6 * size);
+            s.push_str(",\"y\":");
+            num32(&mut s, 1.6 * size);
+            s.push_str(",\"z\":");
+            num32(&mut s, 0.2 * size);
+            s.push_str("},\"color\":");
+            let a = 0.8 * (1.0 - age as f32 / flash as f32);
+            color(&mut s, (0.85, 0.1, 0.1), a.max(0.1));
+            s.push('}');
+        }
+        s.push_str("]}");
+        // References r^i and the target formation (references moved to the centroid).
+        let (mut cx, mut cy, mut rx, mut ry) = (0.0, 0.0, 0.0, 0.0);
+        for i in 0..n {
+            let (x, y) = Self::xy(v, i, ny);
+            cx += x;
+            cy += y;
+            rx += self.refs[i * ny];
+            ry += if ny > 1 { self.refs[i * ny + 1] } else { 0.0 };
+        }
+        let nf = n.max(1) as f64;
+        let (sx, sy) = ((cx - rx) / nf, (cy - ry) / nf);
+        for (id, (ox, oy), alpha) in [("references", (0.0, 0.0), 0.35), ("targets", (sx, sy), 0.6)]
+        {
+            entity(&mut s, id, false);
+            s.push_str("\"spheres\":[");
+            for (c, &i) in shown.iter().enumerate() {
+                if c > 0 {
+                    s.push(',');
+                }
+                let x = self.refs[i * ny] + ox;
+                let y = if ny > 1 { self.refs[i * ny + 1] } else { 0.0 } + oy;
+                s.push_str("{\"pose\":");
+                pose(&mut s, x, y, 0.0);
+                s.push_str(",\"size\":{\"x\":");
+                num32(&mut s, 0.5 * size);
+                s.push_str(",\"y\":");
+                num32(&mut s, 0.5 * size);
+                s.push_str(",\"z\":");
+                num32(&mut s, 0.5 * size);
+                s.push_str("},\"color\":");
+                color(&mut s, agent_rgb(i), alpha);
+                s.push('}');
+            }
+            s.push_str("]}");
+        }
+        s.push_str("]}");
+        self.json = s;
+        self.rec.shown = shown;
+        self.write(0, ns);
+    }
+
+    fn points(&mut self, v: &StepView<'_>, ns: u64, n: usize, ny: usize) {
+        self.bytes.clear();
+        self.bytes.reserve(n * POINT_STRIDE);
+        for i in 0..n {
+            let (x, y) = Self::xy(v, i, ny);
+            self.bytes.extend_from_slice(&(x as f32).to_le_bytes());
+            self.bytes.extend_from_slice(&(y as f32).to_le_bytes());
+            self.bytes
+                .extend_from_slice(&(v.headings[i] as f32).to_le_bytes());
+            self.bytes
+                .extend_from_slice(&(self.err[i] as f32).to_le_bytes());
+            self.bytes.extend_from_slice(&(i as u32 + 1).to_le_bytes());
+            self.bytes.push(u8::from(v.sent[i]));
+            self.bytes.extend_from_slice(&[0, 0, 0]);
+        }
+        self.b64.clear();
+        base64::engine::general_purpose::STANDARD.encode_string(&self.bytes, &mut self.b64);
+        let s = &mut self.json;
+        s.clear();
+        s.push_str("{\"timestamp\":");
+        stamp(s, ns);
+        s.push_str(
+            ",\"frame_id\":\"world\",\"pose\":{\"position\":{\"x\":0,\"y\":0,\"z\":0},\
+             \"orientation\":{\"x\":0,\"y\":0,\"z\":0,\"w\":1}},\"point_stride\":24,\"fields\":[\
+             {\"name\":\"x\",\"offset\":0,\"type\":7},{\"name\":\"y\",\"offset\":4,\"type\":7},\
+             {\"name\":\"heading\",\"offset\":8,\"type\":7},\
+             {\"name\":\"formation_error\",\"offset\":12,\"type\":7},\
+             {\"name\":\"agent\",\"offset\":16,\"type\":5},\
+             {\"name\":\"sent\",\"offset\":20,\"type\":1}],\"data\":\"",
+        );
+        s.push_str(&self.b64);
+        s.push_str("\"}");
+        self.write(1, ns);
+    }
+
+    fn metrics(&mut self, v: &StepView<'_>, ns: u64) {
+        use std::fmt::Write as _;
+        let msgs = v.sent.iter().filter(|s| **s).count();
+        let s = &mut self.json;
+        s.clear();
+        let _ = write!(s, "{{\"k\":{},\"t\":", v.k);
+        num(s, v.t);
+        s.push_str(",\"eta_norm\":");
+        num(s, v.eta_norm);
+        let _ = write!(
+            s,
+            ",\"messages\":{msgs},\"outside_theta\":{}}}",
+            v.outside_theta
+        );
+        self.write(2, ns);
+        // Per-agent formation error of the drawn agents.
+        let s = &mut self.json;
+        s.clear();
+        let n = self.err.len();
+        let max = self.err.iter().copied().fold(0.0, f64::max);
+        let mean = self.err.iter().sum::<f64>() / n.max(1) as f64;
+        s.push_str("{\"t\":");
+        num(s, v.t);
+        s.push_str(",\"max\":");
+        num(s, max);
+        s.push_str(",\"mean\":");
+        num(s, mean);
+        for &i in &self.rec.shown {
+            let _ = write!(s, ",\"a{}\":", i + 1);
+            num(s, self.err[i]);
+        }
+        s.push('}');
+        self.write(3, ns);
+    }
+
+    fn events(&mut self, v: &StepView<'_>, ns: u64) {
+        use std::fmt::Write as _;
+        for (i, &sent) in v.sent.iter().enumerate() {
+            if !sent {
+                continue;
+            }
+            self.last_sent[i] = Some(v.k);
+            if self.rec.error.is_some() {
+                continue;
+            }
+            let s = &mut self.json;
+            s.clear();
+            let _ = write!(
+                s,
+                "{{\"estimator\":\"{}\",\"agent\":{},\"k\":{},\"t\":",
+                self.estimator.name(),
+                i + 1,
+                v.k
+            );
+            num(s, v.t);
+            s.push('}');
+            let h = MessageHeader {
+                channel_id: self.rec.events,
+                sequence: self.rec.events_seq,
+                log_time: ns,
+                publish_time: ns,
+            };
+            self.rec.events_seq = self.rec.events_seq.wrapping_add(1);
+            if let Err(e) = self.rec.writer.write_to_known_channel(&h, s.as_bytes()) {
+                self.rec.error = Some(err(&self.rec.path, e));
+            }
+        }
+    }
+}
+
+/// Nanoseconds of `t` seconds (t ≥ 0).
+pub fn nanos(t: f64) -> u64 {
+    (t * 1e9).round().max(0.0) as u64
+}
+
+impl Observer for RunRecorder<'_, '_> {
+    fn step(&mut self, v: &StepView<'_>) {
+        if self.rec.error.is_some() {
+            return;
+        }
+        let n = v.sent.len();
+        let ny = self.rec.info.ny;
+        if n == 0 || v.positions.len() != n * ny {
+            return;
+        }
+        let ns = nanos(v.t);
+        self.update_refs(v.k, n, ny);
+        self.formation_errors(v, n, ny);
+        self.events(v, ns);
+        self.scene(v, ns, n, ny);
+        self.points(v, ns, n, ny);
+        self.metrics(v, ns);
+    }
+
+    fn wants_details(&self) -> bool {
+        false
+    }
+}
+
+// JSON Schemas (draft 2020-12 subset) of the messages written here. The
+// foxglove.* ones describe the fields of Foxglove's well-known schemas that are
+// used; Foxglove recognizes them by name.
+
+const SCENE_SCHEMA: &str = concat!(
+    r##"{"title":"foxglove.SceneUpdate","type":"object","$defs":{"##,
+    r##""vec3":{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"}}},"##,
+    r##""quat":{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"},"w":{"type":"number"}}},"##,
+    r##""pose":{"type":"object","properties":{"position":{"$ref":"#/$defs/vec3"},"orientation":{"$ref":"#/$defs/quat"}}},"##,
+    r##""color":{"type":"object","properties":{"r":{"type":"number"},"g":{"type":"number"},"b":{"type":"number"},"a":{"type":"number"}}}"##,
+    r##"},"properties":{"deletions":{"type":"array"},"entities":{"type":"array","items":{"type":"object","properties":{"##,
+    r##""timestamp":{"type":"object","properties":{"sec":{"type":"integer"},"nsec":{"type":"integer"}}},"##,
+    r##""frame_id":{"type":"string"},"id":{"type":"string"},"##,
+    r##""lifetime":{"type":"object","properties":{"sec":{"type":"integer"},"nsec":{"type":"integer"}}},"##,
+    r##""frame_locked":{"type":"boolean"},"##,
+    r##""arrows":{"type":"array","items":{"type":"object","properties":{"pose":{"$ref":"#/$defs/pose"},"shaft_length":{"type":"number"},"shaft_diameter":{"type":"number"},"head_length":{"type":"number"},"head_diameter":{"type":"number"},"color":{"$ref":"#/$defs/color"}}}},"##,
+    r##""spheres":{"type":"array","items":{"type":"object","properties":{"pose":{"$ref":"#/$defs/pose"},"size":{"$ref":"#/$defs/vec3"},"color":{"$ref":"#/$defs/color"}}}}"##,
+    r##"}}}}}"##
+);
+
+const POINT_CLOUD_SCHEMA: &str = concat!(
+    r##"{"title":"foxglove.PointCloud","type":"object","properties":{"##,
+    r##""timestamp":{"type":"object","properties":{"sec":{"type":"integer"},"nsec":{"type":"integer"}}},"##,
+    r##""frame_id":{"type":"string"},"##,
+    r##""pose":{"type":"object","properties":{"position":{"type":"object"},"orientation":{"type":"object"}}},"##,
+    r##""point_stride":{"type":"integer","minimum":0},"##,
+    r##""fields":{"type":"array","items":{"type":"object","properties":{"name":{"type":"string"},"offset":{"type":"integer"},"type":{"type":"integer"}}}},"##,
+    r##""data":{"type":"string","contentEncoding":"base64"}}}"##
+);
+
+const METRICS_SCHEMA: &str = r##"{"title":"etfc.Metrics","type":"object","properties":{"k":{"type":"integer","description":"step"},"t":{"type":"number","description":"simulated time [s]"},"eta_norm":{"type":["number","null"],"description":"‖η_k‖₂ of the network"},"messages":{"type":"integer","description":"messages sent at this step"},"outside_theta":{"type":"boolean","description":"some θ outside Θ"}}}"##;
+
+const FORMATION_ERROR_SCHEMA: &str = r##"{"title":"etfc.FormationError","type":"object","description":"‖η^i_k‖₂ per drawn agent (a<i>, 1-based), their max and mean over all agents","properties":{"t":{"type":"number"},"max":{"type":["number","null"]},"mean":{"type":["number","null"]}},"additionalProperties":{"type":["number","null"]}}"##;
+
+const EVENT_SCHEMA: &str = r##"{"title":"etfc.TriggerEvent","type":"object","description":"one message κ sent by an agent","properties":{"estimator":{"type":"string"},"agent":{"type":"integer","description":"sender, 1-based"},"k":{"type":"integer","description":"step"},"t":{"type":"number","description":"simulated time [s]"}}}"##;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn schemas_are_json() {
+        for s in [
+            SCENE_SCHEMA,
+            POINT_CLOUD_SCHEMA,
+            METRICS_SCHEMA,
+            FORMATION_ERROR_SCHEMA,
+            EVENT_SCHEMA,
+        ] {
+            let v: serde_json::Value = serde_json::from_str(s).expect(s);
+            assert!(v["title"].is_string() || v["type"] == "object");
+        }
+    }
+
+    #[test]
+    fn numbers_are_json() {
+        let mut s = String::new();
+        for v in [0.0, -0.0, 1e-300, 1e300, 0.1, f64::NAN, f64::INFINITY] {
+            s.clear();
+            num(&mut s, v);
+            let p: serde_json::Value = serde_json::from_str(&s).expect(&s);
+            if v.is_finite() {
+                assert_eq!(p.as_f64(), Some(v));
+            } else {
+                assert!(p.is_null());
+            }
+            s.clear();
+            num32(&mut s, v);
+            let _: serde_json::Value = serde_json::from_str(&s).expect(&s);
+        }
+        assert_eq!(nanos(0.01 * 7.0), 70_000_000);
+    }
+}

@@ -1,0 +1,206 @@
+//! End-to-end tests of `--mcap FILE`: the recording is complete and indexed,
+//! every channel holds what docs/visualize.md says (checked against the run's
+//! own results), the official Python reader accepts it when it is installed,
+//! and bad paths exit with code 2 naming the option.
+
+mod common;
+
+use base64::Engine as _;
+use common::*;
+use serde_json::Value;
+use std::collections::BTreeMap;
+
+fn messages(bytes: &[u8]) -> BTreeMap<String, Vec<(u64, Value)>> {
+    let mut by_topic: BTreeMap<String, Vec<(u64, Value)>> = BTreeMap::new();
+    for m in mcap::MessageStream::new(bytes).expect("MCAP stream") {
+        let m = m.expect("a valid message");
+        assert_eq!(m.channel.message_encoding, "json");
+        let schema = m.channel.schema.as_ref().expect("a schema");
+        assert_eq!(schema.encoding, "jsonschema");
+        let v: Value = serde_json::from_slice(&m.data).expect("JSON message");
+        by_topic
+            .entry(m.channel.topic.clone())
+            .or_default()
+            .push((m.log_time, v));
+    }
+    by_topic
+}
+
+#[test]
+fn paper_recording_holds_the_run() {
+    let tmp = Tmp::new("mcap-paper");
+    let f = tmp.path("paper.mcap");
+    let res = ok_json(&run(["paper", "--json", "--mcap", s(&f)]));
+    let bytes = std::fs::read(&f).expect("the recording");
+
+    // Complete and indexed: a summary with statistics, chunk indexes,
+    // attachment and metadata indexes.
+    let summary = mcap::Summary::read(&bytes)
+        .expect("readable summary")
+        .expect("a summary section");
+    let stats = summary.stats.as_ref().expect("statistics");
+    assert!(!summary.chunk_indexes.is_empty());
+    assert_eq!(summary.attachment_indexes.len(), 2);
+    assert_eq!(summary.metadata_indexes.len(), 1);
+    let names: BTreeMap<&str, &str> = summary
+        .schemas
+        .values()
+        .map(|s| (s.name.as_str(), s.encoding.as_str()))
+        .collect();
+    for n in ["foxglove.SceneUpdate", "foxglove.PointCloud"] {
+        assert_eq!(names.get(n), Some(&"jsonschema"), "{names:?}");
+    }
+
+    let by_topic = messages(&bytes);
+    let total: usize = by_topic.values().map(Vec::len).sum();
+    assert_eq!(stats.message_count as usize, total);
+    let steps = res["estimators"]["zoh"]["steps"].as_u64().unwrap() as usize;
+    let n = res["agents"].as_u64().unwrap() as usize;
+    let ts = 0.01;
+    let mut events_total = 0;
+    for e in ["zoh", "ole", "cle"] {
+        let r = &res["estimators"][e];
+        for topic in ["scene", "agents", "metrics", "formation_error"] {
+            let msgs = &by_topic[&format!("/{e}/{topic}")];
+            assert_eq!(msgs.len(), steps, "/{e}/{topic}");
+            // Log time = simulated time t_k = k·Ts.
+            for (k, (t, _)) in msgs.iter().enumerate() {
+                assert_eq!(*t, (k as f64 * ts * 1e9).round() as u64);
+            }
+        }
+        // ‖η‖ per step: its mean is the reported mean ‖η‖₂.
+        let metrics = &by_topic[&format!("/{e}/metrics")];
+        let eta: Vec<f64> = metrics
+            .iter()
+            .map(|(_, v)| v["eta_norm"].as_f64().unwrap())
+            .collect();
+        let mean = eta.iter().sum::<f64>() / eta.len() as f64;
+        let want = r["mean_eta"].as_f64().unwrap();
+        assert!((mean - want).abs() <= 1e-12 * want, "{e}: {mean} vs {want}");
+        let sent: u64 = metrics
+            .iter()
+            .map(|(_, v)| v["messages"].as_u64().unwrap())
+            .sum();
+        assert_eq!(sent, r["events"].as_u64().unwrap());
+        // Per-agent formation errors: Σ_i ‖η^i‖² = ‖η‖² (η stacks the η^i,
+        // and the rotation into an agent's frame keeps the norm).
+        let fe = &by_topic[&format!("/{e}/formation_error")];
+        for ((_, v), want) in fe.iter().zip(&eta) {
+            let sq: f64 = (1..=n)
+                .map(|i| v[format!("a{i}")].as_f64().unwrap().powi(2))
+                .sum();
+            assert!(
+                (sq.sqrt() - want).abs() <= 1e-9 * (1.0 + want),
+                "{e}: {} vs {want}",
+                sq.sqrt()
+            );
+        }
+        // The scene draws every agent (N = 3), with the point cloud's positions.
+        let scene = &by_topic[&format!("/{e}/scene")];
+        let cloud = &by_topic[&format!("/{e}/agents")];
+        for ((_, sv), (_, cv)) in scene.iter().zip(cloud).step_by(97) {
+            let ents = sv["entities"].as_array().unwrap();
+            let agents = ents.iter().find(|x| x["id"] == "agents").unwrap();
+            let arrows = agents["arrows"].as_array().unwrap();
+            assert_eq!(arrows.len(), n);
+            assert_eq!(cv["point_stride"], 24);
+            let data = base64::engine::general_purpose::STANDARD
+                .decode(cv["data"].as_str().unwrap())
+                .unwrap();
+            assert_eq!(data.len(), 24 * n);
+            for (i, a) in arrows.iter().enumerate() {
+                let row = &data[24 * i..24 * (i + 1)];
+                let x = f32::from_le_bytes(row[0..4].try_into().unwrap());
+                let id = u32::from_le_bytes(row[16..20].try_into().unwrap());
+                assert_eq!(id as usize, i + 1);
+                let ax = a["pose"]["position"]["x"].as_f64().unwrap();
+                assert_eq!(ax as f32, x);
+            }
+        }
+        // One event message per sent message, with sender and step.
+        let ev: Vec<&Value> = by_topic["/events"]
+            .iter()
+            .map(|(_, v)| v)
+            .filter(|v| v["estimator"] == e)
+            .collect();
+        assert_eq!(ev.len() as u64, r["events"].as_u64().unwrap());
+        let per_agent = r["events_per_agent"].as_array().unwrap();
+        for (i, want) in per_agent.iter().enumerate() {
+            let got = ev
+                .iter()
+                .filter(|v| v["agent"].as_u64() == Some(i as u64 + 1))
+                .count();
+            assert_eq!(got as u64, want.as_u64().unwrap(), "{e} agent {}", i + 1);
+        }
+        events_total += ev.len();
+    }
+    assert_eq!(by_topic["/events"].len(), events_total);
+
+    // The scenario and the synthesis summary are attached.
+    for idx in &summary.attachment_indexes {
+        let a = mcap::read::attachment(&bytes, idx).expect("attachment");
+        match a.name.as_str() {
+            "scenario.toml" => {
+                let example = stdout(&run(["scenario", "--example"]));
+                assert_eq!(std::str::from_utf8(&a.data).unwrap(), example);
+            }
+            "synthesis.json" => {
+                let v: Value = serde_json::from_slice(&a.data).unwrap();
+                assert_eq!(v["gamma"], res["synthesis"]["gamma"]);
+            }
+            other => panic!("unexpected attachment {other}"),
+        }
+    }
+    let meta = mcap::read::metadata(&bytes, &summary.metadata_indexes[0]).unwrap();
+    assert_eq!(meta.name, "etfc");
+    assert_eq!(meta.metadata["agents"], "3");
+
+    // The official Python reader, when installed (python3 with `pip install mcap`,
+    // or the interpreter named by ETFC_TEST_PYTHON).
+    let py = std::env::var("ETFC_TEST_PYTHON").unwrap_or_else(|_| "python3".into());
+    let script = concat!(
+        "import sys, json\n",
+        "from mcap.reader import make_reader\n",
+        "r = make_reader(open(sys.argv[1], 'rb'))\n",
+        "s = r.get_summary()\n",
+        "n = sum(1 for _ in r.iter_messages(log_time_order=True))\n",
+        "print(json.dumps({'messages': n, 'stats': s.statistics.message_count, ",
+        "'attachments': sorted(a.name for a in r.iter_attachments())}))\n",
+    );
+    let has = std::process::Command::new(&py)
+        .args(["-c", "import mcap.reader"])
+        .output()
+        .map(|o| o.status.success())
+        .unwrap_or(false);
+    if has {
+        let o = std::process::Command::new(&py)
+            .args(["-c", script, s(&f)])
+            .output()
+            .expect("python");
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let v: Value = serde_json::from_slice(&o.stdout).unwrap();
+        assert_eq!(v["messages"].as_u64(), Some(total as u64));
+        assert_eq!(v["stats"].as_u64(), Some(total as u64));
+        assert_eq!(
+            v["attachments"],
+            serde_json::json!(["scenario.toml", "synthesis.json"])
+        );
+    } else {
+        eprintln!("note: {py} has no `mcap` module; the Python reader check did not run");
+    }
+}
+
+#[test]
+fn bad_mcap_paths_exit_2_naming_the_option() {
+    let tmp = Tmp::new("mcap-bad");
+    let f = tmp.write("taken.mcap", "x");
+    let o = run(["simulate", "--estimator", "zoh", "--mcap", s(&f)]);
+    assert_bad_input(&o, &["--mcap", "--force"]);
+    assert_eq!(std::fs::read_to_string(&f).unwrap(), "x");
+    // A directory where a file is expected, and a parent that is a file.
+    let o = run(["paper", "--mcap", s(&tmp.0)]);
+    assert_bad_input(&o, &["--mcap"]);
+    let under_file = f.join("x.mcap");
+    let o = run(["paper", "--mcap", s(&under_file), "--force"]);
+    assert_bad_input(&o, &["--mcap"]);
+}
