@@ -61,6 +61,9 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
             estimator,
             out,
             mcap,
+            gif,
+            gif_fps,
+            gif_step,
             force,
             json,
             faults,
@@ -71,6 +74,7 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
                 out,
                 force,
                 json,
+                gif: gif.then_some((gif_fps, gif_step)),
                 mcap: mcap.map(|p| (p, scenario_text(scenario.as_deref()))),
             };
             cmd_simulate(
@@ -85,6 +89,9 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
         Command::Paper {
             out,
             mcap,
+            gif,
+            gif_fps,
+            gif_step,
             force,
             json,
         } => {
@@ -92,6 +99,7 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
                 out,
                 force,
                 json,
+                gif: gif.then_some((gif_fps, gif_step)),
                 mcap: mcap.map(|p| (p, etfc::scenario::PAPER_TOML.to_string())),
             };
             cmd_simulate(Scenario::paper(), None, None, io, true, &Runner::Simulator)
@@ -130,6 +138,7 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
                         force,
                         json,
                         mcap: None,
+                        gif: None,
                     };
                     cmd_loss_sweep(sc, &loss, gains.as_deref(), estimator, io)
                 }
@@ -215,6 +224,7 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
                 force,
                 json,
                 mcap,
+                gif: None,
             };
             cmd_simulate(
                 sc,
@@ -262,6 +272,8 @@ struct Io {
     json: bool,
     /// `--mcap FILE` and the scenario's text (attached to the recording).
     mcap: Option<(PathBuf, String)>,
+    /// `--gif`: frames per second and steps per frame.
+    gif: Option<(f64, Option<usize>)>,
 }
 
 /// The text of the scenario file (the built-in paper scenario without one).
@@ -574,6 +586,7 @@ fn cmd_simulate(
         force,
         json,
         mcap,
+        gif,
     } = io;
     let started = Instant::now();
     let estimators = parse_estimators(estimator, &sc)?;
@@ -598,7 +611,25 @@ fn cmd_simulate(
         if gains_file.is_none() {
             names.push("gains.json".into());
         }
+        if gif.is_some() {
+            names.push("formation.gif".into());
+        }
         output::ensure_writable(dir, &names, force).map_err(input)?;
+    }
+    if let Some((fps, step)) = gif {
+        if out.is_none() {
+            return Err(input(
+                "--gif needs --out DIR (formation.gif is written there)",
+            ));
+        }
+        if !(fps.is_finite() && fps > 0.0 && fps <= 100.0) {
+            return Err(input(format!(
+                "--gif-fps {fps}: give frames per second in (0, 100]"
+            )));
+        }
+        if step == Some(0) {
+            return Err(input("--gif-step 0: give at least 1 step per frame"));
+        }
     }
     if let Some((p, _)) = &mcap {
         if p.exists() && !force {
@@ -682,6 +713,8 @@ fn cmd_simulate(
     let mut written: Vec<PathBuf> = Vec::new();
     // The agents drawn in figures: all of them, or a few spread over the formation.
     let drawn = crate::select::spread_agents(&sc.sim.references, output::PLOT_AGENTS);
+    let gif_agents = crate::select::spread_agents(&sc.sim.references, crate::animation::GIF_AGENTS);
+    let mut gif_runs = Vec::new();
     for &e in &estimators {
         let steps = sc.sim.steps(sc.model.ts);
         let mut rec = PlotRecorder::with_agents(ny, drawn.clone());
@@ -692,6 +725,12 @@ fn cmd_simulate(
             ),
             None => None,
         };
+        let mut gif_rec = gif.map(|(fps, step)| {
+            let ts = sc.model.ts;
+            let step = step.unwrap_or(((1.0 / (fps * ts)).round() as usize).max(1));
+            let flash = ((crate::mcap::FLASH_SECONDS / ts).round() as usize).max(step);
+            crate::animation::GifRecorder::new(e, gif_agents.clone(), ny, step, flash)
+        });
         let m = {
             let mut obs: Vec<&mut dyn etfc::metrics::Observer> = vec![&mut prog];
             if out.is_some() {
@@ -706,6 +745,9 @@ fn cmd_simulate(
             };
             if let Some(r) = mcap_rec.as_mut() {
                 obs.push(r);
+            }
+            if let Some(g) = gif_rec.as_mut() {
+                obs.push(g);
             }
             let mut tee = Tee(obs);
             match runner {
@@ -725,6 +767,7 @@ fn cmd_simulate(
         }
         results.push(m);
         records.push((e, rec.rec));
+        gif_runs.extend(gif_rec);
     }
     if let Some(r) = recording {
         written.push(r.finish().map_err(failed)?);
@@ -737,6 +780,16 @@ fn cmd_simulate(
         };
         let figs = figures(dir, &title, &records, &sc, &drawn)?;
         written.extend(figs);
+        if let Some((fps, _)) = gif {
+            let p = dir.join("formation.gif");
+            let refs: Vec<Vec<f64>> = gif_agents
+                .iter()
+                .map(|&i| sc.sim.references[i].clone())
+                .collect();
+            crate::animation::write_gif(&p, &gif_runs, &refs, fps)
+                .map_err(|e| failed(format!("formation.gif: {e:#}")))?;
+            written.push(p);
+        }
         if let Some(s) = &synthesis {
             let p = dir.join("gains.json");
             write_gains(&p, s, force)?;

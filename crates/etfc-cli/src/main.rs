@@ -4,6 +4,7 @@
 //! figures and progress bars. Exit codes: 0 success, 1 a computation failed
 //! (infeasible LMI, solver failure, failed check), 2 bad input.
 
+mod animation;
 mod bench;
 mod commands;
 #[cfg(feature = "net")]
@@ -65,6 +66,16 @@ pub enum Command {
         /// events, formation errors; docs/visualize.md).
         #[arg(long, value_name = "FILE")]
         mcap: Option<PathBuf>,
+        /// With --out: also write formation.gif (the formation moving, trigger
+        /// events flashing).
+        #[arg(long)]
+        gif: bool,
+        /// Frames per second of formation.gif.
+        #[arg(long, value_name = "FPS", default_value_t = 10.0, requires = "gif")]
+        gif_fps: f64,
+        /// Simulation steps per frame of formation.gif (default: real time at --gif-fps).
+        #[arg(long, value_name = "STEPS", requires = "gif")]
+        gif_step: Option<usize>,
         /// Overwrite existing files in the output directory.
         #[arg(long)]
         force: bool,
@@ -83,6 +94,16 @@ pub enum Command {
         /// events, formation errors; docs/visualize.md).
         #[arg(long, value_name = "FILE")]
         mcap: Option<PathBuf>,
+        /// With --out: also write formation.gif (the formation moving, trigger
+        /// events flashing).
+        #[arg(long)]
+        gif: bool,
+        /// Frames per second of formation.gif.
+        #[arg(long, value_name = "FPS", default_value_t = 10.0, requires = "gif")]
+        gif_fps: f64,
+        /// Simulation steps per frame of formation.gif (default: real time at --gif-fps).
+        #[arg(long, value_name = "STEPS", requires = "gif")]
+        gif_step: Option<usize>,
         /// Overwrite existing files in the output directory.
         #[arg(long)]
         force: bool,

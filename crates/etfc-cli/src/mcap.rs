@@ -44,7 +44,7 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 /// At most this many agents are drawn in the scene and get a formation-error value.
-pub const SCENE_AGENTS: usize = 1000;
+pub const SCENE_AGENTS: usize = 200;
 
 /// How long a sphere marks an agent after it sent a message (seconds).
 pub const FLASH_SECONDS: f64 = 0.2;

@@ -176,7 +176,7 @@ const BLOCK_HEIGHT: u32 = 340;
 const LEGEND_WIDTH: u32 = 210;
 
 /// Registers the embedded font once; fails if it could not be parsed.
-fn ensure_font() -> Result<()> {
+pub(crate) fn ensure_font() -> Result<()> {
     static ONCE: Once = Once::new();
     static OK: AtomicBool = AtomicBool::new(false);
     ONCE.call_once(|| {

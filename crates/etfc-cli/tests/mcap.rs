@@ -204,3 +204,23 @@ fn bad_mcap_paths_exit_2_naming_the_option() {
     let o = run(["paper", "--mcap", s(&under_file), "--force"]);
     assert_bad_input(&o, &["--mcap"]);
 }
+
+#[test]
+fn paper_animation_is_a_small_gif_with_a_frame_per_tenth_of_a_second() {
+    let tmp = Tmp::new("gif");
+    let dir = tmp.path("out");
+    assert_code(&run(["paper", "--out", s(&dir), "--gif"]), 0);
+    let b = std::fs::read(dir.join("formation.gif")).expect("formation.gif");
+    assert_eq!(&b[..6], b"GIF89a");
+    assert!(b.len() < 5_000_000, "{} bytes", b.len());
+    // One graphic control extension per frame: T = 10 s at 10 fps, t = 0 included.
+    let frames = b.windows(3).filter(|w| w == &[0x21, 0xf9, 0x04]).count();
+    assert_eq!(frames, 101);
+    // --gif needs --out; bad rates are refused.
+    assert_bad_input(&run(["paper", "--gif"]), &["--gif", "--out"]);
+    let d2 = tmp.path("out2");
+    assert_bad_input(
+        &run(["paper", "--out", s(&d2), "--gif", "--gif-fps", "0"]),
+        &["--gif-fps"],
+    );
+}
