@@ -187,12 +187,12 @@ pub fn recording(json: bool) -> Result<(), Failure> {
                 metadata: vec![],
             };
             let mut r =
-                crate::mcap::Recording::create(&path, true, info).map_err(|m| io_fail(m))?;
+                crate::mcap::Recording::create(&path, true, info).map_err(io_fail)?;
             {
-                let mut o = r.observer(e).map_err(|m| io_fail(m))?;
+                let mut o = r.observer(e).map_err(io_fail)?;
                 simulate(&sc.model, &graph, &gains, &cfg, e, &mut o).map_err(fail)?;
             }
-            r.finish().map_err(|m| io_fail(m))?;
+            r.finish().map_err(io_fail)?;
             rec.push(t0.elapsed().as_secs_f64());
             bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
         }
