@@ -186,8 +186,7 @@ pub fn recording(json: bool) -> Result<(), Failure> {
                 synthesis: None,
                 metadata: vec![],
             };
-            let mut r =
-                crate::mcap::Recording::create(&path, true, info).map_err(io_fail)?;
+            let mut r = crate::mcap::Recording::create(&path, true, info).map_err(io_fail)?;
             {
                 let mut o = r.observer(e).map_err(io_fail)?;
                 simulate(&sc.model, &graph, &gains, &cfg, e, &mut o).map_err(fail)?;
