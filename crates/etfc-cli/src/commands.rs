@@ -106,13 +106,23 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
             gains,
             estimator,
             out,
+            mcap,
+            gif,
+            gif_fps,
+            gif_step,
             force,
             json,
             faults,
         } => {
             let mut sc = load(scenario.as_deref())?;
             apply_faults(&mut sc, &faults)?;
-            let io = Io { out, force, json };
+            let io = Io {
+                out,
+                force,
+                json,
+                gif: gif.then_some((gif_fps, gif_step)),
+                mcap: mcap.map(|p| (p, scenario_text(scenario.as_deref()))),
+            };
             cmd_simulate(
                 sc,
                 gains.as_deref(),
@@ -122,8 +132,22 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
                 &Runner::Simulator,
             )
         }
-        Command::Paper { out, force, json } => {
-            let io = Io { out, force, json };
+        Command::Paper {
+            out,
+            mcap,
+            gif,
+            gif_fps,
+            gif_step,
+            force,
+            json,
+        } => {
+            let io = Io {
+                out,
+                force,
+                json,
+                gif: gif.then_some((gif_fps, gif_step)),
+                mcap: mcap.map(|p| (p, etfc::scenario::PAPER_TOML.to_string())),
+            };
             cmd_simulate(Scenario::paper(), None, None, io, true, &Runner::Simulator)
         }
         Command::Check { scenario, json } => cmd_check(scenario.as_deref(), json),
@@ -155,7 +179,13 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
             match (sigma, loss) {
                 (Some(sigma), None) => cmd_sweep(sc, &sigma, estimator, out, force, json),
                 (None, Some(loss)) => {
-                    let io = Io { out, force, json };
+                    let io = Io {
+                        out,
+                        force,
+                        json,
+                        mcap: None,
+                        gif: None,
+                    };
                     cmd_loss_sweep(sc, &loss, gains.as_deref(), estimator, io)
                 }
                 _ => Err(input(
@@ -213,6 +243,7 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
             timeout,
             deadline,
             out,
+            mcap,
             force,
             json,
             faults,
@@ -224,6 +255,7 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
                 return Err(input("--timeout and --deadline must be positive seconds"));
             }
             let f = sc.sim.faults;
+            let mcap = mcap.map(|p| (p, scenario_text(scenario.as_deref())));
             let opts = crate::launch::LaunchOpts {
                 scenario,
                 mode,
@@ -239,7 +271,13 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
                 ],
                 net,
             };
-            let io = Io { out, force, json };
+            let io = Io {
+                out,
+                force,
+                json,
+                mcap,
+                gif: None,
+            };
             cmd_simulate(
                 sc,
                 gains.as_deref(),
@@ -251,7 +289,17 @@ pub fn run(cmd: Command) -> Result<(), Failure> {
         }
         #[cfg(feature = "net")]
         Command::Router { listen, net } => crate::net::run_router(&listen, &net),
-        Command::Bench { quick, json } => crate::bench::run(quick, json),
+        Command::Bench {
+            quick,
+            recording,
+            json,
+        } => {
+            if recording {
+                crate::bench::recording(json)
+            } else {
+                crate::bench::run(quick, json)
+            }
+        }
         Command::Verify {
             scenario,
             gains,
@@ -285,6 +333,18 @@ struct Io {
     out: Option<PathBuf>,
     force: bool,
     json: bool,
+    /// `--mcap FILE` and the scenario's text (attached to the recording).
+    mcap: Option<(PathBuf, String)>,
+    /// `--gif`: frames per second and steps per frame.
+    gif: Option<(f64, Option<usize>)>,
+}
+
+/// The text of the scenario file (the built-in paper scenario without one).
+fn scenario_text(path: Option<&Path>) -> String {
+    match path {
+        Some(p) => std::fs::read_to_string(p).unwrap_or_default(),
+        None => etfc::scenario::PAPER_TOML.to_string(),
+    }
 }
 
 /// Who runs the network: the simulator, or one process per agent.
@@ -622,7 +682,13 @@ fn cmd_simulate(
     paper: bool,
     runner: &Runner,
 ) -> Result<(), Failure> {
-    let Io { out, force, json } = io;
+    let Io {
+        out,
+        force,
+        json,
+        mcap,
+        gif,
+    } = io;
     let started = Instant::now();
     let estimators = parse_estimators(estimator, &sc)?;
     let n = sc.graph.n();
@@ -649,7 +715,33 @@ fn cmd_simulate(
         if gains_file.is_none() {
             names.push("gains.json".into());
         }
+        if gif.is_some() {
+            names.push("formation.gif".into());
+        }
         output::ensure_writable(dir, &names, force).map_err(input)?;
+    }
+    if let Some((fps, step)) = gif {
+        if out.is_none() {
+            return Err(input(
+                "--gif needs --out DIR (formation.gif is written there)",
+            ));
+        }
+        if !(fps.is_finite() && fps > 0.0 && fps <= 100.0) {
+            return Err(input(format!(
+                "--gif-fps {fps}: give frames per second in (0, 100]"
+            )));
+        }
+        if step == Some(0) {
+            return Err(input("--gif-step 0: give at least 1 step per frame"));
+        }
+    }
+    if let Some((p, _)) = &mcap {
+        if p.exists() && !force {
+            return Err(input(format!(
+                "--mcap: {} exists; not overwriting it (pass --force to replace it)",
+                p.display()
+            )));
+        }
     }
     // Gains: from a file (any tool), or synthesized now.
     let (gains, synthesis) = match gains_file {
@@ -662,6 +754,17 @@ fn cmd_simulate(
             let s = synth(&sc, json)?;
             (s.gains.clone(), Some(s))
         }
+    };
+    let mut recording = match &mcap {
+        Some((p, text)) => Some(open_recording(
+            p,
+            text,
+            force,
+            &sc,
+            &gains,
+            synthesis.as_ref(),
+        )?),
+        None => None,
     };
     if !json {
         if paper {
@@ -708,9 +811,13 @@ fn cmd_simulate(
     let mut results: Vec<Metrics> = Vec::new();
     let mut records = Vec::new();
     let mut written: Vec<PathBuf> = Vec::new();
+    // The agents drawn in figures: all of them, or a few spread over the formation.
+    let drawn = crate::select::spread_agents(&sc.sim.references, output::PLOT_AGENTS);
+    let gif_agents = crate::select::spread_agents(&sc.sim.references, crate::animation::GIF_AGENTS);
+    let mut gif_runs = Vec::new();
     for &e in &estimators {
         let steps = sc.sim.steps(sc.model.ts);
-        let mut rec = PlotRecorder::new(n, ny);
+        let mut rec = PlotRecorder::with_agents(ny, drawn.clone());
         let mut prog = Progress::new(e.name(), steps, steps * n);
         let csv_path = out
             .as_ref()
@@ -720,6 +827,12 @@ fn cmd_simulate(
             None => None,
         };
         let mut watch = output::ThetaWatch::default();
+        let mut gif_rec = gif.map(|(fps, step)| {
+            let ts = sc.model.ts;
+            let step = step.unwrap_or(((1.0 / (fps * ts)).round() as usize).max(1));
+            let flash = ((crate::mcap::FLASH_SECONDS / ts).round() as usize).max(step);
+            crate::animation::GifRecorder::new(e, gif_agents.clone(), ny, step, flash)
+        });
         let m = {
             let mut obs: Vec<&mut dyn etfc::metrics::Observer> = vec![&mut prog, &mut watch];
             if out.is_some() {
@@ -727,6 +840,16 @@ fn cmd_simulate(
             }
             if let Some(c) = csv.as_mut() {
                 obs.push(c);
+            }
+            let mut mcap_rec = match recording.as_mut() {
+                Some(r) => Some(r.observer(e).map_err(failed)?),
+                None => None,
+            };
+            if let Some(r) = mcap_rec.as_mut() {
+                obs.push(r);
+            }
+            if let Some(g) = gif_rec.as_mut() {
+                obs.push(g);
             }
             let mut tee = Tee(obs);
             match runner {
@@ -762,6 +885,10 @@ fn cmd_simulate(
         }
         results.push(m);
         records.push((e, rec.rec));
+        gif_runs.extend(gif_rec);
+    }
+    if let Some(r) = recording {
+        written.push(r.finish().map_err(failed)?);
     }
     if let Some(dir) = &out {
         let title = if paper {
@@ -769,8 +896,18 @@ fn cmd_simulate(
         } else {
             sc.name.clone()
         };
-        let figs = figures(dir, &title, &records)?;
+        let figs = figures(dir, &title, &records, &sc, &drawn)?;
         written.extend(figs);
+        if let Some((fps, _)) = gif {
+            let p = dir.join("formation.gif");
+            let refs: Vec<Vec<f64>> = gif_agents
+                .iter()
+                .map(|&i| sc.sim.references[i].clone())
+                .collect();
+            crate::animation::write_gif(&p, &gif_runs, &refs, fps)
+                .map_err(|e| failed(format!("formation.gif: {e:#}")))?;
+            written.push(p);
+        }
         if let Some(s) = &synthesis {
             let p = dir.join("gains.json");
             write_gains(&p, s, force)?;
@@ -836,6 +973,31 @@ fn cmd_simulate(
         println!("total {:.1} ms", started.elapsed().as_secs_f64() * 1e3);
     }
     Ok(())
+}
+
+/// Opens the `--mcap` recording (exit 2 when the file cannot be created).
+fn open_recording<'a>(
+    path: &Path,
+    text: &'a str,
+    force: bool,
+    sc: &'a Scenario,
+    gains: &Gains,
+    synthesis: Option<&Synthesis>,
+) -> Result<crate::mcap::Recording<'a>, Failure> {
+    let info = crate::mcap::RecordingInfo {
+        graph: &sc.graph,
+        sim: &sc.sim,
+        ts: sc.model.ts,
+        ny: sc.model.ny(),
+        name: &sc.name,
+        scenario_text: text,
+        synthesis: synthesis.map(output::synthesis_json),
+        metadata: vec![
+            ("sigma".into(), sc.design.sigma.to_string()),
+            ("gamma".into(), gains.gamma.to_string()),
+        ],
+    };
+    crate::mcap::Recording::create(path, force, info).map_err(input)
 }
 
 fn results_json(
@@ -979,11 +1141,13 @@ fn diverged_failure(err: etfc::Error, watch: &output::ThetaWatch, sc: &Scenario)
 }
 
 /// Figures of the runs (PNG + SVG): spatial response, formation error with
-/// trigger events, and paths in the plane.
+/// trigger events, and paths in the plane with the target formation.
 fn figures(
     dir: &Path,
     title: &str,
     records: &[(EstimatorKind, etfc::metrics::Recorder)],
+    sc: &Scenario,
+    agents: &[usize],
 ) -> Result<Vec<PathBuf>, Failure> {
     let runs: Vec<plots::Run<'_>> = records
         .iter()
@@ -992,7 +1156,27 @@ fn figures(
             record: r,
         })
         .collect();
-    plots::write_simulation_figures(dir, title, &runs)
+    let references: Vec<Vec<f64>> = agents
+        .iter()
+        .map(|&i| sc.sim.references[i].clone())
+        .collect();
+    let mut edges = Vec::new();
+    for (a, &i) in agents.iter().enumerate() {
+        for (j, _) in sc.graph.neighbors(i) {
+            if let Some(b) = agents.iter().position(|&x| x == j) {
+                if a < b {
+                    edges.push((a, b));
+                }
+            }
+        }
+    }
+    let drawn = plots::Drawn {
+        agents,
+        total: sc.graph.n(),
+        references: &references,
+        edges: &edges,
+    };
+    plots::write_simulation_figures(dir, title, &runs, &drawn)
         .map_err(|e| failed(format!("figures: {e:#}")))
 }
 
@@ -1143,6 +1327,10 @@ fn cmd_sweep(
                         estimator: *e,
                         events: m.map(|m| m.events),
                         mean_eta: m.map(|m| m.mean_eta),
+                        failed: match m {
+                            Some(_) => None,
+                            None => Some(plots::failure_kind(&p.status)),
+                        },
                     }
                 })
             })
@@ -1274,7 +1462,9 @@ fn cmd_loss_sweep(
     estimator: Option<String>,
     io: Io,
 ) -> Result<(), Failure> {
-    let Io { out, force, json } = io;
+    let Io {
+        out, force, json, ..
+    } = io;
     let drops = etfc::sweep::parse_probabilities(spec).map_err(input)?;
     let estimators = parse_estimators(estimator, &sc)?;
     check_sweep_out(out.as_deref(), "loss", plots::SweepAxis::LOSS, force)?;
@@ -1346,6 +1536,13 @@ fn cmd_loss_sweep(
                         estimator: *e,
                         events: m.map(|m| m.events),
                         mean_eta: m.map(|m| m.mean_eta),
+                        failed: match m {
+                            Some(_) => None,
+                            None => Some(plots::failure_kind(
+                                p.failure(*e)
+                                    .map_or(p.status.as_str(), |f| f.status.as_str()),
+                            )),
+                        },
                     }
                 })
             })

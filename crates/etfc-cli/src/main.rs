@@ -6,16 +6,19 @@
 //! (including a missing or unreadable input file and input over a documented
 //! size limit), 130 interrupted (Ctrl-C).
 
+mod animation;
 mod bench;
 mod commands;
 #[cfg(feature = "net")]
 mod launch;
+mod mcap;
 #[cfg(feature = "net")]
 mod net;
 mod output;
 mod plots;
 #[cfg(feature = "net")]
 mod protocol;
+mod select;
 
 use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
@@ -80,6 +83,20 @@ pub enum Command {
         /// Write CSV time series, results.json and figures into this directory.
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Record the run as an MCAP file (Foxglove: poses, references, trigger
+        /// events, formation errors; docs/visualize.md).
+        #[arg(long, value_name = "FILE")]
+        mcap: Option<PathBuf>,
+        /// With --out: also write formation.gif (the formation moving, trigger
+        /// events flashing).
+        #[arg(long)]
+        gif: bool,
+        /// Frames per second of formation.gif.
+        #[arg(long, value_name = "FPS", default_value_t = 10.0, requires = "gif")]
+        gif_fps: f64,
+        /// Simulation steps per frame of formation.gif (default: real time at --gif-fps).
+        #[arg(long, value_name = "STEPS", requires = "gif")]
+        gif_step: Option<usize>,
         /// Overwrite existing files in the output directory.
         #[arg(long)]
         force: bool,
@@ -94,6 +111,20 @@ pub enum Command {
         /// Write CSV time series, results.json, gains.json and figures here.
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Record the run as an MCAP file (Foxglove: poses, references, trigger
+        /// events, formation errors; docs/visualize.md).
+        #[arg(long, value_name = "FILE")]
+        mcap: Option<PathBuf>,
+        /// With --out: also write formation.gif (the formation moving, trigger
+        /// events flashing).
+        #[arg(long)]
+        gif: bool,
+        /// Frames per second of formation.gif.
+        #[arg(long, value_name = "FPS", default_value_t = 10.0, requires = "gif")]
+        gif_fps: f64,
+        /// Simulation steps per frame of formation.gif (default: real time at --gif-fps).
+        #[arg(long, value_name = "STEPS", requires = "gif")]
+        gif_step: Option<usize>,
         /// Overwrite existing files in the output directory.
         #[arg(long)]
         force: bool,
@@ -241,6 +272,10 @@ pub enum Command {
         /// Write CSV time series, results.json and figures into this directory.
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Record the run as an MCAP file (Foxglove: poses, references, trigger
+        /// events, formation errors; docs/visualize.md).
+        #[arg(long, value_name = "FILE")]
+        mcap: Option<PathBuf>,
         /// Overwrite existing files in the output directory.
         #[arg(long)]
         force: bool,
@@ -267,6 +302,10 @@ pub enum Command {
         /// Only N = 3 and 100 (a quick smoke run).
         #[arg(long)]
         quick: bool,
+        /// Only the cost of `--mcap` recording at N = 10,000 (simulation alone
+        /// vs simulation with the recording written to a temporary file).
+        #[arg(long, conflicts_with = "quick")]
+        recording: bool,
         /// Print machine-readable JSON on stdout.
         #[arg(long)]
         json: bool,
