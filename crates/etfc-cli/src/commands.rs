@@ -769,7 +769,7 @@ fn cmd_simulate(
     if !json {
         if paper {
             println!(
-                "etfc paper — the paper's scenario (SPEC §7): {} agents, complete graph, dynamic \
+                "etfc paper — the paper's scenario (docs/method.md §7): {} agents, complete graph, dynamic \
                  unicycles, σ = {}, T = {} s",
                 n, sc.design.sigma, sc.sim.t_final
             );
@@ -960,7 +960,7 @@ fn cmd_simulate(
         if paper {
             println!(
                 "\nThe paper's gains came from SDPT3's answer to a feasibility problem that does not \
-                 define a unique controller;\netfc uses the `centered` objective (SPEC §4), so the \
+                 define a unique controller;\netfc uses the `centered` objective (docs/method.md §4), so the \
                  digits are a target: mean ‖η‖ within 5 %, events within 10 %."
             );
         }

@@ -60,7 +60,7 @@ pub enum Command {
         /// Objective: centered (default), feasibility (as published) or min-gamma.
         #[arg(long)]
         objective: Option<String>,
-        /// Write the gains (SPEC §8 JSON, with the certificate) to this file.
+        /// Write the gains (docs/method.md §8 JSON, with the certificate) to this file.
         #[arg(long)]
         out: Option<PathBuf>,
         /// Overwrite an existing output file.
@@ -74,7 +74,7 @@ pub enum Command {
     Simulate {
         /// Scenario file (TOML); default: the built-in paper scenario.
         scenario: Option<PathBuf>,
-        /// Gains file (SPEC §8 JSON) from any tool; default: synthesize first.
+        /// Gains file (docs/method.md §8 JSON) from any tool; default: synthesize first.
         #[arg(long)]
         gains: Option<PathBuf>,
         /// zoh, ole, cle or all (default: the scenario's list).
@@ -144,7 +144,7 @@ pub enum Command {
     Verify {
         /// Scenario file (TOML); default: the built-in paper scenario.
         scenario: Option<PathBuf>,
-        /// Gains file (SPEC §8 JSON); default: synthesize first.
+        /// Gains file (docs/method.md §8 JSON); default: synthesize first.
         #[arg(long)]
         gains: Option<PathBuf>,
         /// Seed of the random signals of the ℓ2 simulation test.
@@ -177,7 +177,7 @@ pub enum Command {
             allow_hyphen_values = true
         )]
         loss: Option<String>,
-        /// With --loss: gains file (SPEC §8 JSON) instead of synthesizing.
+        /// With --loss: gains file (docs/method.md §8 JSON) instead of synthesizing.
         #[arg(long, requires = "loss")]
         gains: Option<PathBuf>,
         /// zoh, ole, cle or all (default: the scenario's list).
@@ -209,7 +209,7 @@ pub enum Command {
             conflicts_with = "scenario"
         )]
         scenario_opt: Option<PathBuf>,
-        /// Gains file (SPEC §8 JSON); default: synthesize (deterministic, so every
+        /// Gains file (docs/method.md §8 JSON); default: synthesize (deterministic, so every
         /// agent gets the same gains).
         #[arg(long)]
         gains: Option<PathBuf>,
@@ -254,7 +254,7 @@ pub enum Command {
     Launch {
         /// Scenario file (TOML); default: the built-in paper scenario.
         scenario: Option<PathBuf>,
-        /// Gains file (SPEC §8 JSON); default: synthesize first.
+        /// Gains file (docs/method.md §8 JSON); default: synthesize first.
         #[arg(long)]
         gains: Option<PathBuf>,
         /// zoh, ole, cle or all (default: the scenario's list).

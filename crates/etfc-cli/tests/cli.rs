@@ -74,7 +74,7 @@ fn paper_json_reproduces_table_one() {
     let v = ok_json(&run(["paper", "--json"]));
     let gamma = num(&v, "gamma");
     assert!(gamma.is_finite() && gamma > 0.0, "gamma = {gamma}");
-    // (mean ‖η‖, events) of the paper's Table I (SPEC §7).
+    // (mean ‖η‖, events) of the paper's Table I (docs/method.md §7).
     for (e, mean, events) in [
         ("zoh", 0.3852, 362.0),
         ("ole", 0.3995, 131.0),

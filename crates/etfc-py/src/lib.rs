@@ -208,7 +208,7 @@ impl Scenario {
 
 #[pymethods]
 impl Scenario {
-    /// The built-in paper scenario (SPEC §7), the text of `scenarios/paper.toml`.
+    /// The built-in paper scenario (docs/method.md §7), the text of `scenarios/paper.toml`.
     #[staticmethod]
     fn paper() -> Self {
         Scenario {
@@ -388,7 +388,7 @@ impl Scenario {
 
 // ---------------------------------------------------------------- Gains
 
-/// Vertex gains in the CLI's gains-file format (SPEC §8), with the synthesis
+/// Vertex gains in the CLI's gains-file format (docs/method.md §8), with the synthesis
 /// certificate when there is one.
 #[pyclass(frozen, module = "etfc._native")]
 pub struct Gains {

@@ -7,7 +7,7 @@ import etfc
 
 
 def numpy_unicycle(mass=1.0, inertia=1.0, d=0.6, ts=0.01):
-    """The paper's unicycle (SPEC §2) written with numpy, in the affine form."""
+    """The paper's unicycle (docs/method.md §2) written with numpy, in the affine form."""
     A0 = np.eye(4)
     A0[0, 2] = ts
     A0[1, 3] = ts

@@ -1,4 +1,4 @@
-//! The three interchangeable estimators of paper §III-C (SPEC §5).
+//! The three interchangeable estimators of paper §III-C (docs/method.md §5).
 //!
 //! Every agent holds, for itself and each neighbour `j`, the same estimate of `j`
 //! (it is built only from `j`'s messages). The simulator therefore keeps **one**
@@ -72,7 +72,7 @@ impl std::fmt::Display for EstimatorKind {
 }
 
 /// Which heading the CLE uses to rotate the predicted formation error into agent
-/// `j`'s frame (SPEC §5 step 5).
+/// `j`'s frame (docs/method.md §5 step 5).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum CleHeading {

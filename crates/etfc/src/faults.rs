@@ -17,7 +17,7 @@
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
 
-/// Message loss and delay (SPEC: beyond the paper; off by default).
+/// Message loss and delay (beyond the paper; off by default).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields)]
 pub struct Faults {

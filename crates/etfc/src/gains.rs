@@ -1,4 +1,4 @@
-//! Vertex gains and the gains file, the interchange format of SPEC §8.
+//! Vertex gains and the gains file, the interchange format of docs/method.md §8.
 //!
 //! ```json
 //! {"vertices": [{"theta": [-1.0], "Fx": [[...], [...]], "Fzeta": [[...], [...]]},
@@ -158,7 +158,7 @@ impl Gains {
         Ok(())
     }
 
-    /// Serializes to the SPEC §8 JSON, with the certificate and a free-form
+    /// Serializes to the docs/method.md §8 JSON, with the certificate and a free-form
     /// synthesis summary when given.
     pub fn to_json(
         &self,

@@ -2,7 +2,7 @@
 //!
 //! An implementation of Gebhardt, Saadabadi & Werner, *Event-Triggered ℓ2-Optimal
 //! Formation Control with State-Estimation for Agents Modeled as LPV Systems*
-//! (CDC 2022), with the gaps the paper leaves closed by `SPEC.md`.
+//! (CDC 2022), with the gaps the paper leaves closed by `docs/method.md`.
 //!
 //! Data flows one way: [`model`] + [`graph`] → [`synthesis`] → [`gains`] →
 //! simulation → metrics; [`ops`] chains the steps, one call per job.

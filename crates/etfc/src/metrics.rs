@@ -1,4 +1,4 @@
-//! The paper's metrics (SPEC §6) and per-step records.
+//! The paper's metrics (docs/method.md §6) and per-step records.
 //!
 //! Samples `k = 0 … K−1`, `K = T/Ts + 1`. Mean formation error
 //! `(1/K) Σ_k ‖η_k‖₂` over the whole network (true positions); trigger events =

@@ -1,4 +1,4 @@
-//! Polytopic LPV agent models (paper §III-A, eq. (1)–(3); SPEC §1–§2).
+//! Polytopic LPV agent models (paper §III-A, eq. (1)–(3); docs/method.md §1–§2).
 //!
 //! An agent is `x⁺ = A(θ)x + B_w(θ)w + B_u(θ)u`, `y = C_y(θ)x`, with the matrices
 //! given at the `s = 2^nθ` corners of a box `Θ = [θ_min, θ_max]`, or in affine form
@@ -36,7 +36,7 @@ pub struct VertexMatrices {
     pub cy: DMatrix<f64>,
 }
 
-/// How the controller evaluates `F(θ) = Σ α_l(θ) F^l` when `θ` leaves `Θ` (SPEC §1).
+/// How the controller evaluates `F(θ) = Σ α_l(θ) F^l` when `θ` leaves `Θ` (docs/method.md §1).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum Scheduling {
@@ -47,7 +47,7 @@ pub enum Scheduling {
     Extrapolate,
 }
 
-/// Parameters of the paper's dynamic unicycle with handle point (paper §V, SPEC §2).
+/// Parameters of the paper's dynamic unicycle with handle point (paper §V, docs/method.md §2).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct UnicycleParams {
     /// Mass `m` in kg.
@@ -308,7 +308,7 @@ impl LpvModel {
         Self::from_vertices(ts, theta_min, theta_max, vertices, c_theta, heading_rate)
     }
 
-    /// The paper's dynamic unicycle with handle point, Euler-discretized (SPEC §2).
+    /// The paper's dynamic unicycle with handle point, Euler-discretized (docs/method.md §2).
     ///
     /// `x = (x̃^d, ỹ^d, v_n, v_t)`, `θ = v_t`, `c_φ = (0, 0, 0, Ts/d)`,
     /// `A(θ) = I + Ts·[[0, θ/d, 1, 0], [−θ/d, 0, 0, 1], 0, 0]`,
@@ -506,7 +506,7 @@ impl LpvModel {
             .collect()
     }
 
-    /// `θ = C_θ x` (SPEC §1), written into `theta`.
+    /// `θ = C_θ x` (docs/method.md §1), written into `theta`.
     pub fn scheduling_into(&self, x: &[f64], theta: &mut [f64]) {
         let c = &self.c_theta;
         for (j, th) in theta.iter_mut().enumerate() {
@@ -573,7 +573,7 @@ impl LpvModel {
     }
 }
 
-/// `R(φ)·v` on consecutive pairs, in place: `[[c, s], [−s, c]]` (SPEC §1).
+/// `R(φ)·v` on consecutive pairs, in place: `[[c, s], [−s, c]]` (docs/method.md §1).
 #[inline]
 pub fn rotate_into_frame(phi: f64, v: &mut [f64]) {
     let (s, c) = phi.sin_cos();

@@ -291,7 +291,7 @@ struct GainsFileSummary {
     agreement_radius: f64,
 }
 
-/// The gains file (SPEC §8 JSON, with the certificate and a synthesis summary)
+/// The gains file (docs/method.md §8 JSON, with the certificate and a synthesis summary)
 /// exactly as `etfc synthesize --out` writes it.
 pub fn gains_file(s: &Synthesis) -> String {
     let summary = GainsFileSummary {

@@ -16,7 +16,7 @@ use crate::trigger::TriggerMode;
 use nalgebra::{DMatrix, DVector};
 use serde::Deserialize;
 
-/// The paper's scenario (SPEC §7), annotated; also the example of `etfc scenario --example`.
+/// The paper's scenario (docs/method.md §7), annotated; also the example of `etfc scenario --example`.
 pub const PAPER_TOML: &str = include_str!("../../../scenarios/paper.toml");
 
 /// A validated scenario: everything the pipeline needs.
@@ -727,7 +727,7 @@ named_enum!(CleHeading, "published" => CleHeading::Published, "estimate" => CleH
 named_enum!(Scheduling, "clamp" => Scheduling::Clamp, "extrapolate" => Scheduling::Extrapolate);
 
 impl Scenario {
-    /// The built-in paper scenario (SPEC §7).
+    /// The built-in paper scenario (docs/method.md §7).
     pub fn paper() -> Scenario {
         Scenario::from_toml_str(PAPER_TOML, "scenarios/paper.toml")
             .expect("the embedded paper scenario is valid")

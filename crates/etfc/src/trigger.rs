@@ -1,10 +1,10 @@
 //! The event trigger (ETC): agent `i` sends when `e^iᵀe^i > ε + σ·η̂^iᵀη̂^i`
-//! (paper eq. (ETC), SPEC §5), using only what agent `i` knows: its own true
+//! (paper eq. (ETC), docs/method.md §5), using only what agent `i` knows: its own true
 //! output, the shared estimates, and its neighbours' estimates.
 
 use serde::{Deserialize, Serialize};
 
-/// The tolerance `ε_trig` added to the right-hand side (SPEC §5).
+/// The tolerance `ε_trig` added to the right-hand side (docs/method.md §5).
 pub const EPS_TRIG: f64 = 1e-10;
 
 /// How the trigger test is iterated within a step.

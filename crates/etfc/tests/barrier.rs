@@ -214,7 +214,7 @@ fn paper_min_t_against_clarabel() {
     if cl_feasible {
         assert!(out.objective <= cl.x[ti] * (1.0 + 1e-9));
     }
-    // Clarabel's default-tolerance γ_min is 0.7 % above the minimum (SPEC §4's
+    // Clarabel's default-tolerance γ_min is 0.7 % above the minimum (docs/method.md §4's
     // 0.4187 = 1.3 · 0.32206 is defined by it): the barrier's point is strictly
     // feasible with t 1.4 % lower, checked on the dense LMIs of the certificate.
     let c = p.unpack(&out.x);
@@ -450,7 +450,7 @@ fn infeasible_design_is_reported() {
 
 #[test]
 fn unbounded_without_decay_rate_stops() {
-    // Without the decay rate the feasible set is unbounded along a ray (SPEC §4).
+    // Without the decay rate the feasible set is unbounded along a ray (docs/method.md §4).
     let p = LmiProblem::new(&paper_model(), &[3.0, 3.0], 1e-3, 0.01, 0.1, false, None);
     let blocks = blocks_of(&p);
     let started = Instant::now();

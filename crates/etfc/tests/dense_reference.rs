@@ -1,4 +1,4 @@
-//! A dense, plainly written reference of one simulation step (SPEC §3, §5) against
+//! A dense, plainly written reference of one simulation step (docs/method.md §3, §5) against
 //! `etfc::simulation::simulate`, which uses sparse products, an `O(N)` shortcut on
 //! complete graphs with one common weight, incremental Laplacian updates for
 //! messages, and retests only the senders' neighbours in fixpoint mode.
@@ -98,7 +98,7 @@ fn world_output(model: &LpvModel, x: &DVector<f64>, phi: f64) -> DVector<f64> {
     }
 }
 
-/// SPEC §5, densely.
+/// docs/method.md §5, densely.
 fn dense_simulate(
     model: &LpvModel,
     graph: &Graph,

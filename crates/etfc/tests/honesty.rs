@@ -1,4 +1,4 @@
-//! Numerical honesty of the synthesis (SPEC §4): on ill-conditioned models, at the
+//! Numerical honesty of the synthesis (docs/method.md §4): on ill-conditioned models, at the
 //! feasibility limit `σ·λN² = 1` and at extreme decay rates, `synthesize` either
 //! returns a controller that really is certified, or a `Error::Synthesis` with a
 //! status and a plain-language message — never a panic, never `Ok` with a failing

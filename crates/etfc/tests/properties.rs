@@ -1,5 +1,5 @@
 //! Property tests over random small models, random connected graphs and random σ
-//! (SPEC §1, §5, §8), and never-panic properties of the two file parsers.
+//! (docs/method.md §1, §5, §8), and never-panic properties of the two file parsers.
 //!
 //! (a) the fixpoint trigger keeps `e'e ≤ σ·η̂'η̂ + ε_trig` for the η̂ actually used,
 //!     for every agent and step, seen through a custom [`Observer`];
@@ -957,7 +957,7 @@ fn the_real_gains_file_parses_and_fits() {
 }
 
 /// A gains file without `gamma`/`sigma` reads as NaN; writing it back must give a
-/// file the reader accepts (the interchange format of SPEC §8).
+/// file the reader accepts (the interchange format of docs/method.md §8).
 #[test]
 fn gains_without_gamma_round_trip_through_to_json() {
     let minimal = r#"{"vertices": [

@@ -1,4 +1,4 @@
-//! Integration tests of the event-triggered simulation (paper §III, SPEC §3, §5–§7):
+//! Integration tests of the event-triggered simulation (paper §III, docs/method.md §3, §5–§7):
 //! the trigger invariant of the fixpoint mode, the CLE's integrator estimate, the
 //! limit of a trigger that always fires (against a time-triggered loop written
 //! here), the paper's table, determinism, the gains file, and set-up errors.
@@ -139,7 +139,7 @@ fn random_graph(n: usize, parents: &[usize], extra: &[(usize, usize)]) -> Graph 
 /// Runs `est` and checks the invariant at every step. With `may_diverge` (σ·λN² ≥ 1)
 /// a diverging run is accepted and the invariant checked on its finite steps: then
 /// the estimation error can inflate its own η̂ (gain λ ≥ 1/√σ) faster than the
-/// trigger threshold grows, no agent sends, and no gains can help (SPEC §4).
+/// trigger threshold grows, no agent sends, and no gains can help (docs/method.md §4).
 fn check_invariant(
     model: &LpvModel,
     graph: &Graph,
@@ -558,7 +558,7 @@ fn always_sending_equals_time_triggered_unicycle_with_frame() {
 }
 
 // ---------------------------------------------------------------------------
-// d. The paper's table (SPEC §7)
+// d. The paper's table (docs/method.md §7)
 // ---------------------------------------------------------------------------
 
 #[test]

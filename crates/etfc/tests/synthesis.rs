@@ -1,4 +1,4 @@
-//! Integration tests of the synthesis (paper §IV, SPEC §4): the LMI assembly
+//! Integration tests of the synthesis (paper §IV, docs/method.md §4): the LMI assembly
 //! against hand-computed matrices, the PSD-cone vectorization on problems with
 //! known answers, the paper scenario for every objective, the uniqueness of the
 //! centred answer, an independent H∞ check of the certified bound, and errors.
@@ -946,7 +946,7 @@ fn hinf_norm_below_gamma_paper_scenario() {
     let s = paper_synthesis();
     let peaks = assert_hinf_below_gamma(&paper_graph(), s, false, "complete(3), f = r");
     // The filter's direct path r → z̃ → z alone has gain λ·β_z/|e^{jω} + α_z|,
-    // ≥ 3·0.1/1.01 ≈ 0.297 at every ω (SPEC §4: γ ≥ ≈ 0.297 for any controller),
+    // ≥ 3·0.1/1.01 ≈ 0.297 at every ω (docs/method.md §4: γ ≥ ≈ 0.297 for any controller),
     // so a correct evaluation cannot give a tiny peak.
     for p in peaks {
         assert!(p > 0.25, "{p}");

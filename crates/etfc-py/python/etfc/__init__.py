@@ -414,7 +414,7 @@ class Scenario:
 
     @classmethod
     def paper(cls) -> "Scenario":
-        """The paper's scenario (SPEC §7; ``scenarios/paper.toml``)."""
+        """The paper's scenario (docs/method.md §7; ``scenarios/paper.toml``)."""
         return cls._wrap(_native.Scenario.paper())
 
     @classmethod

@@ -94,7 +94,7 @@ pub fn simulate_agents(
     Ok(asm.finish(estimator, events, started.elapsed().as_secs_f64()))
 }
 
-/// The network's metrics (SPEC §6) from every agent's [`StepRecord`]s, with
+/// The network's metrics (docs/method.md §6) from every agent's [`StepRecord`]s, with
 /// the arithmetic of [`super::simulate`]: `‖η_k‖ = ‖L(r − p)‖`, `z = L z̃`.
 pub struct Assembler<'a> {
     lap: Laplacian<'a>,

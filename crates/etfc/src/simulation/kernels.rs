@@ -880,7 +880,7 @@ fn dot_by(len: usize, row: &[f64], mask: &[bool], z: impl Fn(usize) -> f64) -> f
 /// Every term kept (the dense kernels).
 const DENSE: [bool; 64] = [true; 64];
 
-/// The entries of the unicycle's matrices (SPEC §2) that may be non-zero, in
+/// The entries of the unicycle's matrices (docs/method.md §2) that may be non-zero, in
 /// the stacked row-major layout of [`Eval`] (`A` over its two vertices; `C_y`,
 /// `B_u`, `B_w` constant; `c_φ`, `C_θ`).
 struct Pattern {

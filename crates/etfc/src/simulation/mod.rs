@@ -1,5 +1,5 @@
 //! Simulation of the closed-loop network with event-triggered communication
-//! (paper §III, SPEC §3 and §5).
+//! (paper §III, docs/method.md §3 and §5).
 //!
 //! One step `k`, for every agent at once:
 //! 1. true world outputs `p^j = R(φ^j)ᵀ C_y x^j`, prediction errors `e^j = p̃^j − p^j`;

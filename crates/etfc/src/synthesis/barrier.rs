@@ -4,7 +4,7 @@
 //! minimize  v_obj   subject to   F_i(v) = C_i + Σ_k v_k B_ik ≻ 0,   i = 1 … p,
 //! ```
 //!
-//! the fast path for `γ_min(r)` of the synthesis (SPEC §4, step 2). The Newton
+//! the fast path for `γ_min(r)` of the synthesis (docs/method.md §4, step 2). The Newton
 //! matrix `H_kl = Σ_i tr(W_i B_ik W_i B_il)` is the "Schur complement" matrix of
 //! SDPA/SDPT3 for this primal form; it is assembled and factored by the same code
 //! as the analytic centre ([`super::center`]). Clarabel ([`super::conic`]) stays
@@ -80,7 +80,7 @@
 //! # Limits
 //!
 //! The central path exists only if the sublevel sets `{F ≻ 0, v_obj ≤ α}` are
-//! bounded (true for the synthesis LMI *with* a decay rate, SPEC §4). Along an
+//! bounded (true for the synthesis LMI *with* a decay rate, docs/method.md §4). Along an
 //! unbounded direction the barrier decreases without bound: the method stops with
 //! [`BarrierError::Stalled`] (an unbounded line search, a diverging iterate, or
 //! the iteration limits) instead of looping. Deterministic (no threads, no

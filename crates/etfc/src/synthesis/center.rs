@@ -1,4 +1,4 @@
-//! The analytic centre of a set of LMIs by a damped Newton method (SPEC §4, step 4),
+//! The analytic centre of a set of LMIs by a damped Newton method (docs/method.md §4, step 4),
 //! and the Newton machinery it shares with the barrier method ([`super::barrier`]).
 //!
 //! Minimizes the barrier `φ(v) = −Σ_i log det F_i(v)` over the free variables

@@ -1,4 +1,4 @@
-//! The independent check of a synthesis answer (SPEC §4, "After solving").
+//! The independent check of a synthesis answer (docs/method.md §4, "After solving").
 //!
 //! Everything is recomputed in f64 from the returned `(S, G, K, t)` and gains,
 //! without the solver: each LMI's smallest eigenvalue (raw, and after a

@@ -1,5 +1,5 @@
 //! Controller synthesis: the paper's LMI (M4i1)/(M4i3), of the size of ONE agent,
-//! solved with Clarabel and checked independently (paper §IV, SPEC §4).
+//! solved with Clarabel and checked independently (paper §IV, docs/method.md §4).
 //!
 //! # Why the default objective is not the published one
 //!
@@ -56,7 +56,7 @@ use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
 
-/// The synthesis objective (SPEC §4).
+/// The synthesis objective (docs/method.md §4).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum Objective {

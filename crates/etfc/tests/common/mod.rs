@@ -1,4 +1,4 @@
-//! Shared set-up of the integration tests: the paper scenario (SPEC §7), a
+//! Shared set-up of the integration tests: the paper scenario (docs/method.md §7), a
 //! frame-less copy of the unicycle, and a small plain LPV agent.
 //!
 //! Each test binary compiles this module separately and uses a subset of it.
@@ -14,10 +14,10 @@ use etfc::trigger::TriggerMode;
 use nalgebra::DMatrix;
 use std::sync::OnceLock;
 
-/// The paper's references (SPEC §7), one row per agent.
+/// The paper's references (docs/method.md §7), one row per agent.
 pub const PAPER_REFERENCES: [[f64; 2]; 3] = [[1.0, 0.0], [0.0, 0.5], [0.5, -0.5]];
 
-/// The paper's table (SPEC §7): (mean ‖η‖, trigger events) for ZOH, OLE, CLE.
+/// The paper's table (docs/method.md §7): (mean ‖η‖, trigger events) for ZOH, OLE, CLE.
 pub const PAPER_TABLE: [(f64, u64); 3] = [(0.3852, 362), (0.3995, 131), (0.3923, 54)];
 
 /// The paper's agent: the dynamic unicycle with the default parameters.
@@ -35,7 +35,7 @@ pub fn paper_design() -> Design {
     Design::default()
 }
 
-/// The paper scenario's simulation set-up with the published semantics (SPEC §5, §7).
+/// The paper scenario's simulation set-up with the published semantics (docs/method.md §5, §7).
 pub fn paper_sim_config(model: &LpvModel) -> SimConfig {
     let mut cfg = SimConfig::new(3, model, 10.0, 1e-3);
     cfg.trigger = TriggerMode::SinglePass;
