@@ -52,10 +52,14 @@ fn create_failure(e: output::CreateError) -> Failure {
 
 /// Ctrl-C (and SIGTERM) end the process with exit code 130, the shell's
 /// convention for SIGINT; progress bars are cleared first. `launch` and
-/// `agent` install their own handlers (they stop their processes first).
+/// `agent` and `router` install their own handlers (they stop their processes
+/// or sessions first).
 pub fn catch_interrupt(cmd: &Command) {
     #[cfg(feature = "net")]
-    if matches!(cmd, Command::Launch { .. } | Command::Agent { .. }) {
+    if matches!(
+        cmd,
+        Command::Launch { .. } | Command::Agent { .. } | Command::Router { .. }
+    ) {
         return;
     }
     let _ = cmd;
