@@ -32,8 +32,7 @@ pub fn num(x: f64) -> String {
 /// ellipsis and the full length: safe to print on a terminal or in a report.
 pub fn escape(s: &str) -> String {
     let mut out = String::new();
-    let mut shown = 0;
-    for c in s.chars() {
+    for (shown, c) in s.chars().enumerate() {
         if shown >= QUOTE_MAX {
             out.push_str(&format!("… ({} characters in all)", s.chars().count()));
             return out;
@@ -43,7 +42,6 @@ pub fn escape(s: &str) -> String {
         } else {
             out.push(c);
         }
-        shown += 1;
     }
     out
 }
