@@ -774,7 +774,7 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
                         if faults.dropped(m.sender, a.id, k, round) {
                             net.report.fault_dropped += 1;
                         } else if faults.delay > 0 {
-                            let at = k.checked_add(faults.delay as u64).unwrap_or(u64::MAX);
+                            let at = k.saturating_add(faults.delay as u64);
                             delayed.entry(at).or_default().push(m);
                         } else {
                             inbox.push(m);

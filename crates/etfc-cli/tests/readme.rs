@@ -40,7 +40,10 @@ const MASKS: &[(&str, &str, &str)] = &[
 ];
 
 /// The `jq` filters README may pipe into, with their equivalent here.
-const JQ_FILTERS: &[(&str, fn(&Value) -> Value)] =
+/// A jq filter README uses, reproduced in Rust.
+type JqFilter = fn(&Value) -> Value;
+
+const JQ_FILTERS: &[(&str, JqFilter)] =
     &[(".estimators | map_values([.mean_eta, .events])", |v| {
         let est = v["estimators"]
             .as_object()

@@ -103,13 +103,17 @@ def test_diverged_error():
     assert isinstance(e.value, etfc.ComputationError)
 
 
-def test_solver_error():
-    # The exact (zero-order-hold) discretization of a damped double integrator:
-    # the analytic centre's Newton system is singular, which the library
-    # reports as a solver failure (it does not claim infeasibility).
+def test_a_formerly_failing_model_is_now_certified():
+    # The exact (zero-order-hold) discretization of a damped double integrator
+    # used to end in a SolverError (the analytic centre's Newton system was
+    # singular). The synthesis' fallback chain (docs/synthesis.md) now
+    # certifies it; the design step says which step was used. No model that
+    # still raises SolverError deterministically is known yet: that class is
+    # covered by the Rust tests of the typed failures only.
     control = pytest.importorskip("control")
     sysc = control.ss([[0.0, 1.0], [0.0, -0.5]], [[0.0], [1.0]], [[1.0, 0.0]], [[0.0]])
     sc = etfc.Scenario(etfc.lti(control.c2d(sysc, 0.1)), etfc.ring(4))
-    with pytest.raises(etfc.SolverError, match=r"synthesis failed \(solver-failure\)") as e:
-        etfc.synthesize(sc)
-    assert isinstance(e.value, etfc.ComputationError) and not isinstance(e.value, etfc.InfeasibleError)
+    s = etfc.synthesize(sc)
+    assert s.gamma > 0 and s.gamma < float("inf")
+    assert issubclass(etfc.SolverError, etfc.ComputationError)
+    assert not issubclass(etfc.SolverError, etfc.InfeasibleError)
