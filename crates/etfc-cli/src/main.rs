@@ -341,7 +341,7 @@ impl Command {
     }
 }
 
-/// Message loss and delay (beyond the paper), overriding the scenario's [faults].
+/// Message loss and delay (beyond the paper), overriding the scenario's `[faults]`.
 #[derive(Args, Debug, Clone, Default)]
 pub struct FaultArgs {
     /// Probability that one message to one neighbour is lost, in [0, 1).

@@ -23,7 +23,7 @@
 //! [`UNAUTHENTICATED_KEY`], so the tag then only detects corruption, not
 //! forgery. Every received frame is checked here: format, version, tag, run
 //! id, and that the sender field names the agent whose key the frame arrived
-//! on ([`open`]). What the frame says is checked by the runtime against the
+//! on (`open`). What the frame says is checked by the runtime against the
 //! agent's window and the scenario's bounds.
 
 use etfc::agent::Message;
