@@ -1,0 +1,451 @@
+//! The commands, one file each: every command reads its inputs, calls the
+//! library, and reports. This module holds what they share: the clap
+//! arguments common to several commands ([`ScenarioArg`], [`OutArgs`],
+//! [`JsonArg`], [`FaultArgs`], [`EstimatorArg`], [`ObjectiveArg`]), the
+//! failure type with its exit code, and the small steps every command takes
+//! (load the scenario, read or synthesize the gains).
+
+#[cfg(feature = "net")]
+mod agent;
+mod bench;
+mod check;
+#[cfg(feature = "net")]
+mod launch;
+mod paper;
+#[cfg(feature = "net")]
+mod router;
+mod scenario;
+mod simulate;
+mod sweep;
+mod synthesize;
+mod verify;
+
+use crate::output;
+use clap::{Args, Subcommand, ValueEnum};
+use etfc::estimator::EstimatorKind;
+use etfc::gains::Gains;
+use etfc::scenario::Scenario;
+use etfc::synthesis::{self, Objective, Synthesis};
+use std::path::{Path, PathBuf};
+
+/// The commands.
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Synthesize gain-scheduled vertex gains and the ℓ2 bound γ (paper §IV).
+    Synthesize(synthesize::SynthesizeArgs),
+    /// Simulate the closed-loop network with event-triggered communication.
+    Simulate(simulate::SimulateArgs),
+    /// Reproduce the paper end to end: synthesis, the three estimators, Table I.
+    Paper(paper::PaperArgs),
+    /// Validate a scenario and print the derived problem without solving.
+    Check(check::CheckArgs),
+    /// Check, don't trust: verify gains from any tool against the paper's guarantees.
+    Verify(verify::VerifyArgs),
+    /// Sweep the trigger level σ (synthesis and every estimator per σ) or the
+    /// message-loss probability (one synthesis, every estimator per probability),
+    /// in parallel over the points.
+    Sweep(sweep::SweepArgs),
+    /// Run one agent as a process: its plant, estimates, trigger and controller,
+    /// exchanging its messages with its neighbours over Zenoh.
+    #[cfg(feature = "net")]
+    Agent(agent::AgentArgs),
+    /// Start one process per agent on this machine (Zenoh over loopback), collect
+    /// their results and report as `simulate` does.
+    #[cfg(feature = "net")]
+    Launch(launch::LaunchArgs),
+    /// A Zenoh router (Zenoh's own, as in `zenohd`) for agents on several
+    /// machines (`etfc agent --client --connect tcp/ROUTER:PORT`).
+    #[cfg(feature = "net")]
+    Router(router::RouterArgs),
+    /// Time synthesis, the paper pipeline and simulations up to N = 10,000.
+    Bench(bench::BenchArgs),
+    /// Scenario files: print the annotated example.
+    Scenario(scenario::ScenarioArgs),
+    /// Print the help of etfc or of one command.
+    Help {
+        /// The command (default: the overview).
+        command: Option<String>,
+    },
+}
+
+impl Command {
+    /// Whether `--json` was given (errors then also go to stdout as JSON).
+    pub fn json(&self) -> bool {
+        match self {
+            Command::Synthesize(a) => a.json.json,
+            Command::Simulate(a) => a.json.json,
+            Command::Paper(a) => a.json.json,
+            Command::Check(a) => a.json.json,
+            Command::Verify(a) => a.json.json,
+            Command::Sweep(a) => a.json.json,
+            Command::Bench(a) => a.json.json,
+            #[cfg(feature = "net")]
+            Command::Launch(a) => a.json.json,
+            _ => false,
+        }
+    }
+}
+
+/// Runs one command.
+pub fn run(cmd: Command) -> Result<(), Failure> {
+    match cmd {
+        Command::Synthesize(a) => a.run(),
+        Command::Simulate(a) => a.run(),
+        Command::Paper(a) => a.run(),
+        Command::Check(a) => a.run(),
+        Command::Verify(a) => a.run(),
+        Command::Sweep(a) => a.run(),
+        #[cfg(feature = "net")]
+        Command::Agent(a) => a.run(),
+        #[cfg(feature = "net")]
+        Command::Launch(a) => a.run(),
+        #[cfg(feature = "net")]
+        Command::Router(a) => a.run(),
+        Command::Bench(a) => a.run(),
+        Command::Scenario(a) => a.run(),
+        Command::Help { .. } => Ok(()),
+    }
+}
+
+/// The scenario argument of the commands that read one.
+#[derive(Args, Debug, Clone, Default)]
+pub struct ScenarioArg {
+    /// Scenario file (TOML); default: the built-in paper scenario.
+    pub scenario: Option<PathBuf>,
+}
+
+impl ScenarioArg {
+    /// The scenario file's path, if one was given.
+    pub fn path(&self) -> Option<&Path> {
+        self.scenario.as_deref()
+    }
+}
+
+/// `--out` and `--force` (each command words the help of `--out` itself).
+#[derive(Args, Debug, Clone, Default)]
+pub struct OutArgs {
+    /// Write the results into this directory.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Overwrite existing files in the output directory.
+    #[arg(long)]
+    pub force: bool,
+}
+
+/// `--json`.
+#[derive(Args, Debug, Clone, Default)]
+pub struct JsonArg {
+    /// Print machine-readable JSON on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Message loss and delay (beyond the paper), overriding the scenario's `[faults]`.
+#[derive(Args, Debug, Clone, Default)]
+pub struct FaultArgs {
+    /// Probability that one message to one neighbour is lost, in [0, 1).
+    #[arg(long = "drop", value_name = "P")]
+    pub drop: Option<f64>,
+    /// Delay of every message, in steps of Ts.
+    #[arg(long = "delay", value_name = "STEPS")]
+    pub delay: Option<usize>,
+    /// Seed of the loss decisions.
+    #[arg(long = "fault-seed", value_name = "SEED")]
+    pub seed: Option<u64>,
+}
+
+/// A value of `--objective`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ObjectiveArg {
+    /// Decay rate, γ_min(r), back-off, analytic centre: a unique answer.
+    Centered,
+    /// As published: margins, no objective.
+    Feasibility,
+    /// Minimize γ².
+    MinGamma,
+}
+
+impl From<ObjectiveArg> for Objective {
+    fn from(o: ObjectiveArg) -> Objective {
+        match o {
+            ObjectiveArg::Centered => Objective::Centered,
+            ObjectiveArg::Feasibility => Objective::Feasibility,
+            ObjectiveArg::MinGamma => Objective::MinGamma,
+        }
+    }
+}
+
+/// Parses `--objective` (the library's message for an unknown name).
+pub fn parse_objective(s: &str) -> Result<ObjectiveArg, String> {
+    ObjectiveArg::from_str(s, false).map_err(|_| {
+        s.parse::<Objective>()
+            .err()
+            .unwrap_or_else(|| format!("unknown objective `{s}`"))
+    })
+}
+
+/// A value of `--estimator` (a comma-separated list of them, or `all`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum EstimatorArg {
+    /// Zero-order hold.
+    Zoh,
+    /// Open-loop estimator.
+    Ole,
+    /// Closed-loop estimator (complete graphs only).
+    Cle,
+    /// Every estimator the graph allows (CLE only on a complete graph).
+    All,
+}
+
+/// Parses one name of `--estimator` (the library's message for an unknown one).
+pub fn parse_estimator(s: &str) -> Result<EstimatorArg, String> {
+    let s = s.trim();
+    EstimatorArg::from_str(s, false).map_err(|_| {
+        s.parse::<EstimatorKind>()
+            .err()
+            .unwrap_or_else(|| format!("unknown estimator `{s}`"))
+    })
+}
+
+/// Parses the single estimator of `etfc agent --estimator` (no `all`).
+pub fn parse_one_estimator(s: &str) -> Result<EstimatorKind, String> {
+    match parse_estimator(s)? {
+        EstimatorArg::All => Err(
+            "unknown estimator `all` (an agent runs one estimator: zoh, ole or cle)".to_string(),
+        ),
+        e => Ok(e.kind().expect("not all")),
+    }
+}
+
+impl EstimatorArg {
+    /// The estimator, `None` for `all`.
+    pub fn kind(self) -> Option<EstimatorKind> {
+        match self {
+            EstimatorArg::Zoh => Some(EstimatorKind::Zoh),
+            EstimatorArg::Ole => Some(EstimatorKind::Ole),
+            EstimatorArg::Cle => Some(EstimatorKind::Cle),
+            EstimatorArg::All => None,
+        }
+    }
+}
+
+/// `--estimator`: `zoh`, `ole`, `cle`, a comma-separated list of them, or `all`.
+#[derive(Args, Debug, Clone, Default)]
+pub struct EstimatorsArg {
+    /// zoh, ole, cle or all (default: the scenario's list).
+    #[arg(long, value_delimiter = ',', value_parser = parse_estimator)]
+    pub estimator: Vec<EstimatorArg>,
+}
+
+/// A failed command: exit code and message.
+#[derive(Debug)]
+pub struct Failure {
+    /// A machine-readable status for `--json` (`infeasible`, …); `None`:
+    /// `bad-input` or `failed` from the code.
+    pub status: Option<String>,
+    /// 1: a computation failed; 2: bad input.
+    pub code: u8,
+    /// What to print.
+    pub message: String,
+}
+
+impl From<etfc::Error> for Failure {
+    fn from(e: etfc::Error) -> Self {
+        let status = match &e {
+            etfc::Error::Synthesis { failure, .. } => Some(failure.status().to_string()),
+            etfc::Error::Limit(_) => Some("over-limit".into()),
+            etfc::Error::Diverged(_) => Some("diverged".into()),
+            _ => None,
+        };
+        Failure {
+            status,
+            code: if e.is_input_error() { 2 } else { 1 },
+            message: e.to_string(),
+        }
+    }
+}
+
+/// A failure of `output::create`: an existing file is the user's to resolve
+/// (exit 2), a directory or file that cannot be created is a failed write (1).
+pub(crate) fn create_failure(e: output::CreateError) -> Failure {
+    match e {
+        output::CreateError::Exists(m) => input(m),
+        output::CreateError::Io(m) => failed(m),
+    }
+}
+
+/// Ctrl-C (and SIGTERM) end the process with exit code 130, the shell's
+/// convention for SIGINT; progress bars are cleared first. `launch` and
+/// `agent` and `router` install their own handlers (they stop their processes
+/// or sessions first).
+pub fn catch_interrupt(cmd: &Command) {
+    #[cfg(feature = "net")]
+    if matches!(
+        cmd,
+        Command::Launch { .. } | Command::Agent { .. } | Command::Router { .. }
+    ) {
+        return;
+    }
+    let _ = cmd;
+    let _ = ctrlc::set_handler(|| {
+        eprintln!("\ninterrupted");
+        std::process::exit(130);
+    });
+}
+
+pub(crate) fn input(message: impl Into<String>) -> Failure {
+    Failure {
+        status: None,
+        code: 2,
+        message: message.into(),
+    }
+}
+
+/// Marks a failure whose command already printed its result (with `--json`,
+/// main then prints no second JSON document).
+pub(crate) fn reported(mut f: Failure) -> Failure {
+    f.status = Some(REPORTED.into());
+    f
+}
+
+/// The status of [`reported`] failures.
+pub const REPORTED: &str = "reported";
+
+pub(crate) fn failed(message: impl Into<String>) -> Failure {
+    Failure {
+        status: None,
+        code: 1,
+        message: message.into(),
+    }
+}
+
+/// Where results go.
+pub(crate) struct Io {
+    pub out: Option<PathBuf>,
+    pub force: bool,
+    pub json: bool,
+    /// `--mcap FILE` and the scenario's text (attached to the recording).
+    pub mcap: Option<(PathBuf, String)>,
+    /// `--gif`: frames per second and steps per frame.
+    pub gif: Option<(f64, Option<usize>)>,
+}
+
+/// The text of the scenario file (the built-in paper scenario without one).
+pub(crate) fn scenario_text(path: Option<&Path>) -> String {
+    match path {
+        Some(p) => std::fs::read_to_string(p).unwrap_or_default(),
+        None => etfc::scenario::PAPER_TOML.to_string(),
+    }
+}
+
+/// Who runs the network: the simulator, or one process per agent.
+pub(crate) enum Runner {
+    Simulator,
+    #[cfg(feature = "net")]
+    Launch(crate::launch::LaunchOpts),
+}
+
+/// Applies `--drop/--delay/--fault-seed` over the scenario's `[faults]`.
+pub(crate) fn apply_faults(sc: &mut Scenario, f: &FaultArgs) -> Result<(), Failure> {
+    let fs = &mut sc.sim.faults;
+    if let Some(p) = f.drop {
+        fs.drop = p;
+    }
+    if let Some(d) = f.delay {
+        fs.delay = d;
+    }
+    if let Some(s) = f.seed {
+        fs.seed = s;
+    }
+    fs.validate()
+        .map_err(|e| input(e.to_string().replace("faults.drop", "--drop / faults.drop")))
+}
+
+pub(crate) fn load(path: Option<&Path>) -> Result<Scenario, Failure> {
+    match path {
+        None => Ok(Scenario::paper()),
+        Some(p) => Ok(Scenario::from_file(p)?),
+    }
+}
+
+/// Refuses up front what the synthesis cannot do: a model whose LMI would not
+/// fit in memory, a connected graph whose λ2 is numerically 0.
+pub(crate) fn synthesis_preflight(sc: &Scenario) -> Result<(), Failure> {
+    etfc::limits::check_synthesis(&sc.model, &sc.design)?;
+    sc.graph
+        .lambda2_lambda_n_for_synthesis(sc.design.sigma)
+        .map_err(|e| match e {
+            etfc::Error::Graph(m) => input(format!("[graph]: {m}")),
+            o => Failure::from(o),
+        })?;
+    Ok(())
+}
+
+pub(crate) fn synth(sc: &Scenario, _json: bool) -> Result<Synthesis, Failure> {
+    synthesis_preflight(sc)?;
+    let spinner = output::spinner("synthesis");
+    let r = synthesis::synthesize(&sc.model, &sc.graph, &sc.design);
+    if let Some(b) = spinner {
+        b.finish_and_clear();
+    }
+    Ok(r?)
+}
+
+/// A temporary directory removed on drop.
+#[cfg(feature = "net")]
+pub(crate) struct TempDir(pub PathBuf);
+
+#[cfg(feature = "net")]
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// The estimators of `--estimator` (none given: the scenario's list; `all`:
+/// every estimator the graph allows), checked against the graph, duplicates
+/// dropped, order kept.
+pub(crate) fn parse_estimators(
+    arg: &[EstimatorArg],
+    sc: &Scenario,
+) -> Result<Vec<EstimatorKind>, Failure> {
+    if arg.is_empty() {
+        return Ok(sc.estimators.clone());
+    }
+    let mut v = Vec::new();
+    for a in arg {
+        let kinds = match a.kind() {
+            Some(e) => vec![e],
+            None => etfc::ops::all_estimators(sc),
+        };
+        for e in kinds {
+            if e == EstimatorKind::Cle && !sc.graph.is_complete() {
+                return Err(input(
+                    "--estimator cle needs a complete graph (every agent simulates the \
+                     whole network); this scenario's graph is not complete",
+                ));
+            }
+            if !v.contains(&e) {
+                v.push(e);
+            }
+        }
+    }
+    Ok(v)
+}
+
+pub(crate) fn read_gains(
+    p: &Path,
+    sc: &Scenario,
+) -> Result<(Gains, Option<etfc::synthesis::Certificate>), Failure> {
+    let text = etfc::limits::read_input(p, "gains file")?;
+    let (g, cert) = Gains::from_json(&text).map_err(|e| {
+        input(format!(
+            "{}: {}",
+            p.display(),
+            etfc::text::cut_long_lines(&e.to_string(), None)
+        ))
+    })?;
+    g.validate_for(&sc.model)
+        .map_err(|e| input(format!("{}: {e}", p.display())))?;
+    Ok((g, cert))
+}

@@ -1,0 +1,605 @@
+//! `etfc simulate` (and the simulation half of `paper` and `launch`): gains,
+//! every estimator's run, the table, and the files of `--out` and `--mcap`.
+
+use super::{
+    create_failure, failed, input, load, parse_estimators, read_gains, scenario_text, synth,
+    synthesize::write_gains, EstimatorArg, EstimatorsArg, Failure, FaultArgs, Io, JsonArg, OutArgs,
+    Runner, ScenarioArg,
+};
+use crate::output::{self, CsvObserver, PlotRecorder, Progress, Tee};
+use crate::plots;
+use clap::Args;
+use etfc::estimator::EstimatorKind;
+use etfc::gains::Gains;
+use etfc::metrics::Metrics;
+use etfc::scenario::Scenario;
+use etfc::simulation::simulate;
+use etfc::synthesis::{self, Synthesis};
+use serde_json::json;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Arguments of `etfc simulate`.
+#[derive(Args, Debug)]
+#[command(mut_arg("out", |a| a.help("Write CSV time series, results.json and figures into this directory")))]
+pub struct SimulateArgs {
+    #[command(flatten)]
+    pub scenario: ScenarioArg,
+    /// Gains file (docs/method.md §8 JSON) from any tool; default: synthesize first.
+    #[arg(long)]
+    pub gains: Option<PathBuf>,
+    #[command(flatten)]
+    pub estimator: EstimatorsArg,
+    #[command(flatten)]
+    pub out: OutArgs,
+    #[command(flatten)]
+    pub record: RecordArgs,
+    #[command(flatten)]
+    pub json: JsonArg,
+    #[command(flatten)]
+    pub faults: FaultArgs,
+}
+
+/// What is recorded besides `--out`: an MCAP file, an animated GIF.
+#[derive(Args, Debug, Clone)]
+pub struct RecordArgs {
+    /// Record the run as an MCAP file (Foxglove: poses, references, trigger
+    /// events, formation errors; docs/visualize.md).
+    #[arg(long, value_name = "FILE")]
+    pub mcap: Option<PathBuf>,
+    /// With --out: also write formation.gif (the formation moving, trigger
+    /// events flashing).
+    #[arg(long)]
+    pub gif: bool,
+    /// Frames per second of formation.gif.
+    #[arg(long, value_name = "FPS", default_value_t = 10.0, requires = "gif")]
+    pub gif_fps: f64,
+    /// Simulation steps per frame of formation.gif (default: real time at --gif-fps).
+    #[arg(long, value_name = "STEPS", requires = "gif")]
+    pub gif_step: Option<usize>,
+}
+
+impl RecordArgs {
+    /// `--gif`: frames per second and steps per frame.
+    pub fn gif(&self) -> Option<(f64, Option<usize>)> {
+        self.gif.then_some((self.gif_fps, self.gif_step))
+    }
+}
+
+impl SimulateArgs {
+    /// Runs `etfc simulate`.
+    pub fn run(self) -> Result<(), Failure> {
+        let SimulateArgs {
+            scenario,
+            gains,
+            estimator,
+            out: OutArgs { out, force },
+            record,
+            json: JsonArg { json },
+            faults,
+        } = self;
+        let mut sc = load(scenario.path())?;
+        super::apply_faults(&mut sc, &faults)?;
+        let io = Io {
+            out,
+            force,
+            json,
+            gif: record.gif(),
+            mcap: record.mcap.map(|p| (p, scenario_text(scenario.path()))),
+        };
+        cmd_simulate(
+            sc,
+            gains.as_deref(),
+            &estimator.estimator,
+            io,
+            false,
+            &Runner::Simulator,
+        )
+    }
+}
+
+pub(crate) fn cmd_simulate(
+    sc: Scenario,
+    gains_file: Option<&Path>,
+    estimator: &[EstimatorArg],
+    io: Io,
+    paper: bool,
+    runner: &Runner,
+) -> Result<(), Failure> {
+    let Io {
+        out,
+        force,
+        json,
+        mcap,
+        gif,
+    } = io;
+    let started = Instant::now();
+    let estimators = parse_estimators(estimator, &sc)?;
+    let n = sc.graph.n();
+    let ny = sc.model.ny();
+    if out.is_some() {
+        check_recording(&sc)?;
+    }
+    if let Some(dir) = &out {
+        if dir.exists() && !dir.is_dir() {
+            return Err(input(format!(
+                "--out {}: exists and is not a directory",
+                dir.display()
+            )));
+        }
+        let mut names: Vec<String> = estimators
+            .iter()
+            .map(|e| format!("{}.csv", e.name()))
+            .collect();
+        names.push("results.json".into());
+        for f in ["spatial", "formation_error", "paths"] {
+            names.push(format!("{f}.png"));
+            names.push(format!("{f}.svg"));
+        }
+        if gains_file.is_none() {
+            names.push("gains.json".into());
+        }
+        if gif.is_some() {
+            names.push("formation.gif".into());
+        }
+        output::ensure_writable(dir, &names, force).map_err(input)?;
+    }
+    if let Some((fps, step)) = gif {
+        if out.is_none() {
+            return Err(input(
+                "--gif needs --out DIR (formation.gif is written there)",
+            ));
+        }
+        if !(fps.is_finite() && fps > 0.0 && fps <= 100.0) {
+            return Err(input(format!(
+                "--gif-fps {fps}: give frames per second in (0, 100]"
+            )));
+        }
+        if step == Some(0) {
+            return Err(input("--gif-step 0: give at least 1 step per frame"));
+        }
+    }
+    if let Some((p, _)) = &mcap {
+        if p.exists() && !force {
+            return Err(input(format!(
+                "--mcap: {} exists; not overwriting it (pass --force to replace it)",
+                p.display()
+            )));
+        }
+    }
+    // Gains: from a file (any tool), or synthesized now.
+    let (gains, synthesis) = match gains_file {
+        Some(p) => {
+            let (g, cert) = read_gains(p, &sc)?;
+            gains_cover_scenario(p, &g, cert.as_ref(), &sc, force)?;
+            (g, None)
+        }
+        None => {
+            let s = synth(&sc, json)?;
+            (s.gains.clone(), Some(s))
+        }
+    };
+    let mut recording = match &mcap {
+        Some((p, text)) => Some(open_recording(
+            p,
+            text,
+            force,
+            &sc,
+            &gains,
+            synthesis.as_ref(),
+        )?),
+        None => None,
+    };
+    if !json {
+        if paper {
+            println!(
+                "etfc paper — the paper's scenario (docs/method.md §7): {} agents, complete graph, dynamic \
+                 unicycles, σ = {}, T = {} s",
+                n, sc.design.sigma, sc.sim.t_final
+            );
+        }
+        match &synthesis {
+            Some(s) => output::print_synthesis(s),
+            None => println!(
+                "gains from {} (γ = {})",
+                gains_file.unwrap().display(),
+                gains.gamma
+            ),
+        }
+        println!();
+    }
+    // Agents read the gains from a file: the given one, or the synthesized ones
+    // written to a temporary directory.
+    #[cfg(feature = "net")]
+    let _tmp;
+    #[cfg(feature = "net")]
+    let gains_path: PathBuf = match (runner, gains_file, &synthesis) {
+        (Runner::Launch(_), None, Some(s)) => {
+            let dir = std::env::temp_dir().join(format!(
+                "etfc-launch-{}-{}",
+                std::process::id(),
+                started.elapsed().as_nanos()
+            ));
+            std::fs::create_dir_all(&dir)
+                .map_err(|e| failed(format!("creating {}: {e}", dir.display())))?;
+            _tmp = super::TempDir(dir.clone());
+            let p = dir.join("gains.json");
+            write_gains(&p, s, true)?;
+            p
+        }
+        (_, Some(p), _) => p.to_path_buf(),
+        _ => PathBuf::new(),
+    };
+    #[cfg_attr(not(feature = "net"), allow(unused_mut))]
+    let mut network: Vec<(EstimatorKind, serde_json::Value)> = Vec::new();
+    let mut results: Vec<Metrics> = Vec::new();
+    let mut records = Vec::new();
+    let mut written: Vec<PathBuf> = Vec::new();
+    // The agents drawn in figures: all of them, or a few spread over the formation.
+    let drawn = crate::select::spread_agents(&sc.sim.references, output::PLOT_AGENTS);
+    let gif_agents = crate::select::spread_agents(&sc.sim.references, crate::animation::GIF_AGENTS);
+    let mut gif_runs = Vec::new();
+    for &e in &estimators {
+        let steps = sc.sim.steps(sc.model.ts);
+        let mut rec = PlotRecorder::with_agents(ny, drawn.clone());
+        let mut prog = Progress::new(e.name(), steps, steps * n);
+        let csv_path = out
+            .as_ref()
+            .map(|dir| dir.join(format!("{}.csv", e.name())));
+        let mut csv = match &csv_path {
+            Some(p) => Some(CsvObserver::new(p, force).map_err(create_failure)?),
+            None => None,
+        };
+        let mut watch = output::ThetaWatch::default();
+        let mut gif_rec = gif.map(|(fps, step)| {
+            let ts = sc.model.ts;
+            let step = step.unwrap_or(((1.0 / (fps * ts)).round() as usize).max(1));
+            let flash = ((crate::mcap::FLASH_SECONDS / ts).round() as usize).max(step);
+            crate::animation::GifRecorder::new(e, gif_agents.clone(), ny, step, flash)
+        });
+        let m = {
+            let mut obs: Vec<&mut dyn etfc::metrics::Observer> = vec![&mut prog, &mut watch];
+            if out.is_some() {
+                obs.push(&mut rec);
+            }
+            if let Some(c) = csv.as_mut() {
+                obs.push(c);
+            }
+            let mut mcap_rec = match recording.as_mut() {
+                Some(r) => Some(r.observer(e).map_err(failed)?),
+                None => None,
+            };
+            if let Some(r) = mcap_rec.as_mut() {
+                obs.push(r);
+            }
+            if let Some(g) = gif_rec.as_mut() {
+                obs.push(g);
+            }
+            let mut tee = Tee(obs);
+            match runner {
+                Runner::Simulator => {
+                    match simulate(&sc.model, &sc.graph, &gains, &sc.sim, e, &mut tee) {
+                        Ok(m) => m,
+                        Err(err) => {
+                            drop(tee);
+                            prog.finish();
+                            // No partial results: this run's files go.
+                            drop(csv);
+                            let mut gone: Vec<&PathBuf> = written.iter().collect();
+                            gone.extend(csv_path.as_ref());
+                            for p in gone {
+                                let _ = std::fs::remove_file(p);
+                            }
+                            return Err(diverged_failure(err, &watch, &sc));
+                        }
+                    }
+                }
+                #[cfg(feature = "net")]
+                Runner::Launch(o) => {
+                    let (m, reports) =
+                        crate::launch::run_network(&sc, &gains_path, e, o, &mut tee)?;
+                    network.push((e, crate::launch::network_summary(&reports)));
+                    m
+                }
+            }
+        };
+        prog.finish();
+        if let Some(c) = csv {
+            written.push(c.finish().map_err(failed)?);
+        }
+        results.push(m);
+        records.push((e, rec.rec));
+        gif_runs.extend(gif_rec);
+    }
+    if let Some(r) = recording {
+        written.push(r.finish().map_err(failed)?);
+    }
+    if let Some(dir) = &out {
+        let title = if paper {
+            "paper scenario".to_string()
+        } else {
+            sc.name.clone()
+        };
+        let figs = figures(dir, &title, &records, &sc, &drawn)?;
+        written.extend(figs);
+        if let Some((fps, _)) = gif {
+            let p = dir.join("formation.gif");
+            let refs: Vec<Vec<f64>> = gif_agents
+                .iter()
+                .map(|&i| sc.sim.references[i].clone())
+                .collect();
+            crate::animation::write_gif(&p, &gif_runs, &refs, fps)
+                .map_err(|e| failed(format!("formation.gif: {e:#}")))?;
+            written.push(p);
+        }
+        if let Some(s) = &synthesis {
+            let p = dir.join("gains.json");
+            write_gains(&p, s, force)?;
+            written.push(p);
+        }
+    }
+    let mut summary = results_json(&sc, &gains, synthesis.as_ref(), &results, paper, started);
+    if sc.sim.faults.is_active() {
+        summary["faults"] = serde_json::to_value(sc.sim.faults).expect("json");
+    }
+    for (e, v) in &network {
+        summary["estimators"][e.name()]["network"] = v.clone();
+    }
+    if let Some(dir) = &out {
+        use std::io::Write;
+        let p = dir.join("results.json");
+        let mut f = output::create(&p, force).map_err(create_failure)?;
+        f.write_all(
+            serde_json::to_string_pretty(&summary)
+                .expect("json")
+                .as_bytes(),
+        )
+        .and_then(|_| f.flush())
+        .map_err(|e| failed(format!("writing {}: {e}", p.display())))?;
+        written.push(p);
+    }
+    if json {
+        println!("{}", serde_json::to_string_pretty(&summary).expect("json"));
+    } else {
+        let f = sc.sim.faults;
+        if f.is_active() {
+            println!(
+                "faults: each message lost with probability {}, delayed {} steps (seed {})",
+                f.drop, f.delay, f.seed
+            );
+        }
+        for (e, v) in &network {
+            println!(
+                "network ({e}): {} processes over Zenoh, {} messages received, {} rejected, {} \
+                 lost by the fault model, {} late, {:.2} s",
+                v["processes"],
+                v["received"],
+                v["rejected"],
+                v["fault_dropped"],
+                v["late"],
+                v["seconds"].as_f64().unwrap_or(0.0)
+            );
+        }
+        output::print_table(&results, paper);
+        if paper {
+            println!(
+                "\nThe paper's gains came from SDPT3's answer to a feasibility problem that does not \
+                 define a unique controller;\netfc uses the `centered` objective (docs/method.md §4), so the \
+                 digits are a target: mean ‖η‖ within 5 %, events within 10 %."
+            );
+        }
+        if !written.is_empty() {
+            println!("\nwritten:");
+            for p in &written {
+                println!("  {}", p.display());
+            }
+        }
+        println!("total {:.1} ms", started.elapsed().as_secs_f64() * 1e3);
+    }
+    Ok(())
+}
+
+/// Opens the `--mcap` recording (exit 2 when the file cannot be created).
+fn open_recording<'a>(
+    path: &Path,
+    text: &'a str,
+    force: bool,
+    sc: &'a Scenario,
+    gains: &Gains,
+    synthesis: Option<&Synthesis>,
+) -> Result<crate::mcap::Recording<'a>, Failure> {
+    let info = crate::mcap::RecordingInfo {
+        graph: &sc.graph,
+        sim: &sc.sim,
+        ts: sc.model.ts,
+        ny: sc.model.ny(),
+        name: &sc.name,
+        scenario_text: text,
+        synthesis: synthesis.map(output::synthesis_json),
+        metadata: vec![
+            ("sigma".into(), sc.design.sigma.to_string()),
+            ("gamma".into(), gains.gamma.to_string()),
+        ],
+    };
+    crate::mcap::Recording::create(path, force, info).map_err(input)
+}
+
+fn results_json(
+    sc: &Scenario,
+    gains: &Gains,
+    synthesis: Option<&Synthesis>,
+    results: &[Metrics],
+    paper: bool,
+    started: Instant,
+) -> serde_json::Value {
+    let mut est = serde_json::Map::new();
+    for m in results {
+        let mut v = output::metrics_json(m);
+        if paper {
+            let (pe, pv, pr) = output::paper_numbers(m.estimator);
+            v["paper"] = json!({"mean_eta": pe, "events": pv, "rate": pr});
+        }
+        est.insert(m.estimator.name().into(), v);
+    }
+    json!({
+        "scenario": sc.name,
+        "agents": sc.graph.n(),
+        "gamma": gains.gamma,
+        "sigma": sc.design.sigma,
+        "synthesis": synthesis.map(output::synthesis_json),
+        "estimators": est,
+        "total_seconds": started.elapsed().as_secs_f64(),
+    })
+}
+
+/// `--out` keeps the figures' agents in memory for every step and writes every
+/// agent's outputs per step to CSV: the memory is checked against the limit
+/// up front, and a CSV over 1 GB is announced.
+fn check_recording(sc: &Scenario) -> Result<(), Failure> {
+    let steps = sc.sim.steps(sc.model.ts) as f64;
+    let n = sc.graph.n() as f64;
+    let ny = sc.model.ny() as f64;
+    let keep = n.min(output::PLOT_AGENTS as f64);
+    // t, ‖η‖, messages, then three vectors (24 B headers) of the kept agents.
+    let per_step = 20.0 + 72.0 + keep * (1.0 + 8.0 * ny + 8.0);
+    etfc::limits::check_memory(
+        &format!(
+            "--out: recording {steps} steps of {} agents for the figures",
+            keep as usize
+        ),
+        steps * per_step,
+        "shorten [simulation].t_final or simulate without --out",
+    )?;
+    // About 12 bytes per number: t, ‖η‖, messages, then ny + 2 per agent.
+    let csv = steps * (3.0 + n * (ny + 2.0)) * 12.0;
+    if csv > 1e9 {
+        eprintln!(
+            "note: the CSV time series will take about {} per estimator",
+            etfc::limits::human_bytes(csv)
+        );
+    }
+    Ok(())
+}
+
+/// Checks gains from a file against the scenario before simulating: the σ
+/// they were designed for and the recheck of their certificate at the
+/// scenario's σ and λ range. What is not covered is refused (exit 2) unless
+/// `force`, which turns it into a loud warning.
+fn gains_cover_scenario(
+    p: &Path,
+    g: &Gains,
+    cert: Option<&etfc::synthesis::Certificate>,
+    sc: &Scenario,
+    force: bool,
+) -> Result<(), Failure> {
+    let mut uncovered = Vec::new();
+    if g.sigma.is_finite() && sc.design.sigma > g.sigma * (1.0 + 1e-12) {
+        uncovered.push(format!(
+            "the gains were designed for σ = {}, but the scenario triggers at σ = {}: a larger σ \
+             sends fewer messages than the guarantee allows",
+            g.sigma, sc.design.sigma
+        ));
+    }
+    if etfc::limits::check_synthesis(&sc.model, &sc.design).is_ok() {
+        let report = synthesis::recheck(&sc.model, &sc.graph, &sc.design, g, cert)
+            .map_err(|e| input(format!("{}: {e}", p.display())))?;
+        uncovered.extend(report.failures.iter().cloned());
+        for w in &report.warnings {
+            eprintln!("warning: gains from {}: {w}", p.display());
+        }
+    } else {
+        eprintln!(
+            "warning: gains from {}: not rechecked (the model's LMI is over the memory limit)",
+            p.display()
+        );
+    }
+    if uncovered.is_empty() {
+        return Ok(());
+    }
+    let list = uncovered
+        .iter()
+        .map(|u| format!("\n  - {u}"))
+        .collect::<String>();
+    if !force {
+        return Err(input(format!(
+            "gains from {} do not cover this scenario:{list}\n  synthesize for this scenario, \
+             check with `etfc verify`, or pass --force to simulate anyway",
+            p.display()
+        )));
+    }
+    eprintln!(
+        "WARNING: gains from {} do not cover this scenario (simulating anyway, --force):{list}",
+        p.display()
+    );
+    Ok(())
+}
+
+/// A simulation failure, with the first step at which θ left Θ when that
+/// happened before the divergence (the usual cause: the gains are certified
+/// only inside Θ) and what to change.
+fn diverged_failure(err: etfc::Error, watch: &output::ThetaWatch, sc: &Scenario) -> Failure {
+    let mut f = Failure::from(err);
+    if f.status.as_deref() != Some("diverged") {
+        return f;
+    }
+    f.message
+        .push_str("; the output files of this run were removed");
+    if let Some((k, t, count)) = watch.first {
+        f.message = f
+            .message
+            .replace(" (check the gains with `etfc verify`)", "");
+        f.message.push_str(&format!(
+            "\n  cause: θ left Θ first at step {k} (t = {t:.4} s) and was outside Θ at {count} of \
+             the {} steps before the divergence; the gains are certified only for θ in Θ, so \
+             `etfc verify` cannot see this\n  fix: smaller references or initial states, \
+             [simulation].controller = \"clamp\" (the scenario has \"{}\"), or a wider Θ \
+             ([agent].theta_range of the unicycle, theta_min/theta_max of an lpv agent)",
+            watch.steps,
+            match sc.sim.controller {
+                etfc::model::Scheduling::Clamp => "clamp",
+                etfc::model::Scheduling::Extrapolate => "extrapolate",
+            }
+        ));
+    }
+    f
+}
+
+/// Figures of the runs (PNG + SVG): spatial response, formation error with
+/// trigger events, and paths in the plane with the target formation.
+fn figures(
+    dir: &Path,
+    title: &str,
+    records: &[(EstimatorKind, etfc::metrics::Recorder)],
+    sc: &Scenario,
+    agents: &[usize],
+) -> Result<Vec<PathBuf>, Failure> {
+    let runs: Vec<plots::Run<'_>> = records
+        .iter()
+        .map(|(e, r)| plots::Run {
+            estimator: *e,
+            record: r,
+        })
+        .collect();
+    let references: Vec<Vec<f64>> = agents
+        .iter()
+        .map(|&i| sc.sim.references[i].clone())
+        .collect();
+    let mut edges = Vec::new();
+    for (a, &i) in agents.iter().enumerate() {
+        for (j, _) in sc.graph.neighbors(i) {
+            if let Some(b) = agents.iter().position(|&x| x == j) {
+                if a < b {
+                    edges.push((a, b));
+                }
+            }
+        }
+    }
+    let drawn = plots::Drawn {
+        agents,
+        total: sc.graph.n(),
+        references: &references,
+        edges: &edges,
+    };
+    plots::write_simulation_figures(dir, title, &runs, &drawn)
+        .map_err(|e| failed(format!("figures: {e:#}")))
+}

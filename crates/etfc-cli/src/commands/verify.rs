@@ -1,0 +1,112 @@
+//! `etfc verify`: check gains from any tool against the paper's guarantees.
+
+use super::{failed, input, load, read_gains, reported, synth, Failure, JsonArg, ScenarioArg};
+use crate::output;
+use clap::Args;
+use std::path::{Path, PathBuf};
+
+/// Arguments of `etfc verify`.
+#[derive(Args, Debug)]
+pub struct VerifyArgs {
+    #[command(flatten)]
+    pub scenario: ScenarioArg,
+    /// Gains file (docs/method.md §8 JSON); default: synthesize first.
+    #[arg(long)]
+    pub gains: Option<PathBuf>,
+    /// Seed of the random signals of the ℓ2 simulation test.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Number of ℓ2 simulation runs (at least 1).
+    #[arg(long, default_value_t = 6)]
+    pub runs: usize,
+    #[command(flatten)]
+    pub json: JsonArg,
+}
+
+impl VerifyArgs {
+    /// Runs `etfc verify`.
+    pub fn run(self) -> Result<(), Failure> {
+        if self.runs == 0 {
+            return Err(input(
+                "--runs 0: the ℓ2 simulation test needs at least one run (a check on zero \
+                 runs would pass vacuously)",
+            ));
+        }
+        cmd_verify(
+            self.scenario.path(),
+            self.gains.as_deref(),
+            self.seed,
+            self.runs,
+            self.json.json,
+        )
+    }
+}
+
+fn cmd_verify(
+    scenario: Option<&Path>,
+    gains_file: Option<&Path>,
+    seed: u64,
+    runs: usize,
+    json: bool,
+) -> Result<(), Failure> {
+    let sc = load(scenario)?;
+    let (gains, cert) = match gains_file {
+        Some(p) => read_gains(p, &sc)?,
+        None => {
+            let s = synth(&sc, json)?;
+            (s.gains, Some(s.certificate))
+        }
+    };
+    let opts = etfc::verify::VerifyOptions {
+        seed,
+        l2_runs: runs,
+        ..Default::default()
+    };
+    // The gains-only certificate solves an LMI of the synthesis's size.
+    etfc::limits::check_synthesis(&sc.model, &sc.design)?;
+    let spinner = output::spinner("verify");
+    let report = etfc::verify::verify(
+        &sc.model,
+        &sc.graph,
+        &sc.design,
+        &gains,
+        cert.as_ref(),
+        &opts,
+    );
+    if let Some(b) = spinner {
+        b.finish_and_clear();
+    }
+    let report = report?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&report).expect("json"));
+    } else {
+        println!(
+            "verify `{}`: gains claim γ = {:.6}; the gains-only certificate proves γ = {:.6}",
+            sc.name, report.gamma_claimed, report.gamma_certified
+        );
+        for it in &report.items {
+            println!(
+                "  {} {:<27} [{}] {}",
+                if it.passed { "PASS" } else { "FAIL" },
+                it.name,
+                it.scope.words(),
+                it.detail
+            );
+        }
+        println!(
+            "{}",
+            if report.passed {
+                "all checks passed"
+            } else {
+                "SOME CHECKS FAILED"
+            }
+        );
+    }
+    if report.passed {
+        Ok(())
+    } else {
+        Err(reported(failed(
+            "verification failed (see the FAIL items above)",
+        )))
+    }
+}
