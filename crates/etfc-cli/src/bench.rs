@@ -21,11 +21,7 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 fn io_fail(message: String) -> Failure {
-    Failure {
-        status: None,
-        code: 1,
-        message,
-    }
+    Failure::failed(message)
 }
 
 fn fail(e: etfc::Error) -> Failure {

@@ -14,11 +14,13 @@
 
 use crate::commands::Failure;
 use crate::net::{AgentReport, Mode};
+use crate::net_error::NetFault;
 use etfc::agent::StepRecord;
 use etfc::estimator::EstimatorKind;
 use etfc::metrics::{Metrics, Observer};
 use etfc::scenario::Scenario;
 use etfc::simulation::Assembler;
+use serde::Deserialize;
 use serde_json::json;
 use std::io::Read;
 use std::path::{Path, PathBuf};
@@ -79,11 +81,7 @@ impl Drop for Children {
 }
 
 fn fail(message: impl Into<String>) -> Failure {
-    Failure {
-        status: None,
-        code: 1,
-        message: message.into(),
-    }
+    Failure::failed(message)
 }
 
 /// `n` distinct free TCP ports on 127.0.0.1.
@@ -114,26 +112,39 @@ pub fn open_router(endpoint: &str) -> Result<zenoh::Session, Failure> {
         .map_err(|e| fail(format!("opening the Zenoh router on {endpoint}: {e}")))
 }
 
-/// Knock-on failures: an agent that stopped because another one did.
-fn knock_on(msg: &str) -> bool {
-    [
-        "left at step",
-        "no word from",
-        "did not arrive within",
-        "launcher went away",
-    ]
-    .iter()
-    .any(|p| msg.contains(p))
+/// What a failed supervised agent reported on its stdout (the JSON error
+/// document of `main`): its fault and the step, when it named them.
+#[derive(Debug, Default, Deserialize)]
+struct AgentError {
+    #[serde(default)]
+    error: AgentErrorBody,
 }
 
-/// The step a failure message names ("… at step K …"), if any.
-fn step_of(msg: &str) -> Option<u64> {
-    let i = msg.find("at step ")?;
-    msg[i + 8..]
-        .split(|c: char| !c.is_ascii_digit())
-        .next()?
-        .parse()
-        .ok()
+#[derive(Debug, Default, Deserialize)]
+struct AgentErrorBody {
+    /// The fault word; `None` for a failure that is not a network fault.
+    #[serde(default, deserialize_with = "fault_or_none")]
+    status: Option<NetFault>,
+    #[serde(default)]
+    step: Option<u64>,
+}
+
+/// A network fault word, or `None` for any other status (`bad-input`, …).
+fn fault_or_none<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Option<NetFault>, D::Error> {
+    let v = serde_json::Value::deserialize(d)?;
+    Ok(serde_json::from_value(v).ok())
+}
+
+impl AgentError {
+    /// Parses an agent's stdout (empty or not JSON: no fault, no step).
+    fn of(stdout: &str) -> AgentError {
+        serde_json::from_str(stdout).unwrap_or_default()
+    }
+
+    /// Whether the agent stopped because another one did.
+    fn knock_on(&self) -> bool {
+        self.error.status.is_some_and(NetFault::is_knock_on)
+    }
 }
 
 /// The first real cause among the failed agents (in the order they exited):
@@ -160,11 +171,11 @@ fn first_cause(
         .iter()
         .enumerate()
         .min_by_key(|&(order, &i)| {
-            let m = last(i);
+            let reported = AgentError::of(&texts[i].0);
             let killed = status[i].as_ref().is_some_and(|s| s.code().is_none());
             (
-                knock_on(&m) && !killed,
-                step_of(&m).unwrap_or(u64::MAX),
+                reported.knock_on() && !killed,
+                reported.error.step.unwrap_or(u64::MAX),
                 order,
             )
         })
@@ -173,22 +184,18 @@ fn first_cause(
     let tail: Vec<&str> = texts[pick].1.trim().lines().rev().take(5).collect();
     let tail: Vec<&str> = tail.into_iter().rev().collect();
     let others = failed.len() - 1;
-    Failure {
-        status: None,
-        code: 1,
-        message: format!(
-            "agent {} failed ({}): {}{}\n  its stderr (last lines):\n    {}",
-            pick + 1,
-            status[pick].as_ref().expect("exited"),
-            last(pick),
-            if others > 0 {
-                format!(" ({others} other agents stopped after it)")
-            } else {
-                String::new()
-            },
-            tail.join("\n    ")
-        ),
-    }
+    Failure::failed(format!(
+        "agent {} failed ({}): {}{}\n  its stderr (last lines):\n    {}",
+        pick + 1,
+        status[pick].as_ref().expect("exited"),
+        last(pick),
+        if others > 0 {
+            format!(" ({others} other agents stopped after it)")
+        } else {
+            String::new()
+        },
+        tail.join("\n    ")
+    ))
 }
 
 /// What the network reported besides the metrics (message counts).
@@ -220,14 +227,10 @@ pub fn run_network(
 ) -> Result<(Metrics, Vec<AgentReport>), Failure> {
     let n = sc.graph.n();
     if n > MAX_PROCESSES {
-        return Err(Failure {
-            status: None,
-            code: 2,
-            message: format!(
-                "launch starts one process per agent on this machine; {n} agents is more than \
-                 the {MAX_PROCESSES} it allows (use `etfc simulate` for large networks)"
-            ),
-        });
+        return Err(Failure::input(format!(
+            "launch starts one process per agent on this machine; {n} agents is more than the \
+             {MAX_PROCESSES} it allows (use `etfc simulate` for large networks)"
+        )));
     }
     catch_interrupts();
     let exe = std::env::current_exe().map_err(|e| fail(format!("finding etfc itself: {e}")))?;
@@ -304,11 +307,7 @@ pub fn run_network(
     let mut grace: Option<Instant> = None;
     while status.iter().any(|s| s.is_none()) {
         if INTERRUPTED.load(Ordering::SeqCst) {
-            return Err(Failure {
-                status: None,
-                code: 130,
-                message: "interrupted: stopped every agent".into(),
-            });
+            return Err(Failure::interrupted("interrupted: stopped every agent"));
         }
         for (i, c) in children.0.iter_mut().enumerate() {
             if status[i].is_none() {
@@ -327,11 +326,7 @@ pub fn run_network(
             grace = Some(Instant::now() + Duration::from_millis(300));
         }
         if INTERRUPTED.load(Ordering::SeqCst) {
-            return Err(Failure {
-                status: None,
-                code: 130,
-                message: "interrupted: stopped every agent".into(),
-            });
+            return Err(Failure::interrupted("interrupted: stopped every agent"));
         }
         if grace.is_some_and(|g| Instant::now() > g) {
             break;
@@ -351,11 +346,7 @@ pub fn run_network(
         .map(|(o, e)| (o.join().unwrap_or_default(), e.join().unwrap_or_default()))
         .collect();
     if INTERRUPTED.load(Ordering::SeqCst) {
-        return Err(Failure {
-            status: None,
-            code: 130,
-            message: "interrupted: stopped every agent".into(),
-        });
+        return Err(Failure::interrupted("interrupted: stopped every agent"));
     }
     let failed: Vec<usize> = exit_order
         .iter()

@@ -14,6 +14,7 @@ mod launch;
 mod mcap;
 #[cfg(feature = "net")]
 mod net;
+mod net_error;
 mod output;
 mod plots;
 #[cfg(feature = "net")]
@@ -114,19 +115,25 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {}", e.message);
-            if json && e.status.as_deref() != Some(commands::REPORTED) {
-                let status = e
-                    .status
-                    .clone()
-                    .unwrap_or_else(|| if e.code == 2 { "bad-input" } else { "failed" }.into());
-                let v = serde_json::json!({
-                    "status": status,
-                    "error": {"message": e.message, "status": status},
-                    "exit_code": e.code,
-                });
-                println!("{}", serde_json::to_string_pretty(&v).expect("json"));
+            if json && !e.reported {
+                println!("{}", error_json(&e));
             }
-            ExitCode::from(e.code)
+            ExitCode::from(e.exit_code())
         }
     }
+}
+
+/// The JSON document of a failure (`--json`, and a supervised agent's stdout):
+/// `{"status", "error": {"message", "status"[, "step"]}, "exit_code"}`.
+fn error_json(e: &commands::Failure) -> String {
+    let mut error = serde_json::json!({"message": e.message, "status": e.status()});
+    if let Some(k) = e.step {
+        error["step"] = k.into();
+    }
+    let v = serde_json::json!({
+        "status": e.status(),
+        "error": error,
+        "exit_code": e.exit_code(),
+    });
+    serde_json::to_string_pretty(&v).expect("json")
 }

@@ -27,6 +27,7 @@
 //! their own key and stop with an error.
 
 use crate::commands::Failure;
+use crate::net_error::{NetError, NetFault};
 use crate::protocol::{self, Auth, Frame, Kind, Reject};
 use etfc::agent::{Agent, Message, StepRecord};
 use etfc::estimator::EstimatorKind;
@@ -158,19 +159,11 @@ pub struct AgentReport {
 }
 
 fn fail(message: impl Into<String>) -> Failure {
-    Failure {
-        status: None,
-        code: 1,
-        message: message.into(),
-    }
+    Failure::failed(message)
 }
 
 fn input(message: impl Into<String>) -> Failure {
-    Failure {
-        status: None,
-        code: 2,
-        message: message.into(),
-    }
+    Failure::input(message)
 }
 
 fn zerr(what: &str, e: zenoh::Error) -> Failure {
@@ -206,14 +199,10 @@ pub fn check_endpoint(option: &str, ep: &str) -> Result<(), Failure> {
     if ok {
         return Ok(());
     }
-    Err(Failure {
-        status: None,
-        code: 2,
-        message: format!(
-            "{option} {}: expected a TCP endpoint tcp/HOST:PORT, e.g. tcp/127.0.0.1:7447",
-            etfc::text::escape(ep)
-        ),
-    })
+    Err(Failure::input(format!(
+        "{option} {}: expected a TCP endpoint tcp/HOST:PORT, e.g. tcp/127.0.0.1:7447",
+        etfc::text::escape(ep)
+    )))
 }
 
 /// Whether an endpoint's address is on loopback (`tcp/127.x.y.z:p`,
@@ -661,11 +650,7 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
                             put(&hello_pub, frame(Kind::Hello, 0, 0, 0, vec![me_nonce]))?;
                             std::thread::sleep(Duration::from_millis(50));
                         }
-                        return Err(input(format!(
-                            "two agents run with --id {}: another process on this network uses \
-                             the same id",
-                            a.id + 1
-                        )));
+                        return Err(NetError::DuplicateId { id: a.id + 1 }.into());
                     }
                     continue;
                 }
@@ -720,7 +705,8 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
                 a.timeout,
                 ep.listen,
                 ep.connect
-            )));
+            ))
+            .with_net(NetFault::Unreachable));
         }
     }
 
@@ -785,11 +771,10 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
                     round = round
                         .checked_add(1)
                         .filter(|r| *r as usize <= n)
-                        .ok_or_else(|| {
-                            fail(format!(
-                                "agent {}: more than {n} trigger rounds at step {k}",
-                                a.id + 1
-                            ))
+                        .ok_or_else(|| NetError::TooManyRounds {
+                            agent: a.id + 1,
+                            rounds: n,
+                            step: k,
                         })?;
                 }
             }
@@ -1054,13 +1039,12 @@ impl Net {
                     if !self.done[j] && !self.finished && j != self.id {
                         self.report.left.push((j + 1, self.step));
                         if self.report.mode == Mode::Lockstep && self.step < self.steps {
-                            return Err(fail(format!(
-                                "agent {}: agent {} left at step {}; a lockstep run cannot \
-                                 continue without it",
-                                self.id + 1,
-                                j + 1,
-                                self.step
-                            )));
+                            return Err(NetError::PeerLeft {
+                                agent: self.id + 1,
+                                peer: j + 1,
+                                step: self.step,
+                            }
+                            .into());
                         }
                         self.done[j] = true;
                     }
@@ -1074,7 +1058,7 @@ impl Net {
     /// After the last step: departures are no longer errors.
     fn finishing(&mut self, ev: Event, agent: &Agent<'_>, mode: Mode) -> Result<(), Failure> {
         match self.handle(ev, agent) {
-            Err(e) if mode == Mode::Lockstep && e.message.contains("left") => Ok(()),
+            Err(e) if mode == Mode::Lockstep && e.net == Some(NetFault::PeerLeft) => Ok(()),
             Err(e) => Err(e),
             Ok(_) => Ok(()),
         }
@@ -1131,13 +1115,14 @@ impl Net {
                         .filter(|&j| st.is_none_or(|s| s[j].is_none()))
                         .map(|j| (j + 1).to_string())
                         .collect();
-                    return Err(fail(format!(
-                        "agent {} (coordinator): no word from agents {} for {:.0} s at step {k}, \
-                         round {round}: stopped (lockstep)",
-                        self.id + 1,
-                        ids_list(&missing),
-                        timeout.as_secs_f64()
-                    )));
+                    return Err(NetError::AgentsSilent {
+                        agent: self.id + 1,
+                        missing: ids_list(&missing),
+                        seconds: timeout.as_secs_f64(),
+                        step: k,
+                        round,
+                    }
+                    .into());
                 }
             }
         }
@@ -1161,12 +1146,13 @@ impl Net {
                     self.handle(ev, agent)?;
                 }
                 None => {
-                    return Err(fail(format!(
-                        "agent {}: no word from the coordinator (agent 1) for {:.0} s at step \
-                         {k}, round {round}: stopped (lockstep)",
-                        self.id + 1,
-                        timeout.as_secs_f64()
-                    )))
+                    return Err(NetError::CoordinatorSilent {
+                        agent: self.id + 1,
+                        seconds: timeout.as_secs_f64(),
+                        step: k,
+                        round,
+                    }
+                    .into())
                 }
             }
         }
@@ -1204,13 +1190,14 @@ impl Net {
                         .filter(|&&j| !have.is_some_and(|v| v.iter().any(|m| m.sender == j)))
                         .map(|j| (j + 1).to_string())
                         .collect();
-                    return Err(fail(format!(
-                        "agent {}: the messages of agents {} (step {k}, round {round}) did not \
-                         arrive within {:.0} s: stopped (lockstep)",
-                        self.id + 1,
-                        missing.join(", "),
-                        timeout.as_secs_f64()
-                    )));
+                    return Err(NetError::Late {
+                        agent: self.id + 1,
+                        missing: missing.join(", "),
+                        step: k,
+                        round,
+                        seconds: timeout.as_secs_f64(),
+                    }
+                    .into());
                 }
             }
         }
@@ -1279,7 +1266,7 @@ mod tests {
     fn a_remote_listen_needs_allow_remote() {
         let net = NetArgs::default();
         let e = config("peer", Some("tcp/0.0.0.0:7447"), &[], &net, 1.0).unwrap_err();
-        assert_eq!(e.code, 2);
+        assert_eq!(e.exit_code(), 2);
         assert!(e.message.contains("tcp/0.0.0.0:7447"), "{}", e.message);
         let ok = NetArgs {
             allow_remote: true,

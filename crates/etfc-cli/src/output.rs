@@ -4,7 +4,6 @@ use etfc::estimator::EstimatorKind;
 use etfc::metrics::{Metrics, Observer, Recorder, StepView};
 use etfc::synthesis::Synthesis;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-use serde_json::{json, Value};
 use std::fs::File;
 use std::io::{BufWriter, IsTerminal, Write};
 use std::path::{Path, PathBuf};
@@ -65,58 +64,6 @@ pub fn ensure_writable(dir: &Path, names: &[String], force: bool) -> Result<(), 
         }
     }
     Ok(())
-}
-
-/// The synthesis summary as JSON (the keys of `etfc synthesize --json`).
-pub fn synthesis_json(s: &Synthesis) -> Value {
-    let vertices: Vec<Value> = s
-        .gains
-        .vertices
-        .iter()
-        .map(|v| {
-            json!({
-                "theta": v.theta,
-                "Fx": etfc::gains::to_rows(&v.fx),
-                "Fzeta": etfc::gains::to_rows(&v.fzeta),
-            })
-        })
-        .collect();
-    json!({
-        "status": "certified",
-        "objective": s.objective.name(),
-        "gamma": s.gamma,
-        "gamma_min": s.gamma_min,
-        "decay_rate": s.decay_rate,
-        "sigma": s.gains.sigma,
-        "lambda2": s.lambda2,
-        "lambda_n": s.lambda_n,
-        "min_lmi_eigenvalue": s.check.min_lmi_eigenvalue,
-        "min_lmi_scaled_eigenvalue": s.check.min_lmi_scaled_eigenvalue,
-        "s_min_eigenvalue": s.check.s_min_eigenvalue,
-        "spectral_radius": s.check.spectral_radius,
-        "agreement_radius": s.check.agreement_radius,
-        "solve_seconds": s.solve_seconds,
-        "solver": s.solver,
-        "step": s.step,
-        "check": s.check,
-        "warnings": s.check.warnings,
-        "vertices": vertices,
-    })
-}
-
-/// One estimator's metrics as JSON.
-pub fn metrics_json(m: &Metrics) -> Value {
-    json!({
-        "mean_eta": m.mean_eta,
-        "events": m.events,
-        "rate": m.rate,
-        "steps_outside_theta": m.steps_outside_theta,
-        "l2_ratio": m.l2_ratio,
-        "steps": m.steps,
-        "agents": m.agents,
-        "events_per_agent": m.events_per_agent,
-        "wall_seconds": m.wall_seconds,
-    })
 }
 
 /// Human-readable synthesis summary.
@@ -402,13 +349,10 @@ impl Observer for Tee<'_> {
     }
 }
 
-/// The paper's Table I.
+/// The paper's Table I (kept in the library: `etfc::ops::paper_numbers`).
 pub fn paper_numbers(e: EstimatorKind) -> (f64, u64, f64) {
-    match e {
-        EstimatorKind::Zoh => (0.3852, 362, 0.1205),
-        EstimatorKind::Ole => (0.3995, 131, 0.0436),
-        EstimatorKind::Cle => (0.3923, 54, 0.0180),
-    }
+    let p = etfc::ops::paper_numbers(e);
+    (p.mean_eta, p.events, p.rate)
 }
 
 /// Prints the metrics table, with the paper's numbers beside ours when `paper`.

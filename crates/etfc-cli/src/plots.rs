@@ -76,10 +76,11 @@ impl Drawn<'_> {
 
 /// The kind of a failed sweep point from its status: `infeasible` (the synthesis
 /// found no controller), `diverged` (the closed loop blew up) or `failed`.
-pub fn failure_kind(status: &str) -> &'static str {
+pub fn failure_kind(status: etfc::sweep::PointStatus) -> &'static str {
+    use etfc::sweep::PointStatus as S;
     match status {
-        "infeasible" => "infeasible",
-        "diverged" => "diverged",
+        S::Infeasible => "infeasible",
+        S::Diverged => "diverged",
         _ => "failed",
     }
 }

@@ -22,14 +22,84 @@ use crate::Error;
 use rayon::prelude::*;
 use serde::Serialize;
 
+/// The outcome of one point of a sweep (or of one estimator's run at a loss
+/// point). Serialized as the words of the JSON and CSV files: `certified`,
+/// `ok`, `infeasible`, `solver-failure`, `limit-reached`, `check-failed`,
+/// `diverged`, `error`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+#[serde(rename_all = "kebab-case")]
+#[non_exhaustive]
+pub enum PointStatus {
+    /// σ sweep: the synthesis certified gains and every estimator ran.
+    Certified,
+    /// Loss sweep: every estimator ran.
+    Ok,
+    /// The LMI is infeasible at this σ (a proof, not a failure of the solver).
+    Infeasible,
+    /// The solver failed.
+    SolverFailure,
+    /// The solver reached a limit (iterations, time).
+    LimitReached,
+    /// The solver's answer did not pass the independent check.
+    CheckFailed,
+    /// A simulation diverged.
+    Diverged,
+    /// Any other failure (the message says which).
+    Error,
+}
+
+impl PointStatus {
+    /// The word of the JSON and CSV files.
+    pub fn name(self) -> &'static str {
+        match self {
+            PointStatus::Certified => "certified",
+            PointStatus::Ok => "ok",
+            PointStatus::Infeasible => "infeasible",
+            PointStatus::SolverFailure => "solver-failure",
+            PointStatus::LimitReached => "limit-reached",
+            PointStatus::CheckFailed => "check-failed",
+            PointStatus::Diverged => "diverged",
+            PointStatus::Error => "error",
+        }
+    }
+
+    /// The status of a point whose synthesis or simulation failed with `e`.
+    pub fn of_error(e: &Error) -> PointStatus {
+        use crate::synthesis::SynthesisFailure as F;
+        match e {
+            Error::Synthesis { failure, .. } => match failure {
+                F::Infeasible(_) => PointStatus::Infeasible,
+                F::Solver { .. } => PointStatus::SolverFailure,
+                F::Limit { .. } => PointStatus::LimitReached,
+                F::CheckFailed { .. } => PointStatus::CheckFailed,
+                #[allow(unreachable_patterns)]
+                _ => PointStatus::Error,
+            },
+            Error::Diverged(_) => PointStatus::Diverged,
+            _ => PointStatus::Error,
+        }
+    }
+
+    /// Whether the point (or run) produced a result.
+    pub fn ran(self) -> bool {
+        matches!(self, PointStatus::Certified | PointStatus::Ok)
+    }
+}
+
+impl std::fmt::Display for PointStatus {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.pad(self.name())
+    }
+}
+
 /// One σ of a sweep.
 #[derive(Debug, Clone, Serialize)]
 pub struct SweepPoint {
     /// The trigger level.
     pub sigma: f64,
-    /// `certified`, or the synthesis status (`infeasible`, `solver-failure`, …),
-    /// or `diverged`.
-    pub status: String,
+    /// [`PointStatus::Certified`], the synthesis's failure
+    /// ([`PointStatus::Infeasible`], …), or [`PointStatus::Diverged`].
+    pub status: PointStatus,
     /// The certified γ (None when the synthesis failed).
     pub gamma: Option<f64>,
     /// What went wrong, in words.
@@ -157,19 +227,13 @@ pub fn sweep(
             let mut cfg = sc.sim.clone();
             cfg.sigma = sigma;
             let point = match synthesize(&sc.model, &sc.graph, &design) {
-                Err(e) => {
-                    let status = match &e {
-                        Error::Synthesis { failure, .. } => failure.status().to_string(),
-                        _ => "error".into(),
-                    };
-                    SweepPoint {
-                        sigma,
-                        status,
-                        gamma: None,
-                        message: Some(e.to_string()),
-                        results: vec![],
-                    }
-                }
+                Err(e) => SweepPoint {
+                    sigma,
+                    status: PointStatus::of_error(&e),
+                    gamma: None,
+                    message: Some(e.to_string()),
+                    results: vec![],
+                },
                 Ok(s) => {
                     let mut results = Vec::new();
                     let mut failure = None;
@@ -177,21 +241,20 @@ pub fn sweep(
                         match simulate(&sc.model, &sc.graph, &s.gains, &cfg, e, &mut ()) {
                             Ok(m) => results.push(m),
                             Err(err) => {
-                                failure = Some(err.to_string());
+                                failure = Some(err);
                                 break;
                             }
                         }
                     }
                     SweepPoint {
                         sigma,
-                        status: if failure.is_some() {
-                            "diverged"
-                        } else {
-                            "certified"
-                        }
-                        .into(),
+                        // A simulation that fails on certified gains has diverged.
+                        status: match failure {
+                            Some(_) => PointStatus::Diverged,
+                            None => PointStatus::Certified,
+                        },
                         gamma: Some(s.gamma),
-                        message: failure,
+                        message: failure.map(|e| e.to_string()),
                         results,
                     }
                 }
@@ -207,9 +270,10 @@ pub fn sweep(
 pub struct LossPoint {
     /// The probability that one message to one neighbour is lost.
     pub drop: f64,
-    /// `ok` when every estimator ran; `diverged` when one diverged; `error` when
-    /// one failed otherwise (and none diverged).
-    pub status: String,
+    /// [`PointStatus::Ok`] when every estimator ran, [`PointStatus::Diverged`]
+    /// when one diverged, [`PointStatus::Error`] when one failed otherwise (and
+    /// none diverged).
+    pub status: PointStatus,
     /// One entry per estimator that ran, in the order given.
     pub results: Vec<Metrics>,
     /// One entry per estimator that did not finish, in the order given.
@@ -221,8 +285,9 @@ pub struct LossPoint {
 pub struct LossFailure {
     /// The estimator.
     pub estimator: EstimatorKind,
-    /// `diverged` (the closed loop blew up) or `error` (any other failure).
-    pub status: String,
+    /// [`PointStatus::Diverged`] (the closed loop blew up) or
+    /// [`PointStatus::Error`] (any other failure).
+    pub status: PointStatus,
     /// What went wrong, in words.
     pub message: String,
 }
@@ -269,24 +334,23 @@ pub fn loss_sweep(
                     Err(err) => failures.push(LossFailure {
                         estimator: e,
                         status: match err {
-                            Error::Diverged(_) => "diverged",
-                            _ => "error",
-                        }
-                        .into(),
+                            Error::Diverged(_) => PointStatus::Diverged,
+                            _ => PointStatus::Error,
+                        },
                         message: err.to_string(),
                     }),
                 }
             }
             let status = if failures.is_empty() {
-                "ok"
-            } else if failures.iter().any(|f| f.status == "diverged") {
-                "diverged"
+                PointStatus::Ok
+            } else if failures.iter().any(|f| f.status == PointStatus::Diverged) {
+                PointStatus::Diverged
             } else {
-                "error"
+                PointStatus::Error
             };
             let point = LossPoint {
                 drop,
-                status: status.into(),
+                status,
                 results,
                 failures,
             };
@@ -322,9 +386,9 @@ mod tests {
     fn infeasible_sigma_is_a_point_not_a_crash() {
         let sc = Scenario::paper();
         let pts = sweep(&sc, &[1e-3, 0.2], &[EstimatorKind::Zoh], &|| {});
-        assert_eq!(pts[0].status, "certified");
+        assert_eq!(pts[0].status, PointStatus::Certified);
         assert_eq!(pts[0].results.len(), 1);
-        assert_eq!(pts[1].status, "infeasible");
+        assert_eq!(pts[1].status, PointStatus::Infeasible);
         assert!(pts[1].gamma.is_none() && pts[1].results.is_empty());
     }
 
@@ -390,7 +454,7 @@ mod tests {
         assert_eq!((pts[0].drop, pts[1].drop), (0.0, 0.3));
         assert!(pts
             .iter()
-            .all(|p| p.status == "ok" && p.failures.is_empty()));
+            .all(|p| p.status == PointStatus::Ok && p.failures.is_empty()));
     }
 
     #[test]
@@ -402,10 +466,10 @@ mod tests {
         }
         let pts = loss_sweep(&sc, &s.gains, &[0.0, 0.2], &[EstimatorKind::Zoh], &|| {});
         for p in &pts {
-            assert_eq!(p.status, "diverged", "{p:?}");
+            assert_eq!(p.status, PointStatus::Diverged, "{p:?}");
             assert!(p.results.is_empty());
             let f = p.failure(EstimatorKind::Zoh).unwrap();
-            assert_eq!(f.status, "diverged");
+            assert_eq!(f.status, PointStatus::Diverged);
             assert!(f.message.contains("diverged"), "{}", f.message);
         }
     }

@@ -96,8 +96,10 @@ fn exit_when_stdin_closes() {
         let mut buf = [0u8; 64];
         let mut stdin = std::io::stdin();
         while matches!(stdin.read(&mut buf), Ok(n) if n > 0) {}
-        eprintln!("error: the launcher went away; agent stopped");
-        std::process::exit(3);
+        // Nobody reads this agent's output any more: it was stopped from
+        // outside, as by a signal.
+        eprintln!("error: {}", crate::net_error::NetError::LauncherGone);
+        std::process::exit(i32::from(super::EXIT_INTERRUPTED));
     });
 }
 

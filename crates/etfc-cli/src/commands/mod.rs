@@ -20,6 +20,7 @@ mod sweep;
 mod synthesize;
 mod verify;
 
+use crate::net_error::{NetError, NetFault};
 use crate::output;
 use clap::{Args, Subcommand, ValueEnum};
 use etfc::estimator::EstimatorKind;
@@ -81,6 +82,9 @@ impl Command {
             Command::Bench(a) => a.json.json,
             #[cfg(feature = "net")]
             Command::Launch(a) => a.json.json,
+            // A supervised agent tells its launcher what failed on stdout.
+            #[cfg(feature = "net")]
+            Command::Agent(a) => a.supervised,
             _ => false,
         }
     }
@@ -237,30 +241,129 @@ pub struct EstimatorsArg {
     pub estimator: Vec<EstimatorArg>,
 }
 
-/// A failed command: exit code and message.
+/// Who is at fault when a command fails, which decides its exit code.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kind {
+    /// Input the user must change (exit code 2): a malformed or missing file,
+    /// a bad option, input over a documented size limit, an existing output.
+    Input,
+    /// A computation failed on valid input (exit code 1): an infeasible LMI, a
+    /// solver failure, a failed check, a diverged run, a failing write.
+    Failed,
+    /// Stopped by Ctrl-C or SIGTERM (exit code 130, the shell's convention).
+    Interrupted,
+}
+
+/// The exit code of an interrupted command (Ctrl-C, SIGTERM).
+pub const EXIT_INTERRUPTED: u8 = 130;
+
+/// A failed command: who is at fault, a machine-readable status and the
+/// message. The one place that maps failures to exit codes is
+/// [`Failure::exit_code`].
 #[derive(Debug)]
 pub struct Failure {
-    /// A machine-readable status for `--json` (`infeasible`, …); `None`:
-    /// `bad-input` or `failed` from the code.
-    pub status: Option<String>,
-    /// 1: a computation failed; 2: bad input.
-    pub code: u8,
+    /// Who is at fault.
+    pub kind: Kind,
+    /// A machine-readable status for `--json` (`infeasible`, `diverged`,
+    /// `peer-left`, …); `None`: `bad-input`, `failed` or `interrupted` from
+    /// the kind.
+    pub status: Option<&'static str>,
+    /// The step of the run at which it failed, when there is one (the
+    /// networked runtime).
+    pub step: Option<u64>,
     /// What to print.
     pub message: String,
+    /// The command already printed its result (a table, a report): with
+    /// `--json`, `main` prints no second JSON document.
+    pub reported: bool,
+    /// What went wrong in a networked run (`agent`, `launch`).
+    pub net: Option<NetFault>,
+}
+
+impl Failure {
+    fn new(kind: Kind, message: impl Into<String>) -> Failure {
+        Failure {
+            kind,
+            status: None,
+            step: None,
+            message: message.into(),
+            reported: false,
+            net: None,
+        }
+    }
+
+    /// Bad input (exit code 2).
+    pub fn input(message: impl Into<String>) -> Failure {
+        Failure::new(Kind::Input, message)
+    }
+
+    /// A failed computation (exit code 1).
+    pub fn failed(message: impl Into<String>) -> Failure {
+        Failure::new(Kind::Failed, message)
+    }
+
+    /// An interrupted command (exit code 130).
+    pub fn interrupted(message: impl Into<String>) -> Failure {
+        Failure::new(Kind::Interrupted, message)
+    }
+
+    /// This failure as a fault of the networked runtime (its status is the
+    /// fault's word).
+    pub fn with_net(mut self, fault: NetFault) -> Failure {
+        self.net = Some(fault);
+        self.status = Some(fault.name());
+        self
+    }
+
+    /// The process exit code: 0 is success (no `Failure`), 1 a failed
+    /// computation, 2 bad input, 130 interrupted (README, "Exit codes").
+    pub fn exit_code(&self) -> u8 {
+        match self.kind {
+            Kind::Input => 2,
+            Kind::Failed => 1,
+            Kind::Interrupted => EXIT_INTERRUPTED,
+        }
+    }
+
+    /// The machine-readable status (`--json`'s `status`).
+    pub fn status(&self) -> &'static str {
+        self.status.unwrap_or(match self.kind {
+            Kind::Input => "bad-input",
+            Kind::Failed => "failed",
+            Kind::Interrupted => "interrupted",
+        })
+    }
+}
+
+impl From<NetError> for Failure {
+    fn from(e: NetError) -> Self {
+        let kind = match e.fault() {
+            NetFault::DuplicateId => Kind::Input,
+            _ => Kind::Failed,
+        };
+        Failure {
+            step: e.step(),
+            ..Failure::new(kind, e.to_string()).with_net(e.fault())
+        }
+    }
 }
 
 impl From<etfc::Error> for Failure {
     fn from(e: etfc::Error) -> Self {
         let status = match &e {
-            etfc::Error::Synthesis { failure, .. } => Some(failure.status().to_string()),
-            etfc::Error::Limit(_) => Some("over-limit".into()),
-            etfc::Error::Diverged(_) => Some("diverged".into()),
+            etfc::Error::Synthesis { failure, .. } => Some(failure.status()),
+            etfc::Error::Limit(_) => Some("over-limit"),
+            etfc::Error::Diverged(_) => Some("diverged"),
             _ => None,
+        };
+        let kind = if e.is_input_error() {
+            Kind::Input
+        } else {
+            Kind::Failed
         };
         Failure {
             status,
-            code: if e.is_input_error() { 2 } else { 1 },
-            message: e.to_string(),
+            ..Failure::new(kind, e.to_string())
         }
     }
 }
@@ -289,34 +392,30 @@ pub fn catch_interrupt(cmd: &Command) {
     let _ = cmd;
     let _ = ctrlc::set_handler(|| {
         eprintln!("\ninterrupted");
-        std::process::exit(130);
+        std::process::exit(i32::from(EXIT_INTERRUPTED));
     });
 }
 
 pub(crate) fn input(message: impl Into<String>) -> Failure {
-    Failure {
-        status: None,
-        code: 2,
-        message: message.into(),
-    }
+    Failure::input(message)
 }
 
 /// Marks a failure whose command already printed its result (with `--json`,
 /// main then prints no second JSON document).
 pub(crate) fn reported(mut f: Failure) -> Failure {
-    f.status = Some(REPORTED.into());
+    f.reported = true;
     f
 }
 
-/// The status of [`reported`] failures.
-pub const REPORTED: &str = "reported";
-
 pub(crate) fn failed(message: impl Into<String>) -> Failure {
-    Failure {
-        status: None,
-        code: 1,
-        message: message.into(),
-    }
+    Failure::failed(message)
+}
+
+/// Pretty JSON with sorted keys (serde_json's map order), as every command
+/// prints and writes it.
+pub(crate) fn pretty<T: serde::Serialize>(v: &T) -> String {
+    let v = serde_json::to_value(v).expect("serializable");
+    serde_json::to_string_pretty(&v).expect("serializable")
 }
 
 /// Where results go.
@@ -349,6 +448,11 @@ pub(crate) enum Runner {
 pub(crate) fn apply_faults(sc: &mut Scenario, f: &FaultArgs) -> Result<(), Failure> {
     let fs = &mut sc.sim.faults;
     if let Some(p) = f.drop {
+        if !(p.is_finite() && (0.0..1.0).contains(&p)) {
+            return Err(input(format!(
+                "simulation set-up: --drop / faults.drop must be a probability in [0, 1) (got {p})"
+            )));
+        }
         fs.drop = p;
     }
     if let Some(d) = f.delay {
@@ -357,8 +461,7 @@ pub(crate) fn apply_faults(sc: &mut Scenario, f: &FaultArgs) -> Result<(), Failu
     if let Some(s) = f.seed {
         fs.seed = s;
     }
-    fs.validate()
-        .map_err(|e| input(e.to_string().replace("faults.drop", "--drop / faults.drop")))
+    Ok(fs.validate()?)
 }
 
 pub(crate) fn load(path: Option<&Path>) -> Result<Scenario, Failure> {

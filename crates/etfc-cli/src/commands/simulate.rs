@@ -15,7 +15,6 @@ use etfc::metrics::Metrics;
 use etfc::scenario::Scenario;
 use etfc::simulation::simulate;
 use etfc::synthesis::{self, Synthesis};
-use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -338,28 +337,33 @@ pub(crate) fn cmd_simulate(
             written.push(p);
         }
     }
-    let mut summary = results_json(&sc, &gains, synthesis.as_ref(), &results, paper, started);
-    if sc.sim.faults.is_active() {
-        summary["faults"] = serde_json::to_value(sc.sim.faults).expect("json");
-    }
+    // The report is the library's (`etfc::ops`): results.json is what a Rust
+    // caller of `ops::run` gets.
+    let mut report = etfc::ops::report(
+        &sc,
+        &gains,
+        synthesis.as_ref(),
+        &results,
+        paper,
+        started.elapsed().as_secs_f64(),
+    );
     for (e, v) in &network {
-        summary["estimators"][e.name()]["network"] = v.clone();
+        if let Some(r) = report.estimators.get_mut(e.name()) {
+            r.network = Some(v.clone());
+        }
     }
+    let report_text = report.to_json_pretty();
     if let Some(dir) = &out {
         use std::io::Write;
         let p = dir.join("results.json");
         let mut f = output::create(&p, force).map_err(create_failure)?;
-        f.write_all(
-            serde_json::to_string_pretty(&summary)
-                .expect("json")
-                .as_bytes(),
-        )
-        .and_then(|_| f.flush())
-        .map_err(|e| failed(format!("writing {}: {e}", p.display())))?;
+        f.write_all(report_text.as_bytes())
+            .and_then(|_| f.flush())
+            .map_err(|e| failed(format!("writing {}: {e}", p.display())))?;
         written.push(p);
     }
     if json {
-        println!("{}", serde_json::to_string_pretty(&summary).expect("json"));
+        println!("{report_text}");
     } else {
         let f = sc.sim.faults;
         if f.is_active() {
@@ -415,41 +419,14 @@ fn open_recording<'a>(
         ny: sc.model.ny(),
         name: &sc.name,
         scenario_text: text,
-        synthesis: synthesis.map(output::synthesis_json),
+        synthesis: synthesis
+            .map(|s| serde_json::to_value(etfc::ops::SynthesisSummary::of(s)).expect("json")),
         metadata: vec![
             ("sigma".into(), sc.design.sigma.to_string()),
             ("gamma".into(), gains.gamma.to_string()),
         ],
     };
     crate::mcap::Recording::create(path, force, info).map_err(input)
-}
-
-fn results_json(
-    sc: &Scenario,
-    gains: &Gains,
-    synthesis: Option<&Synthesis>,
-    results: &[Metrics],
-    paper: bool,
-    started: Instant,
-) -> serde_json::Value {
-    let mut est = serde_json::Map::new();
-    for m in results {
-        let mut v = output::metrics_json(m);
-        if paper {
-            let (pe, pv, pr) = output::paper_numbers(m.estimator);
-            v["paper"] = json!({"mean_eta": pe, "events": pv, "rate": pr});
-        }
-        est.insert(m.estimator.name().into(), v);
-    }
-    json!({
-        "scenario": sc.name,
-        "agents": sc.graph.n(),
-        "gamma": gains.gamma,
-        "sigma": sc.design.sigma,
-        "synthesis": synthesis.map(output::synthesis_json),
-        "estimators": est,
-        "total_seconds": started.elapsed().as_secs_f64(),
-    })
 }
 
 /// `--out` keeps the figures' agents in memory for every step and writes every
@@ -538,8 +515,9 @@ fn gains_cover_scenario(
 /// happened before the divergence (the usual cause: the gains are certified
 /// only inside Θ) and what to change.
 fn diverged_failure(err: etfc::Error, watch: &output::ThetaWatch, sc: &Scenario) -> Failure {
+    let diverged = matches!(err, etfc::Error::Diverged(_));
     let mut f = Failure::from(err);
-    if f.status.as_deref() != Some("diverged") {
+    if !diverged {
         return f;
     }
     f.message

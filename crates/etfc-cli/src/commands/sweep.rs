@@ -159,7 +159,7 @@ fn cmd_sweep(
                         mean_eta: m.map(|m| m.mean_eta),
                         failed: match m {
                             Some(_) => None,
-                            None => Some(plots::failure_kind(&p.status)),
+                            None => Some(plots::failure_kind(p.status)),
                         },
                     }
                 })
@@ -369,8 +369,7 @@ fn cmd_loss_sweep(
                         failed: match m {
                             Some(_) => None,
                             None => Some(plots::failure_kind(
-                                p.failure(*e)
-                                    .map_or(p.status.as_str(), |f| f.status.as_str()),
+                                p.failure(*e).map_or(p.status, |f| f.status),
                             )),
                         },
                     }
@@ -409,7 +408,7 @@ fn cmd_loss_sweep(
                     "ok", m.mean_eta, m.events, m.rate, m.l2_ratio
                 ),
                 (None, f) => {
-                    let status = f.map_or("—", |f| f.status.as_str());
+                    let status = f.map_or("—", |f| f.status.name());
                     println!(
                         "{loss:>8} {name:<9} {status:>8} {:>10} {:>8} {:>8} {:>9}",
                         "—", "—", "—", "—"

@@ -1,13 +1,12 @@
 //! `etfc synthesize`: the gains of one scenario, printed and optionally written.
 
 use super::{
-    create_failure, failed, input, load, parse_objective, synth, Failure, JsonArg, ObjectiveArg,
-    OutArgs, ScenarioArg,
+    create_failure, failed, input, load, parse_objective, pretty, synth, Failure, JsonArg,
+    ObjectiveArg, OutArgs, ScenarioArg,
 };
 use crate::output;
 use clap::Args;
 use etfc::synthesis::Synthesis;
-use serde_json::json;
 use std::path::{Path, PathBuf};
 
 /// Arguments of `etfc synthesize`.
@@ -65,11 +64,9 @@ fn cmd_synthesize(
         write_gains(p, &s, force)?;
     }
     if json {
-        let mut v = output::synthesis_json(&s);
-        if let Some(p) = &out {
-            v["gains_file"] = json!(p.display().to_string());
-        }
-        println!("{}", serde_json::to_string_pretty(&v).expect("json"));
+        let mut summary = etfc::ops::SynthesisSummary::of(&s);
+        summary.gains_file = out.as_ref().map(|p| p.display().to_string());
+        println!("{}", pretty(&summary));
     } else {
         output::print_synthesis(&s);
         if let Some(p) = &out {
@@ -81,17 +78,8 @@ fn cmd_synthesize(
 
 pub(crate) fn write_gains(p: &Path, s: &Synthesis, force: bool) -> Result<(), Failure> {
     use std::io::Write;
-    let summary = json!({
-        "objective": s.objective.name(),
-        "decay_rate": s.decay_rate,
-        "gamma_min": s.gamma_min,
-        "lambda2": s.lambda2,
-        "lambda_n": s.lambda_n,
-        "min_lmi_scaled_eigenvalue": s.check.min_lmi_scaled_eigenvalue,
-        "spectral_radius": s.check.spectral_radius,
-        "agreement_radius": s.check.agreement_radius,
-    });
-    let text = s.gains.to_json(Some(&s.certificate), Some(summary));
+    // The library writes the file, so that a Rust caller writes the same one.
+    let text = etfc::ops::gains_file(s);
     let mut f = output::create(p, force).map_err(create_failure)?;
     f.write_all(text.as_bytes())
         .and_then(|_| f.flush())
