@@ -57,7 +57,6 @@ pub enum Error {
     /// Reading or writing a file failed. A missing, unreadable or malformed file
     /// is bad input (exit 2); any other I/O failure (a device error, a full
     /// disk) is a failed computation (exit 1).
-
     #[error("{path}: {source}")]
     Io {
         /// The file.
@@ -71,10 +70,17 @@ impl Error {
     /// `true` when the user's input is at fault (exit code 2), `false` when a
     /// computation failed on valid input (exit code 1).
     pub fn is_input_error(&self) -> bool {
+        // Every variant is named: a new one must be classified here.
         match self {
+            Error::Model(_)
+            | Error::Graph(_)
+            | Error::Design { .. }
+            | Error::Gains(_)
+            | Error::Scenario(_)
+            | Error::Simulation(_)
+            | Error::Limit(_) => true,
             Error::Synthesis { .. } | Error::Diverged(_) | Error::Computation(_) => false,
             Error::Io { source, .. } => io_is_input(source),
-            _ => true,
         }
     }
 

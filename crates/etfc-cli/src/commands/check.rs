@@ -85,7 +85,18 @@ fn cmd_check(scenario: Option<&Path>, json: bool) -> Result<(), Failure> {
         m.ntheta(),
         m.n_vertices()
     );
-    println!("  λ2 = {l2:.6}, λN = {ln:.6}, λN/λ2 = {:.4}", ln / l2);
+    // Sensible precision: a ring of 10⁶ agents has λ2 ≈ 4e-11, not "0.000000".
+    let ratio = ln / l2;
+    println!(
+        "  λ2 = {}, λN = {}, λN/λ2 = {}",
+        etfc::text::num(l2),
+        etfc::text::num(ln),
+        if ratio.is_finite() && ratio < 1e6 {
+            format!("{ratio:.4}")
+        } else {
+            etfc::text::sci(ratio)
+        }
+    );
     println!(
         "  stability refers to the formation-error modes λ2 … λN: the λ = 0 mode keeps {} \
          eigenvalues exactly at 1 (1ᵀL = 0: the average of ζ never changes)",

@@ -17,6 +17,11 @@ pub struct LaunchArgs {
     /// Gains file (docs/method.md §8 JSON); default: synthesize first.
     #[arg(long)]
     pub gains: Option<PathBuf>,
+    /// With --gains: simulate even when the gains do not cover the scenario
+    /// (designed for a smaller σ, or failing the recheck at its λ range); a
+    /// loud warning instead of a refusal.
+    #[arg(long, requires = "gains")]
+    pub allow_uncovered: bool,
     #[command(flatten)]
     pub estimator: EstimatorsArg,
     /// lockstep (equals `simulate` bit for bit) or realtime.
@@ -48,6 +53,7 @@ impl LaunchArgs {
         let LaunchArgs {
             scenario,
             gains,
+            allow_uncovered,
             estimator,
             mode,
             timeout,
@@ -86,6 +92,7 @@ impl LaunchArgs {
             json,
             mcap,
             gif: None,
+            allow_uncovered,
         };
         cmd_simulate(
             sc,

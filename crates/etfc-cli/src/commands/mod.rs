@@ -411,6 +411,16 @@ pub(crate) fn failed(message: impl Into<String>) -> Failure {
     Failure::failed(message)
 }
 
+/// The scenario file's word for a graph kind (`[graph].kind`).
+fn kind_word(k: etfc::graph::GraphKind) -> String {
+    use etfc::graph::GraphKind as K;
+    match k {
+        K::RandomRegular => "random-regular".into(),
+        K::KNearest => "k-nearest".into(),
+        other => format!("{other:?}").to_lowercase(),
+    }
+}
+
 /// Pretty JSON with sorted keys (serde_json's map order), as every command
 /// prints and writes it.
 pub(crate) fn pretty<T: serde::Serialize>(v: &T) -> String {
@@ -427,6 +437,8 @@ pub(crate) struct Io {
     pub mcap: Option<(PathBuf, String)>,
     /// `--gif`: frames per second and steps per frame.
     pub gif: Option<(f64, Option<usize>)>,
+    /// `--allow-uncovered`: simulate gains that do not cover the scenario.
+    pub allow_uncovered: bool,
 }
 
 /// The text of the scenario file (the built-in paper scenario without one).
@@ -478,7 +490,12 @@ pub(crate) fn synthesis_preflight(sc: &Scenario) -> Result<(), Failure> {
     sc.graph
         .lambda2_lambda_n_for_synthesis(sc.design.sigma)
         .map_err(|e| match e {
-            etfc::Error::Graph(m) => input(format!("[graph]: {m}")),
+            // Name the keys that decide λ2: the graph's kind and size.
+            etfc::Error::Graph(m) => input(format!(
+                "[graph] (kind = \"{}\", agents = {}): {m}",
+                kind_word(sc.graph.kind()),
+                sc.graph.n()
+            )),
             o => Failure::from(o),
         })?;
     Ok(())

@@ -33,6 +33,7 @@ impl PaperArgs {
                 .record
                 .mcap
                 .map(|p| (p, etfc::scenario::PAPER_TOML.to_string())),
+            allow_uncovered: false,
         };
         cmd_simulate(Scenario::paper(), None, &[], io, true, &Runner::Simulator)
     }

@@ -27,6 +27,11 @@ pub struct SimulateArgs {
     /// Gains file (docs/method.md §8 JSON) from any tool; default: synthesize first.
     #[arg(long)]
     pub gains: Option<PathBuf>,
+    /// With --gains: simulate even when the gains do not cover the scenario
+    /// (designed for a smaller σ, or failing the recheck at its λ range); a
+    /// loud warning instead of a refusal.
+    #[arg(long, requires = "gains")]
+    pub allow_uncovered: bool,
     #[command(flatten)]
     pub estimator: EstimatorsArg,
     #[command(flatten)]
@@ -71,6 +76,7 @@ impl SimulateArgs {
         let SimulateArgs {
             scenario,
             gains,
+            allow_uncovered,
             estimator,
             out: OutArgs { out, force },
             record,
@@ -85,6 +91,7 @@ impl SimulateArgs {
             json,
             gif: record.gif(),
             mcap: record.mcap.map(|p| (p, scenario_text(scenario.path()))),
+            allow_uncovered,
         };
         cmd_simulate(
             sc,
@@ -111,6 +118,7 @@ pub(crate) fn cmd_simulate(
         json,
         mcap,
         gif,
+        allow_uncovered,
     } = io;
     let started = Instant::now();
     let estimators = parse_estimators(estimator, &sc)?;
@@ -170,7 +178,7 @@ pub(crate) fn cmd_simulate(
     let (gains, synthesis) = match gains_file {
         Some(p) => {
             let (g, cert) = read_gains(p, &sc)?;
-            gains_cover_scenario(p, &g, cert.as_ref(), &sc, force)?;
+            gains_cover_scenario(p, &g, cert.as_ref(), &sc, allow_uncovered)?;
             (g, None)
         }
         None => {
@@ -295,8 +303,14 @@ pub(crate) fn cmd_simulate(
                 }
                 #[cfg(feature = "net")]
                 Runner::Launch(o) => {
-                    let (m, reports) =
-                        crate::launch::run_network(&sc, &gains_path, e, o, &mut tee)?;
+                    // The agents' steps reach the observers only once they
+                    // all finished: a spinner names the phase meanwhile.
+                    let spinner = output::spinner(&format!("{n} agent processes ({e})"));
+                    let ran = crate::launch::run_network(&sc, &gains_path, e, o, &mut tee);
+                    if let Some(b) = spinner {
+                        b.finish_and_clear();
+                    }
+                    let (m, reports) = ran?;
                     network.push((e, crate::launch::network_summary(&reports)));
                     m
                 }
@@ -461,13 +475,13 @@ fn check_recording(sc: &Scenario) -> Result<(), Failure> {
 /// Checks gains from a file against the scenario before simulating: the σ
 /// they were designed for and the recheck of their certificate at the
 /// scenario's σ and λ range. What is not covered is refused (exit 2) unless
-/// `force`, which turns it into a loud warning.
+/// `allow` (`--allow-uncovered`), which turns it into a loud warning.
 fn gains_cover_scenario(
     p: &Path,
     g: &Gains,
     cert: Option<&etfc::synthesis::Certificate>,
     sc: &Scenario,
-    force: bool,
+    allow: bool,
 ) -> Result<(), Failure> {
     let mut uncovered = Vec::new();
     if g.sigma.is_finite() && sc.design.sigma > g.sigma * (1.0 + 1e-12) {
@@ -497,15 +511,15 @@ fn gains_cover_scenario(
         .iter()
         .map(|u| format!("\n  - {u}"))
         .collect::<String>();
-    if !force {
+    if !allow {
         return Err(input(format!(
             "gains from {} do not cover this scenario:{list}\n  synthesize for this scenario, \
-             check with `etfc verify`, or pass --force to simulate anyway",
+             check with `etfc verify`, or pass --allow-uncovered to simulate anyway",
             p.display()
         )));
     }
     eprintln!(
-        "WARNING: gains from {} do not cover this scenario (simulating anyway, --force):{list}",
+        "WARNING: gains from {} do not cover this scenario (simulating anyway, --allow-uncovered):{list}",
         p.display()
     );
     Ok(())

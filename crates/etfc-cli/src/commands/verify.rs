@@ -80,9 +80,19 @@ fn cmd_verify(
     if json {
         println!("{}", serde_json::to_string_pretty(&report).expect("json"));
     } else {
+        // A certificate that was not found proves nothing: never "proves γ = NaN".
+        let proves = if report.gamma_certified.is_finite() {
+            format!(
+                "the gains-only certificate proves γ = {:.6}",
+                report.gamma_certified
+            )
+        } else {
+            "no gains-only certificate was found (no γ is proven)".to_string()
+        };
         println!(
-            "verify `{}`: gains claim γ = {:.6}; the gains-only certificate proves γ = {:.6}",
-            sc.name, report.gamma_claimed, report.gamma_certified
+            "verify `{}`: gains claim γ = {}; {proves}",
+            sc.name,
+            claimed(report.gamma_claimed)
         );
         for it in &report.items {
             println!(
@@ -108,5 +118,15 @@ fn cmd_verify(
         Err(reported(failed(
             "verification failed (see the FAIL items above)",
         )))
+    }
+}
+
+/// The claimed γ for the headline: six decimals as before, words for a
+/// missing or non-finite claim.
+fn claimed(g: f64) -> String {
+    if g.is_finite() {
+        format!("{g:.6}")
+    } else {
+        etfc::text::num(g)
     }
 }
