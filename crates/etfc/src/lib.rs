@@ -15,6 +15,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod agent;
+pub mod arrays;
 pub mod error;
 pub mod estimator;
 pub mod faults;

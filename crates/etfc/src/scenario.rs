@@ -89,6 +89,8 @@ struct RawGraph {
     kind: String,
     agents: i64,
     edges: Option<Vec<Vec<i64>>>,
+    /// The edge list as a CSV or `.npy` file: rows `i, j` or `i, j, weight`.
+    edges_file: Option<String>,
     weights: Option<Vec<f64>>,
     weight: Option<f64>,
     degree: Option<i64>,
@@ -164,8 +166,12 @@ struct RawSimulation {
     cle_heading: Option<String>,
     controller: Option<String>,
     reference: Option<Vec<Vec<f64>>>,
+    /// `reference` as a CSV or `.npy` file (one row per agent).
+    reference_file: Option<String>,
     reference_circle: Option<f64>,
     initial_state: Option<Vec<Vec<f64>>>,
+    /// `initial_state` as a CSV or `.npy` file (one row per agent).
+    initial_state_file: Option<String>,
     initial_heading: Option<Vec<f64>>,
     #[serde(default)]
     reference_change: Vec<RawReferenceChange>,
@@ -180,8 +186,10 @@ impl Default for RawSimulation {
             cle_heading: None,
             controller: None,
             reference: None,
+            reference_file: None,
             reference_circle: None,
             initial_state: None,
+            initial_state_file: None,
             initial_heading: None,
             reference_change: vec![],
         }
@@ -207,11 +215,49 @@ struct RawDisturbance {
 
 struct Ctx<'a> {
     src: &'a str,
+    /// The directory that relative array-file paths start from (the
+    /// scenario file's; `None`: the working directory).
+    base: Option<&'a std::path::Path>,
 }
 
 impl Ctx<'_> {
     fn err(&self, key: &str, msg: impl std::fmt::Display) -> Error {
         Error::Scenario(format!("{}: {key}: {msg}", self.src))
+    }
+
+    /// Reads the array file `file` of `key` (relative to [`Ctx::base`]).
+    fn array(&self, key: &str, file: &str) -> Result<crate::arrays::Array> {
+        let p = std::path::Path::new(file);
+        let p = match self.base {
+            Some(b) if p.is_relative() => b.join(p),
+            _ => p.to_path_buf(),
+        };
+        crate::arrays::read_array(&p, key).map_err(|e| match e {
+            Error::Scenario(m) => Error::Scenario(format!("{}: {m}", self.src)),
+            Error::Io { path, source } => Error::Io {
+                path: format!("{}: {key}: {path}", self.src),
+                source,
+            },
+            other => other,
+        })
+    }
+
+    /// Rows of a key given inline or as a file (not both).
+    fn rows_of(
+        &self,
+        key: &str,
+        inline: &Option<Vec<Vec<f64>>>,
+        file: &Option<String>,
+    ) -> Result<Option<Vec<Vec<f64>>>> {
+        match (inline, file) {
+            (Some(_), Some(_)) => Err(self.err(
+                &format!("{key}_file"),
+                format!("give either {key} or {key}_file, not both"),
+            )),
+            (Some(r), None) => Ok(Some(r.clone())),
+            (None, Some(f)) => Ok(Some(self.array(&format!("{key}_file"), f)?.into_rows())),
+            (None, None) => Ok(None),
+        }
     }
 }
 
@@ -549,10 +595,12 @@ fn parse_graph(ctx: &Ctx<'_>, g: &RawGraph) -> Result<Graph> {
         Error::Limit(m) => Error::Limit(format!("{}: [graph]: {m}", ctx.src)),
         other => other,
     };
-    if g.kind != "edges" && (g.edges.is_some() || g.weights.is_some()) {
+    if g.kind != "edges" && (g.edges.is_some() || g.edges_file.is_some() || g.weights.is_some()) {
         return Err(ctx.err(
             if g.edges.is_some() {
                 "[graph].edges"
+            } else if g.edges_file.is_some() {
+                "[graph].edges_file"
             } else {
                 "[graph].weights"
             },
@@ -631,11 +679,48 @@ fn parse_graph(ctx: &Ctx<'_>, g: &RawGraph) -> Result<Graph> {
                 Graph::grid(rows, cols)
             }
         }
+        "edges" if g.edges_file.is_some() => {
+            if g.edges.is_some() || g.weights.is_some() {
+                return Err(ctx.err(
+                    "[graph].edges_file",
+                    "give either edges (and weights) or edges_file, not both",
+                ));
+            }
+            let key = "[graph].edges_file";
+            let a = ctx.array(key, g.edges_file.as_deref().expect("checked"))?;
+            if a.rows > 0 && !(a.cols == 2 || a.cols == 3) {
+                return Err(ctx.err(
+                    key,
+                    format!(
+                        "has {} columns, expected i, j or i, j, weight (agents 1..N)",
+                        a.cols
+                    ),
+                ));
+            }
+            let mut list = Vec::with_capacity(a.rows);
+            for k in 0..a.rows {
+                let r = a.row(k);
+                for &v in &r[..2] {
+                    if !(v.fract() == 0.0 && v >= 1.0 && v <= g.agents as f64) {
+                        return Err(ctx.err(
+                            key,
+                            format!("edge {} names agent {v}; agents are 1..{n}", k + 1),
+                        ));
+                    }
+                }
+                let w = if a.cols == 3 { r[2] } else { 1.0 };
+                list.push((r[0] as usize - 1, r[1] as usize - 1, w));
+            }
+            drop(a);
+            Graph::from_weighted_edges(n, &list)
+        }
         "edges" => {
-            let edges = g
-                .edges
-                .as_ref()
-                .ok_or_else(|| ctx.err("[graph].edges", "missing for kind = \"edges\""))?;
+            let edges = g.edges.as_ref().ok_or_else(|| {
+                ctx.err(
+                    "[graph].edges",
+                    "missing for kind = \"edges\" (or give edges_file)",
+                )
+            })?;
             let weights = match &g.weights {
                 Some(w) if w.len() != edges.len() => {
                     return Err(ctx.err(
@@ -737,7 +822,8 @@ impl Scenario {
     /// [`crate::limits::max_input_bytes`] bytes.
     pub fn from_file(path: &std::path::Path) -> Result<Scenario> {
         let text = crate::limits::read_input(path, "scenario file")?;
-        let mut s = Scenario::from_toml_str(&text, &path.display().to_string())?;
+        let base = path.parent().filter(|_| path.as_os_str() != "-");
+        let mut s = Scenario::parse(&text, &path.display().to_string(), base)?;
         if s.name.is_empty() && path.as_os_str() == "-" {
             s.name = "stdin".into();
         } else if s.name.is_empty() {
@@ -748,9 +834,16 @@ impl Scenario {
         Ok(s)
     }
 
-    /// Parses and validates scenario text; `src` names it in errors.
+    /// Parses and validates scenario text; `src` names it in errors. Array
+    /// files it references (`reference_file`, …) are read relative to the
+    /// working directory.
     pub fn from_toml_str(text: &str, src: &str) -> Result<Scenario> {
-        let ctx = Ctx { src };
+        Scenario::parse(text, src, None)
+    }
+
+    /// [`Scenario::from_toml_str`] with array files relative to `base`.
+    fn parse(text: &str, src: &str, base: Option<&std::path::Path>) -> Result<Scenario> {
+        let ctx = Ctx { src, base };
         let raw: RawScenario = toml::from_str(text).map_err(|e| toml_error(text, src, &e))?;
         let model = parse_model(&ctx, &raw.agent)?;
         let graph = parse_graph(&ctx, &raw.graph)?;
@@ -869,12 +962,21 @@ impl Scenario {
                 }
                 Ok(())
             };
-        if let Some(r) = &s.reference {
-            check_rows("[simulation].reference", r, model.ny(), "ny")?;
-            sim.references = r.clone();
+        // A file replaces the default rows: free them first, so that the peak
+        // memory is the file's rows, not both.
+        if s.reference_file.is_some() {
+            sim.references = Vec::new();
+        }
+        if s.initial_state_file.is_some() {
+            sim.initial_state = Vec::new();
+        }
+        let reference = ctx.rows_of("[simulation].reference", &s.reference, &s.reference_file)?;
+        if let Some(r) = reference {
+            check_rows("[simulation].reference", &r, model.ny(), "ny")?;
+            sim.references = r;
         }
         if let Some(radius) = s.reference_circle {
-            if s.reference.is_some() {
+            if s.reference.is_some() || s.reference_file.is_some() {
                 return Err(ctx.err(
                     "[simulation].reference_circle",
                     "give either reference or reference_circle, not both",
@@ -901,9 +1003,14 @@ impl Scenario {
                 row[1] = radius * a.sin();
             }
         }
-        if let Some(x0) = &s.initial_state {
-            check_rows("[simulation].initial_state", x0, model.nx(), "nx")?;
-            sim.initial_state = x0.clone();
+        let initial = ctx.rows_of(
+            "[simulation].initial_state",
+            &s.initial_state,
+            &s.initial_state_file,
+        )?;
+        if let Some(x0) = initial {
+            check_rows("[simulation].initial_state", &x0, model.nx(), "nx")?;
+            sim.initial_state = x0;
         }
         if let Some(h) = &s.initial_heading {
             if h.len() != n || h.iter().any(|v| !v.is_finite()) {

@@ -95,3 +95,17 @@ pub fn assert_bad_input(o: &Output, parts: &[&str]) {
         assert!(err.contains(p), "stderr lacks {p:?}:\n{err}");
     }
 }
+
+/// `v` without the keys that end in "seconds" (wall times), recursively.
+pub fn strip_times(v: &Value) -> Value {
+    match v {
+        Value::Object(m) => Value::Object(
+            m.iter()
+                .filter(|(k, _)| !k.ends_with("seconds"))
+                .map(|(k, x)| (k.clone(), strip_times(x)))
+                .collect(),
+        ),
+        Value::Array(a) => Value::Array(a.iter().map(strip_times).collect()),
+        x => x.clone(),
+    }
+}

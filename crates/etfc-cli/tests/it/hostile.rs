@@ -1,9 +1,7 @@
 //! Huge and hostile inputs (issue 13): each ends at once, with exit code 1 or
 //! 2 and a message that says why. Every input is generated here at test time.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use serde_json::Value;
 use std::io::Write;
 use std::process::{Command, Stdio};
@@ -115,14 +113,14 @@ fn json_errors_go_to_stdout_too() {
 }
 
 #[test]
-fn gains_that_do_not_cover_the_scenario_are_refused_without_force() {
+fn gains_that_do_not_cover_the_scenario_are_refused_without_allow_uncovered() {
     let t = Tmp::new("cover");
     let g = t.path("g.json");
     assert_code(&run(["synthesize", "--out", s(&g)]), 0);
     let p = t.write("s05.toml", &paper_with("sigma = 1e-3 ", "sigma = 0.05 "));
     assert_bad_input(
         &run(["simulate", s(&p), "--gains", s(&g), "--estimator", "zoh"]),
-        &["do not cover", "σ = 0.001", "σ = 0.05", "--force"],
+        &["do not cover", "σ = 0.001", "σ = 0.05", "--allow-uncovered"],
     );
     let o = run([
         "simulate",
@@ -131,7 +129,7 @@ fn gains_that_do_not_cover_the_scenario_are_refused_without_force() {
         s(&g),
         "--estimator",
         "zoh",
-        "--force",
+        "--allow-uncovered",
     ]);
     assert_code(&o, 0);
     assert!(stderr(&o).contains("WARNING"), "{}", stderr(&o));

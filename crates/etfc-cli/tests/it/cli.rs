@@ -3,9 +3,7 @@
 //!
 //! Exit codes (main.rs): 0 success, 1 a failed computation, 2 bad input.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use serde_json::Value;
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -30,20 +28,6 @@ agents = 4
 t_final = 20.0
 reference = [[0.0], [1.0], [2.0], [3.0]]
 "#;
-
-/// `v` without the keys that end in "seconds" (wall times), recursively.
-fn strip_times(v: &Value) -> Value {
-    match v {
-        Value::Object(m) => Value::Object(
-            m.iter()
-                .filter(|(k, _)| !k.ends_with("seconds"))
-                .map(|(k, x)| (k.clone(), strip_times(x)))
-                .collect(),
-        ),
-        Value::Array(a) => Value::Array(a.iter().map(strip_times).collect()),
-        x => x.clone(),
-    }
-}
 
 #[track_caller]
 fn num(v: &Value, path: &str) -> f64 {
@@ -323,8 +307,14 @@ fn gains_that_destabilize_the_loop_are_not_bad_input() {
     let o = run(["simulate", "--gains", s(&bad), "--json"]);
     assert_code(&o, 2);
     assert!(stderr(&o).contains("do not cover"), "{}", stderr(&o));
-    // ... and with --force, simulated: the divergence is a failed computation.
-    let o = run(["simulate", "--gains", s(&bad), "--json", "--force"]);
+    // ... and with --allow-uncovered, simulated: the divergence is a failed computation.
+    let o = run([
+        "simulate",
+        "--gains",
+        s(&bad),
+        "--json",
+        "--allow-uncovered",
+    ]);
     assert_code(&o, 1);
     assert!(!stderr(&o).contains("set-up"), "{}", stderr(&o));
 }

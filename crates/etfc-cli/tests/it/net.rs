@@ -9,9 +9,7 @@
 //! it started when it ends.
 #![cfg(feature = "net")]
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};

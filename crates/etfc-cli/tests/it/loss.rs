@@ -2,9 +2,7 @@
 //! `etfc simulate`, loss changes the run, `--out` writes the files (and does not
 //! overwrite them without `--force`), and bad input exits with code 2.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use serde_json::Value;
 
 #[test]

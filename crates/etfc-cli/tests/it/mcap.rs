@@ -3,10 +3,8 @@
 //! own results), the official Python reader accepts it when it is installed,
 //! and bad paths exit with code 2 naming the option.
 
-mod common;
-
+use crate::common::*;
 use base64::Engine as _;
-use common::*;
 use serde_json::Value;
 use std::collections::BTreeMap;
 

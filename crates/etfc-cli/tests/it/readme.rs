@@ -15,9 +15,7 @@
 //! (README → binary) of every stale block and the binary's raw output, ready to
 //! paste into README.md.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use regex::Regex;
 use serde_json::Value;
 use std::sync::LazyLock;

@@ -4,9 +4,7 @@
 //! gains file of `etfc synthesize --out`. This is what lets the CLI call the
 //! ops layer instead of its own pipeline without changing any output.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use etfc::ops::{self, GainsSource};
 use etfc::scenario::Scenario;
 use serde_json::Value;
