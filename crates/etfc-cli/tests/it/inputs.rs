@@ -143,6 +143,8 @@ fn bad_array_files_name_the_key() {
 
 /// Runs etfc and returns its output with its peak resident memory in bytes
 /// (`ru_maxrss` of this child alone, from `wait4`).
+// The child is reaped by wait4 (for its rusage), not by `Child::wait`.
+#[allow(clippy::zombie_processes)]
 fn run_with_peak_rss(args: &[&str]) -> (std::process::Output, u64) {
     use std::io::Read;
     let mut child = std::process::Command::new(BIN)
