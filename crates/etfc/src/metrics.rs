@@ -7,6 +7,7 @@
 
 use crate::estimator::EstimatorKind;
 use serde::Serialize;
+use std::io::Write;
 
 /// Results of one simulation run.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -62,8 +63,32 @@ pub struct StepView<'a> {
     pub zeta_hat: &'a [f64],
 }
 
-/// Receives every step of a simulation (streaming output, recorders).
+/// The size of a run, given to [`Observer::begin`] before its first step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RunInfo {
+    /// The estimator that runs.
+    pub estimator: EstimatorKind,
+    /// Number of agents `N`.
+    pub agents: usize,
+    /// Number of steps `K` that [`Observer::step`] will see (fewer if the run fails).
+    pub steps: usize,
+    /// Output dimension `ny` (positions per agent).
+    pub ny: usize,
+}
+
+/// Receives every step of a simulation: the library's hook for streaming
+/// output ([`CsvWriter`]), bounded recorders ([`SampledRecorder`]) and
+/// progress bars.
+///
+/// The simulator calls [`Observer::begin`] once with the run's size, then
+/// [`Observer::step`] once per step `k = 0 … K−1`, in order, on the calling
+/// thread. A progress bar needs only `begin` (for `K`) and `step` (`view.k`).
+/// What an observer keeps is its own business: the simulator holds nothing
+/// for it, so memory grows with the steps only if the observer makes it grow.
 pub trait Observer {
+    /// Called once before the first step (the default ignores it).
+    fn begin(&mut self, _run: &RunInfo) {}
+
     /// Called once per step, after the trigger and before the plant update.
     fn step(&mut self, view: &StepView<'_>);
 
@@ -120,5 +145,330 @@ impl Observer for Recorder {
         self.sent.push(v.sent.to_vec());
         self.positions.push(v.positions.to_vec());
         self.headings.push(v.headings.to_vec());
+    }
+}
+
+/// What `--out` writes per step to an estimator's CSV file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Record {
+    /// No CSV time series (the summary and figures are still written).
+    None,
+    /// Only the network columns `t, eta_norm, messages`, every step.
+    Metrics,
+    /// Every agent's columns, at the steps `k` with `k mod K = 0`; `Every(1)`,
+    /// every agent at every step, is the default.
+    Every(usize),
+}
+
+impl Default for Record {
+    fn default() -> Self {
+        Record::Every(1)
+    }
+}
+
+impl Record {
+    /// The step stride of the per-agent columns (`None` without them).
+    pub fn stride(self) -> Option<usize> {
+        match self {
+            Record::Every(k) => Some(k.max(1)),
+            Record::None | Record::Metrics => None,
+        }
+    }
+
+    /// Estimated CSV bytes for `steps` steps of `agents` agents with outputs of
+    /// dimension `ny` (about 12 bytes per number).
+    pub fn estimated_bytes(self, steps: usize, agents: usize, ny: usize) -> f64 {
+        let (steps, agents, ny) = (steps as f64, agents as f64, ny as f64);
+        match self {
+            Record::None => 0.0,
+            Record::Metrics => steps * 3.0 * 12.0,
+            Record::Every(_) => {
+                let k = self.stride().unwrap_or(1) as f64;
+                let rows = (steps / k).ceil();
+                rows * (3.0 + agents * (ny + 2.0)) * 12.0
+            }
+        }
+    }
+}
+
+impl std::fmt::Display for Record {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Record::None => f.write_str("none"),
+            Record::Metrics => f.write_str("metrics"),
+            Record::Every(k) => write!(f, "every={k}"),
+        }
+    }
+}
+
+impl std::str::FromStr for Record {
+    type Err = String;
+
+    /// `none`, `metrics` or `every=K` (`K ≥ 1`).
+    fn from_str(s: &str) -> Result<Self, String> {
+        let bad = || {
+            format!(
+                "--record {}: give none, metrics or every=K with an integer K ≥ 1",
+                crate::text::escape(s)
+            )
+        };
+        match s {
+            "none" => Ok(Record::None),
+            "metrics" => Ok(Record::Metrics),
+            _ => {
+                let k: usize = s
+                    .strip_prefix("every=")
+                    .ok_or_else(bad)?
+                    .parse()
+                    .map_err(|_| bad())?;
+                if k == 0 {
+                    return Err(bad());
+                }
+                Ok(Record::Every(k))
+            }
+        }
+    }
+}
+
+/// A number for CSV: the shortest round-trip form, in scientific notation
+/// outside `[1e−4, 1e15)` so that tiny values stay short.
+pub struct CsvNum(pub f64);
+
+impl std::fmt::Display for CsvNum {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let a = self.0.abs();
+        if a == 0.0 || (1e-4..1e15).contains(&a) || !a.is_finite() {
+            write!(f, "{}", self.0)
+        } else {
+            write!(f, "{:e}", self.0)
+        }
+    }
+}
+
+/// Streams the steps of a run as CSV into `W` as they come: `t, eta_norm,
+/// messages`, then (unless [`Record::Metrics`]) per agent `p<i>_<q>` (world
+/// output), `phi<i>`, `sent<i>`.
+///
+/// Nothing is kept between steps: every value is formatted straight into `W`
+/// (give it a `BufWriter`), so memory does not grow with the number of steps.
+/// With [`Record::Every`] the per-agent columns are written at every `K`-th
+/// step only (`messages` and `sent<i>` are then those of that step).
+pub struct CsvWriter<W: Write> {
+    out: W,
+    record: Record,
+    header: bool,
+    bytes: u64,
+    error: Option<std::io::Error>,
+}
+
+impl<W: Write> CsvWriter<W> {
+    /// A writer of `record` into `out`.
+    pub fn new(out: W, record: Record) -> Self {
+        CsvWriter {
+            out,
+            record,
+            header: false,
+            bytes: 0,
+            error: None,
+        }
+    }
+
+    /// Bytes handed to `W` so far.
+    pub fn bytes_written(&self) -> u64 {
+        self.bytes
+    }
+
+    /// The writer (to inspect what it holds).
+    pub fn get_ref(&self) -> &W {
+        &self.out
+    }
+
+    /// Flushes `W` and returns it, or the first write error.
+    pub fn finish(mut self) -> std::io::Result<W> {
+        if let Some(e) = self.error.take() {
+            return Err(e);
+        }
+        self.out.flush()?;
+        Ok(self.out)
+    }
+
+    fn write_step(&mut self, v: &StepView<'_>) -> std::io::Result<()> {
+        let n = v.sent.len();
+        let ny = v.positions.len() / n.max(1);
+        let per_agent = match self.record.stride() {
+            Some(k) => v.k.is_multiple_of(k),
+            None => false,
+        };
+        let mut out = Counting {
+            inner: &mut self.out,
+            bytes: &mut self.bytes,
+        };
+        if !self.header {
+            self.header = true;
+            out.write_all(b"t,eta_norm,messages")?;
+            if self.record.stride().is_some() {
+                for i in 1..=n {
+                    for q in 1..=ny {
+                        write!(out, ",p{i}_{q}")?;
+                    }
+                    write!(out, ",phi{i},sent{i}")?;
+                }
+            }
+            out.write_all(b"\n")?;
+        }
+        if self.record.stride().is_some() && !per_agent {
+            return Ok(());
+        }
+        let msgs = v.sent.iter().filter(|s| **s).count();
+        write!(out, "{},{},{msgs}", CsvNum(v.t), CsvNum(v.eta_norm))?;
+        if per_agent {
+            for i in 0..n {
+                for q in 0..ny {
+                    write!(out, ",{}", CsvNum(v.positions[i * ny + q]))?;
+                }
+                write!(out, ",{},{}", CsvNum(v.headings[i]), u8::from(v.sent[i]))?;
+            }
+        }
+        out.write_all(b"\n")
+    }
+}
+
+/// Counts the bytes passed on to the inner writer.
+struct Counting<'a, W: Write> {
+    inner: &'a mut W,
+    bytes: &'a mut u64,
+}
+
+impl<W: Write> Write for Counting<'_, W> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let k = self.inner.write(buf)?;
+        *self.bytes += k as u64;
+        Ok(k)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.inner.flush()
+    }
+}
+
+impl<W: Write> Observer for CsvWriter<W> {
+    fn step(&mut self, v: &StepView<'_>) {
+        if self.error.is_some() || self.record == Record::None {
+            return;
+        }
+        if let Err(e) = self.write_step(v) {
+            self.error = Some(e);
+        }
+    }
+
+    fn wants_details(&self) -> bool {
+        false
+    }
+}
+
+/// Keeps a few agents' records for figures in bounded memory: every step
+/// while the run has at most `cap` steps; beyond that, pairs of samples are
+/// merged and the stride doubles, so at most `cap` samples are held however
+/// long the run.
+///
+/// A merged sample keeps the first step's time, `‖η‖`, positions and
+/// headings, the sum of the messages (so the event total is exact) and, per
+/// agent, whether it sent at any of the merged steps.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SampledRecorder {
+    /// The records (columns in the order of `agents`).
+    pub rec: Recorder,
+    /// The agents kept (0-based).
+    pub agents: Vec<usize>,
+    cap: usize,
+    stride: usize,
+    seen: usize,
+}
+
+/// The default sample bound of [`SampledRecorder`]: runs of up to this many
+/// steps are kept whole.
+pub const SAMPLED_CAP: usize = 1 << 16;
+
+impl SampledRecorder {
+    /// A recorder of `agents` (0-based) with outputs of dimension `ny`, holding
+    /// at most `cap` samples (rounded up to an even number ≥ 2).
+    pub fn new(ny: usize, agents: Vec<usize>, cap: usize) -> Self {
+        SampledRecorder {
+            rec: Recorder::new(ny),
+            agents,
+            cap: cap.max(2).next_multiple_of(2),
+            stride: 1,
+            seen: 0,
+        }
+    }
+
+    /// Steps per sample now (1 until the run exceeds the cap).
+    pub fn stride(&self) -> usize {
+        self.stride
+    }
+
+    /// Merges sample pairs: `(2i, 2i+1) → i`.
+    fn halve(&mut self) {
+        let r = &mut self.rec;
+        let m = r.t.len() / 2;
+        for i in 0..m {
+            let (a, b) = (2 * i, 2 * i + 1);
+            r.t[i] = r.t[a];
+            r.eta_norm[i] = r.eta_norm[a];
+            r.messages[i] = r.messages[a].saturating_add(r.messages[b]);
+            let sb = std::mem::take(&mut r.sent[b]);
+            let mut sa = std::mem::take(&mut r.sent[a]);
+            for (x, y) in sa.iter_mut().zip(sb) {
+                *x |= y;
+            }
+            r.sent[i] = sa;
+            r.positions.swap(i, a);
+            r.headings.swap(i, a);
+        }
+        for v in [&mut r.positions, &mut r.headings] {
+            v.truncate(m);
+        }
+        r.t.truncate(m);
+        r.eta_norm.truncate(m);
+        r.messages.truncate(m);
+        r.sent.truncate(m);
+        self.stride *= 2;
+    }
+}
+
+impl Observer for SampledRecorder {
+    fn step(&mut self, v: &StepView<'_>) {
+        let msgs = v.sent.iter().filter(|s| **s).count() as u32;
+        if self.seen.is_multiple_of(self.stride) && self.rec.t.len() == self.cap {
+            self.halve();
+        }
+        let start = self.seen.is_multiple_of(self.stride);
+        self.seen += 1;
+        let r = &mut self.rec;
+        if !start {
+            let last = r.t.len() - 1;
+            r.messages[last] = r.messages[last].saturating_add(msgs);
+            for (s, &i) in r.sent[last].iter_mut().zip(&self.agents) {
+                *s |= v.sent[i];
+            }
+            return;
+        }
+        let ny = r.ny;
+        r.t.push(v.t);
+        r.eta_norm.push(v.eta_norm);
+        r.messages.push(msgs);
+        r.sent
+            .push(self.agents.iter().map(|&i| v.sent[i]).collect());
+        r.positions.push(
+            self.agents
+                .iter()
+                .flat_map(|&i| v.positions[i * ny..(i + 1) * ny].iter().copied())
+                .collect(),
+        );
+        r.headings
+            .push(self.agents.iter().map(|&i| v.headings[i]).collect());
+    }
+
+    fn wants_details(&self) -> bool {
+        false
     }
 }

@@ -15,7 +15,7 @@ use crate::error::{Error, Result};
 use crate::estimator::EstimatorKind;
 use crate::gains::Gains;
 use crate::graph::Graph;
-use crate::metrics::{Metrics, Observer, StepView};
+use crate::metrics::{Metrics, Observer, RunInfo, StepView};
 use crate::model::LpvModel;
 use std::collections::BTreeMap;
 use std::time::Instant;
@@ -49,6 +49,12 @@ pub fn simulate_agents(
     let faults = cfg.faults;
     let kk = cfg.steps(model.ts);
     let mut asm = Assembler::new(model, graph, cfg);
+    observer.begin(&RunInfo {
+        estimator,
+        agents: n,
+        steps: kk,
+        ny: model.ny(),
+    });
     let mut delayed: BTreeMap<u64, Vec<Vec<Message>>> = BTreeMap::new();
     let mut inbox: Vec<Vec<Message>> = vec![Vec::new(); n];
     let mut records = Vec::with_capacity(n);

@@ -30,7 +30,7 @@ use crate::estimator::{CleHeading, EstimatorKind};
 use crate::faults::Faults;
 use crate::gains::Gains;
 use crate::graph::Graph;
-use crate::metrics::{Metrics, Observer, StepView};
+use crate::metrics::{Metrics, Observer, RunInfo, StepView};
 use crate::model::{LpvModel, Scheduling};
 use crate::trigger::{violated, TriggerMode};
 use rayon::prelude::*;
@@ -425,6 +425,12 @@ fn run<const NY: usize, const NX: usize, const NU: usize, const NS: usize>(
     // is the same either way, so the results do not depend on it (bit for bit).
     let parallel = n >= PARALLEL_MIN_AGENTS && rayon::current_num_threads() > 1;
     let details = observer.wants_details();
+    observer.begin(&RunInfo {
+        estimator,
+        agents: n,
+        steps: kk,
+        ny,
+    });
     const NO_ROT: (f64, f64) = (1.0, 0.0);
 
     // True states.
