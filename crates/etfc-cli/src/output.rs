@@ -1,12 +1,14 @@
 //! Files, tables and JSON of the CLI: nothing here computes anything.
 
 use etfc::estimator::EstimatorKind;
-use etfc::metrics::{Metrics, Observer, Recorder, StepView};
+use etfc::metrics::{
+    CsvWriter, Metrics, Observer, Record, Recorder, RunInfo, SampledRecorder, StepView, SAMPLED_CAP,
+};
 use etfc::synthesis::Synthesis;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use serde_json::{json, Value};
 use std::fs::File;
-use std::io::{BufWriter, IsTerminal, Write};
+use std::io::{BufWriter, IsTerminal};
 use std::path::{Path, PathBuf};
 
 /// At most this many agents are kept for figures (all of them go to the CSV).
@@ -209,42 +211,29 @@ pub fn print_synthesis(s: &Synthesis) {
 }
 
 /// Keeps the records of a few agents (at most [`PLOT_AGENTS`], spread over the
-/// formation) for figures.
+/// formation) for figures, in bounded memory ([`SampledRecorder`]: every step
+/// of runs up to [`SAMPLED_CAP`] steps, merged samples beyond).
 pub struct PlotRecorder {
-    /// The records (columns in the order of `agents`).
-    pub rec: Recorder,
-    /// The agents kept (0-based).
-    pub agents: Vec<usize>,
+    inner: SampledRecorder,
 }
 
 impl PlotRecorder {
     /// A recorder of `agents` (0-based) with outputs of dimension `ny`.
     pub fn with_agents(ny: usize, agents: Vec<usize>) -> Self {
         PlotRecorder {
-            rec: Recorder::new(ny),
-            agents,
+            inner: SampledRecorder::new(ny, agents, SAMPLED_CAP),
         }
+    }
+
+    /// The records (columns in the order of the agents given).
+    pub fn into_records(self) -> Recorder {
+        self.inner.rec
     }
 }
 
 impl Observer for PlotRecorder {
     fn step(&mut self, v: &StepView<'_>) {
-        let r = &mut self.rec;
-        let ny = r.ny;
-        r.t.push(v.t);
-        r.eta_norm.push(v.eta_norm);
-        r.messages
-            .push(v.sent.iter().filter(|s| **s).count() as u32);
-        r.sent
-            .push(self.agents.iter().map(|&i| v.sent[i]).collect());
-        r.positions.push(
-            self.agents
-                .iter()
-                .flat_map(|&i| v.positions[i * ny..(i + 1) * ny].iter().copied())
-                .collect(),
-        );
-        r.headings
-            .push(self.agents.iter().map(|&i| v.headings[i]).collect());
+        self.inner.step(v);
     }
 
     fn wants_details(&self) -> bool {
@@ -252,86 +241,39 @@ impl Observer for PlotRecorder {
     }
 }
 
-/// Streams per-step records to a CSV file: `t, eta_norm, messages`, then per
-/// agent `p<i>_<q>` (world output), `phi<i>`, `sent<i>`.
+/// Streams per-step records to a CSV file as the run goes ([`CsvWriter`]):
+/// `t, eta_norm, messages`, then per agent `p<i>_<q>` (world output),
+/// `phi<i>`, `sent<i>`, as `--record` selects.
 pub struct CsvObserver {
-    out: BufWriter<File>,
-    header: bool,
-    /// The first write error, if any.
-    pub error: Option<String>,
+    csv: CsvWriter<BufWriter<File>>,
     path: PathBuf,
 }
 
 impl CsvObserver {
-    /// Streams into `path`.
-    pub fn new(path: &Path, force: bool) -> Result<Self, CreateError> {
+    /// Streams `record` into `path`.
+    pub fn new(path: &Path, force: bool, record: Record) -> Result<Self, CreateError> {
         Ok(CsvObserver {
-            out: create(path, force)?,
-            header: false,
-            error: None,
+            csv: CsvWriter::new(create(path, force)?, record),
             path: path.to_path_buf(),
         })
     }
 
     /// Flushes; returns the first error.
-    pub fn finish(mut self) -> Result<PathBuf, String> {
-        if let Err(e) = self.out.flush() {
-            self.error.get_or_insert(e.to_string());
-        }
-        match self.error {
-            Some(e) => Err(format!("writing {}: {e}", self.path.display())),
-            None => Ok(self.path),
+    pub fn finish(self) -> Result<PathBuf, String> {
+        match self.csv.finish() {
+            Ok(_) => Ok(self.path),
+            Err(e) => Err(format!("writing {}: {e}", self.path.display())),
         }
     }
 }
 
 impl Observer for CsvObserver {
     fn step(&mut self, v: &StepView<'_>) {
-        if self.error.is_some() {
-            return;
-        }
-        let n = v.sent.len();
-        let ny = v.positions.len() / n.max(1);
-        let mut line = String::with_capacity(16 * (3 + n * (ny + 2)));
-        use std::fmt::Write as _;
-        if !self.header {
-            line.push_str("t,eta_norm,messages");
-            for i in 1..=n {
-                for q in 1..=ny {
-                    let _ = write!(line, ",p{i}_{q}");
-                }
-                let _ = write!(line, ",phi{i},sent{i}");
-            }
-            line.push('\n');
-            self.header = true;
-        }
-        let msgs = v.sent.iter().filter(|s| **s).count();
-        let _ = write!(line, "{},{},{msgs}", Num(v.t), Num(v.eta_norm));
-        for i in 0..n {
-            for q in 0..ny {
-                let _ = write!(line, ",{}", Num(v.positions[i * ny + q]));
-            }
-            let _ = write!(line, ",{},{}", Num(v.headings[i]), u8::from(v.sent[i]));
-        }
-        line.push('\n');
-        if let Err(e) = self.out.write_all(line.as_bytes()) {
-            self.error = Some(e.to_string());
-        }
+        self.csv.step(v);
     }
-}
 
-/// A number for CSV: the shortest round-trip form, in scientific notation
-/// outside `[1e−4, 1e15)` so that tiny values stay short.
-struct Num(f64);
-
-impl std::fmt::Display for Num {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let a = self.0.abs();
-        if a == 0.0 || (1e-4..1e15).contains(&a) || !a.is_finite() {
-            write!(f, "{}", self.0)
-        } else {
-            write!(f, "{:e}", self.0)
-        }
+    fn wants_details(&self) -> bool {
+        false
     }
 }
 
@@ -367,6 +309,10 @@ impl Observer for Progress {
             }
         }
     }
+
+    fn wants_details(&self) -> bool {
+        false
+    }
 }
 
 /// Records the first step at which some agent's θ lay outside Θ, and how many
@@ -380,6 +326,10 @@ pub struct ThetaWatch {
 }
 
 impl Observer for ThetaWatch {
+    fn wants_details(&self) -> bool {
+        false
+    }
+
     fn step(&mut self, v: &StepView<'_>) {
         self.steps = v.k + 1;
         if v.outside_theta {
@@ -395,10 +345,21 @@ impl Observer for ThetaWatch {
 pub struct Tee<'a>(pub Vec<&'a mut dyn Observer>);
 
 impl Observer for Tee<'_> {
+    fn begin(&mut self, run: &RunInfo) {
+        for o in self.0.iter_mut() {
+            o.begin(run);
+        }
+    }
+
     fn step(&mut self, v: &StepView<'_>) {
         for o in self.0.iter_mut() {
             o.step(v);
         }
+    }
+
+    /// The per-agent trigger terms are computed only if some observer reads them.
+    fn wants_details(&self) -> bool {
+        self.0.iter().any(|o| o.wants_details())
     }
 }
 

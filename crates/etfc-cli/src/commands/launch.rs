@@ -86,6 +86,7 @@ impl LaunchArgs {
             json,
             mcap,
             gif: None,
+            record: Default::default(),
         };
         cmd_simulate(
             sc,

@@ -328,6 +328,8 @@ pub(crate) struct Io {
     pub mcap: Option<(PathBuf, String)>,
     /// `--gif`: frames per second and steps per frame.
     pub gif: Option<(f64, Option<usize>)>,
+    /// `--record`: what each estimator's CSV under `--out` holds.
+    pub record: etfc::metrics::Record,
 }
 
 /// The text of the scenario file (the built-in paper scenario without one).

@@ -29,6 +29,7 @@ impl PaperArgs {
             force: self.force,
             json: self.json.json,
             gif: self.record.gif(),
+            record: self.record.record,
             mcap: self
                 .record
                 .mcap

@@ -11,7 +11,7 @@ use crate::plots;
 use clap::Args;
 use etfc::estimator::EstimatorKind;
 use etfc::gains::Gains;
-use etfc::metrics::Metrics;
+use etfc::metrics::{Metrics, Record, SAMPLED_CAP};
 use etfc::scenario::Scenario;
 use etfc::simulation::simulate;
 use etfc::synthesis::{self, Synthesis};
@@ -57,6 +57,11 @@ pub struct RecordArgs {
     /// Simulation steps per frame of formation.gif (default: real time at --gif-fps).
     #[arg(long, value_name = "STEPS", requires = "gif")]
     pub gif_step: Option<usize>,
+    /// With --out: what each estimator's CSV holds, written as the run goes:
+    /// `every=K` (every agent at every K-th step), `metrics` (t, ‖η‖ and
+    /// messages at every step) or `none` (no CSV).
+    #[arg(long, value_name = "WHAT", default_value = "every=1", requires = "out")]
+    pub record: Record,
 }
 
 impl RecordArgs {
@@ -85,6 +90,7 @@ impl SimulateArgs {
             force,
             json,
             gif: record.gif(),
+            record: record.record,
             mcap: record.mcap.map(|p| (p, scenario_text(scenario.path()))),
         };
         cmd_simulate(
@@ -112,13 +118,14 @@ pub(crate) fn cmd_simulate(
         json,
         mcap,
         gif,
+        record,
     } = io;
     let started = Instant::now();
     let estimators = parse_estimators(estimator, &sc)?;
     let n = sc.graph.n();
     let ny = sc.model.ny();
     if out.is_some() {
-        check_recording(&sc)?;
+        check_recording(&sc, record)?;
     }
     if let Some(dir) = &out {
         if dir.exists() && !dir.is_dir() {
@@ -129,6 +136,7 @@ pub(crate) fn cmd_simulate(
         }
         let mut names: Vec<String> = estimators
             .iter()
+            .filter(|_| record != Record::None)
             .map(|e| format!("{}.csv", e.name()))
             .collect();
         names.push("results.json".into());
@@ -245,9 +253,10 @@ pub(crate) fn cmd_simulate(
         let mut prog = Progress::new(e.name(), steps, steps * n);
         let csv_path = out
             .as_ref()
+            .filter(|_| record != Record::None)
             .map(|dir| dir.join(format!("{}.csv", e.name())));
         let mut csv = match &csv_path {
-            Some(p) => Some(CsvObserver::new(p, force).map_err(create_failure)?),
+            Some(p) => Some(CsvObserver::new(p, force, record).map_err(create_failure)?),
             None => None,
         };
         let mut watch = output::ThetaWatch::default();
@@ -308,7 +317,7 @@ pub(crate) fn cmd_simulate(
             written.push(c.finish().map_err(failed)?);
         }
         results.push(m);
-        records.push((e, rec.rec));
+        records.push((e, rec.into_records()));
         gif_runs.extend(gif_rec);
     }
     if let Some(r) = recording {
@@ -452,11 +461,11 @@ fn results_json(
     })
 }
 
-/// `--out` keeps the figures' agents in memory for every step and writes every
-/// agent's outputs per step to CSV: the memory is checked against the limit
-/// up front, and a CSV over 1 GB is announced.
-fn check_recording(sc: &Scenario) -> Result<(), Failure> {
-    let steps = sc.sim.steps(sc.model.ts) as f64;
+/// `--out` keeps the figures' agents in memory (at most [`SAMPLED_CAP`]
+/// samples) and streams the CSV that `--record` asks for: the memory is
+/// checked against the limit up front, and a CSV over 1 GB is announced.
+fn check_recording(sc: &Scenario, record: Record) -> Result<(), Failure> {
+    let steps = sc.sim.steps(sc.model.ts).min(SAMPLED_CAP) as f64;
     let n = sc.graph.n() as f64;
     let ny = sc.model.ny() as f64;
     let keep = n.min(output::PLOT_AGENTS as f64);
@@ -471,10 +480,11 @@ fn check_recording(sc: &Scenario) -> Result<(), Failure> {
         "shorten [simulation].t_final or simulate without --out",
     )?;
     // About 12 bytes per number: t, ‖η‖, messages, then ny + 2 per agent.
-    let csv = steps * (3.0 + n * (ny + 2.0)) * 12.0;
+    let csv = record.estimated_bytes(sc.sim.steps(sc.model.ts), sc.graph.n(), sc.model.ny());
     if csv > 1e9 {
         eprintln!(
-            "note: the CSV time series will take about {} per estimator",
+            "note: the CSV time series will take about {} per estimator (--record every=K or \
+             metrics writes less)",
             etfc::limits::human_bytes(csv)
         );
     }

@@ -86,6 +86,7 @@ impl SweepArgs {
                     json,
                     mcap: None,
                     gif: None,
+                    record: Default::default(),
                 };
                 cmd_loss_sweep(sc, &loss, gains.as_deref(), estimator, io)
             }
