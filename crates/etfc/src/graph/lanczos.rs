@@ -41,10 +41,11 @@
 //! values are exact and the run stops.
 //!
 //! Cost per step: one sparse product (`u32` column indices; no weights stored
-//! when all weights are equal) and two passes over `O(N)` vectors, on the calling
-//! thread (scoped threads per pass were measured slower on a shared 2-core
-//! machine). Sums use four interleaved accumulators in a fixed order, so results
-//! are deterministic.
+//! when all weights are equal), its rows in parallel chunks on rayon's pool for
+//! large `N` (the random gathers of `x` are most of the time), and two passes
+//! over `O(N)` vectors on the calling thread. Sums use four interleaved
+//! accumulators in a fixed order, so results are deterministic and do not
+//! depend on the number of threads.
 
 /// Sum of `f(i)` for `i < len` with four interleaved accumulators (fixed order).
 #[inline]
@@ -100,34 +101,58 @@ impl Laplacian {
     }
 
     /// `y = L x`; returns `xᵀ L x`.
+    ///
+    /// Above [`PARALLEL_MIN_ROWS`] rows the rows are computed on rayon's pool in
+    /// fixed chunks; every row is the same sum either way and `xᵀLx` is summed
+    /// afterwards in row order, so the result does not depend on the threads.
     fn apply(&self, x: &[f64], y: &mut [f64]) -> f64 {
-        let rows = self.start.windows(2);
+        use rayon::prelude::*;
+        let n = self.n();
+        if n >= PARALLEL_MIN_ROWS && rayon::current_num_threads() > 1 {
+            y.par_chunks_mut(ROW_CHUNK)
+                .enumerate()
+                .for_each(|(c, yc)| self.rows(c * ROW_CHUNK, x, yc));
+        } else {
+            self.rows(0, x, y);
+        }
         let mut acc = [0.0f64; 4];
+        for (k, (&yk, &xk)) in y.iter().zip(x).enumerate() {
+            acc[k & 3] += yk * xk;
+        }
+        (acc[0] + acc[1]) + (acc[2] + acc[3])
+    }
+
+    /// The rows `i0 .. i0 + y.len()` of `y = L x`.
+    #[inline]
+    fn rows(&self, i0: usize, x: &[f64], y: &mut [f64]) {
+        let m = y.len();
+        let rows = self.start[i0..=i0 + m].windows(2);
+        let diag = &self.diag[i0..i0 + m];
+        let xs = &x[i0..i0 + m];
         if self.val.is_empty() {
             let w = self.uniform;
-            for (k, (((yk, r), &d), &xk)) in
-                y.iter_mut().zip(rows).zip(&self.diag).zip(x).enumerate()
-            {
+            for (((yk, r), &d), &xk) in y.iter_mut().zip(rows).zip(diag).zip(xs) {
                 let s: f64 = self.col[r[0]..r[1]].iter().map(|&j| x[j as usize]).sum();
                 *yk = d * xk - w * s;
-                acc[k & 3] += *yk * xk;
             }
         } else {
-            for (k, (((yk, r), &d), &xk)) in
-                y.iter_mut().zip(rows).zip(&self.diag).zip(x).enumerate()
-            {
+            for (((yk, r), &d), &xk) in y.iter_mut().zip(rows).zip(diag).zip(xs) {
                 let s: f64 = self.col[r[0]..r[1]]
                     .iter()
                     .zip(&self.val[r[0]..r[1]])
                     .map(|(&j, &w)| w * x[j as usize])
                     .sum();
                 *yk = d * xk - s;
-                acc[k & 3] += *yk * xk;
             }
         }
-        (acc[0] + acc[1]) + (acc[2] + acc[3])
     }
 }
+
+/// From this many rows on, [`Laplacian::apply`] runs in parallel chunks.
+const PARALLEL_MIN_ROWS: usize = 32_768;
+
+/// Rows per parallel chunk of [`Laplacian::apply`].
+const ROW_CHUNK: usize = 8192;
 
 /// What [`extremes`] found.
 pub(super) struct Extremes {
