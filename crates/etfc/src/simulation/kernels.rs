@@ -283,9 +283,9 @@ fn as_blocks_mut<const W: usize>(v: &mut [f64]) -> &mut [[f64; W]] {
 }
 
 /// Agents per parallel task.
-pub(crate) const CHUNK: usize = 1024;
+pub(crate) const CHUNK: usize = 256;
 /// Below this many agents the per-agent loops run on the calling thread.
-pub const PARALLEL_MIN_AGENTS: usize = 4096;
+pub const PARALLEL_MIN_AGENTS: usize = 1024;
 
 /// `v ← R(φ)·v` on pairs with precomputed `(cos φ, sin φ)`.
 #[inline]
