@@ -4,7 +4,11 @@
 //! without figures (median of 5), and one 1001-step simulation per estimator at
 //! N = 3, 100, 1,000, 10,000 on a sparse family (random 6-regular, normalized;
 //! the ring for N = 3) and on the complete graph with weights 3/N (λ = 3: the
-//! paper's LMI, so the paper's gains are certified for every N).
+//! paper's LMI, so the paper's gains are certified for every N). Each row
+//! reports agent-steps/s, the arithmetic floor ([`floor_flop`]) and the
+//! fraction of it achieved, and from N = 1024 on the parallel efficiency
+//! (the same run on one thread). `--million` adds the N = 10^6 rows,
+//! `--compare OLD.json` the speed-ups against a saved `--json` run.
 
 use crate::commands::Failure;
 use etfc::estimator::EstimatorKind;
@@ -28,12 +32,227 @@ fn io_fail(message: String) -> Failure {
     }
 }
 
+fn input_fail(message: String) -> Failure {
+    Failure {
+        status: None,
+        code: 2,
+        message,
+    }
+}
+
 fn fail(e: etfc::Error) -> Failure {
     Failure::from(e)
 }
 
+/// Arithmetic floor of one agent-step, in flop (a multiply-add counts 2):
+/// what any implementation of the same semantics computes per agent and step,
+/// for a model with `nx` states, `nu` inputs, `ny` outputs, `nt` scheduling
+/// parameters and `ns` vertices, on a graph of mean degree `degree` (`None`:
+/// the complete graph with one weight, an `O(1)` Laplacian row).
+///
+/// Per agent-step: θ = C_θx and y = C_y x (`2·nx·(nt + ny)`), the rotation to
+/// the world frame (`4·ny`); three Laplacian rows of width `ny` (`r − p̃`,
+/// `r − p`, `z̃`: `3·2·ny·(d + 1)`, or `3·4·ny` on the complete graph); the
+/// trigger test (`4·ny`); the controller `u = Σ_l α_l (F_x^l x + F_ζ^l ζ)`
+/// (`ns·2·nu·(nx + ny) + 2·ns·nu`); the plant `Σ_l α_l A_l x + B_u u`
+/// (`ns·2·nx² + 2·ns·nx + 2·nx·nu`) and the `ζ, z̃, φ` updates (`4·ny + 2·nx`).
+/// The OLE and CLE repeat measurement, controller and plant for the prediction.
+/// Sines, cosines, comparisons and memory traffic are not counted. The
+/// unicycle (4, 2, 2, 1, 2) on a 6-regular graph: ZOH 292, OLE 492 flop.
+pub fn floor_flop(
+    (nx, nu, ny, nt, ns): (usize, usize, usize, usize, usize),
+    degree: Option<f64>,
+    estimator: EstimatorKind,
+) -> f64 {
+    let (nx, nu, ny, nt, ns) = (nx as f64, nu as f64, ny as f64, nt as f64, ns as f64);
+    let measure = 2.0 * nx * (nt + ny) + 4.0 * ny;
+    let laplacian = match degree {
+        Some(d) => 3.0 * 2.0 * ny * (d + 1.0),
+        None => 3.0 * 4.0 * ny,
+    };
+    let trigger = 4.0 * ny;
+    let controller = ns * 2.0 * nu * (nx + ny) + 2.0 * ns * nu;
+    let plant = ns * 2.0 * nx * nx + 2.0 * ns * nx + 2.0 * nx * nu + 4.0 * ny + 2.0 * nx;
+    let own = measure + laplacian + trigger + controller + plant;
+    match estimator {
+        EstimatorKind::Zoh => own,
+        EstimatorKind::Ole | EstimatorKind::Cle => own + measure + controller + plant,
+    }
+}
+
+/// The flop rate per core behind "fraction of the floor": two scalar
+/// double-precision multiply-adds per cycle at 2.5 GHz.
+pub const FLOOR_FLOPS_PER_CORE: f64 = 10e9;
+
+/// What `etfc bench` runs.
+pub struct Options {
+    /// Only N = 3 and 100.
+    pub quick: bool,
+    /// JSON on stdout.
+    pub json: bool,
+    /// A saved `etfc bench --json` to print ratios against.
+    pub compare: Option<std::path::PathBuf>,
+    /// Also the million-agent rows (scenarios/regular-1000000.toml's graph).
+    pub million: bool,
+}
+
+/// Peak resident memory of this process so far (Linux `VmHWM`), bytes.
+fn peak_rss() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024.0)
+}
+
+/// One simulation row: times on the global pool and, when `efficiency`, on
+/// one thread (parallel efficiency `T1 / (p·Tp)`).
+#[allow(clippy::too_many_arguments)]
+fn sim_row(
+    sc: &Scenario,
+    graph: &Graph,
+    name: &str,
+    gains: &etfc::gains::Gains,
+    cfg: &SimConfig,
+    e: EstimatorKind,
+    efficiency: bool,
+) -> Result<serde_json::Value, Failure> {
+    let n = graph.n();
+    let m = simulate(&sc.model, graph, gains, cfg, e, &mut ()).map_err(fail)?;
+    let agent_steps = (n * m.steps) as f64;
+    let model = &sc.model;
+    let degree = (!graph.is_complete()).then(|| 2.0 * graph.n_edges() as f64 / n as f64);
+    let flop = floor_flop(
+        (
+            model.nx(),
+            model.nu(),
+            model.ny(),
+            model.ntheta(),
+            model.n_vertices(),
+        ),
+        degree,
+        e,
+    );
+    let threads = rayon::current_num_threads();
+    let floor_seconds = flop * agent_steps / (threads as f64 * FLOOR_FLOPS_PER_CORE);
+    let mut row = json!({
+        "graph": name,
+        "n": n,
+        "estimator": e.name(),
+        "steps": m.steps,
+        "seconds": m.wall_seconds,
+        "agent_steps_per_second": agent_steps / m.wall_seconds,
+        "events": m.events,
+        "mean_eta": m.mean_eta,
+        "threads": threads,
+        "floor_flop_per_agent_step": flop,
+        "gflops": flop * agent_steps / m.wall_seconds / 1e9,
+        "fraction_of_floor": floor_seconds / m.wall_seconds,
+    });
+    if efficiency && threads > 1 {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .map_err(|e| io_fail(format!("a one-thread pool: {e}")))?;
+        let one = pool.install(|| simulate(&sc.model, graph, gains, cfg, e, &mut ()));
+        let one = one.map_err(fail)?;
+        if one.events != m.events || one.mean_eta.to_bits() != m.mean_eta.to_bits() {
+            return Err(io_fail(format!(
+                "bench: {name} N = {n} {}: one thread gave different results",
+                e.name()
+            )));
+        }
+        row["seconds_one_thread"] = json!(one.wall_seconds);
+        row["parallel_efficiency"] = json!(one.wall_seconds / (threads as f64 * m.wall_seconds));
+    }
+    Ok(row)
+}
+
+/// References on a circle of radius 0.5 and the paper's disturbance pulse.
+fn bench_config(sc: &Scenario, n: usize) -> SimConfig {
+    let mut cfg = SimConfig::new(n, &sc.model, 10.0, sc.design.sigma);
+    for (i, r) in cfg.references.iter_mut().enumerate() {
+        let a = std::f64::consts::TAU * i as f64 / n as f64;
+        r[0] = 0.5 * a.cos();
+        r[1] = 0.5 * a.sin();
+    }
+    cfg.disturbances = sc.sim.disturbances.clone();
+    cfg
+}
+
+/// The million-agent rows: graph build, λ2/λN by Lanczos, synthesis, ZOH and
+/// OLE for 1001 steps, the peak RSS and bytes per agent, and the time ratio
+/// to the N = 10,000 rows of the same run.
+fn million(sc: &Scenario, rows: &[serde_json::Value]) -> Result<serde_json::Value, Failure> {
+    let n = 1_000_000;
+    let t0 = Instant::now();
+    let graph = Graph::random_regular(n, 6, 1).map_err(fail)?.normalized();
+    let build = t0.elapsed().as_secs_f64();
+    let t0 = Instant::now();
+    let (l2, ln) = graph.lambda2_lambda_n().map_err(fail)?;
+    let eig = t0.elapsed().as_secs_f64();
+    let t0 = Instant::now();
+    let gains = synthesize(&sc.model, &graph, &sc.design)
+        .map_err(fail)?
+        .gains;
+    let synth = t0.elapsed().as_secs_f64();
+    let rss_graph = peak_rss();
+    let cfg = bench_config(sc, n);
+    let mut sims = Vec::new();
+    for e in [EstimatorKind::Zoh, EstimatorKind::Ole] {
+        let mut r = sim_row(
+            sc,
+            &graph,
+            "random-6-regular-normalized",
+            &gains,
+            &cfg,
+            e,
+            false,
+        )?;
+        let base = rows
+            .iter()
+            .find(|x| x["n"] == 10_000 && x["estimator"] == e.name() && x["graph"] == r["graph"]);
+        if let Some(b) = base.and_then(|b| b["seconds"].as_f64()) {
+            r["ratio_to_n10000"] = json!(r["seconds"].as_f64().unwrap_or(0.0) / b);
+        }
+        sims.push(r);
+    }
+    let rss = peak_rss();
+    Ok(json!({
+        "n": n,
+        "graph_build_seconds": build,
+        "lambda_seconds": eig,
+        "lambda2": l2,
+        "lambda_n": ln,
+        "synthesis_seconds": synth,
+        "peak_rss_bytes_after_graph": rss_graph,
+        "peak_rss_bytes": rss,
+        "peak_rss_bytes_per_agent": rss.map(|b| b / n as f64),
+        "simulate": sims,
+    }))
+}
+
 /// Runs the benchmark and prints a table or JSON.
-pub fn run(quick: bool, json: bool) -> Result<(), Failure> {
+pub fn run(opts: &Options) -> Result<(), Failure> {
+    let old = match &opts.compare {
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .map_err(|e| input_fail(format!("--compare {}: {e}", p.display())))?;
+            let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
+                input_fail(format!(
+                    "--compare {}: not the JSON of `etfc bench --json`: {e}",
+                    p.display()
+                ))
+            })?;
+            if !v["simulate"].is_array() {
+                return Err(input_fail(format!(
+                    "--compare {}: no \"simulate\" rows; give the output of `etfc bench --json`",
+                    p.display()
+                )));
+            }
+            Some(v)
+        }
+        None => None,
+    };
     let sc = Scenario::paper();
     let mut synth_t = Vec::new();
     let mut clarabel_t = Vec::new();
@@ -54,7 +273,7 @@ pub fn run(quick: bool, json: bool) -> Result<(), Failure> {
         }
         paper_t.push(t0.elapsed().as_secs_f64());
     }
-    let sizes: &[usize] = if quick {
+    let sizes: &[usize] = if opts.quick {
         &[3, 100]
     } else {
         &[3, 100, 1000, 10_000]
@@ -88,68 +307,162 @@ pub fn run(quick: bool, json: bool) -> Result<(), Failure> {
                     }
                 }
             };
-            let mut cfg = SimConfig::new(n, &sc.model, 10.0, sc.design.sigma);
-            for (i, r) in cfg.references.iter_mut().enumerate() {
-                let a = std::f64::consts::TAU * i as f64 / n as f64;
-                r[0] = 0.5 * a.cos();
-                r[1] = 0.5 * a.sin();
-            }
-            cfg.disturbances = sc.sim.disturbances.clone();
+            let cfg = bench_config(&sc, n);
             let ests: Vec<EstimatorKind> = if graph.is_complete() {
                 EstimatorKind::ALL.to_vec()
             } else {
                 vec![EstimatorKind::Zoh, EstimatorKind::Ole]
             };
             for e in ests {
-                let m = simulate(&sc.model, &graph, &g, &cfg, e, &mut ()).map_err(fail)?;
+                let eff = n >= etfc::simulation::PARALLEL_MIN_AGENTS;
+                rows.push(sim_row(&sc, &graph, name, &g, &cfg, e, eff)?);
+            }
+        }
+    }
+    let mut out = json!({
+        "synthesis_seconds": median(synth_t),
+        "synthesis_clarabel_seconds": median(clarabel_t),
+        "paper_seconds": median(paper_t),
+        "threads": rayon::current_num_threads(),
+        "simulate": rows,
+    });
+    if opts.million {
+        out["million"] = million(&sc, out["simulate"].as_array().expect("rows"))?;
+    }
+    if let Some(old) = &old {
+        out["compare"] = compare(old, &out);
+    }
+    if opts.json {
+        println!("{}", serde_json::to_string_pretty(&out).expect("json"));
+        return Ok(());
+    }
+    print_table(&out);
+    Ok(())
+}
+
+/// Speed-ups `old / new` of the matching rows (graph, N, estimator) and of
+/// synthesis and the paper pipeline.
+fn compare(old: &serde_json::Value, new: &serde_json::Value) -> serde_json::Value {
+    let ratio = |key: &str| match (old[key].as_f64(), new[key].as_f64()) {
+        (Some(a), Some(b)) if b > 0.0 => json!(a / b),
+        _ => serde_json::Value::Null,
+    };
+    let mut rows = Vec::new();
+    for r in new["simulate"].as_array().into_iter().flatten() {
+        let o = old["simulate"].as_array().into_iter().flatten().find(|o| {
+            o["graph"] == r["graph"] && o["n"] == r["n"] && o["estimator"] == r["estimator"]
+        });
+        if let Some(o) = o {
+            let (a, b) = (o["seconds"].as_f64(), r["seconds"].as_f64());
+            if let (Some(a), Some(b)) = (a, b) {
                 rows.push(json!({
-                    "graph": name,
-                    "n": n,
-                    "estimator": e.name(),
-                    "steps": m.steps,
-                    "seconds": m.wall_seconds,
-                    "agent_steps_per_second": (n * m.steps) as f64 / m.wall_seconds,
-                    "events": m.events,
-                    "mean_eta": m.mean_eta,
+                    "graph": r["graph"],
+                    "n": r["n"],
+                    "estimator": r["estimator"],
+                    "old_seconds": a,
+                    "seconds": b,
+                    "speedup": a / b,
+                    "same_events": o["events"] == r["events"],
                 }));
             }
         }
     }
-    let out = json!({
-        "synthesis_seconds": median(synth_t),
-        "synthesis_clarabel_seconds": median(clarabel_t),
-        "paper_seconds": median(paper_t),
+    json!({
+        "synthesis_speedup": ratio("synthesis_seconds"),
+        "paper_speedup": ratio("paper_seconds"),
         "simulate": rows,
-    });
-    if json {
-        println!("{}", serde_json::to_string_pretty(&out).expect("json"));
-        return Ok(());
-    }
+    })
+}
+
+fn print_table(out: &serde_json::Value) {
+    let f = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
     println!(
         "synthesis (paper, centered): {:.1} ms (Clarabel {:.1} ms), median of 7",
-        out["synthesis_seconds"].as_f64().unwrap() * 1e3,
-        out["synthesis_clarabel_seconds"].as_f64().unwrap() * 1e3
+        f(&out["synthesis_seconds"]) * 1e3,
+        f(&out["synthesis_clarabel_seconds"]) * 1e3
     );
     println!(
         "paper pipeline without figures: {:.1} ms, median of 5",
-        out["paper_seconds"].as_f64().unwrap() * 1e3
+        f(&out["paper_seconds"]) * 1e3
     );
     println!(
-        "{:<28} {:>7} {:>4} {:>6} {:>10} {:>16}",
-        "graph", "N", "est", "steps", "seconds", "agent-steps/s"
+        "{} threads; floor = the flop per agent-step of bench::floor_flop at {} Gflop/s per core",
+        out["threads"].as_u64().unwrap_or(0),
+        FLOOR_FLOPS_PER_CORE / 1e9
     );
-    for r in out["simulate"].as_array().unwrap() {
+    println!(
+        "{:<28} {:>7} {:>4} {:>6} {:>10} {:>14} {:>5} {:>7} {:>6}",
+        "graph", "N", "est", "steps", "seconds", "agent-steps/s", "flop", "floor", "eff"
+    );
+    let print_row = |r: &serde_json::Value| {
+        let eff = r["parallel_efficiency"]
+            .as_f64()
+            .map_or("-".to_string(), |e| format!("{:.0} %", 100.0 * e));
         println!(
-            "{:<28} {:>7} {:>4} {:>6} {:>10.4} {:>16.3e}",
-            r["graph"].as_str().unwrap(),
-            r["n"],
-            r["estimator"].as_str().unwrap(),
-            r["steps"],
-            r["seconds"].as_f64().unwrap(),
-            r["agent_steps_per_second"].as_f64().unwrap()
+            "{:<28} {:>7} {:>4} {:>6} {:>10.4} {:>14.3e} {:>5.0} {:>6.1}% {:>6}",
+            r["graph"].as_str().unwrap_or(""),
+            r["n"].as_u64().unwrap_or(0),
+            r["estimator"].as_str().unwrap_or(""),
+            r["steps"].as_u64().unwrap_or(0),
+            f(&r["seconds"]),
+            f(&r["agent_steps_per_second"]),
+            f(&r["floor_flop_per_agent_step"]),
+            100.0 * f(&r["fraction_of_floor"]),
+            eff
+        );
+    };
+    for r in out["simulate"].as_array().into_iter().flatten() {
+        print_row(r);
+    }
+    let m = &out["million"];
+    if m.is_object() {
+        println!(
+            "\nN = 1,000,000 (random 6-regular, normalized): graph {:.2} s, λ2/λN {:.2} s \
+             (λ2 = {:.6}, λN = {:.6}), synthesis {:.2} s",
+            f(&m["graph_build_seconds"]),
+            f(&m["lambda_seconds"]),
+            f(&m["lambda2"]),
+            f(&m["lambda_n"]),
+            f(&m["synthesis_seconds"])
+        );
+        for r in m["simulate"].as_array().into_iter().flatten() {
+            print_row(r);
+            println!("  {:.1}× the N = 10,000 row", f(&r["ratio_to_n10000"]));
+        }
+        println!(
+            "peak RSS {:.0} MiB ({:.0} bytes per agent)",
+            f(&m["peak_rss_bytes"]) / (1u64 << 20) as f64,
+            f(&m["peak_rss_bytes_per_agent"])
         );
     }
-    Ok(())
+    let c = &out["compare"];
+    if c.is_object() {
+        println!(
+            "\nagainst the saved run (old seconds / new seconds): synthesis {:.2}×, paper {:.2}×",
+            f(&c["synthesis_speedup"]),
+            f(&c["paper_speedup"])
+        );
+        println!(
+            "{:<28} {:>7} {:>4} {:>10} {:>10} {:>8} {:>7}",
+            "graph", "N", "est", "old [s]", "new [s]", "speedup", "events"
+        );
+        for r in c["simulate"].as_array().into_iter().flatten() {
+            println!(
+                "{:<28} {:>7} {:>4} {:>10.4} {:>10.4} {:>7.2}× {:>7}",
+                r["graph"].as_str().unwrap_or(""),
+                r["n"].as_u64().unwrap_or(0),
+                r["estimator"].as_str().unwrap_or(""),
+                f(&r["old_seconds"]),
+                f(&r["seconds"]),
+                f(&r["speedup"]),
+                if r["same_events"] == true {
+                    "same"
+                } else {
+                    "differ"
+                }
+            );
+        }
+    }
 }
 
 /// `etfc bench --recording`: the cost of `--mcap` at N = 10,000 (random
@@ -163,13 +476,7 @@ pub fn recording(json: bool) -> Result<(), Failure> {
     let gains = synthesize(&sc.model, &graph, &sc.design)
         .map_err(fail)?
         .gains;
-    let mut cfg = SimConfig::new(n, &sc.model, 10.0, sc.design.sigma);
-    for (i, r) in cfg.references.iter_mut().enumerate() {
-        let a = std::f64::consts::TAU * i as f64 / n as f64;
-        r[0] = 0.5 * a.cos();
-        r[1] = 0.5 * a.sin();
-    }
-    cfg.disturbances = sc.sim.disturbances.clone();
+    let cfg = bench_config(&sc, n);
     let dir = std::env::temp_dir().join(format!("etfc-bench-recording-{}", std::process::id()));
     std::fs::create_dir_all(&dir).map_err(|e| io_fail(format!("{}: {e}", dir.display())))?;
     let path = dir.join("bench.mcap");

@@ -13,6 +13,13 @@ pub struct BenchArgs {
     /// vs simulation with the recording written to a temporary file).
     #[arg(long, conflicts_with = "quick")]
     pub recording: bool,
+    /// Print speed-ups against a saved `etfc bench --json` (e.g. of an older build).
+    #[arg(long, value_name = "OLD.json")]
+    pub compare: Option<std::path::PathBuf>,
+    /// Also the million-agent rows (random 6-regular, normalized: graph,
+    /// λ2/λN, synthesis, ZOH and OLE for 1001 steps, peak memory).
+    #[arg(long, conflicts_with = "quick")]
+    pub million: bool,
     #[command(flatten)]
     pub json: JsonArg,
 }
@@ -23,7 +30,12 @@ impl BenchArgs {
         if self.recording {
             crate::bench::recording(self.json.json)
         } else {
-            crate::bench::run(self.quick, self.json.json)
+            crate::bench::run(&crate::bench::Options {
+                quick: self.quick,
+                json: self.json.json,
+                compare: self.compare,
+                million: self.million,
+            })
         }
     }
 }
