@@ -331,20 +331,32 @@ impl Graph {
                 "a ring needs at least 3 agents (got {n})"
             )));
         }
-        let e: Vec<_> = (0..n).map(|i| (i, (i + 1) % n, 1.0)).collect();
-        Ok(Self::build(n, &e, GraphKind::Ring)?.with_spectrum(Spectrum::Ring))
+        let g = Self::from_rows(n, 2 * n, GraphKind::Ring, |i, row| {
+            row.extend([(i + n - 1) % n, (i + 1) % n]);
+            row.sort_unstable();
+        })?;
+        Ok(g.with_spectrum(Spectrum::Ring))
     }
 
     /// The path graph.
     pub fn path(n: usize) -> Result<Self> {
-        let e: Vec<_> = (0..n.saturating_sub(1)).map(|i| (i, i + 1, 1.0)).collect();
-        Ok(Self::build(n, &e, GraphKind::Path)?.with_spectrum(Spectrum::Path))
+        let g = Self::from_rows(n, 2 * n.saturating_sub(1), GraphKind::Path, |i, row| {
+            row.extend(i.checked_sub(1));
+            row.extend((i + 1 < n).then_some(i + 1));
+        })?;
+        Ok(g.with_spectrum(Spectrum::Path))
     }
 
     /// The star graph centred at agent 1.
     pub fn star(n: usize) -> Result<Self> {
-        let e: Vec<_> = (1..n).map(|i| (0, i, 1.0)).collect();
-        Ok(Self::build(n, &e, GraphKind::Star)?.with_spectrum(Spectrum::Star))
+        let g = Self::from_rows(n, 2 * n.saturating_sub(1), GraphKind::Star, |i, row| {
+            if i == 0 {
+                row.extend(1..n);
+            } else {
+                row.push(0);
+            }
+        })?;
+        Ok(g.with_spectrum(Spectrum::Star))
     }
 
     /// The `rows × cols` torus (grid with wrap-around in both directions), agent
@@ -356,19 +368,22 @@ impl Graph {
     /// kept once, so that factor is the path `P2`, eigenvalues 0 and 2).
     pub fn torus(rows: usize, cols: usize) -> Result<Self> {
         let n = Self::grid_size("torus", rows, cols)?;
-        let mut e = Vec::with_capacity(2 * n);
-        for r in 0..rows {
-            for c in 0..cols {
-                let i = r * cols + c;
-                if cols > 1 && !(cols == 2 && c == 1) {
-                    e.push((i, r * cols + (c + 1) % cols, 1.0));
-                }
-                if rows > 1 && !(rows == 2 && r == 1) {
-                    e.push((i, ((r + 1) % rows) * cols + c, 1.0));
-                }
-            }
-        }
-        Ok(Self::build(n, &e, GraphKind::Torus)?.with_spectrum(Spectrum::Torus(rows, cols)))
+        // Neighbours along both cycles; a cycle of length 1 adds none (the
+        // wrap-around is the agent itself) and of length 2 one (both ways
+        // reach the same agent: kept once).
+        let g = Self::from_rows(n, 4 * n, GraphKind::Torus, |i, row| {
+            let (r, c) = (i / cols, i % cols);
+            row.extend([
+                ((r + rows - 1) % rows) * cols + c,
+                r * cols + (c + cols - 1) % cols,
+                r * cols + (c + 1) % cols,
+                ((r + 1) % rows) * cols + c,
+            ]);
+            row.retain(|&j| j != i);
+            row.sort_unstable();
+            row.dedup();
+        })?;
+        Ok(g.with_spectrum(Spectrum::Torus(rows, cols)))
     }
 
     /// The `rows × cols` grid without wrap-around, agent `r·cols + c`, unit weights.
@@ -376,19 +391,14 @@ impl Graph {
     /// Eigenvalues `(2 − 2cos(πa/rows)) + (2 − 2cos(πb/cols))` (sums of path eigenvalues).
     pub fn grid(rows: usize, cols: usize) -> Result<Self> {
         let n = Self::grid_size("grid", rows, cols)?;
-        let mut e = Vec::with_capacity(2 * n);
-        for r in 0..rows {
-            for c in 0..cols {
-                let i = r * cols + c;
-                if c + 1 < cols {
-                    e.push((i, i + 1, 1.0));
-                }
-                if r + 1 < rows {
-                    e.push((i, i + cols, 1.0));
-                }
-            }
-        }
-        Ok(Self::build(n, &e, GraphKind::Grid)?.with_spectrum(Spectrum::Grid(rows, cols)))
+        let g = Self::from_rows(n, 4 * n, GraphKind::Grid, |i, row| {
+            let (r, c) = (i / cols, i % cols);
+            row.extend((r > 0).then(|| i - cols));
+            row.extend((c > 0).then(|| i - 1));
+            row.extend((c + 1 < cols).then_some(i + 1));
+            row.extend((r + 1 < rows).then_some(i + cols));
+        })?;
+        Ok(g.with_spectrum(Spectrum::Grid(rows, cols)))
     }
 
     fn grid_size(what: &str, rows: usize, cols: usize) -> Result<usize> {
@@ -585,6 +595,49 @@ impl Graph {
     fn with_spectrum(mut self, s: Spectrum) -> Self {
         self.spectrum = s;
         self
+    }
+
+    /// The CSR adjacency of a connected unit-weight family straight from its
+    /// rows: `row(i, buf)` pushes the neighbours of `i` in ascending order (no
+    /// duplicates, no `i`). No edge list is formed and nothing is sorted, so a
+    /// ring of 10^7 agents takes its final 0.5 GB and no more.
+    /// `entries` is the number of adjacency entries (`2·edges`) or a bound.
+    fn from_rows(
+        n: usize,
+        entries: usize,
+        kind: GraphKind,
+        mut row: impl FnMut(usize, &mut Vec<usize>),
+    ) -> Result<Self> {
+        if n < 2 {
+            return Err(Error::Graph(format!(
+                "a formation needs at least 2 agents (got {n})"
+            )));
+        }
+        let mut start = Vec::with_capacity(n + 1);
+        let mut adj = Vec::with_capacity(entries);
+        let mut degree = Vec::with_capacity(n);
+        let mut buf = Vec::new();
+        start.push(0);
+        for i in 0..n {
+            buf.clear();
+            row(i, &mut buf);
+            debug_assert!(buf.windows(2).all(|p| p[0] < p[1]) && !buf.contains(&i));
+            adj.extend(buf.iter().map(|&j| (j, 1.0)));
+            start.push(adj.len());
+            degree.push(buf.len() as f64);
+        }
+        adj.shrink_to_fit();
+        Ok(Graph {
+            n,
+            kind,
+            start,
+            adj,
+            degree,
+            uniform_weight: Some(1.0),
+            spectrum: Spectrum::General,
+            implicit_complete: false,
+            eigs: EigCache::default(),
+        })
     }
 
     fn build(n: usize, edges: &[(usize, usize, f64)], kind: GraphKind) -> Result<Self> {
@@ -1093,6 +1146,78 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("edge 2 (2, 3) has weight -1"), "{e}");
+    }
+
+    /// The families built row by row equal the same edges built from a list.
+    #[test]
+    fn families_built_from_rows_equal_their_edge_lists() {
+        let same = |g: Graph, edges: Vec<(usize, usize)>, what: &str| {
+            let n = g.n();
+            let h = Graph::from_edges(n, &edges).unwrap();
+            assert_eq!(g.edges(), h.edges(), "{what}");
+            assert_eq!(
+                (&g.start, &g.adj, &g.degree),
+                (&h.start, &h.adj, &h.degree),
+                "{what}"
+            );
+            assert_eq!(g.uniform_weight(), Some(1.0), "{what}");
+        };
+        for n in [3, 4, 5, 17] {
+            same(
+                Graph::ring(n).unwrap(),
+                (0..n).map(|i| (i, (i + 1) % n)).collect(),
+                "ring",
+            );
+        }
+        for n in [2, 3, 9] {
+            same(
+                Graph::path(n).unwrap(),
+                (1..n).map(|i| (i - 1, i)).collect(),
+                "path",
+            );
+            same(
+                Graph::star(n).unwrap(),
+                (1..n).map(|i| (0, i)).collect(),
+                "star",
+            );
+        }
+        for (r, c) in [
+            (1, 2),
+            (2, 1),
+            (2, 2),
+            (1, 5),
+            (2, 3),
+            (3, 3),
+            (4, 5),
+            (3, 1),
+        ] {
+            let mut grid = Vec::new();
+            let mut torus = Vec::new();
+            for a in 0..r {
+                for b in 0..c {
+                    let i = a * c + b;
+                    if b + 1 < c {
+                        grid.push((i, i + 1));
+                    }
+                    if a + 1 < r {
+                        grid.push((i, i + c));
+                    }
+                    if c > 1 && !(c == 2 && b == 1) {
+                        torus.push((i, a * c + (b + 1) % c));
+                    }
+                    if r > 1 && !(r == 2 && a == 1) {
+                        torus.push((i, ((a + 1) % r) * c + b));
+                    }
+                }
+            }
+            same(Graph::grid(r, c).unwrap(), grid, &format!("grid {r}×{c}"));
+            same(
+                Graph::torus(r, c).unwrap(),
+                torus,
+                &format!("torus {r}×{c}"),
+            );
+        }
+        assert!(Graph::path(1).is_err() && Graph::star(1).is_err() && Graph::ring(2).is_err());
     }
 
     #[test]
