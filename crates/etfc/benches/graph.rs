@@ -2,8 +2,9 @@
 //! random families and λ2/λN by the sparse Lanczos iteration.
 //!
 //! `cargo bench -p etfc --bench graph`; the Lanczos step counts and residuals
-//! are printed once before the measurements. `lambda2_lambda_n` is the default
-//! (one pass, Lanczos residual estimate); `_verified` adds the second pass that
+//! are printed once before the measurements. The plain rows are the default
+//! solve of `lambda2_lambda_n` (one pass, Lanczos residual estimate; called
+//! uncached); `_verified` adds the second pass that
 //! forms the Ritz vectors and checks the true residuals.
 
 use criterion::{criterion_group, criterion_main, Criterion};
@@ -23,6 +24,9 @@ fn bench_construction(c: &mut Criterion) {
     });
     g.bench_function("torus_316x316", |b| {
         b.iter(|| Graph::torus(black_box(316), 316).unwrap())
+    });
+    g.bench_function("ring_1m", |b| {
+        b.iter(|| Graph::ring(black_box(1_000_000)).unwrap())
     });
     g.finish();
 }
@@ -50,8 +54,13 @@ fn bench_eigenvalues(c: &mut Criterion) {
     let mut g = c.benchmark_group("graph_lambda2_lambda_n");
     g.sample_size(10);
     for (name, graph) in &cases {
+        // Not `lambda2_lambda_n`: it caches the result in the graph.
         g.bench_function(*name, |b| {
-            b.iter(|| black_box(graph).lambda2_lambda_n().unwrap())
+            b.iter(|| {
+                black_box(graph)
+                    .lambda2_lambda_n_lanczos(&LanczosOptions::default())
+                    .unwrap()
+            })
         });
     }
     let verified = LanczosOptions {
