@@ -93,6 +93,7 @@ impl LaunchArgs {
             mcap,
             gif: None,
             allow_uncovered,
+            record: Default::default(),
         };
         cmd_simulate(
             sc,

@@ -439,6 +439,8 @@ pub(crate) struct Io {
     pub gif: Option<(f64, Option<usize>)>,
     /// `--allow-uncovered`: simulate gains that do not cover the scenario.
     pub allow_uncovered: bool,
+    /// `--record`: what each estimator's CSV under `--out` holds.
+    pub record: etfc::metrics::Record,
 }
 
 /// The text of the scenario file (the built-in paper scenario without one).

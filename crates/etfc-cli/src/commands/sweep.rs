@@ -87,6 +87,7 @@ impl SweepArgs {
                     mcap: None,
                     gif: None,
                     allow_uncovered: false,
+                    record: Default::default(),
                 };
                 cmd_loss_sweep(sc, &loss, gains.as_deref(), estimator, io)
             }
