@@ -176,7 +176,13 @@ pub fn synthesis_estimate(
         0
     };
     let n_vars = npsi * (npsi + 1) / 2 + s * (n1 * n1 + ny * ny + nu * n1) + q + 1;
-    let n_lmis = 2 * s;
+    // One LMI per vertex (B_u constant) or per vertex pair (B_u varies), at λ2
+    // and λN (synthesis::lmi::LmiProblem::new).
+    let n_lmis = if crate::synthesis::lmi::same_input_matrix(model) {
+        2 * s
+    } else {
+        2 * s * s
+    };
     (
         n_vars,
         n_lmis,

@@ -773,6 +773,7 @@ impl Scenario {
             margin: d.margin,
             include_disturbance: d.include_disturbance,
             stabilize_agreement: d.stabilize_agreement,
+            ..Design::default()
         };
         design.validate().map_err(|e| match e {
             Error::Design { name, message } => ctx.err(&format!("[design].{name}"), message),

@@ -701,13 +701,13 @@ pub fn verify(
     // 2. Spectral radius over the vertices and the λ of `lambdas`.
     let (lams, all_lams) = lambdas(graph)?;
     let full = problem(&lams);
-    let mut worst = (0.0f64, 0usize, 0.0f64);
+    let mut worst = (0.0f64, String::new(), 0.0f64);
     for i in 0..full.lmis.len() {
         let rho = spectral_radius(&closed_loop(&full, i, gains));
         if rho > worst.0 || rho.is_nan() {
             worst = (
                 if rho.is_nan() { f64::INFINITY } else { rho },
-                full.lmis[i].vertex + 1,
+                full.lmis[i].label(),
                 full.lmis[i].lambda,
             );
         }
@@ -729,7 +729,7 @@ pub fn verify(
         detail: format!(
             "formation-error modes (λ ≠ 0; the ny eigenvalues at 1 of the λ = 0 mode, the \
              constant average of ζ, are excluded): max over {} vertices (θ frozen) × {}: {:.6} \
-             at vertex {}, λ = {:.6} (needs < 1)",
+             at {}, λ = {:.6} (needs < 1)",
             model.n_vertices(),
             if all_lams {
                 format!("all {} distinct Laplacian eigenvalues λ2 … λN", lams.len())
@@ -741,7 +741,7 @@ pub fn verify(
                 )
             },
             worst.0,
-            worst.1,
+            &worst.1,
             worst.2
         ),
     });
@@ -763,7 +763,7 @@ pub fn verify(
     let hp = problem(&hl);
     // (bound, vertex, λ): the largest upper bound over the modes, and the
     // largest lower bound (the norm of the whole set is at least that).
-    let mut hinf: Option<(HinfBound, usize, f64)> = None;
+    let mut hinf: Option<(HinfBound, String, f64)> = None;
     let mut lower = 0.0f64;
     for i in 0..hp.lmis.len() {
         let a = closed_loop(&hp, i, gains);
@@ -780,7 +780,7 @@ pub fn verify(
             Some((h, _, _)) => !(b.upper <= h.upper),
         };
         if larger {
-            hinf = Some((b, hp.lmis[i].vertex + 1, hp.lmis[i].lambda));
+            hinf = Some((b, hp.lmis[i].label(), hp.lmis[i].lambda));
         }
     }
     let (hb, hv, hlam) = hinf.unwrap_or((
@@ -790,7 +790,7 @@ pub fn verify(
             omega: f64::NAN,
             tests: 0,
         },
-        0,
+        "vertex 0".to_string(),
         f64::NAN,
     ));
     let upper = hb.upper;
@@ -817,7 +817,7 @@ pub fn verify(
                 "‖T_zf‖∞ of the frozen-vertex closed loop (e = 0) over {} modes: certified in \
                  [{lower:.12}, {upper:.12}] (relative width {width:.1e}; lower = σ_max at \
                  ω = {:.6} rad/sample, upper by the Hamiltonian eigenvalue test), largest at \
-                 vertex {hv}, λ = {hlam:.6}{}; needs upper ≤ γ = {gamma_ref:.6}",
+                 {hv}, λ = {hlam:.6}{}; needs upper ≤ γ = {gamma_ref:.6}",
                 if hinf_all {
                     format!("{} vertices × all {} λ", model.n_vertices(), hl.len())
                 } else {
@@ -837,7 +837,7 @@ pub fn verify(
             )
         } else {
             format!(
-                "no finite upper bound at vertex {hv}, λ = {hlam:.6}{}: the closed loop is not \
+                "no finite upper bound at {hv}, λ = {hlam:.6}{}: the closed loop is not \
                  Schur there or the eigenvalue test stayed inconclusive; largest lower bound \
                  {lower:.6}; needs ≤ γ = {gamma_ref:.6}",
                 if hinf_all { "" } else { " (sampled λ)" }

@@ -144,6 +144,8 @@ fn check_answer(blocks: &[AffineLmi], n: usize, obj: usize, out: &BarrierOutcome
     let mut residual = vec![0.0; n];
     residual[obj] = 1.0;
     let mut d = 0.0;
+    // The size of the terms the bound sums: its rounding error is ~1e−16 of it.
+    let mut magnitude = 0.0;
     let mut dual_eigenvalues = Vec::with_capacity(blocks.len());
     for (b, z) in blocks.iter().zip(&out.dual) {
         let zmax = z.abs().max();
@@ -152,9 +154,12 @@ fn check_answer(blocks: &[AffineLmi], n: usize, obj: usize, out: &BarrierOutcome
         dual_eigenvalues.push(mu.iter().copied().collect());
         assert!(zmin >= -1e-9 * zmax, "Z not ⪰ 0: {zmin:e} (max {zmax:e})");
         for (k, entries) in &b.terms {
-            residual[*k] -= tr_bz(entries, z);
+            let tz = tr_bz(entries, z);
+            residual[*k] -= tz;
+            magnitude += (out.x[*k] * tz).abs();
         }
         d -= b.constant.dot(z);
+        magnitude += b.constant.dot(z).abs();
     }
     let cert = Certificate {
         dual_objective: d,
@@ -163,12 +168,14 @@ fn check_answer(blocks: &[AffineLmi], n: usize, obj: usize, out: &BarrierOutcome
     };
     let bound = cert.bound_at(&out.x);
     // The recomputed bracket [bound, objective] has the reported width, up to the
-    // rounding of Z = (W − W ΔF W)/τ near the boundary (W ~ 1/λ_min(F)).
+    // rounding of Z = (W − W ΔF W)/τ near the boundary (W ~ 1/λ_min(F)) and of
+    // the sum itself (large iterates of an unbounded set: 1e−12 of its terms).
     let scale = out.objective.abs().max(1.0);
-    assert!(bound <= out.objective + 1e-12 * scale);
+    let rounding = 1e-12 * magnitude;
+    assert!(bound <= out.objective + 1e-12 * scale + rounding);
     assert!(
-        out.objective - bound <= (10.0 * out.gap).max(1e-8 * scale),
-        "recomputed gap {:e} vs reported {:e}",
+        out.objective - bound <= (10.0 * out.gap).max(1e-8 * scale) + rounding,
+        "recomputed gap {:e} vs reported {:e} (sum of terms of size {magnitude:e})",
         out.objective - bound,
         out.gap
     );
@@ -464,7 +471,9 @@ fn unbounded_without_decay_rate_stops() {
         started.elapsed().as_secs_f64() * 1e3
     );
     match r {
-        Err(BarrierError::Stalled(_)) | Err(BarrierError::Singular) => {}
+        Err(BarrierError::Stalled(_))
+        | Err(BarrierError::Singular)
+        | Err(BarrierError::IterationLimit(_)) => {}
         // Acceptable only with a valid certificate.
         Ok(o) => {
             check_answer(&blocks, p.n_vars(), p.t_index(), &o);

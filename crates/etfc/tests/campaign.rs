@@ -214,7 +214,22 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
     sorted[k]
 }
 
+/// The seeds of a campaign of `n` models: `0..n`, or what the environment says
+/// (`ETFC_CAMPAIGN_N` models from `ETFC_CAMPAIGN_FIRST`, both optional), to
+/// rerun a part of it.
+fn seeds(n: u64) -> std::ops::Range<u64> {
+    let var = |k: &str| {
+        std::env::var(k)
+            .ok()
+            .and_then(|v| v.trim().parse::<u64>().ok())
+    };
+    let first = var("ETFC_CAMPAIGN_FIRST").unwrap_or(0);
+    first..first + var("ETFC_CAMPAIGN_N").unwrap_or(n)
+}
+
 fn campaign(n: u64) {
+    let seeds = seeds(n);
+    let n = seeds.end - seeds.start;
     let d = Design::default();
     let opts = VerifyOptions {
         hinf_grid: 400,
@@ -226,12 +241,23 @@ fn campaign(n: u64) {
     let mut times = Vec::new();
     let mut problems = Vec::new();
     let mut steps = std::collections::BTreeMap::<&'static str, usize>::new();
-    for seed in 0..n {
+    for seed in seeds {
         let c = case(seed);
         let (decision, what) = decide(&c, &d);
         let t0 = Instant::now();
         let out = synthesize(&c.model, &c.graph, &d);
         times.push(t0.elapsed().as_secs_f64());
+        if std::env::var_os("ETFC_CAMPAIGN_VERBOSE").is_some() {
+            eprintln!(
+                "{} [{what}] {:.0} ms: {}",
+                c.name,
+                1e3 * times.last().unwrap(),
+                match &out {
+                    Ok(s) => format!("certified by {}, γ = {:.4}", s.step.step.name(), s.gamma),
+                    Err(e) => format!("{e}"),
+                }
+            );
+        }
         match (&out, decision) {
             (Ok(s), dec) => {
                 if dec == Some(false) {

@@ -192,16 +192,19 @@ fn lmi_assembly_matches_hand_computation() {
             let nf = if include_w { 2 } else { 1 };
             assert_eq!((p.nx, p.nu, p.ny, p.npsi, p.nf, p.s), (1, 1, 1, 3, nf, 2));
             assert_eq!(p.lmi_dim(), 9 + nf);
-            assert_eq!(p.lmis.len(), 4, "2 vertices × 2 distinct λ");
+            // B_u differs between the vertices: one LMI per vertex pair (model
+            // vertex i, gains of vertex j).
+            assert_eq!(p.lmis.len(), 8, "2 × 2 vertex pairs × 2 distinct λ");
             let mut seen = Vec::new();
             let r2 = decay.map_or(1.0, |r: f64| r * r);
             let zero = p.unpack(&vec![0.0; p.n_vars()]);
             for i in 0..p.lmis.len() {
-                let (l, lam) = (p.lmis[i].vertex, p.lmis[i].lambda);
-                seen.push((l, lam));
-                let want = hand_lmi(TINY[l], lam, &cert, l, sigma, alpha, beta, r2, nf);
+                let (l, j, lam) = (p.lmis[i].vertex, p.lmis[i].gain_vertex, p.lmis[i].lambda);
+                seen.push((l, j, lam));
+                let want = hand_lmi(TINY[l], lam, &cert, j, sigma, alpha, beta, r2, nf);
                 let got = p.lmi_matrix(i, &cert, true);
-                let what = format!("LMI {i} (vertex {l}, λ {lam}, w {include_w}, r {decay:?})");
+                let what =
+                    format!("LMI {i} (vertex {l}, gains {j}, λ {lam}, w {include_w}, r {decay:?})");
                 assert_mat_close(&got, &want, 1e-14, &what);
                 // The linear part plus the constant part is the whole matrix.
                 let lin = p.lmi_matrix(i, &cert, false);
@@ -218,7 +221,13 @@ fn lmi_assembly_matches_hand_computation() {
                 );
             }
             seen.sort_by(|a, b| a.partial_cmp(b).unwrap());
-            assert_eq!(seen, vec![(0, 1.5), (0, 2.5), (1, 1.5), (1, 2.5)]);
+            let mut want = Vec::new();
+            for i in 0..2 {
+                for j in 0..2 {
+                    want.extend([(i, j, 1.5), (i, j, 2.5)]);
+                }
+            }
+            assert_eq!(seen, want);
             assert_mat_close(&p.affine_s().eval(&p.pack(&cert)), &cert.s, 0.0, "affine S");
         }
     }

@@ -140,6 +140,8 @@ pub enum BarrierError {
     Stalled(String),
     /// The Newton system (the Hessian) is numerically singular.
     Singular,
+    /// The Newton-iteration limit was reached (the limit and where).
+    IterationLimit(String),
 }
 
 impl std::fmt::Display for BarrierError {
@@ -151,6 +153,9 @@ impl std::fmt::Display for BarrierError {
             BarrierError::Infeasible => write!(f, "phase I proved the LMIs infeasible"),
             BarrierError::Stalled(m) => write!(f, "the barrier method stalled: {m}"),
             BarrierError::Singular => write!(f, "the Newton system is singular"),
+            BarrierError::IterationLimit(m) => {
+                write!(f, "the barrier method reached its iteration limit: {m}")
+            }
         }
     }
 }
@@ -168,6 +173,19 @@ pub fn minimize(
     obj: usize,
     start: Option<&[f64]>,
     tol: f64,
+) -> Result<BarrierOutcome, BarrierError> {
+    minimize_capped(blocks, n_vars, obj, start, tol, MAX_NEWTON)
+}
+
+/// [`minimize`] with at most `max_newton` Newton iterations (phase I included)
+/// instead of [`MAX_NEWTON`]; reaching it is [`BarrierError::IterationLimit`].
+pub fn minimize_capped(
+    blocks: &[AffineLmi],
+    n_vars: usize,
+    obj: usize,
+    start: Option<&[f64]>,
+    tol: f64,
+    max_newton: usize,
 ) -> Result<BarrierOutcome, BarrierError> {
     let started = Instant::now();
     if obj >= n_vars {
@@ -200,10 +218,10 @@ pub fn minimize(
     let (v1, phase1) = if center::strictly_feasible(blocks, &v0).is_ok() {
         (v0, 0)
     } else {
-        let v = phase_one(blocks, n_vars, obj, &v0, tol, &mut iterations)?;
+        let v = phase_one(blocks, n_vars, obj, &v0, tol, max_newton, &mut iterations)?;
         (v, iterations)
     };
-    match follow(&prep, obj, v1, tol, None, &mut iterations)? {
+    match follow(&prep, obj, v1, tol, None, max_newton, &mut iterations)? {
         PathEnd::Converged { v, gap, dual } => Ok(BarrierOutcome {
             objective: v[obj],
             x: v,
@@ -227,6 +245,17 @@ pub fn feasible_point(
     obj: usize,
     tol: f64,
 ) -> Result<(Vec<f64>, usize), BarrierError> {
+    feasible_point_capped(blocks, n_vars, obj, tol, MAX_NEWTON)
+}
+
+/// [`feasible_point`] with at most `max_newton` Newton iterations.
+pub fn feasible_point_capped(
+    blocks: &[AffineLmi],
+    n_vars: usize,
+    obj: usize,
+    tol: f64,
+    max_newton: usize,
+) -> Result<(Vec<f64>, usize), BarrierError> {
     if obj >= n_vars || blocks.is_empty() || !(tol.is_finite() && tol > 0.0) {
         return Err(invalid(format!(
             "phase I with obj = {obj}, n_vars = {n_vars}, {} blocks, tol = {tol}",
@@ -239,7 +268,7 @@ pub fn feasible_point(
         return Ok((v0, 0));
     }
     let mut iterations = 0;
-    let v = phase_one(blocks, n_vars, obj, &v0, tol, &mut iterations)?;
+    let v = phase_one(blocks, n_vars, obj, &v0, tol, max_newton, &mut iterations)?;
     Ok((v, iterations))
 }
 
@@ -263,6 +292,7 @@ enum PathEnd {
         v: Vec<f64>,
         lower: f64,
         z_bound: f64,
+        dual: Vec<DMatrix<f64>>,
     },
 }
 
@@ -313,6 +343,7 @@ fn phase_one(
     obj: usize,
     v0: &[f64],
     tol: f64,
+    max_newton: usize,
     iterations: &mut usize,
 ) -> Result<Vec<f64>, BarrierError> {
     let lmin = min_eigenvalue(blocks, v0)
@@ -348,10 +379,15 @@ fn phase_one(
             obj,
             u,
         };
-        match follow(&prep, n, w, tol, Some(&ph), iterations)? {
+        match follow(&prep, n, w, tol, Some(&ph), max_newton, iterations)? {
             PathEnd::Reached { v } => return Ok(v),
             PathEnd::Converged { .. } => return Err(BarrierError::NoStrictlyFeasiblePoint),
-            PathEnd::ProvedPositive { v, lower, z_bound } => {
+            PathEnd::ProvedPositive {
+                v,
+                lower,
+                z_bound,
+                dual,
+            } => {
                 // Every v with F(v) ⪰ 0 has v_obj ≥ U + lower / z_bound.
                 let implied = if z_bound > 0.0 {
                     u + lower / z_bound
@@ -359,13 +395,81 @@ fn phase_one(
                     f64::INFINITY
                 };
                 if !(implied < u_max) {
-                    return Err(BarrierError::Infeasible);
+                    // Claimed; proven only if the dual point passes its own check.
+                    let radius = farkas_radius(blocks, n, obj, &dual);
+                    if radius >= u_max {
+                        return Err(BarrierError::Infeasible);
+                    }
+                    return Err(BarrierError::Stalled(format!(
+                        "phase I's certificate of infeasibility did not pass its check: it \
+                         excludes solutions only within ‖v‖₂ < {radius:.3e}, not {u_max:.1e} \
+                         (the Newton system was solved inexactly)"
+                    )));
                 }
                 radius = (radius * 1e3).max(10.0 * (implied - v0[obj]));
                 w = v;
             }
         }
     }
+}
+
+/// The independent check of phase I's certificate of infeasibility: from the
+/// dual matrices of the phase-I blocks (`F_i + s·I`, then the 1×1 bound block
+/// last), the radius `R` such that no `v` with `‖v‖₂ < R` has every `F_i(v) ⪰ 0`.
+///
+/// Each `Z_i` is replaced by `Σ_j max(μ_j, 0)·u_j u_jᵀ` from its eigen-
+/// decomposition, PSD by construction. For every `v` with all `F_i(v) ⪰ 0`,
+/// `0 ≤ Σ_i ⟨F_i(v), Z_i⟩ = c + Σ_k v_k r_k` with `c = Σ_i ⟨C_i, Z_i⟩` and
+/// `r_k = Σ_i ⟨B_ik, Z_i⟩`, all recomputed here from the block data. Phase I's
+/// dual equalities say `r ≈ z_U·e_obj` (`z_U ≥ 0` the bound block's multiplier);
+/// with `ρ = r − z_U·e_obj` the residual, `−c ≤ v_obj·z_U + vᵀρ ≤ ‖v‖₂(z_U + ‖ρ‖₂)`,
+/// so `R = −c/(z_U + ‖ρ‖₂)` (0 if `c ≥ 0`: nothing is proven).
+pub(crate) fn farkas_radius(
+    blocks: &[AffineLmi],
+    n: usize,
+    obj: usize,
+    dual: &[DMatrix<f64>],
+) -> f64 {
+    if dual.len() != blocks.len() + 1 {
+        return 0.0;
+    }
+    let mut c = 0.0;
+    let mut r = vec![0.0; n];
+    for (b, z) in blocks.iter().zip(dual) {
+        if z.nrows() != b.dim() || z.iter().any(|x| !x.is_finite()) {
+            return 0.0;
+        }
+        let eig = nalgebra::SymmetricEigen::new(z.clone());
+        for (j, &mu) in eig.eigenvalues.iter().enumerate() {
+            if !(mu > 0.0) {
+                continue;
+            }
+            let u = eig.eigenvectors.column(j);
+            // uᵀ M u from the lower-triangle entries (off-diagonal ones twice).
+            let quad = |entries: &[(usize, usize, f64)]| -> f64 {
+                entries
+                    .iter()
+                    .map(|&(i, k, x)| {
+                        let w = if i == k { 1.0 } else { 2.0 };
+                        w * x * u[i] * u[k]
+                    })
+                    .sum()
+            };
+            c += mu * (u.transpose() * &b.constant * u)[(0, 0)];
+            for (k, entries) in &b.terms {
+                if *k < n {
+                    r[*k] += mu * quad(entries);
+                }
+            }
+        }
+    }
+    let z_u = dual[blocks.len()][(0, 0)].max(0.0);
+    r[obj] -= z_u;
+    let rho = r.iter().map(|x| x * x).sum::<f64>().sqrt();
+    if !(c < 0.0) || !rho.is_finite() {
+        return 0.0;
+    }
+    -c / (z_u + rho)
 }
 
 /// The first `τ`: the one for which `v` is most central,
@@ -402,6 +506,7 @@ fn follow(
     mut v: Vec<f64>,
     tol: f64,
     phase1: Option<&PhaseOne<'_>>,
+    max_newton: usize,
     iterations: &mut usize,
 ) -> Result<PathEnd, BarrierError> {
     let n = prep.n;
@@ -461,21 +566,48 @@ fn follow(
                     let fu = ph.bound_value(&v);
                     let dfu = dx[obj] - dx[ph.obj];
                     let z = (1.0 - dfu / fu) / (tau * fu);
+                    let dual = prep.dual_matrices(&ev, &dx, tau);
                     return Ok(PathEnd::ProvedPositive {
                         v,
                         lower,
                         z_bound: z.max(0.0),
+                        dual,
                     });
                 }
             }
             if gap <= target {
+                // The gap formula assumes the Newton equation holds exactly. The
+                // bound of the dual point itself, D − Σ_k v_k r_k (D = −Σ_i ⟨C_i,
+                // Z_i⟩, r_k = [k = obj] − Σ_i ⟨B_ik, Z_i⟩), must agree: an
+                // ill-conditioned Newton system can leave residuals r that make
+                // the two differ by decades; then the path goes on.
                 let dual = prep.dual_matrices(&ev, &dx, tau);
-                return Ok(PathEnd::Converged { v, gap, dual });
+                let mut bound = 0.0;
+                let mut r = e_obj.clone();
+                for (b, z) in prep.blocks.iter().zip(&dual) {
+                    bound -= b.constant.dot(z);
+                    for (k, entries) in &b.terms {
+                        r[*k] -= entries
+                            .iter()
+                            .map(|&(i, j, x)| {
+                                if i == j {
+                                    x * z[(i, j)]
+                                } else {
+                                    2.0 * x * z[(i, j)]
+                                }
+                            })
+                            .sum::<f64>();
+                    }
+                }
+                bound -= v.iter().zip(&r).map(|(a, b)| a * b).sum::<f64>();
+                if v[obj] - bound <= (10.0 * gap).max(10.0 * target) {
+                    return Ok(PathEnd::Converged { v, gap, dual });
+                }
             }
         }
-        if *iterations >= MAX_NEWTON {
-            return Err(BarrierError::Stalled(format!(
-                "{MAX_NEWTON} Newton iterations (τ = {tau:.3e}, λ = {lam:.3e})"
+        if *iterations >= max_newton {
+            return Err(BarrierError::IterationLimit(format!(
+                "{max_newton} Newton iterations (τ = {tau:.3e}, λ = {lam:.3e})"
             )));
         }
         if in_centring >= MAX_CENTRING {

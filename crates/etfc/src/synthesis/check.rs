@@ -33,8 +33,12 @@ pub const CERT_TOL: f64 = 1e-10;
 /// Check of one LMI.
 #[derive(Debug, Clone, Serialize)]
 pub struct LmiCheck {
-    /// Vertex (1-based, as in files).
+    /// Vertex (1-based, as in files) of the model matrices.
     pub vertex: usize,
+    /// Vertex (1-based) of the gains, when it differs from `vertex` (a cross
+    /// pair: `B_u` varies, [`LmiProblem::new`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gain_vertex: Option<usize>,
     /// Laplacian eigenvalue of this LMI.
     pub lambda: f64,
     /// Smallest eigenvalue of the LMI as assembled.
@@ -61,6 +65,9 @@ pub struct AgreementLmiCheck {
 pub struct LoopCheck {
     /// Vertex (1-based).
     pub vertex: usize,
+    /// Vertex (1-based) of the gains, when it differs from `vertex`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gain_vertex: Option<usize>,
     /// Laplacian eigenvalue (0 for the agreement mode).
     pub lambda: f64,
     /// Spectral radius.
@@ -140,7 +147,7 @@ pub fn spectral_radius(a: &DMatrix<f64>) -> f64 {
 /// The closed-loop matrix `A_OL + B_F [F^l 0]` of LMI `i` for given gains.
 pub fn closed_loop(p: &LmiProblem, i: usize, gains: &Gains) -> DMatrix<f64> {
     let d = &p.lmis[i];
-    let g = &gains.vertices[d.vertex];
+    let g = &gains.vertices[d.gain_vertex];
     let mut f = DMatrix::zeros(p.nu, p.npsi);
     f.view_mut((0, 0), (p.nu, p.nx)).copy_from(&g.fx);
     f.view_mut((0, p.nx), (p.nu, p.ny)).copy_from(&g.fzeta);
@@ -182,14 +189,15 @@ pub fn check_with_q(
             let d = &p.lmis[i];
             if !(scaled > CERT_TOL) {
                 failures.push(format!(
-                    "LMI (M4i1) at vertex {} and λ = {:.6} is not certified: smallest eigenvalue \
+                    "LMI (M4i1) at {} and λ = {:.6} is not certified: smallest eigenvalue \
                      {raw:.3e} (scaled {scaled:.3e}, needs > {CERT_TOL:e})",
-                    d.vertex + 1,
+                    d.label(),
                     d.lambda
                 ));
             }
             lmis.push(LmiCheck {
                 vertex: d.vertex + 1,
+                gain_vertex: (d.gain_vertex != d.vertex).then_some(d.gain_vertex + 1),
                 lambda: d.lambda,
                 min_eigenvalue: raw,
                 min_scaled_eigenvalue: scaled,
@@ -227,14 +235,15 @@ pub fn check_with_q(
         let d = &p.lmis[i];
         if !(rho < 1.0) {
             failures.push(format!(
-                "the closed loop at vertex {} and λ = {:.6} is not stable: spectral radius {rho:.6}",
-                d.vertex + 1,
+                "the closed loop at {} and λ = {:.6} is not stable: spectral radius {rho:.6}",
+                d.label(),
                 d.lambda
             ));
         }
         rho_max = rho_max.max(rho);
         loops.push(LoopCheck {
             vertex: d.vertex + 1,
+            gain_vertex: (d.gain_vertex != d.vertex).then_some(d.gain_vertex + 1),
             lambda: d.lambda,
             spectral_radius: rho,
         });
@@ -300,6 +309,7 @@ pub fn check_with_q(
         agree_max = agree_max.max(rho);
         agreement.push(LoopCheck {
             vertex: l + 1,
+            gain_vertex: None,
             lambda: 0.0,
             spectral_radius: rho,
         });

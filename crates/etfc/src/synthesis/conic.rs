@@ -126,6 +126,20 @@ pub fn solve(p: &ConicProblem<'_>) -> Result<ConicOutcome, String> {
 /// [`SolverStatus::MaxTime`]); the answer is the same as [`solve`]'s whenever the
 /// limit is not reached.
 pub fn solve_within(p: &ConicProblem<'_>, seconds: f64) -> Result<ConicOutcome, String> {
+    solve_limited(p, seconds, MAX_ITERATIONS)
+}
+
+/// Clarabel's interior-point iteration limit per solve (unless the design sets
+/// `max_iterations`).
+pub const MAX_ITERATIONS: u32 = 200;
+
+/// [`solve_within`] with at most `max_iter` interior-point iterations (then
+/// [`SolverStatus::MaxIterations`]).
+pub fn solve_limited(
+    p: &ConicProblem<'_>,
+    seconds: f64,
+    max_iter: u32,
+) -> Result<ConicOutcome, String> {
     single_threaded_blas();
     let started = Instant::now();
     let extra = usize::from(p.objective == ConicObjective::MaxMargin);
@@ -220,7 +234,7 @@ pub fn solve_within(p: &ConicProblem<'_>, seconds: f64) -> Result<ConicOutcome, 
     // uses Clarabel as the fallback.
     let settings = DefaultSettingsBuilder::default()
         .verbose(false)
-        .max_iter(200)
+        .max_iter(max_iter)
         .time_limit(seconds.max(0.0))
         .build()
         .map_err(|e| format!("Clarabel settings: {e:?}"))?;

@@ -90,10 +90,18 @@ pub enum SolverCause {
 pub enum Limit {
     /// Clarabel's iteration limit.
     ClarabelIterations,
-    /// The wall-time budget of the synthesis ([`super::TIME_LIMIT_SECONDS`]).
+    /// The wall-time budget of the synthesis ([`super::Design::time_limit`],
+    /// default [`super::TIME_LIMIT_SECONDS`]).
     Time {
         /// The budget, seconds.
         seconds: f64,
+    },
+    /// The per-call iteration limit [`super::Design::max_iterations`] (Clarabel's
+    /// interior-point iterations, the barrier method's and the centre's Newton
+    /// iterations).
+    Iterations {
+        /// The limit.
+        max: usize,
     },
 }
 
@@ -137,7 +145,7 @@ impl SynthesisFailure {
     }
 
     /// A Clarabel outcome that is neither solved nor (almost) primal infeasible.
-    pub(crate) fn from_clarabel(stage: Stage, status: SolverStatus) -> Self {
+    pub(crate) fn from_clarabel(stage: Stage, status: SolverStatus, seconds: f64) -> Self {
         match status {
             SolverStatus::MaxIterations => SynthesisFailure::Limit {
                 stage,
@@ -145,9 +153,7 @@ impl SynthesisFailure {
             },
             SolverStatus::MaxTime => SynthesisFailure::Limit {
                 stage,
-                limit: Limit::Time {
-                    seconds: super::TIME_LIMIT_SECONDS,
-                },
+                limit: Limit::Time { seconds },
             },
             s => SynthesisFailure::Solver {
                 stage,

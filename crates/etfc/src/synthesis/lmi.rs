@@ -99,11 +99,16 @@ pub struct AgreementData {
     pub b_aug: DMatrix<f64>,
 }
 
-/// The fixed matrices of (M4i3) at one vertex and one `λ`.
+/// The fixed matrices of (M4i3) at one vertex pair and one `λ`: the model
+/// matrices of vertex `vertex`, the variables (`G`, `K`, hence the gains) of
+/// `gain_vertex` (the two are equal unless `B_u` varies; see
+/// [`LmiProblem::new`]).
 #[derive(Debug, Clone)]
 pub struct LmiData {
-    /// Vertex index `l` (0-based).
+    /// Vertex index `l` (0-based) of the model matrices.
     pub vertex: usize,
+    /// Vertex index (0-based) of the variables `G^j`, `K^j` (the gains `F^j`).
+    pub gain_vertex: usize,
     /// Laplacian eigenvalue `λ_i`.
     pub lambda: f64,
     /// `A_OL^{li}` (nψ × nψ).
@@ -122,6 +127,22 @@ pub struct LmiData {
     pub d_eta_f: DMatrix<f64>,
     /// `C_z^i` (ny × nψ).
     pub c_z: DMatrix<f64>,
+}
+
+impl LmiData {
+    /// `vertex l` (1-based), or `model vertex i with the gains of vertex j` for
+    /// a cross pair.
+    pub fn label(&self) -> String {
+        if self.vertex == self.gain_vertex {
+            format!("vertex {}", self.vertex + 1)
+        } else {
+            format!(
+                "model vertex {} with the gains of vertex {}",
+                self.vertex + 1,
+                self.gain_vertex + 1
+            )
+        }
+    }
 }
 
 /// All LMIs of one synthesis problem and the layout of its variable vector.
@@ -149,6 +170,12 @@ pub struct LmiProblem {
     /// [`Self::with_agreement`]; beyond the paper). When present, the packed
     /// variables also hold `Q` (between the vertex variables and `t`).
     pub agreement: Vec<AgreementData>,
+}
+
+/// Whether `B_u` is the same at every vertex (then one LMI per vertex suffices;
+/// else one per vertex pair, [`LmiProblem::new`]).
+pub fn same_input_matrix(model: &LpvModel) -> bool {
+    model.vertices.iter().all(|v| v.bu == model.vertices[0].bu)
 }
 
 /// One lower-triangle non-zero `(row, col, value)` of a coefficient matrix.
@@ -205,6 +232,19 @@ impl AffineLmi {
 impl LmiProblem {
     /// Builds the problem for `model`, the distinct values of `{λ2, λN}`, the
     /// filter `(α_z, β_z)`, trigger level `σ`, and the choice of `f`.
+    ///
+    /// **Vertex pairs.** With `B_u` the same at every vertex (the paper's
+    /// case), one LMI per vertex `l` with its own `G^l`, `K^l`: the closed loop
+    /// `A(θ) + B_u F(θ) = Σ_l α_l (A^l + B_u F^l)` is affine in the convex
+    /// coordinates, so the analysis inequality with the common `P = S⁻¹`, which
+    /// is affine in the closed loop (Schur form), holds on the whole polytope.
+    /// When `B_u` varies, `B_u(θ) F(θ) = Σ_ij α_i α_j B_u^i F^j` is not: the
+    /// LMIs at `(l, l)` alone do not certify the scheduled loop between the
+    /// vertices (measured: a random two-vertex agent with vertex LMIs only had
+    /// a diverging ℓ2 simulation). Then every pair `(i, j)` gets an LMI, with the
+    /// model matrices of vertex `i` and the variables of vertex `j`: it implies
+    /// the analysis inequality for `Φ_ij` (`A^i + B_u^i F^j`, `C_y^i`), and
+    /// `Φ(θ) = Σ_ij α_i α_j Φ_ij` is a convex combination of them.
     #[allow(clippy::too_many_arguments)]
     pub fn new(
         model: &LpvModel,
@@ -228,7 +268,14 @@ impl LmiProblem {
             }
         }
         let mut lmis = Vec::new();
-        for (l, v) in model.vertices.iter().enumerate() {
+        let s = model.n_vertices();
+        let pairs: Vec<(usize, usize)> = if same_input_matrix(model) {
+            (0..s).map(|l| (l, l)).collect()
+        } else {
+            (0..s).flat_map(|i| (0..s).map(move |j| (i, j))).collect()
+        };
+        for &(l, gain_vertex) in &pairs {
+            let v = &model.vertices[l];
             for &lam in &lams {
                 let iy = DMatrix::<f64>::identity(ny, ny);
                 let mut a_ol = DMatrix::zeros(npsi, npsi);
@@ -259,6 +306,7 @@ impl LmiProblem {
                 c_z.view_mut((0, nx + ny), (ny, ny)).copy_from(&(&iy * lam));
                 lmis.push(LmiData {
                     vertex: l,
+                    gain_vertex,
                     lambda: lam,
                     a_ol,
                     b_f_u,
@@ -292,8 +340,7 @@ impl LmiProblem {
         let (nx, ny, nu) = (self.nx, self.ny, self.nu);
         let n1 = nx + ny;
         let s = model.n_vertices();
-        let same_bu = model.vertices.iter().all(|v| v.bu == model.vertices[0].bu);
-        let pairs: Vec<(usize, usize)> = if same_bu {
+        let pairs: Vec<(usize, usize)> = if same_input_matrix(model) {
             (0..s).map(|l| (l, l)).collect()
         } else {
             (0..s).flat_map(|i| (0..s).map(move |j| (i, j))).collect()
@@ -460,7 +507,7 @@ impl LmiProblem {
     pub fn lmi_matrix(&self, i: usize, c: &Certificate, constants: bool) -> DMatrix<f64> {
         let d = &self.lmis[i];
         let (nx, ny, npsi, nf) = (self.nx, self.ny, self.npsi, self.nf);
-        let l = d.vertex;
+        let l = d.gain_vertex;
         let n1 = nx + ny;
         let mut g = DMatrix::zeros(npsi, npsi);
         g.view_mut((0, 0), (n1, n1)).copy_from(&c.g1[l]);
@@ -506,9 +553,9 @@ impl LmiProblem {
         f
     }
 
-    /// The variables that can appear in LMI `i`: `S`, the vertex's `G`, `K`, and `t`.
+    /// The variables that can appear in LMI `i`: `S`, the gain vertex's `G`, `K`, and `t`.
     fn lmi_variables(&self, i: usize) -> Vec<usize> {
-        let l = self.lmis[i].vertex;
+        let l = self.lmis[i].gain_vertex;
         let off = self.vertex_offset(l);
         (0..self.n_s())
             .chain(off..off + self.n_per_vertex())

@@ -118,6 +118,21 @@ pub struct Design {
     /// Also certify that the agreement mode `A(θ) + B_u(θ) F_x(θ)` is Schur, by
     /// the agreement LMIs of [`lmi`] (beyond the paper; false as published).
     pub stabilize_agreement: bool,
+    /// Wall-time budget of one synthesis, seconds (default
+    /// [`TIME_LIMIT_SECONDS`]; `0` stops before the first solve,
+    /// `f64::INFINITY` means none). Clarabel gets what is left of it as its time
+    /// limit and no step starts after it; reaching it is
+    /// [`SynthesisFailure::Limit`] with [`Limit::Time`]. Depends on the machine's
+    /// speed: for a deterministic bound use [`Self::max_iterations`].
+    pub time_limit: f64,
+    /// Iteration limit of every solver call (None: Clarabel
+    /// [`conic::MAX_ITERATIONS`] interior-point iterations per solve, the
+    /// barrier method [`barrier::MAX_NEWTON`] Newton iterations per call, the
+    /// analytic centre 200). When a limit stops a call and no later step
+    /// certifies a controller, the synthesis fails with
+    /// [`SynthesisFailure::Limit`] naming it. Deterministic: the same limit gives
+    /// the same answer on every machine.
+    pub max_iterations: Option<usize>,
 }
 
 impl Default for Design {
@@ -134,6 +149,8 @@ impl Default for Design {
             margin: None,
             include_disturbance: false,
             stabilize_agreement: false,
+            time_limit: TIME_LIMIT_SECONDS,
+            max_iterations: None,
         }
     }
 }
@@ -194,6 +211,15 @@ impl Design {
             if !(e.is_finite() && e >= 0.0) {
                 return Err(Error::design("margin", format!("must be ≥ 0 (got {e})")));
             }
+        }
+        if !(self.time_limit >= 0.0) {
+            return Err(Error::design(
+                "time_limit",
+                format!("must be ≥ 0 seconds (got {})", self.time_limit),
+            ));
+        }
+        if self.max_iterations == Some(0) {
+            return Err(Error::design("max_iterations", "must be ≥ 1 (got 0)"));
         }
         Ok(())
     }
@@ -525,6 +551,8 @@ struct Run<'a> {
     seconds: f64,
     last_status: Option<SolverStatus>,
     barrier_report: Option<(usize, f64, f64)>,
+    /// The first limit that stopped a solver call (reported if nothing certifies).
+    limit_hit: Option<(Stage, Limit)>,
 }
 
 /// An answer that passed the independent check in the original coordinates.
@@ -551,26 +579,71 @@ struct Centred {
 
 impl Run<'_> {
     fn remaining(&self) -> f64 {
-        TIME_LIMIT_SECONDS - self.started.elapsed().as_secs_f64()
+        self.design.time_limit - self.started.elapsed().as_secs_f64()
     }
 
     fn out_of_time(&self, stage: Stage) -> Result<(), StepError> {
         if self.remaining() <= 0.0 {
+            let seconds = self.design.time_limit;
             return Err((
                 SynthesisFailure::Limit {
                     stage,
-                    limit: Limit::Time {
-                        seconds: TIME_LIMIT_SECONDS,
-                    },
+                    limit: Limit::Time { seconds },
                 },
                 format!(
-                    "the synthesis used its time budget of {TIME_LIMIT_SECONDS} s before \
+                    "the synthesis used its time budget of {seconds} s (time_limit) before \
                      {} finished",
                     stage.name()
                 ),
             ));
         }
         Ok(())
+    }
+
+    /// Newton iterations allowed per barrier call.
+    fn newton_cap(&self) -> usize {
+        self.design.max_iterations.unwrap_or(barrier::MAX_NEWTON)
+    }
+
+    /// Records a barrier error that is an iteration limit.
+    fn note_barrier(&mut self, stage: Stage, e: &barrier::BarrierError) {
+        if let (barrier::BarrierError::IterationLimit(_), Some(max)) =
+            (e, self.design.max_iterations)
+        {
+            self.limit_hit
+                .get_or_insert((stage, Limit::Iterations { max }));
+        }
+    }
+
+    /// The barrier method's minimize with the design's iteration limit.
+    fn barrier_min(
+        &mut self,
+        stage: Stage,
+        blocks: &[AffineLmi],
+        n: usize,
+        ti: usize,
+        start: Option<&[f64]>,
+    ) -> Result<barrier::BarrierOutcome, barrier::BarrierError> {
+        let out = barrier::minimize_capped(blocks, n, ti, start, BARRIER_TOL, self.newton_cap());
+        if let Err(e) = &out {
+            self.note_barrier(stage, e);
+        }
+        out
+    }
+
+    /// Phase I with the design's iteration limit.
+    fn barrier_point(
+        &mut self,
+        stage: Stage,
+        blocks: &[AffineLmi],
+        n: usize,
+        ti: usize,
+    ) -> Result<(Vec<f64>, usize), barrier::BarrierError> {
+        let out = barrier::feasible_point_capped(blocks, n, ti, BARRIER_TOL, self.newton_cap());
+        if let Err(e) = &out {
+            self.note_barrier(stage, e);
+        }
+        out
     }
 
     fn problem(&self, model: &LpvModel, r: Option<f64>) -> LmiProblem {
@@ -593,7 +666,11 @@ impl Run<'_> {
 
     fn clarabel(&mut self, stage: Stage, p: &ConicProblem<'_>) -> Result<ConicOutcome, StepError> {
         self.out_of_time(stage)?;
-        let out = conic::solve_within(p, self.remaining()).map_err(|m| {
+        let max_iter = self
+            .design
+            .max_iterations
+            .map_or(conic::MAX_ITERATIONS, |m| m.min(u32::MAX as usize) as u32);
+        let out = conic::solve_limited(p, self.remaining(), max_iter).map_err(|m| {
             (
                 SynthesisFailure::Solver {
                     stage,
@@ -606,6 +683,19 @@ impl Run<'_> {
         self.solves += 1;
         self.seconds += out.seconds;
         self.last_status = Some(out.status);
+        match out.status {
+            SolverStatus::MaxIterations => {
+                let max = self.design.max_iterations.unwrap_or(max_iter as usize);
+                self.limit_hit
+                    .get_or_insert((stage, Limit::Iterations { max }));
+            }
+            SolverStatus::MaxTime => {
+                let seconds = self.design.time_limit;
+                self.limit_hit
+                    .get_or_insert((stage, Limit::Time { seconds }));
+            }
+            _ => {}
+        }
         Ok(out)
     }
 
@@ -614,7 +704,7 @@ impl Run<'_> {
     /// failure (badly scaled models can make Clarabel claim infeasibility of a
     /// feasible problem).
     fn clarabel_infeasible(
-        &self,
+        &mut self,
         blocks: &[AffineLmi],
         n: usize,
         ti: usize,
@@ -624,7 +714,7 @@ impl Run<'_> {
         let d = self.design;
         let proven = d.sigma * self.ln * self.ln >= 1.0
             || matches!(
-                barrier::minimize(blocks, n, ti, None, BARRIER_TOL),
+                self.barrier_min(Stage::GammaMin, blocks, n, ti, None),
                 Err(barrier::BarrierError::Infeasible)
             );
         if proven {
@@ -734,7 +824,8 @@ impl Run<'_> {
         let design = self.design;
         // Step 2: γ_min(r), by the path-following barrier method (a certified
         // duality gap), with Clarabel as the fallback when it reports trouble.
-        let (x_min, barrier_used) = match barrier::minimize(blocks, n, ti, start, BARRIER_TOL) {
+        self.out_of_time(Stage::GammaMin)?;
+        let (x_min, barrier_used) = match self.barrier_min(Stage::GammaMin, blocks, n, ti, start) {
             Ok(b) => {
                 self.barrier_report = Some((b.iterations, b.seconds, b.gap));
                 (b.x, true)
@@ -767,7 +858,11 @@ impl Run<'_> {
                 }
                 if !out.solved {
                     return Err((
-                        SynthesisFailure::from_clarabel(Stage::GammaMin, out.status),
+                        SynthesisFailure::from_clarabel(
+                            Stage::GammaMin,
+                            out.status,
+                            design.time_limit,
+                        ),
                         format!(
                             "Clarabel stopped with status {} while computing γ_min(r) for r = {}; \
                              try a decay rate closer to 1 or rescale the model",
@@ -843,14 +938,15 @@ impl Run<'_> {
                 *k = map[*k];
             }
         }
-        let nw = match center::analytic_center(&fixed, &start, 1e-9, 200) {
+        let centre_cap = design.max_iterations.unwrap_or(200).min(200);
+        let nw = match center::analytic_center(&fixed, &start, 1e-9, centre_cap) {
             Ok(nw) => nw,
             // Started next to the boundary the Hessian can be numerically
             // singular: restart from Clarabel's max-margin point at the same t.
             Err(first) => {
                 let mm = self.clarabel(Stage::Centre, &max_margin)?;
                 let retry = if mm.solved && mm.margin_value > 0.0 {
-                    center::analytic_center(&fixed, &reduce(&mm.x), 1e-9, 200)
+                    center::analytic_center(&fixed, &reduce(&mm.x), 1e-9, centre_cap)
                 } else {
                     Err(first.clone())
                 };
@@ -883,9 +979,9 @@ impl Run<'_> {
 
     /// Whether the LMI at decay rate `r` has a strictly feasible point (phase I):
     /// `Ok(Some(point))`, `Ok(None)` (proven infeasible), or undecided.
-    fn feasible_at(&self, r: Option<f64>) -> Result<Option<Vec<f64>>, barrier::BarrierError> {
+    fn feasible_at(&mut self, r: Option<f64>) -> Result<Option<Vec<f64>>, barrier::BarrierError> {
         let p = self.problem(self.work, r);
-        match barrier::feasible_point(&p.blocks(), p.n_vars(), p.t_index(), BARRIER_TOL) {
+        match self.barrier_point(Stage::DecayRate, &p.blocks(), p.n_vars(), p.t_index()) {
             Ok((x, _)) => Ok(Some(x)),
             Err(barrier::BarrierError::Infeasible) => Ok(None),
             Err(e) => Err(e),
@@ -895,7 +991,7 @@ impl Run<'_> {
     /// The per-problem decay rate after `r0` was proven infeasible: the published
     /// LMI (`r = 1`) first (infeasible there is the proof), then a bisection on
     /// `−log10(1 − r)` for the best `r*`, backed off to `1 − (1 − r*)/2`.
-    fn decay_search(&self, r0: f64) -> Result<(DecaySearch, Vec<f64>), StepError> {
+    fn decay_search(&mut self, r0: f64) -> Result<(DecaySearch, Vec<f64>), StepError> {
         let mut runs = 1;
         let at_one = match self.feasible_at(None) {
             Ok(Some(x)) => x,
@@ -1180,7 +1276,7 @@ fn centred_chain<'a>(
             tried.push(e.1.clone());
             return Err(all_failed(e, &tried));
         }
-        match barrier::feasible_point(&blocks, p.n_vars(), p.t_index(), BARRIER_TOL) {
+        match run.barrier_point(Stage::Bounds, &blocks, p.n_vars(), p.t_index()) {
             Ok((x, _)) => start_point = Some(x),
             Err(barrier::BarrierError::Infeasible) => {
                 return Err((
@@ -1431,7 +1527,7 @@ fn other_objective(run: &mut Run<'_>) -> Result<Outcome, StepError> {
                 b
             })
             .collect();
-        if let Ok(b) = barrier::minimize(&shifted, n, ti, None, BARRIER_TOL) {
+        if let Ok(b) = run.barrier_min(Stage::Feasibility, &shifted, n, ti, None) {
             if let Ok(a) = run.accept(p.clone(), &b.x) {
                 run.barrier_report = Some((b.iterations, b.seconds, b.gap));
                 let mut st = step_report(step, "the requested objective", vec![]);
@@ -1570,6 +1666,7 @@ pub fn synthesize(model: &LpvModel, graph: &Graph, design: &Design) -> Result<Sy
         seconds: 0.0,
         last_status: None,
         barrier_report: None,
+        limit_hit: None,
     };
     let out = match design.objective {
         Objective::Centered => centred_chain(&mut run, balanced.as_ref().zip(balance.as_ref())),
@@ -1592,7 +1689,22 @@ pub fn synthesize(model: &LpvModel, graph: &Graph, design: &Design) -> Result<Sy
             r => r,
         },
     }
-    .map_err(into_error)?;
+    .map_err(|(f, m)| match (&f, run.limit_hit) {
+        // Nothing certified and a limit stopped a solver on the way: that limit
+        // is the reason to report (a proof of infeasibility stays one).
+        (f0, Some((stage, limit))) if !f0.is_infeasible() => {
+            let what = match limit {
+                Limit::Iterations { max } => format!("max_iterations = {max}"),
+                Limit::Time { seconds } => format!("time_limit = {seconds} s"),
+                Limit::ClarabelIterations => "Clarabel's iteration limit".to_string(),
+            };
+            into_error((
+                SynthesisFailure::Limit { stage, limit },
+                format!("{m} [limit reached: {what}, first in {}]", stage.name()),
+            ))
+        }
+        _ => into_error((f, m)),
+    })?;
     let used_balance = run.balance.is_some();
     let Outcome {
         accepted,
