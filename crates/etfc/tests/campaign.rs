@@ -77,19 +77,33 @@ fn scale_vertex(v: &mut VertexMatrices, s: Scale) {
     }
 }
 
+/// The sampling time of every generated agent.
+fn ts_const() -> f64 {
+    0.05
+}
+
 fn case(seed: u64) -> Case {
     let mut g = Rng(seed.wrapping_mul(0x2545_F491_4F6C_DD1D) ^ 0x5EED);
     let nx = 2 + g.below(5) as usize;
     let nu = 1 + g.below(3) as usize;
-    let ny = 1 + g.below(3) as usize;
+    // Mostly what a user brings: no more outputs than inputs (else the PBH test
+    // of the integral action rejects the model), and one B_u for every vertex
+    // (as in the paper); some of each other kind stay in.
+    let ny = if g.below(6) == 0 {
+        1 + g.below(3) as usize
+    } else {
+        1 + g.below(nu as u64) as usize
+    };
     let nth = 1 + g.below(2) as usize;
     let affine = g.below(2) == 0;
+    let varying_bu = g.below(3) == 0;
+    let bu_var = if varying_bu { 0.2 * ts_const() } else { 0.0 };
     let scale = match g.below(6) {
         0 => Scale::States,
         1 => Scale::Outputs,
         _ => Scale::Plain,
     };
-    let ts = 0.05;
+    let ts = ts_const();
     let theta_min = vec![-1.0; nth];
     let theta_max = vec![1.0; nth];
     let c_theta = DMatrix::from_fn(nth, nx, |i, j| if i == j { 1.0 } else { 0.0 });
@@ -106,7 +120,7 @@ fn case(seed: u64) -> Case {
         for _ in 0..nth {
             terms.push(VertexMatrices {
                 a: g.mat(nx, nx, 0.3 * ts),
-                bu: g.mat(nx, nu, 0.2 * ts),
+                bu: g.mat(nx, nu, bu_var),
                 bw: DMatrix::zeros(nx, nx),
                 cy: g.mat(ny, nx, 0.1),
             });
@@ -120,7 +134,7 @@ fn case(seed: u64) -> Case {
             .map(|_| {
                 let mut v = VertexMatrices {
                     a: &a0 + g.mat(nx, nx, 0.3 * ts),
-                    bu: &b0 + g.mat(nx, nu, 0.2 * ts),
+                    bu: &b0 + g.mat(nx, nu, bu_var),
                     bw: DMatrix::identity(nx, nx) * ts,
                     cy: &c0 + g.mat(ny, nx, 0.1),
                 };
@@ -147,8 +161,9 @@ fn case(seed: u64) -> Case {
     };
     Case {
         name: format!(
-            "seed {seed}: nx {nx} nu {nu} ny {ny} nθ {nth} {} {scale:?} on {gname}",
-            if affine { "affine" } else { "vertex" }
+            "seed {seed}: nx {nx} nu {nu} ny {ny} nθ {nth} {}{} {scale:?} on {gname}",
+            if affine { "affine" } else { "vertex" },
+            if varying_bu { " varying-B_u" } else { "" }
         ),
         model,
         graph: graph.expect("a valid graph"),
@@ -161,6 +176,11 @@ fn decide(c: &Case, d: &Design) -> (Option<bool>, String) {
     let (l2, ln) = c.graph.lambda2_lambda_n().unwrap();
     if d.sigma * ln * ln >= 1.0 {
         return (Some(false), "σ·λN² ≥ 1".into());
+    }
+    // The PBH tests are a proof: not stabilizable from B_u, or the integral
+    // action cannot settle the outputs, means no gains satisfy the LMI.
+    if let Err(e) = c.model.check_stabilizable() {
+        return (Some(false), format!("PBH: {e}"));
     }
     let p = LmiProblem::new(
         &c.model,

@@ -1339,3 +1339,136 @@ fn gains_files_with_bad_shapes_are_named() {
     let t = Gains::from_json(cert).unwrap_err().to_string();
     assert_contains(&t, "certificate S");
 }
+
+/// With `B_u` varying between the vertices, the synthesis must certify the
+/// scheduled loop between them, not only at them (issue 18, campaign seed 13:
+/// a design certified by the vertex LMIs alone diverged in simulation). The
+/// LMI set has every vertex pair, and the frozen closed loop at interpolated θ,
+/// `A(θ) + B_u(θ) F(θ)` with `F(θ) = Σ α_l F^l`, is Schur on a grid of θ.
+#[test]
+fn varying_input_matrix_certifies_between_the_vertices() {
+    let m = |r: usize, c: usize, v: &[f64]| DMatrix::from_row_slice(r, c, v);
+    let vertex = |bu: f64, a12: f64| VertexMatrices {
+        a: m(2, 2, &[1.0, 0.1, a12, 1.0]),
+        bu: m(2, 1, &[0.0, bu]),
+        bw: m(2, 2, &[0.1, 0.0, 0.0, 0.1]),
+        cy: m(1, 2, &[1.0, 0.0]),
+    };
+    let model = LpvModel::from_vertices(
+        0.1,
+        vec![-1.0],
+        vec![1.0],
+        vec![vertex(0.02, -0.05), vertex(0.2, 0.05)],
+        m(1, 2, &[1.0, 0.0]),
+        None,
+    )
+    .unwrap();
+    let graph = Graph::ring(4).unwrap();
+    let s = synthesize(&model, &graph, &Design::default()).unwrap();
+    assert_eq!(s.problem.lmis.len(), 2 * 2 * 2, "vertex pairs × {{λ2, λN}}");
+    assert!(s.problem.lmis.iter().any(|d| d.vertex != d.gain_vertex));
+    assert!(s.check.passed, "{:?}", s.check.failures);
+    let (l2, ln) = graph.lambda2_lambda_n().unwrap();
+    let mut worst: f64 = 0.0;
+    for k in 0..=20 {
+        let a1 = k as f64 / 20.0;
+        let mix = |x: &DMatrix<f64>, y: &DMatrix<f64>| x * (1.0 - a1) + y * a1;
+        let (v0, v1) = (&model.vertices[0], &model.vertices[1]);
+        let vm = VertexMatrices {
+            a: mix(&v0.a, &v1.a),
+            bu: mix(&v0.bu, &v1.bu),
+            bw: mix(&v0.bw, &v1.bw),
+            cy: mix(&v0.cy, &v1.cy),
+        };
+        // θ frozen: both vertices of this model are the interpolated agent.
+        let frozen = LpvModel::from_vertices(
+            0.1,
+            vec![-1.0],
+            vec![1.0],
+            vec![vm.clone(), vm],
+            m(1, 2, &[1.0, 0.0]),
+            None,
+        )
+        .unwrap();
+        let (g0, g1) = (&s.gains.vertices[0], &s.gains.vertices[1]);
+        let vg = VertexGains {
+            theta: vec![0.0],
+            fx: mix(&g0.fx, &g1.fx),
+            fzeta: mix(&g0.fzeta, &g1.fzeta),
+        };
+        let gains = Gains {
+            vertices: vec![vg.clone(), vg],
+            gamma: s.gamma,
+            sigma: s.gains.sigma,
+        };
+        let d = Design::default();
+        let p = LmiProblem::new(
+            &frozen,
+            &[l2, ln],
+            d.sigma,
+            d.alpha_z,
+            d.beta_z,
+            false,
+            None,
+        );
+        for i in 0..p.lmis.len() {
+            let rho = etfc::synthesis::check::spectral_radius(
+                &etfc::synthesis::check::closed_loop(&p, i, &gains),
+            );
+            worst = worst.max(rho);
+        }
+    }
+    assert!(
+        worst < 1.0,
+        "a frozen θ between the vertices is unstable: ρ = {worst}"
+    );
+}
+
+/// The design's solver limits (issue 18; used by the Python package): a tiny
+/// iteration limit or a zero time budget ends in `SynthesisFailure::Limit`,
+/// deterministically, and names the limit; the default limits do not change the
+/// paper's answer.
+#[test]
+fn design_limits_end_in_a_limit_failure() {
+    let sc = etfc::scenario::Scenario::paper();
+    for (d, what) in [
+        (
+            Design {
+                max_iterations: Some(1),
+                ..sc.design.clone()
+            },
+            "max_iterations = 1",
+        ),
+        (
+            Design {
+                time_limit: 0.0,
+                ..sc.design.clone()
+            },
+            "time_limit",
+        ),
+    ] {
+        match synthesize(&sc.model, &sc.graph, &d) {
+            Err(Error::Synthesis { failure, message }) => {
+                assert!(
+                    matches!(failure, etfc::synthesis::SynthesisFailure::Limit { .. }),
+                    "{what}: {failure:?}: {message}"
+                );
+                assert!(message.contains(what), "{what}: {message}");
+            }
+            other => panic!(
+                "{what}: expected a limit failure, got {:?}",
+                other.map(|s| s.gamma)
+            ),
+        }
+    }
+    let bad = Design {
+        max_iterations: Some(0),
+        ..sc.design.clone()
+    };
+    assert!(matches!(bad.validate(), Err(Error::Design { name, .. }) if name == "max_iterations"));
+    let bad = Design {
+        time_limit: f64::NAN,
+        ..sc.design.clone()
+    };
+    assert!(matches!(bad.validate(), Err(Error::Design { name, .. }) if name == "time_limit"));
+}
