@@ -633,7 +633,37 @@ pub fn verify(
     let p = problem(&[l2, ln]);
 
     // 1. Gains-only certificate.
-    let gc = gains_certificate(&p, gains, opts.backoff, gains.gamma)?;
+    let mut gc = gains_certificate(&p, gains, opts.backoff, gains.gamma)?;
+    // The solvers found no P that passes the recheck: with a synthesis
+    // certificate in the file, P = S⁻¹ at its t is a candidate too (the
+    // synthesis LMI implies the analysis LMI for it; the recheck is the same
+    // independent one, from the gains and P only).
+    let mut from_certificate = false;
+    if !(gc.gamma.is_finite() && gc.eig > CERT_TOL) {
+        if let Some(c) = certificate.filter(|c| c.fits(&p)) {
+            if let Some(pinv) = c.s.clone().try_inverse() {
+                let pm = (&pinv + pinv.transpose()) * 0.5;
+                let rows: Vec<Rows> = (0..p.lmis.len())
+                    .map(|i| closed_loop_rows(&p, i, gains))
+                    .collect();
+                let e = recheck(&p, &rows, &pm, c.t);
+                if e > CERT_TOL {
+                    from_certificate = true;
+                    gc = GainsCertificate {
+                        gamma: c.t.sqrt(),
+                        gamma_min: gc.gamma_min,
+                        backoff: gc
+                            .gamma_min
+                            .is_finite()
+                            .then(|| c.t.sqrt() / gc.gamma_min - 1.0)
+                            .unwrap_or(f64::NAN),
+                        eig: e,
+                        why: gc.why,
+                    };
+                }
+            }
+        }
+    }
     let (g_cert, g_min, eig) = (gc.gamma, gc.gamma_min, gc.eig);
     let ok1 = g_cert.is_finite() && eig > CERT_TOL;
     items.push(Item {
@@ -655,7 +685,11 @@ pub fn verify(
                      best at"
                 },
                 gc.backoff,
-                if ok1 && raised {
+                if from_certificate {
+                    ", with P = S⁻¹ of the file's certificate at its t: the solvers found no P \
+                     that passes the recheck"
+                        .to_string()
+                } else if ok1 && raised {
                     format!(
                         ", raised from {:.0e}: no P passed the recheck below",
                         opts.backoff
