@@ -305,7 +305,9 @@ fn campaign(n: u64) {
                         .filter(|i| !i.passed)
                         .map(|i| format!("{}: {}", i.name, i.detail))
                         .collect();
-                    problems.push(format!("{}: verify fails: {}", c.name, failed.join("; ")));
+                    let msg = format!("{}: verify fails: {}", c.name, failed.join("; "));
+                    eprintln!("{msg}");
+                    problems.push(msg);
                 }
             }
             (Err(e), Some(true)) => {
