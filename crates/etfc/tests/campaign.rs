@@ -360,8 +360,10 @@ fn campaign(n: u64) {
 }
 
 #[test]
-#[ignore = "does not meet its bar yet (see the report of issue 18): too slow on the shared \
-            2-core machine and phase I undecided on many models; run with --ignored"]
+#[ignore = "does not meet its bar yet (issue 18): on the first 33 seeds 14 certified, 2 \
+            PBH-proven, 17 neither (14 with Clarabel's margin < 0 that phase I does not \
+            prove), median 3.5 s and p95 24 s per model on the shared 2-core machine; run \
+            with --ignored (ETFC_CAMPAIGN_N / ETFC_CAMPAIGN_FIRST select seeds)"]
 fn random_agents_certify_whenever_the_lmi_is_feasible() {
     campaign(200);
 }

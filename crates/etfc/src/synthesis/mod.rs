@@ -1387,14 +1387,21 @@ fn centred_chain<'a>(
             }
         }
     }
-    // Step D: a strictly feasible point of the published LMI (r = 1).
-    match feasibility(run, None) {
+    // Step D: a strictly feasible point of the published LMI (r = 1), or at
+    // the decay rate the user set (which is respected: its answer must pass
+    // the check of the design's problem).
+    match feasibility(run, design.decay_rate) {
         Ok((a, eps, note)) => {
             let mut st = step_report(
                 DesignStep::Feasibility,
                 format!(
-                    "{first_reason}; the centred and min-γ steps failed, a point of the \
-                     published LMI (r = 1) with a relative margin passes the check"
+                    "{first_reason}; the centred and min-γ steps failed, a point of the {} \
+                     with a relative margin passes the check",
+                    design
+                        .decay_rate
+                        .map_or("published LMI (r = 1)".to_string(), |r| format!(
+                            "LMI at the decay rate r = {r} you set"
+                        ))
                 ),
                 tried,
             );
