@@ -652,11 +652,11 @@ pub fn verify(
                     gc = GainsCertificate {
                         gamma: c.t.sqrt(),
                         gamma_min: gc.gamma_min,
-                        backoff: gc
-                            .gamma_min
-                            .is_finite()
-                            .then(|| c.t.sqrt() / gc.gamma_min - 1.0)
-                            .unwrap_or(f64::NAN),
+                        backoff: if gc.gamma_min.is_finite() {
+                            c.t.sqrt() / gc.gamma_min - 1.0
+                        } else {
+                            f64::NAN
+                        },
                         eig: e,
                         why: gc.why,
                     };
