@@ -50,6 +50,12 @@ pub struct LaunchNetArgs {
     /// that reaches the router can inject messages). Default: a fresh key.
     #[arg(long)]
     pub insecure: bool,
+    #[command(flatten)]
+    pub ros2: crate::ros2::Ros2Args,
+    /// A Zenoh router (e.g. rmw_zenoh's `rmw_zenohd`, tcp/127.0.0.1:7447) that the
+    /// launcher's router connects to, so that a ROS 2 system sees the agents' poses.
+    #[arg(long, value_name = "ENDPOINT", requires = "ros2")]
+    pub ros2_router: Option<String>,
 }
 
 /// Most agent processes `launch` starts on one machine.
@@ -100,12 +106,12 @@ fn free_ports(n: usize) -> Result<Vec<u16>, Failure> {
 }
 
 /// A Zenoh router on `endpoint` (loopback), in this process.
-pub fn open_router(endpoint: &str) -> Result<zenoh::Session, Failure> {
+pub fn open_router(endpoint: &str, connect: &[String]) -> Result<zenoh::Session, Failure> {
     use zenoh::Wait;
     let c = crate::net::config(
         "router",
         Some(endpoint),
-        &[],
+        connect,
         &crate::net::NetArgs::default(),
         1.0,
     )?;
@@ -233,7 +239,12 @@ pub fn run_network(
     let exe = std::env::current_exe().map_err(|e| fail(format!("finding etfc itself: {e}")))?;
     let port = free_ports(1)?[0];
     let router_ep = format!("tcp/127.0.0.1:{port}");
-    let router = open_router(&router_ep)?;
+    opts.net.ros2.validate()?;
+    let upstream: Vec<String> = opts.net.ros2_router.iter().cloned().collect();
+    for u in &upstream {
+        crate::net::check_endpoint("--ros2-router", u)?;
+    }
+    let router = open_router(&router_ep, &upstream)?;
     let key = if opts.net.insecure {
         None
     } else {
@@ -268,6 +279,7 @@ pub fn run_network(
             .args(["--client", "--connect", &router_ep])
             .arg("--supervised")
             .args(&opts.fault_args)
+            .args(opts.net.ros2.to_args())
             .env_remove("ZENOH_CONFIG")
             .env_remove(crate::net::KEY_ENV);
         if let Some(k) = &key {

@@ -18,6 +18,8 @@ mod output;
 mod plots;
 #[cfg(feature = "net")]
 mod protocol;
+#[cfg(feature = "net")]
+mod ros2;
 mod select;
 
 use clap::Parser;

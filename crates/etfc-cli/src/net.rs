@@ -114,6 +114,8 @@ pub struct Endpoints {
     pub run: String,
     /// Key, Zenoh configuration, client mode, remote listening.
     pub net: NetArgs,
+    /// ROS 2 topics (`--ros2`).
+    pub ros2: crate::ros2::Ros2Args,
 }
 
 /// The agent's result, printed as JSON on stdout for `etfc launch`.
@@ -469,6 +471,7 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
     for c in &ep.connect {
         check_endpoint("--connect", c)?;
     }
+    ep.ros2.validate()?;
     let auth = auth(&ep.run, &ep.net)?;
     let zmode = if ep.net.client { "client" } else { "peer" };
     if ep.net.client && ep.connect.is_empty() && ep.net.zenoh_config.is_none() {
@@ -579,6 +582,16 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
         .declare_token(format!("{base}/alive/{}", a.id))
         .wait()
         .map_err(|e| zerr("declaring the liveliness token", e))?;
+
+    let mut ros2 = if ep.ros2.ros2 {
+        Some(crate::ros2::PosePublisher::declare(
+            &session,
+            &ep.ros2,
+            a.id + 1,
+        )?)
+    } else {
+        None
+    };
 
     let mut net = Net {
         id: a.id,
@@ -841,6 +854,14 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
             }
         }
         let rec = agent.end_step()?;
+        if let Some(r) = ros2.as_mut() {
+            // Stamped with the run's start instant plus the simulated time.
+            let t = Duration::from_secs_f64(k as f64 * sc.model.ts).as_nanos() as u64;
+            r.publish(
+                start_ns.saturating_add(t),
+                &crate::ros2::Pose::planar(&rec.p, rec.phi),
+            )?;
+        }
         net.report.records.push(rec);
     }
     net.report.events = agent.events();

@@ -59,6 +59,8 @@ pub struct AgentArgs {
     pub faults: FaultArgs,
     #[command(flatten)]
     pub net: crate::net::NetArgs,
+    #[command(flatten)]
+    pub ros2: crate::ros2::Ros2Args,
 }
 
 impl AgentArgs {
@@ -80,6 +82,7 @@ impl AgentArgs {
                 connect: self.connect,
                 run: self.run,
                 net: self.net,
+                ros2: self.ros2,
             },
             self.mode,
             self.timeout,
