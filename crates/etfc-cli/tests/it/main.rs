@@ -14,3 +14,4 @@ mod mcap;
 mod net;
 mod ops;
 mod readme;
+mod ros2;
