@@ -557,16 +557,37 @@ fn objective(o: Option<&str>) -> PyResult<Option<Objective>> {
 }
 
 /// Synthesizes the gains; returns `(Gains, summary JSON)` where the gains
-/// carry the file text `etfc synthesize --out` writes.
+/// carry the file text `etfc synthesize --out` writes. `max_iterations` and
+/// `time_limit` bound the solvers' work (`Design::max_iterations`,
+/// `Design::time_limit`); None keeps the scenario's.
 #[pyfunction]
-#[pyo3(signature = (scenario, objective = None))]
+#[pyo3(signature = (scenario, objective = None, max_iterations = None, time_limit = None))]
 fn synthesize(
     py: Python<'_>,
     scenario: &Bound<'_, Scenario>,
     objective: Option<&str>,
+    max_iterations: Option<usize>,
+    time_limit: Option<f64>,
 ) -> PyResult<(Gains, String)> {
     let obj = self::objective(objective)?;
-    let sc = &scenario.get().sc;
+    let base = &scenario.get().sc;
+    let bounded;
+    let sc = if max_iterations.is_some() || time_limit.is_some() {
+        let mut s = base.clone();
+        if max_iterations.is_some() {
+            s.design.max_iterations = max_iterations;
+        }
+        if let Some(t) = time_limit {
+            s.design.time_limit = t;
+        }
+        s.design
+            .validate()
+            .map_err(|e| input(e.to_string()))?;
+        bounded = s;
+        &bounded
+    } else {
+        base
+    };
     let s = py.detach(|| ops::synthesize(sc, obj)).map_err(py_err)?;
     let summary = serde_json::to_string(&ops::SynthesisSummary::of(&s)).expect("json");
     let text = ops::gains_file(&s);

@@ -107,9 +107,7 @@ def test_a_formerly_failing_model_is_now_certified():
     # The exact (zero-order-hold) discretization of a damped double integrator
     # used to end in a SolverError (the analytic centre's Newton system was
     # singular). The synthesis' fallback chain (docs/synthesis.md) now
-    # certifies it; the design step says which step was used. No model that
-    # still raises SolverError deterministically is known yet: that class is
-    # covered by the Rust tests of the typed failures only.
+    # certifies it; the design step says which step was used.
     control = pytest.importorskip("control")
     sysc = control.ss([[0.0, 1.0], [0.0, -0.5]], [[0.0], [1.0]], [[1.0, 0.0]], [[0.0]])
     sc = etfc.Scenario(etfc.lti(control.c2d(sysc, 0.1)), etfc.ring(4))
@@ -117,3 +115,28 @@ def test_a_formerly_failing_model_is_now_certified():
     assert s.gamma > 0 and s.gamma < float("inf")
     assert issubclass(etfc.SolverError, etfc.ComputationError)
     assert not issubclass(etfc.SolverError, etfc.InfeasibleError)
+
+
+def test_a_solver_limit_raises_solver_error():
+    # One iteration per solver call cannot certify the paper's design: the
+    # iteration limit is deterministic, so this is a SolverError on every
+    # machine, and it names the limit.
+    sc = etfc.Scenario.paper()
+    with pytest.raises(etfc.SolverError, match="iteration") as e:
+        etfc.synthesize(sc, max_iterations=1)
+    assert isinstance(e.value, etfc.ComputationError)
+    assert not isinstance(e.value, etfc.InfeasibleError)
+    # A zero time budget stops before the first solve.
+    with pytest.raises(etfc.SolverError, match="time"):
+        etfc.synthesize(sc, time_limit=0.0)
+    # The same scenario without limits certifies.
+    assert etfc.synthesize(sc).gamma > 0
+
+
+@pytest.mark.parametrize(
+    "kwargs, needle",
+    [({"max_iterations": 0}, "max_iterations"), ({"time_limit": float("nan")}, "time_limit")],
+)
+def test_bad_solver_limits_are_input_errors(kwargs, needle):
+    with pytest.raises(etfc.InputError, match=needle):
+        etfc.synthesize(etfc.Scenario.paper(), **kwargs)

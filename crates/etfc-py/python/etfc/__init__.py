@@ -595,15 +595,26 @@ class Synthesis:
         self.gains.write(path, overwrite)
 
 
-def synthesize(scenario: Scenario, objective: Optional[str] = None) -> Synthesis:
+def synthesize(
+    scenario: Scenario,
+    objective: Optional[str] = None,
+    max_iterations: Optional[int] = None,
+    time_limit: Optional[float] = None,
+) -> Synthesis:
     """Synthesizes gain-scheduled vertex gains and the ℓ2 bound γ (paper §IV).
 
     ``objective``: ``"centered"`` (the default of scenarios), ``"feasibility"``
-    (as published) or ``"min-gamma"``; None keeps the scenario's. Raises
-    :class:`InfeasibleError` or :class:`SolverError` when no certified
-    controller comes out. The GIL is released while it runs.
+    (as published) or ``"min-gamma"``; None keeps the scenario's.
+    ``max_iterations`` (≥ 1) bounds every solver call's iterations, the same
+    answer on every machine; ``time_limit`` (seconds, > 0) bounds the wall time
+    of the whole synthesis; None keeps the scenario's (docs/synthesis.md).
+    Raises :class:`InfeasibleError` when the LMI is proven infeasible and
+    :class:`SolverError` when a solver fails or a limit is reached before a
+    certified controller comes out. The GIL is released while it runs.
     """
-    g, summary = _native.synthesize(_native_of(scenario, "etfc.synthesize"), objective)
+    g, summary = _native.synthesize(
+        _native_of(scenario, "etfc.synthesize"), objective, max_iterations, time_limit
+    )
     return Synthesis(g, json.loads(summary))
 
 

@@ -77,7 +77,12 @@ class Gains:
     @property
     def certificate(self) -> Optional[Dict[str, Any]]: ...
 
-def synthesize(scenario: Scenario, objective: Optional[str] = None) -> Tuple[Gains, str]: ...
+def synthesize(
+    scenario: Scenario,
+    objective: Optional[str] = None,
+    max_iterations: Optional[int] = None,
+    time_limit: Optional[float] = None,
+) -> Tuple[Gains, str]: ...
 def run(
     scenario: Scenario,
     gains: Optional[Gains] = None,
