@@ -92,19 +92,11 @@ impl Ros2Args {
 }
 
 fn input(message: String) -> Failure {
-    Failure {
-        status: None,
-        code: 2,
-        message,
-    }
+    Failure::input(message)
 }
 
 fn fail(message: String) -> Failure {
-    Failure {
-        status: None,
-        code: 1,
-        message,
-    }
+    Failure::failed(message)
 }
 
 /// A ROS 2 namespace as rcl validates it: empty or `/` (the root), or `/`
@@ -465,7 +457,7 @@ mod tests {
             ros2_namespace: String::new(),
         };
         let e = a.validate().expect_err("domain 233");
-        assert_eq!(e.code, 2);
+        assert_eq!(e.exit_code(), 2);
         assert!(e.message.contains("--ros2-domain 233"), "{}", e.message);
         let a = Ros2Args {
             ros2: true,
