@@ -29,11 +29,7 @@ fn io_fail(message: String) -> Failure {
 }
 
 fn input_fail(message: String) -> Failure {
-    Failure {
-        status: None,
-        code: 2,
-        message,
-    }
+    Failure::input(message)
 }
 
 fn fail(e: etfc::Error) -> Failure {
