@@ -580,9 +580,7 @@ fn synthesize(
         if let Some(t) = time_limit {
             s.design.time_limit = t;
         }
-        s.design
-            .validate()
-            .map_err(|e| input(e.to_string()))?;
+        s.design.validate().map_err(|e| input(e.to_string()))?;
         bounded = s;
         &bounded
     } else {
