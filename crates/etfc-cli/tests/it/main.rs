@@ -14,4 +14,5 @@ mod mcap;
 mod net;
 mod ops;
 mod readme;
+mod record;
 mod ros2;

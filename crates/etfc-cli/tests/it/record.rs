@@ -1,9 +1,7 @@
 //! `--record` (what `--out` writes per step) and `etfc bench --compare` (speed-ups
 //! against a saved run) end to end.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use serde_json::Value;
 
 #[test]
