@@ -7,6 +7,33 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
+/// A small LPV scenario on a ring of 4 agents (not complete: no cle), as a
+/// literal for `concat!`; the tests' shared fixture.
+#[macro_export]
+macro_rules! ring_lpv {
+    () => {
+        r#"[agent]
+model = "lpv"
+ts = 0.1
+theta_min = [-1.0]
+theta_max = [1.0]
+A = [[[1.0, 0.1], [0.0, 0.9]], [[1.0, 0.1], [0.0, 0.7]]]
+Bu = [[0.0], [0.1]]
+Bw = [[0.1], [0.0]]
+Cy = [[1.0, 0.0]]
+scheduling = [[0.0, 1.0]]
+
+[graph]
+kind = "ring"
+agents = 4
+
+[simulation]
+t_final = 20.0
+reference = [[0.0], [1.0], [2.0], [3.0]]
+"#
+    };
+}
+
 /// The `etfc` binary under test.
 pub const BIN: &str = env!("CARGO_BIN_EXE_etfc");
 

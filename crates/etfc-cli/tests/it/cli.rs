@@ -9,25 +9,7 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 
 /// A small LPV scenario on a ring of 4 agents (not complete: no cle).
-const RING: &str = r#"[agent]
-model = "lpv"
-ts = 0.1
-theta_min = [-1.0]
-theta_max = [1.0]
-A = [[[1.0, 0.1], [0.0, 0.9]], [[1.0, 0.1], [0.0, 0.7]]]
-Bu = [[0.0], [0.1]]
-Bw = [[0.1], [0.0]]
-Cy = [[1.0, 0.0]]
-scheduling = [[0.0, 1.0]]
-
-[graph]
-kind = "ring"
-agents = 4
-
-[simulation]
-t_final = 20.0
-reference = [[0.0], [1.0], [2.0], [3.0]]
-"#;
+const RING: &str = crate::ring_lpv!();
 
 #[track_caller]
 fn num(v: &Value, path: &str) -> f64 {

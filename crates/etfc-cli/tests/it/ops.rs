@@ -10,34 +10,18 @@ use etfc::scenario::Scenario;
 use serde_json::Value;
 
 /// A small LPV scenario on a ring of 4 agents (not complete: no cle).
-const RING: &str = r#"name = "ring-ops"
-
-[agent]
-model = "lpv"
-ts = 0.1
-theta_min = [-1.0]
-theta_max = [1.0]
-A = [[[1.0, 0.1], [0.0, 0.9]], [[1.0, 0.1], [0.0, 0.7]]]
-Bu = [[0.0], [0.1]]
-Bw = [[0.1], [0.0]]
-Cy = [[1.0, 0.0]]
-scheduling = [[0.0, 1.0]]
-
-[graph]
-kind = "ring"
-agents = 4
-
-[simulation]
-t_final = 20.0
-reference = [[0.0], [1.0], [2.0], [3.0]]
-
+const RING: &str = concat!(
+    "name = \"ring-ops\"\n\n",
+    crate::ring_lpv!(),
+    r#"
 [[disturbance]]
 agent = 2
 channel = 1
 value = 1.0
 from = 5.0
 to = 5.5
-"#;
+"#
+);
 
 /// `v` with every key that ends in "seconds" (a wall time) set to null.
 fn mask_times(v: &Value) -> Value {
