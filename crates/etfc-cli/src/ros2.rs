@@ -73,8 +73,14 @@ impl Ros2Args {
                 self.ros2_domain
             )));
         }
-        check_namespace(&self.ros2_namespace)
-            .map_err(|why| input(format!("--ros2-namespace {:?}: {why}", self.ros2_namespace)))
+        let ns = &self.ros2_namespace;
+        // A hostile namespace is quoted in part only.
+        let shown = if ns.chars().count() > 60 {
+            format!("{:?}…", ns.chars().take(40).collect::<String>())
+        } else {
+            format!("{ns:?}")
+        };
+        check_namespace(ns).map_err(|why| input(format!("--ros2-namespace {shown}: {why}")))
     }
 
     /// The same options as command-line words (for `launch`'s children).
