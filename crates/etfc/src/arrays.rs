@@ -72,16 +72,35 @@ pub fn read_array(path: &Path, key: &str) -> Result<Array> {
             crate::limits::human_bytes(limit as f64)
         )));
     }
-    let reader = std::io::BufReader::new(f.take(limit + 1));
+    let mut reader = std::io::BufReader::new(f.take(limit + 1));
     let npy = path
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("npy"));
-    if npy {
-        read_npy(reader, meta.len()).map_err(bad)
+    let parsed = if npy {
+        read_npy(&mut reader, meta.len())
     } else {
-        read_csv(reader).map_err(bad)
+        read_csv(&mut reader)
+    };
+    // A device or pipe has no length up front: the cap is found by reading.
+    if reader.into_inner().limit() == 0 {
+        return Err(Error::Limit(format!(
+            "{key} = \"{shown}\": more than the input limit of {} could be read (a device \
+             or a pipe that does not end?); set ETFC_MAX_INPUT_MB to raise the limit",
+            crate::limits::human_bytes(limit as f64)
+        )));
     }
+    let a = parsed.map_err(bad)?;
+    if a.rows == 0 {
+        return Err(bad(
+            "holds no rows of numbers (empty, or only comments and a header line)".into(),
+        ));
+    }
+    Ok(a)
 }
+
+/// The longest CSV line [`read_csv`] reads (1 MiB): a line of numbers for one
+/// agent or edge is a few hundred bytes, so anything longer is not such a file.
+pub const CSV_LINE_MAX: usize = 1 << 20;
 
 /// Parses CSV text (see the module documentation).
 pub fn read_csv(mut r: impl BufRead) -> std::result::Result<Array, String> {
@@ -94,13 +113,27 @@ pub fn read_csv(mut r: impl BufRead) -> std::result::Result<Array, String> {
     loop {
         line.clear();
         let n = r
+            .by_ref()
+            .take(CSV_LINE_MAX as u64 + 1)
             .read_line(&mut line)
             .map_err(|e| format!("line {}: {e}", lineno + 1))?;
         if n == 0 {
             break;
         }
         lineno += 1;
+        if n > CSV_LINE_MAX {
+            return Err(format!(
+                "line {lineno} is longer than {}: not a CSV file of numbers",
+                crate::limits::human_bytes(CSV_LINE_MAX as f64)
+            ));
+        }
         let t = line.trim();
+        if let Some(c) = t.chars().find(|&c| c.is_control() && c != '\t') {
+            return Err(format!(
+                "line {lineno} holds the control character {}: not a text file of numbers",
+                c.escape_unicode()
+            ));
+        }
         if t.is_empty() || t.starts_with('#') {
             continue;
         }
@@ -363,5 +396,43 @@ mod tests {
         assert!(e.contains("line 2 has 1 values"), "{e}");
         let e = read_csv(&b"1,2\n3,x\n"[..]).unwrap_err();
         assert!(e.contains("line 2: `x` is not a number"), "{e}");
+    }
+
+    #[test]
+    fn csv_refuses_binary_and_endless_lines() {
+        let e = read_csv(&b"1,2\n\0\0\0\n"[..]).unwrap_err();
+        assert!(
+            e.contains("line 2 holds the control character \\u{0}"),
+            "{e}"
+        );
+        let long = vec![b'1'; CSV_LINE_MAX + 10];
+        let e = read_csv(&long[..]).unwrap_err();
+        assert!(e.contains("line 1 is longer than 1"), "{e}");
+        // Exactly at the cap is still read.
+        let mut ok = vec![b' '; CSV_LINE_MAX - 2];
+        ok.extend(b"7\n");
+        assert_eq!(read_csv(&ok[..]).unwrap().data, vec![7.0]);
+    }
+
+    #[test]
+    fn array_files_that_are_empty_or_endless_are_refused() {
+        let dir = std::env::temp_dir().join(format!("etfc-arrays-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("empty.csv");
+        std::fs::write(&p, "# nothing\nx,y\n").unwrap();
+        let e = read_array(&p, "[simulation].reference_file")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("reference_file") && e.contains("no rows"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+        if std::path::Path::new("/dev/zero").exists() {
+            let e = read_array(std::path::Path::new("/dev/zero"), "k")
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains("longer than") || e.contains("input limit"),
+                "{e}"
+            );
+        }
     }
 }
