@@ -39,6 +39,29 @@ pub const DENSE_LIMIT: usize = 4000;
 pub const LANCZOS_TOL: f64 = 1e-10;
 /// Bound on the Lanczos steps of [`Graph::lambda2_lambda_n`] (beyond it: an error).
 pub const LANCZOS_MAX_ITER: usize = 5000;
+/// Above this many agents a graph without a closed form gets a *bracket* from
+/// [`Graph::lambda2_lambda_n`]: the Ritz values widened outward by their residuals
+/// (see [`Graph::lambda_bracket`]).
+pub const LANCZOS_BRACKET_MIN: usize = 200_000;
+/// The residual tolerances (relative to `λN`) tried in turn for a bracket: the
+/// first whose `λ2` bracket is within 10 % of the Ritz value is used.
+pub const LANCZOS_BRACKET_TOLS: [f64; 4] = [1e-3, 1e-5, 1e-7, LANCZOS_TOL];
+
+/// How [`Graph::lambda2_lambda_n`] obtains `(λ2, λN)` for a graph.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+#[non_exhaustive]
+pub enum SpectrumMethod {
+    /// A closed form of the unit-weight family (ring, path, star, grid, torus, complete, …).
+    ClosedForm,
+    /// A dense symmetric eigendecomposition (`N ≤ DENSE_MAX`).
+    Dense,
+    /// The Lanczos Ritz values to the residual tolerance [`LANCZOS_TOL`]·λN.
+    Lanczos,
+    /// `N > LANCZOS_BRACKET_MIN`: the Lanczos Ritz values widened outward by their
+    /// residuals, `λ2 = θ₂ − r₂`, `λN = θN + rN` (conservative for the synthesis).
+    LanczosBracket,
+}
 
 /// The family a graph was built from (recorded for reports and closed forms).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -62,6 +85,23 @@ pub enum GraphKind {
     Torus,
     /// A 2-D grid without wrap-around ([`Graph::grid`]).
     Grid,
+}
+
+impl GraphKind {
+    /// The name a scenario's `[graph].kind` uses (`"random-regular"`, `"k-nearest"`, …).
+    pub fn name(self) -> &'static str {
+        match self {
+            GraphKind::Complete => "complete",
+            GraphKind::Ring => "ring",
+            GraphKind::Path => "path",
+            GraphKind::Star => "star",
+            GraphKind::Edges => "edges",
+            GraphKind::RandomRegular => "random-regular",
+            GraphKind::KNearest => "k-nearest",
+            GraphKind::Torus => "torus",
+            GraphKind::Grid => "grid",
+        }
+    }
 }
 
 /// Which closed form (if any) gives the spectrum of the unit-weight graph.
@@ -945,7 +985,9 @@ impl Graph {
     /// `(λ2, λN)` of the Laplacian: closed forms for the regular families with one
     /// common edge weight, a dense symmetric eigendecomposition for `N ≤ DENSE_MAX`,
     /// the sparse Lanczos iteration (tolerance [`LANCZOS_TOL`]) above, with the dense
-    /// solver as a fallback up to [`DENSE_LIMIT`] agents.
+    /// solver as a fallback up to [`DENSE_LIMIT`] agents, and above
+    /// [`LANCZOS_BRACKET_MIN`] agents the conservative [`Graph::lambda_bracket`]
+    /// ([`Graph::spectrum_method`] says which).
     ///
     /// The result is computed once per graph and cached. A Lanczos iteration
     /// that does not converge is an [`Error::Computation`] (a failed computation
@@ -958,12 +1000,60 @@ impl Graph {
         Ok(*self.eigs.0.get_or_init(|| l))
     }
 
+    /// Which method [`Graph::lambda2_lambda_n`] uses for this graph.
+    pub fn spectrum_method(&self) -> SpectrumMethod {
+        if self.closed_form().is_some() {
+            SpectrumMethod::ClosedForm
+        } else if self.n <= DENSE_MAX {
+            SpectrumMethod::Dense
+        } else if self.n > LANCZOS_BRACKET_MIN {
+            SpectrumMethod::LanczosBracket
+        } else {
+            SpectrumMethod::Lanczos
+        }
+    }
+
+    /// A bracket `(λ2⁻, λN⁺)` with `λ2⁻ ≤ λ2` and `λN ≤ λN⁺` from a short Lanczos run:
+    /// the extreme Ritz values `θ₂ ≥ λ2` and `θN ≤ λN` widened by their residuals.
+    ///
+    /// A residual `r` guarantees an eigenvalue within `r` of its Ritz value, so the
+    /// widened interval contains `λ2` and `λN` whenever those Ritz values belong to
+    /// the extreme eigenvalues (what Lanczos converges to first; no eigensolver
+    /// excludes an unseen eigenvalue beyond them without a factorization). The LMI
+    /// imposed at the bracket's ends covers every λ in between, so the design is
+    /// conservative by the widening. Used by [`Graph::lambda2_lambda_n`] for general
+    /// graphs above [`LANCZOS_BRACKET_MIN`] agents, where the residual tolerance
+    /// 1e−10·λN takes more than ten times the steps: the ends of a large expander's
+    /// spectrum are clustered (random 6-regular, N = 10^6: λ3 − λ2 ≈ 1e−4). The
+    /// tolerances [`LANCZOS_BRACKET_TOLS`] are tried in turn until the `λ2` bracket
+    /// is within 10 % of `θ₂`.
+    pub fn lambda_bracket(&self) -> Result<(f64, f64)> {
+        let mut last = None;
+        for tol in LANCZOS_BRACKET_TOLS {
+            let e = self.lambda2_lambda_n_lanczos(&LanczosOptions {
+                tol,
+                ..LanczosOptions::default()
+            })?;
+            let lo = e.lambda2 - e.residual2;
+            let hi = e.lambda_n + e.residual_n;
+            last = Some((lo, hi));
+            if lo >= 0.9 * e.lambda2 {
+                break;
+            }
+        }
+        let (lo, hi) = last.expect("at least one tolerance");
+        Ok((lo.max(0.0), hi))
+    }
+
     fn lambda2_lambda_n_uncached(&self) -> Result<(f64, f64)> {
         if let Some(l) = self.closed_form() {
             return Ok(l);
         }
         if self.n <= DENSE_MAX {
             return self.lambda2_lambda_n_dense();
+        }
+        if self.n > LANCZOS_BRACKET_MIN {
+            return self.lambda_bracket();
         }
         match self.lambda2_lambda_n_lanczos(&LanczosOptions::default()) {
             Ok(e) => Ok((e.lambda2, e.lambda_n)),

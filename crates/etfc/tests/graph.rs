@@ -607,3 +607,49 @@ proptest! {
         prop_assert!((e.lambda_n - ln).abs() <= 1e-8 * ln, "λN {} vs {ln}", e.lambda_n);
     }
 }
+
+/// Above `LANCZOS_BRACKET_MIN` agents `lambda2_lambda_n` gives a bracket: it must
+/// contain the fully converged values and stay within 10 % of them.
+#[test]
+fn large_graphs_get_a_conservative_bracket_that_contains_the_converged_values() {
+    use etfc::graph::{SpectrumMethod, LANCZOS_BRACKET_MIN};
+    let g = Graph::random_regular(LANCZOS_BRACKET_MIN + 2, 6, 3)
+        .unwrap()
+        .normalized();
+    assert_eq!(g.spectrum_method(), SpectrumMethod::LanczosBracket);
+    let (lo, hi) = g.lambda2_lambda_n().unwrap();
+    let full = g
+        .lambda2_lambda_n_lanczos(&LanczosOptions::default())
+        .unwrap();
+    // The converged Ritz values are exact to far better than the bracket's width.
+    let slack = full.residual2.max(full.residual_n);
+    assert!(
+        lo <= full.lambda2 + slack && full.lambda_n - slack <= hi,
+        "bracket ({lo}, {hi}) misses ({}, {})",
+        full.lambda2,
+        full.lambda_n
+    );
+    assert!(
+        lo >= 0.9 * full.lambda2,
+        "λ2 bracket {lo} vs {}",
+        full.lambda2
+    );
+    assert!(
+        hi <= 1.1 * full.lambda_n,
+        "λN bracket {hi} vs {}",
+        full.lambda_n
+    );
+    // Below the threshold nothing changes: the converged Lanczos values.
+    let small = Graph::random_regular(1000, 6, 3).unwrap();
+    assert_eq!(small.spectrum_method(), SpectrumMethod::Lanczos);
+    let e = small
+        .lambda2_lambda_n_lanczos(&LanczosOptions::default())
+        .unwrap();
+    assert_eq!(small.lambda2_lambda_n().unwrap(), (e.lambda2, e.lambda_n));
+    assert_eq!(
+        Graph::ring(LANCZOS_BRACKET_MIN + 2)
+            .unwrap()
+            .spectrum_method(),
+        SpectrumMethod::ClosedForm
+    );
+}

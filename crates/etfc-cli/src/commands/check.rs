@@ -60,7 +60,8 @@ fn cmd_check(scenario: Option<&Path>, json: bool) -> Result<(), Failure> {
             "name": sc.name,
             "agents": sc.graph.n(),
             "edges": sc.graph.n_edges(),
-            "graph": format!("{:?}", sc.graph.kind()).to_lowercase(),
+            "graph": sc.graph.kind().name(),
+            "spectrum": sc.graph.spectrum_method(),
             "nx": m.nx(), "nu": m.nu(), "nw": m.nw(), "ny": m.ny(), "ntheta": m.ntheta(),
             "vertices": m.n_vertices(),
             "lambda2": l2, "lambda_n": ln, "lambda_ratio": ln / l2,
@@ -74,9 +75,9 @@ fn cmd_check(scenario: Option<&Path>, json: bool) -> Result<(), Failure> {
     }
     println!("scenario `{}`: valid", sc.name);
     println!(
-        "  agents N = {} ({:?} graph, {} edges); nx = {}, nu = {}, nw = {}, ny = {}, nθ = {} ({} vertices)",
+        "  agents N = {} ({} graph, {} edges); nx = {}, nu = {}, nw = {}, ny = {}, nθ = {} ({} vertices)",
         sc.graph.n(),
-        sc.graph.kind(),
+        sc.graph.kind().name(),
         sc.graph.n_edges(),
         m.nx(),
         m.nu(),
@@ -97,6 +98,13 @@ fn cmd_check(scenario: Option<&Path>, json: bool) -> Result<(), Failure> {
             etfc::text::sci(ratio)
         }
     );
+    if sc.graph.spectrum_method() == etfc::graph::SpectrumMethod::LanczosBracket {
+        println!(
+            "  λ2 and λN are a bracket (N > {}): the Lanczos Ritz values widened outward by \
+             their residuals, so the synthesis is conservative (docs/scenario.md, graphs)",
+            etfc::graph::LANCZOS_BRACKET_MIN
+        );
+    }
     println!(
         "  stability refers to the formation-error modes λ2 … λN: the λ = 0 mode keeps {} \
          eigenvalues exactly at 1 (1ᵀL = 0: the average of ζ never changes)",
