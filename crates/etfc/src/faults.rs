@@ -15,6 +15,7 @@
 //! its own copies ([`crate::agent::Agent`]).
 
 use crate::error::{Error, Result};
+use crate::rng::{split_mix, unit_f64};
 use serde::{Deserialize, Serialize};
 
 /// Message loss and delay (beyond the paper; off by default).
@@ -64,16 +65,8 @@ impl Faults {
         for v in [sender as u64, receiver as u64, step, u64::from(round)] {
             h = split_mix(h ^ split_mix(v));
         }
-        ((h >> 11) as f64 * (1.0 / (1u64 << 53) as f64)) < self.drop
+        unit_f64(h) < self.drop
     }
-}
-
-/// The SplitMix64 finalizer (Steele, Lea & Flood): a bijective 64-bit mix.
-fn split_mix(x: u64) -> u64 {
-    let mut z = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
 }
 
 #[cfg(test)]

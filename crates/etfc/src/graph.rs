@@ -24,11 +24,11 @@
 //! falling back to the dense solver if Lanczos fails and `N ≤` [`DENSE_LIMIT`].
 
 mod lanczos;
-pub(crate) mod random;
+mod random;
 
 use crate::error::{Error, Result};
+use crate::rng::Rng;
 use nalgebra::DMatrix;
-use random::Rng;
 use serde::{Deserialize, Serialize};
 
 /// Largest `N` for which [`Graph::lambda2_lambda_n`] uses the dense eigensolver directly.

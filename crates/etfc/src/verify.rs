@@ -55,9 +55,9 @@
 use crate::error::{Error, Result};
 use crate::estimator::EstimatorKind;
 use crate::gains::Gains;
-use crate::graph::random::Rng;
 use crate::graph::Graph;
 use crate::model::{LpvModel, Scheduling};
+use crate::rng::Rng;
 use crate::simulation::{simulate, Exogenous, SimConfig};
 use crate::synthesis::check::{closed_loop, min_eigenvalues, spectral_radius};
 use crate::synthesis::conic::{self, ConicObjective, ConicProblem};

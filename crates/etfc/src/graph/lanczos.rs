@@ -176,7 +176,7 @@ fn deflate(x: &mut [f64]) -> f64 {
 
 /// A deterministic start vector in `1⊥` (xoshiro256** values in `[−1, 1)`), unit norm.
 fn start_vector(n: usize) -> Vec<f64> {
-    let mut rng = super::random::Rng::new(0x5EED_1A2C_705F_0001);
+    let mut rng = crate::rng::Rng::new(0x5EED_1A2C_705F_0001);
     let mut v: Vec<f64> = (0..n).map(|_| 2.0 * rng.unit_f64() - 1.0).collect();
     let nrm = deflate(&mut v).sqrt();
     for x in &mut v {
