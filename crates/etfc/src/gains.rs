@@ -11,9 +11,9 @@
 //! etfc also carry the synthesis certificate `(S, G1, G2, K1, t)` so that anyone
 //! can re-check them; readers ignore fields they do not know.
 
+use crate::certificate::Certificate;
 use crate::error::{Error, Result};
 use crate::model::LpvModel;
-use crate::synthesis::Certificate;
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 

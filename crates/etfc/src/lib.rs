@@ -16,6 +16,7 @@
 
 pub mod agent;
 pub mod arrays;
+pub mod certificate;
 pub mod error;
 pub mod estimator;
 pub mod faults;

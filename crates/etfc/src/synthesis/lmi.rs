@@ -43,23 +43,9 @@
 //! `A(θ) + B_u F_x(θ) = Σ_l α_l (A^l + B_u F_x^l)`, the pairing (M4i1) uses), and
 //! all `(i, j)` otherwise (`B_u(θ) F_x(θ) = Σ_ij α_i α_j B_u^i F_x^j`).
 
+pub use crate::certificate::Certificate;
 use crate::model::LpvModel;
 use nalgebra::DMatrix;
-
-/// The decision variables of the LMI: the synthesis certificate `(S, G, K, t)`.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Certificate {
-    /// `S = Sᵀ ≻ 0` (nψ × nψ), the inverse Lyapunov matrix.
-    pub s: DMatrix<f64>,
-    /// `G1^l` ((nx+ny) × (nx+ny)) per vertex.
-    pub g1: Vec<DMatrix<f64>>,
-    /// `G2^l` (ny × ny) per vertex.
-    pub g2: Vec<DMatrix<f64>>,
-    /// `K1^l` (nu × (nx+ny)) per vertex.
-    pub k1: Vec<DMatrix<f64>>,
-    /// `t = γ²`.
-    pub t: f64,
-}
 
 impl Certificate {
     /// Whether the matrix sizes fit `p` (vertex count, `S`, `G1`, `G2`, `K1`).
