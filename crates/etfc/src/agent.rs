@@ -18,15 +18,16 @@
 //! 3. [`Agent::end_step`]: the estimator's predictions for `k + 1` and the plant
 //!    update; returns what the agent records of step `k`.
 
+use crate::config::SimConfig;
 use crate::error::{Error, Result};
 use crate::estimator::EstimatorKind;
 use crate::gains::Gains;
 use crate::graph::Graph;
-use crate::model::LpvModel;
-use crate::simulation::{
+use crate::kernel::{
     err2, sq, trig_of, Eval, Laplacian, PlantInput, PlantState, PredictInput, PredictOutput,
-    Scratch, SimConfig,
+    Scratch,
 };
+use crate::model::LpvModel;
 use crate::trigger::{violated, TriggerMode};
 use serde::{Deserialize, Serialize};
 
@@ -272,7 +273,7 @@ impl<'a> Agent<'a> {
             outside: false,
             w: vec![0.0; nw],
             w_active: false,
-            windows: disturbance_windows(cfg, model.ts),
+            windows: cfg.disturbance_windows(model.ts),
             changes,
             next_change: 0,
             r: gather(&cfg.references),
@@ -714,16 +715,4 @@ impl<'a> Agent<'a> {
         }
         ps[q * ny..(q + 1) * ny].copy_from_slice(&p);
     }
-}
-
-/// The sample windows `[a, b]` of the disturbance pulses (inclusive).
-pub(crate) fn disturbance_windows(cfg: &SimConfig, ts: f64) -> Vec<(usize, usize)> {
-    cfg.disturbances
-        .iter()
-        .map(|d| {
-            let a = (d.from / ts - 1e-9).ceil().max(0.0) as usize;
-            let b = (d.to / ts + 1e-9).floor() as usize;
-            (a, b)
-        })
-        .collect()
 }

@@ -4,8 +4,11 @@
 //! Formation Control with State-Estimation for Agents Modeled as LPV Systems*
 //! (CDC 2022), with the gaps the paper leaves closed by `docs/method.md`.
 //!
-//! Data flows one way: [`model`] + [`graph`] → [`synthesis`] → [`gains`] →
-//! simulation → metrics; [`ops`] chains the steps, one call per job.
+//! Data flows one way: [`model`] + [`graph`] → [`synthesis`] → [`gains`] (which
+//! stores the synthesis [`certificate`]) → a run ([`config`]; the per-agent
+//! kernels, used by both the [`agent`] state machine and the vectorized
+//! [`simulation`]) → [`metrics`]; [`ops`] chains the steps, one call per job.
+//! No module imports one that is downstream of it (docs/architecture.md).
 
 #![warn(missing_docs)]
 // `!(x > 0.0)` is how this crate rejects NaN together with non-positive values:
@@ -17,12 +20,14 @@
 pub mod agent;
 pub mod arrays;
 pub mod certificate;
+pub mod config;
 pub mod error;
 pub mod estimator;
 pub mod faults;
 pub mod gains;
 pub mod graph;
 pub mod hinf;
+pub(crate) mod kernel;
 pub mod limits;
 pub mod metrics;
 pub mod model;

@@ -9,12 +9,13 @@
 //! then every agent ends the step. [`Assembler`] turns the agents' step records
 //! into the network's metrics exactly as [`super::simulate`] computes them.
 
-use super::{sq, Laplacian, SimConfig};
-use crate::agent::{disturbance_windows, Agent, Message, StepRecord};
+use super::SimConfig;
+use crate::agent::{Agent, Message, StepRecord};
 use crate::error::{Error, Result};
 use crate::estimator::EstimatorKind;
 use crate::gains::Gains;
 use crate::graph::Graph;
+use crate::kernel::{sq, Laplacian};
 use crate::metrics::{Metrics, Observer, RunInfo, StepView};
 use crate::model::LpvModel;
 use std::collections::BTreeMap;
@@ -155,7 +156,7 @@ impl<'a> Assembler<'a> {
             r,
             changes,
             next_change: 0,
-            windows: disturbance_windows(cfg, model.ts),
+            windows: cfg.disturbance_windows(model.ts),
             w: vec![0.0; graph.n() * model.nw()],
             buf: Bufs::default(),
             sum_eta: 0.0,
