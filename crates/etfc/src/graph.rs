@@ -8,7 +8,7 @@
 //!
 //! Deterministic: [`Graph::complete`], [`Graph::ring`], [`Graph::path`],
 //! [`Graph::star`], [`Graph::torus`], [`Graph::grid`]. Seeded random (same seed,
-//! same edge list on every platform — see the PRNG notes in `graph/random.rs`):
+//! same edge list on every platform — see the PRNG notes in `rng.rs`):
 //! [`Graph::random_regular`] and [`Graph::k_nearest`], whose `λN/λ2` stays
 //! bounded as `N` grows (expanders with high probability), unlike rings, paths and
 //! grids where `λ2 → 0`.
