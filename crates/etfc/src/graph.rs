@@ -8,7 +8,7 @@
 //!
 //! Deterministic: [`Graph::complete`], [`Graph::ring`], [`Graph::path`],
 //! [`Graph::star`], [`Graph::torus`], [`Graph::grid`]. Seeded random (same seed,
-//! same edge list on every platform — see the PRNG notes in `graph/random.rs`):
+//! same edge list on every platform — see the PRNG notes in `rng.rs`):
 //! [`Graph::random_regular`] and [`Graph::k_nearest`], whose `λN/λ2` stays
 //! bounded as `N` grows (expanders with high probability), unlike rings, paths and
 //! grids where `λ2 → 0`.
@@ -24,11 +24,11 @@
 //! falling back to the dense solver if Lanczos fails and `N ≤` [`DENSE_LIMIT`].
 
 mod lanczos;
-pub(crate) mod random;
+mod random;
 
 use crate::error::{Error, Result};
+use crate::rng::Rng;
 use nalgebra::DMatrix;
-use random::Rng;
 use serde::{Deserialize, Serialize};
 
 /// Largest `N` for which [`Graph::lambda2_lambda_n`] uses the dense eigensolver directly.
