@@ -19,7 +19,7 @@
 //!    update; returns what the agent records of step `k`.
 
 use crate::config::SimConfig;
-use crate::error::{Error, Result};
+use crate::error::{Divergence, Error, Result};
 use crate::estimator::EstimatorKind;
 use crate::gains::Gains;
 use crate::graph::Graph;
@@ -604,13 +604,12 @@ impl<'a> Agent<'a> {
         );
         self.sent = false;
         if !self.x.iter().all(|v| v.is_finite()) {
-            return Err(Error::Diverged(format!(
-                "the state of agent {} became non-finite at t = {:.4} s with the {} estimator: \
-                 the closed loop diverged",
-                self.id + 1,
-                self.step as f64 * self.ev.ts(),
-                self.estimator.name()
-            )));
+            return Err(Error::Diverged(Divergence {
+                agent: Some(self.id),
+                t: self.step as f64 * self.ev.ts(),
+                estimator: self.estimator,
+                check_gains: false,
+            }));
         }
         Ok(rec)
     }

@@ -4,6 +4,7 @@
 //! CLI can print it as-is. [`Error::is_input_error`] separates bad input
 //! (exit code 2) from a computation that failed (exit code 1).
 
+use crate::estimator::EstimatorKind;
 use thiserror::Error;
 
 /// Result alias used throughout the crate.
@@ -45,7 +46,7 @@ pub enum Error {
     Simulation(String),
     /// A simulation diverged (a failed computation, not bad input).
     #[error("simulation diverged: {0}")]
-    Diverged(String),
+    Diverged(Divergence),
     /// The input is valid but larger than a documented limit (input bytes,
     /// estimated memory); the message has the estimate and how to raise it.
     #[error("{0}")]
@@ -92,6 +93,44 @@ impl Error {
     }
 }
 
+/// Where a closed loop diverged: the first step at which a state became
+/// non-finite. Its `Display` is the message of [`Error::Diverged`].
+#[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+pub struct Divergence {
+    /// The agent (0-based) whose state became non-finite, when one agent's
+    /// runtime noticed it; `None` when the vectorized simulator did (all agents
+    /// at once).
+    pub agent: Option<usize>,
+    /// Time of the step (s).
+    pub t: f64,
+    /// The estimator of the run.
+    pub estimator: EstimatorKind,
+    /// Whether the message points to `etfc verify` as the next step (the gains
+    /// are the first suspect). A caller that knows a cause `verify` cannot see
+    /// (θ left Θ) clears it.
+    pub check_gains: bool,
+}
+
+impl std::fmt::Display for Divergence {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.agent {
+            Some(i) => write!(f, "the state of agent {} became non-finite", i + 1)?,
+            None => f.write_str("the state became non-finite")?,
+        }
+        write!(
+            f,
+            " at t = {:.4} s with the {} estimator: the closed loop diverged",
+            self.t,
+            self.estimator.name()
+        )?;
+        if self.check_gains {
+            f.write_str(" (check the gains with `etfc verify`)")?;
+        }
+        Ok(())
+    }
+}
+
 /// Whether an I/O error is the user's to fix (the path, its permissions, its
 /// contents) rather than a failure of the machine.
 pub fn io_is_input(e: &std::io::Error) -> bool {
@@ -109,4 +148,34 @@ pub fn io_is_input(e: &std::io::Error) -> bool {
             | K::InvalidFilename
             | K::ReadOnlyFilesystem
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn divergence_points_to_verify_only_when_asked() {
+        let mut d = Divergence {
+            agent: None,
+            t: 1.25,
+            estimator: EstimatorKind::Ole,
+            check_gains: true,
+        };
+        let with = Error::Diverged(d.clone()).to_string();
+        assert!(with.starts_with("simulation diverged: the state became non-finite at t = 1.2500 s"));
+        assert!(with.ends_with(" (check the gains with `etfc verify`)"), "{with}");
+        d.check_gains = false;
+        d.agent = Some(2);
+        let without = Error::Diverged(d).to_string();
+        assert!(without.contains("the state of agent 3 became non-finite"), "{without}");
+        assert!(!without.contains("etfc verify"), "{without}");
+        assert!(!Error::Diverged(Divergence {
+            agent: None,
+            t: 0.0,
+            estimator: EstimatorKind::Zoh,
+            check_gains: true,
+        })
+        .is_input_error());
+    }
 }

@@ -538,18 +538,16 @@ fn gains_cover_scenario(
 /// A simulation failure, with the first step at which θ left Θ when that
 /// happened before the divergence (the usual cause: the gains are certified
 /// only inside Θ) and what to change.
-fn diverged_failure(err: etfc::Error, watch: &output::ThetaWatch, sc: &Scenario) -> Failure {
-    let diverged = matches!(err, etfc::Error::Diverged(_));
+fn diverged_failure(mut err: etfc::Error, watch: &output::ThetaWatch, sc: &Scenario) -> Failure {
+    let etfc::Error::Diverged(d) = &mut err else {
+        return Failure::from(err);
+    };
+    // θ outside Θ is a cause `etfc verify` cannot see: no pointer to it.
+    d.check_gains &= watch.first.is_none();
     let mut f = Failure::from(err);
-    if !diverged {
-        return f;
-    }
     f.message
         .push_str("; the output files of this run were removed");
     if let Some((k, t, count)) = watch.first {
-        f.message = f
-            .message
-            .replace(" (check the gains with `etfc verify`)", "");
         f.message.push_str(&format!(
             "\n  cause: θ left Θ first at step {k} (t = {t:.4} s) and was outside Θ at {count} of \
              the {} steps before the divergence; the gains are certified only for θ in Θ, so \

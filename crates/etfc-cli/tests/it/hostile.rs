@@ -265,6 +265,8 @@ fn divergence_names_theta_leaving_theta_and_removes_partial_files() {
     assert_code(&o, 1);
     let err = stderr(&o);
     assert!(err.contains("θ left Θ first at step"), "{err}");
+    // `etfc verify` cannot see θ leaving Θ: the message does not point to it.
+    assert!(!err.contains("check the gains with"), "{err}");
     assert!(err.contains("controller = \"clamp\""), "{err}");
     assert!(!out.join("zoh.csv").exists(), "the partial CSV is removed");
 }

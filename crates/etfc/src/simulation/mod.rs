@@ -25,7 +25,7 @@
 //! agent's arithmetic and every reduction is the same as in the plain order of
 //! the steps above, bit for bit, sequential or parallel.
 
-use crate::error::{Error, Result};
+use crate::error::{Divergence, Error, Result};
 use crate::estimator::EstimatorKind;
 use crate::gains::Gains;
 use crate::graph::Graph;
@@ -831,11 +831,12 @@ fn run<const NY: usize, const NX: usize, const NU: usize, const NS: usize>(
             )
         };
         if !finite {
-            return Err(Error::Diverged(format!(
-                "the state became non-finite at t = {t:.4} s with the {} estimator: the closed \
-                 loop diverged (check the gains with `etfc verify`)",
-                estimator.name()
-            )));
+            return Err(Error::Diverged(Divergence {
+                agent: None,
+                t,
+                estimator,
+                check_gains: true,
+            }));
         }
         if fuse {
             measured = Some(next_outside);
