@@ -193,9 +193,115 @@ fn measure_agent(
     out
 }
 
+/// The exogenous inputs of a run, step by step: the world references (with
+/// their scheduled changes), the disturbance `w` (pulses or exogenous rows)
+/// and the common θ of an exogenous scheduling sequence.
+struct Inputs<'c> {
+    cfg: &'c SimConfig,
+    n: usize,
+    ny: usize,
+    nw: usize,
+    ts: f64,
+    /// World references, agent-major (N × ny), and `Σ r²`.
+    r: Vec<f64>,
+    r_sq: f64,
+    /// Disturbances (N × nw), whether an agent's row can be non-zero, and the
+    /// rows the last step's pulses set.
+    w: Vec<f64>,
+    w_active: Vec<bool>,
+    w_rows: Vec<usize>,
+    /// Reference changes in time order and the next one due.
+    changes: Vec<(f64, Vec<Vec<f64>>)>,
+    next_change: usize,
+    /// The sample windows of the pulses.
+    windows: Vec<(usize, usize)>,
+}
+
+impl<'c> Inputs<'c> {
+    fn new(cfg: &'c SimConfig, n: usize, ny: usize, nw: usize, ts: f64) -> Self {
+        let r: Vec<f64> = cfg.references.concat();
+        let mut changes = cfg.reference_changes.clone();
+        changes.sort_by(|a, b| a.0.total_cmp(&b.0));
+        Inputs {
+            cfg,
+            n,
+            ny,
+            nw,
+            ts,
+            r_sq: sq(&r),
+            r,
+            w: vec![0.0; n * nw],
+            w_active: vec![false; n],
+            w_rows: Vec::new(),
+            changes,
+            next_change: 0,
+            windows: cfg.disturbance_windows(ts),
+        }
+    }
+
+    /// Whether a reference change takes effect at step `k`.
+    fn change_due(&self, k: usize) -> bool {
+        self.next_change < self.changes.len()
+            && self.changes[self.next_change].0 <= k as f64 * self.ts + 1e-9 * self.ts
+    }
+
+    /// Whether `w` can be non-zero in this run.
+    fn any_w(&self) -> bool {
+        !self.windows.is_empty() || self.cfg.exogenous.is_some()
+    }
+
+    /// The inputs of step `k`: the reference changes due, then the exogenous
+    /// rows (θ into `ev`), then the disturbance pulses active at `t_k`.
+    fn advance(&mut self, k: usize, ev: &mut Eval<'_>) {
+        let (n, ny, nw, cfg) = (self.n, self.ny, self.nw, self.cfg);
+        while self.change_due(k) {
+            self.r = self.changes[self.next_change].1.concat();
+            self.r_sq = sq(&self.r);
+            self.next_change += 1;
+        }
+        // Disturbances active at t_k.
+        if let Some(ex) = &cfg.exogenous {
+            self.r.copy_from_slice(&ex.r[k * n * ny..(k + 1) * n * ny]);
+            self.r_sq = sq(&self.r);
+            self.w.copy_from_slice(&ex.w[k * n * nw..(k + 1) * n * nw]);
+            for i in 0..n {
+                self.w_active[i] = self.w[i * nw..(i + 1) * nw].iter().any(|v| *v != 0.0);
+            }
+            if let Some(th) = &ex.theta {
+                let nt = ev.ntheta();
+                ev.fixed_theta = true;
+                ev.fixed_buf.copy_from_slice(&th[k * nt..(k + 1) * nt]);
+            }
+        }
+        if !self.windows.is_empty() && cfg.exogenous.is_none() {
+            // Only the rows of the last step's pulses can be non-zero.
+            for &a in &self.w_rows {
+                at_mut(&mut self.w, a, nw).fill(0.0);
+                self.w_active[a] = false;
+            }
+            self.w_rows.clear();
+            for (d, &(a, b)) in cfg.disturbances.iter().zip(&self.windows) {
+                if k >= a && k <= b {
+                    self.w[d.agent * nw + d.channel] += d.value;
+                    self.w_active[d.agent] = true;
+                    self.w_rows.push(d.agent);
+                }
+            }
+        }
+    }
+}
+
 /// The simulation loop; `NY`, `NX`, `NU`, `NS` are the output, state and input
 /// widths and the vertex count when known at compile time (0: read them from
 /// the model).
+///
+/// Why one long function (docs/architecture.md, working rules): the passes
+/// (step 1, the trigger test, the trigger rounds, prediction and plant) are
+/// closures over disjoint borrows of the per-agent arrays, each run either on
+/// the calling thread or chunk by chunk on rayon's pool; the order of every
+/// floating-point operation is fixed by tests/agents.rs, dense_reference.rs
+/// and threads.rs. Cutting it into a state struct with one method per pass is
+/// planned (issue 12) and must keep that order bit for bit.
 fn run<const NY: usize, const NX: usize, const NU: usize, const NS: usize>(
     model: &LpvModel,
     graph: &Graph,
@@ -237,7 +343,6 @@ fn run<const NY: usize, const NX: usize, const NU: usize, const NS: usize>(
     };
     let mut zeta = vec![0.0; n * ny];
     let mut ztil = vec![0.0; n * ny];
-    let mut r: Vec<f64> = cfg.references.concat();
     // Per step: plant coordinates, heading trig, own-frame and world outputs, input.
     let mut alpha = vec![0.0; n * ns];
     let mut trig = vec![NO_ROT; n];
@@ -295,69 +400,28 @@ fn run<const NY: usize, const NX: usize, const NU: usize, const NS: usize>(
     // Σ_j of the first three vectors of the blocks (complete graph, one weight).
     let mut sums = vec![0.0; 3 * ny];
     let mut sum_dv = vec![0.0; ny];
-    let mut w = vec![0.0; n * nw];
-    let mut w_active = vec![false; n];
-    let mut w_rows: Vec<usize> = Vec::new();
     let mut err_sq = vec![0.0; n];
     let mut eta_sq = vec![0.0; n];
     let mut events_per_agent = vec![0u64; n];
     let mut sum_eta = 0.0;
     let (mut z2, mut f2) = (0.0, 0.0);
     let mut outside = 0usize;
-    let mut changes = cfg.reference_changes.clone();
-    changes.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let mut next_change = 0;
-    let mut r_sq = sq(&r);
-    let windows = cfg.disturbance_windows(ts);
-    let change_due = |next: usize, k: usize| {
-        next < changes.len() && changes[next].0 <= k as f64 * ts + 1e-9 * ts
-    };
+    let mut inputs = Inputs::new(cfg, n, ny, nw, ts);
     // Whether the measurements of the current step were taken at the end of
     // the previous one (with its plant update; same references and θ map).
     let mut measured: Option<bool> = None;
 
     for k in 0..kk {
         let t = k as f64 * ts;
-        while change_due(next_change, k) {
-            debug_assert!(measured.is_none());
-            r = changes[next_change].1.concat();
-            r_sq = sq(&r);
-            next_change += 1;
-        }
-        // Disturbances active at t_k.
-        if let Some(ex) = &cfg.exogenous {
-            r.copy_from_slice(&ex.r[k * n * ny..(k + 1) * n * ny]);
-            r_sq = sq(&r);
-            w.copy_from_slice(&ex.w[k * n * nw..(k + 1) * n * nw]);
-            for i in 0..n {
-                w_active[i] = w[i * nw..(i + 1) * nw].iter().any(|v| *v != 0.0);
-            }
-            if let Some(th) = &ex.theta {
-                let nt = model.ntheta();
-                ev.fixed_theta = true;
-                ev.fixed_buf.copy_from_slice(&th[k * nt..(k + 1) * nt]);
-            }
-        }
-        let any_w = !windows.is_empty() || cfg.exogenous.is_some();
-        if !windows.is_empty() && cfg.exogenous.is_none() {
-            // Only the rows of the last step's pulses can be non-zero.
-            for &a in &w_rows {
-                at_mut(&mut w, a, nw).fill(0.0);
-                w_active[a] = false;
-            }
-            w_rows.clear();
-            for (d, &(a, b)) in cfg.disturbances.iter().zip(&windows) {
-                if k >= a && k <= b {
-                    w[d.agent * nw + d.channel] += d.value;
-                    w_active[d.agent] = true;
-                    w_rows.push(d.agent);
-                }
-            }
-        }
+        // Step 1 of this step was fused into the previous one only when no
+        // reference change is due now.
+        debug_assert!(measured.is_none() || !inputs.change_due(k));
+        inputs.advance(k, &mut ev);
+        let any_w = inputs.any_w();
         // 1. Scheduling, outputs and inputs from the true state (u depends on
         // step k only), and the block of agent i.
         let blk = &mut blk_buf[off..off + n * bs];
-        let r_ref = &r;
+        let r_ref = &inputs.r;
         let any_outside = match measured.take() {
             Some(out) => out,
             None => {
@@ -640,7 +704,12 @@ fn run<const NY: usize, const NX: usize, const NU: usize, const NS: usize>(
         let eta_norm = eta2.sqrt();
         sum_eta += eta_norm;
         z2 += zz;
-        f2 += r_sq + if cfg.include_disturbance { sq(&w) } else { 0.0 };
+        f2 += inputs.r_sq
+            + if cfg.include_disturbance {
+                sq(&inputs.w)
+            } else {
+                0.0
+            };
 
         if details {
             for i in 0..n {
@@ -669,9 +738,9 @@ fn run<const NY: usize, const NX: usize, const NU: usize, const NS: usize>(
         // and writes only its own rows), and when nothing exogenous changes at
         // k + 1, step 1 of k + 1 for the same agent.
         let cle = estimator == EstimatorKind::Cle;
-        let fuse = k + 1 < kk && cfg.exogenous.is_none() && !change_due(next_change, k + 1);
+        let fuse = k + 1 < kk && cfg.exogenous.is_none() && !inputs.change_due(k + 1);
         let (sent, lap_hat, p_hat, zeta_hat) = (&sent, &lap_hat, &p_hat, &zeta_hat);
-        let (w, w_active) = (&w, &w_active);
+        let (w, w_active) = (&inputs.w, &inputs.w_active);
         let step45 = |ev: &mut Eval<'_>,
                       i0: usize,
                       (xt, zt, pht, tt, pt, ec): TildeChunk<'_>,
