@@ -12,6 +12,7 @@ pub type Result<T, E = Error> = std::result::Result<T, E>;
 
 /// Everything that can go wrong in etfc.
 #[derive(Debug, Error)]
+#[non_exhaustive]
 pub enum Error {
     /// The agent model is malformed (sizes, NaN, empty vertex list, ...).
     #[error("invalid agent model: {0}")]

@@ -43,6 +43,7 @@ pub const LANCZOS_MAX_ITER: usize = 5000;
 /// The family a graph was built from (recorded for reports and closed forms).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
+#[non_exhaustive]
 pub enum GraphKind {
     /// Every pair connected (unit weights).
     Complete,

@@ -150,6 +150,7 @@ impl Observer for Recorder {
 
 /// What `--out` writes per step to an estimator's CSV file.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
 pub enum Record {
     /// No CSV time series (the summary and figures are still written).
     None,
