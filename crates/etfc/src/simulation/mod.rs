@@ -24,6 +24,9 @@
 //! all agents, the order of the trigger rounds) runs in agent order, so every
 //! agent's arithmetic and every reduction is the same as in the plain order of
 //! the steps above, bit for bit, sequential or parallel.
+//!
+//! (This file is over the 800 lines of docs/architecture.md's working rule
+//! because of `run`, whose reason is written at its top.)
 
 use crate::error::{Divergence, Error, Result};
 use crate::estimator::EstimatorKind;
