@@ -164,12 +164,20 @@ mod tests {
             check_gains: true,
         };
         let with = Error::Diverged(d.clone()).to_string();
-        assert!(with.starts_with("simulation diverged: the state became non-finite at t = 1.2500 s"));
-        assert!(with.ends_with(" (check the gains with `etfc verify`)"), "{with}");
+        assert!(
+            with.starts_with("simulation diverged: the state became non-finite at t = 1.2500 s")
+        );
+        assert!(
+            with.ends_with(" (check the gains with `etfc verify`)"),
+            "{with}"
+        );
         d.check_gains = false;
         d.agent = Some(2);
         let without = Error::Diverged(d).to_string();
-        assert!(without.contains("the state of agent 3 became non-finite"), "{without}");
+        assert!(
+            without.contains("the state of agent 3 became non-finite"),
+            "{without}"
+        );
         assert!(!without.contains("etfc verify"), "{without}");
         assert!(!Error::Diverged(Divergence {
             agent: None,
