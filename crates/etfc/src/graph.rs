@@ -66,6 +66,7 @@ pub enum SpectrumMethod {
 /// The family a graph was built from (recorded for reports and closed forms).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
+#[non_exhaustive]
 pub enum GraphKind {
     /// Every pair connected (unit weights).
     Complete,
