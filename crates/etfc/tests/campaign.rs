@@ -19,6 +19,7 @@
 use etfc::graph::Graph;
 use etfc::model::{LpvModel, VertexMatrices};
 use etfc::synthesis::conic::{self, ConicObjective, ConicProblem};
+use etfc::synthesis::farkas;
 use etfc::synthesis::{barrier, synthesize, Design, LmiProblem, SynthesisFailure, BARRIER_TOL};
 use etfc::verify::{verify, VerifyOptions};
 use etfc::Error;
@@ -182,8 +183,11 @@ fn decide(c: &Case, d: &Design) -> (Option<bool>, String) {
     if let Err(e) = c.model.check_stabilizable() {
         return (Some(false), format!("PBH: {e}"));
     }
+    // Feasibility does not change under the state and output scaling of
+    // `Balancing` (a congruence of every block), and the solvers need O(1) data.
+    let balanced = etfc::synthesis::Balancing::of(&c.model).map(|b| b.apply(&c.model));
     let p = LmiProblem::new(
-        &c.model,
+        balanced.as_ref().unwrap_or(&c.model),
         &[l2, ln],
         d.sigma,
         d.alpha_z,
@@ -205,12 +209,28 @@ fn decide(c: &Case, d: &Design) -> (Option<bool>, String) {
     let cl_feasible = cl.solved
         && cl.margin_value > 0.0
         && etfc::synthesis::center::strictly_feasible(&blocks, &cl.x).is_ok();
+    // Clarabel's dual as a Farkas certificate, checked independently.
+    let farkas = farkas::from_max_margin(&blocks, p.n_vars(), &cl);
+    let farkas_proof = farkas.is_some_and(|f| f.passed);
     let what = format!(
-        "phase I {:?}, Clarabel {} (margin {:.2e})",
+        "phase I {:?}, Clarabel {} (margin {:.2e}){}",
         phase1.as_ref().map(|_| "point").map_err(|e| e.to_string()),
         cl.status,
-        cl.margin_value
+        cl.margin_value,
+        farkas.map_or(String::new(), |f| format!(
+            ", Farkas radius {:.2e}{}",
+            f.radius,
+            if f.passed { " (proof)" } else { "" }
+        ))
     );
+    if farkas_proof {
+        assert!(
+            phase1.is_err() && !cl_feasible,
+            "{}: Clarabel's dual proves infeasibility, but a strictly feasible point exists",
+            c.name
+        );
+        return (Some(false), what);
+    }
     match phase1 {
         Ok(_) => (Some(true), what),
         Err(barrier::BarrierError::Infeasible) => {
@@ -357,6 +377,41 @@ fn campaign(n: u64) {
         rate >= 0.99,
         "certified only {certified_feasible} of {feasible} feasible models"
     );
+}
+
+/// Radii of Clarabel's Farkas certificates on the plain LMI of seeds
+/// `0..ETFC_CAMPAIGN_N` (diagnostic; prints only).
+#[test]
+#[ignore = "diagnostic: prints the Farkas radius per seed"]
+fn farkas_radii() {
+    for seed in seeds(40) {
+        let c = case(seed);
+        let d = Design::default();
+        let (l2, ln) = c.graph.lambda2_lambda_n().unwrap();
+        let balanced = etfc::synthesis::Balancing::of(&c.model).map(|b| b.apply(&c.model));
+        let p = LmiProblem::new(
+            balanced.as_ref().unwrap_or(&c.model),
+            &[l2, ln],
+            d.sigma,
+            d.alpha_z,
+            d.beta_z,
+            false,
+            None,
+        );
+        let blocks = p.blocks();
+        let n = p.n_vars();
+        let t0 = Instant::now();
+        let out = conic::solve(&farkas::max_margin_problem(&blocks, n)).unwrap();
+        let chk = farkas::from_max_margin(&blocks, n, &out);
+        eprintln!(
+            "{}: {} margin {:.2e} {:.2}s: {:?}",
+            c.name,
+            out.status,
+            out.margin_value,
+            t0.elapsed().as_secs_f64(),
+            chk.map(|c| (c.radius, c.dual_value, c.residual))
+        );
+    }
 }
 
 #[test]

@@ -102,6 +102,10 @@ pub struct ConicOutcome {
     pub x: Vec<f64>,
     /// The margin reached (for `MaxMargin`).
     pub margin_value: f64,
+    /// Clarabel's dual variables, one per constraint row (equalities, linear
+    /// rows, then each block's svec); with a primal infeasibility, the
+    /// certificate. Read by [`super::farkas`].
+    pub z: Vec<f64>,
 }
 
 /// Sets OpenBLAS (used inside Clarabel's PSD cones) to one thread: its
@@ -139,6 +143,17 @@ pub fn solve_limited(
     p: &ConicProblem<'_>,
     seconds: f64,
     max_iter: u32,
+) -> Result<ConicOutcome, String> {
+    solve_tol(p, seconds, max_iter, None)
+}
+
+/// [`solve_limited`] with Clarabel's gap and feasibility tolerances set to
+/// `tol` (None: Clarabel's defaults, `1e−8`).
+pub fn solve_tol(
+    p: &ConicProblem<'_>,
+    seconds: f64,
+    max_iter: u32,
+    tol: Option<f64>,
 ) -> Result<ConicOutcome, String> {
     single_threaded_blas();
     let started = Instant::now();
@@ -232,10 +247,21 @@ pub fn solve_limited(
     // ones approach it only slowly (0.321443 at 1e-10, 0.321268 at 1e-12): that is
     // why `synthesize` computes γ_min(r) with the barrier method (`barrier.rs`) and
     // uses Clarabel as the fallback.
-    let settings = DefaultSettingsBuilder::default()
+    let mut builder = DefaultSettingsBuilder::default();
+    builder
         .verbose(false)
         .max_iter(max_iter)
-        .time_limit(seconds.max(0.0))
+        .time_limit(seconds.max(0.0));
+    if let Some(t) = tol {
+        builder
+            .tol_gap_abs(t)
+            .tol_gap_rel(t)
+            .tol_feas(t)
+            .tol_infeas_abs(t)
+            .tol_infeas_rel(t)
+            .tol_ktratio(t.sqrt());
+    }
+    let settings = builder
         .build()
         .map_err(|e| format!("Clarabel settings: {e:?}"))?;
     let mut solver = DefaultSolver::new(&pm, &q, &a, &b, &cones, settings)
@@ -262,6 +288,7 @@ pub fn solve_limited(
         seconds: started.elapsed().as_secs_f64(),
         x,
         margin_value,
+        z: sol.z.clone(),
     })
 }
 

@@ -53,6 +53,27 @@ pub enum InfeasibilityProof {
         /// The decay rate of the LMI that was proven infeasible.
         decay_rate: Option<f64>,
     },
+    /// Clarabel's dual (max-margin solve) is a Farkas certificate that passed
+    /// the independent check of [`super::farkas::check`]: no solution with
+    /// `‖v‖₂ < radius` (in the coordinates solved, balanced if the model was).
+    Farkas {
+        /// The decay rate of the LMI that was proven infeasible (`None` = the
+        /// published LMI, `r = 1`, hence every `r ≤ 1`).
+        decay_rate: Option<f64>,
+        /// The radius of the ball without solutions (≥ [`super::farkas::FARKAS_RADIUS`]).
+        radius: f64,
+    },
+}
+
+impl InfeasibilityProof {
+    /// The kind of proof, in words.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            InfeasibilityProof::TriggerBlock { .. } => "σ·λN² ≥ 1",
+            InfeasibilityProof::PhaseOne { .. } => "phase-I dual certificate",
+            InfeasibilityProof::Farkas { .. } => "Farkas certificate from Clarabel",
+        }
+    }
 }
 
 /// A solver's report.

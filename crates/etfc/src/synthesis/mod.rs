@@ -39,6 +39,7 @@ pub mod center;
 pub mod check;
 pub mod conic;
 pub mod failure;
+pub mod farkas;
 pub mod lmi;
 
 pub use balance::Balancing;
@@ -717,6 +718,12 @@ impl Run<'_> {
                 self.barrier_min(Stage::GammaMin, blocks, n, ti, None),
                 Err(barrier::BarrierError::Infeasible)
             );
+        if !proven {
+            match self.farkas(Stage::GammaMin, blocks, n, r) {
+                Ok(Some(e)) | Err(e) => return e,
+                Ok(None) => {}
+            }
+        }
         if proven {
             (
                 SynthesisFailure::Infeasible(proof(d, self.ln, r)),
@@ -736,6 +743,51 @@ impl Run<'_> {
                 ),
             )
         }
+    }
+
+    /// One max-margin Clarabel solve on `blocks` (the LMI at decay rate `r`;
+    /// `None` = the published one); when its margin is negative (or Clarabel
+    /// reports infeasibility) and its dual passes [`farkas::check`], the proof.
+    /// `Err` only for a time limit; `Ok(None)` when nothing is proven.
+    fn farkas(
+        &mut self,
+        stage: Stage,
+        blocks: &[AffineLmi],
+        n: usize,
+        r: Option<f64>,
+    ) -> Result<Option<StepError>, StepError> {
+        let out = self.clarabel(stage, &farkas::max_margin_problem(blocks, n))?;
+        let Some(chk) = farkas::from_max_margin(blocks, n, &out) else {
+            return Ok(None);
+        };
+        if !chk.passed {
+            return Ok(None);
+        }
+        let d = self.design;
+        let rate = r.map_or(
+            "the published LMI (r = 1), hence for every decay rate".to_string(),
+            |r| format!("the LMI at decay rate r = {r}"),
+        );
+        Ok(Some((
+            SynthesisFailure::Infeasible(InfeasibilityProof::Farkas {
+                decay_rate: r,
+                radius: chk.radius,
+            }),
+            infeasible_message(
+                d,
+                self.l2,
+                self.ln,
+                &format!(
+                    "Farkas certificate from Clarabel for {rate}, checked: {}{}",
+                    chk.describe(),
+                    if self.balance.is_some() {
+                        "; ‖v‖₂ in balanced coordinates"
+                    } else {
+                        ""
+                    }
+                ),
+            ),
+        )))
     }
 
     /// Unscales, reads off the gains and runs the independent check in the
@@ -1220,7 +1272,10 @@ fn centred_chain<'a>(
         return Err(last_err);
     }
     // A badly scaled model: from here on in balanced coordinates (balance.rs),
-    // the default path first.
+    // the default path first. (No up-front max-margin solve to decide
+    // infeasibility here: on the campaign's models one such Clarabel solve
+    // takes up to 40 s, and its dual never passed the Farkas check, see
+    // farkas.rs.)
     if let Some((m, b)) = balanced {
         run.work = m;
         run.balance = Some(b);
