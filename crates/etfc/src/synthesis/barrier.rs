@@ -272,6 +272,45 @@ pub fn feasible_point_capped(
     Ok((v, iterations))
 }
 
+/// The box of [`feasible_point_in_box`]: `|v_k| < BOX_BOUND` for every variable.
+pub const BOX_BOUND: f64 = 1e4;
+
+/// Phase I again with every variable boxed, `|v_k| < bound` (two 1×1 blocks
+/// each): the retry when [`feasible_point`] stalls or meets a singular
+/// Newton system because the feasible set is unbounded in some direction
+/// (`t → ∞`, the integrator directions of `S` and `G1` at `r = 1`). In the box
+/// the barrier is bounded and its Hessian positive definite. A point it
+/// returns is strictly feasible for the original blocks (checked); an
+/// infeasibility in the box proves nothing outside it, so it is reported as
+/// [`BarrierError::NoStrictlyFeasiblePoint`], never as
+/// [`BarrierError::Infeasible`].
+pub fn feasible_point_in_box(
+    blocks: &[AffineLmi],
+    n_vars: usize,
+    obj: usize,
+    tol: f64,
+    max_newton: usize,
+    bound: f64,
+) -> Result<(Vec<f64>, usize), BarrierError> {
+    if !(bound.is_finite() && bound > 0.0) {
+        return Err(invalid(format!("box bound {bound}")));
+    }
+    let mut boxed = blocks.to_vec();
+    for k in 0..n_vars {
+        for sign in [1.0, -1.0] {
+            boxed.push(AffineLmi {
+                constant: DMatrix::from_element(1, 1, bound),
+                terms: vec![(k, vec![(0, 0, -sign)])],
+            });
+        }
+    }
+    match feasible_point_capped(&boxed, n_vars, obj, tol, max_newton) {
+        Ok((v, it)) if center::strictly_feasible(blocks, &v).is_ok() => Ok((v, it)),
+        Ok(_) | Err(BarrierError::Infeasible) => Err(BarrierError::NoStrictlyFeasiblePoint),
+        Err(e) => Err(e),
+    }
+}
+
 fn invalid(m: String) -> BarrierError {
     BarrierError::Stalled(format!("invalid input: {m}"))
 }
@@ -705,5 +744,31 @@ fn follow(
                 return Ok(PathEnd::Reached { v: x });
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `v0 − 1 ≻ 0` with a second variable that appears in no block (a
+    /// direction the blocks leave unbounded): the boxed phase I finds a point
+    /// strictly feasible for the original block, and the box never proves
+    /// infeasibility.
+    #[test]
+    fn box_phase_one_finds_points_and_never_proves_infeasibility() {
+        let blocks = vec![AffineLmi {
+            constant: DMatrix::from_element(1, 1, -1.0),
+            terms: vec![(0, vec![(0, 0, 1.0)])],
+        }];
+        let (v, _) = feasible_point_in_box(&blocks, 2, 0, 1e-9, MAX_NEWTON, BOX_BOUND).unwrap();
+        assert!(v[0] > 1.0 && v.iter().all(|x| x.abs() < BOX_BOUND), "{v:?}");
+        // Infeasible in the box (v0 > 2·BOX_BOUND needed): no proof, no point.
+        let far = vec![AffineLmi {
+            constant: DMatrix::from_element(1, 1, -2.0 * BOX_BOUND),
+            terms: vec![(0, vec![(0, 0, 1.0)])],
+        }];
+        let r = feasible_point_in_box(&far, 2, 0, 1e-9, MAX_NEWTON, BOX_BOUND);
+        assert!(!matches!(r, Ok(_) | Err(BarrierError::Infeasible)), "{r:?}");
     }
 }
