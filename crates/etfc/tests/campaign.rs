@@ -428,10 +428,11 @@ fn farkas_radii() {
 }
 
 #[test]
-#[ignore = "does not meet its bar yet (issue 18): on the first 33 seeds 14 certified, 2 \
-            PBH-proven, 17 neither (14 with Clarabel's margin < 0 that phase I does not \
-            prove), median 3.5 s and p95 24 s per model on the shared 2-core machine; run \
-            with --ignored (ETFC_CAMPAIGN_N / ETFC_CAMPAIGN_FIRST select seeds)"]
+#[ignore = "does not meet its bar yet (issue 18): on seeds 0..12 (machine load ≈ 10 on 2 \
+            cores) 8 feasible, 6 certified, 4 undecided (Clarabel margin < 0; its duals are \
+            Farkas certificates of radius 0.6..2.6e3 only, phase I's of 2e5..8e10, both \
+            below their bars), 2 feasible ones stopped by the 20 s budget; median 11.5 s, \
+            p95 24 s per model; run with --ignored (ETFC_CAMPAIGN_N / ETFC_CAMPAIGN_FIRST)"]
 fn random_agents_certify_whenever_the_lmi_is_feasible() {
     campaign(200);
 }
