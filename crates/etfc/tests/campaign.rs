@@ -19,6 +19,7 @@
 use etfc::graph::Graph;
 use etfc::model::{LpvModel, VertexMatrices};
 use etfc::synthesis::conic::{self, ConicObjective, ConicProblem};
+use etfc::synthesis::farkas;
 use etfc::synthesis::{barrier, synthesize, Design, LmiProblem, SynthesisFailure, BARRIER_TOL};
 use etfc::verify::{verify, VerifyOptions};
 use etfc::Error;
@@ -182,8 +183,11 @@ fn decide(c: &Case, d: &Design) -> (Option<bool>, String) {
     if let Err(e) = c.model.check_stabilizable() {
         return (Some(false), format!("PBH: {e}"));
     }
+    // Feasibility does not change under the state and output scaling of
+    // `Balancing` (a congruence of every block), and the solvers need O(1) data.
+    let balanced = etfc::synthesis::Balancing::of(&c.model).map(|b| b.apply(&c.model));
     let p = LmiProblem::new(
-        &c.model,
+        balanced.as_ref().unwrap_or(&c.model),
         &[l2, ln],
         d.sigma,
         d.alpha_z,
@@ -192,7 +196,20 @@ fn decide(c: &Case, d: &Design) -> (Option<bool>, String) {
         None,
     );
     let blocks = p.blocks();
-    let phase1 = barrier::feasible_point(&blocks, p.n_vars(), p.t_index(), BARRIER_TOL);
+    let phase1 = match barrier::feasible_point(&blocks, p.n_vars(), p.t_index(), BARRIER_TOL) {
+        // Unbounded directions: the variable-box retry (a point only).
+        Err(barrier::BarrierError::Singular | barrier::BarrierError::Stalled(_)) => {
+            barrier::feasible_point_in_box(
+                &blocks,
+                p.n_vars(),
+                p.t_index(),
+                BARRIER_TOL,
+                barrier::MAX_NEWTON,
+                barrier::BOX_BOUND,
+            )
+        }
+        r => r,
+    };
     let cl = conic::solve(&ConicProblem {
         n_vars: p.n_vars(),
         blocks: &blocks,
@@ -205,12 +222,28 @@ fn decide(c: &Case, d: &Design) -> (Option<bool>, String) {
     let cl_feasible = cl.solved
         && cl.margin_value > 0.0
         && etfc::synthesis::center::strictly_feasible(&blocks, &cl.x).is_ok();
+    // Clarabel's dual as a Farkas certificate, checked independently.
+    let farkas = farkas::from_max_margin(&blocks, p.n_vars(), &cl);
+    let farkas_proof = farkas.is_some_and(|f| f.passed);
     let what = format!(
-        "phase I {:?}, Clarabel {} (margin {:.2e})",
+        "phase I {:?}, Clarabel {} (margin {:.2e}){}",
         phase1.as_ref().map(|_| "point").map_err(|e| e.to_string()),
         cl.status,
-        cl.margin_value
+        cl.margin_value,
+        farkas.map_or(String::new(), |f| format!(
+            ", Farkas radius {:.2e}{}",
+            f.radius,
+            if f.passed { " (proof)" } else { "" }
+        ))
     );
+    if farkas_proof {
+        assert!(
+            phase1.is_err() && !cl_feasible,
+            "{}: Clarabel's dual proves infeasibility, but a strictly feasible point exists",
+            c.name
+        );
+        return (Some(false), what);
+    }
     match phase1 {
         Ok(_) => (Some(true), what),
         Err(barrier::BarrierError::Infeasible) => {
@@ -359,11 +392,47 @@ fn campaign(n: u64) {
     );
 }
 
+/// Radii of Clarabel's Farkas certificates on the plain LMI of seeds
+/// `0..ETFC_CAMPAIGN_N` (diagnostic; prints only).
 #[test]
-#[ignore = "does not meet its bar yet (issue 18): on the first 33 seeds 14 certified, 2 \
-            PBH-proven, 17 neither (14 with Clarabel's margin < 0 that phase I does not \
-            prove), median 3.5 s and p95 24 s per model on the shared 2-core machine; run \
-            with --ignored (ETFC_CAMPAIGN_N / ETFC_CAMPAIGN_FIRST select seeds)"]
+#[ignore = "diagnostic: prints the Farkas radius per seed"]
+fn farkas_radii() {
+    for seed in seeds(40) {
+        let c = case(seed);
+        let d = Design::default();
+        let (l2, ln) = c.graph.lambda2_lambda_n().unwrap();
+        let balanced = etfc::synthesis::Balancing::of(&c.model).map(|b| b.apply(&c.model));
+        let p = LmiProblem::new(
+            balanced.as_ref().unwrap_or(&c.model),
+            &[l2, ln],
+            d.sigma,
+            d.alpha_z,
+            d.beta_z,
+            false,
+            None,
+        );
+        let blocks = p.blocks();
+        let n = p.n_vars();
+        let t0 = Instant::now();
+        let out = conic::solve(&farkas::max_margin_problem(&blocks, n)).unwrap();
+        let chk = farkas::from_max_margin(&blocks, n, &out);
+        eprintln!(
+            "{}: {} margin {:.2e} {:.2}s: {:?}",
+            c.name,
+            out.status,
+            out.margin_value,
+            t0.elapsed().as_secs_f64(),
+            chk.map(|c| (c.radius, c.dual_value, c.residual))
+        );
+    }
+}
+
+#[test]
+#[ignore = "does not meet its bar yet (issue 18): on seeds 0..12 (machine load ≈ 10 on 2 \
+            cores) 8 feasible, 6 certified, 4 undecided (Clarabel margin < 0; its duals are \
+            Farkas certificates of radius 0.6..2.6e3 only, phase I's of 2e5..8e10, both \
+            below their bars), 2 feasible ones stopped by the 20 s budget; median 11.5 s, \
+            p95 24 s per model; run with --ignored (ETFC_CAMPAIGN_N / ETFC_CAMPAIGN_FIRST)"]
 fn random_agents_certify_whenever_the_lmi_is_feasible() {
     campaign(200);
 }
