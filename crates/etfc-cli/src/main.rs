@@ -11,6 +11,7 @@ mod bench;
 mod commands;
 #[cfg(feature = "net")]
 mod launch;
+mod live;
 mod mcap;
 #[cfg(feature = "net")]
 mod net;

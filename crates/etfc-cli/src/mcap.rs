@@ -72,23 +72,37 @@ pub struct RecordingInfo<'a> {
     pub metadata: Vec<(String, String)>,
 }
 
-/// An open MCAP recording: one file, any number of estimator runs.
+/// An open recording: an MCAP file and/or a live view ([`crate::live`]), any
+/// number of estimator runs, the same channels in both.
 pub struct Recording<'a> {
-    writer: mcap::Writer<BufWriter<File>>,
+    writer: Option<mcap::Writer<BufWriter<File>>>,
+    live: Option<&'a crate::live::Server>,
     path: PathBuf,
     info: RecordingInfo<'a>,
     schemas: Schemas,
-    events: u16,
+    /// The MCAP channel id of each channel (index: channel id − 1).
+    mcap_ids: Vec<u16>,
+    events: u32,
     events_seq: u32,
+    /// The channels of each estimator's run.
+    declared: Vec<(EstimatorKind, [u32; 4])>,
     shown: Vec<usize>,
     error: Option<String>,
 }
 
+/// A schema: its name, its JSON Schema, and its MCAP id when writing a file.
+#[derive(Clone, Copy)]
+struct Schema {
+    name: &'static str,
+    text: &'static str,
+    id: u16,
+}
+
 struct Schemas {
-    scene: u16,
-    points: u16,
-    metrics: u16,
-    formation_error: u16,
+    scene: Schema,
+    points: Schema,
+    metrics: Schema,
+    formation_error: Schema,
 }
 
 fn err(path: &Path, e: impl std::fmt::Display) -> String {
@@ -99,38 +113,98 @@ impl<'a> Recording<'a> {
     /// Creates `path` (refusing to overwrite it unless `force`) and writes the
     /// schemas, the metadata and the attachments. Errors name `--mcap`.
     pub fn create(path: &Path, force: bool, info: RecordingInfo<'a>) -> Result<Self, String> {
+        Self::open(Some((path, force)), None, info)
+    }
+
+    /// A recording into an MCAP file (`file`: path and `--force`), a live view,
+    /// or both. Errors name `--mcap`.
+    pub fn open(
+        file: Option<(&Path, bool)>,
+        live: Option<&'a crate::live::Server>,
+        info: RecordingInfo<'a>,
+    ) -> Result<Self, String> {
+        let mut schemas = Schemas {
+            scene: Schema {
+                name: "foxglove.SceneUpdate",
+                text: SCENE_SCHEMA,
+                id: 0,
+            },
+            points: Schema {
+                name: "foxglove.PointCloud",
+                text: POINT_CLOUD_SCHEMA,
+                id: 0,
+            },
+            metrics: Schema {
+                name: "etfc.Metrics",
+                text: METRICS_SCHEMA,
+                id: 0,
+            },
+            formation_error: Schema {
+                name: "etfc.FormationError",
+                text: FORMATION_ERROR_SCHEMA,
+                id: 0,
+            },
+        };
+        let mut event_schema = Schema {
+            name: "etfc.TriggerEvent",
+            text: EVENT_SCHEMA,
+            id: 0,
+        };
+        let shown = crate::select::spread_agents(&info.sim.references, SCENE_AGENTS);
+        let writer = match file {
+            Some((path, force)) => {
+                let mut w = Self::start_file(path, force, &info, &shown)?;
+                for sc in [
+                    &mut schemas.scene,
+                    &mut schemas.points,
+                    &mut schemas.metrics,
+                    &mut schemas.formation_error,
+                    &mut event_schema,
+                ] {
+                    sc.id = w
+                        .add_schema(sc.name, "jsonschema", sc.text.as_bytes())
+                        .map_err(|e| err(path, e))?;
+                }
+                Some(w)
+            }
+            None => None,
+        };
+        let mut rec = Recording {
+            writer,
+            live,
+            path: file.map(|(p, _)| p.to_path_buf()).unwrap_or_default(),
+            info,
+            schemas,
+            mcap_ids: Vec::new(),
+            events: 0,
+            events_seq: 0,
+            declared: Vec::new(),
+            shown,
+            error: None,
+        };
+        rec.events = rec.add_channel(event_schema, "/events")?;
+        Ok(rec)
+    }
+
+    /// Creates the file and writes the metadata and the attachments.
+    fn start_file(
+        path: &Path,
+        force: bool,
+        info: &RecordingInfo<'_>,
+        shown: &[usize],
+    ) -> Result<mcap::Writer<BufWriter<File>>, String> {
         let file = crate::output::create(path, force).map_err(|e| format!("--mcap: {e}"))?;
         let opts = mcap::WriteOptions::new()
             .compression(None)
             .profile("")
             .library(format!("etfc {}", env!("CARGO_PKG_VERSION")));
         let mut w = opts.create(file).map_err(|e| err(path, e))?;
-        let js = "jsonschema";
-        let scene = w
-            .add_schema("foxglove.SceneUpdate", js, SCENE_SCHEMA.as_bytes())
-            .map_err(|e| err(path, e))?;
-        let points = w
-            .add_schema("foxglove.PointCloud", js, POINT_CLOUD_SCHEMA.as_bytes())
-            .map_err(|e| err(path, e))?;
-        let metrics = w
-            .add_schema("etfc.Metrics", js, METRICS_SCHEMA.as_bytes())
-            .map_err(|e| err(path, e))?;
-        let formation_error = w
-            .add_schema("etfc.FormationError", js, FORMATION_ERROR_SCHEMA.as_bytes())
-            .map_err(|e| err(path, e))?;
-        let ev_schema = w
-            .add_schema("etfc.TriggerEvent", js, EVENT_SCHEMA.as_bytes())
-            .map_err(|e| err(path, e))?;
-        let events = w
-            .add_channel(ev_schema, "/events", "json", &BTreeMap::new())
-            .map_err(|e| err(path, e))?;
-        let shown = crate::select::spread_agents(&info.sim.references, SCENE_AGENTS);
         let n = info.graph.n();
         let mut meta = BTreeMap::new();
         meta.insert("scenario".into(), info.name.to_string());
         meta.insert("agents".into(), n.to_string());
         meta.insert("ts".into(), info.ts.to_string());
-        meta.insert("drawn_agents".into(), crate::select::describe(&shown, n));
+        meta.insert("drawn_agents".into(), crate::select::describe(shown, n));
         meta.insert("log_time".into(), "simulated time t_k = k·Ts".into());
         meta.insert("version".into(), env!("CARGO_PKG_VERSION").into());
         for (k, v) in &info.metadata {
@@ -160,42 +234,92 @@ impl<'a> Recording<'a> {
             })
             .map_err(|e| err(path, e))?;
         }
-        Ok(Recording {
-            writer: w,
-            path: path.to_path_buf(),
-            info,
-            schemas: Schemas {
-                scene,
-                points,
-                metrics,
-                formation_error,
-            },
-            events,
-            events_seq: 0,
-            shown,
-            error: None,
-        })
+        Ok(w)
+    }
+
+    /// Adds a channel to the file and advertises it to the live view; its id
+    /// (1-based, in the order added).
+    fn add_channel(&mut self, schema: Schema, topic: &str) -> Result<u32, String> {
+        if let Some(w) = self.writer.as_mut() {
+            let id = w
+                .add_channel(schema.id, topic, "json", &BTreeMap::new())
+                .map_err(|e| err(&self.path, e))?;
+            self.mcap_ids.push(id);
+        } else {
+            self.mcap_ids.push(0);
+        }
+        let id = self.mcap_ids.len() as u32;
+        if let Some(l) = self.live {
+            l.advertise(&[crate::live::Channel {
+                id,
+                topic: topic.to_string(),
+                schema_name: schema.name.to_string(),
+                schema: schema.text.to_string(),
+            }]);
+        }
+        Ok(id)
+    }
+
+    /// Whether a message on channel `ch` goes anywhere (the file, or a viewer
+    /// subscribed to it).
+    fn wanted(&self, ch: u32) -> bool {
+        self.error.is_none() && (self.writer.is_some() || self.live.is_some_and(|l| l.wants(ch)))
+    }
+
+    /// Writes one message to the file and hands it to the live view.
+    fn emit(&mut self, ch: u32, sequence: u32, ns: u64, data: &[u8]) {
+        if self.error.is_some() {
+            return;
+        }
+        if let Some(w) = self.writer.as_mut() {
+            let h = MessageHeader {
+                channel_id: self.mcap_ids[ch as usize - 1],
+                sequence,
+                log_time: ns,
+                publish_time: ns,
+            };
+            if let Err(e) = w.write_to_known_channel(&h, data) {
+                self.error = Some(err(&self.path, e));
+                return;
+            }
+        }
+        if let Some(l) = self.live {
+            l.publish(ch, ns, data);
+        }
+    }
+
+    /// Adds the channels of the runs of `estimators` now (a live viewer can
+    /// subscribe to them before the first run starts).
+    pub fn declare(&mut self, estimators: &[EstimatorKind]) -> Result<(), String> {
+        for &e in estimators {
+            self.channels_of(e)?;
+        }
+        Ok(())
+    }
+
+    /// The channels of estimator `e`'s run (scene, agents, metrics,
+    /// formation_error), added on first use.
+    fn channels_of(&mut self, e: EstimatorKind) -> Result<[u32; 4], String> {
+        if let Some((_, ch)) = self.declared.iter().find(|(k, _)| *k == e) {
+            return Ok(*ch);
+        }
+        let name = e.name();
+        let ch = [
+            self.add_channel(self.schemas.scene, &format!("/{name}/scene"))?,
+            self.add_channel(self.schemas.points, &format!("/{name}/agents"))?,
+            self.add_channel(self.schemas.metrics, &format!("/{name}/metrics"))?,
+            self.add_channel(
+                self.schemas.formation_error,
+                &format!("/{name}/formation_error"),
+            )?,
+        ];
+        self.declared.push((e, ch));
+        Ok(ch)
     }
 
     /// The observer that records one run of estimator `e`.
     pub fn observer(&mut self, e: EstimatorKind) -> Result<RunRecorder<'_, 'a>, String> {
-        let name = e.name();
-        let mut chan = |schema: u16, topic: &str| {
-            self.writer
-                .add_channel(
-                    schema,
-                    &format!("/{name}/{topic}"),
-                    "json",
-                    &BTreeMap::new(),
-                )
-                .map_err(|e| err(&self.path, e))
-        };
-        let ch = [
-            chan(self.schemas.scene, "scene")?,
-            chan(self.schemas.points, "agents")?,
-            chan(self.schemas.metrics, "metrics")?,
-            chan(self.schemas.formation_error, "formation_error")?,
-        ];
+        let ch = self.channels_of(e)?;
         let n = self.info.graph.n();
         let ny = self.info.ny;
         let mut changes = self.info.sim.reference_changes.clone();
@@ -219,16 +343,19 @@ impl<'a> Recording<'a> {
         })
     }
 
-    /// Writes the summary and index and closes the file; returns its path or the
-    /// first write error.
-    pub fn finish(mut self) -> Result<PathBuf, String> {
+    /// Writes the summary and index and closes the file; returns its path
+    /// (none for a live view only) or the first write error.
+    pub fn finish(mut self) -> Result<Option<PathBuf>, String> {
         if let Some(e) = self.error.take() {
             return Err(e);
         }
-        self.writer.finish().map_err(|e| err(&self.path, e))?;
-        let mut inner = self.writer.into_inner();
+        let Some(mut w) = self.writer.take() else {
+            return Ok(None);
+        };
+        w.finish().map_err(|e| err(&self.path, e))?;
+        let mut inner = w.into_inner();
         std::io::Write::flush(&mut inner).map_err(|e| err(&self.path, e))?;
-        Ok(self.path)
+        Ok(Some(self.path))
     }
 }
 
@@ -247,7 +374,7 @@ pub struct RunRecorder<'r, 'a> {
     rec: &'r mut Recording<'a>,
     estimator: EstimatorKind,
     /// scene, agents, metrics, formation_error
-    channels: [u16; 4],
+    channels: [u32; 4],
     seq: [u32; 4],
     refs: Vec<f64>,
     changes: Vec<(f64, Vec<Vec<f64>>)>,
@@ -324,23 +451,15 @@ fn pose(s: &mut String, x: f64, y: f64, phi: f64) {
 
 impl RunRecorder<'_, '_> {
     fn write(&mut self, which: usize, ns: u64) {
-        if self.rec.error.is_some() {
-            return;
-        }
-        let h = MessageHeader {
-            channel_id: self.channels[which],
-            sequence: self.seq[which],
-            log_time: ns,
-            publish_time: ns,
-        };
-        self.seq[which] = self.seq[which].wrapping_add(1);
-        if let Err(e) = self
-            .rec
-            .writer
-            .write_to_known_channel(&h, self.json.as_bytes())
-        {
-            self.rec.error = Some(err(&self.rec.path, e));
-        }
+        let seq = self.seq[which];
+        self.seq[which] = seq.wrapping_add(1);
+        self.rec
+            .emit(self.channels[which], seq, ns, self.json.as_bytes());
+    }
+
+    /// Whether channel `which` goes anywhere (encoding is skipped otherwise).
+    fn wanted(&self, which: usize) -> bool {
+        self.rec.wanted(self.channels[which])
     }
 
     fn update_refs(&mut self, k: usize, n: usize, ny: usize) {
@@ -589,7 +708,7 @@ impl RunRecorder<'_, '_> {
                 continue;
             }
             self.last_sent[i] = Some(v.k);
-            if self.rec.error.is_some() {
+            if !self.rec.wanted(self.rec.events) {
                 continue;
             }
             let s = &mut self.json;
@@ -603,16 +722,9 @@ impl RunRecorder<'_, '_> {
             );
             num(s, v.t);
             s.push('}');
-            let h = MessageHeader {
-                channel_id: self.rec.events,
-                sequence: self.rec.events_seq,
-                log_time: ns,
-                publish_time: ns,
-            };
-            self.rec.events_seq = self.rec.events_seq.wrapping_add(1);
-            if let Err(e) = self.rec.writer.write_to_known_channel(&h, s.as_bytes()) {
-                self.rec.error = Some(err(&self.rec.path, e));
-            }
+            let seq = self.rec.events_seq;
+            self.rec.events_seq = seq.wrapping_add(1);
+            self.rec.emit(self.rec.events, seq, ns, s.as_bytes());
         }
     }
 }
@@ -636,8 +748,12 @@ impl Observer for RunRecorder<'_, '_> {
         self.update_refs(v.k, n, ny);
         self.formation_errors(v, n, ny);
         self.events(v, ns);
-        self.scene(v, ns, n, ny);
-        self.points(v, ns, n, ny);
+        if self.wanted(0) {
+            self.scene(v, ns, n, ny);
+        }
+        if self.wanted(1) {
+            self.points(v, ns, n, ny);
+        }
         self.metrics(v, ns);
     }
 

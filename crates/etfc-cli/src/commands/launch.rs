@@ -40,6 +40,8 @@ pub struct LaunchArgs {
     #[arg(long, value_name = "FILE")]
     pub mcap: Option<PathBuf>,
     #[command(flatten)]
+    pub live: crate::live::LiveArgs,
+    #[command(flatten)]
     pub json: JsonArg,
     #[command(flatten)]
     pub faults: FaultArgs,
@@ -60,6 +62,7 @@ impl LaunchArgs {
             deadline,
             out: OutArgs { out, force },
             mcap,
+            live,
             json: JsonArg { json },
             faults,
             net,
@@ -91,6 +94,7 @@ impl LaunchArgs {
             force,
             json,
             mcap,
+            live: live.opts().map_err(input)?,
             gif: None,
             allow_uncovered,
             record: Default::default(),

@@ -435,6 +435,8 @@ pub(crate) struct Io {
     pub json: bool,
     /// `--mcap FILE` and the scenario's text (attached to the recording).
     pub mcap: Option<(PathBuf, String)>,
+    /// `--foxglove [ADDR]`: the live view.
+    pub live: Option<crate::live::LiveOpts>,
     /// `--gif`: frames per second and steps per frame.
     pub gif: Option<(f64, Option<usize>)>,
     /// `--allow-uncovered`: simulate gains that do not cover the scenario.

@@ -34,6 +34,7 @@ impl PaperArgs {
                 .record
                 .mcap
                 .map(|p| (p, etfc::scenario::PAPER_TOML.to_string())),
+            live: self.record.live.opts().map_err(super::input)?,
             allow_uncovered: false,
         };
         cmd_simulate(Scenario::paper(), None, &[], io, true, &Runner::Simulator)

@@ -66,6 +66,8 @@ pub struct RecordArgs {
     /// messages at every step) or `none` (no CSV).
     #[arg(long, value_name = "WHAT", default_value = "every=1", requires = "out")]
     pub record: Record,
+    #[command(flatten)]
+    pub live: crate::live::LiveArgs,
 }
 
 impl RecordArgs {
@@ -97,6 +99,7 @@ impl SimulateArgs {
             gif: record.gif(),
             record: record.record,
             mcap: record.mcap.map(|p| (p, scenario_text(scenario.path()))),
+            live: record.live.opts().map_err(input)?,
             allow_uncovered,
         };
         cmd_simulate(
@@ -123,6 +126,7 @@ pub(crate) fn cmd_simulate(
         force,
         json,
         mcap,
+        live,
         gif,
         allow_uncovered,
         record,
@@ -182,6 +186,11 @@ pub(crate) fn cmd_simulate(
             )));
         }
     }
+    // The live view listens before the synthesis: a taken address is bad input.
+    let server = match &live {
+        Some(o) => Some(crate::live::start(o).map_err(input)?),
+        None => None,
+    };
     // Gains: from a file (any tool), or synthesized now.
     let (gains, synthesis) = match gains_file {
         Some(p) => {
@@ -194,17 +203,27 @@ pub(crate) fn cmd_simulate(
             (s.gains.clone(), Some(s))
         }
     };
-    let mut recording = match &mcap {
-        Some((p, text)) => Some(open_recording(
-            p,
-            text,
-            force,
-            &sc,
-            &gains,
-            synthesis.as_ref(),
-        )?),
-        None => None,
+    let paper_text = etfc::scenario::PAPER_TOML.to_string();
+    let mut recording = match (&mcap, &server) {
+        (None, None) => None,
+        (file, live_server) => {
+            let text = file.as_ref().map_or(&paper_text, |(_, t)| t);
+            let file = file.as_ref().map(|(p, _)| (p.as_path(), force));
+            let mut r = open_recording(
+                file,
+                live_server.as_ref(),
+                text,
+                &sc,
+                &gains,
+                synthesis.as_ref(),
+            )?;
+            r.declare(&estimators).map_err(failed)?;
+            Some(r)
+        }
     };
+    if let (Some(s), Some(o)) = (&server, &live) {
+        crate::live::wait_for_viewer(s, o);
+    }
     if !json {
         if paper {
             println!(
@@ -267,6 +286,10 @@ pub(crate) fn cmd_simulate(
             None => None,
         };
         let mut watch = output::ThetaWatch::default();
+        let mut pacer = live
+            .as_ref()
+            .filter(|o| o.speed > 0.0)
+            .map(|o| crate::live::Pacer::new(o.speed));
         let mut gif_rec = gif.map(|(fps, step)| {
             let ts = sc.model.ts;
             let step = step.unwrap_or(((1.0 / (fps * ts)).round() as usize).max(1));
@@ -290,6 +313,10 @@ pub(crate) fn cmd_simulate(
             }
             if let Some(g) = gif_rec.as_mut() {
                 obs.push(g);
+            }
+            // Last: the other observers have the step before the pause.
+            if let Some(p) = pacer.as_mut() {
+                obs.push(p);
             }
             let mut tee = Tee(obs);
             match runner {
@@ -334,7 +361,10 @@ pub(crate) fn cmd_simulate(
         gif_runs.extend(gif_rec);
     }
     if let Some(r) = recording {
-        written.push(r.finish().map_err(failed)?);
+        written.extend(r.finish().map_err(failed)?);
+    }
+    if let Some(s) = &server {
+        eprintln!("{}", crate::live::summary(s));
     }
     if let Some(dir) = &out {
         let title = if paper {
@@ -426,11 +456,12 @@ pub(crate) fn cmd_simulate(
     Ok(())
 }
 
-/// Opens the `--mcap` recording (exit 2 when the file cannot be created).
+/// Opens the `--mcap` recording and/or the live view's (exit 2 when the file
+/// cannot be created).
 fn open_recording<'a>(
-    path: &Path,
+    file: Option<(&Path, bool)>,
+    live: Option<&'a crate::live::Server>,
     text: &'a str,
-    force: bool,
     sc: &'a Scenario,
     gains: &Gains,
     synthesis: Option<&Synthesis>,
@@ -449,7 +480,7 @@ fn open_recording<'a>(
             ("gamma".into(), gains.gamma.to_string()),
         ],
     };
-    crate::mcap::Recording::create(path, force, info).map_err(input)
+    crate::mcap::Recording::open(file, live, info).map_err(input)
 }
 
 /// `--out` keeps the figures' agents in memory (at most [`SAMPLED_CAP`]

@@ -85,6 +85,7 @@ impl SweepArgs {
                     force,
                     json,
                     mcap: None,
+                    live: None,
                     gif: None,
                     allow_uncovered: false,
                     record: Default::default(),

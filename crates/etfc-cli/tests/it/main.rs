@@ -9,6 +9,7 @@ mod common;
 mod cli;
 mod hostile;
 mod inputs;
+mod live;
 mod loss;
 mod mcap;
 mod net;
