@@ -42,6 +42,7 @@ use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
+use std::sync::mpsc;
 
 /// At most this many agents are drawn in the scene and get a formation-error value.
 pub const SCENE_AGENTS: usize = 200;
@@ -75,7 +76,12 @@ pub struct RecordingInfo<'a> {
 /// An open recording: an MCAP file and/or a live view ([`crate::live`]), any
 /// number of estimator runs, the same channels in both.
 pub struct Recording<'a> {
-    writer: Option<mcap::Writer<BufWriter<File>>>,
+    /// The file's writer, on this thread until the first message is written.
+    writer: Option<McapWriter>,
+    /// Then on its own thread, which takes one batch of messages per step.
+    thread: Option<WriterThread>,
+    /// The messages of the current step, for the writer thread.
+    batch: Batch,
     live: Option<&'a crate::live::Server>,
     path: PathBuf,
     info: RecordingInfo<'a>,
@@ -171,6 +177,8 @@ impl<'a> Recording<'a> {
         };
         let mut rec = Recording {
             writer,
+            thread: None,
+            batch: Batch::default(),
             live,
             path: file.map(|(p, _)| p.to_path_buf()).unwrap_or_default(),
             info,
@@ -192,7 +200,7 @@ impl<'a> Recording<'a> {
         force: bool,
         info: &RecordingInfo<'_>,
         shown: &[usize],
-    ) -> Result<mcap::Writer<BufWriter<File>>, String> {
+    ) -> Result<McapWriter, String> {
         let file = crate::output::create(path, force).map_err(|e| format!("--mcap: {e}"))?;
         let opts = mcap::WriteOptions::new()
             .compression(None)
@@ -245,6 +253,14 @@ impl<'a> Recording<'a> {
                 .add_channel(schema.id, topic, "json", &BTreeMap::new())
                 .map_err(|e| err(&self.path, e))?;
             self.mcap_ids.push(id);
+        } else if let Some(t) = &self.thread {
+            let (reply, answer) = mpsc::channel();
+            t.tx.send(Cmd::Channel(schema.id, topic.to_string(), reply))
+                .map_err(|_| err(&self.path, "the writer thread ended"))?;
+            let id = answer
+                .recv()
+                .map_err(|_| err(&self.path, "the writer thread ended"))??;
+            self.mcap_ids.push(id);
         } else {
             self.mcap_ids.push(0);
         }
@@ -263,7 +279,37 @@ impl<'a> Recording<'a> {
     /// Whether a message on channel `ch` goes anywhere (the file, or a viewer
     /// subscribed to it).
     fn wanted(&self, ch: u32) -> bool {
-        self.error.is_none() && (self.writer.is_some() || self.live.is_some_and(|l| l.wants(ch)))
+        self.error.is_none() && (self.has_file() || self.live.is_some_and(|l| l.wants(ch)))
+    }
+
+    fn has_file(&self) -> bool {
+        self.writer.is_some() || self.thread.is_some()
+    }
+
+    /// Hands the step's messages to the writer thread (started on the first
+    /// call); waits only when it is [`BATCHES`] steps behind.
+    fn flush_batch(&mut self) {
+        if self.batch.msgs.is_empty() || !self.has_file() {
+            return;
+        }
+        if self.thread.is_none() {
+            let Some(w) = self.writer.take() else {
+                return;
+            };
+            match WriterThread::start(w, self.path.clone()) {
+                Ok(t) => self.thread = Some(t),
+                Err(e) => {
+                    self.error = Some(e);
+                    return;
+                }
+            }
+        }
+        let t = self.thread.as_ref().expect("started");
+        let next = t.back.try_recv().unwrap_or_default();
+        let full = std::mem::replace(&mut self.batch, next);
+        if t.tx.send(Cmd::Batch(full)).is_err() {
+            self.error = Some(err(&self.path, "the writer thread ended"));
+        }
     }
 
     /// Writes one message to the file and hands it to the live view.
@@ -271,17 +317,14 @@ impl<'a> Recording<'a> {
         if self.error.is_some() {
             return;
         }
-        if let Some(w) = self.writer.as_mut() {
-            let h = MessageHeader {
-                channel_id: self.mcap_ids[ch as usize - 1],
+        if self.has_file() {
+            self.batch.data.extend_from_slice(data);
+            self.batch.msgs.push((
+                self.mcap_ids[ch as usize - 1],
                 sequence,
-                log_time: ns,
-                publish_time: ns,
-            };
-            if let Err(e) = w.write_to_known_channel(&h, data) {
-                self.error = Some(err(&self.path, e));
-                return;
-            }
+                ns,
+                self.batch.data.len(),
+            ));
         }
         if let Some(l) = self.live {
             l.publish(ch, ns, data);
@@ -339,23 +382,114 @@ impl<'a> Recording<'a> {
             err: vec![0.0; n],
             json: String::new(),
             bytes: Vec::new(),
-            b64: String::new(),
+            refs_cache: None,
         })
     }
 
     /// Writes the summary and index and closes the file; returns its path
     /// (none for a live view only) or the first write error.
     pub fn finish(mut self) -> Result<Option<PathBuf>, String> {
+        self.flush_batch();
         if let Some(e) = self.error.take() {
             return Err(e);
         }
-        let Some(mut w) = self.writer.take() else {
-            return Ok(None);
+        let mut w = match (self.writer.take(), self.thread.take()) {
+            (Some(w), _) => w,
+            (None, Some(t)) => t.join(&self.path)?,
+            (None, None) => return Ok(None),
         };
         w.finish().map_err(|e| err(&self.path, e))?;
         let mut inner = w.into_inner();
         std::io::Write::flush(&mut inner).map_err(|e| err(&self.path, e))?;
         Ok(Some(self.path))
+    }
+}
+
+type McapWriter = mcap::Writer<BufWriter<File>>;
+
+/// Steps of messages the writer thread may be behind before a step waits.
+const BATCHES: usize = 4;
+
+/// One step's messages: their bytes back to back, and per message its MCAP
+/// channel, sequence number, log time and end offset in `data`.
+#[derive(Default)]
+struct Batch {
+    data: Vec<u8>,
+    msgs: Vec<(u16, u32, u64, usize)>,
+}
+
+enum Cmd {
+    Batch(Batch),
+    /// Adds a channel (schema id, topic) and answers its MCAP id.
+    Channel(u16, String, mpsc::Sender<Result<u16, String>>),
+}
+
+/// The thread that writes the file: encoding stays with the run, the writing
+/// (MCAP records, indexes, CRCs, the file system) overlaps with it.
+struct WriterThread {
+    tx: mpsc::SyncSender<Cmd>,
+    /// Emptied batches coming back, so a step allocates nothing.
+    back: mpsc::Receiver<Batch>,
+    handle: std::thread::JoinHandle<(McapWriter, Option<String>)>,
+}
+
+impl WriterThread {
+    fn start(mut w: McapWriter, path: PathBuf) -> Result<Self, String> {
+        let (tx, rx) = mpsc::sync_channel::<Cmd>(BATCHES);
+        let (back_tx, back) = mpsc::channel::<Batch>();
+        let shown = path.clone();
+        let handle = std::thread::Builder::new()
+            .name("etfc-mcap".into())
+            .spawn(move || {
+                let mut error = None;
+                for cmd in rx {
+                    match cmd {
+                        Cmd::Batch(mut b) => {
+                            let mut start = 0;
+                            for &(channel_id, sequence, ns, end) in &b.msgs {
+                                if error.is_some() {
+                                    break;
+                                }
+                                let h = MessageHeader {
+                                    channel_id,
+                                    sequence,
+                                    log_time: ns,
+                                    publish_time: ns,
+                                };
+                                if let Err(e) = w.write_to_known_channel(&h, &b.data[start..end]) {
+                                    error = Some(err(&path, e));
+                                }
+                                start = end;
+                            }
+                            b.data.clear();
+                            b.msgs.clear();
+                            let _ = back_tx.send(b);
+                        }
+                        Cmd::Channel(schema, topic, reply) => {
+                            let r = w
+                                .add_channel(schema, &topic, "json", &BTreeMap::new())
+                                .map_err(|e| err(&path, e));
+                            let _ = reply.send(r);
+                        }
+                    }
+                }
+                (w, error)
+            })
+            .map_err(|e| err(&shown, format!("starting the writer thread: {e}")))?;
+        Ok(WriterThread { tx, back, handle })
+    }
+
+    /// Waits for the thread to write what it was given; the writer back.
+    fn join(self, path: &Path) -> Result<McapWriter, String> {
+        drop(self.tx);
+        let (w, error) = self
+            .handle
+            .join()
+            .map_err(|_| err(path, "the writer thread panicked"))?;
+        match error {
+            Some(e) => Err(e),
+            None => Ok(w),
+        }
     }
 }
 
@@ -386,7 +520,8 @@ pub struct RunRecorder<'r, 'a> {
     err: Vec<f64>,
     json: String,
     bytes: Vec<u8>,
-    b64: String,
+    /// The references' spheres, and after how many reference changes.
+    refs_cache: Option<(usize, String)>,
 }
 
 /// A JSON number (null when not finite).
@@ -443,9 +578,15 @@ fn pose(s: &mut String, x: f64, y: f64, phi: f64) {
     s.push_str(",\"y\":");
     num32(s, y);
     s.push_str(",\"z\":0},\"orientation\":{\"x\":0,\"y\":0,\"z\":");
-    num32(s, (0.5 * phi).sin());
+    if phi == 0.0 {
+        // sin 0 and cos 0 as num32 writes them, without computing them.
+        s.push_str("0.0,\"w\":1.0}}");
+        return;
+    }
+    let (sin, cos) = (0.5 * phi).sin_cos();
+    num32(s, sin);
     s.push_str(",\"w\":");
-    num32(s, (0.5 * phi).cos());
+    num32(s, cos);
     s.push_str("}}");
 }
 
@@ -604,6 +745,17 @@ impl RunRecorder<'_, '_> {
         for (id, (ox, oy), alpha) in [("references", (0.0, 0.0), 0.35), ("targets", (sx, sy), 0.6)]
         {
             entity(&mut s, id, false);
+            // The references' spheres change only with the references.
+            let cached = id == "references";
+            if cached {
+                if let Some((at, text)) = &self.refs_cache {
+                    if *at == self.next_change {
+                        s.push_str(text);
+                        continue;
+                    }
+                }
+            }
+            let from = s.len();
             s.push_str("\"spheres\":[");
             for (c, &i) in shown.iter().enumerate() {
                 if c > 0 {
@@ -624,6 +776,9 @@ impl RunRecorder<'_, '_> {
                 s.push('}');
             }
             s.push_str("]}");
+            if cached {
+                self.refs_cache = Some((self.next_change, s[from..].to_string()));
+            }
         }
         s.push_str("]}");
         self.json = s;
@@ -646,8 +801,6 @@ impl RunRecorder<'_, '_> {
             self.bytes.push(u8::from(v.sent[i]));
             self.bytes.extend_from_slice(&[0, 0, 0]);
         }
-        self.b64.clear();
-        base64::engine::general_purpose::STANDARD.encode_string(&self.bytes, &mut self.b64);
         let s = &mut self.json;
         s.clear();
         s.push_str("{\"timestamp\":");
@@ -661,7 +814,7 @@ impl RunRecorder<'_, '_> {
              {\"name\":\"agent\",\"offset\":16,\"type\":5},\
              {\"name\":\"sent\",\"offset\":20,\"type\":1}],\"data\":\"",
         );
-        s.push_str(&self.b64);
+        base64::engine::general_purpose::STANDARD.encode_string(&self.bytes, s);
         s.push_str("\"}");
         self.write(1, ns);
     }
@@ -703,25 +856,33 @@ impl RunRecorder<'_, '_> {
 
     fn events(&mut self, v: &StepView<'_>, ns: u64) {
         use std::fmt::Write as _;
+        let wanted = self.rec.wanted(self.rec.events);
+        // What all of this step's events share, formatted once.
+        let mut head = String::new();
+        let mut tail = String::new();
+        if wanted {
+            let _ = write!(
+                head,
+                "{{\"estimator\":\"{}\",\"agent\":",
+                self.estimator.name()
+            );
+            let _ = write!(tail, ",\"k\":{},\"t\":", v.k);
+            num(&mut tail, v.t);
+            tail.push('}');
+        }
         for (i, &sent) in v.sent.iter().enumerate() {
             if !sent {
                 continue;
             }
             self.last_sent[i] = Some(v.k);
-            if !self.rec.wanted(self.rec.events) {
+            if !wanted {
                 continue;
             }
             let s = &mut self.json;
             s.clear();
-            let _ = write!(
-                s,
-                "{{\"estimator\":\"{}\",\"agent\":{},\"k\":{},\"t\":",
-                self.estimator.name(),
-                i + 1,
-                v.k
-            );
-            num(s, v.t);
-            s.push('}');
+            s.push_str(&head);
+            let _ = write!(s, "{}", i + 1);
+            s.push_str(&tail);
             let seq = self.rec.events_seq;
             self.rec.events_seq = seq.wrapping_add(1);
             self.rec.emit(self.rec.events, seq, ns, s.as_bytes());
@@ -755,11 +916,144 @@ impl Observer for RunRecorder<'_, '_> {
             self.points(v, ns, n, ny);
         }
         self.metrics(v, ns);
+        self.rec.flush_batch();
     }
 
     fn wants_details(&self) -> bool {
         false
     }
+}
+
+/// What `etfc agent --mcap FILE` records of one agent's run: its own view.
+pub struct AgentView<'a> {
+    /// The agent (0-based).
+    pub id: usize,
+    /// The estimator it ran.
+    pub estimator: EstimatorKind,
+    /// Sampling time Ts.
+    pub ts: f64,
+    /// The scenario's name.
+    pub name: &'a str,
+    /// The scenario file's text (attached).
+    pub scenario_text: &'a str,
+    /// Its reference r^i.
+    pub reference: &'a [f64],
+    /// What it recorded, one entry per step.
+    pub records: &'a [etfc::agent::StepRecord],
+}
+
+/// Writes `etfc agent --mcap FILE`: one agent's own view of its run, with log
+/// time t_k. Channels (`<i>` 1-based): `/agent_<i>/pose` (`foxglove.PoseInFrame`,
+/// per step: its world position and heading), `/agent_<i>/reference`
+/// (`foxglove.PoseInFrame`, once), `/agent_<i>/trigger` (`etfc.AgentStep`, per
+/// step: `sent`, `error_sq` = e'e, `eta_hat_sq` = η̂'η̂, `outside_theta`) and
+/// `/events` (`etfc.TriggerEvent`, one per message it sent), into `file`
+/// (created at `path` by [`crate::output::create`]).
+pub fn write_agent_recording(
+    file: BufWriter<File>,
+    path: &Path,
+    a: &AgentView<'_>,
+) -> Result<(), String> {
+    use std::fmt::Write as _;
+    let opts = mcap::WriteOptions::new()
+        .compression(None)
+        .profile("")
+        .library(format!("etfc {}", env!("CARGO_PKG_VERSION")));
+    let mut w = opts.create(file).map_err(|e| err(path, e))?;
+    let agent = a.id + 1;
+    let mut meta = BTreeMap::new();
+    meta.insert("scenario".into(), a.name.to_string());
+    meta.insert("agent".into(), agent.to_string());
+    meta.insert("estimator".into(), a.estimator.name().to_string());
+    meta.insert("ts".into(), a.ts.to_string());
+    meta.insert("log_time".into(), "simulated time t_k = k·Ts".into());
+    meta.insert("version".into(), env!("CARGO_PKG_VERSION").into());
+    w.write_metadata(&mcap::records::Metadata {
+        name: "etfc".into(),
+        metadata: meta,
+    })
+    .map_err(|e| err(path, e))?;
+    w.attach(&mcap::Attachment {
+        log_time: 0,
+        create_time: 0,
+        name: "scenario.toml".into(),
+        media_type: "application/toml".into(),
+        data: Cow::Borrowed(a.scenario_text.as_bytes()),
+    })
+    .map_err(|e| err(path, e))?;
+    let js = "jsonschema";
+    let no = BTreeMap::new();
+    let pose_s = w
+        .add_schema("foxglove.PoseInFrame", js, POSE_SCHEMA.as_bytes())
+        .map_err(|e| err(path, e))?;
+    let step_s = w
+        .add_schema("etfc.AgentStep", js, AGENT_STEP_SCHEMA.as_bytes())
+        .map_err(|e| err(path, e))?;
+    let ev_s = w
+        .add_schema("etfc.TriggerEvent", js, EVENT_SCHEMA.as_bytes())
+        .map_err(|e| err(path, e))?;
+    let mut chan = |schema: u16, topic: String| {
+        w.add_channel(schema, &topic, "json", &no)
+            .map_err(|e| err(path, e))
+    };
+    let pose_c = chan(pose_s, format!("/agent_{agent}/pose"))?;
+    let ref_c = chan(pose_s, format!("/agent_{agent}/reference"))?;
+    let step_c = chan(step_s, format!("/agent_{agent}/trigger"))?;
+    let ev_c = chan(ev_s, "/events".to_string())?;
+    let mut s = String::new();
+    let pose_msg = |s: &mut String, ns: u64, p: &[f64], phi: f64| {
+        s.clear();
+        s.push_str("{\"timestamp\":");
+        stamp(s, ns);
+        s.push_str(",\"frame_id\":\"world\",\"pose\":");
+        let x = p.first().copied().unwrap_or(0.0);
+        let y = p.get(1).copied().unwrap_or(0.0);
+        pose(s, x, y, phi);
+        s.push('}');
+    };
+    let put = |w: &mut McapWriter, ch: u16, seq: u32, ns: u64, s: &str| {
+        let h = MessageHeader {
+            channel_id: ch,
+            sequence: seq,
+            log_time: ns,
+            publish_time: ns,
+        };
+        w.write_to_known_channel(&h, s.as_bytes())
+            .map_err(|e| err(path, e))
+    };
+    pose_msg(&mut s, 0, a.reference, 0.0);
+    put(&mut w, ref_c, 0, 0, &s)?;
+    let mut events = 0u32;
+    for (k, r) in a.records.iter().enumerate() {
+        let t = k as f64 * a.ts;
+        let ns = nanos(t);
+        pose_msg(&mut s, ns, &r.p, r.phi);
+        put(&mut w, pose_c, k as u32, ns, &s)?;
+        s.clear();
+        let _ = write!(s, "{{\"k\":{k},\"t\":");
+        num(&mut s, t);
+        let _ = write!(s, ",\"sent\":{},\"error_sq\":", r.sent);
+        num(&mut s, r.error_sq);
+        s.push_str(",\"eta_hat_sq\":");
+        num(&mut s, r.eta_hat_sq);
+        let _ = write!(s, ",\"outside_theta\":{}}}", r.outside_theta);
+        put(&mut w, step_c, k as u32, ns, &s)?;
+        if r.sent {
+            s.clear();
+            let _ = write!(
+                s,
+                "{{\"estimator\":\"{}\",\"agent\":{agent},\"k\":{k},\"t\":",
+                a.estimator.name()
+            );
+            num(&mut s, t);
+            s.push('}');
+            put(&mut w, ev_c, events, ns, &s)?;
+            events += 1;
+        }
+    }
+    w.finish().map_err(|e| err(path, e))?;
+    let mut inner = w.into_inner();
+    std::io::Write::flush(&mut inner).map_err(|e| err(path, e))
 }
 
 // JSON Schemas (draft 2020-12 subset) of the messages written here. The
@@ -798,6 +1092,16 @@ const FORMATION_ERROR_SCHEMA: &str = r##"{"title":"etfc.FormationError","type":"
 
 const EVENT_SCHEMA: &str = r##"{"title":"etfc.TriggerEvent","type":"object","description":"one message κ sent by an agent","properties":{"estimator":{"type":"string"},"agent":{"type":"integer","description":"sender, 1-based"},"k":{"type":"integer","description":"step"},"t":{"type":"number","description":"simulated time [s]"}}}"##;
 
+const POSE_SCHEMA: &str = concat!(
+    r##"{"title":"foxglove.PoseInFrame","type":"object","properties":{"##,
+    r##""timestamp":{"type":"object","properties":{"sec":{"type":"integer"},"nsec":{"type":"integer"}}},"##,
+    r##""frame_id":{"type":"string"},"##,
+    r##""pose":{"type":"object","properties":{"position":{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"}}},"##,
+    r##""orientation":{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"},"w":{"type":"number"}}}}}}}"##
+);
+
+const AGENT_STEP_SCHEMA: &str = r##"{"title":"etfc.AgentStep","type":"object","description":"one step of one agent's trigger","properties":{"k":{"type":"integer"},"t":{"type":"number"},"sent":{"type":"boolean"},"error_sq":{"type":["number","null"],"description":"e'e with the post-message estimate"},"eta_hat_sq":{"type":["number","null"],"description":"η̂'η̂ of the formation error the controller used"},"outside_theta":{"type":"boolean"}}}"##;
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -810,6 +1114,8 @@ mod tests {
             METRICS_SCHEMA,
             FORMATION_ERROR_SCHEMA,
             EVENT_SCHEMA,
+            POSE_SCHEMA,
+            AGENT_STEP_SCHEMA,
         ] {
             let v: serde_json::Value = serde_json::from_str(s).expect(s);
             assert!(v["title"].is_string() || v["type"] == "object");

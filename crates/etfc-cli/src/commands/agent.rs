@@ -57,6 +57,10 @@ pub struct AgentArgs {
     pub supervised: bool,
     #[command(flatten)]
     pub faults: FaultArgs,
+    /// Record this agent's own view as an MCAP file (its pose, reference,
+    /// trigger terms and the messages it sent; docs/visualize.md).
+    #[arg(long, value_name = "FILE")]
+    pub mcap: Option<PathBuf>,
     #[command(flatten)]
     pub net: crate::net::NetArgs,
     #[command(flatten)]
@@ -88,6 +92,8 @@ impl AgentArgs {
             self.timeout,
             self.out.out,
             self.out.force,
+            self.mcap
+                .map(|p| (p, super::scenario_text(scenario.as_deref()))),
         )
     }
 }
@@ -117,6 +123,7 @@ fn cmd_agent(
     timeout: f64,
     out: Option<PathBuf>,
     force: bool,
+    mcap: Option<(PathBuf, String)>,
 ) -> Result<(), Failure> {
     if id == 0 || id > sc.graph.n() {
         return Err(input(format!(
@@ -136,6 +143,19 @@ fn cmd_agent(
             )));
         }
     }
+    // The recording's file is created before the run: a bad path is bad input.
+    let mcap_file = match &mcap {
+        Some((p, _)) => {
+            if p.exists() && !force {
+                return Err(input(format!(
+                    "--mcap: {} exists; not overwriting it (pass --force to replace it)",
+                    p.display()
+                )));
+            }
+            Some(output::create(p, force).map_err(|e| input(format!("--mcap: {e}")))?)
+        }
+        None => None,
+    };
     let gains = match gains_file {
         Some(p) => read_gains(p, &sc)?.0,
         None => synth(&sc, false)?.gains,
@@ -150,6 +170,20 @@ fn cmd_agent(
         timeout,
     };
     let report = crate::net::run_agent(&args)?;
+    if let (Some((p, text)), Some(file)) = (&mcap, mcap_file) {
+        // The agent's own view, from what it recorded (docs/visualize.md).
+        let sc = &args.scenario;
+        let view = crate::mcap::AgentView {
+            id: id - 1,
+            estimator: est,
+            ts: sc.model.ts,
+            name: &sc.name,
+            scenario_text: text,
+            reference: &sc.sim.references[id - 1],
+            records: &report.records,
+        };
+        crate::mcap::write_agent_recording(file, p, &view).map_err(failed)?;
+    }
     let text = serde_json::to_string(&report).expect("json");
     match out {
         Some(p) => {

@@ -222,3 +222,81 @@ fn paper_animation_is_a_small_gif_with_a_frame_per_tenth_of_a_second() {
         &["--gif-fps"],
     );
 }
+
+/// `etfc agent --mcap FILE`: three agent processes; agent 2 records its own
+/// view, which holds its recorded poses, trigger terms and events.
+#[test]
+fn an_agent_records_its_own_view() {
+    use std::process::{Command, Stdio};
+    let tmp = Tmp::new("mcap-agent");
+    let text = stdout(&run(["scenario", "--example"]))
+        .replacen("t_final = 10.0", "t_final = 0.5", 1)
+        .replacen("from = 4.0", "from = 0.1", 1)
+        .replacen("to = 4.5", "to = 0.3", 1);
+    let sc = tmp.write("short.toml", &text);
+    let f = tmp.path("agent2.mcap");
+    let ports: Vec<u16> = (0..3)
+        .map(|_| {
+            std::net::TcpListener::bind("127.0.0.1:0")
+                .unwrap()
+                .local_addr()
+                .unwrap()
+                .port()
+        })
+        .collect();
+    let mut children = Vec::new();
+    for i in 0..3 {
+        let mut c = Command::new(BIN);
+        c.arg("agent")
+            .args(["--scenario", s(&sc), "--estimator", "ole"])
+            .args(["--id", &(i + 1).to_string(), "--run", "mcapagent"])
+            .args(["--listen", &format!("tcp/127.0.0.1:{}", ports[i])])
+            .args(["--timeout", "30"]);
+        for p in &ports[..i] {
+            c.args(["--connect", &format!("tcp/127.0.0.1:{p}")]);
+        }
+        if i == 1 {
+            c.args(["--mcap", s(&f)]);
+        }
+        children.push(
+            c.stdin(Stdio::null())
+                .stdout(Stdio::piped())
+                .stderr(Stdio::piped())
+                .spawn()
+                .unwrap(),
+        );
+    }
+    let outs: Vec<_> = children
+        .into_iter()
+        .map(|c| c.wait_with_output().unwrap())
+        .collect();
+    let report: Value = ok_json(&outs[1]);
+    let bytes = std::fs::read(&f).expect("agent 2's recording");
+    let summary = mcap::Summary::read(&bytes).unwrap().expect("a summary");
+    assert_eq!(summary.attachment_indexes.len(), 1);
+    let by_topic = messages(&bytes);
+    let recs = report["records"].as_array().unwrap();
+    assert_eq!(recs.len(), 51);
+    let poses = &by_topic["/agent_2/pose"];
+    let steps = &by_topic["/agent_2/trigger"];
+    assert_eq!(poses.len(), recs.len());
+    assert_eq!(steps.len(), recs.len());
+    for (k, r) in recs.iter().enumerate() {
+        let (t, p) = &poses[k];
+        assert_eq!(*t, (k as f64 * 0.01 * 1e9).round() as u64);
+        let x = p["pose"]["position"]["x"].as_f64().unwrap();
+        assert_eq!(x as f32, r["p"][0].as_f64().unwrap() as f32, "step {k}");
+        let y = p["pose"]["position"]["y"].as_f64().unwrap();
+        assert_eq!(y as f32, r["p"][1].as_f64().unwrap() as f32, "step {k}");
+        let st = &steps[k].1;
+        assert_eq!(st["sent"], r["sent"]);
+        assert_eq!(st["error_sq"].as_f64(), r["error_sq"].as_f64());
+    }
+    let ev = &by_topic["/events"];
+    assert_eq!(ev.len() as u64, report["events"].as_u64().unwrap());
+    assert!(ev.iter().all(|(_, v)| v["agent"] == 2));
+    assert_eq!(by_topic["/agent_2/reference"].len(), 1);
+    // A taken path is refused before the run.
+    let o = run(["agent", s(&sc), "--id", "1", "--mcap", s(&f)]);
+    assert_bad_input(&o, &["--mcap", "--force"]);
+}
