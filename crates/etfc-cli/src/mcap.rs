@@ -29,7 +29,13 @@
 //!
 //! Cost: the per-step scene and per-agent error hold at most [`SCENE_AGENTS`]
 //! agents (picked spread over the formation, see [`crate::select`]); only the
-//! point cloud grows with N, at 24 bytes per agent (base64 in JSON).
+//! point cloud grows with N, at 24 bytes per agent (base64 in JSON), and the
+//! events with the messages sent. Messages are encoded on the run's thread and
+//! written to the file by a writer thread, one batch per step.
+//!
+//! The same channels go to a live view ([`crate::live`]) when one is given;
+//! messages no viewer subscribed to are not encoded when there is no file.
+//! [`write_agent_recording`] writes `etfc agent --mcap`: one agent's own view.
 
 use base64::Engine as _;
 use etfc::estimator::EstimatorKind;
