@@ -19,7 +19,7 @@
 use std::collections::HashMap;
 use std::io::ErrorKind;
 use std::net::{SocketAddr, TcpListener, TcpStream, ToSocketAddrs};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::mpsc::{self, Sender, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -34,6 +34,10 @@ pub const SUBPROTOCOL: &str = "foxglove.websocket.v1";
 
 /// Messages queued per viewer before new ones are dropped.
 pub const QUEUE: usize = 4096;
+
+/// Bytes queued per viewer before new messages are dropped (a stalled viewer
+/// of 10,000 agents' point clouds must not hold gigabytes).
+pub const QUEUE_BYTES: usize = 64 << 20;
 
 /// At most this many channels (the recording has 1 + 4 per estimator).
 const MAX_CHANNELS: usize = 64;
@@ -75,6 +79,8 @@ struct Viewer {
     control: Sender<String>,
     /// Which channel ids the viewer subscribed to.
     subscribed: Arc<[AtomicBool; MAX_CHANNELS]>,
+    /// Payload bytes in its queue.
+    bytes: Arc<AtomicUsize>,
 }
 
 #[derive(Default)]
@@ -204,17 +210,25 @@ impl Server {
             if !v.subscribed[id as usize].load(Ordering::Relaxed) {
                 return true;
             }
+            let len = payload.len();
+            if v.bytes.load(Ordering::Relaxed) + len > QUEUE_BYTES {
+                self.dropped.fetch_add(1, Ordering::Relaxed);
+                return true;
+            }
             let d = Data {
                 channel: id,
                 log_time,
                 payload: payload.clone(),
             };
+            // Counted before it can be taken off the queue (and subtracted).
+            v.bytes.fetch_add(len, Ordering::Relaxed);
             match v.data.try_send(d) {
                 Ok(()) => {
                     self.queued.fetch_add(1, Ordering::Relaxed);
                     true
                 }
                 Err(TrySendError::Full(_)) => {
+                    v.bytes.fetch_sub(len, Ordering::Relaxed);
                     self.dropped.fetch_add(1, Ordering::Relaxed);
                     true
                 }
@@ -329,6 +343,7 @@ fn serve(
     let (ctrl_tx, ctrl_rx) = mpsc::channel::<String>();
     let subscribed: Arc<[AtomicBool; MAX_CHANNELS]> =
         Arc::new(std::array::from_fn(|_| AtomicBool::new(false)));
+    let bytes = Arc::new(AtomicUsize::new(0));
     let info = serde_json::json!({
         "op": "serverInfo",
         "name": format!("etfc {}", env!("CARGO_PKG_VERSION")),
@@ -348,6 +363,7 @@ fn serve(
             data: data_tx,
             control: ctrl_tx,
             subscribed: subscribed.clone(),
+            bytes: bytes.clone(),
         });
     }
     let _ = ws
@@ -367,6 +383,7 @@ fn serve(
         }
         let mut sent = 0;
         while let Ok(d) = data_rx.try_recv() {
+            bytes.fetch_sub(d.payload.len(), Ordering::Relaxed);
             let Some(&sub) = by_channel.get(&d.channel) else {
                 continue;
             };
@@ -569,8 +586,12 @@ pub fn wait_for_viewer(server: &Server, opts: &LiveOpts) {
 pub fn summary(s: &Server) -> String {
     let st = s.stats();
     format!(
-        "live view: {} viewer(s), {} messages queued, {} dropped (a viewer's queue of {QUEUE} was full)",
-        st.viewers, st.queued, st.dropped
+        "live view: {} viewer(s), {} messages queued, {} dropped (a viewer's queue of {QUEUE} \
+         messages or {} MB was full)",
+        st.viewers,
+        st.queued,
+        st.dropped,
+        QUEUE_BYTES >> 20
     )
 }
 
@@ -587,6 +608,37 @@ mod tests {
         assert!(e.starts_with("--foxglove 127.0.0.1:"), "{e}");
         let e = parse_addr("not an address").unwrap_err();
         assert!(e.starts_with("--foxglove"), "{e}");
+    }
+
+    #[test]
+    fn a_stalled_viewer_gets_at_most_the_byte_bound_and_the_rest_is_dropped() {
+        use tungstenite::client::IntoClientRequest;
+        let s = Server::bind("127.0.0.1:0").expect("a free port");
+        s.advertise(&[Channel {
+            id: 1,
+            topic: "/big".into(),
+            schema_name: "x".into(),
+            schema: "{}".into(),
+        }]);
+        let stream = TcpStream::connect(s.addr()).unwrap();
+        let req = format!("ws://{}/", s.addr()).into_client_request().unwrap();
+        let (mut ws, _) = tungstenite::client(req, stream).expect("handshake");
+        let sub = r#"{"op":"subscribe","subscriptions":[{"id":3,"channelId":1}]}"#;
+        ws.send(Message::text(sub)).unwrap();
+        assert!(s.wait_for_subscriber(Duration::from_secs(30)));
+        // The viewer reads nothing more: 256 MB offered, at most the bound
+        // (and what the socket buffers took) is queued.
+        let payload = vec![7u8; 1 << 20];
+        for k in 0..256 {
+            s.publish(1, k, &payload);
+        }
+        let st = s.stats();
+        assert_eq!(st.queued + st.dropped, 256);
+        assert!(
+            st.dropped >= 256 - (QUEUE_BYTES >> 20) as u64 - 64,
+            "{st:?}"
+        );
+        drop(ws);
     }
 
     #[test]
