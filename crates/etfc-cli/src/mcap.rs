@@ -29,7 +29,13 @@
 //!
 //! Cost: the per-step scene and per-agent error hold at most [`SCENE_AGENTS`]
 //! agents (picked spread over the formation, see [`crate::select`]); only the
-//! point cloud grows with N, at 24 bytes per agent (base64 in JSON).
+//! point cloud grows with N, at 24 bytes per agent (base64 in JSON), and the
+//! events with the messages sent. Messages are encoded on the run's thread and
+//! written to the file by a writer thread, one batch per step.
+//!
+//! The same channels go to a live view ([`crate::live`]) when one is given;
+//! messages no viewer subscribed to are not encoded when there is no file.
+//! [`write_agent_recording`] writes `etfc agent --mcap`: one agent's own view.
 
 use base64::Engine as _;
 use etfc::estimator::EstimatorKind;
@@ -42,6 +48,7 @@ use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
+use std::sync::mpsc;
 
 /// At most this many agents are drawn in the scene and get a formation-error value.
 pub const SCENE_AGENTS: usize = 200;
@@ -72,23 +79,42 @@ pub struct RecordingInfo<'a> {
     pub metadata: Vec<(String, String)>,
 }
 
-/// An open MCAP recording: one file, any number of estimator runs.
+/// An open recording: an MCAP file and/or a live view ([`crate::live`]), any
+/// number of estimator runs, the same channels in both.
 pub struct Recording<'a> {
-    writer: mcap::Writer<BufWriter<File>>,
+    /// The file's writer, on this thread until the first message is written.
+    writer: Option<McapWriter>,
+    /// Then on its own thread, which takes one batch of messages per step.
+    thread: Option<WriterThread>,
+    /// The messages of the current step, for the writer thread.
+    batch: Batch,
+    live: Option<&'a crate::live::Server>,
     path: PathBuf,
     info: RecordingInfo<'a>,
     schemas: Schemas,
-    events: u16,
+    /// The MCAP channel id of each channel (index: channel id − 1).
+    mcap_ids: Vec<u16>,
+    events: u32,
     events_seq: u32,
+    /// The channels of each estimator's run.
+    declared: Vec<(EstimatorKind, [u32; 4])>,
     shown: Vec<usize>,
     error: Option<String>,
 }
 
+/// A schema: its name, its JSON Schema, and its MCAP id when writing a file.
+#[derive(Clone, Copy)]
+struct Schema {
+    name: &'static str,
+    text: &'static str,
+    id: u16,
+}
+
 struct Schemas {
-    scene: u16,
-    points: u16,
-    metrics: u16,
-    formation_error: u16,
+    scene: Schema,
+    points: Schema,
+    metrics: Schema,
+    formation_error: Schema,
 }
 
 fn err(path: &Path, e: impl std::fmt::Display) -> String {
@@ -99,38 +125,100 @@ impl<'a> Recording<'a> {
     /// Creates `path` (refusing to overwrite it unless `force`) and writes the
     /// schemas, the metadata and the attachments. Errors name `--mcap`.
     pub fn create(path: &Path, force: bool, info: RecordingInfo<'a>) -> Result<Self, String> {
+        Self::open(Some((path, force)), None, info)
+    }
+
+    /// A recording into an MCAP file (`file`: path and `--force`), a live view,
+    /// or both. Errors name `--mcap`.
+    pub fn open(
+        file: Option<(&Path, bool)>,
+        live: Option<&'a crate::live::Server>,
+        info: RecordingInfo<'a>,
+    ) -> Result<Self, String> {
+        let mut schemas = Schemas {
+            scene: Schema {
+                name: "foxglove.SceneUpdate",
+                text: SCENE_SCHEMA,
+                id: 0,
+            },
+            points: Schema {
+                name: "foxglove.PointCloud",
+                text: POINT_CLOUD_SCHEMA,
+                id: 0,
+            },
+            metrics: Schema {
+                name: "etfc.Metrics",
+                text: METRICS_SCHEMA,
+                id: 0,
+            },
+            formation_error: Schema {
+                name: "etfc.FormationError",
+                text: FORMATION_ERROR_SCHEMA,
+                id: 0,
+            },
+        };
+        let mut event_schema = Schema {
+            name: "etfc.TriggerEvent",
+            text: EVENT_SCHEMA,
+            id: 0,
+        };
+        let shown = crate::select::spread_agents(&info.sim.references, SCENE_AGENTS);
+        let writer = match file {
+            Some((path, force)) => {
+                let mut w = Self::start_file(path, force, &info, &shown)?;
+                for sc in [
+                    &mut schemas.scene,
+                    &mut schemas.points,
+                    &mut schemas.metrics,
+                    &mut schemas.formation_error,
+                    &mut event_schema,
+                ] {
+                    sc.id = w
+                        .add_schema(sc.name, "jsonschema", sc.text.as_bytes())
+                        .map_err(|e| err(path, e))?;
+                }
+                Some(w)
+            }
+            None => None,
+        };
+        let mut rec = Recording {
+            writer,
+            thread: None,
+            batch: Batch::default(),
+            live,
+            path: file.map(|(p, _)| p.to_path_buf()).unwrap_or_default(),
+            info,
+            schemas,
+            mcap_ids: Vec::new(),
+            events: 0,
+            events_seq: 0,
+            declared: Vec::new(),
+            shown,
+            error: None,
+        };
+        rec.events = rec.add_channel(event_schema, "/events")?;
+        Ok(rec)
+    }
+
+    /// Creates the file and writes the metadata and the attachments.
+    fn start_file(
+        path: &Path,
+        force: bool,
+        info: &RecordingInfo<'_>,
+        shown: &[usize],
+    ) -> Result<McapWriter, String> {
         let file = crate::output::create(path, force).map_err(|e| format!("--mcap: {e}"))?;
         let opts = mcap::WriteOptions::new()
             .compression(None)
             .profile("")
             .library(format!("etfc {}", env!("CARGO_PKG_VERSION")));
         let mut w = opts.create(file).map_err(|e| err(path, e))?;
-        let js = "jsonschema";
-        let scene = w
-            .add_schema("foxglove.SceneUpdate", js, SCENE_SCHEMA.as_bytes())
-            .map_err(|e| err(path, e))?;
-        let points = w
-            .add_schema("foxglove.PointCloud", js, POINT_CLOUD_SCHEMA.as_bytes())
-            .map_err(|e| err(path, e))?;
-        let metrics = w
-            .add_schema("etfc.Metrics", js, METRICS_SCHEMA.as_bytes())
-            .map_err(|e| err(path, e))?;
-        let formation_error = w
-            .add_schema("etfc.FormationError", js, FORMATION_ERROR_SCHEMA.as_bytes())
-            .map_err(|e| err(path, e))?;
-        let ev_schema = w
-            .add_schema("etfc.TriggerEvent", js, EVENT_SCHEMA.as_bytes())
-            .map_err(|e| err(path, e))?;
-        let events = w
-            .add_channel(ev_schema, "/events", "json", &BTreeMap::new())
-            .map_err(|e| err(path, e))?;
-        let shown = crate::select::spread_agents(&info.sim.references, SCENE_AGENTS);
         let n = info.graph.n();
         let mut meta = BTreeMap::new();
         meta.insert("scenario".into(), info.name.to_string());
         meta.insert("agents".into(), n.to_string());
         meta.insert("ts".into(), info.ts.to_string());
-        meta.insert("drawn_agents".into(), crate::select::describe(&shown, n));
+        meta.insert("drawn_agents".into(), crate::select::describe(shown, n));
         meta.insert("log_time".into(), "simulated time t_k = k·Ts".into());
         meta.insert("version".into(), env!("CARGO_PKG_VERSION").into());
         for (k, v) in &info.metadata {
@@ -160,42 +248,127 @@ impl<'a> Recording<'a> {
             })
             .map_err(|e| err(path, e))?;
         }
-        Ok(Recording {
-            writer: w,
-            path: path.to_path_buf(),
-            info,
-            schemas: Schemas {
-                scene,
-                points,
-                metrics,
-                formation_error,
-            },
-            events,
-            events_seq: 0,
-            shown,
-            error: None,
-        })
+        Ok(w)
+    }
+
+    /// Adds a channel to the file and advertises it to the live view; its id
+    /// (1-based, in the order added).
+    fn add_channel(&mut self, schema: Schema, topic: &str) -> Result<u32, String> {
+        if let Some(w) = self.writer.as_mut() {
+            let id = w
+                .add_channel(schema.id, topic, "json", &BTreeMap::new())
+                .map_err(|e| err(&self.path, e))?;
+            self.mcap_ids.push(id);
+        } else if let Some(t) = &self.thread {
+            let (reply, answer) = mpsc::channel();
+            t.tx.send(Cmd::Channel(schema.id, topic.to_string(), reply))
+                .map_err(|_| err(&self.path, "the writer thread ended"))?;
+            let id = answer
+                .recv()
+                .map_err(|_| err(&self.path, "the writer thread ended"))??;
+            self.mcap_ids.push(id);
+        } else {
+            self.mcap_ids.push(0);
+        }
+        let id = self.mcap_ids.len() as u32;
+        if let Some(l) = self.live {
+            l.advertise(&[crate::live::Channel {
+                id,
+                topic: topic.to_string(),
+                schema_name: schema.name.to_string(),
+                schema: schema.text.to_string(),
+            }]);
+        }
+        Ok(id)
+    }
+
+    /// Whether a message on channel `ch` goes anywhere (the file, or a viewer
+    /// subscribed to it).
+    fn wanted(&self, ch: u32) -> bool {
+        self.error.is_none() && (self.has_file() || self.live.is_some_and(|l| l.wants(ch)))
+    }
+
+    fn has_file(&self) -> bool {
+        self.writer.is_some() || self.thread.is_some()
+    }
+
+    /// Hands the step's messages to the writer thread (started on the first
+    /// call); waits only when it is [`BATCHES`] steps behind.
+    fn flush_batch(&mut self) {
+        if self.batch.msgs.is_empty() || !self.has_file() {
+            return;
+        }
+        if self.thread.is_none() {
+            let Some(w) = self.writer.take() else {
+                return;
+            };
+            match WriterThread::start(w, self.path.clone()) {
+                Ok(t) => self.thread = Some(t),
+                Err(e) => {
+                    self.error = Some(e);
+                    return;
+                }
+            }
+        }
+        let t = self.thread.as_ref().expect("started");
+        let next = t.back.try_recv().unwrap_or_default();
+        let full = std::mem::replace(&mut self.batch, next);
+        if t.tx.send(Cmd::Batch(full)).is_err() {
+            self.error = Some(err(&self.path, "the writer thread ended"));
+        }
+    }
+
+    /// Writes one message to the file and hands it to the live view.
+    fn emit(&mut self, ch: u32, sequence: u32, ns: u64, data: &[u8]) {
+        if self.error.is_some() {
+            return;
+        }
+        if self.has_file() {
+            self.batch.data.extend_from_slice(data);
+            self.batch.msgs.push((
+                self.mcap_ids[ch as usize - 1],
+                sequence,
+                ns,
+                self.batch.data.len(),
+            ));
+        }
+        if let Some(l) = self.live {
+            l.publish(ch, ns, data);
+        }
+    }
+
+    /// Adds the channels of the runs of `estimators` now (a live viewer can
+    /// subscribe to them before the first run starts).
+    pub fn declare(&mut self, estimators: &[EstimatorKind]) -> Result<(), String> {
+        for &e in estimators {
+            self.channels_of(e)?;
+        }
+        Ok(())
+    }
+
+    /// The channels of estimator `e`'s run (scene, agents, metrics,
+    /// formation_error), added on first use.
+    fn channels_of(&mut self, e: EstimatorKind) -> Result<[u32; 4], String> {
+        if let Some((_, ch)) = self.declared.iter().find(|(k, _)| *k == e) {
+            return Ok(*ch);
+        }
+        let name = e.name();
+        let ch = [
+            self.add_channel(self.schemas.scene, &format!("/{name}/scene"))?,
+            self.add_channel(self.schemas.points, &format!("/{name}/agents"))?,
+            self.add_channel(self.schemas.metrics, &format!("/{name}/metrics"))?,
+            self.add_channel(
+                self.schemas.formation_error,
+                &format!("/{name}/formation_error"),
+            )?,
+        ];
+        self.declared.push((e, ch));
+        Ok(ch)
     }
 
     /// The observer that records one run of estimator `e`.
     pub fn observer(&mut self, e: EstimatorKind) -> Result<RunRecorder<'_, 'a>, String> {
-        let name = e.name();
-        let mut chan = |schema: u16, topic: &str| {
-            self.writer
-                .add_channel(
-                    schema,
-                    &format!("/{name}/{topic}"),
-                    "json",
-                    &BTreeMap::new(),
-                )
-                .map_err(|e| err(&self.path, e))
-        };
-        let ch = [
-            chan(self.schemas.scene, "scene")?,
-            chan(self.schemas.points, "agents")?,
-            chan(self.schemas.metrics, "metrics")?,
-            chan(self.schemas.formation_error, "formation_error")?,
-        ];
+        let ch = self.channels_of(e)?;
         let n = self.info.graph.n();
         let ny = self.info.ny;
         let mut changes = self.info.sim.reference_changes.clone();
@@ -215,20 +388,114 @@ impl<'a> Recording<'a> {
             err: vec![0.0; n],
             json: String::new(),
             bytes: Vec::new(),
-            b64: String::new(),
+            refs_cache: None,
         })
     }
 
-    /// Writes the summary and index and closes the file; returns its path or the
-    /// first write error.
-    pub fn finish(mut self) -> Result<PathBuf, String> {
+    /// Writes the summary and index and closes the file; returns its path
+    /// (none for a live view only) or the first write error.
+    pub fn finish(mut self) -> Result<Option<PathBuf>, String> {
+        self.flush_batch();
         if let Some(e) = self.error.take() {
             return Err(e);
         }
-        self.writer.finish().map_err(|e| err(&self.path, e))?;
-        let mut inner = self.writer.into_inner();
+        let mut w = match (self.writer.take(), self.thread.take()) {
+            (Some(w), _) => w,
+            (None, Some(t)) => t.join(&self.path)?,
+            (None, None) => return Ok(None),
+        };
+        w.finish().map_err(|e| err(&self.path, e))?;
+        let mut inner = w.into_inner();
         std::io::Write::flush(&mut inner).map_err(|e| err(&self.path, e))?;
-        Ok(self.path)
+        Ok(Some(self.path))
+    }
+}
+
+type McapWriter = mcap::Writer<BufWriter<File>>;
+
+/// Steps of messages the writer thread may be behind before a step waits.
+const BATCHES: usize = 4;
+
+/// One step's messages: their bytes back to back, and per message its MCAP
+/// channel, sequence number, log time and end offset in `data`.
+#[derive(Default)]
+struct Batch {
+    data: Vec<u8>,
+    msgs: Vec<(u16, u32, u64, usize)>,
+}
+
+enum Cmd {
+    Batch(Batch),
+    /// Adds a channel (schema id, topic) and answers its MCAP id.
+    Channel(u16, String, mpsc::Sender<Result<u16, String>>),
+}
+
+/// The thread that writes the file: encoding stays with the run, the writing
+/// (MCAP records, indexes, CRCs, the file system) overlaps with it.
+struct WriterThread {
+    tx: mpsc::SyncSender<Cmd>,
+    /// Emptied batches coming back, so a step allocates nothing.
+    back: mpsc::Receiver<Batch>,
+    handle: std::thread::JoinHandle<(McapWriter, Option<String>)>,
+}
+
+impl WriterThread {
+    fn start(mut w: McapWriter, path: PathBuf) -> Result<Self, String> {
+        let (tx, rx) = mpsc::sync_channel::<Cmd>(BATCHES);
+        let (back_tx, back) = mpsc::channel::<Batch>();
+        let shown = path.clone();
+        let handle = std::thread::Builder::new()
+            .name("etfc-mcap".into())
+            .spawn(move || {
+                let mut error = None;
+                for cmd in rx {
+                    match cmd {
+                        Cmd::Batch(mut b) => {
+                            let mut start = 0;
+                            for &(channel_id, sequence, ns, end) in &b.msgs {
+                                if error.is_some() {
+                                    break;
+                                }
+                                let h = MessageHeader {
+                                    channel_id,
+                                    sequence,
+                                    log_time: ns,
+                                    publish_time: ns,
+                                };
+                                if let Err(e) = w.write_to_known_channel(&h, &b.data[start..end]) {
+                                    error = Some(err(&path, e));
+                                }
+                                start = end;
+                            }
+                            b.data.clear();
+                            b.msgs.clear();
+                            let _ = back_tx.send(b);
+                        }
+                        Cmd::Channel(schema, topic, reply) => {
+                            let r = w
+                                .add_channel(schema, &topic, "json", &BTreeMap::new())
+                                .map_err(|e| err(&path, e));
+                            let _ = reply.send(r);
+                        }
+                    }
+                }
+                (w, error)
+            })
+            .map_err(|e| err(&shown, format!("starting the writer thread: {e}")))?;
+        Ok(WriterThread { tx, back, handle })
+    }
+
+    /// Waits for the thread to write what it was given; the writer back.
+    fn join(self, path: &Path) -> Result<McapWriter, String> {
+        drop(self.tx);
+        let (w, error) = self
+            .handle
+            .join()
+            .map_err(|_| err(path, "the writer thread panicked"))?;
+        match error {
+            Some(e) => Err(e),
+            None => Ok(w),
+        }
     }
 }
 
@@ -247,7 +514,7 @@ pub struct RunRecorder<'r, 'a> {
     rec: &'r mut Recording<'a>,
     estimator: EstimatorKind,
     /// scene, agents, metrics, formation_error
-    channels: [u16; 4],
+    channels: [u32; 4],
     seq: [u32; 4],
     refs: Vec<f64>,
     changes: Vec<(f64, Vec<Vec<f64>>)>,
@@ -259,7 +526,8 @@ pub struct RunRecorder<'r, 'a> {
     err: Vec<f64>,
     json: String,
     bytes: Vec<u8>,
-    b64: String,
+    /// The references' spheres, and after how many reference changes.
+    refs_cache: Option<(usize, String)>,
 }
 
 /// A JSON number (null when not finite).
@@ -316,31 +584,29 @@ fn pose(s: &mut String, x: f64, y: f64, phi: f64) {
     s.push_str(",\"y\":");
     num32(s, y);
     s.push_str(",\"z\":0},\"orientation\":{\"x\":0,\"y\":0,\"z\":");
-    num32(s, (0.5 * phi).sin());
+    if phi == 0.0 {
+        // sin 0 and cos 0 as num32 writes them, without computing them.
+        s.push_str("0.0,\"w\":1.0}}");
+        return;
+    }
+    let (sin, cos) = (0.5 * phi).sin_cos();
+    num32(s, sin);
     s.push_str(",\"w\":");
-    num32(s, (0.5 * phi).cos());
+    num32(s, cos);
     s.push_str("}}");
 }
 
 impl RunRecorder<'_, '_> {
     fn write(&mut self, which: usize, ns: u64) {
-        if self.rec.error.is_some() {
-            return;
-        }
-        let h = MessageHeader {
-            channel_id: self.channels[which],
-            sequence: self.seq[which],
-            log_time: ns,
-            publish_time: ns,
-        };
-        self.seq[which] = self.seq[which].wrapping_add(1);
-        if let Err(e) = self
-            .rec
-            .writer
-            .write_to_known_channel(&h, self.json.as_bytes())
-        {
-            self.rec.error = Some(err(&self.rec.path, e));
-        }
+        let seq = self.seq[which];
+        self.seq[which] = seq.wrapping_add(1);
+        self.rec
+            .emit(self.channels[which], seq, ns, self.json.as_bytes());
+    }
+
+    /// Whether channel `which` goes anywhere (encoding is skipped otherwise).
+    fn wanted(&self, which: usize) -> bool {
+        self.rec.wanted(self.channels[which])
     }
 
     fn update_refs(&mut self, k: usize, n: usize, ny: usize) {
@@ -485,6 +751,17 @@ impl RunRecorder<'_, '_> {
         for (id, (ox, oy), alpha) in [("references", (0.0, 0.0), 0.35), ("targets", (sx, sy), 0.6)]
         {
             entity(&mut s, id, false);
+            // The references' spheres change only with the references.
+            let cached = id == "references";
+            if cached {
+                if let Some((at, text)) = &self.refs_cache {
+                    if *at == self.next_change {
+                        s.push_str(text);
+                        continue;
+                    }
+                }
+            }
+            let from = s.len();
             s.push_str("\"spheres\":[");
             for (c, &i) in shown.iter().enumerate() {
                 if c > 0 {
@@ -505,6 +782,9 @@ impl RunRecorder<'_, '_> {
                 s.push('}');
             }
             s.push_str("]}");
+            if cached {
+                self.refs_cache = Some((self.next_change, s[from..].to_string()));
+            }
         }
         s.push_str("]}");
         self.json = s;
@@ -527,8 +807,6 @@ impl RunRecorder<'_, '_> {
             self.bytes.push(u8::from(v.sent[i]));
             self.bytes.extend_from_slice(&[0, 0, 0]);
         }
-        self.b64.clear();
-        base64::engine::general_purpose::STANDARD.encode_string(&self.bytes, &mut self.b64);
         let s = &mut self.json;
         s.clear();
         s.push_str("{\"timestamp\":");
@@ -542,7 +820,7 @@ impl RunRecorder<'_, '_> {
              {\"name\":\"agent\",\"offset\":16,\"type\":5},\
              {\"name\":\"sent\",\"offset\":20,\"type\":1}],\"data\":\"",
         );
-        s.push_str(&self.b64);
+        base64::engine::general_purpose::STANDARD.encode_string(&self.bytes, s);
         s.push_str("\"}");
         self.write(1, ns);
     }
@@ -584,35 +862,36 @@ impl RunRecorder<'_, '_> {
 
     fn events(&mut self, v: &StepView<'_>, ns: u64) {
         use std::fmt::Write as _;
+        let wanted = self.rec.wanted(self.rec.events);
+        // What all of this step's events share, formatted once.
+        let mut head = String::new();
+        let mut tail = String::new();
+        if wanted {
+            let _ = write!(
+                head,
+                "{{\"estimator\":\"{}\",\"agent\":",
+                self.estimator.name()
+            );
+            let _ = write!(tail, ",\"k\":{},\"t\":", v.k);
+            num(&mut tail, v.t);
+            tail.push('}');
+        }
         for (i, &sent) in v.sent.iter().enumerate() {
             if !sent {
                 continue;
             }
             self.last_sent[i] = Some(v.k);
-            if self.rec.error.is_some() {
+            if !wanted {
                 continue;
             }
             let s = &mut self.json;
             s.clear();
-            let _ = write!(
-                s,
-                "{{\"estimator\":\"{}\",\"agent\":{},\"k\":{},\"t\":",
-                self.estimator.name(),
-                i + 1,
-                v.k
-            );
-            num(s, v.t);
-            s.push('}');
-            let h = MessageHeader {
-                channel_id: self.rec.events,
-                sequence: self.rec.events_seq,
-                log_time: ns,
-                publish_time: ns,
-            };
-            self.rec.events_seq = self.rec.events_seq.wrapping_add(1);
-            if let Err(e) = self.rec.writer.write_to_known_channel(&h, s.as_bytes()) {
-                self.rec.error = Some(err(&self.rec.path, e));
-            }
+            s.push_str(&head);
+            let _ = write!(s, "{}", i + 1);
+            s.push_str(&tail);
+            let seq = self.rec.events_seq;
+            self.rec.events_seq = seq.wrapping_add(1);
+            self.rec.emit(self.rec.events, seq, ns, s.as_bytes());
         }
     }
 }
@@ -636,14 +915,151 @@ impl Observer for RunRecorder<'_, '_> {
         self.update_refs(v.k, n, ny);
         self.formation_errors(v, n, ny);
         self.events(v, ns);
-        self.scene(v, ns, n, ny);
-        self.points(v, ns, n, ny);
+        if self.wanted(0) {
+            self.scene(v, ns, n, ny);
+        }
+        if self.wanted(1) {
+            self.points(v, ns, n, ny);
+        }
         self.metrics(v, ns);
+        self.rec.flush_batch();
     }
 
     fn wants_details(&self) -> bool {
         false
     }
+}
+
+/// What `etfc agent --mcap FILE` records of one agent's run: its own view.
+pub struct AgentView<'a> {
+    /// The agent (0-based).
+    pub id: usize,
+    /// The estimator it ran.
+    pub estimator: EstimatorKind,
+    /// Sampling time Ts.
+    pub ts: f64,
+    /// The scenario's name.
+    pub name: &'a str,
+    /// The scenario file's text (attached).
+    pub scenario_text: &'a str,
+    /// Its reference r^i.
+    pub reference: &'a [f64],
+    /// What it recorded, one entry per step.
+    pub records: &'a [etfc::agent::StepRecord],
+}
+
+/// Writes `etfc agent --mcap FILE`: one agent's own view of its run, with log
+/// time t_k. Channels (`<i>` 1-based): `/agent_<i>/pose` (`foxglove.PoseInFrame`,
+/// per step: its world position and heading), `/agent_<i>/reference`
+/// (`foxglove.PoseInFrame`, once), `/agent_<i>/trigger` (`etfc.AgentStep`, per
+/// step: `sent`, `error_sq` = e'e, `eta_hat_sq` = η̂'η̂, `outside_theta`) and
+/// `/events` (`etfc.TriggerEvent`, one per message it sent), into `file`
+/// (created at `path` by [`crate::output::create`]).
+pub fn write_agent_recording(
+    file: BufWriter<File>,
+    path: &Path,
+    a: &AgentView<'_>,
+) -> Result<(), String> {
+    use std::fmt::Write as _;
+    let opts = mcap::WriteOptions::new()
+        .compression(None)
+        .profile("")
+        .library(format!("etfc {}", env!("CARGO_PKG_VERSION")));
+    let mut w = opts.create(file).map_err(|e| err(path, e))?;
+    let agent = a.id + 1;
+    let mut meta = BTreeMap::new();
+    meta.insert("scenario".into(), a.name.to_string());
+    meta.insert("agent".into(), agent.to_string());
+    meta.insert("estimator".into(), a.estimator.name().to_string());
+    meta.insert("ts".into(), a.ts.to_string());
+    meta.insert("log_time".into(), "simulated time t_k = k·Ts".into());
+    meta.insert("version".into(), env!("CARGO_PKG_VERSION").into());
+    w.write_metadata(&mcap::records::Metadata {
+        name: "etfc".into(),
+        metadata: meta,
+    })
+    .map_err(|e| err(path, e))?;
+    w.attach(&mcap::Attachment {
+        log_time: 0,
+        create_time: 0,
+        name: "scenario.toml".into(),
+        media_type: "application/toml".into(),
+        data: Cow::Borrowed(a.scenario_text.as_bytes()),
+    })
+    .map_err(|e| err(path, e))?;
+    let js = "jsonschema";
+    let no = BTreeMap::new();
+    let pose_s = w
+        .add_schema("foxglove.PoseInFrame", js, POSE_SCHEMA.as_bytes())
+        .map_err(|e| err(path, e))?;
+    let step_s = w
+        .add_schema("etfc.AgentStep", js, AGENT_STEP_SCHEMA.as_bytes())
+        .map_err(|e| err(path, e))?;
+    let ev_s = w
+        .add_schema("etfc.TriggerEvent", js, EVENT_SCHEMA.as_bytes())
+        .map_err(|e| err(path, e))?;
+    let mut chan = |schema: u16, topic: String| {
+        w.add_channel(schema, &topic, "json", &no)
+            .map_err(|e| err(path, e))
+    };
+    let pose_c = chan(pose_s, format!("/agent_{agent}/pose"))?;
+    let ref_c = chan(pose_s, format!("/agent_{agent}/reference"))?;
+    let step_c = chan(step_s, format!("/agent_{agent}/trigger"))?;
+    let ev_c = chan(ev_s, "/events".to_string())?;
+    let mut s = String::new();
+    let pose_msg = |s: &mut String, ns: u64, p: &[f64], phi: f64| {
+        s.clear();
+        s.push_str("{\"timestamp\":");
+        stamp(s, ns);
+        s.push_str(",\"frame_id\":\"world\",\"pose\":");
+        let x = p.first().copied().unwrap_or(0.0);
+        let y = p.get(1).copied().unwrap_or(0.0);
+        pose(s, x, y, phi);
+        s.push('}');
+    };
+    let put = |w: &mut McapWriter, ch: u16, seq: u32, ns: u64, s: &str| {
+        let h = MessageHeader {
+            channel_id: ch,
+            sequence: seq,
+            log_time: ns,
+            publish_time: ns,
+        };
+        w.write_to_known_channel(&h, s.as_bytes())
+            .map_err(|e| err(path, e))
+    };
+    pose_msg(&mut s, 0, a.reference, 0.0);
+    put(&mut w, ref_c, 0, 0, &s)?;
+    let mut events = 0u32;
+    for (k, r) in a.records.iter().enumerate() {
+        let t = k as f64 * a.ts;
+        let ns = nanos(t);
+        pose_msg(&mut s, ns, &r.p, r.phi);
+        put(&mut w, pose_c, k as u32, ns, &s)?;
+        s.clear();
+        let _ = write!(s, "{{\"k\":{k},\"t\":");
+        num(&mut s, t);
+        let _ = write!(s, ",\"sent\":{},\"error_sq\":", r.sent);
+        num(&mut s, r.error_sq);
+        s.push_str(",\"eta_hat_sq\":");
+        num(&mut s, r.eta_hat_sq);
+        let _ = write!(s, ",\"outside_theta\":{}}}", r.outside_theta);
+        put(&mut w, step_c, k as u32, ns, &s)?;
+        if r.sent {
+            s.clear();
+            let _ = write!(
+                s,
+                "{{\"estimator\":\"{}\",\"agent\":{agent},\"k\":{k},\"t\":",
+                a.estimator.name()
+            );
+            num(&mut s, t);
+            s.push('}');
+            put(&mut w, ev_c, events, ns, &s)?;
+            events += 1;
+        }
+    }
+    w.finish().map_err(|e| err(path, e))?;
+    let mut inner = w.into_inner();
+    std::io::Write::flush(&mut inner).map_err(|e| err(path, e))
 }
 
 // JSON Schemas (draft 2020-12 subset) of the messages written here. The
@@ -682,6 +1098,16 @@ const FORMATION_ERROR_SCHEMA: &str = r##"{"title":"etfc.FormationError","type":"
 
 const EVENT_SCHEMA: &str = r##"{"title":"etfc.TriggerEvent","type":"object","description":"one message κ sent by an agent","properties":{"estimator":{"type":"string"},"agent":{"type":"integer","description":"sender, 1-based"},"k":{"type":"integer","description":"step"},"t":{"type":"number","description":"simulated time [s]"}}}"##;
 
+const POSE_SCHEMA: &str = concat!(
+    r##"{"title":"foxglove.PoseInFrame","type":"object","properties":{"##,
+    r##""timestamp":{"type":"object","properties":{"sec":{"type":"integer"},"nsec":{"type":"integer"}}},"##,
+    r##""frame_id":{"type":"string"},"##,
+    r##""pose":{"type":"object","properties":{"position":{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"}}},"##,
+    r##""orientation":{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"},"w":{"type":"number"}}}}}}}"##
+);
+
+const AGENT_STEP_SCHEMA: &str = r##"{"title":"etfc.AgentStep","type":"object","description":"one step of one agent's trigger","properties":{"k":{"type":"integer"},"t":{"type":"number"},"sent":{"type":"boolean"},"error_sq":{"type":["number","null"],"description":"e'e with the post-message estimate"},"eta_hat_sq":{"type":["number","null"],"description":"η̂'η̂ of the formation error the controller used"},"outside_theta":{"type":"boolean"}}}"##;
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -694,6 +1120,8 @@ mod tests {
             METRICS_SCHEMA,
             FORMATION_ERROR_SCHEMA,
             EVENT_SCHEMA,
+            POSE_SCHEMA,
+            AGENT_STEP_SCHEMA,
         ] {
             let v: serde_json::Value = serde_json::from_str(s).expect(s);
             assert!(v["title"].is_string() || v["type"] == "object");
