@@ -60,6 +60,14 @@ pub struct LaunchNetArgs {
     pub ros2_router: Option<String>,
 }
 
+/// Zenoh's variable for the sizes of its thread pools.
+const RUNTIME_ENV: &str = "ZENOH_RUNTIME";
+/// The children's Zenoh thread pools (unless ZENOH_RUNTIME is set): one
+/// worker thread for everything instead of Zenoh's six, since N agent
+/// processes share this machine's few cores (measured in docs/network.md).
+const CHILD_RUNTIME: &str = "(rx: (handover: app), acc: (handover: app), tx: (handover: app), \
+     net: (handover: app), app: (worker_threads: 1))";
+
 /// Most agent processes `launch` starts on one machine.
 pub const MAX_PROCESSES: usize = 256;
 
@@ -285,6 +293,9 @@ pub fn run_network(
             .args(opts.net.ros2.to_args())
             .env_remove("ZENOH_CONFIG")
             .env_remove(crate::net::KEY_ENV);
+        if std::env::var_os(RUNTIME_ENV).is_none() {
+            cmd.env(RUNTIME_ENV, CHILD_RUNTIME);
+        }
         if let Some(k) = &key {
             cmd.env(crate::net::KEY_ENV, k);
         }

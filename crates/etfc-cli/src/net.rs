@@ -8,9 +8,12 @@
 //! the run and to the key it arrives on.
 //!
 //! **Lockstep** (default): an O(N) barrier. After each trigger round every
-//! agent sends a status (step, round, sent or not) to the coordinator (agent
-//! 0, key `s/<id>`), which publishes the round's outcome — the set of agents
-//! that sent — on `c`. An agent then waits for the κ of each neighbour in
+//! agent that could send in it sends a status (step, round, sent or not) to
+//! the coordinator (agent 0, key `s/<id>`), which publishes the round's
+//! outcome — the set of agents that sent — on `c`. In round 0 every agent
+//! reports; in a later round only those that have not sent in this step and
+//! heard a source send in the last round (no other can fire, so the
+//! coordinator knows their answer). An agent then waits for the κ of each neighbour in
 //! that set and runs the next round; rounds end when nobody sent, so the
 //! fixpoint trigger runs exactly as in the simulator, and the run equals
 //! `etfc simulate` bit for bit. The statuses carry no plant state.
@@ -555,6 +558,8 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
         session
             .declare_publisher(key)
             .congestion_control(CongestionControl::Block)
+            // Not batched: every frame of a round is on the critical path.
+            .express(true)
             .wait()
             .map_err(|e| zerr("declaring the publisher", e))
     };
@@ -733,6 +738,17 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
             .unwrap_or_else(Instant::now)
     };
     let mut delayed: BTreeMap<u64, Vec<Message>> = BTreeMap::new();
+    // Coordinator, lockstep: every agent's sources, who is expected to report
+    // in the current round, who has sent in the current step.
+    let all_sources: Vec<Vec<usize>> = if coordinator && a.mode == Mode::Lockstep {
+        (0..n)
+            .map(|i| Agent::sources_of(&sc.graph, a.estimator, i))
+            .collect()
+    } else {
+        Vec::new()
+    };
+    let mut expected = vec![true; n];
+    let mut sent_by = vec![false; n];
     for k in 0..steps {
         net.step = k;
         net.round = 0;
@@ -742,29 +758,61 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
                 net.report.received += due.len() as u64;
                 let mut msg = agent.begin_step(k, &due);
                 let mut round = 0u32;
+                // Round 0: every agent may send. Later rounds: only an agent
+                // that has not sent in this step and one of whose sources
+                // sent in the last round (`Agent::deliver` cannot fire
+                // otherwise); only those report a status.
+                let mut candidate = true;
+                let mut sent_in_step = false;
+                if coordinator {
+                    expected.fill(true);
+                    sent_by.fill(false);
+                }
                 loop {
                     net.round = round;
                     let sent = msg.is_some();
+                    if sent && !candidate {
+                        return Err(fail(format!(
+                            "agent {}: internal error: it fired in step {k}, round {round} \
+                             without a message from a source",
+                            a.id + 1
+                        )));
+                    }
+                    sent_in_step |= sent;
                     if let Some(m) = msg.take() {
                         put(&kappa_pub, protocol::kappa_frame(&m))?;
                     }
                     let senders = if coordinator {
-                        net.record_status(a.id, k, round, sent);
-                        let bits = net.collect(k, round, timeout, &agent)?;
+                        if candidate {
+                            net.record_status(a.id, k, round, sent);
+                        }
+                        let bits = net.collect(k, round, &expected, timeout, &agent)?;
                         put(
                             coord_pub.as_ref().expect("coordinator"),
                             frame(Kind::Outcome, 0, k, round, bits.clone()),
                         )?;
                         bits
                     } else {
-                        put(
-                            &status_pub,
-                            frame(Kind::Status, u8::from(sent), k, round, Vec::new()),
-                        )?;
+                        if candidate {
+                            put(
+                                &status_pub,
+                                frame(Kind::Status, u8::from(sent), k, round, Vec::new()),
+                            )?;
+                        }
                         net.await_outcome(k, round, timeout, &agent)?
                     };
                     if senders.iter().all(|w| *w == 0) {
                         break;
+                    }
+                    let bit = |j: usize| senders[j / 64] >> (j % 64) & 1 == 1;
+                    candidate = !sent_in_step && sources.iter().any(|&j| bit(j));
+                    if coordinator {
+                        for j in 0..n {
+                            sent_by[j] |= bit(j);
+                        }
+                        for (i, e) in expected.iter_mut().enumerate() {
+                            *e = !sent_by[i] && all_sources[i].iter().any(|&j| bit(j));
+                        }
                     }
                     let arrived =
                         net.await_kappas(k, round, &senders, &sources, timeout, &agent)?;
@@ -1057,7 +1105,10 @@ impl Net {
                     self.alive[j] = true;
                 } else if self.alive[j] {
                     self.alive[j] = false;
-                    if !self.done[j] && !self.finished && j != self.id {
+                    // After this agent's last step, every other agent has
+                    // finished its steps too (lockstep) or no longer matters
+                    // to this one (real time): a departure is not a loss.
+                    if !self.done[j] && !self.finished && j != self.id && self.step < self.steps {
                         self.report.left.push((j + 1, self.step));
                         if self.report.mode == Mode::Lockstep && self.step < self.steps {
                             return Err(NetError::PeerLeft {
@@ -1103,28 +1154,44 @@ impl Net {
         }
     }
 
-    /// Coordinator: waits for every status of `(k, round)`; returns the
-    /// bitmap of the agents that sent.
+    /// Coordinator: waits for the status of `(k, round)` of every agent in
+    /// `expected`; returns the bitmap of the agents that sent. A status of an
+    /// agent that was not expected (it cannot have sent) is refused.
     fn collect(
         &mut self,
         k: u64,
         round: u32,
+        expected: &[bool],
         timeout: Duration,
         agent: &Agent<'_>,
     ) -> Result<Vec<u64>, Failure> {
         let deadline = Instant::now() + timeout;
         loop {
-            if let Some(st) = self.statuses.get(&(k, round)) {
-                if st.iter().all(|s| s.is_some()) {
-                    let mut bits = vec![0u64; self.n.div_ceil(64)];
-                    for (j, s) in st.iter().enumerate() {
-                        if *s == Some(true) {
-                            bits[j / 64] |= 1 << (j % 64);
+            let st = self
+                .statuses
+                .entry((k, round))
+                .or_insert_with(|| vec![None; expected.len()]);
+            if st.iter().zip(expected).all(|(s, e)| s.is_some() || !e) {
+                let mut bits = vec![0u64; self.n.div_ceil(64)];
+                let mut stray = Vec::new();
+                for (j, s) in st.iter().enumerate() {
+                    if !expected[j] {
+                        if s.is_some() {
+                            stray.push(j);
                         }
+                    } else if *s == Some(true) {
+                        bits[j / 64] |= 1 << (j % 64);
                     }
-                    self.statuses.retain(|key, _| *key > (k, round));
-                    return Ok(bits);
                 }
+                self.statuses.retain(|key, _| *key > (k, round));
+                for j in stray {
+                    self.reject(Reject::Content(format!(
+                        "a status of agent {} for step {k}, round {round}, which no source \
+                         of it made a candidate",
+                        j + 1
+                    )));
+                }
+                return Ok(bits);
             }
             match self.next_until(deadline) {
                 Some(ev) => {
@@ -1133,7 +1200,7 @@ impl Net {
                 None => {
                     let st = self.statuses.get(&(k, round));
                     let missing: Vec<String> = (0..self.n)
-                        .filter(|&j| st.is_none_or(|s| s[j].is_none()))
+                        .filter(|&j| expected[j] && st.is_none_or(|s| s[j].is_none()))
                         .map(|j| (j + 1).to_string())
                         .collect();
                     return Err(NetError::AgentsSilent {

@@ -312,6 +312,22 @@ impl<'a> Agent<'a> {
             .collect()
     }
 
+    /// The agents whose messages agent `id` needs with `estimator` (sorted,
+    /// without `id`): what [`Agent::sources`] returns for that agent, known
+    /// from the graph alone (the networked coordinator uses it to tell which
+    /// agents can send in a trigger round).
+    pub fn sources_of(graph: &Graph, estimator: EstimatorKind, id: usize) -> Vec<usize> {
+        let mut known: Vec<usize> = if estimator == EstimatorKind::Cle {
+            (0..graph.n()).collect()
+        } else {
+            graph.neighbors(id).map(|(j, _)| j).collect()
+        };
+        known.sort_unstable();
+        known.dedup();
+        known.retain(|&j| j != id);
+        known
+    }
+
     /// Messages sent so far.
     pub fn events(&self) -> u64 {
         self.events
