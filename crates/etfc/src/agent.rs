@@ -186,6 +186,14 @@ impl<'a> Agent<'a> {
                 id + 1
             )));
         }
+        if cfg.faults.age_delayed && estimator == EstimatorKind::Cle {
+            return Err(Error::Simulation(
+                "faults.age_delayed: the closed-loop estimator's prediction of an agent needs \
+                 the receiver's past estimates of the whole network, which an agent does not \
+                 keep; ageing is for the zoh and ole estimators"
+                    .into(),
+            ));
+        }
         if cfg.exogenous.is_some() {
             return Err(Error::Simulation(
                 "exogenous signals are for the network simulator only, not for agents".into(),
@@ -412,10 +420,14 @@ impl<'a> Agent<'a> {
         );
         self.trig = tr;
         self.outside = out;
-        // Delayed messages replace the predictions of their senders.
+        // Delayed messages replace the predictions of their senders (aged
+        // over the steps in transit with `faults.age_delayed`).
         for m in due {
             let q = self.pos[m.sender];
             self.overwrite(q, &m.payload, true);
+            if self.cfg.faults.age_delayed && self.estimator == EstimatorKind::Ole {
+                self.age_prediction(q, k.saturating_sub(m.step));
+            }
         }
         // The trigger test on the predictions, η̃ = L(r − p̃).
         for q in 0..self.v.len() {
@@ -663,6 +675,44 @@ impl<'a> Agent<'a> {
             round,
             estimator: self.estimator,
             payload,
+        }
+    }
+
+    /// Carries the prediction of known agent `q` (just set from a message of
+    /// `age` steps ago) forward `age` steps through the OLE's prediction, as
+    /// [`Agent::end_step`] would have without any later message. The OLE's
+    /// prediction uses `x̂` and `φ̂` only.
+    fn age_prediction(&mut self, q: usize, age: u64) {
+        let (nx, ny, ..) = self.dims;
+        let mut x = vec![0.0; nx];
+        let mut zeta = vec![0.0; ny];
+        let lap = vec![0.0; ny];
+        for _ in 0..age {
+            x.copy_from_slice(&self.x_til[q * nx..(q + 1) * nx]);
+            zeta.copy_from_slice(&self.zeta_til[q * ny..(q + 1) * ny]);
+            let inp = PredictInput {
+                x_hat: &x,
+                zeta_hat: &zeta,
+                phi_hat: self.phi_til[q],
+                lap_hat: &lap,
+                sent_trig: None,
+                k: self.step as usize,
+            };
+            let out = PredictOutput {
+                x_til: &mut self.x_til[q * nx..(q + 1) * nx],
+                zeta_til: &mut self.zeta_til[q * ny..(q + 1) * ny],
+                phi_til: &mut self.phi_til[q],
+                trig_til: &mut self.trig_til[q],
+                p_til: &mut self.p_til[q * ny..(q + 1) * ny],
+            };
+            self.ev.predict(
+                false,
+                self.cfg.cle_heading,
+                self.frame,
+                &inp,
+                out,
+                &mut self.sc,
+            );
         }
     }
 

@@ -5,9 +5,10 @@
 //! `(seed, j, i, k, r)` — not by a stream of random numbers — so the decision
 //! is the same in the simulator and in the networked runtime, whatever order the
 //! messages are handled in. A message that is not lost arrives `delay` steps
-//! later (0: within the same step, as in the paper) and is applied on arrival as
-//! it was sent: the receiver replaces its prediction of `j` by the message's
-//! content, without ageing it.
+//! later (0: within the same step, as in the paper) and is applied on arrival:
+//! the receiver replaces its prediction of `j` by the message's content, as it
+//! was sent, or — with [`Faults::age_delayed`] — aged through the estimator's
+//! prediction over the steps in transit.
 //!
 //! The sender never learns of a loss: it sets its own estimate (the one its
 //! trigger compares with) as if the message had arrived. With faults, the
@@ -31,6 +32,16 @@ pub struct Faults {
     /// Seed of the loss decisions.
     #[serde(default)]
     pub seed: u64,
+    /// Age a delayed message before applying it: the receiver's prediction
+    /// of the sender is the message's content carried forward through the
+    /// estimator's prediction over the steps it spent in transit, as if it
+    /// had arrived on time and nothing had come since (scenario key
+    /// `[faults] age_delayed`). The ZOH predicts a constant, so it is
+    /// unchanged; the OLE runs `x̃ = A(θ̂)x̂`, `φ̃ = φ̂ + c_φᵀx̂` once per
+    /// step of age. Not for the CLE, whose prediction needs the receiver's
+    /// past estimates of the whole network.
+    #[serde(default)]
+    pub age_delayed: bool,
 }
 
 impl Faults {
@@ -79,6 +90,7 @@ mod tests {
             drop: 0.2,
             delay: 0,
             seed: 7,
+            age_delayed: false,
         };
         let n = 100_000u64;
         let lost = (0..n).filter(|&k| f.dropped(1, 2, k, 0)).count() as f64;

@@ -231,6 +231,7 @@ fn message_loss_is_seeded_and_changes_the_run() {
             drop: 0.3,
             delay: 0,
             seed: 11,
+            ..Faults::default()
         };
         let a = paper_with_faults(lossy, est);
         let b = paper_with_faults(lossy, est);
@@ -259,6 +260,7 @@ fn delay_changes_the_run_and_is_deterministic() {
             drop: 0.0,
             delay: 2,
             seed: 0,
+            ..Faults::default()
         };
         let a = paper_with_faults(late, est);
         assert_eq!(a, paper_with_faults(late, est));
@@ -322,4 +324,53 @@ fn bad_messages_are_rejected() {
     };
     assert!(matches!(a.check(&short), Err(Reject::Size { .. })));
     assert!(Agent::new(5, &model, &graph, gains, &cfg, EstimatorKind::Ole).is_err());
+}
+
+#[test]
+fn ageing_delayed_messages_changes_only_what_it_should() {
+    let late = Faults {
+        delay: 2,
+        ..Faults::default()
+    };
+    let aged = Faults {
+        age_delayed: true,
+        ..late
+    };
+    let on_time_aged = Faults {
+        age_delayed: true,
+        ..Faults::default()
+    };
+    for est in [EstimatorKind::Zoh, EstimatorKind::Ole] {
+        // Without delay nothing is in transit: ageing is the identity.
+        assert_eq!(
+            paper_with_faults(on_time_aged, est),
+            paper_with_faults(Faults::default(), est),
+            "{est}: ageing with delay 0"
+        );
+        let a = paper_with_faults(aged, est);
+        assert_eq!(a, paper_with_faults(aged, est), "{est}: deterministic");
+        let plain = paper_with_faults(late, est);
+        if est == EstimatorKind::Zoh {
+            // The ZOH predicts a constant: an aged message is the message.
+            assert_eq!(a, plain, "zoh: ageing must not change the run");
+        } else {
+            assert_ne!(a.mean_eta.to_bits(), plain.mean_eta.to_bits(), "{est}");
+            assert!(a.mean_eta.is_finite(), "{est}: {a:?}");
+        }
+    }
+    // The CLE's prediction needs the whole network's past: refused by name.
+    let model = paper_model();
+    let graph = Graph::complete(3).unwrap();
+    let mut cfg = paper_sim_config(&model);
+    cfg.faults = aged;
+    let e = simulate(
+        &model,
+        &graph,
+        &paper_synthesis().gains,
+        &cfg,
+        EstimatorKind::Cle,
+        &mut (),
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("faults.age_delayed"), "{e}");
 }
