@@ -23,7 +23,7 @@
 //! counted), and never waits; the trigger is tested once per step.
 //!
 //! Start-up: subscribers first, then a liveliness token and a hello (with a
-//! random nonce) every 50 ms on `h/<id>`. An agent is ready when it has heard
+//! random nonce) every 50 ms (every 50·⌈N/16⌉ ms for N > 16) on `h/<id>`. An agent is ready when it has heard
 //! the hello of every agent it receives from and of the coordinator (so their
 //! sessions route to its subscriptions); the coordinator says go when every
 //! agent is ready. Two processes with the same id hear each other's nonce on
@@ -650,6 +650,9 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
     if !coordinator {
         heard_from.push(0);
     }
+    // Every 50 ms for up to 16 agents, slower for more: the coordinator
+    // hears every hello, and 256 agents at 20 Hz flooded the router.
+    let hello_every = Duration::from_millis(50 * n.div_ceil(16).max(1) as u64);
     let start_ns: u64;
     loop {
         let me_ready = heard_from.iter().all(|&j| hello[j].is_some());
@@ -658,7 +661,7 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
             &hello_pub,
             frame(Kind::Hello, u8::from(me_ready), 0, 0, vec![me_nonce]),
         )?;
-        let tick = Instant::now() + Duration::from_millis(50);
+        let tick = Instant::now() + hello_every;
         while let Some(ev) = net.next_until(tick) {
             if let Some((j, nonce, r)) = net.handle(ev, &agent)? {
                 if j == a.id {

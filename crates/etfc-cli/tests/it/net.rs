@@ -120,6 +120,37 @@ fn lockstep_launch_equals_simulate_under_message_loss_and_delay() {
     }
 }
 
+/// `[faults] age_delayed`: the agents' lockstep run with a delay ages the
+/// delayed κ exactly as `simulate` does, and ageing changes the OLE's run.
+#[test]
+fn lockstep_ageing_of_delayed_messages_equals_simulate() {
+    let tmp = Tmp::new("ageing");
+    let base = std::fs::read_to_string(paper_with_t_final(&tmp, 1.0)).unwrap();
+    let with = |age: bool| {
+        let p = tmp.path(&format!("aged-{age}.toml"));
+        std::fs::write(
+            &p,
+            format!("{base}\n[faults]\ndelay = 2\nage_delayed = {age}\n"),
+        )
+        .unwrap();
+        p
+    };
+    let (aged, plain) = (with(true), with(false));
+    let sc = aged.to_str().unwrap();
+    let sim = ok_json(&run(["simulate", sc, "--json", "--estimator", "ole"]));
+    let net = ok_json(&run(["launch", sc, "--json", "--estimator", "ole"]));
+    assert_eq!(key_results(&sim), key_results(&net));
+    assert_eq!(sim["faults"]["age_delayed"], true, "{}", sim["faults"]);
+    let not_aged = ok_json(&run([
+        "simulate",
+        plain.to_str().unwrap(),
+        "--json",
+        "--estimator",
+        "ole",
+    ]));
+    assert_ne!(key_results(&sim), key_results(&not_aged), "ageing must matter");
+}
+
 #[test]
 fn realtime_mode_runs_on_the_clock_and_reports() {
     let tmp = Tmp::new("realtime");
