@@ -597,7 +597,7 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
         last_kappa: vec![None; n],
         kappas: BTreeMap::new(),
         statuses: BTreeMap::new(),
-        outcome: None,
+        outcomes: BTreeMap::new(),
         go: None,
         finished: false,
         bound,
@@ -970,7 +970,10 @@ struct Net {
     /// Coordinator: (step, round) → per agent: None (not yet) or Some(sent).
     statuses: BTreeMap<(u64, u32), Vec<Option<bool>>>,
     /// The outcome of the round being waited for.
-    outcome: Option<Vec<u64>>,
+    /// Outcomes of this step's rounds from the one awaited on: an agent that
+    /// does not report in a round can get its outcome while still in the
+    /// round before (at most N + 1 per step).
+    outcomes: BTreeMap<(u64, u32), Vec<u64>>,
     /// The common start instant (ns since the epoch), once the go arrived.
     go: Option<u64>,
     /// The coordinator said every agent is done.
@@ -1093,8 +1096,13 @@ impl Net {
                 }
                 Kind::Done => self.finished = true,
                 _ => {
-                    if (f.step, f.round) == (self.step, self.round) && self.outcome.is_none() {
-                        self.outcome = Some(f.words);
+                    let (k, r, n) = (self.step, self.round, self.n as u64);
+                    if f.step == k
+                        && f.round >= r
+                        && u64::from(f.round) <= n
+                        && !self.outcomes.contains_key(&(f.step, f.round))
+                    {
+                        self.outcomes.insert((f.step, f.round), f.words);
                     } else {
                         self.reject(Reject::Window {
                             step: f.step,
@@ -1229,7 +1237,8 @@ impl Net {
     ) -> Result<Vec<u64>, Failure> {
         let deadline = Instant::now() + timeout;
         loop {
-            if let Some(o) = self.outcome.take() {
+            if let Some(o) = self.outcomes.remove(&(k, round)) {
+                self.outcomes.retain(|key, _| *key > (k, round));
                 return Ok(o);
             }
             match self.next_until(deadline) {

@@ -148,7 +148,11 @@ fn lockstep_ageing_of_delayed_messages_equals_simulate() {
         "--estimator",
         "ole",
     ]));
-    assert_ne!(key_results(&sim), key_results(&not_aged), "ageing must matter");
+    assert_ne!(
+        key_results(&sim),
+        key_results(&not_aged),
+        "ageing must matter"
+    );
 }
 
 #[test]
@@ -442,10 +446,18 @@ fn attacked_run(
         }
         std::thread::sleep(Duration::from_millis(5));
     }
-    for c in procs.0.iter_mut() {
+    let mut failed = String::new();
+    for (i, c) in procs.0.iter_mut().enumerate() {
         let st = c.wait().unwrap();
-        assert!(st.success(), "{st}");
+        if !st.success() {
+            let mut err = String::new();
+            if let Some(mut e) = c.stderr.take() {
+                let _ = std::io::Read::read_to_string(&mut e, &mut err);
+            }
+            failed.push_str(&format!("agent {} under attack: {st}: {err}\n", i + 1));
+        }
     }
+    assert!(failed.is_empty(), "{failed}");
     let sim = ok_json(&run([
         "simulate",
         sc.to_str().unwrap(),
