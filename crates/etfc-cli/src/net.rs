@@ -810,8 +810,8 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
                     let bit = |j: usize| senders[j / 64] >> (j % 64) & 1 == 1;
                     candidate = !sent_in_step && sources.iter().any(|&j| bit(j));
                     if coordinator {
-                        for j in 0..n {
-                            sent_by[j] |= bit(j);
+                        for (j, s) in sent_by.iter_mut().enumerate() {
+                            *s |= bit(j);
                         }
                         for (i, e) in expected.iter_mut().enumerate() {
                             *e = !sent_by[i] && all_sources[i].iter().any(|&j| bit(j));
