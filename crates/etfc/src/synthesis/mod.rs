@@ -641,26 +641,6 @@ impl Run<'_> {
         ti: usize,
     ) -> Result<(Vec<f64>, usize), barrier::BarrierError> {
         let out = barrier::feasible_point_capped(blocks, n, ti, BARRIER_TOL, self.newton_cap());
-        // Unbounded directions (a singular Newton system, a stall): retry with
-        // the variables boxed; the default path never gets here.
-        let out = match out {
-            Err(barrier::BarrierError::Singular | barrier::BarrierError::Stalled(_))
-                if self.remaining() > 0.0 =>
-            {
-                match barrier::feasible_point_in_box(
-                    blocks,
-                    n,
-                    ti,
-                    BARRIER_TOL,
-                    self.newton_cap(),
-                    barrier::BOX_BOUND,
-                ) {
-                    Ok(x) => Ok(x),
-                    Err(_) => out,
-                }
-            }
-            o => o,
-        };
         if let Err(e) = &out {
             self.note_barrier(stage, e);
         }
