@@ -208,35 +208,16 @@ impl<'a> Recording<'a> {
         shown: &[usize],
     ) -> Result<McapWriter, String> {
         let file = crate::output::create(path, force).map_err(|e| format!("--mcap: {e}"))?;
-        let opts = mcap::WriteOptions::new()
-            .compression(None)
-            .profile("")
-            .library(format!("etfc {}", env!("CARGO_PKG_VERSION")));
-        let mut w = opts.create(file).map_err(|e| err(path, e))?;
         let n = info.graph.n();
         let mut meta = BTreeMap::new();
         meta.insert("scenario".into(), info.name.to_string());
         meta.insert("agents".into(), n.to_string());
         meta.insert("ts".into(), info.ts.to_string());
         meta.insert("drawn_agents".into(), crate::select::describe(shown, n));
-        meta.insert("log_time".into(), "simulated time t_k = k·Ts".into());
-        meta.insert("version".into(), env!("CARGO_PKG_VERSION").into());
         for (k, v) in &info.metadata {
             meta.insert(k.clone(), v.clone());
         }
-        w.write_metadata(&mcap::records::Metadata {
-            name: "etfc".into(),
-            metadata: meta,
-        })
-        .map_err(|e| err(path, e))?;
-        w.attach(&mcap::Attachment {
-            log_time: 0,
-            create_time: 0,
-            name: "scenario.toml".into(),
-            media_type: "application/toml".into(),
-            data: Cow::Borrowed(info.scenario_text.as_bytes()),
-        })
-        .map_err(|e| err(path, e))?;
+        let mut w = open_writer(file, path, meta, info.scenario_text)?;
         if let Some(s) = &info.synthesis {
             let text = serde_json::to_string_pretty(s).expect("json");
             w.attach(&mcap::Attachment {
@@ -948,6 +929,38 @@ pub struct AgentView<'a> {
     pub records: &'a [etfc::agent::StepRecord],
 }
 
+/// An MCAP writer on `file` (uncompressed, no profile) whose first records are
+/// the metadata `meta` (plus `log_time` and `version`) and the scenario text
+/// as the `scenario.toml` attachment: the header every etfc recording shares.
+fn open_writer(
+    file: BufWriter<File>,
+    path: &Path,
+    mut meta: BTreeMap<String, String>,
+    scenario_text: &str,
+) -> Result<mcap::Writer<BufWriter<File>>, String> {
+    let opts = mcap::WriteOptions::new()
+        .compression(None)
+        .profile("")
+        .library(format!("etfc {}", env!("CARGO_PKG_VERSION")));
+    let mut w = opts.create(file).map_err(|e| err(path, e))?;
+    meta.insert("log_time".into(), "simulated time t_k = k·Ts".into());
+    meta.insert("version".into(), env!("CARGO_PKG_VERSION").into());
+    w.write_metadata(&mcap::records::Metadata {
+        name: "etfc".into(),
+        metadata: meta,
+    })
+    .map_err(|e| err(path, e))?;
+    w.attach(&mcap::Attachment {
+        log_time: 0,
+        create_time: 0,
+        name: "scenario.toml".into(),
+        media_type: "application/toml".into(),
+        data: Cow::Borrowed(scenario_text.as_bytes()),
+    })
+    .map_err(|e| err(path, e))?;
+    Ok(w)
+}
+
 /// Writes `etfc agent --mcap FILE`: one agent's own view of its run, with log
 /// time t_k. Channels (`<i>` 1-based): `/agent_<i>/pose` (`foxglove.PoseInFrame`,
 /// per step: its world position and heading), `/agent_<i>/reference`
@@ -961,32 +974,13 @@ pub fn write_agent_recording(
     a: &AgentView<'_>,
 ) -> Result<(), String> {
     use std::fmt::Write as _;
-    let opts = mcap::WriteOptions::new()
-        .compression(None)
-        .profile("")
-        .library(format!("etfc {}", env!("CARGO_PKG_VERSION")));
-    let mut w = opts.create(file).map_err(|e| err(path, e))?;
     let agent = a.id + 1;
     let mut meta = BTreeMap::new();
     meta.insert("scenario".into(), a.name.to_string());
     meta.insert("agent".into(), agent.to_string());
     meta.insert("estimator".into(), a.estimator.name().to_string());
     meta.insert("ts".into(), a.ts.to_string());
-    meta.insert("log_time".into(), "simulated time t_k = k·Ts".into());
-    meta.insert("version".into(), env!("CARGO_PKG_VERSION").into());
-    w.write_metadata(&mcap::records::Metadata {
-        name: "etfc".into(),
-        metadata: meta,
-    })
-    .map_err(|e| err(path, e))?;
-    w.attach(&mcap::Attachment {
-        log_time: 0,
-        create_time: 0,
-        name: "scenario.toml".into(),
-        media_type: "application/toml".into(),
-        data: Cow::Borrowed(a.scenario_text.as_bytes()),
-    })
-    .map_err(|e| err(path, e))?;
+    let mut w = open_writer(file, path, meta, a.scenario_text)?;
     let js = "jsonschema";
     let no = BTreeMap::new();
     let pose_s = w
