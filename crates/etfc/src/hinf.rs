@@ -70,7 +70,7 @@
 //! a first-order bound: it makes a false "no crossing" require a backward error
 //! ten times the usual `2n·u·‖H‖` or a second-order effect beyond `κ·‖E‖`; it is
 //! not an interval-arithmetic proof. Measured: the paper gains' interval has a
-//! relative width ≤ 10⁻⁹ (`cargo test --release -p etfc --test verify
+//! relative width ≤ 10⁻⁹ (`cargo test --release -p etfc --test it verify::
 //! the_paper_gains`); a pole pair at radius 1 − 10⁻⁶ gets ≈ 1 %.
 //!
 //! # The iteration (Bruinsma–Steinbuch)

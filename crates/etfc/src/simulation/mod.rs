@@ -302,7 +302,7 @@ impl<'c> Inputs<'c> {
 /// (step 1, the trigger test, the trigger rounds, prediction and plant) are
 /// closures over disjoint borrows of the per-agent arrays, each run either on
 /// the calling thread or chunk by chunk on rayon's pool; the order of every
-/// floating-point operation is fixed by tests/agents.rs, dense_reference.rs
+/// floating-point operation is fixed by tests/it/agents.rs, dense_reference.rs
 /// and threads.rs. Cutting it into a state struct with one method per pass is
 /// planned (issue 12) and must keep that order bit for bit.
 fn run<const NY: usize, const NX: usize, const NU: usize, const NS: usize>(

@@ -40,8 +40,8 @@ use nalgebra::DMatrix;
 /// `10⁸`: a certificate `(S, G, K, t)` of that size would mean `γ = √t` up to
 /// `10⁴` and matrices eight decades beyond the model's (balanced) units, which
 /// no design step produces. Measured on the campaign's models with a negative
-/// max-margin (`cargo test --release -p etfc --test campaign -- --ignored
-/// farkas_radii --nocapture`), Clarabel's duals do not reach it: their blocks
+/// max-margin (`cargo test --release -p etfc --test it -- --ignored
+/// campaign::farkas_radii --nocapture`), Clarabel's duals do not reach it: their blocks
 /// have eigenvalues down to `−10⁻⁶` (trace 1), and the PSD part leaves
 /// residuals `‖r‖` of `10⁻⁷ … 10⁻³` against `|c|` of `10⁻⁴ … 10⁻²`, radii
 /// `0.3 … 3·10³`; tighter Clarabel tolerances end at the same point

@@ -1,9 +1,7 @@
 //! The agent-by-agent run (`simulate_agents`, the runtime's reference) against
 //! the vectorized simulator, bit for bit; faults; and the message format.
 
-mod common;
-
-use common::{paper_model, paper_sim_config, paper_synthesis, simple_agent, simple_gains};
+use crate::common::{paper_model, paper_sim_config, paper_synthesis, simple_agent, simple_gains};
 use etfc::agent::{Agent, Message, Reject};
 use etfc::estimator::{CleHeading, EstimatorKind};
 use etfc::faults::Faults;

@@ -28,9 +28,9 @@
 //! while the differences were at rounding level, but a position tolerance of
 //! 1e−12 over 300 steps is then not meaningful.
 
-mod common;
+use crate::common;
 
-use common::{paper_model, paper_synthesis, simple_agent, simple_gains};
+use crate::common::{paper_model, paper_synthesis, simple_agent, simple_gains};
 use etfc::estimator::{CleHeading, EstimatorKind};
 use etfc::gains::Gains;
 use etfc::graph::Graph;

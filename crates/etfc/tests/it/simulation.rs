@@ -3,9 +3,7 @@
 //! limit of a trigger that always fires (against a time-triggered loop written
 //! here), the paper's table, determinism, the gains file, and set-up errors.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use etfc::estimator::{CleHeading, EstimatorKind};
 use etfc::gains::Gains;
 use etfc::graph::Graph;

@@ -4,9 +4,7 @@
 //! same step-by-step outputs, bit for bit, for every estimator, on a sparse
 //! and on a complete graph, with both trigger modes.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use etfc::estimator::EstimatorKind;
 use etfc::gains::Gains;
 use etfc::graph::Graph;

@@ -12,7 +12,7 @@
 //! - where it is infeasible, the error carries the proof (a typed
 //!   `SynthesisFailure::Infeasible`, or the PBH input error naming the vertex).
 //!
-//! Run with `cargo test --release -p etfc --test campaign -- --nocapture` to
+//! Run with `cargo test --release -p etfc --test it -- campaign:: --nocapture` to
 //! see the success rate and the median and 95th-percentile time per model;
 //! `-- --ignored` runs the larger variant (1000 models).
 

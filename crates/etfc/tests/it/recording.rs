@@ -4,9 +4,7 @@
 //! recorder holds a bounded number of samples, and `Observer::begin` announces
 //! the run before its first step.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use etfc::estimator::EstimatorKind;
 use etfc::metrics::{CsvWriter, Observer, Record, RunInfo, SampledRecorder, StepView};
 use etfc::simulation::{simulate, SimConfig};

@@ -12,9 +12,7 @@
 //! N = 300 with weights 0.6/N (λ = 0.6) and a faster design (decay rate 0.75,
 //! filter pole −α_z = 0.5), where the plain centred design has ρ = 1.0126.
 
-mod common;
-
-use common::{assert_contains, paper_design, paper_graph, paper_model};
+use crate::common::{assert_contains, paper_design, paper_graph, paper_model};
 use etfc::graph::Graph;
 use etfc::model::{LpvModel, VertexMatrices};
 use etfc::scenario::Scenario;

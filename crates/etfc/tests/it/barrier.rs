@@ -2,7 +2,7 @@
 //! against Clarabel: the paper scenario, random feasible LPV problems, an
 //! infeasible design, the unbounded problem without a decay rate, small problems
 //! with known answers, the sped-up analytic centre against reference gains, and
-//! a timing report (`cargo test --release -p etfc --test barrier -- --nocapture`).
+//! a timing report (`cargo test --release -p etfc --test it -- barrier:: --nocapture`).
 //!
 //! Every barrier answer is checked on its own, without trusting either solver:
 //! the point is strictly feasible, and the returned dual matrices `Z_i ⪰ 0` with
@@ -12,9 +12,7 @@
 //! (on the paper's it is 1.4 % above it in `t`): the comparisons check that
 //! both answers respect the certified bracket, and report the differences.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use etfc::model::{LpvModel, VertexMatrices};
 use etfc::synthesis::barrier::{self, BarrierError, BarrierOutcome};
 use etfc::synthesis::center::{analytic_center, strictly_feasible};

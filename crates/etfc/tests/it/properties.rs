@@ -21,9 +21,9 @@
 //! by default, under a second in release mode; `PROPTEST_CASES` overrides) and the
 //! seed is fixed (`PROPTEST_RNG_SEED` overrides), so a failure reproduces.
 
-mod common;
+use crate::common;
 
-use common::{paper_model, paper_synthesis, simple_agent};
+use crate::common::{paper_model, paper_synthesis, simple_agent};
 use etfc::estimator::{CleHeading, EstimatorKind};
 use etfc::gains::{Gains, VertexGains};
 use etfc::graph::Graph;

@@ -3,9 +3,7 @@
 //! known answers, the paper scenario for every objective, the uniqueness of the
 //! centred answer, an independent H∞ check of the certified bound, and errors.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use etfc::gains::{Gains, VertexGains};
 use etfc::graph::Graph;
 use etfc::model::{LpvModel, VertexMatrices};

@@ -17,9 +17,7 @@
 // `!(x > tol)` is meant: it also rejects NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
-mod common;
-
-use common::{paper_model, simple_agent};
+use crate::common::{paper_model, simple_agent};
 use etfc::gains::Gains;
 use etfc::graph::Graph;
 use etfc::model::{LpvModel, UnicycleParams};
