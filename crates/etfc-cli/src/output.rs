@@ -186,6 +186,10 @@ impl Observer for PlotRecorder {
     fn wants_details(&self) -> bool {
         false
     }
+
+    fn wants_theta(&self) -> bool {
+        true
+    }
 }
 
 /// Streams per-step records to a CSV file as the run goes ([`CsvWriter`]):
@@ -307,6 +311,11 @@ impl Observer for Tee<'_> {
     /// The per-agent trigger terms are computed only if some observer reads them.
     fn wants_details(&self) -> bool {
         self.0.iter().any(|o| o.wants_details())
+    }
+
+    /// θ is computed only if some observer reads it.
+    fn wants_theta(&self) -> bool {
+        self.0.iter().any(|o| o.wants_theta())
     }
 }
 

@@ -3,7 +3,9 @@
 //! * [`write_simulation_figures`]: `spatial` (paper Fig. 4: world x and y of every
 //!   agent over time, all estimators overlaid), `formation_error` (paper Fig. 5:
 //!   ‖η_k‖₂ and the trigger events per step, one panel per estimator) and `paths`
-//!   (the agents' paths in the plane, equal aspect).
+//!   (the agents' paths in the plane, equal aspect) and `theta` (θ_j(t) of the
+//!   drawn agents against the box Θ, one row per scheduling coordinate, with the
+//!   steps where some agent's θ left Θ marked; only when θ was recorded).
 //! * [`write_sweep_figure`]: trigger events and mean ‖η‖₂ against the swept
 //!   quantity, described by a [`SweepAxis`]: `tradeoff` against σ (log axis,
 //!   [`SweepAxis::SIGMA`]) or `loss` against the loss probability (linear,
@@ -65,6 +67,10 @@ pub struct Drawn<'a> {
     pub references: &'a [Vec<f64>],
     /// Graph edges among the drawn agents, as positions in `agents`.
     pub edges: &'a [(usize, usize)],
+    /// The scheduling box Θ = [θ_min, θ_max] (empty: no θ figure).
+    pub theta_min: &'a [f64],
+    /// Upper corner of Θ (as long as `theta_min`).
+    pub theta_max: &'a [f64],
 }
 
 impl Drawn<'_> {
@@ -559,6 +565,10 @@ enum LegendItem {
     Target,
     /// A graph edge (dashed grey).
     Edge,
+    /// The scheduling box Θ (shaded, dashed bounds).
+    ThetaBox,
+    /// A step where some θ lay outside Θ (red tick).
+    Outside,
     /// Plain text.
     Note(String),
 }
@@ -638,6 +648,32 @@ fn draw_legend<DB: DrawingBackend>(
                 ))
                 .map_err(pe)?;
                 area.draw(&Text::new("graph edge", (xt, y), font(LEGEND_SIZE)))
+                    .map_err(pe)?;
+            }
+            LegendItem::ThetaBox => {
+                area.draw(&Rectangle::new(
+                    [(x0, mid - 7), (x1, mid + 7)],
+                    RGBColor(60, 160, 90).mix(0.12).filled(),
+                ))
+                .map_err(pe)?;
+                area.draw(&DashedPathElement::new(
+                    vec![(x0, mid - 7), (x1, mid - 7)],
+                    6,
+                    4,
+                    RGBColor(40, 120, 60).stroke_width(2),
+                ))
+                .map_err(pe)?;
+                area.draw(&Text::new("Θ (box)", (xt, y), font(LEGEND_SIZE)))
+                    .map_err(pe)?;
+            }
+            LegendItem::Outside => {
+                let c = (x0 + x1) / 2;
+                area.draw(&PathElement::new(
+                    vec![(c, mid - 8), (c, mid + 8)],
+                    RED.stroke_width(2),
+                ))
+                .map_err(pe)?;
+                area.draw(&Text::new("some θ ∉ Θ", (xt, y), font(LEGEND_SIZE)))
                     .map_err(pe)?;
             }
             LegendItem::Note(s) => {
@@ -1204,7 +1240,158 @@ pub fn write_simulation_figures(
         };
         write_figure(dir, "paths", (WIDTH, HEIGHT), &paths, &mut out)?;
     }
+
+    let nt = drawn.theta_min.len().min(drawn.theta_max.len());
+    let has_theta = runs
+        .iter()
+        .any(|r| r.record.theta.iter().any(|th| !th.is_empty()));
+    if nt > 0 && has_theta {
+        let theta = Theta {
+            caption: with_prefix(title, &format!("scheduling θ(t) against Θ, {names}{note}")),
+            runs,
+            info: &info,
+            drawn,
+            nt,
+        };
+        let height = (60 + 300 * nt as u32).max(HEIGHT);
+        write_figure(dir, "theta", (WIDTH, height), &theta, &mut out)?;
+    }
     Ok(out)
+}
+
+/// θ_j(t) of the drawn agents, one row per scheduling coordinate and one column
+/// per estimator, with the box [θ_min, θ_max] shaded and, along the bottom, the
+/// steps where some agent's θ (of all N) lay outside Θ.
+struct Theta<'r, 'a> {
+    caption: String,
+    runs: &'r [Run<'a>],
+    info: &'r SimInfo,
+    drawn: &'r Drawn<'a>,
+    nt: usize,
+}
+
+/// Coordinate `j` of column `a`'s θ over time (`nt` per agent), decimated.
+fn theta_series(rec: &Recorder, a: usize, j: usize, nt: usize) -> Vec<(f64, f64)> {
+    let n = rec.t.len().min(rec.theta.len());
+    let idx = a * nt + j;
+    decimate(n, MAX_POINTS, |k| {
+        (rec.t[k], rec.theta[k].get(idx).copied().unwrap_or(f64::NAN))
+    })
+}
+
+/// The times of the samples where some θ lay outside Θ, at most one per
+/// [`MAX_POINTS`]-th of the run.
+fn outside_times(rec: &Recorder) -> Vec<f64> {
+    let n = rec.t.len().min(rec.outside_theta.len());
+    let buckets = n.min(MAX_POINTS);
+    (0..buckets)
+        .filter_map(|b| {
+            let (lo, hi) = (
+                b * n / buckets,
+                ((b + 1) * n / buckets).max(b * n / buckets + 1),
+            );
+            (lo..hi.min(n))
+                .find(|&k| rec.outside_theta[k])
+                .map(|k| rec.t[k])
+        })
+        .filter(|t| t.is_finite())
+        .collect()
+}
+
+impl Figure for Theta<'_, '_> {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()> {
+        let body = root.titled(&self.caption, font(CAPTION_SIZE)).map_err(pe)?;
+        let (w, _) = body.dim_in_pixel();
+        let (plot, legend) = body.split_horizontally(w.saturating_sub(LEGEND_WIDTH));
+        let cols = self.runs.len().max(1);
+        let panels = plot.split_evenly((self.nt, cols));
+        for j in 0..self.nt {
+            let (lo, hi) = (self.drawn.theta_min[j], self.drawn.theta_max[j]);
+            let mut series = Vec::new();
+            let mut yb = Bounds::new();
+            yb.add(lo);
+            yb.add(hi);
+            for run in self.runs {
+                let n = agents_of(run.record).min(self.info.shown);
+                let lines: Vec<(usize, Vec<(f64, f64)>)> = (0..n)
+                    .map(|a| (a, theta_series(run.record, a, j, self.nt)))
+                    .collect();
+                lines.iter().flat_map(|l| &l.1).for_each(|p| yb.add(p.1));
+                series.push(lines);
+            }
+            let yr = yb.padded();
+            let rug = 0.04 * (yr.end - yr.start);
+            for (col, (run, lines)) in self.runs.iter().zip(&series).enumerate() {
+                let outside = outside_times(run.record);
+                let steps_out = run.record.outside_theta.iter().filter(|o| **o).count();
+                let panel = &panels[j * cols + col];
+                let mut b = ChartBuilder::on(panel);
+                b.margin_left(8)
+                    .margin_right(24)
+                    .margin_top(6)
+                    .margin_bottom(4)
+                    .x_label_area_size(45)
+                    .y_label_area_size(if col == 0 { 70 } else { 45 })
+                    .caption(
+                        format!("{} — {steps_out} samples with θ ∉ Θ", label(run.estimator)),
+                        font(PANEL_TITLE_SIZE),
+                    );
+                let mut chart = b
+                    .build_cartesian_2d(self.info.t_range.clone(), yr.clone())
+                    .map_err(pe)?;
+                let (tf, yf) = (tick_fmt(&self.info.t_range), tick_fmt(&yr));
+                let mut mesh = chart.configure_mesh();
+                mesh.x_desc("t [s]")
+                    .x_labels(6)
+                    .y_labels(8)
+                    .x_label_formatter(&tf)
+                    .y_label_formatter(&yf);
+                if col == 0 {
+                    mesh.y_desc(format!("θ{} ", j + 1));
+                }
+                style_mesh(&mut mesh);
+                mesh.draw().map_err(pe)?;
+                let (t0, t1) = (self.info.t_range.start, self.info.t_range.end);
+                chart
+                    .draw_series(std::iter::once(Rectangle::new(
+                        [(t0, lo), (t1, hi)],
+                        RGBColor(60, 160, 90).mix(0.12).filled(),
+                    )))
+                    .map_err(pe)?;
+                for bound in [lo, hi] {
+                    chart
+                        .draw_series(std::iter::once(DashedPathElement::new(
+                            vec![(t0, bound), (t1, bound)],
+                            6,
+                            4,
+                            RGBColor(40, 120, 60).stroke_width(2),
+                        )))
+                        .map_err(pe)?;
+                }
+                for (a, s) in lines {
+                    let color = agent_color(self.info.drawn_agents[*a]);
+                    for seg in segments(s) {
+                        chart
+                            .draw_series(LineSeries::new(seg, color.stroke_width(2)))
+                            .map_err(pe)?;
+                    }
+                }
+                chart
+                    .draw_series(outside.iter().map(|&t| {
+                        PathElement::new(
+                            vec![(t, yr.start), (t, yr.start + rug)],
+                            RED.stroke_width(1),
+                        )
+                    }))
+                    .map_err(pe)?;
+            }
+        }
+        let mut items = agent_legend(self.info, self.runs, false);
+        items.push(LegendItem::Header("Scheduling".into()));
+        items.push(LegendItem::ThetaBox);
+        items.push(LegendItem::Outside);
+        draw_legend(&legend, &items)
+    }
 }
 
 // ---------------------------------------------------------------------------
@@ -1679,6 +1866,8 @@ mod tests {
                 total: self.agents.len(),
                 references: &self.refs,
                 edges: &self.edges,
+                theta_min: &[],
+                theta_max: &[],
             }
         }
     }
@@ -1752,6 +1941,54 @@ mod tests {
                 other => panic!("unexpected file type {other:?}"),
             }
         }
+    }
+
+    #[test]
+    fn theta_figure_shows_the_box_and_counts_the_outside_samples() {
+        let dir = temp_dir("theta");
+        let mut recs: Vec<Recorder> = (0..2)
+            .map(|j| record(3, 201, 2, 0.1 * j as f64, 7 + j))
+            .collect();
+        // θ of the three columns: sinusoids of amplitude 1.5 (Θ = [−1, 1]).
+        for (j, r) in recs.iter_mut().enumerate() {
+            for s in 0..r.t.len() {
+                let th: Vec<f64> = (0..3)
+                    .map(|a| 1.5 * (0.05 * s as f64 + a as f64 + j as f64).sin())
+                    .collect();
+                r.outside_theta.push(th.iter().any(|v| v.abs() > 1.0));
+                r.theta.push(th);
+            }
+        }
+        let runs: Vec<Run<'_>> = three_runs(&recs);
+        let f = Formation::new(3);
+        let drawn = Drawn {
+            theta_min: &[-1.0],
+            theta_max: &[1.0],
+            ..f.drawn()
+        };
+        let paths = write_simulation_figures(&dir, "synthetic", &runs, &drawn).unwrap();
+        let got = names(&paths);
+        assert!(got.contains(&"theta.png".to_string()), "{got:?}");
+        assert!(got.contains(&"theta.svg".to_string()), "{got:?}");
+        assert_eq!(png_size(&dir.join("theta.png")), (WIDTH, HEIGHT));
+        let svg = read_svg(&dir.join("theta.svg"));
+        for (run, rec) in runs.iter().zip(&recs) {
+            let out = rec.outside_theta.iter().filter(|o| **o).count();
+            assert!(out > 0);
+            assert!(
+                svg.contains(&format!(
+                    "{} — {out} samples with θ ∉ Θ",
+                    label(run.estimator)
+                )),
+                "{out} outside samples of {}",
+                label(run.estimator)
+            );
+        }
+        assert!(svg.contains("θ1"));
+        // Without a box (or without θ) there is no θ figure.
+        let plain = write_simulation_figures(&dir, "synthetic", &runs, &f.drawn()).unwrap();
+        assert!(!names(&plain).iter().any(|n| n.starts_with("theta")));
+        cleanup(&dir);
     }
 
     #[test]

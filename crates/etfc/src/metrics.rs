@@ -51,6 +51,10 @@ pub struct StepView<'a> {
     pub headings: &'a [f64],
     /// Whether some agent's θ lies outside Θ.
     pub outside_theta: bool,
+    /// The true scheduling vectors `θ^i` of this step (N × nθ, agent-major):
+    /// `C_θ x^i`, or the common exogenous θ. Empty unless the observer asks
+    /// ([`Observer::wants_theta`]) and on the agent-by-agent path (faults).
+    pub theta: &'a [f64],
     /// Post-message estimates `p̂^i` as every holder has them (N × ny).
     pub estimates: &'a [f64],
     /// `e^iᵀe^i` with the post-message estimates (`e = p̂ − p`).
@@ -97,6 +101,12 @@ pub trait Observer {
     fn wants_details(&self) -> bool {
         true
     }
+
+    /// Whether [`StepView::theta`] is read; `false` (the default) leaves it
+    /// empty and saves its computation.
+    fn wants_theta(&self) -> bool {
+        false
+    }
 }
 
 /// An observer that ignores everything.
@@ -124,6 +134,11 @@ pub struct Recorder {
     pub positions: Vec<Vec<f64>>,
     /// Per step: headings.
     pub headings: Vec<Vec<f64>>,
+    /// Per step: scheduling vectors θ (N × nθ, agent-major; empty when the
+    /// simulator gave none, [`StepView::theta`]).
+    pub theta: Vec<Vec<f64>>,
+    /// Per step: whether some agent's θ (of all N) lay outside Θ.
+    pub outside_theta: Vec<bool>,
 }
 
 impl Recorder {
@@ -145,6 +160,12 @@ impl Observer for Recorder {
         self.sent.push(v.sent.to_vec());
         self.positions.push(v.positions.to_vec());
         self.headings.push(v.headings.to_vec());
+        self.theta.push(v.theta.to_vec());
+        self.outside_theta.push(v.outside_theta);
+    }
+
+    fn wants_theta(&self) -> bool {
+        true
     }
 }
 
@@ -371,9 +392,10 @@ impl<W: Write> Observer for CsvWriter<W> {
 /// merged and the stride doubles, so at most `cap` samples are held however
 /// long the run.
 ///
-/// A merged sample keeps the first step's time, `‖η‖`, positions and
-/// headings, the sum of the messages (so the event total is exact) and, per
-/// agent, whether it sent at any of the merged steps.
+/// A merged sample keeps the first step's time, `‖η‖`, positions,
+/// headings and θ, the sum of the messages (so the event total is exact),
+/// whether some θ left Θ at any of the merged steps and, per agent, whether it
+/// sent at any of them.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SampledRecorder {
     /// The records (columns in the order of `agents`).
@@ -424,14 +446,17 @@ impl SampledRecorder {
             r.sent[i] = sa;
             r.positions.swap(i, a);
             r.headings.swap(i, a);
+            r.theta.swap(i, a);
+            r.outside_theta[i] = r.outside_theta[a] || r.outside_theta[b];
         }
-        for v in [&mut r.positions, &mut r.headings] {
+        for v in [&mut r.positions, &mut r.headings, &mut r.theta] {
             v.truncate(m);
         }
         r.t.truncate(m);
         r.eta_norm.truncate(m);
         r.messages.truncate(m);
         r.sent.truncate(m);
+        r.outside_theta.truncate(m);
         self.stride *= 2;
     }
 }
@@ -451,12 +476,14 @@ impl Observer for SampledRecorder {
             for (s, &i) in r.sent[last].iter_mut().zip(&self.agents) {
                 *s |= v.sent[i];
             }
+            r.outside_theta[last] |= v.outside_theta;
             return;
         }
         let ny = r.ny;
         r.t.push(v.t);
         r.eta_norm.push(v.eta_norm);
         r.messages.push(msgs);
+        r.outside_theta.push(v.outside_theta);
         r.sent
             .push(self.agents.iter().map(|&i| v.sent[i]).collect());
         r.positions.push(
@@ -467,9 +494,20 @@ impl Observer for SampledRecorder {
         );
         r.headings
             .push(self.agents.iter().map(|&i| v.headings[i]).collect());
+        let nt = v.theta.len() / v.sent.len().max(1);
+        r.theta.push(
+            self.agents
+                .iter()
+                .flat_map(|&i| v.theta[i * nt..(i + 1) * nt].iter().copied())
+                .collect(),
+        );
     }
 
     fn wants_details(&self) -> bool {
         false
+    }
+
+    fn wants_theta(&self) -> bool {
+        true
     }
 }

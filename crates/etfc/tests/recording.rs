@@ -256,3 +256,130 @@ fn begin_announces_the_run_once_before_its_steps() {
     assert_eq!(b.begun.len(), 1);
     assert_eq!(b.begun[0].steps, b.steps);
 }
+
+/// Checks every step's θ against the state it belongs to and the run's Θ.
+struct ThetaCheck {
+    /// `(θ_min, θ_max)` of the model simulated.
+    theta_box: (f64, f64),
+    /// `c_φ` entry of the scheduling state (φ⁺ = φ + c·θ for the unicycle).
+    c: f64,
+    last: Option<(Vec<f64>, Vec<f64>)>,
+    checked: usize,
+    outside_steps: usize,
+    inside_steps: usize,
+}
+
+impl Observer for ThetaCheck {
+    fn wants_details(&self) -> bool {
+        false
+    }
+
+    fn wants_theta(&self) -> bool {
+        true
+    }
+
+    fn step(&mut self, v: &StepView<'_>) {
+        let n = v.headings.len();
+        assert_eq!(v.theta.len(), n, "nθ = 1: one θ per agent");
+        // The unicycle's heading moves by c_φᵀx = (Ts/d)·x₄ = c·θ: the heading
+        // step the simulator took from this state equals c·θ up to rounding.
+        if let Some((phi, th)) = &self.last {
+            for i in 0..n {
+                let step = v.headings[i] - phi[i];
+                let tol = 8.0 * f64::EPSILON * (1.0 + phi[i].abs() + v.headings[i].abs());
+                assert!(
+                    (step - self.c * th[i]).abs() <= tol,
+                    "k = {}, agent {i}: heading step {step} vs c_φ·θ = {}",
+                    v.k,
+                    self.c * th[i]
+                );
+            }
+            self.checked += 1;
+        }
+        let (lo, hi) = self.theta_box;
+        let outside = v.theta.iter().any(|t| !(lo..=hi).contains(t));
+        assert_eq!(outside, v.outside_theta, "k = {}: θ = {:?}", v.k, v.theta);
+        if outside {
+            self.outside_steps += 1;
+        } else {
+            self.inside_steps += 1;
+        }
+        self.last = Some((v.headings.to_vec(), v.theta.to_vec()));
+    }
+}
+
+/// `StepView::theta` is the scheduling map of the state the step measured (the
+/// heading the state moves is `c_φᵀx = c·θ`), it decides `outside_theta`, and the
+/// figures' recorder keeps it per drawn agent.
+#[test]
+fn recorded_theta_is_the_scheduling_map_of_the_state() {
+    let model = paper_model();
+    let c = model.heading_rate.as_ref().expect("a heading")[3];
+    assert_eq!(model.c_theta[(0, 3)], 1.0, "θ = x₄");
+    let mut cfg = paper_sim_config(&model);
+    cfg.t_final = 2.0;
+    // Instead of the paper's push at t = 4 s, one on agent 2's v_t (B_w = Ts·I: +5 m/s over 10 steps) drives its θ
+    // out of Θ = [−1, 1] for a while.
+    cfg.disturbances = vec![etfc::simulation::Disturbance {
+        agent: 1,
+        channel: 3,
+        value: 500.0,
+        from: 1.0,
+        to: 1.01,
+    }];
+    let mut check = ThetaCheck {
+        theta_box: (model.theta_min[0], model.theta_max[0]),
+        c,
+        last: None,
+        checked: 0,
+        outside_steps: 0,
+        inside_steps: 0,
+    };
+    let m = simulate(
+        &model,
+        &paper_graph(),
+        &paper_synthesis().gains,
+        &cfg,
+        EstimatorKind::Zoh,
+        &mut check,
+    )
+    .expect("simulates");
+    assert_eq!(check.checked + 1, m.steps);
+    assert_eq!(check.outside_steps, m.steps_outside_theta);
+    assert!(check.outside_steps > 0 && check.inside_steps > 0);
+
+    // The sampled recorder keeps the drawn agents' θ and the outside flags.
+    let mut rec = SampledRecorder::new(2, vec![2, 0], 64);
+    let mut all = etfc::metrics::Recorder::new(2);
+    let mut tee = Both(&mut rec, &mut all);
+    simulate(
+        &model,
+        &paper_graph(),
+        &paper_synthesis().gains,
+        &cfg,
+        EstimatorKind::Zoh,
+        &mut tee,
+    )
+    .unwrap();
+    let stride = rec.stride();
+    assert!(stride > 1, "the cap merged samples");
+    for (s, th) in rec.rec.theta.iter().enumerate() {
+        let k = s * stride;
+        assert_eq!(th, &vec![all.theta[k][2], all.theta[k][0]], "sample {s}");
+        let any = (k..(k + stride).min(all.t.len())).any(|q| all.outside_theta[q]);
+        assert_eq!(rec.rec.outside_theta[s], any, "sample {s}");
+    }
+}
+
+/// Hands every step to two observers.
+struct Both<'a>(&'a mut dyn Observer, &'a mut dyn Observer);
+
+impl Observer for Both<'_> {
+    fn step(&mut self, v: &StepView<'_>) {
+        self.0.step(v);
+        self.1.step(v);
+    }
+    fn wants_theta(&self) -> bool {
+        self.0.wants_theta() || self.1.wants_theta()
+    }
+}

@@ -630,6 +630,8 @@ fn figures(
         total: sc.graph.n(),
         references: &references,
         edges: &edges,
+        theta_min: sc.model.theta_min.as_slice(),
+        theta_max: sc.model.theta_max.as_slice(),
     };
     plots::write_simulation_figures(dir, title, &runs, &drawn)
         .map_err(|e| failed(format!("figures: {e:#}")))

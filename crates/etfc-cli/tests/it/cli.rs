@@ -149,7 +149,7 @@ fn paper_out_writes_the_figures() {
     let dir = t.path("out");
     let o = run(["paper", "--out", s(&dir)]);
     assert_code(&o, 0);
-    for f in ["spatial", "formation_error", "paths"] {
+    for f in ["spatial", "formation_error", "paths", "theta"] {
         assert_png(&dir.join(format!("{f}.png")));
         assert_svg(&dir.join(format!("{f}.svg")));
     }

@@ -240,6 +240,7 @@ impl<'a> Assembler<'a> {
             positions: &b.p,
             headings: &b.phi,
             outside_theta: any_outside,
+            theta: &[],
             estimates: &b.p_hat,
             error_sq: &b.err,
             eta_hat_sq: &b.eta,

@@ -329,6 +329,11 @@ fn run<const NY: usize, const NX: usize, const NU: usize, const NS: usize>(
     // is the same either way, so the results do not depend on it (bit for bit).
     let parallel = n >= PARALLEL_MIN_AGENTS && rayon::current_num_threads() > 1;
     let details = observer.wants_details();
+    let nt = if observer.wants_theta() {
+        model.ntheta()
+    } else {
+        0
+    };
     observer.begin(&RunInfo {
         estimator,
         agents: n,
@@ -405,6 +410,7 @@ fn run<const NY: usize, const NX: usize, const NU: usize, const NS: usize>(
     let mut sum_dv = vec![0.0; ny];
     let mut err_sq = vec![0.0; n];
     let mut eta_sq = vec![0.0; n];
+    let mut theta = vec![0.0; n * nt];
     let mut events_per_agent = vec![0u64; n];
     let mut sum_eta = 0.0;
     let (mut z2, mut f2) = (0.0, 0.0);
@@ -721,6 +727,13 @@ fn run<const NY: usize, const NX: usize, const NU: usize, const NS: usize>(
                 eta_sq[i] = sq(&lap_hat[s]);
             }
         }
+        // θ^i of the state the step measured (x is updated after the observer).
+        for (i, th) in theta.chunks_exact_mut(nt.max(1)).enumerate() {
+            match ev.fixed_theta {
+                true => th.copy_from_slice(&ev.fixed_buf),
+                false => model.scheduling_into(at(&x, i, nx), th),
+            }
+        }
         observer.step(&StepView {
             k,
             t,
@@ -729,6 +742,7 @@ fn run<const NY: usize, const NX: usize, const NU: usize, const NS: usize>(
             positions: &p,
             headings: &phi,
             outside_theta: any_outside,
+            theta: &theta,
             estimates: &p_hat,
             error_sq: &err_sq,
             eta_hat_sq: &eta_sq,
