@@ -20,8 +20,9 @@
 //! * `/E/formation_error` — `etfc.FormationError`: `max`, `mean` and `a<i>` =
 //!   ‖η^i_k‖₂ of every drawn agent (`η^i = Σ_j L_ij (r^j − p^j)`, rotation
 //!   invariant, so the world frame serves).
-//! * `/events` — `etfc.TriggerEvent`, one message per sent message κ: `estimator`,
-//!   `agent` (1-based), `k`, `t`.
+//! * `/events` — `etfc.TriggerEvents`, one message per step with events (of
+//!   each estimator's run): `estimator`, `k`, `t` and `agents`, the senders of
+//!   the step's messages κ (1-based, ascending).
 //!
 //! The scenario (`scenario.toml`) and, when synthesized, the synthesis summary
 //! (`synthesis.json`, the keys of `etfc synthesize --json`) are attachments; a
@@ -158,7 +159,7 @@ impl<'a> Recording<'a> {
             },
         };
         let mut event_schema = Schema {
-            name: "etfc.TriggerEvent",
+            name: "etfc.TriggerEvents",
             text: EVENT_SCHEMA,
             id: 0,
         };
@@ -299,22 +300,58 @@ impl<'a> Recording<'a> {
         }
     }
 
-    /// Writes one message to the file and hands it to the live view.
-    fn emit(&mut self, ch: u32, sequence: u32, ns: u64, data: &[u8]) {
-        if self.error.is_some() {
-            return;
+    /// The buffer to build a message in, and where the message starts: the
+    /// step's batch itself when there is a file (the message is appended, not
+    /// copied), else `spare`, cleared.
+    fn take_buf(&mut self, spare: &mut String) -> (String, usize) {
+        if self.has_file() && self.error.is_none() {
+            let b = std::mem::take(&mut self.batch.data);
+            let start = b.len();
+            (b, start)
+        } else {
+            let mut b = std::mem::take(spare);
+            b.clear();
+            (b, 0)
         }
-        if self.has_file() {
-            self.batch.data.extend_from_slice(data);
+    }
+
+    /// Returns a buffer from [`Recording::take_buf`] holding no new message.
+    fn give_back(&mut self, buf: String, spare: &mut String) {
+        if self.has_file() && self.error.is_none() {
+            self.batch.data = buf;
+        } else {
+            *spare = buf;
+        }
+    }
+
+    /// Ends the message built from `start` in `buf` ([`Recording::take_buf`]):
+    /// into the file's batch, and to the live view; `spare` gets its buffer
+    /// back when it lent it.
+    fn emit_built(
+        &mut self,
+        ch: u32,
+        (sequence, ns): (u32, u64),
+        (buf, start): (String, usize),
+        spare: &mut String,
+    ) {
+        if self.has_file() && self.error.is_none() {
+            self.batch.data = buf;
             self.batch.msgs.push((
                 self.mcap_ids[ch as usize - 1],
                 sequence,
                 ns,
                 self.batch.data.len(),
             ));
-        }
-        if let Some(l) = self.live {
-            l.publish(ch, ns, data);
+            if let Some(l) = self.live {
+                l.publish(ch, ns, &self.batch.data.as_bytes()[start..]);
+            }
+        } else {
+            if self.error.is_none() {
+                if let Some(l) = self.live {
+                    l.publish(ch, ns, buf.as_bytes());
+                }
+            }
+            *spare = buf;
         }
     }
 
@@ -370,6 +407,7 @@ impl<'a> Recording<'a> {
             json: String::new(),
             bytes: Vec::new(),
             refs_cache: None,
+            tails: None,
         })
     }
 
@@ -401,7 +439,7 @@ const BATCHES: usize = 4;
 /// channel, sequence number, log time and end offset in `data`.
 #[derive(Default)]
 struct Batch {
-    data: Vec<u8>,
+    data: String,
     msgs: Vec<(u16, u32, u64, usize)>,
 }
 
@@ -443,7 +481,9 @@ impl WriterThread {
                                     log_time: ns,
                                     publish_time: ns,
                                 };
-                                if let Err(e) = w.write_to_known_channel(&h, &b.data[start..end]) {
+                                if let Err(e) =
+                                    w.write_to_known_channel(&h, &b.data.as_bytes()[start..end])
+                                {
                                     error = Some(err(&path, e));
                                 }
                                 start = end;
@@ -509,6 +549,54 @@ pub struct RunRecorder<'r, 'a> {
     bytes: Vec<u8>,
     /// The references' spheres, and after how many reference changes.
     refs_cache: Option<(usize, String)>,
+    /// The constant parts of the scene's marks.
+    tails: Option<Tails>,
+}
+
+/// The JSON after the pose of each drawn agent's arrow, reference sphere and
+/// target sphere (sizes and colour), for one mark size.
+struct Tails {
+    key: (u64, usize),
+    arrows: Vec<String>,
+    references: Vec<String>,
+    targets: Vec<String>,
+}
+
+impl Tails {
+    fn new(key: (u64, usize), size: f64, shown: &[usize]) -> Self {
+        let arrow = |i: usize| {
+            let mut s = String::from(",\"shaft_length\":");
+            num32(&mut s, size);
+            s.push_str(",\"shaft_diameter\":");
+            num32(&mut s, 0.25 * size);
+            s.push_str(",\"head_length\":");
+            num32(&mut s, 0.6 * size);
+            s.push_str(",\"head_diameter\":");
+            num32(&mut s, 0.6 * size);
+            s.push_str(",\"color\":");
+            color(&mut s, agent_rgb(i), 1.0);
+            s.push('}');
+            s
+        };
+        let sphere = |i: usize, alpha: f32| {
+            let mut s = String::from(",\"size\":{\"x\":");
+            num32(&mut s, 0.5 * size);
+            s.push_str(",\"y\":");
+            num32(&mut s, 0.5 * size);
+            s.push_str(",\"z\":");
+            num32(&mut s, 0.5 * size);
+            s.push_str("},\"color\":");
+            color(&mut s, agent_rgb(i), alpha);
+            s.push('}');
+            s
+        };
+        Tails {
+            key,
+            arrows: shown.iter().map(|&i| arrow(i)).collect(),
+            references: shown.iter().map(|&i| sphere(i, 0.35)).collect(),
+            targets: shown.iter().map(|&i| sphere(i, 0.6)).collect(),
+        }
+    }
 }
 
 /// A JSON number (null when not finite).
@@ -578,11 +666,17 @@ fn pose(s: &mut String, x: f64, y: f64, phi: f64) {
 }
 
 impl RunRecorder<'_, '_> {
-    fn write(&mut self, which: usize, ns: u64) {
+    /// A buffer to build a message of this step in ([`Recording::take_buf`]).
+    fn buf(&mut self) -> (String, usize) {
+        self.rec.take_buf(&mut self.json)
+    }
+
+    /// Ends the message built in `buf` on channel `which`.
+    fn write(&mut self, which: usize, ns: u64, buf: (String, usize)) {
         let seq = self.seq[which];
         self.seq[which] = seq.wrapping_add(1);
         self.rec
-            .emit(self.channels[which], seq, ns, self.json.as_bytes());
+            .emit_built(self.channels[which], (seq, ns), buf, &mut self.json);
     }
 
     /// Whether channel `which` goes anywhere (encoding is skipped otherwise).
@@ -632,8 +726,7 @@ impl RunRecorder<'_, '_> {
     fn scene(&mut self, v: &StepView<'_>, ns: u64, n: usize, ny: usize) {
         let flash = ((FLASH_SECONDS / self.rec.info.ts).round() as usize).max(1);
         let shown = std::mem::take(&mut self.rec.shown);
-        let mut s = std::mem::take(&mut self.json);
-        s.clear();
+        let (mut s, start) = self.buf();
         // Size of the marks: a fraction of the formation's extent.
         let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
         for i in 0..n {
@@ -652,6 +745,13 @@ impl RunRecorder<'_, '_> {
             (0.3 * spacing).min(0.15)
         } else {
             0.15
+        };
+        // What follows each mark's pose depends only on the mark size and the
+        // agent: formatted once per size.
+        let key = (size.to_bits(), shown.len());
+        let tails = match self.tails.take() {
+            Some(t) if t.key == key => t,
+            _ => Tails::new(key, size, &shown),
         };
         let entity = |s: &mut String, id: &str, first: bool| {
             if !first {
@@ -674,17 +774,7 @@ impl RunRecorder<'_, '_> {
             let (x, y) = Self::xy(v, i, ny);
             s.push_str("{\"pose\":");
             pose(&mut s, x, y, v.headings[i]);
-            s.push_str(",\"shaft_length\":");
-            num32(&mut s, size);
-            s.push_str(",\"shaft_diameter\":");
-            num32(&mut s, 0.25 * size);
-            s.push_str(",\"head_length\":");
-            num32(&mut s, 0.6 * size);
-            s.push_str(",\"head_diameter\":");
-            num32(&mut s, 0.6 * size);
-            s.push_str(",\"color\":");
-            color(&mut s, agent_rgb(i), 1.0);
-            s.push('}');
+            s.push_str(&tails.arrows[c]);
         }
         s.push_str("]}");
         // Events: a fading sphere on every drawn agent that sent recently.
@@ -729,8 +819,7 @@ impl RunRecorder<'_, '_> {
         }
         let nf = n.max(1) as f64;
         let (sx, sy) = ((cx - rx) / nf, (cy - ry) / nf);
-        for (id, (ox, oy), alpha) in [("references", (0.0, 0.0), 0.35), ("targets", (sx, sy), 0.6)]
-        {
+        for (id, (ox, oy)) in [("references", (0.0, 0.0)), ("targets", (sx, sy))] {
             entity(&mut s, id, false);
             // The references' spheres change only with the references.
             let cached = id == "references";
@@ -752,15 +841,11 @@ impl RunRecorder<'_, '_> {
                 let y = if ny > 1 { self.refs[i * ny + 1] } else { 0.0 } + oy;
                 s.push_str("{\"pose\":");
                 pose(&mut s, x, y, 0.0);
-                s.push_str(",\"size\":{\"x\":");
-                num32(&mut s, 0.5 * size);
-                s.push_str(",\"y\":");
-                num32(&mut s, 0.5 * size);
-                s.push_str(",\"z\":");
-                num32(&mut s, 0.5 * size);
-                s.push_str("},\"color\":");
-                color(&mut s, agent_rgb(i), alpha);
-                s.push('}');
+                s.push_str(if cached {
+                    &tails.references[c]
+                } else {
+                    &tails.targets[c]
+                });
             }
             s.push_str("]}");
             if cached {
@@ -768,28 +853,25 @@ impl RunRecorder<'_, '_> {
             }
         }
         s.push_str("]}");
-        self.json = s;
         self.rec.shown = shown;
-        self.write(0, ns);
+        self.tails = Some(tails);
+        self.write(0, ns, (s, start));
     }
 
     fn points(&mut self, v: &StepView<'_>, ns: u64, n: usize, ny: usize) {
-        self.bytes.clear();
-        self.bytes.reserve(n * POINT_STRIDE);
-        for i in 0..n {
+        // Rows of fixed width, written in place (the padding stays zero).
+        self.bytes.resize(n * POINT_STRIDE, 0);
+        for (i, row) in self.bytes.chunks_exact_mut(POINT_STRIDE).enumerate() {
             let (x, y) = Self::xy(v, i, ny);
-            self.bytes.extend_from_slice(&(x as f32).to_le_bytes());
-            self.bytes.extend_from_slice(&(y as f32).to_le_bytes());
-            self.bytes
-                .extend_from_slice(&(v.headings[i] as f32).to_le_bytes());
-            self.bytes
-                .extend_from_slice(&(self.err[i] as f32).to_le_bytes());
-            self.bytes.extend_from_slice(&(i as u32 + 1).to_le_bytes());
-            self.bytes.push(u8::from(v.sent[i]));
-            self.bytes.extend_from_slice(&[0, 0, 0]);
+            row[0..4].copy_from_slice(&(x as f32).to_le_bytes());
+            row[4..8].copy_from_slice(&(y as f32).to_le_bytes());
+            row[8..12].copy_from_slice(&(v.headings[i] as f32).to_le_bytes());
+            row[12..16].copy_from_slice(&(self.err[i] as f32).to_le_bytes());
+            row[16..20].copy_from_slice(&(i as u32 + 1).to_le_bytes());
+            row[20] = u8::from(v.sent[i]);
         }
-        let s = &mut self.json;
-        s.clear();
+        let (mut buf, start) = self.buf();
+        let s = &mut buf;
         s.push_str("{\"timestamp\":");
         stamp(s, ns);
         s.push_str(
@@ -803,14 +885,14 @@ impl RunRecorder<'_, '_> {
         );
         base64::engine::general_purpose::STANDARD.encode_string(&self.bytes, s);
         s.push_str("\"}");
-        self.write(1, ns);
+        self.write(1, ns, (buf, start));
     }
 
     fn metrics(&mut self, v: &StepView<'_>, ns: u64) {
         use std::fmt::Write as _;
         let msgs = v.sent.iter().filter(|s| **s).count();
-        let s = &mut self.json;
-        s.clear();
+        let (mut buf, start) = self.buf();
+        let s = &mut buf;
         let _ = write!(s, "{{\"k\":{},\"t\":", v.k);
         num(s, v.t);
         s.push_str(",\"eta_norm\":");
@@ -820,10 +902,10 @@ impl RunRecorder<'_, '_> {
             ",\"messages\":{msgs},\"outside_theta\":{}}}",
             v.outside_theta
         );
-        self.write(2, ns);
+        self.write(2, ns, (buf, start));
         // Per-agent formation error of the drawn agents.
-        let s = &mut self.json;
-        s.clear();
+        let (mut buf, start) = self.buf();
+        let s = &mut buf;
         let n = self.err.len();
         let max = self.err.iter().copied().fold(0.0, f64::max);
         let mean = self.err.iter().sum::<f64>() / n.max(1) as f64;
@@ -838,25 +920,16 @@ impl RunRecorder<'_, '_> {
             num(s, self.err[i]);
         }
         s.push('}');
-        self.write(3, ns);
+        self.write(3, ns, (buf, start));
     }
 
+    /// The step's trigger events as one message (none without events):
+    /// `{"estimator", "k", "t", "agents": [senders, 1-based]}`.
     fn events(&mut self, v: &StepView<'_>, ns: u64) {
         use std::fmt::Write as _;
         let wanted = self.rec.wanted(self.rec.events);
-        // What all of this step's events share, formatted once.
-        let mut head = String::new();
-        let mut tail = String::new();
-        if wanted {
-            let _ = write!(
-                head,
-                "{{\"estimator\":\"{}\",\"agent\":",
-                self.estimator.name()
-            );
-            let _ = write!(tail, ",\"k\":{},\"t\":", v.k);
-            num(&mut tail, v.t);
-            tail.push('}');
-        }
+        let (mut buf, start) = self.buf();
+        let s = &mut buf;
         for (i, &sent) in v.sent.iter().enumerate() {
             if !sent {
                 continue;
@@ -865,15 +938,31 @@ impl RunRecorder<'_, '_> {
             if !wanted {
                 continue;
             }
-            let s = &mut self.json;
-            s.clear();
-            s.push_str(&head);
-            let _ = write!(s, "{}", i + 1);
-            s.push_str(&tail);
-            let seq = self.rec.events_seq;
-            self.rec.events_seq = seq.wrapping_add(1);
-            self.rec.emit(self.rec.events, seq, ns, s.as_bytes());
+            if s.len() == start {
+                let _ = write!(
+                    s,
+                    "{{\"estimator\":\"{}\",\"k\":{},\"t\":",
+                    self.estimator.name(),
+                    v.k
+                );
+                num(s, v.t);
+                s.push_str(",\"agents\":[");
+            } else {
+                s.push(',');
+            }
+            s.push_str(itoa::Buffer::new().format(i + 1));
         }
+        if s.len() == start {
+            // Nothing to send: the buffer goes back as it was.
+            self.rec.give_back(buf, &mut self.json);
+            return;
+        }
+        s.push_str("]}");
+        let seq = self.rec.events_seq;
+        self.rec.events_seq = seq.wrapping_add(1);
+        let ch = self.rec.events;
+        self.rec
+            .emit_built(ch, (seq, ns), (buf, start), &mut self.json);
     }
 }
 
@@ -966,7 +1055,7 @@ fn open_writer(
 /// per step: its world position and heading), `/agent_<i>/reference`
 /// (`foxglove.PoseInFrame`, once), `/agent_<i>/trigger` (`etfc.AgentStep`, per
 /// step: `sent`, `error_sq` = e'e, `eta_hat_sq` = η̂'η̂, `outside_theta`) and
-/// `/events` (`etfc.TriggerEvent`, one per message it sent), into `file`
+/// `/events` (`etfc.TriggerEvents`, one per message it sent), into `file`
 /// (created at `path` by [`crate::output::create`]).
 pub fn write_agent_recording(
     file: BufWriter<File>,
@@ -990,7 +1079,7 @@ pub fn write_agent_recording(
         .add_schema("etfc.AgentStep", js, AGENT_STEP_SCHEMA.as_bytes())
         .map_err(|e| err(path, e))?;
     let ev_s = w
-        .add_schema("etfc.TriggerEvent", js, EVENT_SCHEMA.as_bytes())
+        .add_schema("etfc.TriggerEvents", js, EVENT_SCHEMA.as_bytes())
         .map_err(|e| err(path, e))?;
     let mut chan = |schema: u16, topic: String| {
         w.add_channel(schema, &topic, "json", &no)
@@ -1042,11 +1131,11 @@ pub fn write_agent_recording(
             s.clear();
             let _ = write!(
                 s,
-                "{{\"estimator\":\"{}\",\"agent\":{agent},\"k\":{k},\"t\":",
+                "{{\"estimator\":\"{}\",\"k\":{k},\"t\":",
                 a.estimator.name()
             );
             num(&mut s, t);
-            s.push('}');
+            let _ = write!(s, ",\"agents\":[{agent}]}}");
             put(&mut w, ev_c, events, ns, &s)?;
             events += 1;
         }
@@ -1090,7 +1179,7 @@ const METRICS_SCHEMA: &str = r##"{"title":"etfc.Metrics","type":"object","proper
 
 const FORMATION_ERROR_SCHEMA: &str = r##"{"title":"etfc.FormationError","type":"object","description":"‖η^i_k‖₂ per drawn agent (a<i>, 1-based), their max and mean over all agents","properties":{"t":{"type":"number"},"max":{"type":["number","null"]},"mean":{"type":["number","null"]}},"additionalProperties":{"type":["number","null"]}}"##;
 
-const EVENT_SCHEMA: &str = r##"{"title":"etfc.TriggerEvent","type":"object","description":"one message κ sent by an agent","properties":{"estimator":{"type":"string"},"agent":{"type":"integer","description":"sender, 1-based"},"k":{"type":"integer","description":"step"},"t":{"type":"number","description":"simulated time [s]"}}}"##;
+const EVENT_SCHEMA: &str = r##"{"title":"etfc.TriggerEvents","type":"object","description":"the messages κ sent at one step (one message per step with events)","properties":{"estimator":{"type":"string"},"k":{"type":"integer","description":"step"},"t":{"type":"number","description":"simulated time [s]"},"agents":{"type":"array","items":{"type":"integer"},"description":"the senders, 1-based, ascending"}}}"##;
 
 const POSE_SCHEMA: &str = concat!(
     r##"{"title":"foxglove.PoseInFrame","type":"object","properties":{"##,

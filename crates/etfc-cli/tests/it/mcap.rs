@@ -115,20 +115,48 @@ fn paper_recording_holds_the_run() {
                 assert_eq!(ax as f32, x);
             }
         }
-        // One event message per sent message, with sender and step.
-        let ev: Vec<&Value> = by_topic["/events"]
+        // One event message per step with events, listing its senders.
+        let ev: Vec<&(u64, Value)> = by_topic["/events"]
             .iter()
-            .map(|(_, v)| v)
-            .filter(|v| v["estimator"] == e)
+            .filter(|(_, v)| v["estimator"] == e)
             .collect();
-        assert_eq!(ev.len() as u64, r["events"].as_u64().unwrap());
+        let metrics_of = |k: usize| &metrics[k].1;
+        let mut per_agent_got = vec![0u64; n];
+        let mut last_k = None;
+        for (t, v) in &ev {
+            let k = v["k"].as_u64().unwrap() as usize;
+            assert!(last_k < Some(k), "{e}: steps ascend, one message each");
+            last_k = Some(k);
+            assert_eq!(*t, (k as f64 * ts * 1e9).round() as u64);
+            let agents: Vec<u64> = v["agents"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|a| a.as_u64().unwrap())
+                .collect();
+            assert!(agents.windows(2).all(|w| w[0] < w[1]), "{agents:?}");
+            assert_eq!(
+                agents.len() as u64,
+                metrics_of(k)["messages"].as_u64().unwrap(),
+                "{e} step {k}"
+            );
+            for a in agents {
+                per_agent_got[a as usize - 1] += 1;
+            }
+        }
+        let steps_with_events = metrics
+            .iter()
+            .filter(|(_, v)| v["messages"].as_u64().unwrap() > 0)
+            .count();
+        assert_eq!(ev.len(), steps_with_events);
         let per_agent = r["events_per_agent"].as_array().unwrap();
         for (i, want) in per_agent.iter().enumerate() {
-            let got = ev
-                .iter()
-                .filter(|v| v["agent"].as_u64() == Some(i as u64 + 1))
-                .count();
-            assert_eq!(got as u64, want.as_u64().unwrap(), "{e} agent {}", i + 1);
+            assert_eq!(
+                per_agent_got[i],
+                want.as_u64().unwrap(),
+                "{e} agent {}",
+                i + 1
+            );
         }
         events_total += ev.len();
     }
@@ -294,7 +322,9 @@ fn an_agent_records_its_own_view() {
     }
     let ev = &by_topic["/events"];
     assert_eq!(ev.len() as u64, report["events"].as_u64().unwrap());
-    assert!(ev.iter().all(|(_, v)| v["agent"] == 2));
+    assert!(ev
+        .iter()
+        .all(|(_, v)| v["agents"] == serde_json::json!([2])));
     assert_eq!(by_topic["/agent_2/reference"].len(), 1);
     // A taken path is refused before the run.
     let o = run(["agent", s(&sc), "--id", "1", "--mcap", s(&f)]);
