@@ -5,6 +5,11 @@
 //! Unknown keys are rejected; every error names the file, the key (with the line
 //! where the TOML parser knows it) and what was expected. Agents, channels and
 //! vertices are 1-based in files, 0-based in the library.
+//!
+//! Size: over 800 lines because every key of the format is checked here, in
+//! one step per section (`parse_model`, `parse_graph`, `parse_design`,
+//! `parse_run`, `set_references`, …), so that all the messages a user can get
+//! are in one file next to the raw types they describe.
 
 use crate::error::{Error, Result};
 use crate::estimator::{CleHeading, EstimatorKind};
@@ -362,13 +367,27 @@ fn rows_f64(ctx: &Ctx<'_>, key: &str, rows: &[Vec<f64>]) -> Result<()> {
     Ok(())
 }
 
+/// Maps a model-construction error to one that names `[agent]`.
+fn agent_error(ctx: &Ctx<'_>, e: Error) -> Error {
+    match e {
+        Error::Model(m) => ctx.err("[agent]", m),
+        other => other,
+    }
+}
+
 fn parse_model(ctx: &Ctx<'_>, a: &RawAgent) -> Result<LpvModel> {
-    let unicycle_keys = [
-        ("mass", a.mass.is_some()),
-        ("inertia", a.inertia.is_some()),
-        ("handle", a.handle.is_some()),
-        ("theta_range", a.theta_range.is_some()),
-    ];
+    match a.model.as_str() {
+        "unicycle" => parse_unicycle(ctx, a),
+        "lpv" => parse_lpv(ctx, a),
+        other => Err(ctx.err(
+            "[agent].model",
+            format!("unknown model `{other}` (expected unicycle or lpv)"),
+        )),
+    }
+}
+
+/// `model = "unicycle"`: the paper's agent with the given (or default) parameters.
+fn parse_unicycle(ctx: &Ctx<'_>, a: &RawAgent) -> Result<LpvModel> {
     let lpv_keys = [
         ("theta_min", a.theta_min.is_some()),
         ("theta_max", a.theta_max.is_some()),
@@ -380,206 +399,260 @@ fn parse_model(ctx: &Ctx<'_>, a: &RawAgent) -> Result<LpvModel> {
         ("scheduling", a.scheduling.is_some()),
         ("frame", a.frame.is_some()),
     ];
-    let wrap = |e: Error| match e {
-        Error::Model(m) => ctx.err("[agent]", m),
-        other => other,
-    };
-    match a.model.as_str() {
-        "unicycle" => {
-            if let Some((k, _)) = lpv_keys.iter().find(|(_, set)| *set) {
-                return Err(ctx.err(
-                    &format!("[agent].{k}"),
-                    "is a key of model = \"lpv\"; the unicycle takes mass, inertia, handle, \
-                     theta_range, ts",
-                ));
-            }
-            let d = UnicycleParams::default();
-            let range = match &a.theta_range {
-                None => d.theta_range,
-                Some(r) if r.len() == 2 => [r[0], r[1]],
-                Some(r) => {
-                    return Err(ctx.err(
-                        "[agent].theta_range",
-                        format!("expected [min, max] (2 numbers), got {} numbers", r.len()),
-                    ))
-                }
-            };
-            if !(range[0] < range[1]) {
-                return Err(ctx.err(
-                    "[agent].theta_range",
-                    format!("min ({}) must be < max ({})", range[0], range[1]),
-                ));
-            }
-            let p = UnicycleParams {
-                mass: a.mass.unwrap_or(d.mass),
-                inertia: a.inertia.unwrap_or(d.inertia),
-                handle: a.handle.unwrap_or(d.handle),
-                theta_range: range,
-                ts: a.ts.unwrap_or(d.ts),
-            };
-            if !(p.ts > 0.0 && p.ts.is_finite()) {
-                return Err(ctx.err("[agent].ts", format!("must be > 0 (got {})", p.ts)));
-            }
-            LpvModel::unicycle(&p).map_err(wrap)
+    if let Some((k, _)) = lpv_keys.iter().find(|(_, set)| *set) {
+        return Err(ctx.err(
+            &format!("[agent].{k}"),
+            "is a key of model = \"lpv\"; the unicycle takes mass, inertia, handle, \
+             theta_range, ts",
+        ));
+    }
+    let d = UnicycleParams::default();
+    let range = match &a.theta_range {
+        None => d.theta_range,
+        Some(r) if r.len() == 2 => [r[0], r[1]],
+        Some(r) => {
+            return Err(ctx.err(
+                "[agent].theta_range",
+                format!("expected [min, max] (2 numbers), got {} numbers", r.len()),
+            ))
         }
-        "lpv" => {
-            if let Some((k, _)) = unicycle_keys.iter().find(|(_, set)| *set) {
-                return Err(ctx.err(
-                    &format!("[agent].{k}"),
-                    "is a key of model = \"unicycle\"; an lpv agent takes ts, theta_min, \
-                     theta_max, form, A, Bu, Bw, Cy, scheduling, frame",
-                ));
-            }
-            let ts =
-                a.ts.ok_or_else(|| ctx.err("[agent].ts", "missing (sampling time [s])"))?;
-            if !(ts > 0.0 && ts.is_finite()) {
-                return Err(ctx.err("[agent].ts", format!("must be > 0 (got {ts})")));
-            }
-            let tmin = a
-                .theta_min
-                .clone()
-                .ok_or_else(|| ctx.err("[agent].theta_min", "missing"))?;
-            let tmax = a
-                .theta_max
-                .clone()
-                .ok_or_else(|| ctx.err("[agent].theta_max", "missing"))?;
-            if tmin.is_empty() {
-                return Err(ctx.err("[agent].theta_min", "needs at least one entry"));
-            }
-            if tmin.len() != tmax.len() {
-                return Err(ctx.err(
-                    "[agent].theta_max",
-                    format!("has {} entries, theta_min has {}", tmax.len(), tmin.len()),
-                ));
-            }
-            for j in 0..tmin.len() {
-                if !(tmin[j] < tmax[j]) {
-                    return Err(ctx.err(
-                        "[agent].theta_min",
-                        format!(
-                            "entry {}: theta_min ({}) must be < theta_max ({})",
-                            j + 1,
-                            tmin[j],
-                            tmax[j]
-                        ),
-                    ));
-                }
-            }
-            if tmin.len() > 8 {
-                return Err(ctx.err(
-                    "[agent].theta_min",
-                    format!(
-                        "{} scheduling variables: at most 8 are supported",
-                        tmin.len()
-                    ),
-                ));
-            }
-            let nth = tmin.len();
-            let affine = match a.form.as_deref() {
-                None | Some("vertex") => false,
-                Some("affine") => true,
-                Some(f) => {
-                    return Err(ctx.err(
-                        "[agent].form",
-                        format!("unknown form `{f}` (expected vertex or affine)"),
-                    ))
-                }
-            };
-            let count = if affine { nth + 1 } else { 1 << nth };
-            let what = if affine {
+    };
+    if !(range[0] < range[1]) {
+        return Err(ctx.err(
+            "[agent].theta_range",
+            format!("min ({}) must be < max ({})", range[0], range[1]),
+        ));
+    }
+    let p = UnicycleParams {
+        mass: a.mass.unwrap_or(d.mass),
+        inertia: a.inertia.unwrap_or(d.inertia),
+        handle: a.handle.unwrap_or(d.handle),
+        theta_range: range,
+        ts: a.ts.unwrap_or(d.ts),
+    };
+    if !(p.ts > 0.0 && p.ts.is_finite()) {
+        return Err(ctx.err("[agent].ts", format!("must be > 0 (got {})", p.ts)));
+    }
+    LpvModel::unicycle(&p).map_err(|e| agent_error(ctx, e))
+}
+
+/// `model = "lpv"`: matrices given per vertex or in affine form.
+fn parse_lpv(ctx: &Ctx<'_>, a: &RawAgent) -> Result<LpvModel> {
+    let unicycle_keys = [
+        ("mass", a.mass.is_some()),
+        ("inertia", a.inertia.is_some()),
+        ("handle", a.handle.is_some()),
+        ("theta_range", a.theta_range.is_some()),
+    ];
+    if let Some((k, _)) = unicycle_keys.iter().find(|(_, set)| *set) {
+        return Err(ctx.err(
+            &format!("[agent].{k}"),
+            "is a key of model = \"unicycle\"; an lpv agent takes ts, theta_min, \
+             theta_max, form, A, Bu, Bw, Cy, scheduling, frame",
+        ));
+    }
+    let ts =
+        a.ts.ok_or_else(|| ctx.err("[agent].ts", "missing (sampling time [s])"))?;
+    if !(ts > 0.0 && ts.is_finite()) {
+        return Err(ctx.err("[agent].ts", format!("must be > 0 (got {ts})")));
+    }
+    let (tmin, tmax) = theta_box(ctx, a)?;
+    let nth = tmin.len();
+    let affine = match a.form.as_deref() {
+        None | Some("vertex") => false,
+        Some("affine") => true,
+        Some(f) => {
+            return Err(ctx.err(
+                "[agent].form",
+                format!("unknown form `{f}` (expected vertex or affine)"),
+            ))
+        }
+    };
+    let terms = LpvTerms { nth, affine };
+    let (am, bum, bwm, cym) = (
+        terms.get(ctx, "A", &a.a)?,
+        terms.get(ctx, "Bu", &a.bu)?,
+        terms.get(ctx, "Bw", &a.bw)?,
+        terms.get(ctx, "Cy", &a.cy)?,
+    );
+    let nx = am[0].nrows();
+    for (l, m) in am.iter().enumerate() {
+        if m.nrows() != m.ncols() || m.nrows() != nx {
+            return Err(ctx.err(
+                "[agent].A",
+                format!(
+                    "matrix {} is {}×{}: A must be square nx × nx (nx = {nx} from the first)",
+                    l + 1,
+                    m.nrows(),
+                    m.ncols()
+                ),
+            ));
+        }
+    }
+    let c_theta = scheduling_matrix(ctx, a, nth, nx)?;
+    let frame = a
+        .frame
+        .as_ref()
+        .map(|f| DVector::from_vec(f.heading_rate.clone()));
+    let terms: Vec<VertexMatrices> = (0..terms.count())
+        .map(|l| VertexMatrices {
+            a: am[l].clone(),
+            bu: bum[l].clone(),
+            bw: bwm[l].clone(),
+            cy: cym[l].clone(),
+        })
+        .collect();
+    let model = if affine {
+        LpvModel::from_affine(ts, tmin, tmax, terms, c_theta, frame)
+    } else {
+        LpvModel::from_vertices(ts, tmin, tmax, terms, c_theta, frame)
+    };
+    model.map_err(|e| agent_error(ctx, e))
+}
+
+/// `theta_min`, `theta_max`: present, as long as each other, min < max, at most 8 entries.
+fn theta_box(ctx: &Ctx<'_>, a: &RawAgent) -> Result<(Vec<f64>, Vec<f64>)> {
+    let tmin = a
+        .theta_min
+        .clone()
+        .ok_or_else(|| ctx.err("[agent].theta_min", "missing"))?;
+    let tmax = a
+        .theta_max
+        .clone()
+        .ok_or_else(|| ctx.err("[agent].theta_max", "missing"))?;
+    if tmin.is_empty() {
+        return Err(ctx.err("[agent].theta_min", "needs at least one entry"));
+    }
+    if tmin.len() != tmax.len() {
+        return Err(ctx.err(
+            "[agent].theta_max",
+            format!("has {} entries, theta_min has {}", tmax.len(), tmin.len()),
+        ));
+    }
+    for j in 0..tmin.len() {
+        if !(tmin[j] < tmax[j]) {
+            return Err(ctx.err(
+                "[agent].theta_min",
+                format!(
+                    "entry {}: theta_min ({}) must be < theta_max ({})",
+                    j + 1,
+                    tmin[j],
+                    tmax[j]
+                ),
+            ));
+        }
+    }
+    if tmin.len() > 8 {
+        return Err(ctx.err(
+            "[agent].theta_min",
+            format!(
+                "{} scheduling variables: at most 8 are supported",
+                tmin.len()
+            ),
+        ));
+    }
+    Ok((tmin, tmax))
+}
+
+/// How many matrices an lpv agent's `A`, `Bu`, `Bw`, `Cy` each take.
+struct LpvTerms {
+    /// nθ, the number of scheduling variables.
+    nth: usize,
+    /// `form = "affine"` (M0 + Σ θ_j M_j) rather than one matrix per vertex.
+    affine: bool,
+}
+
+impl LpvTerms {
+    fn count(&self) -> usize {
+        if self.affine {
+            self.nth + 1
+        } else {
+            1 << self.nth
+        }
+    }
+
+    /// The matrices of `[agent].key`: a list of [`LpvTerms::count`], or one
+    /// matrix that does not depend on θ.
+    fn get(&self, ctx: &Ctx<'_>, key: &str, v: &Option<toml::Value>) -> Result<Vec<DMatrix<f64>>> {
+        let count = self.count();
+        let v = v
+            .as_ref()
+            .ok_or_else(|| ctx.err(&format!("[agent].{key}"), "missing"))?;
+        let (ms, is_list) = parse_matrices(ctx, &format!("[agent].{key}"), v)?;
+        if !is_list {
+            // Independent of θ: the same at every vertex (zero affine terms).
+            let m = ms[0].clone();
+            return Ok((0..count)
+                .map(|l| {
+                    if self.affine && l > 0 {
+                        DMatrix::zeros(m.nrows(), m.ncols())
+                    } else {
+                        m.clone()
+                    }
+                })
+                .collect());
+        }
+        if ms.len() != count {
+            let nth = self.nth;
+            let what = if self.affine {
                 format!("{count} matrices [M0, M1, …] (affine form, nθ = {nth})")
             } else {
                 format!("{count} matrices (one per vertex, nθ = {nth})")
             };
-            let get = |key: &str, v: &Option<toml::Value>| -> Result<Vec<DMatrix<f64>>> {
-                let v = v
-                    .as_ref()
-                    .ok_or_else(|| ctx.err(&format!("[agent].{key}"), "missing"))?;
-                let (ms, is_list) = parse_matrices(ctx, &format!("[agent].{key}"), v)?;
-                if !is_list {
-                    // Independent of θ: the same at every vertex (zero affine terms).
-                    let m = ms[0].clone();
-                    return Ok((0..count)
-                        .map(|l| {
-                            if affine && l > 0 {
-                                DMatrix::zeros(m.nrows(), m.ncols())
-                            } else {
-                                m.clone()
-                            }
-                        })
-                        .collect());
-                }
-                if ms.len() != count {
-                    return Err(ctx.err(
-                        &format!("[agent].{key}"),
-                        format!(
-                            "is a list of {} {}, expected {what} (or one matrix, \
-                             written without the outer list, when it does not depend on θ)",
-                            ms.len(),
-                            if ms.len() == 1 { "matrix" } else { "matrices" }
-                        ),
-                    ));
-                }
-                Ok(ms)
-            };
-            let (am, bum, bwm, cym) = (
-                get("A", &a.a)?,
-                get("Bu", &a.bu)?,
-                get("Bw", &a.bw)?,
-                get("Cy", &a.cy)?,
-            );
-            let nx = am[0].nrows();
-            for (l, m) in am.iter().enumerate() {
-                if m.nrows() != m.ncols() || m.nrows() != nx {
-                    return Err(ctx.err(
-                        "[agent].A",
-                        format!(
-                            "matrix {} is {}×{}: A must be square nx × nx (nx = {nx} from the first)",
-                            l + 1,
-                            m.nrows(),
-                            m.ncols()
-                        ),
-                    ));
-                }
-            }
-            let sched = a
-                .scheduling
-                .clone()
-                .ok_or_else(|| ctx.err("[agent].scheduling", "missing (rows of C_θ, θ = C_θ x)"))?;
-            rows_f64(ctx, "[agent].scheduling", &sched)?;
-            if sched.len() != nth || sched.iter().any(|r| r.len() != nx) {
-                return Err(ctx.err(
-                    "[agent].scheduling",
-                    format!("expected {nth} row(s) of nx = {nx} numbers (C_θ is nθ × nx)"),
-                ));
-            }
-            let c_theta = DMatrix::from_fn(nth, nx, |i, j| sched[i][j]);
-            let frame = a
-                .frame
-                .as_ref()
-                .map(|f| DVector::from_vec(f.heading_rate.clone()));
-            let terms: Vec<VertexMatrices> = (0..count)
-                .map(|l| VertexMatrices {
-                    a: am[l].clone(),
-                    bu: bum[l].clone(),
-                    bw: bwm[l].clone(),
-                    cy: cym[l].clone(),
-                })
-                .collect();
-            if affine {
-                LpvModel::from_affine(ts, tmin, tmax, terms, c_theta, frame).map_err(wrap)
-            } else {
-                LpvModel::from_vertices(ts, tmin, tmax, terms, c_theta, frame).map_err(wrap)
-            }
+            return Err(ctx.err(
+                &format!("[agent].{key}"),
+                format!(
+                    "is a list of {} {}, expected {what} (or one matrix, \
+                     written without the outer list, when it does not depend on θ)",
+                    ms.len(),
+                    if ms.len() == 1 { "matrix" } else { "matrices" }
+                ),
+            ));
         }
-        other => Err(ctx.err(
-            "[agent].model",
-            format!("unknown model `{other}` (expected unicycle or lpv)"),
-        )),
+        Ok(ms)
     }
 }
 
+/// `scheduling`: the nθ × nx matrix C_θ of θ = C_θ x.
+fn scheduling_matrix(ctx: &Ctx<'_>, a: &RawAgent, nth: usize, nx: usize) -> Result<DMatrix<f64>> {
+    let sched = a
+        .scheduling
+        .clone()
+        .ok_or_else(|| ctx.err("[agent].scheduling", "missing (rows of C_θ, θ = C_θ x)"))?;
+    rows_f64(ctx, "[agent].scheduling", &sched)?;
+    if sched.len() != nth || sched.iter().any(|r| r.len() != nx) {
+        return Err(ctx.err(
+            "[agent].scheduling",
+            format!("expected {nth} row(s) of nx = {nx} numbers (C_θ is nθ × nx)"),
+        ));
+    }
+    Ok(DMatrix::from_fn(nth, nx, |i, j| sched[i][j]))
+}
+
 fn parse_graph(ctx: &Ctx<'_>, g: &RawGraph) -> Result<Graph> {
+    let n = check_graph_keys(ctx, g)?;
+    let wrap = |e: Error| match e {
+        Error::Graph(m) => ctx.err("[graph]", m),
+        Error::Limit(m) => Error::Limit(format!("{}: [graph]: {m}", ctx.src)),
+        other => other,
+    };
+    let graph = build_graph(ctx, g, n, wrap)?;
+    let graph = if g.normalized {
+        graph.normalized()
+    } else {
+        graph
+    };
+    match g.weight {
+        Some(w) => graph.scaled(w).map_err(|e| match e {
+            Error::Graph(m) => ctx.err("[graph].weight", m),
+            o => o,
+        }),
+        None => Ok(graph),
+    }
+}
+
+/// The number of agents, and that every key given belongs to the graph's kind.
+fn check_graph_keys(ctx: &Ctx<'_>, g: &RawGraph) -> Result<usize> {
     if g.agents < 2 {
         return Err(ctx.err(
             "[graph].agents",
@@ -589,12 +662,6 @@ fn parse_graph(ctx: &Ctx<'_>, g: &RawGraph) -> Result<Graph> {
     if g.agents > 10_000_000 {
         return Err(ctx.err("[graph].agents", format!("{} agents is too many", g.agents)));
     }
-    let n = g.agents as usize;
-    let wrap = |e: Error| match e {
-        Error::Graph(m) => ctx.err("[graph]", m),
-        Error::Limit(m) => Error::Limit(format!("{}: [graph]: {m}", ctx.src)),
-        other => other,
-    };
     if g.kind != "edges" && (g.edges.is_some() || g.edges_file.is_some() || g.weights.is_some()) {
         return Err(ctx.err(
             if g.edges.is_some() {
@@ -610,16 +677,6 @@ fn parse_graph(ctx: &Ctx<'_>, g: &RawGraph) -> Result<Graph> {
             ),
         ));
     }
-    let need = |v: Option<i64>, key: &str, what: &str| -> Result<usize> {
-        match v {
-            None => Err(ctx.err(
-                &format!("[graph].{key}"),
-                format!("missing for kind = \"{}\" ({what})", g.kind),
-            )),
-            Some(x) if x >= 1 => Ok(x as usize),
-            Some(x) => Err(ctx.err(&format!("[graph].{key}"), format!("must be ≥ 1 (got {x})"))),
-        }
-    };
     let family_keys = [
         ("degree", g.degree.is_some(), &["random-regular"][..]),
         ("k", g.k.is_some(), &["k-nearest"][..]),
@@ -644,17 +701,40 @@ fn parse_graph(ctx: &Ctx<'_>, g: &RawGraph) -> Result<Graph> {
             ));
         }
     }
+    Ok(g.agents as usize)
+}
+
+/// A positive count key that the graph's kind needs.
+fn need_count(ctx: &Ctx<'_>, g: &RawGraph, v: Option<i64>, key: &str, what: &str) -> Result<usize> {
+    match v {
+        None => Err(ctx.err(
+            &format!("[graph].{key}"),
+            format!("missing for kind = \"{}\" ({what})", g.kind),
+        )),
+        Some(x) if x >= 1 => Ok(x as usize),
+        Some(x) => Err(ctx.err(&format!("[graph].{key}"), format!("must be ≥ 1 (got {x})"))),
+    }
+}
+
+/// The graph of `kind`; errors of the graph constructors go through `wrap`,
+/// errors in the keys are returned as they are.
+fn build_graph(
+    ctx: &Ctx<'_>,
+    g: &RawGraph,
+    n: usize,
+    wrap: impl Fn(Error) -> Error,
+) -> Result<Graph> {
     let graph = match g.kind.as_str() {
         "complete" => Graph::complete(n),
         "ring" => Graph::ring(n),
         "path" => Graph::path(n),
         "star" => Graph::star(n),
         "random-regular" => {
-            let d = need(g.degree, "degree", "the degree d of every agent")?;
+            let d = need_count(ctx, g, g.degree, "degree", "the degree d of every agent")?;
             Graph::random_regular(n, d, g.seed.unwrap_or(1))
         }
         "k-nearest" => {
-            let k = need(g.k, "k", "neighbours on each side of the ring")?;
+            let k = need_count(ctx, g, g.k, "k", "neighbours on each side of the ring")?;
             let extra = match g.extra {
                 None => 0,
                 Some(e) if e >= 0 => e as usize,
@@ -665,8 +745,8 @@ fn parse_graph(ctx: &Ctx<'_>, g: &RawGraph) -> Result<Graph> {
             Graph::k_nearest(n, k, extra, g.seed.unwrap_or(1))
         }
         "torus" | "grid" => {
-            let rows = need(g.rows, "rows", "rows of the 2-D lattice")?;
-            let cols = need(g.cols, "cols", "columns of the 2-D lattice")?;
+            let rows = need_count(ctx, g, g.rows, "rows", "rows of the 2-D lattice")?;
+            let cols = need_count(ctx, g, g.cols, "cols", "columns of the 2-D lattice")?;
             if rows.checked_mul(cols) != Some(n) {
                 return Err(ctx.err(
                     "[graph].agents",
@@ -680,83 +760,11 @@ fn parse_graph(ctx: &Ctx<'_>, g: &RawGraph) -> Result<Graph> {
             }
         }
         "edges" if g.edges_file.is_some() => {
-            if g.edges.is_some() || g.weights.is_some() {
-                return Err(ctx.err(
-                    "[graph].edges_file",
-                    "give either edges (and weights) or edges_file, not both",
-                ));
-            }
-            let key = "[graph].edges_file";
-            let a = ctx.array(key, g.edges_file.as_deref().expect("checked"))?;
-            if a.rows > 0 && !(a.cols == 2 || a.cols == 3) {
-                return Err(ctx.err(
-                    key,
-                    format!(
-                        "has {} columns, expected i, j or i, j, weight (agents 1..N)",
-                        a.cols
-                    ),
-                ));
-            }
-            let mut list = Vec::with_capacity(a.rows);
-            for k in 0..a.rows {
-                let r = a.row(k);
-                for &v in &r[..2] {
-                    if !(v.fract() == 0.0 && v >= 1.0 && v <= g.agents as f64) {
-                        return Err(ctx.err(
-                            key,
-                            format!("edge {} names agent {v}; agents are 1..{n}", k + 1),
-                        ));
-                    }
-                }
-                let w = if a.cols == 3 { r[2] } else { 1.0 };
-                list.push((r[0] as usize - 1, r[1] as usize - 1, w));
-            }
-            drop(a);
+            let list = edges_from_file(ctx, g, n)?;
             Graph::from_weighted_edges(n, &list)
         }
         "edges" => {
-            let edges = g.edges.as_ref().ok_or_else(|| {
-                ctx.err(
-                    "[graph].edges",
-                    "missing for kind = \"edges\" (or give edges_file)",
-                )
-            })?;
-            let weights = match &g.weights {
-                Some(w) if w.len() != edges.len() => {
-                    return Err(ctx.err(
-                        "[graph].weights",
-                        format!(
-                            "has {} entries but there are {} edges",
-                            w.len(),
-                            edges.len()
-                        ),
-                    ))
-                }
-                Some(w) => w.clone(),
-                None => vec![1.0; edges.len()],
-            };
-            let mut list = Vec::with_capacity(edges.len());
-            for (k, e) in edges.iter().enumerate() {
-                if e.len() != 2 {
-                    return Err(ctx.err(
-                        "[graph].edges",
-                        format!(
-                            "edge {} has {} entries, expected a pair [i, j]",
-                            k + 1,
-                            e.len()
-                        ),
-                    ));
-                }
-                for &a in e {
-                    if a < 1 || a > g.agents {
-                        return Err(ctx.err(
-                            "[graph].edges",
-                            format!("edge {} names agent {a}; agents are 1..{n}", k + 1),
-                        ));
-                    }
-                }
-                list.push(((e[0] - 1) as usize, (e[1] - 1) as usize, weights[k]));
-            }
+            let list = edges_inline(ctx, g, n)?;
             Graph::from_weighted_edges(n, &list)
         }
         other => {
@@ -765,20 +773,92 @@ fn parse_graph(ctx: &Ctx<'_>, g: &RawGraph) -> Result<Graph> {
                 format!("unknown kind `{other}` (expected complete, ring, path, star, edges, random-regular, k-nearest, torus or grid)"),
             ))
         }
-    }
-    .map_err(wrap)?;
-    let graph = if g.normalized {
-        graph.normalized()
-    } else {
-        graph
     };
-    match g.weight {
-        Some(w) => graph.scaled(w).map_err(|e| match e {
-            Error::Graph(m) => ctx.err("[graph].weight", m),
-            o => o,
-        }),
-        None => Ok(graph),
+    graph.map_err(wrap)
+}
+
+/// `edges_file`: rows `i, j` or `i, j, weight`, agents 1-based; the array is
+/// freed before the graph is built.
+fn edges_from_file(ctx: &Ctx<'_>, g: &RawGraph, n: usize) -> Result<Vec<(usize, usize, f64)>> {
+    if g.edges.is_some() || g.weights.is_some() {
+        return Err(ctx.err(
+            "[graph].edges_file",
+            "give either edges (and weights) or edges_file, not both",
+        ));
     }
+    let key = "[graph].edges_file";
+    let a = ctx.array(key, g.edges_file.as_deref().expect("checked"))?;
+    if a.rows > 0 && !(a.cols == 2 || a.cols == 3) {
+        return Err(ctx.err(
+            key,
+            format!(
+                "has {} columns, expected i, j or i, j, weight (agents 1..N)",
+                a.cols
+            ),
+        ));
+    }
+    let mut list = Vec::with_capacity(a.rows);
+    for k in 0..a.rows {
+        let r = a.row(k);
+        for &v in &r[..2] {
+            if !(v.fract() == 0.0 && v >= 1.0 && v <= g.agents as f64) {
+                return Err(ctx.err(
+                    key,
+                    format!("edge {} names agent {v}; agents are 1..{n}", k + 1),
+                ));
+            }
+        }
+        let w = if a.cols == 3 { r[2] } else { 1.0 };
+        list.push((r[0] as usize - 1, r[1] as usize - 1, w));
+    }
+    Ok(list)
+}
+
+/// `edges` (pairs, 1-based) and their optional `weights`.
+fn edges_inline(ctx: &Ctx<'_>, g: &RawGraph, n: usize) -> Result<Vec<(usize, usize, f64)>> {
+    let edges = g.edges.as_ref().ok_or_else(|| {
+        ctx.err(
+            "[graph].edges",
+            "missing for kind = \"edges\" (or give edges_file)",
+        )
+    })?;
+    let weights = match &g.weights {
+        Some(w) if w.len() != edges.len() => {
+            return Err(ctx.err(
+                "[graph].weights",
+                format!(
+                    "has {} entries but there are {} edges",
+                    w.len(),
+                    edges.len()
+                ),
+            ))
+        }
+        Some(w) => w.clone(),
+        None => vec![1.0; edges.len()],
+    };
+    let mut list = Vec::with_capacity(edges.len());
+    for (k, e) in edges.iter().enumerate() {
+        if e.len() != 2 {
+            return Err(ctx.err(
+                "[graph].edges",
+                format!(
+                    "edge {} has {} entries, expected a pair [i, j]",
+                    k + 1,
+                    e.len()
+                ),
+            ));
+        }
+        for &a in e {
+            if a < 1 || a > g.agents {
+                return Err(ctx.err(
+                    "[graph].edges",
+                    format!("edge {} names agent {a}; agents are 1..{n}", k + 1),
+                ));
+            }
+        }
+        list.push(((e[0] - 1) as usize, (e[1] - 1) as usize, weights[k]));
+    }
+    Ok(list)
 }
 
 fn parse_enum<T: std::str::FromStr>(
@@ -842,244 +922,21 @@ impl Scenario {
     }
 
     /// [`Scenario::from_toml_str`] with array files relative to `base`.
+    /// The sections are read in file order; each step names the keys it checks.
     fn parse(text: &str, src: &str, base: Option<&std::path::Path>) -> Result<Scenario> {
         let ctx = Ctx { src, base };
         let raw: RawScenario = toml::from_str(text).map_err(|e| toml_error(text, src, &e))?;
         let model = parse_model(&ctx, &raw.agent)?;
         let graph = parse_graph(&ctx, &raw.graph)?;
-        let n = graph.n();
-        let d = &raw.design;
-        let objective = parse_enum::<Objective>(
-            &ctx,
-            "[design].objective",
-            &d.objective,
-            "centered, feasibility or min-gamma",
-        )?
-        .unwrap_or_default();
-        let design = Design {
-            sigma: d.sigma,
-            alpha_z: d.alpha_z,
-            beta_z: d.beta_z,
-            objective,
-            decay_rate: d.decay_rate,
-            backoff: d.backoff,
-            margin: d.margin,
-            include_disturbance: d.include_disturbance,
-            stabilize_agreement: d.stabilize_agreement,
-            ..Design::default()
-        };
-        design.validate().map_err(|e| match e {
-            Error::Design { name, message } => ctx.err(&format!("[design].{name}"), message),
-            o => o,
-        })?;
+        let design = parse_design(&ctx, &raw.design)?;
         let s = &raw.simulation;
-        let estimators = match &s.estimators {
-            Some(list) => {
-                if list.is_empty() {
-                    return Err(ctx.err("[simulation].estimators", "the list is empty"));
-                }
-                let mut out = Vec::new();
-                for e in list {
-                    let k: EstimatorKind = e
-                        .parse()
-                        .map_err(|m: String| ctx.err("[simulation].estimators", m))?;
-                    if !out.contains(&k) {
-                        out.push(k);
-                    }
-                }
-                out
-            }
-            None if graph.is_complete() => EstimatorKind::ALL.to_vec(),
-            None => vec![EstimatorKind::Zoh, EstimatorKind::Ole],
-        };
-        if estimators.contains(&EstimatorKind::Cle) && !graph.is_complete() {
-            return Err(ctx.err(
-                "[simulation].estimators",
-                "cle (closed-loop estimation) needs kind = \"complete\": every agent simulates \
-                 the whole network; remove cle or use a complete graph",
-            ));
-        }
-        let trigger = parse_enum::<Named<TriggerMode>>(
-            &ctx,
-            "[simulation].trigger",
-            &s.trigger,
-            "single-pass or fixpoint",
-        )?
-        .map_or(TriggerMode::Fixpoint, |n| n.0);
-        let cle_heading = parse_enum::<Named<CleHeading>>(
-            &ctx,
-            "[simulation].cle_heading",
-            &s.cle_heading,
-            "published or estimate",
-        )?
-        .map_or(CleHeading::Estimate, |n| n.0);
-        let controller = parse_enum::<Named<Scheduling>>(
-            &ctx,
-            "[simulation].controller",
-            &s.controller,
-            "clamp or extrapolate",
-        )?
-        .map_or(Scheduling::Clamp, |n| n.0);
-        if !(s.t_final.is_finite() && s.t_final > 0.0) {
-            return Err(ctx.err(
-                "[simulation].t_final",
-                format!("must be > 0 (got {})", s.t_final),
-            ));
-        }
-        if s.t_final / model.ts > 1e8 {
-            return Err(ctx.err(
-                "[simulation].t_final",
-                format!(
-                    "{} s at Ts = {} s is more than 1e8 steps",
-                    s.t_final, model.ts
-                ),
-            ));
-        }
-        let mut sim = SimConfig::new(n, &model, s.t_final, design.sigma);
-        sim.alpha_z = design.alpha_z;
-        sim.beta_z = design.beta_z;
-        sim.include_disturbance = design.include_disturbance;
-        sim.trigger = trigger;
-        sim.cle_heading = cle_heading;
-        sim.controller = controller;
-        let check_rows =
-            |key: &str, rows: &Vec<Vec<f64>>, width: usize, what: &str| -> Result<()> {
-                rows_f64(&ctx, key, rows)?;
-                if rows.len() != n {
-                    return Err(ctx.err(
-                        key,
-                        format!("has {} rows, expected one per agent (N = {n})", rows.len()),
-                    ));
-                }
-                if let Some((i, r)) = rows.iter().enumerate().find(|(_, r)| r.len() != width) {
-                    return Err(ctx.err(
-                        key,
-                        format!(
-                            "row of agent {} has {} values, expected {what} = {width}",
-                            i + 1,
-                            r.len()
-                        ),
-                    ));
-                }
-                Ok(())
-            };
-        // A file replaces the default rows: free them first, so that the peak
-        // memory is the file's rows, not both.
-        if s.reference_file.is_some() {
-            sim.references = Vec::new();
-        }
-        if s.initial_state_file.is_some() {
-            sim.initial_state = Vec::new();
-        }
-        let reference = ctx.rows_of("[simulation].reference", &s.reference, &s.reference_file)?;
-        if let Some(r) = reference {
-            check_rows("[simulation].reference", &r, model.ny(), "ny")?;
-            sim.references = r;
-        }
-        if let Some(radius) = s.reference_circle {
-            if s.reference.is_some() || s.reference_file.is_some() {
-                return Err(ctx.err(
-                    "[simulation].reference_circle",
-                    "give either reference or reference_circle, not both",
-                ));
-            }
-            if !(radius.is_finite() && radius >= 0.0) {
-                return Err(ctx.err(
-                    "[simulation].reference_circle",
-                    format!("the radius must be finite and ≥ 0 (got {radius})"),
-                ));
-            }
-            if model.ny() < 2 {
-                return Err(ctx.err(
-                    "[simulation].reference_circle",
-                    format!(
-                        "places agents on a circle in the first two outputs, but ny = {}",
-                        model.ny()
-                    ),
-                ));
-            }
-            for (i, row) in sim.references.iter_mut().enumerate() {
-                let a = std::f64::consts::TAU * i as f64 / n as f64;
-                row[0] = radius * a.cos();
-                row[1] = radius * a.sin();
-            }
-        }
-        let initial = ctx.rows_of(
-            "[simulation].initial_state",
-            &s.initial_state,
-            &s.initial_state_file,
-        )?;
-        if let Some(x0) = initial {
-            check_rows("[simulation].initial_state", &x0, model.nx(), "nx")?;
-            sim.initial_state = x0;
-        }
-        if let Some(h) = &s.initial_heading {
-            if h.len() != n || h.iter().any(|v| !v.is_finite()) {
-                return Err(ctx.err(
-                    "[simulation].initial_heading",
-                    format!(
-                        "expected {n} finite numbers (one per agent), got {}",
-                        h.len()
-                    ),
-                ));
-            }
-            sim.initial_heading = h.clone();
-        }
-        for (c, rc) in s.reference_change.iter().enumerate() {
-            let key = format!("[[simulation.reference_change]] {}", c + 1);
-            if !(rc.at.is_finite() && rc.at >= 0.0 && rc.at <= s.t_final) {
-                return Err(ctx.err(
-                    &key,
-                    format!("at = {} lies outside the run [0, {}]", rc.at, s.t_final),
-                ));
-            }
-            check_rows(&format!("{key}.reference"), &rc.reference, model.ny(), "ny")?;
-            sim.reference_changes.push((rc.at, rc.reference.clone()));
-        }
-        for (k, d) in raw.disturbance.iter().enumerate() {
-            let key = format!("[[disturbance]] {}", k + 1);
-            if d.agent < 1 || d.agent > n as i64 {
-                return Err(ctx.err(
-                    &format!("{key}.agent"),
-                    format!("agent {} does not exist (agents are 1..{n})", d.agent),
-                ));
-            }
-            if d.channel < 1 || d.channel > model.nw() as i64 {
-                return Err(ctx.err(
-                    &format!("{key}.channel"),
-                    format!(
-                        "channel {} does not exist (w has channels 1..{})",
-                        d.channel,
-                        model.nw()
-                    ),
-                ));
-            }
-            if !(d.value.is_finite() && d.from.is_finite() && d.to.is_finite()) {
-                return Err(ctx.err(&key, "value, from and to must be finite numbers"));
-            }
-            if d.from > d.to {
-                return Err(ctx.err(
-                    &format!("{key}.from"),
-                    format!("from = {} is after to = {}", d.from, d.to),
-                ));
-            }
-            if d.from < 0.0 || d.to > s.t_final {
-                return Err(ctx.err(
-                    &key,
-                    format!(
-                        "window [{}, {}] lies outside the run [0, {}]",
-                        d.from, d.to, s.t_final
-                    ),
-                ));
-            }
-            sim.disturbances.push(Disturbance {
-                agent: (d.agent - 1) as usize,
-                channel: (d.channel - 1) as usize,
-                value: d.value,
-                from: d.from,
-                to: d.to,
-            });
-        }
+        let estimators = parse_estimators(&ctx, s, &graph)?;
+        let n = graph.n();
+        let mut sim = parse_run(&ctx, s, &model, n, &design)?;
+        set_references(&ctx, s, &model, n, &mut sim)?;
+        set_initial_state(&ctx, s, &model, n, &mut sim)?;
+        set_reference_changes(&ctx, s, &model, n, &mut sim)?;
+        set_disturbances(&ctx, &raw.disturbance, s.t_final, &model, n, &mut sim)?;
         if let Some(f) = raw.faults {
             f.validate().map_err(|e| {
                 let m = e.to_string();
@@ -1103,6 +960,320 @@ impl Scenario {
             estimators,
         })
     }
+}
+
+/// `[design]`, validated.
+fn parse_design(ctx: &Ctx<'_>, d: &RawDesign) -> Result<Design> {
+    let objective = parse_enum::<Objective>(
+        ctx,
+        "[design].objective",
+        &d.objective,
+        "centered, feasibility or min-gamma",
+    )?
+    .unwrap_or_default();
+    let design = Design {
+        sigma: d.sigma,
+        alpha_z: d.alpha_z,
+        beta_z: d.beta_z,
+        objective,
+        decay_rate: d.decay_rate,
+        backoff: d.backoff,
+        margin: d.margin,
+        include_disturbance: d.include_disturbance,
+        stabilize_agreement: d.stabilize_agreement,
+        ..Design::default()
+    };
+    design.validate().map_err(|e| match e {
+        Error::Design { name, message } => ctx.err(&format!("[design].{name}"), message),
+        o => o,
+    })?;
+    Ok(design)
+}
+
+/// `[simulation].estimators` (duplicates dropped), or the default for the graph:
+/// all three on a complete graph, ZOH and OLE otherwise.
+fn parse_estimators(ctx: &Ctx<'_>, s: &RawSimulation, graph: &Graph) -> Result<Vec<EstimatorKind>> {
+    let estimators = match &s.estimators {
+        Some(list) => {
+            if list.is_empty() {
+                return Err(ctx.err("[simulation].estimators", "the list is empty"));
+            }
+            let mut out = Vec::new();
+            for e in list {
+                let k: EstimatorKind = e
+                    .parse()
+                    .map_err(|m: String| ctx.err("[simulation].estimators", m))?;
+                if !out.contains(&k) {
+                    out.push(k);
+                }
+            }
+            out
+        }
+        None if graph.is_complete() => EstimatorKind::ALL.to_vec(),
+        None => vec![EstimatorKind::Zoh, EstimatorKind::Ole],
+    };
+    if estimators.contains(&EstimatorKind::Cle) && !graph.is_complete() {
+        return Err(ctx.err(
+            "[simulation].estimators",
+            "cle (closed-loop estimation) needs kind = \"complete\": every agent simulates \
+             the whole network; remove cle or use a complete graph",
+        ));
+    }
+    Ok(estimators)
+}
+
+/// The run itself: trigger, CLE heading, controller scheduling, `t_final`,
+/// and the design's σ and filter copied into the [`SimConfig`].
+fn parse_run(
+    ctx: &Ctx<'_>,
+    s: &RawSimulation,
+    model: &LpvModel,
+    n: usize,
+    design: &Design,
+) -> Result<SimConfig> {
+    let trigger = parse_enum::<Named<TriggerMode>>(
+        ctx,
+        "[simulation].trigger",
+        &s.trigger,
+        "single-pass or fixpoint",
+    )?
+    .map_or(TriggerMode::Fixpoint, |n| n.0);
+    let cle_heading = parse_enum::<Named<CleHeading>>(
+        ctx,
+        "[simulation].cle_heading",
+        &s.cle_heading,
+        "published or estimate",
+    )?
+    .map_or(CleHeading::Estimate, |n| n.0);
+    let controller = parse_enum::<Named<Scheduling>>(
+        ctx,
+        "[simulation].controller",
+        &s.controller,
+        "clamp or extrapolate",
+    )?
+    .map_or(Scheduling::Clamp, |n| n.0);
+    if !(s.t_final.is_finite() && s.t_final > 0.0) {
+        return Err(ctx.err(
+            "[simulation].t_final",
+            format!("must be > 0 (got {})", s.t_final),
+        ));
+    }
+    if s.t_final / model.ts > 1e8 {
+        return Err(ctx.err(
+            "[simulation].t_final",
+            format!(
+                "{} s at Ts = {} s is more than 1e8 steps",
+                s.t_final, model.ts
+            ),
+        ));
+    }
+    let mut sim = SimConfig::new(n, model, s.t_final, design.sigma);
+    sim.alpha_z = design.alpha_z;
+    sim.beta_z = design.beta_z;
+    sim.include_disturbance = design.include_disturbance;
+    sim.trigger = trigger;
+    sim.cle_heading = cle_heading;
+    sim.controller = controller;
+    Ok(sim)
+}
+
+/// Rows of `key`: finite, one per agent (`n`), each `width` (`what`) long.
+fn check_rows(
+    ctx: &Ctx<'_>,
+    key: &str,
+    rows: &[Vec<f64>],
+    n: usize,
+    width: usize,
+    what: &str,
+) -> Result<()> {
+    rows_f64(ctx, key, rows)?;
+    if rows.len() != n {
+        return Err(ctx.err(
+            key,
+            format!("has {} rows, expected one per agent (N = {n})", rows.len()),
+        ));
+    }
+    if let Some((i, r)) = rows.iter().enumerate().find(|(_, r)| r.len() != width) {
+        return Err(ctx.err(
+            key,
+            format!(
+                "row of agent {} has {} values, expected {what} = {width}",
+                i + 1,
+                r.len()
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// `reference` / `reference_file`, or `reference_circle`.
+fn set_references(
+    ctx: &Ctx<'_>,
+    s: &RawSimulation,
+    model: &LpvModel,
+    n: usize,
+    sim: &mut SimConfig,
+) -> Result<()> {
+    // A file replaces the default rows: free them first, so that the peak
+    // memory is the file's rows, not both.
+    if s.reference_file.is_some() {
+        sim.references = Vec::new();
+    }
+    let reference = ctx.rows_of("[simulation].reference", &s.reference, &s.reference_file)?;
+    if let Some(r) = reference {
+        check_rows(ctx, "[simulation].reference", &r, n, model.ny(), "ny")?;
+        sim.references = r;
+    }
+    if let Some(radius) = s.reference_circle {
+        if s.reference.is_some() || s.reference_file.is_some() {
+            return Err(ctx.err(
+                "[simulation].reference_circle",
+                "give either reference or reference_circle, not both",
+            ));
+        }
+        if !(radius.is_finite() && radius >= 0.0) {
+            return Err(ctx.err(
+                "[simulation].reference_circle",
+                format!("the radius must be finite and ≥ 0 (got {radius})"),
+            ));
+        }
+        if model.ny() < 2 {
+            return Err(ctx.err(
+                "[simulation].reference_circle",
+                format!(
+                    "places agents on a circle in the first two outputs, but ny = {}",
+                    model.ny()
+                ),
+            ));
+        }
+        for (i, row) in sim.references.iter_mut().enumerate() {
+            let a = std::f64::consts::TAU * i as f64 / n as f64;
+            row[0] = radius * a.cos();
+            row[1] = radius * a.sin();
+        }
+    }
+    Ok(())
+}
+
+/// `initial_state` / `initial_state_file` and `initial_heading`.
+fn set_initial_state(
+    ctx: &Ctx<'_>,
+    s: &RawSimulation,
+    model: &LpvModel,
+    n: usize,
+    sim: &mut SimConfig,
+) -> Result<()> {
+    // As for the references: the default rows are freed before a file is read.
+    if s.initial_state_file.is_some() {
+        sim.initial_state = Vec::new();
+    }
+    let initial = ctx.rows_of(
+        "[simulation].initial_state",
+        &s.initial_state,
+        &s.initial_state_file,
+    )?;
+    if let Some(x0) = initial {
+        check_rows(ctx, "[simulation].initial_state", &x0, n, model.nx(), "nx")?;
+        sim.initial_state = x0;
+    }
+    if let Some(h) = &s.initial_heading {
+        if h.len() != n || h.iter().any(|v| !v.is_finite()) {
+            return Err(ctx.err(
+                "[simulation].initial_heading",
+                format!(
+                    "expected {n} finite numbers (one per agent), got {}",
+                    h.len()
+                ),
+            ));
+        }
+        sim.initial_heading = h.clone();
+    }
+    Ok(())
+}
+
+/// `[[simulation.reference_change]]`: new references from time `at` on.
+fn set_reference_changes(
+    ctx: &Ctx<'_>,
+    s: &RawSimulation,
+    model: &LpvModel,
+    n: usize,
+    sim: &mut SimConfig,
+) -> Result<()> {
+    for (c, rc) in s.reference_change.iter().enumerate() {
+        let key = format!("[[simulation.reference_change]] {}", c + 1);
+        if !(rc.at.is_finite() && rc.at >= 0.0 && rc.at <= s.t_final) {
+            return Err(ctx.err(
+                &key,
+                format!("at = {} lies outside the run [0, {}]", rc.at, s.t_final),
+            ));
+        }
+        check_rows(
+            ctx,
+            &format!("{key}.reference"),
+            &rc.reference,
+            n,
+            model.ny(),
+            "ny",
+        )?;
+        sim.reference_changes.push((rc.at, rc.reference.clone()));
+    }
+    Ok(())
+}
+
+/// `[[disturbance]]`: pulses on one agent's channel, 1-based in the file.
+fn set_disturbances(
+    ctx: &Ctx<'_>,
+    list: &[RawDisturbance],
+    t_final: f64,
+    model: &LpvModel,
+    n: usize,
+    sim: &mut SimConfig,
+) -> Result<()> {
+    for (k, d) in list.iter().enumerate() {
+        let key = format!("[[disturbance]] {}", k + 1);
+        if d.agent < 1 || d.agent > n as i64 {
+            return Err(ctx.err(
+                &format!("{key}.agent"),
+                format!("agent {} does not exist (agents are 1..{n})", d.agent),
+            ));
+        }
+        if d.channel < 1 || d.channel > model.nw() as i64 {
+            return Err(ctx.err(
+                &format!("{key}.channel"),
+                format!(
+                    "channel {} does not exist (w has channels 1..{})",
+                    d.channel,
+                    model.nw()
+                ),
+            ));
+        }
+        if !(d.value.is_finite() && d.from.is_finite() && d.to.is_finite()) {
+            return Err(ctx.err(&key, "value, from and to must be finite numbers"));
+        }
+        if d.from > d.to {
+            return Err(ctx.err(
+                &format!("{key}.from"),
+                format!("from = {} is after to = {}", d.from, d.to),
+            ));
+        }
+        if d.from < 0.0 || d.to > t_final {
+            return Err(ctx.err(
+                &key,
+                format!(
+                    "window [{}, {}] lies outside the run [0, {}]",
+                    d.from, d.to, t_final
+                ),
+            ));
+        }
+        sim.disturbances.push(Disturbance {
+            agent: (d.agent - 1) as usize,
+            channel: (d.channel - 1) as usize,
+            value: d.value,
+            from: d.from,
+            to: d.to,
+        });
+    }
+    Ok(())
 }
 
 #[cfg(test)]
