@@ -432,8 +432,6 @@ fn gains_certificate(
     gamma_claimed: f64,
 ) -> Result<GainsCertificate> {
     let npsi = p.npsi;
-    let np = npsi * (npsi + 1) / 2;
-    let ti = np;
     let rows: Vec<Rows> = (0..p.lmis.len())
         .map(|i| closed_loop_rows(p, i, gains))
         .collect();
@@ -447,99 +445,152 @@ fn gains_certificate(
     let first = if backoff > -1.0 { backoff } else { 0.0 };
     let mut backoffs = vec![first];
     backoffs.extend(BACKOFF_SCHEDULE.iter().copied().filter(|&b| b > first));
-    let solve = |p: ConicProblem<'_>| {
-        conic::solve(&p).map_err(|m| Error::Synthesis {
-            failure: crate::synthesis::SynthesisFailure::Solver {
-                stage: crate::synthesis::Stage::Verification,
-                cause: crate::synthesis::SolverCause::ClarabelSetup(m.clone()),
-            },
-            message: m,
-        })
-    };
     let mut best: Option<GainsCertificate> = None;
     let mut failures = Vec::new();
     for (d, bound) in &attempts {
-        let label = match bound {
+        let srows: Vec<Rows> = rows.iter().map(|r| scaled_rows(r, d)).collect();
+        let a = Attempt {
+            p,
+            rows: &rows,
+            d,
+            bound: *bound,
+            blocks: analysis_blocks(p, &srows, None, *bound),
+            srows,
+        };
+        let Some((start, t_min)) = a.min_t(&mut failures)? else {
+            continue;
+        };
+        let schedule = Schedule {
+            backoffs: &backoffs,
+            first,
+            gamma_claimed,
+        };
+        if let Some(c) = a.certify(start, t_min, &schedule, &mut best)? {
+            return Ok(c);
+        }
+    }
+    Ok(best.unwrap_or(GainsCertificate {
+        gamma: f64::NAN,
+        gamma_min: f64::NAN,
+        backoff: f64::NAN,
+        eig: f64::NAN,
+        why: failures.join("; "),
+    }))
+}
+
+/// The back-offs [`gains_certificate`] tries, in order, and the cap: after the
+/// first, never above the claimed γ.
+struct Schedule<'a> {
+    backoffs: &'a [f64],
+    first: f64,
+    gamma_claimed: f64,
+}
+
+/// One coordinate choice of [`gains_certificate`]: state scaling `d` (ones:
+/// unscaled) and the bound on the scaled `P`.
+struct Attempt<'a> {
+    p: &'a LmiProblem,
+    /// The closed-loop rows in the original coordinates (for the recheck).
+    rows: &'a [Rows],
+    d: &'a [f64],
+    bound: Option<f64>,
+    /// The rows scaled by `d`, and the analysis LMI built from them (t free).
+    srows: Vec<Rows>,
+    blocks: Vec<AffineLmi>,
+}
+
+/// A synthesis error of the verification stage, from a Clarabel set-up failure.
+fn verification_solve(p: ConicProblem<'_>) -> Result<conic::ConicOutcome> {
+    conic::solve(&p).map_err(|m| Error::Synthesis {
+        failure: crate::synthesis::SynthesisFailure::Solver {
+            stage: crate::synthesis::Stage::Verification,
+            cause: crate::synthesis::SolverCause::ClarabelSetup(m.clone()),
+        },
+        message: m,
+    })
+}
+
+impl Attempt<'_> {
+    /// `(number of P entries, index of t)`.
+    fn sizes(&self) -> (usize, usize) {
+        let npsi = self.p.npsi;
+        let np = npsi * (npsi + 1) / 2;
+        (np, np)
+    }
+
+    fn label(&self) -> String {
+        match self.bound {
             Some(r) => format!("Gramian-scaled, P̃ ≺ {r:.0e}·I"),
             None => "unscaled".to_string(),
-        };
-        let srows: Vec<Rows> = rows.iter().map(|r| scaled_rows(r, d)).collect();
-        let check = |v: &[f64], t: f64| {
-            let mut pm = p_from(v, npsi);
-            for j in 0..npsi {
-                for i in 0..npsi {
-                    pm[(i, j)] *= d[i] * d[j];
-                }
+        }
+    }
+
+    /// The recheck of the scaled point `v` at `t`, in the original coordinates
+    /// (`P = D P̃ D`).
+    fn check(&self, v: &[f64], t: f64) -> f64 {
+        let (npsi, d) = (self.p.npsi, self.d);
+        let mut pm = p_from(v, npsi);
+        for j in 0..npsi {
+            for i in 0..npsi {
+                pm[(i, j)] *= d[i] * d[j];
             }
-            recheck(p, &rows, &pm, t)
-        };
-        let blocks = analysis_blocks(p, &srows, None, *bound);
-        // min t: the barrier method first (certified gap, strictly feasible
-        // iterate), Clarabel as the fallback.
-        let (mut start, t_min) = match barrier::minimize(&blocks, np + 1, ti, None, BARRIER_TOL) {
-            Ok(b) => (Some(b.x[..np].to_vec()), b.x[ti].max(0.0)),
+        }
+        recheck(self.p, self.rows, &pm, t)
+    }
+
+    /// min t: the barrier method first (certified gap, strictly feasible
+    /// iterate), Clarabel as the fallback. `None` (and a line in `failures`)
+    /// when neither solved it; else the barrier's iterate (if it solved) and t_min.
+    fn min_t(&self, failures: &mut Vec<String>) -> Result<Option<(Option<Vec<f64>>, f64)>> {
+        let (np, ti) = self.sizes();
+        match barrier::minimize(&self.blocks, np + 1, ti, None, BARRIER_TOL) {
+            Ok(b) => Ok(Some((Some(b.x[..np].to_vec()), b.x[ti].max(0.0)))),
             Err(e) => {
-                let out = solve(ConicProblem {
+                let out = verification_solve(ConicProblem {
                     n_vars: np + 1,
-                    blocks: &blocks,
+                    blocks: &self.blocks,
                     margin: 0.0,
                     lower_bounds: vec![],
                     equalities: vec![],
                     objective: ConicObjective::Minimize(ti),
                 })?;
                 if !out.solved {
-                    failures.push(format!("{label}: barrier: {e}; Clarabel: {}", out.status));
-                    continue;
+                    failures.push(format!(
+                        "{}: barrier: {e}; Clarabel: {}",
+                        self.label(),
+                        out.status
+                    ));
+                    return Ok(None);
                 }
-                (None, out.x[ti].max(0.0))
+                Ok(Some((None, out.x[ti].max(0.0))))
             }
-        };
+        }
+    }
+
+    /// The back-offs in turn: the first certified one, else `best` keeps the
+    /// best recheck seen (over all attempts).
+    fn certify(
+        &self,
+        mut start: Option<Vec<f64>>,
+        t_min: f64,
+        s: &Schedule<'_>,
+        best: &mut Option<GainsCertificate>,
+    ) -> Result<Option<GainsCertificate>> {
         let mut t_prev = f64::NEG_INFINITY;
-        for &b in &backoffs {
+        for &b in s.backoffs {
             let mut t_c = t_min * (1.0 + b).powi(2) + 1e-12;
-            let capped =
-                b > first && gamma_claimed.is_finite() && t_c > gamma_claimed * gamma_claimed;
+            let capped = b > s.first
+                && s.gamma_claimed.is_finite()
+                && t_c > s.gamma_claimed * s.gamma_claimed;
             if capped {
-                t_c = gamma_claimed * gamma_claimed;
+                t_c = s.gamma_claimed * s.gamma_claimed;
             }
             if t_c <= t_prev {
                 break;
             }
             t_prev = t_c;
-            let fixed = analysis_blocks(p, &srows, Some(t_c), *bound);
-            // (point, recheck)
-            let mut cands: Vec<(Vec<f64>, f64)> = Vec::new();
-            if let Some(s) = start.take() {
-                let e = check(&s, t_c);
-                cands.push((s, e));
-            }
-            let mm = solve(ConicProblem {
-                n_vars: np + 1,
-                blocks: &blocks,
-                margin: 0.0,
-                lower_bounds: vec![],
-                equalities: vec![(ti, t_c)],
-                objective: ConicObjective::MaxMargin,
-            })?;
-            if mm.solved {
-                let v = mm.x[..np].to_vec();
-                let e = check(&v, t_c);
-                cands.push((v, e));
-            }
-            // The analytic centre at t_c, from the most interior strictly feasible
-            // candidate (Newton needs a start well inside: near the boundary the
-            // Hessian is singular in f64).
-            let from = cands
-                .iter()
-                .filter(|(v, _)| center::strictly_feasible(&fixed, v).is_ok())
-                .max_by(|a, b| a.1.total_cmp(&b.1))
-                .map(|(v, _)| v.clone());
-            if let Some(v0) = from {
-                if let Ok(c) = center::analytic_center(&fixed, &v0, 1e-7, 100) {
-                    let e = check(&c.v, t_c);
-                    cands.push((c.v, e));
-                }
-            }
+            let fixed = analysis_blocks(self.p, &self.srows, Some(t_c), self.bound);
+            let cands = self.candidates(start.take(), t_c, &fixed)?;
             let Some((v, eig)) = cands.into_iter().max_by(|a, b| a.1.total_cmp(&b.1)) else {
                 continue;
             };
@@ -551,24 +602,62 @@ fn gains_certificate(
                 why: String::new(),
             };
             if eig > CERT_TOL {
-                return Ok(c);
+                return Ok(Some(c));
             }
             if best.as_ref().is_none_or(|b| !(b.eig >= eig)) {
-                best = Some(c);
+                *best = Some(c);
             }
             // Strictly feasible at every larger t: the next back-off's start.
             if center::strictly_feasible(&fixed, &v).is_ok() {
                 start = Some(v);
             }
         }
+        Ok(None)
     }
-    Ok(best.unwrap_or(GainsCertificate {
-        gamma: f64::NAN,
-        gamma_min: f64::NAN,
-        backoff: f64::NAN,
-        eig: f64::NAN,
-        why: failures.join("; "),
-    }))
+
+    /// Candidate `P` at `t_c`, each with its recheck: `start`, Clarabel's
+    /// max-margin point, and the analytic centre of `fixed` (the LMI at `t_c`).
+    fn candidates(
+        &self,
+        start: Option<Vec<f64>>,
+        t_c: f64,
+        fixed: &[AffineLmi],
+    ) -> Result<Vec<(Vec<f64>, f64)>> {
+        let (np, ti) = self.sizes();
+        let mut cands: Vec<(Vec<f64>, f64)> = Vec::new();
+        if let Some(s) = start {
+            let e = self.check(&s, t_c);
+            cands.push((s, e));
+        }
+        let mm = verification_solve(ConicProblem {
+            n_vars: np + 1,
+            blocks: &self.blocks,
+            margin: 0.0,
+            lower_bounds: vec![],
+            equalities: vec![(ti, t_c)],
+            objective: ConicObjective::MaxMargin,
+        })?;
+        if mm.solved {
+            let v = mm.x[..np].to_vec();
+            let e = self.check(&v, t_c);
+            cands.push((v, e));
+        }
+        // The analytic centre at t_c, from the most interior strictly feasible
+        // candidate (Newton needs a start well inside: near the boundary the
+        // Hessian is singular in f64).
+        let from = cands
+            .iter()
+            .filter(|(v, _)| center::strictly_feasible(fixed, v).is_ok())
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|(v, _)| v.clone());
+        if let Some(v0) = from {
+            if let Ok(c) = center::analytic_center(fixed, &v0, 1e-7, 100) {
+                let e = self.check(&c.v, t_c);
+                cands.push((c.v, e));
+            }
+        }
+        Ok(cands)
+    }
 }
 
 /// The Laplacian eigenvalues that item 2 visits, and whether they are all the
@@ -618,283 +707,325 @@ pub fn verify(
     gains.validate_for(model)?;
     design.validate()?;
     let (l2, ln) = graph.lambda2_lambda_n()?;
-    let mut items = Vec::new();
-    let problem = |lams: &[f64]| {
-        LmiProblem::new(
-            model,
-            lams,
-            design.sigma,
-            design.alpha_z,
-            design.beta_z,
-            design.include_disturbance,
-            None,
-        )
+    let v = Verifier {
+        model,
+        graph,
+        design,
+        gains,
+        opts,
     };
-    let p = problem(&[l2, ln]);
+    let p = v.problem(&[l2, ln]);
+    let mut items = Vec::new();
 
     // 1. Gains-only certificate.
-    let mut gc = gains_certificate(&p, gains, opts.backoff, gains.gamma)?;
-    // The solvers found no P that passes the recheck: with a synthesis
-    // certificate in the file, P = S⁻¹ at its t is a candidate too (the
-    // synthesis LMI implies the analysis LMI for it; the recheck is the same
-    // independent one, from the gains and P only).
-    let mut from_certificate = false;
-    if !(gc.gamma.is_finite() && gc.eig > CERT_TOL) {
-        if let Some(c) = certificate.filter(|c| c.fits(&p)) {
-            if let Some(pinv) = c.s.clone().try_inverse() {
-                let pm = (&pinv + pinv.transpose()) * 0.5;
-                let rows: Vec<Rows> = (0..p.lmis.len())
-                    .map(|i| closed_loop_rows(&p, i, gains))
-                    .collect();
-                let e = recheck(&p, &rows, &pm, c.t);
-                if e > CERT_TOL {
-                    from_certificate = true;
-                    gc = GainsCertificate {
-                        gamma: c.t.sqrt(),
-                        gamma_min: gc.gamma_min,
-                        backoff: if gc.gamma_min.is_finite() {
-                            c.t.sqrt() / gc.gamma_min - 1.0
-                        } else {
-                            f64::NAN
-                        },
-                        eig: e,
-                        why: gc.why,
-                    };
-                }
-            }
-        }
-    }
-    let (g_cert, g_min, eig) = (gc.gamma, gc.gamma_min, gc.eig);
-    let ok1 = g_cert.is_finite() && eig > CERT_TOL;
-    items.push(Item {
-        name: "gains-only certificate".into(),
-        scope: Scope::EveryLambdaInInterval,
-        passed: ok1,
-        value: g_cert,
-        detail: if g_cert.is_finite() {
-            let raised = gc.backoff > opts.backoff * (1.0 + 1e-6) + 1e-9;
-            format!(
-                "analysis LMI in (P, t) at {} vertex×λ pairs: γ_min = {g_min:.6}, {} γ = \
-                 {g_cert:.6} (back-off {:.1e}{}), smallest Jacobi-scaled eigenvalue {eig:.3e} \
-                 (needs > {CERT_TOL:e})",
-                p.lmis.len(),
-                if ok1 {
-                    "certified"
-                } else {
-                    "no P passes the recheck at any back-off tried (never above the claimed γ); \
-                     best at"
-                },
-                gc.backoff,
-                if from_certificate {
-                    ", with P = S⁻¹ of the file's certificate at its t: the solvers found no P \
-                     that passes the recheck"
-                        .to_string()
-                } else if ok1 && raised {
-                    format!(
-                        ", raised from {:.0e}: no P passed the recheck below",
-                        opts.backoff
-                    )
-                } else {
-                    String::new()
-                },
-            )
-        } else {
-            format!(
-                "no solution of the analysis LMI found ({}): these gains are not certified to \
-                 satisfy the theorem's inequality at any γ",
-                gc.why
-            )
-        },
-    });
+    let (gc, from_certificate) = v.gains_only(&p, certificate)?;
+    let g_cert = gc.gamma;
+    items.push(v.gains_only_item(&p, &gc, from_certificate));
     if let Some(c) = certificate {
-        // The published LMI (r = 1); a decay-rate certificate implies it.
-        let fits = c.fits(&p);
-        let worst = if fits {
-            (0..p.lmis.len())
-                .map(|i| min_eigenvalues(&p.lmi_matrix(i, c, true)).1)
-                .fold(min_eigenvalues(&c.s).1, f64::min)
-        } else {
-            f64::NAN
-        };
-        items.push(Item {
-            name: "synthesis certificate".into(),
-            scope: Scope::EveryLambdaInInterval,
-            passed: fits && worst > CERT_TOL,
-            value: worst,
-            detail: if fits {
-                format!(
-                    "(M4i1) rebuilt from the file's (S, G, K, t): smallest Jacobi-scaled \
-                     eigenvalue {worst:.3e} (needs > {CERT_TOL:e})"
-                )
-            } else {
-                "the file's certificate does not have the sizes of this scenario".into()
-            },
-        });
+        items.push(synthesis_certificate_item(&p, c));
     }
-
     // 2. Spectral radius over the vertices and the λ of `lambdas`.
     let (lams, all_lams) = lambdas(graph)?;
-    let full = problem(&lams);
-    let mut worst = (0.0f64, String::new(), 0.0f64);
-    for i in 0..full.lmis.len() {
-        let rho = spectral_radius(&closed_loop(&full, i, gains));
-        if rho > worst.0 || rho.is_nan() {
-            worst = (
-                if rho.is_nan() { f64::INFINITY } else { rho },
-                full.lmis[i].label(),
-                full.lmis[i].lambda,
-            );
-        }
-    }
-    let rho_scope = if all_lams {
-        Scope::EveryEigenvalue
-    } else {
-        Scope::Sampled
-    };
-    items.push(Item {
-        name: if all_lams {
-            "spectral radius".into()
-        } else {
-            "spectral radius (sampled λ)".into()
-        },
-        scope: rho_scope,
-        passed: worst.0 < 1.0,
-        value: worst.0,
-        detail: format!(
-            "formation-error modes (λ ≠ 0; the ny eigenvalues at 1 of the λ = 0 mode, the \
-             constant average of ζ, are excluded): max over {} vertices (θ frozen) × {}: {:.6} \
-             at {}, λ = {:.6} (needs < 1)",
-            model.n_vertices(),
-            if all_lams {
-                format!("all {} distinct Laplacian eigenvalues λ2 … λN", lams.len())
-            } else {
-                format!(
-                    "{} evenly spaced points of [λ2, λN] (N = {} > {RHO_ALL_LIMIT}: sampled)",
-                    lams.len(),
-                    graph.n()
-                )
-            },
-            worst.0,
-            &worst.1,
-            worst.2
-        ),
-    });
-
+    items.push(v.spectral_radius_item(&lams, all_lams));
     // 3. Certified H∞ norm of the frozen-vertex closed loop, mode by mode.
     let gamma_ref = if gains.gamma.is_finite() {
         gains.gamma
     } else {
         g_cert
     };
-    let hinf_all = all_lams && lams.len() <= HINF_SAMPLES;
-    let hl: Vec<f64> = if lams.len() > HINF_SAMPLES {
-        (0..HINF_SAMPLES)
-            .map(|k| lams[k * (lams.len() - 1) / (HINF_SAMPLES - 1)])
-            .collect()
-    } else {
-        lams.clone()
-    };
-    let hp = problem(&hl);
-    // (bound, vertex, λ): the largest upper bound over the modes, and the
-    // largest lower bound (the norm of the whole set is at least that).
-    let mut hinf: Option<(HinfBound, String, f64)> = None;
-    let mut lower = 0.0f64;
-    for i in 0..hp.lmis.len() {
-        let a = closed_loop(&hp, i, gains);
-        let b = hinf_norm(
-            &a,
-            &hp.lmis[i].b_f,
-            &hp.lmis[i].c_z,
-            opts.hinf_grid,
-            opts.hinf_tol,
-        );
-        lower = lower.max(b.lower);
-        let larger = match &hinf {
-            None => true,
-            Some((h, _, _)) => !(b.upper <= h.upper),
+    items.push(v.hinf_item(&lams, all_lams, gamma_ref));
+    // 4. ℓ2 bound in simulation (frameless, homogeneous scheduling, fixpoint trigger).
+    items.push(v.l2_item(gamma_ref));
+
+    let passed = items.iter().all(|i| i.passed);
+    Ok(VerifyReport {
+        gamma_claimed: gains.gamma,
+        gamma_certified: g_cert,
+        items,
+        passed,
+    })
+}
+
+/// What [`verify`] checks, with one method per item.
+struct Verifier<'a> {
+    model: &'a LpvModel,
+    graph: &'a Graph,
+    design: &'a Design,
+    gains: &'a Gains,
+    opts: &'a VerifyOptions,
+}
+
+impl Verifier<'_> {
+    /// The analysis problem at the Laplacian eigenvalues `lams`.
+    fn problem(&self, lams: &[f64]) -> LmiProblem {
+        let d = self.design;
+        LmiProblem::new(
+            self.model,
+            lams,
+            d.sigma,
+            d.alpha_z,
+            d.beta_z,
+            d.include_disturbance,
+            None,
+        )
+    }
+
+    /// Item 1's certificate, and whether it came from the file's synthesis
+    /// certificate. When the solvers found no P that passes the recheck and the
+    /// file carries a synthesis certificate, P = S⁻¹ at its t is a candidate too
+    /// (the synthesis LMI implies the analysis LMI for it; the recheck is the same
+    /// independent one, from the gains and P only).
+    fn gains_only(
+        &self,
+        p: &LmiProblem,
+        certificate: Option<&Certificate>,
+    ) -> Result<(GainsCertificate, bool)> {
+        let gc = gains_certificate(p, self.gains, self.opts.backoff, self.gains.gamma)?;
+        if gc.gamma.is_finite() && gc.eig > CERT_TOL {
+            return Ok((gc, false));
+        }
+        let Some(c) = certificate.filter(|c| c.fits(p)) else {
+            return Ok((gc, false));
         };
-        if larger {
-            hinf = Some((b, hp.lmis[i].label(), hp.lmis[i].lambda));
+        let Some(pinv) = c.s.clone().try_inverse() else {
+            return Ok((gc, false));
+        };
+        let pm = (&pinv + pinv.transpose()) * 0.5;
+        let rows: Vec<Rows> = (0..p.lmis.len())
+            .map(|i| closed_loop_rows(p, i, self.gains))
+            .collect();
+        let e = recheck(p, &rows, &pm, c.t);
+        if !(e > CERT_TOL) {
+            return Ok((gc, false));
+        }
+        let from_file = GainsCertificate {
+            gamma: c.t.sqrt(),
+            gamma_min: gc.gamma_min,
+            backoff: if gc.gamma_min.is_finite() {
+                c.t.sqrt() / gc.gamma_min - 1.0
+            } else {
+                f64::NAN
+            },
+            eig: e,
+            why: gc.why,
+        };
+        Ok((from_file, true))
+    }
+
+    /// Item 1 as a report item.
+    fn gains_only_item(
+        &self,
+        p: &LmiProblem,
+        gc: &GainsCertificate,
+        from_certificate: bool,
+    ) -> Item {
+        let opts = self.opts;
+        let (g_cert, g_min, eig) = (gc.gamma, gc.gamma_min, gc.eig);
+        let ok1 = g_cert.is_finite() && eig > CERT_TOL;
+        Item {
+            name: "gains-only certificate".into(),
+            scope: Scope::EveryLambdaInInterval,
+            passed: ok1,
+            value: g_cert,
+            detail: if g_cert.is_finite() {
+                let raised = gc.backoff > opts.backoff * (1.0 + 1e-6) + 1e-9;
+                format!(
+                    "analysis LMI in (P, t) at {} vertex×λ pairs: γ_min = {g_min:.6}, {} γ = \
+                     {g_cert:.6} (back-off {:.1e}{}), smallest Jacobi-scaled eigenvalue {eig:.3e} \
+                     (needs > {CERT_TOL:e})",
+                    p.lmis.len(),
+                    if ok1 {
+                        "certified"
+                    } else {
+                        "no P passes the recheck at any back-off tried (never above the claimed γ); \
+                         best at"
+                    },
+                    gc.backoff,
+                    if from_certificate {
+                        ", with P = S⁻¹ of the file's certificate at its t: the solvers found no P \
+                         that passes the recheck"
+                            .to_string()
+                    } else if ok1 && raised {
+                        format!(
+                            ", raised from {:.0e}: no P passed the recheck below",
+                            opts.backoff
+                        )
+                    } else {
+                        String::new()
+                    },
+                )
+            } else {
+                format!(
+                    "no solution of the analysis LMI found ({}): these gains are not certified to \
+                     satisfy the theorem's inequality at any γ",
+                    gc.why
+                )
+            },
         }
     }
-    let (hb, hv, hlam) = hinf.unwrap_or((
-        HinfBound {
-            lower: f64::NAN,
-            upper: f64::INFINITY,
-            omega: f64::NAN,
-            tests: 0,
-        },
-        "vertex 0".to_string(),
-        f64::NAN,
-    ));
-    let upper = hb.upper;
-    let width = if lower > 0.0 {
-        upper / lower - 1.0
-    } else {
-        f64::INFINITY
-    };
-    items.push(Item {
-        name: if hinf_all {
-            "H-infinity norm".into()
-        } else {
-            "H-infinity norm (sampled λ)".into()
-        },
-        scope: if hinf_all {
-            Scope::EveryEigenvalue
-        } else {
-            Scope::Sampled
-        },
-        passed: upper <= gamma_ref * (1.0 + 1e-9),
-        value: upper,
-        detail: if upper.is_finite() {
-            format!(
-                "‖T_zf‖∞ of the frozen-vertex closed loop (e = 0) over {} modes: certified in \
-                 [{lower:.12}, {upper:.12}] (relative width {width:.1e}; lower = σ_max at \
-                 ω = {:.6} rad/sample, upper by the Hamiltonian eigenvalue test), largest at \
-                 {hv}, λ = {hlam:.6}{}; needs upper ≤ γ = {gamma_ref:.6}",
-                if hinf_all {
-                    format!("{} vertices × all {} λ", model.n_vertices(), hl.len())
+
+    /// Item 2: the largest spectral radius over the vertices (θ frozen) and `lams`.
+    fn spectral_radius_item(&self, lams: &[f64], all_lams: bool) -> Item {
+        let full = self.problem(lams);
+        let mut worst = (0.0f64, String::new(), 0.0f64);
+        for i in 0..full.lmis.len() {
+            let rho = spectral_radius(&closed_loop(&full, i, self.gains));
+            if rho > worst.0 || rho.is_nan() {
+                worst = (
+                    if rho.is_nan() { f64::INFINITY } else { rho },
+                    full.lmis[i].label(),
+                    full.lmis[i].lambda,
+                );
+            }
+        }
+        Item {
+            name: if all_lams {
+                "spectral radius".into()
+            } else {
+                "spectral radius (sampled λ)".into()
+            },
+            scope: if all_lams {
+                Scope::EveryEigenvalue
+            } else {
+                Scope::Sampled
+            },
+            passed: worst.0 < 1.0,
+            value: worst.0,
+            detail: format!(
+                "formation-error modes (λ ≠ 0; the ny eigenvalues at 1 of the λ = 0 mode, the \
+                 constant average of ζ, are excluded): max over {} vertices (θ frozen) × {}: {:.6} \
+                 at {}, λ = {:.6} (needs < 1)",
+                self.model.n_vertices(),
+                if all_lams {
+                    format!("all {} distinct Laplacian eigenvalues λ2 … λN", lams.len())
                 } else {
                     format!(
-                        "{} vertices × {} of the {} λ (sampled)",
-                        model.n_vertices(),
-                        hl.len(),
-                        lams.len()
+                        "{} evenly spaced points of [λ2, λN] (N = {} > {RHO_ALL_LIMIT}: sampled)",
+                        lams.len(),
+                        self.graph.n()
                     )
                 },
-                hb.omega,
-                if hb.lower < lower {
-                    format!(" (whose own lower bound is {:.12})", hb.lower)
-                } else {
-                    String::new()
-                }
-            )
-        } else {
-            format!(
-                "no finite upper bound at {hv}, λ = {hlam:.6}{}: the closed loop is not \
-                 Schur there or the eigenvalue test stayed inconclusive; largest lower bound \
-                 {lower:.6}; needs ≤ γ = {gamma_ref:.6}",
-                if hinf_all { "" } else { " (sampled λ)" }
-            )
-        },
-    });
+                worst.0,
+                &worst.1,
+                worst.2
+            ),
+        }
+    }
 
-    // 4. ℓ2 bound in simulation (frameless, homogeneous scheduling, fixpoint trigger).
-    let mut frameless = model.clone();
-    frameless.heading_rate = None;
-    let n = graph.n();
-    let (ny, nw, nt) = (model.ny(), model.nw(), model.ntheta());
-    let kk = opts.l2_steps.max(10);
-    let mut rng = Rng::new(opts.seed);
-    let mut worst_ratio: f64 = 0.0;
-    let mut runs = 0;
-    let estimators: Vec<EstimatorKind> = if graph.is_complete() {
-        EstimatorKind::ALL.to_vec()
-    } else {
-        vec![EstimatorKind::Zoh, EstimatorKind::Ole]
-    };
-    let mut failure = None;
-    for run in 0..opts.l2_runs {
+    /// The certified H∞ bounds at (at most [`HINF_SAMPLES`] of) `lams`: the
+    /// bound with the largest upper end, its vertex and λ, and the largest
+    /// lower bound (the norm of the whole set is at least that).
+    fn hinf_bounds(&self, hl: &[f64]) -> (HinfBound, String, f64, f64) {
+        let hp = self.problem(hl);
+        let mut hinf: Option<(HinfBound, String, f64)> = None;
+        let mut lower = 0.0f64;
+        for i in 0..hp.lmis.len() {
+            let a = closed_loop(&hp, i, self.gains);
+            let b = hinf_norm(
+                &a,
+                &hp.lmis[i].b_f,
+                &hp.lmis[i].c_z,
+                self.opts.hinf_grid,
+                self.opts.hinf_tol,
+            );
+            lower = lower.max(b.lower);
+            let larger = match &hinf {
+                None => true,
+                Some((h, _, _)) => !(b.upper <= h.upper),
+            };
+            if larger {
+                hinf = Some((b, hp.lmis[i].label(), hp.lmis[i].lambda));
+            }
+        }
+        let (hb, hv, hlam) = hinf.unwrap_or((
+            HinfBound {
+                lower: f64::NAN,
+                upper: f64::INFINITY,
+                omega: f64::NAN,
+                tests: 0,
+            },
+            "vertex 0".to_string(),
+            f64::NAN,
+        ));
+        (hb, hv, hlam, lower)
+    }
+
+    /// Item 3: the certified H∞ norm, compared with `gamma_ref` by its upper end.
+    fn hinf_item(&self, lams: &[f64], all_lams: bool, gamma_ref: f64) -> Item {
+        let hinf_all = all_lams && lams.len() <= HINF_SAMPLES;
+        let hl: Vec<f64> = if lams.len() > HINF_SAMPLES {
+            (0..HINF_SAMPLES)
+                .map(|k| lams[k * (lams.len() - 1) / (HINF_SAMPLES - 1)])
+                .collect()
+        } else {
+            lams.to_vec()
+        };
+        let (hb, hv, hlam, lower) = self.hinf_bounds(&hl);
+        let upper = hb.upper;
+        let width = if lower > 0.0 {
+            upper / lower - 1.0
+        } else {
+            f64::INFINITY
+        };
+        Item {
+            name: if hinf_all {
+                "H-infinity norm".into()
+            } else {
+                "H-infinity norm (sampled λ)".into()
+            },
+            scope: if hinf_all {
+                Scope::EveryEigenvalue
+            } else {
+                Scope::Sampled
+            },
+            passed: upper <= gamma_ref * (1.0 + 1e-9),
+            value: upper,
+            detail: if upper.is_finite() {
+                format!(
+                    "‖T_zf‖∞ of the frozen-vertex closed loop (e = 0) over {} modes: certified in \
+                     [{lower:.12}, {upper:.12}] (relative width {width:.1e}; lower = σ_max at \
+                     ω = {:.6} rad/sample, upper by the Hamiltonian eigenvalue test), largest at \
+                     {hv}, λ = {hlam:.6}{}; needs upper ≤ γ = {gamma_ref:.6}",
+                    if hinf_all {
+                        format!("{} vertices × all {} λ", self.model.n_vertices(), hl.len())
+                    } else {
+                        format!(
+                            "{} vertices × {} of the {} λ (sampled)",
+                            self.model.n_vertices(),
+                            hl.len(),
+                            lams.len()
+                        )
+                    },
+                    hb.omega,
+                    if hb.lower < lower {
+                        format!(" (whose own lower bound is {:.12})", hb.lower)
+                    } else {
+                        String::new()
+                    }
+                )
+            } else {
+                format!(
+                    "no finite upper bound at {hv}, λ = {hlam:.6}{}: the closed loop is not \
+                     Schur there or the eigenvalue test stayed inconclusive; largest lower bound \
+                     {lower:.6}; needs ≤ γ = {gamma_ref:.6}",
+                    if hinf_all { "" } else { " (sampled λ)" }
+                )
+            },
+        }
+    }
+
+    /// Run `run` of item 4 (`kk` steps, the frameless agent): seeded `r` (and
+    /// `w`) on the first half, one θ random walk for all agents.
+    fn l2_run_config(
+        &self,
+        frameless: &LpvModel,
+        rng: &mut Rng,
+        run: usize,
+        kk: usize,
+    ) -> SimConfig {
+        let (model, design) = (self.model, self.design);
+        let n = self.graph.n();
+        let (ny, nw, nt) = (model.ny(), model.nw(), model.ntheta());
         let mut sym = || 2.0 * rng.unit_f64() - 1.0;
         let mut r = vec![0.0; kk * n * ny];
         let mut w = vec![0.0; kk * n * nw];
@@ -920,7 +1051,7 @@ pub fn verify(
                 theta[k * nt + j] = th[j];
             }
         }
-        let mut cfg = SimConfig::new(n, &frameless, (kk - 1) as f64 * model.ts, design.sigma);
+        let mut cfg = SimConfig::new(n, frameless, (kk - 1) as f64 * model.ts, design.sigma);
         cfg.alpha_z = design.alpha_z;
         cfg.beta_z = design.beta_z;
         cfg.include_disturbance = design.include_disturbance;
@@ -934,40 +1065,80 @@ pub fn verify(
         if cfg.steps(model.ts) != kk {
             cfg.t_final = (kk as f64 - 0.5) * model.ts;
         }
-        let e = estimators[run % estimators.len()];
-        match simulate(&frameless, graph, gains, &cfg, e, &mut ()) {
-            Ok(m) => {
-                runs += 1;
-                worst_ratio = worst_ratio.max(m.l2_ratio);
-            }
-            Err(err) => {
-                failure = Some(err.to_string());
-                worst_ratio = f64::INFINITY;
-                break;
+        cfg
+    }
+
+    /// Item 4: the worst ‖z‖/‖f‖ over the seeded runs, compared with `gamma_ref`.
+    fn l2_item(&self, gamma_ref: f64) -> Item {
+        let opts = self.opts;
+        let mut frameless = self.model.clone();
+        frameless.heading_rate = None;
+        let kk = opts.l2_steps.max(10);
+        let mut rng = Rng::new(opts.seed);
+        let mut worst_ratio: f64 = 0.0;
+        let mut runs = 0;
+        let estimators: Vec<EstimatorKind> = if self.graph.is_complete() {
+            EstimatorKind::ALL.to_vec()
+        } else {
+            vec![EstimatorKind::Zoh, EstimatorKind::Ole]
+        };
+        let mut failure = None;
+        for run in 0..opts.l2_runs {
+            let cfg = self.l2_run_config(&frameless, &mut rng, run, kk);
+            let e = estimators[run % estimators.len()];
+            match simulate(&frameless, self.graph, self.gains, &cfg, e, &mut ()) {
+                Ok(m) => {
+                    runs += 1;
+                    worst_ratio = worst_ratio.max(m.l2_ratio);
+                }
+                Err(err) => {
+                    failure = Some(err.to_string());
+                    worst_ratio = f64::INFINITY;
+                    break;
+                }
             }
         }
+        Item {
+            name: "l2 bound in simulation".into(),
+            scope: Scope::SampledSignals,
+            passed: worst_ratio <= gamma_ref * (1.0 + 1e-9),
+            value: worst_ratio,
+            detail: match failure {
+                Some(f) => format!("a run failed: {f}"),
+                None => format!(
+                    "{runs} seeded runs (seed {}), {kk} steps, frameless agents, one θ sequence for \
+                     all agents, fixpoint trigger: worst ‖z‖/‖f‖ = {worst_ratio:.6}; needs ≤ γ = \
+                     {gamma_ref:.6}",
+                    opts.seed
+                ),
+            },
+        }
     }
-    items.push(Item {
-        name: "l2 bound in simulation".into(),
-        scope: Scope::SampledSignals,
-        passed: worst_ratio <= gamma_ref * (1.0 + 1e-9),
-        value: worst_ratio,
-        detail: match failure {
-            Some(f) => format!("a run failed: {f}"),
-            None => format!(
-                "{runs} seeded runs (seed {}), {kk} steps, frameless agents, one θ sequence for \
-                 all agents, fixpoint trigger: worst ‖z‖/‖f‖ = {worst_ratio:.6}; needs ≤ γ = \
-                 {gamma_ref:.6}",
-                opts.seed
-            ),
-        },
-    });
+}
 
-    let passed = items.iter().all(|i| i.passed);
-    Ok(VerifyReport {
-        gamma_claimed: gains.gamma,
-        gamma_certified: g_cert,
-        items,
-        passed,
-    })
+/// The file's synthesis certificate rebuilt: the published LMI (r = 1); a
+/// decay-rate certificate implies it.
+fn synthesis_certificate_item(p: &LmiProblem, c: &Certificate) -> Item {
+    let fits = c.fits(p);
+    let worst = if fits {
+        (0..p.lmis.len())
+            .map(|i| min_eigenvalues(&p.lmi_matrix(i, c, true)).1)
+            .fold(min_eigenvalues(&c.s).1, f64::min)
+    } else {
+        f64::NAN
+    };
+    Item {
+        name: "synthesis certificate".into(),
+        scope: Scope::EveryLambdaInInterval,
+        passed: fits && worst > CERT_TOL,
+        value: worst,
+        detail: if fits {
+            format!(
+                "(M4i1) rebuilt from the file's (S, G, K, t): smallest Jacobi-scaled \
+                 eigenvalue {worst:.3e} (needs > {CERT_TOL:e})"
+            )
+        } else {
+            "the file's certificate does not have the sizes of this scenario".into()
+        },
+    }
 }
