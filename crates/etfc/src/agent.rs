@@ -55,7 +55,7 @@ pub struct Message {
 pub enum Reject {
     /// The sender is not a neighbour of the receiver.
     #[error("agent {sender} is not a neighbour of agent {receiver}")]
-    NotNeighbour {
+    NotNeighbor {
         /// Sender (1-based).
         sender: usize,
         /// Receiver (1-based).
@@ -144,14 +144,11 @@ pub struct Agent<'a> {
     r: Vec<f64>,
     // Estimates of the known agents.
     p_hat: Vec<f64>,
-    p_til: Vec<f64>,
     x_hat: Vec<f64>,
-    x_til: Vec<f64>,
     phi_hat: Vec<f64>,
-    phi_til: Vec<f64>,
     zeta_hat: Vec<f64>,
-    zeta_til: Vec<f64>,
-    trig_til: Vec<(f64, f64)>,
+    /// The predictions `·̃` of the known agents for the current step.
+    til: Predicted,
     got: Vec<bool>,
     got_trig: Vec<(f64, f64)>,
     /// Rows of `Σ_j L_ij (r^j − p̂^j)` (world frame): all known (CLE) or own only.
@@ -286,14 +283,16 @@ impl<'a> Agent<'a> {
             next_change: 0,
             r: gather(&cfg.references),
             p_hat: p_til.clone(),
-            p_til,
             x_hat: x_known.clone(),
-            x_til: x_known,
             phi_hat: phi_known.clone(),
-            phi_til: phi_known,
             zeta_hat: vec![0.0; m * ny],
-            zeta_til: vec![0.0; m * ny],
-            trig_til,
+            til: Predicted {
+                p: p_til,
+                x: x_known,
+                phi: phi_known,
+                zeta: vec![0.0; m * ny],
+                trig: trig_til,
+            },
             got: vec![false; m],
             got_trig: vec![(1.0, 0.0); m],
             lap_hat: vec![0.0; if all_rows { m * ny } else { ny }],
@@ -358,7 +357,7 @@ impl<'a> Agent<'a> {
     /// same estimator, payload size. Invalid messages must be dropped.
     pub fn check(&self, m: &Message) -> std::result::Result<(), Reject> {
         if m.sender >= self.pos.len() || m.sender == self.id || self.pos[m.sender] == usize::MAX {
-            return Err(Reject::NotNeighbour {
+            return Err(Reject::NotNeighbor {
                 sender: m.sender + 1,
                 receiver: self.id + 1,
             });
@@ -431,9 +430,9 @@ impl<'a> Agent<'a> {
         }
         // The trigger test on the predictions, η̃ = L(r − p̃).
         for q in 0..self.v.len() {
-            self.v[q] = self.r[q] - self.p_til[q];
+            self.v[q] = self.r[q] - self.til.p[q];
         }
-        self.p_hat.copy_from_slice(&self.p_til);
+        self.p_hat.copy_from_slice(&self.til.p);
         if self.all_rows {
             self.lap.apply(&self.v, &mut self.lap_hat);
         } else {
@@ -452,7 +451,7 @@ impl<'a> Agent<'a> {
         self.got.fill(false);
         let me = self.me;
         self.sent = violated(
-            err2(&self.p_til[me * ny..(me + 1) * ny], &self.p),
+            err2(&self.til.p[me * ny..(me + 1) * ny], &self.p),
             sq(self.own_lap()),
             self.cfg.sigma,
         );
@@ -543,10 +542,10 @@ impl<'a> Agent<'a> {
                     self.zeta_hat[q * ny..(q + 1) * ny].copy_from_slice(&self.zeta);
                 } else if !self.got[q] || q == me {
                     self.x_hat[q * nx..(q + 1) * nx]
-                        .copy_from_slice(&self.x_til[q * nx..(q + 1) * nx]);
-                    self.phi_hat[q] = self.phi_til[q];
+                        .copy_from_slice(&self.til.x[q * nx..(q + 1) * nx]);
+                    self.phi_hat[q] = self.til.phi[q];
                     self.zeta_hat[q * ny..(q + 1) * ny]
-                        .copy_from_slice(&self.zeta_til[q * ny..(q + 1) * ny]);
+                        .copy_from_slice(&self.til.zeta[q * ny..(q + 1) * ny]);
                 }
             }
         }
@@ -564,7 +563,7 @@ impl<'a> Agent<'a> {
         };
         // Predictions for k + 1 from the estimates of step k.
         match self.estimator {
-            EstimatorKind::Zoh => self.p_til.copy_from_slice(&self.p_hat),
+            EstimatorKind::Zoh => self.til.p.copy_from_slice(&self.p_hat),
             EstimatorKind::Ole | EstimatorKind::Cle => {
                 let cle = self.estimator == EstimatorKind::Cle;
                 for q in 0..self.known.len() {
@@ -582,13 +581,7 @@ impl<'a> Agent<'a> {
                         sent_trig,
                         k: self.step as usize,
                     };
-                    let out = PredictOutput {
-                        x_til: &mut self.x_til[q * nx..(q + 1) * nx],
-                        zeta_til: &mut self.zeta_til[q * ny..(q + 1) * ny],
-                        phi_til: &mut self.phi_til[q],
-                        trig_til: &mut self.trig_til[q],
-                        p_til: &mut self.p_til[q * ny..(q + 1) * ny],
-                    };
+                    let out = self.til.slot(q, nx, ny);
                     self.ev.predict(
                         cle,
                         self.cfg.cle_heading,
@@ -687,23 +680,17 @@ impl<'a> Agent<'a> {
         let mut zeta = vec![0.0; ny];
         let lap = vec![0.0; ny];
         for _ in 0..age {
-            x.copy_from_slice(&self.x_til[q * nx..(q + 1) * nx]);
-            zeta.copy_from_slice(&self.zeta_til[q * ny..(q + 1) * ny]);
+            x.copy_from_slice(&self.til.x[q * nx..(q + 1) * nx]);
+            zeta.copy_from_slice(&self.til.zeta[q * ny..(q + 1) * ny]);
             let inp = PredictInput {
                 x_hat: &x,
                 zeta_hat: &zeta,
-                phi_hat: self.phi_til[q],
+                phi_hat: self.til.phi[q],
                 lap_hat: &lap,
                 sent_trig: None,
                 k: self.step as usize,
             };
-            let out = PredictOutput {
-                x_til: &mut self.x_til[q * nx..(q + 1) * nx],
-                zeta_til: &mut self.zeta_til[q * ny..(q + 1) * ny],
-                phi_til: &mut self.phi_til[q],
-                trig_til: &mut self.trig_til[q],
-                p_til: &mut self.p_til[q * ny..(q + 1) * ny],
-            };
+            let out = self.til.slot(q, nx, ny);
             self.ev.predict(
                 false,
                 self.cfg.cle_heading,
@@ -723,7 +710,7 @@ impl<'a> Agent<'a> {
         let nt = self.ev.ntheta();
         if self.estimator == EstimatorKind::Zoh {
             let dst = if prediction {
-                &mut self.p_til
+                &mut self.til.p
             } else {
                 &mut self.p_hat
             };
@@ -757,12 +744,12 @@ impl<'a> Agent<'a> {
             &mut p,
         );
         let (xs, ph, zs, ps) = if prediction {
-            self.trig_til[q] = tr;
+            self.til.trig[q] = tr;
             (
-                &mut self.x_til,
-                &mut self.phi_til,
-                &mut self.zeta_til,
-                &mut self.p_til,
+                &mut self.til.x,
+                &mut self.til.phi,
+                &mut self.til.zeta,
+                &mut self.til.p,
             )
         } else {
             self.got_trig[q] = tr;
@@ -779,5 +766,28 @@ impl<'a> Agent<'a> {
             zs[q * ny..(q + 1) * ny].copy_from_slice(z);
         }
         ps[q * ny..(q + 1) * ny].copy_from_slice(&p);
+    }
+}
+
+/// The predictions `x̃, ζ̃, φ̃, (cos, sin) φ̃, p̃` of the known agents, by
+/// position in `known`.
+struct Predicted {
+    x: Vec<f64>,
+    zeta: Vec<f64>,
+    phi: Vec<f64>,
+    trig: Vec<(f64, f64)>,
+    p: Vec<f64>,
+}
+
+impl Predicted {
+    /// Where the estimator's prediction of known agent `q` goes.
+    fn slot(&mut self, q: usize, nx: usize, ny: usize) -> PredictOutput<'_> {
+        PredictOutput {
+            x_til: &mut self.x[q * nx..(q + 1) * nx],
+            zeta_til: &mut self.zeta[q * ny..(q + 1) * ny],
+            phi_til: &mut self.phi[q],
+            trig_til: &mut self.trig[q],
+            p_til: &mut self.p[q * ny..(q + 1) * ny],
+        }
     }
 }

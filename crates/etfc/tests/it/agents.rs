@@ -305,12 +305,12 @@ fn bad_messages_are_rejected() {
         sender: 2,
         ..ok.clone()
     };
-    assert!(matches!(a.check(&far), Err(Reject::NotNeighbour { .. })));
+    assert!(matches!(a.check(&far), Err(Reject::NotNeighbor { .. })));
     let own = Message {
         sender: 0,
         ..ok.clone()
     };
-    assert!(matches!(a.check(&own), Err(Reject::NotNeighbour { .. })));
+    assert!(matches!(a.check(&own), Err(Reject::NotNeighbor { .. })));
     let zoh = Message {
         estimator: EstimatorKind::Zoh,
         ..ok.clone()
