@@ -31,7 +31,7 @@
 
 use crate::commands::Failure;
 use crate::net_error::{NetError, NetFault};
-use crate::protocol::{self, Auth, Frame, Kind, Reject};
+use crate::protocol::{self, Auth, Channel, Frame, Kind, Reject};
 use etfc::agent::{Agent, Message, StepRecord};
 use etfc::estimator::EstimatorKind;
 use etfc::faults::Faults;
@@ -362,15 +362,6 @@ fn last_segment_id(key: &str) -> Option<usize> {
     key.rsplit('/').next()?.parse().ok()
 }
 
-/// Where a frame arrived.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Channel {
-    Kappa,
-    Hello,
-    Status,
-    Coordinator,
-}
-
 /// What arrives from the network (pushed by Zenoh's callbacks, already
 /// authenticated and bound to the key's agent).
 enum Event {
@@ -396,35 +387,10 @@ impl Tally {
     }
 }
 
-/// The kinds each channel may carry and their payload sizes.
-fn admissible(ch: Channel, f: &Frame, kappa_len: usize, bitmap: usize) -> Result<(), Reject> {
-    let ok = match (ch, f.kind) {
-        (Channel::Kappa, Kind::Kappa) => f.words.len() == kappa_len,
-        (Channel::Hello, Kind::Hello) => f.words.len() == 1 && f.flag <= 1,
-        (Channel::Status, Kind::Status) => f.words.is_empty() && f.flag <= 1,
-        (Channel::Status, Kind::Done) => f.words.is_empty(),
-        (Channel::Coordinator, Kind::Outcome) => f.words.len() == bitmap,
-        (Channel::Coordinator, Kind::Go) => f.words.len() == 1,
-        (Channel::Coordinator, Kind::Done) => f.words.is_empty(),
-        _ => {
-            return Err(Reject::Content(format!(
-                "a {:?} frame on a {:?} key",
-                f.kind, ch
-            )))
-        }
-    };
-    if ok {
-        Ok(())
-    } else {
-        Err(Reject::Content(format!(
-            "{:?} frame with {} payload words",
-            f.kind,
-            f.words.len()
-        )))
-    }
-}
-
-/// Runs one agent to the end; returns its report.
+/// Runs one agent to the end; returns its report. The steps: check the
+/// arguments, open the session, subscribe and declare the publishers
+/// ([`Wire`]), the start-up handshake, the steps (lockstep or real time,
+/// [`Stepper`]), and the goodbye.
 pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
     let sc = &a.scenario;
     let n = sc.graph.n();
@@ -438,14 +404,73 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
     let mut agent = Agent::new(a.id, &sc.model, &sc.graph, &a.gains, cfg, a.estimator)?;
     let sources = agent.sources();
     let steps = cfg.steps(sc.model.ts) as u64;
-    let faults: Faults = cfg.faults;
-    let timeout = Duration::from_secs_f64(a.timeout);
-    let bound = protocol::payload_bound(sc);
-    let kappa_len = agent.payload_len();
-    let bitmap = n.div_ceil(64);
-    let coordinator = a.id == 0;
+    let auth = check_endpoints(&a.endpoints)?;
+    let session = open_session(a)?;
+    let (tx, rx) = mpsc::sync_channel::<Event>(QUEUE);
+    let tally = Arc::new(Mutex::new(Tally::default()));
+    let keys = protocol::Keys::new(&a.endpoints.run);
+    let shape = (agent.payload_len(), n.div_ceil(64));
+    let subs = subscribe(&session, &keys, a, &sources, tx, &tally, &auth, shape)?;
+    let wire = Wire::declare(&session, &keys, a.id, auth.clone())?;
+    let _token = session
+        .liveliness()
+        .declare_token(keys.alive(a.id))
+        .wait()
+        .map_err(|e| zerr("declaring the liveliness token", e))?;
+    let mut ros2 = if a.endpoints.ros2.ros2 {
+        Some(crate::ros2::PosePublisher::declare(
+            &session,
+            &a.endpoints.ros2,
+            a.id + 1,
+        )?)
+    } else {
+        None
+    };
+    let mut net = Net::new(a, n, rx, tally.clone(), protocol::payload_bound(sc), steps);
+    net.report.authenticated = auth.authenticated();
 
-    let ep = &a.endpoints;
+    let start_ns = handshake(a, &mut net, &wire, &agent, &sources)?;
+    let started = monotonic(start_ns);
+    let mut stepper = Stepper::new(a, sources);
+    for k in 0..steps {
+        net.step = k;
+        net.round = 0;
+        match a.mode {
+            Mode::Lockstep => stepper.lockstep(k, &mut net, &mut agent, &wire)?,
+            Mode::Realtime => stepper.realtime(k, started, &mut net, &mut agent, &wire)?,
+        }
+        let rec = agent.end_step()?;
+        if let Some(r) = ros2.as_mut() {
+            // Stamped with the run's start instant plus the simulated time.
+            let t = Duration::from_secs_f64(k as f64 * sc.model.ts).as_nanos() as u64;
+            r.publish(
+                start_ns.saturating_add(t),
+                &crate::ros2::Pose::planar(&rec.p, rec.phi),
+            )?;
+        }
+        net.report.records.push(rec);
+    }
+    net.report.events = agent.events();
+    net.report.seconds = started.elapsed().as_secs_f64();
+    // Messages still queued for later steps arrived but were never applied.
+    net.report.after_end += stepper
+        .delayed
+        .values()
+        .map(|v| v.len() as u64)
+        .sum::<u64>();
+    net.step = steps;
+    goodbye(a, &mut net, &wire, &agent)?;
+    drop((subs, wire));
+    let _ = session.close().wait();
+    let t = tally.lock().expect("tally");
+    net.report.rejected = t.rejected;
+    net.report.rejected_by = t.by.clone();
+    net.report.rejections = t.reasons.clone();
+    Ok(net.report)
+}
+
+/// The run name, the endpoints and the ROS 2 options; the run's key.
+fn check_endpoints(ep: &Endpoints) -> Result<Auth, Failure> {
     if ep.run.is_empty()
         || !ep
             .run
@@ -464,7 +489,12 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
         check_endpoint("--connect", c)?;
     }
     ep.ros2.validate()?;
-    let auth = auth(&ep.run, &ep.net)?;
+    auth(&ep.run, &ep.net)
+}
+
+/// The agent's Zenoh session (peer, or client of a router).
+fn open_session(a: &AgentArgs) -> Result<zenoh::Session, Failure> {
+    let ep = &a.endpoints;
     let zmode = if ep.net.client { "client" } else { "peer" };
     if ep.net.client && ep.connect.is_empty() && ep.net.zenoh_config.is_none() {
         return Err(input(
@@ -472,7 +502,7 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
         ));
     }
     let zc = config(zmode, ep.listen.as_deref(), &ep.connect, &ep.net, a.timeout)?;
-    let session = zenoh::open(zc).wait().map_err(|e| {
+    zenoh::open(zc).wait().map_err(|e| {
         fail(format!(
             "agent {}: zenoh: opening the session (listen {:?}, connect {:?}): {e}{}",
             a.id + 1,
@@ -484,13 +514,28 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
                 ""
             }
         ))
-    })?;
-    let (tx, rx) = mpsc::sync_channel::<Event>(QUEUE);
-    let tally = Arc::new(Mutex::new(Tally::default()));
-    let base = format!("etfc/{}", ep.run);
+    })
+}
 
-    // Subscribers first. Each callback authenticates the frame, binds its
-    // sender to the key, checks kind and size, and only then queues it.
+/// The subscribers, declared before anything is published: κ of the
+/// sources; the coordinator hears every hello and status, the others the
+/// hellos of their sources, of the coordinator and of their own id (to find
+/// a duplicate), and the coordinator's key; and everyone's liveliness. Each
+/// callback authenticates the frame, binds its sender to the key, checks
+/// kind and size (`shape`: κ length, outcome words), and only then queues it.
+#[allow(clippy::too_many_arguments)]
+fn subscribe(
+    session: &zenoh::Session,
+    keys: &protocol::Keys,
+    a: &AgentArgs,
+    sources: &[usize],
+    tx: mpsc::SyncSender<Event>,
+    tally: &Arc<Mutex<Tally>>,
+    auth: &Auth,
+    shape: (usize, usize),
+) -> Result<Vec<zenoh::pubsub::Subscriber<()>>, Failure> {
+    let n = a.scenario.graph.n();
+    let (kappa_len, bitmap) = shape;
     let subscribe = |key: String, ch: Channel, key_id: Option<usize>| {
         let tx = tx.clone();
         let tally = tally.clone();
@@ -508,7 +553,7 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
                 let bytes = s.payload().to_bytes();
                 let r = auth
                     .open(&bytes, id)
-                    .and_then(|f| admissible(ch, &f, kappa_len, bitmap).map(|_| f));
+                    .and_then(|f| protocol::admissible(ch, &f, kappa_len, bitmap).map(|_| f));
                 match r {
                     Ok(f) => {
                         let _ = tx.send(Event::Frame(ch, f));
@@ -520,23 +565,31 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
             .map_err(|e| zerr("subscribing", e))
     };
     let mut subs = Vec::new();
-    for &j in &sources {
-        subs.push(subscribe(format!("{base}/k/{j}"), Channel::Kappa, Some(j))?);
+    for &j in sources {
+        subs.push(subscribe(
+            keys.of(Channel::Kappa, j),
+            Channel::Kappa,
+            Some(j),
+        )?);
     }
-    if coordinator {
-        subs.push(subscribe(format!("{base}/h/*"), Channel::Hello, None)?);
-        subs.push(subscribe(format!("{base}/s/*"), Channel::Status, None)?);
+    if a.id == 0 {
+        subs.push(subscribe(keys.all(Channel::Hello), Channel::Hello, None)?);
+        subs.push(subscribe(keys.all(Channel::Status), Channel::Status, None)?);
     } else {
-        let mut heard: Vec<usize> = sources.clone();
+        let mut heard: Vec<usize> = sources.to_vec();
         heard.push(0);
         heard.push(a.id);
         heard.sort_unstable();
         heard.dedup();
         for j in heard {
-            subs.push(subscribe(format!("{base}/h/{j}"), Channel::Hello, Some(j))?);
+            subs.push(subscribe(
+                keys.of(Channel::Hello, j),
+                Channel::Hello,
+                Some(j),
+            )?);
         }
         subs.push(subscribe(
-            format!("{base}/c"),
+            keys.of(Channel::Coordinator, 0),
             Channel::Coordinator,
             Some(0),
         )?);
@@ -544,7 +597,7 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
     let txl = tx.clone();
     let alive_sub = session
         .liveliness()
-        .declare_subscriber(format!("{base}/alive/*"))
+        .declare_subscriber(keys.alive_all())
         .history(true)
         .callback(move |s| {
             if let Some(j) = last_segment_id(s.key_expr().as_str()) {
@@ -553,122 +606,116 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
         })
         .wait()
         .map_err(|e| zerr("subscribing to liveliness", e))?;
-    drop(tx);
-    let publisher = |key: String| {
-        session
-            .declare_publisher(key)
-            .congestion_control(CongestionControl::Block)
-            // Not batched: every frame of a round is on the critical path.
-            .express(true)
-            .wait()
-            .map_err(|e| zerr("declaring the publisher", e))
-    };
-    let kappa_pub = publisher(format!("{base}/k/{}", a.id))?;
-    let hello_pub = publisher(format!("{base}/h/{}", a.id))?;
-    let status_pub = publisher(format!("{base}/s/{}", a.id))?;
-    let coord_pub = if coordinator {
-        Some(publisher(format!("{base}/c"))?)
-    } else {
-        None
-    };
-    let _token = session
-        .liveliness()
-        .declare_token(format!("{base}/alive/{}", a.id))
-        .wait()
-        .map_err(|e| zerr("declaring the liveliness token", e))?;
+    subs.push(alive_sub);
+    Ok(subs)
+}
 
-    let mut ros2 = if ep.ros2.ros2 {
-        Some(crate::ros2::PosePublisher::declare(
-            &session,
-            &ep.ros2,
-            a.id + 1,
-        )?)
-    } else {
-        None
-    };
+/// This agent's end of the wire: its publishers and the run's key.
+struct Wire<'a> {
+    id: usize,
+    auth: Auth,
+    kappa: zenoh::pubsub::Publisher<'a>,
+    hello: zenoh::pubsub::Publisher<'a>,
+    status: zenoh::pubsub::Publisher<'a>,
+    /// The coordinator's (agent 0's) key `c`.
+    coord: Option<zenoh::pubsub::Publisher<'a>>,
+}
 
-    let mut net = Net {
-        id: a.id,
-        n,
-        rx,
-        tally: tally.clone(),
-        alive: vec![false; n],
-        done: vec![false; n],
-        last_kappa: vec![None; n],
-        kappas: BTreeMap::new(),
-        statuses: BTreeMap::new(),
-        outcomes: BTreeMap::new(),
-        go: None,
-        finished: false,
-        bound,
-        steps,
-        delay: faults.delay as u64,
-        report: AgentReport {
-            version: REPORT_VERSION,
-            id: a.id + 1,
-            estimator: a.estimator,
-            mode: a.mode,
-            authenticated: auth.authenticated(),
-            events: 0,
-            received: 0,
-            rejected: 0,
-            rejected_by: BTreeMap::new(),
-            rejections: Vec::new(),
-            fault_dropped: 0,
-            late: 0,
-            after_end: 0,
-            start_skew: 0.0,
-            left: Vec::new(),
-            seconds: 0.0,
-            records: Vec::with_capacity(usize::try_from(steps).unwrap_or(0)),
-        },
-        step: 0,
-        round: 0,
-        realtime_inbox: Vec::new(),
-    };
-    let put = |p: &zenoh::pubsub::Publisher<'_>, f: Frame| -> Result<(), Failure> {
-        p.put(auth.seal(&f))
+impl<'a> Wire<'a> {
+    fn declare(
+        session: &'a zenoh::Session,
+        keys: &protocol::Keys,
+        id: usize,
+        auth: Auth,
+    ) -> Result<Wire<'a>, Failure> {
+        let publisher = |key: String| {
+            session
+                .declare_publisher(key)
+                .congestion_control(CongestionControl::Block)
+                // Not batched: every frame of a round is on the critical path.
+                .express(true)
+                .wait()
+                .map_err(|e| zerr("declaring the publisher", e))
+        };
+        Ok(Wire {
+            id,
+            auth,
+            kappa: publisher(keys.of(Channel::Kappa, id))?,
+            hello: publisher(keys.of(Channel::Hello, id))?,
+            status: publisher(keys.of(Channel::Status, id))?,
+            coord: if id == 0 {
+                Some(publisher(keys.of(Channel::Coordinator, 0))?)
+            } else {
+                None
+            },
+        })
+    }
+
+    fn put(&self, p: &zenoh::pubsub::Publisher<'_>, f: Frame) -> Result<(), Failure> {
+        p.put(self.auth.seal(&f))
             .wait()
             .map_err(|e| zerr("publishing", e))
-    };
-    let frame = |kind: Kind, flag: u8, step: u64, round: u32, words: Vec<u64>| Frame {
-        kind,
-        flag,
-        sender: a.id,
-        step,
-        round,
-        words,
-    };
+    }
 
-    // Start-up handshake.
+    fn kappa(&self, m: &Message) -> Result<(), Failure> {
+        self.put(&self.kappa, protocol::kappa_frame(m))
+    }
+
+    fn hello(&self, ready: bool, nonce: u64) -> Result<(), Failure> {
+        self.put(&self.hello, Frame::hello(self.id, ready, nonce))
+    }
+
+    fn status(&self, step: u64, round: u32, sent: bool) -> Result<(), Failure> {
+        self.put(&self.status, Frame::status(self.id, step, round, sent))
+    }
+
+    /// On the coordinator's key (agent 0 only).
+    fn coordinator(&self, f: Frame) -> Result<(), Failure> {
+        self.put(self.coord.as_ref().expect("coordinator"), f)
+    }
+
+    /// An agent's done, on its status key.
+    fn done(&self, steps: u64) -> Result<(), Failure> {
+        self.put(&self.status, Frame::done(self.id, steps))
+    }
+}
+
+/// The start-up handshake: hellos until everyone this agent receives from
+/// (and the coordinator) is heard, then the coordinator's go. Returns the
+/// common start instant (ns since the epoch).
+fn handshake(
+    a: &AgentArgs,
+    net: &mut Net,
+    wire: &Wire<'_>,
+    agent: &Agent<'_>,
+    sources: &[usize],
+) -> Result<u64, Failure> {
+    let n = net.n;
+    let coordinator = a.id == 0;
     let me_nonce = nonce();
     let mut hello: Vec<Option<u64>> = vec![None; n];
     let mut ready = vec![false; n];
     hello[a.id] = Some(me_nonce);
-    let deadline = Instant::now() + timeout;
-    let mut heard_from: Vec<usize> = sources.clone();
+    let deadline = Instant::now() + Duration::from_secs_f64(a.timeout);
+    let mut heard_from: Vec<usize> = sources.to_vec();
     if !coordinator {
         heard_from.push(0);
     }
     // Every 50 ms for up to 16 agents, slower for more: the coordinator
     // hears every hello, and 256 agents at 20 Hz flooded the router.
     let hello_every = Duration::from_millis(50 * n.div_ceil(16).max(1) as u64);
-    let start_ns: u64;
     loop {
         let me_ready = heard_from.iter().all(|&j| hello[j].is_some());
         ready[a.id] = me_ready;
-        put(
-            &hello_pub,
-            frame(Kind::Hello, u8::from(me_ready), 0, 0, vec![me_nonce]),
-        )?;
+        wire.hello(me_ready, me_nonce)?;
         let tick = Instant::now() + hello_every;
         while let Some(ev) = net.next_until(tick) {
-            if let Some((j, nonce, r)) = net.handle(ev, &agent)? {
+            if let Some((j, nonce, r)) = net.handle(ev, agent)? {
                 if j == a.id {
                     if nonce != me_nonce {
                         // Make sure the other process sees this one too, then stop.
                         for _ in 0..4 {
-                            put(&hello_pub, frame(Kind::Hello, 0, 0, 0, vec![me_nonce]))?;
+                            wire.hello(false, me_nonce)?;
                             std::thread::sleep(Duration::from_millis(50));
                         }
                         return Err(NetError::DuplicateId { id: a.id + 1 }.into());
@@ -691,16 +738,11 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
             } else {
                 0
             });
-            put(
-                coord_pub.as_ref().expect("coordinator"),
-                frame(Kind::Go, 0, 0, 0, vec![at]),
-            )?;
-            start_ns = at;
-            break;
+            wire.coordinator(Frame::go(a.id, at))?;
+            return Ok(at);
         }
         if let Some(at) = net.go {
-            start_ns = at;
-            break;
+            return Ok(at);
         }
         if Instant::now() > deadline {
             let missing: Vec<String> = (0..n)
@@ -713,230 +755,295 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
                 })
                 .map(|j| (j + 1).to_string())
                 .collect();
-            let missing = ids_list(&missing);
-            return Err(fail(format!(
-                "agent {}: {} not reachable after {:.0} s (listen {:?}, connect {:?}): check the \
-                 endpoints, the run key and that every agent was started",
-                a.id + 1,
-                if missing.is_empty() {
-                    "the coordinator (agent 1) never started the run: another agent was".to_string()
-                } else {
-                    format!("agents {missing} were")
-                },
-                a.timeout,
-                ep.listen,
-                ep.connect
-            ))
-            .with_net(NetFault::Unreachable));
+            return Err(unreachable(a, &ids_list(&missing)));
         }
     }
+}
 
-    // Real time: the common start instant on this machine's monotonic clock.
+/// The start-up timed out: who was not heard.
+fn unreachable(a: &AgentArgs, missing: &str) -> Failure {
+    let ep = &a.endpoints;
+    fail(format!(
+        "agent {}: {} not reachable after {:.0} s (listen {:?}, connect {:?}): check the \
+         endpoints, the run key and that every agent was started",
+        a.id + 1,
+        if missing.is_empty() {
+            "the coordinator (agent 1) never started the run: another agent was".to_string()
+        } else {
+            format!("agents {missing} were")
+        },
+        a.timeout,
+        ep.listen,
+        ep.connect
+    ))
+    .with_net(NetFault::Unreachable)
+}
+
+/// The common start instant `start_ns` (ns since the epoch) on this
+/// machine's monotonic clock.
+fn monotonic(start_ns: u64) -> Instant {
     let now_ns = unix_ns();
-    let started = if start_ns > now_ns {
+    if start_ns > now_ns {
         Instant::now() + Duration::from_nanos(start_ns - now_ns)
     } else {
         Instant::now()
             .checked_sub(Duration::from_nanos(now_ns - start_ns))
             .unwrap_or_else(Instant::now)
-    };
-    let mut delayed: BTreeMap<u64, Vec<Message>> = BTreeMap::new();
-    // Coordinator, lockstep: every agent's sources, who is expected to report
-    // in the current round, who has sent in the current step.
-    let all_sources: Vec<Vec<usize>> = if coordinator && a.mode == Mode::Lockstep {
-        (0..n)
-            .map(|i| Agent::sources_of(&sc.graph, a.estimator, i))
-            .collect()
-    } else {
-        Vec::new()
-    };
-    let mut expected = vec![true; n];
-    let mut sent_by = vec![false; n];
-    for k in 0..steps {
-        net.step = k;
-        net.round = 0;
-        match a.mode {
-            Mode::Lockstep => {
-                let due = delayed.remove(&k).unwrap_or_default();
-                net.report.received += due.len() as u64;
-                let mut msg = agent.begin_step(k, &due);
-                let mut round = 0u32;
-                // Round 0: every agent may send. Later rounds: only an agent
-                // that has not sent in this step and one of whose sources
-                // sent in the last round (`Agent::deliver` cannot fire
-                // otherwise); only those report a status.
-                let mut candidate = true;
-                let mut sent_in_step = false;
-                if coordinator {
-                    expected.fill(true);
-                    sent_by.fill(false);
-                }
-                loop {
-                    net.round = round;
-                    let sent = msg.is_some();
-                    if sent && !candidate {
-                        return Err(fail(format!(
-                            "agent {}: internal error: it fired in step {k}, round {round} \
-                             without a message from a source",
-                            a.id + 1
-                        )));
-                    }
-                    sent_in_step |= sent;
-                    if let Some(m) = msg.take() {
-                        put(&kappa_pub, protocol::kappa_frame(&m))?;
-                    }
-                    let senders = if coordinator {
-                        if candidate {
-                            net.record_status(a.id, k, round, sent);
-                        }
-                        let bits = net.collect(k, round, &expected, timeout, &agent)?;
-                        put(
-                            coord_pub.as_ref().expect("coordinator"),
-                            frame(Kind::Outcome, 0, k, round, bits.clone()),
-                        )?;
-                        bits
-                    } else {
-                        if candidate {
-                            put(
-                                &status_pub,
-                                frame(Kind::Status, u8::from(sent), k, round, Vec::new()),
-                            )?;
-                        }
-                        net.await_outcome(k, round, timeout, &agent)?
-                    };
-                    if senders.iter().all(|w| *w == 0) {
-                        break;
-                    }
-                    let bit = |j: usize| senders[j / 64] >> (j % 64) & 1 == 1;
-                    candidate = !sent_in_step && sources.iter().any(|&j| bit(j));
-                    if coordinator {
-                        for (j, s) in sent_by.iter_mut().enumerate() {
-                            *s |= bit(j);
-                        }
-                        for (i, e) in expected.iter_mut().enumerate() {
-                            *e = !sent_by[i] && all_sources[i].iter().any(|&j| bit(j));
-                        }
-                    }
-                    let arrived =
-                        net.await_kappas(k, round, &senders, &sources, timeout, &agent)?;
-                    let mut inbox = Vec::new();
-                    for m in arrived {
-                        if faults.dropped(m.sender, a.id, k, round) {
-                            net.report.fault_dropped += 1;
-                        } else if faults.delay > 0 {
-                            let at = k.saturating_add(faults.delay as u64);
-                            delayed.entry(at).or_default().push(m);
-                        } else {
-                            inbox.push(m);
-                        }
-                    }
-                    net.report.received += inbox.len() as u64;
-                    msg = agent.deliver(&inbox);
-                    round = round
-                        .checked_add(1)
-                        .filter(|r| *r as usize <= n)
-                        .ok_or_else(|| NetError::TooManyRounds {
-                            agent: a.id + 1,
-                            rounds: n,
-                            step: k,
-                        })?;
-                }
-            }
-            Mode::Realtime => {
-                let at = started + Duration::from_secs_f64(k as f64 * sc.model.ts);
-                if k == 0 {
-                    let now = Instant::now();
-                    while let Some(ev) = net.next_until(at) {
-                        net.handle(ev, &agent)?;
-                    }
-                    net.report.start_skew = if now > at {
-                        (now - at).as_secs_f64()
-                    } else {
-                        Instant::now().saturating_duration_since(at).as_secs_f64()
-                    };
-                } else {
-                    while let Some(ev) = net.next_until(at) {
-                        net.handle(ev, &agent)?;
-                    }
-                }
-                let lag = faults.delay.max(1) as u64;
-                for m in std::mem::take(&mut net.realtime_inbox) {
-                    if faults.dropped(m.sender, a.id, m.step, m.round) {
-                        net.report.fault_dropped += 1;
-                        continue;
-                    }
-                    let due_at = m.step.saturating_add(lag);
-                    delayed.entry(due_at.max(k)).or_default().push(m);
-                }
-                let mut due = delayed.remove(&k).unwrap_or_default();
-                // Anything still queued for earlier steps is applied now.
-                while let Some((&s, _)) = delayed.first_key_value() {
-                    if s > k {
-                        break;
-                    }
-                    due.extend(delayed.pop_first().map(|e| e.1).unwrap_or_default());
-                }
-                for m in &due {
-                    if k > m.step.saturating_add(lag) {
-                        net.report.late += 1;
-                    }
-                }
-                due.sort_by_key(|m| (m.step, m.round, m.sender));
-                net.report.received += due.len() as u64;
-                if let Some(m) = agent.begin_step(k, &due) {
-                    put(&kappa_pub, protocol::kappa_frame(&m))?;
-                }
-                agent.deliver(&[]);
-            }
-        }
-        let rec = agent.end_step()?;
-        if let Some(r) = ros2.as_mut() {
-            // Stamped with the run's start instant plus the simulated time.
-            let t = Duration::from_secs_f64(k as f64 * sc.model.ts).as_nanos() as u64;
-            r.publish(
-                start_ns.saturating_add(t),
-                &crate::ros2::Pose::planar(&rec.p, rec.phi),
-            )?;
-        }
-        net.report.records.push(rec);
     }
-    net.report.events = agent.events();
-    net.report.seconds = started.elapsed().as_secs_f64();
-    // Messages still queued for later steps arrived but were never applied.
-    net.report.after_end += delayed.values().map(|v| v.len() as u64).sum::<u64>();
-    net.step = steps;
-    // Say goodbye; the coordinator waits (bounded) for everyone's done and
-    // tells them to finish, so nobody mistakes a finished agent for a dead
-    // one and the last messages are delivered and counted.
-    if coordinator {
+}
+
+/// The steps of a run, and what they keep from one step to the next.
+struct Stepper {
+    id: usize,
+    n: usize,
+    coordinator: bool,
+    sources: Vec<usize>,
+    faults: Faults,
+    timeout: Duration,
+    ts: f64,
+    /// Messages held back by `faults.delay`, by the step they are due.
+    delayed: BTreeMap<u64, Vec<Message>>,
+    /// Coordinator, lockstep: every agent's sources, who is expected to
+    /// report in the current round, who has sent in the current step.
+    all_sources: Vec<Vec<usize>>,
+    expected: Vec<bool>,
+    sent_by: Vec<bool>,
+}
+
+impl Stepper {
+    fn new(a: &AgentArgs, sources: Vec<usize>) -> Stepper {
+        let sc = &a.scenario;
+        let n = sc.graph.n();
+        let coordinator = a.id == 0;
+        Stepper {
+            id: a.id,
+            n,
+            coordinator,
+            sources,
+            faults: sc.sim.faults,
+            timeout: Duration::from_secs_f64(a.timeout),
+            ts: sc.model.ts,
+            delayed: BTreeMap::new(),
+            all_sources: if coordinator && a.mode == Mode::Lockstep {
+                (0..n)
+                    .map(|i| Agent::sources_of(&sc.graph, a.estimator, i))
+                    .collect()
+            } else {
+                Vec::new()
+            },
+            expected: vec![true; n],
+            sent_by: vec![false; n],
+        }
+    }
+
+    /// Lockstep step `k`: trigger rounds until a round in which nobody sent.
+    /// Round 0: every agent may send. Later rounds: only an agent that has
+    /// not sent in this step and one of whose sources sent in the last round
+    /// (`Agent::deliver` cannot fire otherwise); only those report a status.
+    fn lockstep(
+        &mut self,
+        k: u64,
+        net: &mut Net,
+        agent: &mut Agent<'_>,
+        wire: &Wire<'_>,
+    ) -> Result<(), Failure> {
+        let due = self.delayed.remove(&k).unwrap_or_default();
+        net.report.received += due.len() as u64;
+        let mut msg = agent.begin_step(k, &due);
+        let mut round = 0u32;
+        let mut candidate = true;
+        let mut sent_in_step = false;
+        if self.coordinator {
+            self.expected.fill(true);
+            self.sent_by.fill(false);
+        }
+        loop {
+            net.round = round;
+            let sent = msg.is_some();
+            if sent && !candidate {
+                return Err(fail(format!(
+                    "agent {}: internal error: it fired in step {k}, round {round} \
+                     without a message from a source",
+                    self.id + 1
+                )));
+            }
+            sent_in_step |= sent;
+            if let Some(m) = msg.take() {
+                wire.kappa(&m)?;
+            }
+            let senders = self.outcome(k, round, sent, candidate, net, agent, wire)?;
+            if senders.iter().all(|w| *w == 0) {
+                return Ok(());
+            }
+            let bit = |j: usize| senders[j / 64] >> (j % 64) & 1 == 1;
+            candidate = !sent_in_step && self.sources.iter().any(|&j| bit(j));
+            if self.coordinator {
+                for (j, s) in self.sent_by.iter_mut().enumerate() {
+                    *s |= bit(j);
+                }
+                for (i, e) in self.expected.iter_mut().enumerate() {
+                    *e = !self.sent_by[i] && self.all_sources[i].iter().any(|&j| bit(j));
+                }
+            }
+            let arrived =
+                net.await_kappas(k, round, &senders, &self.sources, self.timeout, agent)?;
+            let inbox = self.inbox(k, round, arrived, net);
+            net.report.received += inbox.len() as u64;
+            msg = agent.deliver(&inbox);
+            round = round
+                .checked_add(1)
+                .filter(|r| *r as usize <= self.n)
+                .ok_or_else(|| NetError::TooManyRounds {
+                    agent: self.id + 1,
+                    rounds: self.n,
+                    step: k,
+                })?;
+        }
+    }
+
+    /// The outcome of round `(k, round)`, the bitmap of who sent: the
+    /// coordinator collects the statuses and publishes it; another agent
+    /// reports its status (if it is a candidate) and waits for it.
+    #[allow(clippy::too_many_arguments)]
+    fn outcome(
+        &self,
+        k: u64,
+        round: u32,
+        sent: bool,
+        candidate: bool,
+        net: &mut Net,
+        agent: &Agent<'_>,
+        wire: &Wire<'_>,
+    ) -> Result<Vec<u64>, Failure> {
+        if self.coordinator {
+            if candidate {
+                net.record_status(self.id, k, round, sent);
+            }
+            let bits = net.collect(k, round, &self.expected, self.timeout, agent)?;
+            wire.coordinator(Frame::outcome(self.id, k, round, bits.clone()))?;
+            Ok(bits)
+        } else {
+            if candidate {
+                wire.status(k, round, sent)?;
+            }
+            net.await_outcome(k, round, self.timeout, agent)
+        }
+    }
+
+    /// The round's arrived messages after the faults: dropped (counted),
+    /// held back for `faults.delay` steps, or delivered now (returned).
+    fn inbox(&mut self, k: u64, round: u32, arrived: Vec<Message>, net: &mut Net) -> Vec<Message> {
+        let faults = self.faults;
+        let mut inbox = Vec::new();
+        for m in arrived {
+            if faults.dropped(m.sender, self.id, k, round) {
+                net.report.fault_dropped += 1;
+            } else if faults.delay > 0 {
+                let at = k.saturating_add(faults.delay as u64);
+                self.delayed.entry(at).or_default().push(m);
+            } else {
+                inbox.push(m);
+            }
+        }
+        inbox
+    }
+
+    /// Real-time step `k`: wait for its tick, apply what has arrived (late
+    /// ones counted), test the trigger once, never wait for others.
+    fn realtime(
+        &mut self,
+        k: u64,
+        started: Instant,
+        net: &mut Net,
+        agent: &mut Agent<'_>,
+        wire: &Wire<'_>,
+    ) -> Result<(), Failure> {
+        let at = started + Duration::from_secs_f64(k as f64 * self.ts);
+        if k == 0 {
+            let now = Instant::now();
+            while let Some(ev) = net.next_until(at) {
+                net.handle(ev, agent)?;
+            }
+            net.report.start_skew = if now > at {
+                (now - at).as_secs_f64()
+            } else {
+                Instant::now().saturating_duration_since(at).as_secs_f64()
+            };
+        } else {
+            while let Some(ev) = net.next_until(at) {
+                net.handle(ev, agent)?;
+            }
+        }
+        let faults = self.faults;
+        let lag = faults.delay.max(1) as u64;
+        for m in std::mem::take(&mut net.realtime_inbox) {
+            if faults.dropped(m.sender, self.id, m.step, m.round) {
+                net.report.fault_dropped += 1;
+                continue;
+            }
+            let due_at = m.step.saturating_add(lag);
+            self.delayed.entry(due_at.max(k)).or_default().push(m);
+        }
+        let mut due = self.delayed.remove(&k).unwrap_or_default();
+        // Anything still queued for earlier steps is applied now.
+        while let Some((&s, _)) = self.delayed.first_key_value() {
+            if s > k {
+                break;
+            }
+            due.extend(self.delayed.pop_first().map(|e| e.1).unwrap_or_default());
+        }
+        for m in &due {
+            if k > m.step.saturating_add(lag) {
+                net.report.late += 1;
+            }
+        }
+        due.sort_by_key(|m| (m.step, m.round, m.sender));
+        net.report.received += due.len() as u64;
+        if let Some(m) = agent.begin_step(k, &due) {
+            wire.kappa(&m)?;
+        }
+        agent.deliver(&[]);
+        Ok(())
+    }
+}
+
+/// Say goodbye; the coordinator waits (bounded) for everyone's done and
+/// tells them to finish, so nobody mistakes a finished agent for a dead
+/// one and the last messages are delivered and counted.
+fn goodbye(
+    a: &AgentArgs,
+    net: &mut Net,
+    wire: &Wire<'_>,
+    agent: &Agent<'_>,
+) -> Result<(), Failure> {
+    let (n, steps) = (net.n, net.steps);
+    let timeout = Duration::from_secs_f64(a.timeout);
+    if a.id == 0 {
         net.done[0] = true;
         let deadline = Instant::now() + timeout.min(Duration::from_secs(10));
         while !(0..n).all(|j| net.done[j] || !net.alive[j]) && Instant::now() < deadline {
             match net.next_until(deadline) {
                 Some(ev) => {
-                    net.finishing(ev, &agent, a.mode)?;
+                    net.finishing(ev, agent, a.mode)?;
                 }
                 None => break,
             }
         }
-        put(
-            coord_pub.as_ref().expect("coordinator"),
-            frame(Kind::Done, 0, steps, 0, Vec::new()),
-        )?;
+        wire.coordinator(Frame::done(a.id, steps))?;
         // Stay until the others have gone (they leave once they hear it).
         let deadline = Instant::now() + Duration::from_secs(2);
         while (1..n).any(|j| net.alive[j]) && Instant::now() < deadline {
             if let Some(ev) = net.next_until(deadline) {
-                net.finishing(ev, &agent, a.mode)?;
+                net.finishing(ev, agent, a.mode)?;
             }
         }
     } else {
-        put(&status_pub, frame(Kind::Done, 0, steps, 0, Vec::new()))?;
+        wire.done(steps)?;
         let deadline = Instant::now() + timeout.min(Duration::from_secs(10));
         while !net.finished && net.alive[0] && Instant::now() < deadline {
             match net.next_until(deadline) {
                 Some(ev) => {
-                    net.finishing(ev, &agent, a.mode)?;
+                    net.finishing(ev, agent, a.mode)?;
                 }
                 None => break,
             }
@@ -944,15 +1051,9 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
     }
     // Drain what is already queued.
     while let Some(ev) = net.next_until(Instant::now()) {
-        let _ = net.finishing(ev, &agent, a.mode);
+        let _ = net.finishing(ev, agent, a.mode);
     }
-    drop((subs, alive_sub, kappa_pub, hello_pub, status_pub, coord_pub));
-    let _ = session.close().wait();
-    let t = tally.lock().expect("tally");
-    net.report.rejected = t.rejected;
-    net.report.rejected_by = t.by.clone();
-    net.report.rejections = t.reasons.clone();
-    Ok(net.report)
+    Ok(())
 }
 
 /// The agent's view of the network: what arrived, who is alive.
@@ -988,6 +1089,56 @@ struct Net {
 }
 
 impl Net {
+    /// Agent `a.id`'s view at the start, with an empty report.
+    fn new(
+        a: &AgentArgs,
+        n: usize,
+        rx: mpsc::Receiver<Event>,
+        tally: Arc<Mutex<Tally>>,
+        bound: f64,
+        steps: u64,
+    ) -> Net {
+        Net {
+            id: a.id,
+            n,
+            rx,
+            tally,
+            alive: vec![false; n],
+            done: vec![false; n],
+            last_kappa: vec![None; n],
+            kappas: BTreeMap::new(),
+            statuses: BTreeMap::new(),
+            outcomes: BTreeMap::new(),
+            go: None,
+            finished: false,
+            bound,
+            steps,
+            delay: a.scenario.sim.faults.delay as u64,
+            report: AgentReport {
+                version: REPORT_VERSION,
+                id: a.id + 1,
+                estimator: a.estimator,
+                mode: a.mode,
+                authenticated: false,
+                events: 0,
+                received: 0,
+                rejected: 0,
+                rejected_by: BTreeMap::new(),
+                rejections: Vec::new(),
+                fault_dropped: 0,
+                late: 0,
+                after_end: 0,
+                start_skew: 0.0,
+                left: Vec::new(),
+                seconds: 0.0,
+                records: Vec::with_capacity(usize::try_from(steps).unwrap_or(0)),
+            },
+            step: 0,
+            round: 0,
+            realtime_inbox: Vec::new(),
+        }
+    }
+
     fn next_until(&self, t: Instant) -> Option<Event> {
         let now = Instant::now();
         if t <= now {
@@ -1021,6 +1172,48 @@ impl Net {
         }
     }
 
+    /// A κ frame: checked (content, window, duplicate), then queued for its
+    /// round (lockstep) or for the next tick (real time); else counted.
+    fn file_kappa(&mut self, f: &Frame, agent: &Agent<'_>) {
+        if self.step >= self.steps {
+            self.report.after_end += 1;
+            return;
+        }
+        let m = match protocol::kappa_message(f, self.bound).and_then(|m| {
+            agent
+                .check(&m)
+                .map(|_| m)
+                .map_err(|e| Reject::Content(e.to_string()))
+        }) {
+            Ok(m) => m,
+            Err(e) => {
+                self.reject(e);
+                return;
+            }
+        };
+        if !self.in_window(m.step, m.round) {
+            self.reject(Reject::Window {
+                step: m.step,
+                round: m.round,
+            });
+            return;
+        }
+        if self.last_kappa[m.sender].is_some_and(|l| l >= (m.step, m.round)) {
+            self.reject(Reject::Duplicate {
+                sender: m.sender + 1,
+                step: m.step,
+                round: m.round,
+            });
+            return;
+        }
+        self.last_kappa[m.sender] = Some((m.step, m.round));
+        if self.report.mode == Mode::Realtime {
+            self.realtime_inbox.push(m);
+        } else {
+            self.kappas.entry((m.step, m.round)).or_default().push(m);
+        }
+    }
+
     /// Files one event; returns a hello (sender, nonce, ready) for the
     /// start-up handshake. An agent leaving is an error in lockstep and a
     /// note in real time.
@@ -1030,45 +1223,7 @@ impl Net {
         agent: &Agent<'_>,
     ) -> Result<Option<(usize, u64, bool)>, Failure> {
         match ev {
-            Event::Frame(Channel::Kappa, f) => {
-                if self.step >= self.steps {
-                    self.report.after_end += 1;
-                    return Ok(None);
-                }
-                let m = match protocol::kappa_message(&f, self.bound).and_then(|m| {
-                    agent
-                        .check(&m)
-                        .map(|_| m)
-                        .map_err(|e| Reject::Content(e.to_string()))
-                }) {
-                    Ok(m) => m,
-                    Err(e) => {
-                        self.reject(e);
-                        return Ok(None);
-                    }
-                };
-                if !self.in_window(m.step, m.round) {
-                    self.reject(Reject::Window {
-                        step: m.step,
-                        round: m.round,
-                    });
-                    return Ok(None);
-                }
-                if self.last_kappa[m.sender].is_some_and(|l| l >= (m.step, m.round)) {
-                    self.reject(Reject::Duplicate {
-                        sender: m.sender + 1,
-                        step: m.step,
-                        round: m.round,
-                    });
-                    return Ok(None);
-                }
-                self.last_kappa[m.sender] = Some((m.step, m.round));
-                if self.report.mode == Mode::Realtime {
-                    self.realtime_inbox.push(m);
-                } else {
-                    self.kappas.entry((m.step, m.round)).or_default().push(m);
-                }
-            }
+            Event::Frame(Channel::Kappa, f) => self.file_kappa(&f, agent),
             Event::Frame(Channel::Hello, f) => {
                 return Ok(Some((f.sender, f.words[0], f.flag == 1)));
             }

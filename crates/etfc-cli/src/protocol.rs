@@ -281,6 +281,141 @@ impl Auth {
     }
 }
 
+/// The synchronization frames, one constructor per kind (the payload of
+/// each is in the table at the top).
+impl Frame {
+    fn sync(kind: Kind, flag: u8, sender: usize, step: u64, round: u32, words: Vec<u64>) -> Frame {
+        Frame {
+            kind,
+            flag,
+            sender,
+            step,
+            round,
+            words,
+        }
+    }
+
+    /// "I am here" with the process nonce, and whether `sender` has heard
+    /// every agent it receives from.
+    pub fn hello(sender: usize, ready: bool, nonce: u64) -> Frame {
+        Frame::sync(Kind::Hello, u8::from(ready), sender, 0, 0, vec![nonce])
+    }
+
+    /// Round `(step, round)` done at `sender`, with whether it sent.
+    pub fn status(sender: usize, step: u64, round: u32, sent: bool) -> Frame {
+        Frame::sync(
+            Kind::Status,
+            u8::from(sent),
+            sender,
+            step,
+            round,
+            Vec::new(),
+        )
+    }
+
+    /// The coordinator's outcome of a round: the bitmap of the agents that sent.
+    pub fn outcome(sender: usize, step: u64, round: u32, senders: Vec<u64>) -> Frame {
+        Frame::sync(Kind::Outcome, 0, sender, step, round, senders)
+    }
+
+    /// The coordinator's start signal: the common start instant (ns since the epoch).
+    pub fn go(sender: usize, at: u64) -> Frame {
+        Frame::sync(Kind::Go, 0, sender, 0, 0, vec![at])
+    }
+
+    /// `sender` finished all `steps` (an agent's status; the coordinator's: everyone did).
+    pub fn done(sender: usize, steps: u64) -> Frame {
+        Frame::sync(Kind::Done, 0, sender, steps, 0, Vec::new())
+    }
+}
+
+/// Where a frame arrived: each key carries its own kinds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Channel {
+    /// `k/<id>`: κ.
+    Kappa,
+    /// `h/<id>`: hello.
+    Hello,
+    /// `s/<id>`: status and done.
+    Status,
+    /// `c`: outcome, go and done.
+    Coordinator,
+}
+
+/// The key expressions of one run, under `etfc/<run>/` (ids 0-based).
+#[derive(Debug, Clone)]
+pub struct Keys {
+    base: String,
+}
+
+impl Keys {
+    /// The keys of run `run`.
+    pub fn new(run: &str) -> Keys {
+        Keys {
+            base: format!("etfc/{run}"),
+        }
+    }
+
+    /// Agent `id`'s key on `ch` (the coordinator's key has no id).
+    pub fn of(&self, ch: Channel, id: usize) -> String {
+        match ch {
+            Channel::Kappa => format!("{}/k/{id}", self.base),
+            Channel::Hello => format!("{}/h/{id}", self.base),
+            Channel::Status => format!("{}/s/{id}", self.base),
+            Channel::Coordinator => format!("{}/c", self.base),
+        }
+    }
+
+    /// Every agent's key on `ch` (a wildcard).
+    pub fn all(&self, ch: Channel) -> String {
+        match ch {
+            Channel::Kappa => format!("{}/k/*", self.base),
+            Channel::Hello => format!("{}/h/*", self.base),
+            Channel::Status => format!("{}/s/*", self.base),
+            Channel::Coordinator => format!("{}/c", self.base),
+        }
+    }
+
+    /// Agent `id`'s liveliness token.
+    pub fn alive(&self, id: usize) -> String {
+        format!("{}/alive/{id}", self.base)
+    }
+
+    /// Every agent's liveliness token (a wildcard).
+    pub fn alive_all(&self) -> String {
+        format!("{}/alive/*", self.base)
+    }
+}
+
+/// The kinds each channel may carry and their payload sizes: κ of
+/// `kappa_len` values, an outcome of `bitmap` words.
+pub fn admissible(ch: Channel, f: &Frame, kappa_len: usize, bitmap: usize) -> Result<(), Reject> {
+    let ok = match (ch, f.kind) {
+        (Channel::Kappa, Kind::Kappa) => f.words.len() == kappa_len,
+        (Channel::Hello, Kind::Hello) => f.words.len() == 1 && f.flag <= 1,
+        (Channel::Status, Kind::Status) => f.words.is_empty() && f.flag <= 1,
+        (Channel::Status, Kind::Done) => f.words.is_empty(),
+        (Channel::Coordinator, Kind::Outcome) => f.words.len() == bitmap,
+        (Channel::Coordinator, Kind::Go) => f.words.len() == 1,
+        (Channel::Coordinator, Kind::Done) => f.words.is_empty(),
+        _ => {
+            return Err(Reject::Content(format!(
+                "a {:?} frame on a {:?} key",
+                f.kind, ch
+            )))
+        }
+    };
+    if ok {
+        Ok(())
+    } else {
+        Err(Reject::Content(format!(
+            "{:?} frame with {} payload words",
+            f.kind,
+            f.words.len()
+        )))
+    }
+}
+
 /// The κ frame of a message.
 pub fn kappa_frame(m: &Message) -> Frame {
     Frame {
