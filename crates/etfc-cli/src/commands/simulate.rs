@@ -113,6 +113,14 @@ impl SimulateArgs {
     }
 }
 
+/// `etfc simulate` / `etfc paper`: checks, gains, recording, one run per
+/// estimator, files, report.
+///
+/// Size: about 230 lines. What is left is the per-estimator loop, which wires
+/// this command's observers (progress, CSV, figures, MCAP/live, GIF, pacing)
+/// into one run and removes a failed run's files; its pieces borrow each
+/// other mutably for the length of a run, and the figures/recording side
+/// belongs to `plots`/`mcap`/`live`, which are being reorganized separately.
 pub(crate) fn cmd_simulate(
     sc: Scenario,
     gains_file: Option<&Path>,
@@ -121,6 +129,9 @@ pub(crate) fn cmd_simulate(
     paper: bool,
     runner: &Runner,
 ) -> Result<(), Failure> {
+    let started = Instant::now();
+    let estimators = parse_estimators(estimator, &sc)?;
+    check_outputs(&sc, &io, &estimators, gains_file)?;
     let Io {
         out,
         force,
@@ -131,78 +142,14 @@ pub(crate) fn cmd_simulate(
         allow_uncovered,
         record,
     } = io;
-    let started = Instant::now();
-    let estimators = parse_estimators(estimator, &sc)?;
     let n = sc.graph.n();
     let ny = sc.model.ny();
-    if out.is_some() {
-        check_recording(&sc, record)?;
-    }
-    if let Some(dir) = &out {
-        if dir.exists() && !dir.is_dir() {
-            return Err(input(format!(
-                "--out {}: exists and is not a directory",
-                dir.display()
-            )));
-        }
-        let mut names: Vec<String> = estimators
-            .iter()
-            .filter(|_| record != Record::None)
-            .map(|e| format!("{}.csv", e.name()))
-            .collect();
-        names.push("results.json".into());
-        for f in ["spatial", "formation_error", "paths"] {
-            names.push(format!("{f}.png"));
-            names.push(format!("{f}.svg"));
-        }
-        if gains_file.is_none() {
-            names.push("gains.json".into());
-        }
-        if gif.is_some() {
-            names.push("formation.gif".into());
-        }
-        output::ensure_writable(dir, &names, force).map_err(input)?;
-    }
-    if let Some((fps, step)) = gif {
-        if out.is_none() {
-            return Err(input(
-                "--gif needs --out DIR (formation.gif is written there)",
-            ));
-        }
-        if !(fps.is_finite() && fps > 0.0 && fps <= 100.0) {
-            return Err(input(format!(
-                "--gif-fps {fps}: give frames per second in (0, 100]"
-            )));
-        }
-        if step == Some(0) {
-            return Err(input("--gif-step 0: give at least 1 step per frame"));
-        }
-    }
-    if let Some((p, _)) = &mcap {
-        if p.exists() && !force {
-            return Err(input(format!(
-                "--mcap: {} exists; not overwriting it (pass --force to replace it)",
-                p.display()
-            )));
-        }
-    }
     // The live view listens before the synthesis: a taken address is bad input.
     let server = match &live {
         Some(o) => Some(crate::live::start(o).map_err(input)?),
         None => None,
     };
-    // Gains: from a file (any tool), or synthesized now.
-    let (gains, synthesis) = match gains_file {
-        Some(p) => {
-            let (g, cert) = read_gains(p, &sc)?;
-            gains_cover_scenario(p, &g, cert.as_ref(), &sc, allow_uncovered)?;
-            (g, None)
-        }
-        None => {
-            let s = synth(&sc, json)?;
-            (s.gains.clone(), Some(s))
-        }
-    };
+    let (gains, synthesis) = gains_of(&sc, gains_file, allow_uncovered, json)?;
     let paper_text = etfc::scenario::PAPER_TOML.to_string();
     let mut recording = match (&mcap, &server) {
         (None, None) => None,
@@ -225,22 +172,7 @@ pub(crate) fn cmd_simulate(
         crate::live::wait_for_viewer(s, o);
     }
     if !json {
-        if paper {
-            println!(
-                "etfc paper — the paper's scenario (docs/method.md §7): {} agents, complete graph, dynamic \
-                 unicycles, σ = {}, T = {} s",
-                n, sc.design.sigma, sc.sim.t_final
-            );
-        }
-        match &synthesis {
-            Some(s) => output::print_synthesis(s),
-            None => println!(
-                "gains from {} (γ = {})",
-                gains_file.unwrap().display(),
-                gains.gamma
-            ),
-        }
-        println!();
+        print_header(&sc, paper, synthesis.as_ref(), gains_file, &gains);
     }
     // Agents read the gains from a file: the given one, or the synthesized ones
     // written to a temporary directory.
@@ -418,42 +350,165 @@ pub(crate) fn cmd_simulate(
     if json {
         println!("{report_text}");
     } else {
-        let f = sc.sim.faults;
-        if f.is_active() {
-            println!(
-                "faults: each message lost with probability {}, delayed {} steps (seed {})",
-                f.drop, f.delay, f.seed
-            );
-        }
-        for (e, v) in &network {
-            println!(
-                "network ({e}): {} processes over Zenoh, {} messages received, {} rejected, {} \
-                 lost by the fault model, {} late, {:.2} s",
-                v["processes"],
-                v["received"],
-                v["rejected"],
-                v["fault_dropped"],
-                v["late"],
-                v["seconds"].as_f64().unwrap_or(0.0)
-            );
-        }
-        output::print_table(&results, paper);
-        if paper {
-            println!(
-                "\nThe paper's gains came from SDPT3's answer to a feasibility problem that does not \
-                 define a unique controller;\netfc uses the `centered` objective (docs/method.md §4), so the \
-                 digits are a target: mean ‖η‖ within 5 %, events within 10 %."
-            );
-        }
-        if !written.is_empty() {
-            println!("\nwritten:");
-            for p in &written {
-                println!("  {}", p.display());
-            }
-        }
-        println!("total {:.1} ms", started.elapsed().as_secs_f64() * 1e3);
+        print_summary(&sc, &network, &results, paper, &written, started);
     }
     Ok(())
+}
+
+/// The output options, checked before anything runs (exit 2): the `--out`
+/// directory and the files it will hold, `--gif`, `--mcap`.
+fn check_outputs(
+    sc: &Scenario,
+    io: &Io,
+    estimators: &[EstimatorKind],
+    gains_file: Option<&Path>,
+) -> Result<(), Failure> {
+    if io.out.is_some() {
+        check_recording(sc, io.record)?;
+    }
+    if let Some(dir) = &io.out {
+        if dir.exists() && !dir.is_dir() {
+            return Err(input(format!(
+                "--out {}: exists and is not a directory",
+                dir.display()
+            )));
+        }
+        let mut names: Vec<String> = estimators
+            .iter()
+            .filter(|_| io.record != Record::None)
+            .map(|e| format!("{}.csv", e.name()))
+            .collect();
+        names.push("results.json".into());
+        for f in ["spatial", "formation_error", "paths"] {
+            names.push(format!("{f}.png"));
+            names.push(format!("{f}.svg"));
+        }
+        if gains_file.is_none() {
+            names.push("gains.json".into());
+        }
+        if io.gif.is_some() {
+            names.push("formation.gif".into());
+        }
+        output::ensure_writable(dir, &names, io.force).map_err(input)?;
+    }
+    if let Some((fps, step)) = io.gif {
+        if io.out.is_none() {
+            return Err(input(
+                "--gif needs --out DIR (formation.gif is written there)",
+            ));
+        }
+        if !(fps.is_finite() && fps > 0.0 && fps <= 100.0) {
+            return Err(input(format!(
+                "--gif-fps {fps}: give frames per second in (0, 100]"
+            )));
+        }
+        if step == Some(0) {
+            return Err(input("--gif-step 0: give at least 1 step per frame"));
+        }
+    }
+    if let Some((p, _)) = &io.mcap {
+        if p.exists() && !io.force {
+            return Err(input(format!(
+                "--mcap: {} exists; not overwriting it (pass --force to replace it)",
+                p.display()
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// Gains: from a file (any tool, checked to cover the scenario unless
+/// `allow_uncovered`), or synthesized now.
+fn gains_of(
+    sc: &Scenario,
+    gains_file: Option<&Path>,
+    allow_uncovered: bool,
+    json: bool,
+) -> Result<(Gains, Option<Synthesis>), Failure> {
+    Ok(match gains_file {
+        Some(p) => {
+            let (g, cert) = read_gains(p, sc)?;
+            gains_cover_scenario(p, &g, cert.as_ref(), sc, allow_uncovered)?;
+            (g, None)
+        }
+        None => {
+            let s = synth(sc, json)?;
+            (s.gains.clone(), Some(s))
+        }
+    })
+}
+
+/// What is printed before the runs: the paper's title, the synthesis or
+/// where the gains come from.
+fn print_header(
+    sc: &Scenario,
+    paper: bool,
+    synthesis: Option<&Synthesis>,
+    gains_file: Option<&Path>,
+    gains: &Gains,
+) {
+    if paper {
+        println!(
+            "etfc paper — the paper's scenario (docs/method.md §7): {} agents, complete graph, dynamic \
+             unicycles, σ = {}, T = {} s",
+            sc.graph.n(), sc.design.sigma, sc.sim.t_final
+        );
+    }
+    match synthesis {
+        Some(s) => output::print_synthesis(s),
+        None => println!(
+            "gains from {} (γ = {})",
+            gains_file.unwrap().display(),
+            gains.gamma
+        ),
+    }
+    println!();
+}
+
+/// The text summary after the runs: faults, network statistics, the table,
+/// the files written and the time.
+fn print_summary(
+    sc: &Scenario,
+    network: &[(EstimatorKind, serde_json::Value)],
+    results: &[Metrics],
+    paper: bool,
+    written: &[PathBuf],
+    started: Instant,
+) {
+    let f = sc.sim.faults;
+    if f.is_active() {
+        println!(
+            "faults: each message lost with probability {}, delayed {} steps (seed {})",
+            f.drop, f.delay, f.seed
+        );
+    }
+    for (e, v) in network {
+        println!(
+            "network ({e}): {} processes over Zenoh, {} messages received, {} rejected, {} \
+             lost by the fault model, {} late, {:.2} s",
+            v["processes"],
+            v["received"],
+            v["rejected"],
+            v["fault_dropped"],
+            v["late"],
+            v["seconds"].as_f64().unwrap_or(0.0)
+        );
+    }
+    output::print_table(results, paper);
+    if paper {
+        println!(
+            "\nThe paper's gains came from SDPT3's answer to a feasibility problem that does not \
+             define a unique controller;\netfc uses the `centered` objective (docs/method.md §4), so the \
+             digits are a target: mean ‖η‖ within 5 %, events within 10 %."
+        );
+    }
+    if !written.is_empty() {
+        println!("\nwritten:");
+        for p in written {
+            println!("  {}", p.display());
+        }
+    }
+    println!("total {:.1} ms", started.elapsed().as_secs_f64() * 1e3);
 }
 
 /// Opens the `--mcap` recording and/or the live view's (exit 2 when the file
