@@ -8,29 +8,15 @@ use std::process::{Command, Output, Stdio};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// A small LPV scenario on a ring of 4 agents (not complete: no cle), as a
-/// literal for `concat!`; the tests' shared fixture.
+/// literal for `concat!`; the fixture the library's tests share
+/// (`crates/etfc/tests/fixtures/ring_lpv.toml`).
 #[macro_export]
 macro_rules! ring_lpv {
     () => {
-        r#"[agent]
-model = "lpv"
-ts = 0.1
-theta_min = [-1.0]
-theta_max = [1.0]
-A = [[[1.0, 0.1], [0.0, 0.9]], [[1.0, 0.1], [0.0, 0.7]]]
-Bu = [[0.0], [0.1]]
-Bw = [[0.1], [0.0]]
-Cy = [[1.0, 0.0]]
-scheduling = [[0.0, 1.0]]
-
-[graph]
-kind = "ring"
-agents = 4
-
-[simulation]
-t_final = 20.0
-reference = [[0.0], [1.0], [2.0], [3.0]]
-"#
+        include_str!(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../etfc/tests/fixtures/ring_lpv.toml"
+        ))
     };
 }
 

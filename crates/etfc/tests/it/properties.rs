@@ -1234,68 +1234,7 @@ proptest! {
 }
 
 /// A valid LPV scenario with every section the format has.
-const LPV_TOML: &str = r#"name = "lpv"
-[agent]
-model = "lpv"
-ts = 0.1
-theta_min = [-1.0]
-theta_max = [1.0]
-form = "affine"
-A = [[[1.0, 0.1], [0.0, 0.9]], [[0.0, 0.0], [0.0, -0.05]]]
-Bu = [[0.0], [0.1]]
-Bw = [[0.1, 0.0], [0.0, 0.1]]
-Cy = [[1.0, 0.0], [0.0, 1.0]]
-scheduling = [[0.0, 1.0]]
-
-[agent.frame]
-heading_rate = [0.0, 0.01]
-
-[graph]
-kind = "edges"
-agents = 4
-edges = [[1, 2], [2, 3], [3, 4], [4, 1]]
-weights = [1.0, 0.5, 2.0, 1.0]
-weight = 0.5
-normalized = false
-
-[design]
-sigma = 1e-3
-alpha_z = 0.01
-beta_z = 0.1
-objective = "min-gamma"
-decay_rate = 0.99
-backoff = 0.3
-margin = 1e-9
-include_disturbance = true
-
-[simulation]
-t_final = 5.0
-estimators = ["zoh", "ole"]
-trigger = "fixpoint"
-cle_heading = "estimate"
-controller = "clamp"
-reference = [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]
-initial_state = [[0.0, 0.0], [0.1, 0.0], [0.0, 0.1], [0.1, 0.1]]
-initial_heading = [0.0, 0.5, 1.0, 1.5]
-
-[[simulation.reference_change]]
-at = 2.5
-reference = [[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]]
-
-[[disturbance]]
-agent = 1
-channel = 1
-value = 10.0
-from = 1.0
-to = 1.5
-
-[[disturbance]]
-agent = 4
-channel = 2
-value = -3.0
-from = 0.0
-to = 5.0
-"#;
+const LPV_TOML: &str = include_str!("../fixtures/lpv_every_section.toml");
 
 #[test]
 fn the_unmutated_scenarios_are_valid() {

@@ -16,25 +16,7 @@ use proptest::prelude::*;
 
 /// A small valid LPV scenario: 2 states, 1 input, 1 disturbance, 1 output,
 /// one scheduling variable, a ring of 4 agents, 20 s at Ts = 0.1 s.
-const BASE: &str = r#"[agent]
-model = "lpv"
-ts = 0.1
-theta_min = [-1.0]
-theta_max = [1.0]
-A = [[[1.0, 0.1], [0.0, 0.9]], [[1.0, 0.1], [0.0, 0.7]]]
-Bu = [[0.0], [0.1]]
-Bw = [[0.1], [0.0]]
-Cy = [[1.0, 0.0]]
-scheduling = [[0.0, 1.0]]
-
-[graph]
-kind = "ring"
-agents = 4
-
-[simulation]
-t_final = 20.0
-reference = [[0.0], [1.0], [2.0], [3.0]]
-"#;
+const BASE: &str = include_str!("../fixtures/ring_lpv.toml");
 
 const A_LINE: &str = "A = [[[1.0, 0.1], [0.0, 0.9]], [[1.0, 0.1], [0.0, 0.7]]]";
 const GRAPH: &str = "kind = \"ring\"\nagents = 4";
@@ -434,46 +416,11 @@ fn a_single_matrix_is_independent_of_theta_in_both_forms() {
 /// Two scheduling variables θ = (v, q) ∈ [−1, 1] × [0, 5]: 4 vertices.
 /// `A(θ) = A0 + θ1·A1 + θ2·A2`, A0 = [[1, 0.1], [0, 0.8]], A1 = [[0, 0], [0, −0.1]],
 /// A2 = [[0, 0], [−0.01, 0]].
-const TWO_AFFINE: &str = r#"[agent]
-model = "lpv"
-form = "affine"
-ts = 0.1
-theta_min = [-1.0, 0.0]
-theta_max = [1.0, 5.0]
-A = [[[1.0, 0.1], [0.0, 0.8]], [[0.0, 0.0], [0.0, -0.1]], [[0.0, 0.0], [-0.01, 0.0]]]
-Bu = [[0.0], [0.1]]
-Bw = [[0.1], [0.0]]
-Cy = [[1.0, 0.0]]
-scheduling = [[0.0, 1.0], [1.0, 0.0]]
-
-[graph]
-kind = "path"
-agents = 3
-
-[simulation]
-reference = [[0.0], [1.0], [2.0]]
-"#;
+const TWO_AFFINE: &str = include_str!("../fixtures/two_affine.toml");
 
 /// The same in vertex form; vertex order: the first variable varies fastest,
 /// (min, min), (max, min), (min, max), (max, max).
-const TWO_VERTEX: &str = r#"[agent]
-model = "lpv"
-ts = 0.1
-theta_min = [-1.0, 0.0]
-theta_max = [1.0, 5.0]
-A = [[[1.0, 0.1], [0.0, 0.9]], [[1.0, 0.1], [0.0, 0.7]], [[1.0, 0.1], [-0.05, 0.9]], [[1.0, 0.1], [-0.05, 0.7]]]
-Bu = [[0.0], [0.1]]
-Bw = [[0.1], [0.0]]
-Cy = [[1.0, 0.0]]
-scheduling = [[0.0, 1.0], [1.0, 0.0]]
-
-[graph]
-kind = "path"
-agents = 3
-
-[simulation]
-reference = [[0.0], [1.0], [2.0]]
-"#;
+const TWO_VERTEX: &str = include_str!("../fixtures/two_vertex.toml");
 
 #[test]
 fn two_scheduling_variables_vertex_order_first_varies_fastest() {

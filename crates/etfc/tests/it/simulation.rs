@@ -565,7 +565,7 @@ fn paper_table_is_reproduced() {
     let graph = paper_graph();
     let cfg = paper_sim_config(&model);
     assert_eq!(cfg.steps(model.ts), 1001);
-    for (est, (eta_paper, events_paper)) in EstimatorKind::ALL.iter().zip(PAPER_TABLE) {
+    for (est, (eta_paper, events_paper)) in EstimatorKind::ALL.iter().zip(paper_table()) {
         let m = simulate(
             &model,
             &graph,

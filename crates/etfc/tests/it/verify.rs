@@ -2,9 +2,10 @@
 //! on gains that break them.
 
 use etfc::gains::Gains;
+use etfc::hinf::{hinf_norm, sigma_max_at};
 use etfc::scenario::Scenario;
 use etfc::synthesis::{synthesize, Design, Objective};
-use etfc::verify::{hinf_norm, sigma_max_at, verify, Scope, VerifyOptions, BACKOFF_SCHEDULE};
+use etfc::verify::{verify, Scope, VerifyOptions, BACKOFF_SCHEDULE};
 use nalgebra::DMatrix;
 
 fn quick() -> VerifyOptions {

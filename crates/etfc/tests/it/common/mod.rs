@@ -17,8 +17,15 @@ use std::sync::OnceLock;
 /// The paper's references (docs/method.md §7), one row per agent.
 pub const PAPER_REFERENCES: [[f64; 2]; 3] = [[1.0, 0.0], [0.0, 0.5], [0.5, -0.5]];
 
-/// The paper's table (docs/method.md §7): (mean ‖η‖, trigger events) for ZOH, OLE, CLE.
-pub const PAPER_TABLE: [(f64, u64); 3] = [(0.3852, 362), (0.3995, 131), (0.3923, 54)];
+/// The paper's table (docs/method.md §7): (mean ‖η‖, trigger events) for ZOH, OLE, CLE,
+/// read from the library's Table I ([`etfc::ops::paper_numbers`], what `etfc paper`
+/// prints): the one place the published numbers are written.
+pub fn paper_table() -> [(f64, u64); 3] {
+    etfc::estimator::EstimatorKind::ALL.map(|e| {
+        let p = etfc::ops::paper_numbers(e);
+        (p.mean_eta, p.events)
+    })
+}
 
 /// The paper's agent: the dynamic unicycle with the default parameters.
 pub fn paper_model() -> LpvModel {
