@@ -134,7 +134,7 @@ impl std::fmt::Display for Divergence {
 
 /// Whether an I/O error is the user's to fix (the path, its permissions, its
 /// contents) rather than a failure of the machine.
-pub fn io_is_input(e: &std::io::Error) -> bool {
+pub(crate) fn io_is_input(e: &std::io::Error) -> bool {
     use std::io::ErrorKind as K;
     matches!(
         e.kind(),

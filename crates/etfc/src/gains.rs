@@ -86,7 +86,7 @@ pub fn to_rows(m: &DMatrix<f64>) -> Rows {
 }
 
 /// A matrix from row-major nested arrays; `what` names it in errors.
-pub fn from_rows(rows: &Rows, what: &str) -> Result<DMatrix<f64>> {
+pub(crate) fn from_rows(rows: &Rows, what: &str) -> Result<DMatrix<f64>> {
     let nr = rows.len();
     let nc = rows.first().map_or(0, |r| r.len());
     for (i, r) in rows.iter().enumerate() {

@@ -67,7 +67,7 @@ use crate::trigger::TriggerMode;
 use nalgebra::DMatrix;
 use serde::Serialize;
 
-pub use crate::hinf::{hinf_norm, sigma_max_at, HinfBound};
+use crate::hinf::{hinf_norm, HinfBound};
 
 /// Options of [`verify`].
 #[derive(Debug, Clone)]
@@ -393,7 +393,7 @@ pub const BACKOFF_SCHEDULE: [f64; 5] = [1e-3, 1e-2, 3e-2, 0.1, 0.3];
 /// Newton system is singular in f64); the bound keeps the central path and the
 /// analytic centre bounded and conditioned. An added constraint: every `P` found
 /// under it satisfies the analysis LMI all the same (at worst `γ_min` is larger).
-pub const SCALED_BOUND: f64 = 1e4;
+pub(crate) const SCALED_BOUND: f64 = 1e4;
 
 /// Relative duality gap of the barrier's `t_min`: far below the back-off, and
 /// loose enough that the iterate stays ~10⁻¹⁰ inside the LMI's boundary.
