@@ -28,6 +28,10 @@
 //! sessions route to its subscriptions); the coordinator says go when every
 //! agent is ready. Two processes with the same id hear each other's nonce on
 //! their own key and stop with an error.
+//!
+//! Size: over 1500 lines: one agent process, from its arguments to its report, with the network
+//! state (`Net`) its steps share; the wire format is in `protocol`, the errors in `net_error`,
+//! the launcher in `launch`. `run_agent` is a list of named steps.
 
 use crate::commands::Failure;
 use crate::net_error::{NetError, NetFault};

@@ -69,6 +69,7 @@ pub fn ensure_writable(dir: &Path, names: &[String], force: bool) -> Result<(), 
 }
 
 /// Human-readable synthesis summary.
+// Size: about 90 lines of printing, one block per line group of the output.
 pub fn print_synthesis(s: &Synthesis) {
     let obj = match (s.objective, s.decay_rate, s.gamma_min) {
         (etfc::synthesis::Objective::Centered, Some(r), Some(g)) => {

@@ -165,6 +165,8 @@ impl<'a> Agent<'a> {
     ///
     /// The model, gains and configuration are validated as by `simulate`;
     /// exogenous signals (the `verify` ℓ2 test) are not supported here.
+    // Size: about 140 lines, one assignment per field of the state (the initial predictions
+    // included); cutting it would scatter the fields over helpers that each need most of them.
     pub fn new(
         id: usize,
         model: &'a LpvModel,
@@ -527,6 +529,9 @@ impl<'a> Agent<'a> {
 
     /// Ends the step: post-message estimates, the estimator's predictions for
     /// `k + 1`, and the plant update. Returns what the agent records of step `k`.
+    // Size: about 110 lines: post-message estimates, predictions, plant update in the
+    // simulator's order, which the bit-for-bit test (`agents::`) depends on; kept in one body
+    // so the order reads as in `simulation/`.
     pub fn end_step(&mut self) -> Result<StepRecord> {
         let (nx, ny, ..) = self.dims;
         let me = self.me;

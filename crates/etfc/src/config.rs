@@ -104,6 +104,7 @@ impl SimConfig {
     }
 
     /// Checks sizes and ranges against model and graph; errors name the item.
+    // Size: about 115 lines, one check per field, each with its own message.
     pub fn validate(&self, model: &LpvModel, graph: &Graph, est: EstimatorKind) -> Result<()> {
         let n = graph.n();
         let e = |m: String| Err(Error::Simulation(m));

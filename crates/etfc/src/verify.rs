@@ -51,6 +51,10 @@
 //! about the formation-error modes `λ ≠ 0` (what the paper's theorem covers); the
 //! rest of the λ = 0 mode, the group's centroid `A + B_u F_x`, is reported by
 //! the synthesis check as the agreement mode.
+//!
+//! Size: over 800 lines because the four items share the analysis problem, the closed-loop rows
+//! and the recheck; each item is one `Verifier` method and item 1's search one `Attempt`, so
+//! the file reads in the order of the list above.
 
 use crate::error::{Error, Result};
 use crate::estimator::EstimatorKind;

@@ -112,6 +112,7 @@ fn exit_when_stdin_closes() {
     });
 }
 
+/// Size: about 85 lines: arguments to `AgentArgs`, the run, the report (one block each).
 #[allow(clippy::too_many_arguments)]
 fn cmd_agent(
     sc: Scenario,

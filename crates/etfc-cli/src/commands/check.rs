@@ -22,6 +22,7 @@ impl CheckArgs {
     }
 }
 
+/// Size: about 120 lines, mostly the printed report: one block per check, in the order printed.
 fn cmd_check(scenario: Option<&Path>, json: bool) -> Result<(), Failure> {
     let sc = load(scenario)?;
     let (l2, ln) = sc.graph.lambda2_lambda_n()?;

@@ -99,6 +99,8 @@ impl SweepArgs {
     }
 }
 
+/// Size: about 110 lines: argument checks, the sweep, its table, figure and files, in the order
+/// they happen.
 fn cmd_sweep(
     sc: Scenario,
     spec: &str,
@@ -288,6 +290,9 @@ fn fmt_probability(p: f64) -> String {
 /// `etfc sweep --loss`: one set of gains (synthesized at the scenario's σ, or
 /// `--gains`), then every estimator at every loss probability, with the
 /// scenario's (or `--delay`/`--fault-seed`'s) delay and seed.
+///
+/// Size: about 150 lines: argument checks, the sweep, its table, figure and files, in the order
+/// they happen (as in `cmd_sweep`).
 fn cmd_loss_sweep(
     sc: Scenario,
     spec: &str,
