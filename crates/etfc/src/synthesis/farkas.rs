@@ -65,15 +65,26 @@ pub struct FarkasCheck {
     pub required: f64,
     /// Whether `radius ≥ required`.
     pub passed: bool,
+    /// `Some(floor)`: the checked `Z'_j` is the solver's dual [`project`]ed
+    /// within its numerical range (eigenvalues above `floor`·the largest);
+    /// `None`: the solver's dual as given.
+    pub range_floor: Option<f64>,
 }
 
 impl FarkasCheck {
     /// What was checked, in words (for messages).
     pub fn describe(&self) -> String {
+        let source = match self.range_floor {
+            None => "Z_j as the solver gave them".to_string(),
+            Some(f) => format!(
+                "Z_j projected onto Σ_j⟨B_jk, Z_j⟩ = 0 within the solver's numerical range \
+                 (eigenvalues > {f:.0e}·the largest)"
+            ),
+        };
         format!(
-            "Σ⟨C_j, Z_j⟩ = {:.3e} ± {:.1e} < 0 with Σ tr Z_j = 1, Z_j ⪰ 0 by eigen-decomposition, \
-             residual ‖Σ⟨B_jk, Z_j⟩‖₂ = {:.3e} ± {:.1e}: no solution with ‖v‖₂ < {:.3e} (required \
-             {:.1e})",
+            "{source}: Σ⟨C_j, Z_j⟩ = {:.3e} ± {:.1e} < 0 with Σ tr Z_j = 1, Z_j ⪰ 0 by \
+             eigen-decomposition, residual ‖Σ⟨B_jk, Z_j⟩‖₂ = {:.3e} ± {:.1e}: no solution with \
+             ‖v‖₂ < {:.3e} (required {:.1e})",
             self.dual_value,
             self.dual_value_error,
             self.residual,
@@ -114,6 +125,7 @@ pub fn check(
         radius: 0.0,
         required,
         passed: false,
+        range_floor: None,
     };
     if duals.len() != blocks.len()
         || blocks
@@ -193,7 +205,255 @@ pub fn check(
         radius,
         required,
         passed: radius >= required,
+        range_floor: None,
     }
+}
+
+/// Thresholds (relative to the largest eigenvalue over all blocks, after
+/// `Σ tr Z_j = 1`) that define the numerical range `U_j` of a solver's `Z_j`
+/// for [`project`], tried in this order by [`certify`].
+pub const RANGE_FLOORS: [f64; 6] = [1e-9, 1e-7, 1e-5, 1e-3, 1e-11, 0.0];
+
+/// "Project and round" (Peyrl & Parrilo 2008; Löfberg 2009): from a solver's
+/// approximate dual `duals` (one symmetric `Z_j` per block), a certificate
+/// whose residual `Σ_j ⟨B_jk, Z'_j⟩` is zero up to rounding, or `None` when the
+/// projection leaves the PSD cone or the data does not fit.
+///
+/// Each `Z_j` (normalized to `Σ tr Z_j = 1`) is reduced to its numerical range:
+/// the eigenpairs `(μ_i, u_i)` with `μ_i > floor·μ_max` (`μ_max` the largest over
+/// all blocks), `V_j = [√μ_i u_i]`, so that `Z_j ≈ V_j V_jᵀ`. The candidate is
+/// `Z'_j = V_j (I + Δ_j) V_jᵀ`, with `Δ = (Δ_j)_j` the least-norm (Frobenius)
+/// solution of the linear equations
+///
+/// ```text
+/// Σ_j ⟨V_jᵀ B_jk V_j, I + Δ_j⟩ = 0  for every variable k,
+/// Σ_j ⟨V_jᵀ C_j V_j, Δ_j⟩ = 0       (c stays what the solver found),
+/// ```
+///
+/// computed from the normal equations with an eigen-decomposition (pseudo-
+/// inverse) and two steps of iterative refinement. In these scaled coordinates
+/// the solver's point is `Δ = 0`, and `Z'_j ⪰ 0` whenever `I + Δ_j ⪰ 0`
+/// (`‖Δ_j‖₂ < 1` suffices): the projection moves the small eigen-directions
+/// only a little. `None` when some `I + Δ_j` has an eigenvalue ≤ 0. Nothing
+/// here is trusted: [`check`] decides.
+pub fn project(
+    blocks: &[AffineLmi],
+    n_vars: usize,
+    duals: &[DMatrix<f64>],
+    floor: f64,
+) -> Option<Vec<DMatrix<f64>>> {
+    if duals.len() != blocks.len()
+        || blocks
+            .iter()
+            .zip(duals)
+            .any(|(b, z)| z.shape() != (b.dim(), b.dim()) || z.iter().any(|x| !x.is_finite()))
+        || blocks
+            .iter()
+            .any(|b| b.terms.iter().any(|(k, _)| *k >= n_vars))
+    {
+        return None;
+    }
+    let trace: f64 = duals.iter().map(|z| z.trace()).sum();
+    if !(trace > 0.0 && trace.is_finite()) {
+        return None;
+    }
+    let eigs: Vec<_> = duals
+        .iter()
+        .map(|z| nalgebra::SymmetricEigen::new((z + z.transpose()) * (0.5 / trace)))
+        .collect();
+    let mu_max = eigs
+        .iter()
+        .flat_map(|e| e.eigenvalues.iter().copied())
+        .fold(0.0f64, f64::max);
+    if !(mu_max > 0.0) {
+        return None;
+    }
+    // V_j: the scaled range of each block.
+    let ranges: Vec<DMatrix<f64>> = eigs
+        .iter()
+        .map(|e| {
+            let keep: Vec<usize> = (0..e.eigenvalues.len())
+                .filter(|&i| e.eigenvalues[i] > floor * mu_max && e.eigenvalues[i] > 0.0)
+                .collect();
+            DMatrix::from_fn(e.eigenvectors.nrows(), keep.len(), |p, a| {
+                e.eigenvectors[(p, keep[a])] * e.eigenvalues[keep[a]].sqrt()
+            })
+        })
+        .collect();
+    let ws = solve_in_range(blocks, n_vars, &ranges)?;
+    Some(
+        ranges
+            .iter()
+            .zip(&ws)
+            .zip(blocks)
+            .map(|((v, w), b)| {
+                if v.ncols() == 0 {
+                    DMatrix::zeros(b.dim(), b.dim())
+                } else {
+                    v * w * v.transpose()
+                }
+            })
+            .collect(),
+    )
+}
+
+/// The least-norm correction of [`project`] for the scaled ranges `ranges`:
+/// the matrices `I + Δ_j`, or `None` when one is not positive definite.
+fn solve_in_range(
+    blocks: &[AffineLmi],
+    n_vars: usize,
+    ranges: &[DMatrix<f64>],
+) -> Option<Vec<DMatrix<f64>>> {
+    // Unknowns: svec(Δ_j) per block (diagonal, then √2-weighted off-diagonal
+    // pairs a < b), so that ⟨M, Δ⟩ = Σ_a M_aa δ_aa + Σ_{a<b} √2 M_ab δ_ab.
+    let offsets: Vec<usize> = ranges
+        .iter()
+        .scan(0usize, |acc, v| {
+            let o = *acc;
+            *acc += v.ncols() * (v.ncols() + 1) / 2;
+            Some(o)
+        })
+        .collect();
+    let n_unknowns: usize = ranges.iter().map(|v| v.ncols() * (v.ncols() + 1) / 2).sum();
+    if n_unknowns == 0 {
+        return None;
+    }
+    let rows = n_vars + 1;
+    let mut a = DMatrix::<f64>::zeros(rows, n_unknowns);
+    let put = |a: &mut DMatrix<f64>, row: usize, off: usize, m: &DMatrix<f64>| {
+        let r = m.nrows();
+        let mut col = off;
+        for i in 0..r {
+            for j in i..r {
+                let s = if i == j {
+                    1.0
+                } else {
+                    std::f64::consts::SQRT_2
+                };
+                a[(row, col)] += s * 0.5 * (m[(i, j)] + m[(j, i)]);
+                col += 1;
+            }
+        }
+    };
+    for ((b, v), &off) in blocks.iter().zip(ranges).zip(&offsets) {
+        let r = v.ncols();
+        if r == 0 {
+            continue;
+        }
+        put(&mut a, n_vars, off, &(v.transpose() * &b.constant * v));
+        for (k, entries) in &b.terms {
+            let mut m = DMatrix::<f64>::zeros(r, r);
+            for &(p, q, x) in entries {
+                for i in 0..r {
+                    let (vpi, vqi) = (v[(p, i)], v[(q, i)]);
+                    for j in 0..r {
+                        m[(i, j)] += if p == q {
+                            x * vpi * v[(p, j)]
+                        } else {
+                            x * (vpi * v[(q, j)] + vqi * v[(p, j)])
+                        };
+                    }
+                }
+            }
+            put(&mut a, *k, off, &m);
+        }
+    }
+    // The solver's point Δ = 0 gives the residual A·svec(I); find the
+    // least-norm δ with A δ = −(A svec(I)) except in the c row (0).
+    let mut ident = nalgebra::DVector::<f64>::zeros(n_unknowns);
+    for (v, &off) in ranges.iter().zip(&offsets) {
+        let r = v.ncols();
+        let mut col = off;
+        for i in 0..r {
+            ident[col] = 1.0;
+            col += r - i;
+        }
+    }
+    let mut target = -(&a * &ident);
+    target[n_vars] = 0.0;
+    let gram = &a * a.transpose();
+    let eg = nalgebra::SymmetricEigen::new(gram);
+    let lmax = eg.eigenvalues.iter().copied().fold(0.0f64, f64::max);
+    if !(lmax > 0.0 && lmax.is_finite()) {
+        return None;
+    }
+    let cut = lmax * 1e-14 * rows as f64;
+    let pinv = |rhs: &nalgebra::DVector<f64>| -> nalgebra::DVector<f64> {
+        let mut y = eg.eigenvectors.transpose() * rhs;
+        for (yi, &l) in y.iter_mut().zip(eg.eigenvalues.iter()) {
+            *yi = if l > cut { *yi / l } else { 0.0 };
+        }
+        a.transpose() * (&eg.eigenvectors * y)
+    };
+    let mut delta = pinv(&target);
+    for _ in 0..2 {
+        let res = &target - &a * &delta;
+        delta += pinv(&res);
+    }
+    if delta.iter().any(|x| !x.is_finite()) {
+        return None;
+    }
+    let mut out = Vec::with_capacity(ranges.len());
+    for (v, &off) in ranges.iter().zip(&offsets) {
+        let r = v.ncols();
+        let mut w = DMatrix::<f64>::identity(r, r);
+        let mut col = off;
+        for i in 0..r {
+            for j in i..r {
+                if i == j {
+                    w[(i, i)] += delta[col];
+                } else {
+                    let x = delta[col] * std::f64::consts::FRAC_1_SQRT_2;
+                    w[(i, j)] += x;
+                    w[(j, i)] += x;
+                }
+                col += 1;
+            }
+        }
+        if r > 0 {
+            let lmin = nalgebra::SymmetricEigen::new(w.clone())
+                .eigenvalues
+                .iter()
+                .copied()
+                .fold(f64::INFINITY, f64::min);
+            if !(lmin > 0.0) {
+                return None;
+            }
+        }
+        out.push(w);
+    }
+    Some(out)
+}
+
+/// The certificate check of `duals` as given, and if that does not pass, of
+/// its [`project`]ions for each of [`RANGE_FLOORS`]: the first that passes, or
+/// the one with the largest radius (with the floor used, `None` for the
+/// solver's dual as given, in [`FarkasCheck::range_floor`]).
+pub fn certify(
+    blocks: &[AffineLmi],
+    n_vars: usize,
+    duals: &[DMatrix<f64>],
+    scale: f64,
+) -> FarkasCheck {
+    let mut best = check(blocks, n_vars, duals, scale);
+    if best.passed {
+        return best;
+    }
+    for floor in RANGE_FLOORS {
+        if let Some(z) = project(blocks, n_vars, duals, floor) {
+            let c = FarkasCheck {
+                range_floor: Some(floor),
+                ..check(blocks, n_vars, &z, scale)
+            };
+            if c.passed || c.radius > best.radius {
+                best = c;
+            }
+            if c.passed {
+                break;
+            }
+        }
+    }
+    best
 }
 
 /// The dual matrices of the PSD blocks of Clarabel's answer to `p` (in the
@@ -231,7 +491,7 @@ pub fn from_max_margin(
     if duals.len() != blocks.len() {
         return None;
     }
-    Some(check(blocks, n_vars, &duals, 1.0))
+    Some(certify(blocks, n_vars, &duals, 1.0))
 }
 
 /// The max-margin problem whose dual [`from_max_margin`] reads.
@@ -308,6 +568,167 @@ mod tests {
             DMatrix::from_element(1, 1, 1.0),
         ];
         assert!(!check(&blocks, 1, &z, 1.0).passed);
+    }
+
+    /// A deterministic generator in `[−1, 1)` (the test's own).
+    struct Lcg(u64);
+
+    impl Lcg {
+        fn next(&mut self) -> f64 {
+            self.0 = self
+                .0
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            (self.0 >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        }
+        fn sym(&mut self, m: usize) -> DMatrix<f64> {
+            let a = DMatrix::from_fn(m, m, |_, _| self.next());
+            (&a + a.transpose()) * 0.5
+        }
+    }
+
+    fn to_entries(m: &DMatrix<f64>) -> Vec<(usize, usize, f64)> {
+        let mut e = Vec::new();
+        for c in 0..m.ncols() {
+            for r in c..m.nrows() {
+                e.push((r, c, m[(r, c)]));
+            }
+        }
+        e
+    }
+
+    /// Blocks of sizes 4, 3, 5 in 6 variables with a planted exact Farkas
+    /// certificate `Z*` (rank 3, 2, 3): every `B_jk` is made orthogonal to
+    /// `Z*` and `Σ⟨C_j, Z*_j⟩ = −1`, so `Σ⟨F_j(v), Z*_j⟩ = −1` for every `v`
+    /// (infeasible). With `feasible`, `C_j = I − Σ_k v0_k B_jk` instead, so
+    /// that `F_j(v0) = I`. Returns the blocks and `Z*`.
+    fn planted(feasible: bool) -> (Vec<AffineLmi>, Vec<DMatrix<f64>>) {
+        let mut g = Lcg(18);
+        let (dims, ranks, n) = ([4usize, 3, 5], [3usize, 2, 3], 6usize);
+        let zs: Vec<DMatrix<f64>> = dims
+            .iter()
+            .zip(ranks)
+            .map(|(&m, r)| {
+                let u = DMatrix::from_fn(m, r, |_, _| g.next());
+                &u * u.transpose()
+            })
+            .collect();
+        let zz: f64 = zs.iter().map(|z| z.norm_squared()).sum();
+        let mut b: Vec<Vec<DMatrix<f64>>> = dims
+            .iter()
+            .map(|&m| (0..n).map(|_| g.sym(m)).collect())
+            .collect();
+        for k in 0..n {
+            let alpha = b.iter().zip(&zs).map(|(bj, z)| bj[k].dot(z)).sum::<f64>() / zz;
+            for (bj, z) in b.iter_mut().zip(&zs) {
+                bj[k] -= z * alpha;
+            }
+        }
+        let v0: Vec<f64> = (0..n).map(|_| g.next()).collect();
+        let mut cs: Vec<DMatrix<f64>> = dims.iter().map(|&m| g.sym(m)).collect();
+        if feasible {
+            for (c, bj) in cs.iter_mut().zip(&b) {
+                *c = DMatrix::identity(c.nrows(), c.nrows());
+                for (k, bk) in bj.iter().enumerate() {
+                    *c -= bk * v0[k];
+                }
+            }
+        } else {
+            let beta: f64 = cs.iter().zip(&zs).map(|(c, z)| c.dot(z)).sum();
+            for (c, z) in cs.iter_mut().zip(&zs) {
+                *c -= z * ((beta + 1.0) / zz);
+            }
+        }
+        let blocks = cs
+            .into_iter()
+            .zip(&b)
+            .map(|(constant, bj)| AffineLmi {
+                constant,
+                terms: bj
+                    .iter()
+                    .enumerate()
+                    .map(|(k, m)| (k, to_entries(m)))
+                    .collect(),
+            })
+            .collect();
+        (blocks, zs)
+    }
+
+    /// `Z*` plus symmetric noise of size `eps` (full rank: the null directions
+    /// get eigenvalues of both signs, as a solver's dual has).
+    fn noisy(zs: &[DMatrix<f64>], eps: f64) -> Vec<DMatrix<f64>> {
+        let mut g = Lcg(7);
+        zs.iter().map(|z| z + g.sym(z.nrows()) * eps).collect()
+    }
+
+    #[test]
+    fn projection_repairs_an_inexact_certificate() {
+        let (blocks, zs) = planted(false);
+        // The planted certificate itself passes (residual at rounding level).
+        assert!(check(&blocks, 6, &zs, 1.0).passed);
+        let z = noisy(&zs, 1e-6);
+        let raw = check(&blocks, 6, &z, 1.0);
+        assert!(!raw.passed && raw.radius > 0.0, "{raw:?}");
+        let fixed = certify(&blocks, 6, &z, 1.0);
+        assert!(fixed.passed, "{fixed:?}");
+        assert!(fixed.range_floor.is_some(), "{fixed:?}");
+        assert!(fixed.dual_value < 0.0 && fixed.radius > 1e3 * raw.radius);
+        assert!(
+            fixed.describe().contains("projected"),
+            "{}",
+            fixed.describe()
+        );
+    }
+
+    #[test]
+    fn corrupted_projection_is_refused() {
+        let (blocks, zs) = planted(false);
+        let z = noisy(&zs, 1e-6);
+        let floor = certify(&blocks, 6, &z, 1.0)
+            .range_floor
+            .expect("a projection");
+        let good = project(&blocks, 6, &z, floor).expect("PSD");
+        assert!(check(&blocks, 6, &good, 1.0).passed);
+        // A sign: the negated block is dropped by the eigen-decomposition.
+        let mut bad = good.clone();
+        bad[1] = -&bad[1];
+        assert!(!check(&blocks, 6, &bad, 1.0).passed);
+        // A block removed.
+        let mut bad = good.clone();
+        bad[2].fill(0.0);
+        assert!(!check(&blocks, 6, &bad, 1.0).passed);
+        // One entry moved by 1e−6 (relative to trace 1).
+        let mut bad = good.clone();
+        bad[0][(1, 0)] += 1e-6;
+        bad[0][(0, 1)] += 1e-6;
+        assert!(!check(&blocks, 6, &bad, 1.0).passed);
+        // Blocks in the wrong order (sizes 4, 3, 5 do not fit).
+        let swapped = vec![good[1].clone(), good[0].clone(), good[2].clone()];
+        assert!(!check(&blocks, 6, &swapped, 1.0).passed);
+        assert!(project(&blocks, 6, &swapped, floor).is_none());
+    }
+
+    #[test]
+    fn feasible_planted_lmi_has_no_certificate() {
+        let (blocks, zs) = planted(true);
+        // F_j(v0) = I: no certificate can pass, projected or not.
+        for z in [zs.clone(), noisy(&zs, 1e-6), noisy(&zs, 1e-2)] {
+            let c = certify(&blocks, 6, &z, 1.0);
+            assert!(!c.passed, "{c:?}");
+        }
+        let out = conic::solve(&max_margin_problem(&blocks, 6)).unwrap();
+        assert!(out.solved && out.margin_value > 0.0, "{}", out.status);
+        assert!(from_max_margin(&blocks, 6, &out).is_none());
+        let duals = block_duals(&max_margin_problem(&blocks, 6), &out);
+        assert!(!certify(&blocks, 6, &duals, 1.0).passed);
+    }
+
+    #[test]
+    fn clarabel_dual_of_a_planted_infeasible_lmi_passes() {
+        let (blocks, _) = planted(false);
+        let out = conic::solve(&max_margin_problem(&blocks, 6)).unwrap();
+        let c = from_max_margin(&blocks, 6, &out).expect("a certificate");
+        assert!(c.passed, "{c:?}");
     }
 
     #[test]

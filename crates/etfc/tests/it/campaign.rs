@@ -222,18 +222,35 @@ fn decide(c: &Case, d: &Design) -> (Option<bool>, String) {
     let cl_feasible = cl.solved
         && cl.margin_value > 0.0
         && etfc::synthesis::center::strictly_feasible(&blocks, &cl.x).is_ok();
-    // Clarabel's dual as a Farkas certificate, checked independently.
+    // Clarabel's dual as a Farkas certificate (projected onto the dual
+    // equalities where needed), checked independently.
+    let t_farkas = Instant::now();
     let farkas = farkas::from_max_margin(&blocks, p.n_vars(), &cl);
+    let farkas_seconds = t_farkas.elapsed().as_secs_f64();
     let farkas_proof = farkas.is_some_and(|f| f.passed);
+    if phase1.is_ok() || cl_feasible {
+        // A strictly feasible point exists: no certificate may pass, whatever
+        // Clarabel's margin (the mathematics forbids it).
+        let p_mm = farkas::max_margin_problem(&blocks, p.n_vars());
+        let duals = farkas::block_duals(&p_mm, &cl);
+        let chk = farkas::certify(&blocks, p.n_vars(), &duals, 1.0);
+        assert!(
+            !chk.passed,
+            "{}: a Farkas certificate passed on a feasible LMI: {}",
+            c.name,
+            chk.describe()
+        );
+    }
     let what = format!(
         "phase I {:?}, Clarabel {} (margin {:.2e}){}",
         phase1.as_ref().map(|_| "point").map_err(|e| e.to_string()),
         cl.status,
         cl.margin_value,
         farkas.map_or(String::new(), |f| format!(
-            ", Farkas radius {:.2e}{}",
+            ", Farkas radius {:.2e}{} in {:.3} s",
             f.radius,
-            if f.passed { " (proof)" } else { "" }
+            if f.passed { " (proof)" } else { "" },
+            farkas_seconds
         ))
     );
     if farkas_proof {
@@ -415,15 +432,40 @@ fn farkas_radii() {
         let n = p.n_vars();
         let t0 = Instant::now();
         let out = conic::solve(&farkas::max_margin_problem(&blocks, n)).unwrap();
+        let solve = t0.elapsed().as_secs_f64();
+        let t1 = Instant::now();
         let chk = farkas::from_max_margin(&blocks, n, &out);
+        let proof = t1.elapsed().as_secs_f64();
         eprintln!(
-            "{}: {} margin {:.2e} {:.2}s: {:?}",
+            "{}: {} margin {:.2e}, solve {solve:.2}s, certificate {proof:.3}s: {}",
             c.name,
             out.status,
             out.margin_value,
-            t0.elapsed().as_secs_f64(),
-            chk.map(|c| (c.radius, c.dual_value, c.residual))
+            chk.map_or("no certificate (margin ≥ 0)".into(), |c| format!(
+                "radius {:.2e}{} (c {:.2e}, ‖r‖ {:.2e}, floor {:?})",
+                c.radius,
+                if c.passed { " PROOF" } else { "" },
+                c.dual_value,
+                c.residual,
+                c.range_floor
+            ))
         );
+        if chk.is_some() && std::env::var("ETFC_FARKAS_FLOORS").is_ok() {
+            let duals = farkas::block_duals(&farkas::max_margin_problem(&blocks, n), &out);
+            let raw = farkas::check(&blocks, n, &duals, 1.0);
+            eprintln!("    as given: radius {:.2e}", raw.radius);
+            for floor in farkas::RANGE_FLOORS {
+                let t = Instant::now();
+                let z = farkas::project(&blocks, n, &duals, floor);
+                let r = z.map_or("left the PSD cone".into(), |z| {
+                    format!("{:.2e}", farkas::check(&blocks, n, &z, 1.0).radius)
+                });
+                eprintln!(
+                    "    floor {floor:.0e}: radius {r} ({:.3}s)",
+                    t.elapsed().as_secs_f64()
+                );
+            }
+        }
     }
 }
 
