@@ -29,6 +29,40 @@
 //! `Σ_j ⟨B_jk, Z_j⟩ = 0`, `Σ_j ⟨C_j, Z_j⟩ + z_m = m*`; a negative optimal margin
 //! `m*` therefore comes with `c = m* − z_m < 0`. When Clarabel reports primal
 //! infeasibility its `z` is the infeasibility ray, with the same structure.
+//!
+//! # Project and round
+//!
+//! A solver's dual satisfies `Σ_j ⟨B_jk, Z_j⟩ = 0` only to its tolerance, and
+//! its small eigenvalues have both signs, so dropping the negative ones leaves
+//! a residual. [`certify`] therefore checks the dual as given and, if that does
+//! not pass, its [`project`]ions (the standard post-processing of Peyrl &
+//! Parrilo 2008 and Löfberg 2009): each `Z_j` is cut to its numerical range
+//! (eigenvalues above a floor, [`RANGE_FLOORS`]), `Z_j ≈ V_j V_jᵀ`, and the
+//! candidate `Z'_j = V_j (I + Δ_j) V_jᵀ` takes the least-norm `Δ` that solves
+//! the dual equalities exactly (keeping `c`). If every `I + Δ_j ≻ 0`, `Z'_j ⪰ 0`
+//! and its residual is rounding. The projection is only a proposal: [`check`]
+//! decides, on `Z'` exactly as on a solver's `Z`.
+//!
+//! **What a passing certificate proves.** No `v` with `‖v‖₂ < R` satisfies every
+//! `F_j(v) ⪰ 0`, where `v` is the variable vector of the blocks as given (for
+//! `synthesize`: the LMI's packed variables `(S, G, K, t)` in the balanced
+//! coordinates) and `R ≥ FARKAS_RADIUS` is the radius printed. It says nothing
+//! about solutions outside that ball; an exact certificate (`r = 0`) would
+//! exclude all.
+//!
+//! **Where it does not reach (measured).** On the campaign's LMIs with a negative
+//! max-margin (`ETFC_CAMPAIGN_N=40 cargo test --release -p etfc --test it --
+//! --ignored campaign::farkas_radii --nocapture`) the projection does not
+//! pass: within the numerical range the equalities have rank about half the
+//! number of variables (e.g. 120 of 146 on seed 3, 122 of 225 on seed 2, for any
+//! floor from `10⁻³` to 0), and the residual lies in the directions the range
+//! cannot reach (largest on the `ζζ` entries of `S` and every `G1^l`, the
+//! integrator directions along which the feasible set at `r = 1` is unbounded);
+//! the correction that would remove it leaves the PSD cone (`‖Δ‖ ≈ 4`). There
+//! the exact certificates lie on a face of the cone (they must vanish on the
+//! range of every recession direction `d`, `Σ_k d_k B_jk ⪰ 0`), which Clarabel's
+//! eigenvectors locate only to about `10⁻⁶`. Facial reduction with those
+//! directions taken exactly from the LMI's structure is the open next step.
 
 use super::conic::{self, ConicObjective, ConicOutcome, ConicProblem};
 use super::lmi::AffineLmi;
@@ -41,11 +75,13 @@ use nalgebra::DMatrix;
 /// `10⁴` and matrices eight decades beyond the model's (balanced) units, which
 /// no design step produces. Measured on the campaign's models with a negative
 /// max-margin (`cargo test --release -p etfc --test it -- --ignored
-/// campaign::farkas_radii --nocapture`), Clarabel's duals do not reach it: their blocks
-/// have eigenvalues down to `−10⁻⁶` (trace 1), and the PSD part leaves
-/// residuals `‖r‖` of `10⁻⁷ … 10⁻³` against `|c|` of `10⁻⁴ … 10⁻²`, radii
-/// `0.3 … 3·10³`; tighter Clarabel tolerances end at the same point
-/// (`AlmostSolved`). Such a certificate is refused, not counted as a proof.
+/// campaign::farkas_radii --nocapture`), Clarabel's duals do not reach it, not
+/// even after [`project`] (module documentation): their blocks have eigenvalues
+/// down to `−10⁻⁶` (trace 1), and the PSD part leaves residuals `‖r‖` of
+/// `10⁻⁷ … 10⁻³` against `|c|` of `10⁻⁴ … 10⁻²`, radii `0.3 … 4·10³`; tighter
+/// Clarabel tolerances end at the same point (`AlmostSolved`). Such a
+/// certificate is refused, not counted as a proof. A planted exact certificate
+/// with noise `10⁻⁶` (the unit tests) passes after projection.
 pub const FARKAS_RADIUS: f64 = 1e8;
 
 /// The outcome of the independent check of a Farkas certificate.
