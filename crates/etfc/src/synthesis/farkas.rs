@@ -247,8 +247,10 @@ pub fn check(
 
 /// Thresholds (relative to the largest eigenvalue over all blocks, after
 /// `Σ tr Z_j = 1`) that define the numerical range `U_j` of a solver's `Z_j`
-/// for [`project`], tried in this order by [`certify`].
-pub const RANGE_FLOORS: [f64; 6] = [1e-9, 1e-7, 1e-5, 1e-3, 1e-11, 0.0];
+/// for [`project`], tried in this order by [`certify`]. Only three: one
+/// projection of the campaign's largest LMIs takes up to about a second (six
+/// floors took 5.8 s on seed 35, `campaign::farkas_radii`).
+pub const RANGE_FLOORS: [f64; 3] = [1e-9, 1e-6, 1e-3];
 
 /// "Project and round" (Peyrl & Parrilo 2008; Löfberg 2009): from a solver's
 /// approximate dual `duals` (one symmetric `Z_j` per block), a certificate
