@@ -78,7 +78,9 @@ use nalgebra::DMatrix;
 /// campaign::farkas_radii --nocapture`), Clarabel's duals do not reach it, not
 /// even after [`project`] (module documentation): their blocks have eigenvalues
 /// down to `−10⁻⁶` (trace 1), and the PSD part leaves residuals `‖r‖` of
-/// `10⁻⁷ … 10⁻³` against `|c|` of `10⁻⁴ … 10⁻²`, radii `0.3 … 4·10³`; tighter
+/// `10⁻⁸ … 10⁻²` against `|c|` of `10⁻⁴ … 3`, radii `0.3 … 5·10⁶` (22 of seeds
+/// 0–39, none passes; the largest, `5·10⁶` and `1.4·10⁶` on seeds 22 and 20,
+/// after projection); tighter
 /// Clarabel tolerances end at the same point (`AlmostSolved`). Such a
 /// certificate is refused, not counted as a proof. A planted exact certificate
 /// with noise `10⁻⁶` (the unit tests) passes after projection.
@@ -248,8 +250,9 @@ pub fn check(
 /// Thresholds (relative to the largest eigenvalue over all blocks, after
 /// `Σ tr Z_j = 1`) that define the numerical range `U_j` of a solver's `Z_j`
 /// for [`project`], tried in this order by [`certify`]. Only three: one
-/// projection of the campaign's largest LMIs takes up to about a second (six
-/// floors took 5.8 s on seed 35, `campaign::farkas_radii`).
+/// projection of the campaign's largest LMIs takes up to a few seconds (six
+/// floors took 5.8 s on seed 35 and 14.7 s on seed 26 on the loaded 2-core
+/// machine, `campaign::farkas_radii`).
 pub const RANGE_FLOORS: [f64; 3] = [1e-9, 1e-6, 1e-3];
 
 /// "Project and round" (Peyrl & Parrilo 2008; Löfberg 2009): from a solver's
