@@ -1,0 +1,891 @@
+//! The state of a vectorized simulation ([`Net`]) and one method per pass of a
+//! step (module docs of [`super`]): [`Net::measure`] (step 1),
+//! [`Net::trigger_test`] (step 2's first test), [`Net::trigger_rounds`] (the
+//! messages and the fixpoint's later rounds), [`Net::observe`] (step 3's
+//! metrics) and [`Net::advance`] (steps 5 and 4, and step 1 of `k + 1`).
+//!
+//! The arrays are grouped by who writes them in a pass (the true states,
+//! the predictions, the post-message estimates, the rounds' work lists) so
+//! that a pass borrows the groups it writes mutably and the rest shared, and
+//! hands chunk-sized pieces of them to rayon. Every agent's arithmetic and
+//! every reduction is in the order of the plain, sequential steps, bit for bit
+//! (tests/it/agents.rs, dense_reference.rs, threads.rs, simulation.rs).
+
+use super::{at, at_mut, dim, measure_agent, span, Inputs, CHUNK, PARALLEL_MIN_AGENTS};
+use crate::estimator::EstimatorKind;
+use crate::gains::Gains;
+use crate::graph::Graph;
+use crate::kernel::{
+    err2, rot_world, sq, Eval, Laplacian, PlantInput, PlantState, PredictInput, PredictOutput,
+    Scratch,
+};
+use crate::model::LpvModel;
+use crate::trigger::{violated, TriggerMode};
+use rayon::prelude::*;
+
+const NO_ROT: (f64, f64) = (1.0, 0.0);
+
+/// What a run fixes: the model, graph and configuration, the widths, and the
+/// flags that choose a pass's branches.
+pub(super) struct Ctx<'a> {
+    pub(super) model: &'a LpvModel,
+    pub(super) graph: &'a Graph,
+    pub(super) cfg: &'a crate::config::SimConfig,
+    pub(super) lap: Laplacian<'a>,
+    pub(super) estimator: EstimatorKind,
+    pub(super) n: usize,
+    pub(super) ny: usize,
+    pub(super) nx: usize,
+    pub(super) nu: usize,
+    pub(super) nw: usize,
+    pub(super) ns: usize,
+    pub(super) frame: bool,
+    pub(super) predicts_state: bool,
+    /// Per-agent work runs on rayon's pool (large N, more than one thread);
+    /// every agent's arithmetic is the same either way.
+    pub(super) parallel: bool,
+    /// Row `j` of a round's `L·Δv` can be gathered from `j`'s neighbour list
+    /// (symmetric stored weights: always, for graphs built by `Graph`).
+    pub(super) gather: bool,
+    pub(super) fixpoint: bool,
+}
+
+/// The true states and what step 1 computes from them: `x, φ, ζ, z̃`, plant
+/// coordinates, heading `(cos, sin)`, own-frame and world outputs, input, and
+/// per agent the block `[r − p̃ | r − p | z̃ | p̃ − p]` the Laplacian acts on
+/// (one cache line for ny = 2, so that a neighbour costs one access).
+pub(super) struct Truth {
+    pub(super) x: Vec<f64>,
+    pub(super) phi: Vec<f64>,
+    pub(super) zeta: Vec<f64>,
+    pub(super) ztil: Vec<f64>,
+    alpha: Vec<f64>,
+    trig: Vec<(f64, f64)>,
+    pub(super) y: Vec<f64>,
+    pub(super) p: Vec<f64>,
+    u: Vec<f64>,
+    /// The blocks, from `off` (64-byte aligned), `n · 4ny` long.
+    blk_buf: Vec<f64>,
+    off: usize,
+}
+
+/// The estimator's predictions for the current step, `x̃, ζ̃, φ̃, (cos, sin) φ̃,
+/// p̃`, and the events per agent (counted where the predictions are made).
+struct Pred {
+    x_til: Vec<f64>,
+    zeta_til: Vec<f64>,
+    phi_til: Vec<f64>,
+    trig_til: Vec<(f64, f64)>,
+    p_til: Vec<f64>,
+    events: Vec<u64>,
+}
+
+/// The trigger test's results: who sent, the post-message `p̂, ζ̂`, and the
+/// rows `L(r − p̂)` (updated message by message), `L(r − p)` and `L z̃`.
+pub(super) struct Est {
+    pub(super) sent: Vec<bool>,
+    pub(super) p_hat: Vec<f64>,
+    pub(super) zeta_hat: Vec<f64>,
+    pub(super) lap_hat: Vec<f64>,
+    pub(super) lap_true: Vec<f64>,
+    pub(super) lap_z: Vec<f64>,
+}
+
+/// The trigger rounds' work space, allocated once: per parallel chunk the
+/// chunk's senders (ascending), the round's senders and message deltas, the
+/// candidates of the next round, the block sums of a complete graph, and the
+/// per-agent quantities observers with details see.
+pub(super) struct Work {
+    lists: Vec<Vec<usize>>,
+    dv: Vec<f64>,
+    round: Vec<usize>,
+    candidates: Vec<usize>,
+    mark: Vec<bool>,
+    /// `Σ_j` of the first three vectors of the blocks (complete graph).
+    sums: Vec<f64>,
+    sum_dv: Vec<f64>,
+    pub(super) err_sq: Vec<f64>,
+    pub(super) eta_sq: Vec<f64>,
+}
+
+/// A vectorized simulation between steps; `NY, NX, NU, NS` as in
+/// [`super::run`].
+pub(super) struct Net<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize> {
+    pub(super) c: Ctx<'a>,
+    pub(super) ev: Eval<'a>,
+    pub(super) inputs: Inputs<'a>,
+    pub(super) truth: Truth,
+    pred: Pred,
+    pub(super) est: Est,
+    pub(super) work: Work,
+}
+
+impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
+    Net<'a, NY, NX, NU, NS>
+{
+    /// The state at `k = 0`: the configured initial states, and predictions
+    /// equal to them (known to all; no message).
+    pub(super) fn new(
+        model: &'a LpvModel,
+        graph: &'a Graph,
+        gains: &'a Gains,
+        cfg: &'a crate::config::SimConfig,
+        estimator: EstimatorKind,
+    ) -> Self {
+        let n = graph.n();
+        let ny = dim(NY, model.ny());
+        let (nx, nu, nw) = (dim(NX, model.nx()), dim(NU, model.nu()), model.nw());
+        let ns = dim(NS, model.n_vertices());
+        debug_assert!((ny, nx, nu, ns) == (model.ny(), model.nx(), model.nu(), model.n_vertices()));
+        let frame = model.has_frame();
+        let lap = Laplacian::new(graph, ny);
+        let mut ev = Eval::new(model, gains, cfg.controller);
+        let gather = lap.complete.is_some() || lap.symmetric();
+        let c = Ctx {
+            model,
+            graph,
+            cfg,
+            lap,
+            estimator,
+            n,
+            ny,
+            nx,
+            nu,
+            nw,
+            ns,
+            frame,
+            predicts_state: estimator != EstimatorKind::Zoh,
+            parallel: n >= PARALLEL_MIN_AGENTS && rayon::current_num_threads() > 1,
+            gather,
+            fixpoint: cfg.trigger == TriggerMode::Fixpoint,
+        };
+        let x: Vec<f64> = cfg.initial_state.concat();
+        let phi: Vec<f64> = if frame {
+            cfg.initial_heading.clone()
+        } else {
+            vec![0.0; n]
+        };
+        let zeta = vec![0.0; n * ny];
+        let mut p_til = vec![0.0; n * ny];
+        let mut trig_til = vec![NO_ROT; n];
+        let mut alpha_hat = vec![0.0; ns];
+        if let Some(th) = cfg.exogenous.as_ref().and_then(|x| x.theta.as_ref()) {
+            ev.fixed_theta = true;
+            ev.fixed_buf.copy_from_slice(&th[..model.ntheta()]);
+        }
+        for i in 0..n {
+            ev.coords(&x[i * nx..(i + 1) * nx], &mut alpha_hat);
+            if frame {
+                trig_til[i] = {
+                    let (s, c) = phi[i].sin_cos();
+                    (c, s)
+                };
+            }
+            let pi = &mut p_til[i * ny..(i + 1) * ny];
+            ev.output(&alpha_hat, &x[i * nx..(i + 1) * nx], pi);
+            rot_world(trig_til[i], pi);
+        }
+        let bs = 4 * ny;
+        let blk_buf = vec![0.0; n * bs + 8];
+        let off = (blk_buf.as_ptr() as usize / 8).wrapping_neg() % 8;
+        let pred = Pred {
+            x_til: x.clone(),
+            zeta_til: zeta.clone(),
+            phi_til: phi.clone(),
+            trig_til,
+            p_til,
+            events: vec![0u64; n],
+        };
+        let est = Est {
+            sent: vec![false; n],
+            p_hat: vec![0.0; n * ny],
+            zeta_hat: zeta.clone(),
+            lap_hat: vec![0.0; n * ny],
+            lap_true: vec![0.0; n * ny],
+            lap_z: vec![0.0; n * ny],
+        };
+        let work = Work {
+            lists: vec![Vec::new(); n.div_ceil(CHUNK)],
+            dv: Vec::new(),
+            round: Vec::new(),
+            candidates: Vec::new(),
+            mark: vec![false; n],
+            sums: vec![0.0; 3 * ny],
+            sum_dv: vec![0.0; ny],
+            err_sq: vec![0.0; n],
+            eta_sq: vec![0.0; n],
+        };
+        let truth = Truth {
+            x,
+            phi,
+            zeta,
+            ztil: vec![0.0; n * ny],
+            alpha: vec![0.0; n * ns],
+            trig: vec![NO_ROT; n],
+            y: vec![0.0; n * ny],
+            p: vec![0.0; n * ny],
+            u: vec![0.0; n * nu],
+            blk_buf,
+            off,
+        };
+        let inputs = Inputs::new(cfg, n, ny, nw, model.ts);
+        Net {
+            c,
+            ev,
+            inputs,
+            truth,
+            pred,
+            est,
+            work,
+        }
+    }
+
+    /// The events per agent so far.
+    pub(super) fn events(&self) -> &[u64] {
+        &self.pred.events
+    }
+
+    /// Step 1 from the true state: scheduling, outputs, input (of step `k`
+    /// only) and every agent's block; returns whether some θ ∉ Θ.
+    pub(super) fn measure(&mut self) -> bool {
+        let Net {
+            c,
+            ev,
+            inputs,
+            truth,
+            pred,
+            ..
+        } = self;
+        let (ny, nx, nu, ns) = (dim(NY, c.ny), dim(NX, c.nx), dim(NU, c.nu), dim(NS, c.ns));
+        let bs = 4 * ny;
+        let Truth {
+            x,
+            phi,
+            zeta,
+            ztil,
+            alpha,
+            trig,
+            y,
+            p,
+            u,
+            blk_buf,
+            off,
+        } = truth;
+        let blk = &mut blk_buf[*off..*off + c.n * bs];
+        let (r_ref, p_til) = (&inputs.r, &pred.p_til);
+        let (model, frame) = (c.model, c.frame);
+        let step1 = |ev: &mut Eval<'_>,
+                     i0: usize,
+                     ac: &mut [f64],
+                     uc: &mut [f64],
+                     tc: &mut [(f64, f64)],
+                     yc: &mut [f64],
+                     pc: &mut [f64],
+                     bc: &mut [f64]|
+         -> bool {
+            let mut sc = Scratch::new(model);
+            let mut outside = false;
+            for li in 0..tc.len() {
+                let i = i0 + li;
+                outside |= measure_agent(
+                    ev,
+                    &mut sc,
+                    frame,
+                    at(r_ref, i, ny),
+                    (
+                        at(x, i, nx),
+                        at(zeta, i, ny),
+                        phi[i],
+                        at(ztil, i, ny),
+                        at(p_til, i, ny),
+                    ),
+                    (
+                        at_mut(ac, li, ns),
+                        at_mut(uc, li, nu),
+                        &mut tc[li],
+                        at_mut(yc, li, ny),
+                        at_mut(pc, li, ny),
+                        at_mut(bc, li, bs),
+                    ),
+                );
+            }
+            outside
+        };
+        if c.parallel {
+            let ev = &*ev;
+            (
+                alpha.par_chunks_mut(ns * CHUNK),
+                u.par_chunks_mut(nu * CHUNK),
+                trig.par_chunks_mut(CHUNK),
+                y.par_chunks_mut(ny * CHUNK),
+                p.par_chunks_mut(ny * CHUNK),
+                blk.par_chunks_mut(bs * CHUNK),
+            )
+                .into_par_iter()
+                .enumerate()
+                .map_init(
+                    || ev.clone(),
+                    |ev, (ci, (ac, uc, tc, yc, pc, bc))| {
+                        step1(ev, ci * CHUNK, ac, uc, tc, yc, pc, bc)
+                    },
+                )
+                .reduce(|| false, |a, b| a || b)
+        } else {
+            step1(ev, 0, alpha, u, trig, y, p, blk)
+        }
+    }
+
+    /// Step 2's first test on the predictions, `η̃ = L(r − p̃)` (rotations keep
+    /// norms: world frame), with the rows of the metrics' `η = L(r − p)` and
+    /// `z = L z̃`, and the post-message `p̂, ζ̂` of this test's senders, whose
+    /// list (ascending) becomes the first round.
+    pub(super) fn trigger_test(&mut self) {
+        let Net {
+            c,
+            truth,
+            pred,
+            est,
+            work,
+            ..
+        } = self;
+        let ny = dim(NY, c.ny);
+        let bs = 4 * ny;
+        let blk = &truth.blk_buf[truth.off..truth.off + c.n * bs];
+        let Work {
+            lists, sums, round, ..
+        } = work;
+        if c.lap.complete.is_some() {
+            // Σ_j in agent order, as `Laplacian::apply`.
+            sums.fill(0.0);
+            for bi in blk.chunks_exact(bs) {
+                for (s, v) in sums.iter_mut().zip(&bi[..3 * ny]) {
+                    *s += v;
+                }
+            }
+        }
+        let (sums, p_til, p) = (&*sums, &pred.p_til, &truth.p);
+        let (zeta, zeta_til) = (&truth.zeta, &pred.zeta_til);
+        let (lap, sigma, predicts_state) = (&c.lap, c.cfg.sigma, c.predicts_state);
+        let step2 = |i0: usize,
+                     lhc: &mut [f64],
+                     ltc: &mut [f64],
+                     lzc: &mut [f64],
+                     sc: &mut [bool],
+                     phc: &mut [f64],
+                     zhc: &mut [f64],
+                     list: &mut Vec<usize>| {
+            list.clear();
+            let mut big = vec![0.0; if NY == 0 { 3 * ny } else { 0 }];
+            let mut small = [0.0f64; 12];
+            let acc: &mut [f64] = if NY == 0 {
+                &mut big
+            } else {
+                &mut small[..3 * NY]
+            };
+            let m = sc.len();
+            let rows = zip!(
+                lhc.chunks_exact_mut(ny),
+                ltc.chunks_exact_mut(ny),
+                lzc.chunks_exact_mut(ny),
+                sc.iter_mut(),
+                phc.chunks_exact_mut(ny),
+                span(p_til, i0, m, ny),
+                span(p, i0, m, ny),
+                i0..i0 + m
+            );
+            for zpat!(lh, lt, lz, si, ph, pti, pi, i) in rows {
+                lap.rows_of(i, blk, bs, sums, acc);
+                lh.copy_from_slice(at(acc, 0, ny));
+                lt.copy_from_slice(at(acc, 1, ny));
+                lz.copy_from_slice(at(acc, 2, ny));
+                let fire = violated(err2(pti, pi), sq(lh), sigma);
+                *si = fire;
+                if fire {
+                    list.push(i);
+                }
+                ph.copy_from_slice(if fire { pi } else { pti });
+            }
+            if predicts_state {
+                let rows = zip!(
+                    zhc.chunks_exact_mut(ny),
+                    sc.iter(),
+                    span(zeta, i0, m, ny),
+                    span(zeta_til, i0, m, ny)
+                );
+                for zpat!(zh, si, zi, zti) in rows {
+                    zh.copy_from_slice(if *si { zi } else { zti });
+                }
+            }
+        };
+        let Est {
+            sent,
+            p_hat,
+            zeta_hat,
+            lap_hat,
+            lap_true,
+            lap_z,
+        } = est;
+        if c.parallel {
+            (
+                lap_hat.par_chunks_mut(ny * CHUNK),
+                lap_true.par_chunks_mut(ny * CHUNK),
+                lap_z.par_chunks_mut(ny * CHUNK),
+                sent.par_chunks_mut(CHUNK),
+                p_hat.par_chunks_mut(ny * CHUNK),
+                zeta_hat.par_chunks_mut(ny * CHUNK),
+                lists.par_iter_mut(),
+            )
+                .into_par_iter()
+                .enumerate()
+                .for_each(|(ci, (lhc, ltc, lzc, sc, phc, zhc, list))| {
+                    step2(ci * CHUNK, lhc, ltc, lzc, sc, phc, zhc, list)
+                });
+        } else {
+            step2(
+                0,
+                lap_hat,
+                lap_true,
+                lap_z,
+                sent,
+                p_hat,
+                zeta_hat,
+                &mut lists[0],
+            );
+        }
+        // The senders in ascending order (chunk by chunk).
+        round.clear();
+        for l in lists.iter() {
+            round.extend_from_slice(l);
+        }
+    }
+
+    /// The messages of step 2: a message sets every holder's estimate of the
+    /// sender to the truth (`p̂ ← p`, so `Δp̂ = p̃ − p`) and `L(r − p̂)` is
+    /// updated incrementally. Fixpoint: retest the agents whose `η̂` changed
+    /// (the neighbours of the round's senders) until nobody new violates. A
+    /// large first round is applied row by row (in parallel), with the senders
+    /// of each row in ascending order as `add_delta` applies them.
+    pub(super) fn trigger_rounds(&mut self) {
+        let mut first = true;
+        while !self.work.round.is_empty() {
+            let c = &self.c;
+            let rows = first
+                && c.gather
+                && (c.lap.complete.is_some() || (c.parallel && self.work.round.len() * 8 >= c.n));
+            first = false;
+            if rows {
+                self.round_by_rows();
+            } else if !self.round_by_senders() {
+                break;
+            }
+            self.send_round();
+        }
+    }
+
+    /// One round applied row by row: every row gathers the deltas of its
+    /// senders; the next round is the fixpoint's new violators (ascending).
+    fn round_by_rows(&mut self) {
+        let Net {
+            c,
+            truth,
+            pred,
+            est,
+            work,
+            ..
+        } = self;
+        let ny = dim(NY, c.ny);
+        let bs = 4 * ny;
+        let blk = &truth.blk_buf[truth.off..truth.off + c.n * bs];
+        let Work {
+            lists,
+            round,
+            sum_dv,
+            ..
+        } = work;
+        if c.lap.complete.is_some() {
+            sum_dv.fill(0.0);
+            for &i in round.iter() {
+                let d = &at(blk, i, bs)[3 * ny..];
+                for q in 0..ny {
+                    sum_dv[q] += d[q];
+                }
+            }
+        }
+        let (sent_r, sum_dv) = (&est.sent, &*sum_dv);
+        let (p_til, p) = (&pred.p_til, &truth.p);
+        let (lap, sigma, fixpoint) = (&c.lap, c.cfg.sigma, c.fixpoint);
+        let rows1 = |i0: usize, lhc: &mut [f64], list: &mut Vec<usize>| {
+            list.clear();
+            for (li, lh) in lhc.chunks_exact_mut(ny).enumerate() {
+                let j = i0 + li;
+                let touched = lap.row_delta(j, sent_r, blk, bs, 3 * ny, sum_dv, lh);
+                if fixpoint
+                    && touched
+                    && !sent_r[j]
+                    && violated(err2(at(p_til, j, ny), at(p, j, ny)), sq(lh), sigma)
+                {
+                    list.push(j);
+                }
+            }
+        };
+        if c.parallel {
+            est.lap_hat
+                .par_chunks_mut(ny * CHUNK)
+                .zip(lists.par_iter_mut())
+                .enumerate()
+                .for_each(|(ci, (lhc, list))| rows1(ci * CHUNK, lhc, list));
+        } else {
+            rows1(0, &mut est.lap_hat, &mut lists[0]);
+        }
+        round.clear();
+        for l in lists.iter() {
+            round.extend_from_slice(l);
+        }
+    }
+
+    /// One round applied sender by sender ([`Laplacian::add_delta`]); then,
+    /// in fixpoint mode, the next round from the senders' neighbours (each
+    /// candidate's test reads only its own row, so the order of the tests
+    /// does not matter; the round is sorted afterwards). Returns `false` when
+    /// the rounds end here (single-pass mode).
+    fn round_by_senders(&mut self) -> bool {
+        let Net {
+            c,
+            truth,
+            est,
+            work,
+            ..
+        } = self;
+        let ny = dim(NY, c.ny);
+        let bs = 4 * ny;
+        let blk = &truth.blk_buf[truth.off..truth.off + c.n * bs];
+        let Work {
+            dv,
+            round,
+            candidates,
+            mark,
+            ..
+        } = work;
+        dv.clear();
+        for &i in round.iter() {
+            dv.extend_from_slice(&at(blk, i, bs)[3 * ny..]);
+        }
+        c.lap.add_delta(round, dv, &mut est.lap_hat);
+        if !c.fixpoint {
+            return false;
+        }
+        let sent = &est.sent;
+        candidates.clear();
+        if c.lap.complete.is_some() {
+            candidates.extend((0..c.n).filter(|&j| !sent[j]));
+        } else {
+            for &i in round.iter() {
+                for &(j, _) in c.graph.stored_neighbors(i) {
+                    if !sent[j] && !mark[j] {
+                        mark[j] = true;
+                        candidates.push(j);
+                    }
+                }
+            }
+            for &j in candidates.iter() {
+                mark[j] = false;
+            }
+        }
+        round.clear();
+        for &j in candidates.iter() {
+            if violated(
+                err2(at(&est.p_hat, j, ny), at(&truth.p, j, ny)),
+                sq(at(&est.lap_hat, j, ny)),
+                c.cfg.sigma,
+            ) {
+                round.push(j);
+            }
+        }
+        round.sort_unstable();
+        true
+    }
+
+    /// The round's senders send: their `p̂` (and `ζ̂`) become the truth.
+    fn send_round(&mut self) {
+        let ny = dim(NY, self.c.ny);
+        let (est, truth) = (&mut self.est, &self.truth);
+        for &j in &self.work.round {
+            est.sent[j] = true;
+            at_mut(&mut est.p_hat, j, ny).copy_from_slice(at(&truth.p, j, ny));
+            if self.c.predicts_state {
+                at_mut(&mut est.zeta_hat, j, ny).copy_from_slice(at(&truth.zeta, j, ny));
+            }
+        }
+    }
+
+    /// Step 3's sums: `(‖η‖², ‖z‖²)` of the true formation error and the
+    /// performance output, in agent order as `sq` (both in one pass; a sum of
+    /// squares does not depend on the sign of its initial zero); with
+    /// `details`, every agent's `e'e` and `η̂'η̂` for the observer.
+    pub(super) fn observe(&mut self, details: bool) -> (f64, f64) {
+        let (est, truth) = (&self.est, &self.truth);
+        let (mut eta2, mut zz) = (0.0, 0.0);
+        for (a, b) in est.lap_true.iter().zip(&est.lap_z) {
+            eta2 += a * a;
+            zz += b * b;
+        }
+        if details {
+            let ny = self.c.ny;
+            for i in 0..self.c.n {
+                let s = ny * i..ny * (i + 1);
+                self.work.err_sq[i] = err2(&est.p_hat[s.clone()], &truth.p[s.clone()]);
+                self.work.eta_sq[i] = sq(&est.lap_hat[s]);
+            }
+        }
+        (eta2, zz)
+    }
+
+    /// Steps 5 and 4 for every agent: the predictions for `k + 1` from the
+    /// estimates of step `k`, the plant, integrator, filter and heading
+    /// updates (each agent reads and writes only its own rows), and with
+    /// `fuse` (nothing exogenous changes at `k + 1`) step 1 of `k + 1`.
+    /// Returns (all states finite, some θ ∉ Θ at `k + 1` when fused).
+    pub(super) fn advance(&mut self, k: usize, fuse: bool) -> (bool, bool) {
+        let Net {
+            c,
+            ev,
+            inputs,
+            truth,
+            pred,
+            est,
+            ..
+        } = self;
+        let (ny, nx, nu, ns) = (dim(NY, c.ny), dim(NX, c.nx), dim(NU, c.nu), dim(NS, c.ns));
+        let bs = 4 * ny;
+        let sh = Shared {
+            c,
+            k,
+            fuse,
+            any_w: inputs.any_w(),
+            r: &inputs.r,
+            w: &inputs.w,
+            w_active: &inputs.w_active,
+            est,
+        };
+        let Truth {
+            x,
+            phi,
+            zeta,
+            ztil,
+            alpha,
+            trig,
+            y,
+            p,
+            u,
+            blk_buf,
+            off,
+        } = truth;
+        let blk = &mut blk_buf[*off..*off + c.n * bs];
+        let Pred {
+            x_til,
+            zeta_til,
+            phi_til,
+            trig_til,
+            p_til,
+            events,
+        } = pred;
+        if c.parallel {
+            let ev = &*ev;
+            (
+                x_til.par_chunks_mut(nx * CHUNK),
+                zeta_til.par_chunks_mut(ny * CHUNK),
+                phi_til.par_chunks_mut(CHUNK),
+                trig_til.par_chunks_mut(CHUNK),
+                p_til.par_chunks_mut(ny * CHUNK),
+                events.par_chunks_mut(CHUNK),
+            )
+                .into_par_iter()
+                .zip(
+                    (
+                        x.par_chunks_mut(nx * CHUNK),
+                        zeta.par_chunks_mut(ny * CHUNK),
+                        ztil.par_chunks_mut(ny * CHUNK),
+                        phi.par_chunks_mut(CHUNK),
+                        alpha.par_chunks_mut(ns * CHUNK),
+                        u.par_chunks_mut(nu * CHUNK),
+                        trig.par_chunks_mut(CHUNK),
+                        y.par_chunks_mut(ny * CHUNK),
+                        p.par_chunks_mut(ny * CHUNK),
+                        blk.par_chunks_mut(bs * CHUNK),
+                    )
+                        .into_par_iter(),
+                )
+                .enumerate()
+                .map_init(
+                    || ev.clone(),
+                    |ev, (ci, (til, own))| {
+                        advance_chunk::<NY, NX, NU, NS>(&sh, ev, ci * CHUNK, til, own)
+                    },
+                )
+                .reduce(|| (true, false), |a, b| (a.0 && b.0, a.1 || b.1))
+        } else {
+            advance_chunk::<NY, NX, NU, NS>(
+                &sh,
+                ev,
+                0,
+                (x_til, zeta_til, phi_til, trig_til, p_til, events),
+                (x, zeta, ztil, phi, alpha, u, trig, y, p, blk),
+            )
+        }
+    }
+}
+
+/// What [`advance_chunk`] reads for every agent.
+struct Shared<'s, 'a> {
+    c: &'s Ctx<'a>,
+    k: usize,
+    fuse: bool,
+    any_w: bool,
+    r: &'s [f64],
+    w: &'s [f64],
+    w_active: &'s [bool],
+    est: &'s Est,
+}
+
+/// A chunk of the predictions and event counts: `x̃, ζ̃, φ̃, (cos, sin) φ̃, p̃`, events.
+type TildeChunk<'m> = (
+    &'m mut [f64],
+    &'m mut [f64],
+    &'m mut [f64],
+    &'m mut [(f64, f64)],
+    &'m mut [f64],
+    &'m mut [u64],
+);
+
+/// A chunk of the true states and step-1 outputs: `x, ζ, z̃, φ, α, u,
+/// (cos, sin) φ, y, p` and the Laplacian blocks.
+type OwnChunk<'m> = (
+    &'m mut [f64],
+    &'m mut [f64],
+    &'m mut [f64],
+    &'m mut [f64],
+    &'m mut [f64],
+    &'m mut [f64],
+    &'m mut [(f64, f64)],
+    &'m mut [f64],
+    &'m mut [f64],
+    &'m mut [f64],
+);
+
+/// [`Net::advance`] for the agents `i0 ..` of one chunk. (Over 80 lines: one
+/// loop over the 23 per-agent rows of the chunk, zipped so that no index is
+/// bounds-checked; cutting it would split the per-agent arithmetic in two
+/// passes over memory.)
+fn advance_chunk<const NY: usize, const NX: usize, const NU: usize, const NS: usize>(
+    sh: &Shared<'_, '_>,
+    ev: &mut Eval<'_>,
+    i0: usize,
+    (xt, zt, pht, tt, pt, ec): TildeChunk<'_>,
+    (xc, zc, ztc, pc, ac, uc, tc, yc, pp, bc): OwnChunk<'_>,
+) -> (bool, bool) {
+    let c = sh.c;
+    let (ny, nx, nu, ns) = (dim(NY, c.ny), dim(NX, c.nx), dim(NU, c.nu), dim(NS, c.ns));
+    let bs = 4 * ny;
+    let (cfg, frame, k) = (c.cfg, c.frame, sh.k);
+    let cle = c.estimator == EstimatorKind::Cle;
+    let mut sc = Scratch::new(c.model);
+    let (mut xh_small, mut xh_big) = ([0.0f64; 16], Vec::new());
+    let xh: &mut [f64] = if nx <= 16 {
+        &mut xh_small[..nx]
+    } else {
+        xh_big.resize(nx, 0.0);
+        &mut xh_big
+    };
+    let (mut finite, mut outside) = (true, false);
+    let m = pc.len();
+    let est = sh.est;
+    let rows = zip!(
+        xt.chunks_exact_mut(nx),
+        zt.chunks_exact_mut(ny),
+        pht.iter_mut(),
+        tt.iter_mut(),
+        pt.chunks_exact_mut(ny),
+        ec.iter_mut(),
+        xc.chunks_exact_mut(nx),
+        zc.chunks_exact_mut(ny),
+        ztc.chunks_exact_mut(ny),
+        pc.iter_mut(),
+        ac.chunks_exact_mut(ns),
+        uc.chunks_exact_mut(nu),
+        tc.iter_mut(),
+        yc.chunks_exact_mut(ny),
+        pp.chunks_exact_mut(ny),
+        bc.chunks_exact_mut(bs),
+        est.sent[i0..i0 + m].iter(),
+        span(&est.lap_hat, i0, m, ny),
+        span(&est.zeta_hat, i0, m, ny),
+        span(&est.p_hat, i0, m, ny),
+        span(sh.r, i0, m, ny),
+        sh.w_active[i0..i0 + m].iter(),
+        0..m
+    );
+    for zpat!(
+        xt, zt, pht, tt, pt, ec, xc, zc, ztc, pc, ac, uc, tc, yc, pp, bc, sent_i, lh, zh, ph, ri,
+        wa, li
+    ) in rows
+    {
+        let (sent_i, wa) = (*sent_i, *wa);
+        *ec += u64::from(sent_i);
+        if c.predicts_state {
+            // The post-message estimate of agent i's state and heading.
+            let phi_hat = if sent_i {
+                xh.copy_from_slice(xc);
+                *pc
+            } else {
+                xh.copy_from_slice(xt);
+                *pht
+            };
+            let inp = PredictInput {
+                x_hat: xh,
+                zeta_hat: zh,
+                phi_hat,
+                lap_hat: lh,
+                sent_trig: sent_i.then_some(*tc),
+                k,
+            };
+            let out = PredictOutput {
+                x_til: xt,
+                zeta_til: zt,
+                phi_til: pht,
+                trig_til: tt,
+                p_til: pt,
+            };
+            ev.predict(cle, cfg.cle_heading, frame, &inp, out, &mut sc);
+        } else {
+            pt.copy_from_slice(ph);
+        }
+        let inp = PlantInput {
+            r: ri,
+            trig: *tc,
+            y: yc,
+            lap_hat: lh,
+            alpha: ac,
+            u: uc,
+            w: (sh.any_w && wa).then(|| at(sh.w, i0 + li, c.nw)),
+        };
+        let st = PlantState {
+            x: xc,
+            zeta: zc,
+            ztil: ztc,
+            phi: pc,
+        };
+        ev.plant(cfg.alpha_z, cfg.beta_z, frame, &inp, st, &mut sc);
+        finite &= xc.iter().all(|v| v.is_finite());
+        if sh.fuse {
+            outside |= measure_agent(
+                ev,
+                &mut sc,
+                frame,
+                ri,
+                (xc, zc, *pc, ztc, pt),
+                (ac, uc, tc, yc, pp, bc),
+            );
+        }
+    }
+    (finite, outside)
+}
