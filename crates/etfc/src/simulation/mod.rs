@@ -129,7 +129,8 @@ macro_rules! zpat {
     (@acc $acc:pat, $b:pat $(, $rest:pat)*) => { zpat!(@acc ($acc, $b) $(, $rest)*) };
 }
 
-// After the macros, which it uses.
+// After the macros, which they use.
+mod chunks;
 mod net;
 
 /// Step 1's outputs for one agent: convex coordinates, input, heading pair,

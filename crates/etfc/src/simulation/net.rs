@@ -11,14 +11,12 @@
 //! every reduction is in the order of the plain, sequential steps, bit for bit
 //! (tests/it/agents.rs, dense_reference.rs, threads.rs, simulation.rs).
 
-use super::{at, at_mut, dim, measure_agent, span, Inputs, CHUNK, PARALLEL_MIN_AGENTS};
+use super::chunks::{advance_chunk, measure_chunk, test_chunk, MeasureIn, Shared, TestIn};
+use super::{at, at_mut, dim, Inputs, CHUNK, PARALLEL_MIN_AGENTS};
 use crate::estimator::EstimatorKind;
 use crate::gains::Gains;
 use crate::graph::Graph;
-use crate::kernel::{
-    err2, rot_world, sq, Eval, Laplacian, PlantInput, PlantState, PredictInput, PredictOutput,
-    Scratch,
-};
+use crate::kernel::{err2, rot_world, sq, Eval, Laplacian};
 use crate::model::LpvModel;
 use crate::trigger::{violated, TriggerMode};
 use rayon::prelude::*;
@@ -124,7 +122,8 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
     Net<'a, NY, NX, NU, NS>
 {
     /// The state at `k = 0`: the configured initial states, and predictions
-    /// equal to them (known to all; no message).
+    /// equal to them (known to all; no message). (Over 80 lines: the initial
+    /// value of every array of the groups, one field a line.)
     pub(super) fn new(
         model: &'a LpvModel,
         graph: &'a Graph,
@@ -256,7 +255,7 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
             pred,
             ..
         } = self;
-        let (ny, nx, nu, ns) = (dim(NY, c.ny), dim(NX, c.nx), dim(NU, c.nu), dim(NS, c.ns));
+        let (ny, nu, ns) = (dim(NY, c.ny), dim(NU, c.nu), dim(NS, c.ns));
         let bs = 4 * ny;
         let Truth {
             x,
@@ -272,44 +271,24 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
             off,
         } = truth;
         let blk = &mut blk_buf[*off..*off + c.n * bs];
-        let (r_ref, p_til) = (&inputs.r, &pred.p_til);
-        let (model, frame) = (c.model, c.frame);
+        let rd = MeasureIn {
+            c,
+            r: &inputs.r,
+            x,
+            zeta,
+            phi,
+            ztil,
+            p_til: &pred.p_til,
+        };
         let step1 = |ev: &mut Eval<'_>,
-                     i0: usize,
-                     ac: &mut [f64],
-                     uc: &mut [f64],
-                     tc: &mut [(f64, f64)],
-                     yc: &mut [f64],
-                     pc: &mut [f64],
-                     bc: &mut [f64]|
-         -> bool {
-            let mut sc = Scratch::new(model);
-            let mut outside = false;
-            for li in 0..tc.len() {
-                let i = i0 + li;
-                outside |= measure_agent(
-                    ev,
-                    &mut sc,
-                    frame,
-                    at(r_ref, i, ny),
-                    (
-                        at(x, i, nx),
-                        at(zeta, i, ny),
-                        phi[i],
-                        at(ztil, i, ny),
-                        at(p_til, i, ny),
-                    ),
-                    (
-                        at_mut(ac, li, ns),
-                        at_mut(uc, li, nu),
-                        &mut tc[li],
-                        at_mut(yc, li, ny),
-                        at_mut(pc, li, ny),
-                        at_mut(bc, li, bs),
-                    ),
-                );
-            }
-            outside
+                     i0,
+                     ac: &mut _,
+                     uc: &mut _,
+                     tc: &mut _,
+                     yc: &mut _,
+                     pc: &mut _,
+                     bc: &mut _| {
+            measure_chunk::<NY, NX, NU, NS>(&rd, ev, i0, (ac, uc, tc, yc, pc, bc))
         };
         if c.parallel {
             let ev = &*ev;
@@ -338,7 +317,9 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
     /// Step 2's first test on the predictions, `η̃ = L(r − p̃)` (rotations keep
     /// norms: world frame), with the rows of the metrics' `η = L(r − p)` and
     /// `z = L z̃`, and the post-message `p̂, ζ̂` of this test's senders, whose
-    /// list (ascending) becomes the first round.
+    /// list (ascending) becomes the first round. (Over 80 lines: the
+    /// disjoint borrows of the arrays and their chunks for rayon, one a line;
+    /// the arithmetic is [`test_chunk`]'s.)
     pub(super) fn trigger_test(&mut self) {
         let Net {
             c,
@@ -363,59 +344,24 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
                 }
             }
         }
-        let (sums, p_til, p) = (&*sums, &pred.p_til, &truth.p);
-        let (zeta, zeta_til) = (&truth.zeta, &pred.zeta_til);
-        let (lap, sigma, predicts_state) = (&c.lap, c.cfg.sigma, c.predicts_state);
-        let step2 = |i0: usize,
-                     lhc: &mut [f64],
-                     ltc: &mut [f64],
-                     lzc: &mut [f64],
-                     sc: &mut [bool],
-                     phc: &mut [f64],
-                     zhc: &mut [f64],
-                     list: &mut Vec<usize>| {
-            list.clear();
-            let mut big = vec![0.0; if NY == 0 { 3 * ny } else { 0 }];
-            let mut small = [0.0f64; 12];
-            let acc: &mut [f64] = if NY == 0 {
-                &mut big
-            } else {
-                &mut small[..3 * NY]
-            };
-            let m = sc.len();
-            let rows = zip!(
-                lhc.chunks_exact_mut(ny),
-                ltc.chunks_exact_mut(ny),
-                lzc.chunks_exact_mut(ny),
-                sc.iter_mut(),
-                phc.chunks_exact_mut(ny),
-                span(p_til, i0, m, ny),
-                span(p, i0, m, ny),
-                i0..i0 + m
-            );
-            for zpat!(lh, lt, lz, si, ph, pti, pi, i) in rows {
-                lap.rows_of(i, blk, bs, sums, acc);
-                lh.copy_from_slice(at(acc, 0, ny));
-                lt.copy_from_slice(at(acc, 1, ny));
-                lz.copy_from_slice(at(acc, 2, ny));
-                let fire = violated(err2(pti, pi), sq(lh), sigma);
-                *si = fire;
-                if fire {
-                    list.push(i);
-                }
-                ph.copy_from_slice(if fire { pi } else { pti });
-            }
-            if predicts_state {
-                let rows = zip!(
-                    zhc.chunks_exact_mut(ny),
-                    sc.iter(),
-                    span(zeta, i0, m, ny),
-                    span(zeta_til, i0, m, ny)
-                );
-                for zpat!(zh, si, zi, zti) in rows {
-                    zh.copy_from_slice(if *si { zi } else { zti });
-                }
-            }
+        let rd = TestIn {
+            c,
+            blk,
+            sums,
+            p_til: &pred.p_til,
+            p: &truth.p,
+            zeta: &truth.zeta,
+            zeta_til: &pred.zeta_til,
+        };
+        let step2 = |i0,
+                     lhc: &mut _,
+                     ltc: &mut _,
+                     lzc: &mut _,
+                     sc: &mut _,
+                     phc: &mut _,
+                     zhc: &mut _,
+                     list: &mut _| {
+            test_chunk::<NY>(&rd, i0, (lhc, ltc, lzc, sc, phc, zhc), list)
         };
         let Est {
             sent,
@@ -644,7 +590,9 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
     /// estimates of step `k`, the plant, integrator, filter and heading
     /// updates (each agent reads and writes only its own rows), and with
     /// `fuse` (nothing exogenous changes at `k + 1`) step 1 of `k + 1`.
-    /// Returns (all states finite, some θ ∉ Θ at `k + 1` when fused).
+    /// Returns (all states finite, some θ ∉ Θ at `k + 1` when fused). (Over
+    /// 80 lines: the disjoint borrows of the 16 arrays it writes and their
+    /// chunks for rayon, one a line; the arithmetic is [`advance_chunk`]'s.)
     pub(super) fn advance(&mut self, k: usize, fuse: bool) -> (bool, bool) {
         let Net {
             c,
@@ -733,159 +681,4 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
             )
         }
     }
-}
-
-/// What [`advance_chunk`] reads for every agent.
-struct Shared<'s, 'a> {
-    c: &'s Ctx<'a>,
-    k: usize,
-    fuse: bool,
-    any_w: bool,
-    r: &'s [f64],
-    w: &'s [f64],
-    w_active: &'s [bool],
-    est: &'s Est,
-}
-
-/// A chunk of the predictions and event counts: `x̃, ζ̃, φ̃, (cos, sin) φ̃, p̃`, events.
-type TildeChunk<'m> = (
-    &'m mut [f64],
-    &'m mut [f64],
-    &'m mut [f64],
-    &'m mut [(f64, f64)],
-    &'m mut [f64],
-    &'m mut [u64],
-);
-
-/// A chunk of the true states and step-1 outputs: `x, ζ, z̃, φ, α, u,
-/// (cos, sin) φ, y, p` and the Laplacian blocks.
-type OwnChunk<'m> = (
-    &'m mut [f64],
-    &'m mut [f64],
-    &'m mut [f64],
-    &'m mut [f64],
-    &'m mut [f64],
-    &'m mut [f64],
-    &'m mut [(f64, f64)],
-    &'m mut [f64],
-    &'m mut [f64],
-    &'m mut [f64],
-);
-
-/// [`Net::advance`] for the agents `i0 ..` of one chunk. (Over 80 lines: one
-/// loop over the 23 per-agent rows of the chunk, zipped so that no index is
-/// bounds-checked; cutting it would split the per-agent arithmetic in two
-/// passes over memory.)
-fn advance_chunk<const NY: usize, const NX: usize, const NU: usize, const NS: usize>(
-    sh: &Shared<'_, '_>,
-    ev: &mut Eval<'_>,
-    i0: usize,
-    (xt, zt, pht, tt, pt, ec): TildeChunk<'_>,
-    (xc, zc, ztc, pc, ac, uc, tc, yc, pp, bc): OwnChunk<'_>,
-) -> (bool, bool) {
-    let c = sh.c;
-    let (ny, nx, nu, ns) = (dim(NY, c.ny), dim(NX, c.nx), dim(NU, c.nu), dim(NS, c.ns));
-    let bs = 4 * ny;
-    let (cfg, frame, k) = (c.cfg, c.frame, sh.k);
-    let cle = c.estimator == EstimatorKind::Cle;
-    let mut sc = Scratch::new(c.model);
-    let (mut xh_small, mut xh_big) = ([0.0f64; 16], Vec::new());
-    let xh: &mut [f64] = if nx <= 16 {
-        &mut xh_small[..nx]
-    } else {
-        xh_big.resize(nx, 0.0);
-        &mut xh_big
-    };
-    let (mut finite, mut outside) = (true, false);
-    let m = pc.len();
-    let est = sh.est;
-    let rows = zip!(
-        xt.chunks_exact_mut(nx),
-        zt.chunks_exact_mut(ny),
-        pht.iter_mut(),
-        tt.iter_mut(),
-        pt.chunks_exact_mut(ny),
-        ec.iter_mut(),
-        xc.chunks_exact_mut(nx),
-        zc.chunks_exact_mut(ny),
-        ztc.chunks_exact_mut(ny),
-        pc.iter_mut(),
-        ac.chunks_exact_mut(ns),
-        uc.chunks_exact_mut(nu),
-        tc.iter_mut(),
-        yc.chunks_exact_mut(ny),
-        pp.chunks_exact_mut(ny),
-        bc.chunks_exact_mut(bs),
-        est.sent[i0..i0 + m].iter(),
-        span(&est.lap_hat, i0, m, ny),
-        span(&est.zeta_hat, i0, m, ny),
-        span(&est.p_hat, i0, m, ny),
-        span(sh.r, i0, m, ny),
-        sh.w_active[i0..i0 + m].iter(),
-        0..m
-    );
-    for zpat!(
-        xt, zt, pht, tt, pt, ec, xc, zc, ztc, pc, ac, uc, tc, yc, pp, bc, sent_i, lh, zh, ph, ri,
-        wa, li
-    ) in rows
-    {
-        let (sent_i, wa) = (*sent_i, *wa);
-        *ec += u64::from(sent_i);
-        if c.predicts_state {
-            // The post-message estimate of agent i's state and heading.
-            let phi_hat = if sent_i {
-                xh.copy_from_slice(xc);
-                *pc
-            } else {
-                xh.copy_from_slice(xt);
-                *pht
-            };
-            let inp = PredictInput {
-                x_hat: xh,
-                zeta_hat: zh,
-                phi_hat,
-                lap_hat: lh,
-                sent_trig: sent_i.then_some(*tc),
-                k,
-            };
-            let out = PredictOutput {
-                x_til: xt,
-                zeta_til: zt,
-                phi_til: pht,
-                trig_til: tt,
-                p_til: pt,
-            };
-            ev.predict(cle, cfg.cle_heading, frame, &inp, out, &mut sc);
-        } else {
-            pt.copy_from_slice(ph);
-        }
-        let inp = PlantInput {
-            r: ri,
-            trig: *tc,
-            y: yc,
-            lap_hat: lh,
-            alpha: ac,
-            u: uc,
-            w: (sh.any_w && wa).then(|| at(sh.w, i0 + li, c.nw)),
-        };
-        let st = PlantState {
-            x: xc,
-            zeta: zc,
-            ztil: ztc,
-            phi: pc,
-        };
-        ev.plant(cfg.alpha_z, cfg.beta_z, frame, &inp, st, &mut sc);
-        finite &= xc.iter().all(|v| v.is_finite());
-        if sh.fuse {
-            outside |= measure_agent(
-                ev,
-                &mut sc,
-                frame,
-                ri,
-                (xc, zc, *pc, ztc, pt),
-                (ac, uc, tc, yc, pp, bc),
-            );
-        }
-    }
-    (finite, outside)
 }
