@@ -1,4 +1,4 @@
-//! The simulation figures: `spatial`, `formation_error`, `paths` (and `theta`, [`super::theta`]).
+//! The simulation figures: `spatial`, `formation_error`, `paths`, and the writer of all four (`theta` is drawn in `theta.rs`).
 
 use super::*;
 
