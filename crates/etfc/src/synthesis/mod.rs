@@ -648,21 +648,7 @@ impl Run<'_> {
     }
 
     fn problem(&self, model: &LpvModel, r: Option<f64>) -> LmiProblem {
-        let d = self.design;
-        let p = LmiProblem::new(
-            model,
-            &[self.l2, self.ln],
-            d.sigma,
-            d.alpha_z,
-            d.beta_z,
-            d.include_disturbance,
-            r,
-        );
-        if d.stabilize_agreement {
-            p.with_agreement(model)
-        } else {
-            p
-        }
+        checked_problem(model, self.l2, self.ln, self.design, r)
     }
 
     fn clarabel(&mut self, stage: Stage, p: &ConicProblem<'_>) -> Result<ConicOutcome, StepError> {
@@ -812,14 +798,14 @@ impl Run<'_> {
         }
         let cert = p_work.unpack(x);
         let q = p_work.unpack_q(x);
-        let (cert, q, problem) = match self.balance {
-            None => (cert, q, p_work),
-            Some(b) => {
-                let (c, q) = b.unscale(p_work.ny, &cert, q.as_ref());
-                let p = self.problem(self.model, p_work.decay_rate);
-                (c, q, p)
-            }
+        let (cert, q) = match self.balance {
+            None => (cert, q),
+            Some(b) => b.unscale(p_work.ny, &cert, q.as_ref()),
         };
+        // The check runs on the problem rebuilt from the original model, the
+        // graph's λ and the design at the decay rate of this step: exactly what
+        // [`recheck_synthesis`] rebuilds from the answer's `decay_rate`.
+        let problem = checked_problem(self.model, self.l2, self.ln, self.design, p_work.decay_rate);
         let finite = |m: &DMatrix<f64>| m.iter().all(|v| v.is_finite());
         if !(finite(&cert.s)
             && cert.g1.iter().all(finite)
@@ -1826,6 +1812,89 @@ pub fn synthesize(model: &LpvModel, graph: &Graph, design: &Design) -> Result<Sy
     })
 }
 
+/// The synthesis problem of `design` for `model` at `λ2 = l2`, `λN = ln` and the
+/// decay rate `r` (None: the published LMI), with the agreement LMIs if
+/// [`Design::stabilize_agreement`]: what every answer is checked against.
+fn checked_problem(
+    model: &LpvModel,
+    l2: f64,
+    ln: f64,
+    design: &Design,
+    r: Option<f64>,
+) -> LmiProblem {
+    let p = LmiProblem::new(
+        model,
+        &[l2, ln],
+        design.sigma,
+        design.alpha_z,
+        design.beta_z,
+        design.include_disturbance,
+        r,
+    );
+    if design.stabilize_agreement {
+        p.with_agreement(model)
+    } else {
+        p
+    }
+}
+
+/// Re-checks a synthesis answer exactly as [`synthesize`] checked it: the
+/// problem is rebuilt from `model`, `graph` and `design` at the decay rate the
+/// answer records ([`Synthesis::decay_rate`]: a fallback step may use another
+/// rate than the design's, or the published LMI), and the certificate, the
+/// agreement `Q` and the gains are checked by [`check::check_with_q`]. Passes
+/// whenever `synthesize` returned `s` for these inputs; differs from
+/// [`recheck`], which knows only the design and so checks at
+/// [`Design::effective_decay_rate`] without `Q`.
+pub fn recheck_synthesis(
+    model: &LpvModel,
+    graph: &Graph,
+    design: &Design,
+    s: &Synthesis,
+) -> Result<CheckReport> {
+    recheck_at(
+        model,
+        graph,
+        design,
+        s.decay_rate,
+        &s.gains,
+        Some(&s.certificate),
+        s.agreement_q.as_ref(),
+    )
+}
+
+/// [`recheck`] at the decay rate `decay_rate` (None: the published LMI, r = 1)
+/// instead of the design's, with the agreement LMIs' `Q` when known.
+pub fn recheck_at(
+    model: &LpvModel,
+    graph: &Graph,
+    design: &Design,
+    decay_rate: Option<f64>,
+    gains: &Gains,
+    certificate: Option<&Certificate>,
+    q: Option<&DMatrix<f64>>,
+) -> Result<CheckReport> {
+    gains.validate_for(model)?;
+    if let Some(r) = decay_rate {
+        if !(r.is_finite() && r > 0.0 && r <= 1.0) {
+            return Err(Error::design(
+                "decay_rate",
+                format!("must lie in (0, 1] (got {r})"),
+            ));
+        }
+    }
+    let (l2, ln) = graph.lambda2_lambda_n()?;
+    let p = checked_problem(model, l2, ln, design, decay_rate);
+    if let Some(c) = certificate {
+        if !c.fits(&p) {
+            return Err(Error::Gains(
+                "the certificate's matrix sizes do not fit the scenario".into(),
+            ));
+        }
+    }
+    Ok(check::check_with_q(model, &p, certificate, q, gains))
+}
+
 /// Re-checks gains (and, if given, a certificate) against a model, graph and design.
 /// With `stabilize_agreement` the agreement mode must be stable; the agreement
 /// LMIs themselves need `Q`, which a certificate from a gains file does not carry
@@ -1837,18 +1906,15 @@ pub fn recheck(
     gains: &Gains,
     certificate: Option<&Certificate>,
 ) -> Result<CheckReport> {
-    gains.validate_for(model)?;
-    let (l2, ln) = graph.lambda2_lambda_n()?;
-    let p = design.problem(model, l2, ln);
-    if let Some(c) = certificate {
-        let ok = c.fits(&p);
-        if !ok {
-            return Err(Error::Gains(
-                "the certificate's matrix sizes do not fit the scenario".into(),
-            ));
-        }
-    }
-    Ok(check::check(model, &p, certificate, gains))
+    recheck_at(
+        model,
+        graph,
+        design,
+        design.effective_decay_rate(),
+        gains,
+        certificate,
+        None,
+    )
 }
 
 /// Dense matrix helper shared with tests: `diag(a, b)`.

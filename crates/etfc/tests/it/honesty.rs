@@ -22,7 +22,9 @@ use etfc::gains::Gains;
 use etfc::graph::Graph;
 use etfc::model::{LpvModel, UnicycleParams};
 use etfc::synthesis::check::min_eigenvalues;
-use etfc::synthesis::{recheck, synthesize, Certificate, Design, Synthesis, CERT_TOL};
+use etfc::synthesis::{
+    recheck, recheck_at, recheck_synthesis, synthesize, Certificate, Design, Synthesis, CERT_TOL,
+};
 use etfc::verify::{verify, VerifyOptions};
 use etfc::Error;
 use nalgebra::{DMatrix, DVector};
@@ -149,8 +151,18 @@ fn check_ok(
             s.gains.gamma, s.gains.sigma, s.gamma, d.sigma
         ));
     }
-    match recheck(model, graph, d, &s.gains, Some(&s.certificate)) {
-        Err(e) => fail(format!("recheck refused its own answer: {e}")),
+    // `recheck_synthesis` rebuilds the problem the answer was checked against
+    // (at the decay rate it records); the design-only `recheck` must agree
+    // whenever that rate is the design's.
+    if s.decay_rate == d.effective_decay_rate() {
+        match recheck(model, graph, d, &s.gains, Some(&s.certificate)) {
+            Err(e) => fail(format!("recheck refused its own answer: {e}")),
+            Ok(rc) if !rc.passed => fail(format!("recheck fails: {:?}", rc.failures)),
+            Ok(_) => {}
+        }
+    }
+    match recheck_synthesis(model, graph, d, s) {
+        Err(e) => fail(format!("recheck_synthesis refused its own answer: {e}")),
         Ok(rc) => {
             if !rc.passed {
                 fail(format!("recheck fails: {:?}", rc.failures));
@@ -185,7 +197,15 @@ fn check_ok(
     let text = s.gains.to_json(Some(&s.certificate), None);
     match Gains::from_json(&text) {
         Err(e) => fail(format!("its own gains file does not parse: {e}")),
-        Ok((g2, c2)) => match recheck(model, graph, d, &g2, c2.as_ref()) {
+        Ok((g2, c2)) => match recheck_at(
+            model,
+            graph,
+            d,
+            s.decay_rate,
+            &g2,
+            c2.as_ref(),
+            s.agreement_q.as_ref(),
+        ) {
             Ok(rc) if rc.passed => {}
             Ok(rc) => fail(format!(
                 "recheck after the file round trip: {:?}",
