@@ -641,6 +641,28 @@ impl Run<'_> {
         ti: usize,
     ) -> Result<(Vec<f64>, usize), barrier::BarrierError> {
         let out = barrier::feasible_point_capped(blocks, n, ti, BARRIER_TOL, self.newton_cap());
+        // Unbounded directions (a singular Newton system, a stall): retry with
+        // the variables boxed (a point only, never a proof); the default path
+        // never gets here. Its answers are checked at the decay rate they were
+        // found at, which `recheck_synthesis` rebuilds from the answer.
+        let out = match out {
+            Err(barrier::BarrierError::Singular | barrier::BarrierError::Stalled(_))
+                if self.remaining() > 0.0 =>
+            {
+                match barrier::feasible_point_in_box(
+                    blocks,
+                    n,
+                    ti,
+                    BARRIER_TOL,
+                    self.newton_cap(),
+                    barrier::BOX_BOUND,
+                ) {
+                    Ok(x) => Ok(x),
+                    Err(_) => out,
+                }
+            }
+            o => o,
+        };
         if let Err(e) = &out {
             self.note_barrier(stage, e);
         }
@@ -1258,10 +1280,9 @@ fn centred_chain<'a>(
         return Err(last_err);
     }
     // A badly scaled model: from here on in balanced coordinates (balance.rs),
-    // the default path first. (No up-front max-margin solve to decide
-    // infeasibility here: on the campaign's models one such Clarabel solve
-    // takes up to 40 s, and its dual never passed the Farkas check, see
-    // farkas.rs.)
+    // the default path first. (Not from the start: the deadband of
+    // `Balancing::of` lets some well-scaled models through, the paper's among
+    // them, whose answer must stay bit for bit the raw one.)
     if let Some((m, b)) = balanced {
         run.work = m;
         run.balance = Some(b);
@@ -1280,9 +1301,9 @@ fn centred_chain<'a>(
                         step: step_report(
                             DesignStep::Centered,
                             format!(
-                            "the default (decay rate r = {r0}, analytic centre at (1 + δ)·γ_min), \
-                                 in balanced coordinates"
-                        ),
+                                "the default (decay rate r = {r0}, analytic centre at (1 + δ)·\
+                                 γ_min), in balanced coordinates"
+                            ),
                             tried,
                         ),
                     })
@@ -1503,12 +1524,23 @@ fn feasibility(run: &mut Run<'_>, r: Option<f64>) -> Result<(Accepted, f64, Stri
             if e.0.is_infeasible() {
                 return Err(e);
             }
-            tried.push(format!("ε = {eps:e}: {}", out.status));
-            continue;
+            // Infeasible at ε is infeasible at every larger ε.
+            tried.push(format!(
+                "ε = {eps:e}: {} (larger margins not tried)",
+                out.status
+            ));
+            break;
         }
         if !out.solved {
-            tried.push(format!("ε = {eps:e}: {}", out.status));
-            continue;
+            // A larger ε only shrinks the feasible set: it helps an answer
+            // the check refused, not a solve that failed (every larger margin
+            // failed the same way on the campaign's models, at the cost of a
+            // Clarabel solve each).
+            tried.push(format!(
+                "ε = {eps:e}: {} (larger margins not tried)",
+                out.status
+            ));
+            break;
         }
         match run.accept(p.clone(), &out.x) {
             Ok(a) => {
