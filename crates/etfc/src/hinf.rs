@@ -138,17 +138,7 @@ pub fn sigma_max_at(a: &DMatrix<f64>, b: &DMatrix<f64>, c: &DMatrix<f64>, w: f64
 }
 
 fn spectral_radius(a: &DMatrix<f64>) -> f64 {
-    if a.iter().any(|v| !v.is_finite()) {
-        return f64::NAN;
-    }
-    match nalgebra::Schur::try_new(a.clone(), f64::EPSILON, 100_000) {
-        Some(s) => s
-            .complex_eigenvalues()
-            .iter()
-            .map(|z| z.norm())
-            .fold(0.0, f64::max),
-        None => f64::NAN,
-    }
+    crate::synthesis::check::spectral_radius(a)
 }
 
 /// Diagonal `d` (powers of two) such that `D⁻¹ A D` has rows and columns of

@@ -128,20 +128,33 @@ pub fn min_eigenvalues(f: &DMatrix<f64>) -> (f64, f64) {
     (raw, s.symmetric_eigenvalues().min())
 }
 
-/// Spectral radius of a square matrix (NaN if the Schur iteration does not
-/// converge within its cap, which every caller treats as a failure).
+/// Deflation tolerances of the Schur iteration in [`spectral_radius`], tried in
+/// turn: nalgebra's test `|h_{i+1,i}| ≤ ε·(|h_ii| + |h_{i+1,i+1}|)` with
+/// `ε = f64::EPSILON` can stay unmet by rounding alone (closed loops with
+/// `nx = nu = ny = 3` did, and were reported as "spectral radius NaN"); a
+/// looser `ε` perturbs the eigenvalues by about `ε·‖A‖`.
+pub const SCHUR_TOLERANCES: [f64; 3] = [f64::EPSILON, 1e3 * f64::EPSILON, 1e6 * f64::EPSILON];
+
+/// Spectral radius of a square matrix (NaN for non-finite entries, or if the
+/// Schur iteration converges at none of [`SCHUR_TOLERANCES`] within its cap,
+/// which every caller treats as a failure).
 pub fn spectral_radius(a: &DMatrix<f64>) -> f64 {
     if a.iter().any(|v| !v.is_finite()) {
         return f64::NAN;
     }
-    match nalgebra::Schur::try_new(a.clone(), f64::EPSILON, 100_000) {
-        Some(s) => s
-            .complex_eigenvalues()
-            .iter()
-            .map(|z| z.norm())
-            .fold(0.0, f64::max),
-        None => f64::NAN,
+    for eps in SCHUR_TOLERANCES {
+        if let Some(s) = nalgebra::Schur::try_new(a.clone(), eps, 100_000) {
+            let rho = s
+                .complex_eigenvalues()
+                .iter()
+                .map(|z| z.norm())
+                .fold(0.0, f64::max);
+            if rho.is_finite() {
+                return rho;
+            }
+        }
     }
+    f64::NAN
 }
 
 /// The closed-loop matrix `A_OL + B_F [F^l 0]` of LMI `i` for given gains.
