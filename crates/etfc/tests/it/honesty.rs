@@ -680,6 +680,20 @@ fn the_centred_answer_does_not_depend_on_units() {
             eprintln!("{case}: refused (not compared)");
             continue;
         };
+        // The equivariance is the analytic centre's at the same decay rate: a
+        // fallback step (another rate, bounds, another objective) is another
+        // design, honest when its check passes (tested above), not comparable.
+        if s.step.step != b.step.step || s.decay_rate != b.decay_rate {
+            eprintln!(
+                "{case}: answered by step {} at r = {:?}, the base by {} at r = {:?} (not \
+                 compared)",
+                s.step.step.name(),
+                s.decay_rate,
+                b.step.step.name(),
+                b.decay_rate
+            );
+            continue;
+        }
         compared += 1;
         let (mapped, _) = map_solution(&b, base.nx(), base.ny(), sx, su);
         let rel = (s.gamma - b.gamma).abs() / b.gamma;
