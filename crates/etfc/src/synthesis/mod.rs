@@ -641,6 +641,28 @@ impl Run<'_> {
         ti: usize,
     ) -> Result<(Vec<f64>, usize), barrier::BarrierError> {
         let out = barrier::feasible_point_capped(blocks, n, ti, BARRIER_TOL, self.newton_cap());
+        // Unbounded directions (a singular Newton system, a stall): retry with
+        // the variables boxed (a point only, never a proof); the default path
+        // never gets here. Its answers are checked at the decay rate they were
+        // found at, which `recheck_synthesis` rebuilds from the answer.
+        let out = match out {
+            Err(barrier::BarrierError::Singular | barrier::BarrierError::Stalled(_))
+                if self.remaining() > 0.0 =>
+            {
+                match barrier::feasible_point_in_box(
+                    blocks,
+                    n,
+                    ti,
+                    BARRIER_TOL,
+                    self.newton_cap(),
+                    barrier::BOX_BOUND,
+                ) {
+                    Ok(x) => Ok(x),
+                    Err(_) => out,
+                }
+            }
+            o => o,
+        };
         if let Err(e) = &out {
             self.note_barrier(stage, e);
         }
@@ -648,21 +670,7 @@ impl Run<'_> {
     }
 
     fn problem(&self, model: &LpvModel, r: Option<f64>) -> LmiProblem {
-        let d = self.design;
-        let p = LmiProblem::new(
-            model,
-            &[self.l2, self.ln],
-            d.sigma,
-            d.alpha_z,
-            d.beta_z,
-            d.include_disturbance,
-            r,
-        );
-        if d.stabilize_agreement {
-            p.with_agreement(model)
-        } else {
-            p
-        }
+        checked_problem(model, self.l2, self.ln, self.design, r)
     }
 
     fn clarabel(&mut self, stage: Stage, p: &ConicProblem<'_>) -> Result<ConicOutcome, StepError> {
@@ -812,14 +820,14 @@ impl Run<'_> {
         }
         let cert = p_work.unpack(x);
         let q = p_work.unpack_q(x);
-        let (cert, q, problem) = match self.balance {
-            None => (cert, q, p_work),
-            Some(b) => {
-                let (c, q) = b.unscale(p_work.ny, &cert, q.as_ref());
-                let p = self.problem(self.model, p_work.decay_rate);
-                (c, q, p)
-            }
+        let (cert, q) = match self.balance {
+            None => (cert, q),
+            Some(b) => b.unscale(p_work.ny, &cert, q.as_ref()),
         };
+        // The check runs on the problem rebuilt from the original model, the
+        // graph's λ and the design at the decay rate of this step: exactly what
+        // [`recheck_synthesis`] rebuilds from the answer's `decay_rate`.
+        let problem = checked_problem(self.model, self.l2, self.ln, self.design, p_work.decay_rate);
         let finite = |m: &DMatrix<f64>| m.iter().all(|v| v.is_finite());
         if !(finite(&cert.s)
             && cert.g1.iter().all(finite)
@@ -1272,10 +1280,9 @@ fn centred_chain<'a>(
         return Err(last_err);
     }
     // A badly scaled model: from here on in balanced coordinates (balance.rs),
-    // the default path first. (No up-front max-margin solve to decide
-    // infeasibility here: on the campaign's models one such Clarabel solve
-    // takes up to 40 s, and its dual never passed the Farkas check, see
-    // farkas.rs.)
+    // the default path first. (Not from the start: the deadband of
+    // `Balancing::of` lets some well-scaled models through, the paper's among
+    // them, whose answer must stay bit for bit the raw one.)
     if let Some((m, b)) = balanced {
         run.work = m;
         run.balance = Some(b);
@@ -1294,9 +1301,9 @@ fn centred_chain<'a>(
                         step: step_report(
                             DesignStep::Centered,
                             format!(
-                            "the default (decay rate r = {r0}, analytic centre at (1 + δ)·γ_min), \
-                                 in balanced coordinates"
-                        ),
+                                "the default (decay rate r = {r0}, analytic centre at (1 + δ)·\
+                                 γ_min), in balanced coordinates"
+                            ),
                             tried,
                         ),
                     })
@@ -1517,12 +1524,23 @@ fn feasibility(run: &mut Run<'_>, r: Option<f64>) -> Result<(Accepted, f64, Stri
             if e.0.is_infeasible() {
                 return Err(e);
             }
-            tried.push(format!("ε = {eps:e}: {}", out.status));
-            continue;
+            // Infeasible at ε is infeasible at every larger ε.
+            tried.push(format!(
+                "ε = {eps:e}: {} (larger margins not tried)",
+                out.status
+            ));
+            break;
         }
         if !out.solved {
-            tried.push(format!("ε = {eps:e}: {}", out.status));
-            continue;
+            // A larger ε only shrinks the feasible set: it helps an answer
+            // the check refused, not a solve that failed (every larger margin
+            // failed the same way on the campaign's models, at the cost of a
+            // Clarabel solve each).
+            tried.push(format!(
+                "ε = {eps:e}: {} (larger margins not tried)",
+                out.status
+            ));
+            break;
         }
         match run.accept(p.clone(), &out.x) {
             Ok(a) => {
@@ -1826,6 +1844,89 @@ pub fn synthesize(model: &LpvModel, graph: &Graph, design: &Design) -> Result<Sy
     })
 }
 
+/// The synthesis problem of `design` for `model` at `λ2 = l2`, `λN = ln` and the
+/// decay rate `r` (None: the published LMI), with the agreement LMIs if
+/// [`Design::stabilize_agreement`]: what every answer is checked against.
+fn checked_problem(
+    model: &LpvModel,
+    l2: f64,
+    ln: f64,
+    design: &Design,
+    r: Option<f64>,
+) -> LmiProblem {
+    let p = LmiProblem::new(
+        model,
+        &[l2, ln],
+        design.sigma,
+        design.alpha_z,
+        design.beta_z,
+        design.include_disturbance,
+        r,
+    );
+    if design.stabilize_agreement {
+        p.with_agreement(model)
+    } else {
+        p
+    }
+}
+
+/// Re-checks a synthesis answer exactly as [`synthesize`] checked it: the
+/// problem is rebuilt from `model`, `graph` and `design` at the decay rate the
+/// answer records ([`Synthesis::decay_rate`]: a fallback step may use another
+/// rate than the design's, or the published LMI), and the certificate, the
+/// agreement `Q` and the gains are checked by [`check::check_with_q`]. Passes
+/// whenever `synthesize` returned `s` for these inputs; differs from
+/// [`recheck`], which knows only the design and so checks at
+/// [`Design::effective_decay_rate`] without `Q`.
+pub fn recheck_synthesis(
+    model: &LpvModel,
+    graph: &Graph,
+    design: &Design,
+    s: &Synthesis,
+) -> Result<CheckReport> {
+    recheck_at(
+        model,
+        graph,
+        design,
+        s.decay_rate,
+        &s.gains,
+        Some(&s.certificate),
+        s.agreement_q.as_ref(),
+    )
+}
+
+/// [`recheck`] at the decay rate `decay_rate` (None: the published LMI, r = 1)
+/// instead of the design's, with the agreement LMIs' `Q` when known.
+pub fn recheck_at(
+    model: &LpvModel,
+    graph: &Graph,
+    design: &Design,
+    decay_rate: Option<f64>,
+    gains: &Gains,
+    certificate: Option<&Certificate>,
+    q: Option<&DMatrix<f64>>,
+) -> Result<CheckReport> {
+    gains.validate_for(model)?;
+    if let Some(r) = decay_rate {
+        if !(r.is_finite() && r > 0.0 && r <= 1.0) {
+            return Err(Error::design(
+                "decay_rate",
+                format!("must lie in (0, 1] (got {r})"),
+            ));
+        }
+    }
+    let (l2, ln) = graph.lambda2_lambda_n()?;
+    let p = checked_problem(model, l2, ln, design, decay_rate);
+    if let Some(c) = certificate {
+        if !c.fits(&p) {
+            return Err(Error::Gains(
+                "the certificate's matrix sizes do not fit the scenario".into(),
+            ));
+        }
+    }
+    Ok(check::check_with_q(model, &p, certificate, q, gains))
+}
+
 /// Re-checks gains (and, if given, a certificate) against a model, graph and design.
 /// With `stabilize_agreement` the agreement mode must be stable; the agreement
 /// LMIs themselves need `Q`, which a certificate from a gains file does not carry
@@ -1837,18 +1938,15 @@ pub fn recheck(
     gains: &Gains,
     certificate: Option<&Certificate>,
 ) -> Result<CheckReport> {
-    gains.validate_for(model)?;
-    let (l2, ln) = graph.lambda2_lambda_n()?;
-    let p = design.problem(model, l2, ln);
-    if let Some(c) = certificate {
-        let ok = c.fits(&p);
-        if !ok {
-            return Err(Error::Gains(
-                "the certificate's matrix sizes do not fit the scenario".into(),
-            ));
-        }
-    }
-    Ok(check::check(model, &p, certificate, gains))
+    recheck_at(
+        model,
+        graph,
+        design,
+        design.effective_decay_rate(),
+        gains,
+        certificate,
+        None,
+    )
 }
 
 /// Dense matrix helper shared with tests: `diag(a, b)`.
