@@ -28,6 +28,8 @@ use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+mod coordinator;
+
 /// How to launch.
 #[derive(Debug, Clone)]
 pub struct LaunchOpts {
@@ -273,6 +275,13 @@ pub fn run_network(
         Mode::Lockstep => "lockstep",
         Mode::Realtime => "realtime",
     };
+    // The coordinator lives in the router's session: a status is handled where
+    // it arrives and an outcome leaves once (no hop through agent 1).
+    let auth = match &key {
+        Some(k) => crate::protocol::Auth::from_secret(&run, k.trim().as_bytes()),
+        None => crate::protocol::Auth::unauthenticated(&run),
+    };
+    let coordinator = coordinator::Coordinator::start(&router, &run, auth, sc, e, opts.mode)?;
     let mut children = Children(Vec::with_capacity(n));
     let mut outs = Vec::with_capacity(n);
     for i in 0..n {
@@ -288,6 +297,7 @@ pub fn run_network(
             .args(["--run", &run, "--mode", mode])
             .args(["--timeout", &opts.timeout.to_string()])
             .args(["--client", "--connect", &router_ep])
+            .arg("--external-coordinator")
             .arg("--supervised")
             .args(&opts.fault_args)
             .args(opts.net.ros2.to_args())
@@ -363,6 +373,8 @@ pub fn run_network(
         std::thread::sleep(Duration::from_millis(10));
     }
     drop(children);
+    let waiting = coordinator.waiting_for();
+    drop(coordinator);
     drop(router);
     let texts: Vec<(String, String)> = outs
         .into_iter()
@@ -377,7 +389,11 @@ pub fn run_network(
         .filter(|&i| status[i].as_ref().is_some_and(|s| !s.success()))
         .collect();
     if !failed.is_empty() {
-        return Err(first_cause(&failed, &status, &texts));
+        let mut f = first_cause(&failed, &status, &texts);
+        if let Some(w) = waiting {
+            f.message.push_str(&format!("\n  {w}"));
+        }
+        return Err(f);
     }
     let mut reports = Vec::with_capacity(n);
     for (i, (out, _)) in texts.iter().enumerate() {

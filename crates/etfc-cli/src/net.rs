@@ -90,6 +90,11 @@ pub struct NetArgs {
     /// Allow listening on an address outside loopback (127.0.0.0/8, ::1).
     #[arg(long)]
     pub allow_remote: bool,
+    /// The lockstep coordinator is not agent 1 but another session (set by
+    /// `etfc launch`, whose router coordinates): agent 1 reports its status
+    /// and waits for the outcome like every other agent.
+    #[arg(long, hide = true)]
+    pub external_coordinator: bool,
 }
 
 /// What `etfc agent` needs.
@@ -362,6 +367,12 @@ fn ids_list(ids: &[String]) -> String {
     }
 }
 
+/// Whether agent `a.id` coordinates the run: agent 1 (0-based 0), unless the
+/// coordinator is external (`etfc launch`).
+fn coordinates(a: &AgentArgs) -> bool {
+    a.id == 0 && !a.endpoints.net.external_coordinator
+}
+
 fn last_segment_id(key: &str) -> Option<usize> {
     key.rsplit('/').next()?.parse().ok()
 }
@@ -415,7 +426,7 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
     let keys = protocol::Keys::new(&a.endpoints.run);
     let shape = (agent.payload_len(), n.div_ceil(64));
     let subs = subscribe(&session, &keys, a, &sources, tx, &tally, &auth, shape)?;
-    let wire = Wire::declare(&session, &keys, a.id, auth.clone())?;
+    let wire = Wire::declare(&session, &keys, a.id, coordinates(a), auth.clone())?;
     let _token = session
         .liveliness()
         .declare_token(keys.alive(a.id))
@@ -576,12 +587,14 @@ fn subscribe(
             Some(j),
         )?);
     }
-    if a.id == 0 {
+    if coordinates(a) {
         subs.push(subscribe(keys.all(Channel::Hello), Channel::Hello, None)?);
         subs.push(subscribe(keys.all(Channel::Status), Channel::Status, None)?);
     } else {
         let mut heard: Vec<usize> = sources.to_vec();
-        heard.push(0);
+        if !a.endpoints.net.external_coordinator {
+            heard.push(0);
+        }
         heard.push(a.id);
         heard.sort_unstable();
         heard.dedup();
@@ -630,6 +643,7 @@ impl<'a> Wire<'a> {
         session: &'a zenoh::Session,
         keys: &protocol::Keys,
         id: usize,
+        coordinator: bool,
         auth: Auth,
     ) -> Result<Wire<'a>, Failure> {
         let publisher = |key: String| {
@@ -647,7 +661,7 @@ impl<'a> Wire<'a> {
             kappa: publisher(keys.of(Channel::Kappa, id))?,
             hello: publisher(keys.of(Channel::Hello, id))?,
             status: publisher(keys.of(Channel::Status, id))?,
-            coord: if id == 0 {
+            coord: if coordinator {
                 Some(publisher(keys.of(Channel::Coordinator, 0))?)
             } else {
                 None
@@ -695,14 +709,14 @@ fn handshake(
     sources: &[usize],
 ) -> Result<u64, Failure> {
     let n = net.n;
-    let coordinator = a.id == 0;
+    let coordinator = coordinates(a);
     let me_nonce = nonce();
     let mut hello: Vec<Option<u64>> = vec![None; n];
     let mut ready = vec![false; n];
     hello[a.id] = Some(me_nonce);
     let deadline = Instant::now() + Duration::from_secs_f64(a.timeout);
     let mut heard_from: Vec<usize> = sources.to_vec();
-    if !coordinator {
+    if !coordinator && !a.endpoints.net.external_coordinator {
         heard_from.push(0);
     }
     // Every 50 ms for up to 16 agents, slower for more: the coordinator
@@ -772,7 +786,14 @@ fn unreachable(a: &AgentArgs, missing: &str) -> Failure {
          endpoints, the run key and that every agent was started",
         a.id + 1,
         if missing.is_empty() {
-            "the coordinator (agent 1) never started the run: another agent was".to_string()
+            format!(
+                "the coordinator ({}) never started the run: another agent was",
+                if ep.net.external_coordinator {
+                    "the launcher"
+                } else {
+                    "agent 1"
+                }
+            )
         } else {
             format!("agents {missing} were")
         },
@@ -818,7 +839,7 @@ impl Stepper {
     fn new(a: &AgentArgs, sources: Vec<usize>) -> Stepper {
         let sc = &a.scenario;
         let n = sc.graph.n();
-        let coordinator = a.id == 0;
+        let coordinator = coordinates(a);
         Stepper {
             id: a.id,
             n,
@@ -1022,7 +1043,7 @@ fn goodbye(
 ) -> Result<(), Failure> {
     let (n, steps) = (net.n, net.steps);
     let timeout = Duration::from_secs_f64(a.timeout);
-    if a.id == 0 {
+    if coordinates(a) {
         net.done[0] = true;
         let deadline = Instant::now() + timeout.min(Duration::from_secs(10));
         while !(0..n).all(|j| net.done[j] || !net.alive[j]) && Instant::now() < deadline {

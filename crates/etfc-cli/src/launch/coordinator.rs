@@ -1,0 +1,341 @@
+//! The lockstep coordinator of `etfc launch`, inside the launcher's own Zenoh
+//! router.
+//!
+//! Hand-started agents are coordinated by agent 1 (`crate::net`). Under
+//! `launch` that costs a hop per frame: every status went agent → router →
+//! agent 1 and every outcome agent 1 → router → agents. Here the coordinator
+//! is a set of subscribers of the router's own session: a status is handled
+//! in the router as it arrives (no forwarding, no extra process woken) and an
+//! outcome leaves the router once, to every agent. The agents are started
+//! with `--external-coordinator`, so agent 1 behaves like the others.
+//!
+//! The rules are agent 1's (`crate::net`): the go once every agent's hello
+//! says it is ready; per round the statuses of the agents that could send
+//! (all in round 0, later only those that have not sent in this step and
+//! heard a source send in the round before), then the outcome — the bitmap of
+//! those that sent; the step ends with a round nobody sent in; the done once
+//! every agent is done or gone. Every frame is checked as the agents check
+//! theirs: the tag, the sender bound to its key, kind and size, the window
+//! of steps and rounds, one status per agent and round.
+
+use crate::commands::Failure;
+use crate::net::Mode;
+use crate::protocol::{self, Auth, Channel, Frame, Keys, Kind};
+use etfc::agent::Agent;
+use etfc::estimator::EstimatorKind;
+use etfc::scenario::Scenario;
+use std::collections::BTreeMap;
+use std::sync::{Arc, Mutex};
+use std::time::{SystemTime, UNIX_EPOCH};
+use zenoh::qos::CongestionControl;
+use zenoh::sample::SampleKind;
+use zenoh::Wait;
+
+/// The coordinator; it runs as long as this value lives.
+pub struct Coordinator {
+    state: Arc<Mutex<State>>,
+    _subs: Vec<zenoh::pubsub::Subscriber<()>>,
+}
+
+/// What the coordinator knows.
+struct State {
+    n: usize,
+    steps: u64,
+    mode: Mode,
+    auth: Auth,
+    out: zenoh::pubsub::Publisher<'static>,
+    /// Every agent's sources (lockstep).
+    sources: Vec<Vec<usize>>,
+    hello: Vec<Option<u64>>,
+    ready: Vec<bool>,
+    go_sent: bool,
+    /// The round being collected.
+    k: u64,
+    round: u32,
+    /// Who must report in it; who has sent in this step.
+    expected: Vec<bool>,
+    sent_by: Vec<bool>,
+    statuses: BTreeMap<(u64, u32), Vec<Option<bool>>>,
+    done: Vec<bool>,
+    gone: Vec<bool>,
+    finished: bool,
+    /// Frames refused (foreign, malformed, outside the window, duplicates),
+    /// named when a run fails.
+    rejected: u64,
+    /// The first publishing error, if any.
+    error: Option<String>,
+}
+
+fn unix_ns() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_nanos() as u64)
+        .unwrap_or(0)
+}
+
+impl State {
+    fn publish(&mut self, f: Frame) {
+        if let Err(e) = self.out.put(self.auth.seal(&f)).wait() {
+            self.error.get_or_insert_with(|| e.to_string());
+        }
+    }
+
+    fn on_hello(&mut self, f: &Frame) {
+        let j = f.sender;
+        match self.hello[j] {
+            // A second process with this id: the agents stop themselves.
+            Some(h) if h != f.words[0] => return,
+            _ => self.hello[j] = Some(f.words[0]),
+        }
+        self.ready[j] |= f.flag == 1;
+        if !self.go_sent && self.ready.iter().all(|r| *r) {
+            self.go_sent = true;
+            let at = unix_ns().saturating_add(if self.mode == Mode::Realtime {
+                // Time for the go to reach everyone before the first tick.
+                200_000_000
+            } else {
+                0
+            });
+            self.publish(Frame::go(0, at));
+        }
+    }
+
+    fn on_status(&mut self, f: &Frame) {
+        let j = f.sender;
+        if f.kind == Kind::Done {
+            if f.step == self.steps {
+                self.done[j] = true;
+                self.maybe_finish();
+            } else {
+                self.rejected += 1;
+            }
+            return;
+        }
+        let (k, r, n) = (self.k, self.round, self.n as u64);
+        let in_window = (f.step == k && f.round >= r && u64::from(f.round) <= n)
+            || (Some(f.step) == k.checked_add(1) && f.round == 0);
+        if self.mode != Mode::Lockstep || k >= self.steps || !in_window {
+            self.rejected += 1;
+            return;
+        }
+        let st = self
+            .statuses
+            .entry((f.step, f.round))
+            .or_insert_with(|| vec![None; self.n]);
+        if st[j].is_some() {
+            self.rejected += 1;
+            return;
+        }
+        st[j] = Some(f.flag == 1);
+        self.advance();
+    }
+
+    /// Publishes the outcome of every round that is complete.
+    fn advance(&mut self) {
+        while self.k < self.steps {
+            let (k, round) = (self.k, self.round);
+            let Some(st) = self.statuses.get(&(k, round)) else {
+                if self.expected.iter().any(|e| *e) {
+                    return;
+                }
+                // Nobody can send in this round: its outcome is empty.
+                self.statuses.insert((k, round), vec![None; self.n]);
+                continue;
+            };
+            if !st
+                .iter()
+                .zip(&self.expected)
+                .all(|(s, e)| s.is_some() || !e)
+            {
+                return;
+            }
+            let mut bits = vec![0u64; self.n.div_ceil(64)];
+            for (j, s) in st.iter().enumerate() {
+                if !self.expected[j] {
+                    // A status of an agent no source made a candidate.
+                    if s.is_some() {
+                        self.rejected += 1;
+                    }
+                } else if *s == Some(true) {
+                    bits[j / 64] |= 1 << (j % 64);
+                }
+            }
+            self.statuses.retain(|key, _| *key > (k, round));
+            self.publish(Frame::outcome(0, k, round, bits.clone()));
+            let bit = |j: usize| bits[j / 64] >> (j % 64) & 1 == 1;
+            if bits.iter().all(|w| *w == 0) {
+                self.k += 1;
+                self.round = 0;
+                self.expected.fill(true);
+                self.sent_by.fill(false);
+            } else {
+                for (j, s) in self.sent_by.iter_mut().enumerate() {
+                    *s |= bit(j);
+                }
+                for (i, e) in self.expected.iter_mut().enumerate() {
+                    *e = !self.sent_by[i] && self.sources[i].iter().any(|&j| bit(j));
+                }
+                match round.checked_add(1).filter(|r| *r as usize <= self.n) {
+                    Some(r) => self.round = r,
+                    // The agents stop with "too many rounds" themselves.
+                    None => return,
+                }
+            }
+        }
+    }
+
+    fn maybe_finish(&mut self) {
+        if !self.finished && (0..self.n).all(|j| self.done[j] || self.gone[j]) {
+            self.finished = true;
+            self.publish(Frame::done(0, self.steps));
+        }
+    }
+}
+
+impl Coordinator {
+    /// Starts coordinating run `run` (agents of `sc` with estimator `e`, in
+    /// `mode`) on the router's `session`, before any agent starts.
+    pub fn start(
+        session: &zenoh::Session,
+        run: &str,
+        auth: Auth,
+        sc: &Scenario,
+        e: EstimatorKind,
+        mode: Mode,
+    ) -> Result<Coordinator, Failure> {
+        let n = sc.graph.n();
+        let keys = Keys::new(run);
+        let zerr = |what: &str, err: zenoh::Error| {
+            Failure::failed(format!("zenoh: the launcher's coordinator: {what}: {err}"))
+        };
+        let out = session
+            .declare_publisher(keys.of(Channel::Coordinator, 0))
+            .congestion_control(CongestionControl::Block)
+            .express(true)
+            .wait()
+            .map_err(|err| zerr("declaring the publisher", err))?;
+        let state = Arc::new(Mutex::new(State {
+            n,
+            steps: sc.sim.steps(sc.model.ts) as u64,
+            mode,
+            auth: auth.clone(),
+            out,
+            sources: (0..n).map(|i| Agent::sources_of(&sc.graph, e, i)).collect(),
+            hello: vec![None; n],
+            ready: vec![false; n],
+            go_sent: false,
+            k: 0,
+            round: 0,
+            expected: vec![true; n],
+            sent_by: vec![false; n],
+            statuses: BTreeMap::new(),
+            done: vec![false; n],
+            gone: vec![false; n],
+            finished: false,
+            rejected: 0,
+            error: None,
+        }));
+        let id_of = move |key: &str| {
+            key.rsplit('/')
+                .next()
+                .and_then(|s| s.parse::<usize>().ok())
+                .filter(|&j| j < n)
+        };
+        let mut subs = Vec::new();
+        for ch in [Channel::Hello, Channel::Status] {
+            let (st, auth) = (state.clone(), auth.clone());
+            let sub = session
+                .declare_subscriber(keys.all(ch))
+                .callback(move |s| {
+                    let Some(j) = id_of(s.key_expr().as_str()) else {
+                        return;
+                    };
+                    let bytes = s.payload().to_bytes();
+                    let mut st = st.lock().expect("coordinator");
+                    match auth
+                        .open(&bytes, j)
+                        .and_then(|f| protocol::admissible(ch, &f, 0, 0).map(|_| f))
+                    {
+                        Ok(f) if ch == Channel::Hello => st.on_hello(&f),
+                        Ok(f) => st.on_status(&f),
+                        Err(_) => st.rejected += 1,
+                    }
+                })
+                .wait()
+                .map_err(|err| zerr("subscribing", err))?;
+            subs.push(sub);
+        }
+        let st = state.clone();
+        let alive = session
+            .liveliness()
+            .declare_subscriber(keys.alive_all())
+            .history(true)
+            .callback(move |s| {
+                if s.kind() == SampleKind::Delete {
+                    if let Some(j) = id_of(s.key_expr().as_str()) {
+                        let mut st = st.lock().expect("coordinator");
+                        st.gone[j] = true;
+                        st.maybe_finish();
+                    }
+                }
+            })
+            .wait()
+            .map_err(|err| zerr("subscribing to liveliness", err))?;
+        subs.push(alive);
+        Ok(Coordinator { state, _subs: subs })
+    }
+
+    /// What the coordinator was waiting for, if the run did not finish: the
+    /// agents whose status (or hello, or done) it had not received.
+    pub fn waiting_for(&self) -> Option<String> {
+        let st = self.state.lock().ok()?;
+        let what = Self::waiting(&st)?;
+        Some(if st.rejected > 0 {
+            format!("{what} ({} frames refused by it)", st.rejected)
+        } else {
+            what
+        })
+    }
+
+    fn waiting(st: &State) -> Option<String> {
+        let list = |v: Vec<usize>| {
+            let ids: Vec<String> = v.iter().map(|j| (j + 1).to_string()).collect();
+            if ids.len() <= 10 {
+                ids.join(", ")
+            } else {
+                format!("{}, … ({} in all)", ids[..10].join(", "), ids.len())
+            }
+        };
+        if let Some(e) = &st.error {
+            return Some(format!("the launcher's coordinator could not publish: {e}"));
+        }
+        if !st.go_sent {
+            let missing: Vec<usize> = (0..st.n).filter(|&j| !st.ready[j]).collect();
+            return Some(format!(
+                "the launcher's coordinator never heard agents {} ready",
+                list(missing)
+            ));
+        }
+        if st.mode == Mode::Lockstep && st.k < st.steps {
+            let got = st.statuses.get(&(st.k, st.round));
+            let missing: Vec<usize> = (0..st.n)
+                .filter(|&j| st.expected[j] && got.is_none_or(|s| s[j].is_none()))
+                .collect();
+            return Some(format!(
+                "the launcher's coordinator was waiting for the status of agents {} \
+                 (step {}, round {})",
+                list(missing),
+                st.k,
+                st.round
+            ));
+        }
+        if !st.finished {
+            let missing: Vec<usize> = (0..st.n).filter(|&j| !st.done[j] && !st.gone[j]).collect();
+            return Some(format!(
+                "the launcher's coordinator was waiting for the done of agents {}",
+                list(missing)
+            ));
+        }
+        None
+    }
+}
