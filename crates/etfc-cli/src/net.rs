@@ -610,6 +610,12 @@ fn subscribe(
             Channel::Coordinator,
             Some(0),
         )?);
+        // The outcomes the launcher's coordinator sends to this agent alone.
+        subs.push(subscribe(
+            keys.coordinator_to(a.id),
+            Channel::Coordinator,
+            Some(0),
+        )?);
     }
     let txl = tx.clone();
     let alive_sub = session
@@ -896,7 +902,13 @@ impl Stepper {
             if let Some(m) = msg.take() {
                 wire.kappa(&m)?;
             }
-            let senders = self.outcome(k, round, sent, candidate, net, agent, wire)?;
+            // The next outcome this agent gets: of this round, or of a later
+            // one when nothing concerned it in between (the launcher's
+            // coordinator sends a round's outcome only to its senders and their
+            // receivers; for any other agent that round is a no-op).
+            let (round_now, senders) = self.outcome(k, round, sent, candidate, net, agent, wire)?;
+            round = round_now;
+            net.round = round;
             if senders.iter().all(|w| *w == 0) {
                 return Ok(());
             }
@@ -926,7 +938,8 @@ impl Stepper {
         }
     }
 
-    /// The outcome of round `(k, round)`, the bitmap of who sent: the
+    /// The outcome of round `(k, round)` (or of the first later round whose
+    /// outcome reaches this agent), with the bitmap of who sent: the
     /// coordinator collects the statuses and publishes it; another agent
     /// reports its status (if it is a candidate) and waits for it.
     #[allow(clippy::too_many_arguments)]
@@ -939,14 +952,14 @@ impl Stepper {
         net: &mut Net,
         agent: &Agent<'_>,
         wire: &Wire<'_>,
-    ) -> Result<Vec<u64>, Failure> {
+    ) -> Result<(u32, Vec<u64>), Failure> {
         if self.coordinator {
             if candidate {
                 net.record_status(self.id, k, round, sent);
             }
             let bits = net.collect(k, round, &self.expected, self.timeout, agent)?;
             wire.coordinator(Frame::outcome(self.id, k, round, bits.clone()))?;
-            Ok(bits)
+            Ok((round, bits))
         } else {
             if candidate {
                 wire.status(k, round, sent)?;
@@ -1407,19 +1420,23 @@ impl Net {
         }
     }
 
-    /// Waits for the coordinator's outcome of `(k, round)`.
+    /// Waits for the coordinator's next outcome of step `k` from round
+    /// `round` on (outcomes arrive in the order of their rounds); returns
+    /// its round and bitmap.
     fn await_outcome(
         &mut self,
         k: u64,
         round: u32,
         timeout: Duration,
         agent: &Agent<'_>,
-    ) -> Result<Vec<u64>, Failure> {
+    ) -> Result<(u32, Vec<u64>), Failure> {
         let deadline = Instant::now() + timeout;
         loop {
-            if let Some(o) = self.outcomes.remove(&(k, round)) {
-                self.outcomes.retain(|key, _| *key > (k, round));
-                return Ok(o);
+            let first = self.outcomes.range((k, round)..=(k, u32::MAX)).next();
+            if let Some(&key) = first.map(|(key, _)| key) {
+                let o = self.outcomes.remove(&key).unwrap_or_default();
+                self.outcomes.retain(|k2, _| *k2 > key);
+                return Ok((key.1, o));
             }
             match self.next_until(deadline) {
                 Some(ev) => {

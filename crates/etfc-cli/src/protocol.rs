@@ -376,6 +376,12 @@ impl Keys {
         }
     }
 
+    /// The coordinator's key for agent `id` alone (`c/<id>`: the outcomes of
+    /// the rounds that concern it, from the launcher's coordinator).
+    pub fn coordinator_to(&self, id: usize) -> String {
+        format!("{}/c/{id}", self.base)
+    }
+
     /// Agent `id`'s liveliness token.
     pub fn alive(&self, id: usize) -> String {
         format!("{}/alive/{id}", self.base)

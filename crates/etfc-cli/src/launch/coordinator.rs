@@ -44,6 +44,9 @@ struct State {
     mode: Mode,
     auth: Auth,
     out: zenoh::pubsub::Publisher<'static>,
+    /// Agent by agent (`c/<id>`): a round's outcome goes only to the agents
+    /// it concerns.
+    to: Vec<zenoh::pubsub::Publisher<'static>>,
     /// Every agent's sources (lockstep).
     sources: Vec<Vec<usize>>,
     hello: Vec<Option<u64>>,
@@ -77,6 +80,22 @@ impl State {
     fn publish(&mut self, f: Frame) {
         if let Err(e) = self.out.put(self.auth.seal(&f)).wait() {
             self.error.get_or_insert_with(|| e.to_string());
+        }
+    }
+
+    /// The outcome of a round in which someone sent, to the agents it
+    /// concerns: those that sent (they apply their own message) and those
+    /// that receive from one of them. For any other agent the round changes
+    /// nothing (`Agent::deliver` of nothing), so it waits for the next
+    /// outcome that concerns it, or the step's end (an empty outcome, to all).
+    fn publish_to_concerned(&mut self, f: Frame, bit: &dyn Fn(usize) -> bool) {
+        let bytes = self.auth.seal(&f);
+        for i in 0..self.n {
+            if bit(i) || self.sources[i].iter().any(|&j| bit(j)) {
+                if let Err(e) = self.to[i].put(bytes.clone()).wait() {
+                    self.error.get_or_insert_with(|| e.to_string());
+                }
+            }
         }
     }
 
@@ -161,8 +180,13 @@ impl State {
                 }
             }
             self.statuses.retain(|key, _| *key > (k, round));
-            self.publish(Frame::outcome(0, k, round, bits.clone()));
             let bit = |j: usize| bits[j / 64] >> (j % 64) & 1 == 1;
+            let frame = Frame::outcome(0, k, round, bits.clone());
+            if bits.iter().all(|w| *w == 0) {
+                self.publish(frame);
+            } else {
+                self.publish_to_concerned(frame, &bit);
+            }
             if bits.iter().all(|w| *w == 0) {
                 self.k += 1;
                 self.round = 0;
@@ -208,18 +232,25 @@ impl Coordinator {
         let zerr = |what: &str, err: zenoh::Error| {
             Failure::failed(format!("zenoh: the launcher's coordinator: {what}: {err}"))
         };
-        let out = session
-            .declare_publisher(keys.of(Channel::Coordinator, 0))
-            .congestion_control(CongestionControl::Block)
-            .express(true)
-            .wait()
-            .map_err(|err| zerr("declaring the publisher", err))?;
+        let publisher = |key: String| {
+            session
+                .declare_publisher(key)
+                .congestion_control(CongestionControl::Block)
+                .express(true)
+                .wait()
+                .map_err(|err| zerr("declaring the publisher", err))
+        };
+        let out = publisher(keys.of(Channel::Coordinator, 0))?;
+        let to = (0..n)
+            .map(|i| publisher(keys.coordinator_to(i)))
+            .collect::<Result<Vec<_>, _>>()?;
         let state = Arc::new(Mutex::new(State {
             n,
             steps: sc.sim.steps(sc.model.ts) as u64,
             mode,
             auth: auth.clone(),
             out,
+            to,
             sources: (0..n).map(|i| Agent::sources_of(&sc.graph, e, i)).collect(),
             hello: vec![None; n],
             ready: vec![false; n],
