@@ -250,14 +250,22 @@ pub fn run_network(
     }
     catch_interrupts();
     let exe = std::env::current_exe().map_err(|e| fail(format!("finding etfc itself: {e}")))?;
-    let port = free_ports(1)?[0];
-    let router_ep = format!("tcp/127.0.0.1:{port}");
     opts.net.ros2.validate()?;
     let upstream: Vec<String> = opts.net.ros2_router.iter().cloned().collect();
     for u in &upstream {
         crate::net::check_endpoint("--ros2-router", u)?;
     }
-    let router = open_router(&router_ep, &upstream)?;
+    // The port is free when chosen but may be taken before Zenoh binds it
+    // (another process's outgoing connection): then try another one.
+    let mut tries = 0;
+    let (router, router_ep) = loop {
+        let ep = format!("tcp/127.0.0.1:{}", free_ports(1)?[0]);
+        match open_router(&ep, &upstream) {
+            Ok(r) => break (r, ep),
+            Err(_) if tries < 4 => tries += 1,
+            Err(e) => return Err(e),
+        }
+    };
     let key = if opts.net.insecure {
         None
     } else {
