@@ -43,8 +43,9 @@ use etfc::gains::Gains;
 use etfc::scenario::Scenario;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
+use std::collections::VecDeque;
 use std::path::PathBuf;
-use std::sync::{mpsc, Arc, Mutex};
+use std::sync::{mpsc, Arc, Condvar, Mutex};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use zenoh::qos::CongestionControl;
 use zenoh::sample::SampleKind;
@@ -384,6 +385,69 @@ enum Event {
     Alive(usize, bool),
 }
 
+/// The queue between Zenoh's callbacks and the agent, in arrival order. A κ
+/// does not wake the agent unless it is waiting for κ (`wake_on_kappa`):
+/// in a lockstep round the κ arrive before the outcome that says whom to wait
+/// for, and a real-time agent reads them at its tick, so waking it for each
+/// would cost a context switch for nothing. At most `QUEUE` events wait;
+/// then the callbacks wait (back-pressure).
+#[derive(Default)]
+struct Inbox {
+    state: Mutex<InboxState>,
+    arrived: Condvar,
+    room: Condvar,
+}
+
+#[derive(Default)]
+struct InboxState {
+    events: VecDeque<Event>,
+    wake_on_kappa: bool,
+    /// The agent is waiting for an event; callbacks waiting for room.
+    reader_waits: bool,
+    writers_wait: usize,
+}
+
+impl Inbox {
+    fn push(&self, ev: Event) {
+        let mut s = self.state.lock().expect("inbox");
+        while s.events.len() >= QUEUE {
+            self.arrived.notify_one();
+            s.writers_wait += 1;
+            s = self.room.wait(s).expect("inbox");
+            s.writers_wait -= 1;
+        }
+        let wake = s.wake_on_kappa || !matches!(ev, Event::Frame(Channel::Kappa, _));
+        s.events.push_back(ev);
+        if wake && s.reader_waits {
+            self.arrived.notify_one();
+        }
+    }
+
+    /// The next event, waiting until `t` at most.
+    fn next_until(&self, t: Instant) -> Option<Event> {
+        let mut s = self.state.lock().expect("inbox");
+        loop {
+            if let Some(ev) = s.events.pop_front() {
+                if s.writers_wait > 0 {
+                    self.room.notify_one();
+                }
+                return Some(ev);
+            }
+            let now = Instant::now();
+            if t <= now {
+                return None;
+            }
+            s.reader_waits = true;
+            s = self.arrived.wait_timeout(s, t - now).expect("inbox").0;
+            s.reader_waits = false;
+        }
+    }
+
+    fn wake_on_kappa(&self, on: bool) {
+        self.state.lock().expect("inbox").wake_on_kappa = on;
+    }
+}
+
 /// Refusals counted by the callbacks and by the agent.
 #[derive(Default)]
 struct Tally {
@@ -421,11 +485,11 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
     let steps = cfg.steps(sc.model.ts) as u64;
     let auth = check_endpoints(&a.endpoints)?;
     let session = open_session(a)?;
-    let (tx, rx) = mpsc::sync_channel::<Event>(QUEUE);
+    let inbox = Arc::new(Inbox::default());
     let tally = Arc::new(Mutex::new(Tally::default()));
     let keys = protocol::Keys::new(&a.endpoints.run);
     let shape = (agent.payload_len(), n.div_ceil(64));
-    let subs = subscribe(&session, &keys, a, &sources, tx, &tally, &auth, shape)?;
+    let subs = subscribe(&session, &keys, a, &sources, &inbox, &tally, &auth, shape)?;
     let wire = Wire::declare(&session, &keys, a.id, coordinates(a), auth.clone())?;
     let _token = session
         .liveliness()
@@ -441,7 +505,14 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
     } else {
         None
     };
-    let mut net = Net::new(a, n, rx, tally.clone(), protocol::payload_bound(sc), steps);
+    let mut net = Net::new(
+        a,
+        n,
+        inbox,
+        tally.clone(),
+        protocol::payload_bound(sc),
+        steps,
+    );
     net.report.authenticated = auth.authenticated();
 
     let start_ns = handshake(a, &mut net, &wire, &agent, &sources)?;
@@ -544,7 +615,7 @@ fn subscribe(
     keys: &protocol::Keys,
     a: &AgentArgs,
     sources: &[usize],
-    tx: mpsc::SyncSender<Event>,
+    inbox: &Arc<Inbox>,
     tally: &Arc<Mutex<Tally>>,
     auth: &Auth,
     shape: (usize, usize),
@@ -552,7 +623,7 @@ fn subscribe(
     let n = a.scenario.graph.n();
     let (kappa_len, bitmap) = shape;
     let subscribe = |key: String, ch: Channel, key_id: Option<usize>| {
-        let tx = tx.clone();
+        let tx = inbox.clone();
         let tally = tally.clone();
         let auth = auth.clone();
         session
@@ -571,7 +642,7 @@ fn subscribe(
                     .and_then(|f| protocol::admissible(ch, &f, kappa_len, bitmap).map(|_| f));
                 match r {
                     Ok(f) => {
-                        let _ = tx.send(Event::Frame(ch, f));
+                        tx.push(Event::Frame(ch, f));
                     }
                     Err(e) => tally.lock().expect("tally").add(&e),
                 }
@@ -617,14 +688,14 @@ fn subscribe(
             Some(0),
         )?);
     }
-    let txl = tx.clone();
+    let txl = inbox.clone();
     let alive_sub = session
         .liveliness()
         .declare_subscriber(keys.alive_all())
         .history(true)
         .callback(move |s| {
             if let Some(j) = last_segment_id(s.key_expr().as_str()) {
-                let _ = txl.send(Event::Alive(j, s.kind() == SampleKind::Put));
+                txl.push(Event::Alive(j, s.kind() == SampleKind::Put));
             }
         })
         .wait()
@@ -1098,7 +1169,7 @@ fn goodbye(
 struct Net {
     id: usize,
     n: usize,
-    rx: mpsc::Receiver<Event>,
+    rx: Arc<Inbox>,
     tally: Arc<Mutex<Tally>>,
     alive: Vec<bool>,
     done: Vec<bool>,
@@ -1131,7 +1202,7 @@ impl Net {
     fn new(
         a: &AgentArgs,
         n: usize,
-        rx: mpsc::Receiver<Event>,
+        rx: Arc<Inbox>,
         tally: Arc<Mutex<Tally>>,
         bound: f64,
         steps: u64,
@@ -1178,11 +1249,7 @@ impl Net {
     }
 
     fn next_until(&self, t: Instant) -> Option<Event> {
-        let now = Instant::now();
-        if t <= now {
-            return self.rx.try_recv().ok();
-        }
-        self.rx.recv_timeout(t - now).ok()
+        self.rx.next_until(t)
     }
 
     fn reject(&mut self, r: Reject) {
@@ -1468,36 +1535,11 @@ impl Net {
     ) -> Result<Vec<Message>, Failure> {
         let sent = |j: usize| senders[j / 64] >> (j % 64) & 1 == 1;
         let want: Vec<usize> = sources.iter().copied().filter(|&j| sent(j)).collect();
-        let deadline = Instant::now() + timeout;
-        loop {
-            let have = self.kappas.get(&(k, round));
-            if want
-                .iter()
-                .all(|&j| have.is_some_and(|v| v.iter().any(|m| m.sender == j)))
-            {
-                break;
-            }
-            match self.next_until(deadline) {
-                Some(ev) => {
-                    self.handle(ev, agent)?;
-                }
-                None => {
-                    let missing: Vec<String> = want
-                        .iter()
-                        .filter(|&&j| !have.is_some_and(|v| v.iter().any(|m| m.sender == j)))
-                        .map(|j| (j + 1).to_string())
-                        .collect();
-                    return Err(NetError::Late {
-                        agent: self.id + 1,
-                        missing: missing.join(", "),
-                        step: k,
-                        round,
-                        seconds: timeout.as_secs_f64(),
-                    }
-                    .into());
-                }
-            }
-        }
+        // The κ waited for now wake this agent; otherwise they queue quietly.
+        self.rx.wake_on_kappa(true);
+        let waited = self.await_want(k, round, &want, timeout, agent);
+        self.rx.wake_on_kappa(false);
+        waited?;
         let mut arrived = self.kappas.remove(&(k, round)).unwrap_or_default();
         self.kappas.retain(|key, _| *key > (k, round));
         let (mut keep, extra): (Vec<Message>, Vec<Message>) =
@@ -1512,6 +1554,46 @@ impl Net {
         }
         keep.sort_by_key(|m| m.sender);
         Ok(keep)
+    }
+
+    /// Until the κ of `(k, round)` of every agent in `want` has arrived.
+    fn await_want(
+        &mut self,
+        k: u64,
+        round: u32,
+        want: &[usize],
+        timeout: Duration,
+        agent: &Agent<'_>,
+    ) -> Result<(), Failure> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let have = self.kappas.get(&(k, round));
+            let missing: Vec<usize> = want
+                .iter()
+                .copied()
+                .filter(|&j| !have.is_some_and(|v| v.iter().any(|m| m.sender == j)))
+                .collect();
+            if missing.is_empty() {
+                return Ok(());
+            }
+            match self.next_until(deadline) {
+                Some(ev) => {
+                    self.handle(ev, agent)?;
+                }
+                None => {
+                    let missing: Vec<String> =
+                        missing.iter().map(|j| (j + 1).to_string()).collect();
+                    return Err(NetError::Late {
+                        agent: self.id + 1,
+                        missing: missing.join(", "),
+                        step: k,
+                        round,
+                        seconds: timeout.as_secs_f64(),
+                    }
+                    .into());
+                }
+            }
+        }
     }
 }
 
