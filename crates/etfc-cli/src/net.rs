@@ -9,8 +9,11 @@
 //!
 //! **Lockstep** (default): an O(N) barrier. After each trigger round every
 //! agent that could send in it sends a status (step, round, sent or not) to
-//! the coordinator (agent 0, key `s/<id>`), which publishes the round's
-//! outcome — the set of agents that sent — on `c`. In round 0 every agent
+//! the coordinator (agent 0, key `s/<id>`; under `etfc launch` the launcher's
+//! router, `crate::launch`'s coordinator, with `--external-coordinator`),
+//! which publishes the round's outcome — the set of agents that sent — on `c`
+//! (the launcher's: on `c/<id>` to the agents the round concerns, the step's
+//! end on `c`; an agent takes the next outcome that reaches it). In round 0 every agent
 //! reports; in a later round only those that have not sent in this step and
 //! heard a source send in the last round (no other can fire, so the
 //! coordinator knows their answer). An agent then waits for the κ of each neighbour in
