@@ -37,16 +37,21 @@ pub struct Coordinator {
     _subs: Vec<zenoh::pubsub::Subscriber<()>>,
 }
 
+/// Where the coordinator's frames go: `c` (to all) and agent by agent
+/// (`c/<id>`: a round's outcome goes only to the agents it concerns).
+struct Wires {
+    auth: Auth,
+    out: zenoh::pubsub::Publisher<'static>,
+    to: Vec<zenoh::pubsub::Publisher<'static>>,
+}
+
 /// What the coordinator knows.
 struct State {
     n: usize,
     steps: u64,
     mode: Mode,
-    auth: Auth,
-    out: zenoh::pubsub::Publisher<'static>,
-    /// Agent by agent (`c/<id>`): a round's outcome goes only to the agents
-    /// it concerns.
-    to: Vec<zenoh::pubsub::Publisher<'static>>,
+    /// Frames to publish: to all (`None`) or to one agent.
+    outbox: Vec<(Option<usize>, Frame)>,
     /// Every agent's sources (lockstep).
     sources: Vec<Vec<usize>>,
     hello: Vec<Option<u64>>,
@@ -77,9 +82,53 @@ fn unix_ns() -> u64 {
 }
 
 impl State {
+    /// A coordinator of `n` agents with these sources, before any frame.
+    fn new(n: usize, steps: u64, mode: Mode, sources: Vec<Vec<usize>>) -> State {
+        State {
+            n,
+            steps,
+            mode,
+            outbox: Vec::new(),
+            sources,
+            hello: vec![None; n],
+            ready: vec![false; n],
+            go_sent: false,
+            k: 0,
+            round: 0,
+            expected: vec![true; n],
+            sent_by: vec![false; n],
+            statuses: BTreeMap::new(),
+            done: vec![false; n],
+            gone: vec![false; n],
+            finished: false,
+            rejected: 0,
+            error: None,
+        }
+    }
+
     fn publish(&mut self, f: Frame) {
-        if let Err(e) = self.out.put(self.auth.seal(&f)).wait() {
-            self.error.get_or_insert_with(|| e.to_string());
+        self.outbox.push((None, f));
+    }
+
+    /// Publishes the outbox (in order, each frame signed once).
+    fn flush(&mut self, w: &Wires) {
+        let mut sealed: Option<(Frame, Vec<u8>)> = None;
+        for (to, f) in std::mem::take(&mut self.outbox) {
+            let bytes = match &sealed {
+                Some((g, b)) if *g == f => b.clone(),
+                _ => {
+                    let b = w.auth.seal(&f);
+                    sealed = Some((f, b.clone()));
+                    b
+                }
+            };
+            let r = match to {
+                None => w.out.put(bytes).wait(),
+                Some(i) => w.to[i].put(bytes).wait(),
+            };
+            if let Err(e) = r {
+                self.error.get_or_insert_with(|| e.to_string());
+            }
         }
     }
 
@@ -89,12 +138,9 @@ impl State {
     /// nothing (`Agent::deliver` of nothing), so it waits for the next
     /// outcome that concerns it, or the step's end (an empty outcome, to all).
     fn publish_to_concerned(&mut self, f: Frame, bit: &dyn Fn(usize) -> bool) {
-        let bytes = self.auth.seal(&f);
         for i in 0..self.n {
             if bit(i) || self.sources[i].iter().any(|&j| bit(j)) {
-                if let Err(e) = self.to[i].put(bytes.clone()).wait() {
-                    self.error.get_or_insert_with(|| e.to_string());
-                }
+                self.outbox.push((Some(i), f.clone()));
             }
         }
     }
@@ -244,28 +290,17 @@ impl Coordinator {
         let to = (0..n)
             .map(|i| publisher(keys.coordinator_to(i)))
             .collect::<Result<Vec<_>, _>>()?;
-        let state = Arc::new(Mutex::new(State {
-            n,
-            steps: sc.sim.steps(sc.model.ts) as u64,
-            mode,
+        let wires = Arc::new(Wires {
             auth: auth.clone(),
             out,
             to,
-            sources: (0..n).map(|i| Agent::sources_of(&sc.graph, e, i)).collect(),
-            hello: vec![None; n],
-            ready: vec![false; n],
-            go_sent: false,
-            k: 0,
-            round: 0,
-            expected: vec![true; n],
-            sent_by: vec![false; n],
-            statuses: BTreeMap::new(),
-            done: vec![false; n],
-            gone: vec![false; n],
-            finished: false,
-            rejected: 0,
-            error: None,
-        }));
+        });
+        let state = Arc::new(Mutex::new(State::new(
+            n,
+            sc.sim.steps(sc.model.ts) as u64,
+            mode,
+            (0..n).map(|i| Agent::sources_of(&sc.graph, e, i)).collect(),
+        )));
         let id_of = move |key: &str| {
             key.rsplit('/')
                 .next()
@@ -274,7 +309,7 @@ impl Coordinator {
         };
         let mut subs = Vec::new();
         for ch in [Channel::Hello, Channel::Status] {
-            let (st, auth) = (state.clone(), auth.clone());
+            let (st, auth, w) = (state.clone(), auth.clone(), wires.clone());
             let sub = session
                 .declare_subscriber(keys.all(ch))
                 .callback(move |s| {
@@ -291,12 +326,13 @@ impl Coordinator {
                         Ok(f) => st.on_status(&f),
                         Err(_) => st.rejected += 1,
                     }
+                    st.flush(&w);
                 })
                 .wait()
                 .map_err(|err| zerr("subscribing", err))?;
             subs.push(sub);
         }
-        let st = state.clone();
+        let (st, w) = (state.clone(), wires.clone());
         let alive = session
             .liveliness()
             .declare_subscriber(keys.alive_all())
@@ -307,6 +343,7 @@ impl Coordinator {
                         let mut st = st.lock().expect("coordinator");
                         st.gone[j] = true;
                         st.maybe_finish();
+                        st.flush(&w);
                     }
                 }
             })
@@ -368,5 +405,111 @@ impl Coordinator {
             ));
         }
         None
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A path 1 – 2 – 3 (0-based sources), two steps, every agent ready.
+    fn path() -> State {
+        let mut st = State::new(3, 2, Mode::Lockstep, vec![vec![1], vec![0, 2], vec![1]]);
+        for j in 0..3 {
+            st.on_hello(&Frame::hello(j, true, 7 + j as u64));
+        }
+        let go: Vec<_> = st.outbox.drain(..).collect();
+        assert_eq!(go.len(), 1);
+        assert!(go[0].0.is_none() && go[0].1.kind == Kind::Go);
+        st
+    }
+
+    fn status(st: &mut State, j: usize, k: u64, round: u32, sent: bool) {
+        st.on_status(&Frame::status(j, k, round, sent));
+    }
+
+    #[test]
+    fn the_go_waits_for_every_agent_ready() {
+        let mut st = State::new(2, 1, Mode::Lockstep, vec![vec![1], vec![0]]);
+        st.on_hello(&Frame::hello(0, true, 1));
+        st.on_hello(&Frame::hello(1, false, 2));
+        assert!(st.outbox.is_empty());
+        assert!(Coordinator::waiting(&st)
+            .unwrap()
+            .contains("agents 2 ready"));
+        st.on_hello(&Frame::hello(1, true, 2));
+        assert_eq!(st.outbox.len(), 1);
+    }
+
+    #[test]
+    fn an_outcome_goes_to_the_agents_it_concerns_and_the_end_to_all() {
+        let mut st = path();
+        status(&mut st, 0, 0, 0, true);
+        status(&mut st, 1, 0, 0, false);
+        assert!(st.outbox.is_empty(), "agent 3 has not reported round 0");
+        status(&mut st, 2, 0, 0, false);
+        // Agent 1 sent: it and agent 2 (which receives from it) get the outcome.
+        let out: Vec<_> = st.outbox.drain(..).collect();
+        let to: Vec<_> = out.iter().map(|(t, _)| *t).collect();
+        assert_eq!(to, [Some(0), Some(1)]);
+        assert!(out.iter().all(|(_, f)| f.kind == Kind::Outcome
+            && (f.step, f.round) == (0, 0)
+            && f.words == [1]));
+        // Round 1: only agent 2 can fire; agent 3's status is refused.
+        status(&mut st, 2, 0, 1, false);
+        assert!(st.outbox.is_empty());
+        assert!(Coordinator::waiting(&st)
+            .unwrap()
+            .contains("agents 2 (step 0, round 1)"));
+        status(&mut st, 1, 0, 1, false);
+        let out: Vec<_> = st.outbox.drain(..).collect();
+        assert_eq!(out.len(), 1);
+        assert!(out[0].0.is_none());
+        assert_eq!((out[0].1.step, out[0].1.round), (0, 1));
+        assert_eq!(out[0].1.words, [0]);
+        assert_eq!(st.rejected, 1);
+        assert_eq!((st.k, st.round), (1, 0));
+    }
+
+    #[test]
+    fn a_round_nobody_can_send_in_ends_the_step_at_once() {
+        let mut st = path();
+        // Agents 1 and 2 both send in round 0: agent 3 is the only candidate.
+        status(&mut st, 0, 0, 0, true);
+        status(&mut st, 1, 0, 0, true);
+        status(&mut st, 2, 0, 0, false);
+        st.outbox.clear();
+        status(&mut st, 2, 0, 1, true);
+        // Round 1's outcome to agents 2 and 3; round 2 has no candidate
+        // (everyone who hears agent 3 has sent): the end follows at once.
+        let out: Vec<_> = st.outbox.drain(..).collect();
+        let to: Vec<_> = out.iter().map(|(t, f)| (*t, f.round, f.words[0])).collect();
+        assert_eq!(to, [(Some(1), 1, 4), (Some(2), 1, 4), (None, 2, 0)]);
+        assert_eq!((st.k, st.round), (1, 0));
+    }
+
+    #[test]
+    fn duplicates_and_statuses_outside_the_window_are_refused() {
+        let mut st = path();
+        status(&mut st, 0, 0, 0, false);
+        status(&mut st, 0, 0, 0, true);
+        status(&mut st, 1, 5, 0, true);
+        status(&mut st, 1, u64::MAX, u32::MAX, true);
+        assert_eq!(st.rejected, 3);
+        assert!(st.outbox.is_empty());
+        st.on_status(&Frame::done(1, 1));
+        assert_eq!(st.rejected, 4, "a done before the last step");
+    }
+
+    #[test]
+    fn the_done_goes_out_when_every_agent_is_done_or_gone() {
+        let mut st = path();
+        st.on_status(&Frame::done(0, 2));
+        st.on_status(&Frame::done(1, 2));
+        assert!(st.outbox.is_empty());
+        st.gone[2] = true;
+        st.maybe_finish();
+        assert_eq!(st.outbox.len(), 1);
+        assert_eq!(st.outbox[0].1.kind, Kind::Done);
     }
 }
