@@ -374,8 +374,12 @@ pub fn run_network(
         }
         if Instant::now() > deadline {
             return Err(fail(format!(
-                "the agents did not finish within {:.0} s (--deadline); stopped them all",
-                opts.deadline
+                "the agents did not finish within {:.0} s (--deadline); stopped them all{}",
+                opts.deadline,
+                coordinator
+                    .waiting_for()
+                    .map(|w| format!("\n  {w}"))
+                    .unwrap_or_default()
             )));
         }
         std::thread::sleep(Duration::from_millis(10));
