@@ -62,6 +62,10 @@ pub enum InfeasibilityProof {
         decay_rate: Option<f64>,
         /// The radius of the ball without solutions (≥ [`super::farkas::FARKAS_RADIUS`]).
         radius: f64,
+        /// The number of the LMI's recession directions whose face the
+        /// certificate was restricted to ([`super::farkas::certify_on_face`];
+        /// 0: Clarabel's dual, projected, without facial reduction).
+        face_directions: usize,
     },
 }
 

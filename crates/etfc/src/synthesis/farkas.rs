@@ -107,16 +107,28 @@ pub struct FarkasCheck {
     /// within its numerical range (eigenvalues above `floor`·the largest);
     /// `None`: the solver's dual as given.
     pub range_floor: Option<f64>,
+    /// The number of recession directions whose face the certificate was
+    /// restricted to ([`certify_on_face`]; 0: none).
+    pub face_directions: usize,
 }
 
 impl FarkasCheck {
     /// What was checked, in words (for messages).
     pub fn describe(&self) -> String {
+        let face = if self.face_directions > 0 {
+            format!(
+                " on the face of the LMI's {} recession direction(s) (Z_j restricted to the \
+                 null space of Σ_k d_k B_jk)",
+                self.face_directions
+            )
+        } else {
+            String::new()
+        };
         let source = match self.range_floor {
-            None => "Z_j as the solver gave them".to_string(),
+            None => format!("Z_j as the solver gave them{face}"),
             Some(f) => format!(
-                "Z_j projected onto Σ_j⟨B_jk, Z_j⟩ = 0 within the solver's numerical range \
-                 (eigenvalues > {f:.0e}·the largest)"
+                "Z_j{face} projected onto Σ_j⟨B_jk, Z_j⟩ = 0 within the solver's numerical \
+                 range (eigenvalues > {f:.0e}·the largest)"
             ),
         };
         format!(
@@ -164,6 +176,7 @@ pub fn check(
         required,
         passed: false,
         range_floor: None,
+        face_directions: 0,
     };
     if duals.len() != blocks.len()
         || blocks
@@ -244,6 +257,7 @@ pub fn check(
         required,
         passed: radius >= required,
         range_floor: None,
+        face_directions: 0,
     }
 }
 
@@ -298,9 +312,19 @@ pub fn project(
     if !(trace > 0.0 && trace.is_finite()) {
         return None;
     }
+    // (0 × 0 blocks, which a face can leave, get an empty decomposition.)
     let eigs: Vec<_> = duals
         .iter()
-        .map(|z| nalgebra::SymmetricEigen::new((z + z.transpose()) * (0.5 / trace)))
+        .map(|z| {
+            if z.nrows() == 0 {
+                nalgebra::SymmetricEigen {
+                    eigenvectors: DMatrix::zeros(0, 0),
+                    eigenvalues: nalgebra::DVector::zeros(0),
+                }
+            } else {
+                nalgebra::SymmetricEigen::new((z + z.transpose()) * (0.5 / trace))
+            }
+        })
         .collect();
     let mu_max = eigs
         .iter()
@@ -497,6 +521,226 @@ pub fn certify(
     best
 }
 
+/// `Σ_k d_k B_jk` for every block `j`: the change of `F_j` along the
+/// direction `d` of the variables (`None` when `d` has the wrong length).
+pub fn along(blocks: &[AffineLmi], n_vars: usize, d: &[f64]) -> Option<Vec<DMatrix<f64>>> {
+    if d.len() != n_vars {
+        return None;
+    }
+    let mut out = Vec::with_capacity(blocks.len());
+    for b in blocks {
+        let m = b.dim();
+        let mut f = DMatrix::<f64>::zeros(m, m);
+        for (k, entries) in &b.terms {
+            let x = *d.get(*k)?;
+            if x == 0.0 {
+                continue;
+            }
+            for &(p, q, val) in entries {
+                f[(p, q)] += x * val;
+                if p != q {
+                    f[(q, p)] += x * val;
+                }
+            }
+        }
+        out.push(f);
+    }
+    Some(out)
+}
+
+/// A face of the dual cone from recession directions: for every block `j`, an
+/// orthonormal basis `N_j` (columns) of the null space of `Σ_d D_j(d)`, where
+/// `D_j(d) = Σ_k d_k B_jk` ([`along`]) for each direction `d` of `directions`
+/// that is one (every `D_j(d) ⪰ 0` up to rounding; the others are skipped).
+///
+/// Why: if `d` is a recession direction, every exact certificate has
+/// `0 = Σ_k d_k r_k = Σ_j ⟨D_j(d), Z_j⟩`, a sum of non-negative terms, so each
+/// `Z_j` vanishes on the range of `D_j(d)`: `Z_j = N_j W_j N_jᵀ`. A solver's `Z_j`
+/// has small eigenvalues of both signs there, which no projection within its
+/// numerical range can remove while staying PSD (module documentation).
+/// Returns the bases and the number of directions used.
+pub fn face(
+    blocks: &[AffineLmi],
+    n_vars: usize,
+    directions: &[Vec<f64>],
+    tol: f64,
+) -> (Vec<DMatrix<f64>>, usize) {
+    let mut sum: Vec<DMatrix<f64>> = blocks
+        .iter()
+        .map(|b| DMatrix::zeros(b.dim(), b.dim()))
+        .collect();
+    let mut used = 0;
+    for d in directions {
+        let Some(ds) = along(blocks, n_vars, d) else {
+            continue;
+        };
+        let norm = ds.iter().map(|m| m.norm_squared()).sum::<f64>().sqrt();
+        if !(norm > 0.0 && norm.is_finite()) {
+            continue;
+        }
+        let psd = ds.iter().all(|m| {
+            m.nrows() == 0
+                || nalgebra::SymmetricEigen::new(m.clone())
+                    .eigenvalues
+                    .iter()
+                    .all(|&l| l >= -tol * norm)
+        });
+        if !psd {
+            continue;
+        }
+        for (s, m) in sum.iter_mut().zip(&ds) {
+            *s += m / norm;
+        }
+        used += 1;
+    }
+    let bases = sum
+        .into_iter()
+        .map(|m| {
+            let dim = m.nrows();
+            if used == 0 || dim == 0 {
+                return DMatrix::identity(dim, dim);
+            }
+            let e = nalgebra::SymmetricEigen::new(m);
+            let keep: Vec<usize> = (0..dim).filter(|&i| e.eigenvalues[i] <= tol).collect();
+            DMatrix::from_fn(dim, keep.len(), |p, a| e.eigenvectors[(p, keep[a])])
+        })
+        .collect();
+    (bases, used)
+}
+
+/// The blocks restricted to a face: `N_jᵀ F_j(v) N_j` for the bases of [`face`].
+pub fn restrict(blocks: &[AffineLmi], bases: &[DMatrix<f64>]) -> Vec<AffineLmi> {
+    blocks
+        .iter()
+        .zip(bases)
+        .map(|(b, n)| {
+            let r = n.ncols();
+            let constant = n.transpose() * &b.constant * n;
+            let terms = b
+                .terms
+                .iter()
+                .map(|(k, entries)| {
+                    let mut m = DMatrix::<f64>::zeros(r, r);
+                    for &(p, q, x) in entries {
+                        for i in 0..r {
+                            let (npi, nqi) = (n[(p, i)], n[(q, i)]);
+                            for j in 0..=i {
+                                m[(i, j)] += if p == q {
+                                    x * npi * n[(p, j)]
+                                } else {
+                                    x * (npi * n[(q, j)] + nqi * n[(p, j)])
+                                };
+                            }
+                        }
+                    }
+                    let mut e = Vec::new();
+                    for j in 0..r {
+                        for i in j..r {
+                            if m[(i, j)] != 0.0 {
+                                e.push((i, j, m[(i, j)]));
+                            }
+                        }
+                    }
+                    (*k, e)
+                })
+                .filter(|(_, e)| !e.is_empty())
+                .collect();
+            AffineLmi { constant, terms }
+        })
+        .collect()
+}
+
+/// [`certify`] within a face given by its `bases` (from [`face`]): the solver's `Z_j` compressed to `W_j = N_jᵀ Z_j
+/// N_j`, [`project`]ed on the restricted blocks for each of [`RANGE_FLOORS`],
+/// lifted back to `N_j W'_j N_jᵀ` and [`check`]ed on the original blocks. The
+/// first that passes, or the largest radius.
+pub fn certify_in_face(
+    blocks: &[AffineLmi],
+    n_vars: usize,
+    duals: &[DMatrix<f64>],
+    bases: &[DMatrix<f64>],
+    scale: f64,
+) -> FarkasCheck {
+    let mut best = check(blocks, n_vars, &[], scale);
+    if duals.len() != blocks.len()
+        || bases.len() != blocks.len()
+        || duals
+            .iter()
+            .zip(bases)
+            .any(|(z, n)| z.nrows() != n.nrows() || z.ncols() != n.nrows())
+    {
+        return best;
+    }
+    let reduced = restrict(blocks, bases);
+    let w: Vec<DMatrix<f64>> = duals
+        .iter()
+        .zip(bases)
+        .map(|(z, n)| n.transpose() * z * n)
+        .collect();
+    let lift = |ws: &[DMatrix<f64>]| -> Vec<DMatrix<f64>> {
+        ws.iter()
+            .zip(bases)
+            .map(|(w, n)| n * w * n.transpose())
+            .collect()
+    };
+    let c = check(blocks, n_vars, &lift(&w), scale);
+    if c.passed || c.radius > best.radius {
+        best = c;
+    }
+    for floor in std::iter::once(1e-12).chain(RANGE_FLOORS) {
+        if best.passed {
+            break;
+        }
+        if let Some(wp) = project(&reduced, n_vars, &w, floor) {
+            let c = FarkasCheck {
+                range_floor: Some(floor),
+                ..check(blocks, n_vars, &lift(&wp), scale)
+            };
+            if c.passed || c.radius > best.radius {
+                best = c;
+            }
+        }
+    }
+    best
+}
+
+/// [`certify`], and if that does not pass, [`certify_in_face`] on the face of
+/// `directions` ([`face`], with the rounding tolerance [`FACE_TOL`]): the
+/// first check that passes, or the one with the largest radius.
+/// [`FarkasCheck::face_directions`] says whether (and with how many
+/// directions) the face was used.
+pub fn certify_on_face(
+    blocks: &[AffineLmi],
+    n_vars: usize,
+    duals: &[DMatrix<f64>],
+    directions: &[Vec<f64>],
+    scale: f64,
+) -> FarkasCheck {
+    let best = certify(blocks, n_vars, duals, scale);
+    if best.passed || directions.is_empty() {
+        return best;
+    }
+    let (bases, used) = face(blocks, n_vars, directions, FACE_TOL);
+    if used == 0 {
+        return best;
+    }
+    let c = FarkasCheck {
+        face_directions: used,
+        ..certify_in_face(blocks, n_vars, duals, &bases, scale)
+    };
+    if c.passed || c.radius > best.radius {
+        c
+    } else {
+        best
+    }
+}
+
+/// The tolerance of [`face`] for the structural directions of
+/// [`super::lmi::LmiProblem::recession_directions`]: their `D_j(d)` have
+/// entries 0, 1 (and sums of them), so their eigenvalues are exact up to
+/// rounding.
+pub const FACE_TOL: f64 = 1e-10;
+
 /// The dual matrices of the PSD blocks of Clarabel's answer to `p` (in the
 /// row layout of [`conic::solve_limited`]: equalities, linear rows, then one
 /// svec per block).
@@ -533,6 +777,25 @@ pub fn from_max_margin(
         return None;
     }
     Some(certify(blocks, n_vars, &duals, 1.0))
+}
+
+/// [`from_max_margin`] with the facial reduction of [`certify_on_face`] by
+/// `directions` (the LMI's recession directions).
+pub fn from_max_margin_on_face(
+    blocks: &[AffineLmi],
+    n_vars: usize,
+    out: &ConicOutcome,
+    directions: &[Vec<f64>],
+) -> Option<FarkasCheck> {
+    if !(out.infeasible || (out.solved && out.margin_value < 0.0)) {
+        return None;
+    }
+    let p = max_margin_problem(blocks, n_vars);
+    let duals = block_duals(&p, out);
+    if duals.len() != blocks.len() {
+        return None;
+    }
+    Some(certify_on_face(blocks, n_vars, &duals, directions, 1.0))
 }
 
 /// The max-margin problem whose dual [`from_max_margin`] reads.

@@ -619,6 +619,39 @@ impl LmiProblem {
         b
     }
 
+    /// Directions `d` of the packed variables, known from the LMI's structure,
+    /// along which every block of the published LMI (`r = 1`) can only grow:
+    /// `Σ_k d_k B_jk ⪰ 0` for every block `j` (recession directions of the
+    /// feasible set, for [`super::farkas`]'s facial reduction). Two:
+    /// - `t` (it enters as `t·I` on the `f` rows only);
+    /// - the integrators: `S_ζζ = I` and `G1^l_ζζ = I` at every vertex `l`
+    ///   (the ζ rows of `A_OL` are `[−λ C_y, I, 0]`, and `C_η̂`, `C_z` do not read
+    ///   ζ), which adds `[[I, I], [I, I]]` on the (ψ_ζ, ψ⁺_ζ) rows of every LMI
+    ///   and `I` on the ζ rows of `S`.
+    ///
+    /// At a decay rate `r < 1` the second is not one (`G + Gᵀ − S/r²` then
+    /// loses `1/r² − 1`), nor with agreement LMIs (`Q` would have to follow):
+    /// only `t` is returned then.
+    pub fn recession_directions(&self) -> Vec<Vec<f64>> {
+        let n = self.n_vars();
+        let mut t = vec![0.0; n];
+        t[self.t_index()] = 1.0;
+        let mut out = vec![t];
+        if self.decay_rate.is_some_and(|r| r != 1.0) || !self.agreement.is_empty() {
+            return out;
+        }
+        let n1 = self.nx + self.ny;
+        let mut d = vec![0.0; n];
+        for i in self.nx..n1 {
+            d[i * (i + 1) / 2 + i] = 1.0;
+            for l in 0..self.s {
+                d[self.vertex_offset(l) + i * n1 + i] = 1.0;
+            }
+        }
+        out.push(d);
+        out
+    }
+
     /// `S` itself as an affine function of the packed variables (for `S ≻ 0`).
     pub fn affine_s(&self) -> AffineLmi {
         let n = self.npsi;

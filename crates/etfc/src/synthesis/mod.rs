@@ -765,7 +765,11 @@ impl Run<'_> {
         r: Option<f64>,
     ) -> Result<Option<StepError>, StepError> {
         let out = self.clarabel(stage, &farkas::max_margin_problem(blocks, n))?;
-        let Some(chk) = farkas::from_max_margin(blocks, n, &out) else {
+        // The LMI's recession directions (from its structure) locate the face
+        // the exact certificates lie on; `farkas::face` uses only those that are
+        // recession directions of these blocks, and the check decides.
+        let directions = self.problem(self.work, r).recession_directions();
+        let Some(chk) = farkas::from_max_margin_on_face(blocks, n, &out, &directions) else {
             return Ok(None);
         };
         if !chk.passed {
@@ -780,6 +784,7 @@ impl Run<'_> {
             SynthesisFailure::Infeasible(InfeasibilityProof::Farkas {
                 decay_rate: r,
                 radius: chk.radius,
+                face_directions: chk.face_directions,
             }),
             infeasible_message(
                 d,

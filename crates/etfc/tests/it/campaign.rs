@@ -237,7 +237,8 @@ fn decide(c: &Case, d: &Design) -> (Option<bool>, String) {
     // Clarabel's dual as a Farkas certificate (projected onto the dual
     // equalities where needed), checked independently.
     let t_farkas = Instant::now();
-    let farkas = farkas::from_max_margin(&blocks, p.n_vars(), &cl);
+    let directions = p.recession_directions();
+    let farkas = farkas::from_max_margin_on_face(&blocks, p.n_vars(), &cl, &directions);
     let farkas_seconds = t_farkas.elapsed().as_secs_f64();
     let farkas_proof = farkas.is_some_and(|f| f.passed);
     if phase1.is_ok() || cl_feasible {
@@ -245,7 +246,7 @@ fn decide(c: &Case, d: &Design) -> (Option<bool>, String) {
         // Clarabel's margin (the mathematics forbids it).
         let p_mm = farkas::max_margin_problem(&blocks, p.n_vars());
         let duals = farkas::block_duals(&p_mm, &cl);
-        let chk = farkas::certify(&blocks, p.n_vars(), &duals, 1.0);
+        let chk = farkas::certify_on_face(&blocks, p.n_vars(), &duals, &directions, 1.0);
         assert!(
             !chk.passed,
             "{}: a Farkas certificate passed on a feasible LMI: {}",
@@ -548,7 +549,7 @@ fn farkas_radii() {
         let out = conic::solve(&farkas::max_margin_problem(&blocks, n)).unwrap();
         let solve = t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
-        let chk = farkas::from_max_margin(&blocks, n, &out);
+        let chk = farkas::from_max_margin_on_face(&blocks, n, &out, &p.recession_directions());
         let proof = t1.elapsed().as_secs_f64();
         eprintln!(
             "{}: {} margin {:.2e}, solve {solve:.2}s, certificate {proof:.3}s: {}",
@@ -556,12 +557,13 @@ fn farkas_radii() {
             out.status,
             out.margin_value,
             chk.map_or("no certificate (margin ≥ 0)".into(), |c| format!(
-                "radius {:.2e}{} (c {:.2e}, ‖r‖ {:.2e}, floor {:?})",
+                "radius {:.2e}{} (c {:.2e}, ‖r‖ {:.2e}, floor {:?}, face {})",
                 c.radius,
                 if c.passed { " PROOF" } else { "" },
                 c.dual_value,
                 c.residual,
-                c.range_floor
+                c.range_floor,
+                c.face_directions
             ))
         );
         if chk.is_some() && std::env::var("ETFC_FARKAS_FLOORS").is_ok() {
@@ -659,4 +661,151 @@ const CI_UNDECIDED: f64 = 0.2;
 #[ignore = "about five times the CI campaign; run with --ignored"]
 fn random_agents_larger_campaign() {
     campaign(1000);
+}
+
+/// The LMI of `seed` from the generator with `nx ≤ max_nx`, as [`decide`]
+/// poses it (balanced, `r = 1`), with its packed-variable count and recession
+/// directions.
+fn plain_lmi(
+    seed: u64,
+    max_nx: u64,
+) -> (
+    Case,
+    Vec<etfc::synthesis::lmi::AffineLmi>,
+    usize,
+    Vec<Vec<f64>>,
+) {
+    let c = case_sized(seed, max_nx);
+    let d = Design::default();
+    let (l2, ln) = c.graph.lambda2_lambda_n().unwrap();
+    let balanced = etfc::synthesis::Balancing::of(&c.model).map(|b| b.apply(&c.model));
+    let p = LmiProblem::new(
+        balanced.as_ref().unwrap_or(&c.model),
+        &[l2, ln],
+        d.sigma,
+        d.alpha_z,
+        d.beta_z,
+        d.include_disturbance,
+        None,
+    );
+    let (blocks, n, dirs) = (p.blocks(), p.n_vars(), p.recession_directions());
+    (c, blocks, n, dirs)
+}
+
+/// Facial reduction of Clarabel's Farkas certificates (diagnostic; prints
+/// only): for seeds `0..ETFC_CAMPAIGN_N` of the generator with `nx ≤
+/// ETFC_CAMPAIGN_MAX_NX` (default 2, the CI campaign's), the radius without and
+/// with the face of [`LmiProblem::recession_directions`], and the time of each.
+#[test]
+#[ignore = "diagnostic: prints the Farkas radius per seed, with facial reduction"]
+fn farkas_faces() {
+    let max_nx = std::env::var("ETFC_CAMPAIGN_MAX_NX")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(CI_MAX_NX);
+    for seed in seeds(40) {
+        let (c, blocks, n, dirs) = plain_lmi(seed, max_nx);
+        let out = conic::solve(&farkas::max_margin_problem(&blocks, n)).unwrap();
+        if !(out.infeasible || out.margin_value < 0.0) {
+            continue;
+        }
+        let duals = farkas::block_duals(&farkas::max_margin_problem(&blocks, n), &out);
+        let t = Instant::now();
+        let old = farkas::certify(&blocks, n, &duals, 1.0);
+        let t_old = t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let new = farkas::certify_on_face(&blocks, n, &duals, &dirs, 1.0);
+        let t_new = t.elapsed().as_secs_f64();
+        eprintln!(
+            "{}: {} margin {:.2e}: radius {:.2e} ({t_old:.3}s) → {:.2e}{} (c {:.2e}, ‖r‖ {:.2e}, \
+             floor {:?}, face {}) ({t_new:.3}s)",
+            c.name,
+            out.status,
+            out.margin_value,
+            old.radius,
+            new.radius,
+            if new.passed { " PROOF" } else { "" },
+            new.dual_value,
+            new.residual,
+            new.range_floor,
+            new.face_directions,
+        );
+    }
+}
+
+/// Seed 22 of the CI generator (`nx = 2`, `ny = 3`, a negative max-margin of
+/// −3.08): Clarabel's dual projected as before reaches a radius of 5·10⁶ only
+/// (undecided); restricted to the face of the LMI's two recession directions
+/// (`t` and the integrators) it passes. A corrupted copy of that certificate is
+/// refused, and on feasible seeds no certificate passes, with or without the face.
+#[test]
+fn farkas_face_proves_an_undecided_seed() {
+    let (c, blocks, n, dirs) = plain_lmi(22, CI_MAX_NX);
+    let mm = farkas::max_margin_problem(&blocks, n);
+    let out = conic::solve(&mm).unwrap();
+    assert!(
+        out.margin_value < 0.0,
+        "{}: margin {}",
+        c.name,
+        out.margin_value
+    );
+    let duals = farkas::block_duals(&mm, &out);
+    let plain = farkas::certify(&blocks, n, &duals, 1.0);
+    assert!(!plain.passed, "{}: {}", c.name, plain.describe());
+    let chk = farkas::from_max_margin_on_face(&blocks, n, &out, &dirs).expect("a certificate");
+    assert!(
+        chk.passed && chk.face_directions == 2,
+        "{}: {}",
+        c.name,
+        chk.describe()
+    );
+    assert!(chk.dual_value < 0.0 && chk.radius >= farkas::FARKAS_RADIUS);
+    // The certificate itself (as certify_in_face builds it), then corrupted.
+    let (bases, used) = farkas::face(&blocks, n, &dirs, farkas::FACE_TOL);
+    assert_eq!(used, 2);
+    let reduced = farkas::restrict(&blocks, &bases);
+    let w: Vec<DMatrix<f64>> = duals
+        .iter()
+        .zip(&bases)
+        .map(|(z, b)| b.transpose() * z * b)
+        .collect();
+    let lift = |ws: &[DMatrix<f64>]| -> Vec<DMatrix<f64>> {
+        ws.iter()
+            .zip(&bases)
+            .map(|(w, b)| b * w * b.transpose())
+            .collect()
+    };
+    let floor = chk.range_floor.expect("a projection");
+    let z = lift(&farkas::project(&reduced, n, &w, floor).expect("PSD"));
+    assert!(farkas::check(&blocks, n, &z, 1.0).passed);
+    // One entry of one block moved by 10⁻⁶ (the blocks have trace ~1/17 each).
+    let mut bad = z.clone();
+    bad[0][(1, 0)] += 1e-6;
+    bad[0][(0, 1)] += 1e-6;
+    assert!(!farkas::check(&blocks, n, &bad, 1.0).passed);
+    // A block dropped.
+    let mut bad = z.clone();
+    bad[3].fill(0.0);
+    assert!(!farkas::check(&blocks, n, &bad, 1.0).passed);
+    // The blocks of another seed's LMI (same sizes, other data).
+    let (_, other, n_other, _) = plain_lmi(4, CI_MAX_NX);
+    if n_other == n && other.len() == blocks.len() {
+        assert!(!farkas::check(&other, n, &z, 1.0).passed);
+    }
+    // Feasible seeds: no certificate, whatever the face.
+    for seed in [0, 1] {
+        let (c, blocks, n, dirs) = plain_lmi(seed, CI_MAX_NX);
+        let mm = farkas::max_margin_problem(&blocks, n);
+        let out = conic::solve(&mm).unwrap();
+        assert!(
+            out.solved && out.margin_value > 0.0,
+            "{}: {}",
+            c.name,
+            out.status
+        );
+        assert!(farkas::from_max_margin_on_face(&blocks, n, &out, &dirs).is_none());
+        let duals = farkas::block_duals(&mm, &out);
+        let chk = farkas::certify_on_face(&blocks, n, &duals, &dirs, 1.0);
+        assert!(!chk.passed, "{}: {}", c.name, chk.describe());
+    }
 }
