@@ -50,19 +50,51 @@
 //! about solutions outside that ball; an exact certificate (`r = 0`) would
 //! exclude all.
 //!
-//! **Where it does not reach (measured).** On the campaign's LMIs with a negative
+//! # Facial reduction with the LMI's structure
+//!
+//! If `d` is a recession direction of the blocks (`D_j(d) = Σ_k d_k B_jk ⪰ 0`
+//! for every `j`), every exact certificate has `Σ_j ⟨D_j(d), Z_j⟩ = Σ_k d_k r_k
+//! = 0`, a sum of non-negative terms: each `Z_j` vanishes on the range of
+//! `D_j(d)`. A solver's `Z_j` has small eigenvalues of both signs there, and a
+//! projection within its numerical range cannot remove them while staying PSD
+//! (`⟨V_jᵀ D_j V_j, I + Δ_j⟩ = 0` with `V_jᵀ D_j V_j ⪰ 0`, `≠ 0` forces `I + Δ_j`
+//! singular). [`certify_on_face`] therefore also restricts every block to the
+//! null space `N_j` of `Σ_d D_j(d)` ([`face`], [`restrict`]), compresses the
+//! solver's dual to `W_j = N_jᵀ Z_j N_j` and projects there ([`certify_in_face`]);
+//! the candidate `N_j W'_j N_jᵀ` is [`check`]ed on the original blocks. The
+//! directions come exactly from the LMI's structure
+//! ([`super::lmi::LmiProblem::recession_directions`]: `t`, and the integrators
+//! `S_ζζ = G1^l_ζζ = I`, whose `D_j` have entries 0 and 1), so the face is exact
+//! up to rounding; a direction that is not one of these blocks' recession
+//! directions is skipped.
+//!
+//! **Where it reaches (measured).** On the CI generator's models (`nx = 2`),
+//! seeds 0–59 (`ETFC_CAMPAIGN_N=60 cargo test --release -p etfc --test it --
+//! --ignored campaign::farkas_faces --nocapture`), 17 have a negative
+//! max-margin; the face proves 2 of them (seeds 22 and 36: radii 5.2·10⁶ →
+//! 6.3·10⁸ and 5.0·10⁶ → 1.9·10⁸), none passed before. On the others the
+//! radius stays `3·10² … 10⁷`. Clarabel's auxiliary problem below finds more
+//! recession directions there than the structural two (faces of 9 instead of
+//! 10 rows per LMI on seed 3 after a second round); presumably the models'
+//! zero dynamics (a `G1^l` with `C_y^l G1^l_x = 0` and `A + B_u F`
+//! non-expanding on it, not verified), which depend on the model's numbers.
+//! Tried and not kept: finding them with Clarabel (the auxiliary problem of
+//! facial reduction, `max m` s.t. `Σ_k d_k B_jk ⪰ m·I`, normalized) gives
+//! clean spectra (`10⁻²` against `10⁻⁹`) but faces that no longer hold a
+//! certificate with `c < 0` (the optimum's `c` in the face was `≥ 0` on seeds
+//! 3 and 20 of that list), and solving the dual itself with Clarabel in the
+//! structural face (`min c` s.t. the equalities, `W_j ⪰ ε·I`) reached radii
+//! `4·10⁴ … 7·10⁶`, below the bar.
+//!
+//! Before the facial reduction, on the campaign's LMIs with a negative
 //! max-margin (`ETFC_CAMPAIGN_N=40 cargo test --release -p etfc --test it --
-//! --ignored campaign::farkas_radii --nocapture`) the projection does not
+//! --ignored campaign::farkas_radii --nocapture`) the projection did not
 //! pass: within the numerical range the equalities have rank about half the
 //! number of variables (e.g. 120 of 146 on seed 3, 122 of 225 on seed 2, for any
 //! floor from `10⁻³` to 0), and the residual lies in the directions the range
 //! cannot reach (largest on the `ζζ` entries of `S` and every `G1^l`, the
 //! integrator directions along which the feasible set at `r = 1` is unbounded);
-//! the correction that would remove it leaves the PSD cone (`‖Δ‖ ≈ 4`). There
-//! the exact certificates lie on a face of the cone (they must vanish on the
-//! range of every recession direction `d`, `Σ_k d_k B_jk ⪰ 0`), which Clarabel's
-//! eigenvectors locate only to about `10⁻⁶`. Facial reduction with those
-//! directions taken exactly from the LMI's structure is the open next step.
+//! the correction that would remove it leaves the PSD cone (`‖Δ‖ ≈ 4`).
 
 use super::conic::{self, ConicObjective, ConicOutcome, ConicProblem};
 use super::lmi::AffineLmi;

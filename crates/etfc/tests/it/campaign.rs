@@ -734,12 +734,14 @@ fn farkas_faces() {
 }
 
 /// Seed 22 of the CI generator (`nx = 2`, `ny = 3`, a negative max-margin of
-/// −3.08): Clarabel's dual projected as before reaches a radius of 5·10⁶ only
-/// (undecided); restricted to the face of the LMI's two recession directions
-/// (`t` and the integrators) it passes. A corrupted copy of that certificate is
-/// refused, and on feasible seeds no certificate passes, with or without the face.
+/// −3.08): Clarabel's dual projected without facial reduction reaches a radius
+/// of 5·10⁶ only; restricted to the face of the LMI's two recession directions
+/// (`t` and the integrators) it passes. (The campaign decides this seed by
+/// PBH already, `ny > nu`: no seed that the campaign leaves undecided passes
+/// yet.) A corrupted copy of that certificate is refused, and on feasible seeds
+/// no certificate passes, with or without the face.
 #[test]
-fn farkas_face_proves_an_undecided_seed() {
+fn farkas_face_passes_where_the_projection_alone_does_not() {
     let (c, blocks, n, dirs) = plain_lmi(22, CI_MAX_NX);
     let mm = farkas::max_margin_problem(&blocks, n);
     let out = conic::solve(&mm).unwrap();
