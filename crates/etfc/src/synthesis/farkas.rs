@@ -1067,6 +1067,56 @@ mod tests {
         assert!(c.passed, "{c:?}");
     }
 
+    /// [`planted`] with a seventh variable whose `B_j = u_j u_jᵀ`, `u_j` in the
+    /// null space of `Z*_j`: a recession direction (every `D_j ⪰ 0`) that the
+    /// exact certificate is orthogonal to.
+    fn planted_with_recession() -> (Vec<AffineLmi>, Vec<DMatrix<f64>>, Vec<f64>) {
+        let (mut blocks, zs) = planted(false);
+        for (b, z) in blocks.iter_mut().zip(&zs) {
+            let e = nalgebra::SymmetricEigen::new(z.clone());
+            let i = (0..z.nrows())
+                .min_by(|&a, &b| e.eigenvalues[a].total_cmp(&e.eigenvalues[b]))
+                .unwrap();
+            let u = e.eigenvectors.column(i).into_owned();
+            b.terms.push((6, to_entries(&(&u * u.transpose()))));
+        }
+        let mut d = vec![0.0; 7];
+        d[6] = 1.0;
+        (blocks, zs, d)
+    }
+
+    #[test]
+    fn face_of_a_recession_direction_holds_the_certificate() {
+        let (blocks, zs, d) = planted_with_recession();
+        // The direction is one (used), and the planted certificate lies on its face.
+        let (bases, used) = face(&blocks, 7, std::slice::from_ref(&d), FACE_TOL);
+        assert_eq!(used, 1);
+        assert!(bases
+            .iter()
+            .zip(&blocks)
+            .all(|(n, b)| n.ncols() == b.dim() - 1));
+        assert!(check(&blocks, 7, &zs, 1.0).passed);
+        // A noisy dual (mass of both signs on the direction's range) passes
+        // within the face, lifted and checked on the original blocks.
+        let z = noisy(&zs, 1e-6);
+        let c = certify_on_face(&blocks, 7, &z, std::slice::from_ref(&d), 1.0);
+        assert!(c.passed, "{c:?}");
+        assert!(c.describe().contains("face") == (c.face_directions > 0));
+        // A direction that is not a recession direction (an indefinite D_j) is
+        // skipped: no face.
+        let mut bad = vec![0.0; 7];
+        bad[0] = 1.0;
+        let (_, used) = face(&blocks, 7, &[bad], FACE_TOL);
+        assert_eq!(used, 0);
+        // A feasible LMI gets no certificate with the face either.
+        let (fblocks, fz) = planted(true);
+        let mut e = vec![0.0; 6];
+        e[5] = 1.0;
+        for z in [fz.clone(), noisy(&fz, 1e-6)] {
+            assert!(!certify_on_face(&fblocks, 6, &z, std::slice::from_ref(&e), 1.0).passed);
+        }
+    }
+
     #[test]
     fn clarabel_dual_of_an_infeasible_pair_passes() {
         let blocks = pair();
