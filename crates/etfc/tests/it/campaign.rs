@@ -741,6 +741,9 @@ fn farkas_faces() {
 /// yet.) A corrupted copy of that certificate is refused, and on feasible seeds
 /// no certificate passes, with or without the face.
 #[test]
+#[ignore = "8 s of CPU (Clarabel on seed 22's 16 LMIs), beyond a CI test's budget; the unit test \
+            synthesis::farkas::tests::face_of_a_recession_direction_holds_the_certificate \
+            covers the mechanism in CI"]
 fn farkas_face_passes_where_the_projection_alone_does_not() {
     let (c, blocks, n, dirs) = plain_lmi(22, CI_MAX_NX);
     let mm = farkas::max_margin_problem(&blocks, n);
