@@ -231,13 +231,16 @@ pub fn network_summary(reports: &[AgentReport]) -> serde_json::Value {
 }
 
 /// Runs the network of `sc` with estimator `e` as processes; feeds `observer`
-/// with every step and returns the metrics and the agents' reports.
+/// with every step and returns the metrics and the agents' reports. `live`
+/// (the live view, `--foxglove`) sees the steps while the agents run
+/// ([`crate::live_launch`]).
 pub fn run_network(
     sc: &Scenario,
     gains_path: &Path,
     e: EstimatorKind,
     opts: &LaunchOpts,
     observer: &mut dyn Observer,
+    live: Option<&mut dyn Observer>,
 ) -> Result<(Metrics, Vec<AgentReport>), Failure> {
     let n = sc.graph.n();
     if n > MAX_PROCESSES {
@@ -269,6 +272,13 @@ pub fn run_network(
             .map(|d| d.as_nanos())
             .unwrap_or(0)
     );
+    let mut tap = match live {
+        Some(obs) => {
+            let auth = crate::live_launch::auth(&run, key.as_deref());
+            Some(crate::live_launch::Tap::open(&router, &run, auth, sc, obs)?)
+        }
+        None => None,
+    };
     let mode = match opts.mode {
         Mode::Lockstep => "lockstep",
         Mode::Realtime => "realtime",
@@ -292,7 +302,11 @@ pub fn run_network(
             .args(&opts.fault_args)
             .args(opts.net.ros2.to_args())
             .env_remove("ZENOH_CONFIG")
-            .env_remove(crate::net::KEY_ENV);
+            .env_remove(crate::net::KEY_ENV)
+            .env_remove(crate::live_launch::TAP_ENV);
+        if tap.is_some() {
+            cmd.env(crate::live_launch::TAP_ENV, "1");
+        }
         if std::env::var_os(RUNTIME_ENV).is_none() {
             cmd.env(RUNTIME_ENV, CHILD_RUNTIME);
         }
@@ -360,7 +374,13 @@ pub fn run_network(
                 opts.deadline
             )));
         }
-        std::thread::sleep(Duration::from_millis(10));
+        match tap.as_mut() {
+            Some(t) => t.pump(Duration::from_millis(10)),
+            None => std::thread::sleep(Duration::from_millis(10)),
+        }
+    }
+    if let Some(t) = tap.take() {
+        eprintln!("{}", crate::live_launch::summary(&t.finish()));
     }
     drop(children);
     drop(router);

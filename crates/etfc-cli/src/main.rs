@@ -12,6 +12,8 @@ mod commands;
 #[cfg(feature = "net")]
 mod launch;
 mod live;
+#[cfg(feature = "net")]
+mod live_launch;
 mod mcap;
 #[cfg(feature = "net")]
 mod net;

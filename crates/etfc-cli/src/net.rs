@@ -430,6 +430,8 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
     } else {
         None
     };
+    // `launch --foxglove`: the step's pose for the launcher's live view.
+    let tap = crate::live_launch::AgentTap::declare(&session, &a.endpoints.run, a.id, &auth)?;
     let mut net = Net::new(a, n, rx, tally.clone(), protocol::payload_bound(sc), steps);
     net.report.authenticated = auth.authenticated();
 
@@ -444,6 +446,9 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
             Mode::Realtime => stepper.realtime(k, started, &mut net, &mut agent, &wire)?,
         }
         let rec = agent.end_step()?;
+        if let Some(t) = &tap {
+            t.publish(k, &rec);
+        }
         if let Some(r) = ros2.as_mut() {
             // Stamped with the run's start instant plus the simulated time.
             let t = Duration::from_secs_f64(k as f64 * sc.model.ts).as_nanos() as u64;

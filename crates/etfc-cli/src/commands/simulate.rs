@@ -151,22 +151,30 @@ pub(crate) fn cmd_simulate(
     };
     let (gains, synthesis) = gains_of(&sc, gains_file, allow_uncovered, json)?;
     let paper_text = etfc::scenario::PAPER_TOML.to_string();
-    let mut recording = match (&mcap, &server) {
-        (None, None) => None,
-        (file, live_server) => {
-            let text = file.as_ref().map_or(&paper_text, |(_, t)| t);
-            let file = file.as_ref().map(|(p, _)| (p.as_path(), force));
-            let mut r = open_recording(
-                file,
-                live_server.as_ref(),
-                text,
-                &sc,
-                &gains,
-                synthesis.as_ref(),
-            )?;
-            r.declare(&estimators).map_err(failed)?;
-            Some(r)
-        }
+    // `launch` shows the agents' steps to the live view while they run (its
+    // own recording, fed by `launch::run_network`); the file gets the
+    // assembled run.
+    let live_apart = !matches!(runner, Runner::Simulator);
+    let text = mcap.as_ref().map_or(&paper_text, |(_, t)| t);
+    let open = |file, live_server| {
+        open_declared(
+            file,
+            live_server,
+            text,
+            &sc,
+            &gains,
+            synthesis.as_ref(),
+            &estimators,
+        )
+    };
+    let file = mcap.as_ref().map(|(p, _)| (p.as_path(), force));
+    let (mut recording, mut live_recording) = match (file, server.as_ref(), live_apart) {
+        (None, None, _) => (None, None),
+        (file, Some(l), true) => (
+            file.map(|f| open(Some(f), None)).transpose()?,
+            Some(open(None, Some(l))?),
+        ),
+        (file, l, _) => (Some(open(file, l)?), None),
     };
     if let (Some(s), Some(o)) = (&server, &live) {
         crate::live::wait_for_viewer(s, o);
@@ -220,7 +228,7 @@ pub(crate) fn cmd_simulate(
         let mut watch = output::ThetaWatch::default();
         let mut pacer = live
             .as_ref()
-            .filter(|o| o.speed > 0.0)
+            .filter(|o| o.speed > 0.0 && !live_apart)
             .map(|o| crate::live::Pacer::new(o.speed));
         let mut gif_rec = gif.map(|(fps, step)| {
             let ts = sc.model.ts;
@@ -274,7 +282,15 @@ pub(crate) fn cmd_simulate(
                     // The agents' steps reach the observers only once they
                     // all finished: a spinner names the phase meanwhile.
                     let spinner = output::spinner(&format!("{n} agent processes ({e})"));
-                    let ran = crate::launch::run_network(&sc, &gains_path, e, o, &mut tee);
+                    let mut live_rec = match live_recording.as_mut() {
+                        Some(r) => Some(r.observer(e).map_err(failed)?),
+                        None => None,
+                    };
+                    let live_obs = live_rec
+                        .as_mut()
+                        .map(|r| r as &mut dyn etfc::metrics::Observer);
+                    let ran =
+                        crate::launch::run_network(&sc, &gains_path, e, o, &mut tee, live_obs);
                     if let Some(b) = spinner {
                         b.finish_and_clear();
                     }
@@ -294,6 +310,9 @@ pub(crate) fn cmd_simulate(
     }
     if let Some(r) = recording {
         written.extend(r.finish().map_err(failed)?);
+    }
+    if let Some(r) = live_recording {
+        r.finish().map_err(failed)?;
     }
     if let Some(s) = &server {
         eprintln!("{}", crate::live::summary(s));
@@ -509,6 +528,21 @@ fn print_summary(
         }
     }
     println!("total {:.1} ms", started.elapsed().as_secs_f64() * 1e3);
+}
+
+/// [`open_recording`] with the channels of `estimators` declared.
+fn open_declared<'a>(
+    file: Option<(&Path, bool)>,
+    live: Option<&'a crate::live::Server>,
+    text: &'a str,
+    sc: &'a Scenario,
+    gains: &Gains,
+    synthesis: Option<&Synthesis>,
+    estimators: &[EstimatorKind],
+) -> Result<crate::mcap::Recording<'a>, Failure> {
+    let mut r = open_recording(file, live, text, sc, gains, synthesis)?;
+    r.declare(estimators).map_err(failed)?;
+    Ok(r)
 }
 
 /// Opens the `--mcap` recording and/or the live view's (exit 2 when the file

@@ -217,3 +217,144 @@ fn bad_live_addresses_exit_2_naming_the_option() {
     let o = run(["paper", "--foxglove-speed", "2"]);
     assert_code(&o, 2);
 }
+
+/// How many processes have `pid` as their parent (Linux: `/proc/*/stat`).
+fn children_of(pid: u32) -> usize {
+    let mut n = 0;
+    for e in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(stat) = std::fs::read_to_string(e.path().join("stat")) else {
+            continue;
+        };
+        // `pid (comm) state ppid …`; comm may hold spaces and parentheses.
+        let Some(rest) = stat.rsplit_once(')').map(|(_, r)| r) else {
+            continue;
+        };
+        let ppid = rest
+            .split_whitespace()
+            .nth(1)
+            .and_then(|p| p.parse::<u32>().ok());
+        n += usize::from(ppid == Some(pid));
+    }
+    n
+}
+
+/// The `agents` entity (one arrow per drawn agent) of a scene message.
+fn arrows(scene: &[u8]) -> Value {
+    let v: Value = serde_json::from_slice(scene).unwrap();
+    v["entities"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|e| e["id"] == "agents")
+        .unwrap()["arrows"]
+        .clone()
+}
+
+#[test]
+fn launch_shows_the_agents_poses_while_they_run() {
+    let tmp = Tmp::new("live-launch");
+    // The reference: the same (lockstep = bit for bit) run simulated and recorded.
+    let rec = tmp.path("ref.mcap");
+    let want = ok_json(&run([
+        "simulate",
+        "--estimator",
+        "zoh",
+        "--json",
+        "--mcap",
+        s(&rec),
+    ]));
+    let bytes = std::fs::read(&rec).unwrap();
+    let mut recorded: BTreeMap<(String, u64), Vec<u8>> = BTreeMap::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        recorded.insert((m.channel.topic.clone(), m.log_time), m.data.to_vec());
+    }
+    let last_ns = recorded
+        .keys()
+        .filter(|(t, _)| t == "/zoh/metrics")
+        .map(|(_, ns)| *ns)
+        .max()
+        .unwrap();
+
+    let port = free_port();
+    let addr = format!("127.0.0.1:{port}");
+    let child = Command::new(BIN)
+        .args(["launch", "--estimator", "zoh", "--json"])
+        .args(["--foxglove", &addr, "--foxglove-wait", "60"])
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = child.id();
+    let mut child = Kill(Some(child));
+    let mut ws = connect(port);
+    let mut ids: BTreeMap<String, u64> = BTreeMap::new();
+    while !(ids.contains_key("/zoh/scene") && ids.contains_key("/zoh/metrics")) {
+        if let Message::Text(t) = ws.read().expect("a server message") {
+            let v: Value = serde_json::from_str(&t).unwrap();
+            if v["op"] == "advertise" {
+                for c in v["channels"].as_array().unwrap() {
+                    let topic = c["topic"].as_str().unwrap().to_string();
+                    ids.insert(topic, c["id"].as_u64().unwrap());
+                }
+            }
+        }
+    }
+    let sub = serde_json::json!({"op": "subscribe", "subscriptions": [
+        {"id": 1, "channelId": ids["/zoh/scene"]},
+        {"id": 2, "channelId": ids["/zoh/metrics"]},
+    ]});
+    ws.send(Message::text(sub.to_string())).unwrap();
+
+    let (mut scenes, mut metrics, mut during) = (0, 0, 0);
+    while scenes < 20 || metrics < 20 {
+        let Message::Binary(b) = ws.read().expect("messageData") else {
+            continue;
+        };
+        // Live: the agent processes (the launcher's children) still run, and
+        // the message is of a step before the last.
+        let agents = children_of(pid);
+        let running = child.0.as_mut().unwrap().try_wait().unwrap().is_none();
+        assert_eq!(b[0], 1, "opcode");
+        let sub = u32::from_le_bytes(b[1..5].try_into().unwrap());
+        let t = u64::from_le_bytes(b[5..13].try_into().unwrap());
+        let payload = &b[13..];
+        if running && agents == 3 && t < last_ns {
+            during += 1;
+        }
+        // The poses and metrics of the simulated run's recording.
+        if sub == 1 {
+            let want = &recorded[&("/zoh/scene".to_string(), t)];
+            let got = arrows(payload);
+            assert_eq!(got.as_array().unwrap().len(), 3);
+            assert_eq!(got, arrows(want), "scene at {t} ns");
+            scenes += 1;
+        } else {
+            assert_eq!(sub, 2);
+            let want = &recorded[&("/zoh/metrics".to_string(), t)];
+            assert_eq!(payload, &want[..], "metrics at {t} ns");
+            metrics += 1;
+        }
+    }
+    assert!(during > 0, "no message arrived while the agents ran");
+    // Leave mid-run without a goodbye: the run goes on, its results unchanged.
+    drop(ws);
+    let c = child.0.take().unwrap();
+    let out = c.wait_with_output().unwrap();
+    let got = ok_json(&out);
+    for k in [
+        "mean_eta",
+        "events",
+        "events_per_agent",
+        "l2_ratio",
+        "steps",
+    ] {
+        assert_eq!(
+            got["estimators"]["zoh"][k], want["estimators"]["zoh"][k],
+            "{k}"
+        );
+    }
+    let err = stderr(&out);
+    assert!(err.contains("steps shown while the agents ran"), "{err}");
+}
