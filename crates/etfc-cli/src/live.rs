@@ -509,14 +509,30 @@ pub struct LiveArgs {
     /// the run is paced in simulated time (--foxglove-speed). docs/visualize.md.
     #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = DEFAULT_ADDR)]
     pub foxglove: Option<String>,
-    /// With --foxglove: simulated seconds per wall-clock second (1 = real
-    /// time; 0 = unpaced, as fast as the run goes).
-    #[arg(long, value_name = "X", default_value_t = 1.0, requires = "foxglove")]
-    pub foxglove_speed: f64,
+    /// With --foxglove: simulated seconds per wall-clock second (default 1 =
+    /// real time; 0 = unpaced, as fast as the run goes). Not for `launch`,
+    /// whose view follows the agents as they run.
+    #[arg(long, value_name = "X", requires = "foxglove")]
+    pub foxglove_speed: Option<f64>,
     /// With --foxglove: wait up to SECONDS for a viewer to subscribe before the
     /// run starts (then run anyway).
     #[arg(long, value_name = "SECONDS", requires = "foxglove")]
     pub foxglove_wait: Option<f64>,
+}
+
+impl LiveArgs {
+    /// The checked options of `etfc launch`: unpaced, since the view follows
+    /// the agent processes as they run (`--foxglove-speed` is refused).
+    pub fn launch_opts(&self) -> Result<Option<LiveOpts>, String> {
+        if let Some(x) = self.foxglove_speed {
+            return Err(format!(
+                "--foxglove-speed {x}: `launch --foxglove` shows the agents as they run, unpaced \
+                 (lockstep as fast as the agents go; --mode realtime in real time); pace a \
+                 replay with `etfc simulate --foxglove --foxglove-speed X` instead"
+            ));
+        }
+        Ok(self.opts()?.map(|o| LiveOpts { speed: 0.0, ..o }))
+    }
 }
 
 /// A checked live-view request: address, speed (0 = unpaced), wait.
@@ -537,7 +553,7 @@ impl LiveArgs {
             return Ok(None);
         };
         parse_addr(addr)?;
-        let speed = self.foxglove_speed;
+        let speed = self.foxglove_speed.unwrap_or(1.0);
         if !(speed.is_finite() && speed >= 0.0) {
             return Err(format!(
                 "--foxglove-speed {speed}: give simulated seconds per second, ≥ 0 (0 = unpaced)"

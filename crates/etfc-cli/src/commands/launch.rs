@@ -94,7 +94,7 @@ impl LaunchArgs {
             force,
             json,
             mcap,
-            live: live.opts().map_err(input)?,
+            live: live.launch_opts().map_err(input)?,
             gif: None,
             allow_uncovered,
             record: Default::default(),

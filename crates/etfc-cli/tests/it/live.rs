@@ -216,6 +216,12 @@ fn bad_live_addresses_exit_2_naming_the_option() {
     assert_bad_input(&o, &["--foxglove-speed"]);
     let o = run(["paper", "--foxglove-speed", "2"]);
     assert_code(&o, 2);
+    // launch's view follows the agents: no pacing to ask for; a taken address
+    // is refused before any agent starts.
+    let o = run(["launch", "--foxglove", "--foxglove-speed", "0.5"]);
+    assert_bad_input(&o, &["--foxglove-speed", "launch"]);
+    let o = run(["launch", "--estimator", "zoh", "--foxglove", &addr]);
+    assert_bad_input(&o, &["--foxglove", &addr, "cannot listen"]);
 }
 
 /// How many processes have `pid` as their parent (Linux: `/proc/*/stat`).
