@@ -262,7 +262,7 @@ impl<'a, 'o> Tap<'a, 'o> {
     }
 
     fn take(&mut self, (id, bytes): (usize, Vec<u8>)) {
-        let Some((k, pose)) = self.decode(id, &bytes) else {
+        let Some((k, pose)) = decode(&self.auth, id, &bytes, self.ny, self.steps) else {
             self.stats.refused += 1;
             return;
         };
@@ -289,34 +289,6 @@ impl<'a, 'o> Tap<'a, 'o> {
         }
     }
 
-    /// Checks a frame of agent `id`: its step and pose.
-    fn decode(&self, id: usize, bytes: &[u8]) -> Option<(u64, Pose)> {
-        let f = self.auth.open(bytes, id).ok()?;
-        let ny = self.ny;
-        if f.kind != Kind::Status
-            || f.round != TAP_ROUND
-            || f.flag > 3
-            || f.step >= self.steps
-            || f.words.len() != ny + 1
-        {
-            return None;
-        }
-        let p: Vec<f64> = f.words[..ny].iter().map(|w| f64::from_bits(*w)).collect();
-        let phi = f64::from_bits(f.words[ny]);
-        if !(p.iter().all(|x| x.is_finite()) && phi.is_finite()) {
-            return None;
-        }
-        Some((
-            f.step,
-            Pose {
-                sent: f.flag & 1 == 1,
-                outside: f.flag & 2 == 2,
-                p,
-                phi,
-            },
-        ))
-    }
-
     /// Shows complete step `k`, skipping the incomplete ones before it.
     fn show_through(&mut self, k: u64) {
         let earlier: Vec<u64> = self.pending.range(..k).map(|(&s, _)| s).collect();
@@ -341,6 +313,34 @@ impl<'a, 'o> Tap<'a, 'o> {
     }
 }
 
+/// Checks a pose frame that arrived on agent `id`'s key (a run of `steps`
+/// steps, `ny` outputs): its step and the pose.
+fn decode(auth: &Auth, id: usize, bytes: &[u8], ny: usize, steps: u64) -> Option<(u64, Pose)> {
+    let f = auth.open(bytes, id).ok()?;
+    if f.kind != Kind::Status
+        || f.round != TAP_ROUND
+        || f.flag > 3
+        || f.step >= steps
+        || f.words.len() != ny + 1
+    {
+        return None;
+    }
+    let p: Vec<f64> = f.words[..ny].iter().map(|w| f64::from_bits(*w)).collect();
+    let phi = f64::from_bits(f.words[ny]);
+    if !(p.iter().all(|x| x.is_finite()) && phi.is_finite()) {
+        return None;
+    }
+    Some((
+        f.step,
+        Pose {
+            sent: f.flag & 1 == 1,
+            outside: f.flag & 2 == 2,
+            p,
+            phi,
+        },
+    ))
+}
+
 /// The note printed after a launch with a live view.
 pub fn summary(s: &TapStats) -> String {
     format!(
@@ -348,4 +348,49 @@ pub fn summary(s: &TapStats) -> String {
          dropped)",
         s.shown, s.skipped, s.refused, s.dropped
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn record(p: &[f64], phi: f64, sent: bool) -> StepRecord {
+        StepRecord {
+            sent,
+            p: p.to_vec(),
+            phi,
+            ztil: vec![0.0; 2],
+            zeta: vec![0.0; 2],
+            p_hat: vec![0.0; 2],
+            zeta_hat: vec![0.0; 2],
+            error_sq: 0.0,
+            eta_hat_sq: 0.0,
+            outside_theta: false,
+        }
+    }
+
+    #[test]
+    fn a_pose_frame_round_trips_and_others_are_refused() {
+        let a = auth("run1", Some("a run key of 16 bytes or more"));
+        let f = a.seal(&pose_frame(2, 7, &record(&[1.5, -2.0], 0.25, true)));
+        let (k, pose) = decode(&a, 2, &f, 2, 100).expect("a pose");
+        assert_eq!(k, 7);
+        assert_eq!(pose.p, vec![1.5, -2.0]);
+        assert_eq!(pose.phi, 0.25);
+        assert!(pose.sent && !pose.outside);
+        // Signed with another key, on another agent's key, past the last
+        // step, of another size.
+        let other = auth("run1", Some("another key, also long enough"));
+        assert!(decode(&other, 2, &f, 2, 100).is_none());
+        assert!(decode(&auth("run1", None), 2, &f, 2, 100).is_none());
+        assert!(decode(&a, 1, &f, 2, 100).is_none());
+        assert!(decode(&a, 2, &f, 2, 7).is_none());
+        assert!(decode(&a, 2, &f, 3, 100).is_none());
+        // The run's own status frame of that step is no pose.
+        let st = a.seal(&Frame::status(2, 7, 0, true));
+        assert!(decode(&a, 2, &st, 2, 100).is_none());
+        // A non-finite pose is refused.
+        let nan = a.seal(&pose_frame(2, 7, &record(&[f64::NAN, 0.0], 0.0, false)));
+        assert!(decode(&a, 2, &nan, 2, 100).is_none());
+    }
 }
