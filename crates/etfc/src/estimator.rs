@@ -41,7 +41,7 @@ impl EstimatorKind {
 
     /// The size of one message `κ` in scalars, for a model of the given sizes
     /// (headings count only when a rotating frame exists).
-    pub fn message_len(self, nx: usize, ny: usize, ntheta: usize, frame: bool) -> usize {
+    pub(crate) fn message_len(self, nx: usize, ny: usize, ntheta: usize, frame: bool) -> usize {
         let f = usize::from(frame);
         match self {
             EstimatorKind::Zoh => ny,

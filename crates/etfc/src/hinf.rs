@@ -86,10 +86,10 @@
 use nalgebra::{Complex, DMatrix};
 
 /// Safety factor of the eigenvalue margin (module documentation).
-pub const MARGIN_FACTOR: f64 = 10.0;
+pub(crate) const MARGIN_FACTOR: f64 = 10.0;
 
 /// The largest relative width tried before giving up (then `upper = ∞`).
-pub const MAX_WIDTH: f64 = 1.0;
+pub(crate) const MAX_WIDTH: f64 = 1.0;
 
 /// A certified enclosure of the H∞ norm.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -18,7 +18,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod agent;
-pub mod arrays;
+pub(crate) mod arrays;
 pub mod certificate;
 pub mod config;
 pub mod error;

@@ -17,12 +17,12 @@ use std::io::Read;
 use std::path::Path;
 
 /// Default cap on the bytes read from one input file (32 MiB).
-pub const DEFAULT_MAX_INPUT_BYTES: u64 = 32 << 20;
+pub(crate) const DEFAULT_MAX_INPUT_BYTES: u64 = 32 << 20;
 /// Default cap on the memory one estimated allocation may take (4 GiB).
-pub const DEFAULT_MEMORY_BUDGET: u64 = 4 << 30;
+pub(crate) const DEFAULT_MEMORY_BUDGET: u64 = 4 << 30;
 /// Bytes per undirected edge while a graph is built (the edge list, the
 /// two CSR slots with their edge index, the final adjacency).
-pub const BYTES_PER_EDGE: u64 = 104;
+pub(crate) const BYTES_PER_EDGE: u64 = 104;
 
 fn env_mb(var: &str) -> Option<u64> {
     let v = std::env::var(var).ok()?;
@@ -32,14 +32,14 @@ fn env_mb(var: &str) -> Option<u64> {
 
 /// Bytes one input file may have: `ETFC_MAX_INPUT_MB` (MiB) if set, else
 /// [`DEFAULT_MAX_INPUT_BYTES`].
-pub fn max_input_bytes() -> u64 {
+pub(crate) fn max_input_bytes() -> u64 {
     env_mb("ETFC_MAX_INPUT_MB").unwrap_or(DEFAULT_MAX_INPUT_BYTES)
 }
 
 /// Memory one estimated piece of work may take: `ETFC_MAX_MEMORY_MB` (MiB) if
 /// set, else half of `MemAvailable` in `/proc/meminfo`, at most
 /// [`DEFAULT_MEMORY_BUDGET`] (which is also the value where that file is absent).
-pub fn memory_budget() -> u64 {
+pub(crate) fn memory_budget() -> u64 {
     if let Some(b) = env_mb("ETFC_MAX_MEMORY_MB") {
         return b;
     }
@@ -141,7 +141,7 @@ pub fn read_input(path: &Path, what: &str) -> Result<String> {
 /// barrier method's dense Newton system (`n_vars²`) and the conic fallback's
 /// dense scaling, KKT and factor blocks per PSD cone (`3·(d(d+1)/2)²` each),
 /// 8 bytes per number.
-pub fn synthesis_bytes(n_vars: usize, n_lmis: usize, lmi_dim: usize) -> f64 {
+pub(crate) fn synthesis_bytes(n_vars: usize, n_lmis: usize, lmi_dim: usize) -> f64 {
     let m = n_vars as f64;
     let d = lmi_dim as f64;
     let svec = d * (d + 1.0) / 2.0;

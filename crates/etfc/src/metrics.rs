@@ -254,7 +254,7 @@ impl std::str::FromStr for Record {
 
 /// A number for CSV: the shortest round-trip form, in scientific notation
 /// outside `[1e−4, 1e15)` so that tiny values stay short.
-pub struct CsvNum(pub f64);
+pub(crate) struct CsvNum(pub f64);
 
 impl std::fmt::Display for CsvNum {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {

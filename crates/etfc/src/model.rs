@@ -39,12 +39,23 @@ pub struct VertexMatrices {
 /// How the controller evaluates `F(θ) = Σ α_l(θ) F^l` when `θ` leaves `Θ` (docs/method.md §1).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
+#[non_exhaustive]
 pub enum Scheduling {
     /// Clamp `θ` to `Θ` first (default; the gains stay inside their convex hull).
     #[default]
     Clamp,
     /// Use the multilinear formula with unclipped coordinates (as the published code).
     Extrapolate,
+}
+
+impl Scheduling {
+    /// The name a scenario file uses (`[simulation].controller`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Scheduling::Clamp => "clamp",
+            Scheduling::Extrapolate => "extrapolate",
+        }
+    }
 }
 
 /// Parameters of the paper's dynamic unicycle with handle point (paper §V, docs/method.md §2).
@@ -98,7 +109,7 @@ pub struct LpvModel {
 /// smallest singular value is at most `PBH_TOL` times its largest. Far above
 /// f64 rounding (~1e−16 relative) and far below any mode that a controller could
 /// use in practice.
-pub const PBH_TOL: f64 = 1e-10;
+pub(crate) const PBH_TOL: f64 = 1e-10;
 
 /// `Some((σ_min, σ_max))` when `m` (rows ≥ `rank`) does not have rank `rank`
 /// within [`PBH_TOL`], after column then row equilibration.
@@ -507,7 +518,7 @@ impl LpvModel {
     }
 
     /// `θ = C_θ x` (docs/method.md §1), written into `theta`.
-    pub fn scheduling_into(&self, x: &[f64], theta: &mut [f64]) {
+    pub(crate) fn scheduling_into(&self, x: &[f64], theta: &mut [f64]) {
         let c = &self.c_theta;
         for (j, th) in theta.iter_mut().enumerate() {
             let mut s = 0.0;
@@ -529,7 +540,7 @@ impl LpvModel {
     /// Multilinear convex coordinates `α_l(θ)` (eq. (3)), written into `alpha`
     /// (length `s`). With `clamp`, `θ` is first clipped to `Θ`; without, the
     /// coordinates extrapolate (they still sum to one but may be negative).
-    pub fn convex_coordinates_into(&self, theta: &[f64], clamp: bool, alpha: &mut [f64]) {
+    pub(crate) fn convex_coordinates_into(&self, theta: &[f64], clamp: bool, alpha: &mut [f64]) {
         let nth = self.ntheta();
         for (l, a) in alpha.iter_mut().enumerate() {
             let mut prod = 1.0;
@@ -571,23 +582,6 @@ impl LpvModel {
         }
         m
     }
-}
-
-/// `R(φ)·v` on consecutive pairs, in place: `[[c, s], [−s, c]]` (docs/method.md §1).
-#[inline]
-pub fn rotate_into_frame(phi: f64, v: &mut [f64]) {
-    let (s, c) = phi.sin_cos();
-    for pair in v.chunks_exact_mut(2) {
-        let (a, b) = (pair[0], pair[1]);
-        pair[0] = c * a + s * b;
-        pair[1] = -s * a + c * b;
-    }
-}
-
-/// `R(φ)ᵀ·v` on consecutive pairs, in place (frame → world).
-#[inline]
-pub fn rotate_to_world(phi: f64, v: &mut [f64]) {
-    rotate_into_frame(-phi, v);
 }
 
 #[cfg(test)]
@@ -678,16 +672,5 @@ mod tests {
         .unwrap_err()
         .to_string();
         assert!(e.contains("empty"), "{e}");
-    }
-
-    #[test]
-    fn rotation_round_trip() {
-        let mut v = [1.0, 2.0];
-        rotate_into_frame(0.7, &mut v);
-        rotate_to_world(0.7, &mut v);
-        assert!((v[0] - 1.0).abs() < 1e-15 && (v[1] - 2.0).abs() < 1e-15);
-        let mut w = [1.0, 0.0];
-        rotate_into_frame(std::f64::consts::FRAC_PI_2, &mut w);
-        assert!((w[0]).abs() < 1e-15 && (w[1] + 1.0).abs() < 1e-15);
     }
 }

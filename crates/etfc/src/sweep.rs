@@ -64,7 +64,7 @@ impl PointStatus {
     }
 
     /// The status of a point whose synthesis or simulation failed with `e`.
-    pub fn of_error(e: &Error) -> PointStatus {
+    pub(crate) fn of_error(e: &Error) -> PointStatus {
         use crate::synthesis::SynthesisFailure as F;
         match e {
             Error::Synthesis { failure, .. } => match failure {

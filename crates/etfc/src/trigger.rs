@@ -10,6 +10,7 @@ pub const EPS_TRIG: f64 = 1e-10;
 /// How the trigger test is iterated within a step.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
+#[non_exhaustive]
 pub enum TriggerMode {
     /// As published: one test, all agents at once, on the predictions.
     SinglePass,

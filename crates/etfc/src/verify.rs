@@ -109,6 +109,7 @@ impl Default for VerifyOptions {
 /// For which Laplacian eigenvalues an item's claim holds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "kebab-case")]
+#[non_exhaustive]
 pub enum Scope {
     /// Proven for every `λ` in the interval `[λ2, λN]` (an LMI in Schur form,
     /// affine in `λ`, checked at both ends), hence for every graph whose nonzero
@@ -689,14 +690,14 @@ fn lambdas(graph: &Graph) -> Result<(Vec<f64>, bool)> {
 
 /// Up to this many agents item 2 visits every Laplacian eigenvalue (a dense
 /// eigendecomposition); above, [`RHO_SAMPLES`] evenly spaced points of `[λ2, λN]`.
-pub const RHO_ALL_LIMIT: usize = 2000;
+pub(crate) const RHO_ALL_LIMIT: usize = 2000;
 
 /// Points of `[λ2, λN]` item 2 samples above [`RHO_ALL_LIMIT`] agents.
-pub const RHO_SAMPLES: usize = 256;
+pub(crate) const RHO_SAMPLES: usize = 256;
 
 /// Item 3 visits at most this many of item 2's eigenvalues (evenly spread by
 /// index, both ends included).
-pub const HINF_SAMPLES: usize = 64;
+pub(crate) const HINF_SAMPLES: usize = 64;
 
 /// Runs all four checks. `certificate` is the synthesis certificate if the gains
 /// file carries one. Errors only for input that does not fit; results are items.

@@ -1,22 +1,18 @@
 //! `etfc paper`: the paper's scenario end to end, with Table I.
 
 use super::simulate::{cmd_simulate, RecordArgs};
-use super::{Failure, Io, JsonArg, Runner};
+use super::{Failure, Io, JsonArg, OutArgs, Runner};
 use clap::Args;
 use etfc::scenario::Scenario;
-use std::path::PathBuf;
 
 /// Arguments of `etfc paper`.
 #[derive(Args, Debug)]
+#[command(mut_arg("out", |a| a.help("Write CSV time series, results.json, gains.json and figures here")))]
 pub struct PaperArgs {
-    /// Write CSV time series, results.json, gains.json and figures here.
-    #[arg(long)]
-    pub out: Option<PathBuf>,
+    #[command(flatten)]
+    pub out: OutArgs,
     #[command(flatten)]
     pub record: RecordArgs,
-    /// Overwrite existing files in the output directory.
-    #[arg(long)]
-    pub force: bool,
     #[command(flatten)]
     pub json: JsonArg,
 }
@@ -25,8 +21,8 @@ impl PaperArgs {
     /// Runs `etfc paper`.
     pub fn run(self) -> Result<(), Failure> {
         let io = Io {
-            out: self.out,
-            force: self.force,
+            out: self.out.out,
+            force: self.out.force,
             json: self.json.json,
             gif: self.record.gif(),
             record: self.record.record,

@@ -114,13 +114,8 @@ impl SimulateArgs {
 }
 
 /// `etfc simulate` / `etfc paper`: checks, gains, recording, one run per
-/// estimator, files, report.
-///
-/// Size: about 230 lines. What is left is the per-estimator loop, which wires
-/// this command's observers (progress, CSV, figures, MCAP/live, GIF, pacing)
-/// into one run and removes a failed run's files; its pieces borrow each
-/// other mutably for the length of a run, and the figures/recording side
-/// belongs to `plots`/`mcap`/`live`, which are being reorganized separately.
+/// estimator ([`Plan::run`]), files ([`Plan::write_files`]), report
+/// ([`write_report`]).
 pub(crate) fn cmd_simulate(
     sc: Scenario,
     gains_file: Option<&Path>,
@@ -142,8 +137,6 @@ pub(crate) fn cmd_simulate(
         allow_uncovered,
         record,
     } = io;
-    let n = sc.graph.n();
-    let ny = sc.model.ny();
     // The live view listens before the synthesis: a taken address is bad input.
     let server = match &live {
         Some(o) => Some(crate::live::start(o).map_err(input)?),
@@ -174,12 +167,69 @@ pub(crate) fn cmd_simulate(
     if !json {
         print_header(&sc, paper, synthesis.as_ref(), gains_file, &gains);
     }
-    // Agents read the gains from a file: the given one, or the synthesized ones
-    // written to a temporary directory.
     #[cfg(feature = "net")]
-    let _tmp;
-    #[cfg(feature = "net")]
-    let gains_path: PathBuf = match (runner, gains_file, &synthesis) {
+    let (gains_path, _tmp) = agents_gains_file(runner, gains_file, synthesis.as_ref(), started)?;
+    let plan = Plan {
+        sc: &sc,
+        gains: &gains,
+        out: out.as_deref(),
+        force,
+        record,
+        live: live.as_ref(),
+        gif,
+        // The agents drawn in figures: all of them, or a few spread over the formation.
+        drawn: crate::select::spread_agents(&sc.sim.references, output::PLOT_AGENTS),
+        gif_agents: crate::select::spread_agents(
+            &sc.sim.references,
+            crate::animation::GIF_AGENTS,
+        ),
+        runner,
+        #[cfg(feature = "net")]
+        gains_path: &gains_path,
+    };
+    let mut runs = Runs::default();
+    for &e in &estimators {
+        plan.run(e, recording.as_mut(), &mut runs)?;
+    }
+    if let Some(r) = recording {
+        runs.written.extend(r.finish().map_err(failed)?);
+    }
+    if let Some(s) = &server {
+        eprintln!("{}", crate::live::summary(s));
+    }
+    let title = if paper {
+        "paper scenario".to_string()
+    } else {
+        sc.name.clone()
+    };
+    plan.write_files(&title, synthesis.as_ref(), &mut runs)?;
+    // The report is the library's (`etfc::ops`): results.json is what a Rust
+    // caller of `ops::run` gets.
+    let report_text = write_report(
+        &plan,
+        synthesis.as_ref(),
+        &mut runs,
+        paper,
+        started.elapsed().as_secs_f64(),
+    )?;
+    if json {
+        println!("{report_text}");
+    } else {
+        print_summary(&sc, &runs.network, &runs.results, paper, &runs.written, started);
+    }
+    Ok(())
+}
+
+/// Agents read the gains from a file: the given one, or the synthesized ones
+/// written to a temporary directory (removed when the returned guard drops).
+#[cfg(feature = "net")]
+fn agents_gains_file(
+    runner: &Runner,
+    gains_file: Option<&Path>,
+    synthesis: Option<&Synthesis>,
+    started: Instant,
+) -> Result<(PathBuf, Option<super::TempDir>), Failure> {
+    Ok(match (runner, gains_file, synthesis) {
         (Runner::Launch(_), None, Some(s)) => {
             let dir = std::env::temp_dir().join(format!(
                 "etfc-launch-{}-{}",
@@ -188,171 +238,273 @@ pub(crate) fn cmd_simulate(
             ));
             std::fs::create_dir_all(&dir)
                 .map_err(|e| failed(format!("creating {}: {e}", dir.display())))?;
-            _tmp = super::TempDir(dir.clone());
+            let tmp = super::TempDir(dir.clone());
             let p = dir.join("gains.json");
             write_gains(&p, s, true)?;
-            p
+            (p, Some(tmp))
         }
-        (_, Some(p), _) => p.to_path_buf(),
-        _ => PathBuf::new(),
-    };
-    #[cfg_attr(not(feature = "net"), allow(unused_mut))]
-    let mut network: Vec<(EstimatorKind, serde_json::Value)> = Vec::new();
-    let mut results: Vec<Metrics> = Vec::new();
-    let mut records = Vec::new();
-    let mut written: Vec<PathBuf> = Vec::new();
-    // The agents drawn in figures: all of them, or a few spread over the formation.
-    let drawn = crate::select::spread_agents(&sc.sim.references, output::PLOT_AGENTS);
-    let gif_agents = crate::select::spread_agents(&sc.sim.references, crate::animation::GIF_AGENTS);
-    let mut gif_runs = Vec::new();
-    for &e in &estimators {
-        let steps = sc.sim.steps(sc.model.ts);
-        let mut rec = PlotRecorder::with_agents(ny, drawn.clone());
-        let mut prog = Progress::new(e.name(), steps, steps * n);
-        let csv_path = out
-            .as_ref()
-            .filter(|_| record != Record::None)
-            .map(|dir| dir.join(format!("{}.csv", e.name())));
-        let mut csv = match &csv_path {
-            Some(p) => Some(CsvObserver::new(p, force, record).map_err(create_failure)?),
-            None => None,
-        };
-        let mut watch = output::ThetaWatch::default();
-        let mut pacer = live
-            .as_ref()
-            .filter(|o| o.speed > 0.0)
-            .map(|o| crate::live::Pacer::new(o.speed));
-        let mut gif_rec = gif.map(|(fps, step)| {
-            let ts = sc.model.ts;
-            let step = step.unwrap_or(((1.0 / (fps * ts)).round() as usize).max(1));
-            let flash = ((crate::mcap::FLASH_SECONDS / ts).round() as usize).max(step);
-            crate::animation::GifRecorder::new(e, gif_agents.clone(), ny, step, flash)
-        });
-        let m = {
-            let mut obs: Vec<&mut dyn etfc::metrics::Observer> = vec![&mut prog, &mut watch];
-            if out.is_some() {
-                obs.push(&mut rec);
-            }
-            if let Some(c) = csv.as_mut() {
-                obs.push(c);
-            }
-            let mut mcap_rec = match recording.as_mut() {
+        (_, Some(p), _) => (p.to_path_buf(), None),
+        _ => (PathBuf::new(), None),
+    })
+}
+
+/// What every estimator's run shares: the scenario, the gains, where and
+/// what is written, who runs the network.
+struct Plan<'a> {
+    sc: &'a Scenario,
+    gains: &'a Gains,
+    out: Option<&'a Path>,
+    force: bool,
+    record: Record,
+    live: Option<&'a crate::live::LiveOpts>,
+    gif: Option<(f64, Option<usize>)>,
+    /// The agents drawn in the figures.
+    drawn: Vec<usize>,
+    /// The agents drawn in formation.gif.
+    gif_agents: Vec<usize>,
+    runner: &'a Runner,
+    #[cfg(feature = "net")]
+    gains_path: &'a Path,
+}
+
+/// What the runs produced so far, in estimator order.
+#[derive(Default)]
+struct Runs {
+    /// The network statistics of each launched run.
+    network: Vec<(EstimatorKind, serde_json::Value)>,
+    results: Vec<Metrics>,
+    /// The figures' samples of each run.
+    records: Vec<(EstimatorKind, etfc::metrics::Recorder)>,
+    gif_runs: Vec<crate::animation::GifRecorder>,
+    /// Every file written, in order (removed if a later run fails).
+    written: Vec<PathBuf>,
+}
+
+/// One run's observers besides the recording's, in the order they see a
+/// step (see [`RunObservers::tee`]).
+struct RunObservers {
+    prog: Progress,
+    watch: output::ThetaWatch,
+    /// The figures' samples (used with `--out`).
+    rec: PlotRecorder,
+    csv_path: Option<PathBuf>,
+    csv: Option<CsvObserver>,
+    gif: Option<crate::animation::GifRecorder>,
+    pacer: Option<crate::live::Pacer>,
+}
+
+/// Why a run failed: the simulation (its files are removed, the message
+/// names the cause), or the launched network (reported as it is).
+enum RunError {
+    Simulation(etfc::Error),
+    #[cfg_attr(not(feature = "net"), allow(dead_code))]
+    Network(Failure),
+}
+
+impl Plan<'_> {
+    /// One estimator's run: its observers, the run, its results into `runs`.
+    /// A failed simulation removes every file written so far.
+    fn run(
+        &self,
+        e: EstimatorKind,
+        recording: Option<&mut crate::mcap::Recording<'_>>,
+        runs: &mut Runs,
+    ) -> Result<(), Failure> {
+        let mut o = self.observers(e)?;
+        let ran = {
+            let mut mcap_rec = match recording {
                 Some(r) => Some(r.observer(e).map_err(failed)?),
                 None => None,
             };
-            if let Some(r) = mcap_rec.as_mut() {
-                obs.push(r);
-            }
-            if let Some(g) = gif_rec.as_mut() {
-                obs.push(g);
-            }
-            // Last: the other observers have the step before the pause.
-            if let Some(p) = pacer.as_mut() {
-                obs.push(p);
-            }
-            let mut tee = Tee(obs);
-            match runner {
-                Runner::Simulator => {
-                    match simulate(&sc.model, &sc.graph, &gains, &sc.sim, e, &mut tee) {
-                        Ok(m) => m,
-                        Err(err) => {
-                            drop(tee);
-                            prog.finish();
-                            // No partial results: this run's files go.
-                            drop(csv);
-                            let mut gone: Vec<&PathBuf> = written.iter().collect();
-                            gone.extend(csv_path.as_ref());
-                            for p in gone {
-                                let _ = std::fs::remove_file(p);
-                            }
-                            return Err(diverged_failure(err, &watch, &sc));
-                        }
-                    }
+            let mcap_obs = mcap_rec
+                .as_mut()
+                .map(|r| r as &mut dyn etfc::metrics::Observer);
+            let mut tee = o.tee(self.out.is_some(), mcap_obs);
+            self.execute(e, &mut tee)
+        };
+        let (m, network) = match ran {
+            Ok(r) => r,
+            Err(RunError::Network(f)) => return Err(f),
+            Err(RunError::Simulation(err)) => {
+                o.prog.finish();
+                // No partial results: this run's files go.
+                drop(o.csv.take());
+                let mut gone: Vec<&PathBuf> = runs.written.iter().collect();
+                gone.extend(o.csv_path.as_ref());
+                for p in gone {
+                    let _ = std::fs::remove_file(p);
                 }
-                #[cfg(feature = "net")]
-                Runner::Launch(o) => {
-                    // The agents' steps reach the observers only once they
-                    // all finished: a spinner names the phase meanwhile.
-                    let spinner = output::spinner(&format!("{n} agent processes ({e})"));
-                    let ran = crate::launch::run_network(&sc, &gains_path, e, o, &mut tee);
-                    if let Some(b) = spinner {
-                        b.finish_and_clear();
-                    }
-                    let (m, reports) = ran?;
-                    network.push((e, crate::launch::network_summary(&reports)));
-                    m
-                }
+                return Err(diverged_failure(err, &o.watch, self.sc));
             }
         };
-        prog.finish();
-        if let Some(c) = csv {
-            written.push(c.finish().map_err(failed)?);
+        o.prog.finish();
+        if let Some(c) = o.csv {
+            runs.written.push(c.finish().map_err(failed)?);
         }
-        results.push(m);
-        records.push((e, rec.into_records()));
-        gif_runs.extend(gif_rec);
+        runs.network.extend(network.map(|v| (e, v)));
+        runs.results.push(m);
+        runs.records.push((e, o.rec.into_records()));
+        runs.gif_runs.extend(o.gif);
+        Ok(())
     }
-    if let Some(r) = recording {
-        written.extend(r.finish().map_err(failed)?);
-    }
-    if let Some(s) = &server {
-        eprintln!("{}", crate::live::summary(s));
-    }
-    if let Some(dir) = &out {
-        let title = if paper {
-            "paper scenario".to_string()
-        } else {
-            sc.name.clone()
+
+    /// The observers of estimator `e`'s run (the CSV file is created here).
+    fn observers(&self, e: EstimatorKind) -> Result<RunObservers, Failure> {
+        let sc = self.sc;
+        let ny = sc.model.ny();
+        let steps = sc.sim.steps(sc.model.ts);
+        let csv_path = self
+            .out
+            .filter(|_| self.record != Record::None)
+            .map(|dir| dir.join(format!("{}.csv", e.name())));
+        let csv = match &csv_path {
+            Some(p) => Some(CsvObserver::new(p, self.force, self.record).map_err(create_failure)?),
+            None => None,
         };
-        let figs = figures(dir, &title, &records, &sc, &drawn)?;
-        written.extend(figs);
-        if let Some((fps, _)) = gif {
+        Ok(RunObservers {
+            rec: PlotRecorder::with_agents(ny, self.drawn.clone()),
+            prog: Progress::new(e.name(), steps, steps * sc.graph.n()),
+            csv_path,
+            csv,
+            watch: output::ThetaWatch::default(),
+            pacer: self
+                .live
+                .filter(|o| o.speed > 0.0)
+                .map(|o| crate::live::Pacer::new(o.speed)),
+            gif: self.gif.map(|(fps, step)| {
+                let ts = sc.model.ts;
+                let step = step.unwrap_or(((1.0 / (fps * ts)).round() as usize).max(1));
+                let flash = ((crate::mcap::FLASH_SECONDS / ts).round() as usize).max(step);
+                crate::animation::GifRecorder::new(e, self.gif_agents.clone(), ny, step, flash)
+            }),
+        })
+    }
+
+    /// Runs estimator `e` under `observer`: the simulator, or one process
+    /// per agent (then also the network statistics).
+    fn execute(
+        &self,
+        e: EstimatorKind,
+        observer: &mut dyn etfc::metrics::Observer,
+    ) -> Result<(Metrics, Option<serde_json::Value>), RunError> {
+        let sc = self.sc;
+        match self.runner {
+            Runner::Simulator => simulate(&sc.model, &sc.graph, self.gains, &sc.sim, e, observer)
+                .map(|m| (m, None))
+                .map_err(RunError::Simulation),
+            #[cfg(feature = "net")]
+            Runner::Launch(o) => {
+                // The agents' steps reach the observers only once they
+                // all finished: a spinner names the phase meanwhile.
+                let n = sc.graph.n();
+                let spinner = output::spinner(&format!("{n} agent processes ({e})"));
+                let ran = crate::launch::run_network(sc, self.gains_path, e, o, observer);
+                if let Some(b) = spinner {
+                    b.finish_and_clear();
+                }
+                let (m, reports) = ran.map_err(RunError::Network)?;
+                Ok((m, Some(crate::launch::network_summary(&reports))))
+            }
+        }
+    }
+
+    /// The files of `--out` after the runs: the figures, formation.gif, and
+    /// the synthesized gains.
+    fn write_files(
+        &self,
+        title: &str,
+        synthesis: Option<&Synthesis>,
+        runs: &mut Runs,
+    ) -> Result<(), Failure> {
+        let Some(dir) = self.out else {
+            return Ok(());
+        };
+        let sc = self.sc;
+        let figs = figures(dir, title, &runs.records, sc, &self.drawn)?;
+        runs.written.extend(figs);
+        if let Some((fps, _)) = self.gif {
             let p = dir.join("formation.gif");
-            let refs: Vec<Vec<f64>> = gif_agents
+            let refs: Vec<Vec<f64>> = self
+                .gif_agents
                 .iter()
                 .map(|&i| sc.sim.references[i].clone())
                 .collect();
-            crate::animation::write_gif(&p, &gif_runs, &refs, fps)
+            crate::animation::write_gif(&p, &runs.gif_runs, &refs, fps)
                 .map_err(|e| failed(format!("formation.gif: {e:#}")))?;
-            written.push(p);
+            runs.written.push(p);
         }
-        if let Some(s) = &synthesis {
+        if let Some(s) = synthesis {
             let p = dir.join("gains.json");
-            write_gains(&p, s, force)?;
-            written.push(p);
+            write_gains(&p, s, self.force)?;
+            runs.written.push(p);
         }
+        Ok(())
     }
-    // The report is the library's (`etfc::ops`): results.json is what a Rust
-    // caller of `ops::run` gets.
+}
+
+impl RunObservers {
+    /// All observers of one run as one: progress, θ watch, the figures'
+    /// samples (`with_samples`), CSV, `mcap`, GIF frames, and last the pacer
+    /// (the other observers have the step before the pause).
+    fn tee<'a>(
+        &'a mut self,
+        with_samples: bool,
+        mcap: Option<&'a mut dyn etfc::metrics::Observer>,
+    ) -> Tee<'a> {
+        let mut obs: Vec<&mut dyn etfc::metrics::Observer> =
+            vec![&mut self.prog, &mut self.watch];
+        if with_samples {
+            obs.push(&mut self.rec);
+        }
+        if let Some(c) = self.csv.as_mut() {
+            obs.push(c);
+        }
+        if let Some(r) = mcap {
+            obs.push(r);
+        }
+        if let Some(g) = self.gif.as_mut() {
+            obs.push(g);
+        }
+        if let Some(p) = self.pacer.as_mut() {
+            obs.push(p);
+        }
+        Tee(obs)
+    }
+}
+
+/// The report of the runs (`etfc::ops::report`, with the network statistics
+/// of launched runs), written to `--out`/results.json; returns its text.
+fn write_report(
+    plan: &Plan<'_>,
+    synthesis: Option<&Synthesis>,
+    runs: &mut Runs,
+    paper: bool,
+    seconds: f64,
+) -> Result<String, Failure> {
     let mut report = etfc::ops::report(
-        &sc,
-        &gains,
-        synthesis.as_ref(),
-        &results,
+        plan.sc,
+        plan.gains,
+        synthesis,
+        &runs.results,
         paper,
-        started.elapsed().as_secs_f64(),
+        seconds,
     );
-    for (e, v) in &network {
+    for (e, v) in &runs.network {
         if let Some(r) = report.estimators.get_mut(e.name()) {
             r.network = Some(v.clone());
         }
     }
     let report_text = report.to_json_pretty();
-    if let Some(dir) = &out {
+    if let Some(dir) = plan.out {
         use std::io::Write;
         let p = dir.join("results.json");
-        let mut f = output::create(&p, force).map_err(create_failure)?;
+        let mut f = output::create(&p, plan.force).map_err(create_failure)?;
         f.write_all(report_text.as_bytes())
             .and_then(|_| f.flush())
             .map_err(|e| failed(format!("writing {}: {e}", p.display())))?;
-        written.push(p);
+        runs.written.push(p);
     }
-    if json {
-        println!("{report_text}");
-    } else {
-        print_summary(&sc, &network, &results, paper, &written, started);
-    }
-    Ok(())
+    Ok(report_text)
 }
 
 /// The output options, checked before anything runs (exit 2): the `--out`
@@ -641,10 +793,7 @@ fn diverged_failure(mut err: etfc::Error, watch: &output::ThetaWatch, sc: &Scena
              [simulation].controller = \"clamp\" (the scenario has \"{}\"), or a wider Θ \
              ([agent].theta_range of the unicycle, theta_min/theta_max of an lpv agent)",
             watch.steps,
-            match sc.sim.controller {
-                etfc::model::Scheduling::Clamp => "clamp",
-                etfc::model::Scheduling::Extrapolate => "extrapolate",
-            }
+            sc.sim.controller.name()
         ));
     }
     f

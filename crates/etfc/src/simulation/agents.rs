@@ -23,7 +23,7 @@ use std::time::Instant;
 
 /// Largest network the CLE runs agent by agent (each agent holds the whole
 /// network: memory grows like N²).
-pub const CLE_AGENTS_MAX: usize = 2000;
+pub(crate) const CLE_AGENTS_MAX: usize = 2000;
 
 /// Simulates the network agent by agent, with the faults of `cfg.faults`.
 ///

@@ -40,7 +40,7 @@ use std::time::Instant;
 mod agents;
 
 pub use crate::config::{Disturbance, Exogenous, SimConfig};
-pub use agents::{simulate_agents, Assembler, CLE_AGENTS_MAX};
+pub use agents::{simulate_agents, Assembler};
 
 /// Agents per parallel task.
 pub(crate) const CHUNK: usize = 256;
