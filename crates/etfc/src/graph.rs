@@ -34,9 +34,9 @@ use serde::{Deserialize, Serialize};
 /// Largest `N` for which [`Graph::lambda2_lambda_n`] uses the dense eigensolver directly.
 pub const DENSE_MAX: usize = 400;
 /// Largest `N` that [`Graph::lambda2_lambda_n_dense`] accepts (`O(N³)` time, `O(N²)` memory).
-pub(crate) const DENSE_LIMIT: usize = 4000;
+pub const DENSE_LIMIT: usize = 4000;
 /// Default relative residual tolerance of the Lanczos iteration: `‖Lv − λv‖ ≤ tol·λN`.
-pub(crate) const LANCZOS_TOL: f64 = 1e-10;
+pub const LANCZOS_TOL: f64 = 1e-10;
 /// Bound on the Lanczos steps of [`Graph::lambda2_lambda_n`] (beyond it: an error).
 pub(crate) const LANCZOS_MAX_ITER: usize = 5000;
 /// Above this many agents a graph without a closed form gets a *bracket* from
@@ -45,7 +45,7 @@ pub(crate) const LANCZOS_MAX_ITER: usize = 5000;
 pub const LANCZOS_BRACKET_MIN: usize = 200_000;
 /// The residual tolerances (relative to `λN`) tried in turn for a bracket: the
 /// first whose `λ2` bracket is within 10 % of the Ritz value is used.
-pub(crate) const LANCZOS_BRACKET_TOLS: [f64; 4] = [1e-3, 1e-5, 1e-7, LANCZOS_TOL];
+pub const LANCZOS_BRACKET_TOLS: [f64; 4] = [1e-3, 1e-5, 1e-7, LANCZOS_TOL];
 
 /// How [`Graph::lambda2_lambda_n`] obtains `(λ2, λN)` for a graph.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -197,10 +197,10 @@ impl PartialEq for EigCache {
 /// Below this `λ2` the synthesis refuses a connected graph: the LMI's
 /// `λ`-dependent blocks are then indistinguishable from the disconnected case
 /// in double precision.
-pub(crate) const LAMBDA2_MIN: f64 = 1e-12;
+pub const LAMBDA2_MIN: f64 = 1e-12;
 
 /// Complete graphs with more agents than this are stored implicitly.
-pub(crate) const IMPLICIT_COMPLETE_MIN: usize = 512;
+pub const IMPLICIT_COMPLETE_MIN: usize = 512;
 
 /// The neighbours of one agent with their weights, in increasing order.
 #[derive(Debug, Clone)]
@@ -1029,7 +1029,7 @@ impl Graph {
     /// spectrum are clustered (random 6-regular, N = 10^6: λ3 − λ2 ≈ 1e−4). The
     /// tolerances [`LANCZOS_BRACKET_TOLS`] are tried in turn until the `λ2` bracket
     /// is within 10 % of `θ₂`.
-    pub(crate) fn lambda_bracket(&self) -> Result<(f64, f64)> {
+    pub fn lambda_bracket(&self) -> Result<(f64, f64)> {
         let mut last = None;
         for tol in LANCZOS_BRACKET_TOLS {
             let e = self.lambda2_lambda_n_lanczos(&LanczosOptions {
@@ -1084,7 +1084,7 @@ impl Graph {
     }
 
     /// `(λ2, λN)` from a dense symmetric eigendecomposition (nalgebra; `N ≤ DENSE_LIMIT`).
-    pub(crate) fn lambda2_lambda_n_dense(&self) -> Result<(f64, f64)> {
+    pub fn lambda2_lambda_n_dense(&self) -> Result<(f64, f64)> {
         if self.n > DENSE_LIMIT {
             return Err(Error::Graph(format!(
                 "λ2/λN of a general graph with {} agents needs a dense eigendecomposition; \

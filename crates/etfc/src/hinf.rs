@@ -89,7 +89,7 @@ use nalgebra::{Complex, DMatrix};
 pub(crate) const MARGIN_FACTOR: f64 = 10.0;
 
 /// The largest relative width tried before giving up (then `upper = ∞`).
-pub(crate) const MAX_WIDTH: f64 = 1.0;
+pub const MAX_WIDTH: f64 = 1.0;
 
 /// A certified enclosure of the H∞ norm.
 #[derive(Debug, Clone, Copy, PartialEq)]

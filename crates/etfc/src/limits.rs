@@ -17,9 +17,9 @@ use std::io::Read;
 use std::path::Path;
 
 /// Default cap on the bytes read from one input file (32 MiB).
-pub(crate) const DEFAULT_MAX_INPUT_BYTES: u64 = 32 << 20;
+pub const DEFAULT_MAX_INPUT_BYTES: u64 = 32 << 20;
 /// Default cap on the memory one estimated allocation may take (4 GiB).
-pub(crate) const DEFAULT_MEMORY_BUDGET: u64 = 4 << 30;
+pub const DEFAULT_MEMORY_BUDGET: u64 = 4 << 30;
 /// Bytes per undirected edge while a graph is built (the edge list, the
 /// two CSR slots with their edge index, the final adjacency).
 pub(crate) const BYTES_PER_EDGE: u64 = 104;
@@ -32,14 +32,14 @@ fn env_mb(var: &str) -> Option<u64> {
 
 /// Bytes one input file may have: `ETFC_MAX_INPUT_MB` (MiB) if set, else
 /// [`DEFAULT_MAX_INPUT_BYTES`].
-pub(crate) fn max_input_bytes() -> u64 {
+pub fn max_input_bytes() -> u64 {
     env_mb("ETFC_MAX_INPUT_MB").unwrap_or(DEFAULT_MAX_INPUT_BYTES)
 }
 
 /// Memory one estimated piece of work may take: `ETFC_MAX_MEMORY_MB` (MiB) if
 /// set, else half of `MemAvailable` in `/proc/meminfo`, at most
 /// [`DEFAULT_MEMORY_BUDGET`] (which is also the value where that file is absent).
-pub(crate) fn memory_budget() -> u64 {
+pub fn memory_budget() -> u64 {
     if let Some(b) = env_mb("ETFC_MAX_MEMORY_MB") {
         return b;
     }

@@ -109,7 +109,7 @@ pub struct LpvModel {
 /// smallest singular value is at most `PBH_TOL` times its largest. Far above
 /// f64 rounding (~1e−16 relative) and far below any mode that a controller could
 /// use in practice.
-pub(crate) const PBH_TOL: f64 = 1e-10;
+pub const PBH_TOL: f64 = 1e-10;
 
 /// `Some((σ_min, σ_max))` when `m` (rows ≥ `rank`) does not have rank `rank`
 /// within [`PBH_TOL`], after column then row equilibration.
@@ -540,7 +540,7 @@ impl LpvModel {
     /// Multilinear convex coordinates `α_l(θ)` (eq. (3)), written into `alpha`
     /// (length `s`). With `clamp`, `θ` is first clipped to `Θ`; without, the
     /// coordinates extrapolate (they still sum to one but may be negative).
-    pub(crate) fn convex_coordinates_into(&self, theta: &[f64], clamp: bool, alpha: &mut [f64]) {
+    pub fn convex_coordinates_into(&self, theta: &[f64], clamp: bool, alpha: &mut [f64]) {
         let nth = self.ntheta();
         for (l, a) in alpha.iter_mut().enumerate() {
             let mut prod = 1.0;

@@ -2,7 +2,7 @@
 //! made safe for a terminal or an SVG, and long input lines cut around a column.
 
 /// Longest quote of user input in an error message (characters).
-pub(crate) const QUOTE_MAX: usize = 200;
+pub const QUOTE_MAX: usize = 200;
 
 /// Four significant digits in scientific notation (`4.000e-13`); `NaN` and
 /// infinities as words, so a message never reads "λ2 = 0.000000".

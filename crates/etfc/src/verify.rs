@@ -690,14 +690,14 @@ fn lambdas(graph: &Graph) -> Result<(Vec<f64>, bool)> {
 
 /// Up to this many agents item 2 visits every Laplacian eigenvalue (a dense
 /// eigendecomposition); above, [`RHO_SAMPLES`] evenly spaced points of `[λ2, λN]`.
-pub(crate) const RHO_ALL_LIMIT: usize = 2000;
+pub const RHO_ALL_LIMIT: usize = 2000;
 
 /// Points of `[λ2, λN]` item 2 samples above [`RHO_ALL_LIMIT`] agents.
-pub(crate) const RHO_SAMPLES: usize = 256;
+pub const RHO_SAMPLES: usize = 256;
 
 /// Item 3 visits at most this many of item 2's eigenvalues (evenly spread by
 /// index, both ends included).
-pub(crate) const HINF_SAMPLES: usize = 64;
+pub const HINF_SAMPLES: usize = 64;
 
 /// Runs all four checks. `certificate` is the synthesis certificate if the gains
 /// file carries one. Errors only for input that does not fit; results are items.
