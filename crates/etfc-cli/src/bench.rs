@@ -224,6 +224,10 @@ fn million(sc: &Scenario, rows: &[serde_json::Value]) -> Result<serde_json::Valu
 }
 
 /// Runs the benchmark and prints a table or JSON.
+///
+/// Size: about 105 lines: the `--compare` file, then one block per measured job
+/// in the order of the JSON document (synthesis, the paper pipeline, the
+/// simulations per graph family and N, `--million`), then the output.
 pub fn run(opts: &Options) -> Result<(), Failure> {
     let old = match &opts.compare {
         Some(p) => {
@@ -366,6 +370,9 @@ fn compare(old: &serde_json::Value, new: &serde_json::Value) -> serde_json::Valu
     })
 }
 
+/// The text table of a bench document.
+///
+/// Size: about 90 lines of printing, one block per row group of the table.
 fn print_table(out: &serde_json::Value) {
     let f = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
     println!(

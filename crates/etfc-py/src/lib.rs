@@ -8,6 +8,9 @@
 //! scenario pickles to.
 //!
 //! Synthesis, simulation, verification and sweeps release the GIL.
+//!
+//! Size: over 800 lines: PyO3 needs every class and function of `etfc._native`
+//! registered in one module; each binding is a few lines over an `etfc::ops` call.
 
 use etfc::estimator::EstimatorKind;
 use etfc::gains::{to_rows, Gains as LibGains};

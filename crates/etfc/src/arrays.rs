@@ -103,6 +103,9 @@ pub fn read_array(path: &Path, key: &str) -> Result<Array> {
 pub const CSV_LINE_MAX: usize = 1 << 20;
 
 /// Parses CSV text (see the module documentation).
+///
+/// Size: about 80 lines: one pass over the lines (header, separators, numbers,
+/// row widths), every check with its own message.
 pub fn read_csv(mut r: impl BufRead) -> std::result::Result<Array, String> {
     let mut data = Vec::new();
     let mut cols = None;
@@ -219,6 +222,9 @@ fn header_value<'a>(h: &'a str, key: &str) -> Option<&'a str> {
 }
 
 /// Parses a NumPy `.npy` file of `len` bytes (see the module documentation).
+///
+/// Size: about 100 lines: the header (magic, version, dictionary keys, shape)
+/// and the data, every check with its own message, in file order.
 pub fn read_npy(mut r: impl Read, len: u64) -> std::result::Result<Array, String> {
     let mut magic = [0u8; 8];
     r.read_exact(&mut magic)

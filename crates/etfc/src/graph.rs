@@ -22,6 +22,10 @@
 //! `N ≤` [`DENSE_MAX`]; otherwise the sparse Lanczos iteration of
 //! [`Graph::lambda2_lambda_n_lanczos`] (see `graph/lanczos.rs` for the method),
 //! falling back to the dense solver if Lanczos fails and `N ≤` [`DENSE_LIMIT`].
+//!
+//! Size: over 800 lines (about 1150 without the unit tests): `Graph` is one type with
+//! its constructors, the CSR storage and the eigenvalue dispatch; the methods
+//! (Lanczos, the random draws) are in `graph/`.
 
 mod lanczos;
 mod random;
@@ -472,6 +476,10 @@ impl Graph {
     /// complement (always connected then). Requires `n ≥ 2`, `1 ≤ d < n`, `n·d` even,
     /// and `d ≥ 2` unless `n = 2`. Any seed, zero included; the same seed gives the
     /// same edge list on every platform.
+    ///
+    /// Size: about 90 lines: the special cases (n = 2, d = 2, the complement
+    /// route) and the pairing-and-switch draw in one place, so that the order of
+    /// the random numbers, and so every edge list, stays what it is.
     pub fn random_regular(n: usize, d: usize, seed: u64) -> Result<Self> {
         let err = |m: String| Err(graph_err(format!("random_regular(n = {n}, d = {d}): {m}")));
         if n < 2 {
@@ -696,6 +704,9 @@ impl Graph {
 
     /// Validates the edges and builds the CSR adjacency (rows sorted by neighbour),
     /// without the connectivity check. Reports the first bad edge in list order.
+    ///
+    /// Size: about 90 lines: the first invalid edge, the CSR counts, the rows'
+    /// fill and sort, the first repeated edge; the passes share the row offsets.
     fn build_unchecked(n: usize, edges: &[(usize, usize, f64)], kind: GraphKind) -> Result<Self> {
         if n < 2 {
             return Err(Error::Graph(format!(

@@ -289,6 +289,10 @@ fn near_axis(h: &DMatrix<C64>) -> Option<Vec<f64>> {
 /// width at most `tol` where rounding allows (module documentation). `grid`
 /// frequencies on `[0, π]` seed the lower bound. If `A` is not Schur the norm is
 /// not finite: `upper = ∞`.
+///
+/// Size: about 130 lines: the lower bound (grid, pole angles), the balancing and
+/// Cayley transform, then the bisection on the Hamiltonian test, in the order of
+/// the module documentation; each stage feeds the next one's bracket.
 pub fn hinf_norm(
     a: &DMatrix<f64>,
     b: &DMatrix<f64>,

@@ -9,7 +9,7 @@
 //!   variable `ETFC_MAX_INPUT_MB` raises it.
 //! - **memory**: the graph's adjacency (edges × bytes per edge) and the
 //!   synthesis (the LMI's Newton system and the conic fallback's dense cone
-//!   blocks) must fit in [`memory_budget`]: half the memory the machine reports
+//!   blocks, estimated by [`crate::ops::synthesis_estimate`]) must fit in [`memory_budget`]: half the memory the machine reports
 //!   available, at most [`DEFAULT_MEMORY_BUDGET`]; `ETFC_MAX_MEMORY_MB` sets it.
 
 use crate::error::{Error, Result};
@@ -148,84 +148,9 @@ pub(crate) fn synthesis_bytes(n_vars: usize, n_lmis: usize, lmi_dim: usize) -> f
     8.0 * (m * m + 3.0 * n_lmis as f64 * svec * svec)
 }
 
-/// The synthesis LMI's size for `model` and `design`, from the dimensions
-/// alone (nothing is built): `(variables, LMIs, LMI size, estimated bytes)`.
-/// The LMIs are counted at two Laplacian eigenvalues (λ2 and λN) per vertex.
-pub fn synthesis_estimate(
-    model: &crate::model::LpvModel,
-    design: &crate::synthesis::Design,
-) -> (usize, usize, usize, f64) {
-    let (nx, nu, nw, ny, s) = (
-        model.nx(),
-        model.nu(),
-        model.nw(),
-        model.ny(),
-        model.n_vertices(),
-    );
-    let npsi = nx + 2 * ny;
-    let nf = if design.include_disturbance {
-        ny + nw
-    } else {
-        ny
-    };
-    let lmi_dim = 2 * npsi + 3 * ny + nf;
-    let n1 = nx + ny;
-    let q = if design.stabilize_agreement {
-        n1 * (n1 + 1) / 2
-    } else {
-        0
-    };
-    let n_vars = npsi * (npsi + 1) / 2 + s * (n1 * n1 + ny * ny + nu * n1) + q + 1;
-    // One LMI per vertex (B_u constant) or per vertex pair (B_u varies), at λ2
-    // and λN (synthesis::lmi::LmiProblem::new).
-    let n_lmis = if crate::synthesis::lmi::same_input_matrix(model) {
-        2 * s
-    } else {
-        2 * s * s
-    };
-    (
-        n_vars,
-        n_lmis,
-        lmi_dim,
-        synthesis_bytes(n_vars, n_lmis, lmi_dim),
-    )
-}
-
-/// Refuses, before anything is built, a synthesis whose estimated memory
-/// exceeds [`memory_budget`] (an [`Error::Limit`] naming the sizes).
-pub fn check_synthesis(
-    model: &crate::model::LpvModel,
-    design: &crate::synthesis::Design,
-) -> Result<()> {
-    let (n_vars, n_lmis, lmi_dim, bytes) = synthesis_estimate(model, design);
-    check_memory(
-        &format!(
-            "[agent]: the synthesis LMI for nx = {}, nu = {}, ny = {}, nθ = {} ({n_lmis} LMIs \
-             of size {lmi_dim} in {n_vars} variables)",
-            model.nx(),
-            model.nu(),
-            model.ny(),
-            model.ntheta()
-        ),
-        bytes,
-        "reduce the state dimension nx (the LMI grows like nx² variables) or synthesize \
-         elsewhere and pass the gains with --gains",
-    )
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn estimate_matches_the_built_problem() {
-        let sc = crate::scenario::Scenario::paper();
-        let size = crate::synthesis::problem_size(&sc.model, &sc.graph, &sc.design).unwrap();
-        let (n_vars, n_lmis, lmi_dim, _) = synthesis_estimate(&sc.model, &sc.design);
-        assert_eq!(n_vars, size.n_vars);
-        assert_eq!(lmi_dim, size.lmi_dim);
-        assert!(n_lmis >= size.n_lmis);
-    }
 
     #[test]
     fn human_sizes() {

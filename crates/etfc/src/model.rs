@@ -162,6 +162,10 @@ fn check_shape(name: &str, m: &DMatrix<f64>, rows: usize, cols: usize) -> Result
 
 impl LpvModel {
     /// Builds a model from vertex matrices, validating every size and entry.
+    ///
+    /// Size: about 100 lines: one check per argument (ts, Θ, the vertex count,
+    /// each vertex's shapes and entries, C_θ, the heading rate), in argument
+    /// order, each with its own message.
     pub fn from_vertices(
         ts: f64,
         theta_min: Vec<f64>,

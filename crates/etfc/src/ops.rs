@@ -17,6 +17,7 @@ use crate::estimator::EstimatorKind;
 use crate::faults::Faults;
 use crate::gains::{to_rows, Gains};
 use crate::metrics::{Metrics, Observer, Recorder};
+use crate::model::LpvModel;
 use crate::scenario::Scenario;
 use crate::simulation::simulate;
 use crate::synthesis::check::CheckReport;
@@ -24,6 +25,71 @@ use crate::synthesis::{self, Certificate, Objective, SolverReport, StepReport, S
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::time::Instant;
+
+/// The synthesis LMI's size for `model` and `design`, from the dimensions
+/// alone (nothing is built): `(variables, LMIs, LMI size, estimated bytes)`.
+/// The LMIs are counted at two Laplacian eigenvalues (λ2 and λN) per vertex.
+pub fn synthesis_estimate(
+    model: &LpvModel,
+    design: &synthesis::Design,
+) -> (usize, usize, usize, f64) {
+    let (nx, nu, nw, ny, s) = (
+        model.nx(),
+        model.nu(),
+        model.nw(),
+        model.ny(),
+        model.n_vertices(),
+    );
+    let npsi = nx + 2 * ny;
+    let nf = if design.include_disturbance {
+        ny + nw
+    } else {
+        ny
+    };
+    let lmi_dim = 2 * npsi + 3 * ny + nf;
+    let n1 = nx + ny;
+    let q = if design.stabilize_agreement {
+        n1 * (n1 + 1) / 2
+    } else {
+        0
+    };
+    let n_vars = npsi * (npsi + 1) / 2 + s * (n1 * n1 + ny * ny + nu * n1) + q + 1;
+    // One LMI per vertex (B_u constant) or per vertex pair (B_u varies), at λ2
+    // and λN (synthesis::lmi::LmiProblem::new).
+    let n_lmis = if synthesis::lmi::same_input_matrix(model) {
+        2 * s
+    } else {
+        2 * s * s
+    };
+    (
+        n_vars,
+        n_lmis,
+        lmi_dim,
+        crate::limits::synthesis_bytes(n_vars, n_lmis, lmi_dim),
+    )
+}
+
+/// Refuses, before anything is built, a synthesis whose estimated memory
+/// exceeds [`crate::limits::memory_budget`] (an [`Error::Limit`] naming the sizes).
+pub fn check_synthesis(
+    model: &LpvModel,
+    design: &synthesis::Design,
+) -> Result<()> {
+    let (n_vars, n_lmis, lmi_dim, bytes) = synthesis_estimate(model, design);
+    crate::limits::check_memory(
+        &format!(
+            "[agent]: the synthesis LMI for nx = {}, nu = {}, ny = {}, nθ = {} ({n_lmis} LMIs \
+             of size {lmi_dim} in {n_vars} variables)",
+            model.nx(),
+            model.nu(),
+            model.ny(),
+            model.ntheta()
+        ),
+        bytes,
+        "reduce the state dimension nx (the LMI grows like nx² variables) or synthesize \
+         elsewhere and pass the gains with --gains",
+    )
+}
 
 /// One row of the paper's Table I (§VI).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -601,4 +667,19 @@ pub fn paper(observers: &mut dyn Observers) -> Result<Run> {
         observers,
         true,
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn estimate_matches_the_built_problem() {
+        let sc = crate::scenario::Scenario::paper();
+        let size = crate::synthesis::problem_size(&sc.model, &sc.graph, &sc.design).unwrap();
+        let (n_vars, n_lmis, lmi_dim, _) = synthesis_estimate(&sc.model, &sc.design);
+        assert_eq!(n_vars, size.n_vars);
+        assert_eq!(lmi_dim, size.lmi_dim);
+        assert!(n_lmis >= size.n_lmis);
+    }
 }

@@ -35,7 +35,7 @@ fn cmd_check(scenario: Option<&Path>, json: bool) -> Result<(), Failure> {
         );
         if json {
             let (n_vars, n_lmis, lmi_dim, bytes) =
-                etfc::limits::synthesis_estimate(&sc.model, &sc.design);
+                etfc::ops::synthesis_estimate(&sc.model, &sc.design);
             let v = json!({
                 "name": sc.name, "agents": sc.graph.n(), "lambda2": l2, "lambda_n": ln,
                 "synthesis_refused": f.message, "lmis": n_lmis, "lmi_dim": lmi_dim,

@@ -490,7 +490,7 @@ pub(crate) fn load(path: Option<&Path>) -> Result<Scenario, Failure> {
 /// Refuses up front what the synthesis cannot do: a model whose LMI would not
 /// fit in memory, a connected graph whose λ2 is numerically 0.
 pub(crate) fn synthesis_preflight(sc: &Scenario) -> Result<(), Failure> {
-    etfc::limits::check_synthesis(&sc.model, &sc.design)?;
+    etfc::ops::check_synthesis(&sc.model, &sc.design)?;
     sc.graph
         .lambda2_lambda_n_for_synthesis(sc.design.sigma)
         .map_err(|e| match e {

@@ -143,24 +143,15 @@ pub(crate) fn cmd_simulate(
         None => None,
     };
     let (gains, synthesis) = gains_of(&sc, gains_file, allow_uncovered, json)?;
-    let paper_text = etfc::scenario::PAPER_TOML.to_string();
-    let mut recording = match (&mcap, &server) {
-        (None, None) => None,
-        (file, live_server) => {
-            let text = file.as_ref().map_or(&paper_text, |(_, t)| t);
-            let file = file.as_ref().map(|(p, _)| (p.as_path(), force));
-            let mut r = open_recording(
-                file,
-                live_server.as_ref(),
-                text,
-                &sc,
-                &gains,
-                synthesis.as_ref(),
-            )?;
-            r.declare(&estimators).map_err(failed)?;
-            Some(r)
-        }
-    };
+    let mut recording = start_recording(
+        mcap.as_ref().map(|(p, t)| (p.as_path(), t.as_str())),
+        server.as_ref(),
+        force,
+        &sc,
+        &gains,
+        synthesis.as_ref(),
+        &estimators,
+    )?;
     if let (Some(s), Some(o)) = (&server, &live) {
         crate::live::wait_for_viewer(s, o);
     }
@@ -663,6 +654,27 @@ fn print_summary(
     println!("total {:.1} ms", started.elapsed().as_secs_f64() * 1e3);
 }
 
+/// The recording of the runs when there is an `--mcap` file (with the
+/// scenario's text) and/or a live view, opened and told the estimators.
+fn start_recording<'a>(
+    mcap: Option<(&'a Path, &'a str)>,
+    live: Option<&'a crate::live::Server>,
+    force: bool,
+    sc: &'a Scenario,
+    gains: &Gains,
+    synthesis: Option<&Synthesis>,
+    estimators: &[EstimatorKind],
+) -> Result<Option<crate::mcap::Recording<'a>>, Failure> {
+    if mcap.is_none() && live.is_none() {
+        return Ok(None);
+    }
+    let text = mcap.map_or(etfc::scenario::PAPER_TOML, |(_, t)| t);
+    let file = mcap.map(|(p, _)| (p, force));
+    let mut r = open_recording(file, live, text, sc, gains, synthesis)?;
+    r.declare(estimators).map_err(failed)?;
+    Ok(Some(r))
+}
+
 /// Opens the `--mcap` recording and/or the live view's (exit 2 when the file
 /// cannot be created).
 fn open_recording<'a>(
@@ -739,7 +751,7 @@ fn gains_cover_scenario(
             g.sigma, sc.design.sigma
         ));
     }
-    if etfc::limits::check_synthesis(&sc.model, &sc.design).is_ok() {
+    if etfc::ops::check_synthesis(&sc.model, &sc.design).is_ok() {
         let report = synthesis::recheck(&sc.model, &sc.graph, &sc.design, g, cert)
             .map_err(|e| input(format!("{}: {e}", p.display())))?;
         uncovered.extend(report.failures.iter().cloned());

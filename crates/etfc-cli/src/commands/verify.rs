@@ -63,7 +63,7 @@ fn cmd_verify(
         ..Default::default()
     };
     // The gains-only certificate solves an LMI of the synthesis's size.
-    etfc::limits::check_synthesis(&sc.model, &sc.design)?;
+    etfc::ops::check_synthesis(&sc.model, &sc.design)?;
     let spinner = output::spinner("verify");
     let report = etfc::verify::verify(
         &sc.model,

@@ -447,6 +447,11 @@ fn ritz(alpha: &[f64], beta: &[f64], top: bool, hint: Option<&Ritz>) -> Ritz {
 /// λ2 and λN of `op` (a connected graph's Laplacian) to a residual `≤ tol·λN`,
 /// With `verify`,
 /// the Ritz vectors are formed in a second pass and the true residuals checked.
+///
+/// Size: about 150 lines: one Lanczos run with its two passes (the recurrence
+/// until both ends meet their targets, then the Ritz vectors' true residuals) and
+/// the restart when a residual fails; the passes share the recurrence, the
+/// targets and the bisection hints, which are the loop's state.
 pub(super) fn extremes(
     op: &Laplacian,
     tol: f64,

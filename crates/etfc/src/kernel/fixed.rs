@@ -582,6 +582,9 @@ mod tests {
 
     /// Runs measure, predict (OLE, CLE with both headings) and plant with the
     /// compiled evaluator `fast` and the generic `slow` on the same inputs.
+    ///
+    /// Size: about 110 lines (a test): one comparison per kernel, in the order a
+    /// step calls them, on the same random inputs.
     fn compare<'a>(fast: &mut Eval<'a>, slow: &mut Eval<'a>, rng: &mut Rng, cases: usize) {
         let model = fast.model;
         let mut sc = Scratch::new(model);

@@ -168,6 +168,10 @@ impl<'a> Assembler<'a> {
     }
 
     /// Adds step `k` (records of agents 1..N in order) and shows it to `observer`.
+    ///
+    /// Size: about 80 lines: the step's disturbance energy, the records
+    /// concatenated into the network's arrays, the formation error and the
+    /// observer's view, each read by the next.
     pub fn step(&mut self, k: usize, recs: &[StepRecord], observer: &mut dyn Observer) {
         let (n, ny, nw) = (self.n, self.ny, self.nw);
         let t = k as f64 * self.ts;

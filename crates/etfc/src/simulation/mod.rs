@@ -272,6 +272,10 @@ impl<'c> Inputs<'c> {
 /// widths and the vertex count when known at compile time (0: read them from
 /// the model). The state and its passes are [`net::Net`]'s; this loop orders
 /// them, sums the metrics and shows each step to the observer.
+///
+/// Size: about 115 lines: the step loop in the order of docs/method.md §5; each
+/// pass is a [`net::Net`] method, what stays here is the sums of the metrics
+/// and the observer's view of the step, which read the arrays of several passes.
 fn run<const NY: usize, const NX: usize, const NU: usize, const NS: usize>(
     model: &LpvModel,
     graph: &Graph,
