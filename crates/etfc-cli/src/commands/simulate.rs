@@ -1,5 +1,10 @@
 //! `etfc simulate` (and the simulation half of `paper` and `launch`): gains,
 //! every estimator's run, the table, and the files of `--out` and `--mcap`.
+//!
+//! Size: over 800 lines: the command's checks (outputs, gains from a file),
+//! the run plan ([`Plan`]: one estimator's observers and run, the files), the
+//! report and the printed text; the figures and recordings themselves are in
+//! `plots`, `mcap` and `live`.
 
 use super::{
     create_failure, failed, input, load, parse_estimators, read_gains, scenario_text, synth,
@@ -116,6 +121,11 @@ impl SimulateArgs {
 /// `etfc simulate` / `etfc paper`: checks, gains, recording, one run per
 /// estimator ([`Plan::run`]), files ([`Plan::write_files`]), report
 /// ([`write_report`]).
+///
+/// Size: about 95 lines: the order of the steps is part of the command's
+/// behaviour (the live view listens before the synthesis, the recording opens
+/// before the header is printed, the files follow the runs), so they are listed
+/// here one call each; what each does is in the functions below.
 pub(crate) fn cmd_simulate(
     sc: Scenario,
     gains_file: Option<&Path>,
