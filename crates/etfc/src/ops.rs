@@ -71,10 +71,7 @@ pub fn synthesis_estimate(
 
 /// Refuses, before anything is built, a synthesis whose estimated memory
 /// exceeds [`crate::limits::memory_budget`] (an [`Error::Limit`] naming the sizes).
-pub fn check_synthesis(
-    model: &LpvModel,
-    design: &synthesis::Design,
-) -> Result<()> {
+pub fn check_synthesis(model: &LpvModel, design: &synthesis::Design) -> Result<()> {
     let (n_vars, n_lmis, lmi_dim, bytes) = synthesis_estimate(model, design);
     crate::limits::check_memory(
         &format!(

@@ -180,10 +180,7 @@ pub(crate) fn cmd_simulate(
         gif,
         // The agents drawn in figures: all of them, or a few spread over the formation.
         drawn: crate::select::spread_agents(&sc.sim.references, output::PLOT_AGENTS),
-        gif_agents: crate::select::spread_agents(
-            &sc.sim.references,
-            crate::animation::GIF_AGENTS,
-        ),
+        gif_agents: crate::select::spread_agents(&sc.sim.references, crate::animation::GIF_AGENTS),
         runner,
         #[cfg(feature = "net")]
         gains_path: &gains_path,
@@ -216,7 +213,14 @@ pub(crate) fn cmd_simulate(
     if json {
         println!("{report_text}");
     } else {
-        print_summary(&sc, &runs.network, &runs.results, paper, &runs.written, started);
+        print_summary(
+            &sc,
+            &runs.network,
+            &runs.results,
+            paper,
+            &runs.written,
+            started,
+        );
     }
     Ok(())
 }
@@ -452,8 +456,7 @@ impl RunObservers {
         with_samples: bool,
         mcap: Option<&'a mut dyn etfc::metrics::Observer>,
     ) -> Tee<'a> {
-        let mut obs: Vec<&mut dyn etfc::metrics::Observer> =
-            vec![&mut self.prog, &mut self.watch];
+        let mut obs: Vec<&mut dyn etfc::metrics::Observer> = vec![&mut self.prog, &mut self.watch];
         if with_samples {
             obs.push(&mut self.rec);
         }
