@@ -86,7 +86,7 @@
 use nalgebra::{Complex, DMatrix};
 
 /// Safety factor of the eigenvalue margin (module documentation).
-pub const MARGIN_FACTOR: f64 = 10.0;
+pub(crate) const MARGIN_FACTOR: f64 = 10.0;
 
 /// The largest relative width tried before giving up (then `upper = ∞`).
 pub const MAX_WIDTH: f64 = 1.0;
@@ -289,6 +289,10 @@ fn near_axis(h: &DMatrix<C64>) -> Option<Vec<f64>> {
 /// width at most `tol` where rounding allows (module documentation). `grid`
 /// frequencies on `[0, π]` seed the lower bound. If `A` is not Schur the norm is
 /// not finite: `upper = ∞`.
+///
+/// Size: about 130 lines: the lower bound (grid, pole angles), the balancing and
+/// Cayley transform, then the bisection on the Hamiltonian test, in the order of
+/// the module documentation; each stage feeds the next one's bracket.
 pub fn hinf_norm(
     a: &DMatrix<f64>,
     b: &DMatrix<f64>,

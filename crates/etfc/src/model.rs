@@ -39,12 +39,23 @@ pub struct VertexMatrices {
 /// How the controller evaluates `F(θ) = Σ α_l(θ) F^l` when `θ` leaves `Θ` (docs/method.md §1).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
+#[non_exhaustive]
 pub enum Scheduling {
     /// Clamp `θ` to `Θ` first (default; the gains stay inside their convex hull).
     #[default]
     Clamp,
     /// Use the multilinear formula with unclipped coordinates (as the published code).
     Extrapolate,
+}
+
+impl Scheduling {
+    /// The name a scenario file uses (`[simulation].controller`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Scheduling::Clamp => "clamp",
+            Scheduling::Extrapolate => "extrapolate",
+        }
+    }
 }
 
 /// Parameters of the paper's dynamic unicycle with handle point (paper §V, docs/method.md §2).
@@ -151,6 +162,10 @@ fn check_shape(name: &str, m: &DMatrix<f64>, rows: usize, cols: usize) -> Result
 
 impl LpvModel {
     /// Builds a model from vertex matrices, validating every size and entry.
+    ///
+    /// Size: about 100 lines: one check per argument (ts, Θ, the vertex count,
+    /// each vertex's shapes and entries, C_θ, the heading rate), in argument
+    /// order, each with its own message.
     pub fn from_vertices(
         ts: f64,
         theta_min: Vec<f64>,
@@ -507,7 +522,7 @@ impl LpvModel {
     }
 
     /// `θ = C_θ x` (docs/method.md §1), written into `theta`.
-    pub fn scheduling_into(&self, x: &[f64], theta: &mut [f64]) {
+    pub(crate) fn scheduling_into(&self, x: &[f64], theta: &mut [f64]) {
         let c = &self.c_theta;
         for (j, th) in theta.iter_mut().enumerate() {
             let mut s = 0.0;
@@ -571,23 +586,6 @@ impl LpvModel {
         }
         m
     }
-}
-
-/// `R(φ)·v` on consecutive pairs, in place: `[[c, s], [−s, c]]` (docs/method.md §1).
-#[inline]
-pub fn rotate_into_frame(phi: f64, v: &mut [f64]) {
-    let (s, c) = phi.sin_cos();
-    for pair in v.chunks_exact_mut(2) {
-        let (a, b) = (pair[0], pair[1]);
-        pair[0] = c * a + s * b;
-        pair[1] = -s * a + c * b;
-    }
-}
-
-/// `R(φ)ᵀ·v` on consecutive pairs, in place (frame → world).
-#[inline]
-pub fn rotate_to_world(phi: f64, v: &mut [f64]) {
-    rotate_into_frame(-phi, v);
 }
 
 #[cfg(test)]
@@ -678,16 +676,5 @@ mod tests {
         .unwrap_err()
         .to_string();
         assert!(e.contains("empty"), "{e}");
-    }
-
-    #[test]
-    fn rotation_round_trip() {
-        let mut v = [1.0, 2.0];
-        rotate_into_frame(0.7, &mut v);
-        rotate_to_world(0.7, &mut v);
-        assert!((v[0] - 1.0).abs() < 1e-15 && (v[1] - 2.0).abs() < 1e-15);
-        let mut w = [1.0, 0.0];
-        rotate_into_frame(std::f64::consts::FRAC_PI_2, &mut w);
-        assert!((w[0]).abs() < 1e-15 && (w[1] + 1.0).abs() < 1e-15);
     }
 }

@@ -109,6 +109,7 @@ impl Default for VerifyOptions {
 /// For which Laplacian eigenvalues an item's claim holds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "kebab-case")]
+#[non_exhaustive]
 pub enum Scope {
     /// Proven for every `λ` in the interval `[λ2, λN]` (an LMI in Schur form,
     /// affine in `λ`, checked at both ends), hence for every graph whose nonzero
