@@ -250,6 +250,12 @@ pub fn solve_tol(
     let mut builder = DefaultSettingsBuilder::default();
     builder
         .verbose(false)
+        // The KKT factorization dominates: faer's supernodal LDLᵀ where the
+        // KKT matrix fills in (Clarabel's "auto" choice by the fill of an AMD
+        // ordering), QDLDL otherwise; one thread, so the answer does not depend
+        // on the thread count.
+        .direct_solve_method("auto".to_string())
+        .max_threads(1)
         .max_iter(max_iter)
         .time_limit(seconds.max(0.0));
     if let Some(t) = tol {
