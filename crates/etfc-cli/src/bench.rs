@@ -1,6 +1,7 @@
 //! `etfc bench`: wall-clock timings of the kernels on this machine.
 //!
-//! Synthesis of the paper scenario (median of 7), the whole `paper` pipeline
+//! Synthesis of the paper scenario (median of 7; min-gamma and feasibility,
+//! which go through Clarabel, median of 5 each), the whole `paper` pipeline
 //! without figures (median of 5), and one 1001-step simulation per estimator at
 //! N = 3, 100, 1,000, 10,000 on a sparse family (random 6-regular, normalized;
 //! the ring for N = 3) and on the complete graph with weights 3/N (λ = 3: the
@@ -15,7 +16,7 @@ use etfc::estimator::EstimatorKind;
 use etfc::graph::Graph;
 use etfc::scenario::Scenario;
 use etfc::simulation::{simulate, SimConfig};
-use etfc::synthesis::synthesize;
+use etfc::synthesis::{synthesize, Design, Objective};
 use serde_json::json;
 use std::time::Instant;
 
@@ -253,6 +254,25 @@ pub fn run(opts: &Options) -> Result<(), Failure> {
         synth_t.push(s.solve_seconds);
         clarabel_t.push(s.solver.seconds);
     }
+    // The other objectives of the paper scenario: min-gamma and feasibility
+    // go through Clarabel (its KKT factorization is their cost).
+    let mut objective_t = serde_json::Map::new();
+    for obj in [Objective::MinGamma, Objective::Feasibility] {
+        let d = Design {
+            objective: obj,
+            ..sc.design.clone()
+        };
+        let mut t = Vec::new();
+        for _ in 0..5 {
+            let t0 = Instant::now();
+            synthesize(&sc.model, &sc.graph, &d).map_err(fail)?;
+            t.push(t0.elapsed().as_secs_f64());
+        }
+        objective_t.insert(
+            format!("synthesis_{}_seconds", obj.name().replace('-', "_")),
+            json!(median(t)),
+        );
+    }
     let gains = synthesize(&sc.model, &sc.graph, &sc.design)
         .map_err(fail)?
         .gains;
@@ -314,6 +334,8 @@ pub fn run(opts: &Options) -> Result<(), Failure> {
     let mut out = json!({
         "synthesis_seconds": median(synth_t),
         "synthesis_clarabel_seconds": median(clarabel_t),
+        "synthesis_min_gamma_seconds": objective_t["synthesis_min_gamma_seconds"],
+        "synthesis_feasibility_seconds": objective_t["synthesis_feasibility_seconds"],
         "paper_seconds": median(paper_t),
         "threads": rayon::current_num_threads(),
         "simulate": rows,
@@ -361,6 +383,8 @@ fn compare(old: &serde_json::Value, new: &serde_json::Value) -> serde_json::Valu
     }
     json!({
         "synthesis_speedup": ratio("synthesis_seconds"),
+        "synthesis_min_gamma_speedup": ratio("synthesis_min_gamma_seconds"),
+        "synthesis_feasibility_speedup": ratio("synthesis_feasibility_seconds"),
         "paper_speedup": ratio("paper_seconds"),
         "simulate": rows,
     })
@@ -372,6 +396,11 @@ fn print_table(out: &serde_json::Value) {
         "synthesis (paper, centered): {:.1} ms (Clarabel {:.1} ms), median of 7",
         f(&out["synthesis_seconds"]) * 1e3,
         f(&out["synthesis_clarabel_seconds"]) * 1e3
+    );
+    println!(
+        "synthesis (paper, min-gamma): {:.1} ms; (paper, feasibility): {:.1} ms, medians of 5",
+        f(&out["synthesis_min_gamma_seconds"]) * 1e3,
+        f(&out["synthesis_feasibility_seconds"]) * 1e3
     );
     println!(
         "paper pipeline without figures: {:.1} ms, median of 5",
@@ -430,8 +459,11 @@ fn print_table(out: &serde_json::Value) {
     let c = &out["compare"];
     if c.is_object() {
         println!(
-            "\nagainst the saved run (old seconds / new seconds): synthesis {:.2}×, paper {:.2}×",
+            "\nagainst the saved run (old seconds / new seconds): synthesis {:.2}× (min-gamma \
+             {:.2}×, feasibility {:.2}×), paper {:.2}×",
             f(&c["synthesis_speedup"]),
+            f(&c["synthesis_min_gamma_speedup"]),
+            f(&c["synthesis_feasibility_speedup"]),
             f(&c["paper_speedup"])
         );
         println!(
