@@ -142,6 +142,8 @@ pub enum BarrierError {
     Singular,
     /// The Newton-iteration limit was reached (the limit and where).
     IterationLimit(String),
+    /// The deadline passed (how long it ran and where it was).
+    TimeLimit(String),
 }
 
 impl std::fmt::Display for BarrierError {
@@ -155,6 +157,9 @@ impl std::fmt::Display for BarrierError {
             BarrierError::Singular => write!(f, "the Newton system is singular"),
             BarrierError::IterationLimit(m) => {
                 write!(f, "the barrier method reached its iteration limit: {m}")
+            }
+            BarrierError::TimeLimit(m) => {
+                write!(f, "the barrier method reached its time limit: {m}")
             }
         }
     }
@@ -187,7 +192,27 @@ pub fn minimize_capped(
     tol: f64,
     max_newton: usize,
 ) -> Result<BarrierOutcome, BarrierError> {
+    minimize_until(blocks, n_vars, obj, start, tol, max_newton, None)
+}
+
+/// [`minimize_capped`] that also stops when `deadline` has passed (checked
+/// before every Newton iteration, so a run that finishes in time is the same
+/// to the bit as without it): [`BarrierError::TimeLimit`].
+pub fn minimize_until(
+    blocks: &[AffineLmi],
+    n_vars: usize,
+    obj: usize,
+    start: Option<&[f64]>,
+    tol: f64,
+    max_newton: usize,
+    deadline: Option<Instant>,
+) -> Result<BarrierOutcome, BarrierError> {
     let started = Instant::now();
+    let limits = Limits {
+        max_newton,
+        deadline,
+        started,
+    };
     if obj >= n_vars {
         return Err(invalid(format!(
             "objective index {obj} ≥ n_vars = {n_vars}"
@@ -218,10 +243,10 @@ pub fn minimize_capped(
     let (v1, phase1) = if center::strictly_feasible(blocks, &v0).is_ok() {
         (v0, 0)
     } else {
-        let v = phase_one(blocks, n_vars, obj, &v0, tol, max_newton, &mut iterations)?;
+        let v = phase_one(blocks, n_vars, obj, &v0, tol, &limits, &mut iterations)?;
         (v, iterations)
     };
-    match follow(&prep, obj, v1, tol, None, max_newton, &mut iterations)? {
+    match follow(&prep, obj, v1, tol, None, &limits, &mut iterations)? {
         PathEnd::Converged { v, gap, dual } => Ok(BarrierOutcome {
             objective: v[obj],
             x: v,
@@ -256,6 +281,24 @@ pub fn feasible_point_capped(
     tol: f64,
     max_newton: usize,
 ) -> Result<(Vec<f64>, usize), BarrierError> {
+    feasible_point_until(blocks, n_vars, obj, tol, max_newton, None)
+}
+
+/// [`feasible_point_capped`] that also stops when `deadline` has passed
+/// ([`BarrierError::TimeLimit`]; see [`minimize_until`]).
+pub fn feasible_point_until(
+    blocks: &[AffineLmi],
+    n_vars: usize,
+    obj: usize,
+    tol: f64,
+    max_newton: usize,
+    deadline: Option<Instant>,
+) -> Result<(Vec<f64>, usize), BarrierError> {
+    let limits = Limits {
+        max_newton,
+        deadline,
+        started: Instant::now(),
+    };
     if obj >= n_vars || blocks.is_empty() || !(tol.is_finite() && tol > 0.0) {
         return Err(invalid(format!(
             "phase I with obj = {obj}, n_vars = {n_vars}, {} blocks, tol = {tol}",
@@ -268,7 +311,7 @@ pub fn feasible_point_capped(
         return Ok((v0, 0));
     }
     let mut iterations = 0;
-    let v = phase_one(blocks, n_vars, obj, &v0, tol, max_newton, &mut iterations)?;
+    let v = phase_one(blocks, n_vars, obj, &v0, tol, &limits, &mut iterations)?;
     Ok((v, iterations))
 }
 
@@ -292,6 +335,19 @@ pub fn feasible_point_in_box(
     max_newton: usize,
     bound: f64,
 ) -> Result<(Vec<f64>, usize), BarrierError> {
+    feasible_point_in_box_until(blocks, n_vars, obj, tol, max_newton, bound, None)
+}
+
+/// [`feasible_point_in_box`] that also stops when `deadline` has passed.
+pub fn feasible_point_in_box_until(
+    blocks: &[AffineLmi],
+    n_vars: usize,
+    obj: usize,
+    tol: f64,
+    max_newton: usize,
+    bound: f64,
+    deadline: Option<Instant>,
+) -> Result<(Vec<f64>, usize), BarrierError> {
     if !(bound.is_finite() && bound > 0.0) {
         return Err(invalid(format!("box bound {bound}")));
     }
@@ -304,11 +360,18 @@ pub fn feasible_point_in_box(
             });
         }
     }
-    match feasible_point_capped(&boxed, n_vars, obj, tol, max_newton) {
+    match feasible_point_until(&boxed, n_vars, obj, tol, max_newton, deadline) {
         Ok((v, it)) if center::strictly_feasible(blocks, &v).is_ok() => Ok((v, it)),
         Ok(_) | Err(BarrierError::Infeasible) => Err(BarrierError::NoStrictlyFeasiblePoint),
         Err(e) => Err(e),
     }
+}
+
+/// The iteration and time limits of one call.
+struct Limits {
+    max_newton: usize,
+    deadline: Option<Instant>,
+    started: Instant,
 }
 
 fn invalid(m: String) -> BarrierError {
@@ -382,7 +445,7 @@ fn phase_one(
     obj: usize,
     v0: &[f64],
     tol: f64,
-    max_newton: usize,
+    limits: &Limits,
     iterations: &mut usize,
 ) -> Result<Vec<f64>, BarrierError> {
     let lmin = min_eigenvalue(blocks, v0)
@@ -418,7 +481,7 @@ fn phase_one(
             obj,
             u,
         };
-        match follow(&prep, n, w, tol, Some(&ph), max_newton, iterations)? {
+        match follow(&prep, n, w, tol, Some(&ph), limits, iterations)? {
             PathEnd::Reached { v } => return Ok(v),
             PathEnd::Converged { .. } => return Err(BarrierError::NoStrictlyFeasiblePoint),
             PathEnd::ProvedPositive {
@@ -545,7 +608,7 @@ fn follow(
     mut v: Vec<f64>,
     tol: f64,
     phase1: Option<&PhaseOne<'_>>,
-    max_newton: usize,
+    limits: &Limits,
     iterations: &mut usize,
 ) -> Result<PathEnd, BarrierError> {
     let n = prep.n;
@@ -644,9 +707,18 @@ fn follow(
                 }
             }
         }
-        if *iterations >= max_newton {
+        if *iterations >= limits.max_newton {
             return Err(BarrierError::IterationLimit(format!(
-                "{max_newton} Newton iterations (τ = {tau:.3e}, λ = {lam:.3e})"
+                "{} Newton iterations (τ = {tau:.3e}, λ = {lam:.3e})",
+                limits.max_newton
+            )));
+        }
+        if limits.deadline.is_some_and(|d| Instant::now() >= d) {
+            return Err(BarrierError::TimeLimit(format!(
+                "after {:.2} s and {} Newton iterations{} (τ = {tau:.3e}, λ = {lam:.3e})",
+                limits.started.elapsed().as_secs_f64(),
+                *iterations,
+                if phase1.is_some() { " in phase I" } else { "" }
             )));
         }
         if in_centring >= MAX_CENTRING {
@@ -750,6 +822,45 @@ fn follow(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `min v1` over `[[v0, v1], [v1, 1]] ≻ 0`, `1 − v0 > 0` (optimum `v1 = −1`,
+    /// at `v0 = 1`): a deadline that has passed stops the first Newton
+    /// iteration with `TimeLimit`; without a deadline, and with one far away,
+    /// the answer is the same to the bit.
+    #[test]
+    fn deadline_stops_the_path_and_changes_nothing_before_it() {
+        let blocks = vec![
+            AffineLmi {
+                constant: DMatrix::from_row_slice(2, 2, &[0.0, 0.0, 0.0, 1.0]),
+                terms: vec![(0, vec![(0, 0, 1.0)]), (1, vec![(1, 0, 1.0)])],
+            },
+            AffineLmi {
+                constant: DMatrix::from_element(1, 1, 1.0),
+                terms: vec![(0, vec![(0, 0, -1.0)])],
+            },
+        ];
+        let start = [0.5, 0.0];
+        let plain = minimize(&blocks, 2, 1, Some(&start), 1e-9).unwrap();
+        assert!((plain.objective + 1.0).abs() < 1e-6, "{}", plain.objective);
+        let far = Instant::now() + std::time::Duration::from_secs(3600);
+        let late =
+            minimize_until(&blocks, 2, 1, Some(&start), 1e-9, MAX_NEWTON, Some(far)).unwrap();
+        assert_eq!(plain.x, late.x);
+        assert_eq!(plain.iterations, late.iterations);
+        let r = minimize_until(
+            &blocks,
+            2,
+            1,
+            Some(&start),
+            1e-9,
+            MAX_NEWTON,
+            Some(Instant::now()),
+        );
+        assert!(matches!(r, Err(BarrierError::TimeLimit(_))), "{r:?}");
+        let r = feasible_point_until(&blocks, 2, 1, 1e-9, MAX_NEWTON, Some(Instant::now()));
+        // v = 0 is not strictly feasible (v0 > 0 needed): phase I runs and stops.
+        assert!(matches!(r, Err(BarrierError::TimeLimit(_))), "{r:?}");
+    }
 
     /// `v0 − 1 ≻ 0` with a second variable that appears in no block (a
     /// direction the blocks leave unbounded): the boxed phase I finds a point

@@ -59,6 +59,13 @@ pub enum NewtonError {
         /// Decrement at the last iterate.
         decrement: f64,
     },
+    /// The deadline passed before convergence.
+    TimeLimit {
+        /// Newton iterations done.
+        iterations: usize,
+        /// Decrement at the last iterate.
+        decrement: f64,
+    },
 }
 
 /// Whether every block is positive definite at `v` (first failing block otherwise).
@@ -826,6 +833,19 @@ pub fn analytic_center(
     tol: f64,
     max_iter: usize,
 ) -> Result<NewtonOutcome, NewtonError> {
+    analytic_center_until(blocks, start, tol, max_iter, None)
+}
+
+/// [`analytic_center`] that also stops when `deadline` has passed (checked
+/// before every Newton step, so a run that finishes in time is the same to the
+/// bit as without it): [`NewtonError::TimeLimit`].
+pub fn analytic_center_until(
+    blocks: &[AffineLmi],
+    start: &[f64],
+    tol: f64,
+    max_iter: usize,
+    deadline: Option<std::time::Instant>,
+) -> Result<NewtonOutcome, NewtonError> {
     let n = start.len();
     let prep =
         Prepared::new(blocks, n).map_err(|(block, _)| NewtonError::InfeasibleStart { block })?;
@@ -860,6 +880,12 @@ pub fn analytic_center(
             });
         }
         last_dec = dec;
+        if deadline.is_some_and(|d| std::time::Instant::now() >= d) {
+            return Err(NewtonError::TimeLimit {
+                iterations: it,
+                decrement: dec,
+            });
+        }
         let mut alpha = if dec > 0.25 {
             let damped = 1.0 / (1.0 + dec);
             match prep.step_eigenvalues(&e, &dx) {
@@ -903,6 +929,35 @@ mod tests {
     use super::*;
 
     /// Centre of the interval 0 < x < 1 written as two 1×1 LMIs x > 0, 1 − x > 0: x = 1/2.
+    #[test]
+    fn deadline_stops_the_centre_and_changes_nothing_before_it() {
+        // The interval 0 < x < 1 as two 1×1 LMIs, from x = 0.01 (not centred).
+        let b1 = AffineLmi {
+            constant: DMatrix::from_element(1, 1, 0.0),
+            terms: vec![(0, vec![(0, 0, 1.0)])],
+        };
+        let b2 = AffineLmi {
+            constant: DMatrix::from_element(1, 1, 1.0),
+            terms: vec![(0, vec![(0, 0, -1.0)])],
+        };
+        let blocks = [b1, b2];
+        let plain = analytic_center(&blocks, &[0.01], 1e-12, 100).unwrap();
+        let far = std::time::Instant::now() + std::time::Duration::from_secs(3600);
+        let late = analytic_center_until(&blocks, &[0.01], 1e-12, 100, Some(far)).unwrap();
+        assert_eq!(plain.v, late.v);
+        let r = analytic_center_until(
+            &blocks,
+            &[0.01],
+            1e-12,
+            100,
+            Some(std::time::Instant::now()),
+        );
+        assert!(
+            matches!(r, Err(NewtonError::TimeLimit { iterations: 0, .. })),
+            "{r:?}"
+        );
+    }
+
     #[test]
     fn interval_centre() {
         let b1 = AffineLmi {

@@ -601,18 +601,30 @@ impl Run<'_> {
         Ok(())
     }
 
+    /// When the time budget runs out (None: no budget).
+    fn deadline(&self) -> Option<Instant> {
+        std::time::Duration::try_from_secs_f64(self.design.time_limit)
+            .ok()
+            .and_then(|d| self.started.checked_add(d))
+    }
+
     /// Newton iterations allowed per barrier call.
     fn newton_cap(&self) -> usize {
         self.design.max_iterations.unwrap_or(barrier::MAX_NEWTON)
     }
 
-    /// Records a barrier error that is an iteration limit.
+    /// Records a barrier error that is an iteration or time limit.
     fn note_barrier(&mut self, stage: Stage, e: &barrier::BarrierError) {
         if let (barrier::BarrierError::IterationLimit(_), Some(max)) =
             (e, self.design.max_iterations)
         {
             self.limit_hit
                 .get_or_insert((stage, Limit::Iterations { max }));
+        }
+        if let barrier::BarrierError::TimeLimit(_) = e {
+            let seconds = self.design.time_limit;
+            self.limit_hit
+                .get_or_insert((stage, Limit::Time { seconds }));
         }
     }
 
@@ -625,7 +637,15 @@ impl Run<'_> {
         ti: usize,
         start: Option<&[f64]>,
     ) -> Result<barrier::BarrierOutcome, barrier::BarrierError> {
-        let out = barrier::minimize_capped(blocks, n, ti, start, BARRIER_TOL, self.newton_cap());
+        let out = barrier::minimize_until(
+            blocks,
+            n,
+            ti,
+            start,
+            BARRIER_TOL,
+            self.newton_cap(),
+            self.deadline(),
+        );
         if let Err(e) = &out {
             self.note_barrier(stage, e);
         }
@@ -640,7 +660,14 @@ impl Run<'_> {
         n: usize,
         ti: usize,
     ) -> Result<(Vec<f64>, usize), barrier::BarrierError> {
-        let out = barrier::feasible_point_capped(blocks, n, ti, BARRIER_TOL, self.newton_cap());
+        let out = barrier::feasible_point_until(
+            blocks,
+            n,
+            ti,
+            BARRIER_TOL,
+            self.newton_cap(),
+            self.deadline(),
+        );
         // Unbounded directions (a singular Newton system, a stall): retry with
         // the variables boxed (a point only, never a proof); the default path
         // never gets here. Its answers are checked at the decay rate they were
@@ -649,13 +676,14 @@ impl Run<'_> {
             Err(barrier::BarrierError::Singular | barrier::BarrierError::Stalled(_))
                 if self.remaining() > 0.0 =>
             {
-                match barrier::feasible_point_in_box(
+                match barrier::feasible_point_in_box_until(
                     blocks,
                     n,
                     ti,
                     BARRIER_TOL,
                     self.newton_cap(),
                     barrier::BOX_BOUND,
+                    self.deadline(),
                 ) {
                     Ok(x) => Ok(x),
                     Err(_) => out,
@@ -999,14 +1027,21 @@ impl Run<'_> {
             }
         }
         let centre_cap = design.max_iterations.unwrap_or(200).min(200);
-        let nw = match center::analytic_center(&fixed, &start, 1e-9, centre_cap) {
+        let deadline = self.deadline();
+        let nw = match center::analytic_center_until(&fixed, &start, 1e-9, centre_cap, deadline) {
             Ok(nw) => nw,
             // Started next to the boundary the Hessian can be numerically
             // singular: restart from Clarabel's max-margin point at the same t.
             Err(first) => {
                 let mm = self.clarabel(Stage::Centre, &max_margin)?;
                 let retry = if mm.solved && mm.margin_value > 0.0 {
-                    center::analytic_center(&fixed, &reduce(&mm.x), 1e-9, centre_cap)
+                    center::analytic_center_until(
+                        &fixed,
+                        &reduce(&mm.x),
+                        1e-9,
+                        centre_cap,
+                        deadline,
+                    )
                 } else {
                     Err(first.clone())
                 };
