@@ -18,7 +18,8 @@
 //! campaign::random_agents_larger_campaign` runs the sequential variant (1000
 //! models, every one decided independently) that prints the median, 95th
 //! percentile and maximum time per model (`ETFC_CAMPAIGN_N`,
-//! `ETFC_CAMPAIGN_FIRST` select the seeds, `ETFC_CAMPAIGN_VERBOSE` prints each).
+//! `ETFC_CAMPAIGN_FIRST` select the seeds, `ETFC_CAMPAIGN_VERBOSE` prints each,
+//! `ETFC_CAMPAIGN_TIME_LIMIT` sets `Design::time_limit` in seconds).
 
 use etfc::graph::Graph;
 use etfc::model::{LpvModel, VertexMatrices};
@@ -494,7 +495,14 @@ fn summarize(outcomes: &[CaseOutcome], wall: f64) -> Totals {
 /// The sequential campaign (times per model are not disturbed by other
 /// models), with the independent decision for every model.
 fn campaign(n: u64) {
-    let d = Design::default();
+    // `ETFC_CAMPAIGN_TIME_LIMIT` (seconds) replaces the default time budget.
+    let d = Design {
+        time_limit: std::env::var("ETFC_CAMPAIGN_TIME_LIMIT")
+            .ok()
+            .and_then(|v| v.trim().parse::<f64>().ok())
+            .unwrap_or(etfc::synthesis::TIME_LIMIT_SECONDS),
+        ..Design::default()
+    };
     let opts = verify_options();
     let t0 = Instant::now();
     let outcomes: Vec<CaseOutcome> = seeds(n)
