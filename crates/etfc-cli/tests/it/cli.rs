@@ -781,6 +781,12 @@ fn bench_quick_json_has_the_documented_keys() {
     let j: Value = serde_json::from_str(&stdout(&o)).unwrap();
     assert!(j["synthesis_seconds"].as_f64().unwrap() > 0.0);
     assert!(j["paper_seconds"].as_f64().unwrap() >= j["synthesis_seconds"].as_f64().unwrap() * 0.5);
+    for k in [
+        "synthesis_min_gamma_seconds",
+        "synthesis_feasibility_seconds",
+    ] {
+        assert!(j[k].as_f64().is_some_and(|s| s > 0.0), "{k}: {}", j[k]);
+    }
     let sims = j["simulate"].as_array().unwrap();
     assert!(sims
         .iter()
