@@ -4,7 +4,7 @@
 //!
 //! It lives here, below both, so that `gains` does not depend on `synthesis`.
 //! What the matrices must satisfy, and [`Certificate::fits`] (their sizes for one
-//! problem), belong to the synthesis: [`crate::synthesis::lmi`].
+//! problem), belong to the synthesis: [`crate::synthesis::solver::lmi`].
 
 use nalgebra::DMatrix;
 

@@ -9,7 +9,7 @@
 //! constrain.
 //!
 //! When the problem has agreement LMIs (`stabilize_agreement`, beyond the paper;
-//! [`super::lmi`]), the agreement mode is required, not only reported: every
+//! [`super::solver::lmi`]), the agreement mode is required, not only reported: every
 //! agreement LMI's smallest Jacobi-scaled eigenvalue, from the returned `Q`, must
 //! exceed [`CERT_TOL`] ([`check_with_q`]), and `ρ(A^i + B_u^i F_x^j) < 1` for every
 //! vertex pair of the LMIs.

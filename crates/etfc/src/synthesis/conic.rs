@@ -104,7 +104,7 @@ pub struct ConicOutcome {
     pub margin_value: f64,
     /// Clarabel's dual variables, one per constraint row (equalities, linear
     /// rows, then each block's svec); with a primal infeasibility, the
-    /// certificate. Read by [`super::farkas`].
+    /// certificate. Read by [`super::solver::farkas`].
     pub z: Vec<f64>,
 }
 

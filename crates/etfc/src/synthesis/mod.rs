@@ -20,7 +20,7 @@
 //! 2. `γ_min(r)`: minimize `t` under the decay-rate LMIs (Clarabel);
 //! 3. back off: fix `t = ((1 + δ)·γ_min(r))²`;
 //! 4. the analytic centre of `{LMI_i ≻ 0, S ≻ 0}` at that `t`, by damped Newton
-//!    ([`center`]): unique, so the same gains from every solver and start.
+//!    ([`solver::center`]): unique, so the same gains from every solver and start.
 //!
 //! With `r = 0.997`, `δ = 0.3` this reproduces the paper's table (see README).
 //!
@@ -30,17 +30,46 @@
 //! centroid) is governed by `A(θ) + B_u(θ) F_x(θ)`, which it does not constrain
 //! (the check reports its spectral radius and warns when it is ≥ 1). With
 //! [`Design::stabilize_agreement`] every solve (barrier, Clarabel, analytic
-//! centre) also gets the agreement LMIs of [`lmi`] in the same `G1`, `K1` and one
+//! centre) also gets the agreement LMIs of [`solver::lmi`] in the same `G1`, `K1` and one
 //! new `Q`, and the check verifies them. Off by default and for the paper scenario.
 
 pub mod balance;
-pub mod barrier;
-pub mod center;
+pub(crate) mod barrier;
+pub(crate) mod center;
 pub mod check;
-pub mod conic;
+pub(crate) mod conic;
 pub mod failure;
-pub mod farkas;
-pub mod lmi;
+pub(crate) mod farkas;
+pub(crate) mod lmi;
+
+/// The solver internals (the barrier method, the analytic centre, the
+/// Clarabel formulation, the Farkas certificates, the LMI's blocks).
+///
+/// **Unstable, for tests and experts**: these modules change with the solver
+/// and follow no compatibility promise; [`synthesize`] and the items at the top
+/// of [`crate::synthesis`] are the interface.
+pub mod solver {
+    /// The barrier method (docs/synthesis.md).
+    pub mod barrier {
+        pub use super::super::barrier::*;
+    }
+    /// The analytic centre by damped Newton.
+    pub mod center {
+        pub use super::super::center::*;
+    }
+    /// The Clarabel formulation of the LMIs.
+    pub mod conic {
+        pub use super::super::conic::*;
+    }
+    /// Farkas certificates of infeasibility and their independent check.
+    pub mod farkas {
+        pub use super::super::farkas::*;
+    }
+    /// The LMI's affine blocks.
+    pub mod lmi {
+        pub use super::super::lmi::*;
+    }
+}
 
 pub use balance::Balancing;
 pub use check::{CheckReport, CERT_TOL};
@@ -117,7 +146,7 @@ pub struct Design {
     /// `f = [r; w]` (true) or `f = r` (false, as published).
     pub include_disturbance: bool,
     /// Also certify that the agreement mode `A(θ) + B_u(θ) F_x(θ)` is Schur, by
-    /// the agreement LMIs of [`lmi`] (beyond the paper; false as published).
+    /// the agreement LMIs of [`solver::lmi`] (beyond the paper; false as published).
     pub stabilize_agreement: bool,
     /// Wall-time budget of one synthesis, seconds (default
     /// [`TIME_LIMIT_SECONDS`]; `0` stops before the first solve,

@@ -14,10 +14,10 @@
 
 use crate::common::*;
 use etfc::model::{LpvModel, VertexMatrices};
-use etfc::synthesis::barrier::{self, BarrierError, BarrierOutcome};
-use etfc::synthesis::center::{analytic_center, strictly_feasible};
 use etfc::synthesis::check::min_eigenvalues;
-use etfc::synthesis::conic::{self, ConicObjective, ConicOutcome, ConicProblem};
+use etfc::synthesis::solver::barrier::{self, BarrierError, BarrierOutcome};
+use etfc::synthesis::solver::center::{analytic_center, strictly_feasible};
+use etfc::synthesis::solver::conic::{self, ConicObjective, ConicOutcome, ConicProblem};
 use etfc::synthesis::{AffineLmi, LmiProblem};
 use nalgebra::DMatrix;
 use std::time::Instant;

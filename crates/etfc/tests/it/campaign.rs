@@ -22,10 +22,11 @@
 
 use etfc::graph::Graph;
 use etfc::model::{LpvModel, VertexMatrices};
-use etfc::synthesis::conic::{self, ConicObjective, ConicProblem};
-use etfc::synthesis::farkas;
+use etfc::synthesis::solver::barrier;
+use etfc::synthesis::solver::conic::{self, ConicObjective, ConicProblem};
+use etfc::synthesis::solver::farkas;
 use etfc::synthesis::{
-    barrier, recheck_synthesis, synthesize, Design, LmiProblem, SynthesisFailure, BARRIER_TOL,
+    recheck_synthesis, synthesize, Design, LmiProblem, SynthesisFailure, BARRIER_TOL,
 };
 use etfc::verify::{verify, VerifyOptions};
 use etfc::Error;
@@ -233,7 +234,7 @@ fn decide(c: &Case, d: &Design) -> (Option<bool>, String) {
     .expect("Clarabel accepts the data");
     let cl_feasible = cl.solved
         && cl.margin_value > 0.0
-        && etfc::synthesis::center::strictly_feasible(&blocks, &cl.x).is_ok();
+        && etfc::synthesis::solver::center::strictly_feasible(&blocks, &cl.x).is_ok();
     // Clarabel's dual as a Farkas certificate (projected onto the dual
     // equalities where needed), checked independently.
     let t_farkas = Instant::now();

@@ -7,8 +7,8 @@ use crate::common::*;
 use etfc::gains::{Gains, VertexGains};
 use etfc::graph::Graph;
 use etfc::model::{LpvModel, VertexMatrices};
-use etfc::synthesis::center::{analytic_center, strictly_feasible};
-use etfc::synthesis::conic::{self, ConicObjective, ConicProblem};
+use etfc::synthesis::solver::center::{analytic_center, strictly_feasible};
+use etfc::synthesis::solver::conic::{self, ConicObjective, ConicProblem};
 use etfc::synthesis::{
     recheck, synthesize, AffineLmi, Certificate, Design, LmiProblem, Objective, Synthesis, CERT_TOL,
 };
@@ -609,7 +609,7 @@ fn centred_answer_is_independent_of_the_start() {
     let mut blocks: Vec<AffineLmi> = (0..p.lmis.len()).map(|i| p.affine_lmi(i)).collect();
     blocks.push(p.affine_s());
     // γ_min(r) as the library computes it: the barrier method (certified gap).
-    let out = etfc::synthesis::barrier::minimize(&blocks, n, ti, None, 1e-9).unwrap();
+    let out = etfc::synthesis::solver::barrier::minimize(&blocks, n, ti, None, 1e-9).unwrap();
     let gmin = out.x[ti].max(0.0).sqrt();
     // Clarabel's min-t point: another solver's answer, used as a fourth start.
     let clar = conic::solve(&ConicProblem {
