@@ -680,7 +680,7 @@ fn plain_lmi(
     max_nx: u64,
 ) -> (
     Case,
-    Vec<etfc::synthesis::lmi::AffineLmi>,
+    Vec<etfc::synthesis::AffineLmi>,
     usize,
     Vec<Vec<f64>>,
 ) {
