@@ -678,12 +678,7 @@ fn random_agents_larger_campaign() {
 fn plain_lmi(
     seed: u64,
     max_nx: u64,
-) -> (
-    Case,
-    Vec<etfc::synthesis::AffineLmi>,
-    usize,
-    Vec<Vec<f64>>,
-) {
+) -> (Case, Vec<etfc::synthesis::AffineLmi>, usize, Vec<Vec<f64>>) {
     let c = case_sized(seed, max_nx);
     let d = Design::default();
     let (l2, ln) = c.graph.lambda2_lambda_n().unwrap();
