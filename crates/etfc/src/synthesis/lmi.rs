@@ -622,7 +622,7 @@ impl LmiProblem {
     /// Directions `d` of the packed variables, known from the LMI's structure,
     /// along which every block of the published LMI (`r = 1`) can only grow:
     /// `Σ_k d_k B_jk ⪰ 0` for every block `j` (recession directions of the
-    /// feasible set, for [`super::farkas`]'s facial reduction). Two:
+    /// feasible set, for [`super::solver::farkas`]'s facial reduction). Two:
     /// - `t` (it enters as `t·I` on the `f` rows only);
     /// - the integrators: `S_ζζ = I` and `G1^l_ζζ = I` at every vertex `l`
     ///   (the ζ rows of `A_OL` are `[−λ C_y, I, 0]`, and `C_η̂`, `C_z` do not read
