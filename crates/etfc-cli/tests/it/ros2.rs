@@ -213,6 +213,16 @@ fn bad_ros2_options_are_named() {
             "--ros2-namespace",
         ),
         (vec!["--ros2", "--ros2-namespace", "/a//b"], "'//'"),
+        // Nothing listens on port 1: the router the launcher would connect to
+        // is not running.
+        (
+            vec!["--ros2", "--ros2-router", "tcp/127.0.0.1:1"],
+            "--ros2-router tcp/127.0.0.1:1: no router answers",
+        ),
+        (
+            vec!["--ros2", "--ros2-router", "tcp/999.1.1.1:7447"],
+            "--ros2-router tcp/999.1.1.1:7447: cannot resolve it",
+        ),
     ] {
         let mut a = vec!["launch"];
         a.extend(args);
