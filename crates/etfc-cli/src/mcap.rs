@@ -554,7 +554,7 @@ pub struct RunRecorder<'r, 'a> {
 }
 
 /// The JSON after the pose of each drawn agent's arrow, reference sphere and
-/// target sphere (sizes and colour), for one mark size.
+/// target sphere (sizes and color), for one mark size.
 struct Tails {
     key: (u64, usize),
     arrows: Vec<String>,

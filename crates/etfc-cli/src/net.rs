@@ -2,7 +2,7 @@
 //!
 //! Every agent is one process running [`etfc::agent::Agent`] with only local
 //! information; its trigger messages `κ` travel over Zenoh on the key
-//! `etfc/<run>/k/<id>` (ids 0-based), to which only its neighbours subscribe.
+//! `etfc/<run>/k/<id>` (ids 0-based), to which only its neighbors subscribe.
 //! Every frame is in the format of [`crate::protocol`]: signed (HMAC-SHA256
 //! with the run's key, or a public key in an unauthenticated run), bound to
 //! the run and to the key it arrives on.
@@ -16,7 +16,7 @@
 //! end on `c`; an agent takes the next outcome that reaches it). In round 0 every agent
 //! reports; in a later round only those that have not sent in this step and
 //! heard a source send in the last round (no other can fire, so the
-//! coordinator knows their answer). An agent then waits for the κ of each neighbour in
+//! coordinator knows their answer). An agent then waits for the κ of each neighbor in
 //! that set and runs the next round; rounds end when nobody sent, so the
 //! fixpoint trigger runs exactly as in the simulator, and the run equals
 //! `etfc simulate` bit for bit. The statuses carry no plant state.
@@ -1183,7 +1183,7 @@ struct Net {
     done: Vec<bool>,
     /// Per sender: the (step, round) of the last κ accepted (they only grow).
     last_kappa: Vec<Option<(u64, u32)>>,
-    /// (step, round) → checked messages from neighbours (within the window).
+    /// (step, round) → checked messages from neighbors (within the window).
     kappas: BTreeMap<(u64, u32), Vec<Message>>,
     /// Coordinator: (step, round) → per agent: None (not yet) or Some(sent).
     statuses: BTreeMap<(u64, u32), Vec<Option<bool>>>,

@@ -48,7 +48,7 @@ type HmacSha256 = Hmac<Sha256>;
 /// What a frame is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Kind {
-    /// A trigger message κ (agent → its neighbours, key `k/<id>`).
+    /// A trigger message κ (agent → its neighbors, key `k/<id>`).
     Kappa = 0,
     /// "I am here" with a process nonce (key `h/<id>`).
     Hello = 1,
@@ -117,7 +117,7 @@ pub enum Reject {
         /// The key's agent (1-based).
         key: usize,
     },
-    /// Well formed but not acceptable here: not a neighbour, wrong estimator or size.
+    /// Well formed but not acceptable here: not a neighbor, wrong estimator or size.
     #[error("{0}")]
     Content(String),
     /// A value beyond the run's payload bound.

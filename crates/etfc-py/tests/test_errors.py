@@ -105,7 +105,7 @@ def test_diverged_error():
 
 def test_a_formerly_failing_model_is_now_certified():
     # The exact (zero-order-hold) discretization of a damped double integrator
-    # used to end in a SolverError (the analytic centre's Newton system was
+    # used to end in a SolverError (the analytic center's Newton system was
     # singular). The synthesis' fallback chain (docs/synthesis.md) now
     # certifies it; the design step says which step was used.
     control = pytest.importorskip("control")

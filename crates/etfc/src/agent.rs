@@ -1,5 +1,5 @@
 //! One agent with only local information (paper §III): its own plant, its copies
-//! of its neighbours' estimates (of the whole network for the CLE), its trigger
+//! of its neighbors' estimates (of the whole network for the CLE), its trigger
 //! (eq. (ETC)) and its controller (eq. (7)).
 //!
 //! This is the unit the networked runtime runs as a process, and the one the
@@ -12,7 +12,7 @@
 //! 1. [`Agent::begin_step`]: apply delayed messages due now, measure, test the
 //!    trigger on the predictions; maybe return a message `κ`;
 //! 2. [`Agent::deliver`], once per trigger round, with the round's messages
-//!    from neighbours: update the estimates and `η̂`, and (fixpoint mode) retest;
+//!    from neighbors: update the estimates and `η̂`, and (fixpoint mode) retest;
 //!    maybe return a message for the next round. Rounds continue while any agent
 //!    of the network sent in the last one;
 //! 3. [`Agent::end_step`]: the estimator's predictions for `k + 1` and the plant
@@ -53,8 +53,8 @@ pub struct Message {
 /// Why a message was refused (it is then dropped and counted, never applied).
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum Reject {
-    /// The sender is not a neighbour of the receiver.
-    #[error("agent {sender} is not a neighbour of agent {receiver}")]
+    /// The sender is not a neighbor of the receiver.
+    #[error("agent {sender} is not a neighbor of agent {receiver}")]
     NotNeighbor {
         /// Sender (1-based).
         sender: usize,
@@ -117,7 +117,7 @@ pub struct Agent<'a> {
     sc: Scratch,
     dims: (usize, usize, usize, usize, usize),
     frame: bool,
-    /// Agents it holds estimates of (sorted): itself and its neighbours (CLE: all).
+    /// Agents it holds estimates of (sorted): itself and its neighbors (CLE: all).
     known: Vec<usize>,
     /// Position of agent `j` in `known` (usize::MAX: not known); length N.
     pos: Vec<usize>,
@@ -355,7 +355,7 @@ impl<'a> Agent<'a> {
         self.estimator.message_len(nx, ny, nt, self.frame)
     }
 
-    /// Checks a received message: format already parsed; sender a neighbour,
+    /// Checks a received message: format already parsed; sender a neighbor,
     /// same estimator, payload size. Invalid messages must be dropped.
     pub fn check(&self, m: &Message) -> std::result::Result<(), Reject> {
         if m.sender >= self.pos.len() || m.sender == self.id || self.pos[m.sender] == usize::MAX {
@@ -461,7 +461,7 @@ impl<'a> Agent<'a> {
         self.sent.then(|| self.message(0))
     }
 
-    /// One trigger round: applies this round's messages from neighbours
+    /// One trigger round: applies this round's messages from neighbors
     /// (`inbox`, checked, any order) together with its own message if it sent
     /// in this round, then (fixpoint mode) retests. Returns the message for the
     /// next round when the trigger now fires.
@@ -507,7 +507,7 @@ impl<'a> Agent<'a> {
         if self.cfg.trigger != TriggerMode::Fixpoint || self.sent {
             return None;
         }
-        // Retest only when a neighbour's message changed η̂ (the simulator's candidates).
+        // Retest only when a neighbor's message changed η̂ (the simulator's candidates).
         if inbox.is_empty() && own_was_pending {
             return None;
         }

@@ -1,6 +1,6 @@
 //! The three interchangeable estimators of paper §III-C (docs/method.md §5).
 //!
-//! Every agent holds, for itself and each neighbour `j`, the same estimate of `j`
+//! Every agent holds, for itself and each neighbor `j`, the same estimate of `j`
 //! (it is built only from `j`'s messages). The simulator therefore keeps **one**
 //! copy per agent, which is exact, and `O(N)` in memory.
 //!

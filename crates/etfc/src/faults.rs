@@ -1,6 +1,6 @@
 //! Communication faults, which the paper ignores: message loss and delay.
 //!
-//! Every message `κ` from agent `j` to a neighbour `i`, sent at step `k` in
+//! Every message `κ` from agent `j` to a neighbor `i`, sent at step `k` in
 //! trigger round `r`, is lost with probability `drop`, decided by a hash of
 //! `(seed, j, i, k, r)` — not by a stream of random numbers — so the decision
 //! is the same in the simulator and in the networked runtime, whatever order the

@@ -267,7 +267,7 @@ pub struct SynthesisSummary {
     pub objective: &'static str,
     /// The certified ℓ2 bound γ.
     pub gamma: f64,
-    /// `γ_min(r)` of the centred objective.
+    /// `γ_min(r)` of the centered objective.
     pub gamma_min: Option<f64>,
     /// The decay rate r used.
     pub decay_rate: Option<f64>,

@@ -734,7 +734,7 @@ fn build_graph(
             Graph::random_regular(n, d, g.seed.unwrap_or(1))
         }
         "k-nearest" => {
-            let k = need_count(ctx, g, g.k, "k", "neighbours on each side of the ring")?;
+            let k = need_count(ctx, g, g.k, "k", "neighbors on each side of the ring")?;
             let extra = match g.extra {
                 None => 0,
                 Some(e) if e >= 0 => e as usize,

@@ -268,7 +268,7 @@ pub fn sweep(
 /// One loss probability of a [`loss_sweep`].
 #[derive(Debug, Clone, Serialize)]
 pub struct LossPoint {
-    /// The probability that one message to one neighbour is lost.
+    /// The probability that one message to one neighbor is lost.
     pub drop: f64,
     /// [`PointStatus::Ok`] when every estimator ran, [`PointStatus::Diverged`]
     /// when one diverged, [`PointStatus::Error`] when one failed otherwise (and

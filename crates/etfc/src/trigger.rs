@@ -1,6 +1,6 @@
 //! The event trigger (ETC): agent `i` sends when `e^iᵀe^i > ε + σ·η̂^iᵀη̂^i`
 //! (paper eq. (ETC), docs/method.md §5), using only what agent `i` knows: its own true
-//! output, the shared estimates, and its neighbours' estimates.
+//! output, the shared estimates, and its neighbors' estimates.
 
 use serde::{Deserialize, Serialize};
 

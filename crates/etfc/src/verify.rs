@@ -15,7 +15,7 @@
 //!    `λ2` and `λN` proves it for every `λ ∈ [λ2, λN]` (a convex combination of
 //!    the two end matrices). This item is proven on the whole interval. We minimize `t` (barrier method, Clarabel as the fallback), back
 //!    off `γ` by a factor `1 + 10⁻³`, take candidate `P` there (the barrier's
-//!    iterate, Clarabel's max-margin point, the analytic centre of the LMI at that
+//!    iterate, Clarabel's max-margin point, the analytic center of the LMI at that
 //!    `t`) and recheck them in f64 by eigenvalues after a unit-diagonal (Jacobi)
 //!    scaling: raw entries span 10⁻³…10⁵, unscaled eigenvalues mislead. If no
 //!    candidate passes, the back-off grows (10⁻², 3·10⁻², 0.1, 0.3, never above the
@@ -396,7 +396,7 @@ pub const BACKOFF_SCHEDULE: [f64; 5] = [1e-3, 1e-2, 3e-2, 0.1, 0.3];
 /// without bound along it at no cost in `t` (decay rate r = 0.9999: eigenvalues of
 /// `P̃` ≈ 10⁶…10⁷ on the barrier's path while others of the LMI are ≈ 10⁻¹⁰, and the
 /// Newton system is singular in f64); the bound keeps the central path and the
-/// analytic centre bounded and conditioned. An added constraint: every `P` found
+/// analytic center bounded and conditioned. An added constraint: every `P` found
 /// under it satisfies the analysis LMI all the same (at worst `γ_min` is larger).
 pub(crate) const SCALED_BOUND: f64 = 1e4;
 
@@ -425,7 +425,7 @@ struct GainsCertificate {
 /// above the claimed γ), candidate `P` at `t_c = t_min·(1 + back-off)²`, each
 /// rechecked directly; the first back-off with a passing candidate is certified.
 /// Candidates: the barrier's iterate (or the previous back-off's best point),
-/// Clarabel's max-margin point, and the analytic centre of the analysis LMI at
+/// Clarabel's max-margin point, and the analytic center of the analysis LMI at
 /// `t_c` (damped Newton from the most interior of these). All are computed in the
 /// state coordinates of [`gramian_scaling`] with the bound [`SCALED_BOUND`], then,
 /// if that certifies nothing, unscaled and unbounded; the recheck maps `P` back
@@ -621,7 +621,7 @@ impl Attempt<'_> {
     }
 
     /// Candidate `P` at `t_c`, each with its recheck: `start`, Clarabel's
-    /// max-margin point, and the analytic centre of `fixed` (the LMI at `t_c`).
+    /// max-margin point, and the analytic center of `fixed` (the LMI at `t_c`).
     fn candidates(
         &self,
         start: Option<Vec<f64>>,
@@ -647,7 +647,7 @@ impl Attempt<'_> {
             let e = self.check(&v, t_c);
             cands.push((v, e));
         }
-        // The analytic centre at t_c, from the most interior strictly feasible
+        // The analytic center at t_c, from the most interior strictly feasible
         // candidate (Newton needs a start well inside: near the boundary the
         // Hessian is singular in f64).
         let from = cands

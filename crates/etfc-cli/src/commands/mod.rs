@@ -47,7 +47,7 @@ pub enum Command {
     /// in parallel over the points.
     Sweep(sweep::SweepArgs),
     /// Run one agent as a process: its plant, estimates, trigger and controller,
-    /// exchanging its messages with its neighbours over Zenoh.
+    /// exchanging its messages with its neighbors over Zenoh.
     #[cfg(feature = "net")]
     Agent(agent::AgentArgs),
     /// Start one process per agent on this machine (Zenoh over loopback), collect
@@ -147,7 +147,7 @@ pub struct JsonArg {
 /// Message loss and delay (beyond the paper), overriding the scenario's `[faults]`.
 #[derive(Args, Debug, Clone, Default)]
 pub struct FaultArgs {
-    /// Probability that one message to one neighbour is lost, in [0, 1).
+    /// Probability that one message to one neighbor is lost, in [0, 1).
     #[arg(long = "drop", value_name = "P")]
     pub drop: Option<f64>,
     /// Delay of every message, in steps of Ts.
@@ -161,7 +161,7 @@ pub struct FaultArgs {
 /// A value of `--objective`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum ObjectiveArg {
-    /// Decay rate, γ_min(r), back-off, analytic centre: a unique answer.
+    /// Decay rate, γ_min(r), back-off, analytic center: a unique answer.
     Centered,
     /// As published: margins, no objective.
     Feasibility,

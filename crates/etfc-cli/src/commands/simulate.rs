@@ -123,7 +123,7 @@ impl SimulateArgs {
 /// ([`write_report`]).
 ///
 /// Size: about 95 lines: the order of the steps is part of the command's
-/// behaviour (the live view listens before the synthesis, the recording opens
+/// behavior (the live view listens before the synthesis, the recording opens
 /// before the header is printed, the files follow the runs), so they are listed
 /// here one call each; what each does is in the functions below.
 pub(crate) fn cmd_simulate(

@@ -11,7 +11,7 @@ pub(super) type SweepValue = Box<dyn Fn(&SweepPoint) -> Option<f64>>;
 pub(super) type F64Chart<'a, DB> =
     ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
 
-/// Draws a polyline in the estimator's line style and the given colour.
+/// Draws a polyline in the estimator's line style and the given color.
 pub(super) fn draw_styled<DB: DrawingBackend>(
     chart: &mut F64Chart<'_, DB>,
     points: &[(f64, f64)],
@@ -54,7 +54,7 @@ pub(super) fn draw_styled<DB: DrawingBackend>(
 pub(super) enum LegendItem {
     /// A bold-ish heading.
     Header(String),
-    /// A solid line in an agent colour.
+    /// A solid line in an agent color.
     Agent(usize),
     /// A sample of the estimator's line style.
     Estimator(EstimatorKind),
@@ -64,7 +64,7 @@ pub(super) enum LegendItem {
     End,
     /// Target formation marker (hollow square).
     Target,
-    /// A graph edge (dashed grey).
+    /// A graph edge (dashed gray).
     Edge,
     /// The scheduling box Θ (shaded, dashed bounds).
     ThetaBox,

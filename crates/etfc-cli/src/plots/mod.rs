@@ -13,9 +13,9 @@
 //!
 //! Conventions:
 //!
-//! * Agents are told apart by colour, estimators by line style (ZOH: wide
+//! * Agents are told apart by color, estimators by line style (ZOH: wide
 //!   translucent solid line, OLE: dashed, CLE: dotted); in the per-estimator
-//!   figures the estimator has its own colour.
+//!   figures the estimator has its own color.
 //! * At most [`MAX_AGENTS`] agents (the first ones) are drawn; the caption says so
 //!   when agents are left out.
 //! * Time series longer than [`MAX_POINTS`] samples are decimated by keeping the

@@ -463,7 +463,7 @@ impl Figure for Paths<'_, '_> {
 ///
 /// * `spatial`: paper Fig. 4, world x and y of every drawn agent over time, one
 ///   column of panels per estimator (one row `p [m]` when `ny == 1`), agents by
-///   colour, y ranges shared along a row; legend column on the right.
+///   color, y ranges shared along a row; legend column on the right.
 /// * `formation_error`: paper Fig. 5, one block per run: ‖η_k‖₂ over time, the
 ///   messages per step as stems, and an event raster (a tick per message of every
 ///   drawn agent); the block title names the estimator, its total events and its

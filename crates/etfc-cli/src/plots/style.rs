@@ -1,4 +1,4 @@
-//! Fonts, sizes, colours, tick labels, and writing one figure to PNG and SVG.
+//! Fonts, sizes, colors, tick labels, and writing one figure to PNG and SVG.
 
 use super::*;
 
@@ -35,7 +35,7 @@ pub(crate) fn ensure_font() -> Result<()> {
     }
 }
 
-/// Agent colours (tab10 and two more).
+/// Agent colors (tab10 and two more).
 pub(super) const AGENT_COLORS: [RGBColor; 12] = [
     RGBColor(31, 119, 180),
     RGBColor(255, 127, 14),
@@ -55,7 +55,7 @@ pub(super) fn agent_color(i: usize) -> RGBColor {
     AGENT_COLORS[i % AGENT_COLORS.len()]
 }
 
-/// The colour of agent `i` (0-based) as RGB bytes, shared with the recordings.
+/// The color of agent `i` (0-based) as RGB bytes, shared with the recordings.
 pub fn agent_rgb(i: usize) -> (u8, u8, u8) {
     let c = agent_color(i);
     (c.0, c.1, c.2)

@@ -101,7 +101,7 @@ fn lockstep_launch_equals_simulate_bit_for_bit_with_the_same_files() {
         let n = &net["estimators"][e]["network"];
         assert_eq!(n["processes"], 3, "{e}");
         assert_eq!(n["rejected"], 0, "{e}");
-        // Every message reaches both neighbours (complete graph on 3).
+        // Every message reaches both neighbors (complete graph on 3).
         let events = net["estimators"][e]["events"].as_u64().unwrap();
         assert_eq!(n["received"].as_u64().unwrap(), 2 * events, "{e}");
         // The per-step series (positions, headings, events) are the same file.
@@ -131,7 +131,7 @@ fn lockstep_launch_equals_simulate_under_message_loss_and_delay() {
         let events = net["estimators"][e]["events"].as_u64().unwrap();
         let lost = n["fault_dropped"].as_u64().unwrap();
         assert!(lost > 0, "{e}: 25 % loss must drop some messages");
-        // Every message reaches or is lost for both neighbours, except those
+        // Every message reaches or is lost for both neighbors, except those
         // still in flight (delay 1) when the run ends: at most one per agent.
         let accounted = n["received"].as_u64().unwrap() + lost;
         assert!(
@@ -512,7 +512,7 @@ fn assert_as_simulated(reports: &[Value], sim: &Value) {
 }
 
 /// Well-formed forgeries of every kind, signed with a key that is not the
-/// run's: a κ claiming a neighbour, a cross-key κ, round statuses, outcomes,
+/// run's: a κ claiming a neighbor, a cross-key κ, round statuses, outcomes,
 /// go and done, hellos with another nonce, a 1e300 payload and a flood of
 /// future steps. All are refused by the tag; the run is the simulation's.
 #[test]
@@ -574,7 +574,7 @@ fn an_unauthenticated_run_binds_senders_and_bounds_payloads_and_steps() {
             (k("k/1"), sign(0, 0, 2, i / 4, 0, &p)),
             (k("h/1"), sign(1, 1, 2, 0, 0, &[i])),
             (k("s/1"), sign(2, 1, 0, i / 4, 0, &[])),
-            // A 1e300 payload on a neighbour's own key.
+            // A 1e300 payload on a neighbor's own key.
             (k("k/0"), sign(0, 0, 0, i / 4, 0, &big)),
             // Future steps (a flood) and the largest step.
             (k("k/0"), sign(0, 0, 0, i + 1_000_000, 0, &p)),

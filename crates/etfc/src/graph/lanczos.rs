@@ -72,7 +72,7 @@ pub(super) struct Laplacian {
 }
 
 impl Laplacian {
-    /// From a graph's CSR adjacency (`adj[start[i]..start[i+1]]` = neighbours of `i`).
+    /// From a graph's CSR adjacency (`adj[start[i]..start[i+1]]` = neighbors of `i`).
     pub(super) fn new(
         start: &[usize],
         adj: &[(usize, f64)],

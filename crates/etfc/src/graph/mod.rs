@@ -2,7 +2,7 @@
 //!
 //! `L = D − W` for symmetric non-negative edge weights `W`; the graph must be
 //! connected, so `0 = λ1 < λ2 ≤ … ≤ λN`. The synthesis needs only `λ2` and `λN`
-//! (paper Theorem 1); the simulation needs the neighbour lists (`O(N + E)` per step).
+//! (paper Theorem 1); the simulation needs the neighbor lists (`O(N + E)` per step).
 //!
 //! # Families
 //!
@@ -172,7 +172,7 @@ pub struct LanczosEigs {
 pub struct Graph {
     n: usize,
     kind: GraphKind,
-    /// CSR adjacency: neighbours of `i` are `adj[start[i]..start[i+1]]`.
+    /// CSR adjacency: neighbors of `i` are `adj[start[i]..start[i+1]]`.
     start: Vec<usize>,
     adj: Vec<(usize, f64)>,
     degree: Vec<f64>,
@@ -206,7 +206,7 @@ pub const LAMBDA2_MIN: f64 = 1e-12;
 /// Complete graphs with more agents than this are stored implicitly.
 pub const IMPLICIT_COMPLETE_MIN: usize = 512;
 
-/// The neighbours of one agent with their weights, in increasing order.
+/// The neighbors of one agent with their weights, in increasing order.
 #[derive(Debug, Clone)]
 #[non_exhaustive]
 pub enum Neighbors<'a> {
@@ -214,7 +214,7 @@ pub enum Neighbors<'a> {
     Stored(std::slice::Iter<'a, (usize, f64)>),
     /// Every other agent of an implicitly stored complete graph.
     All {
-        /// The agent whose neighbours these are.
+        /// The agent whose neighbors these are.
         of: usize,
         /// Next candidate.
         next: usize,
@@ -393,7 +393,7 @@ impl Graph {
         Ok(g.with_spectrum(Spectrum::Path))
     }
 
-    /// The star graph centred at agent 1.
+    /// The star graph centered at agent 1.
     pub fn star(n: usize) -> Result<Self> {
         let g = Self::from_rows(n, 2 * n.saturating_sub(1), GraphKind::Star, |i, row| {
             if i == 0 {
@@ -414,7 +414,7 @@ impl Graph {
     /// kept once, so that factor is the path `P2`, eigenvalues 0 and 2).
     pub fn torus(rows: usize, cols: usize) -> Result<Self> {
         let n = Self::grid_size("torus", rows, cols)?;
-        // Neighbours along both cycles; a cycle of length 1 adds none (the
+        // Neighbors along both cycles; a cycle of length 1 adds none (the
         // wrap-around is the agent itself) and of length 2 one (both ways
         // reach the same agent: kept once).
         let g = Self::from_rows(n, 4 * n, GraphKind::Torus, |i, row| {
@@ -487,7 +487,7 @@ impl Graph {
         }
         if d >= n {
             return err(format!(
-                "the degree d must be < n, a simple graph has at most n − 1 = {} neighbours",
+                "the degree d must be < n, a simple graph has at most n − 1 = {} neighbors",
                 n - 1
             ));
         }
@@ -590,11 +590,11 @@ impl Graph {
             return err(format!("n must be ≥ 3 agents (got n = {n})"));
         }
         if k == 0 {
-            return err("k must be ≥ 1 (neighbours on each side of the ring)".into());
+            return err("k must be ≥ 1 (neighbors on each side of the ring)".into());
         }
         if 2 * k >= n {
             return err(format!(
-                "k is too large: 2k must be < n (k = {k} neighbours on each side of {n} agents)"
+                "k is too large: 2k must be < n (k = {k} neighbors on each side of {n} agents)"
             ));
         }
         if 2 * k + extra > n - 1 {
@@ -648,7 +648,7 @@ impl Graph {
     }
 
     /// The CSR adjacency of a connected unit-weight family straight from its
-    /// rows: `row(i, buf)` pushes the neighbours of `i` in ascending order (no
+    /// rows: `row(i, buf)` pushes the neighbors of `i` in ascending order (no
     /// duplicates, no `i`). No edge list is formed and nothing is sorted, so a
     /// ring of 10^7 agents takes its final 0.5 GB and no more.
     /// `entries` is the number of adjacency entries (`2·edges`) or a bound.
@@ -702,7 +702,7 @@ impl Graph {
         Ok(g)
     }
 
-    /// Validates the edges and builds the CSR adjacency (rows sorted by neighbour),
+    /// Validates the edges and builds the CSR adjacency (rows sorted by neighbor),
     /// without the connectivity check. Reports the first bad edge in list order.
     ///
     /// Size: about 90 lines: the first invalid edge, the CSR counts, the rows'
@@ -728,7 +728,7 @@ impl Graph {
         }
         let start = count;
         let mut fill = start.clone();
-        // (neighbour, weight, edge index) per row.
+        // (neighbor, weight, edge index) per row.
         let mut slots = vec![(0usize, 0.0f64, 0usize); 2 * valid.len()];
         for (k, &(i, j, w)) in valid.iter().enumerate() {
             slots[fill[i]] = (j, w, k);
@@ -851,7 +851,7 @@ impl Graph {
         }
         self.adj.len() / 2
     }
-    /// Neighbours of agent `i` with their weights, sorted by neighbour.
+    /// Neighbors of agent `i` with their weights, sorted by neighbor.
     pub fn neighbors(&self, i: usize) -> Neighbors<'_> {
         if self.implicit_complete {
             return Neighbors::All {
@@ -863,7 +863,7 @@ impl Graph {
         }
         Neighbors::Stored(self.stored_neighbors(i).iter())
     }
-    /// The stored (CSR) neighbours of `i`: empty for an implicitly stored
+    /// The stored (CSR) neighbors of `i`: empty for an implicitly stored
     /// complete graph, whose products use [`Graph::uniform_complete_weight`].
     pub(crate) fn stored_neighbors(&self, i: usize) -> &[(usize, f64)] {
         &self.adj[self.start[i]..self.start[i + 1]]

@@ -103,7 +103,7 @@ impl<'a> Laplacian<'a> {
     /// in `dv` and, on a complete graph, `sum = Σ_s Δv_s` over the senders in
     /// ascending order. The same arithmetic in the same order as `add_delta`,
     /// which needs symmetric stored weights on a sparse graph
-    /// ([`Laplacian::symmetric`]). Returns whether a neighbour of `j` sent.
+    /// ([`Laplacian::symmetric`]). Returns whether a neighbor of `j` sent.
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
     pub(crate) fn row_delta(
@@ -131,7 +131,7 @@ impl<'a> Laplacian<'a> {
             }
             return true;
         }
-        // Senders in ascending order: j itself at its place among the neighbours.
+        // Senders in ascending order: j itself at its place among the neighbors.
         let mut own = !sent[j];
         let mut touched = false;
         for &(s, wsj) in self.g.stored_neighbors(j) {
@@ -159,9 +159,9 @@ impl<'a> Laplacian<'a> {
         touched
     }
 
-    /// Whether the stored neighbour lists are sorted and every stored weight
+    /// Whether the stored neighbor lists are sorted and every stored weight
     /// `w_ij` equals `w_ji` bit for bit (so that row `j` of `add_delta` can be
-    /// gathered from `j`'s own neighbour list, see [`Laplacian::row_delta`]).
+    /// gathered from `j`'s own neighbor list, see [`Laplacian::row_delta`]).
     pub(crate) fn symmetric(&self) -> bool {
         (0..self.g.n()).all(|i| {
             let ni = self.g.stored_neighbors(i);

@@ -3,7 +3,7 @@
 //! ([`crate::faults`]), and the reference the networked runtime must match.
 //!
 //! The bus runs the lockstep protocol of the runtime: every agent begins the
-//! step, messages are routed to the sender's neighbours round by round (each
+//! step, messages are routed to the sender's neighbors round by round (each
 //! link's loss decided by [`Faults::dropped`](crate::faults::Faults::dropped),
 //! delayed messages queued for their step) until a round carries no message,
 //! then every agent ends the step. [`Assembler`] turns the agents' step records

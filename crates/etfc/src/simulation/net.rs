@@ -42,7 +42,7 @@ pub(super) struct Ctx<'a> {
     /// Per-agent work runs on rayon's pool (large N, more than one thread);
     /// every agent's arithmetic is the same either way.
     pub(super) parallel: bool,
-    /// Row `j` of a round's `L·Δv` can be gathered from `j`'s neighbour list
+    /// Row `j` of a round's `L·Δv` can be gathered from `j`'s neighbor list
     /// (symmetric stored weights: always, for graphs built by `Graph`).
     pub(super) gather: bool,
     pub(super) fixpoint: bool,
@@ -51,7 +51,7 @@ pub(super) struct Ctx<'a> {
 /// The true states and what step 1 computes from them: `x, φ, ζ, z̃`, plant
 /// coordinates, heading `(cos, sin)`, own-frame and world outputs, input, and
 /// per agent the block `[r − p̃ | r − p | z̃ | p̃ − p]` the Laplacian acts on
-/// (one cache line for ny = 2, so that a neighbour costs one access).
+/// (one cache line for ny = 2, so that a neighbor costs one access).
 pub(super) struct Truth {
     pub(super) x: Vec<f64>,
     pub(super) phi: Vec<f64>,
@@ -408,7 +408,7 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
     /// The messages of step 2: a message sets every holder's estimate of the
     /// sender to the truth (`p̂ ← p`, so `Δp̂ = p̃ − p`) and `L(r − p̂)` is
     /// updated incrementally. Fixpoint: retest the agents whose `η̂` changed
-    /// (the neighbours of the round's senders) until nobody new violates. A
+    /// (the neighbors of the round's senders) until nobody new violates. A
     /// large first round is applied row by row (in parallel), with the senders
     /// of each row in ascending order as `add_delta` applies them.
     pub(super) fn trigger_rounds(&mut self) {
@@ -490,7 +490,7 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
     }
 
     /// One round applied sender by sender ([`Laplacian::add_delta`]); then,
-    /// in fixpoint mode, the next round from the senders' neighbours (each
+    /// in fixpoint mode, the next round from the senders' neighbors (each
     /// candidate's test reads only its own row, so the order of the tests
     /// does not matter; the round is sorted afterwards). Returns `false` when
     /// the rounds end here (single-pass mode).

@@ -7,7 +7,7 @@
 //! the fast path for `γ_min(r)` of the synthesis (docs/method.md §4, step 2). The Newton
 //! matrix `H_kl = Σ_i tr(W_i B_ik W_i B_il)` is the "Schur complement" matrix of
 //! SDPA/SDPT3 for this primal form; it is assembled and factored by the same code
-//! as the analytic centre ([`super::center`]). Clarabel ([`super::conic`]) stays
+//! as the analytic center ([`super::center`]). Clarabel ([`super::conic`]) stays
 //! the reference and the fallback.
 //!
 //! # Central path
@@ -22,7 +22,7 @@
 //! the minimizer `v*(τ)` of `f_τ(v) = τ·v_obj + φ(v)` tends to the optimum as
 //! `τ → ∞`, with `v*_obj(τ) − p* ≤ m/τ`. For each `τ`, Newton steps on `f_τ`
 //! (`H Δv = −(τ e_obj + ∇φ)`, decrement `λ = √(Δvᵀ H Δv)`) until `λ ≤`
-//! [`CENTRED`]; then `τ` grows. The first `τ` is the one for which the start is
+//! [`CENTERED`]; then `τ` grows. The first `τ` is the one for which the start is
 //! most central, `τ₀ = argmin_τ ‖τ e_obj + ∇φ‖_{H⁻¹} = −(e_objᵀ H⁻¹ ∇φ)/(e_objᵀ H⁻¹ e_obj)`.
 //!
 //! **Step length.** For `λ > 1/4` the exact minimizer of `f_τ` along `Δv`, from
@@ -31,7 +31,7 @@
 //! is convex on `1 + α μ_ij > 0`, so the step stays strictly feasible; for
 //! `λ ≤ 1/4`, full steps (quadratic convergence).
 //!
-//! **τ schedule: long steps along the tangent.** At a centred point the central
+//! **τ schedule: long steps along the tangent.** At a centered point the central
 //! path's tangent is known from the same factorization: with `σ = 1/τ`,
 //! `dv/dσ = τ² H⁻¹ e_obj`, so lowering `σ` by the fraction `θ` moves `v` by `θ·d`,
 //! `d = −τ H⁻¹ e_obj`, and sets `τ ← τ/(1 − θ)`. `θ` is [`PREDICTOR_FRACTION`] of
@@ -40,7 +40,7 @@
 //! predictor starts from the Newton-corrected point when `λ < 0.9`. If no
 //! feasible predictor step is found, `τ ← `[`TAU_FACTOR`]`·τ` (the plain long-step
 //! rule). `τ` is capped at `τ_stop = 1.1·(m + √m)/(tol·max(1, |v_obj|))`, enough
-//! for the certified gap below at a centred point.
+//! for the certified gap below at a centered point.
 //!
 //! # Stopping rule: a certified duality gap
 //!
@@ -91,9 +91,9 @@ use super::lmi::AffineLmi;
 use nalgebra::DMatrix;
 use std::time::Instant;
 
-/// A point counts as centred (the predictor may follow) when its Newton
+/// A point counts as centered (the predictor may follow) when its Newton
 /// decrement is at most this.
-pub const CENTRED: f64 = 1.0;
+pub const CENTERED: f64 = 1.0;
 /// The predictor goes this fraction of the way to the boundary along the tangent.
 pub const PREDICTOR_FRACTION: f64 = 0.9;
 /// `τ` grows by at most this factor per predictor step.
@@ -103,7 +103,7 @@ pub const TAU_FACTOR: f64 = 10.0;
 /// Hessian factorizations (Newton iterations) allowed in total, phase I included.
 pub const MAX_NEWTON: usize = 300;
 /// Newton iterations allowed for one value of `τ`.
-pub const MAX_CENTRING: usize = 60;
+pub const MAX_CENTERING: usize = 60;
 
 /// Outcome of the fast path.
 #[derive(Debug, Clone)]
@@ -614,7 +614,7 @@ fn follow(
     let n = prep.n;
     let m = prep.total_dim as f64;
     let mut tau = f64::NAN;
-    let mut in_centring = 0;
+    let mut in_centering = 0;
     let vmax = v.iter().fold(1.0f64, |a, x| a.max(x.abs())) * 1e15;
     let mut e_obj = vec![0.0; n];
     e_obj[obj] = 1.0;
@@ -721,13 +721,13 @@ fn follow(
                 if phase1.is_some() { " in phase I" } else { "" }
             )));
         }
-        if in_centring >= MAX_CENTRING {
+        if in_centering >= MAX_CENTERING {
             return Err(BarrierError::Stalled(format!(
-                "{MAX_CENTRING} Newton iterations at τ = {tau:.3e} without centring (λ = {lam:.3e})"
+                "{MAX_CENTERING} Newton iterations at τ = {tau:.3e} without centering (λ = {lam:.3e})"
             )));
         }
-        if lam <= CENTRED && tau < tau_stop {
-            // Centred: predictor along the tangent, from the Newton-corrected point
+        if lam <= CENTERED && tau < tau_stop {
+            // Centered: predictor along the tangent, from the Newton-corrected point
             // (feasible when λ < 1, checked anyway).
             let d: Vec<f64> = fac.solve(&e_obj).iter().map(|x| -tau * x).collect();
             let mu_d = prep
@@ -767,7 +767,7 @@ fn follow(
                     tau = (tau * TAU_FACTOR).min(tau_stop);
                 }
             }
-            in_centring = 0;
+            in_centering = 0;
         } else {
             // Corrector: damped Newton with the exact line search.
             let mut alpha = match &mu {
@@ -804,7 +804,7 @@ fn follow(
                     ));
                 }
             }
-            in_centring += 1;
+            in_centering += 1;
         }
         if v.iter().any(|x| !(x.abs() <= vmax)) {
             return Err(BarrierError::Stalled(format!(

@@ -1,4 +1,4 @@
-//! The analytic centre of a set of LMIs by a damped Newton method (docs/method.md §4, step 4),
+//! The analytic center of a set of LMIs by a damped Newton method (docs/method.md §4, step 4),
 //! and the Newton machinery it shares with the barrier method ([`super::barrier`]).
 //!
 //! Minimizes the barrier `φ(v) = −Σ_i log det F_i(v)` over the free variables
@@ -11,8 +11,8 @@
 //!
 //! The barrier is self-concordant, so the damped step `1/(1 + λ)` with the Newton
 //! decrement `λ = √(gᵀH⁻¹g)` stays strictly feasible and converges from any strictly
-//! feasible start; near the centre full steps converge quadratically. On a bounded
-//! feasible set the barrier is strictly convex: the centre is unique, whatever
+//! feasible start; near the center full steps converge quadratically. On a bounded
+//! feasible set the barrier is strictly convex: the center is unique, whatever
 //! point (or solver) it started from.
 //!
 //! Implementation (the hot loop of both methods):
@@ -24,7 +24,7 @@
 //!   variables appearing in fewer blocks first, within the block structure of the
 //!   factor (`Pattern`): the per-vertex `G`, `K` of the synthesis LMI do not
 //!   couple across vertices;
-//! - far from the centre (`λ > 1/4`) the step is the exact minimizer of `φ` along
+//! - far from the center (`λ > 1/4`) the step is the exact minimizer of `φ` along
 //!   the Newton direction (`line_minimize`, from the eigenvalues of
 //!   `L⁻¹ ΔF L⁻ᵀ`), which replaces most of the damped `1/(1 + λ)` steps.
 
@@ -34,13 +34,13 @@ use nalgebra::DMatrix;
 /// How the Newton iteration ended.
 #[derive(Debug, Clone)]
 pub struct NewtonOutcome {
-    /// The centre (free variables).
+    /// The center (free variables).
     pub v: Vec<f64>,
     /// Newton iterations taken.
     pub iterations: usize,
     /// Final Newton decrement `λ`.
     pub decrement: f64,
-    /// Barrier value at the centre.
+    /// Barrier value at the center.
     pub barrier: f64,
 }
 
@@ -265,7 +265,7 @@ impl Pattern {
                 adj[g][h] = group_sig[g].iter().any(|b| group_sig[h].contains(b));
             }
         }
-        // Symbolic elimination: the later neighbours of g become coupled.
+        // Symbolic elimination: the later neighbors of g become coupled.
         for g in 0..q {
             let nb: Vec<usize> = (g + 1..q).filter(|&h| adj[g][h]).collect();
             for &a in &nb {
@@ -822,7 +822,7 @@ pub(crate) fn line_minimize(a: f64, mu: &[f64]) -> LineMin {
 /// Runs damped Newton from the strictly feasible point `start` until the
 /// decrement falls below `tol` (then takes one more full step) or `max_iter`.
 ///
-/// Far from the centre (`λ > 1/4`) the step length is the exact minimizer of `φ`
+/// Far from the center (`λ > 1/4`) the step length is the exact minimizer of `φ`
 /// along the Newton direction (from the eigenvalues of `L⁻¹ ΔF L⁻ᵀ` per block,
 /// always inside the feasible set), falling back to the damped step `1/(1 + λ)`;
 /// near it, full steps. A malformed block (not square, non-finite data, an index
@@ -928,10 +928,10 @@ pub fn analytic_center_until(
 mod tests {
     use super::*;
 
-    /// Centre of the interval 0 < x < 1 written as two 1×1 LMIs x > 0, 1 − x > 0: x = 1/2.
+    /// Center of the interval 0 < x < 1 written as two 1×1 LMIs x > 0, 1 − x > 0: x = 1/2.
     #[test]
-    fn deadline_stops_the_centre_and_changes_nothing_before_it() {
-        // The interval 0 < x < 1 as two 1×1 LMIs, from x = 0.01 (not centred).
+    fn deadline_stops_the_center_and_changes_nothing_before_it() {
+        // The interval 0 < x < 1 as two 1×1 LMIs, from x = 0.01 (not centered).
         let b1 = AffineLmi {
             constant: DMatrix::from_element(1, 1, 0.0),
             terms: vec![(0, vec![(0, 0, 1.0)])],
@@ -959,7 +959,7 @@ mod tests {
     }
 
     #[test]
-    fn interval_centre() {
+    fn interval_center() {
         let b1 = AffineLmi {
             constant: DMatrix::zeros(1, 1),
             terms: vec![(0, vec![(0, 0, 1.0)])],
@@ -972,10 +972,10 @@ mod tests {
         assert!((out.v[0] - 0.5).abs() < 1e-12);
     }
 
-    /// Centre of {[[1, x], [x, 1]] ≻ 0} is x = 0; of {[[a, x],[x, 1]] ≻ 0, 2 − a > 0}:
+    /// Center of {[[1, x], [x, 1]] ≻ 0} is x = 0; of {[[a, x],[x, 1]] ≻ 0, 2 − a > 0}:
     /// maximize log(a − x²) + log(2 − a) ⇒ x = 0, a = 1.
     #[test]
-    fn matrix_centre() {
+    fn matrix_center() {
         let b1 = AffineLmi {
             constant: DMatrix::from_row_slice(2, 2, &[0.0, 0.0, 0.0, 1.0]),
             terms: vec![(0, vec![(0, 0, 1.0)]), (1, vec![(1, 0, 1.0)])],

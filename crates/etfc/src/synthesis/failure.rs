@@ -90,7 +90,7 @@ pub enum SolverCause {
     ClarabelSetup(String),
     /// The barrier method gave up.
     Barrier(BarrierError),
-    /// The analytic centre's Newton iteration failed.
+    /// The analytic center's Newton iteration failed.
     Newton(NewtonError),
     /// Clarabel reports primal infeasibility, but neither σ·λN² ≥ 1 nor the
     /// barrier's phase I proves it (e.g. a badly scaled model).
@@ -122,7 +122,7 @@ pub enum Limit {
         seconds: f64,
     },
     /// The per-call iteration limit [`super::Design::max_iterations`] (Clarabel's
-    /// interior-point iterations, the barrier method's and the centre's Newton
+    /// interior-point iterations, the barrier method's and the center's Newton
     /// iterations).
     Iterations {
         /// The limit.
@@ -140,8 +140,8 @@ pub enum Stage {
     GammaMin,
     /// A strictly feasible point at the backed-off `γ`.
     Interior,
-    /// The analytic centre.
-    Centre,
+    /// The analytic center.
+    Center,
     /// The published feasibility problem.
     Feasibility,
     /// The structural norm bounds of the fallback.
@@ -195,7 +195,7 @@ impl Stage {
             Stage::DecayRate => "decay rate",
             Stage::GammaMin => "γ_min(r)",
             Stage::Interior => "interior point at (1 + δ)·γ_min",
-            Stage::Centre => "analytic centre",
+            Stage::Center => "analytic center",
             Stage::Feasibility => "feasibility",
             Stage::Bounds => "norm bounds",
             Stage::Gains => "gains",

@@ -19,7 +19,7 @@
 //!    `V(ψ⁺) ≤ r² V(ψ) + …`, i.e. spectral radius ≤ r, and bounds the feasible set);
 //! 2. `γ_min(r)`: minimize `t` under the decay-rate LMIs (Clarabel);
 //! 3. back off: fix `t = ((1 + δ)·γ_min(r))²`;
-//! 4. the analytic centre of `{LMI_i ≻ 0, S ≻ 0}` at that `t`, by damped Newton
+//! 4. the analytic center of `{LMI_i ≻ 0, S ≻ 0}` at that `t`, by damped Newton
 //!    ([`solver::center`]): unique, so the same gains from every solver and start.
 //!
 //! With `r = 0.997`, `δ = 0.3` this reproduces the paper's table (see README).
@@ -30,7 +30,7 @@
 //! centroid) is governed by `A(θ) + B_u(θ) F_x(θ)`, which it does not constrain
 //! (the check reports its spectral radius and warns when it is ≥ 1). With
 //! [`Design::stabilize_agreement`] every solve (barrier, Clarabel, analytic
-//! centre) also gets the agreement LMIs of [`solver::lmi`] in the same `G1`, `K1` and one
+//! center) also gets the agreement LMIs of [`solver::lmi`] in the same `G1`, `K1` and one
 //! new `Q`, and the check verifies them. Off by default and for the paper scenario.
 
 pub mod balance;
@@ -42,7 +42,7 @@ pub mod failure;
 pub(crate) mod farkas;
 pub(crate) mod lmi;
 
-/// The solver internals (the barrier method, the analytic centre, the
+/// The solver internals (the barrier method, the analytic center, the
 /// Clarabel formulation, the Farkas certificates, the LMI's blocks).
 ///
 /// **Unstable, for tests and experts**: these modules change with the solver
@@ -53,7 +53,7 @@ pub mod solver {
     pub mod barrier {
         pub use super::super::barrier::*;
     }
-    /// The analytic centre by damped Newton.
+    /// The analytic center by damped Newton.
     pub mod center {
         pub use super::super::center::*;
     }
@@ -90,7 +90,7 @@ use std::time::Instant;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum Objective {
-    /// Decay rate, γ_min(r), back-off δ, analytic centre: unique (the default).
+    /// Decay rate, γ_min(r), back-off δ, analytic center: unique (the default).
     #[default]
     Centered,
     /// As published: margins ε, no objective (solver-dependent answer).
@@ -158,7 +158,7 @@ pub struct Design {
     /// Iteration limit of every solver call (None: Clarabel
     /// [`conic::MAX_ITERATIONS`] interior-point iterations per solve, the
     /// barrier method [`barrier::MAX_NEWTON`] Newton iterations per call, the
-    /// analytic centre 200). When a limit stops a call and no later step
+    /// analytic center 200). When a limit stops a call and no later step
     /// certifies a controller, the synthesis fails with
     /// [`SynthesisFailure::Limit`] naming it. Deterministic: the same limit gives
     /// the same answer on every machine.
@@ -296,13 +296,13 @@ pub struct SolverReport {
     pub solves: usize,
     /// Wall time inside Clarabel (set-up and solve), seconds.
     pub seconds: f64,
-    /// Newton iterations of the centring step (0 for other objectives).
+    /// Newton iterations of the centering step (0 for other objectives).
     pub newton_iterations: usize,
     /// Final Newton decrement (NaN for other objectives).
     pub newton_decrement: f64,
     /// The margin ε of the accepted solve (0 for `centered`).
     pub margin: f64,
-    /// Which method found the minimum of t: `barrier` (centred objective, with
+    /// Which method found the minimum of t: `barrier` (centered objective, with
     /// a certified duality gap), or `clarabel`.
     pub method: String,
     /// Newton iterations of the barrier method (0 when Clarabel was used).
@@ -327,7 +327,7 @@ pub struct Synthesis {
     pub objective: Objective,
     /// The certified ℓ2 bound `γ = √t`.
     pub gamma: f64,
-    /// `γ_min(r)` of the centred objective.
+    /// `γ_min(r)` of the centered objective.
     pub gamma_min: Option<f64>,
     /// Decay rate used (None: the published LMI).
     pub decay_rate: Option<f64>,
@@ -391,10 +391,10 @@ pub fn problem_size(model: &LpvModel, graph: &Graph, design: &Design) -> Result<
 /// Wall-time budget of one synthesis, seconds: Clarabel gets what is left of it
 /// as its time limit, and no fallback step starts after it
 /// ([`Limit::Time`]). Iterations are bounded as well (Clarabel 200 per solve,
-/// [`barrier::MAX_NEWTON`], 200 Newton steps for the centre).
+/// [`barrier::MAX_NEWTON`], 200 Newton steps for the center).
 pub const TIME_LIMIT_SECONDS: f64 = 20.0;
 
-/// The structural norm bounds of the bounded centre: `c = BOUND_FACTOR ×` the
+/// The structural norm bounds of the bounded center: `c = BOUND_FACTOR ×` the
 /// norms at the first strictly feasible point (docs/synthesis.md).
 pub const BOUND_FACTOR: f64 = 10.0;
 
@@ -409,9 +409,9 @@ pub const RELATIVE_MARGINS: [f64; 4] = [1e-8, 1e-6, 1e-4, 1e-2];
 #[serde(rename_all = "kebab-case")]
 #[non_exhaustive]
 pub enum DesignStep {
-    /// The default: decay rate, γ_min(r), back-off δ, analytic centre.
+    /// The default: decay rate, γ_min(r), back-off δ, analytic center.
     Centered,
-    /// The same with structural norm bounds on `S`, `G`, `K` (the centre of a
+    /// The same with structural norm bounds on `S`, `G`, `K` (the center of a
     /// bounded set always exists), at a per-problem decay rate if needed.
     CenteredBounded,
     /// The bounded min-γ point with `t` backed off to `((1 + δ)·γ_min)²`.
@@ -594,14 +594,14 @@ struct Accepted {
     problem: LmiProblem,
 }
 
-/// What one centred attempt produced (also on failure: the min-t point).
+/// What one centered attempt produced (also on failure: the min-t point).
 #[derive(Default)]
 struct Reached {
     /// The min-t point and `t_c`.
     min_point: Option<(Vec<f64>, f64)>,
 }
 
-struct Centred {
+struct Centered {
     x: Vec<f64>,
     gamma_min: f64,
     newton: center::NewtonOutcome,
@@ -929,17 +929,17 @@ impl Run<'_> {
         })
     }
 
-    /// The centred design at the problem `p` (steps 2–4 of the module docs).
+    /// The centered design at the problem `p` (steps 2–4 of the module docs).
     /// With `bounds` (extra blocks on `S`, `G`, `K`) and `start` (strictly
     /// feasible for every block) it is the bounded variant; without, it is the
     /// published default path, unchanged.
-    fn centred(
+    fn centered(
         &mut self,
         p: &LmiProblem,
         blocks: &[AffineLmi],
         start: Option<&[f64]>,
         reached: &mut Reached,
-    ) -> Result<Centred, StepError> {
+    ) -> Result<Centered, StepError> {
         let n = p.n_vars();
         let ti = p.t_index();
         let r = p.decay_rate;
@@ -1010,7 +1010,7 @@ impl Run<'_> {
             ));
         }
         reached.min_point = Some((x_min.clone(), t_c));
-        // Step 4: the analytic centre at fixed t, started at the γ_min point
+        // Step 4: the analytic center at fixed t, started at the γ_min point
         // with t raised (strictly feasible when δ > 0), or at a max-margin point.
         let mut fixed = blocks.to_vec();
         for b in &mut fixed {
@@ -1060,20 +1060,20 @@ impl Run<'_> {
                 *k = map[*k];
             }
         }
-        let centre_cap = design.max_iterations.unwrap_or(200).min(200);
+        let center_cap = design.max_iterations.unwrap_or(200).min(200);
         let deadline = self.deadline();
-        let nw = match center::analytic_center_until(&fixed, &start, 1e-9, centre_cap, deadline) {
+        let nw = match center::analytic_center_until(&fixed, &start, 1e-9, center_cap, deadline) {
             Ok(nw) => nw,
             // Started next to the boundary the Hessian can be numerically
             // singular: restart from Clarabel's max-margin point at the same t.
             Err(first) => {
-                let mm = self.clarabel(Stage::Centre, &max_margin)?;
+                let mm = self.clarabel(Stage::Center, &max_margin)?;
                 let retry = if mm.solved && mm.margin_value > 0.0 {
                     center::analytic_center_until(
                         &fixed,
                         &reduce(&mm.x),
                         1e-9,
-                        centre_cap,
+                        center_cap,
                         deadline,
                     )
                 } else {
@@ -1082,11 +1082,11 @@ impl Run<'_> {
                 retry.map_err(|e| {
                     (
                         SynthesisFailure::Solver {
-                            stage: Stage::Centre,
+                            stage: Stage::Center,
                             cause: SolverCause::Newton(e.clone()),
                         },
                         format!(
-                            "the analytic centre (Newton) did not converge: {first:?}, then \
+                            "the analytic center (Newton) did not converge: {first:?}, then \
                              {e:?} from a max-margin start; with a decay rate r the feasible \
                              set is bounded, so try r further from 1 or a larger backoff δ"
                         ),
@@ -1099,7 +1099,7 @@ impl Run<'_> {
             x[k] = nw.v[j];
         }
         x[ti] = t_c;
-        Ok(Centred {
+        Ok(Centered {
             x,
             gamma_min: gmin,
             newton: nw,
@@ -1308,9 +1308,9 @@ fn step_report(step: DesignStep, why: impl Into<String>, tried: Vec<String>) -> 
 }
 
 /// The `centered` objective with its documented fallbacks (docs/synthesis.md):
-/// centred → centred with norm bounds (at a per-problem decay rate if the
+/// centered → centered with norm bounds (at a per-problem decay rate if the
 /// default one is infeasible) → min-γ with back-off → feasibility.
-fn centred_chain<'a>(
+fn centered_chain<'a>(
     run: &mut Run<'a>,
     balanced: Option<(&'a LpvModel, &'a Balancing)>,
 ) -> Result<Outcome, StepError> {
@@ -1321,7 +1321,7 @@ fn centred_chain<'a>(
     let p = run.problem(run.work, Some(r0));
     let blocks = p.blocks();
     let mut reached = Reached::default();
-    let first = run.centred(&p, &blocks, None, &mut reached);
+    let first = run.centered(&p, &blocks, None, &mut reached);
     let mut last_err = match first {
         Ok(c) => match run.accept(p, &c.x) {
             Ok(a) => {
@@ -1333,7 +1333,7 @@ fn centred_chain<'a>(
                     step: step_report(
                         DesignStep::Centered,
                         format!(
-                            "the default: decay rate r = {r0}, analytic centre at (1 + δ)·γ_min"
+                            "the default: decay rate r = {r0}, analytic center at (1 + δ)·γ_min"
                         ),
                         vec![],
                     ),
@@ -1359,7 +1359,7 @@ fn centred_chain<'a>(
             let p = run.problem(run.work, Some(r0));
             let blocks = p.blocks();
             reached = Reached::default();
-            let again = run.centred(&p, &blocks, None, &mut reached);
+            let again = run.centered(&p, &blocks, None, &mut reached);
             match again.and_then(|c| run.accept(p, &c.x).map(|a| (a, c))) {
                 Ok((a, c)) => {
                     return Ok(Outcome {
@@ -1370,7 +1370,7 @@ fn centred_chain<'a>(
                         step: step_report(
                             DesignStep::Centered,
                             format!(
-                                "the default (decay rate r = {r0}, analytic centre at (1 + δ)·\
+                                "the default (decay rate r = {r0}, analytic center at (1 + δ)·\
                                  γ_min), in balanced coordinates"
                             ),
                             tried,
@@ -1399,7 +1399,7 @@ fn centred_chain<'a>(
         decay_search = Some(search);
         start_point = Some(x);
     }
-    // Step B: the analytic centre of the set bounded by norm bounds on S, G, K.
+    // Step B: the analytic center of the set bounded by norm bounds on S, G, K.
     let p = run.problem(run.work, r);
     let blocks = p.blocks();
     if start_point.is_none() {
@@ -1435,7 +1435,7 @@ fn centred_chain<'a>(
     let r_text = r.map_or("r = 1 (published LMI)".to_string(), |r| format!("r = {r}"));
     let why_b = |first: &str| {
         format!(
-            "{first}; the norm bounds make the feasible set bounded, so its analytic centre exists"
+            "{first}; the norm bounds make the feasible set bounded, so its analytic center exists"
         )
     };
     let first_reason = match &decay_search {
@@ -1451,8 +1451,8 @@ fn centred_chain<'a>(
         all.extend(bound_blocks(&p, bounds));
         let mut reached = Reached::default();
         let attempt = run
-            .out_of_time(Stage::Centre)
-            .and_then(|_| run.centred(&p, &all, Some(x0), &mut reached));
+            .out_of_time(Stage::Center)
+            .and_then(|_| run.centered(&p, &all, Some(x0), &mut reached));
         match attempt.and_then(|c| run.accept(p.clone(), &c.x).map(|a| (a, c))) {
             Ok((a, c)) => {
                 let mut st = step_report(
@@ -1497,7 +1497,7 @@ fn centred_chain<'a>(
                 let mut st = step_report(
                     DesignStep::MinGammaBackoff,
                     format!(
-                        "{first_reason}; the centred steps failed, the min-γ point with t backed \
+                        "{first_reason}; the centered steps failed, the min-γ point with t backed \
                          off to ((1 + δ)·γ_min)² passes the check"
                     ),
                     tried.clone(),
@@ -1526,7 +1526,7 @@ fn centred_chain<'a>(
             let mut st = step_report(
                 DesignStep::Feasibility,
                 format!(
-                    "{first_reason}; the centred and min-γ steps failed, a point of the {} \
+                    "{first_reason}; the centered and min-γ steps failed, a point of the {} \
                      with a relative margin passes the check",
                     design
                         .decay_rate
@@ -1818,7 +1818,7 @@ pub fn synthesize(model: &LpvModel, graph: &Graph, design: &Design) -> Result<Sy
         limit_hit: None,
     };
     let out = match design.objective {
-        Objective::Centered => centred_chain(&mut run, balanced.as_ref().zip(balance.as_ref())),
+        Objective::Centered => centered_chain(&mut run, balanced.as_ref().zip(balance.as_ref())),
         // As requested, in the given coordinates; a badly scaled model that
         // fails there is solved again in balanced coordinates.
         Objective::Feasibility | Objective::MinGamma => match other_objective(&mut run) {

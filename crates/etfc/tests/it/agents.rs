@@ -286,7 +286,7 @@ fn bad_fault_settings_are_refused_by_name() {
 
 #[test]
 fn bad_messages_are_rejected() {
-    // Agent-level checks: neighbour set, estimator, size.
+    // Agent-level checks: neighbor set, estimator, size.
     let model = paper_model();
     let graph = Graph::ring(5).unwrap();
     let cfg = unicycle_config(&model, 5, 1.0);

@@ -10,7 +10,7 @@
 //! λ2 = λN = 3); with this code that design has ρ = 0.170, so the drifting case
 //! here is another one: the same unicycle, σ and β_z on a complete graph of
 //! N = 300 with weights 0.6/N (λ = 0.6) and a faster design (decay rate 0.75,
-//! filter pole −α_z = 0.5), where the plain centred design has ρ = 1.0126.
+//! filter pole −α_z = 0.5), where the plain centered design has ρ = 1.0126.
 
 use crate::common::{assert_contains, paper_design, paper_graph, paper_model};
 use etfc::graph::Graph;
@@ -157,7 +157,7 @@ fn constrained_design_stabilizes_the_drifting_centroid() {
 }
 
 /// (a, every path) The barrier method (γ_min), Clarabel (min t and max margin),
-/// the analytic centre, and the min-γ and feasibility objectives all get and keep
+/// the analytic center, and the min-γ and feasibility objectives all get and keep
 /// the agreement LMIs.
 #[test]
 fn every_solver_path_keeps_the_agreement_lmis() {
@@ -181,12 +181,12 @@ fn every_solver_path_keeps_the_agreement_lmis() {
         }
     };
 
-    // Barrier: γ_min(r), strictly feasible, the same as the centred synthesis uses.
+    // Barrier: γ_min(r), strictly feasible, the same as the centered synthesis uses.
     let b = barrier::minimize(&blocks, n, ti, None, BARRIER_TOL).expect("barrier");
     assert!(center::strictly_feasible(&blocks, &b.x).is_ok());
     agreement_ok(&b.x, "barrier");
-    let centred = solve(&sc, Objective::Centered);
-    assert!(rel(b.objective.sqrt(), centred.gamma_min.unwrap()) < 1e-12);
+    let centered = solve(&sc, Objective::Centered);
+    assert!(rel(b.objective.sqrt(), centered.gamma_min.unwrap()) < 1e-12);
 
     // Clarabel: min t respects the barrier's certified lower bound (it stops
     // early on this problem, with or without the agreement LMIs: t ≈ 1.2·t_min),
@@ -213,9 +213,9 @@ fn every_solver_path_keeps_the_agreement_lmis() {
         assert!(lo > -1e-7, "Clarabel: agreement LMI {k}: {lo:e}");
     }
 
-    // Clarabel: max margin at the centred t, then the analytic centre from there:
-    // the same (unique) centre as `synthesize`, and it passes the full check.
-    let t_c = centred.certificate.t;
+    // Clarabel: max margin at the centered t, then the analytic center from there:
+    // the same (unique) center as `synthesize`, and it passes the full check.
+    let t_c = centered.certificate.t;
     let mm = conic::solve(&ConicProblem {
         n_vars: n,
         blocks: &blocks,
@@ -231,20 +231,20 @@ fn every_solver_path_keeps_the_agreement_lmis() {
     for blk in &mut fixed {
         blk.fix_variable(ti, t_c);
     }
-    let nw = center::analytic_center(&fixed, &mm.x[..ti], 1e-9, 200).expect("centre");
+    let nw = center::analytic_center(&fixed, &mm.x[..ti], 1e-9, 200).expect("center");
     let mut x = nw.v.clone();
     x.push(t_c);
-    agreement_ok(&x, "centre");
+    agreement_ok(&x, "center");
     let c = p.unpack(&x);
     let q = p.unpack_q(&x).unwrap();
-    let want = &centred.certificate;
+    let want = &centered.certificate;
     for l in 0..p.s {
         let f_here = &c.k1[l] * c.g1[l].clone().try_inverse().unwrap();
         let f_there = &want.k1[l] * want.g1[l].clone().try_inverse().unwrap();
         let d = (&f_here - &f_there).abs().max() / f_there.abs().max();
         assert!(d < 1e-6, "vertex {l}: gains differ by {d:e}");
     }
-    let dq = (&q - centred.agreement_q.as_ref().unwrap()).abs().max() / q.abs().max();
+    let dq = (&q - centered.agreement_q.as_ref().unwrap()).abs().max() / q.abs().max();
     assert!(dq < 1e-6, "Q differs by {dq:e}");
 
     // The other objectives (the barrier's min-γ fast path or Clarabel with margins).

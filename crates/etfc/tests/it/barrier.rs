@@ -1,7 +1,7 @@
 //! The barrier (path-following) fast path for `min t` (`synthesis::barrier`)
 //! against Clarabel: the paper scenario, random feasible LPV problems, an
 //! infeasible design, the unbounded problem without a decay rate, small problems
-//! with known answers, the sped-up analytic centre against reference gains, and
+//! with known answers, the sped-up analytic center against reference gains, and
 //! a timing report (`cargo test --release -p etfc --test it -- barrier:: --nocapture`).
 //!
 //! Every barrier answer is checked on its own, without trusting either solver:
@@ -329,7 +329,7 @@ fn random_problem(rng: &mut Rng, nx: usize, nu: usize, ny: usize) -> LmiProblem 
 }
 
 /// Random fully observed agents (nx = ny = nu = 2): well-posed problems (bounded
-/// sublevel sets; the analytic centre of the centred objective exists).
+/// sublevel sets; the analytic center of the centered objective exists).
 #[test]
 fn random_lpv_problems_against_clarabel() {
     let mut rng = Rng(0x9E37_79B9_7F4A_7C15);
@@ -558,7 +558,7 @@ fn small_problems_with_known_answers() {
     );
 }
 
-/// The paper's centred gains (`analytic_center` at `t_c = 0.17528870852716996`)
+/// The paper's centered gains (`analytic_center` at `t_c = 0.17528870852716996`)
 /// as computed by the dense `W B_k W` Hessian assembly before the sparse one:
 /// `(F_x F_ζ)` per vertex, column-major (2 × 6).
 const REFERENCE_T_C: f64 = 0.17528870852716996;
@@ -611,7 +611,7 @@ fn fixed_blocks(p: &LmiProblem, blocks: &[AffineLmi], t_c: f64) -> (Vec<AffineLm
     (fixed, free)
 }
 
-fn centred_gains(p: &LmiProblem, free: &[usize], v: &[f64], t_c: f64) -> Vec<DMatrix<f64>> {
+fn centered_gains(p: &LmiProblem, free: &[usize], v: &[f64], t_c: f64) -> Vec<DMatrix<f64>> {
     let mut x = vec![0.0; p.n_vars()];
     for (j, &k) in free.iter().enumerate() {
         x[k] = v[j];
@@ -624,9 +624,9 @@ fn centred_gains(p: &LmiProblem, free: &[usize], v: &[f64], t_c: f64) -> Vec<DMa
 }
 
 /// The sparse Hessian assembly and exact line search of `analytic_center` land
-/// on the reference centre to 1e-9 (relative to max |F|), from the barrier's point.
+/// on the reference center to 1e-9 (relative to max |F|), from the barrier's point.
 #[test]
-fn analytic_centre_matches_reference_gains() {
+fn analytic_center_matches_reference_gains() {
     let p = paper_problem();
     let blocks = blocks_of(&p);
     let (n, ti) = (p.n_vars(), p.t_index());
@@ -634,14 +634,14 @@ fn analytic_centre_matches_reference_gains() {
     let (fixed, free) = fixed_blocks(&p, &blocks, REFERENCE_T_C);
     // t raised to t_c keeps the barrier's point strictly feasible.
     let start: Vec<f64> = free.iter().map(|&k| out.x[k]).collect();
-    let c = analytic_center(&fixed, &start, 1e-9, 200).expect("centre");
+    let c = analytic_center(&fixed, &start, 1e-9, 200).expect("center");
     assert!(c.decrement < 1e-6);
-    let gains = centred_gains(&p, &free, &c.v, REFERENCE_T_C);
+    let gains = centered_gains(&p, &free, &c.v, REFERENCE_T_C);
     for (l, g) in gains.iter().enumerate() {
         let reference = DMatrix::from_column_slice(2, 6, &REFERENCE_GAINS[l]);
         let d = (g - &reference).abs().max() / reference.abs().max();
         eprintln!(
-            "vertex {}: centred gains vs reference: rel. diff {d:.1e} ({} Newton iterations)",
+            "vertex {}: centered gains vs reference: rel. diff {d:.1e} ({} Newton iterations)",
             l + 1,
             c.iterations
         );
@@ -650,9 +650,9 @@ fn analytic_centre_matches_reference_gains() {
 }
 
 /// What wiring the fast path into `synthesize` changes: `γ = 1.3·γ_min` from the
-/// barrier's (certified) `γ_min` instead of Clarabel's, and the centred gains.
+/// barrier's (certified) `γ_min` instead of Clarabel's, and the centered gains.
 #[test]
-fn centred_gains_from_barrier_gamma_min() {
+fn centered_gains_from_barrier_gamma_min() {
     let p = paper_problem();
     let blocks = blocks_of(&p);
     let (n, ti) = (p.n_vars(), p.t_index());
@@ -667,8 +667,8 @@ fn centred_gains_from_barrier_gamma_min() {
         let (fixed, free) = fixed_blocks(&p, &blocks, t_c);
         let start: Vec<f64> = free.iter().map(|&k| x[k]).collect();
         let c = analytic_center(&fixed, &start, 1e-9, 200)
-            .unwrap_or_else(|e| panic!("{name}: centre failed: {e:?}"));
-        results.push((name, t_c.sqrt(), centred_gains(&p, &free, &c.v, t_c)));
+            .unwrap_or_else(|e| panic!("{name}: center failed: {e:?}"));
+        results.push((name, t_c.sqrt(), centered_gains(&p, &free, &c.v, t_c)));
     }
     let (_, g_cl, f_cl) = &results[0];
     let (_, g_b, f_b) = &results[1];
@@ -678,7 +678,7 @@ fn centred_gains_from_barrier_gamma_min() {
         .map(|(a, b)| (a - b).abs().max() / a.abs().max())
         .fold(0.0, f64::max);
     eprintln!(
-        "centred γ: {g_cl:.6} (Clarabel's γ_min) vs {g_b:.6} (barrier's); centred gains differ by \
+        "centered γ: {g_cl:.6} (Clarabel's γ_min) vs {g_b:.6} (barrier's); centered gains differ by \
          {d:.2e} relative; max |F_x| {:.4e} vs {:.4e}",
         f_cl[0].columns(0, 4).abs().max(),
         f_b[0].columns(0, 4).abs().max()
@@ -708,7 +708,7 @@ fn timing_report() {
         cl = Some(c);
     }
     let (out, cl) = (last.unwrap(), cl.unwrap());
-    // The centring step of `synthesize` (t_c from Clarabel's γ_min, started at
+    // The centering step of `synthesize` (t_c from Clarabel's γ_min, started at
     // Clarabel's point).
     let t_c = (1.3 * cl.x[ti].sqrt()).powi(2);
     let (fixed, free) = fixed_blocks(&p, &blocks, t_c);

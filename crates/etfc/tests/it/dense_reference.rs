@@ -1,7 +1,7 @@
 //! A dense, plainly written reference of one simulation step (docs/method.md §3, §5) against
 //! `etfc::simulation::simulate`, which uses sparse products, an `O(N)` shortcut on
 //! complete graphs with one common weight, incremental Laplacian updates for
-//! messages, and retests only the senders' neighbours in fixpoint mode.
+//! messages, and retests only the senders' neighbors in fixpoint mode.
 //!
 //! The reference recomputes `L(r − p̂)` from the dense Laplacian (`graph.laplacian()`)
 //! after every round of messages, evaluates the model with `LpvModel::matrices_at`

@@ -13,7 +13,7 @@
 //!
 //! A state-coordinate change `x' = s·x` (s = 1e−6, 1e6) of the plain agent must
 //! not change the answer: the LMI is transformed by a congruence, the analytic
-//! centre is equivariant, so γ is the same and `F_x' = F_x / s`, `F_ζ' = F_ζ`.
+//! center is equivariant, so γ is the same and `F_x' = F_x / s`, `F_ζ' = F_ζ`.
 // `!(x > tol)` is meant: it also rejects NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
@@ -643,7 +643,7 @@ fn sigma_above_the_limit_is_reported_as_infeasible() {
 /// plain agent with x' = 1e−3·x the barrier's iterate sat on the boundary (scaled
 /// eigenvalue ~10⁻¹¹) and Clarabel's max-margin point, its margin absolute in
 /// units spanning 10⁻⁶…10⁶, violated the LMI. Now the solvers work in
-/// Gramian-scaled coordinates with a bound on the scaled `P`, the analytic centre
+/// Gramian-scaled coordinates with a bound on the scaled `P`, the analytic center
 /// is a further candidate, and the back-off grows if nothing passes.)
 #[test]
 fn verify_passes_the_gains_only_certificate_of_every_certified_answer() {
@@ -670,7 +670,7 @@ fn verify_passes_the_gains_only_certificate_of_every_certified_answer() {
 /// ignored test above.) With Clarabel's γ_min(r) before commit ca49c1d, B_u × 1e-6
 /// gave γ 3.5 % and x' = 1e3·x 10 % higher than the unscaled model.
 #[test]
-fn the_centred_answer_does_not_depend_on_units() {
+fn the_centered_answer_does_not_depend_on_units() {
     let graph = Graph::complete(3).unwrap();
     let d = Design::default();
     let (mut diffs, mut compared) = (Vec::new(), 0);
@@ -680,7 +680,7 @@ fn the_centred_answer_does_not_depend_on_units() {
             eprintln!("{case}: refused (not compared)");
             continue;
         };
-        // The equivariance is the analytic centre's at the same decay rate: a
+        // The equivariance is the analytic center's at the same decay rate: a
         // fallback step (another rate, bounds, another objective) is another
         // design, honest when its check passes (tested above), not comparable.
         if s.step.step != b.step.step || s.decay_rate != b.decay_rate {

@@ -1,7 +1,7 @@
 //! Integration tests of the synthesis (paper §IV, docs/method.md §4): the LMI assembly
 //! against hand-computed matrices, the PSD-cone vectorization on problems with
 //! known answers, the paper scenario for every objective, the uniqueness of the
-//! centred answer, an independent H∞ check of the certified bound, and errors.
+//! centered answer, an independent H∞ check of the certified bound, and errors.
 
 use crate::common::*;
 use etfc::gains::{Gains, VertexGains};
@@ -536,7 +536,7 @@ fn paper_scenario_every_objective_is_certified() {
 #[test]
 fn min_gamma_below_centered_and_backoff_exact() {
     let cen = paper_synthesis();
-    let gmin = cen.gamma_min.expect("centred reports γ_min(r)");
+    let gmin = cen.gamma_min.expect("centered reports γ_min(r)");
     let delta = paper_design().backoff;
     assert!(
         (cen.gamma - (1.0 + delta) * gmin).abs() <= 1e-9 * cen.gamma,
@@ -568,7 +568,7 @@ fn min_gamma_below_centered_and_backoff_exact() {
 }
 
 // ---------------------------------------------------------------------------
-// 5. The analytic centre does not depend on its starting point
+// 5. The analytic center does not depend on its starting point
 // ---------------------------------------------------------------------------
 
 fn gains_of(p: &LmiProblem, model: &LpvModel, c: &Certificate) -> Gains {
@@ -589,7 +589,7 @@ fn gains_of(p: &LmiProblem, model: &LpvModel, c: &Certificate) -> Gains {
 }
 
 #[test]
-fn centred_answer_is_independent_of_the_start() {
+fn centered_answer_is_independent_of_the_start() {
     // Run the library's pipeline first: it sets OpenBLAS (inside Clarabel) to one
     // thread, which the hand-built pipeline below must share to see the same γ_min.
     let s = paper_synthesis();
@@ -717,7 +717,7 @@ fn centred_answer_is_independent_of_the_start() {
         assert_gains_close(g, ref_gains, 1e-9, &format!("{name} vs {ref_name}"));
         assert!((barrier - ref_barrier).abs() <= 1e-9 * ref_barrier.abs().max(1.0));
     }
-    // And the library's pipeline lands on the same centre.
+    // And the library's pipeline lands on the same center.
     eprintln!("γ: library {:e}, here {:e}", s.gamma, t_c.sqrt());
     assert!((s.gamma - t_c.sqrt()).abs() <= 1e-12 * s.gamma);
     assert_gains_close(

@@ -59,7 +59,7 @@ pub fn paper_sim_config(model: &LpvModel) -> SimConfig {
     cfg
 }
 
-/// The default (centred) synthesis of the paper scenario, computed once per test binary.
+/// The default (centered) synthesis of the paper scenario, computed once per test binary.
 pub fn paper_synthesis() -> &'static Synthesis {
     static S: OnceLock<Synthesis> = OnceLock::new();
     S.get_or_init(|| {
