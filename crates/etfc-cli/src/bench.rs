@@ -70,6 +70,9 @@ pub fn floor_flop(
     match estimator {
         EstimatorKind::Zoh => own,
         EstimatorKind::Ole | EstimatorKind::Cle => own + measure + controller + plant,
+        // An estimator the library added later has no floor written here:
+        // not a number (`null` in the JSON), never a guess.
+        _ => f64::NAN,
     }
 }
 

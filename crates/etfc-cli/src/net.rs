@@ -761,7 +761,13 @@ impl<'a> Wire<'a> {
     }
 
     fn kappa(&self, m: &Message) -> Result<(), Failure> {
-        self.put(&self.kappa, protocol::kappa_frame(m))
+        let frame = protocol::kappa_frame(m).ok_or_else(|| {
+            Failure::input(format!(
+                "--estimator: `{}` has no code in the wire format and cannot run over the network",
+                m.estimator
+            ))
+        })?;
+        self.put(&self.kappa, frame)
     }
 
     fn hello(&self, ready: bool, nonce: u64) -> Result<(), Failure> {

@@ -422,16 +422,17 @@ pub fn admissible(ch: Channel, f: &Frame, kappa_len: usize, bitmap: usize) -> Re
     }
 }
 
-/// The κ frame of a message.
-pub fn kappa_frame(m: &Message) -> Frame {
-    Frame {
+/// The κ frame of a message (`None`: the wire format has no code for its
+/// estimator, see [`estimator_code`]).
+pub fn kappa_frame(m: &Message) -> Option<Frame> {
+    Some(Frame {
         kind: Kind::Kappa,
-        flag: estimator_code(m.estimator),
+        flag: estimator_code(m.estimator)?,
         sender: m.sender,
         step: m.step,
         round: m.round,
         words: m.payload.iter().map(|v| v.to_bits()).collect(),
-    }
+    })
 }
 
 /// The message of a κ frame; refuses non-finite values and values beyond `bound`.
@@ -460,11 +461,14 @@ pub fn kappa_message(f: &Frame, bound: f64) -> Result<Message, Reject> {
     })
 }
 
-fn estimator_code(e: EstimatorKind) -> u8 {
+/// The estimator's code in a κ frame's flag (`None`: an estimator the library
+/// added after this wire format, which cannot run over the network).
+pub fn estimator_code(e: EstimatorKind) -> Option<u8> {
     match e {
-        EstimatorKind::Zoh => 0,
-        EstimatorKind::Ole => 1,
-        EstimatorKind::Cle => 2,
+        EstimatorKind::Zoh => Some(0),
+        EstimatorKind::Ole => Some(1),
+        EstimatorKind::Cle => Some(2),
+        _ => None,
     }
 }
 
@@ -565,13 +569,16 @@ mod tests {
             estimator: EstimatorKind::Ole,
             payload: vec![0.5, -2.0],
         };
-        assert_eq!(kappa_message(&kappa_frame(&m), 10.0), Ok(m.clone()));
+        assert_eq!(
+            kappa_message(&kappa_frame(&m).unwrap(), 10.0),
+            Ok(m.clone())
+        );
         let big = Message {
             payload: vec![1e300, 0.0],
             ..m.clone()
         };
         assert!(matches!(
-            kappa_message(&kappa_frame(&big), 10.0),
+            kappa_message(&kappa_frame(&big).unwrap(), 10.0),
             Err(Reject::Bound { .. })
         ));
         let nan = Message {
@@ -579,7 +586,7 @@ mod tests {
             ..m
         };
         assert!(matches!(
-            kappa_message(&kappa_frame(&nan), 10.0),
+            kappa_message(&kappa_frame(&nan).unwrap(), 10.0),
             Err(Reject::Content(_))
         ));
     }

@@ -52,6 +52,7 @@ pub struct Message {
 
 /// Why a message was refused (it is then dropped and counted, never applied).
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[non_exhaustive]
 pub enum Reject {
     /// The sender is not a neighbor of the receiver.
     #[error("agent {sender} is not a neighbor of agent {receiver}")]

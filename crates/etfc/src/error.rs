@@ -32,7 +32,7 @@ pub enum Error {
     #[error("synthesis failed ({}): {message}", failure.status())]
     Synthesis {
         /// What failed, as a type (decide from this, never from `message`).
-        failure: crate::synthesis::SynthesisFailure,
+        failure: crate::failure::SynthesisFailure,
         /// Plain-language explanation and what to try.
         message: String,
     },

@@ -15,6 +15,7 @@ use serde::{Deserialize, Serialize};
 /// Which estimator the agents run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, PartialOrd, Ord)]
 #[serde(rename_all = "kebab-case")]
+#[non_exhaustive]
 pub enum EstimatorKind {
     /// Zero-order hold: `κ = p^i`; the estimate holds the last message.
     Zoh,
@@ -75,6 +76,7 @@ impl std::fmt::Display for EstimatorKind {
 /// `j`'s frame (docs/method.md §5 step 5).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
+#[non_exhaustive]
 pub enum CleHeading {
     /// As published: the heading predicted for step k at step k−1 (not reset by a
     /// message), and `R = 0` at k = 0.

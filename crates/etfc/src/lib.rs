@@ -23,6 +23,7 @@ pub mod certificate;
 pub mod config;
 pub mod error;
 pub mod estimator;
+pub(crate) mod failure;
 pub mod faults;
 pub mod gains;
 pub mod graph;

@@ -45,6 +45,7 @@ pub(super) fn draw_styled<DB: DrawingBackend>(
                     )))
                     .map_err(pe)?;
             }
+            other => return Err(no_line_style(other)),
         }
     }
     Ok(())
@@ -114,6 +115,7 @@ pub(super) fn draw_legend<DB: DrawingBackend>(
                     EstimatorKind::Cle => area
                         .draw(&DashedPathElement::new(pts, 2, 4, c.stroke_width(2)))
                         .map_err(pe)?,
+                    other => return Err(no_line_style(*other)),
                 }
                 area.draw(&Text::new(label(*e), (xt, y), font(LEGEND_SIZE)))
                     .map_err(pe)?;

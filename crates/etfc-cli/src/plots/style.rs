@@ -66,7 +66,15 @@ pub(super) fn estimator_color(e: EstimatorKind) -> RGBColor {
         EstimatorKind::Zoh => RGBColor(31, 119, 180),
         EstimatorKind::Ole => RGBColor(230, 110, 0),
         EstimatorKind::Cle => RGBColor(34, 139, 34),
+        // An estimator the library added after these figures were styled.
+        _ => RGBColor(90, 90, 90),
     }
+}
+
+/// The error of a figure asked to draw an estimator it has no line style for
+/// (`EstimatorKind` is `#[non_exhaustive]`: the library may add one).
+pub(super) fn no_line_style(e: EstimatorKind) -> anyhow::Error {
+    anyhow!("the figures have no line style for the estimator `{e}`")
 }
 
 /// Upper-case legend label of an estimator.

@@ -341,6 +341,7 @@ impl TradeoffPanel<'_> {
                     EstimatorKind::Cle => chart
                         .draw_series(pts.map(|p| Cross::new(p, 6, color.stroke_width(2))))
                         .map(|_| ()),
+                    other => return Err(no_line_style(*other)),
                 }
                 .map_err(pe)?;
             }

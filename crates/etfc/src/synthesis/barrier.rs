@@ -126,46 +126,7 @@ pub struct BarrierOutcome {
     pub dual: Vec<DMatrix<f64>>,
 }
 
-/// Why it gave up (the caller then falls back to Clarabel).
-#[derive(Debug, Clone, PartialEq)]
-pub enum BarrierError {
-    /// Phase I converged to a margin ≈ 0: no strictly feasible point found, and
-    /// infeasibility not proved either.
-    NoStrictlyFeasiblePoint,
-    /// Phase I proved that the largest margin `max_v min_i λ_min(F_i(v))` is
-    /// negative (for every `v` with `v_obj ≤ 10¹²·max(1, |v₀_obj|)`).
-    Infeasible,
-    /// The iteration stalled (iteration limits, an unbounded barrier, a
-    /// diverging iterate, invalid input, non-finite values).
-    Stalled(String),
-    /// The Newton system (the Hessian) is numerically singular.
-    Singular,
-    /// The Newton-iteration limit was reached (the limit and where).
-    IterationLimit(String),
-    /// The deadline passed (how long it ran and where it was).
-    TimeLimit(String),
-}
-
-impl std::fmt::Display for BarrierError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            BarrierError::NoStrictlyFeasiblePoint => {
-                write!(f, "phase I found no strictly feasible point")
-            }
-            BarrierError::Infeasible => write!(f, "phase I proved the LMIs infeasible"),
-            BarrierError::Stalled(m) => write!(f, "the barrier method stalled: {m}"),
-            BarrierError::Singular => write!(f, "the Newton system is singular"),
-            BarrierError::IterationLimit(m) => {
-                write!(f, "the barrier method reached its iteration limit: {m}")
-            }
-            BarrierError::TimeLimit(m) => {
-                write!(f, "the barrier method reached its time limit: {m}")
-            }
-        }
-    }
-}
-
-impl std::error::Error for BarrierError {}
+pub use crate::failure::BarrierError;
 
 /// Minimize `v[obj]` subject to every block `F_i(v) ≻ 0` (blocks as `AffineLmi`,
 /// `n_vars` variables), to relative accuracy `tol` on the certified duality gap

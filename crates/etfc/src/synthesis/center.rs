@@ -44,29 +44,7 @@ pub struct NewtonOutcome {
     pub barrier: f64,
 }
 
-/// Why the Newton iteration failed.
-#[derive(Debug, Clone, PartialEq)]
-pub enum NewtonError {
-    /// The starting point is not strictly feasible (`block` is the first failing LMI).
-    InfeasibleStart {
-        /// Index of the first block that is not positive definite.
-        block: usize,
-    },
-    /// The Hessian is singular: the feasible set is unbounded in some direction.
-    SingularHessian,
-    /// No convergence within the iteration limit.
-    NoConvergence {
-        /// Decrement at the last iterate.
-        decrement: f64,
-    },
-    /// The deadline passed before convergence.
-    TimeLimit {
-        /// Newton iterations done.
-        iterations: usize,
-        /// Decrement at the last iterate.
-        decrement: f64,
-    },
-}
+pub use crate::failure::NewtonError;
 
 /// Whether every block is positive definite at `v` (first failing block otherwise).
 pub fn strictly_feasible(blocks: &[AffineLmi], v: &[f64]) -> Result<f64, usize> {

@@ -59,6 +59,7 @@ pub fn smat(v: &[f64], n: usize) -> nalgebra::DMatrix<f64> {
 
 /// What to optimize.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
 pub enum ConicObjective {
     /// No objective (feasibility): `q = 0`.
     Feasibility,

@@ -69,6 +69,8 @@ pub mod solver {
     pub mod lmi {
         pub use super::super::lmi::*;
     }
+    /// Relative accuracy of γ_min(r)'s certified duality gap in the barrier method.
+    pub const BARRIER_TOL: f64 = 1e-9;
 }
 
 pub use balance::Balancing;
@@ -84,11 +86,13 @@ use conic::{ConicObjective, ConicOutcome, ConicProblem};
 use failure::SolverStatus;
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
+use solver::BARRIER_TOL;
 use std::time::Instant;
 
 /// The synthesis objective (docs/method.md §4).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
+#[non_exhaustive]
 pub enum Objective {
     /// Decay rate, γ_min(r), back-off δ, analytic center: unique (the default).
     #[default]
@@ -184,9 +188,6 @@ impl Default for Design {
         }
     }
 }
-
-/// Relative accuracy of γ_min(r)'s certified duality gap in the barrier method.
-pub const BARRIER_TOL: f64 = 1e-9;
 
 /// Default decay rate of the `centered` objective.
 pub const DEFAULT_DECAY_RATE: f64 = 0.997;
@@ -396,13 +397,13 @@ pub const TIME_LIMIT_SECONDS: f64 = 20.0;
 
 /// The structural norm bounds of the bounded center: `c = BOUND_FACTOR ×` the
 /// norms at the first strictly feasible point (docs/synthesis.md).
-pub const BOUND_FACTOR: f64 = 10.0;
+pub(crate) const BOUND_FACTOR: f64 = 10.0;
 
 /// Relative margins `ε` of the feasibility objective after the published
 /// absolute one: every LMI must satisfy `F − ε·Diag(F) ⪰ 0`, i.e. its
 /// Jacobi-scaled smallest eigenvalue `≥ ε`, which is what the independent check
 /// certifies (it needs `>` [`CERT_TOL`]).
-pub const RELATIVE_MARGINS: [f64; 4] = [1e-8, 1e-6, 1e-4, 1e-2];
+pub(crate) const RELATIVE_MARGINS: [f64; 4] = [1e-8, 1e-6, 1e-4, 1e-2];
 
 /// Which step of the synthesis produced the controller (docs/synthesis.md).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -2016,12 +2017,4 @@ pub fn recheck(
         certificate,
         None,
     )
-}
-
-/// Dense matrix helper shared with tests: `diag(a, b)`.
-pub fn block_diag(a: &DMatrix<f64>, b: &DMatrix<f64>) -> DMatrix<f64> {
-    let mut m = DMatrix::zeros(a.nrows() + b.nrows(), a.ncols() + b.ncols());
-    m.view_mut((0, 0), a.shape()).copy_from(a);
-    m.view_mut(a.shape(), b.shape()).copy_from(b);
-    m
 }

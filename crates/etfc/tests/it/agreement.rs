@@ -19,8 +19,8 @@ use etfc::scenario::Scenario;
 use etfc::synthesis::check::{check_with_q, min_eigenvalues, spectral_radius};
 use etfc::synthesis::solver::conic::{self, ConicObjective, ConicProblem};
 use etfc::synthesis::solver::lmi::AGREEMENT_ZETA_POLE;
-use etfc::synthesis::solver::{barrier, center};
-use etfc::synthesis::{recheck, synthesize, Design, Objective, Synthesis, BARRIER_TOL, CERT_TOL};
+use etfc::synthesis::solver::{barrier, center, BARRIER_TOL};
+use etfc::synthesis::{recheck, synthesize, Design, Objective, Synthesis, CERT_TOL};
 use nalgebra::DMatrix;
 
 /// γ and γ_min(r) of the paper scenario, measured before the option existed.

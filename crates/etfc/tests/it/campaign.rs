@@ -23,12 +23,10 @@
 
 use etfc::graph::Graph;
 use etfc::model::{LpvModel, VertexMatrices};
-use etfc::synthesis::solver::barrier;
 use etfc::synthesis::solver::conic::{self, ConicObjective, ConicProblem};
 use etfc::synthesis::solver::farkas;
-use etfc::synthesis::{
-    recheck_synthesis, synthesize, Design, LmiProblem, SynthesisFailure, BARRIER_TOL,
-};
+use etfc::synthesis::solver::{barrier, BARRIER_TOL};
+use etfc::synthesis::{recheck_synthesis, synthesize, Design, LmiProblem, SynthesisFailure};
 use etfc::verify::{verify, VerifyOptions};
 use etfc::Error;
 use nalgebra::DMatrix;

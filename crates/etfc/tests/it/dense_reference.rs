@@ -283,6 +283,7 @@ fn dense_simulate(
                                 // The heading predicted for step k (before messages).
                                 CleHeading::Published => rot(phi_til[j], d),
                                 CleHeading::Estimate => rot(phi_hat[j], d),
+                                other => panic!("the dense reference has no {other:?} heading"),
                             }
                         };
                         zeta_til[j] = &zeta_hat[j] + rotated;
@@ -292,6 +293,7 @@ fn dense_simulate(
                     x_til[j] = xt;
                 }
             }
+            other => panic!("the dense reference has no {other:?} estimator"),
         }
         // 4. Plant, integrator and heading.
         for i in 0..n {

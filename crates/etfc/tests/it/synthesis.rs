@@ -529,6 +529,7 @@ fn paper_scenario_every_objective_is_certified() {
                 assert_eq!(s.decay_rate, None);
                 assert!(s.solver.margin >= 1e-10);
             }
+            other => panic!("no expectation written for the objective {other:?}"),
         }
     }
 }
