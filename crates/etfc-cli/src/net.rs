@@ -1191,8 +1191,8 @@ struct Net {
     last_kappa: Vec<Option<(u64, u32)>>,
     /// (step, round) → checked messages from neighbors (within the window).
     kappas: BTreeMap<(u64, u32), Vec<Message>>,
-    /// Coordinator: (step, round) → per agent: None (not yet) or Some(sent).
-    statuses: BTreeMap<(u64, u32), Vec<Option<bool>>>,
+    /// Coordinator: the statuses of the rounds being collected.
+    statuses: protocol::Statuses,
     /// The outcome of the round being waited for.
     /// Outcomes of this step's rounds from the one awaited on: an agent that
     /// does not report in a round can get its outcome while still in the
@@ -1230,7 +1230,7 @@ impl Net {
             done: vec![false; n],
             last_kappa: vec![None; n],
             kappas: BTreeMap::new(),
-            statuses: BTreeMap::new(),
+            statuses: protocol::Statuses::new(n),
             outcomes: BTreeMap::new(),
             go: None,
             finished: false,
@@ -1274,12 +1274,9 @@ impl Net {
     /// step (this or a later round) or round 0 of the next; real time from
     /// `LATE_WINDOW` steps past due up to the next step.
     fn in_window(&self, step: u64, round: u32) -> bool {
-        let (k, n) = (self.step, self.n as u64);
+        let k = self.step;
         match self.report.mode {
-            Mode::Lockstep => {
-                (step == k && round >= self.round && u64::from(round) <= n)
-                    || (Some(step) == k.checked_add(1) && round == 0)
-            }
+            Mode::Lockstep => protocol::in_lockstep_window((k, self.round), self.n, step, round),
             Mode::Realtime => {
                 round == 0
                     && step <= k.saturating_add(1)
@@ -1349,10 +1346,8 @@ impl Net {
             Event::Frame(Channel::Status, f) => match f.kind {
                 Kind::Done => self.done[f.sender] = true,
                 _ => {
-                    let (k, r, n) = (self.step, self.round, self.n as u64);
-                    let ok = (f.step == k && f.round >= r && u64::from(f.round) <= n)
-                        || (Some(f.step) == k.checked_add(1) && f.round == 0);
-                    if !ok {
+                    let at = (self.step, self.round);
+                    if !protocol::in_lockstep_window(at, self.n, f.step, f.round) {
                         self.reject(Reject::Window {
                             step: f.step,
                             round: f.round,
@@ -1370,10 +1365,8 @@ impl Net {
                 }
                 Kind::Done => self.finished = true,
                 _ => {
-                    let (k, r, n) = (self.step, self.round, self.n as u64);
-                    if f.step == k
-                        && f.round >= r
-                        && u64::from(f.round) <= n
+                    let at = (self.step, self.round);
+                    if protocol::in_current_step(at, self.n, f.step, f.round)
                         && !self.outcomes.contains_key(&(f.step, f.round))
                     {
                         self.outcomes.insert((f.step, f.round), f.words);
@@ -1423,19 +1416,12 @@ impl Net {
 
     /// Coordinator: notes agent `j`'s status of `(k, round)` (once).
     fn record_status(&mut self, j: usize, k: u64, round: u32, sent: bool) {
-        let n = self.n;
-        let st = self
-            .statuses
-            .entry((k, round))
-            .or_insert_with(|| vec![None; n]);
-        if st[j].is_some() {
+        if !self.statuses.record(j, k, round, sent) {
             self.reject(Reject::Duplicate {
                 sender: j + 1,
                 step: k,
                 round,
             });
-        } else {
-            st[j] = Some(sent);
         }
     }
 
@@ -1452,40 +1438,23 @@ impl Net {
     ) -> Result<Vec<u64>, Failure> {
         let deadline = Instant::now() + timeout;
         loop {
-            let st = self
-                .statuses
-                .entry((k, round))
-                .or_insert_with(|| vec![None; expected.len()]);
-            if st.iter().zip(expected).all(|(s, e)| s.is_some() || !e) {
-                let mut bits = vec![0u64; self.n.div_ceil(64)];
-                let mut stray = Vec::new();
-                for (j, s) in st.iter().enumerate() {
-                    if !expected[j] {
-                        if s.is_some() {
-                            stray.push(j);
-                        }
-                    } else if *s == Some(true) {
-                        bits[j / 64] |= 1 << (j % 64);
-                    }
-                }
-                self.statuses.retain(|key, _| *key > (k, round));
-                for j in stray {
+            if let Some(o) = self.statuses.complete(k, round, expected) {
+                for j in o.strays {
                     self.reject(Reject::Content(format!(
                         "a status of agent {} for step {k}, round {round}, which no source \
                          of it made a candidate",
                         j + 1
                     )));
                 }
-                return Ok(bits);
+                return Ok(o.bits);
             }
             match self.next_until(deadline) {
                 Some(ev) => {
                     self.handle(ev, agent)?;
                 }
                 None => {
-                    let st = self.statuses.get(&(k, round));
-                    let missing: Vec<String> = (0..self.n)
-                        .filter(|&j| expected[j] && st.is_none_or(|s| s[j].is_none()))
+                    let missing: Vec<String> = (self.statuses.missing(k, round, expected))
+                        .iter()
                         .map(|j| (j + 1).to_string())
                         .collect();
                     return Err(NetError::AgentsSilent {

@@ -422,6 +422,102 @@ pub fn admissible(ch: Channel, f: &Frame, kappa_len: usize, bitmap: usize) -> Re
     }
 }
 
+/// Whether a lockstep frame of `(step, round)` belongs to the current step
+/// while an agent (or a coordinator) of `n` agents is at `at = (k, r)`: step `k`,
+/// round `r` or later, at most round `n` (a step has at most `n + 1` rounds).
+pub fn in_current_step(at: (u64, u32), n: usize, step: u64, round: u32) -> bool {
+    let (k, r) = at;
+    step == k && round >= r && u64::from(round) <= n as u64
+}
+
+/// Whether a lockstep κ or status of `(step, round)` is acceptable at
+/// `at = (k, r)`: the current step ([`in_current_step`]) or round 0 of the next.
+pub fn in_lockstep_window(at: (u64, u32), n: usize, step: u64, round: u32) -> bool {
+    in_current_step(at, n, step, round) || (Some(step) == at.0.checked_add(1) && round == 0)
+}
+
+/// The round statuses a lockstep coordinator collects — agent 1 of a hand-started
+/// network (`crate::net`) and the launcher's (`crate::launch`) apply the same
+/// rules: one status per agent and round; a round is complete when every
+/// expected agent reported; its outcome is the bitmap of those that sent.
+#[derive(Debug, Default)]
+pub struct Statuses {
+    n: usize,
+    /// (step, round) → per agent: `None` (not yet) or `Some(sent)`.
+    by_round: std::collections::BTreeMap<(u64, u32), Vec<Option<bool>>>,
+}
+
+/// A complete round: the outcome's bitmap, and the agents that reported
+/// although they were not expected (no source of theirs sent in the round
+/// before, so they cannot have sent: their status is refused).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RoundOutcome {
+    /// Bit `j` (word `j / 64`, bit `j % 64`): agent `j` (0-based) sent.
+    pub bits: Vec<u64>,
+    /// Statuses from agents not expected in this round (0-based ids).
+    pub strays: Vec<usize>,
+}
+
+impl Statuses {
+    /// No status yet, for `n` agents.
+    pub fn new(n: usize) -> Statuses {
+        Statuses {
+            n,
+            by_round: std::collections::BTreeMap::new(),
+        }
+    }
+
+    /// Notes agent `j`'s status of `(k, round)`; `false` if it already sent
+    /// one (a duplicate, refused).
+    pub fn record(&mut self, j: usize, k: u64, round: u32, sent: bool) -> bool {
+        let n = self.n;
+        let st = self
+            .by_round
+            .entry((k, round))
+            .or_insert_with(|| vec![None; n]);
+        if st[j].is_some() {
+            return false;
+        }
+        st[j] = Some(sent);
+        true
+    }
+
+    /// The outcome of `(k, round)` once every agent in `expected` reported
+    /// (`None`: not yet); the statuses of this round and earlier are then
+    /// forgotten.
+    pub fn complete(&mut self, k: u64, round: u32, expected: &[bool]) -> Option<RoundOutcome> {
+        let n = self.n;
+        let st = self
+            .by_round
+            .entry((k, round))
+            .or_insert_with(|| vec![None; n]);
+        if !st.iter().zip(expected).all(|(s, e)| s.is_some() || !e) {
+            return None;
+        }
+        let mut bits = vec![0u64; n.div_ceil(64)];
+        let mut strays = Vec::new();
+        for (j, s) in st.iter().enumerate() {
+            if !expected[j] {
+                if s.is_some() {
+                    strays.push(j);
+                }
+            } else if *s == Some(true) {
+                bits[j / 64] |= 1 << (j % 64);
+            }
+        }
+        self.by_round.retain(|key, _| *key > (k, round));
+        Some(RoundOutcome { bits, strays })
+    }
+
+    /// The expected agents (0-based) whose status of `(k, round)` has not arrived.
+    pub fn missing(&self, k: u64, round: u32, expected: &[bool]) -> Vec<usize> {
+        let st = self.by_round.get(&(k, round));
+        (0..self.n)
+            .filter(|&j| expected[j] && st.is_none_or(|s| s[j].is_none()))
+            .collect()
+    }
+}
+
 /// The κ frame of a message (`None`: the wire format has no code for its
 /// estimator, see [`estimator_code`]).
 pub fn kappa_frame(m: &Message) -> Option<Frame> {
@@ -596,5 +692,49 @@ mod tests {
         let sc = Scenario::paper();
         let b = payload_bound(&sc);
         assert!((1e6..1e9).contains(&b), "{b}");
+    }
+
+    #[test]
+    fn lockstep_windows_take_this_step_from_its_round_and_round_0_of_the_next() {
+        let at = (5, 2);
+        assert!(in_lockstep_window(at, 3, 5, 2));
+        assert!(in_lockstep_window(at, 3, 5, 3));
+        assert!(
+            !in_lockstep_window(at, 3, 5, 4),
+            "a step has at most n + 1 rounds"
+        );
+        assert!(!in_lockstep_window(at, 3, 5, 1), "an earlier round");
+        assert!(in_lockstep_window(at, 3, 6, 0));
+        assert!(!in_lockstep_window(at, 3, 6, 1));
+        assert!(!in_lockstep_window(at, 3, 4, 2));
+        assert!(!in_current_step(at, 3, 6, 0));
+        assert!(
+            !in_lockstep_window((u64::MAX, 0), 3, 0, 0),
+            "no wrap-around"
+        );
+    }
+
+    #[test]
+    fn statuses_complete_a_round_once_every_expected_agent_reported() {
+        let mut s = Statuses::new(3);
+        let expected = [true, false, true];
+        assert!(s.record(0, 7, 1, true));
+        assert!(!s.record(0, 7, 1, false), "one status per agent and round");
+        assert!(
+            s.record(1, 7, 1, true),
+            "a stray is kept until the round completes"
+        );
+        assert_eq!(s.complete(7, 1, &expected), None);
+        assert_eq!(s.missing(7, 1, &expected), vec![2]);
+        assert!(s.record(2, 7, 1, false));
+        assert!(s.record(0, 7, 2, true), "a later round waits");
+        let o = s.complete(7, 1, &expected).expect("complete");
+        assert_eq!(o.bits, vec![0b001]);
+        assert_eq!(o.strays, vec![1]);
+        assert!(s.record(0, 7, 1, true), "a completed round is forgotten");
+        assert_eq!(s.missing(7, 2, &[true, false, false]), Vec::<usize>::new());
+        // Nobody expected: the outcome is empty at once.
+        let o = s.complete(8, 0, &[false; 3]).expect("complete");
+        assert_eq!(o.bits, vec![0]);
     }
 }

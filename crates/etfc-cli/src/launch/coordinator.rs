@@ -24,7 +24,6 @@ use crate::protocol::{self, Auth, Channel, Frame, Keys, Kind};
 use etfc::agent::Agent;
 use etfc::estimator::EstimatorKind;
 use etfc::scenario::Scenario;
-use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex};
 use std::time::{SystemTime, UNIX_EPOCH};
 use zenoh::qos::CongestionControl;
@@ -63,7 +62,7 @@ struct State {
     /// Who must report in it; who has sent in this step.
     expected: Vec<bool>,
     sent_by: Vec<bool>,
-    statuses: BTreeMap<(u64, u32), Vec<Option<bool>>>,
+    statuses: protocol::Statuses,
     done: Vec<bool>,
     gone: Vec<bool>,
     finished: bool,
@@ -97,7 +96,7 @@ impl State {
             round: 0,
             expected: vec![true; n],
             sent_by: vec![false; n],
-            statuses: BTreeMap::new(),
+            statuses: protocol::Statuses::new(n),
             done: vec![false; n],
             gone: vec![false; n],
             finished: false,
@@ -176,22 +175,15 @@ impl State {
             }
             return;
         }
-        let (k, r, n) = (self.k, self.round, self.n as u64);
-        let in_window = (f.step == k && f.round >= r && u64::from(f.round) <= n)
-            || (Some(f.step) == k.checked_add(1) && f.round == 0);
-        if self.mode != Mode::Lockstep || k >= self.steps || !in_window {
+        let in_window = protocol::in_lockstep_window((self.k, self.round), self.n, f.step, f.round);
+        if self.mode != Mode::Lockstep || self.k >= self.steps || !in_window {
             self.rejected += 1;
             return;
         }
-        let st = self
-            .statuses
-            .entry((f.step, f.round))
-            .or_insert_with(|| vec![None; self.n]);
-        if st[j].is_some() {
+        if !self.statuses.record(j, f.step, f.round, f.flag == 1) {
             self.rejected += 1;
             return;
         }
-        st[j] = Some(f.flag == 1);
         self.advance();
     }
 
@@ -199,33 +191,14 @@ impl State {
     fn advance(&mut self) {
         while self.k < self.steps {
             let (k, round) = (self.k, self.round);
-            let Some(st) = self.statuses.get(&(k, round)) else {
-                if self.expected.iter().any(|e| *e) {
-                    return;
-                }
-                // Nobody can send in this round: its outcome is empty.
-                self.statuses.insert((k, round), vec![None; self.n]);
-                continue;
-            };
-            if !st
-                .iter()
-                .zip(&self.expected)
-                .all(|(s, e)| s.is_some() || !e)
-            {
+            // Complete when every expected agent reported (at once when
+            // nobody can send in this round: its outcome is then empty).
+            let Some(o) = self.statuses.complete(k, round, &self.expected) else {
                 return;
-            }
-            let mut bits = vec![0u64; self.n.div_ceil(64)];
-            for (j, s) in st.iter().enumerate() {
-                if !self.expected[j] {
-                    // A status of an agent no source made a candidate.
-                    if s.is_some() {
-                        self.rejected += 1;
-                    }
-                } else if *s == Some(true) {
-                    bits[j / 64] |= 1 << (j % 64);
-                }
-            }
-            self.statuses.retain(|key, _| *key > (k, round));
+            };
+            // Statuses of agents no source made a candidate are refused.
+            self.rejected += o.strays.len() as u64;
+            let bits = o.bits;
             let bit = |j: usize| bits[j / 64] >> (j % 64) & 1 == 1;
             let frame = Frame::outcome(0, k, round, bits.clone());
             if bits.iter().all(|w| *w == 0) {
@@ -385,10 +358,7 @@ impl Coordinator {
             ));
         }
         if st.mode == Mode::Lockstep && st.k < st.steps {
-            let got = st.statuses.get(&(st.k, st.round));
-            let missing: Vec<usize> = (0..st.n)
-                .filter(|&j| st.expected[j] && got.is_none_or(|s| s[j].is_none()))
-                .collect();
+            let missing = st.statuses.missing(st.k, st.round, &st.expected);
             return Some(format!(
                 "the launcher's coordinator was waiting for the status of agents {} \
                  (step {}, round {})",
