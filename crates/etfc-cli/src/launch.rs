@@ -113,32 +113,6 @@ fn free_ports(n: usize) -> Result<Vec<u16>, Failure> {
         .map_err(|e| fail(format!("finding free loopback ports: {e}")))
 }
 
-/// Whether a TCP endpoint accepts a connection within 2 s: the launcher's
-/// router retries an unreachable upstream forever and in silence, so a ROS 2
-/// router that is not running (or a wrong address) would go unnoticed.
-fn reachable(option: &str, ep: &str) -> Result<(), Failure> {
-    use std::net::ToSocketAddrs;
-    let named = |why: String| {
-        Failure::input(format!(
-            "{option} {}: {why}; start the ROS 2 router first (`ros2 run rmw_zenoh_cpp \
-             rmw_zenohd`) or give its address",
-            etfc::text::escape(ep)
-        ))
-    };
-    let addr = ep.strip_prefix("tcp/").unwrap_or(ep);
-    let addrs = addr
-        .to_socket_addrs()
-        .map_err(|e| named(format!("cannot resolve it ({e})")))?;
-    let mut last = "it resolves to no address".to_string();
-    for a in addrs {
-        match std::net::TcpStream::connect_timeout(&a, std::time::Duration::from_secs(2)) {
-            Ok(_) => return Ok(()),
-            Err(e) => last = format!("no router answers at {a} ({e})"),
-        }
-    }
-    Err(named(last))
-}
-
 /// A Zenoh router on `endpoint` (loopback), in this process.
 pub fn open_router(endpoint: &str, connect: &[String]) -> Result<zenoh::Session, Failure> {
     use zenoh::Wait;
@@ -283,7 +257,13 @@ pub fn run_network(
     let upstream: Vec<String> = opts.net.ros2_router.iter().cloned().collect();
     for u in &upstream {
         crate::net::check_endpoint("--ros2-router", u)?;
-        reachable("--ros2-router", u)?;
+        // The launcher's router retries an unreachable upstream forever and in
+        // silence, so a ROS 2 router that is not running would go unnoticed.
+        crate::net::reachable(
+            "--ros2-router",
+            u,
+            "start the ROS 2 router first (`ros2 run rmw_zenoh_cpp rmw_zenohd`) or give its address",
+        )?;
     }
     // The port is free when chosen but may be taken before Zenoh binds it
     // (another process's outgoing connection): then try another one.

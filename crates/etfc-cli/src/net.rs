@@ -223,6 +223,36 @@ pub fn check_endpoint(option: &str, ep: &str) -> Result<(), Failure> {
     )))
 }
 
+/// How long [`reachable`] waits for a named router to accept a connection.
+pub const REACH_SECONDS: u64 = 2;
+
+/// Whether the TCP endpoint `ep` (checked by [`check_endpoint`]) that the user
+/// named with `option` accepts a connection within [`REACH_SECONDS`]: a router
+/// that is not running, or a wrong address, is input the user must change
+/// (exit 2, naming the option, the address and `hint`), found before Zenoh
+/// would retry it until a timeout.
+pub fn reachable(option: &str, ep: &str, hint: &str) -> Result<(), Failure> {
+    use std::net::ToSocketAddrs;
+    let named = |why: String| {
+        Failure::input(format!(
+            "{option} {}: {why}; {hint}",
+            etfc::text::escape(ep)
+        ))
+    };
+    let addr = ep.strip_prefix("tcp/").unwrap_or(ep);
+    let addrs = addr
+        .to_socket_addrs()
+        .map_err(|e| named(format!("cannot resolve it ({e})")))?;
+    let mut last = "it resolves to no address".to_string();
+    for a in addrs {
+        match std::net::TcpStream::connect_timeout(&a, Duration::from_secs(REACH_SECONDS)) {
+            Ok(_) => return Ok(()),
+            Err(e) => last = format!("no router answers at {a} within {REACH_SECONDS} s ({e})"),
+        }
+    }
+    Err(named(last))
+}
+
 /// Whether an endpoint's address is on loopback (`tcp/127.x.y.z:p`,
 /// `tcp/[::1]:p`, `tcp/localhost:p`, any protocol).
 pub fn is_loopback(endpoint: &str) -> bool {
@@ -482,6 +512,12 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
             a.id + 1
         )));
     }
+    if protocol::estimator_code(a.estimator).is_none() {
+        return Err(input(format!(
+            "--estimator {}: the wire format has no code for it, so it cannot run over the network",
+            a.estimator
+        )));
+    }
     let cfg = &sc.sim;
     let mut agent = Agent::new(a.id, &sc.model, &sc.graph, &a.gains, cfg, a.estimator)?;
     let sources = agent.sources();
@@ -594,6 +630,18 @@ fn open_session(a: &AgentArgs) -> Result<zenoh::Session, Failure> {
         return Err(input(
             "--client needs --connect tcp/ROUTER:PORT (a Zenoh router)",
         ));
+    }
+    if ep.net.client && !ep.net.external_coordinator {
+        // A client needs its router now (a peer may start before the peers it
+        // connects to; under `launch`, `--external-coordinator`, the router is
+        // the launcher's own, open before its agents start).
+        for c in &ep.connect {
+            reachable(
+                "--connect",
+                c,
+                "start the router first (`etfc router --listen ...`) or give its address",
+            )?;
+        }
     }
     let zc = config(zmode, ep.listen.as_deref(), &ep.connect, &ep.net, a.timeout)?;
     zenoh::open(zc).wait().map_err(|e| {

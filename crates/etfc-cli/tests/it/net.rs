@@ -749,20 +749,24 @@ fn bad_network_input_is_named() {
     assert_bad_input(&o, &["tcp/0.0.0.0:7447", "--allow-remote"]);
     let o = run(["router", "--listen", "tcp/0.0.0.0:7447"]);
     assert_bad_input(&o, &["--allow-remote"]);
-    // A router nobody runs: exit 1 after --timeout, naming it.
+    // A router nobody runs is input the user must change: exit 2 naming the
+    // option and the address, without waiting for --timeout (default 30 s).
     let dead = format!("tcp/127.0.0.1:{}", free_port());
-    let started = Instant::now();
+    let o = run(["agent", "--id", "1", "--client", "--connect", &dead]);
+    assert_bad_input(&o, &["--connect", &dead, "no router answers"]);
+    assert!(
+        !stderr(&o).contains(".rs:"),
+        "no source paths: {}",
+        stderr(&o)
+    );
+    // A name that does not resolve, the same.
     let o = run([
         "agent",
         "--id",
         "1",
         "--client",
         "--connect",
-        &dead,
-        "--timeout",
-        "2",
+        "tcp/999.1.1.1:7447",
     ]);
-    assert_code(&o, 1);
-    assert!(stderr(&o).contains(&dead), "{}", stderr(&o));
-    assert!(started.elapsed() < Duration::from_secs(30));
+    assert_bad_input(&o, &["--connect tcp/999.1.1.1:7447", "cannot resolve"]);
 }
