@@ -235,7 +235,9 @@ pub fn network_summary(reports: &[AgentReport]) -> serde_json::Value {
 /// Runs the network of `sc` with estimator `e` as processes; feeds `observer`
 /// with every step and returns the metrics and the agents' reports. `live`
 /// (the live view, `--foxglove`) sees the steps while the agents run
-/// ([`crate::live_launch`]).
+/// ([`crate::live_launch`]). The steps: check the request, open the router,
+/// start the coordinator, spawn the agents, wait for them, then read and
+/// assemble their reports.
 pub fn run_network(
     sc: &Scenario,
     gains_path: &Path,
@@ -245,60 +247,20 @@ pub fn run_network(
     live: Option<&mut dyn Observer>,
 ) -> Result<(Metrics, Vec<AgentReport>), Failure> {
     let n = sc.graph.n();
-    if n > MAX_PROCESSES {
-        return Err(Failure::input(format!(
-            "launch starts one process per agent on this machine; {n} agents is more than the \
-             {MAX_PROCESSES} it allows (use `etfc simulate` for large networks)"
-        )));
-    }
-    catch_interrupts();
-    let exe = std::env::current_exe().map_err(|e| fail(format!("finding etfc itself: {e}")))?;
-    opts.net.ros2.validate()?;
-    let upstream: Vec<String> = opts.net.ros2_router.iter().cloned().collect();
-    for u in &upstream {
-        crate::net::check_endpoint("--ros2-router", u)?;
-        // The launcher's router retries an unreachable upstream forever and in
-        // silence, so a ROS 2 router that is not running would go unnoticed.
-        crate::net::reachable(
-            "--ros2-router",
-            u,
-            "start the ROS 2 router first (`ros2 run rmw_zenoh_cpp rmw_zenohd`) or give its address",
-        )?;
-    }
-    // The port is free when chosen but may be taken before Zenoh binds it
-    // (another process's outgoing connection): then try another one.
-    let mut tries = 0;
-    let (router, router_ep) = loop {
-        let ep = format!("tcp/127.0.0.1:{}", free_ports(1)?[0]);
-        match open_router(&ep, &upstream) {
-            Ok(r) => break (r, ep),
-            Err(_) if tries < 4 => tries += 1,
-            Err(e) => return Err(e),
-        }
-    };
+    let (exe, upstream) = preflight(n, opts)?;
+    let (router, router_ep) = open_free_router(&upstream)?;
     let key = if opts.net.insecure {
         None
     } else {
         Some(crate::protocol::new_key().map_err(fail)?)
     };
-    let run = format!(
-        "run{}x{}",
-        std::process::id(),
-        std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map(|d| d.as_nanos())
-            .unwrap_or(0)
-    );
+    let run = run_name();
     let mut tap = match live {
         Some(obs) => {
             let auth = crate::live_launch::auth(&run, key.as_deref());
             Some(crate::live_launch::Tap::open(&router, &run, auth, sc, obs)?)
         }
         None => None,
-    };
-    let mode = match opts.mode {
-        Mode::Lockstep => "lockstep",
-        Mode::Realtime => "realtime",
     };
     // The coordinator lives in the router's session: a status is handled where
     // it arrives and an outcome leaves once (no hop through agent 1).
@@ -307,107 +269,18 @@ pub fn run_network(
         None => crate::protocol::Auth::unauthenticated(&run),
     };
     let coordinator = coordinator::Coordinator::start(&router, &run, auth, sc, e, opts.mode)?;
-    let mut children = Children(Vec::with_capacity(n));
-    let mut outs = Vec::with_capacity(n);
-    for i in 0..n {
-        let mut cmd = Command::new(&exe);
-        cmd.arg("agent");
-        if let Some(s) = &opts.scenario {
-            cmd.arg("--scenario").arg(s);
-        }
-        cmd.arg("--gains")
-            .arg(gains_path)
-            .args(["--id", &(i + 1).to_string()])
-            .args(["--estimator", e.name()])
-            .args(["--run", &run, "--mode", mode])
-            .args(["--timeout", &opts.timeout.to_string()])
-            .args(["--client", "--connect", &router_ep])
-            .arg("--external-coordinator")
-            .arg("--supervised")
-            .args(&opts.fault_args)
-            .args(opts.net.ros2.to_args())
-            .env_remove("ZENOH_CONFIG")
-            .env_remove(crate::net::KEY_ENV)
-            .env_remove(crate::live_launch::TAP_ENV);
-        if tap.is_some() {
-            cmd.env(crate::live_launch::TAP_ENV, "1");
-        }
-        if std::env::var_os(RUNTIME_ENV).is_none() {
-            cmd.env(RUNTIME_ENV, CHILD_RUNTIME);
-        }
-        if let Some(k) = &key {
-            cmd.env(crate::net::KEY_ENV, k);
-        }
-        // Its own process group: Ctrl-C in the terminal reaches the launcher only.
-        std::os::unix::process::CommandExt::process_group(&mut cmd, 0);
-        cmd.stdin(Stdio::piped())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped());
-        let mut child = cmd
-            .spawn()
-            .map_err(|err| fail(format!("starting agent {}: {err}", i + 1)))?;
-        let mut so = child.stdout.take().expect("piped");
-        let mut se = child.stderr.take().expect("piped");
-        outs.push((
-            std::thread::spawn(move || {
-                let mut s = String::new();
-                let _ = so.read_to_string(&mut s);
-                s
-            }),
-            std::thread::spawn(move || {
-                let mut s = String::new();
-                let _ = se.read_to_string(&mut s);
-                s
-            }),
-        ));
-        children.0.push(child);
-    }
-    // Wait for every child, bounded; the first failure stops the others.
-    let deadline = Instant::now() + Duration::from_secs_f64(opts.deadline);
-    let mut status = vec![None; n];
-    let mut exit_order: Vec<usize> = Vec::new();
-    let mut grace: Option<Instant> = None;
-    while status.iter().any(|s| s.is_none()) {
-        if INTERRUPTED.load(Ordering::SeqCst) {
-            return Err(Failure::interrupted("interrupted: stopped every agent"));
-        }
-        for (i, c) in children.0.iter_mut().enumerate() {
-            if status[i].is_none() {
-                if let Some(st) = c
-                    .try_wait()
-                    .map_err(|err| fail(format!("waiting for agent {}: {err}", i + 1)))?
-                {
-                    status[i] = Some(st);
-                    exit_order.push(i);
-                }
-            }
-        }
-        if grace.is_none() && status.iter().flatten().any(|s| !s.success()) {
-            // Let the knock-on failures arrive, so that the first real cause
-            // can be told from them.
-            grace = Some(Instant::now() + Duration::from_millis(300));
-        }
-        if INTERRUPTED.load(Ordering::SeqCst) {
-            return Err(Failure::interrupted("interrupted: stopped every agent"));
-        }
-        if grace.is_some_and(|g| Instant::now() > g) {
-            break;
-        }
-        if Instant::now() > deadline {
-            return Err(fail(format!(
-                "the agents did not finish within {:.0} s (--deadline); stopped them all{}",
-                opts.deadline,
-                coordinator
-                    .waiting_for()
-                    .map(|w| format!("\n  {w}"))
-                    .unwrap_or_default()
-            )));
-        }
-        match tap.as_mut() {
-            Some(t) => t.pump(Duration::from_millis(10)),
-            None => std::thread::sleep(Duration::from_millis(10)),
-        }
-    }
+    let spawn = Spawn {
+        exe: &exe,
+        gains_path,
+        estimator: e,
+        run: &run,
+        router_ep: &router_ep,
+        key: key.as_deref(),
+        tap: tap.is_some(),
+        opts,
+    };
+    let (mut children, outs) = spawn.all(n)?;
+    let (status, exit_order) = wait_for(&mut children, &coordinator, tap.as_mut(), opts.deadline)?;
     if let Some(t) = tap.take() {
         eprintln!("{}", crate::live_launch::summary(&t.finish()));
     }
@@ -434,7 +307,220 @@ pub fn run_network(
         }
         return Err(f);
     }
-    let mut reports = Vec::with_capacity(n);
+    let reports = read_reports(&texts, e, sc.sim.steps(sc.model.ts))?;
+    Ok((assemble(sc, &reports, e, observer), reports))
+}
+
+/// Before anything starts: the number of processes, this executable, the
+/// ROS 2 options and the upstream router (checked to answer).
+fn preflight(n: usize, opts: &LaunchOpts) -> Result<(PathBuf, Vec<String>), Failure> {
+    if n > MAX_PROCESSES {
+        return Err(Failure::input(format!(
+            "launch starts one process per agent on this machine; {n} agents is more than the \
+             {MAX_PROCESSES} it allows (use `etfc simulate` for large networks)"
+        )));
+    }
+    catch_interrupts();
+    let exe = std::env::current_exe().map_err(|e| fail(format!("finding etfc itself: {e}")))?;
+    opts.net.ros2.validate()?;
+    let upstream: Vec<String> = opts.net.ros2_router.iter().cloned().collect();
+    for u in &upstream {
+        crate::net::check_endpoint("--ros2-router", u)?;
+        // The launcher's router retries an unreachable upstream forever and in
+        // silence, so a ROS 2 router that is not running would go unnoticed.
+        crate::net::reachable(
+            "--ros2-router",
+            u,
+            "start the ROS 2 router first (`ros2 run rmw_zenoh_cpp rmw_zenohd`) or give its address",
+        )?;
+    }
+    Ok((exe, upstream))
+}
+
+/// The launcher's router on a free loopback port. The port is free when
+/// chosen but may be taken before Zenoh binds it (another process's outgoing
+/// connection): then it tries another one (5 tries).
+fn open_free_router(upstream: &[String]) -> Result<(zenoh::Session, String), Failure> {
+    let mut tries = 0;
+    loop {
+        let ep = format!("tcp/127.0.0.1:{}", free_ports(1)?[0]);
+        match open_router(&ep, upstream) {
+            Ok(r) => return Ok((r, ep)),
+            Err(_) if tries < 4 => tries += 1,
+            Err(e) => return Err(e),
+        }
+    }
+}
+
+/// A run name no other launch on this machine uses (process id and time).
+fn run_name() -> String {
+    format!(
+        "run{}x{}",
+        std::process::id(),
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_nanos())
+            .unwrap_or(0)
+    )
+}
+
+/// The readers of one child's stdout and stderr.
+type Outputs = (
+    std::thread::JoinHandle<String>,
+    std::thread::JoinHandle<String>,
+);
+
+/// What every agent process is started with.
+struct Spawn<'a> {
+    exe: &'a Path,
+    gains_path: &'a Path,
+    estimator: EstimatorKind,
+    run: &'a str,
+    router_ep: &'a str,
+    key: Option<&'a str>,
+    /// The live view taps the agents' poses.
+    tap: bool,
+    opts: &'a LaunchOpts,
+}
+
+impl Spawn<'_> {
+    /// Agent `i`'s command line and environment.
+    fn command(&self, i: usize) -> Command {
+        let opts = self.opts;
+        let mode = match opts.mode {
+            Mode::Lockstep => "lockstep",
+            Mode::Realtime => "realtime",
+        };
+        let mut cmd = Command::new(self.exe);
+        cmd.arg("agent");
+        if let Some(s) = &opts.scenario {
+            cmd.arg("--scenario").arg(s);
+        }
+        cmd.arg("--gains")
+            .arg(self.gains_path)
+            .args(["--id", &(i + 1).to_string()])
+            .args(["--estimator", self.estimator.name()])
+            .args(["--run", self.run, "--mode", mode])
+            .args(["--timeout", &opts.timeout.to_string()])
+            .args(["--client", "--connect", self.router_ep])
+            .arg("--external-coordinator")
+            .arg("--supervised")
+            .args(&opts.fault_args)
+            .args(opts.net.ros2.to_args())
+            .env_remove("ZENOH_CONFIG")
+            .env_remove(crate::net::KEY_ENV)
+            .env_remove(crate::live_launch::TAP_ENV);
+        if self.tap {
+            cmd.env(crate::live_launch::TAP_ENV, "1");
+        }
+        if std::env::var_os(RUNTIME_ENV).is_none() {
+            cmd.env(RUNTIME_ENV, CHILD_RUNTIME);
+        }
+        if let Some(k) = self.key {
+            cmd.env(crate::net::KEY_ENV, k);
+        }
+        // Its own process group: Ctrl-C in the terminal reaches the launcher only.
+        std::os::unix::process::CommandExt::process_group(&mut cmd, 0);
+        cmd.stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped());
+        cmd
+    }
+
+    /// Starts the `n` agents, each with readers of its stdout and stderr.
+    fn all(&self, n: usize) -> Result<(Children, Vec<Outputs>), Failure> {
+        let mut children = Children(Vec::with_capacity(n));
+        let mut outs = Vec::with_capacity(n);
+        for i in 0..n {
+            let mut child = self
+                .command(i)
+                .spawn()
+                .map_err(|err| fail(format!("starting agent {}: {err}", i + 1)))?;
+            let mut so = child.stdout.take().expect("piped");
+            let mut se = child.stderr.take().expect("piped");
+            outs.push((
+                std::thread::spawn(move || {
+                    let mut s = String::new();
+                    let _ = so.read_to_string(&mut s);
+                    s
+                }),
+                std::thread::spawn(move || {
+                    let mut s = String::new();
+                    let _ = se.read_to_string(&mut s);
+                    s
+                }),
+            ));
+            children.0.push(child);
+        }
+        Ok((children, outs))
+    }
+}
+
+/// Waits for every child, bounded by `deadline` seconds; the first failure
+/// stops the wait 300 ms later (so that the knock-on failures arrive and the
+/// first real cause can be told from them). Returns each child's exit status
+/// and the order in which they exited.
+#[allow(clippy::type_complexity)]
+fn wait_for(
+    children: &mut Children,
+    coordinator: &coordinator::Coordinator,
+    mut tap: Option<&mut crate::live_launch::Tap<'_, '_>>,
+    deadline: f64,
+) -> Result<(Vec<Option<std::process::ExitStatus>>, Vec<usize>), Failure> {
+    let n = children.0.len();
+    let until = Instant::now() + Duration::from_secs_f64(deadline);
+    let mut status = vec![None; n];
+    let mut exit_order: Vec<usize> = Vec::new();
+    let mut grace: Option<Instant> = None;
+    while status.iter().any(|s| s.is_none()) {
+        if INTERRUPTED.load(Ordering::SeqCst) {
+            return Err(Failure::interrupted("interrupted: stopped every agent"));
+        }
+        for (i, c) in children.0.iter_mut().enumerate() {
+            if status[i].is_none() {
+                if let Some(st) = c
+                    .try_wait()
+                    .map_err(|err| fail(format!("waiting for agent {}: {err}", i + 1)))?
+                {
+                    status[i] = Some(st);
+                    exit_order.push(i);
+                }
+            }
+        }
+        if grace.is_none() && status.iter().flatten().any(|s| !s.success()) {
+            grace = Some(Instant::now() + Duration::from_millis(300));
+        }
+        if INTERRUPTED.load(Ordering::SeqCst) {
+            return Err(Failure::interrupted("interrupted: stopped every agent"));
+        }
+        if grace.is_some_and(|g| Instant::now() > g) {
+            break;
+        }
+        if Instant::now() > until {
+            return Err(fail(format!(
+                "the agents did not finish within {deadline:.0} s (--deadline); stopped them all{}",
+                coordinator
+                    .waiting_for()
+                    .map(|w| format!("\n  {w}"))
+                    .unwrap_or_default()
+            )));
+        }
+        match tap.as_mut() {
+            Some(t) => t.pump(Duration::from_millis(10)),
+            None => std::thread::sleep(Duration::from_millis(10)),
+        }
+    }
+    Ok((status, exit_order))
+}
+
+/// The agents' reports from their stdout: each of the agent it was started
+/// as, with estimator `e` and all `steps` steps.
+fn read_reports(
+    texts: &[(String, String)],
+    e: EstimatorKind,
+    steps: usize,
+) -> Result<Vec<AgentReport>, Failure> {
+    let mut reports = Vec::with_capacity(texts.len());
     for (i, (out, _)) in texts.iter().enumerate() {
         let r: AgentReport = serde_json::from_str(out)
             .map_err(|err| fail(format!("agent {}: unreadable report: {err}", i + 1)))?;
@@ -446,7 +532,6 @@ pub fn run_network(
         }
         reports.push(r);
     }
-    let steps = sc.sim.steps(sc.model.ts);
     if let Some(r) = reports.iter().find(|r| r.records.len() != steps) {
         return Err(fail(format!(
             "agent {} recorded {} of {steps} steps",
@@ -454,8 +539,20 @@ pub fn run_network(
             r.records.len()
         )));
     }
+    Ok(reports)
+}
+
+/// The network's metrics from the agents' step records, step by step through
+/// `observer`, as `simulate` computes them.
+fn assemble(
+    sc: &Scenario,
+    reports: &[AgentReport],
+    e: EstimatorKind,
+    observer: &mut dyn Observer,
+) -> Metrics {
+    let steps = sc.sim.steps(sc.model.ts);
     let mut asm = Assembler::new(&sc.model, &sc.graph, &sc.sim);
-    let mut recs: Vec<StepRecord> = Vec::with_capacity(n);
+    let mut recs: Vec<StepRecord> = Vec::with_capacity(reports.len());
     for k in 0..steps {
         recs.clear();
         recs.extend(reports.iter().map(|r| r.records[k].clone()));
@@ -463,5 +560,5 @@ pub fn run_network(
     }
     let events = reports.iter().map(|r| r.events).collect();
     let wall = reports.iter().map(|r| r.seconds).fold(0.0, f64::max);
-    Ok((asm.finish(e, events, wall), reports))
+    asm.finish(e, events, wall)
 }

@@ -506,18 +506,7 @@ impl Tally {
 pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
     let sc = &a.scenario;
     let n = sc.graph.n();
-    if a.id >= n {
-        return Err(input(format!(
-            "--id {}: the scenario has agents 1..{n}",
-            a.id + 1
-        )));
-    }
-    if protocol::estimator_code(a.estimator).is_none() {
-        return Err(input(format!(
-            "--estimator {}: the wire format has no code for it, so it cannot run over the network",
-            a.estimator
-        )));
-    }
+    check_agent(a)?;
     let cfg = &sc.sim;
     let mut agent = Agent::new(a.id, &sc.model, &sc.graph, &a.gains, cfg, a.estimator)?;
     let sources = agent.sources();
@@ -592,11 +581,25 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
     goodbye(a, &mut net, &wire, &agent)?;
     drop((subs, wire));
     let _ = session.close().wait();
-    let t = tally.lock().expect("tally");
-    net.report.rejected = t.rejected;
-    net.report.rejected_by = t.by.clone();
-    net.report.rejections = t.reasons.clone();
-    Ok(net.report)
+    Ok(net.into_report())
+}
+
+/// The agent's id is in the scenario and its estimator has a wire code.
+fn check_agent(a: &AgentArgs) -> Result<(), Failure> {
+    let n = a.scenario.graph.n();
+    if a.id >= n {
+        return Err(input(format!(
+            "--id {}: the scenario has agents 1..{n}",
+            a.id + 1
+        )));
+    }
+    if protocol::estimator_code(a.estimator).is_none() {
+        return Err(input(format!(
+            "--estimator {}: the wire format has no code for it, so it cannot run over the network",
+            a.estimator
+        )));
+    }
+    Ok(())
 }
 
 /// The run name, the endpoints and the ROS 2 options; the run's key.
@@ -718,14 +721,7 @@ fn subscribe(
         subs.push(subscribe(keys.all(Channel::Hello), Channel::Hello, None)?);
         subs.push(subscribe(keys.all(Channel::Status), Channel::Status, None)?);
     } else {
-        let mut heard: Vec<usize> = sources.to_vec();
-        if !a.endpoints.net.external_coordinator {
-            heard.push(0);
-        }
-        heard.push(a.id);
-        heard.sort_unstable();
-        heard.dedup();
-        for j in heard {
+        for j in hellos_heard(a, sources) {
             subs.push(subscribe(
                 keys.of(Channel::Hello, j),
                 Channel::Hello,
@@ -744,8 +740,31 @@ fn subscribe(
             Some(0),
         )?);
     }
+    subs.push(subscribe_alive(session, keys, inbox)?);
+    Ok(subs)
+}
+
+/// Whose hellos an agent that does not coordinate hears: its sources', the
+/// coordinator's (agent 1, unless external) and its own id's (a duplicate).
+fn hellos_heard(a: &AgentArgs, sources: &[usize]) -> Vec<usize> {
+    let mut heard: Vec<usize> = sources.to_vec();
+    if !a.endpoints.net.external_coordinator {
+        heard.push(0);
+    }
+    heard.push(a.id);
+    heard.sort_unstable();
+    heard.dedup();
+    heard
+}
+
+/// Every agent's liveliness, with the tokens already declared (history).
+fn subscribe_alive(
+    session: &zenoh::Session,
+    keys: &protocol::Keys,
+    inbox: &Arc<Inbox>,
+) -> Result<zenoh::pubsub::Subscriber<()>, Failure> {
     let txl = inbox.clone();
-    let alive_sub = session
+    session
         .liveliness()
         .declare_subscriber(keys.alive_all())
         .history(true)
@@ -755,9 +774,7 @@ fn subscribe(
             }
         })
         .wait()
-        .map_err(|e| zerr("subscribing to liveliness", e))?;
-    subs.push(alive_sub);
-    Ok(subs)
+        .map_err(|e| zerr("subscribing to liveliness", e))
 }
 
 /// This agent's end of the wire: its publishers and the run's key.
@@ -1312,6 +1329,16 @@ impl Net {
 
     fn next_until(&self, t: Instant) -> Option<Event> {
         self.rx.next_until(t)
+    }
+
+    /// The report, with the refusals the callbacks and the agent counted.
+    fn into_report(mut self) -> AgentReport {
+        let t = self.tally.lock().expect("tally");
+        self.report.rejected = t.rejected;
+        self.report.rejected_by = t.by.clone();
+        self.report.rejections = t.reasons.clone();
+        drop(t);
+        self.report
     }
 
     fn reject(&mut self, r: Reject) {

@@ -235,6 +235,35 @@ impl State {
     }
 }
 
+/// A failure of the coordinator's Zenoh session.
+fn zerr(what: &str, err: zenoh::Error) -> Failure {
+    Failure::failed(format!("zenoh: the launcher's coordinator: {what}: {err}"))
+}
+
+impl Wires {
+    /// The publishers on `c` and on each `c/<id>` of the `n` agents.
+    fn declare(
+        session: &zenoh::Session,
+        keys: &Keys,
+        n: usize,
+        auth: Auth,
+    ) -> Result<Wires, Failure> {
+        let publisher = |key: String| {
+            session
+                .declare_publisher(key)
+                .congestion_control(CongestionControl::Block)
+                .express(true)
+                .wait()
+                .map_err(|err| zerr("declaring the publisher", err))
+        };
+        let out = publisher(keys.of(Channel::Coordinator, 0))?;
+        let to = (0..n)
+            .map(|i| publisher(keys.coordinator_to(i)))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Wires { auth, out, to })
+    }
+}
+
 impl Coordinator {
     /// Starts coordinating run `run` (agents of `sc` with estimator `e`, in
     /// `mode`) on the router's `session`, before any agent starts.
@@ -248,26 +277,7 @@ impl Coordinator {
     ) -> Result<Coordinator, Failure> {
         let n = sc.graph.n();
         let keys = Keys::new(run);
-        let zerr = |what: &str, err: zenoh::Error| {
-            Failure::failed(format!("zenoh: the launcher's coordinator: {what}: {err}"))
-        };
-        let publisher = |key: String| {
-            session
-                .declare_publisher(key)
-                .congestion_control(CongestionControl::Block)
-                .express(true)
-                .wait()
-                .map_err(|err| zerr("declaring the publisher", err))
-        };
-        let out = publisher(keys.of(Channel::Coordinator, 0))?;
-        let to = (0..n)
-            .map(|i| publisher(keys.coordinator_to(i)))
-            .collect::<Result<Vec<_>, _>>()?;
-        let wires = Arc::new(Wires {
-            auth: auth.clone(),
-            out,
-            to,
-        });
+        let wires = Arc::new(Wires::declare(session, &keys, n, auth.clone())?);
         let state = Arc::new(Mutex::new(State::new(
             n,
             sc.sim.steps(sc.model.ts) as u64,
