@@ -22,7 +22,7 @@ fi
 rm -rf "$VENV"
 "$PY" -m venv "$VENV"
 "$VENV/bin/python" -m pip install -q --upgrade pip
-"$VENV/bin/python" -m pip install -q "maturin>=1.9.4,<2" numpy pytest control "dask[distributed]" matplotlib "mcap>=1.2,<2"
+"$VENV/bin/python" -m pip install -q "maturin>=1.9.4,<2" numpy pytest control "dask[distributed]" matplotlib "mcap>=1.2,<2" "mcap-protobuf-support>=0.5,<1"
 echo "python.sh: venv ready after $(( $(date +%s) - start )) s"
 
 # The CLI for the bit-for-bit comparisons (cargo test --workspace builds it too).

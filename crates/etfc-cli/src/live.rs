@@ -4,9 +4,9 @@
 //! run goes, on loopback by default.
 //!
 //! What is implemented of the protocol: the server sends `serverInfo` and
-//! `advertise` (every channel, with its JSON Schema) to each viewer, and
-//! `messageData` (binary opcode 1: subscription id u32, log time u64 ns, the
-//! JSON message) for the channels it subscribed to; it reads `subscribe` and
+//! `advertise` (every channel, `protobuf` encoding, with its descriptor set in
+//! base64) to each viewer, and `messageData` (binary opcode 1: subscription id
+//! u32, log time u64 ns, the protobuf message) for the channels it subscribed to; it reads `subscribe` and
 //! `unsubscribe` and ignores the rest (no client publishing, parameters or
 //! services). The WebSocket layer is `tungstenite`.
 //!
@@ -16,6 +16,7 @@
 //! is served by its own thread, and a viewer that disconnects only ends that
 //! thread.
 
+use base64::Engine as _;
 use std::collections::HashMap;
 use std::io::ErrorKind;
 use std::net::{SocketAddr, TcpListener, TcpStream, ToSocketAddrs};
@@ -42,7 +43,8 @@ pub const QUEUE_BYTES: usize = 64 << 20;
 /// At most this many channels (the recording has 1 + 4 per estimator).
 const MAX_CHANNELS: usize = 64;
 
-/// A channel as advertised: id, topic, schema name and JSON Schema.
+/// A channel as advertised: id, topic, schema name and its protobuf
+/// descriptor set (messages are protobuf, as in the MCAP recording).
 #[derive(Clone, Debug)]
 pub struct Channel {
     /// The channel id (1-based, as the recording numbers them).
@@ -51,8 +53,8 @@ pub struct Channel {
     pub topic: String,
     /// The schema name, e.g. `foxglove.SceneUpdate`.
     pub schema_name: String,
-    /// The JSON Schema.
-    pub schema: String,
+    /// The schema: a protobuf `FileDescriptorSet` (sent base64-encoded).
+    pub schema: Vec<u8>,
 }
 
 impl Channel {
@@ -60,10 +62,10 @@ impl Channel {
         serde_json::json!({
             "id": self.id,
             "topic": self.topic,
-            "encoding": "json",
+            "encoding": "protobuf",
             "schemaName": self.schema_name,
-            "schema": self.schema,
-            "schemaEncoding": "jsonschema",
+            "schema": base64::engine::general_purpose::STANDARD.encode(&self.schema),
+            "schemaEncoding": "protobuf",
         })
     }
 }
@@ -634,7 +636,7 @@ mod tests {
             id: 1,
             topic: "/big".into(),
             schema_name: "x".into(),
-            schema: "{}".into(),
+            schema: vec![1, 2, 3],
         }]);
         let stream = TcpStream::connect(s.addr()).unwrap();
         let req = format!("ws://{}/", s.addr()).into_client_request().unwrap();
@@ -664,7 +666,7 @@ mod tests {
             id: 1,
             topic: "/t".into(),
             schema_name: "x".into(),
-            schema: "{}".into(),
+            schema: vec![1, 2, 3],
         }]);
         assert!(!s.wants(1));
         s.publish(1, 0, b"{}");

@@ -1,7 +1,7 @@
 //! End-to-end tests of the live view (`--foxglove ADDR`): a WebSocket client
 //! speaks the Foxglove WebSocket protocol to a running `etfc simulate`,
-//! subscribes, decodes pose messages (byte for byte the messages of the MCAP
-//! recording of the same run), disconnects mid-run; the run's results equal
+//! subscribes, decodes pose messages with the advertised protobuf schemas
+//! (byte for byte the messages of the MCAP recording of the same run), disconnects mid-run; the run's results equal
 //! the run without a live view. Bad addresses exit 2 naming the option.
 
 use crate::common::*;
@@ -12,14 +12,6 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 use tungstenite::client::IntoClientRequest;
 use tungstenite::{Message, WebSocket};
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
 
 /// Kills the child when the test fails before waiting for it.
 struct Kill(Option<Child>);
@@ -44,34 +36,112 @@ fn short_paper(tmp: &Tmp, t_final: f64) -> std::path::PathBuf {
     tmp.write("short.toml", &text)
 }
 
-/// Connects to the live view, offering the Foxglove subprotocol, retrying
-/// until the server listens.
-fn connect(port: u16) -> WebSocket<TcpStream> {
-    let end = Instant::now() + Duration::from_secs(60);
-    loop {
-        if let Ok(stream) = TcpStream::connect(("127.0.0.1", port)) {
-            let mut req = format!("ws://127.0.0.1:{port}/")
-                .into_client_request()
-                .unwrap();
-            req.headers_mut().insert(
-                "Sec-WebSocket-Protocol",
-                "foxglove.websocket.v1".parse().unwrap(),
-            );
-            stream
-                .set_read_timeout(Some(Duration::from_secs(30)))
-                .unwrap();
-            let (ws, resp) = tungstenite::client(req, stream).expect("WebSocket handshake");
-            assert_eq!(
-                resp.headers()
-                    .get("Sec-WebSocket-Protocol")
-                    .and_then(|v| v.to_str().ok()),
-                Some("foxglove.websocket.v1")
-            );
-            return ws;
+/// A test viewer: a WebSocket client of the Foxglove protocol, and the
+/// channels the server advertised (by topic: the advertise entry).
+struct Viewer {
+    ws: WebSocket<TcpStream>,
+    channels: BTreeMap<String, Value>,
+    saw_info: bool,
+}
+
+impl Viewer {
+    /// Connects to the live view on `port`, offering the Foxglove subprotocol
+    /// (retrying until the server listens), and reads `serverInfo` and
+    /// `advertise` until every topic of `topics` is advertised.
+    fn connect(port: u16, topics: &[&str]) -> Self {
+        let end = Instant::now() + Duration::from_secs(60);
+        let ws = loop {
+            if let Ok(stream) = TcpStream::connect(("127.0.0.1", port)) {
+                let mut req = format!("ws://127.0.0.1:{port}/")
+                    .into_client_request()
+                    .unwrap();
+                req.headers_mut().insert(
+                    "Sec-WebSocket-Protocol",
+                    "foxglove.websocket.v1".parse().unwrap(),
+                );
+                stream
+                    .set_read_timeout(Some(Duration::from_secs(30)))
+                    .unwrap();
+                let (ws, resp) = tungstenite::client(req, stream).expect("WebSocket handshake");
+                assert_eq!(
+                    resp.headers()
+                        .get("Sec-WebSocket-Protocol")
+                        .and_then(|v| v.to_str().ok()),
+                    Some("foxglove.websocket.v1")
+                );
+                break ws;
+            }
+            assert!(Instant::now() < end, "the live view never listened");
+            std::thread::sleep(Duration::from_millis(50));
+        };
+        let mut v = Viewer {
+            ws,
+            channels: BTreeMap::new(),
+            saw_info: false,
+        };
+        while !topics.iter().all(|t| v.channels.contains_key(*t)) {
+            let Message::Text(t) = v.ws.read().expect("a server message") else {
+                panic!("a binary message before subscribing");
+            };
+            let m: Value = serde_json::from_str(&t).unwrap();
+            match m["op"].as_str() {
+                Some("serverInfo") => v.saw_info = true,
+                Some("advertise") => {
+                    for c in m["channels"].as_array().unwrap() {
+                        let topic = c["topic"].as_str().unwrap().to_string();
+                        v.channels.insert(topic, c.clone());
+                    }
+                }
+                other => panic!("unexpected op {other:?}"),
+            }
         }
-        assert!(Instant::now() < end, "the live view never listened");
-        std::thread::sleep(Duration::from_millis(50));
+        v
     }
+
+    /// Subscribes: (subscription id, topic) each.
+    fn subscribe(&mut self, subs: &[(u32, &str)]) {
+        let subs: Vec<Value> = subs
+            .iter()
+            .map(|(id, t)| serde_json::json!({"id": id, "channelId": self.channels[*t]["id"]}))
+            .collect();
+        let m = serde_json::json!({"op": "subscribe", "subscriptions": subs});
+        self.ws.send(Message::text(m.to_string())).unwrap();
+    }
+
+    /// The next binary `messageData`: opcode 1, then subscription id (u32
+    /// LE), log time (u64 LE, ns) and the message.
+    fn next_data(&mut self) -> (u32, u64, Vec<u8>) {
+        loop {
+            let Message::Binary(b) = self.ws.read().expect("messageData") else {
+                continue;
+            };
+            assert_eq!(b[0], 1, "opcode");
+            let sub = u32::from_le_bytes(b[1..5].try_into().unwrap());
+            let t = u64::from_le_bytes(b[5..13].try_into().unwrap());
+            return (sub, t, b[13..].to_vec());
+        }
+    }
+
+    /// A message of `topic` decoded with the schema the server advertised.
+    fn decode(&self, topic: &str, payload: &[u8]) -> Value {
+        use base64::Engine as _;
+        let c = &self.channels[topic];
+        let fds = base64::engine::general_purpose::STANDARD
+            .decode(c["schema"].as_str().unwrap())
+            .unwrap();
+        crate::mcap::proto_json(&fds, c["schemaName"].as_str().unwrap(), payload)
+    }
+}
+
+/// Every message of an MCAP recording by (topic, log time).
+fn recorded_messages(path: &std::path::Path) -> BTreeMap<(String, u64), Vec<u8>> {
+    let bytes = std::fs::read(path).unwrap();
+    let mut recorded = BTreeMap::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        recorded.insert((m.channel.topic.clone(), m.log_time), m.data.to_vec());
+    }
+    recorded
 }
 
 #[test]
@@ -89,12 +159,7 @@ fn a_viewer_decodes_poses_and_the_run_is_unchanged() {
         "--mcap",
         s(&rec),
     ]));
-    let bytes = std::fs::read(&rec).unwrap();
-    let mut recorded: BTreeMap<(String, u64), Vec<u8>> = BTreeMap::new();
-    for m in mcap::MessageStream::new(&bytes).unwrap() {
-        let m = m.unwrap();
-        recorded.insert((m.channel.topic.clone(), m.log_time), m.data.to_vec());
-    }
+    let recorded = recorded_messages(&rec);
 
     let port = free_port();
     let addr = format!("127.0.0.1:{port}");
@@ -108,11 +173,7 @@ fn a_viewer_decodes_poses_and_the_run_is_unchanged() {
         .spawn()
         .unwrap();
     let mut child = Kill(Some(child));
-    let mut ws = connect(port);
-
     // serverInfo, then the channels (advertise; possibly in several parts).
-    let mut topics: BTreeMap<String, (u64, Value)> = BTreeMap::new();
-    let mut saw_info = false;
     let all = [
         "/events",
         "/zoh/scene",
@@ -120,49 +181,22 @@ fn a_viewer_decodes_poses_and_the_run_is_unchanged() {
         "/zoh/metrics",
         "/zoh/formation_error",
     ];
-    while !all.iter().all(|t| topics.contains_key(*t)) {
-        match ws.read().expect("a server message") {
-            Message::Text(t) => {
-                let v: Value = serde_json::from_str(&t).unwrap();
-                match v["op"].as_str() {
-                    Some("serverInfo") => saw_info = true,
-                    Some("advertise") => {
-                        for c in v["channels"].as_array().unwrap() {
-                            assert_eq!(c["encoding"], "json");
-                            assert_eq!(c["schemaEncoding"], "jsonschema");
-                            let schema: Value =
-                                serde_json::from_str(c["schema"].as_str().unwrap()).unwrap();
-                            assert!(schema.is_object());
-                            topics.insert(
-                                c["topic"].as_str().unwrap().to_string(),
-                                (c["id"].as_u64().unwrap(), c.clone()),
-                            );
-                        }
-                    }
-                    other => panic!("unexpected op {other:?}"),
-                }
-            }
-            other => panic!("unexpected message before subscribing: {other:?}"),
-        }
+    let mut viewer = Viewer::connect(port, &all);
+    assert!(viewer.saw_info);
+    assert_eq!(viewer.channels.len(), all.len());
+    for c in viewer.channels.values() {
+        assert_eq!(c["encoding"], "protobuf");
+        assert_eq!(c["schemaEncoding"], "protobuf");
     }
-    assert!(saw_info);
-    assert_eq!(topics["/zoh/scene"].1["schemaName"], "foxglove.SceneUpdate");
-    let sub = serde_json::json!({"op": "subscribe", "subscriptions": [
-        {"id": 7, "channelId": topics["/zoh/scene"].0},
-        {"id": 9, "channelId": topics["/zoh/metrics"].0},
-    ]});
-    ws.send(Message::text(sub.to_string())).unwrap();
+    assert_eq!(
+        viewer.channels["/zoh/scene"]["schemaName"],
+        "foxglove.SceneUpdate"
+    );
+    viewer.subscribe(&[(7, "/zoh/scene"), (9, "/zoh/metrics")]);
 
-    // Binary messageData: opcode 1, subscription id, log time, the JSON.
     let (mut scenes, mut metrics) = (0, 0);
     while scenes < 5 || metrics < 5 {
-        let Message::Binary(b) = ws.read().expect("messageData") else {
-            continue;
-        };
-        assert_eq!(b[0], 1, "opcode");
-        let sub = u32::from_le_bytes(b[1..5].try_into().unwrap());
-        let t = u64::from_le_bytes(b[5..13].try_into().unwrap());
-        let payload = &b[13..];
+        let (sub, t, payload) = viewer.next_data();
         let topic = match sub {
             7 => "/zoh/scene",
             9 => "/zoh/metrics",
@@ -170,9 +204,10 @@ fn a_viewer_decodes_poses_and_the_run_is_unchanged() {
         };
         // The same message as in the recording of the same run.
         let want_bytes = &recorded[&(topic.to_string(), t)];
-        assert_eq!(payload, &want_bytes[..], "{topic} at {t} ns");
+        assert_eq!(&payload, want_bytes, "{topic} at {t} ns");
+        // Decoded with the advertised schema.
+        let v = viewer.decode(topic, &payload);
         if sub == 7 {
-            let v: Value = serde_json::from_slice(payload).unwrap();
             let agents = v["entities"]
                 .as_array()
                 .unwrap()
@@ -184,16 +219,17 @@ fn a_viewer_decodes_poses_and_the_run_is_unchanged() {
             for a in arrows {
                 let q = &a["pose"]["orientation"];
                 let (z, w) = (q["z"].as_f64().unwrap(), q["w"].as_f64().unwrap());
-                assert!((z * z + w * w - 1.0).abs() < 1e-5, "a unit quaternion");
+                assert!((z * z + w * w - 1.0).abs() < 1e-12, "a unit quaternion");
                 assert!(a["pose"]["position"]["x"].as_f64().unwrap().is_finite());
             }
             scenes += 1;
         } else {
+            assert_eq!(v["t"].as_f64().unwrap() * 1e9, t as f64);
             metrics += 1;
         }
     }
     // Leave mid-run without a goodbye: the run goes on.
-    drop(ws);
+    drop(viewer);
 
     let c = child.0.take().unwrap();
     let out = c.wait_with_output().unwrap();
@@ -206,8 +242,9 @@ fn a_viewer_decodes_poses_and_the_run_is_unchanged() {
 
 #[test]
 fn bad_live_addresses_exit_2_naming_the_option() {
-    let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
-    let addr = taken.local_addr().unwrap().to_string();
+    let port = free_port();
+    let _taken = std::net::TcpListener::bind(("127.0.0.1", port)).unwrap();
+    let addr = format!("127.0.0.1:{port}");
     let o = run(["simulate", "--estimator", "zoh", "--foxglove", &addr]);
     assert_bad_input(&o, &["--foxglove", &addr, "cannot listen"]);
     let o = run(["paper", "--foxglove", "no-such-host-or-port"]);
@@ -245,8 +282,8 @@ fn children_of(pid: u32) -> usize {
 }
 
 /// The `agents` entity (one arrow per drawn agent) of a scene message.
-fn arrows(scene: &[u8]) -> Value {
-    let v: Value = serde_json::from_slice(scene).unwrap();
+fn arrows(viewer: &Viewer, scene: &[u8]) -> Value {
+    let v = viewer.decode("/zoh/scene", scene);
     v["entities"]
         .as_array()
         .unwrap()
@@ -269,12 +306,7 @@ fn launch_shows_the_agents_poses_while_they_run() {
         "--mcap",
         s(&rec),
     ]));
-    let bytes = std::fs::read(&rec).unwrap();
-    let mut recorded: BTreeMap<(String, u64), Vec<u8>> = BTreeMap::new();
-    for m in mcap::MessageStream::new(&bytes).unwrap() {
-        let m = m.unwrap();
-        recorded.insert((m.channel.topic.clone(), m.log_time), m.data.to_vec());
-    }
+    let recorded = recorded_messages(&rec);
     let last_ns = recorded
         .keys()
         .filter(|(t, _)| t == "/zoh/metrics")
@@ -294,58 +326,36 @@ fn launch_shows_the_agents_poses_while_they_run() {
         .unwrap();
     let pid = child.id();
     let mut child = Kill(Some(child));
-    let mut ws = connect(port);
-    let mut ids: BTreeMap<String, u64> = BTreeMap::new();
-    while !(ids.contains_key("/zoh/scene") && ids.contains_key("/zoh/metrics")) {
-        if let Message::Text(t) = ws.read().expect("a server message") {
-            let v: Value = serde_json::from_str(&t).unwrap();
-            if v["op"] == "advertise" {
-                for c in v["channels"].as_array().unwrap() {
-                    let topic = c["topic"].as_str().unwrap().to_string();
-                    ids.insert(topic, c["id"].as_u64().unwrap());
-                }
-            }
-        }
-    }
-    let sub = serde_json::json!({"op": "subscribe", "subscriptions": [
-        {"id": 1, "channelId": ids["/zoh/scene"]},
-        {"id": 2, "channelId": ids["/zoh/metrics"]},
-    ]});
-    ws.send(Message::text(sub.to_string())).unwrap();
+    let mut viewer = Viewer::connect(port, &["/zoh/scene", "/zoh/metrics"]);
+    viewer.subscribe(&[(1, "/zoh/scene"), (2, "/zoh/metrics")]);
 
     let (mut scenes, mut metrics, mut during) = (0, 0, 0);
     while scenes < 20 || metrics < 20 {
-        let Message::Binary(b) = ws.read().expect("messageData") else {
-            continue;
-        };
+        let (sub, t, payload) = viewer.next_data();
         // Live: the agent processes (the launcher's children) still run, and
         // the message is of a step before the last.
         let agents = children_of(pid);
         let running = child.0.as_mut().unwrap().try_wait().unwrap().is_none();
-        assert_eq!(b[0], 1, "opcode");
-        let sub = u32::from_le_bytes(b[1..5].try_into().unwrap());
-        let t = u64::from_le_bytes(b[5..13].try_into().unwrap());
-        let payload = &b[13..];
         if running && agents == 3 && t < last_ns {
             during += 1;
         }
         // The poses and metrics of the simulated run's recording.
         if sub == 1 {
             let want = &recorded[&("/zoh/scene".to_string(), t)];
-            let got = arrows(payload);
+            let got = arrows(&viewer, &payload);
             assert_eq!(got.as_array().unwrap().len(), 3);
-            assert_eq!(got, arrows(want), "scene at {t} ns");
+            assert_eq!(got, arrows(&viewer, want), "scene at {t} ns");
             scenes += 1;
         } else {
             assert_eq!(sub, 2);
             let want = &recorded[&("/zoh/metrics".to_string(), t)];
-            assert_eq!(payload, &want[..], "metrics at {t} ns");
+            assert_eq!(&payload, want, "metrics at {t} ns");
             metrics += 1;
         }
     }
     assert!(during > 0, "no message arrived while the agents ran");
     // Leave mid-run without a goodbye: the run goes on, its results unchanged.
-    drop(ws);
+    drop(viewer);
     let c = child.0.take().unwrap();
     let out = c.wait_with_output().unwrap();
     let got = ok_json(&out);

@@ -8,14 +8,38 @@ use base64::Engine as _;
 use serde_json::Value;
 use std::collections::BTreeMap;
 
+/// A protobuf message as JSON (protobuf's JSON mapping with the `.proto`
+/// field names, defaults included; bytes in base64), decoded by an
+/// independent implementation (`prost-reflect`) from the schema `name` in the
+/// descriptor set `fds`.
+pub fn proto_json(fds: &[u8], name: &str, bytes: &[u8]) -> Value {
+    let pool = prost_reflect::DescriptorPool::decode(fds).expect("a FileDescriptorSet");
+    let desc = pool
+        .get_message_by_name(name)
+        .expect("the schema's message");
+    let m = prost_reflect::DynamicMessage::decode(desc, bytes).expect("a protobuf message");
+    assert_eq!(
+        m.unknown_fields().count(),
+        0,
+        "{name}: fields outside the schema"
+    );
+    let opts = prost_reflect::SerializeOptions::new()
+        .use_proto_field_name(true)
+        .skip_default_fields(false);
+    m.serialize_with_options(serde_json::value::Serializer, &opts)
+        .expect("JSON")
+}
+
+/// Every message of a recording by topic: (log time, the message as JSON).
+/// Every channel is protobuf with a protobuf schema.
 fn messages(bytes: &[u8]) -> BTreeMap<String, Vec<(u64, Value)>> {
     let mut by_topic: BTreeMap<String, Vec<(u64, Value)>> = BTreeMap::new();
     for m in mcap::MessageStream::new(bytes).expect("MCAP stream") {
         let m = m.expect("a valid message");
-        assert_eq!(m.channel.message_encoding, "json");
+        assert_eq!(m.channel.message_encoding, "protobuf");
         let schema = m.channel.schema.as_ref().expect("a schema");
-        assert_eq!(schema.encoding, "jsonschema");
-        let v: Value = serde_json::from_slice(&m.data).expect("JSON message");
+        assert_eq!(schema.encoding, "protobuf");
+        let v = proto_json(&schema.data, &schema.name, &m.data);
         by_topic
             .entry(m.channel.topic.clone())
             .or_default()
@@ -46,7 +70,7 @@ fn paper_recording_holds_the_run() {
         .map(|s| (s.name.as_str(), s.encoding.as_str()))
         .collect();
     for n in ["foxglove.SceneUpdate", "foxglove.PointCloud"] {
-        assert_eq!(names.get(n), Some(&"jsonschema"), "{names:?}");
+        assert_eq!(names.get(n), Some(&"protobuf"), "{names:?}");
     }
 
     let by_topic = messages(&bytes);
@@ -102,6 +126,23 @@ fn paper_recording_holds_the_run() {
             let arrows = agents["arrows"].as_array().unwrap();
             assert_eq!(arrows.len(), n);
             assert_eq!(cv["point_stride"], 24);
+            let fields: Vec<(&str, &str)> = cv["fields"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|f| (f["name"].as_str().unwrap(), f["type"].as_str().unwrap()))
+                .collect();
+            assert_eq!(
+                fields,
+                [
+                    ("x", "FLOAT32"),
+                    ("y", "FLOAT32"),
+                    ("heading", "FLOAT32"),
+                    ("formation_error", "FLOAT32"),
+                    ("agent", "UINT32"),
+                    ("sent", "UINT8")
+                ]
+            );
             let data = base64::engine::general_purpose::STANDARD
                 .decode(cv["data"].as_str().unwrap())
                 .unwrap();
@@ -184,14 +225,29 @@ fn paper_recording_holds_the_run() {
     // The official Python reader, when installed (python3 with `pip install mcap`,
     // or the interpreter named by ETFC_TEST_PYTHON).
     let py = std::env::var("ETFC_TEST_PYTHON").unwrap_or_else(|_| "python3".into());
+    // With `mcap-protobuf-support` installed it also decodes every message.
     let script = concat!(
         "import sys, json\n",
         "from mcap.reader import make_reader\n",
-        "r = make_reader(open(sys.argv[1], 'rb'))\n",
+        "try:\n",
+        "    from mcap_protobuf.decoder import DecoderFactory\n",
+        "    dec = [DecoderFactory()]\n",
+        "except ImportError:\n",
+        "    dec = []\n",
+        "r = make_reader(open(sys.argv[1], 'rb'), decoder_factories=dec)\n",
         "s = r.get_summary()\n",
-        "n = sum(1 for _ in r.iter_messages(log_time_order=True))\n",
+        "eta = []\n",
+        "if dec:\n",
+        "    n = 0\n",
+        "    for _, c, _, m in r.iter_decoded_messages(log_time_order=True):\n",
+        "        n += 1\n",
+        "        if c.topic == '/zoh/metrics':\n",
+        "            eta.append(m.eta_norm)\n",
+        "else:\n",
+        "    n = sum(1 for _ in r.iter_messages(log_time_order=True))\n",
         "print(json.dumps({'messages': n, 'stats': s.statistics.message_count, ",
-        "'attachments': sorted(a.name for a in r.iter_attachments())}))\n",
+        "'attachments': sorted(a.name for a in r.iter_attachments()), ",
+        "'decoded': bool(dec), 'zoh_eta': eta}))\n",
     );
     let has = std::process::Command::new(&py)
         .args(["-c", "import mcap.reader"])
@@ -211,6 +267,18 @@ fn paper_recording_holds_the_run() {
             v["attachments"],
             serde_json::json!(["scenario.toml", "synthesis.json"])
         );
+        if v["decoded"] == true {
+            // The same ‖η‖ per step (JSON text in between: to the last bits).
+            let got = v["zoh_eta"].as_array().unwrap();
+            let want = &by_topic["/zoh/metrics"];
+            assert_eq!(got.len(), want.len());
+            for (g, (_, w)) in got.iter().zip(want) {
+                let (g, w) = (g.as_f64().unwrap(), w["eta_norm"].as_f64().unwrap());
+                assert!((g - w).abs() <= 4.0 * f64::EPSILON * w.abs(), "{g} vs {w}");
+            }
+        } else {
+            eprintln!("note: {py} has no `mcap_protobuf`; the Python decoding check did not run");
+        }
     } else {
         eprintln!("note: {py} has no `mcap` module; the Python reader check did not run");
     }
@@ -263,15 +331,7 @@ fn an_agent_records_its_own_view() {
         .replacen("to = 4.5", "to = 0.3", 1);
     let sc = tmp.write("short.toml", &text);
     let f = tmp.path("agent2.mcap");
-    let ports: Vec<u16> = (0..3)
-        .map(|_| {
-            std::net::TcpListener::bind("127.0.0.1:0")
-                .unwrap()
-                .local_addr()
-                .unwrap()
-                .port()
-        })
-        .collect();
+    let ports: Vec<u16> = (0..3).map(|_| free_port()).collect();
     let mut children = Vec::new();
     for i in 0..3 {
         let mut c = Command::new(BIN);
@@ -312,10 +372,11 @@ fn an_agent_records_its_own_view() {
     for (k, r) in recs.iter().enumerate() {
         let (t, p) = &poses[k];
         assert_eq!(*t, (k as f64 * 0.01 * 1e9).round() as u64);
+        // Positions in double precision, exactly the agent's.
         let x = p["pose"]["position"]["x"].as_f64().unwrap();
-        assert_eq!(x as f32, r["p"][0].as_f64().unwrap() as f32, "step {k}");
+        assert_eq!(x, r["p"][0].as_f64().unwrap(), "step {k}");
         let y = p["pose"]["position"]["y"].as_f64().unwrap();
-        assert_eq!(y as f32, r["p"][1].as_f64().unwrap() as f32, "step {k}");
+        assert_eq!(y, r["p"][1].as_f64().unwrap(), "step {k}");
         let st = &steps[k].1;
         assert_eq!(st["sent"], r["sent"]);
         assert_eq!(st["error_sq"].as_f64(), r["error_sq"].as_f64());

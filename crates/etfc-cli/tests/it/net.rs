@@ -46,35 +46,6 @@ fn key_results(v: &Value) -> Vec<(String, String)> {
     out
 }
 
-/// A free loopback port for an agent to listen on later, from below the
-/// kernel's ephemeral range: a port taken from that range (bind to port 0,
-/// then dropped) can be handed to any outgoing connection before the agent
-/// binds it (another test's 64 agents connecting to their router, or a
-/// session connecting to it early, which on loopback can even connect to
-/// itself), so the agent's listen failed now and then. Below the range the
-/// kernel never hands out a port by itself; each call of this process takes
-/// a new one (a counter), starting at an offset of the process id so that
-/// concurrent test runs rarely meet, and a port in use is skipped.
-fn free_port() -> u16 {
-    use std::sync::atomic::{AtomicU32, Ordering};
-    static NEXT: AtomicU32 = AtomicU32::new(0);
-    let low = std::fs::read_to_string("/proc/sys/net/ipv4/ip_local_port_range")
-        .ok()
-        .and_then(|t| t.split_whitespace().next()?.parse::<u32>().ok())
-        .unwrap_or(32768)
-        .clamp(12000, 65535);
-    let (first, span) = (10000u32, low - 10000);
-    let offset = std::process::id() * 97;
-    loop {
-        let i = NEXT.fetch_add(1, Ordering::Relaxed);
-        assert!(i < span, "no free loopback port below {low}");
-        let port = (first + (offset + i) % span) as u16;
-        if std::net::TcpListener::bind(("127.0.0.1", port)).is_ok() {
-            return port;
-        }
-    }
-}
-
 /// The paper scenario with another final time.
 fn paper_with_t_final(tmp: &Tmp, t_final: f64) -> PathBuf {
     let text = run(["scenario", "--example"]).stdout;

@@ -49,11 +49,7 @@ fn router(port: u16) -> zenoh::Session {
 #[test]
 fn launched_agents_publish_ros2_poses_equal_to_the_simulation() {
     let tmp = Tmp::new("ros2");
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
+    let port = free_port();
     let ros = router(port);
     let got: Arc<Mutex<Vec<Got>>> = Arc::default();
     let g = got.clone();
