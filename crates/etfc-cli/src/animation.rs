@@ -114,6 +114,53 @@ impl Observer for GifRecorder {
     }
 }
 
+/// The plane shown in every frame: x and y ranges (equal aspect) holding
+/// every position and target of every run, and the length of a heading line.
+struct View {
+    xr: std::ops::Range<f64>,
+    yr: std::ops::Range<f64>,
+    heading_len: f64,
+}
+
+impl View {
+    fn of(runs: &[GifRecorder], references: &[Vec<f64>]) -> Self {
+        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+        let mut add = |x: f64, y: f64| {
+            if x.is_finite() && y.is_finite() {
+                lo = [lo[0].min(x), lo[1].min(y)];
+                hi = [hi[0].max(x), hi[1].max(y)];
+            }
+        };
+        for r in runs {
+            for f in &r.frames {
+                for a in &f.agents {
+                    add(a.0, a.1);
+                }
+                for (x, y) in targets(f, references) {
+                    add(x, y);
+                }
+            }
+        }
+        if lo[0] > hi[0] {
+            lo = [-1.0, -1.0];
+            hi = [1.0, 1.0];
+        }
+        let half = 0.55 * (hi[0] - lo[0]).max(hi[1] - lo[1]).max(1e-6);
+        let (cx, cy) = ((lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0);
+        View {
+            xr: (cx - half)..(cx + half),
+            yr: (cy - half)..(cy + half),
+            heading_len: 0.06 * half,
+        }
+    }
+}
+
+fn plot_error(
+    e: plotters::drawing::DrawingAreaErrorKind<impl std::error::Error + Send + Sync>,
+) -> anyhow::Error {
+    anyhow::anyhow!("animation: {e}")
+}
+
 /// Writes `path` from the recorded runs; `references` are the drawn agents'
 /// references (rows of ny), `fps` the frame rate. Returns the frame count.
 pub fn write_gif(
@@ -127,33 +174,7 @@ pub fn write_gif(
     let size = (PANEL * cols, PANEL + 40);
     let delay = (1000.0 / fps).round().max(10.0) as u32;
     let frames = runs.iter().map(|r| r.frames.len()).min().unwrap_or(0);
-    // One range for every frame: positions and targets, equal aspect.
-    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
-    let mut add = |x: f64, y: f64| {
-        if x.is_finite() && y.is_finite() {
-            lo = [lo[0].min(x), lo[1].min(y)];
-            hi = [hi[0].max(x), hi[1].max(y)];
-        }
-    };
-    for r in runs {
-        for f in &r.frames {
-            for a in &f.agents {
-                add(a.0, a.1);
-            }
-            for (x, y) in targets(f, references) {
-                add(x, y);
-            }
-        }
-    }
-    if lo[0] > hi[0] {
-        lo = [-1.0, -1.0];
-        hi = [1.0, 1.0];
-    }
-    let half = 0.55 * (hi[0] - lo[0]).max(hi[1] - lo[1]).max(1e-6);
-    let (cx, cy) = ((lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0);
-    let xr = (cx - half)..(cx + half);
-    let yr = (cy - half)..(cy + half);
-    let heading_len = 0.06 * half;
+    let view = View::of(runs, references);
     let file =
         std::fs::File::create(path).with_context(|| format!("writing {}", path.display()))?;
     let mut enc = gif::Encoder::new(
@@ -166,78 +187,8 @@ pub fn write_gif(
     enc.set_repeat(gif::Repeat::Infinite)?;
     let mut rgb = vec![255u8; (size.0 * size.1 * 3) as usize];
     let mut idx = vec![0u8; (size.0 * size.1) as usize];
-    let pe = |e: plotters::drawing::DrawingAreaErrorKind<_>| anyhow::anyhow!("animation: {e}");
     for k in 0..frames {
-        {
-            let root = BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area();
-            root.fill(&WHITE).map_err(pe)?;
-            let t = runs[0].frames[k].t;
-            let body = root
-                .titled(
-                    &format!("t = {t:.2} s"),
-                    ("sans-serif", 22).into_font().color(&BLACK),
-                )
-                .map_err(pe)?;
-            let panels = body.split_evenly((1, runs.len().max(1)));
-            for (run, panel) in runs.iter().zip(panels.iter()) {
-                let f = &run.frames[k];
-                let mut chart = ChartBuilder::on(panel)
-                    .caption(
-                        run.estimator.name().to_uppercase(),
-                        ("sans-serif", 18).into_font().color(&BLACK),
-                    )
-                    .margin(6)
-                    .build_cartesian_2d(xr.clone(), yr.clone())
-                    .map_err(pe)?;
-                chart
-                    .configure_mesh()
-                    .disable_x_mesh()
-                    .disable_y_mesh()
-                    .x_labels(0)
-                    .y_labels(0)
-                    .draw()
-                    .map_err(pe)?;
-                chart
-                    .draw_series(
-                        targets(f, references)
-                            .into_iter()
-                            .enumerate()
-                            .map(|(c, q)| {
-                                let col = agent_color(run.agents[c]);
-                                EmptyElement::at(q)
-                                    + Rectangle::new(
-                                        [(-5, -5), (5, 5)],
-                                        col.mix(0.6).stroke_width(1),
-                                    )
-                            }),
-                    )
-                    .map_err(pe)?;
-                for (c, &(x, y, phi, age)) in f.agents.iter().enumerate() {
-                    if !(x.is_finite() && y.is_finite()) {
-                        continue;
-                    }
-                    let col = agent_color(run.agents[c]);
-                    let tip = (x + heading_len * phi.cos(), y + heading_len * phi.sin());
-                    chart
-                        .draw_series([
-                            PathElement::new(vec![(x, y), tip], col.stroke_width(2)).into_dyn(),
-                            Circle::new((x, y), 4, col.filled()).into_dyn(),
-                        ])
-                        .map_err(pe)?;
-                    if let Some(a) = age {
-                        let alpha = 1.0 - a as f64 / run.flash_steps as f64;
-                        chart
-                            .draw_series([Circle::new(
-                                (x, y),
-                                9,
-                                RGBColor(220, 20, 20).mix(alpha.max(0.2)).stroke_width(2),
-                            )])
-                            .map_err(pe)?;
-                    }
-                }
-            }
-            root.present().map_err(pe)?;
-        }
+        draw_frame(&mut rgb, size, runs, k, references, &view)?;
         for (o, px) in idx.iter_mut().zip(rgb.chunks_exact(3)) {
             *o = index(px[0], px[1], px[2]);
         }
@@ -247,6 +198,102 @@ pub fn write_gif(
             .with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(frames)
+}
+
+/// Draws frame `k` into `rgb`: the time stamp and one panel per run.
+fn draw_frame(
+    rgb: &mut [u8],
+    size: (u32, u32),
+    runs: &[GifRecorder],
+    k: usize,
+    references: &[Vec<f64>],
+    view: &View,
+) -> Result<()> {
+    let root = BitMapBackend::with_buffer(rgb, size).into_drawing_area();
+    root.fill(&WHITE).map_err(plot_error)?;
+    let t = runs[0].frames[k].t;
+    let body = root
+        .titled(
+            &format!("t = {t:.2} s"),
+            ("sans-serif", 22).into_font().color(&BLACK),
+        )
+        .map_err(plot_error)?;
+    let panels = body.split_evenly((1, runs.len().max(1)));
+    for (run, panel) in runs.iter().zip(panels.iter()) {
+        draw_panel(panel, run, &run.frames[k], references, view)?;
+    }
+    root.present().map_err(plot_error)?;
+    Ok(())
+}
+
+/// One run's panel of a frame: targets, agents with their headings, and the
+/// rings of recent senders.
+fn draw_panel<DB: DrawingBackend>(
+    panel: &DrawingArea<DB, plotters::coord::Shift>,
+    run: &GifRecorder,
+    f: &Frame,
+    references: &[Vec<f64>],
+    view: &View,
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let pe = plot_error;
+    let mut chart = ChartBuilder::on(panel)
+        .caption(
+            run.estimator.name().to_uppercase(),
+            ("sans-serif", 18).into_font().color(&BLACK),
+        )
+        .margin(6)
+        .build_cartesian_2d(view.xr.clone(), view.yr.clone())
+        .map_err(pe)?;
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .disable_y_mesh()
+        .x_labels(0)
+        .y_labels(0)
+        .draw()
+        .map_err(pe)?;
+    chart
+        .draw_series(
+            targets(f, references)
+                .into_iter()
+                .enumerate()
+                .map(|(c, q)| {
+                    let col = agent_color(run.agents[c]);
+                    EmptyElement::at(q)
+                        + Rectangle::new([(-5, -5), (5, 5)], col.mix(0.6).stroke_width(1))
+                }),
+        )
+        .map_err(pe)?;
+    for (c, &(x, y, phi, age)) in f.agents.iter().enumerate() {
+        if !(x.is_finite() && y.is_finite()) {
+            continue;
+        }
+        let col = agent_color(run.agents[c]);
+        let tip = (
+            x + view.heading_len * phi.cos(),
+            y + view.heading_len * phi.sin(),
+        );
+        chart
+            .draw_series([
+                PathElement::new(vec![(x, y), tip], col.stroke_width(2)).into_dyn(),
+                Circle::new((x, y), 4, col.filled()).into_dyn(),
+            ])
+            .map_err(pe)?;
+        if let Some(a) = age {
+            let alpha = 1.0 - a as f64 / run.flash_steps as f64;
+            chart
+                .draw_series([Circle::new(
+                    (x, y),
+                    9,
+                    RGBColor(220, 20, 20).mix(alpha.max(0.2)).stroke_width(2),
+                )])
+                .map_err(pe)?;
+        }
+    }
+    Ok(())
 }
 
 /// The targets of a frame: the references moved to the drawn agents' centroid.

@@ -384,6 +384,7 @@ impl<'a> Recording<'a> {
             err: vec![0.0; n],
             spare: Vec::new(),
             shown_err: Vec::new(),
+            marks: (0.0, (0.0, 0.0)),
         })
     }
 
@@ -435,6 +436,9 @@ pub struct RunRecorder<'r, 'a> {
     spare: Vec<u8>,
     /// The drawn agents' formation errors, in the order drawn.
     shown_err: Vec<f64>,
+    /// The scene's mark size and the sum of the references (x, y), for the
+    /// current references.
+    marks: (f64, (f64, f64)),
 }
 
 /// Nanoseconds of `t` seconds (t ≥ 0).
@@ -457,17 +461,24 @@ impl RunRecorder<'_, '_> {
         self.rec.wanted(self.channels[which])
     }
 
+    /// The references of step `k` (and what the scene derives from them).
     fn update_refs(&mut self, k: usize, n: usize, ny: usize) {
         let ts = self.rec.info.ts;
+        let mut changed = false;
         if !self.started {
             self.refs = self_refs(n, ny, &self.rec.info.sim.references);
             self.started = true;
+            changed = true;
         }
         while self.next_change < self.changes.len()
             && self.changes[self.next_change].0 <= k as f64 * ts + 1e-9 * ts
         {
             self.refs = self_refs(n, ny, &self.changes[self.next_change].1);
             self.next_change += 1;
+            changed = true;
+        }
+        if changed {
+            self.marks = (self.mark_size(n, ny), self.reference_sum(n, ny));
         }
     }
 

@@ -436,7 +436,7 @@ pub fn formation_error_schema(shown: &[usize]) -> Vec<u8> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use prost_reflect::{DescriptorPool, DynamicMessage};
+    use prost_reflect::{DescriptorPool, DynamicMessage, ReflectMessage};
 
     fn decode(fds: &[u8], name: &str, bytes: &[u8]) -> DynamicMessage {
         let pool = DescriptorPool::decode(fds).expect("a valid descriptor set");

@@ -45,7 +45,7 @@ fn sphere(x: f64, y: f64, d: Vector3, color: Color) -> SpherePrimitive {
 impl RunRecorder<'_, '_> {
     /// The scene of step `v` (time `ns`) of `n` agents with outputs of size `ny`.
     pub(super) fn scene(&self, v: &StepView<'_>, ns: u64, n: usize, ny: usize) -> SceneUpdate {
-        let size = self.mark_size(n, ny);
+        let size = self.marks.0;
         let mut refs = entity("references", ns);
         let mut targets = entity("targets", ns);
         let (sx, sy) = self.centroid_shift(v, n, ny);
@@ -72,7 +72,7 @@ impl RunRecorder<'_, '_> {
     }
 
     /// The size of the marks: a fraction of the references' spacing, at most 0.15.
-    fn mark_size(&self, n: usize, ny: usize) -> f64 {
+    pub(super) fn mark_size(&self, n: usize, ny: usize) -> f64 {
         let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
         for i in 0..n {
             let (rx, ry) = self.reference(i, ny);
@@ -98,18 +98,24 @@ impl RunRecorder<'_, '_> {
         (x, y)
     }
 
+    /// Σ_i r^i (x, y) over all N agents.
+    pub(super) fn reference_sum(&self, n: usize, ny: usize) -> (f64, f64) {
+        (0..n).fold((0.0, 0.0), |(sx, sy), i| {
+            let (x, y) = self.reference(i, ny);
+            (sx + x, sy + y)
+        })
+    }
+
     /// The agents' centroid minus the references' (over all N agents): where
     /// the target formation sits.
     fn centroid_shift(&self, v: &StepView<'_>, n: usize, ny: usize) -> (f64, f64) {
-        let (mut cx, mut cy, mut rx, mut ry) = (0.0, 0.0, 0.0, 0.0);
+        let (mut cx, mut cy) = (0.0, 0.0);
         for i in 0..n {
             let (x, y) = Self::xy(v, i, ny);
-            let (px, py) = self.reference(i, ny);
             cx += x;
             cy += y;
-            rx += px;
-            ry += py;
         }
+        let (rx, ry) = self.marks.1;
         let nf = n.max(1) as f64;
         ((cx - rx) / nf, (cy - ry) / nf)
     }

@@ -74,6 +74,8 @@ pub(super) enum LegendItem {
     Note(String),
 }
 
+/// Size: about 115 lines: one `match` arm per kind of legend entry, each drawing its own
+/// small glyph; the arms share the cursor and the font.
 pub(super) fn draw_legend<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     items: &[LegendItem],

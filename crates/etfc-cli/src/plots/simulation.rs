@@ -152,6 +152,9 @@ pub(super) struct FormationError<'r, 'a> {
 }
 
 impl Figure for FormationError<'_, '_> {
+    /// Size: about 145 lines: one plotters builder chain per block (‖η‖, messages per step,
+    /// event raster) of each estimator's column, in drawing order; the blocks share the
+    /// column's x range and styles, which split functions would pass around by the handful.
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()> {
         let body = root.titled(&self.caption, font(CAPTION_SIZE)).map_err(pe)?;
         // Shared y ranges so the estimators compare at a glance.
@@ -349,6 +352,8 @@ impl Paths<'_, '_> {
 }
 
 impl Figure for Paths<'_, '_> {
+    /// Size: about 105 lines: one plotters chart, drawn layer by layer (graph edges, target
+    /// formation, paths per estimator, start and end marks) in the order they overlap.
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()> {
         let body = root.titled(&self.caption, font(CAPTION_SIZE)).map_err(pe)?;
         let (w, _) = body.dim_in_pixel();

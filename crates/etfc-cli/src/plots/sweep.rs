@@ -87,6 +87,9 @@ impl Tradeoff<'_> {
 }
 
 impl Figure for Tradeoff<'_> {
+    /// Size: about 115 lines: the caption's counts of points per estimator, then one plotters
+    /// chart per panel drawn layer by layer (curves per estimator, × marks of the points
+    /// without a result), in drawing order.
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()> {
         // Count x values, not (x, estimator) pairs.
         let mut all: Vec<f64> = self.points.iter().map(|p| p.x).collect();

@@ -42,6 +42,8 @@ pub(super) fn outside_times(rec: &Recorder) -> Vec<f64> {
 }
 
 impl Figure for Theta<'_, '_> {
+    /// Size: about 95 lines: one plotters chart per (θ_j, estimator) panel, drawn layer by
+    /// layer (the box Θ, its bounds, θ_j of every drawn agent, the outside ticks).
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()> {
         let body = root.titled(&self.caption, font(CAPTION_SIZE)).map_err(pe)?;
         let (w, _) = body.dim_in_pixel();
