@@ -219,6 +219,22 @@ fn simulation_figures_are_written() {
     let fe = read_svg(&dir.join("formation_error.svg"));
     let events: u64 = recs[0].messages.iter().map(|&m| u64::from(m)).sum();
     assert!(fe.contains(&format!("{events} trigger events")));
+    // The event raster: its axis (one row per drawn agent), in every column.
+    assert_eq!(
+        fe.matches(">\nagent\n</text>").count(),
+        3,
+        "no event raster"
+    );
+    // The paths show the target formation and the graph's edges (in the legend).
+    let paths_svg = read_svg(&dir.join("paths.svg"));
+    assert!(
+        paths_svg.contains(">\ntarget\n</text>"),
+        "no target formation"
+    );
+    assert!(
+        paths_svg.contains(">\ngraph edge\n</text>"),
+        "no graph edges"
+    );
     assert!(read_svg(&dir.join("spatial.svg")).contains("x [m]"));
     assert!(read_svg(&dir.join("spatial.svg")).contains("y [m]"));
     assert_eq!(png_size(&dir.join("formation_error.png")), (WIDTH, 1080));
