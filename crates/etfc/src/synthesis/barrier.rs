@@ -644,7 +644,11 @@ fn follow(
             return Err(BarrierError::Stalled("non-finite Newton step".into()));
         }
         let lam = lam2.max(0.0).sqrt();
-        let mu = if lam > 0.25 {
+        // Where the predictor follows (λ ≤ CENTERED, τ < τ_stop) the μ only decide
+        // `certified`; a Cholesky test decides it without the eigenvalues
+        // (falling back to them when it fails), with the same outcome.
+        let predictor = lam <= CENTERED && tau < tau_stop;
+        let mu = if lam > 0.25 && !(predictor && prep.step_below_one(&ev, &dx) == Some(true)) {
             Some(
                 prep.step_eigenvalues(&ev, &dx)
                     .ok_or_else(|| BarrierError::Stalled("eigenvalues of the step".into()))?,
@@ -726,7 +730,7 @@ fn follow(
                 "{MAX_CENTERING} Newton iterations at τ = {tau:.3e} without centering (λ = {lam:.3e})"
             )));
         }
-        if lam <= CENTERED && tau < tau_stop {
+        if predictor {
             // Centered: predictor along the tangent, from the Newton-corrected point
             // (feasible when λ < 1, checked anyway).
             let d: Vec<f64> = fac.solve(&e_obj).iter().map(|x| -tau * x).collect();

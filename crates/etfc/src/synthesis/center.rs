@@ -718,6 +718,29 @@ impl<'a> Prepared<'a> {
         Some(out)
     }
 
+    /// Whether every `μ` of [`Self::step_eigenvalues`] is below one, decided by a
+    /// Cholesky factorization of `(1 − 10⁻⁹) I − L_i⁻¹ ΔF_i L_i⁻ᵀ` per block
+    /// instead of an eigen-decomposition: `Some(true)` when every factorization
+    /// succeeds (then `μ_max < 1 − 10⁻⁹` up to rounding of order `ε·‖μ‖`, so the
+    /// computed eigenvalues are `≤ 1` too whenever `‖μ‖ ≪ 10⁷`), `None` when one
+    /// fails or on non-finite data (the caller then computes the eigenvalues,
+    /// so the decision is the one they give).
+    pub(crate) fn step_below_one(&self, ev: &Evaluation, dx: &[f64]) -> Option<bool> {
+        for (df, li) in self.step_matrices(dx).into_iter().zip(&ev.linv) {
+            if df.iter().any(|x| !x.is_finite()) {
+                return None;
+            }
+            let mt = li * df * li.transpose();
+            let m = mt.nrows();
+            let test = DMatrix::<f64>::identity(m, m) * (1.0 - 1e-9) - (&mt + mt.transpose()) * 0.5;
+            if test.iter().any(|x| !x.is_finite()) {
+                return None;
+            }
+            nalgebra::Cholesky::new(test)?;
+        }
+        Some(true)
+    }
+
     /// `ΔF_i = Σ_k dx_k B_ik` for every block (dense, symmetric).
     fn step_matrices(&self, dx: &[f64]) -> Vec<DMatrix<f64>> {
         self.blocks
