@@ -167,11 +167,33 @@ impl std::fmt::Display for BarrierError {
 
 impl std::error::Error for BarrierError {}
 
+/// The iteration and time limits of one call; [`Limits::default`] is
+/// [`MAX_NEWTON`] Newton iterations and no deadline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Limits {
+    /// Newton iterations allowed (phase I included); reaching it is
+    /// [`BarrierError::IterationLimit`].
+    pub max_newton: usize,
+    /// Stop when this has passed ([`BarrierError::TimeLimit`]), checked before
+    /// every Newton iteration, so a run that finishes in time is the same to the
+    /// bit as without it.
+    pub deadline: Option<Instant>,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Limits {
+            max_newton: MAX_NEWTON,
+            deadline: None,
+        }
+    }
+}
+
 /// Minimize `v[obj]` subject to every block `F_i(v) ≻ 0` (blocks as `AffineLmi`,
 /// `n_vars` variables), to relative accuracy `tol` on the certified duality gap
 /// (`gap ≤ tol·max(1, |v_obj|)`, e.g. `tol = 1e-9`), with phase I from `v = 0`
-/// (or from `start` if it is not strictly feasible). See the module documentation
-/// for the method.
+/// (or from `start` if it is not strictly feasible), within the default
+/// [`Limits`]. See the module documentation for the method.
 pub fn minimize(
     blocks: &[AffineLmi],
     n_vars: usize,
@@ -179,40 +201,20 @@ pub fn minimize(
     start: Option<&[f64]>,
     tol: f64,
 ) -> Result<BarrierOutcome, BarrierError> {
-    minimize_capped(blocks, n_vars, obj, start, tol, MAX_NEWTON)
+    minimize_limited(blocks, n_vars, obj, start, tol, Limits::default())
 }
 
-/// [`minimize`] with at most `max_newton` Newton iterations (phase I included)
-/// instead of [`MAX_NEWTON`]; reaching it is [`BarrierError::IterationLimit`].
-pub fn minimize_capped(
+/// [`minimize`] within `limits`.
+pub fn minimize_limited(
     blocks: &[AffineLmi],
     n_vars: usize,
     obj: usize,
     start: Option<&[f64]>,
     tol: f64,
-    max_newton: usize,
-) -> Result<BarrierOutcome, BarrierError> {
-    minimize_until(blocks, n_vars, obj, start, tol, max_newton, None)
-}
-
-/// [`minimize_capped`] that also stops when `deadline` has passed (checked
-/// before every Newton iteration, so a run that finishes in time is the same
-/// to the bit as without it): [`BarrierError::TimeLimit`].
-pub fn minimize_until(
-    blocks: &[AffineLmi],
-    n_vars: usize,
-    obj: usize,
-    start: Option<&[f64]>,
-    tol: f64,
-    max_newton: usize,
-    deadline: Option<Instant>,
+    limits: Limits,
 ) -> Result<BarrierOutcome, BarrierError> {
     let started = Instant::now();
-    let limits = Limits {
-        max_newton,
-        deadline,
-        started,
-    };
+    let limits = Budget { limits, started };
     if obj >= n_vars {
         return Err(invalid(format!(
             "objective index {obj} ≥ n_vars = {n_vars}"
@@ -270,33 +272,19 @@ pub fn feasible_point(
     obj: usize,
     tol: f64,
 ) -> Result<(Vec<f64>, usize), BarrierError> {
-    feasible_point_capped(blocks, n_vars, obj, tol, MAX_NEWTON)
+    feasible_point_limited(blocks, n_vars, obj, tol, Limits::default())
 }
 
-/// [`feasible_point`] with at most `max_newton` Newton iterations.
-pub fn feasible_point_capped(
+/// [`feasible_point`] within `limits`.
+pub fn feasible_point_limited(
     blocks: &[AffineLmi],
     n_vars: usize,
     obj: usize,
     tol: f64,
-    max_newton: usize,
+    limits: Limits,
 ) -> Result<(Vec<f64>, usize), BarrierError> {
-    feasible_point_until(blocks, n_vars, obj, tol, max_newton, None)
-}
-
-/// [`feasible_point_capped`] that also stops when `deadline` has passed
-/// ([`BarrierError::TimeLimit`]; see [`minimize_until`]).
-pub fn feasible_point_until(
-    blocks: &[AffineLmi],
-    n_vars: usize,
-    obj: usize,
-    tol: f64,
-    max_newton: usize,
-    deadline: Option<Instant>,
-) -> Result<(Vec<f64>, usize), BarrierError> {
-    let limits = Limits {
-        max_newton,
-        deadline,
+    let limits = Budget {
+        limits,
         started: Instant::now(),
     };
     if obj >= n_vars || blocks.is_empty() || !(tol.is_finite() && tol > 0.0) {
@@ -335,18 +323,21 @@ pub fn feasible_point_in_box(
     max_newton: usize,
     bound: f64,
 ) -> Result<(Vec<f64>, usize), BarrierError> {
-    feasible_point_in_box_until(blocks, n_vars, obj, tol, max_newton, bound, None)
+    let limits = Limits {
+        max_newton,
+        deadline: None,
+    };
+    feasible_point_in_box_limited(blocks, n_vars, obj, tol, bound, limits)
 }
 
-/// [`feasible_point_in_box`] that also stops when `deadline` has passed.
-pub fn feasible_point_in_box_until(
+/// [`feasible_point_in_box`] within `limits`.
+pub fn feasible_point_in_box_limited(
     blocks: &[AffineLmi],
     n_vars: usize,
     obj: usize,
     tol: f64,
-    max_newton: usize,
     bound: f64,
-    deadline: Option<Instant>,
+    limits: Limits,
 ) -> Result<(Vec<f64>, usize), BarrierError> {
     if !(bound.is_finite() && bound > 0.0) {
         return Err(invalid(format!("box bound {bound}")));
@@ -360,17 +351,16 @@ pub fn feasible_point_in_box_until(
             });
         }
     }
-    match feasible_point_until(&boxed, n_vars, obj, tol, max_newton, deadline) {
+    match feasible_point_limited(&boxed, n_vars, obj, tol, limits) {
         Ok((v, it)) if center::strictly_feasible(blocks, &v).is_ok() => Ok((v, it)),
         Ok(_) | Err(BarrierError::Infeasible) => Err(BarrierError::NoStrictlyFeasiblePoint),
         Err(e) => Err(e),
     }
 }
 
-/// The iteration and time limits of one call.
-struct Limits {
-    max_newton: usize,
-    deadline: Option<Instant>,
+/// The limits of one call and when it started.
+struct Budget {
+    limits: Limits,
     started: Instant,
 }
 
@@ -445,7 +435,7 @@ fn phase_one(
     obj: usize,
     v0: &[f64],
     tol: f64,
-    limits: &Limits,
+    limits: &Budget,
     iterations: &mut usize,
 ) -> Result<Vec<f64>, BarrierError> {
     let lmin = min_eigenvalue(blocks, v0)
@@ -608,7 +598,7 @@ fn follow(
     mut v: Vec<f64>,
     tol: f64,
     phase1: Option<&PhaseOne<'_>>,
-    limits: &Limits,
+    limits: &Budget,
     iterations: &mut usize,
 ) -> Result<PathEnd, BarrierError> {
     let n = prep.n;
@@ -711,13 +701,13 @@ fn follow(
                 }
             }
         }
-        if *iterations >= limits.max_newton {
+        if *iterations >= limits.limits.max_newton {
             return Err(BarrierError::IterationLimit(format!(
                 "{} Newton iterations (τ = {tau:.3e}, λ = {lam:.3e})",
-                limits.max_newton
+                limits.limits.max_newton
             )));
         }
-        if limits.deadline.is_some_and(|d| Instant::now() >= d) {
+        if limits.limits.deadline.is_some_and(|d| Instant::now() >= d) {
             return Err(BarrierError::TimeLimit(format!(
                 "after {:.2} s and {} Newton iterations{} (τ = {tau:.3e}, λ = {lam:.3e})",
                 limits.started.elapsed().as_secs_f64(),
@@ -847,21 +837,16 @@ mod tests {
         let plain = minimize(&blocks, 2, 1, Some(&start), 1e-9).unwrap();
         assert!((plain.objective + 1.0).abs() < 1e-6, "{}", plain.objective);
         let far = Instant::now() + std::time::Duration::from_secs(3600);
-        let late =
-            minimize_until(&blocks, 2, 1, Some(&start), 1e-9, MAX_NEWTON, Some(far)).unwrap();
+        let until = |deadline| Limits {
+            max_newton: MAX_NEWTON,
+            deadline: Some(deadline),
+        };
+        let late = minimize_limited(&blocks, 2, 1, Some(&start), 1e-9, until(far)).unwrap();
         assert_eq!(plain.x, late.x);
         assert_eq!(plain.iterations, late.iterations);
-        let r = minimize_until(
-            &blocks,
-            2,
-            1,
-            Some(&start),
-            1e-9,
-            MAX_NEWTON,
-            Some(Instant::now()),
-        );
+        let r = minimize_limited(&blocks, 2, 1, Some(&start), 1e-9, until(Instant::now()));
         assert!(matches!(r, Err(BarrierError::TimeLimit(_))), "{r:?}");
-        let r = feasible_point_until(&blocks, 2, 1, 1e-9, MAX_NEWTON, Some(Instant::now()));
+        let r = feasible_point_limited(&blocks, 2, 1, 1e-9, until(Instant::now()));
         // v = 0 is not strictly feasible (v0 > 0 needed): phase I runs and stops.
         assert!(matches!(r, Err(BarrierError::TimeLimit(_))), "{r:?}");
     }

@@ -642,6 +642,14 @@ impl Run<'_> {
         self.design.max_iterations.unwrap_or(barrier::MAX_NEWTON)
     }
 
+    /// The design's limits for one barrier call.
+    fn limits(&self) -> barrier::Limits {
+        barrier::Limits {
+            max_newton: self.newton_cap(),
+            deadline: self.deadline(),
+        }
+    }
+
     /// Records a barrier error that is an iteration or time limit.
     fn note_barrier(&mut self, stage: Stage, e: &barrier::BarrierError) {
         if let (barrier::BarrierError::IterationLimit(_), Some(max)) =
@@ -666,15 +674,7 @@ impl Run<'_> {
         ti: usize,
         start: Option<&[f64]>,
     ) -> Result<barrier::BarrierOutcome, barrier::BarrierError> {
-        let out = barrier::minimize_until(
-            blocks,
-            n,
-            ti,
-            start,
-            BARRIER_TOL,
-            self.newton_cap(),
-            self.deadline(),
-        );
+        let out = barrier::minimize_limited(blocks, n, ti, start, BARRIER_TOL, self.limits());
         if let Err(e) = &out {
             self.note_barrier(stage, e);
         }
@@ -689,14 +689,7 @@ impl Run<'_> {
         n: usize,
         ti: usize,
     ) -> Result<(Vec<f64>, usize), barrier::BarrierError> {
-        let out = barrier::feasible_point_until(
-            blocks,
-            n,
-            ti,
-            BARRIER_TOL,
-            self.newton_cap(),
-            self.deadline(),
-        );
+        let out = barrier::feasible_point_limited(blocks, n, ti, BARRIER_TOL, self.limits());
         // Unbounded directions (a singular Newton system, a stall): retry with
         // the variables boxed (a point only, never a proof); the default path
         // never gets here. Its answers are checked at the decay rate they were
@@ -705,14 +698,13 @@ impl Run<'_> {
             Err(barrier::BarrierError::Singular | barrier::BarrierError::Stalled(_))
                 if self.remaining() > 0.0 =>
             {
-                match barrier::feasible_point_in_box_until(
+                match barrier::feasible_point_in_box_limited(
                     blocks,
                     n,
                     ti,
                     BARRIER_TOL,
-                    self.newton_cap(),
                     barrier::BOX_BOUND,
-                    self.deadline(),
+                    self.limits(),
                 ) {
                     Ok(x) => Ok(x),
                     Err(_) => out,
