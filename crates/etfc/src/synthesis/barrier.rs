@@ -85,6 +85,11 @@
 //! [`BarrierError::Stalled`] (an unbounded line search, a diverging iterate, or
 //! the iteration limits) instead of looping. Deterministic (no threads, no
 //! randomness); non-finite data or iterates end in an error, never a panic.
+//!
+//! Size: over 800 lines (about 880 without the unit tests, a tenth of it this
+//! documentation): phase I, the path, its predictor and corrector and the two
+//! certificates (the duality gap, phase I's infeasibility) read each other's
+//! state; the Newton machinery itself is in [`super::center`].
 
 use super::center::{self, Evaluation, LineMin, Prepared};
 use super::lmi::AffineLmi;
@@ -592,6 +597,10 @@ fn initial_tau(
 /// Follows the central path of `min v_obj` over `prep`'s blocks from the strictly
 /// feasible `v`. With `phase1`, `obj` is the margin variable `s`: stops as soon
 /// as `s < 0` (and the original blocks are strictly feasible) or `s > 0` is proved.
+///
+/// Size: about 90 lines: one Newton iteration of the path (evaluation,
+/// factorization, step, certification), then the certified end, the limits, the
+/// predictor or the corrector, each its own function.
 fn follow(
     prep: &Prepared<'_>,
     obj: usize,
@@ -653,151 +662,23 @@ fn follow(
             None => true,
         };
         if certified {
-            let gdx: f64 = ev.grad.iter().zip(&dx).map(|(a, b)| a * b).sum();
-            let gap = ((m + gdx) / tau).max(0.0);
-            let lower = v[obj] - gap;
-            if let Some(ph) = phase1 {
-                if lower > 0.0 {
-                    // Dual multiplier of the 1×1 bound block: (1 − μ_U)/(τ f_U).
-                    let fu = ph.bound_value(&v);
-                    let dfu = dx[obj] - dx[ph.obj];
-                    let z = (1.0 - dfu / fu) / (tau * fu);
-                    let dual = prep.dual_matrices(&ev, &dx, tau);
-                    return Ok(PathEnd::ProvedPositive {
-                        v,
-                        lower,
-                        z_bound: z.max(0.0),
-                        dual,
-                    });
-                }
-            }
-            if gap <= target {
-                // The gap formula assumes the Newton equation holds exactly. The
-                // bound of the dual point itself, D − Σ_k v_k r_k (D = −Σ_i ⟨C_i,
-                // Z_i⟩, r_k = [k = obj] − Σ_i ⟨B_ik, Z_i⟩), must agree: an
-                // ill-conditioned Newton system can leave residuals r that make
-                // the two differ by decades; then the path goes on.
-                let dual = prep.dual_matrices(&ev, &dx, tau);
-                let mut bound = 0.0;
-                let mut r = e_obj.clone();
-                for (b, z) in prep.blocks.iter().zip(&dual) {
-                    bound -= b.constant.dot(z);
-                    for (k, entries) in &b.terms {
-                        r[*k] -= entries
-                            .iter()
-                            .map(|&(i, j, x)| {
-                                if i == j {
-                                    x * z[(i, j)]
-                                } else {
-                                    2.0 * x * z[(i, j)]
-                                }
-                            })
-                            .sum::<f64>();
-                    }
-                }
-                bound -= v.iter().zip(&r).map(|(a, b)| a * b).sum::<f64>();
-                if v[obj] - bound <= (10.0 * gap).max(10.0 * target) {
-                    return Ok(PathEnd::Converged { v, gap, dual });
-                }
+            if let Some(end) = certified_end(prep, &ev, &v, &dx, tau, target, obj, phase1) {
+                return Ok(end);
             }
         }
-        if *iterations >= limits.limits.max_newton {
-            return Err(BarrierError::IterationLimit(format!(
-                "{} Newton iterations (τ = {tau:.3e}, λ = {lam:.3e})",
-                limits.limits.max_newton
-            )));
-        }
-        if limits.limits.deadline.is_some_and(|d| Instant::now() >= d) {
-            return Err(BarrierError::TimeLimit(format!(
-                "after {:.2} s and {} Newton iterations{} (τ = {tau:.3e}, λ = {lam:.3e})",
-                limits.started.elapsed().as_secs_f64(),
-                *iterations,
-                if phase1.is_some() { " in phase I" } else { "" }
-            )));
-        }
-        if in_centering >= MAX_CENTERING {
-            return Err(BarrierError::Stalled(format!(
-                "{MAX_CENTERING} Newton iterations at τ = {tau:.3e} without centering (λ = {lam:.3e})"
-            )));
-        }
+        check_limits(
+            limits,
+            *iterations,
+            in_centering,
+            tau,
+            lam,
+            phase1.is_some(),
+        )?;
         if predictor {
-            // Centered: predictor along the tangent, from the Newton-corrected point
-            // (feasible when λ < 1, checked anyway).
-            let d: Vec<f64> = fac.solve(&e_obj).iter().map(|x| -tau * x).collect();
-            let mu_d = prep
-                .step_eigenvalues(&ev, &d)
-                .ok_or_else(|| BarrierError::Stalled("eigenvalues of the predictor".into()))?;
-            let theta_max = mu_d
-                .iter()
-                .flatten()
-                .filter(|&&x| x < 0.0)
-                .map(|&x| -1.0 / x)
-                .fold(f64::INFINITY, f64::min);
-            let mut theta = (PREDICTOR_FRACTION * theta_max)
-                .min(1.0 - 1.0 / MAX_TAU_FACTOR)
-                .min(1.0 - tau / tau_stop);
-            let corrected: Vec<f64> = v.iter().zip(&dx).map(|(a, b)| a + b).collect();
-            let base = if lam < 0.9 && center::strictly_feasible(prep.blocks, &corrected).is_ok() {
-                corrected
-            } else {
-                v.clone()
-            };
-            let mut next = None;
-            while theta > 1e-3 {
-                let trial: Vec<f64> = base.iter().zip(&d).map(|(a, b)| a + theta * b).collect();
-                if center::strictly_feasible(prep.blocks, &trial).is_ok() {
-                    next = Some(trial);
-                    break;
-                }
-                theta *= 0.8;
-            }
-            match next {
-                Some(trial) => {
-                    v = trial;
-                    tau /= 1.0 - theta;
-                }
-                None => {
-                    v = base;
-                    tau = (tau * TAU_FACTOR).min(tau_stop);
-                }
-            }
+            (v, tau) = predict(prep, &fac, &ev, v, &dx, lam, tau, tau_stop, obj)?;
             in_centering = 0;
         } else {
-            // Corrector: damped Newton with the exact line search.
-            let mut alpha = match &mu {
-                None => 1.0,
-                Some(mu) => {
-                    let all: Vec<f64> = mu.iter().flatten().copied().collect();
-                    match center::line_minimize(tau * dx[obj], &all) {
-                        LineMin::Step(a) if a > 0.0 => a,
-                        LineMin::Step(_) => 1.0 / (1.0 + lam),
-                        LineMin::Unbounded => match phase1 {
-                            // A direction of unbounded margin: step past s = 0.
-                            Some(_) if dx[obj] < 0.0 => (2.0 * v[obj] / -dx[obj]).max(1.0),
-                            _ => {
-                                return Err(BarrierError::Stalled(format!(
-                                    "the barrier is unbounded below along the Newton direction \
-                                     at τ = {tau:.3e}: the feasible set is unbounded (e.g. no \
-                                     decay rate)"
-                                )))
-                            }
-                        },
-                    }
-                }
-            };
-            loop {
-                let trial: Vec<f64> = v.iter().zip(&dx).map(|(a, b)| a + alpha * b).collect();
-                if center::strictly_feasible(prep.blocks, &trial).is_ok() {
-                    v = trial;
-                    break;
-                }
-                alpha *= 0.5;
-                if alpha < 1e-14 {
-                    return Err(BarrierError::Stalled(
-                        "no strictly feasible step along the Newton direction".into(),
-                    ));
-                }
-            }
+            v = correct(prep, &v, &dx, mu.as_ref(), lam, tau, obj, phase1.is_some())?;
             in_centering += 1;
         }
         if v.iter().any(|x| !(x.abs() <= vmax)) {
@@ -809,6 +690,202 @@ fn follow(
             if let Some(x) = ph.reached(&v) {
                 return Ok(PathEnd::Reached { v: x });
             }
+        }
+    }
+}
+
+/// Where the path ends at a certified Newton step `dx` (its dual point
+/// `Z = (W − W ΔF W)/τ` is ⪰ 0): in phase I, the proof that `s > 0`
+/// ([`PathEnd::ProvedPositive`]); else the certified gap `≤ target`
+/// ([`PathEnd::Converged`]) if the dual point's own bound agrees. `None`: the
+/// path goes on.
+#[allow(clippy::too_many_arguments)]
+fn certified_end(
+    prep: &Prepared<'_>,
+    ev: &Evaluation,
+    v: &[f64],
+    dx: &[f64],
+    tau: f64,
+    target: f64,
+    obj: usize,
+    phase1: Option<&PhaseOne<'_>>,
+) -> Option<PathEnd> {
+    let m = prep.total_dim as f64;
+    let gdx: f64 = ev.grad.iter().zip(dx).map(|(a, b)| a * b).sum();
+    let gap = ((m + gdx) / tau).max(0.0);
+    let lower = v[obj] - gap;
+    if let Some(ph) = phase1 {
+        if lower > 0.0 {
+            // Dual multiplier of the 1×1 bound block: (1 − μ_U)/(τ f_U).
+            let fu = ph.bound_value(v);
+            let dfu = dx[obj] - dx[ph.obj];
+            let z = (1.0 - dfu / fu) / (tau * fu);
+            let dual = prep.dual_matrices(ev, dx, tau);
+            return Some(PathEnd::ProvedPositive {
+                v: v.to_vec(),
+                lower,
+                z_bound: z.max(0.0),
+                dual,
+            });
+        }
+    }
+    if gap > target {
+        return None;
+    }
+    // The gap formula assumes the Newton equation holds exactly. The bound of
+    // the dual point itself, D − Σ_k v_k r_k (D = −Σ_i ⟨C_i, Z_i⟩,
+    // r_k = [k = obj] − Σ_i ⟨B_ik, Z_i⟩), must agree: an ill-conditioned Newton
+    // system can leave residuals r that make the two differ by decades; then
+    // the path goes on.
+    let dual = prep.dual_matrices(ev, dx, tau);
+    let mut bound = 0.0;
+    let mut r = vec![0.0; prep.n];
+    r[obj] = 1.0;
+    for (b, z) in prep.blocks.iter().zip(&dual) {
+        bound -= b.constant.dot(z);
+        for (k, entries) in &b.terms {
+            r[*k] -= entries
+                .iter()
+                .map(|&(i, j, x)| {
+                    if i == j {
+                        x * z[(i, j)]
+                    } else {
+                        2.0 * x * z[(i, j)]
+                    }
+                })
+                .sum::<f64>();
+        }
+    }
+    bound -= v.iter().zip(&r).map(|(a, b)| a * b).sum::<f64>();
+    (v[obj] - bound <= (10.0 * gap).max(10.0 * target)).then(|| PathEnd::Converged {
+        v: v.to_vec(),
+        gap,
+        dual,
+    })
+}
+
+/// The iteration limit, the deadline and the centering limit of [`follow`].
+fn check_limits(
+    limits: &Budget,
+    iterations: usize,
+    in_centering: usize,
+    tau: f64,
+    lam: f64,
+    phase1: bool,
+) -> Result<(), BarrierError> {
+    if iterations >= limits.limits.max_newton {
+        return Err(BarrierError::IterationLimit(format!(
+            "{} Newton iterations (τ = {tau:.3e}, λ = {lam:.3e})",
+            limits.limits.max_newton
+        )));
+    }
+    if limits.limits.deadline.is_some_and(|d| Instant::now() >= d) {
+        return Err(BarrierError::TimeLimit(format!(
+            "after {:.2} s and {} Newton iterations{} (τ = {tau:.3e}, λ = {lam:.3e})",
+            limits.started.elapsed().as_secs_f64(),
+            iterations,
+            if phase1 { " in phase I" } else { "" }
+        )));
+    }
+    if in_centering >= MAX_CENTERING {
+        return Err(BarrierError::Stalled(format!(
+            "{MAX_CENTERING} Newton iterations at τ = {tau:.3e} without centering (λ = {lam:.3e})"
+        )));
+    }
+    Ok(())
+}
+
+/// The predictor from a centered point `v` (module documentation): along the
+/// tangent `d = −τ H⁻¹ e_obj`, from the Newton-corrected point `v + dx` when
+/// `λ < 0.9` (and it is strictly feasible), [`PREDICTOR_FRACTION`] of the way to
+/// the boundary (shortened until strictly feasible), with `τ ← τ/(1 − θ)`;
+/// without a feasible step, the base point and `τ ← TAU_FACTOR·τ`. Returns the
+/// new point and `τ`.
+#[allow(clippy::too_many_arguments)]
+fn predict(
+    prep: &Prepared<'_>,
+    fac: &center::Factor,
+    ev: &Evaluation,
+    v: Vec<f64>,
+    dx: &[f64],
+    lam: f64,
+    tau: f64,
+    tau_stop: f64,
+    obj: usize,
+) -> Result<(Vec<f64>, f64), BarrierError> {
+    let mut e_obj = vec![0.0; prep.n];
+    e_obj[obj] = 1.0;
+    let d: Vec<f64> = fac.solve(&e_obj).iter().map(|x| -tau * x).collect();
+    let mu_d = prep
+        .step_eigenvalues(ev, &d)
+        .ok_or_else(|| BarrierError::Stalled("eigenvalues of the predictor".into()))?;
+    let theta_max = mu_d
+        .iter()
+        .flatten()
+        .filter(|&&x| x < 0.0)
+        .map(|&x| -1.0 / x)
+        .fold(f64::INFINITY, f64::min);
+    let mut theta = (PREDICTOR_FRACTION * theta_max)
+        .min(1.0 - 1.0 / MAX_TAU_FACTOR)
+        .min(1.0 - tau / tau_stop);
+    let corrected: Vec<f64> = v.iter().zip(dx).map(|(a, b)| a + b).collect();
+    let base = if lam < 0.9 && center::strictly_feasible(prep.blocks, &corrected).is_ok() {
+        corrected
+    } else {
+        v
+    };
+    while theta > 1e-3 {
+        let trial: Vec<f64> = base.iter().zip(&d).map(|(a, b)| a + theta * b).collect();
+        if center::strictly_feasible(prep.blocks, &trial).is_ok() {
+            return Ok((trial, tau / (1.0 - theta)));
+        }
+        theta *= 0.8;
+    }
+    Ok((base, (tau * TAU_FACTOR).min(tau_stop)))
+}
+
+/// The corrector: a damped Newton step along `dx` with the exact line search
+/// of `f_τ` (from the step's `μ`; a full step without them, `λ ≤ 1/4`), halved
+/// until strictly feasible.
+#[allow(clippy::too_many_arguments)]
+fn correct(
+    prep: &Prepared<'_>,
+    v: &[f64],
+    dx: &[f64],
+    mu: Option<&Vec<Vec<f64>>>,
+    lam: f64,
+    tau: f64,
+    obj: usize,
+    phase1: bool,
+) -> Result<Vec<f64>, BarrierError> {
+    let mut alpha = match mu {
+        None => 1.0,
+        Some(mu) => {
+            let all: Vec<f64> = mu.iter().flatten().copied().collect();
+            match center::line_minimize(tau * dx[obj], &all) {
+                LineMin::Step(a) if a > 0.0 => a,
+                LineMin::Step(_) => 1.0 / (1.0 + lam),
+                // Phase I, a direction of unbounded margin: step past s = 0.
+                LineMin::Unbounded if phase1 && dx[obj] < 0.0 => (2.0 * v[obj] / -dx[obj]).max(1.0),
+                LineMin::Unbounded => {
+                    return Err(BarrierError::Stalled(format!(
+                        "the barrier is unbounded below along the Newton direction at τ = \
+                         {tau:.3e}: the feasible set is unbounded (e.g. no decay rate)"
+                    )))
+                }
+            }
+        }
+    };
+    loop {
+        let trial: Vec<f64> = v.iter().zip(dx).map(|(a, b)| a + alpha * b).collect();
+        if center::strictly_feasible(prep.blocks, &trial).is_ok() {
+            return Ok(trial);
+        }
+        alpha *= 0.5;
+        if alpha < 1e-14 {
+            return Err(BarrierError::Stalled(
+                "no strictly feasible step along the Newton direction".into(),
+            ));
         }
     }
 }

@@ -27,6 +27,12 @@
 //! - far from the center (`λ > 1/4`) the step is the exact minimizer of `φ` along
 //!   the Newton direction (`line_minimize`, from the eigenvalues of
 //!   `L⁻¹ ΔF L⁻ᵀ`), which replaces most of the damped `1/(1 + λ)` steps.
+//!
+//! Size: over 800 lines (about 950 without the unit tests): the block
+//! structure, the Hessian's assembly, its structured Cholesky and the step's
+//! eigenvalues are one piece of numerics whose layouts (pieces, elimination
+//! order, factor pattern) are shared by every function here and by
+//! [`super::barrier`]; splitting them would only make those layouts public.
 
 use super::lmi::AffineLmi;
 use nalgebra::DMatrix;
@@ -862,6 +868,11 @@ pub fn analytic_center(
 /// [`analytic_center`] that also stops when `deadline` has passed (checked
 /// before every Newton step, so a run that finishes in time is the same to the
 /// bit as without it): [`NewtonError::TimeLimit`].
+///
+/// Size: about 85 lines: one damped Newton iteration (step, decrement, the
+/// stopping rule with its two polishing steps, the exact line search and the
+/// feasibility backtracking), whose stopping rule reads the state of the last
+/// iteration.
 pub fn analytic_center_until(
     blocks: &[AffineLmi],
     start: &[f64],

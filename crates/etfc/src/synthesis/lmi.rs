@@ -231,6 +231,10 @@ impl LmiProblem {
     /// model matrices of vertex `i` and the variables of vertex `j`: it implies
     /// the analysis inequality for `Φ_ij` (`A^i + B_u^i F^j`, `C_y^i`), and
     /// `Φ(θ) = Σ_ij α_i α_j Φ_ij` is a convex combination of them.
+    ///
+    /// Size: about 85 lines: the matrices of (M4i3) for one (vertex pair, λ),
+    /// written one after another in the order of the module documentation's
+    /// blocks, so each can be read against the paper.
     #[allow(clippy::too_many_arguments)]
     pub fn new(
         model: &LpvModel,
