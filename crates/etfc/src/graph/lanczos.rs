@@ -47,6 +47,8 @@
 //! accumulators in a fixed order, so results are deterministic and do not
 //! depend on the number of threads.
 
+use crate::kernel::{prefetch, PREFETCH_AHEAD};
+
 /// Sum of `f(i)` for `i < len` with four interleaved accumulators (fixed order).
 #[inline]
 fn lane_sum(len: usize, mut f: impl FnMut(usize) -> f64) -> f64 {
@@ -129,14 +131,25 @@ impl Laplacian {
         let rows = self.start[i0..=i0 + m].windows(2);
         let diag = &self.diag[i0..i0 + m];
         let xs = &x[i0..i0 + m];
+        // The entries of x that row k + PREFETCH_AHEAD reads, requested
+        // while row k is summed (random columns: memory latency at 10^6).
+        let ahead = |k: usize| {
+            if let Some(r) = self.start.get(k + PREFETCH_AHEAD..=k + PREFETCH_AHEAD + 1) {
+                for &j in &self.col[r[0]..r[1]] {
+                    prefetch(x, j as usize);
+                }
+            }
+        };
         if self.val.is_empty() {
             let w = self.uniform;
-            for (((yk, r), &d), &xk) in y.iter_mut().zip(rows).zip(diag).zip(xs) {
+            for (k, (((yk, r), &d), &xk)) in y.iter_mut().zip(rows).zip(diag).zip(xs).enumerate() {
+                ahead(i0 + k);
                 let s: f64 = self.col[r[0]..r[1]].iter().map(|&j| x[j as usize]).sum();
                 *yk = d * xk - w * s;
             }
         } else {
-            for (((yk, r), &d), &xk) in y.iter_mut().zip(rows).zip(diag).zip(xs) {
+            for (k, (((yk, r), &d), &xk)) in y.iter_mut().zip(rows).zip(diag).zip(xs).enumerate() {
+                ahead(i0 + k);
                 let s: f64 = self.col[r[0]..r[1]]
                     .iter()
                     .zip(&self.val[r[0]..r[1]])

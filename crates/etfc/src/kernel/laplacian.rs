@@ -2,7 +2,9 @@
 //! once ([`Laplacian::apply`]) or row by row ([`Laplacian::row`]) with the same
 //! arithmetic in the same order.
 
+use super::prefetch;
 use crate::graph::Graph;
+use rayon::prelude::*;
 
 /// The Laplacian product `out_i = Σ_j L_ij v_j` on blocks of width `w`
 /// (eq. (4)): `O(N + E)` on sparse graphs, `O(N)` on a complete graph with one
@@ -104,6 +106,22 @@ impl<'a> Laplacian<'a> {
     /// ascending order. The same arithmetic in the same order as `add_delta`,
     /// which needs symmetric stored weights on a sparse graph
     /// ([`Laplacian::symmetric`]). Returns whether a neighbor of `j` sent.
+    /// Starts loading the blocks `v[j·bs ..]` of row `i`'s stored neighbors
+    /// `j` (with `sent`, only of those that sent), for a gathering loop that
+    /// reaches row `i` a few rows later ([`super::PREFETCH_AHEAD`]); nothing
+    /// for a complete graph or `i ≥ n`. Changes no result.
+    #[inline(always)]
+    pub(crate) fn prefetch_row(&self, i: usize, v: &[f64], bs: usize, sent: Option<&[bool]>) {
+        if self.complete.is_some() || i >= self.g.n() {
+            return;
+        }
+        for &(j, _) in self.g.stored_neighbors(i) {
+            if sent.is_none_or(|s| s[j]) {
+                prefetch(v, j * bs);
+            }
+        }
+    }
+
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
     pub(crate) fn row_delta(
@@ -163,7 +181,10 @@ impl<'a> Laplacian<'a> {
     /// `w_ij` equals `w_ji` bit for bit (so that row `j` of `add_delta` can be
     /// gathered from `j`'s own neighbor list, see [`Laplacian::row_delta`]).
     pub(crate) fn symmetric(&self) -> bool {
-        (0..self.g.n()).all(|i| {
+        // Each row's test is independent: a parallel `all` gives the same
+        // answer, and at 10^6 agents the binary searches in random rows
+        // (memory latency) cost about 0.7 s a run on one core.
+        (0..self.g.n()).into_par_iter().with_min_len(4096).all(|i| {
             let ni = self.g.stored_neighbors(i);
             ni.windows(2).all(|p| p[0].0 < p[1].0)
                 && ni.iter().all(|&(j, w)| {

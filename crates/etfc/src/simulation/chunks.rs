@@ -5,7 +5,9 @@
 use super::net::{Ctx, Est};
 use super::{at, at_mut, dim, measure_agent, span};
 use crate::estimator::EstimatorKind;
-use crate::kernel::{err2, sq, Eval, PlantInput, PlantState, PredictInput, PredictOutput, Scratch};
+use crate::kernel::{
+    err2, sq, Eval, PlantInput, PlantState, PredictInput, PredictOutput, Scratch, PREFETCH_AHEAD,
+};
 use crate::trigger::violated;
 
 /// What [`measure_chunk`] reads for every agent: the references, the true
@@ -125,6 +127,7 @@ pub(super) fn test_chunk<const NY: usize>(
         i0..i0 + m
     );
     for zpat!(lh, lt, lz, si, ph, pti, pi, i) in rows {
+        lap.prefetch_row(i + PREFETCH_AHEAD, rd.blk, bs, None);
         lap.rows_of(i, rd.blk, bs, rd.sums, acc);
         lh.copy_from_slice(at(acc, 0, ny));
         lt.copy_from_slice(at(acc, 1, ny));

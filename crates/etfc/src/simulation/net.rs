@@ -16,7 +16,7 @@ use super::{at, at_mut, dim, Inputs, CHUNK, PARALLEL_MIN_AGENTS};
 use crate::estimator::EstimatorKind;
 use crate::gains::Gains;
 use crate::graph::Graph;
-use crate::kernel::{err2, rot_world, sq, Eval, Laplacian};
+use crate::kernel::{err2, rot_world, sq, Eval, Laplacian, PREFETCH_AHEAD};
 use crate::model::LpvModel;
 use crate::trigger::{violated, TriggerMode};
 use rayon::prelude::*;
@@ -464,6 +464,7 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
             list.clear();
             for (li, lh) in lhc.chunks_exact_mut(ny).enumerate() {
                 let j = i0 + li;
+                lap.prefetch_row(j + PREFETCH_AHEAD, blk, bs, Some(sent_r));
                 let touched = lap.row_delta(j, sent_r, blk, bs, 3 * ny, sum_dv, lh);
                 if fixpoint
                     && touched
