@@ -398,21 +398,26 @@ pub struct Gains {
     text: String,
     gains: LibGains,
     certificate: Option<Certificate>,
+    /// The decay rate the file records for its certificate.
+    decay_rate: Option<Option<f64>>,
 }
 
 impl Gains {
     fn parse(text: String) -> PyResult<Self> {
         let (gains, certificate) = LibGains::from_json(&text).map_err(py_err)?;
+        let decay_rate = LibGains::recorded_decay_rate(&text).map_err(py_err)?;
         Ok(Gains {
             text,
             gains,
             certificate,
+            decay_rate,
         })
     }
     fn input(&self) -> GainsInput {
         GainsInput {
             gains: self.gains.clone(),
             certificate: self.certificate.clone(),
+            decay_rate: self.decay_rate,
         }
     }
 }
@@ -597,6 +602,7 @@ fn synthesize(
             text,
             gains: s.gains,
             certificate: Some(s.certificate),
+            decay_rate: Some(s.decay_rate),
         },
         summary,
     ))
@@ -689,6 +695,11 @@ fn run<'py>(
             .as_ref()
             .map(|s| s.certificate.clone())
             .or_else(|| gains.and_then(|g| g.get().certificate.clone())),
+        decay_rate: match (&r.synthesis, gains) {
+            (Some(s), _) => Some(s.decay_rate),
+            (None, Some(g)) => g.get().decay_rate,
+            (None, None) => None,
+        },
     };
     let n = sc.graph.n();
     let ny = sc.model.ny();
@@ -728,6 +739,7 @@ fn verify(
                     GainsInput {
                         gains: s.gains,
                         certificate: Some(s.certificate),
+                        decay_rate: Some(s.decay_rate),
                     }
                 }
             };

@@ -256,6 +256,37 @@ impl Gains {
         ))
     }
 
+    /// The decay rate a gains file written by etfc records for its certificate
+    /// (`synthesis.decay_rate`), so that the certificate is re-checked at the rate it was
+    /// made at: a fallback step of `synthesize` may certify at another rate than the
+    /// design's (the decay-rate search's, or the published LMI's `r = 1`).
+    ///
+    /// `None`: the file records none (another tool's file, or no `synthesis` entry):
+    /// re-check at the design's rate. `Some(None)`: `null`, the published LMI (`r = 1`).
+    /// `Some(Some(r))`: the rate `r`, which must lie in `(0, 1]`.
+    pub fn recorded_decay_rate(text: &str) -> Result<Option<Option<f64>>> {
+        let f: GainsFile = serde_json::from_str(text).map_err(|e| {
+            Error::Gains(format!(
+                "not a gains file (line {}, column {}): {e}",
+                e.line(),
+                e.column()
+            ))
+        })?;
+        let Some(entry) = f.synthesis.as_ref().and_then(|s| s.get("decay_rate")) else {
+            return Ok(None);
+        };
+        if entry.is_null() {
+            return Ok(Some(None));
+        }
+        match entry.as_f64() {
+            Some(r) if r.is_finite() && r > 0.0 && r <= 1.0 => Ok(Some(Some(r))),
+            _ => Err(Error::Gains(format!(
+                "`synthesis.decay_rate` = {entry}: the certificate's decay rate must be a \
+                 number in (0, 1] (or null for the published LMI, r = 1)"
+            ))),
+        }
+    }
+
     /// `F_x(θ)` and `F_ζ(θ)` written into `fx`/`fz` for convex coordinates `alpha`.
     pub fn interpolate_into(&self, alpha: &[f64], fx: &mut DMatrix<f64>, fz: &mut DMatrix<f64>) {
         fx.fill(0.0);

@@ -378,13 +378,39 @@ pub struct GainsInput {
     pub gains: Gains,
     /// The certificate, if the file carries one.
     pub certificate: Option<Certificate>,
+    /// The decay rate the file records for its certificate
+    /// ([`Gains::recorded_decay_rate`]; `None`: none recorded, re-check at the
+    /// design's rate).
+    pub decay_rate: Option<Option<f64>>,
+}
+
+impl GainsInput {
+    /// Re-checks the gains (and certificate) against the scenario at the decay rate
+    /// the file records, or the design's when it records none.
+    pub fn recheck(&self, sc: &Scenario) -> Result<synthesis::CheckReport> {
+        synthesis::recheck_at(
+            &sc.model,
+            &sc.graph,
+            &sc.design,
+            self.decay_rate
+                .unwrap_or_else(|| sc.design.effective_decay_rate()),
+            &self.gains,
+            self.certificate.as_ref(),
+            None,
+        )
+    }
 }
 
 /// Parses gains-file text and checks that it fits the scenario's model.
 pub fn read_gains(text: &str, sc: &Scenario) -> Result<GainsInput> {
     let (gains, certificate) = Gains::from_json(text)?;
     gains.validate_for(&sc.model)?;
-    Ok(GainsInput { gains, certificate })
+    let decay_rate = Gains::recorded_decay_rate(text)?;
+    Ok(GainsInput {
+        gains,
+        certificate,
+        decay_rate,
+    })
 }
 
 /// Where the gains of a run come from.
@@ -423,13 +449,7 @@ pub fn gains_for(sc: &Scenario, source: GainsSource) -> Result<RunGains> {
             })
         }
         GainsSource::Given(g) => {
-            let report = synthesis::recheck(
-                &sc.model,
-                &sc.graph,
-                &sc.design,
-                &g.gains,
-                g.certificate.as_ref(),
-            )?;
+            let report = g.recheck(sc)?;
             let warnings = report
                 .failures
                 .iter()

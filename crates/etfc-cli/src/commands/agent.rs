@@ -158,7 +158,7 @@ fn cmd_agent(
         None => None,
     };
     let gains = match gains_file {
-        Some(p) => read_gains(p, &sc)?.0,
+        Some(p) => read_gains(p, &sc)?.gains,
         None => synth(&sc, false)?.gains,
     };
     let args = crate::net::AgentArgs {

@@ -557,19 +557,22 @@ pub(crate) fn parse_estimators(
     Ok(v)
 }
 
-pub(crate) fn read_gains(
-    p: &Path,
-    sc: &Scenario,
-) -> Result<(Gains, Option<etfc::synthesis::Certificate>), Failure> {
+pub(crate) fn read_gains(p: &Path, sc: &Scenario) -> Result<etfc::ops::GainsInput, Failure> {
     let text = etfc::limits::read_input(p, "gains file")?;
-    let (g, cert) = Gains::from_json(&text).map_err(|e| {
+    let not_a_file = |e: etfc::Error| {
         input(format!(
             "{}: {}",
             p.display(),
             etfc::text::cut_long_lines(&e.to_string(), None)
         ))
-    })?;
+    };
+    let (g, cert) = Gains::from_json(&text).map_err(not_a_file)?;
+    let decay_rate = Gains::recorded_decay_rate(&text).map_err(not_a_file)?;
     g.validate_for(&sc.model)
         .map_err(|e| input(format!("{}: {e}", p.display())))?;
-    Ok((g, cert))
+    Ok(etfc::ops::GainsInput {
+        gains: g,
+        certificate: cert,
+        decay_rate,
+    })
 }

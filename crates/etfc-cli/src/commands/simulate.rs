@@ -19,7 +19,7 @@ use etfc::gains::Gains;
 use etfc::metrics::{Metrics, Record, SAMPLED_CAP};
 use etfc::scenario::Scenario;
 use etfc::simulation::simulate;
-use etfc::synthesis::{self, Synthesis};
+use etfc::synthesis::Synthesis;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -611,9 +611,9 @@ fn gains_of(
 ) -> Result<(Gains, Option<Synthesis>), Failure> {
     Ok(match gains_file {
         Some(p) => {
-            let (g, cert) = read_gains(p, sc)?;
-            gains_cover_scenario(p, &g, cert.as_ref(), sc, allow_uncovered)?;
-            (g, None)
+            let given = read_gains(p, sc)?;
+            gains_cover_scenario(p, &given, sc, allow_uncovered)?;
+            (given.gains, None)
         }
         None => {
             let s = synth(sc, json)?;
@@ -781,11 +781,11 @@ fn check_recording(sc: &Scenario, record: Record) -> Result<(), Failure> {
 /// `allow` (`--allow-uncovered`), which turns it into a loud warning.
 fn gains_cover_scenario(
     p: &Path,
-    g: &Gains,
-    cert: Option<&etfc::synthesis::Certificate>,
+    given: &etfc::ops::GainsInput,
     sc: &Scenario,
     allow: bool,
 ) -> Result<(), Failure> {
+    let g = &given.gains;
     let mut uncovered = Vec::new();
     if g.sigma.is_finite() && sc.design.sigma > g.sigma * (1.0 + 1e-12) {
         uncovered.push(format!(
@@ -795,7 +795,8 @@ fn gains_cover_scenario(
         ));
     }
     if etfc::ops::check_synthesis(&sc.model, &sc.design).is_ok() {
-        let report = synthesis::recheck(&sc.model, &sc.graph, &sc.design, g, cert)
+        let report = given
+            .recheck(sc)
             .map_err(|e| input(format!("{}: {e}", p.display())))?;
         uncovered.extend(report.failures.iter().cloned());
         for w in &report.warnings {

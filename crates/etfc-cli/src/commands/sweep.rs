@@ -10,7 +10,6 @@ use crate::output;
 use crate::plots;
 use clap::Args;
 use etfc::scenario::Scenario;
-use etfc::synthesis;
 use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -309,13 +308,14 @@ fn cmd_loss_sweep(
     let started = Instant::now();
     let gains = match gains_file {
         Some(p) => {
-            let (g, cert) = read_gains(p, &sc)?;
-            let report = synthesis::recheck(&sc.model, &sc.graph, &sc.design, &g, cert.as_ref())
+            let given = read_gains(p, &sc)?;
+            let report = given
+                .recheck(&sc)
                 .map_err(|e| input(format!("{}: {e}", p.display())))?;
             for f in report.failures.iter().chain(&report.warnings) {
                 eprintln!("warning: gains from {}: {f}", p.display());
             }
-            g
+            given.gains
         }
         None => synth(&sc, json)?.gains,
     };

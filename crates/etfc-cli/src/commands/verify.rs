@@ -51,7 +51,10 @@ fn cmd_verify(
 ) -> Result<(), Failure> {
     let sc = load(scenario)?;
     let (gains, cert) = match gains_file {
-        Some(p) => read_gains(p, &sc)?,
+        Some(p) => {
+            let given = read_gains(p, &sc)?;
+            (given.gains, given.certificate)
+        }
         None => {
             let s = synth(&sc, json)?;
             (s.gains, Some(s.certificate))
