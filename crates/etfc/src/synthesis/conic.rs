@@ -102,6 +102,11 @@ pub struct ConicOutcome {
     pub x: Vec<f64>,
     /// The margin reached (for `MaxMargin`).
     pub margin_value: f64,
+    /// Clarabel's primal objective value (it minimizes: for `MaxMargin`, `−margin`).
+    pub primal_objective: f64,
+    /// Clarabel's dual objective value; `primal_objective − dual_objective` is the
+    /// duality gap it stopped at.
+    pub dual_objective: f64,
     /// Clarabel's dual variables, one per constraint row (equalities, linear
     /// rows, then each block's svec); with a primal infeasibility, the
     /// certificate. Read by [`super::solver::farkas`].
@@ -294,6 +299,8 @@ pub fn solve_tol(
         seconds: started.elapsed().as_secs_f64(),
         x,
         margin_value,
+        primal_objective: sol.obj_val,
+        dual_objective: sol.obj_val_dual,
         z: sol.z.clone(),
     })
 }

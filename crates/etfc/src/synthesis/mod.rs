@@ -568,6 +568,35 @@ fn proof(design: &Design, ln: f64, r: Option<f64>) -> InfeasibilityProof {
 
 /// Bookkeeping of one synthesis: the model (original and balanced), the design,
 /// the graph's eigenvalues, the Clarabel solves and the time budget.
+/// Why a negative max-margin of Clarabel is not a proof of infeasibility, in
+/// words: the margin and the duality gap it stopped at, and the radius within
+/// which its checked dual excludes solutions (below the bar of a proof).
+fn unproven_reason(
+    out: &conic::ConicOutcome,
+    chk: &farkas::FarkasCheck,
+    r: Option<f64>,
+    balanced: bool,
+) -> String {
+    format!(
+        "Clarabel's best margin of the LMI{} is m* = {:.3e} ({}, {} iterations, duality gap \
+         {:.1e}): it found no strictly feasible point; but its dual, checked, \
+         excludes solutions only within ‖v‖₂ < {:.2e}{} (a proof of infeasibility needs \
+         {:.0e}), so infeasibility is not proven",
+        r.map_or(" (r = 1)".to_string(), |r| format!(" at r = {r}")),
+        out.margin_value,
+        out.status,
+        out.iterations,
+        (out.primal_objective - out.dual_objective).abs(),
+        chk.radius,
+        if balanced {
+            " in balanced coordinates"
+        } else {
+            ""
+        },
+        chk.required
+    )
+}
+
 struct Run<'a> {
     model: &'a LpvModel,
     work: &'a LpvModel,
@@ -583,6 +612,9 @@ struct Run<'a> {
     barrier_report: Option<(usize, f64, f64)>,
     /// The first limit that stopped a solver call (reported if nothing certifies).
     limit_hit: Option<(Stage, Limit)>,
+    /// Why the last negative max-margin of Clarabel proved nothing (its margin,
+    /// duality gap and the checked radius of its dual), for the failure message.
+    unproven: Option<String>,
 }
 
 /// An answer that passed the independent check in the original coordinates.
@@ -803,8 +835,11 @@ impl Run<'_> {
                 format!(
                     "Clarabel reports the LMI (M4i1) infeasible ({status}), but this is not \
                      proven: the barrier method's phase I found no certificate of \
-                     infeasibility. The model may be badly scaled (entries spanning many \
-                     decades): try rescaling states, inputs or outputs to O(1) units"
+                     infeasibility{}. The model may be badly scaled (entries spanning many \
+                     decades): try rescaling states, inputs or outputs to O(1) units",
+                    self.unproven
+                        .as_ref()
+                        .map_or(String::new(), |u| format!("; {u}"))
                 ),
             )
         }
@@ -830,6 +865,7 @@ impl Run<'_> {
             return Ok(None);
         };
         if !chk.passed {
+            self.unproven = Some(unproven_reason(&out, &chk, r, self.balance.is_some()));
             return Ok(None);
         }
         let d = self.design;
@@ -1139,16 +1175,28 @@ impl Run<'_> {
                 ))
             }
             Err(e) => {
+                // Phase I is undecided at r = 1: Clarabel's dual there may still be
+                // a checked proof, and if not, the message says how far it got.
+                let p = self.problem(self.work, None);
+                if let Some(proof) = self.farkas(Stage::DecayRate, &p.blocks(), p.n_vars(), None)? {
+                    return Err(proof);
+                }
                 return Err((
                     SynthesisFailure::Solver {
                         stage: Stage::DecayRate,
                         cause: SolverCause::Barrier(e.clone()),
                     },
                     format!(
-                        "the decay rate r = {r0} is proven infeasible, and phase I could not \
-                         decide the published LMI (r = 1): {e}"
+                        "the decay rate r = {r0} is proven infeasible, and the published LMI \
+                         (r = 1) is undecided: phase I stopped ({e}){}. A larger σ margin \
+                         (smaller σ), another α_z/β_z or a graph with a smaller λN/λ2 may make \
+                         it feasible; `etfc synthesize --objective feasibility` tries the \
+                         published LMI directly",
+                        self.unproven
+                            .as_ref()
+                            .map_or(String::new(), |u| format!("; {u}"))
                     ),
-                ))
+                ));
             }
         };
         let u = |r: f64| -(1.0 - r).log10();
@@ -1816,6 +1864,7 @@ pub fn synthesize(model: &LpvModel, graph: &Graph, design: &Design) -> Result<Sy
         last_status: None,
         barrier_report: None,
         limit_hit: None,
+        unproven: None,
     };
     let out = match design.objective {
         Objective::Centered => centered_chain(&mut run, balanced.as_ref().zip(balance.as_ref())),

@@ -21,13 +21,15 @@
 //! `ETFC_CAMPAIGN_FIRST` select the seeds, `ETFC_CAMPAIGN_VERBOSE` prints each,
 //! `ETFC_CAMPAIGN_TIME_LIMIT` sets `Design::time_limit` in seconds).
 
+use etfc::gains::Gains;
 use etfc::graph::Graph;
 use etfc::model::{LpvModel, VertexMatrices};
 use etfc::synthesis::solver::barrier;
 use etfc::synthesis::solver::conic::{self, ConicObjective, ConicProblem};
 use etfc::synthesis::solver::farkas;
 use etfc::synthesis::{
-    recheck_synthesis, synthesize, Design, LmiProblem, SynthesisFailure, BARRIER_TOL,
+    recheck_at, recheck_synthesis, synthesize, Design, LmiProblem, Synthesis, SynthesisFailure,
+    BARRIER_TOL,
 };
 use etfc::verify::{verify, VerifyOptions};
 use etfc::Error;
@@ -321,6 +323,10 @@ struct CaseOutcome {
     /// Whether the decision was made.
     decided: bool,
     certified: Option<&'static str>,
+    /// Whether the design was certified at another decay rate than the design's
+    /// (a fallback step's), so that its gains file's re-check needed the
+    /// recorded rate.
+    other_rate: bool,
     seconds: f64,
     problems: Vec<String>,
     /// For failures: the error, and whether it carries a proof.
@@ -358,6 +364,7 @@ fn run_case(c: Case, d: &Design, opts: &VerifyOptions, always_decide: bool) -> C
     }
     let mut certified = None;
     let mut error = None;
+    let mut other_rate = false;
     match &out {
         Ok(s) => {
             if decided && decision == Some(false) {
@@ -373,6 +380,14 @@ fn run_case(c: Case, d: &Design, opts: &VerifyOptions, always_decide: bool) -> C
                 )),
                 Err(e) => problems.push(format!("{}: recheck_synthesis: {e}", c.name)),
             }
+            // The gains file records the answer's decay rate, and a file read back
+            // is re-checked at it (not at the design's rate, where a fallback
+            // step's certificate need not hold).
+            if s.decay_rate != d.effective_decay_rate() {
+                other_rate = true;
+            }
+            let problem = gains_file_recheck(&c, d, s);
+            problems.extend(problem);
             let rep = verify(&c.model, &c.graph, d, &s.gains, Some(&s.certificate), opts)
                 .expect("verify runs");
             if !rep.passed {
@@ -414,9 +429,45 @@ fn run_case(c: Case, d: &Design, opts: &VerifyOptions, always_decide: bool) -> C
         decision,
         decided,
         certified,
+        other_rate,
         seconds,
         problems,
         error,
+    }
+}
+
+/// Writes the answer's gains file, reads it back as `--gains` does and re-checks
+/// it at the decay rate the file records: it must be the answer's, and the
+/// re-check must pass. `None` when it does; otherwise the problem.
+fn gains_file_recheck(c: &Case, d: &Design, s: &Synthesis) -> Option<String> {
+    let text = etfc::ops::gains_file(s);
+    let (gains, cert) = match Gains::from_json(&text) {
+        Ok(g) => g,
+        Err(e) => {
+            return Some(format!(
+                "{}: the gains file does not read back: {e}",
+                c.name
+            ))
+        }
+    };
+    let recorded = match Gains::recorded_decay_rate(&text) {
+        Ok(Some(r)) => r,
+        Ok(None) => return Some(format!("{}: the gains file records no decay rate", c.name)),
+        Err(e) => return Some(format!("{}: the gains file's decay rate: {e}", c.name)),
+    };
+    if recorded != s.decay_rate {
+        return Some(format!(
+            "{}: the gains file records decay rate {recorded:?}, the answer {:?}",
+            c.name, s.decay_rate
+        ));
+    }
+    match recheck_at(&c.model, &c.graph, d, recorded, &gains, cert.as_ref(), None) {
+        Ok(rc) if rc.passed => None,
+        Ok(rc) => Some(format!(
+            "{}: the gains file's re-check at r = {recorded:?} refuses it: {:?}",
+            c.name, rc.failures
+        )),
+        Err(e) => Some(format!("{}: the gains file's re-check: {e}", c.name)),
     }
 }
 
@@ -594,6 +645,86 @@ fn farkas_radii() {
     }
 }
 
+/// The undecided models of the CI generator (`nx = 2`, seeds from `seeds(200)`),
+/// characterized: Clarabel's max-margin `m*` on the plain LMI (r = 1) with its
+/// status, iterations and duality gap, the size of its primal point, and the
+/// checked Farkas certificate (face, `c`, residual, radius against the bar).
+/// With `ETFC_CAMPAIGN_EXPORT=<dir>` each one's blocks are written to
+/// `<dir>/seed-<n>.json` (`{"n_vars", "blocks": [{"constant", "terms": [[k,
+/// [[i, j, v], …]], …]}]}`, lower triangles) for an independent solver.
+#[test]
+#[ignore = "diagnostic: prints why each undecided model of the CI generator is undecided"]
+fn undecided_characterized() {
+    let d = Design::default();
+    let export = std::env::var_os("ETFC_CAMPAIGN_EXPORT").map(std::path::PathBuf::from);
+    for seed in seeds(CI_MODELS) {
+        let c = case_sized(seed, CI_MAX_NX);
+        if c.model.check_stabilizable().is_err() {
+            continue;
+        }
+        let (_, ln) = c.graph.lambda2_lambda_n().unwrap();
+        if d.sigma * ln * ln >= 1.0 || synthesize(&c.model, &c.graph, &d).is_ok() {
+            continue;
+        }
+        let (decision, what) = decide(&c, &d);
+        if decision.is_some() {
+            continue;
+        }
+        let (_, blocks, n, directions) = plain_lmi(seed, CI_MAX_NX);
+        let out = conic::solve(&farkas::max_margin_problem(&blocks, n)).unwrap();
+        let chk = farkas::from_max_margin_on_face(&blocks, n, &out, &directions);
+        let xmax = out.x.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        eprintln!(
+            "{}: m* = {:.3e} ({}, {} it, gap {:.1e}), max|x| = {:.1e}; {}",
+            c.name,
+            out.margin_value,
+            out.status,
+            out.iterations,
+            (out.primal_objective - out.dual_objective).abs(),
+            xmax,
+            chk.map_or("no certificate".into(), |f| f.describe())
+        );
+        eprintln!("    decision: {what}");
+        // Tighter Clarabel tolerances: a dual closer to the equalities.
+        for tol in [1e-10, 1e-12] {
+            let out = conic::solve_tol(
+                &farkas::max_margin_problem(&blocks, n),
+                f64::INFINITY,
+                conic::MAX_ITERATIONS,
+                Some(tol),
+            )
+            .unwrap();
+            let chk = farkas::from_max_margin_on_face(&blocks, n, &out, &directions);
+            eprintln!(
+                "    tol {tol:.0e}: m* = {:.4e} ({}, {} it, gap {:.1e}): {}",
+                out.margin_value,
+                out.status,
+                out.iterations,
+                (out.primal_objective - out.dual_objective).abs(),
+                chk.map_or("no certificate".into(), |f| format!(
+                    "radius {:.2e}{} (c {:.2e}, ‖r‖ {:.2e})",
+                    f.radius,
+                    if f.passed { " PROOF" } else { "" },
+                    f.dual_value,
+                    f.residual
+                ))
+            );
+        }
+        if let Some(dir) = &export {
+            let json = serde_json::json!({
+                "name": c.name,
+                "n_vars": n,
+                "blocks": blocks.iter().map(|b| serde_json::json!({
+                    "constant": etfc::gains::to_rows(&b.constant),
+                    "terms": b.terms,
+                })).collect::<Vec<_>>(),
+            });
+            std::fs::create_dir_all(dir).unwrap();
+            std::fs::write(dir.join(format!("seed-{seed}.json")), json.to_string()).unwrap();
+        }
+    }
+}
+
 /// The CI campaign: 200 models with `nx = 2` ([`CI_MAX_NX`]), in parallel (rayon), the independent decision
 /// only where the design fails. Every design passes `recheck_synthesis` and
 /// `verify`, every failure on a proven-infeasible model carries its proof; the
@@ -609,6 +740,13 @@ fn random_agents_certify_whenever_the_lmi_is_feasible() {
         .map(|seed| run_case(case_sized(seed, CI_MAX_NX), &d, &opts, false))
         .collect();
     let t = summarize(&outcomes, t0.elapsed().as_secs_f64());
+    // The gains-file round trip at a rate other than the design's was exercised.
+    let other_rate = outcomes.iter().filter(|o| o.other_rate).count();
+    println!("designs at another decay rate than the design's, rechecked from their gains file: {other_rate}");
+    assert!(
+        other_rate > 0 || seeds(CI_MODELS).end - seeds(CI_MODELS).start < CI_MODELS,
+        "no design at another decay rate: the gains-file re-check at the recorded rate is untested"
+    );
     assert!(
         t.feasible >= t.n / 4,
         "too few feasible models to judge: {}",
@@ -816,5 +954,35 @@ fn farkas_face_passes_where_the_projection_alone_does_not() {
         let duals = farkas::block_duals(&mm, &out);
         let chk = farkas::certify_on_face(&blocks, n, &duals, &dirs, 1.0);
         assert!(!chk.passed, "{}: {}", c.name, chk.describe());
+    }
+}
+
+/// `Gains::recorded_decay_rate` reads what `ops::gains_file` writes: a rate,
+/// `null` (the published LMI, r = 1) or nothing (another tool's file), and
+/// refuses a rate outside `(0, 1]` naming the key.
+#[test]
+fn gains_file_decay_rate_is_read_and_checked() {
+    let base = r#"{"vertices": [{"theta": [0.0], "Fx": [[1.0]], "Fzeta": [[0.5]]}], "gamma": 2.0, "sigma": 0.001"#;
+    let with = |synthesis: &str| format!("{base}{synthesis}}}");
+    assert_eq!(Gains::recorded_decay_rate(&with("")).unwrap(), None);
+    assert_eq!(
+        Gains::recorded_decay_rate(&with(r#", "synthesis": {"objective": "x"}"#)).unwrap(),
+        None
+    );
+    assert_eq!(
+        Gains::recorded_decay_rate(&with(r#", "synthesis": {"decay_rate": null}"#)).unwrap(),
+        Some(None)
+    );
+    assert_eq!(
+        Gains::recorded_decay_rate(&with(r#", "synthesis": {"decay_rate": 0.9995}"#)).unwrap(),
+        Some(Some(0.9995))
+    );
+    for bad in ["1.5", "0", "-0.3", "\"fast\""] {
+        let e = Gains::recorded_decay_rate(&with(&format!(
+            r#", "synthesis": {{"decay_rate": {bad}}}"#
+        )))
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("synthesis.decay_rate"), "{bad}: {e}");
     }
 }
