@@ -1188,10 +1188,9 @@ impl Run<'_> {
                     },
                     format!(
                         "the decay rate r = {r0} is proven infeasible, and the published LMI \
-                         (r = 1) is undecided: phase I stopped ({e}){}. A larger σ margin \
-                         (smaller σ), another α_z/β_z or a graph with a smaller λN/λ2 may make \
-                         it feasible; `etfc synthesize --objective feasibility` tries the \
-                         published LMI directly",
+                         (r = 1) is undecided: phase I stopped ({e}){}. Try a smaller σ, another \
+                         α_z/β_z, or a graph with a smaller λN/λ2 (the LMI must hold at λ2 and \
+                         λN at once)",
                         self.unproven
                             .as_ref()
                             .map_or(String::new(), |u| format!("; {u}"))

@@ -799,9 +799,11 @@ const CI_MAX_NX: u64 = 2;
 /// Fraction of the feasible models the CI campaign must certify.
 const CI_CERTIFIED: f64 = 0.99;
 /// Fraction of undecided models the CI campaign allows. Measured: 31 of the
-/// 200 (15.5 %) are undecided (Clarabel's margin is negative, its dual's
-/// Farkas radius, 26 … 6·10⁴ on those looked at, is below the bar of a proof);
-/// the aim is 0.02 once the dual is projected exactly (synthesis::farkas).
+/// 200 (15.5 %) are undecided: Clarabel's max-margin is negative, but its
+/// checked dual reaches a radius below the bar of a proof
+/// ([`undecided_characterized`]: strictly infeasible ones short by one to two
+/// decades, others on the boundary where no certificate may exist; see
+/// docs/synthesis.md §3, "What the undecided are").
 const CI_UNDECIDED: f64 = 0.2;
 
 #[test]
