@@ -129,6 +129,12 @@ pub struct BarrierOutcome {
     /// (up to rounding) and `objective − Σ_i tr(F_i(x) Z_i) = −Σ_i tr(C_i Z_i)`
     /// is a lower bound on the optimum.
     pub dual: Vec<DMatrix<f64>>,
+    /// The centered iterates of phase II (the points the predictor started
+    /// from, within a Newton decrement of 0.9 of the central path), in path
+    /// order (`x[obj]` decreasing): the analytic centers of the slices
+    /// `{x_obj = const}` to that accuracy (on the central path `∇φ` is
+    /// `−τ e_obj`), hence warm starts of a later centering at a fixed objective.
+    pub path: Vec<Vec<f64>>,
 }
 
 /// Why it gave up (the caller then falls back to Clarabel).
@@ -253,8 +259,19 @@ pub fn minimize_limited(
         let v = phase_one(blocks, n_vars, obj, &v0, tol, &limits, &mut iterations)?;
         (v, iterations)
     };
-    match follow(&prep, obj, v1, tol, None, &limits, &mut iterations)? {
+    let mut path = Vec::new();
+    match follow(
+        &prep,
+        obj,
+        v1,
+        tol,
+        None,
+        &limits,
+        &mut iterations,
+        &mut path,
+    )? {
         PathEnd::Converged { v, gap, dual } => Ok(BarrierOutcome {
+            path,
             objective: v[obj],
             x: v,
             iterations,
@@ -476,7 +493,16 @@ fn phase_one(
             obj,
             u,
         };
-        match follow(&prep, n, w, tol, Some(&ph), limits, iterations)? {
+        match follow(
+            &prep,
+            n,
+            w,
+            tol,
+            Some(&ph),
+            limits,
+            iterations,
+            &mut Vec::new(),
+        )? {
             PathEnd::Reached { v } => return Ok(v),
             PathEnd::Converged { .. } => return Err(BarrierError::NoStrictlyFeasiblePoint),
             PathEnd::ProvedPositive {
@@ -600,7 +626,9 @@ fn initial_tau(
 ///
 /// Size: about 90 lines: one Newton iteration of the path (evaluation,
 /// factorization, step, certification), then the certified end, the limits, the
-/// predictor or the corrector, each its own function.
+/// predictor or the corrector, each its own function. Every centered point a
+/// predictor starts from is appended to `path`.
+#[allow(clippy::too_many_arguments)]
 fn follow(
     prep: &Prepared<'_>,
     obj: usize,
@@ -609,6 +637,7 @@ fn follow(
     phase1: Option<&PhaseOne<'_>>,
     limits: &Budget,
     iterations: &mut usize,
+    path: &mut Vec<Vec<f64>>,
 ) -> Result<PathEnd, BarrierError> {
     let n = prep.n;
     let m = prep.total_dim as f64;
@@ -675,7 +704,7 @@ fn follow(
             phase1.is_some(),
         )?;
         if predictor {
-            (v, tau) = predict(prep, &fac, &ev, v, &dx, lam, tau, tau_stop, obj)?;
+            (v, tau) = predict(prep, &fac, &ev, v, &dx, lam, tau, tau_stop, obj, path)?;
             in_centering = 0;
         } else {
             v = correct(prep, &v, &dx, mu.as_ref(), lam, tau, obj, phase1.is_some())?;
@@ -800,7 +829,7 @@ fn check_limits(
 /// `λ < 0.9` (and it is strictly feasible), [`PREDICTOR_FRACTION`] of the way to
 /// the boundary (shortened until strictly feasible), with `τ ← τ/(1 − θ)`;
 /// without a feasible step, the base point and `τ ← TAU_FACTOR·τ`. Returns the
-/// new point and `τ`.
+/// new point and `τ`; the base point joins `path` when `λ < 0.9`.
 #[allow(clippy::too_many_arguments)]
 fn predict(
     prep: &Prepared<'_>,
@@ -812,6 +841,7 @@ fn predict(
     tau: f64,
     tau_stop: f64,
     obj: usize,
+    path: &mut Vec<Vec<f64>>,
 ) -> Result<(Vec<f64>, f64), BarrierError> {
     let mut e_obj = vec![0.0; prep.n];
     e_obj[obj] = 1.0;
@@ -834,6 +864,9 @@ fn predict(
     } else {
         v
     };
+    if lam < 0.9 {
+        path.push(base.clone());
+    }
     while theta > 1e-3 {
         let trial: Vec<f64> = base.iter().zip(&d).map(|(a, b)| a + theta * b).collect();
         if center::strictly_feasible(prep.blocks, &trial).is_ok() {

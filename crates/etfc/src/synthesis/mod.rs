@@ -939,9 +939,11 @@ impl Run<'_> {
         // Step 2: γ_min(r), by the path-following barrier method (a certified
         // duality gap), with Clarabel as the fallback when it reports trouble.
         self.out_of_time(Stage::GammaMin)?;
+        let mut path = Vec::new();
         let (x_min, barrier_used) = match self.barrier_min(Stage::GammaMin, blocks, n, ti, start) {
-            Ok(b) => {
+            Ok(mut b) => {
                 self.barrier_report = Some((b.iterations, b.seconds, b.gap));
+                path = std::mem::take(&mut b.path);
                 (b.x, true)
             }
             Err(barrier::BarrierError::Infeasible) => {
@@ -1010,7 +1012,16 @@ impl Run<'_> {
         }
         let free: Vec<usize> = (0..n).filter(|&k| k != ti).collect();
         let reduce = |x: &[f64]| -> Vec<f64> { free.iter().map(|&k| x[k]).collect() };
-        let mut start = reduce(&x_min);
+        // The warm start: the centered iterate of the γ_min path with the largest
+        // t ≤ t_c (the center of its slice; raising t keeps it strictly feasible),
+        // else the γ_min point.
+        let warm = path
+            .iter()
+            .filter(|x| x[ti] <= t_c)
+            .max_by(|a, b| a[ti].total_cmp(&b[ti]))
+            .map(|x| reduce(x))
+            .filter(|x| center::strictly_feasible(&fixed, x).is_ok());
+        let mut start = warm.unwrap_or_else(|| reduce(&x_min));
         let max_margin = ConicProblem {
             n_vars: n,
             blocks,
