@@ -10,7 +10,7 @@
 //! [`prost_types`]; `etfc.FormationError` has one field per drawn agent and is
 //! built per recording ([`formation_error_schema`]).
 //!
-//! The unit tests decode every message with [`prost_reflect`] against its
+//! The unit tests decode every message with `prost_reflect` against its
 //! descriptor set, so a field number declared here that disagrees with the
 //! schema fails.
 
@@ -269,7 +269,7 @@ pub struct Metrics {
     /// Step k.
     #[prost(uint32, tag = "1")]
     pub k: u32,
-    /// Simulated time t_k [s].
+    /// Simulated time t_k, in seconds.
     #[prost(double, tag = "2")]
     pub t: f64,
     /// ‖η_k‖₂ of the network.
@@ -292,7 +292,7 @@ pub struct TriggerEvents {
     /// Step k.
     #[prost(uint32, tag = "2")]
     pub k: u32,
-    /// Simulated time t_k [s].
+    /// Simulated time t_k, in seconds.
     #[prost(double, tag = "3")]
     pub t: f64,
     /// The senders, 1-based, ascending.
@@ -306,7 +306,7 @@ pub struct AgentStep {
     /// Step k.
     #[prost(uint32, tag = "1")]
     pub k: u32,
-    /// Simulated time t_k [s].
+    /// Simulated time t_k, in seconds.
     #[prost(double, tag = "2")]
     pub t: f64,
     /// Whether it sent a message.
