@@ -33,6 +33,7 @@ pub mod limits;
 pub mod metrics;
 pub mod model;
 pub mod ops;
+pub(crate) mod prefetch;
 pub(crate) mod rng;
 pub mod scenario;
 pub mod simulation;

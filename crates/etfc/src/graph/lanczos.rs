@@ -47,7 +47,7 @@
 //! accumulators in a fixed order, so results are deterministic and do not
 //! depend on the number of threads.
 
-use crate::kernel::{prefetch, PREFETCH_AHEAD};
+use crate::prefetch::{prefetch, PREFETCH_AHEAD};
 
 /// Sum of `f(i)` for `i < len` with four interleaved accumulators (fixed order).
 #[inline]
