@@ -78,6 +78,19 @@ struct GainsFile {
     synthesis: Option<serde_json::Value>,
 }
 
+impl GainsFile {
+    /// Parses the JSON of a gains file; a syntax or shape error names its line and column.
+    fn parse(text: &str) -> Result<GainsFile> {
+        serde_json::from_str(text).map_err(|e| {
+            Error::Gains(format!(
+                "not a gains file (line {}, column {}): {e}",
+                e.line(),
+                e.column()
+            ))
+        })
+    }
+}
+
 /// Row-major nested arrays of a matrix.
 pub fn to_rows(m: &DMatrix<f64>) -> Rows {
     (0..m.nrows())
@@ -191,13 +204,7 @@ impl Gains {
 
     /// Parses a gains file (any tool's); returns the gains and the certificate if present.
     pub fn from_json(text: &str) -> Result<(Gains, Option<Certificate>)> {
-        let f: GainsFile = serde_json::from_str(text).map_err(|e| {
-            Error::Gains(format!(
-                "not a gains file (line {}, column {}): {e}",
-                e.line(),
-                e.column()
-            ))
-        })?;
+        let f = GainsFile::parse(text)?;
         if f.vertices.is_empty() {
             return Err(Error::Gains("the vertex list is empty".into()));
         }
@@ -265,13 +272,7 @@ impl Gains {
     /// re-check at the design's rate. `Some(None)`: `null`, the published LMI (`r = 1`).
     /// `Some(Some(r))`: the rate `r`, which must lie in `(0, 1]`.
     pub fn recorded_decay_rate(text: &str) -> Result<Option<Option<f64>>> {
-        let f: GainsFile = serde_json::from_str(text).map_err(|e| {
-            Error::Gains(format!(
-                "not a gains file (line {}, column {}): {e}",
-                e.line(),
-                e.column()
-            ))
-        })?;
+        let f = GainsFile::parse(text)?;
         let Some(entry) = f.synthesis.as_ref().and_then(|s| s.get("decay_rate")) else {
             return Ok(None);
         };
