@@ -665,6 +665,25 @@ impl Attempt<'_> {
     }
 }
 
+/// The largest of `values` and the FIRST index within [`TIE_TOLERANCE`] of it
+/// (relative), so that a tie between vertices — equal in exact arithmetic, as
+/// for the paper's symmetric unicycle vertices — is reported at the same
+/// vertex under every BLAS kernel; the value returned is the exact maximum.
+/// None when `values` is empty.
+fn first_maximum(values: &[f64]) -> Option<(usize, f64)> {
+    let max = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let near = if max.is_finite() {
+        max - TIE_TOLERANCE * max.abs()
+    } else {
+        max
+    };
+    values.iter().position(|&v| v >= near).map(|i| (i, max))
+}
+
+/// Relative tolerance under which two vertices' values count as tied in the
+/// "at vertex …" of items 2 and 3 (rounding differences are ≈ 1e−15).
+const TIE_TOLERANCE: f64 = 1e-9;
+
 /// The Laplacian eigenvalues that item 2 visits, and whether they are all the
 /// nonzero eigenvalues of the graph (else: [`RHO_SAMPLES`] points of `[λ2, λN]`).
 fn lambdas(graph: &Graph) -> Result<(Vec<f64>, bool)> {
@@ -872,17 +891,20 @@ impl Verifier<'_> {
     /// Item 2: the largest spectral radius over the vertices (θ frozen) and `lams`.
     fn spectral_radius_item(&self, lams: &[f64], all_lams: bool) -> Item {
         let full = self.problem(lams);
-        let mut worst = (0.0f64, String::new(), 0.0f64);
-        for i in 0..full.lmis.len() {
-            let rho = spectral_radius(&closed_loop(&full, i, self.gains));
-            if rho > worst.0 || rho.is_nan() {
-                worst = (
-                    if rho.is_nan() { f64::INFINITY } else { rho },
-                    full.lmis[i].label(),
-                    full.lmis[i].lambda,
-                );
-            }
-        }
+        let rhos: Vec<f64> = (0..full.lmis.len())
+            .map(|i| {
+                let rho = spectral_radius(&closed_loop(&full, i, self.gains));
+                if rho.is_nan() {
+                    f64::INFINITY
+                } else {
+                    rho
+                }
+            })
+            .collect();
+        let worst = match first_maximum(&rhos) {
+            Some((i, rho)) => (rho, full.lmis[i].label(), full.lmis[i].lambda),
+            None => (0.0, String::new(), 0.0),
+        };
         Item {
             name: if all_lams {
                 "spectral radius".into()
@@ -922,26 +944,35 @@ impl Verifier<'_> {
     /// lower bound (the norm of the whole set is at least that).
     fn hinf_bounds(&self, hl: &[f64]) -> (HinfBound, String, f64, f64) {
         let hp = self.problem(hl);
-        let mut hinf: Option<(HinfBound, String, f64)> = None;
-        let mut lower = 0.0f64;
-        for i in 0..hp.lmis.len() {
-            let a = closed_loop(&hp, i, self.gains);
-            let b = hinf_norm(
-                &a,
-                &hp.lmis[i].b_f,
-                &hp.lmis[i].c_z,
-                self.opts.hinf_grid,
-                self.opts.hinf_tol,
-            );
-            lower = lower.max(b.lower);
-            let larger = match &hinf {
-                None => true,
-                Some((h, _, _)) => !(b.upper <= h.upper),
-            };
-            if larger {
-                hinf = Some((b, hp.lmis[i].label(), hp.lmis[i].lambda));
-            }
-        }
+        let bounds: Vec<HinfBound> = (0..hp.lmis.len())
+            .map(|i| {
+                hinf_norm(
+                    &closed_loop(&hp, i, self.gains),
+                    &hp.lmis[i].b_f,
+                    &hp.lmis[i].c_z,
+                    self.opts.hinf_grid,
+                    self.opts.hinf_tol,
+                )
+            })
+            .collect();
+        let lower = bounds.iter().fold(0.0f64, |m, b| m.max(b.lower));
+        let uppers: Vec<f64> = bounds
+            .iter()
+            .map(|b| {
+                if b.upper.is_nan() {
+                    f64::INFINITY
+                } else {
+                    b.upper
+                }
+            })
+            .collect();
+        let hinf = first_maximum(&uppers).map(|(i, upper)| {
+            (
+                HinfBound { upper, ..bounds[i] },
+                hp.lmis[i].label(),
+                hp.lmis[i].lambda,
+            )
+        });
         let (hb, hv, hlam) = hinf.unwrap_or((
             HinfBound {
                 lower: f64::NAN,
@@ -1145,5 +1176,26 @@ fn synthesis_certificate_item(p: &LmiProblem, c: &Certificate) -> Item {
         } else {
             "the file's certificate does not have the sizes of this scenario".into()
         },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::first_maximum;
+
+    #[test]
+    fn a_tie_within_rounding_is_reported_at_the_first_vertex() {
+        // Two values equal up to rounding: the first is named, the maximum kept.
+        let (i, max) = first_maximum(&[0.5, 0.989525, 0.989525 + 2e-16]).unwrap();
+        assert_eq!(i, 1);
+        assert_eq!(max, 0.989525 + 2e-16);
+        // A real difference (above 1e−9 relative) names the larger one.
+        assert_eq!(first_maximum(&[0.98, 0.99]).unwrap().0, 1);
+        // A diverged (infinite) entry wins and is named; no values, no answer.
+        assert_eq!(
+            first_maximum(&[0.9, f64::INFINITY, 0.95]),
+            Some((1, f64::INFINITY))
+        );
+        assert_eq!(first_maximum(&[]), None);
     }
 }
