@@ -1,0 +1,196 @@
+//! The centered design (steps 2–4 of the module docs of [`super`]): γ_min(r),
+//! the back-off and the analytic center at fixed `t`.
+
+use super::conic::{ConicObjective, ConicProblem};
+use super::run::{infeasible_message, proof, Centered, Reached, Run, StepError};
+use super::{barrier, center, AffineLmi, LmiProblem, SolverCause, Stage, SynthesisFailure};
+
+impl Run<'_> {
+    /// The centered design at the problem `p` (steps 2–4 of the module docs).
+    /// With `bounds` (extra blocks on `S`, `G`, `K`) and `start` (strictly
+    /// feasible for every block) it is the bounded variant; without, it is the
+    /// published default path, unchanged.
+    pub(super) fn centered(
+        &mut self,
+        p: &LmiProblem,
+        blocks: &[AffineLmi],
+        start: Option<&[f64]>,
+        reached: &mut Reached,
+    ) -> Result<Centered, StepError> {
+        let n = p.n_vars();
+        let ti = p.t_index();
+        let r = p.decay_rate;
+        let design = self.design;
+        // Step 2: γ_min(r), by the path-following barrier method (a certified
+        // duality gap), with Clarabel as the fallback when it reports trouble.
+        self.out_of_time(Stage::GammaMin)?;
+        let mut path = Vec::new();
+        let (x_min, barrier_used) = match self.barrier_min(Stage::GammaMin, blocks, n, ti, start) {
+            Ok(mut b) => {
+                self.barrier_report = Some((b.iterations, b.seconds, b.gap));
+                path = std::mem::take(&mut b.path);
+                (b.x, true)
+            }
+            Err(barrier::BarrierError::Infeasible) => {
+                return Err((
+                    SynthesisFailure::Infeasible(proof(design, self.ln, r)),
+                    infeasible_message(
+                        design,
+                        self.l2,
+                        self.ln,
+                        "phase I proved no strictly feasible point exists",
+                    ),
+                ))
+            }
+            Err(_) => {
+                let out = self.clarabel(
+                    Stage::GammaMin,
+                    &ConicProblem {
+                        n_vars: n,
+                        blocks,
+                        margin: 0.0,
+                        lower_bounds: vec![],
+                        equalities: vec![],
+                        objective: ConicObjective::Minimize(ti),
+                    },
+                )?;
+                if out.infeasible {
+                    return Err(self.clarabel_infeasible(blocks, n, ti, r, out.status));
+                }
+                if !out.solved {
+                    return Err((
+                        SynthesisFailure::from_clarabel(
+                            Stage::GammaMin,
+                            out.status,
+                            design.time_limit,
+                        ),
+                        format!(
+                            "Clarabel stopped with status {} while computing γ_min(r) for r = {}; \
+                             try a decay rate closer to 1 or rescale the model",
+                            out.status,
+                            r.unwrap_or(1.0)
+                        ),
+                    ));
+                }
+                (out.x, false)
+            }
+        };
+        let _ = barrier_used;
+        let t_min = x_min[ti].max(0.0);
+        let gmin = t_min.sqrt();
+        let t_c = ((1.0 + design.backoff) * gmin).powi(2);
+        if !(t_c.is_finite()) {
+            return Err((
+                SynthesisFailure::Solver {
+                    stage: Stage::GammaMin,
+                    cause: SolverCause::NonFinite { item: "γ" },
+                },
+                format!("γ_min(r) is not finite ({gmin})"),
+            ));
+        }
+        reached.min_point = Some((x_min.clone(), t_c));
+        // Step 4: the analytic center at fixed t, started at the γ_min point
+        // with t raised (strictly feasible when δ > 0), or at a max-margin point.
+        let mut fixed = blocks.to_vec();
+        for b in &mut fixed {
+            b.fix_variable(ti, t_c);
+        }
+        let free: Vec<usize> = (0..n).filter(|&k| k != ti).collect();
+        let reduce = |x: &[f64]| -> Vec<f64> { free.iter().map(|&k| x[k]).collect() };
+        // The warm start: the centered iterate of the γ_min path with the largest
+        // t ≤ t_c (the center of its slice; raising t keeps it strictly feasible),
+        // else the γ_min point.
+        let warm = path
+            .iter()
+            .filter(|x| x[ti] <= t_c)
+            .max_by(|a, b| a[ti].total_cmp(&b[ti]))
+            .map(|x| reduce(x))
+            .filter(|x| center::strictly_feasible(&fixed, x).is_ok());
+        let mut start = warm.unwrap_or_else(|| reduce(&x_min));
+        let max_margin = ConicProblem {
+            n_vars: n,
+            blocks,
+            margin: 0.0,
+            lower_bounds: vec![],
+            equalities: vec![(ti, t_c)],
+            objective: ConicObjective::MaxMargin,
+        };
+        if center::strictly_feasible(&fixed, &start).is_err() {
+            let mm = self.clarabel(Stage::Interior, &max_margin)?;
+            if !mm.solved || !(mm.margin_value > 0.0) {
+                return Err((
+                    SynthesisFailure::Solver {
+                        stage: Stage::Interior,
+                        cause: if mm.solved {
+                            SolverCause::NoInteriorPoint
+                        } else {
+                            SolverCause::Clarabel(mm.status)
+                        },
+                    },
+                    format!(
+                        "no strictly feasible point at γ = (1 + δ)·γ_min = {:.6} (Clarabel: \
+                         {}, margin {:.3e}); try a larger backoff δ",
+                        t_c.sqrt(),
+                        mm.status,
+                        mm.margin_value
+                    ),
+                ));
+            }
+            start = reduce(&mm.x);
+        }
+        // Renumber variables of the fixed blocks to the reduced vector.
+        let mut map = vec![usize::MAX; n];
+        for (j, &k) in free.iter().enumerate() {
+            map[k] = j;
+        }
+        for b in &mut fixed {
+            for (k, _) in &mut b.terms {
+                *k = map[*k];
+            }
+        }
+        let center_cap = design.max_iterations.unwrap_or(200).min(200);
+        let deadline = self.deadline();
+        let nw = match center::analytic_center_until(&fixed, &start, 1e-9, center_cap, deadline) {
+            Ok(nw) => nw,
+            // Started next to the boundary the Hessian can be numerically
+            // singular: restart from Clarabel's max-margin point at the same t.
+            Err(first) => {
+                let mm = self.clarabel(Stage::Center, &max_margin)?;
+                let retry = if mm.solved && mm.margin_value > 0.0 {
+                    center::analytic_center_until(
+                        &fixed,
+                        &reduce(&mm.x),
+                        1e-9,
+                        center_cap,
+                        deadline,
+                    )
+                } else {
+                    Err(first.clone())
+                };
+                retry.map_err(|e| {
+                    (
+                        SynthesisFailure::Solver {
+                            stage: Stage::Center,
+                            cause: SolverCause::Newton(e.clone()),
+                        },
+                        format!(
+                            "the analytic center (Newton) did not converge: {first:?}, then \
+                             {e:?} from a max-margin start; with a decay rate r the feasible \
+                             set is bounded, so try r further from 1 or a larger backoff δ"
+                        ),
+                    )
+                })?
+            }
+        };
+        let mut x = vec![0.0; n];
+        for (j, &k) in free.iter().enumerate() {
+            x[k] = nw.v[j];
+        }
+        x[ti] = t_c;
+        Ok(Centered {
+            x,
+            gamma_min: gmin,
+            newton: nw,
+        })
+    }
+}

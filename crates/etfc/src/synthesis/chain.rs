@@ -1,0 +1,340 @@
+//! The `centered` objective's documented fallback chain (docs/synthesis.md).
+
+use super::objectives::feasibility;
+use super::report::step_report;
+use super::run::{infeasible_message, proof, Outcome, Reached, Run, StepError};
+use super::{
+    barrier, AffineLmi, Balancing, DesignStep, LmiProblem, NormBounds, SolverCause, Stage,
+    SynthesisFailure, DEFAULT_DECAY_RATE,
+};
+use crate::model::LpvModel;
+use nalgebra::DMatrix;
+
+/// The structural norm bounds of the bounded center: `c = BOUND_FACTOR ×` the
+/// norms at the first strictly feasible point (docs/synthesis.md).
+pub(crate) const BOUND_FACTOR: f64 = 10.0;
+
+/// Spectral norm of a matrix (largest singular value).
+fn norm2(m: &DMatrix<f64>) -> f64 {
+    if m.is_empty() {
+        return 0.0;
+    }
+    m.clone().singular_values().max()
+}
+
+/// The norm-bound blocks `c_sg·I − S ≻ 0`, `[[c I, M], [Mᵀ, c I]] ≻ 0` for
+/// `M = G1^l, G2^l` (`c_sg`) and `K1^l` (`c_k`), in `p`'s variable layout.
+fn bound_blocks(p: &LmiProblem, b: NormBounds) -> Vec<AffineLmi> {
+    let mut out = Vec::new();
+    let n = p.npsi;
+    let mut terms = Vec::new();
+    let mut k = 0;
+    for j in 0..n {
+        for i in 0..=j {
+            terms.push((k, vec![(j, i, -1.0)]));
+            k += 1;
+        }
+    }
+    out.push(AffineLmi {
+        constant: DMatrix::identity(n, n) * b.c_sg,
+        terms,
+    });
+    let n1 = p.nx + p.ny;
+    let matrix_bound = |off: usize, rows: usize, cols: usize, c: f64| {
+        let mut terms = Vec::new();
+        for cc in 0..cols {
+            for r in 0..rows {
+                terms.push((off + cc * rows + r, vec![(rows + cc, r, 1.0)]));
+            }
+        }
+        AffineLmi {
+            constant: DMatrix::identity(rows + cols, rows + cols) * c,
+            terms,
+        }
+    };
+    for l in 0..p.s {
+        let off = p.vertex_offset(l);
+        out.push(matrix_bound(off, n1, n1, b.c_sg));
+        out.push(matrix_bound(off + n1 * n1, p.ny, p.ny, b.c_sg));
+        out.push(matrix_bound(off + n1 * n1 + p.ny * p.ny, p.nu, n1, b.c_k));
+    }
+    out
+}
+
+/// The bounds `BOUND_FACTOR ×` the norms of `S`, `G`, `K` at the point `x`.
+fn bounds_from(p: &LmiProblem, x: &[f64]) -> NormBounds {
+    let c = p.unpack(x);
+    let mut sg = norm2(&c.s);
+    let mut k = 0.0f64;
+    for l in 0..p.s {
+        sg = sg.max(norm2(&c.g1[l])).max(norm2(&c.g2[l]));
+        k = k.max(norm2(&c.k1[l]));
+    }
+    let c_sg = BOUND_FACTOR * sg;
+    let c_k = if k > 1e-12 * sg {
+        BOUND_FACTOR * k
+    } else {
+        c_sg
+    };
+    NormBounds { c_sg, c_k }
+}
+
+/// The `centered` objective with its documented fallbacks (docs/synthesis.md):
+/// centered → centered with norm bounds (at a per-problem decay rate if the
+/// default one is infeasible) → min-γ with back-off → feasibility.
+pub(super) fn centered_chain<'a>(
+    run: &mut Run<'a>,
+    balanced: Option<(&'a LpvModel, &'a Balancing)>,
+) -> Result<Outcome, StepError> {
+    let design = run.design;
+    let r0 = design.decay_rate.unwrap_or(DEFAULT_DECAY_RATE);
+    let mut tried = Vec::new();
+    // Step A: the default path, unchanged (the paper scenario takes it).
+    let p = run.problem(run.work, Some(r0));
+    let blocks = p.blocks();
+    let mut reached = Reached::default();
+    let first = run.centered(&p, &blocks, None, &mut reached);
+    let mut last_err = match first {
+        Ok(c) => match run.accept(p, &c.x) {
+            Ok(a) => {
+                return Ok(Outcome {
+                    accepted: a,
+                    gamma_min: Some(c.gamma_min),
+                    margin: 0.0,
+                    newton: Some(c.newton),
+                    step: step_report(
+                        DesignStep::Centered,
+                        format!(
+                            "the default: decay rate r = {r0}, analytic center at (1 + δ)·γ_min"
+                        ),
+                        vec![],
+                    ),
+                })
+            }
+            Err(e) => e,
+        },
+        Err(e) => e,
+    };
+    tried.push(format!("centered (r = {r0}): {}", last_err.1));
+    let proven_infeasible = matches!(last_err.0, SynthesisFailure::Infeasible(_));
+    if proven_infeasible && (design.decay_rate.is_some() || design.sigma * run.ln * run.ln >= 1.0) {
+        return Err(last_err);
+    }
+    // A badly scaled model: from here on in balanced coordinates (balance.rs),
+    // the default path first. (Not from the start: the deadband of
+    // `Balancing::of` lets some well-scaled models through, the paper's among
+    // them, whose answer must stay bit for bit the raw one.)
+    if let Some((m, b)) = balanced {
+        run.work = m;
+        run.balance = Some(b);
+        if !proven_infeasible {
+            let p = run.problem(run.work, Some(r0));
+            let blocks = p.blocks();
+            reached = Reached::default();
+            let again = run.centered(&p, &blocks, None, &mut reached);
+            match again.and_then(|c| run.accept(p, &c.x).map(|a| (a, c))) {
+                Ok((a, c)) => {
+                    return Ok(Outcome {
+                        accepted: a,
+                        gamma_min: Some(c.gamma_min),
+                        margin: 0.0,
+                        newton: Some(c.newton),
+                        step: step_report(
+                            DesignStep::Centered,
+                            format!(
+                                "the default (decay rate r = {r0}, analytic center at (1 + δ)·\
+                                 γ_min), in balanced coordinates"
+                            ),
+                            tried,
+                        ),
+                    })
+                }
+                Err(e) => {
+                    tried.push(format!("centered, balanced (r = {r0}): {}", e.1));
+                    if e.0.is_infeasible() {
+                        return Err(e);
+                    }
+                    last_err = e;
+                }
+            }
+        }
+    }
+    // The default rate is proven infeasible: choose one per problem (a rate the
+    // user set is respected, and its infeasibility reported).
+    let mut decay_search = None;
+    let a_min = reached.min_point.take();
+    let mut start_point: Option<Vec<f64>> = a_min.as_ref().map(|(x, _)| x.clone());
+    let mut r = Some(r0);
+    if proven_infeasible {
+        let (search, x) = run.decay_search(r0)?;
+        r = search.chosen;
+        decay_search = Some(search);
+        start_point = Some(x);
+    }
+    // Step B: the analytic center of the set bounded by norm bounds on S, G, K.
+    let p = run.problem(run.work, r);
+    let blocks = p.blocks();
+    if start_point.is_none() {
+        if let Err(e) = run.out_of_time(Stage::Bounds) {
+            tried.push(e.1.clone());
+            return Err(all_failed(e, &tried));
+        }
+        match run.barrier_point(Stage::Bounds, &blocks, p.n_vars(), p.t_index()) {
+            Ok((x, _)) => start_point = Some(x),
+            Err(barrier::BarrierError::Infeasible) => {
+                return Err((
+                    SynthesisFailure::Infeasible(proof(design, run.ln, r)),
+                    infeasible_message(
+                        design,
+                        run.l2,
+                        run.ln,
+                        "phase I proved no strictly feasible point exists",
+                    ),
+                ))
+            }
+            Err(e) => {
+                tried.push(format!("phase I for the norm bounds: {e}"));
+                last_err = (
+                    SynthesisFailure::Solver {
+                        stage: Stage::Bounds,
+                        cause: SolverCause::Barrier(e),
+                    },
+                    "no strictly feasible point to scale the norm bounds from".into(),
+                );
+            }
+        }
+    }
+    let r_text = r.map_or("r = 1 (published LMI)".to_string(), |r| format!("r = {r}"));
+    let why_b = |first: &str| {
+        format!(
+            "{first}; the norm bounds make the feasible set bounded, so its analytic center exists"
+        )
+    };
+    let first_reason = match &decay_search {
+        Some(_) => format!("the default decay rate r = {r0} is proven infeasible; {r_text} chosen"),
+        None => format!("the default path failed ({})", last_err.0.status()),
+    };
+    let mut bounded_min: Option<(Vec<f64>, f64, LmiProblem)> = None;
+    let mut bounds_used = None;
+    if let Some(x0) = &start_point {
+        let bounds = bounds_from(&p, x0);
+        bounds_used = Some(bounds);
+        let mut all = blocks.clone();
+        all.extend(bound_blocks(&p, bounds));
+        let mut reached = Reached::default();
+        let attempt = run
+            .out_of_time(Stage::Center)
+            .and_then(|_| run.centered(&p, &all, Some(x0), &mut reached));
+        match attempt.and_then(|c| run.accept(p.clone(), &c.x).map(|a| (a, c))) {
+            Ok((a, c)) => {
+                let mut st = step_report(
+                    DesignStep::CenteredBounded,
+                    why_b(&first_reason),
+                    tried.clone(),
+                );
+                st.norm_bounds = Some(bounds);
+                st.decay_search = decay_search;
+                return Ok(Outcome {
+                    accepted: a,
+                    gamma_min: Some(c.gamma_min),
+                    margin: 0.0,
+                    newton: Some(c.newton),
+                    step: st,
+                });
+            }
+            Err(e) => {
+                tried.push(format!("centered-bounded ({r_text}): {}", e.1));
+                if e.0.is_infeasible() {
+                    return Err(e);
+                }
+                last_err = e;
+            }
+        }
+        if let Some((x, t_c)) = reached.min_point {
+            bounded_min = Some((x, t_c, p.clone()));
+        }
+    }
+    // Step C: the (bounded) min-γ point with t raised to ((1 + δ)·γ_min)²
+    // (step A's min-t point when step B did not get that far at the same r).
+    let step_c = bounded_min.or_else(|| {
+        a_min
+            .filter(|_| decay_search.is_none())
+            .map(|(x, t)| (x, t, run.problem(run.work, Some(r0))))
+    });
+    if let Some((mut x, t_c, p)) = step_c {
+        let ti = p.t_index();
+        x[ti] = x[ti].max(t_c);
+        match run.accept(p, &x) {
+            Ok(a) => {
+                let mut st = step_report(
+                    DesignStep::MinGammaBackoff,
+                    format!(
+                        "{first_reason}; the centered steps failed, the min-γ point with t backed \
+                         off to ((1 + δ)·γ_min)² passes the check"
+                    ),
+                    tried.clone(),
+                );
+                st.norm_bounds = bounds_used;
+                st.decay_search = decay_search.clone();
+                return Ok(Outcome {
+                    accepted: a,
+                    gamma_min: Some(t_c.sqrt() / (1.0 + design.backoff)),
+                    margin: 0.0,
+                    newton: None,
+                    step: st,
+                });
+            }
+            Err(e) => {
+                tried.push(format!("min-gamma-backoff: {}", e.1));
+                last_err = e;
+            }
+        }
+    }
+    // Step D: a strictly feasible point of the published LMI (r = 1), or at
+    // the decay rate the user set (which is respected: its answer must pass
+    // the check of the design's problem).
+    match feasibility(run, design.decay_rate) {
+        Ok((a, eps, note)) => {
+            let mut st = step_report(
+                DesignStep::Feasibility,
+                format!(
+                    "{first_reason}; the centered and min-γ steps failed, a point of the {} \
+                     with a relative margin passes the check",
+                    design
+                        .decay_rate
+                        .map_or("published LMI (r = 1)".to_string(), |r| format!(
+                            "LMI at the decay rate r = {r} you set"
+                        ))
+                ),
+                tried,
+            );
+            st.decay_search = decay_search;
+            st.margin = Some(note);
+            Ok(Outcome {
+                accepted: a,
+                gamma_min: None,
+                margin: eps,
+                newton: None,
+                step: st,
+            })
+        }
+        Err(e) => {
+            tried.push(format!("feasibility: {}", e.1));
+            if e.0.is_infeasible() {
+                return Err(e);
+            }
+            let _ = last_err;
+            Err(all_failed(e, &tried))
+        }
+    }
+}
+
+fn all_failed(last: StepError, tried: &[String]) -> StepError {
+    (
+        last.0,
+        format!(
+            "no step produced a certified controller: {}",
+            tried.join("; ")
+        ),
+    )
+}
