@@ -4,8 +4,8 @@ use super::objectives::feasibility;
 use super::report::step_report;
 use super::run::{infeasible_message, proof, Outcome, Reached, Run, StepError};
 use super::{
-    barrier, AffineLmi, Balancing, DesignStep, LmiProblem, NormBounds, SolverCause, Stage,
-    SynthesisFailure, DEFAULT_DECAY_RATE,
+    barrier, AffineLmi, Balancing, DecaySearch, DesignStep, LmiProblem, NormBounds, SolverCause,
+    Stage, SynthesisFailure, DEFAULT_DECAY_RATE,
 };
 use crate::model::LpvModel;
 use nalgebra::DMatrix;
@@ -90,29 +90,9 @@ pub(super) fn centered_chain<'a>(
     let r0 = design.decay_rate.unwrap_or(DEFAULT_DECAY_RATE);
     let mut tried = Vec::new();
     // Step A: the default path, unchanged (the paper scenario takes it).
-    let p = run.problem(run.work, Some(r0));
-    let blocks = p.blocks();
     let mut reached = Reached::default();
-    let first = run.centered(&p, &blocks, None, &mut reached);
-    let mut last_err = match first {
-        Ok(c) => match run.accept(p, &c.x) {
-            Ok(a) => {
-                return Ok(Outcome {
-                    accepted: a,
-                    gamma_min: Some(c.gamma_min),
-                    margin: 0.0,
-                    newton: Some(c.newton),
-                    step: step_report(
-                        DesignStep::Centered,
-                        format!(
-                            "the default: decay rate r = {r0}, analytic center at (1 + δ)·γ_min"
-                        ),
-                        vec![],
-                    ),
-                })
-            }
-            Err(e) => e,
-        },
+    let mut last_err = match default_path(run, r0, None, &mut reached) {
+        Ok(o) => return Ok(o),
         Err(e) => e,
     };
     tried.push(format!("centered (r = {r0}): {}", last_err.1));
@@ -128,140 +108,228 @@ pub(super) fn centered_chain<'a>(
         run.work = m;
         run.balance = Some(b);
         if !proven_infeasible {
-            let p = run.problem(run.work, Some(r0));
-            let blocks = p.blocks();
             reached = Reached::default();
-            let again = run.centered(&p, &blocks, None, &mut reached);
-            match again.and_then(|c| run.accept(p, &c.x).map(|a| (a, c))) {
-                Ok((a, c)) => {
-                    return Ok(Outcome {
-                        accepted: a,
-                        gamma_min: Some(c.gamma_min),
-                        margin: 0.0,
-                        newton: Some(c.newton),
-                        step: step_report(
-                            DesignStep::Centered,
-                            format!(
-                                "the default (decay rate r = {r0}, analytic center at (1 + δ)·\
-                                 γ_min), in balanced coordinates"
-                            ),
-                            tried,
-                        ),
-                    })
-                }
-                Err(e) => {
-                    tried.push(format!("centered, balanced (r = {r0}): {}", e.1));
-                    if e.0.is_infeasible() {
-                        return Err(e);
-                    }
-                    last_err = e;
-                }
+            if let Some(o) = balanced_retry(run, r0, &mut tried, &mut reached, &mut last_err)? {
+                return Ok(o);
             }
         }
     }
     // The default rate is proven infeasible: choose one per problem (a rate the
     // user set is respected, and its infeasibility reported).
-    let mut decay_search = None;
     let a_min = reached.min_point.take();
-    let mut start_point: Option<Vec<f64>> = a_min.as_ref().map(|(x, _)| x.clone());
-    let mut r = Some(r0);
-    if proven_infeasible {
+    let (r, decay_search, mut start_point) = if proven_infeasible {
         let (search, x) = run.decay_search(r0)?;
-        r = search.chosen;
-        decay_search = Some(search);
-        start_point = Some(x);
-    }
+        (search.chosen, Some(search), Some(x))
+    } else {
+        (Some(r0), None, a_min.as_ref().map(|(x, _)| x.clone()))
+    };
     // Step B: the analytic center of the set bounded by norm bounds on S, G, K.
     let p = run.problem(run.work, r);
     let blocks = p.blocks();
     if start_point.is_none() {
-        if let Err(e) = run.out_of_time(Stage::Bounds) {
-            tried.push(e.1.clone());
-            return Err(all_failed(e, &tried));
-        }
-        match run.barrier_point(Stage::Bounds, &blocks, p.n_vars(), p.t_index()) {
-            Ok((x, _)) => start_point = Some(x),
-            Err(barrier::BarrierError::Infeasible) => {
-                return Err((
-                    SynthesisFailure::Infeasible(proof(design, run.ln, r)),
-                    infeasible_message(
-                        design,
-                        run.l2,
-                        run.ln,
-                        "phase I proved no strictly feasible point exists",
-                    ),
-                ))
-            }
-            Err(e) => {
-                tried.push(format!("phase I for the norm bounds: {e}"));
-                last_err = (
-                    SynthesisFailure::Solver {
-                        stage: Stage::Bounds,
-                        cause: SolverCause::Barrier(e),
-                    },
-                    "no strictly feasible point to scale the norm bounds from".into(),
-                );
-            }
-        }
+        start_point = bounds_start(run, &p, &blocks, r, &mut tried, &mut last_err)?;
     }
     let r_text = r.map_or("r = 1 (published LMI)".to_string(), |r| format!("r = {r}"));
-    let why_b = |first: &str| {
-        format!(
-            "{first}; the norm bounds make the feasible set bounded, so its analytic center exists"
-        )
+    let mut rest = Fallback {
+        tried,
+        first_reason: match &decay_search {
+            Some(_) => {
+                format!("the default decay rate r = {r0} is proven infeasible; {r_text} chosen")
+            }
+            None => format!("the default path failed ({})", last_err.0.status()),
+        },
+        decay_search,
+        bounds_used: None,
+        bounded_min: None,
     };
-    let first_reason = match &decay_search {
-        Some(_) => format!("the default decay rate r = {r0} is proven infeasible; {r_text} chosen"),
-        None => format!("the default path failed ({})", last_err.0.status()),
+    if let Some(o) = match &start_point {
+        Some(x0) => rest.centered_bounded(run, &p, &blocks, x0, &r_text)?,
+        None => None,
+    } {
+        return Ok(o);
+    }
+    // Step C: the (bounded) min-γ point with t raised to ((1 + δ)·γ_min)²
+    // (step A's min-t point when step B did not get that far at the same r).
+    let step_c = rest.bounded_min.take().or_else(|| {
+        a_min
+            .filter(|_| rest.decay_search.is_none())
+            .map(|(x, t)| (x, t, run.problem(run.work, Some(r0))))
+    });
+    if let Some(o) = step_c.and_then(|(x, t_c, p)| rest.min_gamma_backoff(run, x, t_c, p)) {
+        return Ok(o);
+    }
+    rest.feasibility(run)
+}
+
+/// Step A, the default path at decay rate `r0` in the current coordinates;
+/// `after` is what was tried before when this is the retry in balanced ones.
+fn default_path(
+    run: &mut Run<'_>,
+    r0: f64,
+    after: Option<&[String]>,
+    reached: &mut Reached,
+) -> Result<Outcome, StepError> {
+    let p = run.problem(run.work, Some(r0));
+    let blocks = p.blocks();
+    let c = run.centered(&p, &blocks, None, reached)?;
+    let a = run.accept(p, &c.x)?;
+    let (why, tried) = match after {
+        None => (
+            format!("the default: decay rate r = {r0}, analytic center at (1 + δ)·γ_min"),
+            vec![],
+        ),
+        Some(tried) => (
+            format!(
+                "the default (decay rate r = {r0}, analytic center at (1 + δ)·γ_min), in \
+                 balanced coordinates"
+            ),
+            tried.to_vec(),
+        ),
     };
-    let mut bounded_min: Option<(Vec<f64>, f64, LmiProblem)> = None;
-    let mut bounds_used = None;
-    if let Some(x0) = &start_point {
-        let bounds = bounds_from(&p, x0);
-        bounds_used = Some(bounds);
-        let mut all = blocks.clone();
-        all.extend(bound_blocks(&p, bounds));
+    Ok(Outcome {
+        accepted: a,
+        gamma_min: Some(c.gamma_min),
+        margin: 0.0,
+        newton: Some(c.newton),
+        step: step_report(DesignStep::Centered, why, tried),
+    })
+}
+
+/// Step A again, in balanced coordinates (a badly scaled model). `Ok(None)`:
+/// failed without a proof (in `tried`, and the reason to report in `last_err`).
+fn balanced_retry(
+    run: &mut Run<'_>,
+    r0: f64,
+    tried: &mut Vec<String>,
+    reached: &mut Reached,
+    last_err: &mut StepError,
+) -> Result<Option<Outcome>, StepError> {
+    match default_path(run, r0, Some(tried), reached) {
+        Ok(o) => Ok(Some(o)),
+        Err(e) => {
+            tried.push(format!("centered, balanced (r = {r0}): {}", e.1));
+            if e.0.is_infeasible() {
+                return Err(e);
+            }
+            *last_err = e;
+            Ok(None)
+        }
+    }
+}
+
+/// The strictly feasible point to scale step B's norm bounds from when step A
+/// left none: phase I at decay rate `r`. `Ok(None)`: phase I is undecided (in
+/// `tried`, and the reason to report in `last_err`).
+fn bounds_start(
+    run: &mut Run<'_>,
+    p: &LmiProblem,
+    blocks: &[AffineLmi],
+    r: Option<f64>,
+    tried: &mut Vec<String>,
+    last_err: &mut StepError,
+) -> Result<Option<Vec<f64>>, StepError> {
+    if let Err(e) = run.out_of_time(Stage::Bounds) {
+        tried.push(e.1.clone());
+        return Err(all_failed(e, tried));
+    }
+    match run.barrier_point(Stage::Bounds, blocks, p.n_vars(), p.t_index()) {
+        Ok((x, _)) => Ok(Some(x)),
+        Err(barrier::BarrierError::Infeasible) => Err((
+            SynthesisFailure::Infeasible(proof(run.design, run.ln, r)),
+            infeasible_message(
+                run.design,
+                run.l2,
+                run.ln,
+                "phase I proved no strictly feasible point exists",
+            ),
+        )),
+        Err(e) => {
+            tried.push(format!("phase I for the norm bounds: {e}"));
+            *last_err = (
+                SynthesisFailure::Solver {
+                    stage: Stage::Bounds,
+                    cause: SolverCause::Barrier(e),
+                },
+                "no strictly feasible point to scale the norm bounds from".into(),
+            );
+            Ok(None)
+        }
+    }
+}
+
+/// What the fallback steps B–D share once the default path failed.
+struct Fallback {
+    /// Earlier steps and why each failed.
+    tried: Vec<String>,
+    /// Why the default path was left (the start of every later step's `why`).
+    first_reason: String,
+    /// The decay-rate search, if the default rate was proven infeasible.
+    decay_search: Option<DecaySearch>,
+    /// Step B's norm bounds, once computed.
+    bounds_used: Option<NormBounds>,
+    /// Step B's min-t point, `t_c` and problem, for step C.
+    bounded_min: Option<(Vec<f64>, f64, LmiProblem)>,
+}
+
+impl Fallback {
+    /// Step B: the analytic center with the norm bounds scaled from `x0`.
+    /// `Ok(None)`: failed without a proof, go on (its min-t point is kept for
+    /// step C).
+    fn centered_bounded(
+        &mut self,
+        run: &mut Run<'_>,
+        p: &LmiProblem,
+        blocks: &[AffineLmi],
+        x0: &[f64],
+        r_text: &str,
+    ) -> Result<Option<Outcome>, StepError> {
+        let bounds = bounds_from(p, x0);
+        self.bounds_used = Some(bounds);
+        let mut all = blocks.to_vec();
+        all.extend(bound_blocks(p, bounds));
         let mut reached = Reached::default();
         let attempt = run
             .out_of_time(Stage::Center)
-            .and_then(|_| run.centered(&p, &all, Some(x0), &mut reached));
+            .and_then(|_| run.centered(p, &all, Some(x0), &mut reached));
         match attempt.and_then(|c| run.accept(p.clone(), &c.x).map(|a| (a, c))) {
             Ok((a, c)) => {
-                let mut st = step_report(
-                    DesignStep::CenteredBounded,
-                    why_b(&first_reason),
-                    tried.clone(),
+                let why = format!(
+                    "{}; the norm bounds make the feasible set bounded, so its analytic center \
+                     exists",
+                    self.first_reason
                 );
+                let mut st = step_report(DesignStep::CenteredBounded, why, self.tried.clone());
                 st.norm_bounds = Some(bounds);
-                st.decay_search = decay_search;
-                return Ok(Outcome {
+                st.decay_search = self.decay_search.take();
+                return Ok(Some(Outcome {
                     accepted: a,
                     gamma_min: Some(c.gamma_min),
                     margin: 0.0,
                     newton: Some(c.newton),
                     step: st,
-                });
+                }));
             }
             Err(e) => {
-                tried.push(format!("centered-bounded ({r_text}): {}", e.1));
+                self.tried
+                    .push(format!("centered-bounded ({r_text}): {}", e.1));
                 if e.0.is_infeasible() {
                     return Err(e);
                 }
-                last_err = e;
             }
         }
-        if let Some((x, t_c)) = reached.min_point {
-            bounded_min = Some((x, t_c, p.clone()));
-        }
+        self.bounded_min = reached.min_point.map(|(x, t_c)| (x, t_c, p.clone()));
+        Ok(None)
     }
-    // Step C: the (bounded) min-γ point with t raised to ((1 + δ)·γ_min)²
-    // (step A's min-t point when step B did not get that far at the same r).
-    let step_c = bounded_min.or_else(|| {
-        a_min
-            .filter(|_| decay_search.is_none())
-            .map(|(x, t)| (x, t, run.problem(run.work, Some(r0))))
-    });
-    if let Some((mut x, t_c, p)) = step_c {
+
+    /// Step C: the min-t point `x` of `p` with `t` raised to `t_c`, if it
+    /// passes the check.
+    fn min_gamma_backoff(
+        &mut self,
+        run: &mut Run<'_>,
+        mut x: Vec<f64>,
+        t_c: f64,
+        p: LmiProblem,
+    ) -> Option<Outcome> {
         let ti = p.t_index();
         x[ti] = x[ti].max(t_c);
         match run.accept(p, &x) {
@@ -269,62 +337,65 @@ pub(super) fn centered_chain<'a>(
                 let mut st = step_report(
                     DesignStep::MinGammaBackoff,
                     format!(
-                        "{first_reason}; the centered steps failed, the min-γ point with t backed \
-                         off to ((1 + δ)·γ_min)² passes the check"
+                        "{}; the centered steps failed, the min-γ point with t backed off to \
+                         ((1 + δ)·γ_min)² passes the check",
+                        self.first_reason
                     ),
-                    tried.clone(),
+                    self.tried.clone(),
                 );
-                st.norm_bounds = bounds_used;
-                st.decay_search = decay_search.clone();
-                return Ok(Outcome {
+                st.norm_bounds = self.bounds_used;
+                st.decay_search = self.decay_search.clone();
+                Some(Outcome {
                     accepted: a,
-                    gamma_min: Some(t_c.sqrt() / (1.0 + design.backoff)),
+                    gamma_min: Some(t_c.sqrt() / (1.0 + run.design.backoff)),
                     margin: 0.0,
                     newton: None,
                     step: st,
-                });
+                })
             }
             Err(e) => {
-                tried.push(format!("min-gamma-backoff: {}", e.1));
-                last_err = e;
+                self.tried.push(format!("min-gamma-backoff: {}", e.1));
+                None
             }
         }
     }
-    // Step D: a strictly feasible point of the published LMI (r = 1), or at
-    // the decay rate the user set (which is respected: its answer must pass
-    // the check of the design's problem).
-    match feasibility(run, design.decay_rate) {
-        Ok((a, eps, note)) => {
-            let mut st = step_report(
-                DesignStep::Feasibility,
-                format!(
-                    "{first_reason}; the centered and min-γ steps failed, a point of the {} \
-                     with a relative margin passes the check",
-                    design
-                        .decay_rate
-                        .map_or("published LMI (r = 1)".to_string(), |r| format!(
+
+    /// Step D: a strictly feasible point of the published LMI (r = 1), or at
+    /// the decay rate the user set (which is respected: its answer must pass
+    /// the check of the design's problem).
+    fn feasibility(mut self, run: &mut Run<'_>) -> Result<Outcome, StepError> {
+        let set = run.design.decay_rate;
+        match feasibility(run, set) {
+            Ok((a, eps, note)) => {
+                let mut st = step_report(
+                    DesignStep::Feasibility,
+                    format!(
+                        "{}; the centered and min-γ steps failed, a point of the {} with a \
+                         relative margin passes the check",
+                        self.first_reason,
+                        set.map_or("published LMI (r = 1)".to_string(), |r| format!(
                             "LMI at the decay rate r = {r} you set"
                         ))
-                ),
-                tried,
-            );
-            st.decay_search = decay_search;
-            st.margin = Some(note);
-            Ok(Outcome {
-                accepted: a,
-                gamma_min: None,
-                margin: eps,
-                newton: None,
-                step: st,
-            })
-        }
-        Err(e) => {
-            tried.push(format!("feasibility: {}", e.1));
-            if e.0.is_infeasible() {
-                return Err(e);
+                    ),
+                    self.tried,
+                );
+                st.decay_search = self.decay_search;
+                st.margin = Some(note);
+                Ok(Outcome {
+                    accepted: a,
+                    gamma_min: None,
+                    margin: eps,
+                    newton: None,
+                    step: st,
+                })
             }
-            let _ = last_err;
-            Err(all_failed(e, &tried))
+            Err(e) => {
+                self.tried.push(format!("feasibility: {}", e.1));
+                if e.0.is_infeasible() {
+                    return Err(e);
+                }
+                Err(all_failed(e, &self.tried))
+            }
         }
     }
 }

@@ -142,15 +142,31 @@ pub fn synthesize(model: &LpvModel, graph: &Graph, design: &Design) -> Result<Sy
         limit_hit: None,
         unproven: None,
     };
-    let out = match design.objective {
-        Objective::Centered => centered_chain(&mut run, balanced.as_ref().zip(balance.as_ref())),
-        // As requested, in the given coordinates; a badly scaled model that
-        // fails there is solved again in balanced coordinates.
-        Objective::Feasibility | Objective::MinGamma => match other_objective(&mut run) {
+    let out = solve(&mut run, balanced.as_ref(), balance.as_ref())
+        .map_err(|(f, m)| limit_error(run.limit_hit, f, m))?;
+    let used_balance = run.balance.is_some();
+    Ok(into_synthesis(
+        &run,
+        out,
+        if used_balance { balance.clone() } else { None },
+    ))
+}
+
+/// The objective's steps: the `centered` chain, or the requested objective in
+/// the given coordinates and, if a badly scaled model fails there, again in
+/// balanced ones.
+fn solve<'a>(
+    run: &mut Run<'a>,
+    balanced: Option<&'a LpvModel>,
+    balance: Option<&'a Balancing>,
+) -> std::result::Result<Outcome, run::StepError> {
+    match run.design.objective {
+        Objective::Centered => centered_chain(run, balanced.zip(balance)),
+        Objective::Feasibility | Objective::MinGamma => match other_objective(run) {
             Err(e) if !e.0.is_infeasible() && balanced.is_some() => {
-                run.work = balanced.as_ref().unwrap_or(model);
-                run.balance = balance.as_ref();
-                other_objective(&mut run).map_err(|(f, m)| {
+                run.work = balanced.unwrap_or(run.model);
+                run.balance = balance;
+                other_objective(run).map_err(|(f, m)| {
                     (
                         f,
                         format!(
@@ -163,9 +179,13 @@ pub fn synthesize(model: &LpvModel, graph: &Graph, design: &Design) -> Result<Sy
             r => r,
         },
     }
-    .map_err(|(f, m)| match (&f, run.limit_hit) {
-        // Nothing certified and a limit stopped a solver on the way: that limit
-        // is the reason to report (a proof of infeasibility stays one).
+}
+
+/// The error of a synthesis that certified nothing: when a limit stopped a
+/// solver on the way (`limit_hit`), that limit is the reason to report (a proof
+/// of infeasibility stays one).
+fn limit_error(limit_hit: Option<(Stage, Limit)>, f: SynthesisFailure, m: String) -> Error {
+    match (&f, limit_hit) {
         (f0, Some((stage, limit))) if !f0.is_infeasible() => {
             let what = match limit {
                 Limit::Iterations { max } => format!("max_iterations = {max}"),
@@ -178,8 +198,12 @@ pub fn synthesize(model: &LpvModel, graph: &Graph, design: &Design) -> Result<Sy
             ))
         }
         _ => into_error((f, m)),
-    })?;
-    let used_balance = run.balance.is_some();
+    }
+}
+
+/// The certified controller of `out` with the run's bookkeeping; `balancing`
+/// is the model's balancing if the answer was found in balanced coordinates.
+fn into_synthesis(run: &Run<'_>, out: Outcome, balancing: Option<Balancing>) -> Synthesis {
     let Outcome {
         accepted,
         gamma_min,
@@ -187,7 +211,7 @@ pub fn synthesize(model: &LpvModel, graph: &Graph, design: &Design) -> Result<Sy
         newton,
         mut step,
     } = out;
-    step.balancing = if used_balance { balance.clone() } else { None };
+    step.balancing = balancing;
     let Accepted {
         cert,
         q,
@@ -204,14 +228,14 @@ pub fn synthesize(model: &LpvModel, graph: &Graph, design: &Design) -> Result<Sy
     } else {
         None
     };
-    Ok(Synthesis {
-        objective: design.objective,
+    Synthesis {
+        objective: run.design.objective,
         gamma: cert.t.sqrt(),
         gamma_min,
         decay_rate: problem.decay_rate,
         gains,
-        lambda2: l2,
-        lambda_n: ln,
+        lambda2: run.l2,
+        lambda_n: run.ln,
         solver: SolverReport {
             status: run.last_status,
             iterations: run.iterations,
@@ -233,9 +257,9 @@ pub fn synthesize(model: &LpvModel, graph: &Graph, design: &Design) -> Result<Sy
         agreement_q: q,
         check: report,
         step,
-        solve_seconds: started.elapsed().as_secs_f64(),
+        solve_seconds: run.started.elapsed().as_secs_f64(),
         problem,
-    })
+    }
 }
 
 /// The synthesis problem of `design` for `model` at `λ2 = l2`, `λN = ln` and the

@@ -4,7 +4,7 @@
 use super::conic::{ConicObjective, ConicProblem};
 use super::report::step_report;
 use super::run::{Accepted, Outcome, Run, StepError};
-use super::{AffineLmi, DesignStep, Objective, Stage, SynthesisFailure, CERT_TOL};
+use super::{AffineLmi, DesignStep, LmiProblem, Objective, Stage, SynthesisFailure, CERT_TOL};
 
 /// Relative margins `ε` of the feasibility objective after the published
 /// absolute one: every LMI must satisfy `F − ε·Diag(F) ⪰ 0`, i.e. its
@@ -109,82 +109,120 @@ pub(super) fn feasibility(
 /// The `feasibility` and `min-gamma` objectives (as requested by the design).
 pub(super) fn other_objective(run: &mut Run<'_>) -> Result<Outcome, StepError> {
     let design = run.design;
-    let decay = design.effective_decay_rate();
-    let p = run.problem(run.work, decay);
-    let n = p.n_vars();
-    let ti = p.t_index();
+    let p = run.problem(run.work, design.effective_decay_rate());
     let blocks = p.blocks();
     let default_margin = if design.objective == Objective::Feasibility {
         1e-10
     } else {
         1e-9
     };
-    let mut margin = design.margin.unwrap_or(default_margin);
-    let mut tried = Vec::new();
-    let step = if design.objective == Objective::Feasibility {
-        DesignStep::Feasibility
-    } else {
-        DesignStep::MinGamma
-    };
-    let absolute = |m: f64| {
-        format!(
-            "absolute margin ε = {m:e}: every LMI was solved as F ⪰ εI; the check certifies the \
-             Jacobi-scaled smallest eigenvalue > {CERT_TOL:e}"
-        )
-    };
+    let margin = design.margin.unwrap_or(default_margin);
     // min-γ: the barrier method first (strictly feasible iterates, a
     // certified gap); Clarabel with margin back-off when it reports trouble
     // (e.g. without a decay rate the feasible set is unbounded).
     if design.objective == Objective::MinGamma {
-        let shifted: Vec<AffineLmi> = blocks
-            .iter()
-            .map(|b| {
-                let mut b = b.clone();
-                for i in 0..b.dim() {
-                    b.constant[(i, i)] -= margin;
-                }
-                b
-            })
-            .collect();
-        if let Ok(b) = run.barrier_min(Stage::Feasibility, &shifted, n, ti, None) {
-            if let Ok(a) = run.accept(p.clone(), &b.x) {
-                run.barrier_report = Some((b.iterations, b.seconds, b.gap));
-                let mut st = step_report(step, "the requested objective", vec![]);
-                st.margin = Some(absolute(margin));
-                return Ok(Outcome {
-                    accepted: a,
-                    gamma_min: None,
-                    margin,
-                    newton: None,
-                    step: st,
-                });
-            }
+        if let Some(o) = min_gamma_barrier(run, &p, &blocks, margin) {
+            return Ok(o);
         }
     }
+    clarabel_margins(run, &p, &blocks, margin)
+}
+
+/// The step of the requested objective.
+fn requested_step(objective: Objective) -> DesignStep {
+    if objective == Objective::Feasibility {
+        DesignStep::Feasibility
+    } else {
+        DesignStep::MinGamma
+    }
+}
+
+/// What the absolute margin `m` of the accepted solve means.
+fn absolute(m: f64) -> String {
+    format!(
+        "absolute margin ε = {m:e}: every LMI was solved as F ⪰ εI; the check certifies the \
+         Jacobi-scaled smallest eigenvalue > {CERT_TOL:e}"
+    )
+}
+
+/// The outcome of the requested objective accepted at the absolute margin `margin`.
+fn requested(run: &Run<'_>, a: Accepted, margin: f64) -> Outcome {
+    let mut st = step_report(
+        requested_step(run.design.objective),
+        "the requested objective",
+        vec![],
+    );
+    st.margin = Some(absolute(margin));
+    Outcome {
+        accepted: a,
+        gamma_min: None,
+        margin,
+        newton: None,
+        step: st,
+    }
+}
+
+/// min-γ by the barrier method on the LMI shifted by `margin·I`, if its
+/// answer passes the check.
+fn min_gamma_barrier(
+    run: &mut Run<'_>,
+    p: &LmiProblem,
+    blocks: &[AffineLmi],
+    margin: f64,
+) -> Option<Outcome> {
+    let shifted: Vec<AffineLmi> = blocks
+        .iter()
+        .map(|b| {
+            let mut b = b.clone();
+            for i in 0..b.dim() {
+                b.constant[(i, i)] -= margin;
+            }
+            b
+        })
+        .collect();
+    let b = run
+        .barrier_min(Stage::Feasibility, &shifted, p.n_vars(), p.t_index(), None)
+        .ok()?;
+    let a = run.accept(p.clone(), &b.x).ok()?;
+    run.barrier_report = Some((b.iterations, b.seconds, b.gap));
+    Some(requested(run, a, margin))
+}
+
+/// Clarabel at the absolute margin `margin`, backed off (min-γ: ×100 up to
+/// 1e−3) or followed by the relative margins (feasibility) until an answer
+/// passes the check.
+fn clarabel_margins(
+    run: &mut Run<'_>,
+    p: &LmiProblem,
+    blocks: &[AffineLmi],
+    mut margin: f64,
+) -> Result<Outcome, StepError> {
+    let design = run.design;
+    let (n, ti) = (p.n_vars(), p.t_index());
+    let feasibility_objective = design.objective == Objective::Feasibility;
+    let mut tried = Vec::new();
     loop {
-        let objective = if design.objective == Objective::Feasibility {
-            ConicObjective::Feasibility
-        } else {
-            ConicObjective::Minimize(ti)
-        };
-        let lower = if design.objective == Objective::Feasibility {
-            vec![(ti, margin)]
-        } else {
-            vec![]
-        };
         let out = run.clarabel(
             Stage::Feasibility,
             &ConicProblem {
                 n_vars: n,
-                blocks: &blocks,
+                blocks,
                 margin,
-                lower_bounds: lower,
+                lower_bounds: if feasibility_objective {
+                    vec![(ti, margin)]
+                } else {
+                    vec![]
+                },
                 equalities: vec![],
-                objective,
+                objective: if feasibility_objective {
+                    ConicObjective::Feasibility
+                } else {
+                    ConicObjective::Minimize(ti)
+                },
             },
         )?;
         if out.infeasible {
-            return Err(run.clarabel_infeasible(&blocks, n, ti, decay, out.status));
+            return Err(run.clarabel_infeasible(blocks, n, ti, p.decay_rate, out.status));
         }
         let accepted = if out.solved {
             run.accept(p.clone(), &out.x).ok()
@@ -193,40 +231,10 @@ pub(super) fn other_objective(run: &mut Run<'_>) -> Result<Outcome, StepError> {
         };
         tried.push(format!("ε = {margin:e}: {}", out.status));
         if let Some(a) = accepted {
-            let mut st = step_report(step, "the requested objective", vec![]);
-            st.margin = Some(absolute(margin));
-            return Ok(Outcome {
-                accepted: a,
-                gamma_min: None,
-                margin,
-                newton: None,
-                step: st,
-            });
+            return Ok(requested(run, a, margin));
         }
-        if design.objective == Objective::Feasibility {
-            // The published absolute margin failed: relative margins, which are
-            // what the check certifies.
-            return match feasibility(run, decay) {
-                Ok((a, eps, note)) => {
-                    let mut st = step_report(
-                        step,
-                        format!(
-                            "the requested objective; the published absolute margin ε = \
-                             {margin:e} did not pass the check, a relative one did"
-                        ),
-                        tried,
-                    );
-                    st.margin = Some(note);
-                    Ok(Outcome {
-                        accepted: a,
-                        gamma_min: None,
-                        margin: eps,
-                        newton: None,
-                        step: st,
-                    })
-                }
-                Err((f, m)) => Err((f, format!("{m}; before: {}", tried.join("; ")))),
-            };
+        if feasibility_objective {
+            return relative_after_absolute(run, p.decay_rate, margin, tried);
         }
         // Back off: the answer violates ⪰ εI by the solver's tolerance.
         margin = if margin < 1e-8 { 1e-8 } else { margin * 100.0 };
@@ -242,5 +250,36 @@ pub(super) fn other_objective(run: &mut Run<'_>) -> Result<Outcome, StepError> {
                 ),
             ));
         }
+    }
+}
+
+/// The published absolute margin `margin` failed: the relative margins, which
+/// are what the check certifies.
+fn relative_after_absolute(
+    run: &mut Run<'_>,
+    decay: Option<f64>,
+    margin: f64,
+    tried: Vec<String>,
+) -> Result<Outcome, StepError> {
+    match feasibility(run, decay) {
+        Ok((a, eps, note)) => {
+            let mut st = step_report(
+                DesignStep::Feasibility,
+                format!(
+                    "the requested objective; the published absolute margin ε = {margin:e} did \
+                     not pass the check, a relative one did"
+                ),
+                tried,
+            );
+            st.margin = Some(note);
+            Ok(Outcome {
+                accepted: a,
+                gamma_min: None,
+                margin: eps,
+                newton: None,
+                step: st,
+            })
+        }
+        Err((f, m)) => Err((f, format!("{m}; before: {}", tried.join("; ")))),
     }
 }
