@@ -191,56 +191,128 @@ pub fn check_with_q(
 ) -> CheckReport {
     let mut failures = Vec::new();
     let mut warnings = Vec::new();
+    let cert = match certificate {
+        Some(c) => certificate_checks(p, c, &mut failures),
+        None => CertificateChecks {
+            lmis: Vec::new(),
+            min_raw: f64::INFINITY,
+            min_scaled: f64::INFINITY,
+            s_min: f64::INFINITY,
+        },
+    };
+    let (loops, rho_max) = loop_checks(p, gains, &mut failures);
+    let (agreement_lmis, min_agreement) = if p.agreement.is_empty() {
+        (Vec::new(), None)
+    } else {
+        agreement_lmi_checks(
+            model,
+            p,
+            certificate,
+            q,
+            gains,
+            &mut failures,
+            &mut warnings,
+        )
+    };
+    let (agreement, agree_max) = agreement_mode(model, gains);
+    if !(agree_max < 1.0) && p.agreement.is_empty() {
+        warnings.push(format!(
+            "WARNING: the agreement mode is not stable: ρ(A + B_u F_x) = {agree_max:.6} ≥ 1. The \
+             formation error converges, but the formation's centroid drifts away (the LMI does \
+             not constrain λ1 = 0)."
+        ));
+    }
+    let passed = failures.is_empty();
+    CheckReport {
+        lmis: cert.lmis,
+        min_lmi_eigenvalue: cert.min_raw,
+        min_lmi_scaled_eigenvalue: cert.min_scaled,
+        s_min_eigenvalue: cert.s_min,
+        loops,
+        spectral_radius: rho_max,
+        agreement,
+        agreement_radius: agree_max,
+        agreement_lmis,
+        min_agreement_lmi_scaled_eigenvalue: min_agreement,
+        passed,
+        failures,
+        warnings,
+    }
+}
+
+/// What the certificate's part of the check found.
+struct CertificateChecks {
+    lmis: Vec<LmiCheck>,
+    min_raw: f64,
+    min_scaled: f64,
+    s_min: f64,
+}
+
+/// The LMIs (M4i1) at every vertex and λ, `S ≻ 0` and `t > 0` from the
+/// certificate `c`; what is not certified is pushed to `failures`.
+fn certificate_checks(
+    p: &LmiProblem,
+    c: &Certificate,
+    failures: &mut Vec<String>,
+) -> CertificateChecks {
     let mut lmis = Vec::new();
-    let (mut min_raw, mut min_scaled, mut s_min) = (f64::INFINITY, f64::INFINITY, f64::INFINITY);
-    if let Some(c) = certificate {
-        for i in 0..p.lmis.len() {
-            let f = p.lmi_matrix(i, c, true);
-            let (raw, scaled) = min_eigenvalues(&f);
-            min_raw = min_raw.min(raw);
-            min_scaled = min_scaled.min(scaled);
-            let d = &p.lmis[i];
-            if !(scaled > CERT_TOL) {
-                failures.push(format!(
-                    "LMI (M4i1) at {} and λ = {:.6} is not certified: smallest eigenvalue \
-                     {raw:.3e} (scaled {scaled:.3e}, needs > {CERT_TOL:e})",
-                    d.label(),
-                    d.lambda
-                ));
-            }
-            lmis.push(LmiCheck {
-                vertex: d.vertex + 1,
-                gain_vertex: (d.gain_vertex != d.vertex).then_some(d.gain_vertex + 1),
-                lambda: d.lambda,
-                min_eigenvalue: raw,
-                min_scaled_eigenvalue: scaled,
-            });
-        }
-        let (raw, scaled) = min_eigenvalues(&c.s);
-        // S = D^{1/2} Ŝ D^{1/2} (D = Diag S) gives λ_min(S) ≥ λ_min(Ŝ)·min_i S_ii, a
-        // bound that stays accurate when S's entries span many decades (a badly
-        // scaled model), where the raw eigenvalue's rounding error, ~ε·‖S‖, can
-        // exceed λ_min(S) itself. Report the larger of the two (for a well-scaled
-        // S the raw value, unchanged).
-        let dmin = (0..c.s.nrows())
-            .map(|i| c.s[(i, i)])
-            .fold(f64::INFINITY, f64::min);
-        let bound = if scaled > 0.0 && dmin > 0.0 {
-            scaled * dmin
-        } else {
-            f64::NEG_INFINITY
-        };
-        let raw = raw.max(bound);
-        s_min = raw;
+    let (mut min_raw, mut min_scaled) = (f64::INFINITY, f64::INFINITY);
+    for i in 0..p.lmis.len() {
+        let f = p.lmi_matrix(i, c, true);
+        let (raw, scaled) = min_eigenvalues(&f);
+        min_raw = min_raw.min(raw);
+        min_scaled = min_scaled.min(scaled);
+        let d = &p.lmis[i];
         if !(scaled > CERT_TOL) {
             failures.push(format!(
-                "S is not positive definite: smallest eigenvalue {raw:.3e}"
+                "LMI (M4i1) at {} and λ = {:.6} is not certified: smallest eigenvalue \
+                 {raw:.3e} (scaled {scaled:.3e}, needs > {CERT_TOL:e})",
+                d.label(),
+                d.lambda
             ));
         }
-        if !(c.t > 0.0) {
-            failures.push(format!("t = γ² = {} is not positive", c.t));
-        }
+        lmis.push(LmiCheck {
+            vertex: d.vertex + 1,
+            gain_vertex: (d.gain_vertex != d.vertex).then_some(d.gain_vertex + 1),
+            lambda: d.lambda,
+            min_eigenvalue: raw,
+            min_scaled_eigenvalue: scaled,
+        });
     }
+    let (raw, scaled) = min_eigenvalues(&c.s);
+    // S = D^{1/2} Ŝ D^{1/2} (D = Diag S) gives λ_min(S) ≥ λ_min(Ŝ)·min_i S_ii, a
+    // bound that stays accurate when S's entries span many decades (a badly
+    // scaled model), where the raw eigenvalue's rounding error, ~ε·‖S‖, can
+    // exceed λ_min(S) itself. Report the larger of the two (for a well-scaled
+    // S the raw value, unchanged).
+    let dmin = (0..c.s.nrows())
+        .map(|i| c.s[(i, i)])
+        .fold(f64::INFINITY, f64::min);
+    let bound = if scaled > 0.0 && dmin > 0.0 {
+        scaled * dmin
+    } else {
+        f64::NEG_INFINITY
+    };
+    let raw = raw.max(bound);
+    if !(scaled > CERT_TOL) {
+        failures.push(format!(
+            "S is not positive definite: smallest eigenvalue {raw:.3e}"
+        ));
+    }
+    if !(c.t > 0.0) {
+        failures.push(format!("t = γ² = {} is not positive", c.t));
+    }
+    CertificateChecks {
+        lmis,
+        min_raw,
+        min_scaled,
+        s_min: raw,
+    }
+}
+
+/// Schur stability of the closed loop (Theorem 1's `A_cl`) at every vertex and
+/// λ of `p`: the loops and the largest spectral radius.
+fn loop_checks(p: &LmiProblem, gains: &Gains, failures: &mut Vec<String>) -> (Vec<LoopCheck>, f64) {
     let mut loops = Vec::new();
     let mut rho_max: f64 = 0.0;
     for i in 0..p.lmis.len() {
@@ -261,59 +333,78 @@ pub fn check_with_q(
             spectral_radius: rho,
         });
     }
+    (loops, rho_max)
+}
+
+/// The agreement LMIs of `p` (beyond the paper), rebuilt from the certificate
+/// and `q`, and `ρ(A + B_u F_x) < 1` at each of their vertex pairs: the checked
+/// LMIs and their smallest scaled eigenvalue.
+fn agreement_lmi_checks(
+    model: &LpvModel,
+    p: &LmiProblem,
+    certificate: Option<&Certificate>,
+    q: Option<&DMatrix<f64>>,
+    gains: &Gains,
+    failures: &mut Vec<String>,
+    warnings: &mut Vec<String>,
+) -> (Vec<AgreementLmiCheck>, Option<f64>) {
     let mut agreement_lmis = Vec::new();
     let mut min_agreement: Option<f64> = None;
-    if !p.agreement.is_empty() {
-        let n1 = p.nx + p.ny;
-        match (certificate, q) {
-            (Some(_), Some(q)) if q.shape() != (n1, n1) => failures.push(format!(
-                "the agreement LMIs' Q is {}×{}, expected {n1}×{n1}",
-                q.nrows(),
-                q.ncols()
-            )),
-            (Some(c), Some(q)) => {
-                for k in 0..p.agreement.len() {
-                    let (raw, scaled) = min_eigenvalues(&p.agreement_matrix(k, c, q));
-                    let d = &p.agreement[k];
-                    if !(scaled > CERT_TOL) {
-                        failures.push(format!(
-                            "the agreement LMI at model vertex {} and gain vertex {} is not \
-                             certified: smallest eigenvalue {raw:.3e} (scaled {scaled:.3e}, \
-                             needs > {CERT_TOL:e})",
-                            d.model_vertex + 1,
-                            d.gain_vertex + 1
-                        ));
-                    }
-                    min_agreement = Some(min_agreement.map_or(scaled, |m: f64| m.min(scaled)));
-                    agreement_lmis.push(AgreementLmiCheck {
-                        model_vertex: d.model_vertex + 1,
-                        gain_vertex: d.gain_vertex + 1,
-                        min_eigenvalue: raw,
-                        min_scaled_eigenvalue: scaled,
-                    });
+    let n1 = p.nx + p.ny;
+    match (certificate, q) {
+        (Some(_), Some(q)) if q.shape() != (n1, n1) => failures.push(format!(
+            "the agreement LMIs' Q is {}×{}, expected {n1}×{n1}",
+            q.nrows(),
+            q.ncols()
+        )),
+        (Some(c), Some(q)) => {
+            for k in 0..p.agreement.len() {
+                let (raw, scaled) = min_eigenvalues(&p.agreement_matrix(k, c, q));
+                let d = &p.agreement[k];
+                if !(scaled > CERT_TOL) {
+                    failures.push(format!(
+                        "the agreement LMI at model vertex {} and gain vertex {} is not \
+                         certified: smallest eigenvalue {raw:.3e} (scaled {scaled:.3e}, needs > \
+                         {CERT_TOL:e})",
+                        d.model_vertex + 1,
+                        d.gain_vertex + 1
+                    ));
                 }
+                min_agreement = Some(min_agreement.map_or(scaled, |m: f64| m.min(scaled)));
+                agreement_lmis.push(AgreementLmiCheck {
+                    model_vertex: d.model_vertex + 1,
+                    gain_vertex: d.gain_vertex + 1,
+                    min_eigenvalue: raw,
+                    min_scaled_eigenvalue: scaled,
+                });
             }
-            (Some(_), None) => warnings.push(
-                "the agreement LMIs were not rechecked: the certificate has no Q (gains files do \
-                 not carry it); ρ(A + B_u F_x) < 1 was checked instead"
-                    .into(),
-            ),
-            (None, _) => {}
         }
-        for d in &p.agreement {
-            let g = &gains.vertices[d.gain_vertex];
-            let v = &model.vertices[d.model_vertex];
-            let rho = spectral_radius(&(&v.a + &v.bu * &g.fx));
-            if !(rho < 1.0) {
-                failures.push(format!(
-                    "the agreement mode is not stable although stabilize_agreement is on: \
-                     ρ(A + B_u F_x) = {rho:.6} at model vertex {} and gain vertex {}",
-                    d.model_vertex + 1,
-                    d.gain_vertex + 1
-                ));
-            }
+        (Some(_), None) => warnings.push(
+            "the agreement LMIs were not rechecked: the certificate has no Q (gains files do \
+             not carry it); ρ(A + B_u F_x) < 1 was checked instead"
+                .into(),
+        ),
+        (None, _) => {}
+    }
+    for d in &p.agreement {
+        let g = &gains.vertices[d.gain_vertex];
+        let v = &model.vertices[d.model_vertex];
+        let rho = spectral_radius(&(&v.a + &v.bu * &g.fx));
+        if !(rho < 1.0) {
+            failures.push(format!(
+                "the agreement mode is not stable although stabilize_agreement is on: \
+                 ρ(A + B_u F_x) = {rho:.6} at model vertex {} and gain vertex {}",
+                d.model_vertex + 1,
+                d.gain_vertex + 1
+            ));
         }
     }
+    (agreement_lmis, min_agreement)
+}
+
+/// The agreement mode `A^l + B_u^l F_x^l` at every vertex (λ1 = 0, which the
+/// LMI does not constrain): its loops and the largest spectral radius.
+fn agreement_mode(model: &LpvModel, gains: &Gains) -> (Vec<LoopCheck>, f64) {
     let mut agreement = Vec::new();
     let mut agree_max: f64 = 0.0;
     for (l, v) in model.vertices.iter().enumerate() {
@@ -327,27 +418,5 @@ pub fn check_with_q(
             spectral_radius: rho,
         });
     }
-    if !(agree_max < 1.0) && p.agreement.is_empty() {
-        warnings.push(format!(
-            "WARNING: the agreement mode is not stable: ρ(A + B_u F_x) = {agree_max:.6} ≥ 1. The \
-             formation error converges, but the formation's centroid drifts away (the LMI does \
-             not constrain λ1 = 0)."
-        ));
-    }
-    let passed = failures.is_empty();
-    CheckReport {
-        lmis,
-        min_lmi_eigenvalue: min_raw,
-        min_lmi_scaled_eigenvalue: min_scaled,
-        s_min_eigenvalue: s_min,
-        loops,
-        spectral_radius: rho_max,
-        agreement,
-        agreement_radius: agree_max,
-        agreement_lmis,
-        min_agreement_lmi_scaled_eigenvalue: min_agreement,
-        passed,
-        failures,
-        warnings,
-    }
+    (agreement, agree_max)
 }
