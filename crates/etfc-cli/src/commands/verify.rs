@@ -83,37 +83,7 @@ fn cmd_verify(
     if json {
         println!("{}", serde_json::to_string_pretty(&report).expect("json"));
     } else {
-        // A certificate that was not found proves nothing: never "proves γ = NaN".
-        let proves = if report.gamma_certified.is_finite() {
-            format!(
-                "the gains-only certificate proves γ = {:.6}",
-                report.gamma_certified
-            )
-        } else {
-            "no gains-only certificate was found (no γ is proven)".to_string()
-        };
-        println!(
-            "verify `{}`: gains claim γ = {}; {proves}",
-            sc.name,
-            claimed(report.gamma_claimed)
-        );
-        for it in &report.items {
-            println!(
-                "  {} {:<27} [{}] {}",
-                if it.passed { "PASS" } else { "FAIL" },
-                it.name,
-                it.scope.words(),
-                it.detail
-            );
-        }
-        println!(
-            "{}",
-            if report.passed {
-                "all checks passed"
-            } else {
-                "SOME CHECKS FAILED"
-            }
-        );
+        print_report(&sc.name, &report);
     }
     if report.passed {
         Ok(())
@@ -122,6 +92,42 @@ fn cmd_verify(
             "verification failed (see the FAIL items above)",
         )))
     }
+}
+
+/// The human-readable report of `etfc verify`: the headline, one line per
+/// item, the verdict.
+fn print_report(name: &str, report: &etfc::verify::VerifyReport) {
+    // A certificate that was not found proves nothing: never "proves γ = NaN".
+    let proves = if report.gamma_certified.is_finite() {
+        format!(
+            "the gains-only certificate proves γ = {:.6}",
+            report.gamma_certified
+        )
+    } else {
+        "no gains-only certificate was found (no γ is proven)".to_string()
+    };
+    println!(
+        "verify `{}`: gains claim γ = {}; {proves}",
+        name,
+        claimed(report.gamma_claimed)
+    );
+    for it in &report.items {
+        println!(
+            "  {} {:<27} [{}] {}",
+            if it.passed { "PASS" } else { "FAIL" },
+            it.name,
+            it.scope.words(),
+            it.detail
+        );
+    }
+    println!(
+        "{}",
+        if report.passed {
+            "all checks passed"
+        } else {
+            "SOME CHECKS FAILED"
+        }
+    );
 }
 
 /// The claimed γ for the headline: six decimals as before, words for a
