@@ -102,8 +102,6 @@ pub(super) fn proof(design: &Design, ln: f64, r: Option<f64>) -> InfeasibilityPr
     }
 }
 
-/// Bookkeeping of one synthesis: the model (original and balanced), the design,
-/// the graph's eigenvalues, the Clarabel solves and the time budget.
 /// Why a negative max-margin of Clarabel is not a proof of infeasibility, in
 /// words: the margin and the duality gap it stopped at, and the radius within
 /// which its checked dual excludes solutions (below the bar of a proof).
@@ -133,6 +131,8 @@ pub(super) fn unproven_reason(
     )
 }
 
+/// Bookkeeping of one synthesis: the model (original and balanced), the design,
+/// the graph's eigenvalues, the Clarabel solves and the time budget.
 pub(super) struct Run<'a> {
     pub(super) model: &'a LpvModel,
     pub(super) work: &'a LpvModel,
