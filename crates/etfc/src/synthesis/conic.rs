@@ -155,6 +155,9 @@ pub fn solve_limited(
 
 /// [`solve_limited`] with Clarabel's gap and feasibility tolerances set to
 /// `tol` (None: Clarabel's defaults, `1e−8`).
+///
+/// Three named steps: [`assemble`] the data, [`settings`], then Clarabel's solve
+/// read back by [`outcome`].
 pub fn solve_tol(
     p: &ConicProblem<'_>,
     seconds: f64,
@@ -163,6 +166,28 @@ pub fn solve_tol(
 ) -> Result<ConicOutcome, String> {
     single_threaded_blas();
     let started = Instant::now();
+    let data = assemble(p);
+    let settings = settings(seconds, max_iter, tol)?;
+    let mut solver = DefaultSolver::new(&data.p, &data.q, &data.a, &data.b, &data.cones, settings)
+        .map_err(|e| format!("Clarabel rejected the problem data: {e:?}"))?;
+    solver.solve();
+    Ok(outcome(p, &solver.solution, started))
+}
+
+/// Clarabel's data of one [`ConicProblem`]: `min ½xᵀPx + qᵀx` s.t.
+/// `Ax + s = b`, `s ∈ cones`.
+struct ClarabelData {
+    p: CscMatrix<f64>,
+    q: Vec<f64>,
+    a: CscMatrix<f64>,
+    b: Vec<f64>,
+    cones: Vec<SupportedConeT<f64>>,
+}
+
+/// The rows of `p` in Clarabel's order: the equalities (zero cone), the lower
+/// bounds and `m ≤ 1` (non-negative cone), then one PSD-triangle cone per block
+/// (module documentation); for `MaxMargin` one more column, the margin `m`.
+fn assemble(p: &ConicProblem<'_>) -> ClarabelData {
     let extra = usize::from(p.objective == ConicObjective::MaxMargin);
     let n = p.n_vars + extra;
     let mut cols: Vec<Vec<(usize, f64)>> = vec![Vec::new(); n];
@@ -220,14 +245,32 @@ pub fn solve_tol(
         row += m * (m + 1) / 2;
         cones.push(SupportedConeT::PSDTriangleConeT(m));
     }
+    let a = csc_of_columns(row, cols);
+    let mut q = vec![0.0; n];
+    match p.objective {
+        ConicObjective::Feasibility => {}
+        ConicObjective::Minimize(k) => q[k] = 1.0,
+        ConicObjective::MaxMargin => q[p.n_vars] = -1.0,
+    }
+    ClarabelData {
+        p: CscMatrix::zeros((n, n)),
+        q,
+        a,
+        b,
+        cones,
+    }
+}
 
+/// The `rows × cols.len()` CSC matrix of the columns' `(row, value)` entries
+/// (sorted by row; duplicates summed, none expected).
+fn csc_of_columns(rows: usize, cols: Vec<Vec<(usize, f64)>>) -> CscMatrix<f64> {
+    let n = cols.len();
     let mut colptr = Vec::with_capacity(n + 1);
     let mut rowval = Vec::new();
     let mut nzval = Vec::new();
     colptr.push(0);
     for mut col in cols {
         col.sort_by_key(|&(r, _)| r);
-        // merge duplicates (none expected, but keep the matrix canonical)
         let mut last: Option<usize> = None;
         for (r, v) in col {
             if last == Some(r) {
@@ -240,14 +283,16 @@ pub fn solve_tol(
         }
         colptr.push(rowval.len());
     }
-    let a = CscMatrix::new(row, n, colptr, rowval, nzval);
-    let pm = CscMatrix::zeros((n, n));
-    let mut q = vec![0.0; n];
-    match p.objective {
-        ConicObjective::Feasibility => {}
-        ConicObjective::Minimize(k) => q[k] = 1.0,
-        ConicObjective::MaxMargin => q[p.n_vars] = -1.0,
-    }
+    CscMatrix::new(rows, n, colptr, rowval, nzval)
+}
+
+/// Clarabel's settings: quiet, one thread, the iteration and time limits, and
+/// the tolerances `tol` (None: Clarabel's defaults).
+fn settings(
+    seconds: f64,
+    max_iter: u32,
+    tol: Option<f64>,
+) -> Result<clarabel::solver::DefaultSettings<f64>, String> {
     // Clarabel's default tolerances. On the paper's decay-rate min-t problem they
     // stop 0.7 % above the certified γ_min(r) (0.322065 vs 0.319756), and tighter
     // ones approach it only slowly (0.321443 at 1e-10, 0.321268 at 1e-12): that is
@@ -273,13 +318,17 @@ pub fn solve_tol(
             .tol_infeas_rel(t)
             .tol_ktratio(t.sqrt());
     }
-    let settings = builder
+    builder
         .build()
-        .map_err(|e| format!("Clarabel settings: {e:?}"))?;
-    let mut solver = DefaultSolver::new(&pm, &q, &a, &b, &cones, settings)
-        .map_err(|e| format!("Clarabel rejected the problem data: {e:?}"))?;
-    solver.solve();
-    let sol = &solver.solution;
+        .map_err(|e| format!("Clarabel settings: {e:?}"))
+}
+
+/// What Clarabel's `sol` says about `p`.
+fn outcome(
+    p: &ConicProblem<'_>,
+    sol: &clarabel::solver::DefaultSolution<f64>,
+    started: Instant,
+) -> ConicOutcome {
     let status = sol.status;
     let solved = matches!(status, SolverStatus::Solved | SolverStatus::AlmostSolved);
     let infeasible = matches!(
@@ -287,12 +336,12 @@ pub fn solve_tol(
         SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible
     );
     let x = sol.x[..p.n_vars].to_vec();
-    let margin_value = if extra == 1 {
+    let margin_value = if p.objective == ConicObjective::MaxMargin {
         sol.x[p.n_vars]
     } else {
         p.margin
     };
-    Ok(ConicOutcome {
+    ConicOutcome {
         status,
         solved,
         infeasible,
@@ -303,7 +352,7 @@ pub fn solve_tol(
         primal_objective: sol.obj_val,
         dual_objective: sol.obj_val_dual,
         z: sol.z.clone(),
-    })
+    }
 }
 
 #[cfg(test)]

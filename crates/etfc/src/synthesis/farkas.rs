@@ -1,6 +1,13 @@
 //! Proofs of infeasibility from Clarabel's dual (a Farkas certificate),
 //! checked independently in f64 with explicit rounding-error bounds.
 //!
+//! Size: over 800 lines (about 930 without the unit tests): one certificate
+//! chain — the check, the projection onto the dual equalities, the facial
+//! reduction and the reading of Clarabel's dual — whose steps share the
+//! normalization (`Σ tr Z_j = 1`) and the svec layout; split across files,
+//! each part would re-derive them, and the module documentation below
+//! (what a passing certificate proves) covers them as one.
+//!
 //! For blocks `F_j(v) = C_j + Σ_k v_k B_jk` a certificate is one matrix
 //! `Z_j ⪰ 0` per block. For every `v` with all `F_j(v) ⪰ 0`,
 //!
@@ -224,6 +231,65 @@ pub fn check(
     if !(trace > 0.0 && trace.is_finite()) {
         return nothing;
     }
+    let Some(sums) = certificate_sums(blocks, n_vars, duals, trace) else {
+        return nothing;
+    };
+    let CertificateSums {
+        c,
+        c_abs,
+        c_terms,
+        r,
+        r_abs,
+        r_terms,
+    } = sums;
+    let e_c = gamma(c_terms) * c_abs;
+    let rho = r.iter().map(|x| x * x).sum::<f64>().sqrt();
+    let e_r = r_abs
+        .iter()
+        .zip(&r_terms)
+        .map(|(a, &n)| (gamma(n) * a).powi(2))
+        .sum::<f64>()
+        .sqrt()
+        + gamma(n_vars) * rho;
+    let radius = if -c - e_c > 0.0 && (rho + e_r).is_finite() {
+        (-c - e_c) / (rho + e_r)
+    } else {
+        0.0
+    };
+    let radius = if radius.is_nan() { 0.0 } else { radius };
+    FarkasCheck {
+        dual_value: c,
+        dual_value_error: e_c,
+        residual: rho,
+        residual_error: e_r,
+        radius,
+        required,
+        passed: radius >= required,
+        range_floor: None,
+        face_directions: 0,
+    }
+}
+
+/// The sums of [`check`] with their rounding-error inputs: `c = Σ_j ⟨C_j, Z'_j⟩`
+/// and `r_k = Σ_j ⟨B_jk, Z'_j⟩` for `Z'_j` the PSD part of `duals[j] / trace`
+/// (by eigen-decomposition), each with the sum of its terms' magnitudes and
+/// their number. `None` when a term names a variable `≥ n_vars`.
+struct CertificateSums {
+    c: f64,
+    c_abs: f64,
+    c_terms: usize,
+    r: Vec<f64>,
+    r_abs: Vec<f64>,
+    r_terms: Vec<usize>,
+}
+
+/// See [`CertificateSums`].
+fn certificate_sums(
+    blocks: &[AffineLmi],
+    n_vars: usize,
+    duals: &[DMatrix<f64>],
+    trace: f64,
+) -> Option<CertificateSums> {
     let (mut c, mut c_abs, mut c_terms) = (0.0f64, 0.0f64, 0usize);
     let mut r = vec![0.0f64; n_vars];
     let mut r_abs = vec![0.0f64; n_vars];
@@ -253,7 +319,7 @@ pub fn check(
             }
             for (k, entries) in &b.terms {
                 if *k >= n_vars {
-                    return nothing;
+                    return None;
                 }
                 for &(p, q, x) in entries {
                     let w = if p == q { 1.0 } else { 2.0 };
@@ -265,32 +331,14 @@ pub fn check(
             }
         }
     }
-    let e_c = gamma(c_terms) * c_abs;
-    let rho = r.iter().map(|x| x * x).sum::<f64>().sqrt();
-    let e_r = r_abs
-        .iter()
-        .zip(&r_terms)
-        .map(|(a, &n)| (gamma(n) * a).powi(2))
-        .sum::<f64>()
-        .sqrt()
-        + gamma(n_vars) * rho;
-    let radius = if -c - e_c > 0.0 && (rho + e_r).is_finite() {
-        (-c - e_c) / (rho + e_r)
-    } else {
-        0.0
-    };
-    let radius = if radius.is_nan() { 0.0 } else { radius };
-    FarkasCheck {
-        dual_value: c,
-        dual_value_error: e_c,
-        residual: rho,
-        residual_error: e_r,
-        radius,
-        required,
-        passed: radius >= required,
-        range_floor: None,
-        face_directions: 0,
-    }
+    Some(CertificateSums {
+        c,
+        c_abs,
+        c_terms,
+        r,
+        r_abs,
+        r_terms,
+    })
 }
 
 /// Thresholds (relative to the largest eigenvalue over all blocks, after
@@ -395,7 +443,9 @@ pub fn project(
 }
 
 /// The least-norm correction of [`project`] for the scaled ranges `ranges`:
-/// the matrices `I + Δ_j`, or `None` when one is not positive definite.
+/// the matrices `I + Δ_j`, or `None` when one is not positive definite. Steps:
+/// the equations ([`range_equations`]), their least-norm solution
+/// ([`least_norm`]), and the corrected blocks ([`corrected`]).
 fn solve_in_range(
     blocks: &[AffineLmi],
     n_vars: usize,
@@ -415,6 +465,34 @@ fn solve_in_range(
     if n_unknowns == 0 {
         return None;
     }
+    let a = range_equations(blocks, n_vars, ranges, &offsets, n_unknowns);
+    // The solver's point Δ = 0 gives the residual A·svec(I); find the
+    // least-norm δ with A δ = −(A svec(I)) except in the c row (0).
+    let mut ident = nalgebra::DVector::<f64>::zeros(n_unknowns);
+    for (v, &off) in ranges.iter().zip(&offsets) {
+        let r = v.ncols();
+        let mut col = off;
+        for i in 0..r {
+            ident[col] = 1.0;
+            col += r - i;
+        }
+    }
+    let mut target = -(&a * &ident);
+    target[n_vars] = 0.0;
+    let delta = least_norm(&a, &target)?;
+    corrected(ranges, &offsets, &delta)
+}
+
+/// The `(n_vars + 1) × n_unknowns` matrix of [`project`]'s equations in the
+/// unknowns `svec(Δ_j)` (block `j` from column `offsets[j]`): row `k` holds
+/// `V_jᵀ B_jk V_j`, row `n_vars` holds `V_jᵀ C_j V_j`.
+fn range_equations(
+    blocks: &[AffineLmi],
+    n_vars: usize,
+    ranges: &[DMatrix<f64>],
+    offsets: &[usize],
+    n_unknowns: usize,
+) -> DMatrix<f64> {
     let rows = n_vars + 1;
     let mut a = DMatrix::<f64>::zeros(rows, n_unknowns);
     let put = |a: &mut DMatrix<f64>, row: usize, off: usize, m: &DMatrix<f64>| {
@@ -432,7 +510,7 @@ fn solve_in_range(
             }
         }
     };
-    for ((b, v), &off) in blocks.iter().zip(ranges).zip(&offsets) {
+    for ((b, v), &off) in blocks.iter().zip(ranges).zip(offsets) {
         let r = v.ncols();
         if r == 0 {
             continue;
@@ -455,20 +533,16 @@ fn solve_in_range(
             put(&mut a, *k, off, &m);
         }
     }
-    // The solver's point Δ = 0 gives the residual A·svec(I); find the
-    // least-norm δ with A δ = −(A svec(I)) except in the c row (0).
-    let mut ident = nalgebra::DVector::<f64>::zeros(n_unknowns);
-    for (v, &off) in ranges.iter().zip(&offsets) {
-        let r = v.ncols();
-        let mut col = off;
-        for i in 0..r {
-            ident[col] = 1.0;
-            col += r - i;
-        }
-    }
-    let mut target = -(&a * &ident);
-    target[n_vars] = 0.0;
-    let gram = &a * a.transpose();
+    a
+}
+
+/// The least-norm `δ` with `A δ = target`, from the normal equations by an
+/// eigen-decomposition (pseudo-inverse, eigenvalues below `10⁻¹⁴·rows·λ_max`
+/// dropped) and two steps of iterative refinement; `None` when `A` is zero or
+/// not finite, or `δ` is not finite.
+fn least_norm(a: &DMatrix<f64>, target: &nalgebra::DVector<f64>) -> Option<nalgebra::DVector<f64>> {
+    let rows = a.nrows();
+    let gram = a * a.transpose();
     let eg = nalgebra::SymmetricEigen::new(gram);
     let lmax = eg.eigenvalues.iter().copied().fold(0.0f64, f64::max);
     if !(lmax > 0.0 && lmax.is_finite()) {
@@ -482,16 +556,26 @@ fn solve_in_range(
         }
         a.transpose() * (&eg.eigenvectors * y)
     };
-    let mut delta = pinv(&target);
+    let mut delta = pinv(target);
     for _ in 0..2 {
-        let res = &target - &a * &delta;
+        let res = target - a * &delta;
         delta += pinv(&res);
     }
     if delta.iter().any(|x| !x.is_finite()) {
         return None;
     }
+    Some(delta)
+}
+
+/// The blocks `I + Δ_j` of the correction `delta` (block `j`'s `svec` from
+/// `offsets[j]`), or `None` when one is not positive definite.
+fn corrected(
+    ranges: &[DMatrix<f64>],
+    offsets: &[usize],
+    delta: &nalgebra::DVector<f64>,
+) -> Option<Vec<DMatrix<f64>>> {
     let mut out = Vec::with_capacity(ranges.len());
-    for (v, &off) in ranges.iter().zip(&offsets) {
+    for (v, &off) in ranges.iter().zip(offsets) {
         let r = v.ncols();
         let mut w = DMatrix::<f64>::identity(r, r);
         let mut col = off;
