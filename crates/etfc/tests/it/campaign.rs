@@ -28,7 +28,8 @@ use etfc::synthesis::solver::conic::{self, ConicObjective, ConicProblem};
 use etfc::synthesis::solver::farkas;
 use etfc::synthesis::solver::{barrier, BARRIER_TOL};
 use etfc::synthesis::{
-    recheck_at, recheck_synthesis, synthesize, Design, LmiProblem, Synthesis, SynthesisFailure,
+    recheck_at, recheck_synthesis, synthesize, Design, InfeasibilityProof, LmiProblem, Synthesis,
+    SynthesisFailure,
 };
 use etfc::verify::{verify, VerifyOptions};
 use etfc::Error;
@@ -321,6 +322,9 @@ struct CaseOutcome {
     decision: Option<bool>,
     /// Whether the decision was made.
     decided: bool,
+    /// Whether the decision "infeasible" is the design's proof (the
+    /// independent decision left the model undecided).
+    by_design_proof: bool,
     certified: Option<&'static str>,
     /// Whether the design was certified at another decay rate than the design's
     /// (a fallback step's), so that its gains file's re-check needed the
@@ -344,11 +348,23 @@ fn run_case(c: Case, d: &Design, opts: &VerifyOptions, always_decide: bool) -> C
     let out = synthesize(&c.model, &c.graph, d);
     let seconds = t0.elapsed().as_secs_f64();
     let mut problems = Vec::new();
-    let (decision, what) = match (&early, &out) {
+    let (mut decision, mut what) = match (&early, &out) {
         (Some(e), _) => e.clone(),
         (None, Ok(_)) => (Some(true), "certified (not decided independently)".into()),
         (None, Err(_)) => decide(&c, d),
     };
+    // The design's own proof where the independent decision has none (seed 100:
+    // the design's phase I certificate passed its check, the decision's, in
+    // other coordinates, fell short of its radius). A proof contradicting a
+    // strictly feasible point is reported below.
+    let mut by_design_proof = false;
+    if decision.is_none() {
+        if let Some(kind) = out.as_ref().err().and_then(proof_of_plain_lmi) {
+            decision = Some(false);
+            by_design_proof = true;
+            what.push_str(&format!("; proven infeasible by the design's {kind}"));
+        }
+    }
     let decided = early.is_some() || out.is_err();
     if std::env::var_os("ETFC_CAMPAIGN_VERBOSE").is_some() {
         eprintln!(
@@ -356,7 +372,17 @@ fn run_case(c: Case, d: &Design, opts: &VerifyOptions, always_decide: bool) -> C
             c.name,
             1e3 * seconds,
             match &out {
-                Ok(s) => format!("certified by {}, γ = {:.4}", s.step.step.name(), s.gamma),
+                Ok(s) => format!(
+                    "certified by {}, γ = {:.4} (Clarabel: {} solves, {} iterations, {:.0} ms; \
+                     barrier {:.0} ms; center {} Newton steps)",
+                    s.step.step.name(),
+                    s.gamma,
+                    s.solver.solves,
+                    s.solver.iterations,
+                    1e3 * s.solver.seconds,
+                    1e3 * s.solver.barrier_seconds,
+                    s.solver.newton_iterations
+                ),
                 Err(e) => format!("{e}"),
             }
         );
@@ -427,11 +453,34 @@ fn run_case(c: Case, d: &Design, opts: &VerifyOptions, always_decide: bool) -> C
         name: c.name,
         decision,
         decided,
+        by_design_proof,
         certified,
         other_rate,
         seconds,
         problems,
         error,
+    }
+}
+
+/// The kind of proof when `e` proves the plain LMI (`r = 1`, hence every
+/// `r ≤ 1`) infeasible: a typed [`SynthesisFailure::Infeasible`] whose proof is
+/// not tied to a decay rate below 1 (an LMI infeasible at `r < 1` may be
+/// feasible at `r = 1`).
+fn proof_of_plain_lmi(e: &Error) -> Option<&'static str> {
+    let Error::Synthesis {
+        failure: SynthesisFailure::Infeasible(p),
+        ..
+    } = e
+    else {
+        return None;
+    };
+    match p {
+        InfeasibilityProof::TriggerBlock { .. }
+        | InfeasibilityProof::PhaseOne { decay_rate: None }
+        | InfeasibilityProof::Farkas {
+            decay_rate: None, ..
+        } => Some(p.kind()),
+        _ => None,
     }
 }
 
@@ -476,6 +525,8 @@ struct Totals {
     feasible: usize,
     certified_feasible: usize,
     infeasible: usize,
+    /// Of `infeasible`: those the design's own proof decided.
+    infeasible_by_design: usize,
     undecided: usize,
 }
 
@@ -486,6 +537,7 @@ fn summarize(outcomes: &[CaseOutcome], wall: f64) -> Totals {
         feasible: 0,
         certified_feasible: 0,
         infeasible: 0,
+        infeasible_by_design: 0,
         undecided: 0,
     };
     let mut steps = std::collections::BTreeMap::<&'static str, usize>::new();
@@ -508,7 +560,10 @@ fn summarize(outcomes: &[CaseOutcome], wall: f64) -> Totals {
                     o.error.as_ref().map_or("", |e| &e.0)
                 );
             }
-            (Some(false), _) => t.infeasible += 1,
+            (Some(false), _) => {
+                t.infeasible += 1;
+                t.infeasible_by_design += usize::from(o.by_design_proof);
+            }
             (None, _) => {
                 t.undecided += 1;
                 eprintln!(
@@ -524,7 +579,7 @@ fn summarize(outcomes: &[CaseOutcome], wall: f64) -> Totals {
     let decided_all = outcomes.iter().all(|o| o.decided);
     println!(
         "campaign: {n} models, {} feasible ({}), {} certified ({:.1} % of the feasible), {} proven \
-         infeasible, {} undecided; synthesize time per model: median {:.1} ms, p95 {:.1} ms, max \
+         infeasible ({} by the design's own proof), {} undecided; synthesize time per model: median {:.1} ms, p95 {:.1} ms, max \
          {:.1} ms; wall {wall:.1} s; steps used: {steps:?}",
         t.feasible,
         if decided_all {
@@ -535,6 +590,7 @@ fn summarize(outcomes: &[CaseOutcome], wall: f64) -> Totals {
         t.certified_feasible,
         100.0 * t.certified_feasible as f64 / t.feasible.max(1) as f64,
         t.infeasible,
+        t.infeasible_by_design,
         t.undecided,
         1e3 * percentile(&times, 0.5),
         1e3 * percentile(&times, 0.95),
@@ -764,6 +820,33 @@ fn random_agents_certify_whenever_the_lmi_is_feasible() {
         t.undecided,
         t.n,
         100.0 * CI_UNDECIDED
+    );
+}
+
+/// Seed 100 of the CI generator: the independent decision leaves it undecided
+/// (its phase I's certificate falls short of its radius, Clarabel's dual of
+/// the proof radius), but `synthesize` proves the published LMI infeasible by
+/// its own phase I: the campaign counts it as proven infeasible, by the
+/// design's proof, and not as undecided.
+#[test]
+fn a_proof_from_the_design_decides_the_model() {
+    let d = Design::default();
+    let c = case_sized(100, CI_MAX_NX);
+    assert_eq!(
+        decide(&c, &d).0,
+        None,
+        "{}: decided independently now",
+        c.name
+    );
+    let o = run_case(c, &d, &verify_options(), false);
+    assert!(o.problems.is_empty(), "{:?}", o.problems);
+    assert!(o.certified.is_none(), "{}", o.name);
+    assert_eq!(o.decision, Some(false), "{}", o.name);
+    assert!(o.by_design_proof, "{}", o.name);
+    let t = summarize(&[o], 0.0);
+    assert_eq!(
+        (t.infeasible, t.infeasible_by_design, t.undecided),
+        (1, 1, 0)
     );
 }
 
