@@ -1395,7 +1395,7 @@ fn centered_chain<'a>(
         Err(e) => e,
     };
     tried.push(format!("centered (r = {r0}): {}", last_err.1));
-    let proven_infeasible = matches!(last_err.0, SynthesisFailure::Infeasible(_));
+    let mut proven_infeasible = matches!(last_err.0, SynthesisFailure::Infeasible(_));
     if proven_infeasible && (design.decay_rate.is_some() || design.sigma * run.ln * run.ln >= 1.0) {
         return Err(last_err);
     }
@@ -1430,8 +1430,13 @@ fn centered_chain<'a>(
                 }
                 Err(e) => {
                     tried.push(format!("centered, balanced (r = {r0}): {}", e.1));
+                    // Proven infeasible at the default rate only: the decay-rate
+                    // search below (r = 1 first) decides, as on the raw path.
                     if e.0.is_infeasible() {
-                        return Err(e);
+                        if design.decay_rate.is_some() {
+                            return Err(e);
+                        }
+                        proven_infeasible = true;
                     }
                     last_err = e;
                 }
