@@ -75,6 +75,9 @@ struct Case {
     name: String,
     model: LpvModel,
     graph: Graph,
+    /// The LMI's (model vertex, gain vertex) pairs: `2^nθ`, or `4^nθ` when
+    /// `B_u` varies (docs/synthesis.md §1b); each is imposed at λ2 and λN.
+    vertex_pairs: usize,
 }
 
 fn scale_vertex(v: &mut VertexMatrices, s: Scale) {
@@ -184,6 +187,7 @@ fn case_sized(seed: u64, max_nx: u64) -> Case {
         ),
         model,
         graph: graph.expect("a valid graph"),
+        vertex_pairs: if varying_bu { 1 << (2 * nth) } else { 1 << nth },
     }
 }
 
@@ -713,7 +717,7 @@ fn undecided_characterized() {
     let d = Design::default();
     let export = std::env::var_os("ETFC_CAMPAIGN_EXPORT").map(std::path::PathBuf::from);
     for seed in seeds(CI_MODELS) {
-        let c = case_sized(seed, CI_MAX_NX);
+        let c = ci_case(seed);
         if c.model.check_stabilizable().is_err() {
             continue;
         }
@@ -725,7 +729,7 @@ fn undecided_characterized() {
         if decision.is_some() {
             continue;
         }
-        let (_, blocks, n, directions) = plain_lmi(seed, CI_MAX_NX);
+        let (_, blocks, n, directions) = plain_lmi_of(ci_case(seed));
         let out = conic::solve(&farkas::max_margin_problem(&blocks, n)).unwrap();
         let chk = farkas::from_max_margin_on_face(&blocks, n, &out, &directions);
         let xmax = out.x.iter().fold(0.0f64, |m, v| m.max(v.abs()));
@@ -780,19 +784,24 @@ fn undecided_characterized() {
     }
 }
 
-/// The CI campaign: 200 models with `nx = 2` ([`CI_MAX_NX`]), in parallel (rayon), the independent decision
-/// only where the design fails. Every design passes `recheck_synthesis` and
+/// The CI campaign: 200 models ([`ci_case`]: `nx = 2`, every tenth `nx ≤ 6`),
+/// in parallel (rayon), without a time limit (so that the outcome does not
+/// depend on the machine's load; the iteration limits still bound every solve),
+/// the independent decision only where the design fails. Every design passes `recheck_synthesis` and
 /// `verify`, every failure on a proven-infeasible model carries its proof; the
 /// rates are asserted below (see the constants).
 #[test]
 fn random_agents_certify_whenever_the_lmi_is_feasible() {
-    let d = Design::default();
+    let d = Design {
+        time_limit: f64::INFINITY,
+        ..Design::default()
+    };
     let opts = verify_options();
     let t0 = Instant::now();
     let outcomes: Vec<CaseOutcome> = seeds(CI_MODELS)
         .collect::<Vec<u64>>()
         .into_par_iter()
-        .map(|seed| run_case(case_sized(seed, CI_MAX_NX), &d, &opts, false))
+        .map(|seed| run_case(ci_case(seed), &d, &opts, false))
         .collect();
     let t = summarize(&outcomes, t0.elapsed().as_secs_f64());
     // The gains-file round trip at a rate other than the design's was exercised.
@@ -823,13 +832,17 @@ fn random_agents_certify_whenever_the_lmi_is_feasible() {
     );
 }
 
-/// Seed 100 of the CI generator: the independent decision leaves it undecided
-/// (its phase I's certificate falls short of its radius, Clarabel's dual of
-/// the proof radius), but `synthesize` proves the published LMI infeasible by
-/// its own phase I: the campaign counts it as proven infeasible, by the
-/// design's proof, and not as undecided.
+/// Seed 100 of the CI generator: phase I proves its LMI infeasible at the
+/// default decay rate `r = 0.997` (in balanced coordinates), which says nothing
+/// about the published LMI (`r = 1`). `synthesize` used to end there with a
+/// typed `Infeasible(PhaseOne { decay_rate: Some(0.997) })` and the message "the
+/// LMI has no solution"; it now runs the decay-rate search, as on the raw path,
+/// and reports `r = 1` as undecided (phase I singular, Clarabel's dual short of
+/// the proof radius). The campaign counts a design's proof as deciding a model
+/// only when it covers `r = 1` ([`proof_of_plain_lmi`]), so seed 100 stays
+/// undecided, consistently with the independent decision.
 #[test]
-fn a_proof_from_the_design_decides_the_model() {
+fn a_proof_at_the_default_rate_only_does_not_decide_the_plain_lmi() {
     let d = Design::default();
     let c = case_sized(100, CI_MAX_NX);
     assert_eq!(
@@ -838,16 +851,61 @@ fn a_proof_from_the_design_decides_the_model() {
         "{}: decided independently now",
         c.name
     );
+    match synthesize(&c.model, &c.graph, &d) {
+        Err(Error::Synthesis { failure, message }) => assert!(
+            !matches!(
+                failure,
+                SynthesisFailure::Infeasible(InfeasibilityProof::PhaseOne {
+                    decay_rate: Some(_)
+                })
+            ),
+            "{}: infeasibility at r < 1 reported as the answer: {message}",
+            c.name
+        ),
+        Err(e) => panic!("{}: {e}", c.name),
+        Ok(s) => assert!(s.check.passed, "{}", c.name),
+    }
     let o = run_case(c, &d, &verify_options(), false);
     assert!(o.problems.is_empty(), "{:?}", o.problems);
-    assert!(o.certified.is_none(), "{}", o.name);
-    assert_eq!(o.decision, Some(false), "{}", o.name);
-    assert!(o.by_design_proof, "{}", o.name);
-    let t = summarize(&[o], 0.0);
-    assert_eq!(
-        (t.infeasible, t.infeasible_by_design, t.undecided),
-        (1, 1, 0)
-    );
+    assert!(!o.by_design_proof, "{}", o.name);
+    // The rule: proofs for r = 1 (or independent of r) decide, others do not.
+    let err = |p| Error::Synthesis {
+        failure: SynthesisFailure::Infeasible(p),
+        message: String::new(),
+    };
+    for (p, decides) in [
+        (InfeasibilityProof::PhaseOne { decay_rate: None }, true),
+        (
+            InfeasibilityProof::PhaseOne {
+                decay_rate: Some(0.997),
+            },
+            false,
+        ),
+        (
+            InfeasibilityProof::TriggerBlock {
+                sigma_lambda_n2: 1.5,
+            },
+            true,
+        ),
+        (
+            InfeasibilityProof::Farkas {
+                decay_rate: None,
+                radius: 1e9,
+                face_directions: 0,
+            },
+            true,
+        ),
+        (
+            InfeasibilityProof::Farkas {
+                decay_rate: Some(0.999),
+                radius: 1e9,
+                face_directions: 0,
+            },
+            false,
+        ),
+    ] {
+        assert_eq!(proof_of_plain_lmi(&err(p)).is_some(), decides, "{p:?}");
+    }
 }
 
 /// Closed loops of `nx = nu = ny = 3` models whose Schur iteration does not
@@ -878,6 +936,39 @@ const CI_MODELS: u64 = 200;
 /// takes seconds); with `nx = 2`, 64 s of CPU time (160 s wall under a load of
 /// 13, so about 35 s on two free cores).
 const CI_MAX_NX: u64 = 2;
+/// Every `CI_LARGE_EVERY`-th model of the CI campaign (seeds `≡ −1`) is drawn
+/// with `nx ≤ 6`, the others with `nx ≤` [`CI_MAX_NX`]: a mix weighted toward
+/// the small models, which keeps the test's time within a CI budget.
+const CI_LARGE_EVERY: u64 = 10;
+
+/// The largest state dimension of the CI campaign's model `seed`.
+fn ci_max_nx(seed: u64) -> u64 {
+    if seed % CI_LARGE_EVERY == CI_LARGE_EVERY - 1 {
+        6
+    } else {
+        CI_MAX_NX
+    }
+}
+
+/// The CI campaign's model `seed`: [`case_sized`] with [`ci_max_nx`], except
+/// that a larger model with more than [`CI_MAX_PAIRS`] vertex pairs is replaced
+/// by the `nx ≤` [`CI_MAX_NX`] model of the same seed.
+fn ci_case(seed: u64) -> Case {
+    let c = case_sized(seed, ci_max_nx(seed));
+    if c.vertex_pairs > CI_MAX_PAIRS {
+        case_sized(seed, CI_MAX_NX)
+    } else {
+        c
+    }
+}
+
+/// The most vertex pairs of a larger (`nx ≤ 6`) model in the CI campaign. The
+/// 16-pair models (`B_u` varying, `nθ = 2`: 32 LMIs) take Clarabel 7–44 s each
+/// (seeds 99, 129, 179, 189 of [`ci_max_nx`]'s seeds, loaded 2-core machine;
+/// faer's LDLᵀ of the KKT system with a dense block per PSD cone is half of
+/// it, docs/synthesis.md §6): the sequential campaign covers them.
+const CI_MAX_PAIRS: usize = 4;
+
 /// Fraction of the feasible models the CI campaign must certify.
 const CI_CERTIFIED: f64 = 0.99;
 /// Fraction of undecided models the CI campaign allows. Measured: 31 of the
@@ -901,7 +992,11 @@ fn plain_lmi(
     seed: u64,
     max_nx: u64,
 ) -> (Case, Vec<etfc::synthesis::AffineLmi>, usize, Vec<Vec<f64>>) {
-    let c = case_sized(seed, max_nx);
+    plain_lmi_of(case_sized(seed, max_nx))
+}
+
+/// [`plain_lmi`] of the model `c`.
+fn plain_lmi_of(c: Case) -> (Case, Vec<etfc::synthesis::AffineLmi>, usize, Vec<Vec<f64>>) {
     let d = Design::default();
     let (l2, ln) = c.graph.lambda2_lambda_n().unwrap();
     let balanced = etfc::synthesis::Balancing::of(&c.model).map(|b| b.apply(&c.model));
