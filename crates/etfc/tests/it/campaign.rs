@@ -13,8 +13,8 @@
 //!   `SynthesisFailure::Infeasible`, or the PBH input error naming the vertex).
 //!
 //! Run with `cargo test --release -p etfc --test it -- campaign:: --nocapture` to
-//! see the success rate (200 models in parallel, the independent decision only
-//! where the design fails); `-- --ignored --nocapture
+//! see the success rate (200 models in parallel, `nx = 2` and every tenth with
+//! `nx ≤ 6`, the independent decision only where the design fails); `-- --ignored --nocapture
 //! campaign::random_agents_larger_campaign` runs the sequential variant (1000
 //! models, every one decided independently) that prints the median, 95th
 //! percentile and maximum time per model (`ETFC_CAMPAIGN_N`,
@@ -930,11 +930,12 @@ fn closed_loops_of_nx_nu_ny_3_have_a_finite_spectral_radius() {
 
 /// Models of the CI campaign.
 const CI_MODELS: u64 = 200;
-/// The largest state dimension of the CI campaign's models (the sequential
-/// campaign draws up to 6). With `nx ≤ 3` the 200 models took 260 s of wall
-/// time on the 2-core machine under load (one Clarabel solve of a larger model
-/// takes seconds); with `nx = 2`, 64 s of CPU time (160 s wall under a load of
-/// 13, so about 35 s on two free cores).
+/// The largest state dimension of most of the CI campaign's models (every
+/// [`CI_LARGE_EVERY`]-th has `nx ≤ 6`; the sequential campaign draws up to 6
+/// for all). With `nx ≤ 3` for all, the 200 models took 260 s of wall time on
+/// the 2-core machine under load (one Clarabel solve of a larger model takes
+/// seconds); with `nx = 2`, 51 s of CPU time, and with the mix 68 s (122 s and
+/// 170 s wall under a load of 10).
 const CI_MAX_NX: u64 = 2;
 /// Every `CI_LARGE_EVERY`-th model of the CI campaign (seeds `≡ −1`) is drawn
 /// with `nx ≤ 6`, the others with `nx ≤` [`CI_MAX_NX`]: a mix weighted toward
@@ -971,9 +972,9 @@ const CI_MAX_PAIRS: usize = 4;
 
 /// Fraction of the feasible models the CI campaign must certify.
 const CI_CERTIFIED: f64 = 0.99;
-/// Fraction of undecided models the CI campaign allows. Measured: 31 of the
-/// 200 (15.5 %) are undecided: Clarabel's max-margin is negative, but its
-/// checked dual reaches a radius below the bar of a proof
+/// Fraction of undecided models the CI campaign allows. Measured: 33 of the
+/// 200 (16.5 %; 31 with `nx = 2` only) are undecided: Clarabel's max-margin is
+/// negative, but its checked dual reaches a radius below the bar of a proof
 /// ([`undecided_characterized`]: strictly infeasible ones short by one to two
 /// decades, others on the boundary where no certificate may exist; see
 /// docs/synthesis.md §3, "What the undecided are").
