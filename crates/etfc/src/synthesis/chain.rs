@@ -96,7 +96,7 @@ pub(super) fn centered_chain<'a>(
         Err(e) => e,
     };
     tried.push(format!("centered (r = {r0}): {}", last_err.1));
-    let proven_infeasible = matches!(last_err.0, SynthesisFailure::Infeasible(_));
+    let mut proven_infeasible = matches!(last_err.0, SynthesisFailure::Infeasible(_));
     if proven_infeasible && (design.decay_rate.is_some() || design.sigma * run.ln * run.ln >= 1.0) {
         return Err(last_err);
     }
@@ -109,9 +109,11 @@ pub(super) fn centered_chain<'a>(
         run.balance = Some(b);
         if !proven_infeasible {
             reached = Reached::default();
-            if let Some(o) = balanced_retry(run, r0, &mut tried, &mut reached, &mut last_err)? {
+            let retry = balanced_retry(run, r0, &mut tried, &mut reached, &mut last_err);
+            if let Some(o) = retry? {
                 return Ok(o);
             }
+            proven_infeasible = last_err.0.is_infeasible();
         }
     }
     // The default rate is proven infeasible: choose one per problem (a rate the
@@ -196,7 +198,8 @@ fn default_path(
 }
 
 /// Step A again, in balanced coordinates (a badly scaled model). `Ok(None)`:
-/// failed without a proof (in `tried`, and the reason to report in `last_err`).
+/// failed without a proof, or with one at the default rate only (in `tried`,
+/// and the reason to report in `last_err`).
 fn balanced_retry(
     run: &mut Run<'_>,
     r0: f64,
@@ -208,7 +211,9 @@ fn balanced_retry(
         Ok(o) => Ok(Some(o)),
         Err(e) => {
             tried.push(format!("centered, balanced (r = {r0}): {}", e.1));
-            if e.0.is_infeasible() {
+            // Proven infeasible at the default rate only: the decay-rate
+            // search (r = 1 first) decides, as on the raw path.
+            if e.0.is_infeasible() && run.design.decay_rate.is_some() {
                 return Err(e);
             }
             *last_err = e;

@@ -13,8 +13,8 @@
 //!   `SynthesisFailure::Infeasible`, or the PBH input error naming the vertex).
 //!
 //! Run with `cargo test --release -p etfc --test it -- campaign:: --nocapture` to
-//! see the success rate (200 models in parallel, the independent decision only
-//! where the design fails); `-- --ignored --nocapture
+//! see the success rate (200 models in parallel, `nx = 2` and every tenth with
+//! `nx ≤ 6`, the independent decision only where the design fails); `-- --ignored --nocapture
 //! campaign::random_agents_larger_campaign` runs the sequential variant (1000
 //! models, every one decided independently) that prints the median, 95th
 //! percentile and maximum time per model (`ETFC_CAMPAIGN_N`,
@@ -28,7 +28,8 @@ use etfc::synthesis::solver::conic::{self, ConicObjective, ConicProblem};
 use etfc::synthesis::solver::farkas;
 use etfc::synthesis::solver::{barrier, BARRIER_TOL};
 use etfc::synthesis::{
-    recheck_at, recheck_synthesis, synthesize, Design, LmiProblem, Synthesis, SynthesisFailure,
+    recheck_at, recheck_synthesis, synthesize, Design, InfeasibilityProof, LmiProblem, Synthesis,
+    SynthesisFailure,
 };
 use etfc::verify::{verify, VerifyOptions};
 use etfc::Error;
@@ -74,6 +75,9 @@ struct Case {
     name: String,
     model: LpvModel,
     graph: Graph,
+    /// The LMI's (model vertex, gain vertex) pairs: `2^nθ`, or `4^nθ` when
+    /// `B_u` varies (docs/synthesis.md §1b); each is imposed at λ2 and λN.
+    vertex_pairs: usize,
 }
 
 fn scale_vertex(v: &mut VertexMatrices, s: Scale) {
@@ -183,6 +187,7 @@ fn case_sized(seed: u64, max_nx: u64) -> Case {
         ),
         model,
         graph: graph.expect("a valid graph"),
+        vertex_pairs: if varying_bu { 1 << (2 * nth) } else { 1 << nth },
     }
 }
 
@@ -321,6 +326,9 @@ struct CaseOutcome {
     decision: Option<bool>,
     /// Whether the decision was made.
     decided: bool,
+    /// Whether the decision "infeasible" is the design's proof (the
+    /// independent decision left the model undecided).
+    by_design_proof: bool,
     certified: Option<&'static str>,
     /// Whether the design was certified at another decay rate than the design's
     /// (a fallback step's), so that its gains file's re-check needed the
@@ -344,11 +352,23 @@ fn run_case(c: Case, d: &Design, opts: &VerifyOptions, always_decide: bool) -> C
     let out = synthesize(&c.model, &c.graph, d);
     let seconds = t0.elapsed().as_secs_f64();
     let mut problems = Vec::new();
-    let (decision, what) = match (&early, &out) {
+    let (mut decision, mut what) = match (&early, &out) {
         (Some(e), _) => e.clone(),
         (None, Ok(_)) => (Some(true), "certified (not decided independently)".into()),
         (None, Err(_)) => decide(&c, d),
     };
+    // The design's own proof where the independent decision has none (seed 100:
+    // the design's phase I certificate passed its check, the decision's, in
+    // other coordinates, fell short of its radius). A proof contradicting a
+    // strictly feasible point is reported below.
+    let mut by_design_proof = false;
+    if decision.is_none() {
+        if let Some(kind) = out.as_ref().err().and_then(proof_of_plain_lmi) {
+            decision = Some(false);
+            by_design_proof = true;
+            what.push_str(&format!("; proven infeasible by the design's {kind}"));
+        }
+    }
     let decided = early.is_some() || out.is_err();
     if std::env::var_os("ETFC_CAMPAIGN_VERBOSE").is_some() {
         eprintln!(
@@ -356,7 +376,17 @@ fn run_case(c: Case, d: &Design, opts: &VerifyOptions, always_decide: bool) -> C
             c.name,
             1e3 * seconds,
             match &out {
-                Ok(s) => format!("certified by {}, γ = {:.4}", s.step.step.name(), s.gamma),
+                Ok(s) => format!(
+                    "certified by {}, γ = {:.4} (Clarabel: {} solves, {} iterations, {:.0} ms; \
+                     barrier {:.0} ms; center {} Newton steps)",
+                    s.step.step.name(),
+                    s.gamma,
+                    s.solver.solves,
+                    s.solver.iterations,
+                    1e3 * s.solver.seconds,
+                    1e3 * s.solver.barrier_seconds,
+                    s.solver.newton_iterations
+                ),
                 Err(e) => format!("{e}"),
             }
         );
@@ -427,11 +457,34 @@ fn run_case(c: Case, d: &Design, opts: &VerifyOptions, always_decide: bool) -> C
         name: c.name,
         decision,
         decided,
+        by_design_proof,
         certified,
         other_rate,
         seconds,
         problems,
         error,
+    }
+}
+
+/// The kind of proof when `e` proves the plain LMI (`r = 1`, hence every
+/// `r ≤ 1`) infeasible: a typed [`SynthesisFailure::Infeasible`] whose proof is
+/// not tied to a decay rate below 1 (an LMI infeasible at `r < 1` may be
+/// feasible at `r = 1`).
+fn proof_of_plain_lmi(e: &Error) -> Option<&'static str> {
+    let Error::Synthesis {
+        failure: SynthesisFailure::Infeasible(p),
+        ..
+    } = e
+    else {
+        return None;
+    };
+    match p {
+        InfeasibilityProof::TriggerBlock { .. }
+        | InfeasibilityProof::PhaseOne { decay_rate: None }
+        | InfeasibilityProof::Farkas {
+            decay_rate: None, ..
+        } => Some(p.kind()),
+        _ => None,
     }
 }
 
@@ -476,6 +529,8 @@ struct Totals {
     feasible: usize,
     certified_feasible: usize,
     infeasible: usize,
+    /// Of `infeasible`: those the design's own proof decided.
+    infeasible_by_design: usize,
     undecided: usize,
 }
 
@@ -486,6 +541,7 @@ fn summarize(outcomes: &[CaseOutcome], wall: f64) -> Totals {
         feasible: 0,
         certified_feasible: 0,
         infeasible: 0,
+        infeasible_by_design: 0,
         undecided: 0,
     };
     let mut steps = std::collections::BTreeMap::<&'static str, usize>::new();
@@ -508,7 +564,10 @@ fn summarize(outcomes: &[CaseOutcome], wall: f64) -> Totals {
                     o.error.as_ref().map_or("", |e| &e.0)
                 );
             }
-            (Some(false), _) => t.infeasible += 1,
+            (Some(false), _) => {
+                t.infeasible += 1;
+                t.infeasible_by_design += usize::from(o.by_design_proof);
+            }
             (None, _) => {
                 t.undecided += 1;
                 eprintln!(
@@ -524,7 +583,7 @@ fn summarize(outcomes: &[CaseOutcome], wall: f64) -> Totals {
     let decided_all = outcomes.iter().all(|o| o.decided);
     println!(
         "campaign: {n} models, {} feasible ({}), {} certified ({:.1} % of the feasible), {} proven \
-         infeasible, {} undecided; synthesize time per model: median {:.1} ms, p95 {:.1} ms, max \
+         infeasible ({} by the design's own proof), {} undecided; synthesize time per model: median {:.1} ms, p95 {:.1} ms, max \
          {:.1} ms; wall {wall:.1} s; steps used: {steps:?}",
         t.feasible,
         if decided_all {
@@ -535,6 +594,7 @@ fn summarize(outcomes: &[CaseOutcome], wall: f64) -> Totals {
         t.certified_feasible,
         100.0 * t.certified_feasible as f64 / t.feasible.max(1) as f64,
         t.infeasible,
+        t.infeasible_by_design,
         t.undecided,
         1e3 * percentile(&times, 0.5),
         1e3 * percentile(&times, 0.95),
@@ -657,7 +717,7 @@ fn undecided_characterized() {
     let d = Design::default();
     let export = std::env::var_os("ETFC_CAMPAIGN_EXPORT").map(std::path::PathBuf::from);
     for seed in seeds(CI_MODELS) {
-        let c = case_sized(seed, CI_MAX_NX);
+        let c = ci_case(seed);
         if c.model.check_stabilizable().is_err() {
             continue;
         }
@@ -669,7 +729,7 @@ fn undecided_characterized() {
         if decision.is_some() {
             continue;
         }
-        let (_, blocks, n, directions) = plain_lmi(seed, CI_MAX_NX);
+        let (_, blocks, n, directions) = plain_lmi_of(ci_case(seed));
         let out = conic::solve(&farkas::max_margin_problem(&blocks, n)).unwrap();
         let chk = farkas::from_max_margin_on_face(&blocks, n, &out, &directions);
         let xmax = out.x.iter().fold(0.0f64, |m, v| m.max(v.abs()));
@@ -724,19 +784,24 @@ fn undecided_characterized() {
     }
 }
 
-/// The CI campaign: 200 models with `nx = 2` ([`CI_MAX_NX`]), in parallel (rayon), the independent decision
-/// only where the design fails. Every design passes `recheck_synthesis` and
+/// The CI campaign: 200 models ([`ci_case`]: `nx = 2`, every tenth `nx ≤ 6`),
+/// in parallel (rayon), without a time limit (so that the outcome does not
+/// depend on the machine's load; the iteration limits still bound every solve),
+/// the independent decision only where the design fails. Every design passes `recheck_synthesis` and
 /// `verify`, every failure on a proven-infeasible model carries its proof; the
 /// rates are asserted below (see the constants).
 #[test]
 fn random_agents_certify_whenever_the_lmi_is_feasible() {
-    let d = Design::default();
+    let d = Design {
+        time_limit: f64::INFINITY,
+        ..Design::default()
+    };
     let opts = verify_options();
     let t0 = Instant::now();
     let outcomes: Vec<CaseOutcome> = seeds(CI_MODELS)
         .collect::<Vec<u64>>()
         .into_par_iter()
-        .map(|seed| run_case(case_sized(seed, CI_MAX_NX), &d, &opts, false))
+        .map(|seed| run_case(ci_case(seed), &d, &opts, false))
         .collect();
     let t = summarize(&outcomes, t0.elapsed().as_secs_f64());
     // The gains-file round trip at a rate other than the design's was exercised.
@@ -767,6 +832,82 @@ fn random_agents_certify_whenever_the_lmi_is_feasible() {
     );
 }
 
+/// Seed 100 of the CI generator: phase I proves its LMI infeasible at the
+/// default decay rate `r = 0.997` (in balanced coordinates), which says nothing
+/// about the published LMI (`r = 1`). `synthesize` used to end there with a
+/// typed `Infeasible(PhaseOne { decay_rate: Some(0.997) })` and the message "the
+/// LMI has no solution"; it now runs the decay-rate search, as on the raw path,
+/// and reports `r = 1` as undecided (phase I singular, Clarabel's dual short of
+/// the proof radius). The campaign counts a design's proof as deciding a model
+/// only when it covers `r = 1` ([`proof_of_plain_lmi`]), so seed 100 stays
+/// undecided, consistently with the independent decision.
+#[test]
+fn a_proof_at_the_default_rate_only_does_not_decide_the_plain_lmi() {
+    let d = Design::default();
+    let c = case_sized(100, CI_MAX_NX);
+    assert_eq!(
+        decide(&c, &d).0,
+        None,
+        "{}: decided independently now",
+        c.name
+    );
+    match synthesize(&c.model, &c.graph, &d) {
+        Err(Error::Synthesis { failure, message }) => assert!(
+            !matches!(
+                failure,
+                SynthesisFailure::Infeasible(InfeasibilityProof::PhaseOne {
+                    decay_rate: Some(_)
+                })
+            ),
+            "{}: infeasibility at r < 1 reported as the answer: {message}",
+            c.name
+        ),
+        Err(e) => panic!("{}: {e}", c.name),
+        Ok(s) => assert!(s.check.passed, "{}", c.name),
+    }
+    let o = run_case(c, &d, &verify_options(), false);
+    assert!(o.problems.is_empty(), "{:?}", o.problems);
+    assert!(!o.by_design_proof, "{}", o.name);
+    // The rule: proofs for r = 1 (or independent of r) decide, others do not.
+    let err = |p| Error::Synthesis {
+        failure: SynthesisFailure::Infeasible(p),
+        message: String::new(),
+    };
+    for (p, decides) in [
+        (InfeasibilityProof::PhaseOne { decay_rate: None }, true),
+        (
+            InfeasibilityProof::PhaseOne {
+                decay_rate: Some(0.997),
+            },
+            false,
+        ),
+        (
+            InfeasibilityProof::TriggerBlock {
+                sigma_lambda_n2: 1.5,
+            },
+            true,
+        ),
+        (
+            InfeasibilityProof::Farkas {
+                decay_rate: None,
+                radius: 1e9,
+                face_directions: 0,
+            },
+            true,
+        ),
+        (
+            InfeasibilityProof::Farkas {
+                decay_rate: Some(0.999),
+                radius: 1e9,
+                face_directions: 0,
+            },
+            false,
+        ),
+    ] {
+        assert_eq!(proof_of_plain_lmi(&err(p)).is_some(), decides, "{p:?}");
+    }
+}
+
 /// Closed loops of `nx = nu = ny = 3` models whose Schur iteration does not
 /// converge at `ε = f64::EPSILON` were reported as "spectral radius NaN" and
 /// refused (seeds 171 and 175 of the `nx ≤ 3` generator, both feasible by
@@ -789,17 +930,51 @@ fn closed_loops_of_nx_nu_ny_3_have_a_finite_spectral_radius() {
 
 /// Models of the CI campaign.
 const CI_MODELS: u64 = 200;
-/// The largest state dimension of the CI campaign's models (the sequential
-/// campaign draws up to 6). With `nx ≤ 3` the 200 models took 260 s of wall
-/// time on the 2-core machine under load (one Clarabel solve of a larger model
-/// takes seconds); with `nx = 2`, 64 s of CPU time (160 s wall under a load of
-/// 13, so about 35 s on two free cores).
+/// The largest state dimension of most of the CI campaign's models (every
+/// [`CI_LARGE_EVERY`]-th has `nx ≤ 6`; the sequential campaign draws up to 6
+/// for all). With `nx ≤ 3` for all, the 200 models took 260 s of wall time on
+/// the 2-core machine under load (one Clarabel solve of a larger model takes
+/// seconds); with `nx = 2`, 51 s of CPU time, and with the mix 68 s (122 s and
+/// 170 s wall under a load of 10).
 const CI_MAX_NX: u64 = 2;
+/// Every `CI_LARGE_EVERY`-th model of the CI campaign (seeds `≡ −1`) is drawn
+/// with `nx ≤ 6`, the others with `nx ≤` [`CI_MAX_NX`]: a mix weighted toward
+/// the small models, which keeps the test's time within a CI budget.
+const CI_LARGE_EVERY: u64 = 10;
+
+/// The largest state dimension of the CI campaign's model `seed`.
+fn ci_max_nx(seed: u64) -> u64 {
+    if seed % CI_LARGE_EVERY == CI_LARGE_EVERY - 1 {
+        6
+    } else {
+        CI_MAX_NX
+    }
+}
+
+/// The CI campaign's model `seed`: [`case_sized`] with [`ci_max_nx`], except
+/// that a larger model with more than [`CI_MAX_PAIRS`] vertex pairs is replaced
+/// by the `nx ≤` [`CI_MAX_NX`] model of the same seed.
+fn ci_case(seed: u64) -> Case {
+    let c = case_sized(seed, ci_max_nx(seed));
+    if c.vertex_pairs > CI_MAX_PAIRS {
+        case_sized(seed, CI_MAX_NX)
+    } else {
+        c
+    }
+}
+
+/// The most vertex pairs of a larger (`nx ≤ 6`) model in the CI campaign. The
+/// 16-pair models (`B_u` varying, `nθ = 2`: 32 LMIs) take Clarabel 7–44 s each
+/// (seeds 99, 129, 179, 189 of [`ci_max_nx`]'s seeds, loaded 2-core machine;
+/// faer's LDLᵀ of the KKT system with a dense block per PSD cone is half of
+/// it, docs/synthesis.md §6): the sequential campaign covers them.
+const CI_MAX_PAIRS: usize = 4;
+
 /// Fraction of the feasible models the CI campaign must certify.
 const CI_CERTIFIED: f64 = 0.99;
-/// Fraction of undecided models the CI campaign allows. Measured: 31 of the
-/// 200 (15.5 %) are undecided: Clarabel's max-margin is negative, but its
-/// checked dual reaches a radius below the bar of a proof
+/// Fraction of undecided models the CI campaign allows. Measured: 33 of the
+/// 200 (16.5 %; 31 with `nx = 2` only) are undecided: Clarabel's max-margin is
+/// negative, but its checked dual reaches a radius below the bar of a proof
 /// ([`undecided_characterized`]: strictly infeasible ones short by one to two
 /// decades, others on the boundary where no certificate may exist; see
 /// docs/synthesis.md §3, "What the undecided are").
@@ -818,7 +993,11 @@ fn plain_lmi(
     seed: u64,
     max_nx: u64,
 ) -> (Case, Vec<etfc::synthesis::AffineLmi>, usize, Vec<Vec<f64>>) {
-    let c = case_sized(seed, max_nx);
+    plain_lmi_of(case_sized(seed, max_nx))
+}
+
+/// [`plain_lmi`] of the model `c`.
+fn plain_lmi_of(c: Case) -> (Case, Vec<etfc::synthesis::AffineLmi>, usize, Vec<Vec<f64>>) {
     let d = Design::default();
     let (l2, ln) = c.graph.lambda2_lambda_n().unwrap();
     let balanced = etfc::synthesis::Balancing::of(&c.model).map(|b| b.apply(&c.model));
