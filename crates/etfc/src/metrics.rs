@@ -43,6 +43,9 @@ pub struct StepView<'a> {
     pub t: f64,
     /// `‖η_k‖₂` of the whole network (true positions).
     pub eta_norm: f64,
+    /// The true formation error of every agent, `η^i = Σ_j L_ij (r^j − p^j)`
+    /// in the world frame (N × ny, agent-major): `eta_norm` is its 2-norm.
+    pub eta: &'a [f64],
     /// Which agents sent a message at this step.
     pub sent: &'a [bool],
     /// World positions `p^i` (N × ny, agent-major).

@@ -5,7 +5,8 @@
 //! writes them ([`proto`]); Foxglove decodes them without configuration. The
 //! log time of a message is the simulated time `t_k` in nanoseconds. Channels,
 //! per estimator `E` (`zoh`, `ole`, `cle`; the runs of several estimators share
-//! one file and one time axis):
+//! one file and one time axis, their messages interleaved so that log times
+//! never decrease in file order, see [`writer`]):
 //!
 //! * `/E/scene` — `foxglove.SceneUpdate`, one per step: entity `agents` (an arrow
 //!   per drawn agent at its world position, pointing along its heading φ),
@@ -106,10 +107,12 @@ pub struct Recording<'a> {
     /// The MCAP channel id of each channel (index: channel id − 1).
     mcap_ids: Vec<u16>,
     events: u32,
-    events_seq: u32,
     /// The channels of each estimator's run.
     declared: Vec<(EstimatorKind, [u32; 4])>,
     shown: Vec<usize>,
+    /// Runs started so far, and whether the current one is spooled (see
+    /// [`writer`]: a later declared run follows it).
+    runs: (usize, bool),
     error: Option<String>,
 }
 
@@ -196,9 +199,9 @@ impl<'a> Recording<'a> {
             schemas,
             mcap_ids: Vec::new(),
             events: 0,
-            events_seq: 0,
             declared: Vec::new(),
             shown,
+            runs: (0, false),
             error: None,
         };
         rec.events = rec.add_channel(&event_schema, "/events")?;
@@ -290,7 +293,8 @@ impl<'a> Recording<'a> {
             }
         }
         let t = self.thread.as_mut().expect("started");
-        let full = std::mem::take(&mut self.batch);
+        let mut full = std::mem::take(&mut self.batch);
+        (full.run, full.spool) = (self.runs.0, self.runs.1);
         match t.send(full) {
             Ok(next) => self.batch = next,
             Err(()) => self.error = Some(err(&self.path, "the writer thread ended")),
@@ -301,25 +305,16 @@ impl<'a> Recording<'a> {
     /// bytes to the buffer it is given): into the step's batch when there is a
     /// file (built in place, not copied), and to the live view. `spare` is the
     /// buffer used when there is no file.
-    fn emit(
-        &mut self,
-        ch: u32,
-        (sequence, ns): (u32, u64),
-        spare: &mut Vec<u8>,
-        build: impl FnOnce(&mut Vec<u8>),
-    ) {
+    fn emit(&mut self, ch: u32, ns: u64, spare: &mut Vec<u8>, build: impl FnOnce(&mut Vec<u8>)) {
         if self.error.is_some() {
             return;
         }
         if self.has_file() {
             let start = self.batch.data.len();
             build(&mut self.batch.data);
-            self.batch.msgs.push((
-                self.mcap_ids[ch as usize - 1],
-                sequence,
-                ns,
-                self.batch.data.len(),
-            ));
+            self.batch
+                .msgs
+                .push((self.mcap_ids[ch as usize - 1], ns, self.batch.data.len()));
             if let Some(l) = self.live {
                 l.publish(ch, ns, &self.batch.data[start..]);
             }
@@ -362,9 +357,21 @@ impl<'a> Recording<'a> {
         Ok(ch)
     }
 
-    /// The observer that records one run of estimator `e`.
+    /// The observer that records one run of estimator `e`. Runs go in the
+    /// order [declared](Self::declare); every run but the last declared one
+    /// is spooled and written interleaved with the last, so that log times
+    /// never decrease in the file. A run after the last declared one is
+    /// refused (its times would go back).
     pub fn observer(&mut self, e: EstimatorKind) -> Result<RunRecorder<'_, 'a>, String> {
         let ch = self.channels_of(e)?;
+        let (started, spooled) = self.runs;
+        if started > 0 && !spooled && self.has_file() {
+            return Err(err(
+                &self.path,
+                format!("the run of {} comes after the last declared run", e.name()),
+            ));
+        }
+        self.runs = (started + 1, started + 1 < self.declared.len());
         let n = self.info.graph.n();
         let ny = self.info.ny;
         let mut changes = self.info.sim.reference_changes.clone();
@@ -373,14 +380,11 @@ impl<'a> Recording<'a> {
             rec: self,
             estimator: e,
             channels: ch,
-            seq: [0; 4],
             refs: self_refs(n, ny, &[]),
             changes,
             next_change: 0,
             started: false,
             last_sent: vec![None; n],
-            d: vec![vec![0.0; n]; ny],
-            ld: vec![vec![0.0; n]; ny],
             err: vec![0.0; n],
             spare: Vec::new(),
             shown_err: Vec::new(),
@@ -423,14 +427,11 @@ pub struct RunRecorder<'r, 'a> {
     estimator: EstimatorKind,
     /// scene, agents, metrics, formation_error
     channels: [u32; 4],
-    seq: [u32; 4],
     refs: Vec<f64>,
     changes: Vec<(f64, Vec<Vec<f64>>)>,
     next_change: usize,
     started: bool,
     last_sent: Vec<Option<usize>>,
-    d: Vec<Vec<f64>>,
-    ld: Vec<Vec<f64>>,
     err: Vec<f64>,
     /// The buffer of a message when there is no file.
     spare: Vec<u8>,
@@ -450,10 +451,8 @@ impl RunRecorder<'_, '_> {
     /// Builds and ends one message on channel `which` (0 scene, 1 agents,
     /// 2 metrics, 3 formation_error).
     fn write(&mut self, which: usize, ns: u64, build: impl FnOnce(&mut Vec<u8>)) {
-        let seq = self.seq[which];
-        self.seq[which] = seq.wrapping_add(1);
         self.rec
-            .emit(self.channels[which], (seq, ns), &mut self.spare, build);
+            .emit(self.channels[which], ns, &mut self.spare, build);
     }
 
     /// Whether channel `which` goes anywhere (encoding is skipped otherwise).
@@ -482,22 +481,14 @@ impl RunRecorder<'_, '_> {
         }
     }
 
-    /// ‖η^i‖ of every agent: `η^i = Σ_j L_ij (r^j − p^j)` per component.
+    /// ‖η^i‖ of every agent, from the simulator's `η^i = Σ_j L_ij (r^j − p^j)`.
     fn formation_errors(&mut self, v: &StepView<'_>, n: usize, ny: usize) {
-        for q in 0..ny {
-            for i in 0..n {
-                self.d[q][i] = self.refs[i * ny + q] - v.positions[i * ny + q];
-            }
-            self.rec
-                .info
-                .graph
-                .laplacian_mul(&self.d[q], &mut self.ld[q]);
+        if v.eta.len() != n * ny {
+            self.err.fill(0.0);
+            return;
         }
-        for i in 0..n {
-            self.err[i] = (0..ny)
-                .map(|q| self.ld[q][i] * self.ld[q][i])
-                .sum::<f64>()
-                .sqrt();
+        for (e, eta) in self.err.iter_mut().zip(v.eta.chunks_exact(ny)) {
+            *e = eta.iter().map(|x| x * x).sum::<f64>().sqrt();
         }
     }
 
@@ -590,10 +581,8 @@ impl RunRecorder<'_, '_> {
             t: v.t,
             agents,
         };
-        let seq = self.rec.events_seq;
-        self.rec.events_seq = seq.wrapping_add(1);
         let ch = self.rec.events;
-        self.rec.emit(ch, (seq, ns), &mut self.spare, |buf| {
+        self.rec.emit(ch, ns, &mut self.spare, |buf| {
             m.encode(buf).expect("a Vec grows")
         });
     }

@@ -129,6 +129,7 @@ struct Bufs {
     p: Vec<f64>,
     v: Vec<f64>,
     lap: Vec<f64>,
+    lap_z: Vec<f64>,
     ztil: Vec<f64>,
     sent: Vec<bool>,
     phi: Vec<f64>,
@@ -221,14 +222,15 @@ impl<'a> Assembler<'a> {
         }
         b.v.resize(n * ny, 0.0);
         b.lap.resize(n * ny, 0.0);
+        b.lap_z.resize(n * ny, 0.0);
         for q in 0..n * ny {
             b.v[q] = self.r[q] - b.p[q];
         }
         self.lap.apply(&b.v, &mut b.lap);
         let eta_norm = sq(&b.lap).sqrt();
         self.sum_eta += eta_norm;
-        self.lap.apply(&b.ztil, &mut b.lap);
-        self.z2 += sq(&b.lap);
+        self.lap.apply(&b.ztil, &mut b.lap_z);
+        self.z2 += sq(&b.lap_z);
         self.f2 += self.r_sq
             + if self.cfg.include_disturbance {
                 sq(&self.w)
@@ -240,6 +242,7 @@ impl<'a> Assembler<'a> {
             k,
             t,
             eta_norm,
+            eta: &b.lap,
             sent: &b.sent,
             positions: &b.p,
             headings: &b.phi,

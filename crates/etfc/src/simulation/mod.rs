@@ -350,6 +350,7 @@ fn run<const NY: usize, const NX: usize, const NU: usize, const NS: usize>(
             k,
             t,
             eta_norm,
+            eta: &es.lap_true,
             sent: &es.sent,
             positions: &tr.p,
             headings: &tr.phi,
