@@ -298,3 +298,79 @@ impl WriterThread {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A batch of run `run` with one message per time in `times` on `channel`
+    /// (its bytes: run and time).
+    fn batch(run: usize, spool: bool, channel: u16, times: &[u64]) -> Batch {
+        let mut b = Batch {
+            run,
+            spool,
+            ..Batch::default()
+        };
+        for &t in times {
+            b.data.extend_from_slice(&[run as u8, t as u8]);
+            b.msgs.push((channel, t, b.data.len()));
+        }
+        b
+    }
+
+    /// Two spooled runs (the first longer than the last) and a direct one:
+    /// the file holds every message once, in log-time order, at equal times
+    /// in run order, with sequence numbers counting per channel.
+    #[test]
+    fn spooled_runs_interleave_in_log_time_order() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("t.mcap");
+        let file = BufWriter::new(File::create(&path).unwrap());
+        let mut w = mcap::WriteOptions::new()
+            .compression(None)
+            .chunk_size(Some(64))
+            .create(file)
+            .unwrap();
+        let ch: Vec<u16> = (0..3)
+            .map(|r| {
+                w.add_channel(0, &format!("/run{r}"), "raw", &BTreeMap::new())
+                    .unwrap()
+            })
+            .collect();
+        let mut sink = Sink {
+            w,
+            path: path.clone(),
+            seq: Vec::new(),
+            spools: Vec::new(),
+        };
+        // Run 0 in two batches (steps), run 1 in one, run 2 direct.
+        sink.batch(&batch(0, true, ch[0], &[0, 10])).unwrap();
+        sink.batch(&batch(0, true, ch[0], &[20, 30, 40])).unwrap();
+        sink.batch(&batch(1, true, ch[1], &[0, 10, 20])).unwrap();
+        sink.batch(&batch(2, false, ch[2], &[0, 10])).unwrap();
+        sink.batch(&batch(2, false, ch[2], &[20])).unwrap();
+        sink.finish().unwrap();
+        sink.w.finish().unwrap();
+        drop(sink);
+        let bytes = std::fs::read(&path).unwrap();
+        let got: Vec<(u64, Vec<u8>, u32)> = mcap::MessageStream::new(&bytes)
+            .unwrap()
+            .map(|m| {
+                let m = m.unwrap();
+                (m.log_time, m.data.to_vec(), m.sequence)
+            })
+            .collect();
+        let mut want = Vec::new();
+        for t in [0u64, 10, 20, 30, 40] {
+            for (r, last) in [(0u8, 40), (1, 20), (2, 20)] {
+                if t <= last {
+                    want.push((t, vec![r, t as u8], (t / 10) as u32));
+                }
+            }
+        }
+        assert_eq!(got, want);
+        // The spools are anonymous files: nothing is left next to the recording.
+        let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
+        assert_eq!(left.len(), 1);
+    }
+}

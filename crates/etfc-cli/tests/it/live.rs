@@ -160,6 +160,7 @@ fn a_viewer_decodes_poses_and_the_run_is_unchanged() {
         s(&rec),
     ]));
     let recorded = recorded_messages(&rec);
+    crate::mcap::assert_time_ordered(&std::fs::read(&rec).unwrap());
 
     let port = free_port();
     let addr = format!("127.0.0.1:{port}");

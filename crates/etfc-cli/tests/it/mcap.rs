@@ -48,12 +48,77 @@ fn messages(bytes: &[u8]) -> BTreeMap<String, Vec<(u64, Value)>> {
     by_topic
 }
 
+/// Log times never decrease in file order (what `mcap doctor` checks), and
+/// every channel's sequence numbers count 0, 1, 2, … in file order. Read with
+/// the `mcap` crate; needs no other program.
+pub fn assert_time_ordered(bytes: &[u8]) {
+    let mut last = 0u64;
+    let mut next_seq: BTreeMap<u16, u32> = BTreeMap::new();
+    let mut n = 0usize;
+    for m in mcap::MessageStream::new(bytes).expect("MCAP stream") {
+        let m = m.expect("a valid message");
+        assert!(
+            m.log_time >= last,
+            "message {n} on {}: log time {} after {last}",
+            m.channel.topic,
+            m.log_time
+        );
+        last = m.log_time;
+        let seq = next_seq.entry(m.channel.id).or_insert(0);
+        assert_eq!(m.sequence, *seq, "{}: sequence in file order", m.channel.topic);
+        *seq += 1;
+        n += 1;
+    }
+    assert!(n > 0, "no message");
+}
+
+/// The official `mcap` CLI: `ETFC_MCAP_CLI`, else the build of it on the
+/// development machine; none when neither exists.
+fn mcap_cli() -> Option<std::path::PathBuf> {
+    let p = std::env::var_os("ETFC_MCAP_CLI")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| "/work/mcap-src/rust/cli/target/release/mcap".into());
+    p.is_file().then_some(p)
+}
+
+/// `mcap doctor --strict-message-order FILE` exits 0 and prints no warning
+/// or error, when the CLI exists (a printed note otherwise).
+pub fn assert_doctor_clean(path: &std::path::Path) {
+    let Some(cli) = mcap_cli() else {
+        eprintln!(
+            "note: no mcap CLI (set ETFC_MCAP_CLI); `mcap doctor` did not check {}",
+            path.display()
+        );
+        return;
+    };
+    let o = std::process::Command::new(&cli)
+        .args(["doctor", "--color", "never", "--strict-message-order"])
+        .arg(path)
+        .output()
+        .expect("running the mcap CLI");
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(o.status.success(), "mcap doctor {}: {text}", path.display());
+    let lower = text.to_lowercase();
+    assert!(
+        !lower.contains("warning") && !lower.contains("error"),
+        "mcap doctor {}: {text}",
+        path.display()
+    );
+}
+
 #[test]
 fn paper_recording_holds_the_run() {
     let tmp = Tmp::new("mcap-paper");
     let f = tmp.path("paper.mcap");
     let res = ok_json(&run(["paper", "--json", "--mcap", s(&f)]));
     let bytes = std::fs::read(&f).expect("the recording");
+    // Three runs, each from t = 0, in one file: still in log-time order.
+    assert_time_ordered(&bytes);
+    assert_doctor_clean(&f);
 
     // Complete and indexed: a summary with statistics, chunk indexes,
     // attachment and metadata indexes.
@@ -319,6 +384,43 @@ fn paper_animation_is_a_small_gif_with_a_frame_per_tenth_of_a_second() {
     );
 }
 
+/// `etfc launch --mcap FILE` with every estimator: the three runs (agent
+/// processes, one run after another) are in one file, in log-time order, each
+/// complete.
+#[cfg(feature = "net")]
+#[test]
+fn launch_records_every_estimator_in_time_order() {
+    let tmp = Tmp::new("mcap-launch");
+    let text = stdout(&run(["scenario", "--example"]))
+        .replacen("t_final = 10.0", "t_final = 0.5", 1)
+        .replacen("from = 4.0", "from = 0.1", 1)
+        .replacen("to = 4.5", "to = 0.3", 1);
+    let sc = tmp.write("short.toml", &text);
+    let f = tmp.path("launch.mcap");
+    let res = ok_json(&run([
+        "launch",
+        s(&sc),
+        "--estimator",
+        "all",
+        "--json",
+        "--mcap",
+        s(&f),
+    ]));
+    let bytes = std::fs::read(&f).expect("the recording");
+    assert_time_ordered(&bytes);
+    assert_doctor_clean(&f);
+    let by_topic = messages(&bytes);
+    for e in ["zoh", "ole", "cle"] {
+        let metrics = &by_topic[&format!("/{e}/metrics")];
+        assert_eq!(metrics.len(), 51, "/{e}/metrics");
+        let sent: u64 = metrics
+            .iter()
+            .map(|(_, v)| v["messages"].as_u64().unwrap())
+            .sum();
+        assert_eq!(sent, res["estimators"][e]["events"].as_u64().unwrap(), "{e}");
+    }
+}
+
 /// `etfc agent --mcap FILE`: three agent processes; agent 2 records its own
 /// view, which holds its recorded poses, trigger terms and events.
 #[test]
@@ -360,6 +462,8 @@ fn an_agent_records_its_own_view() {
         .collect();
     let report: Value = ok_json(&outs[1]);
     let bytes = std::fs::read(&f).expect("agent 2's recording");
+    assert_time_ordered(&bytes);
+    assert_doctor_clean(&f);
     let summary = mcap::Summary::read(&bytes).unwrap().expect("a summary");
     assert_eq!(summary.attachment_indexes.len(), 1);
     let by_topic = messages(&bytes);
