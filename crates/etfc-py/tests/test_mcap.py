@@ -53,3 +53,21 @@ def test_recording_reads_with_the_python_mcap_reader(cli, tmp_path):
         assert sorted(a.name for a in r.iter_attachments()) == ["scenario.toml", "synthesis.json"]
         meta = {m.name: m.metadata for m in r.iter_metadata()}
         assert meta["etfc"]["agents"] == "3"
+
+
+def test_paper_recording_is_in_log_time_order_in_the_file(cli, tmp_path):
+    # Three estimators run one after another, each from t = 0; the file still
+    # holds their messages in log-time order (read in file order, not sorted).
+    f = tmp_path / "paper.mcap"
+    cli("paper", "--mcap", f)
+    with open(f, "rb") as fh:
+        r = mcap_reader.make_reader(fh)
+        times = [m.log_time for _, _, m in r.iter_messages(log_time_order=False)]
+        per_topic = {}
+        for _, c, m in r.iter_messages(log_time_order=False):
+            per_topic.setdefault(c.topic, []).append(m.sequence)
+    assert len(times) == r.get_summary().statistics.message_count
+    assert all(a <= b for a, b in zip(times, times[1:]))
+    assert times[0] == 0 and times[-1] == 10_000_000_000
+    for topic in ("/zoh/metrics", "/ole/metrics", "/cle/metrics"):
+        assert per_topic[topic] == list(range(1001)), topic
