@@ -7,7 +7,7 @@ use crate::gains::Gains;
 use crate::model::{LpvModel, Scheduling};
 use nalgebra::DMatrix;
 
-use super::{rot_into, rot_world, trig_of};
+use super::{rot_into, rot_world, trig_known, trig_of};
 
 /// The model evaluated for simulation, without allocation per step.
 ///
@@ -382,6 +382,26 @@ impl Eval<'_> {
         y: &mut [f64],
         p: &mut [f64],
     ) -> ((f64, f64), bool) {
+        self.measure_known(x, zeta, (phi, None), frame, alpha, sc, u, y, p)
+    }
+
+    /// [`Eval::measure`] with `phi = (φ, known)`: the heading pair is copied
+    /// from `known = (φ', (cos φ', sin φ'))` when `φ'` has the bits of `φ`
+    /// ([`super::trig_known`]; the same pair `sin_cos` would return).
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    pub(crate) fn measure_known(
+        &mut self,
+        x: &[f64],
+        zeta: &[f64],
+        phi: (f64, Option<(f64, (f64, f64))>),
+        frame: bool,
+        alpha: &mut [f64],
+        sc: &mut Scratch,
+        u: &mut [f64],
+        y: &mut [f64],
+        p: &mut [f64],
+    ) -> ((f64, f64), bool) {
         match self.shape {
             Shape::U4x2x2x4x1 if self.sparse => {
                 self.measure_fixed::<4, 2, 2, 4, 1, 2, true>(x, zeta, phi, frame, alpha, u, y, p)
@@ -398,7 +418,7 @@ impl Eval<'_> {
         &mut self,
         x: &[f64],
         zeta: &[f64],
-        phi: f64,
+        (phi, known): (f64, Option<(f64, (f64, f64))>),
         frame: bool,
         alpha: &mut [f64],
         sc: &mut Scratch,
@@ -409,7 +429,11 @@ impl Eval<'_> {
         let outside = !self.coords(x, alpha);
         self.control_coords(alpha, &mut sc.alpha_c);
         self.control(&sc.alpha_c, x, zeta, u);
-        let tr = if frame { trig_of(phi) } else { (1.0, 0.0) };
+        let tr = if frame {
+            trig_known(phi, known)
+        } else {
+            (1.0, 0.0)
+        };
         self.output(alpha, x, y);
         p.copy_from_slice(y);
         rot_world(tr, p);

@@ -3,7 +3,7 @@
 //! variants that skip the structurally zero terms.
 
 use super::eval::{Eval, PlantInput, PlantState, PredictInput, PredictOutput, Shape};
-use super::{rot_into, rot_world, trig_of};
+use super::{rot_into, rot_world, trig_known, trig_of};
 use crate::estimator::CleHeading;
 
 /// `Σ_{i<len} row_i·z(i)` with the accumulation order of [`dot`](super::eval::dot) (four
@@ -334,7 +334,7 @@ impl Eval<'_> {
         &self,
         x: &[f64],
         zeta: &[f64],
-        phi: f64,
+        (phi, known): (f64, Option<(f64, (f64, f64))>),
         frame: bool,
         alpha: &mut [f64],
         u: &mut [f64],
@@ -346,14 +346,25 @@ impl Eval<'_> {
         if SP && !finite(x) {
             // The masked C_θ x and C_y x need a finite x.
             return self.measure_fixed::<NX, NU, NY, NW, NT, S, false>(
-                x, zeta, phi, frame, alpha, u, y, p,
+                x,
+                zeta,
+                (phi, known),
+                frame,
+                alpha,
+                u,
+                y,
+                p,
             );
         }
         let (th, a, inside) = self.coords_fixed::<NX, NT, S, SP>(x);
         alpha[..S].copy_from_slice(&a);
         let ac = self.control_coords_fixed(&th, inside, &a);
         u[..NU].copy_from_slice(&self.control_fixed::<NX, NU, NY, S>(&ac, x, zeta));
-        let tr = if frame { trig_of(phi) } else { (1.0, 0.0) };
+        let tr = if frame {
+            trig_known(phi, known)
+        } else {
+            (1.0, 0.0)
+        };
         let mut yv = self.output_fixed::<NX, NY, S, SP>(&a, x);
         y[..NY].copy_from_slice(&yv);
         rot_world(tr, &mut yv);

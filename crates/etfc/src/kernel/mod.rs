@@ -49,6 +49,17 @@ pub(crate) fn trig_of(phi: f64) -> (f64, f64) {
     (c, s)
 }
 
+/// `(cos φ, sin φ)`, copied from `known = (φ', (cos φ', sin φ'))` when `φ'`
+/// has the bits of `φ` (the same angle, so the same pair: no `sin_cos` call),
+/// else computed.
+#[inline(always)]
+pub(crate) fn trig_known(phi: f64, known: Option<(f64, (f64, f64))>) -> (f64, f64) {
+    match known {
+        Some((a, t)) if a.to_bits() == phi.to_bits() => t,
+        _ => trig_of(phi),
+    }
+}
+
 /// `Σ_q (a_q − b_q)²`, the trigger's `e'e` for `e = a − b`.
 #[inline]
 pub(crate) fn err2(a: &[f64], b: &[f64]) -> f64 {

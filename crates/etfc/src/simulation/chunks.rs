@@ -55,7 +55,7 @@ pub(super) fn measure_chunk<const NY: usize, const NX: usize, const NU: usize, c
             (
                 at(rd.x, i, nx),
                 at(rd.zeta, i, ny),
-                rd.phi[i],
+                (rd.phi[i], None),
                 at(rd.ztil, i, ny),
                 at(rd.p_til, i, ny),
             ),
@@ -294,12 +294,15 @@ pub(super) fn advance_chunk<const NY: usize, const NX: usize, const NU: usize, c
         ev.plant(cfg.alpha_z, cfg.beta_z, frame, &inp, st, &mut sc);
         finite &= xc.iter().all(|v| v.is_finite());
         if sh.fuse {
+            // A sender's prediction φ̃ = φ + c_φᵀx is its new heading, the
+            // same operations on the same values: its pair is reused.
+            let known = c.predicts_state.then_some((*pht, *tt));
             outside |= measure_agent(
                 ev,
                 &mut sc,
                 frame,
                 ri,
-                (xc, zc, *pc, ztc, pt),
+                (xc, zc, (*pc, known), ztc, pt),
                 (ac, uc, tc, yc, pp, bc),
             );
         }

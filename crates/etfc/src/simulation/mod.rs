@@ -144,18 +144,22 @@ type Meas<'m> = (
     &'m mut [f64],
 );
 
-/// Step 1 for one agent ([`Eval::measure`]) from `(x, ζ, φ, z̃, p̃)`, and its
-/// block `[r − p̃ | r − p | z̃ | p̃ − p]`; returns whether θ ∉ Θ.
+/// The heading `φ` of an agent and, when known, an angle with its pair
+/// `(φ', (cos φ', sin φ'))` that step 1 reuses if `φ'` is `φ` to the bit.
+type Heading = (f64, Option<(f64, (f64, f64))>);
+
+/// Step 1 for one agent ([`Eval::measure_known`]) from `(x, ζ, φ, z̃, p̃)`, and
+/// its block `[r − p̃ | r − p | z̃ | p̃ − p]`; returns whether θ ∉ Θ.
 #[inline(always)]
 fn measure_agent(
     ev: &mut Eval<'_>,
     sc: &mut Scratch,
     frame: bool,
     ri: &[f64],
-    (xi, zi, phii, zti, pti): (&[f64], &[f64], f64, &[f64], &[f64]),
+    (xi, zi, phii, zti, pti): (&[f64], &[f64], Heading, &[f64], &[f64]),
     (ai, ui, tri, yi, pi, bi): Meas<'_>,
 ) -> bool {
-    let (tr, out) = ev.measure(xi, zi, phii, frame, ai, sc, ui, yi, pi);
+    let (tr, out) = ev.measure_known(xi, zi, phii, frame, ai, sc, ui, yi, pi);
     *tri = tr;
     let ny = ri.len();
     let (b0, rest) = bi.split_at_mut(ny);
@@ -264,7 +268,31 @@ impl<'c> Inputs<'c> {
                     self.w_rows.push(d.agent);
                 }
             }
+            // Ascending and without repeats, for `w_sq`.
+            self.w_rows.sort_unstable();
+            self.w_rows.dedup();
         }
+    }
+
+    /// `Σ w²` of step `k`, bit for bit what `sq(&self.w)` sums, visiting only
+    /// the rows that can be non-zero (the pulses' rows, or the exogenous rows
+    /// with a non-zero entry), in agent order: every other row is zeros, and
+    /// adding `+0.0` leaves a sum of squares unchanged (its only effect, on an
+    /// initial `−0.0`, vanishes in `r_sq + w_sq`).
+    fn w_sq(&self) -> f64 {
+        let mut s = 0.0;
+        let mut add = |a: usize| {
+            for v in at(&self.w, a, self.nw) {
+                s += v * v;
+            }
+        };
+        if self.cfg.exogenous.is_some() {
+            let rows = self.w_active.iter().enumerate();
+            rows.filter(|(_, on)| **on).for_each(|(a, _)| add(a));
+        } else {
+            self.w_rows.iter().for_each(|&a| add(a));
+        }
+        s
     }
 }
 
@@ -331,7 +359,7 @@ fn run<const NY: usize, const NX: usize, const NU: usize, const NS: usize>(
         z2 += zz;
         f2 += net.inputs.r_sq
             + if cfg.include_disturbance {
-                sq(&net.inputs.w)
+                net.inputs.w_sq()
             } else {
                 0.0
             };
