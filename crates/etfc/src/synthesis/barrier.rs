@@ -10,6 +10,11 @@
 //! as the analytic center ([`super::center`]). Clarabel ([`super::conic`]) stays
 //! the reference and the fallback.
 //!
+//! Size: over 800 lines (about 890 without the unit tests, a tenth of it this
+//! documentation): phase I, the path, its predictor and corrector and the two
+//! certificates (the duality gap, phase I's infeasibility) read each other's
+//! state; the Newton machinery itself is in [`super::center`].
+//!
 //! # Central path
 //!
 //! With the self-concordant barrier `φ(v) = −Σ_i log det F_i(v)` (parameter
@@ -85,11 +90,6 @@
 //! [`BarrierError::Stalled`] (an unbounded line search, a diverging iterate, or
 //! the iteration limits) instead of looping. Deterministic (no threads, no
 //! randomness); non-finite data or iterates end in an error, never a panic.
-//!
-//! Size: over 800 lines (about 880 without the unit tests, a tenth of it this
-//! documentation): phase I, the path, its predictor and corrector and the two
-//! certificates (the duality gap, phase I's infeasibility) read each other's
-//! state; the Newton machinery itself is in [`super::center`].
 
 use super::center::{self, Evaluation, LineMin, Prepared};
 use super::lmi::AffineLmi;
@@ -411,6 +411,26 @@ fn min_eigenvalue(blocks: &[AffineLmi], v: &[f64]) -> Option<f64> {
     Some(lo)
 }
 
+/// The blocks of phase I over `n + 1` variables (the margin `s` is variable
+/// `n`): `F_i(v) + s·I` for every block, then the 1×1 bound block
+/// `U − v_obj + s` with `U = 0` (the caller sets the constant).
+fn phase_one_blocks(blocks: &[AffineLmi], n: usize, obj: usize) -> Vec<AffineLmi> {
+    let mut ext: Vec<AffineLmi> = blocks
+        .iter()
+        .map(|b| {
+            let mut e = b.clone();
+            e.terms
+                .push((n, (0..b.dim()).map(|j| (j, j, 1.0)).collect()));
+            e
+        })
+        .collect();
+    ext.push(AffineLmi {
+        constant: DMatrix::from_element(1, 1, 0.0),
+        terms: vec![(obj, vec![(0, 0, -1.0)]), (n, vec![(0, 0, 1.0)])],
+    });
+    ext
+}
+
 /// Phase I (module documentation): a strictly feasible point, or why there is none.
 fn phase_one(
     blocks: &[AffineLmi],
@@ -428,20 +448,7 @@ fn phase_one(
     let mut radius = 10.0 * scale;
     let mut w: Vec<f64> = v0.to_vec();
     w.push(1.0 - lmin);
-    // F_i(v) + s·I for every block, then the bound U − v_obj + s.
-    let mut ext: Vec<AffineLmi> = blocks
-        .iter()
-        .map(|b| {
-            let mut e = b.clone();
-            e.terms
-                .push((n, (0..b.dim()).map(|j| (j, j, 1.0)).collect()));
-            e
-        })
-        .collect();
-    ext.push(AffineLmi {
-        constant: DMatrix::from_element(1, 1, 0.0),
-        terms: vec![(obj, vec![(0, 0, -1.0)]), (n, vec![(0, 0, 1.0)])],
-    });
+    let mut ext = phase_one_blocks(blocks, n, obj);
     let bound_block = blocks.len();
     loop {
         let u = v0[obj] + radius;
