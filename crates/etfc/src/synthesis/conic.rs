@@ -156,8 +156,8 @@ pub fn solve_limited(
 /// [`solve_limited`] with Clarabel's gap and feasibility tolerances set to
 /// `tol` (None: Clarabel's defaults, `1e−8`).
 ///
-/// Three named steps: [`assemble`] the data, [`settings`], then Clarabel's solve
-/// read back by [`outcome`].
+/// Three named steps: `assemble` the data, `settings`, then Clarabel's solve
+/// read back by `outcome`.
 pub fn solve_tol(
     p: &ConicProblem<'_>,
     seconds: f64,
