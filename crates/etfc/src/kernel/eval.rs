@@ -7,7 +7,7 @@ use crate::gains::Gains;
 use crate::model::{LpvModel, Scheduling};
 use nalgebra::DMatrix;
 
-use super::{rot_into, rot_world, trig_known, trig_of};
+use super::{rot_into, rot_world, trig_known, trig_of, Heading};
 
 /// The model evaluated for simulation, without allocation per step.
 ///
@@ -394,7 +394,7 @@ impl Eval<'_> {
         &mut self,
         x: &[f64],
         zeta: &[f64],
-        phi: (f64, Option<(f64, (f64, f64))>),
+        phi: Heading,
         frame: bool,
         alpha: &mut [f64],
         sc: &mut Scratch,
@@ -418,7 +418,7 @@ impl Eval<'_> {
         &mut self,
         x: &[f64],
         zeta: &[f64],
-        (phi, known): (f64, Option<(f64, (f64, f64))>),
+        (phi, known): Heading,
         frame: bool,
         alpha: &mut [f64],
         sc: &mut Scratch,

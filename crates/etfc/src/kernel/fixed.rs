@@ -3,7 +3,7 @@
 //! variants that skip the structurally zero terms.
 
 use super::eval::{Eval, PlantInput, PlantState, PredictInput, PredictOutput, Shape};
-use super::{rot_into, rot_world, trig_known, trig_of};
+use super::{rot_into, rot_world, trig_known, trig_of, Heading};
 use crate::estimator::CleHeading;
 
 /// `Σ_{i<len} row_i·z(i)` with the accumulation order of [`dot`](super::eval::dot) (four
@@ -334,7 +334,7 @@ impl Eval<'_> {
         &self,
         x: &[f64],
         zeta: &[f64],
-        (phi, known): (f64, Option<(f64, (f64, f64))>),
+        (phi, known): Heading,
         frame: bool,
         alpha: &mut [f64],
         u: &mut [f64],

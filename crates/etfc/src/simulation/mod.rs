@@ -32,7 +32,7 @@ use crate::error::{Divergence, Error, Result};
 use crate::estimator::EstimatorKind;
 use crate::gains::Gains;
 use crate::graph::Graph;
-use crate::kernel::{sq, Eval, Scratch};
+use crate::kernel::{sq, Eval, Heading, Scratch};
 use crate::metrics::{Metrics, Observer, RunInfo, StepView};
 use crate::model::LpvModel;
 use std::time::Instant;
@@ -143,10 +143,6 @@ type Meas<'m> = (
     &'m mut [f64],
     &'m mut [f64],
 );
-
-/// The heading `φ` of an agent and, when known, an angle with its pair
-/// `(φ', (cos φ', sin φ'))` that step 1 reuses if `φ'` is `φ` to the bit.
-type Heading = (f64, Option<(f64, (f64, f64))>);
 
 /// Step 1 for one agent ([`Eval::measure_known`]) from `(x, ζ, φ, z̃, p̃)`, and
 /// its block `[r − p̃ | r − p | z̃ | p̃ − p]`; returns whether θ ∉ Θ.
@@ -419,4 +415,78 @@ fn run<const NY: usize, const NX: usize, const NU: usize, const NS: usize>(
         l2_ratio: if f2 > 0.0 { (z2 / f2).sqrt() } else { f64::NAN },
         wall_seconds: started.elapsed().as_secs_f64(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{Disturbance, Exogenous, SimConfig};
+    use crate::gains::VertexGains;
+    use crate::model::{Scheduling, UnicycleParams};
+    use nalgebra::DMatrix;
+
+    /// `Inputs::w_sq` visits only the rows that can be non-zero; at every step
+    /// it must equal `sq(&w)` over all `N·nw` entries to the bit: pulses that
+    /// overlap on one agent (listed out of agent order, one pair cancelling to
+    /// an exact zero, one underflowing), and exogenous rows.
+    #[test]
+    fn w_sq_equals_the_full_sum_of_squares_bit_for_bit() {
+        let model = LpvModel::unicycle(&UnicycleParams::default()).unwrap();
+        let gains = Gains {
+            vertices: (0..model.vertices.len())
+                .map(|l| VertexGains {
+                    theta: model.vertex_theta(l),
+                    fx: DMatrix::zeros(2, 4),
+                    fzeta: DMatrix::zeros(2, 2),
+                })
+                .collect(),
+            gamma: 1.0,
+            sigma: 1e-3,
+        };
+        let mut ev = Eval::new(&model, &gains, Scheduling::Clamp);
+        let (n, ts) = (9, model.ts);
+        let (ny, nw) = (model.ny(), model.nw());
+        let mut cfg = SimConfig::new(n, &model, 40.0 * ts, 1e-3);
+        let pulse = |agent, channel, value, from: f64, to: f64| Disturbance {
+            agent,
+            channel,
+            value,
+            from: from * ts,
+            to: to * ts,
+        };
+        cfg.disturbances = vec![
+            pulse(7, 1, 10.0, 3.0, 20.0),
+            pulse(2, 0, -2.5, 5.0, 30.0),
+            pulse(7, 3, 0.3, 10.0, 12.0),
+            pulse(4, 2, 2.0, 8.0, 25.0),
+            pulse(4, 2, -2.0, 8.0, 15.0),
+            pulse(0, 0, 1e-200, 1.0, 35.0),
+        ];
+        let check = |cfg: &SimConfig, ev: &mut Eval<'_>| {
+            let mut inputs = Inputs::new(cfg, n, ny, nw, ts);
+            let mut nonzero = 0;
+            for k in 0..cfg.steps(ts) {
+                inputs.advance(k, ev);
+                let (fast, full) = (inputs.w_sq(), sq(&inputs.w));
+                assert_eq!(fast.to_bits(), full.to_bits(), "step {k}: {fast} vs {full}");
+                nonzero += usize::from(full > 0.0);
+            }
+            assert!(nonzero > 20, "the pulses must be on ({nonzero} steps)");
+        };
+        check(&cfg, &mut ev);
+        let kk = cfg.steps(ts);
+        let mut w = vec![0.0; kk * n * nw];
+        for (q, v) in w.iter_mut().enumerate() {
+            if q % 7 == 0 || q % 11 == 3 {
+                *v = (q as f64 * 0.37).sin() * 3.0;
+            }
+        }
+        cfg.disturbances.clear();
+        cfg.exogenous = Some(Exogenous {
+            r: vec![0.0; kk * n * ny],
+            w,
+            theta: None,
+        });
+        check(&cfg, &mut ev);
+    }
 }
