@@ -65,7 +65,11 @@ pub fn assert_time_ordered(bytes: &[u8]) {
         );
         last = m.log_time;
         let seq = next_seq.entry(m.channel.id).or_insert(0);
-        assert_eq!(m.sequence, *seq, "{}: sequence in file order", m.channel.topic);
+        assert_eq!(
+            m.sequence, *seq,
+            "{}: sequence in file order",
+            m.channel.topic
+        );
         *seq += 1;
         n += 1;
     }
@@ -417,7 +421,11 @@ fn launch_records_every_estimator_in_time_order() {
             .iter()
             .map(|(_, v)| v["messages"].as_u64().unwrap())
             .sum();
-        assert_eq!(sent, res["estimators"][e]["events"].as_u64().unwrap(), "{e}");
+        assert_eq!(
+            sent,
+            res["estimators"][e]["events"].as_u64().unwrap(),
+            "{e}"
+        );
     }
 }
 
