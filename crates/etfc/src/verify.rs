@@ -1033,7 +1033,7 @@ impl Verifier<'_> {
                         )
                     },
                     hb.omega,
-                    if hb.lower < lower {
+                    if hb.lower < lower - TIE_TOLERANCE * lower {
                         format!(" (whose own lower bound is {:.12})", hb.lower)
                     } else {
                         String::new()
