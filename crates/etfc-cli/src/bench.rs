@@ -113,7 +113,8 @@ fn sim_row(
     efficiency: bool,
 ) -> Result<serde_json::Value, Failure> {
     let n = graph.n();
-    let m = simulate(&sc.model, graph, gains, cfg, e, &mut ()).map_err(fail)?;
+    let lp = sc.design.loop_parameters();
+    let m = simulate(&sc.model, graph, gains, cfg, &lp, e, &mut ()).map_err(fail)?;
     let agent_steps = (n * m.steps) as f64;
     let model = &sc.model;
     let degree = (!graph.is_complete()).then(|| 2.0 * graph.n_edges() as f64 / n as f64);
@@ -149,7 +150,7 @@ fn sim_row(
             .num_threads(1)
             .build()
             .map_err(|e| io_fail(format!("a one-thread pool: {e}")))?;
-        let one = pool.install(|| simulate(&sc.model, graph, gains, cfg, e, &mut ()));
+        let one = pool.install(|| simulate(&sc.model, graph, gains, cfg, &lp, e, &mut ()));
         let one = one.map_err(fail)?;
         if one.events != m.events || one.mean_eta.to_bits() != m.mean_eta.to_bits() {
             return Err(io_fail(format!(
@@ -165,7 +166,7 @@ fn sim_row(
 
 /// References on a circle of radius 0.5 and the paper's disturbance pulse.
 fn bench_config(sc: &Scenario, n: usize) -> SimConfig {
-    let mut cfg = SimConfig::new(n, &sc.model, 10.0, sc.design.sigma);
+    let mut cfg = SimConfig::new(n, &sc.model, 10.0);
     for (i, r) in cfg.references.iter_mut().enumerate() {
         let a = std::f64::consts::TAU * i as f64 / n as f64;
         r[0] = 0.5 * a.cos();
@@ -284,11 +285,12 @@ pub fn run(opts: &Options) -> Result<(), Failure> {
         .map_err(fail)?
         .gains;
     let mut paper_t = Vec::new();
+    let lp = sc.design.loop_parameters();
     for _ in 0..5 {
         let t0 = Instant::now();
         let s = synthesize(&sc.model, &sc.graph, &sc.design).map_err(fail)?;
         for &e in &sc.estimators {
-            simulate(&sc.model, &sc.graph, &s.gains, &sc.sim, e, &mut ()).map_err(fail)?;
+            simulate(&sc.model, &sc.graph, &s.gains, &sc.sim, &lp, e, &mut ()).map_err(fail)?;
         }
         paper_t.push(t0.elapsed().as_secs_f64());
     }
@@ -511,6 +513,7 @@ pub fn recording(json: bool) -> Result<(), Failure> {
         .map_err(fail)?
         .gains;
     let cfg = bench_config(&sc, n);
+    let lp = sc.design.loop_parameters();
     let dir = std::env::temp_dir().join(format!("etfc-bench-recording-{}", std::process::id()));
     std::fs::create_dir_all(&dir).map_err(|e| io_fail(format!("{}: {e}", dir.display())))?;
     let path = dir.join("bench.mcap");
@@ -518,7 +521,7 @@ pub fn recording(json: bool) -> Result<(), Failure> {
     for e in [EstimatorKind::Zoh, EstimatorKind::Ole] {
         let (mut plain, mut rec, mut bytes) = (Vec::new(), Vec::new(), 0u64);
         for _ in 0..3 {
-            let m = simulate(&sc.model, &graph, &gains, &cfg, e, &mut ()).map_err(fail)?;
+            let m = simulate(&sc.model, &graph, &gains, &cfg, &lp, e, &mut ()).map_err(fail)?;
             plain.push(m.wall_seconds);
             let t0 = Instant::now();
             let info = crate::mcap::RecordingInfo {
@@ -534,7 +537,7 @@ pub fn recording(json: bool) -> Result<(), Failure> {
             let mut r = crate::mcap::Recording::create(&path, true, info).map_err(io_fail)?;
             {
                 let mut o = r.observer(e).map_err(io_fail)?;
-                simulate(&sc.model, &graph, &gains, &cfg, e, &mut o).map_err(fail)?;
+                simulate(&sc.model, &graph, &gains, &cfg, &lp, e, &mut o).map_err(fail)?;
             }
             r.finish().map_err(io_fail)?;
             rec.push(t0.elapsed().as_secs_f64());

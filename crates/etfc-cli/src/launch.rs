@@ -551,7 +551,7 @@ fn assemble(
     observer: &mut dyn Observer,
 ) -> Metrics {
     let steps = sc.sim.steps(sc.model.ts);
-    let mut asm = Assembler::new(&sc.model, &sc.graph, &sc.sim);
+    let mut asm = Assembler::new(&sc.model, &sc.graph, &sc.sim, &sc.design.loop_parameters());
     let mut recs: Vec<StepRecord> = Vec::with_capacity(reports.len());
     for k in 0..steps {
         recs.clear();

@@ -226,7 +226,7 @@ impl<'a, 'o> Tap<'a, 'o> {
             n,
             ny,
             steps: sc.sim.steps(sc.model.ts) as u64,
-            asm: Assembler::new(&sc.model, &sc.graph, &sc.sim),
+            asm: Assembler::new(&sc.model, &sc.graph, &sc.sim, &sc.design.loop_parameters()),
             observer,
             pending: BTreeMap::new(),
             next: 0,

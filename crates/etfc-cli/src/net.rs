@@ -508,7 +508,15 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
     let n = sc.graph.n();
     check_agent(a)?;
     let cfg = &sc.sim;
-    let mut agent = Agent::new(a.id, &sc.model, &sc.graph, &a.gains, cfg, a.estimator)?;
+    let mut agent = Agent::new(
+        a.id,
+        &sc.model,
+        &sc.graph,
+        &a.gains,
+        cfg,
+        &sc.design.loop_parameters(),
+        a.estimator,
+    )?;
     let sources = agent.sources();
     let steps = cfg.steps(sc.model.ts) as u64;
     let auth = check_endpoints(&a.endpoints)?;

@@ -18,7 +18,7 @@
 //! 3. [`Agent::end_step`]: the estimator's predictions for `k + 1` and the plant
 //!    update; returns what the agent records of step `k`.
 
-use crate::config::SimConfig;
+use crate::config::{LoopParameters, SimConfig};
 use crate::error::{Divergence, Error, Result};
 use crate::estimator::EstimatorKind;
 use crate::gains::Gains;
@@ -112,6 +112,7 @@ pub struct StepRecord {
 pub struct Agent<'a> {
     id: usize,
     cfg: &'a SimConfig,
+    lp: LoopParameters,
     estimator: EstimatorKind,
     ev: Eval<'a>,
     lap: Laplacian<'a>,
@@ -174,11 +175,13 @@ impl<'a> Agent<'a> {
         graph: &'a Graph,
         gains: &'a Gains,
         cfg: &'a SimConfig,
+        lp: &LoopParameters,
         estimator: EstimatorKind,
     ) -> Result<Self> {
         model.validate()?;
         gains.validate_for(model)?;
         cfg.validate(model, graph, estimator)?;
+        lp.validate()?;
         let n = graph.n();
         if id >= n {
             return Err(Error::Simulation(format!(
@@ -261,6 +264,7 @@ impl<'a> Agent<'a> {
         Ok(Agent {
             id,
             cfg,
+            lp: *lp,
             estimator,
             lap: Laplacian::new(graph, ny),
             sc,
@@ -456,7 +460,7 @@ impl<'a> Agent<'a> {
         self.sent = violated(
             err2(&self.til.p[me * ny..(me + 1) * ny], &self.p),
             sq(self.own_lap()),
-            self.cfg.sigma,
+            self.lp.sigma,
         );
         self.own_pending = self.sent;
         self.sent.then(|| self.message(0))
@@ -516,7 +520,7 @@ impl<'a> Agent<'a> {
         let fire = violated(
             err2(&self.p_hat[me * ny..(me + 1) * ny], &self.p),
             sq(self.own_lap()),
-            self.cfg.sigma,
+            self.lp.sigma,
         );
         if fire {
             self.sent = true;
@@ -622,8 +626,8 @@ impl<'a> Agent<'a> {
             phi: &mut self.phi,
         };
         self.ev.plant(
-            self.cfg.alpha_z,
-            self.cfg.beta_z,
+            self.lp.alpha_z,
+            self.lp.beta_z,
             self.frame,
             &inp,
             st,

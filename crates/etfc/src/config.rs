@@ -1,5 +1,5 @@
-//! What a run needs besides model, graph and gains: [`SimConfig`] (horizon,
-//! trigger level, filter, references, initial states, disturbances, faults),
+//! What a run needs besides model, graph and gains: [`LoopParameters`] (trigger
+//! level, filter) and [`SimConfig`] (horizon, references, initial states, disturbances, faults),
 //! shared by the vectorized simulator ([`crate::simulation`]) and the agent
 //! runtime ([`crate::agent`]). Re-exported as `etfc::simulation::SimConfig`.
 
@@ -26,19 +26,69 @@ pub struct Disturbance {
     pub to: f64,
 }
 
-/// Everything a run needs besides model, graph and gains.
+/// The parameters that a synthesis and the simulation of its loop share: the
+/// trigger level `σ` of (ETC) and the filter `W_z(z) = β_z/(z + α_z)` of the
+/// performance output, and whether `f = [r; w]` or `f = r`.
+///
+/// A [`crate::scenario::Scenario`] holds them once, in its
+/// [`crate::synthesis::Design`] (scenario section `[design]`);
+/// [`crate::synthesis::Design::loop_parameters`] gives them to the simulation,
+/// which takes them next to its [`SimConfig`]. Running gains at another `σ`
+/// than they were synthesized for (`etfc simulate --gains FILE`) is then an
+/// explicit `LoopParameters { sigma, ..lp }`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LoopParameters {
+    /// Trigger level `σ > 0` of (ETC); `σ_x = 1/σ` in the LMI.
+    pub sigma: f64,
+    /// Filter pole parameter `α_z` of `W_z(z) = β_z/(z + α_z)`.
+    pub alpha_z: f64,
+    /// Filter gain `β_z`.
+    pub beta_z: f64,
+    /// `f = [r; w]` (true: the ℓ2 ratio counts the disturbance) or `f = r`
+    /// (false, as published).
+    pub include_disturbance: bool,
+}
+
+impl Default for LoopParameters {
+    /// The paper's: σ = 1e−3, α_z = 0.01, β_z = 0.1, f = r.
+    fn default() -> Self {
+        LoopParameters {
+            sigma: 1e-3,
+            alpha_z: 0.01,
+            beta_z: 0.1,
+            include_disturbance: false,
+        }
+    }
+}
+
+impl LoopParameters {
+    /// The paper's filter and `f = r` at trigger level `sigma`.
+    pub fn with_sigma(sigma: f64) -> Self {
+        LoopParameters {
+            sigma,
+            ..LoopParameters::default()
+        }
+    }
+
+    /// Checks what the simulation needs: `σ` finite and `> 0` (the synthesis
+    /// checks the filter too, in [`crate::synthesis::Design::validate`]).
+    pub fn validate(&self) -> Result<()> {
+        if !(self.sigma.is_finite() && self.sigma > 0.0) {
+            return Err(Error::Simulation(format!(
+                "sigma must be > 0 (got {})",
+                self.sigma
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// Everything a run needs besides model, graph, gains and the
+/// [`LoopParameters`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct SimConfig {
     /// Final time `T` in seconds; `K = T/Ts + 1` samples.
     pub t_final: f64,
-    /// Trigger level `σ`.
-    pub sigma: f64,
-    /// Filter `α_z` (performance output).
-    pub alpha_z: f64,
-    /// Filter `β_z`.
-    pub beta_z: f64,
-    /// Whether `f = [r; w]` (ℓ2 ratio) or `f = r`.
-    pub include_disturbance: bool,
     /// Trigger iteration.
     pub trigger: TriggerMode,
     /// CLE heading variant.
@@ -78,13 +128,9 @@ pub struct Exogenous {
 impl SimConfig {
     /// A configuration with zero references, states and no disturbances, the clean
     /// semantics (fixpoint trigger, CLE heading estimate, clamped controller).
-    pub fn new(n: usize, model: &LpvModel, t_final: f64, sigma: f64) -> Self {
+    pub fn new(n: usize, model: &LpvModel, t_final: f64) -> Self {
         SimConfig {
             t_final,
-            sigma,
-            alpha_z: 0.01,
-            beta_z: 0.1,
-            include_disturbance: false,
             trigger: TriggerMode::Fixpoint,
             cle_heading: CleHeading::Estimate,
             controller: Scheduling::Clamp,
@@ -110,9 +156,6 @@ impl SimConfig {
         let e = |m: String| Err(Error::Simulation(m));
         if !(self.t_final.is_finite() && self.t_final > 0.0) {
             return e(format!("t_final must be > 0 (got {})", self.t_final));
-        }
-        if !(self.sigma.is_finite() && self.sigma > 0.0) {
-            return e(format!("sigma must be > 0 (got {})", self.sigma));
         }
         if est == EstimatorKind::Cle && !graph.is_complete() {
             return e(format!(

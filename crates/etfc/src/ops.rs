@@ -472,7 +472,15 @@ pub fn simulate_one(
     estimator: EstimatorKind,
     observer: &mut dyn Observer,
 ) -> Result<Metrics> {
-    simulate(&sc.model, &sc.graph, gains, &sc.sim, estimator, observer)
+    simulate(
+        &sc.model,
+        &sc.graph,
+        gains,
+        &sc.sim,
+        &sc.design.loop_parameters(),
+        estimator,
+        observer,
+    )
 }
 
 /// One estimator's entry in [`RunReport::estimators`].

@@ -33,9 +33,11 @@ pub struct Scenario {
     pub model: LpvModel,
     /// The communication graph.
     pub graph: Graph,
-    /// Synthesis parameters.
+    /// Synthesis parameters, with the scenario's one copy of the trigger level
+    /// and filter ([`Design::loop_parameters`]).
     pub design: Design,
-    /// Simulation set-up (σ, α_z, β_z copied from the design).
+    /// Simulation set-up; the simulation takes σ and the filter from
+    /// [`Design::loop_parameters`].
     pub sim: SimConfig,
     /// The estimators to run.
     pub estimators: Vec<EstimatorKind>,
@@ -932,7 +934,7 @@ impl Scenario {
         let s = &raw.simulation;
         let estimators = parse_estimators(&ctx, s, &graph)?;
         let n = graph.n();
-        let mut sim = parse_run(&ctx, s, &model, n, &design)?;
+        let mut sim = parse_run(&ctx, s, &model, n)?;
         set_references(&ctx, s, &model, n, &mut sim)?;
         set_initial_state(&ctx, s, &model, n, &mut sim)?;
         set_reference_changes(&ctx, s, &model, n, &mut sim)?;
@@ -1022,15 +1024,9 @@ fn parse_estimators(ctx: &Ctx<'_>, s: &RawSimulation, graph: &Graph) -> Result<V
     Ok(estimators)
 }
 
-/// The run itself: trigger, CLE heading, controller scheduling, `t_final`,
-/// and the design's σ and filter copied into the [`SimConfig`].
-fn parse_run(
-    ctx: &Ctx<'_>,
-    s: &RawSimulation,
-    model: &LpvModel,
-    n: usize,
-    design: &Design,
-) -> Result<SimConfig> {
+/// The run itself: trigger, CLE heading, controller scheduling and `t_final`
+/// (σ and the filter stay in the design).
+fn parse_run(ctx: &Ctx<'_>, s: &RawSimulation, model: &LpvModel, n: usize) -> Result<SimConfig> {
     let trigger = parse_enum::<Named<TriggerMode>>(
         ctx,
         "[simulation].trigger",
@@ -1067,10 +1063,7 @@ fn parse_run(
             ),
         ));
     }
-    let mut sim = SimConfig::new(n, model, s.t_final, design.sigma);
-    sim.alpha_z = design.alpha_z;
-    sim.beta_z = design.beta_z;
-    sim.include_disturbance = design.include_disturbance;
+    let mut sim = SimConfig::new(n, model, s.t_final);
     sim.trigger = trigger;
     sim.cle_heading = cle_heading;
     sim.controller = controller;

@@ -224,8 +224,6 @@ pub fn sweep(
         .map(|&sigma| {
             let mut design = sc.design.clone();
             design.sigma = sigma;
-            let mut cfg = sc.sim.clone();
-            cfg.sigma = sigma;
             let point = match synthesize(&sc.model, &sc.graph, &design) {
                 Err(e) => SweepPoint {
                     sigma,
@@ -238,7 +236,15 @@ pub fn sweep(
                     let mut results = Vec::new();
                     let mut failure = None;
                     for &e in estimators {
-                        match simulate(&sc.model, &sc.graph, &s.gains, &cfg, e, &mut ()) {
+                        match simulate(
+                            &sc.model,
+                            &sc.graph,
+                            &s.gains,
+                            &sc.sim,
+                            &design.loop_parameters(),
+                            e,
+                            &mut (),
+                        ) {
                             Ok(m) => results.push(m),
                             Err(err) => {
                                 failure = Some(err);
@@ -329,7 +335,15 @@ pub fn loss_sweep(
             let mut results = Vec::new();
             let mut failures = Vec::new();
             for &e in estimators {
-                match simulate(&sc.model, &sc.graph, gains, &cfg, e, &mut ()) {
+                match simulate(
+                    &sc.model,
+                    &sc.graph,
+                    gains,
+                    &cfg,
+                    &sc.design.loop_parameters(),
+                    e,
+                    &mut (),
+                ) {
                     Ok(m) => results.push(m),
                     Err(err) => failures.push(LossFailure {
                         estimator: e,
@@ -444,7 +458,16 @@ mod tests {
         let pts = loss_sweep(&sc, &s.gains, &[0.0, 0.3], &est, &|| {});
         assert_eq!(pts.len(), 2);
         for (k, &e) in est.iter().enumerate() {
-            let m = simulate(&sc.model, &sc.graph, &s.gains, &sc.sim, e, &mut ()).unwrap();
+            let m = simulate(
+                &sc.model,
+                &sc.graph,
+                &s.gains,
+                &sc.sim,
+                &sc.design.loop_parameters(),
+                e,
+                &mut (),
+            )
+            .unwrap();
             let p0 = pts[0].result(e).unwrap();
             assert_eq!((p0.mean_eta, p0.events), (m.mean_eta, m.events), "{e}");
             assert_eq!(pts[0].results[k].estimator, e);

@@ -1087,10 +1087,7 @@ impl Verifier<'_> {
                 theta[k * nt + j] = th[j];
             }
         }
-        let mut cfg = SimConfig::new(n, frameless, (kk - 1) as f64 * model.ts, design.sigma);
-        cfg.alpha_z = design.alpha_z;
-        cfg.beta_z = design.beta_z;
-        cfg.include_disturbance = design.include_disturbance;
+        let mut cfg = SimConfig::new(n, frameless, (kk - 1) as f64 * model.ts);
         cfg.trigger = TriggerMode::Fixpoint;
         cfg.controller = Scheduling::Clamp;
         cfg.exogenous = Some(Exogenous {
@@ -1122,7 +1119,15 @@ impl Verifier<'_> {
         for run in 0..opts.l2_runs {
             let cfg = self.l2_run_config(&frameless, &mut rng, run, kk);
             let e = estimators[run % estimators.len()];
-            match simulate(&frameless, self.graph, self.gains, &cfg, e, &mut ()) {
+            match simulate(
+                &frameless,
+                self.graph,
+                self.gains,
+                &cfg,
+                &self.design.loop_parameters(),
+                e,
+                &mut (),
+            ) {
                 Ok(m) => {
                     runs += 1;
                     worst_ratio = worst_ratio.max(m.l2_ratio);

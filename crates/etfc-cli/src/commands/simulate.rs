@@ -422,9 +422,17 @@ impl Plan<'_> {
     ) -> Result<(Metrics, Option<serde_json::Value>), RunError> {
         let sc = self.sc;
         match self.runner {
-            Runner::Simulator => simulate(&sc.model, &sc.graph, self.gains, &sc.sim, e, observer)
-                .map(|m| (m, None))
-                .map_err(RunError::Simulation),
+            Runner::Simulator => simulate(
+                &sc.model,
+                &sc.graph,
+                self.gains,
+                &sc.sim,
+                &sc.design.loop_parameters(),
+                e,
+                observer,
+            )
+            .map(|m| (m, None))
+            .map_err(RunError::Simulation),
             #[cfg(feature = "net")]
             Runner::Launch(o) => {
                 // The agents' steps reach the observers only once they

@@ -353,7 +353,7 @@ fn cmd_loss_sweep(
     let summary = json!({
         "scenario": sc.name,
         "estimators": estimators.iter().map(|e| e.name()).collect::<Vec<_>>(),
-        "sigma": sc.sim.sigma,
+        "sigma": sc.design.sigma,
         "gamma": gains.gamma,
         "gains_file": gains_file.map(|p| p.display().to_string()),
         "delay": faults.delay,

@@ -9,7 +9,7 @@
 //! then every agent ends the step. [`Assembler`] turns the agents' step records
 //! into the network's metrics exactly as [`super::simulate`] computes them.
 
-use super::SimConfig;
+use super::{LoopParameters, SimConfig};
 use crate::agent::{Agent, Message, StepRecord};
 use crate::error::{Error, Result};
 use crate::estimator::EstimatorKind;
@@ -33,6 +33,7 @@ pub fn simulate_agents(
     graph: &Graph,
     gains: &Gains,
     cfg: &SimConfig,
+    lp: &LoopParameters,
     estimator: EstimatorKind,
     observer: &mut dyn Observer,
 ) -> Result<Metrics> {
@@ -45,11 +46,11 @@ pub fn simulate_agents(
         )));
     }
     let mut agents = (0..n)
-        .map(|i| Agent::new(i, model, graph, gains, cfg, estimator))
+        .map(|i| Agent::new(i, model, graph, gains, cfg, lp, estimator))
         .collect::<Result<Vec<_>>>()?;
     let faults = cfg.faults;
     let kk = cfg.steps(model.ts);
-    let mut asm = Assembler::new(model, graph, cfg);
+    let mut asm = Assembler::new(model, graph, cfg, lp);
     observer.begin(&RunInfo {
         estimator,
         agents: n,
@@ -106,6 +107,7 @@ pub fn simulate_agents(
 pub struct Assembler<'a> {
     lap: Laplacian<'a>,
     cfg: &'a SimConfig,
+    include_disturbance: bool,
     n: usize,
     ny: usize,
     nw: usize,
@@ -141,14 +143,20 @@ struct Bufs {
 }
 
 impl<'a> Assembler<'a> {
-    /// An assembler for the network of `graph` under `cfg`.
-    pub fn new(model: &LpvModel, graph: &'a Graph, cfg: &'a SimConfig) -> Self {
+    /// An assembler for the network of `graph` under `cfg` and `lp`.
+    pub fn new(
+        model: &LpvModel,
+        graph: &'a Graph,
+        cfg: &'a SimConfig,
+        lp: &LoopParameters,
+    ) -> Self {
         let mut changes = cfg.reference_changes.clone();
         changes.sort_by(|a, b| a.0.total_cmp(&b.0));
         let r = cfg.references.concat();
         Assembler {
             lap: Laplacian::new(graph, model.ny()),
             cfg,
+            include_disturbance: lp.include_disturbance,
             n: graph.n(),
             ny: model.ny(),
             nw: model.nw(),
@@ -232,7 +240,7 @@ impl<'a> Assembler<'a> {
         self.lap.apply(&b.ztil, &mut b.lap_z);
         self.z2 += sq(&b.lap_z);
         self.f2 += self.r_sq
-            + if self.cfg.include_disturbance {
+            + if self.include_disturbance {
                 sq(&self.w)
             } else {
                 0.0

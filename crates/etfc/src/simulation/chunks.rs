@@ -106,7 +106,7 @@ pub(super) fn test_chunk<const NY: usize>(
     let c = rd.c;
     let ny = dim(NY, c.ny);
     let bs = 4 * ny;
-    let (lap, sigma) = (&c.lap, c.cfg.sigma);
+    let (lap, sigma) = (&c.lap, c.lp.sigma);
     list.clear();
     let mut big = vec![0.0; if NY == 0 { 3 * ny } else { 0 }];
     let mut small = [0.0f64; 12];
@@ -291,7 +291,7 @@ pub(super) fn advance_chunk<const NY: usize, const NX: usize, const NU: usize, c
             ztil: ztc,
             phi: pc,
         };
-        ev.plant(cfg.alpha_z, cfg.beta_z, frame, &inp, st, &mut sc);
+        ev.plant(c.lp.alpha_z, c.lp.beta_z, frame, &inp, st, &mut sc);
         finite &= xc.iter().all(|v| v.is_finite());
         if sh.fuse {
             // A sender's prediction φ̃ = φ + c_φᵀx is its new heading, the

@@ -39,7 +39,7 @@ use std::time::Instant;
 
 mod agents;
 
-pub use crate::config::{Disturbance, Exogenous, SimConfig};
+pub use crate::config::{Disturbance, Exogenous, LoopParameters, SimConfig};
 pub use agents::{simulate_agents, Assembler};
 
 /// Agents per parallel task.
@@ -47,7 +47,8 @@ pub(crate) const CHUNK: usize = 256;
 /// Below this many agents the per-agent loops run on the calling thread.
 pub const PARALLEL_MIN_AGENTS: usize = 1024;
 
-/// Simulates the network with one estimator; `observer` sees every step.
+/// Simulates the network with one estimator at the loop parameters `lp` (trigger
+/// level and filter, normally the design's); `observer` sees every step.
 ///
 /// With faults (`cfg.faults`) the network runs agent by agent
 /// ([`simulate_agents`]); otherwise vectorized, with one shared copy of each
@@ -57,15 +58,17 @@ pub fn simulate(
     graph: &Graph,
     gains: &Gains,
     cfg: &SimConfig,
+    lp: &LoopParameters,
     estimator: EstimatorKind,
     observer: &mut dyn Observer,
 ) -> Result<Metrics> {
     model.validate()?;
     gains.validate_for(model)?;
     cfg.validate(model, graph, estimator)?;
+    lp.validate()?;
     if cfg.faults.is_active() {
         // Holders of an estimate can disagree: every agent keeps its own copies.
-        return simulate_agents(model, graph, gains, cfg, estimator, observer);
+        return simulate_agents(model, graph, gains, cfg, lp, estimator, observer);
     }
     // Monomorphize on the output width so that the many per-agent loops over
     // `0..ny` unroll (ny = 2 for planar formations); the shape with compiled
@@ -78,14 +81,14 @@ pub fn simulate(
         model.ntheta(),
     ) == (4, 2, 2, 4, 1)
     {
-        return run::<2, 4, 2, 2>(model, graph, gains, cfg, estimator, observer);
+        return run::<2, 4, 2, 2>(model, graph, gains, cfg, *lp, estimator, observer);
     }
     match model.ny() {
-        1 => run::<1, 0, 0, 0>(model, graph, gains, cfg, estimator, observer),
-        2 => run::<2, 0, 0, 0>(model, graph, gains, cfg, estimator, observer),
-        3 => run::<3, 0, 0, 0>(model, graph, gains, cfg, estimator, observer),
-        4 => run::<4, 0, 0, 0>(model, graph, gains, cfg, estimator, observer),
-        _ => run::<0, 0, 0, 0>(model, graph, gains, cfg, estimator, observer),
+        1 => run::<1, 0, 0, 0>(model, graph, gains, cfg, *lp, estimator, observer),
+        2 => run::<2, 0, 0, 0>(model, graph, gains, cfg, *lp, estimator, observer),
+        3 => run::<3, 0, 0, 0>(model, graph, gains, cfg, *lp, estimator, observer),
+        4 => run::<4, 0, 0, 0>(model, graph, gains, cfg, *lp, estimator, observer),
+        _ => run::<0, 0, 0, 0>(model, graph, gains, cfg, *lp, estimator, observer),
     }
 }
 
@@ -305,12 +308,13 @@ fn run<const NY: usize, const NX: usize, const NU: usize, const NS: usize>(
     graph: &Graph,
     gains: &Gains,
     cfg: &SimConfig,
+    lp: LoopParameters,
     estimator: EstimatorKind,
     observer: &mut dyn Observer,
 ) -> Result<Metrics> {
     let started = Instant::now();
     let (n, ts, kk) = (graph.n(), model.ts, cfg.steps(model.ts));
-    let mut net = net::Net::<NY, NX, NU, NS>::new(model, graph, gains, cfg, estimator);
+    let mut net = net::Net::<NY, NX, NU, NS>::new(model, graph, gains, cfg, lp, estimator);
     let details = observer.wants_details();
     let nt = if observer.wants_theta() {
         model.ntheta()
@@ -354,7 +358,7 @@ fn run<const NY: usize, const NX: usize, const NU: usize, const NS: usize>(
         sum_eta += eta_norm;
         z2 += zz;
         f2 += net.inputs.r_sq
-            + if cfg.include_disturbance {
+            + if lp.include_disturbance {
                 net.inputs.w_sq()
             } else {
                 0.0
@@ -447,7 +451,7 @@ mod tests {
         let mut ev = Eval::new(&model, &gains, Scheduling::Clamp);
         let (n, ts) = (9, model.ts);
         let (ny, nw) = (model.ny(), model.nw());
-        let mut cfg = SimConfig::new(n, &model, 40.0 * ts, 1e-3);
+        let mut cfg = SimConfig::new(n, &model, 40.0 * ts);
         let pulse = |agent, channel, value, from: f64, to: f64| Disturbance {
             agent,
             channel,

@@ -29,6 +29,8 @@ pub(super) struct Ctx<'a> {
     pub(super) model: &'a LpvModel,
     pub(super) graph: &'a Graph,
     pub(super) cfg: &'a crate::config::SimConfig,
+    /// Trigger level and filter.
+    pub(super) lp: crate::config::LoopParameters,
     pub(super) lap: Laplacian<'a>,
     pub(super) estimator: EstimatorKind,
     pub(super) n: usize,
@@ -129,6 +131,7 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
         graph: &'a Graph,
         gains: &'a Gains,
         cfg: &'a crate::config::SimConfig,
+        lp: crate::config::LoopParameters,
         estimator: EstimatorKind,
     ) -> Self {
         let n = graph.n();
@@ -144,6 +147,7 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
             model,
             graph,
             cfg,
+            lp,
             lap,
             estimator,
             n,
@@ -459,7 +463,7 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
         }
         let (sent_r, sum_dv) = (&est.sent, &*sum_dv);
         let (p_til, p) = (&pred.p_til, &truth.p);
-        let (lap, sigma, fixpoint) = (&c.lap, c.cfg.sigma, c.fixpoint);
+        let (lap, sigma, fixpoint) = (&c.lap, c.lp.sigma, c.fixpoint);
         let rows1 = |i0: usize, lhc: &mut [f64], list: &mut Vec<usize>| {
             list.clear();
             for (li, lh) in lhc.chunks_exact_mut(ny).enumerate() {
@@ -543,7 +547,7 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
             if violated(
                 err2(at(&est.p_hat, j, ny), at(&truth.p, j, ny)),
                 sq(at(&est.lap_hat, j, ny)),
-                c.cfg.sigma,
+                c.lp.sigma,
             ) {
                 round.push(j);
             }

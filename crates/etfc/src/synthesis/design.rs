@@ -113,6 +113,17 @@ impl Default for Design {
 pub const DEFAULT_DECAY_RATE: f64 = 0.997;
 
 impl Design {
+    /// The trigger level and filter of this design, for the simulation of its
+    /// loop: a scenario's one home of them.
+    pub fn loop_parameters(&self) -> crate::config::LoopParameters {
+        crate::config::LoopParameters {
+            sigma: self.sigma,
+            alpha_z: self.alpha_z,
+            beta_z: self.beta_z,
+            include_disturbance: self.include_disturbance,
+        }
+    }
+
     /// Validates ranges; errors name the parameter.
     pub fn validate(&self) -> Result<()> {
         let fin = |name: &'static str, v: f64| {
