@@ -18,7 +18,8 @@ fn bench_simulation(c: &mut Criterion) {
     let n = 10_000;
     let graph = Graph::random_regular(n, 6, 1).unwrap().normalized();
     let gains = synthesize(&sc.model, &graph, &sc.design).unwrap().gains;
-    let mut cfg = SimConfig::new(n, &sc.model, 1.0, sc.design.sigma);
+    let mut cfg = SimConfig::new(n, &sc.model, 1.0);
+    let lp = sc.design.loop_parameters();
     for (i, r) in cfg.references.iter_mut().enumerate() {
         let a = std::f64::consts::TAU * i as f64 / n as f64;
         r[0] = 0.5 * a.cos();
@@ -28,7 +29,9 @@ fn bench_simulation(c: &mut Criterion) {
     g.sample_size(10);
     for e in [EstimatorKind::Zoh, EstimatorKind::Ole] {
         g.bench_function(e.name(), |b| {
-            b.iter(|| simulate(&sc.model, black_box(&graph), &gains, &cfg, e, &mut ()).unwrap())
+            b.iter(|| {
+                simulate(&sc.model, black_box(&graph), &gains, &cfg, &lp, e, &mut ()).unwrap()
+            })
         });
     }
     g.bench_function("zoh_csv_every_10", |b| {
@@ -39,6 +42,7 @@ fn bench_simulation(c: &mut Criterion) {
                 black_box(&graph),
                 &gains,
                 &cfg,
+                &lp,
                 EstimatorKind::Zoh,
                 &mut w,
             )

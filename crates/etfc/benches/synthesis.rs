@@ -40,13 +40,35 @@ fn bench_simulation(c: &mut Criterion) {
     let mut g = c.benchmark_group("paper_simulation");
     for e in EstimatorKind::ALL {
         g.bench_function(e.name(), |b| {
-            b.iter(|| simulate(&sc.model, &sc.graph, &s.gains, &sc.sim, e, &mut ()).unwrap())
+            b.iter(|| {
+                simulate(
+                    &sc.model,
+                    &sc.graph,
+                    &s.gains,
+                    &sc.sim,
+                    &sc.design.loop_parameters(),
+                    e,
+                    &mut (),
+                )
+                .unwrap()
+            })
         });
     }
     g.bench_function("all_three", |b| {
         b.iter(|| {
             for e in EstimatorKind::ALL {
-                black_box(simulate(&sc.model, &sc.graph, &s.gains, &sc.sim, e, &mut ()).unwrap());
+                black_box(
+                    simulate(
+                        &sc.model,
+                        &sc.graph,
+                        &s.gains,
+                        &sc.sim,
+                        &sc.design.loop_parameters(),
+                        e,
+                        &mut (),
+                    )
+                    .unwrap(),
+                );
             }
         })
     });
@@ -56,7 +78,8 @@ fn bench_simulation(c: &mut Criterion) {
 /// The configuration of `etfc bench`: references on a circle of radius 0.5,
 /// the paper's disturbance pulse, 10 s.
 fn network_config(sc: &Scenario, n: usize) -> SimConfig {
-    let mut cfg = SimConfig::new(n, &sc.model, 10.0, sc.design.sigma);
+    let mut cfg = SimConfig::new(n, &sc.model, 10.0);
+    let lp = sc.design.loop_parameters();
     for (i, r) in cfg.references.iter_mut().enumerate() {
         let a = std::f64::consts::TAU * i as f64 / n as f64;
         r[0] = 0.5 * a.cos();
@@ -100,7 +123,7 @@ fn bench_network(c: &mut Criterion) {
     g.sample_size(10);
     for (name, graph, gains, e) in cases {
         g.bench_function(name, |b| {
-            b.iter(|| simulate(&sc.model, black_box(graph), gains, &cfg, e, &mut ()).unwrap())
+            b.iter(|| simulate(&sc.model, black_box(graph), gains, &cfg, &lp, e, &mut ()).unwrap())
         });
     }
     g.finish();

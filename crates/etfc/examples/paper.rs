@@ -9,8 +9,11 @@ use etfc::trigger::TriggerMode;
 fn main() {
     let m = LpvModel::unicycle(&UnicycleParams::default()).unwrap();
     let g = Graph::complete(3).unwrap();
-    let s = synthesize(&m, &g, &Design::default()).unwrap();
-    let mut cfg = SimConfig::new(3, &m, 10.0, 1e-3);
+    let design = Design::default();
+    let s = synthesize(&m, &g, &design).unwrap();
+    // σ and the filter: the design's.
+    let lp = design.loop_parameters();
+    let mut cfg = SimConfig::new(3, &m, 10.0);
     cfg.trigger = TriggerMode::SinglePass;
     cfg.cle_heading = CleHeading::Published;
     cfg.controller = Scheduling::Extrapolate;
@@ -23,7 +26,7 @@ fn main() {
         to: 4.5,
     }];
     for e in EstimatorKind::ALL {
-        let r = simulate(&m, &g, &s.gains, &cfg, e, &mut ()).unwrap();
+        let r = simulate(&m, &g, &s.gains, &cfg, &lp, e, &mut ()).unwrap();
         println!(
             "{e}: mean_eta {:.4} events {} rate {:.4} outside {} l2 {:.4} wall {:.2e}",
             r.mean_eta, r.events, r.rate, r.steps_outside_theta, r.l2_ratio, r.wall_seconds

@@ -20,8 +20,13 @@ fn main() {
         .collect();
     cfg.initial_heading = vec![0.0; n];
     cfg.controller = etfc::model::Scheduling::Clamp;
+    let mut lp = sc.design.loop_parameters();
     if let Ok(s) = std::env::var("SIGMA") {
-        cfg.sigma = s.parse().unwrap();
+        // The gains of the design's σ, run at another trigger level.
+        lp = etfc::simulation::LoopParameters {
+            sigma: s.parse().unwrap(),
+            ..lp
+        };
     }
     if std::env::var("SMALLREF").is_ok() {
         for (i, r) in cfg.references.iter_mut().enumerate() {
@@ -34,7 +39,7 @@ fn main() {
     }
     cfg.trigger = etfc::trigger::TriggerMode::Fixpoint;
     for e in EstimatorKind::ALL {
-        let m = simulate(&sc.model, &g, &s.gains, &cfg, e, &mut ()).unwrap();
+        let m = simulate(&sc.model, &g, &s.gains, &cfg, &lp, e, &mut ()).unwrap();
         println!(
             "{e}: N={n} wall {:.3}s ({:.0} ns/agent-step) events {} mean_eta {:.4}",
             m.wall_seconds,
