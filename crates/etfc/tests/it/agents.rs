@@ -9,7 +9,7 @@ use etfc::gains::Gains;
 use etfc::graph::Graph;
 use etfc::metrics::{Metrics, Recorder};
 use etfc::model::{LpvModel, Scheduling};
-use etfc::simulation::{simulate, simulate_agents, Disturbance, SimConfig};
+use etfc::simulation::{simulate, simulate_agents, Disturbance, LoopParameters, SimConfig};
 use etfc::trigger::TriggerMode;
 
 fn run(
@@ -18,6 +18,7 @@ fn run(
         &Graph,
         &Gains,
         &SimConfig,
+        &LoopParameters,
         EstimatorKind,
         &mut dyn etfc::metrics::Observer,
     ) -> etfc::Result<Metrics>,
@@ -25,10 +26,11 @@ fn run(
     graph: &Graph,
     gains: &Gains,
     cfg: &SimConfig,
+    lp: &LoopParameters,
     est: EstimatorKind,
 ) -> (Metrics, Recorder) {
     let mut rec = Recorder::new(model.ny());
-    let mut m = f(model, graph, gains, cfg, est, &mut rec).expect("simulation");
+    let mut m = f(model, graph, gains, cfg, lp, est, &mut rec).expect("simulation");
     m.wall_seconds = 0.0;
     (m, rec)
 }
@@ -60,23 +62,39 @@ fn assert_same(what: &str, a: &(Metrics, Recorder), b: &(Metrics, Recorder)) {
     );
 }
 
-fn compare(what: &str, model: &LpvModel, graph: &Graph, gains: &Gains, cfg: &SimConfig) -> u64 {
+fn compare(
+    what: &str,
+    model: &LpvModel,
+    graph: &Graph,
+    gains: &Gains,
+    cfg: &SimConfig,
+    lp: &LoopParameters,
+) -> u64 {
     let mut events = 0;
     for est in EstimatorKind::ALL {
         if est == EstimatorKind::Cle && !graph.is_complete() {
             continue;
         }
-        let a = run(simulate, model, graph, gains, cfg, est);
-        let b = run(simulate_agents, model, graph, gains, cfg, est);
+        let a = run(simulate, model, graph, gains, cfg, lp, est);
+        let b = run(simulate_agents, model, graph, gains, cfg, lp, est);
         assert_same(&format!("{what}, {est}"), &a, &b);
         events += a.0.events;
     }
     events
 }
 
-/// The unicycle on `n` agents with states, headings, a pulse and a reference change.
+/// The loop of [`unicycle_config`]'s runs: the paper's σ and filter, `f = [r; w]`.
+const UNICYCLE_LOOP: LoopParameters = LoopParameters {
+    sigma: 1e-3,
+    alpha_z: 0.01,
+    beta_z: 0.1,
+    include_disturbance: true,
+};
+
+/// The unicycle on `n` agents with states, headings, a pulse and a reference change
+/// (run it at [`UNICYCLE_LOOP`]).
 fn unicycle_config(model: &LpvModel, n: usize, t: f64) -> SimConfig {
-    let mut cfg = SimConfig::new(n, model, t, 1e-3);
+    let mut cfg = SimConfig::new(n, model, t);
     cfg.references = (0..n)
         .map(|i| {
             let a = std::f64::consts::TAU * i as f64 / n as f64;
@@ -115,7 +133,6 @@ fn unicycle_config(model: &LpvModel, n: usize, t: f64) -> SimConfig {
             to: 0.6,
         },
     ];
-    cfg.include_disturbance = true;
     cfg
 }
 
@@ -125,7 +142,14 @@ fn paper_scenario_agent_by_agent_equals_the_simulator_bit_for_bit() {
     let graph = Graph::complete(3).unwrap();
     let gains = &paper_synthesis().gains;
     let published = paper_sim_config(&model);
-    let events = compare("published", &model, &graph, gains, &published);
+    let events = compare(
+        "published",
+        &model,
+        &graph,
+        gains,
+        &published,
+        &LoopParameters::default(),
+    );
     assert!(events > 100, "the run must exercise the trigger ({events})");
     for trigger in [TriggerMode::SinglePass, TriggerMode::Fixpoint] {
         for heading in [CleHeading::Published, CleHeading::Estimate] {
@@ -135,7 +159,14 @@ fn paper_scenario_agent_by_agent_equals_the_simulator_bit_for_bit() {
                 cfg.cle_heading = heading;
                 cfg.controller = controller;
                 let what = format!("{trigger:?}, {heading:?}, {controller:?}");
-                compare(&what, &model, &graph, gains, &cfg);
+                compare(
+                    &what,
+                    &model,
+                    &graph,
+                    gains,
+                    &cfg,
+                    &LoopParameters::default(),
+                );
             }
         }
     }
@@ -159,7 +190,7 @@ fn sparse_and_weighted_graphs_agent_by_agent_equal_the_simulator() {
     ];
     for (what, g) in &graphs {
         let cfg = unicycle_config(&model, g.n(), 1.5);
-        let events = compare(what, &model, g, gains, &cfg);
+        let events = compare(what, &model, g, gains, &cfg, &UNICYCLE_LOOP);
         assert!(events > 0, "{what}: no message at all");
     }
 }
@@ -182,8 +213,16 @@ fn implicit_complete_graph_agent_by_agent_equals_the_simulator() {
     cfg.reference_changes[0].1 = (0..n).map(|i| vec![0.1 * (i % 7) as f64, -0.1]).collect();
     let gains = &paper_synthesis().gains;
     for est in [EstimatorKind::Zoh, EstimatorKind::Ole] {
-        let a = run(simulate, &model, &g, gains, &cfg, est);
-        let b = run(simulate_agents, &model, &g, gains, &cfg, est);
+        let a = run(simulate, &model, &g, gains, &cfg, &UNICYCLE_LOOP, est);
+        let b = run(
+            simulate_agents,
+            &model,
+            &g,
+            gains,
+            &cfg,
+            &UNICYCLE_LOOP,
+            est,
+        );
         assert_same(&format!("complete {n}, {est}"), &a, &b);
         assert!(a.0.events > 0);
     }
@@ -194,7 +233,7 @@ fn frameless_plain_agent_agent_by_agent_equals_the_simulator() {
     let model = simple_agent();
     let gains = simple_gains(&model);
     let g = Graph::ring(5).unwrap();
-    let mut cfg = SimConfig::new(5, &model, 3.0, 1e-3);
+    let mut cfg = SimConfig::new(5, &model, 3.0);
     cfg.references = (0..5).map(|i| vec![i as f64]).collect();
     cfg.initial_state = (0..5).map(|i| vec![0.1 * i as f64, 0.0]).collect();
     cfg.disturbances = vec![Disturbance {
@@ -204,11 +243,25 @@ fn frameless_plain_agent_agent_by_agent_equals_the_simulator() {
         from: 0.5,
         to: 1.0,
     }];
-    compare("simple agent ring 5", &model, &g, &gains, &cfg);
+    compare(
+        "simple agent ring 5",
+        &model,
+        &g,
+        &gains,
+        &cfg,
+        &LoopParameters::default(),
+    );
     let gc = Graph::complete(4).unwrap();
-    let mut cfg = SimConfig::new(4, &model, 3.0, 1e-3);
+    let mut cfg = SimConfig::new(4, &model, 3.0);
     cfg.references = (0..4).map(|i| vec![i as f64]).collect();
-    compare("simple agent complete 4", &model, &gc, &gains, &cfg);
+    compare(
+        "simple agent complete 4",
+        &model,
+        &gc,
+        &gains,
+        &cfg,
+        &LoopParameters::default(),
+    );
 }
 
 fn paper_with_faults(faults: Faults, est: EstimatorKind) -> Metrics {
@@ -216,7 +269,16 @@ fn paper_with_faults(faults: Faults, est: EstimatorKind) -> Metrics {
     let graph = Graph::complete(3).unwrap();
     let mut cfg = paper_sim_config(&model);
     cfg.faults = faults;
-    let mut m = simulate(&model, &graph, &paper_synthesis().gains, &cfg, est, &mut ()).unwrap();
+    let mut m = simulate(
+        &model,
+        &graph,
+        &paper_synthesis().gains,
+        &cfg,
+        &LoopParameters::default(),
+        est,
+        &mut (),
+    )
+    .unwrap();
     m.wall_seconds = 0.0;
     m
 }
@@ -277,6 +339,7 @@ fn bad_fault_settings_are_refused_by_name() {
         &graph,
         &paper_synthesis().gains,
         &cfg,
+        &LoopParameters::default(),
         EstimatorKind::Zoh,
         &mut (),
     )
@@ -291,7 +354,16 @@ fn bad_messages_are_rejected() {
     let graph = Graph::ring(5).unwrap();
     let cfg = unicycle_config(&model, 5, 1.0);
     let gains = &paper_synthesis().gains;
-    let a = Agent::new(0, &model, &graph, gains, &cfg, EstimatorKind::Ole).unwrap();
+    let a = Agent::new(
+        0,
+        &model,
+        &graph,
+        gains,
+        &cfg,
+        &UNICYCLE_LOOP,
+        EstimatorKind::Ole,
+    )
+    .unwrap();
     assert_eq!(a.sources(), vec![1, 4]);
     let ok = Message {
         sender: 1,
@@ -321,7 +393,16 @@ fn bad_messages_are_rejected() {
         ..ok
     };
     assert!(matches!(a.check(&short), Err(Reject::Size { .. })));
-    assert!(Agent::new(5, &model, &graph, gains, &cfg, EstimatorKind::Ole).is_err());
+    assert!(Agent::new(
+        5,
+        &model,
+        &graph,
+        gains,
+        &cfg,
+        &UNICYCLE_LOOP,
+        EstimatorKind::Ole
+    )
+    .is_err());
 }
 
 #[test]
@@ -366,6 +447,7 @@ fn ageing_delayed_messages_changes_only_what_it_should() {
         &graph,
         &paper_synthesis().gains,
         &cfg,
+        &LoopParameters::default(),
         EstimatorKind::Cle,
         &mut (),
     )

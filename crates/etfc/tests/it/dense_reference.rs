@@ -36,12 +36,20 @@ use etfc::gains::Gains;
 use etfc::graph::Graph;
 use etfc::metrics::Recorder;
 use etfc::model::{LpvModel, Scheduling};
-use etfc::simulation::{simulate, Disturbance, SimConfig};
+use etfc::simulation::{simulate, Disturbance, LoopParameters, SimConfig};
 use etfc::synthesis::{synthesize, Design};
 use etfc::trigger::{TriggerMode, EPS_TRIG};
 use nalgebra::{DMatrix, DVector};
 
 /// `R(φ)·v` on consecutive pairs: `[[cos, sin], [−sin, cos]]`.
+/// The loop of every run here: σ = 1e−3 (the paper's), f = r.
+const LOOP: LoopParameters = LoopParameters {
+    sigma: 1e-3,
+    alpha_z: 0.01,
+    beta_z: 0.1,
+    include_disturbance: false,
+};
+
 fn rot(phi: f64, v: &DVector<f64>) -> DVector<f64> {
     let (s, c) = phi.sin_cos();
     let mut out = v.clone();
@@ -202,7 +210,7 @@ fn dense_simulate(
                     continue;
                 }
                 let e2 = (&p_hat[i] - &p[i]).norm_squared();
-                let rhs = EPS_TRIG + cfg.sigma * eta[i].norm_squared();
+                let rhs = EPS_TRIG + LOOP.sigma * eta[i].norm_squared();
                 margin[i] = margin[i].min(((e2 - rhs) / rhs).abs());
                 if e2 > rhs {
                     new.push(i);
@@ -342,7 +350,7 @@ fn compare(
     est: EstimatorKind,
 ) -> Stats {
     let mut rec = Recorder::new(model.ny());
-    let m = simulate(model, graph, gains, cfg, est, &mut rec)
+    let m = simulate(model, graph, gains, cfg, &LOOP, est, &mut rec)
         .unwrap_or_else(|e| panic!("{what}: simulate failed: {e}"));
     let d = dense_simulate(model, graph, gains, cfg, est);
     let kk = cfg.steps(model.ts);
@@ -455,7 +463,7 @@ fn compare_all(
 /// N = 3), non-zero headings and states, agent 2 starting with v_t = 1.5 outside
 /// Θ = [−1, 1], and the paper's pulse on agent 1 moved to t ∈ [1, 1.5] s.
 fn unicycle_config(model: &LpvModel, n: usize) -> SimConfig {
-    let mut cfg = SimConfig::new(n, model, 2.99, 1e-3);
+    let mut cfg = SimConfig::new(n, model, 2.99);
     assert_eq!(cfg.steps(model.ts), 300);
     cfg.references = if n == 3 {
         common::PAPER_REFERENCES
@@ -602,7 +610,7 @@ fn dense_reference_plain_agent() {
     let mut total = Stats::default();
     for graph in [Graph::complete(4).unwrap(), Graph::ring(5).unwrap()] {
         let n = graph.n();
-        let mut cfg = SimConfig::new(n, &model, 29.9, 1e-3);
+        let mut cfg = SimConfig::new(n, &model, 29.9);
         assert_eq!(cfg.steps(model.ts), 300);
         cfg.references = (0..n).map(|i| vec![i as f64 - 1.0]).collect();
         cfg.initial_state = (0..n)

@@ -30,7 +30,7 @@ use etfc::graph::Graph;
 use etfc::metrics::{Observer, Recorder, StepView};
 use etfc::model::{LpvModel, Scheduling, VertexMatrices};
 use etfc::scenario::{Scenario, PAPER_TOML};
-use etfc::simulation::{simulate, Disturbance, SimConfig};
+use etfc::simulation::{simulate, Disturbance, LoopParameters, SimConfig};
 use etfc::trigger::{TriggerMode, EPS_TRIG};
 use etfc::Error;
 use nalgebra::{DMatrix, DVector};
@@ -257,12 +257,12 @@ fn build_graph(g: &GraphSpec) -> Graph {
 
 /// A run of ~60 steps at Ts = 0.1 s with random initial states, headings and
 /// references and one disturbance pulse.
-fn sim_config(model: &LpvModel, n: usize, sigma: f64, spec: &Spec, seed: usize) -> SimConfig {
+fn sim_config(model: &LpvModel, n: usize, spec: &Spec, seed: usize) -> SimConfig {
     let mut d = Draw {
         v: &spec.pool,
         i: 7 * seed + 3,
     };
-    let mut cfg = SimConfig::new(n, model, 5.9, sigma);
+    let mut cfg = SimConfig::new(n, model, 5.9);
     cfg.trigger = TriggerMode::Fixpoint;
     cfg.controller = if spec.clamp {
         Scheduling::Clamp
@@ -373,10 +373,11 @@ fn run_checked(
     graph: &Graph,
     gains: &Gains,
     cfg: &SimConfig,
+    lp: &LoopParameters,
     est: EstimatorKind,
 ) -> Result<(), TestCaseError> {
-    let mut obs = Invariant::new(cfg.sigma);
-    let m = simulate(model, graph, gains, cfg, est, &mut obs)
+    let mut obs = Invariant::new(lp.sigma);
+    let m = simulate(model, graph, gains, cfg, lp, est, &mut obs)
         .map_err(|e| TestCaseError::fail(format!("{est}: {e}")))?;
     prop_assert_eq!(obs.steps, m.steps);
     prop_assert_eq!(obs.messages, m.events, "{}: messages", est);
@@ -417,12 +418,13 @@ proptest! {
         let graph = build_graph(&g);
         let (model, gains) = build(&s, graph.lambda2_lambda_n().unwrap().1);
         let sigma = 10f64.powf(log_sigma);
-        let cfg = sim_config(&model, graph.n(), sigma, &s, seed);
+        let cfg = sim_config(&model, graph.n(), &s, seed);
+        let lp = LoopParameters::with_sigma(sigma);
         for est in estimators_for(&graph) {
-            run_checked(&model, &graph, &gains, &cfg, est)?;
+            run_checked(&model, &graph, &gains, &cfg, &lp, est)?;
         }
         if !graph.is_complete() {
-            let r = simulate(&model, &graph, &gains, &cfg, EstimatorKind::Cle, &mut ());
+            let r = simulate(&model, &graph, &gains, &cfg, &lp, EstimatorKind::Cle, &mut ());
             prop_assert!(matches!(r, Err(Error::Simulation(_))), "CLE on an incomplete graph: {:?}", r.map(|m| m.events));
         }
     }
@@ -446,14 +448,15 @@ proptest! {
         let graph = build_graph(&g);
         let (model, gains) = build(&s, graph.lambda2_lambda_n().unwrap().1);
         let n = graph.n();
-        let mut cfg = sim_config(&model, n, 1e-14, &s, seed);
+        let mut cfg = sim_config(&model, n, &s, seed);
+        let lp = LoopParameters::with_sigma(1e-14);
         let kk = cfg.steps(model.ts);
         cfg.disturbances = persistent(n, &model, kk);
         let mut runs = Vec::new();
         let mut upto = kk - 1;
         for est in estimators_for(&graph) {
             let mut rec = Recorder::new(model.ny());
-            simulate(&model, &graph, &gains, &cfg, est, &mut rec)
+            simulate(&model, &graph, &gains, &cfg, &lp, est, &mut rec)
                 .map_err(|e| TestCaseError::fail(format!("{est}: {e}")))?;
             prop_assert_eq!(rec.messages[0], 0, "{}: nobody sends at k = 0 (predictions are the truth)", est);
             if let Some(k) = (1..kk).find(|&k| rec.sent[k].iter().any(|&b| !b)) {
@@ -504,7 +507,15 @@ fn gains_outcome(text: &str) -> Result<bool, TestCaseError> {
                 let mut cfg = common::paper_sim_config(&paper);
                 cfg.t_final = 0.1;
                 cfg.disturbances.clear();
-                match simulate(&paper, &graph, &g, &cfg, EstimatorKind::Zoh, &mut ()) {
+                match simulate(
+                    &paper,
+                    &graph,
+                    &g,
+                    &cfg,
+                    &LoopParameters::default(),
+                    EstimatorKind::Zoh,
+                    &mut (),
+                ) {
                     Ok(_) | Err(Error::Diverged(_)) => {}
                     Err(e) => return Err(TestCaseError::fail(format!("simulate: {e:?}"))),
                 }
@@ -1178,7 +1189,6 @@ fn scenario_outcome(text: &str) -> Result<bool, TestCaseError> {
         Ok(s) => {
             prop_assert!(s.design.validate().is_ok(), "accepted an invalid design");
             prop_assert!(!s.estimators.is_empty());
-            prop_assert_eq!(s.sim.sigma, s.design.sigma);
             for &e in &s.estimators {
                 let r = s.sim.validate(&s.model, &s.graph, e);
                 prop_assert!(

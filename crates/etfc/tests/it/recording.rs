@@ -38,6 +38,7 @@ fn paper_run(t_final: f64, obs: &mut dyn Observer) -> etfc::metrics::Metrics {
         &paper_graph(),
         &paper_synthesis().gains,
         &cfg,
+        &etfc::simulation::LoopParameters::default(),
         EstimatorKind::Ole,
         obs,
     )
@@ -247,6 +248,7 @@ fn begin_announces_the_run_once_before_its_steps() {
         &paper_graph(),
         &paper_synthesis().gains,
         &cfg,
+        &etfc::simulation::LoopParameters::default(),
         EstimatorKind::Zoh,
         &mut b,
     )
@@ -338,6 +340,7 @@ fn recorded_theta_is_the_scheduling_map_of_the_state() {
         &paper_graph(),
         &paper_synthesis().gains,
         &cfg,
+        &etfc::simulation::LoopParameters::default(),
         EstimatorKind::Zoh,
         &mut check,
     )
@@ -355,6 +358,7 @@ fn recorded_theta_is_the_scheduling_map_of_the_state() {
         &paper_graph(),
         &paper_synthesis().gains,
         &cfg,
+        &etfc::simulation::LoopParameters::default(),
         EstimatorKind::Zoh,
         &mut tee,
     )

@@ -236,10 +236,11 @@ fn design_values_are_copied_into_the_simulation() {
     ))
     .unwrap();
     assert_eq!(s.design.sigma, 2e-3);
-    assert_eq!(s.sim.sigma, 2e-3);
-    assert_eq!(s.sim.alpha_z, 0.2);
-    assert_eq!(s.sim.beta_z, 0.5);
-    assert!(s.sim.include_disturbance);
+    let lp = s.design.loop_parameters();
+    assert_eq!(lp.sigma, 2e-3);
+    assert_eq!(lp.alpha_z, 0.2);
+    assert_eq!(lp.beta_z, 0.5);
+    assert!(lp.include_disturbance);
     assert_eq!(s.design.decay_rate, Some(0.99));
     assert_eq!(s.design.margin, Some(1e-8));
     assert_eq!(s.design.backoff, 0.0);

@@ -9,7 +9,7 @@ use etfc::gains::Gains;
 use etfc::graph::Graph;
 use etfc::metrics::{Metrics, Observer, Recorder, StepView};
 use etfc::model::{LpvModel, Scheduling};
-use etfc::simulation::{simulate, Disturbance, SimConfig};
+use etfc::simulation::{simulate, Disturbance, LoopParameters, SimConfig};
 use etfc::synthesis::synthesize;
 use etfc::trigger::{TriggerMode, EPS_TRIG};
 use etfc::Error;
@@ -143,11 +143,12 @@ fn check_invariant(
     graph: &Graph,
     gains: &Gains,
     cfg: &SimConfig,
+    lp: &LoopParameters,
     est: EstimatorKind,
     may_diverge: bool,
 ) -> Result<(), TestCaseError> {
-    let mut obs = InvariantObserver::new(cfg.sigma, graph, cfg, model.ny(), !model.has_frame());
-    match simulate(model, graph, gains, cfg, est, &mut obs) {
+    let mut obs = InvariantObserver::new(lp.sigma, graph, cfg, model.ny(), !model.has_frame());
+    match simulate(model, graph, gains, cfg, lp, est, &mut obs) {
         Ok(m) => {
             prop_assert_eq!(obs.steps, m.steps);
             prop_assert_eq!(obs.messages as u64, m.events);
@@ -195,7 +196,8 @@ proptest! {
         let sigma = 10f64.powf(log_sigma);
         // 51 steps: long enough for many trigger decisions; short enough that the
         // fixed gains (not designed for this σ) cannot diverge.
-        let mut cfg = SimConfig::new(n, &model, 5.0, sigma);
+        let mut cfg = SimConfig::new(n, &model, 5.0);
+        let lp = LoopParameters::with_sigma(sigma);
         assert_eq!(cfg.trigger, TriggerMode::Fixpoint, "the default is the clean semantics");
         cfg.initial_state = (0..n).map(|i| vec![x0[2 * i], x0[2 * i + 1]]).collect();
         cfg.references = (0..n).map(|i| vec![refs[i]]).collect();
@@ -211,7 +213,7 @@ proptest! {
                 continue;
             }
             let (_, lambda_n) = graph.lambda2_lambda_n().unwrap();
-            check_invariant(&model, &graph, &gains, &cfg, est, sigma * lambda_n * lambda_n >= 1.0)?;
+            check_invariant(&model, &graph, &gains, &cfg, &lp, est, sigma * lambda_n * lambda_n >= 1.0)?;
         }
     }
 }
@@ -225,7 +227,16 @@ fn fixpoint_trigger_invariant_paper_scenario() {
     cfg.trigger = TriggerMode::Fixpoint;
     cfg.cle_heading = CleHeading::Estimate;
     for est in EstimatorKind::ALL {
-        check_invariant(&model, &graph, &paper_synthesis().gains, &cfg, est, false).unwrap();
+        check_invariant(
+            &model,
+            &graph,
+            &paper_synthesis().gains,
+            &cfg,
+            &LoopParameters::default(),
+            est,
+            false,
+        )
+        .unwrap();
     }
     // The published single pass tests the predictions only, so an agent whose η̂
     // shrinks through another agent's message in the same step is not re-tested:
@@ -233,12 +244,14 @@ fn fixpoint_trigger_invariant_paper_scenario() {
     // (in the paper scenario with ZOH, at a few steps around the disturbance).
     let cfg = paper_sim_config(&model);
     assert_eq!(cfg.trigger, TriggerMode::SinglePass);
-    let mut obs = InvariantObserver::new(cfg.sigma, &graph, &cfg, 2, false);
+    let lp = LoopParameters::default();
+    let mut obs = InvariantObserver::new(lp.sigma, &graph, &cfg, 2, false);
     simulate(
         &model,
         &graph,
         &paper_synthesis().gains,
         &cfg,
+        &lp,
         EstimatorKind::Zoh,
         &mut obs,
     )
@@ -307,7 +320,16 @@ fn cle_zeta_estimate_is_exact_without_frame() {
     for trigger in [TriggerMode::SinglePass, TriggerMode::Fixpoint] {
         let cfg = setup(&model, trigger);
         let mut obs = ZetaObserver::default();
-        let m = simulate(&model, &graph, gains, &cfg, EstimatorKind::Cle, &mut obs).unwrap();
+        let m = simulate(
+            &model,
+            &graph,
+            gains,
+            &cfg,
+            &LoopParameters::default(),
+            EstimatorKind::Cle,
+            &mut obs,
+        )
+        .unwrap();
         assert_eq!(obs.steps, 1001);
         assert!(
             m.events > 0 && m.events < 3 * 1001,
@@ -330,7 +352,16 @@ fn cle_zeta_estimate_is_exact_without_frame() {
     let model = paper_model();
     let mut obs = ZetaObserver::default();
     let cfg = setup(&model, TriggerMode::Fixpoint);
-    simulate(&model, &graph, gains, &cfg, EstimatorKind::Cle, &mut obs).unwrap();
+    simulate(
+        &model,
+        &graph,
+        gains,
+        &cfg,
+        &LoopParameters::default(),
+        EstimatorKind::Cle,
+        &mut obs,
+    )
+    .unwrap();
     assert!(obs.steps_with_estimate_error > 100);
     assert!(obs.worst > 1e-9, "with a frame: {:e}", obs.worst);
 }
@@ -467,6 +498,7 @@ fn assert_always_sending_matches_time_triggered(
     graph: &Graph,
     gains: &Gains,
     cfg: &SimConfig,
+    lp: &LoopParameters,
     what: &str,
 ) {
     let n = graph.n();
@@ -478,7 +510,7 @@ fn assert_always_sending_matches_time_triggered(
             continue;
         }
         let mut rec = Recorder::new(model.ny());
-        let m = simulate(model, graph, gains, cfg, est, &mut rec).unwrap();
+        let m = simulate(model, graph, gains, cfg, lp, est, &mut rec).unwrap();
         // Step 0: the predictions are the (shared) truth, nobody sends; from then on
         // every prediction is off by more than √ε_trig, and σ·η̂'η̂ is negligible.
         assert_eq!(rec.messages[0], 0, "{what}, {est}: step 0");
@@ -511,7 +543,8 @@ fn always_sending_equals_time_triggered_plain_agent() {
     let gains = simple_gains(&model);
     for graph in [Graph::complete(4).unwrap(), Graph::ring(5).unwrap()] {
         let n = graph.n();
-        let mut cfg = SimConfig::new(n, &model, 20.0, 1e-12);
+        let mut cfg = SimConfig::new(n, &model, 20.0);
+        let lp = LoopParameters::with_sigma(1e-12);
         cfg.controller = Scheduling::Clamp;
         cfg.initial_state = (0..n)
             .map(|i| vec![0.4 * i as f64 - 0.5, 0.3 - 0.2 * i as f64])
@@ -522,7 +555,7 @@ fn always_sending_equals_time_triggered_plain_agent() {
         for trigger in [TriggerMode::SinglePass, TriggerMode::Fixpoint] {
             cfg.trigger = trigger;
             let what = format!("{:?}, {trigger:?}", graph.kind());
-            assert_always_sending_matches_time_triggered(&model, &graph, &gains, &cfg, &what);
+            assert_always_sending_matches_time_triggered(&model, &graph, &gains, &cfg, &lp, &what);
         }
     }
 }
@@ -533,7 +566,6 @@ fn always_sending_equals_time_triggered_unicycle_with_frame() {
     let graph = paper_graph();
     let mut cfg = paper_sim_config(&model);
     cfg.t_final = 2.0;
-    cfg.sigma = 1e-12;
     cfg.initial_heading = vec![0.3, -1.0, 2.0];
     cfg.initial_state = vec![
         vec![0.1, 0.0, 0.2, 0.1],
@@ -550,6 +582,7 @@ fn always_sending_equals_time_triggered_unicycle_with_frame() {
             &graph,
             &paper_synthesis().gains,
             &cfg,
+            &LoopParameters::with_sigma(1e-12),
             &what,
         );
     }
@@ -571,6 +604,7 @@ fn paper_table_is_reproduced() {
             &graph,
             &paper_synthesis().gains,
             &cfg,
+            &LoopParameters::default(),
             *est,
             &mut (),
         )
@@ -617,8 +651,26 @@ fn runs_and_syntheses_are_deterministic() {
     let gains = &paper_synthesis().gains;
     for est in EstimatorKind::ALL {
         let (mut r1, mut r2) = (Recorder::new(2), Recorder::new(2));
-        let m1 = simulate(&model, &graph, gains, &cfg, est, &mut r1).unwrap();
-        let m2 = simulate(&model, &graph, gains, &cfg, est, &mut r2).unwrap();
+        let m1 = simulate(
+            &model,
+            &graph,
+            gains,
+            &cfg,
+            &LoopParameters::default(),
+            est,
+            &mut r1,
+        )
+        .unwrap();
+        let m2 = simulate(
+            &model,
+            &graph,
+            gains,
+            &cfg,
+            &LoopParameters::default(),
+            est,
+            &mut r2,
+        )
+        .unwrap();
         assert_eq!(m1.mean_eta.to_bits(), m2.mean_eta.to_bits());
         assert_eq!(m1.l2_ratio.to_bits(), m2.l2_ratio.to_bits());
         assert_eq!(without_wall(m1), without_wall(m2), "{est}");
@@ -669,8 +721,26 @@ fn gains_file_round_trips_bit_for_bit() {
     assert_eq!(back.sigma.to_bits(), s.gains.sigma.to_bits());
     assert_eq!(cert.as_ref(), Some(&s.certificate));
     for est in EstimatorKind::ALL {
-        let m1 = simulate(&model, &graph, &s.gains, &cfg, est, &mut ()).unwrap();
-        let m2 = simulate(&model, &graph, &back, &cfg, est, &mut ()).unwrap();
+        let m1 = simulate(
+            &model,
+            &graph,
+            &s.gains,
+            &cfg,
+            &LoopParameters::default(),
+            est,
+            &mut (),
+        )
+        .unwrap();
+        let m2 = simulate(
+            &model,
+            &graph,
+            &back,
+            &cfg,
+            &LoopParameters::default(),
+            est,
+            &mut (),
+        )
+        .unwrap();
         assert_eq!(m1.mean_eta.to_bits(), m2.mean_eta.to_bits(), "{est}");
         assert_eq!(without_wall(m1), without_wall(m2), "{est}");
     }
@@ -719,6 +789,7 @@ fn malformed_gains_files_are_named() {
         &paper_graph(),
         &g,
         &cfg,
+        &LoopParameters::default(),
         EstimatorKind::Zoh,
         &mut (),
     ));
@@ -732,6 +803,7 @@ fn malformed_gains_files_are_named() {
         &paper_graph(),
         &g,
         &cfg,
+        &LoopParameters::default(),
         EstimatorKind::Zoh,
         &mut (),
     ));
@@ -749,8 +821,18 @@ fn malformed_gains_files_are_named() {
 // ---------------------------------------------------------------------------
 
 fn sim_err(model: &LpvModel, graph: &Graph, cfg: &SimConfig, est: EstimatorKind) -> String {
+    sim_err_at(model, graph, cfg, &LoopParameters::default(), est)
+}
+
+fn sim_err_at(
+    model: &LpvModel,
+    graph: &Graph,
+    cfg: &SimConfig,
+    lp: &LoopParameters,
+    est: EstimatorKind,
+) -> String {
     let gains = simple_gains(model);
-    match simulate(model, graph, &gains, cfg, est, &mut ()) {
+    match simulate(model, graph, &gains, cfg, lp, est, &mut ()) {
         Err(e @ Error::Simulation(_)) => {
             assert!(e.is_input_error());
             e.to_string()
@@ -763,14 +845,23 @@ fn sim_err(model: &LpvModel, graph: &Graph, cfg: &SimConfig, est: EstimatorKind)
 fn simulation_setup_errors_are_named() {
     let model = simple_agent();
     let ring = Graph::ring(4).unwrap();
-    let base = SimConfig::new(4, &model, 5.0, 1e-3);
+    let base = SimConfig::new(4, &model, 5.0);
     // The CLE needs a complete graph; ZOH and OLE run on the ring.
     let e = sim_err(&model, &ring, &base, EstimatorKind::Cle);
     assert_contains(&e, "complete");
     assert_contains(&e, "cle");
     let gains = simple_gains(&model);
     for est in [EstimatorKind::Zoh, EstimatorKind::Ole] {
-        simulate(&model, &ring, &gains, &base, est, &mut ()).unwrap();
+        simulate(
+            &model,
+            &ring,
+            &gains,
+            &base,
+            &LoopParameters::default(),
+            est,
+            &mut (),
+        )
+        .unwrap();
     }
 
     let mut cfg = base.clone();
@@ -831,9 +922,11 @@ fn simulation_setup_errors_are_named() {
         &sim_err(&model, &ring, &cfg, EstimatorKind::Zoh),
         "outside the run",
     );
-    let mut cfg = base.clone();
-    cfg.sigma = 0.0;
-    assert_contains(&sim_err(&model, &ring, &cfg, EstimatorKind::Zoh), "sigma");
+    let zero = LoopParameters::with_sigma(0.0);
+    assert_contains(
+        &sim_err_at(&model, &ring, &base, &zero, EstimatorKind::Zoh),
+        "sigma",
+    );
     let mut cfg = base.clone();
     cfg.t_final = f64::NAN;
     assert_contains(&sim_err(&model, &ring, &cfg, EstimatorKind::Zoh), "t_final");

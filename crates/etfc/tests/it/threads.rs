@@ -54,7 +54,16 @@ fn run(
         .expect("thread pool");
     pool.install(|| {
         let mut d = Digest(DefaultHasher::new());
-        let mut m = simulate(&paper_model(), graph, gains, cfg, e, &mut d).expect("simulates");
+        let mut m = simulate(
+            &paper_model(),
+            graph,
+            gains,
+            cfg,
+            &etfc::simulation::LoopParameters::default(),
+            e,
+            &mut d,
+        )
+        .expect("simulates");
         m.wall_seconds = 0.0;
         (m, d.0.finish())
     })
@@ -62,7 +71,7 @@ fn run(
 
 fn config(n: usize, trigger: TriggerMode) -> SimConfig {
     let model = paper_model();
-    let mut cfg = SimConfig::new(n, &model, 3.0, 1e-3);
+    let mut cfg = SimConfig::new(n, &model, 3.0);
     cfg.trigger = trigger;
     for (i, r) in cfg.references.iter_mut().enumerate() {
         let a = std::f64::consts::TAU * i as f64 / n as f64;

@@ -42,9 +42,10 @@ pub fn paper_design() -> Design {
     Design::default()
 }
 
-/// The paper scenario's simulation set-up with the published semantics (docs/method.md §5, §7).
+/// The paper scenario's simulation set-up with the published semantics (docs/method.md §5, §7);
+/// run it at the paper design's loop, `LoopParameters::default()`.
 pub fn paper_sim_config(model: &LpvModel) -> SimConfig {
-    let mut cfg = SimConfig::new(3, model, 10.0, 1e-3);
+    let mut cfg = SimConfig::new(3, model, 10.0);
     cfg.trigger = TriggerMode::SinglePass;
     cfg.cle_heading = CleHeading::Published;
     cfg.controller = Scheduling::Extrapolate;
