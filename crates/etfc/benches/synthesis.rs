@@ -79,7 +79,6 @@ fn bench_simulation(c: &mut Criterion) {
 /// the paper's disturbance pulse, 10 s.
 fn network_config(sc: &Scenario, n: usize) -> SimConfig {
     let mut cfg = SimConfig::new(n, &sc.model, 10.0);
-    let lp = sc.design.loop_parameters();
     for (i, r) in cfg.references.iter_mut().enumerate() {
         let a = std::f64::consts::TAU * i as f64 / n as f64;
         r[0] = 0.5 * a.cos();
@@ -119,6 +118,7 @@ fn bench_network(c: &mut Criterion) {
             EstimatorKind::Cle,
         ),
     ];
+    let lp = sc.design.loop_parameters();
     let mut g = c.benchmark_group("network_simulation");
     g.sample_size(10);
     for (name, graph, gains, e) in cases {

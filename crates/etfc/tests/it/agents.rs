@@ -12,16 +12,19 @@ use etfc::model::{LpvModel, Scheduling};
 use etfc::simulation::{simulate, simulate_agents, Disturbance, LoopParameters, SimConfig};
 use etfc::trigger::TriggerMode;
 
+/// `simulate` or `simulate_agents`.
+type Simulator = fn(
+    &LpvModel,
+    &Graph,
+    &Gains,
+    &SimConfig,
+    &LoopParameters,
+    EstimatorKind,
+    &mut dyn etfc::metrics::Observer,
+) -> etfc::Result<Metrics>;
+
 fn run(
-    f: fn(
-        &LpvModel,
-        &Graph,
-        &Gains,
-        &SimConfig,
-        &LoopParameters,
-        EstimatorKind,
-        &mut dyn etfc::metrics::Observer,
-    ) -> etfc::Result<Metrics>,
+    f: Simulator,
     model: &LpvModel,
     graph: &Graph,
     gains: &Gains,
