@@ -503,6 +503,9 @@ impl Tally {
 /// arguments, open the session, subscribe and declare the publishers
 /// ([`Wire`]), the start-up handshake, the steps (lockstep or real time,
 /// [`Stepper`]), and the goodbye.
+///
+/// Size: over 80 lines (88): the agent's life in order, each step a call; what
+/// the steps share (session, `Net`, `Wire`, the agent) is local here.
 pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
     let sc = &a.scenario;
     let n = sc.graph.n();

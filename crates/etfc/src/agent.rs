@@ -8,6 +8,9 @@
 //! order, so that without faults an agent-by-agent run equals
 //! [`crate::simulation::simulate`] bit for bit (tested).
 //!
+//! Size: just over 800 lines: one agent's state machine (steps, messages, κ,
+//! the faults' delays) is one concept; the wire format lives in `protocol`.
+//!
 //! A step `k` in lockstep:
 //! 1. [`Agent::begin_step`]: apply delayed messages due now, measure, test the
 //!    trigger on the predictions; maybe return a message `κ`;
