@@ -8,16 +8,17 @@
 //!   simulated with that loss. A run that diverges is a point with a status, not
 //!   an error.
 //!
-//! Every point is independent, so a sweep runs them on rayon's thread pool and
-//! collects the points in the order given: the result does not depend on the
-//! number of threads.
+//! A σ sweep runs chains of neighbouring σ values on rayon's thread pool, each
+//! σ warm-started from its neighbour ([`sweep`]); a loss sweep runs every point
+//! independently. Both collect the points in the order given: the result does
+//! not depend on the number of threads.
 
 use crate::estimator::EstimatorKind;
 use crate::gains::Gains;
 use crate::metrics::Metrics;
 use crate::scenario::Scenario;
 use crate::simulation::simulate;
-use crate::synthesis::synthesize;
+use crate::synthesis::{synthesize_warm, DesignStep};
 use crate::Error;
 use rayon::prelude::*;
 use serde::Serialize;
@@ -212,63 +213,114 @@ fn parse_values(
     Ok(v.into_iter().filter(|x| seen.insert(x.to_bits())).collect())
 }
 
+/// Points per warm-start chain of [`sweep`]: a constant, so that the chains,
+/// and with them every result, do not depend on the number of threads.
+pub const CHAIN_POINTS: usize = 4;
+
 /// Runs the sweep; `tick` is called once per finished σ (for progress bars).
+///
+/// **Reuse across σ.** Only the trigger block's constant `1/σ` depends on σ,
+/// and it grows as σ falls: a point strictly feasible at σ is strictly
+/// feasible at every smaller σ. So the σ values are sorted in decreasing
+/// order and cut into chains of [`CHAIN_POINTS`]; the chains run in
+/// parallel, and within a chain each σ's γ_min(r) starts from the answer at
+/// the previous (larger) σ instead of phase I. What does not depend on σ is
+/// shared as well: the graph's λ2, λN are computed once (cached by the graph).
+/// A warm start changes the answer only within the solver's tolerance (the
+/// same γ_min to the certified gap, the same analytic center to Newton's
+/// tolerance); the points come back in the order given, and depend on the
+/// *set* of σ values, not on their order nor on the number of threads.
 pub fn sweep(
     sc: &Scenario,
     sigmas: &[f64],
     estimators: &[EstimatorKind],
     tick: &(dyn Fn() + Sync),
 ) -> Vec<SweepPoint> {
-    sigmas
-        .par_iter()
-        .map(|&sigma| {
-            let mut design = sc.design.clone();
-            design.sigma = sigma;
-            let point = match synthesize(&sc.model, &sc.graph, &design) {
-                Err(e) => SweepPoint {
-                    sigma,
-                    status: PointStatus::of_error(&e),
-                    gamma: None,
-                    message: Some(e.to_string()),
-                    results: vec![],
-                },
-                Ok(s) => {
-                    let mut results = Vec::new();
-                    let mut failure = None;
-                    for &e in estimators {
-                        match simulate(
-                            &sc.model,
-                            &sc.graph,
-                            &s.gains,
-                            &sc.sim,
-                            &design.loop_parameters(),
-                            e,
-                            &mut (),
-                        ) {
-                            Ok(m) => results.push(m),
-                            Err(err) => {
-                                failure = Some(err);
-                                break;
-                            }
-                        }
+    let mut order: Vec<usize> = (0..sigmas.len()).collect();
+    order.sort_by(|&a, &b| sigmas[b].total_cmp(&sigmas[a]).then(a.cmp(&b)));
+    let chains: Vec<Vec<(usize, SweepPoint)>> = order
+        .par_chunks(CHAIN_POINTS)
+        .map(|chain| {
+            let mut warm: Option<Vec<f64>> = None;
+            chain
+                .iter()
+                .map(|&i| {
+                    let (point, next) = sweep_point(sc, sigmas[i], estimators, warm.as_deref());
+                    if next.is_some() {
+                        warm = next;
                     }
-                    SweepPoint {
-                        sigma,
-                        // A simulation that fails on certified gains has diverged.
-                        status: match failure {
-                            Some(_) => PointStatus::Diverged,
-                            None => PointStatus::Certified,
-                        },
-                        gamma: Some(s.gamma),
-                        message: failure.map(|e| e.to_string()),
-                        results,
-                    }
-                }
-            };
-            tick();
-            point
+                    tick();
+                    (i, point)
+                })
+                .collect()
         })
-        .collect()
+        .collect();
+    let mut points: Vec<Option<SweepPoint>> = vec![None; sigmas.len()];
+    for (i, p) in chains.into_iter().flatten() {
+        points[i] = Some(p);
+    }
+    points.into_iter().flatten().collect()
+}
+
+/// One σ of [`sweep`], warm-started from `warm` (packed variables); returns
+/// the point and the warm start it offers to a smaller σ (the certified answer
+/// of the default path in the model's coordinates, else None).
+fn sweep_point(
+    sc: &Scenario,
+    sigma: f64,
+    estimators: &[EstimatorKind],
+    warm: Option<&[f64]>,
+) -> (SweepPoint, Option<Vec<f64>>) {
+    let mut design = sc.design.clone();
+    design.sigma = sigma;
+    let s = match synthesize_warm(&sc.model, &sc.graph, &design, warm) {
+        Err(e) => {
+            let point = SweepPoint {
+                sigma,
+                status: PointStatus::of_error(&e),
+                gamma: None,
+                message: Some(e.to_string()),
+                results: vec![],
+            };
+            return (point, None);
+        }
+        Ok(s) => s,
+    };
+    let next = (s.step.step == DesignStep::Centered && s.step.balancing.is_none()).then(|| {
+        s.problem
+            .pack_with_q(&s.certificate, s.agreement_q.as_ref())
+    });
+    let mut results = Vec::new();
+    let mut failure = None;
+    for &e in estimators {
+        match simulate(
+            &sc.model,
+            &sc.graph,
+            &s.gains,
+            &sc.sim,
+            &design.loop_parameters(),
+            e,
+            &mut (),
+        ) {
+            Ok(m) => results.push(m),
+            Err(err) => {
+                failure = Some(err);
+                break;
+            }
+        }
+    }
+    let point = SweepPoint {
+        sigma,
+        // A simulation that fails on certified gains has diverged.
+        status: match failure {
+            Some(_) => PointStatus::Diverged,
+            None => PointStatus::Certified,
+        },
+        gamma: Some(s.gamma),
+        message: failure.map(|e| e.to_string()),
+        results,
+    };
+    (point, next)
 }
 
 /// One loss probability of a [`loss_sweep`].
@@ -377,6 +429,49 @@ pub fn loss_sweep(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::synthesis::synthesize;
+
+    /// Largest entry difference of two matrices relative to `a`'s largest entry.
+    fn rel(a: &nalgebra::DMatrix<f64>, b: &nalgebra::DMatrix<f64>) -> f64 {
+        (a - b).amax() / a.amax()
+    }
+
+    #[test]
+    fn warm_started_sigma_equals_the_cold_solve_with_fewer_newton_steps() {
+        let sc = Scenario::paper();
+        let sigmas = [1e-2, 3e-3, 1e-3, 1e-4];
+        let mut warm: Option<Vec<f64>> = None;
+        let mut worst = 0.0f64;
+        for (k, &sigma) in sigmas.iter().enumerate() {
+            let mut design = sc.design.clone();
+            design.sigma = sigma;
+            let cold = synthesize(&sc.model, &sc.graph, &design).unwrap();
+            let hot = synthesize_warm(&sc.model, &sc.graph, &design, warm.as_deref()).unwrap();
+            let (c, h) = (&cold.solver, &hot.solver);
+            if k == 0 {
+                assert_eq!(h.barrier_iterations, c.barrier_iterations);
+                assert_eq!(hot.gains.vertices[0].fx, cold.gains.vertices[0].fx);
+            } else {
+                // The neighbour's answer replaces phase I.
+                assert!(
+                    h.barrier_iterations < c.barrier_iterations,
+                    "σ = {sigma}: {} vs {}",
+                    h.barrier_iterations,
+                    c.barrier_iterations
+                );
+            }
+            assert!(hot.check.passed, "σ = {sigma}");
+            assert!(
+                (hot.gamma - cold.gamma).abs() <= 1e-9 * cold.gamma,
+                "σ = {sigma}"
+            );
+            for (a, b) in cold.gains.vertices.iter().zip(&hot.gains.vertices) {
+                worst = worst.max(rel(&a.fx, &b.fx)).max(rel(&a.fzeta, &b.fzeta));
+            }
+            warm = Some(hot.problem.pack(&hot.certificate));
+        }
+        assert!(worst <= 1e-9, "gains differ by {worst:e} relative");
+    }
 
     #[test]
     fn sigma_lists() {

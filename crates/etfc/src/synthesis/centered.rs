@@ -61,7 +61,16 @@ impl Run<'_> {
         start: Option<&[f64]>,
     ) -> Result<(Vec<f64>, Vec<Vec<f64>>), StepError> {
         let design = self.design;
-        match self.barrier_min(Stage::GammaMin, blocks, n, ti, start) {
+        // A warm start replaces phase I only on the default path (no `start`)
+        // in the model's coordinates, and only when strictly feasible (else
+        // phase I would start from it and the cold path would change).
+        let warm = match (start, self.warm) {
+            (None, Some(w)) if self.balance.is_none() && w.len() == n => {
+                Some(w).filter(|w| center::strictly_feasible(blocks, w).is_ok())
+            }
+            _ => None,
+        };
+        match self.barrier_min(Stage::GammaMin, blocks, n, ti, start.or(warm)) {
             Ok(mut b) => {
                 self.barrier_report = Some((b.iterations, b.seconds, b.gap));
                 let path = std::mem::take(&mut b.path);

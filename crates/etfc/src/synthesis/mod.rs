@@ -108,6 +108,17 @@ use std::time::Instant;
 /// [`LpvModel::check_stabilizable`] is an input error ([`Error::Model`]) before
 /// any LMI is solved. See docs/synthesis.md for the steps and fallbacks.
 pub fn synthesize(model: &LpvModel, graph: &Graph, design: &Design) -> Result<Synthesis> {
+    synthesize_warm(model, graph, design, None)
+}
+
+/// [`synthesize`] with a warm start for γ_min(r) of the default path (see
+/// [`run::Run::warm`]); the answer equals the cold one to the solver's tolerance.
+pub(crate) fn synthesize_warm(
+    model: &LpvModel,
+    graph: &Graph,
+    design: &Design,
+    warm: Option<&[f64]>,
+) -> Result<Synthesis> {
     model.validate()?;
     design.validate()?;
     let started = Instant::now();
@@ -141,6 +152,7 @@ pub fn synthesize(model: &LpvModel, graph: &Graph, design: &Design) -> Result<Sy
         barrier_report: None,
         limit_hit: None,
         unproven: None,
+        warm,
     };
     let out = solve(&mut run, balanced.as_ref(), balance.as_ref())
         .map_err(|(f, m)| limit_error(run.limit_hit, f, m))?;

@@ -151,6 +151,13 @@ pub(super) struct Run<'a> {
     /// Why the last negative max-margin of Clarabel proved nothing (its margin,
     /// duality gap and the checked radius of its dual), for the failure message.
     pub(super) unproven: Option<String>,
+    /// A warm start for γ_min(r) of the default path (packed variables of the
+    /// same problem layout, e.g. the answer at a neighbouring σ of a sweep):
+    /// used in place of phase I when it is strictly feasible for the blocks,
+    /// ignored otherwise. Any strictly feasible start reaches the same γ_min
+    /// (to the certified gap) and the same analytic center (to Newton's
+    /// tolerance), so it changes the answer only by rounding at that level.
+    pub(super) warm: Option<&'a [f64]>,
 }
 
 /// An answer that passed the independent check in the original coordinates.
