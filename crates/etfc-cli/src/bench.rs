@@ -281,6 +281,7 @@ pub fn run(opts: &Options) -> Result<(), Failure> {
             json!(median(t)),
         );
     }
+    let (sweep_t, sweep_cold_t) = sweep_rows(&sc)?;
     let gains = synthesize(&sc.model, &sc.graph, &sc.design)
         .map_err(fail)?
         .gains;
@@ -345,6 +346,8 @@ pub fn run(opts: &Options) -> Result<(), Failure> {
         "synthesis_clarabel_seconds": median(clarabel_t),
         "synthesis_min_gamma_seconds": objective_t["synthesis_min_gamma_seconds"],
         "synthesis_feasibility_seconds": objective_t["synthesis_feasibility_seconds"],
+        "synthesis_sweep_seconds": sweep_t,
+        "synthesis_sweep_cold_seconds": sweep_cold_t,
         "paper_seconds": median(paper_t),
         "threads": rayon::current_num_threads(),
         "simulate": rows,
@@ -361,6 +364,45 @@ pub fn run(opts: &Options) -> Result<(), Failure> {
     }
     print_table(&out);
     Ok(())
+}
+
+/// The σ grid of the sweep rows (`etfc sweep --sigma` syntax).
+const SWEEP_SIGMAS: &str = "1e-4:1e-1:7log";
+
+/// The sweep rows, medians of 3 wall times: the paper's synthesis over
+/// [`SWEEP_SIGMAS`] by [`etfc::sweep::sweep`] without estimators (chains of
+/// neighbouring σ, warm-started), and the same σ values synthesized cold, in
+/// parallel over the points as well.
+fn sweep_rows(sc: &Scenario) -> Result<(f64, f64), Failure> {
+    use rayon::prelude::*;
+    let sigmas = etfc::sweep::parse_sigmas(SWEEP_SIGMAS).map_err(input_fail)?;
+    let (mut warm, mut cold) = (Vec::new(), Vec::new());
+    for _ in 0..3 {
+        let t0 = Instant::now();
+        let pts = etfc::sweep::sweep(sc, &sigmas, &[], &|| {});
+        warm.push(t0.elapsed().as_secs_f64());
+        if let Some(p) = pts.iter().find(|p| !p.status.ran()) {
+            return Err(fail(etfc::Error::Computation(format!(
+                "sweep row at σ = {}: {}",
+                p.sigma,
+                p.message.as_deref().unwrap_or("failed")
+            ))));
+        }
+        let t0 = Instant::now();
+        sigmas
+            .par_iter()
+            .map(|&sigma| {
+                let d = Design {
+                    sigma,
+                    ..sc.design.clone()
+                };
+                synthesize(&sc.model, &sc.graph, &d).map(|_| ())
+            })
+            .collect::<Result<Vec<()>, _>>()
+            .map_err(fail)?;
+        cold.push(t0.elapsed().as_secs_f64());
+    }
+    Ok((median(warm), median(cold)))
 }
 
 /// Speed-ups `old / new` of the matching rows (graph, N, estimator) and of
@@ -394,6 +436,7 @@ fn compare(old: &serde_json::Value, new: &serde_json::Value) -> serde_json::Valu
         "synthesis_speedup": ratio("synthesis_seconds"),
         "synthesis_min_gamma_speedup": ratio("synthesis_min_gamma_seconds"),
         "synthesis_feasibility_speedup": ratio("synthesis_feasibility_seconds"),
+        "synthesis_sweep_speedup": ratio("synthesis_sweep_seconds"),
         "paper_speedup": ratio("paper_seconds"),
         "simulate": rows,
     })
@@ -413,6 +456,12 @@ fn print_table(out: &serde_json::Value) {
         "synthesis (paper, min-gamma): {:.1} ms; (paper, feasibility): {:.1} ms, medians of 5",
         f(&out["synthesis_min_gamma_seconds"]) * 1e3,
         f(&out["synthesis_feasibility_seconds"]) * 1e3
+    );
+    println!(
+        "synthesis sweep (paper, σ = {SWEEP_SIGMAS}): {:.1} ms, cold point by point {:.1} ms, \
+         medians of 3",
+        f(&out["synthesis_sweep_seconds"]) * 1e3,
+        f(&out["synthesis_sweep_cold_seconds"]) * 1e3
     );
     println!(
         "paper pipeline without figures: {:.1} ms, median of 5",

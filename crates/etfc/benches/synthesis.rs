@@ -1,5 +1,5 @@
 //! Criterion benchmarks of the kernels: synthesis of the paper scenario (each
-//! objective), one paper simulation per estimator, and the large networks of
+//! objective, and a σ sweep's synthesis warm-started and cold), one paper simulation per estimator, and the large networks of
 //! `etfc bench` (N = 10,000 agents, 1001 steps: random 6-regular normalized
 //! with ZOH and OLE, complete with weights 3/N and CLE).
 //!
@@ -31,6 +31,23 @@ fn bench_synthesis(c: &mut Criterion) {
             b.iter(|| synthesize(black_box(&sc.model), &sc.graph, &d).unwrap())
         });
     }
+    // A σ sweep's synthesis (no estimators): chains of neighbouring σ,
+    // warm-started, against the same σ values solved cold one after another.
+    let sigmas = etfc::sweep::parse_sigmas("1e-4:1e-1:7log").unwrap();
+    g.bench_function("sweep_7log", |b| {
+        b.iter(|| etfc::sweep::sweep(black_box(&sc), &sigmas, &[], &|| {}))
+    });
+    g.bench_function("sweep_7log_cold", |b| {
+        b.iter(|| {
+            for &sigma in &sigmas {
+                let d = Design {
+                    sigma,
+                    ..sc.design.clone()
+                };
+                synthesize(black_box(&sc.model), &sc.graph, &d).unwrap();
+            }
+        })
+    });
     g.finish();
 }
 
