@@ -502,6 +502,55 @@ mod tests {
     }
 
     #[test]
+    fn sigma_sweep_is_independent_of_order_and_threads_and_equals_cold_gamma() {
+        let sc = Scenario::paper();
+        let sigmas = [1e-4, 3e-2, 1e-3, 3e-4, 1e-2, 3e-3];
+        let est = [EstimatorKind::Zoh];
+        let key = |pts: &[SweepPoint]| -> Vec<(u64, u64, u64, u64)> {
+            let mut v: Vec<_> = pts
+                .iter()
+                .map(|p| {
+                    let m = &p.results[0];
+                    (
+                        p.sigma.to_bits(),
+                        p.gamma.unwrap().to_bits(),
+                        m.mean_eta.to_bits(),
+                        m.events,
+                    )
+                })
+                .collect();
+            v.sort();
+            v
+        };
+        let pts = sweep(&sc, &sigmas, &est, &|| {});
+        // In the order given.
+        assert!(pts.iter().zip(&sigmas).all(|(p, &s)| p.sigma == s));
+        let mut rev = sigmas;
+        rev.reverse();
+        let one = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap()
+            .install(|| sweep(&sc, &rev, &est, &|| {}));
+        assert_eq!(key(&pts), key(&one));
+        // Chains of CHAIN_POINTS in decreasing σ: the first of each (3e-2, 3e-4) is cold.
+        for p in &pts {
+            let mut design = sc.design.clone();
+            design.sigma = p.sigma;
+            let cold = synthesize(&sc.model, &sc.graph, &design).unwrap();
+            let g = p.gamma.unwrap();
+            assert!(
+                (g - cold.gamma).abs() <= 1e-9 * cold.gamma,
+                "σ = {}",
+                p.sigma
+            );
+            if p.sigma == 3e-2 || p.sigma == 3e-4 {
+                assert_eq!(g.to_bits(), cold.gamma.to_bits(), "σ = {}", p.sigma);
+            }
+        }
+    }
+
+    #[test]
     fn probability_lists() {
         assert_eq!(parse_probabilities("0, 0.3").unwrap(), vec![0.0, 0.3]);
         let v = parse_probabilities("0:0.5:6").unwrap();
