@@ -468,9 +468,14 @@ mod tests {
             for (a, b) in cold.gains.vertices.iter().zip(&hot.gains.vertices) {
                 worst = worst.max(rel(&a.fx, &b.fx)).max(rel(&a.fzeta, &b.fzeta));
             }
+            eprintln!(
+                "σ = {sigma}: barrier Newton steps cold {}, warm {}",
+                c.barrier_iterations, h.barrier_iterations
+            );
             warm = Some(hot.problem.pack(&hot.certificate));
         }
         assert!(worst <= 1e-9, "gains differ by {worst:e} relative");
+        eprintln!("gains: largest relative difference {worst:.1e}");
     }
 
     #[test]
