@@ -70,14 +70,40 @@ impl LoopParameters {
         }
     }
 
-    /// Checks what the simulation needs: `σ` finite and `> 0` (the synthesis
-    /// checks the filter too, in [`crate::synthesis::Design::validate`]).
+    /// Checks every field: `σ`, `α_z`, `β_z` finite, `σ > 0`, `|α_z| < 1`
+    /// (the filter pole `−α_z` inside the unit circle) and `β_z ≠ 0`. The one
+    /// place of these checks: [`crate::synthesis::Design::validate`] delegates
+    /// here, and every run ([`crate::simulation::simulate`],
+    /// [`crate::simulation::simulate_agents`], [`crate::agent::Agent::new`])
+    /// calls it. The error is [`Error::Design`] naming the field.
     pub fn validate(&self) -> Result<()> {
-        if !(self.sigma.is_finite() && self.sigma > 0.0) {
-            return Err(Error::Simulation(format!(
-                "sigma must be > 0 (got {})",
-                self.sigma
-            )));
+        let fin = |name: &'static str, v: f64| {
+            if v.is_finite() {
+                Ok(())
+            } else {
+                Err(Error::design(name, format!("must be finite (got {v})")))
+            }
+        };
+        fin("sigma", self.sigma)?;
+        fin("alpha_z", self.alpha_z)?;
+        fin("beta_z", self.beta_z)?;
+        if self.sigma <= 0.0 {
+            return Err(Error::design(
+                "sigma",
+                format!("must be > 0 (got {:e})", self.sigma),
+            ));
+        }
+        if self.alpha_z.abs() >= 1.0 {
+            return Err(Error::design(
+                "alpha_z",
+                format!(
+                    "the filter pole −α_z must lie inside the unit circle: |α_z| < 1 (got {})",
+                    self.alpha_z
+                ),
+            ));
+        }
+        if self.beta_z == 0.0 {
+            return Err(Error::design("beta_z", "must be non-zero (got 0)"));
         }
         Ok(())
     }

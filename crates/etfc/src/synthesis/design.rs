@@ -126,34 +126,13 @@ impl Design {
 
     /// Validates ranges; errors name the parameter.
     pub fn validate(&self) -> Result<()> {
-        let fin = |name: &'static str, v: f64| {
-            if v.is_finite() {
-                Ok(())
-            } else {
-                Err(Error::design(name, format!("must be finite (got {v})")))
-            }
-        };
-        fin("sigma", self.sigma)?;
-        fin("alpha_z", self.alpha_z)?;
-        fin("beta_z", self.beta_z)?;
-        fin("backoff", self.backoff)?;
-        if self.sigma <= 0.0 {
+        // σ and the filter: checked where the simulation checks them too.
+        self.loop_parameters().validate()?;
+        if !self.backoff.is_finite() {
             return Err(Error::design(
-                "sigma",
-                format!("must be > 0 (got {:e})", self.sigma),
+                "backoff",
+                format!("must be finite (got {})", self.backoff),
             ));
-        }
-        if self.alpha_z.abs() >= 1.0 {
-            return Err(Error::design(
-                "alpha_z",
-                format!(
-                    "the filter pole −α_z must lie inside the unit circle: |α_z| < 1 (got {})",
-                    self.alpha_z
-                ),
-            ));
-        }
-        if self.beta_z == 0.0 {
-            return Err(Error::design("beta_z", "must be non-zero (got 0)"));
         }
         if let Some(r) = self.decay_rate {
             if !(r.is_finite() && r > 0.0 && r < 1.0) {

@@ -841,6 +841,125 @@ fn sim_err_at(
     }
 }
 
+/// Every field of the loop parameters is checked by every run, with the error
+/// of the design's check (one place): `Error::Design` naming the field, bad
+/// input, never a panic or a silent run.
+#[test]
+fn bad_loop_parameters_are_rejected_by_every_run() {
+    use etfc::agent::Agent;
+    use etfc::faults::Faults;
+    use etfc::simulation::simulate_agents;
+    use etfc::synthesis::Design;
+    let model = simple_agent();
+    let ring = Graph::ring(4).unwrap();
+    let gains = simple_gains(&model);
+    let cfg = SimConfig::new(4, &model, 1.0);
+    let faulty = SimConfig {
+        faults: Faults {
+            drop: 0.1,
+            ..Faults::default()
+        },
+        ..cfg.clone()
+    };
+    let ok = LoopParameters::default();
+    let bad: Vec<(LoopParameters, &str)> = vec![
+        (LoopParameters { sigma: 0.0, ..ok }, "sigma"),
+        (LoopParameters { sigma: -1e-3, ..ok }, "sigma"),
+        (
+            LoopParameters {
+                sigma: f64::NAN,
+                ..ok
+            },
+            "sigma",
+        ),
+        (
+            LoopParameters {
+                sigma: f64::INFINITY,
+                ..ok
+            },
+            "sigma",
+        ),
+        (
+            LoopParameters {
+                alpha_z: f64::NAN,
+                ..ok
+            },
+            "alpha_z",
+        ),
+        (LoopParameters { alpha_z: 1.0, ..ok }, "alpha_z"),
+        (
+            LoopParameters {
+                alpha_z: -1.5,
+                ..ok
+            },
+            "alpha_z",
+        ),
+        (LoopParameters { beta_z: 0.0, ..ok }, "beta_z"),
+        (
+            LoopParameters {
+                beta_z: f64::NAN,
+                ..ok
+            },
+            "beta_z",
+        ),
+        (
+            LoopParameters {
+                beta_z: f64::NEG_INFINITY,
+                ..ok
+            },
+            "beta_z",
+        ),
+    ];
+    let named = |what: &str, r: std::result::Result<(), Error>, field: &str| -> String {
+        match r {
+            Err(e @ Error::Design { name, .. }) => {
+                assert_eq!(name, field, "{what}: {e}");
+                assert!(e.is_input_error(), "{what}: {e}");
+                e.to_string()
+            }
+            other => panic!("{what}: expected Error::Design naming `{field}`, got {other:?}"),
+        }
+    };
+    assert!(ok.validate().is_ok());
+    for (lp, field) in bad {
+        let what = format!("{lp:?}");
+        let own = named(&what, lp.validate(), field);
+        let design = Design {
+            sigma: lp.sigma,
+            alpha_z: lp.alpha_z,
+            beta_z: lp.beta_z,
+            include_disturbance: lp.include_disturbance,
+            ..Design::default()
+        };
+        assert_eq!(named(&what, design.validate(), field), own, "one message");
+        for est in [EstimatorKind::Zoh, EstimatorKind::Ole] {
+            for c in [&cfg, &faulty] {
+                let r = simulate(&model, &ring, &gains, c, &lp, est, &mut ()).map(|_| ());
+                assert_eq!(named(&what, r, field), own);
+            }
+            let r = simulate_agents(&model, &ring, &gains, &cfg, &lp, est, &mut ()).map(|_| ());
+            assert_eq!(named(&what, r, field), own);
+            let r = Agent::new(0, &model, &ring, &gains, &cfg, &lp, est).map(|_| ());
+            assert_eq!(named(&what, r, field), own);
+        }
+    }
+    // The same parameters with the disturbance counted are as valid.
+    let with_w = LoopParameters {
+        include_disturbance: true,
+        ..ok
+    };
+    simulate(
+        &model,
+        &ring,
+        &gains,
+        &cfg,
+        &with_w,
+        EstimatorKind::Zoh,
+        &mut (),
+    )
+    .unwrap();
+}
+
 #[test]
 fn simulation_setup_errors_are_named() {
     let model = simple_agent();
@@ -921,11 +1040,6 @@ fn simulation_setup_errors_are_named() {
     assert_contains(
         &sim_err(&model, &ring, &cfg, EstimatorKind::Zoh),
         "outside the run",
-    );
-    let zero = LoopParameters::with_sigma(0.0);
-    assert_contains(
-        &sim_err_at(&model, &ring, &base, &zero, EstimatorKind::Zoh),
-        "sigma",
     );
     let mut cfg = base.clone();
     cfg.t_final = f64::NAN;
