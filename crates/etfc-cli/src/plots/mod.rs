@@ -16,8 +16,12 @@
 //! * Agents are told apart by color, estimators by line style (ZOH: wide
 //!   translucent solid line, OLE: dashed, CLE: dotted); in the per-estimator
 //!   figures the estimator has its own color.
-//! * At most [`MAX_AGENTS`] agents (the first ones) are drawn; the caption says so
-//!   when agents are left out.
+//! * At most [`MAX_AGENTS`] agents are drawn: the first [`MAX_AGENTS`] columns
+//!   of the records, which hold the agents [`Drawn::agents`] names. `etfc
+//!   simulate` fills them with agents spread over the formation
+//!   (`select::spread_agents`: farthest-point sampling of the references), not
+//!   with agents 1, 2, …; the caption names the drawn agents when some are left
+//!   out.
 //! * Time series longer than [`MAX_POINTS`] samples are decimated by keeping the
 //!   minimum and the maximum of every bucket (peaks survive).
 //! * With one output per agent (`ny == 1`) the spatial figure has a single panel
@@ -41,7 +45,9 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Once;
 
-/// At most this many agents (the first ones) are drawn in a figure.
+/// At most this many agents are drawn in a figure: the first this many record
+/// columns, i.e. the first of [`Drawn::agents`] (the caller picks which agents
+/// those are; `etfc simulate` spreads them over the formation).
 pub const MAX_AGENTS: usize = 12;
 
 /// Time series longer than this are decimated (min/max per bucket) before drawing.

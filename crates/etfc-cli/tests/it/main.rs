@@ -14,6 +14,7 @@ mod loss;
 mod mcap;
 mod net;
 mod ops;
+mod plots;
 mod readme;
 mod record;
 mod ros2;
