@@ -200,7 +200,9 @@ pub(crate) fn cmd_simulate(
     };
     let mut runs = Runs::default();
     for &e in &estimators {
-        plan.run(e, recording.as_mut(), live_recording.as_mut(), &mut runs)?;
+        if let Err(f) = plan.run(e, recording.as_mut(), live_recording.as_mut(), &mut runs) {
+            return Err(abandon_recording(recording, f));
+        }
     }
     if let Some(r) = recording {
         runs.written.extend(r.finish().map_err(failed)?);
@@ -239,6 +241,27 @@ pub(crate) fn cmd_simulate(
         );
     }
     Ok(())
+}
+
+/// A run failed after the `--mcap` file was opened: the file is closed as a
+/// valid MCAP with what was recorded and the error (metadata
+/// [`crate::mcap::FAILURE_METADATA`]), and the message says so. The failure
+/// stays what it was (its exit code); a write error of the file is added to it.
+fn abandon_recording(recording: Option<crate::mcap::Recording<'_>>, mut f: Failure) -> Failure {
+    let Some(r) = recording else {
+        return f;
+    };
+    match r.abandon(&f.message) {
+        Ok(Some(p)) => f.message.push_str(&format!(
+            "\n  {}: kept, with the steps recorded up to the failure and the error (metadata \
+             `{}`)",
+            p.display(),
+            crate::mcap::FAILURE_METADATA
+        )),
+        Ok(None) => {}
+        Err(e) => f.message.push_str(&format!("\n  --mcap: {e}")),
+    }
+    f
 }
 
 /// Agents read the gains from a file: the given one, or the synthesized ones

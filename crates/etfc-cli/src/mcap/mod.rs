@@ -29,6 +29,10 @@
 //! The scenario (`scenario.toml`) and, when synthesized, the synthesis summary
 //! (`synthesis.json`, the keys of `etfc synthesize --json`) are attachments; a
 //! metadata record `etfc` holds the run's parameters and which agents are drawn.
+//! A command that fails after the file was opened closes it as a valid MCAP
+//! with what was recorded and a metadata record [`FAILURE_METADATA`] holding
+//! the error ([`Recording::abandon`]); a recording dropped on any other early
+//! return is closed too ([`Drop`] waits for the writer thread).
 //!
 //! Cost: the per-step scene and per-agent error hold at most [`SCENE_AGENTS`]
 //! agents (picked spread over the formation, see [`crate::select`]); only the
@@ -67,6 +71,11 @@ pub const FLASH_SECONDS: f64 = 0.2;
 
 /// Bytes per agent in the point cloud.
 const POINT_STRIDE: usize = 24;
+
+/// The name of the metadata record that marks the recording of a command
+/// that failed after the file was opened ([`Recording::abandon`]); its key
+/// `error` holds the command's error message.
+pub const FAILURE_METADATA: &str = "etfc.failure";
 
 /// The MCAP schema and message encoding of every channel.
 pub const ENCODING: &str = "protobuf";
@@ -395,19 +404,59 @@ impl<'a> Recording<'a> {
     /// Writes the summary and index and closes the file; returns its path
     /// (none for a live view only) or the first write error.
     pub fn finish(mut self) -> Result<Option<PathBuf>, String> {
+        self.close(None)
+    }
+
+    /// Closes the file of a command that failed after it was opened: what was
+    /// recorded up to the failure (the runs before it, the failed run's steps),
+    /// a metadata record [`FAILURE_METADATA`] whose key `error` is `why`, then
+    /// the summary and index, as [`Self::finish`]: a valid, finished MCAP that
+    /// says it is not a complete run. Returns its path (none without a file).
+    pub fn abandon(mut self, why: &str) -> Result<Option<PathBuf>, String> {
+        self.close(Some(why))
+    }
+
+    /// [`Self::finish`] and [`Self::abandon`] (and [`Drop`], ignoring errors):
+    /// hands the last batch over, waits for the writer thread (which writes
+    /// what is left of the spooled runs), writes the failure record when there
+    /// is one, the summary and index.
+    fn close(&mut self, failure: Option<&str>) -> Result<Option<PathBuf>, String> {
         self.flush_batch();
+        let w = match (self.writer.take(), self.thread.take()) {
+            (Some(w), _) => Some(Ok(w)),
+            (None, Some(t)) => Some(t.join(&self.path)),
+            (None, None) => None,
+        }
+        .transpose();
+        // A write error is the answer (the writer's own `Drop` still closes
+        // what it can).
         if let Some(e) = self.error.take() {
             return Err(e);
         }
-        let mut w = match (self.writer.take(), self.thread.take()) {
-            (Some(w), _) => w,
-            (None, Some(t)) => t.join(&self.path)?,
-            (None, None) => return Ok(None),
+        let Some(mut w) = w? else {
+            return Ok(None);
         };
+        if let Some(why) = failure {
+            w.write_metadata(&mcap::records::Metadata {
+                name: FAILURE_METADATA.into(),
+                metadata: BTreeMap::from([("error".to_string(), why.to_string())]),
+            })
+            .map_err(|e| err(&self.path, e))?;
+        }
         w.finish().map_err(|e| err(&self.path, e))?;
         let mut inner = w.into_inner();
         std::io::Write::flush(&mut inner).map_err(|e| err(&self.path, e))?;
-        Ok(Some(self.path))
+        Ok(Some(std::mem::take(&mut self.path)))
+    }
+}
+
+impl Drop for Recording<'_> {
+    /// A recording dropped without [`Recording::finish`] (an early return on
+    /// an error) is still closed here, before the process goes on: the writer
+    /// thread is waited for, so that the file is never left half-written by
+    /// the process exiting while the thread writes.
+    fn drop(&mut self) {
+        let _ = self.close(None);
     }
 }
 

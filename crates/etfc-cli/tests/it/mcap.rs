@@ -503,3 +503,75 @@ fn an_agent_records_its_own_view() {
     let o = run(["agent", s(&sc), "--id", "1", "--mcap", s(&f)]);
     assert_bad_input(&o, &["--mcap", "--force"]);
 }
+
+/// A run that fails after the file was opened (the paper scenario with
+/// references so far that θ leaves Θ and the ZOH run diverges, while its
+/// messages are still spooled for the OLE and CLE runs that follow): the
+/// command exits 1 with the error, and the file is a valid, finished MCAP with
+/// the steps up to the failure and the error in metadata `etfc.failure`. An
+/// existing file is replaced only with `--force`.
+#[test]
+fn a_failed_run_leaves_a_finished_recording_that_says_so() {
+    let tmp = Tmp::new("mcap-failed");
+    let example = stdout(&run(["scenario", "--example"]));
+    let near = "reference = [[1.0, 0.0], [0.0, 0.5], [0.5, -0.5]]";
+    assert!(example.contains(near), "test set-up");
+    let far = tmp.write(
+        "far.toml",
+        &example.replacen(
+            near,
+            "reference = [[100.0, 0.0], [0.0, 50.0], [50.0, -50.0]]",
+            1,
+        ),
+    );
+    let f = tmp.write("run.mcap", "mine");
+    let o = run(["simulate", s(&far), "--mcap", s(&f)]);
+    assert_bad_input(&o, &["--mcap", "--force"]);
+    assert_eq!(
+        std::fs::read_to_string(&f).unwrap(),
+        "mine",
+        "not overwritten"
+    );
+
+    let o = run(["simulate", s(&far), "--mcap", s(&f), "--force"]);
+    assert_code(&o, 1);
+    let err = stderr(&o);
+    assert!(err.contains("simulation diverged"), "{err}");
+    assert!(err.contains("etfc.failure"), "{err}");
+    // The time of the divergence, from "… non-finite at t = 0.1600 s …".
+    let t_fail: f64 = err
+        .split("at t = ")
+        .nth(1)
+        .and_then(|r| r.split(' ').next())
+        .and_then(|t| t.parse().ok())
+        .unwrap_or_else(|| panic!("no divergence time in: {err}"));
+
+    let bytes = std::fs::read(&f).expect("the recording");
+    assert_time_ordered(&bytes);
+    assert_doctor_clean(&f);
+    let summary = mcap::Summary::read(&bytes)
+        .expect("readable summary")
+        .expect("a summary section: the file is finished");
+    let metas: Vec<mcap::records::Metadata> = summary
+        .metadata_indexes
+        .iter()
+        .map(|i| mcap::read::metadata(&bytes, i).unwrap())
+        .collect();
+    let names: Vec<&str> = metas.iter().map(|m| m.name.as_str()).collect();
+    assert_eq!(names, ["etfc", "etfc.failure"]);
+    let why = &metas[1].metadata["error"];
+    assert!(
+        why.contains("simulation diverged") && why.contains("zoh"),
+        "{why}"
+    );
+    // The ZOH run's steps up to the failure, none of the runs that did not start.
+    let msgs = messages(&bytes);
+    let zoh = &msgs["/zoh/metrics"];
+    assert!(!zoh.is_empty());
+    let last = zoh.last().unwrap().0 as f64 * 1e-9;
+    assert!(
+        last > 0.0 && last <= t_fail + 1e-9,
+        "last step {last} s, failed at {t_fail} s"
+    );
+    assert!(!msgs.contains_key("/ole/metrics") && !msgs.contains_key("/cle/metrics"));
+}
