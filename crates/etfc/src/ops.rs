@@ -465,7 +465,11 @@ pub fn gains_for(sc: &Scenario, source: GainsSource) -> Result<RunGains> {
     }
 }
 
-/// Simulates the scenario with one estimator.
+/// Simulates the scenario with one estimator: [`simulate`] of `sc.model`,
+/// `sc.graph` and `sc.sim` at the design's loop parameters
+/// (`sc.design.loop_parameters()`). The one call for a run of a [`Scenario`];
+/// a run at another σ than the design's takes [`simulate`] and an explicit
+/// [`crate::config::LoopParameters`].
 pub fn simulate_one(
     sc: &Scenario,
     gains: &Gains,

@@ -1,7 +1,9 @@
 //! The agent-by-agent run (`simulate_agents`, the runtime's reference) against
 //! the vectorized simulator, bit for bit; faults; and the message format.
 
-use crate::common::{paper_model, paper_sim_config, paper_synthesis, simple_agent, simple_gains};
+use crate::common::{
+    paper_model, paper_scenario, paper_sim_config, paper_synthesis, simple_agent, simple_gains,
+};
 use etfc::agent::{Agent, Message, Reject};
 use etfc::estimator::{CleHeading, EstimatorKind};
 use etfc::faults::Faults;
@@ -9,6 +11,7 @@ use etfc::gains::Gains;
 use etfc::graph::Graph;
 use etfc::metrics::{Metrics, Recorder};
 use etfc::model::{LpvModel, Scheduling};
+use etfc::ops::simulate_one;
 use etfc::simulation::{simulate, simulate_agents, Disturbance, LoopParameters, SimConfig};
 use etfc::trigger::TriggerMode;
 
@@ -268,20 +271,9 @@ fn frameless_plain_agent_agent_by_agent_equals_the_simulator() {
 }
 
 fn paper_with_faults(faults: Faults, est: EstimatorKind) -> Metrics {
-    let model = paper_model();
-    let graph = Graph::complete(3).unwrap();
-    let mut cfg = paper_sim_config(&model);
-    cfg.faults = faults;
-    let mut m = simulate(
-        &model,
-        &graph,
-        &paper_synthesis().gains,
-        &cfg,
-        &LoopParameters::default(),
-        est,
-        &mut (),
-    )
-    .unwrap();
+    let mut sc = paper_scenario();
+    sc.sim.faults = faults;
+    let mut m = simulate_one(&sc, &paper_synthesis().gains, est, &mut ()).unwrap();
     m.wall_seconds = 0.0;
     m
 }
@@ -333,20 +325,9 @@ fn delay_changes_the_run_and_is_deterministic() {
 
 #[test]
 fn bad_fault_settings_are_refused_by_name() {
-    let model = paper_model();
-    let graph = Graph::complete(3).unwrap();
-    let mut cfg = paper_sim_config(&model);
-    cfg.faults.drop = 1.5;
-    let e = simulate(
-        &model,
-        &graph,
-        &paper_synthesis().gains,
-        &cfg,
-        &LoopParameters::default(),
-        EstimatorKind::Zoh,
-        &mut (),
-    )
-    .unwrap_err();
+    let mut sc = paper_scenario();
+    sc.sim.faults.drop = 1.5;
+    let e = simulate_one(&sc, &paper_synthesis().gains, EstimatorKind::Zoh, &mut ()).unwrap_err();
     assert!(e.to_string().contains("faults.drop"), "{e}");
 }
 
@@ -441,19 +422,8 @@ fn ageing_delayed_messages_changes_only_what_it_should() {
         }
     }
     // The CLE's prediction needs the whole network's past: refused by name.
-    let model = paper_model();
-    let graph = Graph::complete(3).unwrap();
-    let mut cfg = paper_sim_config(&model);
-    cfg.faults = aged;
-    let e = simulate(
-        &model,
-        &graph,
-        &paper_synthesis().gains,
-        &cfg,
-        &LoopParameters::default(),
-        EstimatorKind::Cle,
-        &mut (),
-    )
-    .unwrap_err();
+    let mut sc = paper_scenario();
+    sc.sim.faults = aged;
+    let e = simulate_one(&sc, &paper_synthesis().gains, EstimatorKind::Cle, &mut ()).unwrap_err();
     assert!(e.to_string().contains("faults.age_delayed"), "{e}");
 }

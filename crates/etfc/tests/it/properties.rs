@@ -503,19 +503,10 @@ fn gains_outcome(text: &str) -> Result<bool, TestCaseError> {
                 }
             }
             if g.validate_for(&paper).is_ok() {
-                let graph = Graph::complete(3).unwrap();
-                let mut cfg = common::paper_sim_config(&paper);
-                cfg.t_final = 0.1;
-                cfg.disturbances.clear();
-                match simulate(
-                    &paper,
-                    &graph,
-                    &g,
-                    &cfg,
-                    &LoopParameters::default(),
-                    EstimatorKind::Zoh,
-                    &mut (),
-                ) {
+                let mut sc = common::paper_scenario();
+                sc.sim.t_final = 0.1;
+                sc.sim.disturbances.clear();
+                match etfc::ops::simulate_one(&sc, &g, EstimatorKind::Zoh, &mut ()) {
                     Ok(_) | Err(Error::Diverged(_)) => {}
                     Err(e) => return Err(TestCaseError::fail(format!("simulate: {e:?}"))),
                 }

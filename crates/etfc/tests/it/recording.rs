@@ -7,7 +7,7 @@
 use crate::common::*;
 use etfc::estimator::EstimatorKind;
 use etfc::metrics::{CsvWriter, Observer, Record, RunInfo, SampledRecorder, StepView};
-use etfc::simulation::{simulate, SimConfig};
+use etfc::ops::simulate_one;
 use std::io::{BufWriter, Write};
 
 /// A writer that keeps nothing: it counts the bytes and the newlines it is given.
@@ -30,19 +30,10 @@ impl Write for Sink {
 
 /// The paper scenario run for `t_final` seconds.
 fn paper_run(t_final: f64, obs: &mut dyn Observer) -> etfc::metrics::Metrics {
-    let model = paper_model();
-    let mut cfg = paper_sim_config(&model);
-    cfg.t_final = t_final;
-    simulate(
-        &model,
-        &paper_graph(),
-        &paper_synthesis().gains,
-        &cfg,
-        &etfc::simulation::LoopParameters::default(),
-        EstimatorKind::Ole,
-        obs,
-    )
-    .expect("the paper scenario simulates")
+    let mut sc = paper_scenario();
+    sc.sim.t_final = t_final;
+    simulate_one(&sc, &paper_synthesis().gains, EstimatorKind::Ole, obs)
+        .expect("the paper scenario simulates")
 }
 
 /// Checks, after every step, how many bytes the CSV writer still holds.
@@ -239,20 +230,11 @@ fn begin_announces_the_run_once_before_its_steps() {
     );
     assert_eq!(a.steps, m.steps);
     // The agent-by-agent runtime (faults) announces the same.
-    let model = paper_model();
-    let mut cfg: SimConfig = paper_sim_config(&model);
-    cfg.faults.drop = 0.1;
+    let mut sc = paper_scenario();
+    sc.sim.faults.drop = 0.1;
     let mut b = Announced::default();
-    simulate(
-        &model,
-        &paper_graph(),
-        &paper_synthesis().gains,
-        &cfg,
-        &etfc::simulation::LoopParameters::default(),
-        EstimatorKind::Zoh,
-        &mut b,
-    )
-    .expect("simulates with faults");
+    simulate_one(&sc, &paper_synthesis().gains, EstimatorKind::Zoh, &mut b)
+        .expect("simulates with faults");
     assert_eq!(b.begun.len(), 1);
     assert_eq!(b.begun[0].steps, b.steps);
 }
@@ -335,12 +317,10 @@ fn recorded_theta_is_the_scheduling_map_of_the_state() {
         outside_steps: 0,
         inside_steps: 0,
     };
-    let m = simulate(
-        &model,
-        &paper_graph(),
+    let sc = scenario(model.clone(), paper_graph(), cfg);
+    let m = simulate_one(
+        &sc,
         &paper_synthesis().gains,
-        &cfg,
-        &etfc::simulation::LoopParameters::default(),
         EstimatorKind::Zoh,
         &mut check,
     )
@@ -353,16 +333,7 @@ fn recorded_theta_is_the_scheduling_map_of_the_state() {
     let mut rec = SampledRecorder::new(2, vec![2, 0], 64);
     let mut all = etfc::metrics::Recorder::new(2);
     let mut tee = Both(&mut rec, &mut all);
-    simulate(
-        &model,
-        &paper_graph(),
-        &paper_synthesis().gains,
-        &cfg,
-        &etfc::simulation::LoopParameters::default(),
-        EstimatorKind::Zoh,
-        &mut tee,
-    )
-    .unwrap();
+    simulate_one(&sc, &paper_synthesis().gains, EstimatorKind::Zoh, &mut tee).unwrap();
     let stride = rec.stride();
     assert!(stride > 1, "the cap merged samples");
     for (s, th) in rec.rec.theta.iter().enumerate() {

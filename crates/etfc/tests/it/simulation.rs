@@ -9,6 +9,7 @@ use etfc::gains::Gains;
 use etfc::graph::Graph;
 use etfc::metrics::{Metrics, Observer, Recorder, StepView};
 use etfc::model::{LpvModel, Scheduling};
+use etfc::ops::simulate_one;
 use etfc::simulation::{simulate, Disturbance, LoopParameters, SimConfig};
 use etfc::synthesis::synthesize;
 use etfc::trigger::{TriggerMode, EPS_TRIG};
@@ -594,21 +595,10 @@ fn always_sending_equals_time_triggered_unicycle_with_frame() {
 
 #[test]
 fn paper_table_is_reproduced() {
-    let model = paper_model();
-    let graph = paper_graph();
-    let cfg = paper_sim_config(&model);
-    assert_eq!(cfg.steps(model.ts), 1001);
+    let sc = paper_scenario();
+    assert_eq!(sc.sim.steps(sc.model.ts), 1001);
     for (est, (eta_paper, events_paper)) in EstimatorKind::ALL.iter().zip(paper_table()) {
-        let m = simulate(
-            &model,
-            &graph,
-            &paper_synthesis().gains,
-            &cfg,
-            &LoopParameters::default(),
-            *est,
-            &mut (),
-        )
-        .unwrap();
+        let m = simulate_one(&sc, &paper_synthesis().gains, *est, &mut ()).unwrap();
         eprintln!(
             "{est}: mean ‖η‖ {:.4} (paper {eta_paper}), events {} (paper {events_paper})",
             m.mean_eta, m.events
@@ -645,32 +635,12 @@ fn bits(m: &DMatrix<f64>) -> Vec<u64> {
 
 #[test]
 fn runs_and_syntheses_are_deterministic() {
-    let model = paper_model();
-    let graph = paper_graph();
-    let cfg = paper_sim_config(&model);
+    let sc = paper_scenario();
     let gains = &paper_synthesis().gains;
     for est in EstimatorKind::ALL {
         let (mut r1, mut r2) = (Recorder::new(2), Recorder::new(2));
-        let m1 = simulate(
-            &model,
-            &graph,
-            gains,
-            &cfg,
-            &LoopParameters::default(),
-            est,
-            &mut r1,
-        )
-        .unwrap();
-        let m2 = simulate(
-            &model,
-            &graph,
-            gains,
-            &cfg,
-            &LoopParameters::default(),
-            est,
-            &mut r2,
-        )
-        .unwrap();
+        let m1 = simulate_one(&sc, gains, est, &mut r1).unwrap();
+        let m2 = simulate_one(&sc, gains, est, &mut r2).unwrap();
         assert_eq!(m1.mean_eta.to_bits(), m2.mean_eta.to_bits());
         assert_eq!(m1.l2_ratio.to_bits(), m2.l2_ratio.to_bits());
         assert_eq!(without_wall(m1), without_wall(m2), "{est}");
@@ -681,8 +651,8 @@ fn runs_and_syntheses_are_deterministic() {
         assert_eq!(pos_bits(&r1), pos_bits(&r2));
         assert_eq!(r1.t.len(), 1001);
     }
-    let s1 = synthesize(&model, &graph, &paper_design()).unwrap();
-    let s2 = synthesize(&model, &graph, &paper_design()).unwrap();
+    let s1 = synthesize(&sc.model, &sc.graph, &sc.design).unwrap();
+    let s2 = synthesize(&sc.model, &sc.graph, &sc.design).unwrap();
     assert_eq!(s1.gamma.to_bits(), s2.gamma.to_bits());
     for (a, b) in s1.gains.vertices.iter().zip(&s2.gains.vertices) {
         assert_eq!(bits(&a.fx), bits(&b.fx));
@@ -699,9 +669,7 @@ fn runs_and_syntheses_are_deterministic() {
 
 #[test]
 fn gains_file_round_trips_bit_for_bit() {
-    let model = paper_model();
-    let graph = paper_graph();
-    let cfg = paper_sim_config(&model);
+    let sc = paper_scenario();
     let s = paper_synthesis();
     let text = s.gains.to_json(
         Some(&s.certificate),
@@ -721,26 +689,8 @@ fn gains_file_round_trips_bit_for_bit() {
     assert_eq!(back.sigma.to_bits(), s.gains.sigma.to_bits());
     assert_eq!(cert.as_ref(), Some(&s.certificate));
     for est in EstimatorKind::ALL {
-        let m1 = simulate(
-            &model,
-            &graph,
-            &s.gains,
-            &cfg,
-            &LoopParameters::default(),
-            est,
-            &mut (),
-        )
-        .unwrap();
-        let m2 = simulate(
-            &model,
-            &graph,
-            &back,
-            &cfg,
-            &LoopParameters::default(),
-            est,
-            &mut (),
-        )
-        .unwrap();
+        let m1 = simulate_one(&sc, &s.gains, est, &mut ()).unwrap();
+        let m2 = simulate_one(&sc, &back, est, &mut ()).unwrap();
         assert_eq!(m1.mean_eta.to_bits(), m2.mean_eta.to_bits(), "{est}");
         assert_eq!(without_wall(m1), without_wall(m2), "{est}");
     }
@@ -751,7 +701,7 @@ fn gains_file_round_trips_bit_for_bit() {
     let (g, c) = Gains::from_json(minimal).unwrap();
     assert!(c.is_none() && g.gamma.is_nan() && g.sigma.is_nan());
     assert_eq!(g.vertices[1].fx[(1, 3)], -2.0);
-    g.validate_for(&model).unwrap();
+    g.validate_for(&sc.model).unwrap();
 }
 
 fn gains_err(r: etfc::Result<impl std::fmt::Debug>) -> String {

@@ -9,7 +9,8 @@ use etfc::estimator::EstimatorKind;
 use etfc::gains::Gains;
 use etfc::graph::Graph;
 use etfc::metrics::{Metrics, Observer, StepView};
-use etfc::simulation::{simulate, Disturbance, SimConfig, PARALLEL_MIN_AGENTS};
+use etfc::ops::simulate_one;
+use etfc::simulation::{Disturbance, SimConfig, PARALLEL_MIN_AGENTS};
 use etfc::synthesis::synthesize;
 use etfc::trigger::TriggerMode;
 use std::hash::{DefaultHasher, Hasher};
@@ -54,16 +55,8 @@ fn run(
         .expect("thread pool");
     pool.install(|| {
         let mut d = Digest(DefaultHasher::new());
-        let mut m = simulate(
-            &paper_model(),
-            graph,
-            gains,
-            cfg,
-            &etfc::simulation::LoopParameters::default(),
-            e,
-            &mut d,
-        )
-        .expect("simulates");
+        let sc = scenario(paper_model(), graph.clone(), cfg.clone());
+        let mut m = simulate_one(&sc, gains, e, &mut d).expect("simulates");
         m.wall_seconds = 0.0;
         (m, d.0.finish())
     })

@@ -4,10 +4,11 @@
 //! Each test binary compiles this module separately and uses a subset of it.
 #![allow(dead_code)]
 
-use etfc::estimator::CleHeading;
+use etfc::estimator::{CleHeading, EstimatorKind};
 use etfc::gains::{Gains, VertexGains};
 use etfc::graph::Graph;
 use etfc::model::{LpvModel, Scheduling, UnicycleParams, VertexMatrices};
+use etfc::scenario::Scenario;
 use etfc::simulation::{Disturbance, SimConfig};
 use etfc::synthesis::{synthesize, Design, Synthesis};
 use etfc::trigger::TriggerMode;
@@ -58,6 +59,28 @@ pub fn paper_sim_config(model: &LpvModel) -> SimConfig {
         to: 4.5,
     }];
     cfg
+}
+
+/// A scenario of `model` on `graph` with the set-up `sim` and the paper's design
+/// (σ = 1e−3, α_z = 0.01, β_z = 0.1, f = r): what a test runs with
+/// [`etfc::ops::simulate_one`], at the design's loop parameters.
+pub fn scenario(model: LpvModel, graph: Graph, sim: SimConfig) -> Scenario {
+    Scenario {
+        name: "test".into(),
+        model,
+        graph,
+        design: paper_design(),
+        sim,
+        estimators: EstimatorKind::ALL.to_vec(),
+    }
+}
+
+/// The paper scenario from the pieces above (`paper_model`, `paper_graph`,
+/// `paper_design`, `paper_sim_config`); a test changes `sim` as it needs.
+pub fn paper_scenario() -> Scenario {
+    let model = paper_model();
+    let sim = paper_sim_config(&model);
+    scenario(model, paper_graph(), sim)
 }
 
 /// The default (centered) synthesis of the paper scenario, computed once per test binary.
