@@ -140,3 +140,29 @@ def test_a_solver_limit_raises_solver_error():
 def test_bad_solver_limits_are_input_errors(kwargs, needle):
     with pytest.raises(etfc.InputError, match=needle):
         etfc.synthesize(etfc.Scenario.paper(), **kwargs)
+
+
+@pytest.mark.parametrize(
+    "field, value, says",
+    [
+        ("sigma", 0.0, "must be > 0"),
+        ("sigma", -1e-3, "must be > 0"),
+        ("sigma", float("nan"), "must be finite"),
+        ("alpha_z", 1.0, "|α_z| < 1"),
+        ("alpha_z", float("nan"), "must be finite"),
+        ("beta_z", 0.0, "must be non-zero"),
+        ("beta_z", float("inf"), "must be finite"),
+    ],
+)
+def test_bad_loop_parameters_are_refused_by_every_constructor(field, value, says):
+    # σ and the filter reach a run only through a scenario's design: both ways
+    # of making one refuse a bad value, naming the field.
+    makers = [
+        lambda: etfc.Scenario(etfc.unicycle(), etfc.complete(3), design={field: value}),
+        lambda: etfc.Scenario.paper().replace(design={field: value}),
+    ]
+    for make in makers:
+        with pytest.raises(etfc.InputError) as e:
+            make()
+        assert f"[design].{field}" in str(e.value), str(e.value)
+        assert says in str(e.value), str(e.value)
