@@ -28,6 +28,7 @@ pub mod faults;
 pub mod gains;
 pub mod graph;
 pub mod hinf;
+pub(crate) mod hugepage;
 pub(crate) mod kernel;
 pub mod limits;
 pub mod metrics;

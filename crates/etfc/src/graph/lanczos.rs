@@ -81,8 +81,11 @@ impl Laplacian {
         degree: &[f64],
         uniform: Option<f64>,
     ) -> Self {
+        // In huge pages (crate::hugepage): the product gathers `x[col]` at random.
         let mut col = Vec::with_capacity(adj.len());
         let mut val = Vec::with_capacity(if uniform.is_some() { 0 } else { adj.len() });
+        crate::hugepage::advise(&mut col);
+        crate::hugepage::advise(&mut val);
         for &(j, w) in adj {
             col.push(j as u32);
             if uniform.is_none() {
@@ -90,11 +93,11 @@ impl Laplacian {
             }
         }
         Laplacian {
-            start: start.to_vec(),
+            start: crate::hugepage::copied(start),
             col,
             val,
             uniform: uniform.unwrap_or(0.0),
-            diag: degree.to_vec(),
+            diag: crate::hugepage::copied(degree),
         }
     }
 
@@ -190,7 +193,7 @@ fn deflate(x: &mut [f64]) -> f64 {
 /// A deterministic start vector in `1⊥` (xoshiro256** values in `[−1, 1)`), unit norm.
 fn start_vector(n: usize) -> Vec<f64> {
     let mut rng = crate::rng::Rng::new(0x5EED_1A2C_705F_0001);
-    let mut v: Vec<f64> = (0..n).map(|_| 2.0 * rng.unit_f64() - 1.0).collect();
+    let mut v: Vec<f64> = crate::hugepage::collect(n, (0..n).map(|_| 2.0 * rng.unit_f64() - 1.0));
     let nrm = deflate(&mut v).sqrt();
     for x in &mut v {
         *x /= nrm;
@@ -214,9 +217,9 @@ impl<'a> Recurrence<'a> {
         let n = op.n();
         Recurrence {
             op,
-            v_prev: vec![0.0; n],
+            v_prev: crate::hugepage::filled(n, 0.0),
             v: start_vector(n),
-            w: vec![0.0; n],
+            w: crate::hugepage::filled(n, 0.0),
             beta_prev: 0.0,
             alpha: Vec::new(),
             beta: Vec::new(),
@@ -560,8 +563,8 @@ pub(super) fn extremes(
         // Pass 2: regenerate the Lanczos vectors and form the two Ritz vectors.
         let kmax = (*k2).max(*kn);
         let mut rep = Recurrence::new(op);
-        let mut x2 = vec![0.0; n];
-        let mut xn = vec![0.0; n];
+        let mut x2 = crate::hugepage::filled(n, 0.0);
+        let mut xn = crate::hugepage::filled(n, 0.0);
         for j in 0..kmax {
             if j > 0 {
                 rep.step();
@@ -574,7 +577,7 @@ pub(super) fn extremes(
                 *z += cn * v;
             }
         }
-        let mut y = vec![0.0; n];
+        let mut y = crate::hugepage::filled(n, 0.0);
         let mut check = |x: &mut Vec<f64>| {
             let nrm2 = deflate(x);
             let q = op.apply(x, &mut y);

@@ -663,9 +663,13 @@ impl Graph {
                 "a formation needs at least 2 agents (got {n})"
             )));
         }
+        // The CSR in huge pages (crate::hugepage), advised before it is filled.
         let mut start = Vec::with_capacity(n + 1);
         let mut adj = Vec::with_capacity(entries);
         let mut degree = Vec::with_capacity(n);
+        crate::hugepage::advise(&mut start);
+        crate::hugepage::advise(&mut adj);
+        crate::hugepage::advise(&mut degree);
         let mut buf = Vec::new();
         start.push(0);
         for i in 0..n {
@@ -718,7 +722,9 @@ impl Graph {
             .iter()
             .position(|&(i, j, w)| i >= n || j >= n || i == j || !(w.is_finite() && w > 0.0));
         let valid = &edges[..first_invalid.unwrap_or(edges.len())];
-        let mut count = vec![0usize; n + 1];
+        // The CSR in huge pages (crate::hugepage): `count` becomes `start`, and
+        // `slots` is collected in place into `adj`.
+        let mut count = crate::hugepage::filled(n + 1, 0usize);
         for &(i, j, _) in valid {
             count[i + 1] += 1;
             count[j + 1] += 1;
@@ -729,7 +735,7 @@ impl Graph {
         let start = count;
         let mut fill = start.clone();
         // (neighbor, weight, edge index) per row.
-        let mut slots = vec![(0usize, 0.0f64, 0usize); 2 * valid.len()];
+        let mut slots = crate::hugepage::filled(2 * valid.len(), (0usize, 0.0f64, 0usize));
         for (k, &(i, j, w)) in valid.iter().enumerate() {
             slots[fill[i]] = (j, w, k);
             fill[i] += 1;
@@ -778,9 +784,10 @@ impl Graph {
             }));
         }
         let adj: Vec<(usize, f64)> = slots.into_iter().map(|(j, w, _)| (j, w)).collect();
-        let degree: Vec<f64> = (0..n)
-            .map(|i| adj[start[i]..start[i + 1]].iter().map(|&(_, w)| w).sum())
-            .collect();
+        let degree: Vec<f64> = crate::hugepage::collect(
+            n,
+            (0..n).map(|i| adj[start[i]..start[i + 1]].iter().map(|&(_, w)| w).sum()),
+        );
         check_degrees(&degree)?;
         let uniform_weight = match adj.first() {
             Some(&(_, w)) if adj.iter().all(|&(_, x)| x == w) => Some(w),

@@ -199,7 +199,8 @@ struct Inputs<'c> {
 
 impl<'c> Inputs<'c> {
     fn new(cfg: &'c SimConfig, n: usize, ny: usize, nw: usize, ts: f64) -> Self {
-        let r: Vec<f64> = cfg.references.concat();
+        let r: Vec<f64> =
+            crate::hugepage::collect(n * ny, cfg.references.iter().flatten().copied());
         let mut changes = cfg.reference_changes.clone();
         changes.sort_by(|a, b| a.0.total_cmp(&b.0));
         Inputs {
@@ -210,8 +211,8 @@ impl<'c> Inputs<'c> {
             ts,
             r_sq: sq(&r),
             r,
-            w: vec![0.0; n * nw],
-            w_active: vec![false; n],
+            w: crate::hugepage::filled(n * nw, 0.0),
+            w_active: crate::hugepage::filled(n, false),
             w_rows: Vec::new(),
             changes,
             next_change: 0,

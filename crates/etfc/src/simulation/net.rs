@@ -16,6 +16,7 @@ use super::{at, at_mut, dim, Inputs, CHUNK, PARALLEL_MIN_AGENTS};
 use crate::estimator::EstimatorKind;
 use crate::gains::Gains;
 use crate::graph::Graph;
+use crate::hugepage::{copied, filled};
 use crate::kernel::{err2, rot_world, sq, Eval, Laplacian, PREFETCH_AHEAD};
 use crate::model::LpvModel;
 use crate::trigger::{violated, TriggerMode};
@@ -162,15 +163,18 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
             gather,
             fixpoint: cfg.trigger == TriggerMode::Fixpoint,
         };
-        let x: Vec<f64> = cfg.initial_state.concat();
+        // Every per-agent array in huge pages (crate::hugepage): at 10^6
+        // agents the gathers of neighbors' blocks would miss the TLB.
+        let x: Vec<f64> =
+            crate::hugepage::collect(n * nx, cfg.initial_state.iter().flatten().copied());
         let phi: Vec<f64> = if frame {
-            cfg.initial_heading.clone()
+            copied(&cfg.initial_heading)
         } else {
-            vec![0.0; n]
+            filled(n, 0.0)
         };
-        let zeta = vec![0.0; n * ny];
-        let mut p_til = vec![0.0; n * ny];
-        let mut trig_til = vec![NO_ROT; n];
+        let zeta = filled(n * ny, 0.0);
+        let mut p_til = filled(n * ny, 0.0);
+        let mut trig_til = filled(n, NO_ROT);
         let mut alpha_hat = vec![0.0; ns];
         if let Some(th) = cfg.exogenous.as_ref().and_then(|x| x.theta.as_ref()) {
             ev.fixed_theta = true;
@@ -189,45 +193,45 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
             rot_world(trig_til[i], pi);
         }
         let bs = 4 * ny;
-        let blk_buf = vec![0.0; n * bs + 8];
+        let blk_buf = filled(n * bs + 8, 0.0);
         let off = (blk_buf.as_ptr() as usize / 8).wrapping_neg() % 8;
         let pred = Pred {
-            x_til: x.clone(),
-            zeta_til: zeta.clone(),
-            phi_til: phi.clone(),
+            x_til: copied(&x),
+            zeta_til: copied(&zeta),
+            phi_til: copied(&phi),
             trig_til,
             p_til,
-            events: vec![0u64; n],
+            events: filled(n, 0u64),
         };
         let est = Est {
-            sent: vec![false; n],
-            p_hat: vec![0.0; n * ny],
-            zeta_hat: zeta.clone(),
-            lap_hat: vec![0.0; n * ny],
-            lap_true: vec![0.0; n * ny],
-            lap_z: vec![0.0; n * ny],
+            sent: filled(n, false),
+            p_hat: filled(n * ny, 0.0),
+            zeta_hat: copied(&zeta),
+            lap_hat: filled(n * ny, 0.0),
+            lap_true: filled(n * ny, 0.0),
+            lap_z: filled(n * ny, 0.0),
         };
         let work = Work {
             lists: vec![Vec::new(); n.div_ceil(CHUNK)],
             dv: Vec::new(),
             round: Vec::new(),
             candidates: Vec::new(),
-            mark: vec![false; n],
+            mark: filled(n, false),
             sums: vec![0.0; 3 * ny],
             sum_dv: vec![0.0; ny],
-            err_sq: vec![0.0; n],
-            eta_sq: vec![0.0; n],
+            err_sq: filled(n, 0.0),
+            eta_sq: filled(n, 0.0),
         };
         let truth = Truth {
             x,
             phi,
             zeta,
-            ztil: vec![0.0; n * ny],
-            alpha: vec![0.0; n * ns],
-            trig: vec![NO_ROT; n],
-            y: vec![0.0; n * ny],
-            p: vec![0.0; n * ny],
-            u: vec![0.0; n * nu],
+            ztil: filled(n * ny, 0.0),
+            alpha: filled(n * ns, 0.0),
+            trig: filled(n, NO_ROT),
+            y: filled(n * ny, 0.0),
+            p: filled(n * ny, 0.0),
+            u: filled(n * nu, 0.0),
             blk_buf,
             off,
         };
