@@ -107,16 +107,22 @@ impl<'a> Laplacian<'a> {
     /// which needs symmetric stored weights on a sparse graph
     /// ([`Laplacian::symmetric`]). Returns whether a neighbor of `j` sent.
     /// Starts loading the blocks `v[j·bs ..]` of row `i`'s stored neighbors
-    /// `j` (with `sent`, only of those that sent), for a gathering loop that
+    /// `j` (only of those for which `sent` holds), for a gathering loop that
     /// reaches row `i` a few rows later ([`super::PREFETCH_AHEAD`]); nothing
     /// for a complete graph or `i ≥ n`. Changes no result.
     #[inline(always)]
-    pub(crate) fn prefetch_row(&self, i: usize, v: &[f64], bs: usize, sent: Option<&[bool]>) {
+    pub(crate) fn prefetch_row(
+        &self,
+        i: usize,
+        v: &[f64],
+        bs: usize,
+        sent: impl Fn(usize) -> bool,
+    ) {
         if self.complete.is_some() || i >= self.g.n() {
             return;
         }
         for &(j, _) in self.g.stored_neighbors(i) {
-            if sent.is_none_or(|s| s[j]) {
+            if sent(j) {
                 prefetch(v, j * bs);
             }
         }
@@ -127,7 +133,7 @@ impl<'a> Laplacian<'a> {
     pub(crate) fn row_delta(
         &self,
         j: usize,
-        sent: &[bool],
+        sent: impl Fn(usize) -> bool,
         dv: &[f64],
         bs: usize,
         off: usize,
@@ -142,7 +148,7 @@ impl<'a> Laplacian<'a> {
             for q in 0..w {
                 out[q] -= c * sum[q];
             }
-            if sent[j] {
+            if sent(j) {
                 for q in 0..w {
                     out[q] += c * nf * dvj[q];
                 }
@@ -150,7 +156,7 @@ impl<'a> Laplacian<'a> {
             return true;
         }
         // Senders in ascending order: j itself at its place among the neighbors.
-        let mut own = !sent[j];
+        let mut own = !sent(j);
         let mut touched = false;
         for &(s, wsj) in self.g.stored_neighbors(j) {
             if !own && s > j {
@@ -160,7 +166,7 @@ impl<'a> Laplacian<'a> {
                 }
                 own = true;
             }
-            if sent[s] {
+            if sent(s) {
                 touched = true;
                 let ds = &dv[s * bs + off..s * bs + off + w];
                 for q in 0..w {

@@ -96,18 +96,20 @@ pub(super) type TestChunk<'m> = (
 );
 
 /// [`super::net::Net::trigger_test`] for the agents `i0 ..` of one chunk; the
-/// chunk's senders (ascending) into `list`.
+/// chunk's senders (ascending) into `list` and as the bits of `fc` (bit `l`
+/// of the chunk's words: agent `i0 + l`; `i0` a multiple of 64).
 pub(super) fn test_chunk<const NY: usize>(
     rd: &TestIn<'_, '_>,
     i0: usize,
     (lhc, ltc, lzc, sc, phc, zhc): TestChunk<'_>,
-    list: &mut Vec<usize>,
+    (list, fc): (&mut Vec<usize>, &mut [u64]),
 ) {
     let c = rd.c;
     let ny = dim(NY, c.ny);
     let bs = 4 * ny;
     let (lap, sigma) = (&c.lap, c.lp.sigma);
     list.clear();
+    fc.fill(0);
     let mut big = vec![0.0; if NY == 0 { 3 * ny } else { 0 }];
     let mut small = [0.0f64; 12];
     let acc: &mut [f64] = if NY == 0 {
@@ -127,7 +129,7 @@ pub(super) fn test_chunk<const NY: usize>(
         i0..i0 + m
     );
     for zpat!(lh, lt, lz, si, ph, pti, pi, i) in rows {
-        lap.prefetch_row(i + PREFETCH_AHEAD, rd.blk, bs, None);
+        lap.prefetch_row(i + PREFETCH_AHEAD, rd.blk, bs, |_| true);
         lap.rows_of(i, rd.blk, bs, rd.sums, acc);
         lh.copy_from_slice(at(acc, 0, ny));
         lt.copy_from_slice(at(acc, 1, ny));
@@ -136,6 +138,7 @@ pub(super) fn test_chunk<const NY: usize>(
         *si = fire;
         if fire {
             list.push(i);
+            fc[(i - i0) / 64] |= 1 << ((i - i0) % 64);
         }
         ph.copy_from_slice(if fire { pi } else { pti });
     }

@@ -44,6 +44,8 @@ pub use agents::{simulate_agents, Assembler};
 
 /// Agents per parallel task.
 pub(crate) const CHUNK: usize = 256;
+// A chunk owns whole words of the trigger test's bitset (`net::Work::fired`).
+const _: () = assert!(CHUNK % 64 == 0);
 /// Below this many agents the per-agent loops run on the calling thread.
 pub const PARALLEL_MIN_AGENTS: usize = 1024;
 

@@ -98,6 +98,10 @@ pub(super) struct Est {
 /// per-agent quantities observers with details see.
 pub(super) struct Work {
     lists: Vec<Vec<usize>>,
+    /// The first test's senders as bits (agent `j`: bit `j % 64` of word
+    /// `j / 64`): 1/8 of `sent`'s bytes, so that the row-by-row round's random
+    /// look-ups of the neighbors' flags stay in the core's cache at 10^6 agents.
+    fired: Vec<u64>,
     dv: Vec<f64>,
     round: Vec<usize>,
     candidates: Vec<usize>,
@@ -213,6 +217,7 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
         };
         let work = Work {
             lists: vec![Vec::new(); n.div_ceil(CHUNK)],
+            fired: vec![0; n.div_ceil(64)],
             dv: Vec::new(),
             round: Vec::new(),
             candidates: Vec::new(),
@@ -341,7 +346,11 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
         let bs = 4 * ny;
         let blk = &truth.blk_buf[truth.off..truth.off + c.n * bs];
         let Work {
-            lists, sums, round, ..
+            lists,
+            fired,
+            sums,
+            round,
+            ..
         } = work;
         if c.lap.complete.is_some() {
             // Σ_j in agent order, as `Laplacian::apply`.
@@ -368,8 +377,9 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
                      sc: &mut _,
                      phc: &mut _,
                      zhc: &mut _,
-                     list: &mut _| {
-            test_chunk::<NY>(&rd, i0, (lhc, ltc, lzc, sc, phc, zhc), list)
+                     list: &mut _,
+                     fc: &mut _| {
+            test_chunk::<NY>(&rd, i0, (lhc, ltc, lzc, sc, phc, zhc), (list, fc))
         };
         let Est {
             sent,
@@ -388,11 +398,12 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
                 p_hat.par_chunks_mut(ny * CHUNK),
                 zeta_hat.par_chunks_mut(ny * CHUNK),
                 lists.par_iter_mut(),
+                fired.par_chunks_mut(CHUNK / 64),
             )
                 .into_par_iter()
                 .enumerate()
-                .for_each(|(ci, (lhc, ltc, lzc, sc, phc, zhc, list))| {
-                    step2(ci * CHUNK, lhc, ltc, lzc, sc, phc, zhc, list)
+                .for_each(|(ci, (lhc, ltc, lzc, sc, phc, zhc, list, fc))| {
+                    step2(ci * CHUNK, lhc, ltc, lzc, sc, phc, zhc, list, fc)
                 });
         } else {
             step2(
@@ -404,6 +415,7 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
                 p_hat,
                 zeta_hat,
                 &mut lists[0],
+                fired,
             );
         }
         // The senders in ascending order (chunk by chunk).
@@ -452,6 +464,7 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
         let blk = &truth.blk_buf[truth.off..truth.off + c.n * bs];
         let Work {
             lists,
+            fired,
             round,
             sum_dv,
             ..
@@ -465,18 +478,21 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
                 }
             }
         }
-        let (sent_r, sum_dv) = (&est.sent, &*sum_dv);
+        // This round's senders are the first test's: `fired` holds `sent`.
+        let (fired, sum_dv) = (&*fired, &*sum_dv);
+        let sent_r = |j: usize| fired[j / 64] >> (j % 64) & 1 == 1;
+        debug_assert!((0..c.n).all(|j| sent_r(j) == est.sent[j]));
         let (p_til, p) = (&pred.p_til, &truth.p);
         let (lap, sigma, fixpoint) = (&c.lap, c.lp.sigma, c.fixpoint);
         let rows1 = |i0: usize, lhc: &mut [f64], list: &mut Vec<usize>| {
             list.clear();
             for (li, lh) in lhc.chunks_exact_mut(ny).enumerate() {
                 let j = i0 + li;
-                lap.prefetch_row(j + PREFETCH_AHEAD, blk, bs, Some(sent_r));
+                lap.prefetch_row(j + PREFETCH_AHEAD, blk, bs, sent_r);
                 let touched = lap.row_delta(j, sent_r, blk, bs, 3 * ny, sum_dv, lh);
                 if fixpoint
                     && touched
-                    && !sent_r[j]
+                    && !sent_r(j)
                     && violated(err2(at(p_til, j, ny), at(p, j, ny)), sq(lh), sigma)
                 {
                     list.push(j);
