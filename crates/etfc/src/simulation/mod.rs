@@ -45,7 +45,7 @@ pub use agents::{simulate_agents, Assembler};
 /// Agents per parallel task.
 pub(crate) const CHUNK: usize = 256;
 // A chunk owns whole words of the trigger test's bitset (`net::Work::fired`).
-const _: () = assert!(CHUNK % 64 == 0);
+const _: () = assert!(CHUNK.is_multiple_of(64));
 /// Below this many agents the per-agent loops run on the calling thread.
 pub const PARALLEL_MIN_AGENTS: usize = 1024;
 /// From this many agents on a sparse graph (and more than one thread) the
