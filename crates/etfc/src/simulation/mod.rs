@@ -44,8 +44,17 @@ pub use agents::{simulate_agents, Assembler};
 
 /// Agents per parallel task.
 pub(crate) const CHUNK: usize = 256;
+// A chunk owns whole words of the trigger test's bitset (`net::Work::fired`).
+const _: () = assert!(CHUNK.is_multiple_of(64));
 /// Below this many agents the per-agent loops run on the calling thread.
 pub const PARALLEL_MIN_AGENTS: usize = 1024;
+/// From this many agents on a sparse graph (and more than one thread) the
+/// trigger test also copies each agent's neighbors' `p̃ − p` into a per-agent
+/// list, which the first round of messages then reads in agent order instead
+/// of gathering the senders' blocks again at random; below, the blocks are in
+/// cache and the copy costs more than the gather it saves. The arithmetic is
+/// the same either way.
+pub const STASH_MIN_AGENTS: usize = 1 << 17;
 
 /// Simulates the network with one estimator at the loop parameters `lp` (trigger
 /// level and filter, normally the design's); `observer` sees every step.
@@ -199,7 +208,8 @@ struct Inputs<'c> {
 
 impl<'c> Inputs<'c> {
     fn new(cfg: &'c SimConfig, n: usize, ny: usize, nw: usize, ts: f64) -> Self {
-        let r: Vec<f64> = cfg.references.concat();
+        let r: Vec<f64> =
+            crate::hugepage::collect(n * ny, cfg.references.iter().flatten().copied());
         let mut changes = cfg.reference_changes.clone();
         changes.sort_by(|a, b| a.0.total_cmp(&b.0));
         Inputs {
@@ -210,8 +220,8 @@ impl<'c> Inputs<'c> {
             ts,
             r_sq: sq(&r),
             r,
-            w: vec![0.0; n * nw],
-            w_active: vec![false; n],
+            w: crate::hugepage::filled(n * nw, 0.0),
+            w_active: crate::hugepage::filled(n, false),
             w_rows: Vec::new(),
             changes,
             next_change: 0,

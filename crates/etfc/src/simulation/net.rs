@@ -12,10 +12,11 @@
 //! (tests/it/agents.rs, dense_reference.rs, threads.rs, simulation.rs).
 
 use super::chunks::{advance_chunk, measure_chunk, test_chunk, MeasureIn, Shared, TestIn};
-use super::{at, at_mut, dim, Inputs, CHUNK, PARALLEL_MIN_AGENTS};
+use super::{at, at_mut, dim, Inputs, CHUNK, PARALLEL_MIN_AGENTS, STASH_MIN_AGENTS};
 use crate::estimator::EstimatorKind;
 use crate::gains::Gains;
 use crate::graph::Graph;
+use crate::hugepage::{copied, filled};
 use crate::kernel::{err2, rot_world, sq, Eval, Laplacian, PREFETCH_AHEAD};
 use crate::model::LpvModel;
 use crate::trigger::{violated, TriggerMode};
@@ -97,6 +98,17 @@ pub(super) struct Est {
 /// per-agent quantities observers with details see.
 pub(super) struct Work {
     lists: Vec<Vec<usize>>,
+    /// The first test's senders as bits (agent `j`: bit `j % 64` of word
+    /// `j / 64`): 1/8 of `sent`'s bytes, so that the row-by-row round's random
+    /// look-ups of the neighbors' flags stay in the core's cache at 10^6 agents.
+    fired: Vec<u64>,
+    /// Large sparse graphs: per agent `i`, `stride` slots of `ny` values, the
+    /// `k`-th holding `p̃ − p` of `i`'s `k`-th stored neighbor, copied by the
+    /// trigger test from the block it gathers anyway, so that the row-by-row
+    /// round reads its senders' deltas in agent order instead of gathering
+    /// their blocks again at random (empty, `stride = 0`: gathered).
+    stash: Vec<f64>,
+    stride: usize,
     dv: Vec<f64>,
     round: Vec<usize>,
     candidates: Vec<usize>,
@@ -162,15 +174,18 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
             gather,
             fixpoint: cfg.trigger == TriggerMode::Fixpoint,
         };
-        let x: Vec<f64> = cfg.initial_state.concat();
+        // Every per-agent array in huge pages (crate::hugepage): at 10^6
+        // agents the gathers of neighbors' blocks would miss the TLB.
+        let x: Vec<f64> =
+            crate::hugepage::collect(n * nx, cfg.initial_state.iter().flatten().copied());
         let phi: Vec<f64> = if frame {
-            cfg.initial_heading.clone()
+            copied(&cfg.initial_heading)
         } else {
-            vec![0.0; n]
+            filled(n, 0.0)
         };
-        let zeta = vec![0.0; n * ny];
-        let mut p_til = vec![0.0; n * ny];
-        let mut trig_til = vec![NO_ROT; n];
+        let zeta = filled(n * ny, 0.0);
+        let mut p_til = filled(n * ny, 0.0);
+        let mut trig_til = filled(n, NO_ROT);
         let mut alpha_hat = vec![0.0; ns];
         if let Some(th) = cfg.exogenous.as_ref().and_then(|x| x.theta.as_ref()) {
             ev.fixed_theta = true;
@@ -189,45 +204,49 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
             rot_world(trig_til[i], pi);
         }
         let bs = 4 * ny;
-        let blk_buf = vec![0.0; n * bs + 8];
+        let blk_buf = filled(n * bs + 8, 0.0);
         let off = (blk_buf.as_ptr() as usize / 8).wrapping_neg() % 8;
         let pred = Pred {
-            x_til: x.clone(),
-            zeta_til: zeta.clone(),
-            phi_til: phi.clone(),
+            x_til: copied(&x),
+            zeta_til: copied(&zeta),
+            phi_til: copied(&phi),
             trig_til,
             p_til,
-            events: vec![0u64; n],
+            events: filled(n, 0u64),
         };
         let est = Est {
-            sent: vec![false; n],
-            p_hat: vec![0.0; n * ny],
-            zeta_hat: zeta.clone(),
-            lap_hat: vec![0.0; n * ny],
-            lap_true: vec![0.0; n * ny],
-            lap_z: vec![0.0; n * ny],
+            sent: filled(n, false),
+            p_hat: filled(n * ny, 0.0),
+            zeta_hat: copied(&zeta),
+            lap_hat: filled(n * ny, 0.0),
+            lap_true: filled(n * ny, 0.0),
+            lap_z: filled(n * ny, 0.0),
         };
+        let stride = stash_stride(&c);
         let work = Work {
             lists: vec![Vec::new(); n.div_ceil(CHUNK)],
+            fired: vec![0; n.div_ceil(64)],
+            stash: filled(n * stride * ny, 0.0),
+            stride,
             dv: Vec::new(),
             round: Vec::new(),
             candidates: Vec::new(),
-            mark: vec![false; n],
+            mark: filled(n, false),
             sums: vec![0.0; 3 * ny],
             sum_dv: vec![0.0; ny],
-            err_sq: vec![0.0; n],
-            eta_sq: vec![0.0; n],
+            err_sq: filled(n, 0.0),
+            eta_sq: filled(n, 0.0),
         };
         let truth = Truth {
             x,
             phi,
             zeta,
-            ztil: vec![0.0; n * ny],
-            alpha: vec![0.0; n * ns],
-            trig: vec![NO_ROT; n],
-            y: vec![0.0; n * ny],
-            p: vec![0.0; n * ny],
-            u: vec![0.0; n * nu],
+            ztil: filled(n * ny, 0.0),
+            alpha: filled(n * ns, 0.0),
+            trig: filled(n, NO_ROT),
+            y: filled(n * ny, 0.0),
+            p: filled(n * ny, 0.0),
+            u: filled(n * nu, 0.0),
             blk_buf,
             off,
         };
@@ -337,8 +356,15 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
         let bs = 4 * ny;
         let blk = &truth.blk_buf[truth.off..truth.off + c.n * bs];
         let Work {
-            lists, sums, round, ..
+            lists,
+            fired,
+            stash,
+            stride,
+            sums,
+            round,
+            ..
         } = work;
+        let sw = (*stride * ny * CHUNK).max(1);
         if c.lap.complete.is_some() {
             // Σ_j in agent order, as `Laplacian::apply`.
             sums.fill(0.0);
@@ -350,6 +376,7 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
         }
         let rd = TestIn {
             c,
+            stride: *stride,
             blk,
             sums,
             p_til: &pred.p_til,
@@ -364,8 +391,10 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
                      sc: &mut _,
                      phc: &mut _,
                      zhc: &mut _,
-                     list: &mut _| {
-            test_chunk::<NY>(&rd, i0, (lhc, ltc, lzc, sc, phc, zhc), list)
+                     list: &mut _,
+                     fc: &mut _,
+                     stc: &mut _| {
+            test_chunk::<NY>(&rd, i0, (lhc, ltc, lzc, sc, phc, zhc), (list, fc, stc))
         };
         let Est {
             sent,
@@ -375,7 +404,7 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
             lap_true,
             lap_z,
         } = est;
-        if c.parallel {
+        if c.parallel && !stash.is_empty() {
             (
                 lap_hat.par_chunks_mut(ny * CHUNK),
                 lap_true.par_chunks_mut(ny * CHUNK),
@@ -384,11 +413,29 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
                 p_hat.par_chunks_mut(ny * CHUNK),
                 zeta_hat.par_chunks_mut(ny * CHUNK),
                 lists.par_iter_mut(),
+                fired.par_chunks_mut(CHUNK / 64),
+                stash.par_chunks_mut(sw),
             )
                 .into_par_iter()
                 .enumerate()
-                .for_each(|(ci, (lhc, ltc, lzc, sc, phc, zhc, list))| {
-                    step2(ci * CHUNK, lhc, ltc, lzc, sc, phc, zhc, list)
+                .for_each(|(ci, (lhc, ltc, lzc, sc, phc, zhc, list, fc, stc))| {
+                    step2(ci * CHUNK, lhc, ltc, lzc, sc, phc, zhc, list, fc, stc)
+                });
+        } else if c.parallel {
+            (
+                lap_hat.par_chunks_mut(ny * CHUNK),
+                lap_true.par_chunks_mut(ny * CHUNK),
+                lap_z.par_chunks_mut(ny * CHUNK),
+                sent.par_chunks_mut(CHUNK),
+                p_hat.par_chunks_mut(ny * CHUNK),
+                zeta_hat.par_chunks_mut(ny * CHUNK),
+                lists.par_iter_mut(),
+                fired.par_chunks_mut(CHUNK / 64),
+            )
+                .into_par_iter()
+                .enumerate()
+                .for_each(|(ci, (lhc, ltc, lzc, sc, phc, zhc, list, fc))| {
+                    step2(ci * CHUNK, lhc, ltc, lzc, sc, phc, zhc, list, fc, &mut [])
                 });
         } else {
             step2(
@@ -400,6 +447,8 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
                 p_hat,
                 zeta_hat,
                 &mut lists[0],
+                fired,
+                stash,
             );
         }
         // The senders in ascending order (chunk by chunk).
@@ -448,10 +497,14 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
         let blk = &truth.blk_buf[truth.off..truth.off + c.n * bs];
         let Work {
             lists,
+            fired,
+            stash,
+            stride,
             round,
             sum_dv,
             ..
         } = work;
+        let (stash, stride) = (&*stash, *stride);
         if c.lap.complete.is_some() {
             sum_dv.fill(0.0);
             for &i in round.iter() {
@@ -461,18 +514,28 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
                 }
             }
         }
-        let (sent_r, sum_dv) = (&est.sent, &*sum_dv);
+        // This round's senders are the first test's: `fired` holds `sent`.
+        let (fired, sum_dv) = (&*fired, &*sum_dv);
+        let sent_r = |j: usize| fired[j / 64] >> (j % 64) & 1 == 1;
+        debug_assert!((0..c.n).all(|j| sent_r(j) == est.sent[j]));
         let (p_til, p) = (&pred.p_til, &truth.p);
         let (lap, sigma, fixpoint) = (&c.lap, c.lp.sigma, c.fixpoint);
         let rows1 = |i0: usize, lhc: &mut [f64], list: &mut Vec<usize>| {
             list.clear();
             for (li, lh) in lhc.chunks_exact_mut(ny).enumerate() {
                 let j = i0 + li;
-                lap.prefetch_row(j + PREFETCH_AHEAD, blk, bs, Some(sent_r));
-                let touched = lap.row_delta(j, sent_r, blk, bs, 3 * ny, sum_dv, lh);
+                let dvj = &at(blk, j, bs)[3 * ny..];
+                let touched = if stash.is_empty() {
+                    lap.prefetch_row(j + PREFETCH_AHEAD, blk, bs, sent_r);
+                    let dv = |_, s| &at(blk, s, bs)[3 * ny..];
+                    lap.row_delta(j, sent_r, dvj, dv, sum_dv, lh)
+                } else {
+                    let dv = |k, _| at(stash, j * stride + k, ny);
+                    lap.row_delta(j, sent_r, dvj, dv, sum_dv, lh)
+                };
                 if fixpoint
                     && touched
-                    && !sent_r[j]
+                    && !sent_r(j)
                     && violated(err2(at(p_til, j, ny), at(p, j, ny)), sq(lh), sigma)
                 {
                     list.push(j);
@@ -685,5 +748,26 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
                 (x, zeta, ztil, phi, alpha, u, trig, y, p, blk),
             )
         }
+    }
+}
+
+/// The stash's slots per agent: the most stored neighbors of an agent, on a
+/// large sparse graph (gathered rows, parallel passes) whose degrees are
+/// within twice their mean (so that fixed-size slots waste at most half);
+/// else 0 (no stash).
+fn stash_stride(c: &Ctx<'_>) -> usize {
+    if c.n < STASH_MIN_AGENTS || !c.parallel || c.lap.complete.is_some() || !c.gather {
+        return 0;
+    }
+    let (mut most, mut total) = (0, 0);
+    for i in 0..c.n {
+        let d = c.graph.stored_neighbors(i).len();
+        most = most.max(d);
+        total += d;
+    }
+    if most * c.n <= 2 * total {
+        most
+    } else {
+        0
     }
 }
