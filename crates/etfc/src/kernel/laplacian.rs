@@ -100,6 +100,12 @@ impl<'a> Laplacian<'a> {
         }
     }
 
+    /// Row `j` of [`Laplacian::add_delta`] for the senders `sent` (all of them
+    /// in one round), with `Δv_s` at offset `off` of the blocks of stride `bs`
+    /// in `dv` and, on a complete graph, `sum = Σ_s Δv_s` over the senders in
+    /// ascending order. The same arithmetic in the same order as `add_delta`,
+    /// which needs symmetric stored weights on a sparse graph
+    /// ([`Laplacian::symmetric`]). Returns whether a neighbor of `j` sent.
     /// Starts loading the blocks `v[j·bs ..]` of row `i`'s stored neighbors
     /// `j` (only of those for which `sent` holds), for a gathering loop that
     /// reaches row `i` a few rows later ([`super::PREFETCH_AHEAD`]); nothing
@@ -122,23 +128,20 @@ impl<'a> Laplacian<'a> {
         }
     }
 
-    /// Row `j` of [`Laplacian::add_delta`] for the senders `sent` (all of them
-    /// in one round), with `Δv_j = dvj`, `Δv_s = dv(k, s)` for the `k`-th
-    /// stored neighbor `s` of `j` and, on a complete graph, `sum = Σ_s Δv_s`
-    /// over the senders in ascending order. The same arithmetic in the same
-    /// order as `add_delta`, which needs symmetric stored weights on a sparse
-    /// graph ([`Laplacian::symmetric`]). Returns whether a neighbor of `j` sent.
+    #[allow(clippy::too_many_arguments)]
     #[inline(always)]
-    pub(crate) fn row_delta<'v>(
+    pub(crate) fn row_delta(
         &self,
         j: usize,
         sent: impl Fn(usize) -> bool,
-        dvj: &[f64],
-        dv: impl Fn(usize, usize) -> &'v [f64],
+        dv: &[f64],
+        bs: usize,
+        off: usize,
         sum: &[f64],
         out: &mut [f64],
     ) -> bool {
         let w = out.len();
+        let dvj = &dv[j * bs + off..j * bs + off + w];
         if let Some(c) = self.complete {
             let nf = self.g.n() as f64;
             let sum = &sum[..w];
@@ -155,7 +158,7 @@ impl<'a> Laplacian<'a> {
         // Senders in ascending order: j itself at its place among the neighbors.
         let mut own = !sent(j);
         let mut touched = false;
-        for (k, &(s, wsj)) in self.g.stored_neighbors(j).iter().enumerate() {
+        for &(s, wsj) in self.g.stored_neighbors(j) {
             if !own && s > j {
                 let dj = self.g.degree(j);
                 for q in 0..w {
@@ -165,7 +168,7 @@ impl<'a> Laplacian<'a> {
             }
             if sent(s) {
                 touched = true;
-                let ds = &dv(k, s)[..w];
+                let ds = &dv[s * bs + off..s * bs + off + w];
                 for q in 0..w {
                     out[q] -= wsj * ds[q];
                 }

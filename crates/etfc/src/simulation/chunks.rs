@@ -76,8 +76,6 @@ pub(super) fn measure_chunk<const NY: usize, const NX: usize, const NU: usize, c
 /// complete graph), `p̃, p` and, for the state estimators, `ζ, ζ̃`.
 pub(super) struct TestIn<'s, 'a> {
     pub(super) c: &'s Ctx<'a>,
-    /// Slots per agent of the stash (`net::Work`), 0 without one.
-    pub(super) stride: usize,
     pub(super) blk: &'s [f64],
     pub(super) sums: &'s [f64],
     pub(super) p_til: &'s [f64],
@@ -99,13 +97,12 @@ pub(super) type TestChunk<'m> = (
 
 /// [`super::net::Net::trigger_test`] for the agents `i0 ..` of one chunk; the
 /// chunk's senders (ascending) into `list` and as the bits of `fc` (bit `l`
-/// of the chunk's words: agent `i0 + l`; `i0` a multiple of 64); with a
-/// stash (non-empty: the chunk's slots), the neighbors' `p̃ − p`.
+/// of the chunk's words: agent `i0 + l`; `i0` a multiple of 64).
 pub(super) fn test_chunk<const NY: usize>(
     rd: &TestIn<'_, '_>,
     i0: usize,
     (lhc, ltc, lzc, sc, phc, zhc): TestChunk<'_>,
-    (list, fc, stash): (&mut Vec<usize>, &mut [u64], &mut [f64]),
+    (list, fc): (&mut Vec<usize>, &mut [u64]),
 ) {
     let c = rd.c;
     let ny = dim(NY, c.ny);
@@ -134,14 +131,6 @@ pub(super) fn test_chunk<const NY: usize>(
     for zpat!(lh, lt, lz, si, ph, pti, pi, i) in rows {
         lap.prefetch_row(i + PREFETCH_AHEAD, rd.blk, bs, |_| true);
         lap.rows_of(i, rd.blk, bs, rd.sums, acc);
-        if !stash.is_empty() {
-            // The neighbors' p̃ − p, from the blocks just gathered.
-            let nb = c.graph.stored_neighbors(i);
-            let slots = &mut stash[(i - i0) * rd.stride * ny..][..nb.len() * ny];
-            for (d, &(j, _)) in slots.chunks_exact_mut(ny).zip(nb) {
-                d.copy_from_slice(&at(rd.blk, j, bs)[3 * ny..]);
-            }
-        }
         lh.copy_from_slice(at(acc, 0, ny));
         lt.copy_from_slice(at(acc, 1, ny));
         lz.copy_from_slice(at(acc, 2, ny));

@@ -48,13 +48,6 @@ pub(crate) const CHUNK: usize = 256;
 const _: () = assert!(CHUNK.is_multiple_of(64));
 /// Below this many agents the per-agent loops run on the calling thread.
 pub const PARALLEL_MIN_AGENTS: usize = 1024;
-/// From this many agents on a sparse graph (and more than one thread) the
-/// trigger test also copies each agent's neighbors' `p̃ − p` into a per-agent
-/// list, which the first round of messages then reads in agent order instead
-/// of gathering the senders' blocks again at random; below, the blocks are in
-/// cache and the copy costs more than the gather it saves. The arithmetic is
-/// the same either way.
-pub const STASH_MIN_AGENTS: usize = 1 << 17;
 
 /// Simulates the network with one estimator at the loop parameters `lp` (trigger
 /// level and filter, normally the design's); `observer` sees every step.

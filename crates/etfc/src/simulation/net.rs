@@ -12,7 +12,7 @@
 //! (tests/it/agents.rs, dense_reference.rs, threads.rs, simulation.rs).
 
 use super::chunks::{advance_chunk, measure_chunk, test_chunk, MeasureIn, Shared, TestIn};
-use super::{at, at_mut, dim, Inputs, CHUNK, PARALLEL_MIN_AGENTS, STASH_MIN_AGENTS};
+use super::{at, at_mut, dim, Inputs, CHUNK, PARALLEL_MIN_AGENTS};
 use crate::estimator::EstimatorKind;
 use crate::gains::Gains;
 use crate::graph::Graph;
@@ -102,13 +102,6 @@ pub(super) struct Work {
     /// `j / 64`): 1/8 of `sent`'s bytes, so that the row-by-row round's random
     /// look-ups of the neighbors' flags stay in the core's cache at 10^6 agents.
     fired: Vec<u64>,
-    /// Large sparse graphs: per agent `i`, `stride` slots of `ny` values, the
-    /// `k`-th holding `p̃ − p` of `i`'s `k`-th stored neighbor, copied by the
-    /// trigger test from the block it gathers anyway, so that the row-by-row
-    /// round reads its senders' deltas in agent order instead of gathering
-    /// their blocks again at random (empty, `stride = 0`: gathered).
-    stash: Vec<f64>,
-    stride: usize,
     dv: Vec<f64>,
     round: Vec<usize>,
     candidates: Vec<usize>,
@@ -222,12 +215,9 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
             lap_true: filled(n * ny, 0.0),
             lap_z: filled(n * ny, 0.0),
         };
-        let stride = stash_stride(&c);
         let work = Work {
             lists: vec![Vec::new(); n.div_ceil(CHUNK)],
             fired: vec![0; n.div_ceil(64)],
-            stash: filled(n * stride * ny, 0.0),
-            stride,
             dv: Vec::new(),
             round: Vec::new(),
             candidates: Vec::new(),
@@ -358,13 +348,10 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
         let Work {
             lists,
             fired,
-            stash,
-            stride,
             sums,
             round,
             ..
         } = work;
-        let sw = (*stride * ny * CHUNK).max(1);
         if c.lap.complete.is_some() {
             // Σ_j in agent order, as `Laplacian::apply`.
             sums.fill(0.0);
@@ -376,7 +363,6 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
         }
         let rd = TestIn {
             c,
-            stride: *stride,
             blk,
             sums,
             p_til: &pred.p_til,
@@ -392,9 +378,8 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
                      phc: &mut _,
                      zhc: &mut _,
                      list: &mut _,
-                     fc: &mut _,
-                     stc: &mut _| {
-            test_chunk::<NY>(&rd, i0, (lhc, ltc, lzc, sc, phc, zhc), (list, fc, stc))
+                     fc: &mut _| {
+            test_chunk::<NY>(&rd, i0, (lhc, ltc, lzc, sc, phc, zhc), (list, fc))
         };
         let Est {
             sent,
@@ -404,24 +389,7 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
             lap_true,
             lap_z,
         } = est;
-        if c.parallel && !stash.is_empty() {
-            (
-                lap_hat.par_chunks_mut(ny * CHUNK),
-                lap_true.par_chunks_mut(ny * CHUNK),
-                lap_z.par_chunks_mut(ny * CHUNK),
-                sent.par_chunks_mut(CHUNK),
-                p_hat.par_chunks_mut(ny * CHUNK),
-                zeta_hat.par_chunks_mut(ny * CHUNK),
-                lists.par_iter_mut(),
-                fired.par_chunks_mut(CHUNK / 64),
-                stash.par_chunks_mut(sw),
-            )
-                .into_par_iter()
-                .enumerate()
-                .for_each(|(ci, (lhc, ltc, lzc, sc, phc, zhc, list, fc, stc))| {
-                    step2(ci * CHUNK, lhc, ltc, lzc, sc, phc, zhc, list, fc, stc)
-                });
-        } else if c.parallel {
+        if c.parallel {
             (
                 lap_hat.par_chunks_mut(ny * CHUNK),
                 lap_true.par_chunks_mut(ny * CHUNK),
@@ -435,7 +403,7 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
                 .into_par_iter()
                 .enumerate()
                 .for_each(|(ci, (lhc, ltc, lzc, sc, phc, zhc, list, fc))| {
-                    step2(ci * CHUNK, lhc, ltc, lzc, sc, phc, zhc, list, fc, &mut [])
+                    step2(ci * CHUNK, lhc, ltc, lzc, sc, phc, zhc, list, fc)
                 });
         } else {
             step2(
@@ -448,7 +416,6 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
                 zeta_hat,
                 &mut lists[0],
                 fired,
-                stash,
             );
         }
         // The senders in ascending order (chunk by chunk).
@@ -498,13 +465,10 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
         let Work {
             lists,
             fired,
-            stash,
-            stride,
             round,
             sum_dv,
             ..
         } = work;
-        let (stash, stride) = (&*stash, *stride);
         if c.lap.complete.is_some() {
             sum_dv.fill(0.0);
             for &i in round.iter() {
@@ -524,15 +488,8 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
             list.clear();
             for (li, lh) in lhc.chunks_exact_mut(ny).enumerate() {
                 let j = i0 + li;
-                let dvj = &at(blk, j, bs)[3 * ny..];
-                let touched = if stash.is_empty() {
-                    lap.prefetch_row(j + PREFETCH_AHEAD, blk, bs, sent_r);
-                    let dv = |_, s| &at(blk, s, bs)[3 * ny..];
-                    lap.row_delta(j, sent_r, dvj, dv, sum_dv, lh)
-                } else {
-                    let dv = |k, _| at(stash, j * stride + k, ny);
-                    lap.row_delta(j, sent_r, dvj, dv, sum_dv, lh)
-                };
+                lap.prefetch_row(j + PREFETCH_AHEAD, blk, bs, sent_r);
+                let touched = lap.row_delta(j, sent_r, blk, bs, 3 * ny, sum_dv, lh);
                 if fixpoint
                     && touched
                     && !sent_r(j)
@@ -748,26 +705,5 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
                 (x, zeta, ztil, phi, alpha, u, trig, y, p, blk),
             )
         }
-    }
-}
-
-/// The stash's slots per agent: the most stored neighbors of an agent, on a
-/// large sparse graph (gathered rows, parallel passes) whose degrees are
-/// within twice their mean (so that fixed-size slots waste at most half);
-/// else 0 (no stash).
-fn stash_stride(c: &Ctx<'_>) -> usize {
-    if c.n < STASH_MIN_AGENTS || !c.parallel || c.lap.complete.is_some() || !c.gather {
-        return 0;
-    }
-    let (mut most, mut total) = (0, 0);
-    for i in 0..c.n {
-        let d = c.graph.stored_neighbors(i).len();
-        most = most.max(d);
-        total += d;
-    }
-    if most * c.n <= 2 * total {
-        most
-    } else {
-        0
     }
 }

@@ -10,7 +10,7 @@ use etfc::gains::Gains;
 use etfc::graph::Graph;
 use etfc::metrics::{Metrics, Observer, StepView};
 use etfc::ops::simulate_one;
-use etfc::simulation::{simulate, Disturbance, SimConfig, PARALLEL_MIN_AGENTS, STASH_MIN_AGENTS};
+use etfc::simulation::{Disturbance, SimConfig, PARALLEL_MIN_AGENTS};
 use etfc::synthesis::synthesize;
 use etfc::trigger::TriggerMode;
 use std::hash::{DefaultHasher, Hasher};
@@ -123,26 +123,4 @@ fn complete_graph_results_do_not_depend_on_threads() {
     let graph = Graph::complete(n).unwrap().scaled(3.0 / n as f64).unwrap();
     let gains = &paper_synthesis().gains;
     assert_thread_independent(&graph, gains, &EstimatorKind::ALL);
-}
-
-/// From `STASH_MIN_AGENTS` the first round of messages reads the deltas the
-/// trigger test copied (on more than one thread only): the same bits as one
-/// thread, which gathers them. A short run (11 steps, fixpoint mode), whose
-/// first steps send from most agents, so the row-by-row round runs.
-#[test]
-fn large_sparse_graph_with_the_stash_does_not_depend_on_threads() {
-    let n = STASH_MIN_AGENTS;
-    let graph = Graph::random_regular(n, 6, 1).unwrap().normalized();
-    let gains = synthesize(&paper_model(), &graph, &paper_design())
-        .unwrap()
-        .gains;
-    let mut cfg = config(n, TriggerMode::Fixpoint);
-    cfg.t_final = 0.1;
-    cfg.disturbances.clear();
-    for e in [EstimatorKind::Zoh, EstimatorKind::Ole] {
-        let one = run(&graph, &gains, &cfg, e, 1);
-        assert!(one.0.events as usize > n, "{e:?}: too few events to test");
-        let two = run(&graph, &gains, &cfg, e, 2);
-        assert_eq!(one, two, "{e:?}, N = {n}: 2 threads differ from 1");
-    }
 }
