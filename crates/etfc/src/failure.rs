@@ -132,6 +132,15 @@ pub enum Limit {
         /// The limit.
         max: usize,
     },
+    /// The synthesis-wide budget of Clarabel's work
+    /// ([`crate::synthesis::Design::work_budget`]): the sum over all
+    /// Clarabel iterations of one synthesis of the size of their KKT
+    /// factorization ([`crate::synthesis::solver::conic::kkt_work`]). Deterministic:
+    /// it does not depend on the machine or its load.
+    Work {
+        /// The budget, in the units of [`crate::synthesis::solver::conic::kkt_work`].
+        budget: f64,
+    },
 }
 
 /// The step of the synthesis in which something failed.

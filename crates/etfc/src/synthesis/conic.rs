@@ -143,6 +143,29 @@ pub fn solve_within(p: &ConicProblem<'_>, seconds: f64) -> Result<ConicOutcome, 
 /// `max_iterations`).
 pub const MAX_ITERATIONS: u32 = 200;
 
+/// The work of one Clarabel interior-point iteration on `p`, in units of
+/// `10⁹`: `Σ_j d_j³ + n³`, `d_j = m_j(m_j + 1)/2` the svec length of block `j`
+/// (size `m_j`) and `n` the number of variables. Clarabel's KKT system has one
+/// dense `d_j × d_j` block per PSD cone, and its factorization is most of an
+/// iteration's time on the large models (docs/synthesis.md §6), so this is an
+/// estimate of that time which depends only on the problem's shape, not on the
+/// machine or its load.
+pub fn kkt_work(p: &ConicProblem<'_>) -> f64 {
+    let cube = |d: usize| (d as f64).powi(3);
+    let blocks: f64 = p
+        .blocks
+        .iter()
+        .map(|b| cube(b.dim() * (b.dim() + 1) / 2))
+        .sum();
+    (blocks + cube(p.n_vars)) * 1e-9
+}
+
+/// The default [`crate::synthesis::Design::work_budget`]: the budget of one
+/// synthesis for Clarabel's work, the sum over all its Clarabel iterations of
+/// [`kkt_work`]. Chosen from the campaigns (docs/synthesis.md §6): above the
+/// most any certified model used, so that no certification is lost to it.
+pub const CLARABEL_WORK_BUDGET: f64 = 250.0;
+
 /// [`solve_within`] with at most `max_iter` interior-point iterations (then
 /// [`SolverStatus::MaxIterations`]).
 pub fn solve_limited(

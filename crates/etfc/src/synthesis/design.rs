@@ -87,6 +87,14 @@ pub struct Design {
     /// [`SynthesisFailure::Limit`] naming it. Deterministic: the same limit gives
     /// the same answer on every machine.
     pub max_iterations: Option<usize>,
+    /// Budget of one synthesis for Clarabel's work (default
+    /// [`conic::CLARABEL_WORK_BUDGET`]; `f64::INFINITY`: none): the sum over
+    /// all its Clarabel iterations of [`conic::kkt_work`], the size of their
+    /// KKT factorization. A solve gets only the iterations that fit in what is
+    /// left, and one that would not get any is not started; reaching it is
+    /// [`SynthesisFailure::Limit`] with [`Limit::Work`] when no step certifies.
+    /// Deterministic: the same budget gives the same answer on every machine.
+    pub work_budget: f64,
 }
 
 impl Default for Design {
@@ -105,6 +113,7 @@ impl Default for Design {
             stabilize_agreement: false,
             time_limit: TIME_LIMIT_SECONDS,
             max_iterations: None,
+            work_budget: super::conic::CLARABEL_WORK_BUDGET,
         }
     }
 }
@@ -178,6 +187,12 @@ impl Design {
             return Err(Error::design(
                 "time_limit",
                 format!("must be ≥ 0 seconds (got {})", self.time_limit),
+            ));
+        }
+        if !(self.work_budget >= 0.0) {
+            return Err(Error::design(
+                "work_budget",
+                format!("must be ≥ 0 (got {})", self.work_budget),
             ));
         }
         if self.max_iterations == Some(0) {

@@ -141,6 +141,7 @@ pub fn synthesize(model: &LpvModel, graph: &Graph, design: &Design) -> Result<Sy
         barrier_report: None,
         limit_hit: None,
         unproven: None,
+        work_used: 0.0,
     };
     let out = solve(&mut run, balanced.as_ref(), balance.as_ref())
         .map_err(|(f, m)| limit_error(run.limit_hit, f, m))?;
@@ -191,6 +192,9 @@ fn limit_error(limit_hit: Option<(Stage, Limit)>, f: SynthesisFailure, m: String
                 Limit::Iterations { max } => format!("max_iterations = {max}"),
                 Limit::Time { seconds } => format!("time_limit = {seconds} s"),
                 Limit::ClarabelIterations => "Clarabel's iteration limit".to_string(),
+                Limit::Work { budget } => format!(
+                    "work_budget = {budget} (Clarabel iterations weighted by their KKT size)"
+                ),
             };
             into_error((
                 SynthesisFailure::Limit { stage, limit },

@@ -151,6 +151,9 @@ pub(super) struct Run<'a> {
     /// Why the last negative max-margin of Clarabel proved nothing (its margin,
     /// duality gap and the checked radius of its dual), for the failure message.
     pub(super) unproven: Option<String>,
+    /// Clarabel's work so far ([`conic::kkt_work`] per iteration), against
+    /// [`Design::work_budget`].
+    pub(super) work_used: f64,
 }
 
 /// An answer that passed the independent check in the original coordinates.
@@ -300,6 +303,29 @@ impl Run<'_> {
             .design
             .max_iterations
             .map_or(conic::MAX_ITERATIONS, |m| m.min(u32::MAX as usize) as u32);
+        // The synthesis-wide work budget (deterministic): the iterations
+        // that fit in what is left of it.
+        let per_iteration = conic::kkt_work(p);
+        let budget = self.design.work_budget;
+        let fit = ((budget - self.work_used) / per_iteration).floor();
+        let by_budget = fit < f64::from(max_iter);
+        if fit < 1.0 {
+            self.limit_hit
+                .get_or_insert((stage, Limit::Work { budget }));
+            return Err((
+                SynthesisFailure::Limit {
+                    stage,
+                    limit: Limit::Work { budget },
+                },
+                format!(
+                    "Clarabel's work budget of {budget} (work_budget) is used up ({:.1}) \
+                     before {}",
+                    self.work_used,
+                    stage.name()
+                ),
+            ));
+        }
+        let max_iter = if by_budget { fit as u32 } else { max_iter };
         let out = conic::solve_limited(p, self.remaining(), max_iter).map_err(|m| {
             (
                 SynthesisFailure::Solver {
@@ -309,11 +335,16 @@ impl Run<'_> {
                 m,
             )
         })?;
+        self.work_used += f64::from(out.iterations) * per_iteration;
         self.iterations += out.iterations;
         self.solves += 1;
         self.seconds += out.seconds;
         self.last_status = Some(out.status);
         match out.status {
+            SolverStatus::MaxIterations if by_budget => {
+                self.limit_hit
+                    .get_or_insert((stage, Limit::Work { budget }));
+            }
             SolverStatus::MaxIterations => {
                 let max = self.design.max_iterations.unwrap_or(max_iter as usize);
                 self.limit_hit

@@ -19,7 +19,8 @@
 //! models, every one decided independently) that prints the median, 95th
 //! percentile and maximum time per model (`ETFC_CAMPAIGN_N`,
 //! `ETFC_CAMPAIGN_FIRST` select the seeds, `ETFC_CAMPAIGN_VERBOSE` prints each,
-//! `ETFC_CAMPAIGN_TIME_LIMIT` sets `Design::time_limit` in seconds).
+//! `ETFC_CAMPAIGN_TIME_LIMIT` sets `Design::time_limit` in seconds,
+//! `ETFC_CAMPAIGN_WORK_BUDGET` sets `Design::work_budget`).
 
 use etfc::gains::Gains;
 use etfc::graph::Graph;
@@ -28,8 +29,8 @@ use etfc::synthesis::solver::conic::{self, ConicObjective, ConicProblem};
 use etfc::synthesis::solver::farkas;
 use etfc::synthesis::solver::{barrier, BARRIER_TOL};
 use etfc::synthesis::{
-    recheck_at, recheck_synthesis, synthesize, Design, InfeasibilityProof, LmiProblem, Synthesis,
-    SynthesisFailure,
+    recheck_at, recheck_synthesis, synthesize, Design, InfeasibilityProof, Limit, LmiProblem,
+    Synthesis, SynthesisFailure,
 };
 use etfc::verify::{verify, VerifyOptions};
 use etfc::Error;
@@ -613,6 +614,7 @@ fn campaign(n: u64) {
             .ok()
             .and_then(|v| v.trim().parse::<f64>().ok())
             .unwrap_or(etfc::synthesis::TIME_LIMIT_SECONDS),
+        work_budget: work_budget(),
         ..Design::default()
     };
     let opts = verify_options();
@@ -794,6 +796,7 @@ fn undecided_characterized() {
 fn random_agents_certify_whenever_the_lmi_is_feasible() {
     let d = Design {
         time_limit: f64::INFINITY,
+        work_budget: work_budget(),
         ..Design::default()
     };
     let opts = verify_options();
@@ -926,6 +929,72 @@ fn closed_loops_of_nx_nu_ny_3_have_a_finite_spectral_radius() {
             o.error.map_or(String::new(), |e| e.0)
         );
     }
+}
+
+/// `Design::work_budget` of the campaigns: `ETFC_CAMPAIGN_WORK_BUDGET`, or the
+/// default.
+fn work_budget() -> f64 {
+    std::env::var("ETFC_CAMPAIGN_WORK_BUDGET")
+        .ok()
+        .and_then(|v| v.trim().parse::<f64>().ok())
+        .unwrap_or(conic::CLARABEL_WORK_BUDGET)
+}
+
+/// The work budget (`Design::work_budget`) is deterministic and reported: seed
+/// 1 of the CI campaign needs Clarabel (the barrier method's γ_min fails, its
+/// default answer uses two Clarabel solves), and with no budget every
+/// Clarabel solve is refused, so the synthesis ends in `Limit::Work` naming
+/// it; the paper scenario, which never calls Clarabel, certifies the same
+/// controller with or without a budget.
+#[test]
+fn the_work_budget_is_a_reported_limit() {
+    let c = ci_case(1);
+    let none = Design {
+        work_budget: 0.0,
+        ..Design::default()
+    };
+    let full = synthesize(&c.model, &c.graph, &Design::default()).expect("seed 1 certifies");
+    assert!(full.solver.solves > 0, "seed 1 no longer uses Clarabel");
+    match synthesize(&c.model, &c.graph, &none) {
+        Err(Error::Synthesis {
+            failure:
+                SynthesisFailure::Limit {
+                    limit: Limit::Work { budget },
+                    ..
+                },
+            message,
+        }) => {
+            assert_eq!(budget, 0.0);
+            assert!(message.contains("work_budget = 0"), "{message}");
+        }
+        Ok(s) => assert_eq!(
+            s.solver.solves, 0,
+            "certified with Clarabel although its budget is 0"
+        ),
+        Err(e) => panic!("not a work limit: {e}"),
+    }
+    let sc = etfc::scenario::Scenario::paper();
+    let a = synthesize(&sc.model, &sc.graph, &sc.design).expect("the paper certifies");
+    let b = synthesize(
+        &sc.model,
+        &sc.graph,
+        &Design {
+            work_budget: 0.0,
+            ..sc.design.clone()
+        },
+    )
+    .expect("the paper certifies without Clarabel");
+    assert_eq!(a.solver.solves, 0);
+    assert_eq!(a.gamma.to_bits(), b.gamma.to_bits());
+    assert_eq!(a.gains, b.gains);
+    let bad = Design {
+        work_budget: f64::NAN,
+        ..Design::default()
+    };
+    assert!(
+        matches!(bad.validate(), Err(Error::Design { name, .. }) if name == "work_budget"),
+        "a NaN work budget is refused, naming it"
+    );
 }
 
 /// Models of the CI campaign.
