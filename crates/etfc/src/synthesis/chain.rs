@@ -399,6 +399,17 @@ impl Fallback {
                 if e.0.is_infeasible() {
                     return Err(e);
                 }
+                // Nothing certified: Clarabel's dual of the published LMI may
+                // still prove it infeasible (not tried yet on this path: a
+                // decay-rate search that got here found a point at r = 1).
+                if set.is_none() && self.decay_search.is_none() {
+                    let p = run.problem(run.work, None);
+                    match run.farkas(Stage::Feasibility, &p.blocks(), p.n_vars(), None) {
+                        Ok(Some(proof)) => return Err(proof),
+                        Ok(None) => {}
+                        Err(limit) => self.tried.push(format!("Farkas at r = 1: {}", limit.1)),
+                    }
+                }
                 Err(all_failed(e, &self.tried))
             }
         }

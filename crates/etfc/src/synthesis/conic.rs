@@ -197,6 +197,43 @@ pub fn solve_tol(
     Ok(outcome(p, &solver.solution, started))
 }
 
+/// A conic problem given directly in Clarabel's form (`P = 0`): `min qᵀx`
+/// s.t. `Ax + s = b`, `s ∈ cones`, `A` by its columns' `(row, value)` entries.
+pub(crate) struct RawConic {
+    /// The objective `q` (its length is the number of variables).
+    pub(crate) q: Vec<f64>,
+    /// The columns of `A`.
+    pub(crate) cols: Vec<Vec<(usize, f64)>>,
+    /// The right-hand side `b` (its length is the number of rows).
+    pub(crate) b: Vec<f64>,
+    /// The cones, in row order.
+    pub(crate) cones: Vec<SupportedConeT<f64>>,
+}
+
+/// Solves a [`RawConic`] with the settings of [`solve`] (no time limit, at
+/// most `max_iter` iterations): the status, `x` and the iterations.
+pub(crate) fn solve_raw(
+    r: RawConic,
+    max_iter: u32,
+) -> Result<(SolverStatus, Vec<f64>, u32), String> {
+    single_threaded_blas();
+    let n = r.q.len();
+    let a = csc_of_columns(r.b.len(), r.cols);
+    let settings = settings(f64::INFINITY, max_iter, None)?;
+    let mut solver = DefaultSolver::new(
+        &CscMatrix::zeros((n, n)),
+        &r.q,
+        &a,
+        &r.b,
+        &r.cones,
+        settings,
+    )
+    .map_err(|e| format!("Clarabel rejected the problem data: {e:?}"))?;
+    solver.solve();
+    let sol = &solver.solution;
+    Ok((sol.status, sol.x.clone(), sol.iterations))
+}
+
 /// Clarabel's data of one [`ConicProblem`]: `min ½xᵀPx + qᵀx` s.t.
 /// `Ax + s = b`, `s ∈ cones`.
 struct ClarabelData {

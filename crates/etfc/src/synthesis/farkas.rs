@@ -149,6 +149,9 @@ pub struct FarkasCheck {
     /// The number of recession directions whose face the certificate was
     /// restricted to ([`certify_on_face`]; 0: none).
     pub face_directions: usize,
+    /// Whether the checked `Z_j` come from [`interior_face_dual`] (an interior
+    /// point of the dual's face) rather than the solver's dual optimum.
+    pub interior: bool,
 }
 
 impl FarkasCheck {
@@ -163,11 +166,22 @@ impl FarkasCheck {
         } else {
             String::new()
         };
+        let origin = if self.interior {
+            "an interior point of the dual (max δ with Z_j ⪰ δ·I and Σ⟨C_j, Z_j⟩ ≤ m*/2)"
+        } else {
+            "Z_j as the solver gave them"
+        };
         let source = match self.range_floor {
-            None => format!("Z_j as the solver gave them{face}"),
+            None => format!("{origin}{face}"),
             Some(f) => format!(
-                "Z_j{face} projected onto Σ_j⟨B_jk, Z_j⟩ = 0 within the solver's numerical \
-                 range (eigenvalues > {f:.0e}·the largest)"
+                "{}Z_j{face} projected onto Σ_j⟨B_jk, Z_j⟩ = 0 within the solver's numerical \
+                 range (eigenvalues > {f:.0e}·the largest)",
+                if self.interior {
+                    "from an interior point of the dual (max δ with Z_j ⪰ δ·I, Σ⟨C_j, Z_j⟩ ≤ \
+                     m*/2): "
+                } else {
+                    ""
+                }
             ),
         };
         format!(
@@ -216,6 +230,7 @@ pub fn check(
         passed: false,
         range_floor: None,
         face_directions: 0,
+        interior: false,
     };
     if duals.len() != blocks.len()
         || blocks
@@ -267,6 +282,7 @@ pub fn check(
         passed: radius >= required,
         range_floor: None,
         face_directions: 0,
+        interior: false,
     }
 }
 
@@ -903,6 +919,19 @@ pub fn from_max_margin_on_face(
     out: &ConicOutcome,
     directions: &[Vec<f64>],
 ) -> Option<FarkasCheck> {
+    from_max_margin_with(blocks, n_vars, out, directions, true)
+}
+
+/// [`from_max_margin_on_face`], with the interior certificate
+/// ([`interior_face_dual`], one more Clarabel solve of about the size of the
+/// max-margin one) only when `interior`.
+pub fn from_max_margin_with(
+    blocks: &[AffineLmi],
+    n_vars: usize,
+    out: &ConicOutcome,
+    directions: &[Vec<f64>],
+    interior: bool,
+) -> Option<FarkasCheck> {
     if !(out.infeasible || (out.solved && out.margin_value < 0.0)) {
         return None;
     }
@@ -911,7 +940,158 @@ pub fn from_max_margin_on_face(
     if duals.len() != blocks.len() {
         return None;
     }
-    Some(certify_on_face(blocks, n_vars, &duals, directions, 1.0))
+    let best = certify_on_face(blocks, n_vars, &duals, directions, 1.0);
+    if best.passed || !interior || !(out.solved && out.margin_value < 0.0) {
+        return Some(best);
+    }
+    // An interior certificate on the structural face, projected and checked.
+    let (bases, used) = face(blocks, n_vars, directions, FACE_TOL);
+    let Some(z) = interior_face_dual(blocks, n_vars, &bases, 0.5 * out.margin_value) else {
+        return Some(best);
+    };
+    let c = FarkasCheck {
+        face_directions: used,
+        interior: true,
+        ..certify_in_face(blocks, n_vars, &z, &bases, 1.0)
+    };
+    Some(if c.passed || c.radius > best.radius {
+        c
+    } else {
+        best
+    })
+}
+
+/// An interior certificate on the face of `bases` ([`face`]): `Z_j = N_j W_j
+/// N_jᵀ` with the `W_j` of Clarabel's solve of
+///
+/// ```text
+/// max δ  s.t.  W_j ⪰ δ·I,  Σ_j ⟨N_jᵀ B_jk N_j, W_j⟩ = 0 (every k),
+///              Σ_j tr W_j = 1,  Σ_j ⟨N_jᵀ C_j N_j, W_j⟩ ≤ c_target,  δ ≤ 1,
+/// ```
+///
+/// or `None` when Clarabel does not solve it with `δ > 0`. A solver's dual
+/// optimum lies on the boundary of the cone (complementarity), so its small
+/// eigenvalues have both signs and a projection onto the equalities leaves it
+/// (module documentation); a point with `W_j ⪰ δ·I`, `δ` well above the
+/// solver's residual, survives the projection of [`certify_in_face`] with every
+/// eigenvalue positive, and the check then sees a residual of rounding size.
+/// Such a point exists when `c_target` lies above the optimal `c` (e.g. half
+/// the negative max-margin) and the face is the minimal one. Nothing here is
+/// trusted: [`check`] decides.
+pub fn interior_face_dual(
+    blocks: &[AffineLmi],
+    n_vars: usize,
+    bases: &[DMatrix<f64>],
+    c_target: f64,
+) -> Option<Vec<DMatrix<f64>>> {
+    use clarabel::solver::SupportedConeT;
+    if bases.len() != blocks.len() || !(c_target.is_finite()) {
+        return None;
+    }
+    let reduced = restrict(blocks, bases);
+    let dims: Vec<usize> = reduced.iter().map(|b| b.dim()).collect();
+    let mut offsets = Vec::with_capacity(dims.len());
+    let mut nw = 0;
+    for &p in &dims {
+        offsets.push(nw);
+        nw += p * (p + 1) / 2;
+    }
+    let delta = nw;
+    let mut cols: Vec<Vec<(usize, f64)>> = vec![Vec::new(); nw + 1];
+    let mut b = Vec::new();
+    let svec_coef = |i: usize, j: usize| {
+        if i == j {
+            1.0
+        } else {
+            std::f64::consts::SQRT_2
+        }
+    };
+    // Zero cone: Σ_j ⟨B̃_jk, W_j⟩ = 0 for every variable that appears, Σ tr W = 1.
+    let mut row_of = vec![usize::MAX; n_vars];
+    let mut rows = 0;
+    for (blk, &off) in reduced.iter().zip(&offsets) {
+        for (k, entries) in &blk.terms {
+            if *k >= n_vars {
+                return None;
+            }
+            if row_of[*k] == usize::MAX {
+                row_of[*k] = rows;
+                rows += 1;
+            }
+            for &(i, j, x) in entries {
+                // (i, j) lower, i ≥ j: svec entry (j, i) of the upper triangle.
+                cols[off + conic::svec_index(j, i)].push((row_of[*k], svec_coef(i, j) * x));
+            }
+        }
+    }
+    b.resize(rows, 0.0);
+    for (&p, &off) in dims.iter().zip(&offsets) {
+        for i in 0..p {
+            cols[off + conic::svec_index(i, i)].push((rows, 1.0));
+        }
+    }
+    b.push(1.0);
+    rows += 1;
+    let n_zero = rows;
+    // Non-negative cone: c_target − Σ_j ⟨C̃_j, W_j⟩ ≥ 0 and 1 − δ ≥ 0.
+    for (blk, &off) in reduced.iter().zip(&offsets) {
+        let p = blk.dim();
+        for j in 0..p {
+            for i in 0..=j {
+                let x = blk.constant[(i, j)];
+                if x != 0.0 {
+                    cols[off + conic::svec_index(i, j)].push((rows, svec_coef(i, j) * x));
+                }
+            }
+        }
+    }
+    b.push(c_target);
+    cols[delta].push((rows + 1, 1.0));
+    b.push(1.0);
+    rows += 2;
+    let mut cones = vec![
+        SupportedConeT::ZeroConeT(n_zero),
+        SupportedConeT::NonnegativeConeT(2),
+    ];
+    // PSD cones: svec(W_j) − δ·svec(I).
+    for (&p, &off) in dims.iter().zip(&offsets) {
+        if p == 0 {
+            continue;
+        }
+        for j in 0..p {
+            for i in 0..=j {
+                let e = conic::svec_index(i, j);
+                cols[off + e].push((rows + e, -1.0));
+                if i == j {
+                    cols[delta].push((rows + e, 1.0));
+                }
+            }
+        }
+        b.extend(std::iter::repeat_n(0.0, p * (p + 1) / 2));
+        rows += p * (p + 1) / 2;
+        cones.push(SupportedConeT::PSDTriangleConeT(p));
+    }
+    let mut q = vec![0.0; nw + 1];
+    q[delta] = -1.0;
+    let (status, x, _) =
+        conic::solve_raw(conic::RawConic { q, cols, b, cones }, conic::MAX_ITERATIONS).ok()?;
+    let solved = matches!(
+        status,
+        clarabel::solver::SolverStatus::Solved | clarabel::solver::SolverStatus::AlmostSolved
+    );
+    if !solved || !(x[delta] > 0.0) || x.iter().any(|v| !v.is_finite()) {
+        return None;
+    }
+    Some(
+        dims.iter()
+            .zip(&offsets)
+            .zip(bases)
+            .map(|((&p, &off), n)| {
+                let w = conic::smat(&x[off..off + p * (p + 1) / 2], p);
+                n * w * n.transpose()
+            })
+            .collect(),
+    )
 }
 
 /// The max-margin problem whose dual [`from_max_margin`] reads.

@@ -424,7 +424,10 @@ impl Run<'_> {
         // the exact certificates lie on; `farkas::face` uses only those that are
         // recession directions of these blocks, and the check decides.
         let directions = self.problem(self.work, r).recession_directions();
-        let Some(chk) = farkas::from_max_margin_on_face(blocks, n, &out, &directions) else {
+        // The interior certificate (one more solve) only for the published
+        // LMI, whose proof covers every decay rate.
+        let Some(chk) = farkas::from_max_margin_with(blocks, n, &out, &directions, r.is_none())
+        else {
             return Ok(None);
         };
         if !chk.passed {
