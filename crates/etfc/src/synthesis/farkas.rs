@@ -793,6 +793,19 @@ pub fn certify_in_face(
     bases: &[DMatrix<f64>],
     scale: f64,
 ) -> FarkasCheck {
+    let floors: Vec<f64> = std::iter::once(1e-12).chain(RANGE_FLOORS).collect();
+    certify_in_face_floors(blocks, n_vars, duals, bases, scale, &floors)
+}
+
+/// [`certify_in_face`] with the projection's range floors `floors`.
+fn certify_in_face_floors(
+    blocks: &[AffineLmi],
+    n_vars: usize,
+    duals: &[DMatrix<f64>],
+    bases: &[DMatrix<f64>],
+    scale: f64,
+    floors: &[f64],
+) -> FarkasCheck {
     let mut best = check(blocks, n_vars, &[], scale);
     if duals.len() != blocks.len()
         || bases.len() != blocks.len()
@@ -819,7 +832,7 @@ pub fn certify_in_face(
     if c.passed || c.radius > best.radius {
         best = c;
     }
-    for floor in std::iter::once(1e-12).chain(RANGE_FLOORS) {
+    for &floor in floors {
         if best.passed {
             break;
         }
@@ -952,7 +965,8 @@ pub fn from_max_margin_with(
     let c = FarkasCheck {
         face_directions: used,
         interior: true,
-        ..certify_in_face(blocks, n_vars, &z, &bases, 1.0)
+        // Full rank on the face (W_j ⪰ δ·I): one projection, on all of it.
+        ..certify_in_face_floors(blocks, n_vars, &z, &bases, 1.0, &[1e-12])
     };
     Some(if c.passed || c.radius > best.radius {
         c
@@ -960,6 +974,12 @@ pub fn from_max_margin_with(
         best
     })
 }
+
+/// Clarabel's iteration limit for [`interior_face_dual`]: where an interior
+/// point exists it converges in a few dozen iterations; where the best `δ` is
+/// 0 (a face that is not the minimal one) it would run on to the default limit,
+/// which on the largest CI models took most of a minute.
+pub const INTERIOR_MAX_ITERATIONS: u32 = 60;
 
 /// An interior certificate on the face of `bases` ([`face`]): `Z_j = N_j W_j
 /// N_jᵀ` with the `W_j` of Clarabel's solve of
@@ -1073,8 +1093,11 @@ pub fn interior_face_dual(
     }
     let mut q = vec![0.0; nw + 1];
     q[delta] = -1.0;
-    let (status, x, _) =
-        conic::solve_raw(conic::RawConic { q, cols, b, cones }, conic::MAX_ITERATIONS).ok()?;
+    let (status, x, _) = conic::solve_raw(
+        conic::RawConic { q, cols, b, cones },
+        INTERIOR_MAX_ITERATIONS,
+    )
+    .ok()?;
     let solved = matches!(
         status,
         clarabel::solver::SolverStatus::Solved | clarabel::solver::SolverStatus::AlmostSolved
