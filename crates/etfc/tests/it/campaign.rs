@@ -1041,13 +1041,13 @@ const CI_MAX_PAIRS: usize = 4;
 
 /// Fraction of the feasible models the CI campaign must certify.
 const CI_CERTIFIED: f64 = 0.99;
-/// Fraction of undecided models the CI campaign allows. Measured: 33 of the
-/// 200 (16.5 %; 31 with `nx = 2` only) are undecided: Clarabel's max-margin is
+/// Fraction of undecided models the CI campaign allows. Measured: 10 of the
+/// 200 (5 %) are undecided since the interior Farkas certificate
+/// (`farkas::interior_face_dual`; 33 before it): Clarabel's max-margin is
 /// negative, but its checked dual reaches a radius below the bar of a proof
-/// ([`undecided_characterized`]: strictly infeasible ones short by one to two
-/// decades, others on the boundary where no certificate may exist; see
-/// docs/synthesis.md §3, "What the undecided are").
-const CI_UNDECIDED: f64 = 0.2;
+/// ([`undecided_characterized`]: models on the boundary, where no certificate
+/// may exist; see docs/synthesis.md §3, "What the undecided are").
+const CI_UNDECIDED: f64 = 0.1;
 
 #[test]
 #[ignore = "about five times the CI campaign; run with --ignored"]
