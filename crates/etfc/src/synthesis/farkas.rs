@@ -998,6 +998,11 @@ pub const INTERIOR_MAX_ITERATIONS: u32 = 60;
 /// Such a point exists when `c_target` lies above the optimal `c` (e.g. half
 /// the negative max-margin) and the face is the minimal one. Nothing here is
 /// trusted: [`check`] decides.
+///
+/// Size: over 80 lines (118): one Clarabel problem assembled in place, its
+/// three kinds of rows (equalities, the two bounds, the PSD cones) written in
+/// Clarabel's row order into the same columns with the same svec offsets;
+/// split, each part would take all of them as arguments.
 pub fn interior_face_dual(
     blocks: &[AffineLmi],
     n_vars: usize,
