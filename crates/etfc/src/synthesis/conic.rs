@@ -143,6 +143,29 @@ pub fn solve_within(p: &ConicProblem<'_>, seconds: f64) -> Result<ConicOutcome, 
 /// `max_iterations`).
 pub const MAX_ITERATIONS: u32 = 200;
 
+/// The work of one Clarabel interior-point iteration on `p`, in units of
+/// `10⁹`: `Σ_j d_j³ + n³`, `d_j = m_j(m_j + 1)/2` the svec length of block `j`
+/// (size `m_j`) and `n` the number of variables. Clarabel's KKT system has one
+/// dense `d_j × d_j` block per PSD cone, and its factorization is most of an
+/// iteration's time on the large models (docs/synthesis.md §6), so this is an
+/// estimate of that time which depends only on the problem's shape, not on the
+/// machine or its load.
+pub fn kkt_work(p: &ConicProblem<'_>) -> f64 {
+    let cube = |d: usize| (d as f64).powi(3);
+    let blocks: f64 = p
+        .blocks
+        .iter()
+        .map(|b| cube(b.dim() * (b.dim() + 1) / 2))
+        .sum();
+    (blocks + cube(p.n_vars)) * 1e-9
+}
+
+/// The default [`crate::synthesis::Design::work_budget`]: the budget of one
+/// synthesis for Clarabel's work, the sum over all its Clarabel iterations of
+/// [`kkt_work`]. Chosen from the campaigns (docs/synthesis.md §6): above the
+/// most any certified model used, so that no certification is lost to it.
+pub const CLARABEL_WORK_BUDGET: f64 = 250.0;
+
 /// [`solve_within`] with at most `max_iter` interior-point iterations (then
 /// [`SolverStatus::MaxIterations`]).
 pub fn solve_limited(
@@ -172,6 +195,43 @@ pub fn solve_tol(
         .map_err(|e| format!("Clarabel rejected the problem data: {e:?}"))?;
     solver.solve();
     Ok(outcome(p, &solver.solution, started))
+}
+
+/// A conic problem given directly in Clarabel's form (`P = 0`): `min qᵀx`
+/// s.t. `Ax + s = b`, `s ∈ cones`, `A` by its columns' `(row, value)` entries.
+pub(crate) struct RawConic {
+    /// The objective `q` (its length is the number of variables).
+    pub(crate) q: Vec<f64>,
+    /// The columns of `A`.
+    pub(crate) cols: Vec<Vec<(usize, f64)>>,
+    /// The right-hand side `b` (its length is the number of rows).
+    pub(crate) b: Vec<f64>,
+    /// The cones, in row order.
+    pub(crate) cones: Vec<SupportedConeT<f64>>,
+}
+
+/// Solves a [`RawConic`] with the settings of [`solve`] (no time limit, at
+/// most `max_iter` iterations): the status, `x` and the iterations.
+pub(crate) fn solve_raw(
+    r: RawConic,
+    max_iter: u32,
+) -> Result<(SolverStatus, Vec<f64>, u32), String> {
+    single_threaded_blas();
+    let n = r.q.len();
+    let a = csc_of_columns(r.b.len(), r.cols);
+    let settings = settings(f64::INFINITY, max_iter, None)?;
+    let mut solver = DefaultSolver::new(
+        &CscMatrix::zeros((n, n)),
+        &r.q,
+        &a,
+        &r.b,
+        &r.cones,
+        settings,
+    )
+    .map_err(|e| format!("Clarabel rejected the problem data: {e:?}"))?;
+    solver.solve();
+    let sol = &solver.solution;
+    Ok((sol.status, sol.x.clone(), sol.iterations))
 }
 
 /// Clarabel's data of one [`ConicProblem`]: `min ½xᵀPx + qᵀx` s.t.

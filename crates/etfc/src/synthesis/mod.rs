@@ -153,6 +153,7 @@ pub(crate) fn synthesize_warm(
         limit_hit: None,
         unproven: None,
         warm,
+        work_used: 0.0,
     };
     let out = solve(&mut run, balanced.as_ref(), balance.as_ref())
         .map_err(|(f, m)| limit_error(run.limit_hit, f, m))?;
@@ -203,6 +204,9 @@ fn limit_error(limit_hit: Option<(Stage, Limit)>, f: SynthesisFailure, m: String
                 Limit::Iterations { max } => format!("max_iterations = {max}"),
                 Limit::Time { seconds } => format!("time_limit = {seconds} s"),
                 Limit::ClarabelIterations => "Clarabel's iteration limit".to_string(),
+                Limit::Work { budget } => format!(
+                    "work_budget = {budget} (Clarabel iterations weighted by their KKT size)"
+                ),
             };
             into_error((
                 SynthesisFailure::Limit { stage, limit },
