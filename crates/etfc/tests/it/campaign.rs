@@ -842,16 +842,21 @@ fn random_agents_certify_whenever_the_lmi_is_feasible() {
 /// LMI has no solution"; it now runs the decay-rate search, as on the raw path,
 /// and reports `r = 1` as undecided (phase I singular, Clarabel's dual short of
 /// the proof radius). The campaign counts a design's proof as deciding a model
-/// only when it covers `r = 1` ([`proof_of_plain_lmi`]), so seed 100 stays
-/// undecided, consistently with the independent decision.
+/// only when it covers `r = 1` ([`proof_of_plain_lmi`]). The independent
+/// decision now proves `r = 1` infeasible (the interior Farkas certificate), so
+/// seed 100 counts as proven infeasible by that route, not by the design's
+/// `r = 0.997` proof.
 #[test]
 fn a_proof_at_the_default_rate_only_does_not_decide_the_plain_lmi() {
     let d = Design::default();
     let c = case_sized(100, CI_MAX_NX);
+    // The interior Farkas certificate (farkas::interior_face_dual) now proves
+    // the published LMI infeasible independently: what must not happen is that
+    // the r = 0.997 proof alone is taken as that answer.
     assert_eq!(
         decide(&c, &d).0,
-        None,
-        "{}: decided independently now",
+        Some(false),
+        "{}: no longer proven infeasible at r = 1 independently",
         c.name
     );
     match synthesize(&c.model, &c.graph, &d) {
