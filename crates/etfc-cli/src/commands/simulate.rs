@@ -383,10 +383,11 @@ impl Plan<'_> {
                 drop(o.csv.take());
                 let mut gone: Vec<&PathBuf> = runs.written.iter().collect();
                 gone.extend(o.csv_path.as_ref());
+                let removed = !gone.is_empty();
                 for p in gone {
                     let _ = std::fs::remove_file(p);
                 }
-                return Err(diverged_failure(err, &o.watch, self.sc));
+                return Err(diverged_failure(err, &o.watch, self.sc, removed));
             }
         };
         o.prog.finish();
@@ -862,16 +863,24 @@ fn gains_cover_scenario(
 
 /// A simulation failure, with the first step at which θ left Θ when that
 /// happened before the divergence (the usual cause: the gains are certified
-/// only inside Θ) and what to change.
-fn diverged_failure(mut err: etfc::Error, watch: &output::ThetaWatch, sc: &Scenario) -> Failure {
+/// only inside Θ) and what to change; `removed` says whether output files of
+/// this run were deleted (only then does the message say so).
+fn diverged_failure(
+    mut err: etfc::Error,
+    watch: &output::ThetaWatch,
+    sc: &Scenario,
+    removed: bool,
+) -> Failure {
     let etfc::Error::Diverged(d) = &mut err else {
         return Failure::from(err);
     };
     // θ outside Θ is a cause `etfc verify` cannot see: no pointer to it.
     d.check_gains &= watch.first.is_none();
     let mut f = Failure::from(err);
-    f.message
-        .push_str("; the output files of this run were removed");
+    if removed {
+        f.message
+            .push_str("; the output files of this run were removed");
+    }
     if let Some((k, t, count)) = watch.first {
         f.message.push_str(&format!(
             "\n  cause: θ left Θ first at step {k} (t = {t:.4} s) and was outside Θ at {count} of \

@@ -269,6 +269,16 @@ fn divergence_names_theta_leaving_theta_and_removes_partial_files() {
     assert!(!err.contains("check the gains with"), "{err}");
     assert!(err.contains("controller = \"clamp\""), "{err}");
     assert!(!out.join("zoh.csv").exists(), "the partial CSV is removed");
+    assert!(
+        err.contains("output files of this run were removed"),
+        "{err}"
+    );
+    // Without --out nothing was written, so nothing is said to be removed.
+    let o = run(["simulate", s(&p), "--estimator", "zoh"]);
+    assert_code(&o, 1);
+    let err = stderr(&o);
+    assert!(err.contains("θ left Θ first at step"), "{err}");
+    assert!(!err.contains("were removed"), "{err}");
 }
 
 #[test]
