@@ -9,6 +9,7 @@
 use criterion::{criterion_group, criterion_main, Criterion};
 use etfc::estimator::EstimatorKind;
 use etfc::graph::Graph;
+use etfc::ops::simulate_one;
 use etfc::scenario::Scenario;
 use etfc::simulation::{simulate, SimConfig};
 use etfc::synthesis::{synthesize, Design, Objective};
@@ -57,35 +58,13 @@ fn bench_simulation(c: &mut Criterion) {
     let mut g = c.benchmark_group("paper_simulation");
     for e in EstimatorKind::ALL {
         g.bench_function(e.name(), |b| {
-            b.iter(|| {
-                simulate(
-                    &sc.model,
-                    &sc.graph,
-                    &s.gains,
-                    &sc.sim,
-                    &sc.design.loop_parameters(),
-                    e,
-                    &mut (),
-                )
-                .unwrap()
-            })
+            b.iter(|| simulate_one(&sc, &s.gains, e, &mut ()).unwrap())
         });
     }
     g.bench_function("all_three", |b| {
         b.iter(|| {
             for e in EstimatorKind::ALL {
-                black_box(
-                    simulate(
-                        &sc.model,
-                        &sc.graph,
-                        &s.gains,
-                        &sc.sim,
-                        &sc.design.loop_parameters(),
-                        e,
-                        &mut (),
-                    )
-                    .unwrap(),
-                );
+                black_box(simulate_one(&sc, &s.gains, e, &mut ()).unwrap());
             }
         })
     });
