@@ -583,7 +583,8 @@ pub fn recording(json: bool) -> Result<(), Failure> {
                 synthesis: None,
                 metadata: vec![],
             };
-            let mut r = crate::mcap::Recording::create(&path, true, info).map_err(io_fail)?;
+            let mut r = crate::mcap::Recording::create(&path, true, info)
+                .map_err(|e| io_fail(e.to_string()))?;
             {
                 let mut o = r.observer(e).map_err(io_fail)?;
                 simulate(&sc.model, &graph, &gains, &cfg, &lp, e, &mut o).map_err(fail)?;

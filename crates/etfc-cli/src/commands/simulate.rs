@@ -751,7 +751,7 @@ fn start_recording<'a>(
 }
 
 /// Opens the `--mcap` recording and/or the live view's (exit 2 when the file
-/// cannot be created).
+/// exists and `--force` was not given; 1 when it cannot be created or written).
 fn open_recording<'a>(
     file: Option<(&Path, bool)>,
     live: Option<&'a crate::live::Server>,
@@ -774,7 +774,7 @@ fn open_recording<'a>(
             ("gamma".into(), gains.gamma.to_string()),
         ],
     };
-    crate::mcap::Recording::open(file, live, info).map_err(input)
+    crate::mcap::Recording::open(file, live, info).map_err(super::create_failure)
 }
 
 /// `--out` keeps the figures' agents in memory (at most [`SAMPLED_CAP`]

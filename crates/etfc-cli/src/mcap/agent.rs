@@ -1,7 +1,7 @@
 //! `etfc agent --mcap FILE`: one agent's own view of its run.
 
 use super::proto::{self, Pose, PoseInFrame, Timestamp};
-use super::{err, nanos, open_writer, McapWriter, ENCODING};
+use super::{err, mcap_err, nanos, open_writer, McapWriter, ENCODING};
 use etfc::estimator::EstimatorKind;
 use mcap::records::MessageHeader;
 use std::collections::BTreeMap;
@@ -37,15 +37,17 @@ struct Channels {
 
 /// Adds the schemas and channels of agent `agent` (1-based).
 fn channels(w: &mut McapWriter, path: &Path, agent: usize) -> Result<Channels, String> {
-    let mut schema =
-        |name: &str, data: &[u8]| w.add_schema(name, ENCODING, data).map_err(|e| err(path, e));
+    let mut schema = |name: &str, data: &[u8]| {
+        w.add_schema(name, ENCODING, data)
+            .map_err(|e| mcap_err(path, e))
+    };
     let pose_s = schema("foxglove.PoseInFrame", proto::POSE_IN_FRAME_FDS)?;
     let step_s = schema("etfc.AgentStep", &proto::agent_step_schema())?;
     let ev_s = schema("etfc.TriggerEvents", &proto::events_schema())?;
     let no = BTreeMap::new();
     let mut chan = |schema: u16, topic: String| {
         w.add_channel(schema, &topic, ENCODING, &no)
-            .map_err(|e| err(path, e))
+            .map_err(|e| mcap_err(path, e))
     };
     Ok(Channels {
         pose: chan(pose_s, format!("/agent_{agent}/pose"))?,
@@ -96,7 +98,8 @@ pub fn write_agent_recording(
             log_time: ns,
             publish_time: ns,
         };
-        w.write_to_known_channel(&h, &buf).map_err(|e| err(path, e))
+        w.write_to_known_channel(&h, &buf)
+            .map_err(|e| mcap_err(path, e))
     };
     put(
         &mut w,
@@ -136,7 +139,7 @@ pub fn write_agent_recording(
             events += 1;
         }
     }
-    w.finish().map_err(|e| err(path, e))?;
+    w.finish().map_err(|e| mcap_err(path, e))?;
     let mut inner = w.into_inner();
     std::io::Write::flush(&mut inner).map_err(|e| err(path, e))
 }

@@ -51,6 +51,7 @@ mod writer;
 
 pub use agent::{write_agent_recording, AgentView};
 
+use crate::output::CreateError;
 use etfc::estimator::EstimatorKind;
 use etfc::graph::Graph;
 use etfc::metrics::{Observer, StepView};
@@ -155,20 +156,32 @@ fn err(path: &Path, e: impl std::fmt::Display) -> String {
     format!("writing {}: {e}", path.display())
 }
 
+/// [`err`] for the MCAP writer's own errors: an I/O error is shown by the
+/// operating system's message ("No space left on device"), which the writer's
+/// wrapper ("I/O error from writing, …") does not include.
+pub(super) fn mcap_err(path: &Path, e: mcap::McapError) -> String {
+    match e {
+        mcap::McapError::Io(io) => err(path, io),
+        other => err(path, other),
+    }
+}
+
 impl<'a> Recording<'a> {
     /// Creates `path` (refusing to overwrite it unless `force`) and writes the
     /// schemas, the metadata and the attachments. Errors name `--mcap`.
-    pub fn create(path: &Path, force: bool, info: RecordingInfo<'a>) -> Result<Self, String> {
+    pub fn create(path: &Path, force: bool, info: RecordingInfo<'a>) -> Result<Self, CreateError> {
         Self::open(Some((path, force)), None, info)
     }
 
     /// A recording into an MCAP file (`file`: path and `--force`), a live view,
-    /// or both. Errors name `--mcap`.
+    /// or both. Errors name `--mcap`: an existing file without `--force` is
+    /// [`CreateError::Exists`] (the user decides), anything that fails to be
+    /// created or written (a full disk, a bad directory) [`CreateError::Io`].
     pub fn open(
         file: Option<(&Path, bool)>,
         live: Option<&'a crate::live::Server>,
         info: RecordingInfo<'a>,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, CreateError> {
         let shown = crate::select::spread_agents(&info.sim.references, SCENE_AGENTS);
         let mut schemas = Schemas {
             scene: Schema::new("foxglove.SceneUpdate", proto::SCENE_UPDATE_FDS),
@@ -192,7 +205,7 @@ impl<'a> Recording<'a> {
                 ] {
                     sc.id = w
                         .add_schema(sc.name, ENCODING, &sc.data)
-                        .map_err(|e| err(path, e))?;
+                        .map_err(|e| CreateError::Io(mcap_err(path, e)))?;
                 }
                 Some(w)
             }
@@ -213,7 +226,9 @@ impl<'a> Recording<'a> {
             runs: (0, false),
             error: None,
         };
-        rec.events = rec.add_channel(&event_schema, "/events")?;
+        rec.events = rec
+            .add_channel(&event_schema, "/events")
+            .map_err(CreateError::Io)?;
         Ok(rec)
     }
 
@@ -223,8 +238,11 @@ impl<'a> Recording<'a> {
         force: bool,
         info: &RecordingInfo<'_>,
         shown: &[usize],
-    ) -> Result<McapWriter, String> {
-        let file = crate::output::create(path, force).map_err(|e| format!("--mcap: {e}"))?;
+    ) -> Result<McapWriter, CreateError> {
+        let file = crate::output::create(path, force).map_err(|e| match e {
+            CreateError::Exists(m) => CreateError::Exists(format!("--mcap: {m}")),
+            CreateError::Io(m) => CreateError::Io(format!("--mcap: {m}")),
+        })?;
         let n = info.graph.n();
         let mut meta = BTreeMap::new();
         meta.insert("scenario".into(), info.name.to_string());
@@ -234,7 +252,7 @@ impl<'a> Recording<'a> {
         for (k, v) in &info.metadata {
             meta.insert(k.clone(), v.clone());
         }
-        let mut w = open_writer(file, path, meta, info.scenario_text)?;
+        let mut w = open_writer(file, path, meta, info.scenario_text).map_err(CreateError::Io)?;
         if let Some(s) = &info.synthesis {
             let text = serde_json::to_string_pretty(s).expect("json");
             w.attach(&mcap::Attachment {
@@ -244,7 +262,7 @@ impl<'a> Recording<'a> {
                 media_type: "application/json".into(),
                 data: Cow::Owned(text.into_bytes()),
             })
-            .map_err(|e| err(path, e))?;
+            .map_err(|e| CreateError::Io(mcap_err(path, e)))?;
         }
         Ok(w)
     }
@@ -254,7 +272,7 @@ impl<'a> Recording<'a> {
     fn add_channel(&mut self, schema: &Schema, topic: &str) -> Result<u32, String> {
         let id = if let Some(w) = self.writer.as_mut() {
             w.add_channel(schema.id, topic, ENCODING, &BTreeMap::new())
-                .map_err(|e| err(&self.path, e))?
+                .map_err(|e| mcap_err(&self.path, e))?
         } else if let Some(t) = &self.thread {
             t.add_channel(schema.id, topic, &self.path)?
         } else {
@@ -441,9 +459,9 @@ impl<'a> Recording<'a> {
                 name: FAILURE_METADATA.into(),
                 metadata: BTreeMap::from([("error".to_string(), why.to_string())]),
             })
-            .map_err(|e| err(&self.path, e))?;
+            .map_err(|e| mcap_err(&self.path, e))?;
         }
-        w.finish().map_err(|e| err(&self.path, e))?;
+        w.finish().map_err(|e| mcap_err(&self.path, e))?;
         let mut inner = w.into_inner();
         std::io::Write::flush(&mut inner).map_err(|e| err(&self.path, e))?;
         Ok(Some(std::mem::take(&mut self.path)))
@@ -680,14 +698,14 @@ fn open_writer(
         .compression(None)
         .profile("")
         .library(format!("etfc {}", env!("CARGO_PKG_VERSION")));
-    let mut w = opts.create(file).map_err(|e| err(path, e))?;
+    let mut w = opts.create(file).map_err(|e| mcap_err(path, e))?;
     meta.insert("log_time".into(), "simulated time t_k = k·Ts".into());
     meta.insert("version".into(), env!("CARGO_PKG_VERSION").into());
     w.write_metadata(&mcap::records::Metadata {
         name: "etfc".into(),
         metadata: meta,
     })
-    .map_err(|e| err(path, e))?;
+    .map_err(|e| mcap_err(path, e))?;
     w.attach(&mcap::Attachment {
         log_time: 0,
         create_time: 0,
@@ -695,7 +713,7 @@ fn open_writer(
         media_type: "application/toml".into(),
         data: Cow::Borrowed(scenario_text.as_bytes()),
     })
-    .map_err(|e| err(path, e))?;
+    .map_err(|e| mcap_err(path, e))?;
     Ok(w)
 }
 

@@ -10,7 +10,7 @@
 //! stays one message per spool; the spooled runs are read once, in order.
 //! Sequence numbers count each channel's messages in file order.
 
-use super::err;
+use super::{err, mcap_err};
 use mcap::records::MessageHeader;
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -115,7 +115,7 @@ impl Sink {
         };
         self.w
             .write_to_known_channel(&h, data)
-            .map_err(|e| err(&self.path, e))
+            .map_err(|e| mcap_err(&self.path, e))
     }
 
     /// Appends the messages of `b` to its run's spool (a new one for a new run).
@@ -251,7 +251,7 @@ impl WriterThread {
                             let r = sink
                                 .w
                                 .add_channel(schema, &topic, super::ENCODING, &BTreeMap::new())
-                                .map_err(|e| err(&sink.path, e));
+                                .map_err(|e| mcap_err(&sink.path, e));
                             let _ = reply.send(r);
                         }
                     }

@@ -353,19 +353,46 @@ fn paper_recording_holds_the_run() {
     }
 }
 
+/// As for `--out`: an existing path without `--force` is the user's to
+/// resolve (exit 2); a file that cannot be created or written is a failed
+/// write (exit 1), with the operating system's reason.
 #[test]
-fn bad_mcap_paths_exit_2_naming_the_option() {
+fn bad_mcap_paths_name_the_option_and_the_reason() {
     let tmp = Tmp::new("mcap-bad");
     let f = tmp.write("taken.mcap", "x");
     let o = run(["simulate", "--estimator", "zoh", "--mcap", s(&f)]);
     assert_bad_input(&o, &["--mcap", "--force"]);
     assert_eq!(std::fs::read_to_string(&f).unwrap(), "x");
-    // A directory where a file is expected, and a parent that is a file.
+    // A directory where a file is expected: it exists.
     let o = run(["paper", "--mcap", s(&tmp.0)]);
     assert_bad_input(&o, &["--mcap"]);
+    // A parent that is a file: the file cannot be created.
     let under_file = f.join("x.mcap");
     let o = run(["paper", "--mcap", s(&under_file), "--force"]);
-    assert_bad_input(&o, &["--mcap"]);
+    assert_code(&o, 1);
+    assert!(
+        stderr(&o).contains("--mcap: cannot create directory"),
+        "{}",
+        stderr(&o)
+    );
+    // A full disk: the writes fail, and the message gives the reason (ENOSPC).
+    let full = std::path::Path::new("/dev/full");
+    if full.exists() {
+        let o = run([
+            "simulate",
+            "--estimator",
+            "zoh",
+            "--mcap",
+            s(full),
+            "--force",
+        ]);
+        assert_code(&o, 1);
+        assert!(
+            stderr(&o).contains("(os error 28)"),
+            "ENOSPC: {}",
+            stderr(&o)
+        );
+    }
 }
 
 #[test]
