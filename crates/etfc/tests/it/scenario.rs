@@ -1846,3 +1846,26 @@ fn faults_section_is_read_and_checked() {
         assert!(e.contains("bad.toml"), "{body}: {e}");
     }
 }
+
+/// Extreme numbers in an error are in scientific notation, never as the
+/// hundreds of digits `{}` prints for 1e300 or 1e−300.
+#[test]
+fn extreme_numbers_in_errors_are_short() {
+    for (to, key, shown) in [
+        ("t_final = 1e300", "[simulation].t_final", "1.000e300"),
+        ("t_final = -1e300", "[simulation].t_final", "-1.000e300"),
+    ] {
+        let m = rejected(&base_with("t_final = 20.0", to), &[key, shown]);
+        assert!(m.len() < 300, "{} characters: {m}", m.len());
+    }
+    let m = rejected(
+        &base_with("ts = 0.1", "ts = 1e-300"),
+        &["[simulation].t_final", "1.000e-300", "1e8 steps"],
+    );
+    assert!(m.len() < 300, "{} characters: {m}", m.len());
+    let m = rejected(
+        &base_with("ts = 0.1", "ts = -1e300"),
+        &["[agent].ts", "-1.000e300"],
+    );
+    assert!(m.len() < 300, "{} characters: {m}", m.len());
+}
