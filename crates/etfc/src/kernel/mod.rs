@@ -6,6 +6,8 @@
 //!   estimators' predictions, the plant update) for any dimensions;
 //! - [`fixed`]: the same kernels compiled for the unicycle's dimensions,
 //!   operation for operation, dispatched to by [`Eval`];
+//! - [`lanes`]: the number type those kernels are generic over, one agent
+//!   (`f64`) or four side by side (`F4`), bit for bit the same per agent;
 //! - here: the small helpers (rotations, squared norms) all of them use.
 //!
 //! Both callers run exactly these functions in the same order, which is why an
@@ -13,9 +15,11 @@
 
 pub(crate) mod eval;
 pub(crate) mod fixed;
+pub(crate) mod lanes;
 pub(crate) mod laplacian;
 
 pub(crate) use eval::{Eval, PlantInput, PlantState, PredictInput, PredictOutput, Scratch};
+pub(crate) use lanes::Lane;
 pub(crate) use laplacian::Laplacian;
 
 pub(crate) use crate::prefetch::{prefetch, PREFETCH_AHEAD};
@@ -27,7 +31,7 @@ pub(crate) fn sq(v: &[f64]) -> f64 {
 
 /// `v ← R(φ)·v` on pairs with precomputed `(cos φ, sin φ)`.
 #[inline]
-pub(crate) fn rot_into(cs: (f64, f64), v: &mut [f64]) {
+pub(crate) fn rot_into<V: Lane>(cs: (V, V), v: &mut [V]) {
     let (c, s) = cs;
     for pair in v.chunks_exact_mut(2) {
         let (a, b) = (pair[0], pair[1]);
@@ -38,7 +42,7 @@ pub(crate) fn rot_into(cs: (f64, f64), v: &mut [f64]) {
 
 /// `v ← R(φ)ᵀ·v` on pairs with precomputed `(cos φ, sin φ)`.
 #[inline]
-pub(crate) fn rot_world(cs: (f64, f64), v: &mut [f64]) {
+pub(crate) fn rot_world<V: Lane>(cs: (V, V), v: &mut [V]) {
     rot_into((cs.0, -cs.1), v);
 }
 

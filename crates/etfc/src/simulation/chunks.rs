@@ -5,8 +5,14 @@
 use super::net::{Ctx, Est};
 use super::{at, at_mut, dim, measure_agent, span};
 use crate::estimator::EstimatorKind;
+use crate::kernel::eval::Shape;
+use crate::kernel::fixed::{PlantFrom, PredictFrom};
+#[cfg(target_arch = "x86_64")]
+use crate::kernel::lanes::Avx;
+use crate::kernel::lanes::{Portable, Rows, F4, LANES};
 use crate::kernel::{
-    err2, sq, Eval, PlantInput, PlantState, PredictInput, PredictOutput, Scratch, PREFETCH_AHEAD,
+    err2, sq, Eval, Lane, PlantInput, PlantState, PredictInput, PredictOutput, Scratch,
+    PREFETCH_AHEAD,
 };
 use crate::trigger::violated;
 
@@ -192,11 +198,422 @@ pub(super) type OwnChunk<'m> = (
     &'m mut [f64],
 );
 
-/// [`Net::advance`] for the agents `i0 ..` of one chunk. (Over 80 lines: one
-/// loop over the 23 per-agent rows of the chunk, zipped so that no index is
-/// bounds-checked; cutting it would split the per-agent arithmetic in two
-/// passes over memory.)
+/// How [`advance_chunk`] runs the unicycle's kernels: one agent at a time, or
+/// four side by side in [`F4`] lanes (bit for bit the same, [`crate::kernel::lanes`]),
+/// compiled for the baseline instruction set or, when the CPU has it, for AVX.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) enum Lanes {
+    /// Every agent by the scalar kernels (what the tests compare the lanes with).
+    #[cfg_attr(not(test), allow(dead_code))]
+    Off,
+    /// Groups of four in `F4` lanes (SSE2 on x86-64: two instructions a lane group).
+    Portable,
+    /// Groups of four in `F4` lanes, compiled for AVX2 (one instruction; no
+    /// FMA, which would round differently).
+    Avx,
+}
+
+impl Lanes {
+    /// The fastest the running CPU supports.
+    pub(super) fn detect() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx") && std::arch::is_x86_feature_detected!("avx2")
+        {
+            return Lanes::Avx;
+        }
+        Lanes::Portable
+    }
+}
+
+/// One agent's rows of a [`TildeChunk`].
+type TildeRow<'m> = (
+    &'m mut [f64],
+    &'m mut [f64],
+    &'m mut f64,
+    &'m mut (f64, f64),
+    &'m mut [f64],
+    &'m mut u64,
+);
+
+/// One agent's rows of an [`OwnChunk`].
+type OwnRow<'m> = (
+    &'m mut [f64],
+    &'m mut [f64],
+    &'m mut [f64],
+    &'m mut f64,
+    &'m mut [f64],
+    &'m mut [f64],
+    &'m mut (f64, f64),
+    &'m mut [f64],
+    &'m mut [f64],
+    &'m mut [f64],
+);
+
+/// What one agent's advance reads of the estimates and inputs: whether it
+/// sent, `L(r − p̂)`, `ζ̂`, `p̂`, `r`, whether `w` is on, and its index in the
+/// chunk.
+type SharedRow<'s> = (
+    bool,
+    &'s [f64],
+    &'s [f64],
+    &'s [f64],
+    &'s [f64],
+    bool,
+    usize,
+);
+
+/// The per-agent scratch of [`advance_agent`].
+struct AgentScratch {
+    sc: Scratch,
+    xh_small: [f64; 16],
+    xh_big: Vec<f64>,
+}
+
+impl AgentScratch {
+    fn new(c: &Ctx<'_>) -> Self {
+        AgentScratch {
+            sc: Scratch::new(c.model),
+            xh_small: [0.0; 16],
+            xh_big: vec![0.0; if c.nx > 16 { c.nx } else { 0 }],
+        }
+    }
+}
+
+/// Steps 5, 4 and (with `fuse`) step 1 of `k + 1` for one agent, by the scalar
+/// kernels; returns (its state finite, θ ∉ Θ at `k + 1`).
+#[inline(always)]
+fn advance_agent(
+    sh: &Shared<'_, '_>,
+    ev: &mut Eval<'_>,
+    scr: &mut AgentScratch,
+    i0: usize,
+    (xt, zt, pht, tt, pt, ec): TildeRow<'_>,
+    (xc, zc, ztc, pc, ac, uc, tc, yc, pp, bc): OwnRow<'_>,
+    (sent_i, lh, zh, ph, ri, wa, li): SharedRow<'_>,
+) -> (bool, bool) {
+    let c = sh.c;
+    let (cfg, frame, k) = (c.cfg, c.frame, sh.k);
+    let cle = c.estimator == EstimatorKind::Cle;
+    let sc = &mut scr.sc;
+    *ec += u64::from(sent_i);
+    if c.predicts_state {
+        let xh: &mut [f64] = if c.nx <= 16 {
+            &mut scr.xh_small[..c.nx]
+        } else {
+            &mut scr.xh_big
+        };
+        // The post-message estimate of agent i's state and heading.
+        let phi_hat = if sent_i {
+            xh.copy_from_slice(xc);
+            *pc
+        } else {
+            xh.copy_from_slice(xt);
+            *pht
+        };
+        let inp = PredictInput {
+            x_hat: xh,
+            zeta_hat: zh,
+            phi_hat,
+            lap_hat: lh,
+            sent_trig: sent_i.then_some(*tc),
+            k,
+        };
+        let out = PredictOutput {
+            x_til: xt,
+            zeta_til: zt,
+            phi_til: pht,
+            trig_til: tt,
+            p_til: pt,
+        };
+        ev.predict(cle, cfg.cle_heading, frame, &inp, out, sc);
+    } else {
+        pt.copy_from_slice(ph);
+    }
+    let inp = PlantInput {
+        r: ri,
+        trig: *tc,
+        y: yc,
+        lap_hat: lh,
+        alpha: ac,
+        u: uc,
+        w: (sh.any_w && wa).then(|| at(sh.w, i0 + li, c.nw)),
+    };
+    let st = PlantState {
+        x: xc,
+        zeta: zc,
+        ztil: ztc,
+        phi: pc,
+    };
+    ev.plant(c.lp.alpha_z, c.lp.beta_z, frame, &inp, st, sc);
+    let finite = xc.iter().all(|v| v.is_finite());
+    let mut outside = false;
+    if sh.fuse {
+        // A sender's prediction φ̃ = φ + c_φᵀx is its new heading, the
+        // same operations on the same values: its pair is reused.
+        let known = c.predicts_state.then_some((*pht, *tt));
+        outside = measure_agent(
+            ev,
+            sc,
+            frame,
+            ri,
+            (xc, zc, (*pc, known), ztc, pt),
+            (ac, uc, tc, yc, pp, bc),
+        );
+    }
+    (finite, outside)
+}
+
+/// [`Net::advance`] for the agents `i0 ..` of one chunk: by [`F4`] lanes for
+/// the unicycle's compiled kernels when `lanes` allows, else agent by agent.
 pub(super) fn advance_chunk<const NY: usize, const NX: usize, const NU: usize, const NS: usize>(
+    sh: &Shared<'_, '_>,
+    ev: &mut Eval<'_>,
+    i0: usize,
+    til: TildeChunk<'_>,
+    own: OwnChunk<'_>,
+) -> (bool, bool) {
+    let unicycle = (NY, NX, NU, NS) == (2, 4, 2, 2) && ev.shape == Shape::U4x2x2x4x1;
+    match (unicycle, sh.c.lanes, ev.sparse) {
+        (false, _, _) | (_, Lanes::Off, _) => {
+            advance_scalar::<NY, NX, NU, NS>(sh, ev, i0, til, own)
+        }
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `Lanes::Avx` is chosen only when the CPU has AVX2 (`Lanes::detect`).
+        (true, Lanes::Avx, true) => unsafe { advance_avx::<true>(sh, ev, i0, til, own) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: as above.
+        (true, Lanes::Avx, false) => unsafe { advance_avx::<false>(sh, ev, i0, til, own) },
+        (true, _, true) => advance_lanes::<true, _>(sh, ev, i0, til, own, Portable),
+        (true, _, false) => advance_lanes::<false, _>(sh, ev, i0, til, own, Portable),
+    }
+}
+
+/// [`advance_lanes`] compiled for AVX2 (without FMA: Rust never contracts
+/// `a * b + c` into one rounding, and the feature is not enabled here).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx,avx2")]
+unsafe fn advance_avx<const SP: bool>(
+    sh: &Shared<'_, '_>,
+    ev: &mut Eval<'_>,
+    i0: usize,
+    til: TildeChunk<'_>,
+    own: OwnChunk<'_>,
+) -> (bool, bool) {
+    // SAFETY: this function runs only on a CPU with AVX2.
+    let rows = unsafe { Avx::new() };
+    advance_lanes::<SP, _>(sh, ev, i0, til, own, rows)
+}
+
+/// The chunk in groups of four agents in [`F4`] lanes ([`advance_group`]);
+/// a group that one lane would take through another branch (a disturbance,
+/// a non-finite value the masked kernels must not meet) and the last
+/// `m mod 4` agents run by [`advance_agent`].
+#[inline(always)]
+fn advance_lanes<const SP: bool, R: Rows>(
+    sh: &Shared<'_, '_>,
+    ev: &mut Eval<'_>,
+    i0: usize,
+    til: TildeChunk<'_>,
+    own: OwnChunk<'_>,
+    rows_io: R,
+) -> (bool, bool) {
+    let c = sh.c;
+    let mut scr = AgentScratch::new(c);
+    let (xt, zt, pht, tt, pt, ec) = til;
+    let (xc, zc, ztc, pc, ac, uc, tc, yc, pp, bc) = own;
+    let m = pc.len();
+    let (mut finite, mut outside) = (true, false);
+    let est = sh.est;
+    for l0 in (0..m).step_by(LANES) {
+        let group = l0 + LANES <= m;
+        if group {
+            let rows = GroupRows {
+                til: (&mut *xt, &mut *zt, &mut *pht, &mut *tt, &mut *pt, &mut *ec),
+                own: (
+                    &mut *xc, &mut *zc, &mut *ztc, &mut *pc, &mut *ac, &mut *uc, &mut *tc,
+                    &mut *yc, &mut *pp, &mut *bc,
+                ),
+            };
+            if let Some((f, o)) = advance_group::<SP, R>(sh, ev, i0, l0, rows, rows_io) {
+                finite &= f;
+                outside |= o;
+                continue;
+            }
+        }
+        for li in l0..m.min(l0 + LANES) {
+            let i = i0 + li;
+            let (f, o) = advance_agent(
+                sh,
+                ev,
+                &mut scr,
+                i0,
+                (
+                    at_mut(xt, li, 4),
+                    at_mut(zt, li, 2),
+                    &mut pht[li],
+                    &mut tt[li],
+                    at_mut(pt, li, 2),
+                    &mut ec[li],
+                ),
+                (
+                    at_mut(xc, li, 4),
+                    at_mut(zc, li, 2),
+                    at_mut(ztc, li, 2),
+                    &mut pc[li],
+                    at_mut(ac, li, 2),
+                    at_mut(uc, li, 2),
+                    &mut tc[li],
+                    at_mut(yc, li, 2),
+                    at_mut(pp, li, 2),
+                    at_mut(bc, li, 8),
+                ),
+                (
+                    est.sent[i],
+                    at(&est.lap_hat, i, 2),
+                    at(&est.zeta_hat, i, 2),
+                    at(&est.p_hat, i, 2),
+                    at(sh.r, i, 2),
+                    sh.w_active[i],
+                    li,
+                ),
+            );
+            finite &= f;
+            outside |= o;
+        }
+    }
+    (finite, outside)
+}
+
+/// A chunk's arrays, reborrowed for one [`advance_group`].
+struct GroupRows<'m> {
+    til: TildeChunk<'m>,
+    own: OwnChunk<'m>,
+}
+
+/// Steps 5, 4 and (with `fuse`) step 1 of `k + 1` for the four agents
+/// `i0 + l0 ..` of the chunk in [`F4`] lanes, each lane the operations of
+/// [`advance_agent`]; `None`, with nothing written, when a lane would take
+/// another branch of the scalar kernels (then the caller runs them).
+///
+/// Size: about 110 lines: gathers of the rows into lanes, the three kernels,
+/// and the scatter of every row they write, which must all come after the
+/// kernels' last possible `None`.
+#[inline(always)]
+fn advance_group<const SP: bool, R: Rows>(
+    sh: &Shared<'_, '_>,
+    ev: &Eval<'_>,
+    i0: usize,
+    l0: usize,
+    rows: GroupRows<'_>,
+    io: R,
+) -> Option<(bool, bool)> {
+    let c = sh.c;
+    let est = sh.est;
+    let g0 = i0 + l0;
+    let w_on = &sh.w_active[g0..g0 + LANES];
+    if sh.any_w && w_on.iter().any(|&on| on) {
+        return None;
+    }
+    let (xt, zt, pht, tt, pt, ec) = rows.til;
+    let (xc, zc, ztc, pc, ac, uc, tc, yc, pp, bc) = rows.own;
+    let sent: [bool; LANES] = est.sent[g0..g0 + LANES].try_into().unwrap();
+    let frame = c.frame;
+    let lap_hat = io.gather::<2>(&est.lap_hat, g0);
+    let trig = io.gather_pairs(tc, l0);
+    let pick = |a: F4, b: F4| F4::from_fn(|l| if sent[l] { a.0[l] } else { b.0[l] });
+    let pred = if c.predicts_state {
+        let (x_now, x_til) = (io.gather::<4>(xc, l0), io.gather::<4>(xt, l0));
+        let x_hat: [F4; 4] = std::array::from_fn(|q| pick(x_now[q], x_til[q]));
+        let (phi_now, phi_til) = (F4::from_fn(|l| pc[l0 + l]), F4::from_fn(|l| pht[l0 + l]));
+        let trig_til = io.gather_pairs(tt, l0);
+        let from = PredictFrom {
+            x_hat: &x_hat,
+            zeta_hat: &io.gather::<2>(&est.zeta_hat, g0),
+            phi_hat: pick(phi_now, phi_til),
+            lap_hat: &lap_hat,
+            est_trig: (pick(trig.0, trig_til.0), pick(trig.1, trig_til.1)),
+            trig_til,
+            k: sh.k,
+        };
+        let cle = c.estimator == EstimatorKind::Cle;
+        Some(ev.predict_core::<F4, 4, 2, 2, 1, 2, SP>(cle, c.cfg.cle_heading, frame, &from)?)
+    } else {
+        None
+    };
+    let p_til = match &pred {
+        Some(p) => p.p_til,
+        None => io.gather::<2>(&est.p_hat, g0),
+    };
+    let r = io.gather::<2>(sh.r, g0);
+    let (alpha, u) = (io.gather::<2>(ac, l0), io.gather::<2>(uc, l0));
+    let inp = PlantFrom::<F4, 4, 2, 2, 4, 2> {
+        r: &r,
+        trig,
+        y: &io.gather::<2>(yc, l0),
+        lap_hat: &lap_hat,
+        alpha: &alpha,
+        u: &u,
+        w: None,
+    };
+    let mut x = io.gather::<4>(xc, l0);
+    let mut zeta = io.gather::<2>(zc, l0);
+    let mut ztil = io.gather::<2>(ztc, l0);
+    let mut phi = F4::from_fn(|l| pc[l0 + l]);
+    let st = (&mut x, &mut zeta, &mut ztil, &mut phi);
+    let (az, bz) = (c.lp.alpha_z, c.lp.beta_z);
+    if !ev.plant_core::<F4, 4, 2, 2, 4, 2, SP>(az, bz, frame, &inp, st) {
+        return None;
+    }
+    let finite = x.iter().all(|v| v.finite());
+    let meas = if sh.fuse {
+        let known = pred.as_ref().map(|p| (p.phi_til, p.trig_til));
+        Some(ev.measure_core::<F4, 4, 2, 2, 1, 2, SP>(&x, &zeta, (phi, known), frame)?)
+    } else {
+        None
+    };
+    // Nothing can fail from here on: write the rows.
+    for (e, s) in ec[l0..l0 + LANES].iter_mut().zip(sent) {
+        *e += u64::from(s);
+    }
+    if let Some(p) = &pred {
+        io.scatter(&p.x_til, xt, l0);
+        if let Some(z) = &p.zeta_til {
+            io.scatter(z, zt, l0);
+        }
+        io.scatter(&[p.phi_til], pht, l0);
+        io.scatter_pairs(p.trig_til, tt, l0);
+    }
+    io.scatter(&p_til, pt, l0);
+    io.scatter(&x, xc, l0);
+    io.scatter(&zeta, zc, l0);
+    io.scatter(&ztil, ztc, l0);
+    io.scatter(&[phi], pc, l0);
+    let mut outside = false;
+    if let Some((a, uv, tr, y, p, out)) = meas {
+        outside = out;
+        io.scatter(&a, ac, l0);
+        io.scatter(&uv, uc, l0);
+        io.scatter_pairs(tr, tc, l0);
+        io.scatter(&y, yc, l0);
+        io.scatter(&p, pp, l0);
+        let blk: [F4; 8] = [
+            r[0] - p_til[0],
+            r[1] - p_til[1],
+            r[0] - p[0],
+            r[1] - p[1],
+            ztil[0],
+            ztil[1],
+            p_til[0] - p[0],
+            p_til[1] - p[1],
+        ];
+        io.scatter(&blk, bc, l0);
+    }
+    Some((finite, outside))
+}
+
+/// [`advance_chunk`] agent by agent. (Over 80 lines: one loop over the 23
+/// per-agent rows of the chunk, zipped so that no index is bounds-checked.)
+fn advance_scalar<const NY: usize, const NX: usize, const NU: usize, const NS: usize>(
     sh: &Shared<'_, '_>,
     ev: &mut Eval<'_>,
     i0: usize,
@@ -206,16 +623,7 @@ pub(super) fn advance_chunk<const NY: usize, const NX: usize, const NU: usize, c
     let c = sh.c;
     let (ny, nx, nu, ns) = (dim(NY, c.ny), dim(NX, c.nx), dim(NU, c.nu), dim(NS, c.ns));
     let bs = 4 * ny;
-    let (cfg, frame, k) = (c.cfg, c.frame, sh.k);
-    let cle = c.estimator == EstimatorKind::Cle;
-    let mut sc = Scratch::new(c.model);
-    let (mut xh_small, mut xh_big) = ([0.0f64; 16], Vec::new());
-    let xh: &mut [f64] = if nx <= 16 {
-        &mut xh_small[..nx]
-    } else {
-        xh_big.resize(nx, 0.0);
-        &mut xh_big
-    };
+    let mut scr = AgentScratch::new(c);
     let (mut finite, mut outside) = (true, false);
     let m = pc.len();
     let est = sh.est;
@@ -249,66 +657,17 @@ pub(super) fn advance_chunk<const NY: usize, const NX: usize, const NU: usize, c
         wa, li
     ) in rows
     {
-        let (sent_i, wa) = (*sent_i, *wa);
-        *ec += u64::from(sent_i);
-        if c.predicts_state {
-            // The post-message estimate of agent i's state and heading.
-            let phi_hat = if sent_i {
-                xh.copy_from_slice(xc);
-                *pc
-            } else {
-                xh.copy_from_slice(xt);
-                *pht
-            };
-            let inp = PredictInput {
-                x_hat: xh,
-                zeta_hat: zh,
-                phi_hat,
-                lap_hat: lh,
-                sent_trig: sent_i.then_some(*tc),
-                k,
-            };
-            let out = PredictOutput {
-                x_til: xt,
-                zeta_til: zt,
-                phi_til: pht,
-                trig_til: tt,
-                p_til: pt,
-            };
-            ev.predict(cle, cfg.cle_heading, frame, &inp, out, &mut sc);
-        } else {
-            pt.copy_from_slice(ph);
-        }
-        let inp = PlantInput {
-            r: ri,
-            trig: *tc,
-            y: yc,
-            lap_hat: lh,
-            alpha: ac,
-            u: uc,
-            w: (sh.any_w && wa).then(|| at(sh.w, i0 + li, c.nw)),
-        };
-        let st = PlantState {
-            x: xc,
-            zeta: zc,
-            ztil: ztc,
-            phi: pc,
-        };
-        ev.plant(c.lp.alpha_z, c.lp.beta_z, frame, &inp, st, &mut sc);
-        finite &= xc.iter().all(|v| v.is_finite());
-        if sh.fuse {
-            // A sender's prediction φ̃ = φ + c_φᵀx is its new heading, the
-            // same operations on the same values: its pair is reused.
-            let known = c.predicts_state.then_some((*pht, *tt));
-            outside |= measure_agent(
-                ev,
-                &mut sc,
-                frame,
-                ri,
-                (xc, zc, (*pc, known), ztc, pt),
-                (ac, uc, tc, yc, pp, bc),
-            );
-        }
+        let (f, o) = advance_agent(
+            sh,
+            ev,
+            &mut scr,
+            i0,
+            (xt, zt, pht, tt, pt, ec),
+            (xc, zc, ztc, pc, ac, uc, tc, yc, pp, bc),
+            (*sent_i, lh, zh, ph, ri, *wa, li),
+        );
+        finite &= f;
+        outside |= o;
     }
     (finite, outside)
 }

@@ -11,7 +11,7 @@
 //! every reduction is in the order of the plain, sequential steps, bit for bit
 //! (tests/it/agents.rs, dense_reference.rs, threads.rs, simulation.rs).
 
-use super::chunks::{advance_chunk, measure_chunk, test_chunk, MeasureIn, Shared, TestIn};
+use super::chunks::{advance_chunk, measure_chunk, test_chunk, Lanes, MeasureIn, Shared, TestIn};
 use super::{at, at_mut, dim, Inputs, CHUNK, PARALLEL_MIN_AGENTS};
 use crate::estimator::EstimatorKind;
 use crate::gains::Gains;
@@ -49,6 +49,9 @@ pub(super) struct Ctx<'a> {
     /// (symmetric stored weights: always, for graphs built by `Graph`).
     pub(super) gather: bool,
     pub(super) fixpoint: bool,
+    /// How the advance pass runs the unicycle's kernels (agent by agent or in
+    /// lanes of four agents; the same bits).
+    pub(super) lanes: Lanes,
 }
 
 /// The true states and what step 1 computes from them: `x, φ, ζ, z̃`, plant
@@ -166,6 +169,7 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
             parallel: n >= PARALLEL_MIN_AGENTS && rayon::current_num_threads() > 1,
             gather,
             fixpoint: cfg.trigger == TriggerMode::Fixpoint,
+            lanes: Lanes::detect(),
         };
         // Every per-agent array in huge pages (crate::hugepage): at 10^6
         // agents the gathers of neighbors' blocks would miss the TLB.
@@ -705,5 +709,162 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
                 (x, zeta, ztil, phi, alpha, u, trig, y, p, blk),
             )
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    //! The advance pass in lanes against the same pass agent by agent, bit for
+    //! bit, array by array and step by step.
+    use super::*;
+    use crate::config::{Disturbance, LoopParameters, SimConfig};
+    use crate::gains::VertexGains;
+    use crate::model::{Scheduling, UnicycleParams};
+    use nalgebra::DMatrix;
+
+    /// Every array of a run's state, as bits.
+    fn snapshot(net: &Net<'_, 2, 4, 2, 2>) -> Vec<u64> {
+        let (t, p, e) = (&net.truth, &net.pred, &net.est);
+        let pairs = |v: &[(f64, f64)]| v.iter().flat_map(|&(a, b)| [a, b]).collect::<Vec<_>>();
+        let arrays: [&[f64]; 19] = [
+            &t.x,
+            &t.phi,
+            &t.zeta,
+            &t.ztil,
+            &t.alpha,
+            &pairs(&t.trig),
+            &t.y,
+            &t.p,
+            &t.u,
+            &t.blk_buf[t.off..t.off + 8 * net.c.n],
+            &p.x_til,
+            &p.zeta_til,
+            &p.phi_til,
+            &pairs(&p.trig_til),
+            &p.p_til,
+            &e.p_hat,
+            &e.zeta_hat,
+            &e.lap_hat,
+            &e.lap_true,
+        ];
+        let bits = arrays.iter().flat_map(|a| a.iter().map(|v| v.to_bits()));
+        bits.chain(p.events.iter().copied())
+            .chain(e.sent.iter().map(|&s| u64::from(s)))
+            .collect()
+    }
+
+    /// ZOH, OLE and CLE (both headings) on 37 agents (nine groups of four and
+    /// a tail of one), with senders and non-senders in one group, θ outside Θ
+    /// (clamped and extrapolated), a disturbance pulse (its group runs agent
+    /// by agent) and an agent whose state overflows (the masked kernels
+    /// decline its group): every lane mode gives the bits of `Lanes::Off`.
+    #[test]
+    fn lanes_match_agent_by_agent_bit_for_bit() {
+        let model = LpvModel::unicycle(&UnicycleParams::default()).unwrap();
+        let gains = Gains {
+            vertices: (0..model.vertices.len())
+                .map(|l| VertexGains {
+                    theta: model.vertex_theta(l),
+                    fx: DMatrix::from_fn(2, 4, |r, c| -0.3 - 0.1 * (r + 2 * c + l) as f64),
+                    fzeta: DMatrix::from_fn(2, 2, |r, c| if r == c { 0.8 } else { 0.05 }),
+                })
+                .collect(),
+            gamma: 1.0,
+            sigma: 1e-3,
+        };
+        let n = 37;
+        let graph = Graph::random_regular(n, 4, 3).unwrap().normalized();
+        let mut modes = vec![Lanes::Off, Lanes::Portable];
+        if Lanes::detect() == Lanes::Avx {
+            modes.push(Lanes::Avx);
+        }
+        let mut groups_declined = 0;
+        use crate::estimator::CleHeading::{Estimate, Published};
+        for (estimator, sched, heading, overflow) in [
+            (EstimatorKind::Zoh, Scheduling::Clamp, Estimate, false),
+            (EstimatorKind::Ole, Scheduling::Clamp, Estimate, false),
+            (EstimatorKind::Ole, Scheduling::Extrapolate, Estimate, false),
+            (EstimatorKind::Cle, Scheduling::Clamp, Estimate, false),
+            (EstimatorKind::Cle, Scheduling::Clamp, Published, false),
+            (EstimatorKind::Ole, Scheduling::Clamp, Estimate, true),
+        ] {
+            let mut cfg = SimConfig::new(n, &model, 1.0);
+            cfg.controller = sched;
+            cfg.cle_heading = heading;
+            for i in 0..n {
+                let s = i as f64;
+                cfg.references[i] = vec![(0.7 * s).cos(), (0.7 * s).sin()];
+                // θ = x₄ in and out of Θ.
+                cfg.initial_state[i] = vec![
+                    0.5 * (1.7 * s).sin(),
+                    0.5 * (2.3 * s).cos(),
+                    1.5 * (0.9 * s).sin(),
+                    3.0 * (1.3 * s).sin(),
+                ];
+                cfg.initial_heading[i] = 0.4 * s;
+            }
+            if overflow {
+                // Its neighbors' rows overflow too, and after a few steps every state.
+                cfg.initial_state[9] = vec![1e155, 0.0, 1e155, 0.0];
+            }
+            cfg.disturbances = vec![Disturbance {
+                agent: 21,
+                channel: 1,
+                value: 10.0,
+                from: 0.1,
+                to: 0.3,
+            }];
+            let lp = LoopParameters::default();
+            let mut nets: Vec<_> = modes
+                .iter()
+                .map(|&mode| {
+                    let mut net =
+                        Net::<2, 4, 2, 2>::new(&model, &graph, &gains, &cfg, lp, estimator);
+                    net.c.lanes = mode;
+                    net
+                })
+                .collect();
+            let kk = cfg.steps(model.ts);
+            let mut measured = vec![None; nets.len()];
+            let (mut sent_mixed, mut sends) = (0, 0);
+            for k in 0..kk {
+                let mut snaps = Vec::new();
+                for (net, meas) in nets.iter_mut().zip(&mut measured) {
+                    net.inputs.advance(k, &mut net.ev);
+                    if meas.take().is_none() {
+                        net.measure();
+                    }
+                    net.trigger_test();
+                    net.trigger_rounds();
+                    let s = &net.est.sent;
+                    sends += s.iter().filter(|&&b| b).count();
+                    sent_mixed += (0..n / 4)
+                        .filter(|g| s[4 * g..4 * g + 4].iter().any(|&b| b))
+                        .filter(|g| s[4 * g..4 * g + 4].iter().any(|&b| !b))
+                        .count();
+                    let fuse = k + 1 < kk && !net.inputs.change_due(k + 1);
+                    let (_, out) = net.advance(k, fuse);
+                    if fuse {
+                        *meas = Some(out);
+                    }
+                    snaps.push(snapshot(net));
+                }
+                for (m, s) in modes.iter().zip(&snaps).skip(1) {
+                    let first = (0..s.len()).find(|&q| s[q] != snaps[0][q]);
+                    assert!(
+                        first.is_none(),
+                        "{estimator:?} {sched:?} step {k}: {m:?} differs at {first:?}: {:e} vs {:e}",
+                        f64::from_bits(s[first.unwrap_or(0)]),
+                        f64::from_bits(snaps[0][first.unwrap_or(0)])
+                    );
+                }
+            }
+            assert!(
+                overflow || sent_mixed > 0,
+                "some group mixes senders and non-senders ({sends} sends)"
+            );
+            groups_declined += usize::from(!nets[0].truth.x[36..40].iter().all(|v| v.is_finite()));
+        }
+        assert!(groups_declined > 0, "agent 9's state overflows");
     }
 }

@@ -1,0 +1,373 @@
+//! Packed lanes: the compiled kernels of [`super::fixed`] run on several
+//! agents side by side.
+//!
+//! IEEE-754 addition, subtraction, multiplication and division are correctly
+//! rounded lane by lane, and negation, comparisons and `clamp` are exact, so
+//! four agents computed in the lanes of an [`F4`], each lane doing the
+//! operation sequence of the scalar kernel (no fused multiply-add, no
+//! reassociation, the same order), give the bits of four scalar runs. The
+//! kernels are written once, generic over [`Lane`]: `f64` is one agent, `F4`
+//! four. `sin_cos` stays libm's scalar call, once per lane.
+
+use std::ops::{Add, Div, Mul, Neg, Sub};
+
+/// A number of one agent (`f64`) or of several agents at once ([`F4`]): the
+/// arithmetic of the kernels, lane by lane, and the tests their branches need
+/// (true when they hold in every lane).
+pub(crate) trait Lane:
+    Copy
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<Output = Self>
+    + Div<Output = Self>
+    + Neg<Output = Self>
+{
+    /// `v` in every lane.
+    fn splat(v: f64) -> Self;
+    /// [`f64::clamp`] lane by lane.
+    fn clamp_to(self, lo: f64, hi: f64) -> Self;
+    /// Whether `lo ≤ v ≤ hi` in every lane (false for NaN).
+    fn within(self, lo: f64, hi: f64) -> bool;
+    /// Whether `|v| ≤ 10^150` in every lane (false for NaN).
+    fn bounded(self) -> bool;
+    /// Whether every lane is finite.
+    fn finite(self) -> bool;
+    /// `(cos φ, sin φ)` lane by lane ([`super::trig_of`]).
+    fn trig(self) -> (Self, Self);
+    /// [`super::trig_known`] lane by lane.
+    fn trig_known(self, known: Option<(Self, (Self, Self))>) -> (Self, Self);
+}
+
+impl Lane for f64 {
+    #[inline(always)]
+    fn splat(v: f64) -> Self {
+        v
+    }
+    #[inline(always)]
+    fn clamp_to(self, lo: f64, hi: f64) -> Self {
+        self.clamp(lo, hi)
+    }
+    #[inline(always)]
+    fn within(self, lo: f64, hi: f64) -> bool {
+        self >= lo && self <= hi
+    }
+    #[inline(always)]
+    fn bounded(self) -> bool {
+        self.abs() <= 1e150
+    }
+    #[inline(always)]
+    fn finite(self) -> bool {
+        self.is_finite()
+    }
+    #[inline(always)]
+    fn trig(self) -> (Self, Self) {
+        super::trig_of(self)
+    }
+    #[inline(always)]
+    fn trig_known(self, known: Option<(Self, (Self, Self))>) -> (Self, Self) {
+        super::trig_known(self, known)
+    }
+}
+
+/// Agents per group of [`F4`] lanes.
+pub(crate) const LANES: usize = 4;
+
+/// Four agents' values of one quantity, side by side (structure of arrays).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct F4(pub(crate) [f64; LANES]);
+
+impl F4 {
+    /// The lanes `f(0), …, f(3)`.
+    #[inline(always)]
+    pub(crate) fn from_fn(f: impl FnMut(usize) -> f64) -> Self {
+        F4(std::array::from_fn(f))
+    }
+
+    #[inline(always)]
+    fn map2(self, o: Self, f: impl Fn(f64, f64) -> f64) -> Self {
+        let (a, b) = (self.0, o.0);
+        F4([f(a[0], b[0]), f(a[1], b[1]), f(a[2], b[2]), f(a[3], b[3])])
+    }
+
+    #[inline(always)]
+    fn all(self, f: impl Fn(f64) -> bool) -> bool {
+        let a = self.0;
+        // Without short-circuit: one vector comparison.
+        f(a[0]) & f(a[1]) & f(a[2]) & f(a[3])
+    }
+}
+
+impl Add for F4 {
+    type Output = F4;
+    #[inline(always)]
+    fn add(self, o: F4) -> F4 {
+        self.map2(o, |a, b| a + b)
+    }
+}
+
+impl Sub for F4 {
+    type Output = F4;
+    #[inline(always)]
+    fn sub(self, o: F4) -> F4 {
+        self.map2(o, |a, b| a - b)
+    }
+}
+
+impl Mul for F4 {
+    type Output = F4;
+    #[inline(always)]
+    fn mul(self, o: F4) -> F4 {
+        self.map2(o, |a, b| a * b)
+    }
+}
+
+impl Div for F4 {
+    type Output = F4;
+    #[inline(always)]
+    fn div(self, o: F4) -> F4 {
+        self.map2(o, |a, b| a / b)
+    }
+}
+
+impl Neg for F4 {
+    type Output = F4;
+    #[inline(always)]
+    fn neg(self) -> F4 {
+        let a = self.0;
+        F4([-a[0], -a[1], -a[2], -a[3]])
+    }
+}
+
+impl Lane for F4 {
+    #[inline(always)]
+    fn splat(v: f64) -> Self {
+        F4([v; LANES])
+    }
+    #[inline(always)]
+    fn clamp_to(self, lo: f64, hi: f64) -> Self {
+        let a = self.0;
+        F4([
+            a[0].clamp(lo, hi),
+            a[1].clamp(lo, hi),
+            a[2].clamp(lo, hi),
+            a[3].clamp(lo, hi),
+        ])
+    }
+    #[inline(always)]
+    fn within(self, lo: f64, hi: f64) -> bool {
+        self.all(|v| v >= lo && v <= hi)
+    }
+    #[inline(always)]
+    fn bounded(self) -> bool {
+        self.all(|v| v.abs() <= 1e150)
+    }
+    #[inline(always)]
+    fn finite(self) -> bool {
+        self.all(f64::is_finite)
+    }
+    #[inline(always)]
+    fn trig(self) -> (Self, Self) {
+        let t = self.0.map(super::trig_of);
+        (F4(t.map(|p| p.0)), F4(t.map(|p| p.1)))
+    }
+    #[inline(always)]
+    fn trig_known(self, known: Option<(Self, (Self, Self))>) -> (Self, Self) {
+        let Some((a, (c, s))) = known else {
+            return self.trig();
+        };
+        let t: [(f64, f64); LANES] =
+            std::array::from_fn(|l| super::trig_known(self.0[l], Some((a.0[l], (c.0[l], s.0[l])))));
+        (F4(t.map(|p| p.0)), F4(t.map(|p| p.1)))
+    }
+}
+
+/// The `W` quantities of lane group rows `i0 .. i0 + 4` of an agent-major
+/// array of width `W`: lane `l` of entry `q` is `v[(i0 + l)·W + q]`.
+#[inline(always)]
+pub(crate) fn gather<const W: usize>(v: &[f64], i0: usize) -> [F4; W] {
+    let v = &v[i0 * W..(i0 + LANES) * W];
+    std::array::from_fn(|q| F4::from_fn(|l| v[l * W + q]))
+}
+
+/// [`gather`]'s inverse: writes the lanes back to the rows `i0 .. i0 + 4`.
+#[inline(always)]
+pub(crate) fn scatter<const W: usize>(src: &[F4; W], v: &mut [f64], i0: usize) {
+    let v = &mut v[i0 * W..(i0 + LANES) * W];
+    for (q, s) in src.iter().enumerate() {
+        for l in 0..LANES {
+            v[l * W + q] = s.0[l];
+        }
+    }
+}
+
+/// How lane groups are read from and written to agent-major arrays:
+/// [`gather`] and [`scatter`] element by element ([`Portable`]), or with
+/// vector loads, stores and shuffles ([`Avx`]). Both move the same values.
+pub(crate) trait Rows: Copy {
+    /// [`gather`].
+    fn gather<const W: usize>(self, v: &[f64], i0: usize) -> [F4; W];
+    /// [`scatter`].
+    fn scatter<const W: usize>(self, src: &[F4; W], v: &mut [f64], i0: usize);
+    /// The `(cos, sin)` pairs of the rows `i0 .. i0 + 4` as two lanes.
+    #[inline(always)]
+    fn gather_pairs(self, v: &[(f64, f64)], i0: usize) -> (F4, F4) {
+        let v = &v[i0..i0 + LANES];
+        (F4::from_fn(|l| v[l].0), F4::from_fn(|l| v[l].1))
+    }
+    /// [`Rows::gather_pairs`]' inverse.
+    #[inline(always)]
+    fn scatter_pairs(self, (c, s): (F4, F4), v: &mut [(f64, f64)], i0: usize) {
+        for (l, t) in v[i0..i0 + LANES].iter_mut().enumerate() {
+            *t = (c.0[l], s.0[l]);
+        }
+    }
+}
+
+/// Element by element, on any CPU.
+#[derive(Clone, Copy)]
+pub(crate) struct Portable;
+
+impl Rows for Portable {
+    #[inline(always)]
+    fn gather<const W: usize>(self, v: &[f64], i0: usize) -> [F4; W] {
+        gather(v, i0)
+    }
+    #[inline(always)]
+    fn scatter<const W: usize>(self, src: &[F4; W], v: &mut [f64], i0: usize) {
+        scatter(src, v, i0)
+    }
+}
+
+/// With AVX loads, stores and transposes (widths 2, 4 and 8, and the pairs
+/// when `(f64, f64)` is laid out as two consecutive `f64`; others as
+/// [`Portable`]). Only code compiled for AVX2 holds one ([`Avx::new`]).
+#[cfg(target_arch = "x86_64")]
+#[derive(Clone, Copy)]
+pub(crate) struct Avx(());
+
+#[cfg(target_arch = "x86_64")]
+mod avx {
+    use super::{Avx, Rows, F4, LANES};
+    use std::arch::x86_64::*;
+
+    /// Whether a `(f64, f64)` is its two fields in order, 16 bytes.
+    const PAIR_FLAT: bool = std::mem::offset_of!((f64, f64), 0) == 0
+        && std::mem::offset_of!((f64, f64), 1) == 8
+        && std::mem::size_of::<(f64, f64)>() == 16;
+
+    impl Avx {
+        /// # Safety
+        /// The CPU must support AVX and AVX2.
+        pub(crate) unsafe fn new() -> Self {
+            Avx(())
+        }
+    }
+
+    #[inline(always)]
+    fn f4(v: __m256d) -> F4 {
+        let mut a = [0.0; LANES];
+        // SAFETY: an `Avx` exists only on a CPU with AVX; `a` holds 4 f64.
+        unsafe { _mm256_storeu_pd(a.as_mut_ptr(), v) };
+        F4(a)
+    }
+
+    #[inline(always)]
+    fn m(v: F4) -> __m256d {
+        // SAFETY: as in `f4`.
+        unsafe { _mm256_loadu_pd(v.0.as_ptr()) }
+    }
+
+    /// The 4 × 4 transpose of the rows `r` (its own inverse).
+    #[inline(always)]
+    fn transpose(r: [__m256d; 4]) -> [__m256d; 4] {
+        // SAFETY: as in `f4`.
+        unsafe {
+            let t0 = _mm256_unpacklo_pd(r[0], r[1]);
+            let t1 = _mm256_unpackhi_pd(r[0], r[1]);
+            let t2 = _mm256_unpacklo_pd(r[2], r[3]);
+            let t3 = _mm256_unpackhi_pd(r[2], r[3]);
+            [
+                _mm256_permute2f128_pd(t0, t2, 0x20),
+                _mm256_permute2f128_pd(t1, t3, 0x20),
+                _mm256_permute2f128_pd(t0, t2, 0x31),
+                _mm256_permute2f128_pd(t1, t3, 0x31),
+            ]
+        }
+    }
+
+    impl Rows for Avx {
+        #[inline(always)]
+        fn gather<const W: usize>(self, v: &[f64], i0: usize) -> [F4; W] {
+            let v = &v[i0 * W..(i0 + LANES) * W];
+            let p = v.as_ptr();
+            // SAFETY: `v` holds 4·W values; the CPU has AVX (`self`).
+            unsafe {
+                match W {
+                    2 => {
+                        let (a, b) = (_mm256_loadu_pd(p), _mm256_loadu_pd(p.add(4)));
+                        let lo = _mm256_permute2f128_pd(a, b, 0x20);
+                        let hi = _mm256_permute2f128_pd(a, b, 0x31);
+                        let q = [_mm256_unpacklo_pd(lo, hi), _mm256_unpackhi_pd(lo, hi)];
+                        std::array::from_fn(|j| f4(q[j]))
+                    }
+                    4 => {
+                        let q = transpose(std::array::from_fn(|r| _mm256_loadu_pd(p.add(4 * r))));
+                        std::array::from_fn(|j| f4(q[j]))
+                    }
+                    _ => super::gather(v, 0),
+                }
+            }
+        }
+
+        #[inline(always)]
+        fn scatter<const W: usize>(self, src: &[F4; W], v: &mut [f64], i0: usize) {
+            let v = &mut v[i0 * W..(i0 + LANES) * W];
+            let p = v.as_mut_ptr();
+            // SAFETY: `v` holds 4·W values; the CPU has AVX (`self`).
+            unsafe {
+                match W {
+                    2 => {
+                        let (q0, q1) = (m(src[0]), m(src[1]));
+                        let lo = _mm256_unpacklo_pd(q0, q1);
+                        let hi = _mm256_unpackhi_pd(q0, q1);
+                        _mm256_storeu_pd(p, _mm256_permute2f128_pd(lo, hi, 0x20));
+                        _mm256_storeu_pd(p.add(4), _mm256_permute2f128_pd(lo, hi, 0x31));
+                    }
+                    4 | 8 => {
+                        for h in 0..W / 4 {
+                            let r = transpose(std::array::from_fn(|j| m(src[4 * h + j])));
+                            for (l, row) in r.iter().enumerate() {
+                                _mm256_storeu_pd(p.add(l * W + 4 * h), *row);
+                            }
+                        }
+                    }
+                    _ => super::scatter(src, v, 0),
+                }
+            }
+        }
+
+        #[inline(always)]
+        fn gather_pairs(self, v: &[(f64, f64)], i0: usize) -> (F4, F4) {
+            if !PAIR_FLAT {
+                return super::Portable.gather_pairs(v, i0);
+            }
+            let v = &v[i0..i0 + LANES];
+            // SAFETY: `PAIR_FLAT`: the 4 pairs are 8 consecutive f64.
+            let flat = unsafe { std::slice::from_raw_parts(v.as_ptr().cast::<f64>(), 2 * LANES) };
+            let [c, s] = self.gather::<2>(flat, 0);
+            (c, s)
+        }
+
+        #[inline(always)]
+        fn scatter_pairs(self, (c, s): (F4, F4), v: &mut [(f64, f64)], i0: usize) {
+            if !PAIR_FLAT {
+                return super::Portable.scatter_pairs((c, s), v, i0);
+            }
+            let v = &mut v[i0..i0 + LANES];
+            // SAFETY: as in `gather_pairs`.
+            let flat =
+                unsafe { std::slice::from_raw_parts_mut(v.as_mut_ptr().cast::<f64>(), 2 * LANES) };
+            self.scatter(&[c, s], flat, 0);
+        }
+    }
+}
