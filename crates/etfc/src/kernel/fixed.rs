@@ -1,6 +1,10 @@
 //! The kernels of [`Eval`] compiled for dimensions known at compile time (the
 //! unicycle's), operation for operation the generic ones, and their masked
 //! variants that skip the structurally zero terms.
+//!
+//! Size: over 800 lines (about 660 without the unit tests): the kernels and
+//! the two tests that hold them to the generic ones bit for bit, one agent
+//! and four in lanes, on the same random inputs.
 
 use super::eval::{Eval, PlantInput, PlantState, PredictInput, PredictOutput, Shape};
 use super::lanes::Lane;

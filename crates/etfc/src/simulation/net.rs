@@ -10,6 +10,9 @@
 //! hands chunk-sized pieces of them to rayon. Every agent's arithmetic and
 //! every reduction is in the order of the plain, sequential steps, bit for bit
 //! (tests/it/agents.rs, dense_reference.rs, threads.rs, simulation.rs).
+//!
+//! Size: over 800 lines (about 710 without the unit test): the state and its
+//! passes, and the test that runs them in every lane mode side by side.
 
 use super::chunks::{advance_chunk, measure_chunk, test_chunk, Lanes, MeasureIn, Shared, TestIn};
 use super::{at, at_mut, dim, Inputs, CHUNK, PARALLEL_MIN_AGENTS};
@@ -758,6 +761,9 @@ mod tests {
     /// (clamped and extrapolated), a disturbance pulse (its group runs agent
     /// by agent) and an agent whose state overflows (the masked kernels
     /// decline its group): every lane mode gives the bits of `Lanes::Off`.
+    ///
+    /// Size: about 110 lines (a test): the six configurations, the nets side by
+    /// side and the loop of `super::super::run` over them, compared per step.
     #[test]
     fn lanes_match_agent_by_agent_bit_for_bit() {
         let model = LpvModel::unicycle(&UnicycleParams::default()).unwrap();
