@@ -154,6 +154,7 @@ pub(crate) fn synthesize_warm(
         unproven: None,
         warm,
         work_used: 0.0,
+        memo: Default::default(),
     };
     let out = solve(&mut run, balanced.as_ref(), balance.as_ref())
         .map_err(|(f, m)| limit_error(run.limit_hit, f, m))?;

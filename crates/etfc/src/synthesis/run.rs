@@ -161,6 +161,68 @@ pub(super) struct Run<'a> {
     /// Clarabel's work so far ([`conic::kkt_work`] per iteration), against
     /// [`Design::work_budget`].
     pub(super) work_used: f64,
+    /// Phase-I and γ_min results already computed in this run, so that a step
+    /// that needs the same deterministic call again reuses it ([`Memo`]).
+    pub(super) memo: Memo,
+}
+
+/// The deterministic barrier results of one run, by the fingerprint of their
+/// blocks ([`fingerprint`]): phase I from `v = 0` (γ_min's own phase I, which
+/// the norm bounds' start and the decay-rate search repeat) and the failures of
+/// γ_min from phase I (which [`Run::clarabel_infeasible`] repeats). Results of
+/// a time limit are not kept: they depend on the machine.
+#[derive(Default)]
+pub(super) struct Memo {
+    phase_one: Vec<(u64, Result<(Vec<f64>, usize), barrier::BarrierError>)>,
+    min_failed: Vec<(u64, barrier::BarrierError)>,
+}
+
+/// A fingerprint of the barrier call's data: every block's constant and
+/// terms, bit by bit, with `n` and `ti` (equal data, equal fingerprint; a
+/// collision of different data would need a 64-bit hash collision).
+fn fingerprint(blocks: &[AffineLmi], n: usize, ti: usize) -> u64 {
+    use std::hash::{Hash, Hasher};
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    (n, ti, blocks.len()).hash(&mut h);
+    for b in blocks {
+        b.constant.nrows().hash(&mut h);
+        for v in b.constant.iter() {
+            v.to_bits().hash(&mut h);
+        }
+        for (k, entries) in &b.terms {
+            (k, entries.len()).hash(&mut h);
+            for &(r, c, v) in entries {
+                (r, c, v.to_bits()).hash(&mut h);
+            }
+        }
+    }
+    h.finish()
+}
+
+/// Whether `ETFC_TRACE_SYNTHESIS` is set: then every solver call of a
+/// synthesis prints one line to stderr (stage, solver, outcome, iterations,
+/// milliseconds). A diagnostic for the campaign's `--nocapture` runs
+/// (docs/synthesis.md §6, where the time goes), not an interface.
+pub(super) fn tracing() -> bool {
+    static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *ON.get_or_init(|| std::env::var_os("ETFC_TRACE_SYNTHESIS").is_some())
+}
+
+/// One line of the trace ([`tracing`]): `what` took the time since `t0`.
+pub(super) fn trace(stage: Stage, what: std::fmt::Arguments<'_>, t0: Instant) {
+    if tracing() {
+        eprintln!(
+            "  trace {:?} {}: {what} ({:.0} ms)",
+            std::thread::current().id(),
+            stage.name(),
+            1e3 * t0.elapsed().as_secs_f64()
+        );
+    }
+}
+
+/// Whether a barrier result may be reused: everything but a time limit.
+fn reusable<T>(r: &Result<T, barrier::BarrierError>) -> bool {
+    !matches!(r, Err(barrier::BarrierError::TimeLimit(_)))
 }
 
 /// An answer that passed the independent check in the original coordinates.
@@ -252,9 +314,83 @@ impl Run<'_> {
         ti: usize,
         start: Option<&[f64]>,
     ) -> Result<barrier::BarrierOutcome, barrier::BarrierError> {
-        let out = barrier::minimize_limited(blocks, n, ti, start, BARRIER_TOL, self.limits());
+        let t0 = Instant::now();
+        let out = match start {
+            Some(_) => barrier::minimize_limited(blocks, n, ti, start, BARRIER_TOL, self.limits()),
+            None => self.minimize_from_zero(blocks, n, ti),
+        };
         if let Err(e) = &out {
             self.note_barrier(stage, e);
+        }
+        trace(
+            stage,
+            format_args!(
+                "barrier min-t{}: {}",
+                if start.is_some() { " (started)" } else { "" },
+                match &out {
+                    Ok(b) => format!("{} Newton steps", b.iterations),
+                    Err(e) => e.to_string(),
+                }
+            ),
+            t0,
+        );
+        out
+    }
+
+    /// [`barrier::minimize_limited`] from `v = 0`, in two calls: phase I
+    /// ([`Self::phase_one`], kept for the steps that need it again), then the
+    /// path from its point with what is left of the Newton limit. The same
+    /// iterations as one call (`minimize_limited` runs that same phase I from
+    /// `v = 0` and counts its Newton steps against the same limit), so the
+    /// same answer to the bit; its outcome counts phase I's steps too.
+    fn minimize_from_zero(
+        &mut self,
+        blocks: &[AffineLmi],
+        n: usize,
+        ti: usize,
+    ) -> Result<barrier::BarrierOutcome, barrier::BarrierError> {
+        let key = fingerprint(blocks, n, ti);
+        if let Some((_, e)) = self.memo.min_failed.iter().find(|(k, _)| *k == key) {
+            return Err(e.clone());
+        }
+        let (x1, it1) = self.phase_one(blocks, n, ti, key)?;
+        let strict = center::strictly_feasible(blocks, &x1).is_ok();
+        let out = if strict && it1 > 0 {
+            let mut limits = self.limits();
+            limits.max_newton = limits.max_newton.saturating_sub(it1);
+            barrier::minimize_limited(blocks, n, ti, Some(&x1), BARRIER_TOL, limits).map(|mut b| {
+                b.iterations += it1;
+                b.phase1_iterations = it1;
+                b
+            })
+        } else {
+            // v = 0 is strictly feasible (no phase I), or phase I's point is
+            // not by the path's own test: the one call, as before.
+            barrier::minimize_limited(blocks, n, ti, None, BARRIER_TOL, self.limits())
+        };
+        if let Err(e) = &out {
+            if reusable(&out) {
+                self.memo.min_failed.push((key, e.clone()));
+            }
+        }
+        out
+    }
+
+    /// Phase I from `v = 0` ([`barrier::feasible_point_limited`]) on the
+    /// blocks of fingerprint `key`, computed once per run.
+    fn phase_one(
+        &mut self,
+        blocks: &[AffineLmi],
+        n: usize,
+        ti: usize,
+        key: u64,
+    ) -> Result<(Vec<f64>, usize), barrier::BarrierError> {
+        if let Some((_, r)) = self.memo.phase_one.iter().find(|(k, _)| *k == key) {
+            return r.clone();
+        }
+        let out = barrier::feasible_point_limited(blocks, n, ti, BARRIER_TOL, self.limits());
+        if reusable(&out) {
+            self.memo.phase_one.push((key, out.clone()));
         }
         out
     }
@@ -267,7 +403,8 @@ impl Run<'_> {
         n: usize,
         ti: usize,
     ) -> Result<(Vec<f64>, usize), barrier::BarrierError> {
-        let out = barrier::feasible_point_limited(blocks, n, ti, BARRIER_TOL, self.limits());
+        let t0 = Instant::now();
+        let out = self.phase_one(blocks, n, ti, fingerprint(blocks, n, ti));
         // Unbounded directions (a singular Newton system, a stall): retry with
         // the variables boxed (a point only, never a proof); the default path
         // never gets here. Its answers are checked at the decay rate they were
@@ -293,6 +430,17 @@ impl Run<'_> {
         if let Err(e) = &out {
             self.note_barrier(stage, e);
         }
+        trace(
+            stage,
+            format_args!(
+                "phase I: {}",
+                match &out {
+                    Ok((_, it)) => format!("{it} Newton steps"),
+                    Err(e) => e.to_string(),
+                }
+            ),
+            t0,
+        );
         out
     }
 
@@ -342,6 +490,22 @@ impl Run<'_> {
                 m,
             )
         })?;
+        trace(
+            stage,
+            format_args!(
+                "Clarabel {:?}: {}, {} iterations, work {:.2} [shape {} blocks, Σm³ {:.3e}, Σd² {:.3e}, Σd³ {:.3e}, n {}]",
+                p.objective,
+                out.status,
+                out.iterations,
+                f64::from(out.iterations) * per_iteration,
+                p.blocks.len(),
+                p.blocks.iter().map(|b| (b.dim() as f64).powi(3)).sum::<f64>(),
+                p.blocks.iter().map(|b| ((b.dim() * (b.dim() + 1) / 2) as f64).powi(2)).sum::<f64>(),
+                p.blocks.iter().map(|b| ((b.dim() * (b.dim() + 1) / 2) as f64).powi(3)).sum::<f64>(),
+                p.n_vars
+            ),
+            Instant::now() - std::time::Duration::from_secs_f64(out.seconds),
+        );
         self.work_used += f64::from(out.iterations) * per_iteration;
         self.iterations += out.iterations;
         self.solves += 1;
@@ -365,6 +529,40 @@ impl Run<'_> {
             _ => {}
         }
         Ok(out)
+    }
+
+    /// Books the interior solve of a Farkas certificate
+    /// ([`farkas::interior_face_dual_within`]) against the work budget, as a
+    /// Clarabel solve of [`Self::clarabel`]; one that did not fit is the work
+    /// limit.
+    fn charge_interior(&mut self, stage: Stage, i: &farkas::InteriorDual) {
+        let budget = self.design.work_budget;
+        let stopped_by_budget = match i.status {
+            None => true,
+            Some(s) => {
+                s == SolverStatus::MaxIterations && i.iterations < farkas::INTERIOR_MAX_ITERATIONS
+            }
+        };
+        if stopped_by_budget {
+            self.limit_hit
+                .get_or_insert((stage, Limit::Work { budget }));
+        }
+        self.work_used += f64::from(i.iterations) * i.work_per_iteration;
+        self.iterations += i.iterations;
+        if let Some(s) = i.status {
+            self.solves += 1;
+            self.last_status = Some(s);
+        }
+        trace(
+            stage,
+            format_args!(
+                "Clarabel interior dual: {:?}, {} iterations, work {:.2}",
+                i.status,
+                i.iterations,
+                f64::from(i.iterations) * i.work_per_iteration
+            ),
+            Instant::now() - std::time::Duration::from_secs_f64(i.seconds),
+        );
     }
 
     /// Clarabel says "infeasible": proven only when σ·λN² ≥ 1 or the barrier
@@ -431,12 +629,31 @@ impl Run<'_> {
         // the exact certificates lie on; `farkas::face` uses only those that are
         // recession directions of these blocks, and the check decides.
         let directions = self.problem(self.work, r).recession_directions();
+        let t0 = Instant::now();
         // The interior certificate (one more solve) only for the published
         // LMI, whose proof covers every decay rate.
-        let Some(chk) = farkas::from_max_margin_with(blocks, n, &out, &directions, r.is_none())
-        else {
+        let budget = if r.is_none() {
+            self.design.work_budget - self.work_used
+        } else {
+            0.0
+        };
+        let (chk, interior) = farkas::from_max_margin_within(blocks, n, &out, &directions, budget);
+        if let Some(i) = &interior {
+            self.charge_interior(stage, i);
+        }
+        let Some(chk) = chk else {
             return Ok(None);
         };
+        trace(
+            stage,
+            format_args!(
+                "Farkas check{}: radius {:.2e}, passed {}",
+                if chk.interior { " (interior)" } else { "" },
+                chk.radius,
+                chk.passed
+            ),
+            t0,
+        );
         if !chk.passed {
             self.unproven = Some(unproven_reason(&out, &chk, r, self.balance.is_some()));
             return Ok(None);
