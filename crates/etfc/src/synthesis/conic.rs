@@ -144,27 +144,33 @@ pub fn solve_within(p: &ConicProblem<'_>, seconds: f64) -> Result<ConicOutcome, 
 pub const MAX_ITERATIONS: u32 = 200;
 
 /// The work of one Clarabel interior-point iteration on `p`, in units of
-/// `10⁹`: `Σ_j d_j³ + n³`, `d_j = m_j(m_j + 1)/2` the svec length of block `j`
-/// (size `m_j`) and `n` the number of variables. Clarabel's KKT system has one
-/// dense `d_j × d_j` block per PSD cone, and its factorization is most of an
-/// iteration's time on the large models (docs/synthesis.md §6), so this is an
-/// estimate of that time which depends only on the problem's shape, not on the
-/// machine or its load.
+/// `10⁶`: `Σ_j d_j² + n²`, `d_j = m_j(m_j + 1)/2` the svec length of block `j`
+/// (size `m_j`) and `n` the number of variables: the entries of the dense
+/// blocks of Clarabel's KKT system (one `d_j × d_j` block per PSD cone, and
+/// the variables'), which its assembly and sparse factorization work through
+/// each iteration. An estimate of an iteration's time that depends only on the
+/// problem's shape, not on the machine or its load: over the CI campaign's
+/// solves (docs/synthesis.md §6) one unit took 40–160 ms on the shared
+/// 2-core machine, where `Σ d_j³` (the dense factorization's count, the
+/// estimate before) spread 130–1070 ms per its unit.
 pub fn kkt_work(p: &ConicProblem<'_>) -> f64 {
-    let cube = |d: usize| (d as f64).powi(3);
+    let square = |d: usize| (d as f64).powi(2);
     let blocks: f64 = p
         .blocks
         .iter()
-        .map(|b| cube(b.dim() * (b.dim() + 1) / 2))
+        .map(|b| square(b.dim() * (b.dim() + 1) / 2))
         .sum();
-    (blocks + cube(p.n_vars)) * 1e-9
+    (blocks + square(p.n_vars)) * 1e-6
 }
 
 /// The default [`crate::synthesis::Design::work_budget`]: the budget of one
-/// synthesis for Clarabel's work, the sum over all its Clarabel iterations of
-/// [`kkt_work`]. Chosen from the campaigns (docs/synthesis.md §6): above the
-/// most any certified model used, so that no certification is lost to it.
-pub const CLARABEL_WORK_BUDGET: f64 = 250.0;
+/// synthesis for Clarabel's work, the sum over all its Clarabel iterations
+/// (the interior Farkas certificate's included) of [`kkt_work`]. Chosen from
+/// the CI campaign (docs/synthesis.md §6): the most a certified model used
+/// is 52.5 (seed 142) and the most a proof of infeasibility used 32.1 (seed
+/// 96), so 60 loses none of either, and it stops the undecided models, which
+/// used up to 175, at about a third of their work.
+pub const CLARABEL_WORK_BUDGET: f64 = 60.0;
 
 /// [`solve_within`] with at most `max_iter` interior-point iterations (then
 /// [`SolverStatus::MaxIterations`]).

@@ -77,7 +77,9 @@ pub struct Design {
     /// `f64::INFINITY` means none). Clarabel gets what is left of it as its time
     /// limit and no step starts after it; reaching it is
     /// [`SynthesisFailure::Limit`] with [`Limit::Time`]. Depends on the machine's
-    /// speed: for a deterministic bound use [`Self::max_iterations`].
+    /// speed and load, so it is only the safety net for pathological inputs:
+    /// the deterministic [`Self::work_budget`] and the iteration limits end
+    /// every model of the campaign first (docs/synthesis.md §3, "Bounded time").
     pub time_limit: f64,
     /// Iteration limit of every solver call (None: Clarabel
     /// [`conic::MAX_ITERATIONS`] interior-point iterations per solve, the
@@ -89,11 +91,14 @@ pub struct Design {
     pub max_iterations: Option<usize>,
     /// Budget of one synthesis for Clarabel's work (default
     /// [`conic::CLARABEL_WORK_BUDGET`]; `f64::INFINITY`: none): the sum over
-    /// all its Clarabel iterations of [`conic::kkt_work`], the size of their
-    /// KKT factorization. A solve gets only the iterations that fit in what is
-    /// left, and one that would not get any is not started; reaching it is
-    /// [`SynthesisFailure::Limit`] with [`Limit::Work`] when no step certifies.
-    /// Deterministic: the same budget gives the same answer on every machine.
+    /// all its Clarabel iterations (the interior Farkas certificate's
+    /// included) of [`conic::kkt_work`], the entries of their KKT system's
+    /// dense blocks in units of 10⁶. A solve gets only the iterations that
+    /// fit in what is left, and one that would not get any is not started;
+    /// reaching it is [`SynthesisFailure::Limit`] with [`Limit::Work`] when no
+    /// step certifies. Deterministic: the same budget gives the same answer on
+    /// every machine, under any load; the barrier method's and the center's
+    /// Newton steps are bounded by their per-call iteration limits instead.
     pub work_budget: f64,
 }
 
@@ -246,6 +251,8 @@ pub fn problem_size(model: &LpvModel, graph: &Graph, design: &Design) -> Result<
 
 /// Wall-time budget of one synthesis, seconds: Clarabel gets what is left of it
 /// as its time limit, and no fallback step starts after it
-/// ([`Limit::Time`]). Iterations are bounded as well (Clarabel 200 per solve,
-/// [`barrier::MAX_NEWTON`], 200 Newton steps for the center).
+/// ([`Limit::Time`]). A safety net: the deterministic limits bind first on
+/// every campaign model (Clarabel's work, [`conic::CLARABEL_WORK_BUDGET`];
+/// iterations, Clarabel 200 per solve, [`barrier::MAX_NEWTON`], 200 Newton
+/// steps for the center).
 pub const TIME_LIMIT_SECONDS: f64 = 20.0;

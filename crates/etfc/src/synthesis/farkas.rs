@@ -945,34 +945,72 @@ pub fn from_max_margin_with(
     directions: &[Vec<f64>],
     interior: bool,
 ) -> Option<FarkasCheck> {
+    let budget = if interior { f64::INFINITY } else { 0.0 };
+    from_max_margin_within(blocks, n_vars, out, directions, budget).0
+}
+
+/// [`from_max_margin_with`] with the interior solve held to the work
+/// `budget` (units of [`conic::kkt_work`]; `0`: no interior solve): at most
+/// [`INTERIOR_MAX_ITERATIONS`] iterations and at most those whose
+/// [`InteriorDual::work_per_iteration`] fit in `budget`, none when not one
+/// does. Returns the check and what the interior solve did (None: not run).
+pub fn from_max_margin_within(
+    blocks: &[AffineLmi],
+    n_vars: usize,
+    out: &ConicOutcome,
+    directions: &[Vec<f64>],
+    budget: f64,
+) -> (Option<FarkasCheck>, Option<InteriorDual>) {
     if !(out.infeasible || (out.solved && out.margin_value < 0.0)) {
-        return None;
+        return (None, None);
     }
     let p = max_margin_problem(blocks, n_vars);
     let duals = block_duals(&p, out);
     if duals.len() != blocks.len() {
-        return None;
+        return (None, None);
     }
     let best = certify_on_face(blocks, n_vars, &duals, directions, 1.0);
-    if best.passed || !interior || !(out.solved && out.margin_value < 0.0) {
-        return Some(best);
+    if best.passed || !(budget > 0.0) || !(out.solved && out.margin_value < 0.0) {
+        return (Some(best), None);
     }
     // An interior certificate on the structural face, projected and checked.
     let (bases, used) = face(blocks, n_vars, directions, FACE_TOL);
-    let Some(z) = interior_face_dual(blocks, n_vars, &bases, 0.5 * out.margin_value) else {
-        return Some(best);
+    let solve = interior_face_dual_within(blocks, n_vars, &bases, 0.5 * out.margin_value, budget);
+    let Some(z) = solve.duals.as_ref() else {
+        return (Some(best), Some(solve));
     };
     let c = FarkasCheck {
         face_directions: used,
         interior: true,
         // Full rank on the face (W_j ⪰ δ·I): one projection, on all of it.
-        ..certify_in_face_floors(blocks, n_vars, &z, &bases, 1.0, &[1e-12])
+        ..certify_in_face_floors(blocks, n_vars, z, &bases, 1.0, &[1e-12])
     };
-    Some(if c.passed || c.radius > best.radius {
+    let chosen = if c.passed || c.radius > best.radius {
         c
     } else {
         best
-    })
+    };
+    (Some(chosen), Some(solve))
+}
+
+/// What the interior solve of [`interior_face_dual_within`] did.
+#[derive(Debug, Clone)]
+pub struct InteriorDual {
+    /// The certificate `Z_j` (None: not solved with `δ > 0`, or not started).
+    pub duals: Option<Vec<DMatrix<f64>>>,
+    /// Clarabel's status (None: not started, the budget fits no iteration).
+    pub status: Option<clarabel::solver::SolverStatus>,
+    /// Clarabel's interior-point iterations.
+    pub iterations: u32,
+    /// The work of one iteration, `2·(Σ_j d_j² + n_eq²)·10⁻⁶` with `d_j` the
+    /// svec length of the face-restricted block `j` and `n_eq` the equality
+    /// rows: the dense blocks of its KKT system, as [`conic::kkt_work`] counts
+    /// them for the primal, twice (its equality rows couple every block: an
+    /// iteration took 1.8–1.9 times the primal max-margin one on CI seeds 39
+    /// and 96).
+    pub work_per_iteration: f64,
+    /// Wall time of the solve, seconds (for the trace; nothing depends on it).
+    pub seconds: f64,
 }
 
 /// Clarabel's iteration limit for [`interior_face_dual`]: where an interior
@@ -998,20 +1036,39 @@ pub const INTERIOR_MAX_ITERATIONS: u32 = 60;
 /// Such a point exists when `c_target` lies above the optimal `c` (e.g. half
 /// the negative max-margin) and the face is the minimal one. Nothing here is
 /// trusted: [`check`] decides.
-///
-/// Size: over 80 lines (118): one Clarabel problem assembled in place, its
-/// three kinds of rows (equalities, the two bounds, the PSD cones) written in
-/// Clarabel's row order into the same columns with the same svec offsets;
-/// split, each part would take all of them as arguments.
 pub fn interior_face_dual(
     blocks: &[AffineLmi],
     n_vars: usize,
     bases: &[DMatrix<f64>],
     c_target: f64,
 ) -> Option<Vec<DMatrix<f64>>> {
+    interior_face_dual_within(blocks, n_vars, bases, c_target, f64::INFINITY).duals
+}
+
+/// [`interior_face_dual`] within the work `budget` (units of
+/// [`conic::kkt_work`]; see [`from_max_margin_within`]).
+///
+/// Size: over 80 lines: one Clarabel problem assembled in place, its three
+/// kinds of rows (equalities, the two bounds, the PSD cones) written in
+/// Clarabel's row order into the same columns with the same svec offsets, then
+/// its budget; split, each part would take all of them as arguments.
+pub fn interior_face_dual_within(
+    blocks: &[AffineLmi],
+    n_vars: usize,
+    bases: &[DMatrix<f64>],
+    c_target: f64,
+    budget: f64,
+) -> InteriorDual {
     use clarabel::solver::SupportedConeT;
+    let mut report = InteriorDual {
+        duals: None,
+        status: None,
+        iterations: 0,
+        work_per_iteration: 0.0,
+        seconds: 0.0,
+    };
     if bases.len() != blocks.len() || !(c_target.is_finite()) {
-        return None;
+        return report;
     }
     let reduced = restrict(blocks, bases);
     let dims: Vec<usize> = reduced.iter().map(|b| b.dim()).collect();
@@ -1037,7 +1094,7 @@ pub fn interior_face_dual(
     for (blk, &off) in reduced.iter().zip(&offsets) {
         for (k, entries) in &blk.terms {
             if *k >= n_vars {
-                return None;
+                return report;
             }
             if row_of[*k] == usize::MAX {
                 row_of[*k] = rows;
@@ -1098,19 +1155,34 @@ pub fn interior_face_dual(
     }
     let mut q = vec![0.0; nw + 1];
     q[delta] = -1.0;
-    let (status, x, _) = conic::solve_raw(
-        conic::RawConic { q, cols, b, cones },
-        INTERIOR_MAX_ITERATIONS,
-    )
-    .ok()?;
+    let square = |d: usize| (d as f64).powi(2);
+    report.work_per_iteration =
+        2.0 * (dims.iter().map(|&p| square(p * (p + 1) / 2)).sum::<f64>() + square(n_zero)) * 1e-6;
+    let fit = (budget / report.work_per_iteration).floor();
+    let max_iter = if fit < f64::from(INTERIOR_MAX_ITERATIONS) {
+        fit as u32
+    } else {
+        INTERIOR_MAX_ITERATIONS
+    };
+    if max_iter == 0 {
+        return report;
+    }
+    let started = std::time::Instant::now();
+    let solve = conic::solve_raw(conic::RawConic { q, cols, b, cones }, max_iter);
+    report.seconds = started.elapsed().as_secs_f64();
+    let Ok((status, x, iterations)) = solve else {
+        return report;
+    };
+    report.status = Some(status);
+    report.iterations = iterations;
     let solved = matches!(
         status,
         clarabel::solver::SolverStatus::Solved | clarabel::solver::SolverStatus::AlmostSolved
     );
     if !solved || !(x[delta] > 0.0) || x.iter().any(|v| !v.is_finite()) {
-        return None;
+        return report;
     }
-    Some(
+    report.duals = Some(
         dims.iter()
             .zip(&offsets)
             .zip(bases)
@@ -1119,7 +1191,8 @@ pub fn interior_face_dual(
                 n * w * n.transpose()
             })
             .collect(),
-    )
+    );
+    report
 }
 
 /// The max-margin problem whose dual [`from_max_margin`] reads.
