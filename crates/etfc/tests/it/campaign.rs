@@ -339,6 +339,8 @@ struct CaseOutcome {
     problems: Vec<String>,
     /// For failures: the error, and whether it carries a proof.
     error: Option<(String, bool)>,
+    /// The limit that ended the synthesis, if one did ([`limit_of`]).
+    limit: Option<Limit>,
 }
 
 /// Synthesizes one model and checks the answer: a design must pass its own
@@ -464,6 +466,7 @@ fn run_case(c: Case, d: &Design, opts: &VerifyOptions, always_decide: bool) -> C
         seconds,
         problems,
         error,
+        limit: limit_of(&out),
     }
 }
 
@@ -582,6 +585,18 @@ fn summarize(outcomes: &[CaseOutcome], wall: f64) -> Totals {
     let mut times: Vec<f64> = outcomes.iter().map(|o| o.seconds).collect();
     times.sort_by(f64::total_cmp);
     let decided_all = outcomes.iter().all(|o| o.decided);
+    let limits = |f: fn(&Limit) -> bool| {
+        outcomes
+            .iter()
+            .filter(|o| o.limit.as_ref().is_some_and(f))
+            .count()
+    };
+    println!(
+        "limits that ended a synthesis: work budget {}, time {}, iterations {}",
+        limits(|l| matches!(l, Limit::Work { .. })),
+        limits(|l| matches!(l, Limit::Time { .. })),
+        limits(|l| matches!(l, Limit::Iterations { .. } | Limit::ClarabelIterations)),
+    );
     println!(
         "campaign: {n} models, {} feasible ({}), {} certified ({:.1} % of the feasible), {} proven \
          infeasible ({} by the design's own proof), {} undecided; synthesize time per model: median {:.1} ms, p95 {:.1} ms, max \
@@ -1000,6 +1015,87 @@ fn the_work_budget_is_a_reported_limit() {
         matches!(bad.validate(), Err(Error::Design { name, .. }) if name == "work_budget"),
         "a NaN work budget is refused, naming it"
     );
+}
+
+/// The limit that ends a synthesis, if one did: the typed failure's
+/// [`Limit`] (a work budget, iteration or time limit reached by a solver and
+/// no later step certified a controller).
+fn limit_of(r: &Result<Synthesis, Error>) -> Option<Limit> {
+    match r {
+        Err(Error::Synthesis {
+            failure: SynthesisFailure::Limit { limit, .. },
+            ..
+        }) => Some(*limit),
+        _ => None,
+    }
+}
+
+/// The outcome of a synthesis as a comparable text: the error in full, or
+/// the certified step, γ and gains to the bit (no timings: the answer only).
+fn outcome_text(r: &Result<Synthesis, Error>) -> String {
+    match r {
+        Ok(s) => format!(
+            "{} γ {:x} {:?} solves {} iterations {}",
+            s.step.step.name(),
+            s.gamma.to_bits(),
+            s.gains,
+            s.solver.solves,
+            s.solver.iterations
+        ),
+        Err(e) => format!("{e}"),
+    }
+}
+
+/// The deterministic limit binds, not the clock: CI seed 39 (`nx = 6`, 9 LMIs;
+/// undecided, the slowest model of the campaign) ends in `Limit::Work` under
+/// the default design, and with the wall-clock limit removed
+/// (`time_limit = ∞`) its outcome is the same, message included. So does
+/// seed 1 with a work budget that stops its first Clarabel solve, and its
+/// certified default answer is the same with or without the time limit.
+#[test]
+fn a_limited_outcome_does_not_depend_on_the_time_limit() {
+    let untimed = |d: &Design| Design {
+        time_limit: f64::INFINITY,
+        ..d.clone()
+    };
+    let c = ci_case(39);
+    let d = Design::default();
+    let timed = synthesize(&c.model, &c.graph, &d);
+    assert!(
+        matches!(limit_of(&timed), Some(Limit::Work { .. })),
+        "{}: not ended by the work budget: {}",
+        c.name,
+        outcome_text(&timed)
+    );
+    let free = synthesize(&c.model, &c.graph, &untimed(&d));
+    assert_eq!(outcome_text(&timed), outcome_text(&free), "{}", c.name);
+    let c = ci_case(1);
+    for (d, certifies) in [
+        (Design::default(), true),
+        (
+            Design {
+                work_budget: 1.0,
+                ..Design::default()
+            },
+            false,
+        ),
+    ] {
+        let timed = synthesize(&c.model, &c.graph, &d);
+        let free = synthesize(&c.model, &c.graph, &untimed(&d));
+        let ok = if certifies {
+            timed.is_ok()
+        } else {
+            matches!(limit_of(&timed), Some(Limit::Work { .. }))
+        };
+        assert!(
+            ok,
+            "{} at work_budget {}: {}",
+            c.name,
+            d.work_budget,
+            outcome_text(&timed)
+        );
+        assert_eq!(outcome_text(&timed), outcome_text(&free), "{}", c.name);
+    }
 }
 
 /// Models of the CI campaign.
