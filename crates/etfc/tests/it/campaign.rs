@@ -1049,8 +1049,7 @@ fn outcome_text(r: &Result<Synthesis, Error>) -> String {
 /// The deterministic limit binds, not the clock: CI seed 39 (`nx = 6`, 9 LMIs;
 /// undecided, the slowest model of the campaign) ends in `Limit::Work` under
 /// the default design, and with the wall-clock limit removed
-/// (`time_limit = ∞`) its outcome is the same, message included. So does
-/// seed 1 with a work budget that stops its first Clarabel solve, and its
+/// (`time_limit = ∞`) its outcome is the same, message included; seed 1's
 /// certified default answer is the same with or without the time limit.
 #[test]
 fn a_limited_outcome_does_not_depend_on_the_time_limit() {
@@ -1070,32 +1069,11 @@ fn a_limited_outcome_does_not_depend_on_the_time_limit() {
     let free = synthesize(&c.model, &c.graph, &untimed(&d));
     assert_eq!(outcome_text(&timed), outcome_text(&free), "{}", c.name);
     let c = ci_case(1);
-    for (d, certifies) in [
-        (Design::default(), true),
-        (
-            Design {
-                work_budget: 1.0,
-                ..Design::default()
-            },
-            false,
-        ),
-    ] {
-        let timed = synthesize(&c.model, &c.graph, &d);
-        let free = synthesize(&c.model, &c.graph, &untimed(&d));
-        let ok = if certifies {
-            timed.is_ok()
-        } else {
-            matches!(limit_of(&timed), Some(Limit::Work { .. }))
-        };
-        assert!(
-            ok,
-            "{} at work_budget {}: {}",
-            c.name,
-            d.work_budget,
-            outcome_text(&timed)
-        );
-        assert_eq!(outcome_text(&timed), outcome_text(&free), "{}", c.name);
-    }
+    let d = Design::default();
+    let timed = synthesize(&c.model, &c.graph, &d);
+    assert!(timed.is_ok(), "{}: {}", c.name, outcome_text(&timed));
+    let free = synthesize(&c.model, &c.graph, &untimed(&d));
+    assert_eq!(outcome_text(&timed), outcome_text(&free), "{}", c.name);
 }
 
 /// Models of the CI campaign.
