@@ -230,6 +230,7 @@ pub fn minimize_limited(
         &limits,
         &mut iterations,
         &mut path,
+        None,
     )? {
         PathEnd::Converged { v, gap, dual } => Ok(BarrierOutcome {
             path,
@@ -242,6 +243,56 @@ pub fn minimize_limited(
             dual,
         }),
         _ => Err(BarrierError::Stalled("unexpected end of phase II".into())),
+    }
+}
+
+/// The end of the central path from a strictly feasible point `v` close to it
+/// near its end (the primal–dual method's, [`crate::synthesis::solver::pd`]): Newton centering at
+/// `τ = τ_stop` until the certified duality gap of the module documentation is
+/// at most `tol·max(1, |v_obj|)`, the same stopping rule and certificate as
+/// [`minimize`]. `path` is empty unless a predictor step was taken.
+pub fn finish(
+    blocks: &[AffineLmi],
+    n_vars: usize,
+    obj: usize,
+    v: Vec<f64>,
+    tol: f64,
+    limits: Limits,
+) -> Result<BarrierOutcome, BarrierError> {
+    let started = Instant::now();
+    let budget = Budget { limits, started };
+    let prep =
+        Prepared::new(blocks, n_vars).map_err(|(b, m)| invalid(format!("block {b}: {m}")))?;
+    if obj >= n_vars || v.len() != n_vars || center::strictly_feasible(blocks, &v).is_err() {
+        return Err(invalid(
+            "the end of the path from an infeasible point".into(),
+        ));
+    }
+    let mut iterations = 0;
+    let mut path = Vec::new();
+    let end = follow(
+        &prep,
+        obj,
+        v,
+        tol,
+        None,
+        &budget,
+        &mut iterations,
+        &mut path,
+        Some(f64::INFINITY),
+    )?;
+    match end {
+        PathEnd::Converged { v, gap, dual } => Ok(BarrierOutcome {
+            path,
+            objective: v[obj],
+            x: v,
+            iterations,
+            seconds: started.elapsed().as_secs_f64(),
+            gap,
+            phase1_iterations: 0,
+            dual,
+        }),
+        _ => Err(BarrierError::Stalled("unexpected end of the path".into())),
     }
 }
 
@@ -470,6 +521,7 @@ fn phase_one(
             limits,
             iterations,
             &mut Vec::new(),
+            None,
         )? {
             PathEnd::Reached { v } => return Ok(v),
             PathEnd::Converged { .. } => return Err(BarrierError::NoStrictlyFeasiblePoint),
@@ -591,6 +643,7 @@ fn initial_tau(
 /// Follows the central path of `min v_obj` over `prep`'s blocks from the strictly
 /// feasible `v`. With `phase1`, `obj` is the margin variable `s`: stops as soon
 /// as `s < 0` (and the original blocks are strictly feasible) or `s > 0` is proved.
+/// The first `τ` is `tau0` (at most `τ_stop`) when given, else [`initial_tau`].
 ///
 /// Size: about 90 lines: one Newton iteration of the path (evaluation,
 /// factorization, step, certification), then the certified end, the limits, the
@@ -606,6 +659,7 @@ fn follow(
     limits: &Budget,
     iterations: &mut usize,
     path: &mut Vec<Vec<f64>>,
+    mut tau0: Option<f64>,
 ) -> Result<PathEnd, BarrierError> {
     let n = prep.n;
     let m = prep.total_dim as f64;
@@ -625,7 +679,10 @@ fn follow(
         let target = tol * v[obj].abs().max(1.0);
         let tau_stop = 1.1 * (m + m.sqrt()) / target;
         if tau.is_nan() {
-            tau = initial_tau(&fac, &ev, obj, v[obj], m, tau_stop);
+            tau = match tau0.take() {
+                Some(t) => t.min(tau_stop),
+                None => initial_tau(&fac, &ev, obj, v[obj], m, tau_stop),
+            };
         }
         // Newton step for f_τ.
         let rhs: Vec<f64> = ev

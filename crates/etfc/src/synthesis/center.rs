@@ -619,6 +619,34 @@ impl<'a> Prepared<'a> {
         })
     }
 
+    /// The Schur complement `M_kl = Σ_i tr(W_i B_ik W_i B_il)` for one symmetric
+    /// `W_i` per block (the Hessian's assembly with `W_i` in place of `F_i⁻¹`; the
+    /// Nesterov–Todd scaling of [`super::pd`]).
+    pub(crate) fn schur(&self, w: &[DMatrix<f64>]) -> DMatrix<f64> {
+        let n = self.n;
+        let mut grad = vec![0.0; n];
+        let mut hess = DMatrix::<f64>::zeros(n, n);
+        let mut work = (Vec::new(), Vec::new(), Vec::new());
+        for (st, wi) in self.structs.iter().zip(w) {
+            assemble(st, wi, n, &mut grad, &mut hess, &mut work);
+        }
+        mirror_lower(&mut hess);
+        hess
+    }
+
+    /// `Σ_i ⟨B_ik, Y_i⟩` for every variable `k`, one symmetric `Y_i` per block.
+    pub(crate) fn traces(&self, y: &[DMatrix<f64>]) -> Vec<f64> {
+        let mut out = vec![0.0; self.n];
+        for (st, yi) in self.structs.iter().zip(y) {
+            for e in 0..st.row.len() {
+                let (r, c) = (st.row[e], st.col[e]);
+                let w = if r == c { 1.0 } else { 2.0 };
+                out[st.evar[e]] += w * st.val[e] * yi[(r, c)];
+            }
+        }
+        out
+    }
+
     /// Factors the Hessian `h` (Jacobi-scaled, reordered Cholesky); `None` if it is
     /// not numerically positive definite.
     pub(crate) fn factor(&self, h: &DMatrix<f64>) -> Option<Factor> {
@@ -726,7 +754,7 @@ impl<'a> Prepared<'a> {
     }
 
     /// `ΔF_i = Σ_k dx_k B_ik` for every block (dense, symmetric).
-    fn step_matrices(&self, dx: &[f64]) -> Vec<DMatrix<f64>> {
+    pub(crate) fn step_matrices(&self, dx: &[f64]) -> Vec<DMatrix<f64>> {
         self.blocks
             .iter()
             .zip(&self.structs)

@@ -70,7 +70,16 @@ impl Run<'_> {
             }
             _ => None,
         };
-        match self.barrier_min(Stage::GammaMin, blocks, n, ti, start.or(warm)) {
+        let solved = match start.or(warm) {
+            // With `Design::primal_dual`, the primal–dual method from its
+            // infeasible start; without a certified answer, the barrier method
+            // (whose phase I decides infeasibility) as without it.
+            None if design.primal_dual => self
+                .pd_min(blocks, n, ti)
+                .or_else(|_| self.barrier_min(Stage::GammaMin, blocks, n, ti, None)),
+            x0 => self.barrier_min(Stage::GammaMin, blocks, n, ti, x0),
+        };
+        match solved {
             Ok(mut b) => {
                 self.barrier_report = Some((b.iterations, b.seconds, b.gap));
                 let path = std::mem::take(&mut b.path);
@@ -118,6 +127,18 @@ impl Run<'_> {
                 Ok((out.x, vec![]))
             }
         }
+    }
+
+    /// γ_min(r) by the primal–dual method ([`super::pd`]) within the design's limits;
+    /// its errors are not recorded as limits (the barrier method runs next).
+    fn pd_min(
+        &mut self,
+        blocks: &[AffineLmi],
+        n: usize,
+        ti: usize,
+    ) -> Result<barrier::BarrierOutcome, barrier::BarrierError> {
+        let tol = super::solver::BARRIER_TOL;
+        super::pd::minimize_limited(blocks, n, ti, tol, self.limits())
     }
 
     /// Step 4: the analytic center of the LMI at fixed `t = t_c`, started at

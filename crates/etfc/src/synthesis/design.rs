@@ -95,6 +95,11 @@ pub struct Design {
     /// [`SynthesisFailure::Limit`] with [`Limit::Work`] when no step certifies.
     /// Deterministic: the same budget gives the same answer on every machine.
     pub work_budget: f64,
+    /// γ_min(r) of the `centered` default path by the primal–dual method
+    /// ([`solver::pd`], certified by the barrier method's last step) instead
+    /// of the barrier path (false: measured 1.3–2.2× faster than b369218 on the
+    /// paper, short of issue 16's 2.5×; docs/performance.md).
+    pub primal_dual: bool,
 }
 
 impl Default for Design {
@@ -114,6 +119,7 @@ impl Default for Design {
             time_limit: TIME_LIMIT_SECONDS,
             max_iterations: None,
             work_budget: super::conic::CLARABEL_WORK_BUDGET,
+            primal_dual: false,
         }
     }
 }

@@ -46,6 +46,7 @@ pub mod failure;
 pub(crate) mod farkas;
 pub(crate) mod lmi;
 mod objectives;
+pub(crate) mod pd;
 mod report;
 mod run;
 
@@ -63,6 +64,10 @@ pub mod solver {
     /// The analytic center by damped Newton.
     pub mod center {
         pub use super::super::center::*;
+    }
+    /// The primal–dual method for γ_min(r) ([`super::Design::primal_dual`]).
+    pub mod pd {
+        pub use super::super::pd::*;
     }
     /// The Clarabel formulation of the LMIs.
     pub mod conic {
