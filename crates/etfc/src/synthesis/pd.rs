@@ -67,7 +67,14 @@
 //! bound, exactly as [`barrier::minimize`] certifies (on the paper's LMI one
 //! Newton step). Landing where the barrier method's path ends keeps γ_min(r)
 //! within its certified gap of the barrier's answer, at `τ_stop`'s point of the
-//! central path rather than anywhere in the bracket.
+//! central path rather than anywhere in the bracket. The barrier's check of
+//! its dual bound allows a residual `r_k = [k = obj] − Σ_i ⟨B_ik, Z_i⟩` of
+//! either sign within 10 gaps; started from a point of another method, its
+//! Newton system can leave a larger one (measured: `|r| = 1.2e−9` on one of
+//! the random problems of `tests/it/barrier.rs`), so the answer is taken only
+//! when `|Σ_k v_k r_k| ≤ `[`DUAL_SHARE`]`·gap` (then `D + Σ_k v_k r_k`, the
+//! dual objective with the residual's term, is within 1.1 gaps of `v_obj`);
+//! otherwise the caller's barrier method runs from the start.
 //!
 //! # Limits
 //!
@@ -90,6 +97,10 @@ pub const MAX_ITERATIONS: usize = 60;
 
 /// The barrier method takes over when `μ ≤ HANDOVER·μ_end`.
 pub const HANDOVER: f64 = 1.5;
+
+/// The dual point of the barrier's last step is accepted only when
+/// `|Σ_k v_k r_k| ≤ DUAL_SHARE·gap` (module documentation).
+pub const DUAL_SHARE: f64 = 0.1;
 
 /// … and the dual residual is at most this.
 pub const RESIDUAL: f64 = 1e-6;
@@ -280,6 +291,15 @@ pub fn minimize_limited(
         let rp_max = rp.iter().fold(0.0f64, |a, b| a.max(b.abs()));
         if feasible && mu_now <= HANDOVER * mu_end && rp_max <= RESIDUAL {
             let mut out = barrier::finish(blocks, n_vars, obj, v, tol, limits)?;
+            // The dual residual's share of the bound (module documentation).
+            let r = residual(&prep, &out.dual, obj);
+            let share: f64 = out.x.iter().zip(&r).map(|(a, b)| a * b).sum();
+            if !(share.abs() <= DUAL_SHARE * out.gap) {
+                return Err(stalled(&format!(
+                    "the dual residual's share of the bound is {share:.1e}, gap {:.1e}",
+                    out.gap
+                )));
+            }
             out.iterations += iterations;
             out.seconds = started.elapsed().as_secs_f64();
             path.append(&mut out.path);

@@ -732,3 +732,120 @@ fn timing_report() {
         median(tn) * 1e3,
     );
 }
+
+/// The primal–dual method (`solver::pd`, `Design::primal_dual`) on the paper's
+/// LMI and the random problems above: every answer it gives passes the same
+/// independent check of its dual certificate as the barrier's (`check_answer`),
+/// and the two certified brackets `[t − gap, t]` overlap. A problem it cannot
+/// finish is an error (the synthesis then runs the barrier method), never an
+/// answer; the paper's it must finish, in fewer factorizations than the
+/// barrier's Newton steps. (On 7 of the 12 random problems the barrier solves,
+/// the dual point of the barrier's last step from the primal–dual point has a
+/// residual term above `pd::DUAL_SHARE` of the gap, and the method declines.)
+#[test]
+fn primal_dual_answers_pass_the_barriers_certificate_check() {
+    use etfc::synthesis::solver::pd;
+    let mut rng = Rng(0x9E37_79B9_7F4A_7C15);
+    let mut problems = vec![paper_problem()];
+    problems.extend((0..16).map(|_| random_problem(&mut rng, 2, 2, 2)));
+    let mut finished = 0;
+    for (case, p) in problems.iter().enumerate() {
+        let blocks = blocks_of(p);
+        let (n, ti) = (p.n_vars(), p.t_index());
+        let Ok(b) = barrier::minimize(&blocks, n, ti, None, TOL) else {
+            continue;
+        };
+        let out = match pd::minimize_limited(&blocks, n, ti, TOL, barrier::Limits::default()) {
+            Ok(out) => out,
+            Err(e) => {
+                assert!(case > 0, "the paper's LMI: {e}");
+                eprintln!("case {case}: primal–dual stopped ({e}); the barrier takes over");
+                continue;
+            }
+        };
+        check_answer(&blocks, n, ti, &out);
+        let scale = b.objective.abs().max(1.0);
+        assert!(
+            (out.objective - b.objective).abs() <= out.gap + b.gap + 1e-12 * scale,
+            "case {case}: t {:e} (gap {:e}) vs barrier {:e} (gap {:e})",
+            out.objective,
+            out.gap,
+            b.objective,
+            b.gap
+        );
+        for x in &out.path {
+            assert!(
+                strictly_feasible(&blocks, x).is_ok(),
+                "case {case}: path point"
+            );
+        }
+        eprintln!(
+            "case {case}: t primal–dual {:.12e} ({} iterations), barrier {:.12e} ({} Newton \
+             steps), rel. diff {:.1e}",
+            out.objective,
+            out.iterations,
+            b.objective,
+            b.iterations,
+            rel(out.objective, b.objective)
+        );
+        if case == 0 {
+            assert!(
+                out.iterations < b.iterations,
+                "{} vs {}",
+                out.iterations,
+                b.iterations
+            );
+        }
+        finished += 1;
+    }
+    eprintln!(
+        "primal–dual finished {finished} of {} problems",
+        problems.len()
+    );
+}
+
+/// The paper's centered synthesis with `Design::primal_dual` against the
+/// default: γ within 1e−9 relative and the gains within 1e−9 of each matrix's
+/// largest entry (both γ_min end at the barrier path's last τ, within its
+/// certified gap), the certified gap below the tolerance, fewer γ_min
+/// iterations; the answer passed the independent check (`synthesize` returns
+/// nothing else) and passes `recheck_synthesis`.
+#[test]
+fn primal_dual_synthesis_matches_the_default() {
+    use etfc::synthesis::{recheck_synthesis, synthesize, Design};
+    let (model, graph) = (paper_model(), paper_graph());
+    let plain = synthesize(&model, &graph, &paper_design()).expect("default synthesis");
+    let design = Design {
+        primal_dual: true,
+        ..paper_design()
+    };
+    let pd = synthesize(&model, &graph, &design).expect("primal–dual synthesis");
+    assert!(
+        rel(pd.gamma, plain.gamma) <= 1e-9,
+        "{} vs {}",
+        pd.gamma,
+        plain.gamma
+    );
+    assert_gains_close(&pd.gains, &plain.gains, 1e-9, "primal–dual vs barrier");
+    let t = pd.gamma_min.expect("γ_min").powi(2);
+    assert!(
+        pd.solver.barrier_gap <= TOL * t.max(1.0),
+        "{}",
+        pd.solver.barrier_gap
+    );
+    assert!(pd.solver.barrier_iterations < plain.solver.barrier_iterations);
+    assert!(
+        recheck_synthesis(&model, &graph, &design, &pd)
+            .unwrap()
+            .passed
+    );
+    eprintln!(
+        "paper: γ {:.12} vs {:.12}; γ_min iterations {} vs {}, center {} vs {}",
+        pd.gamma,
+        plain.gamma,
+        pd.solver.barrier_iterations,
+        plain.solver.barrier_iterations,
+        pd.solver.newton_iterations,
+        plain.solver.newton_iterations
+    );
+}
