@@ -221,7 +221,7 @@ pub fn minimize_limited(
         (v, iterations)
     };
     let mut path = Vec::new();
-    match follow(
+    let end = follow(
         &prep,
         obj,
         v1,
@@ -231,7 +231,20 @@ pub fn minimize_limited(
         &mut iterations,
         &mut path,
         None,
-    )? {
+    )?;
+    outcome(end, obj, path, iterations, phase1, started)
+}
+
+/// The outcome of a path that ended with a certified gap.
+fn outcome(
+    end: PathEnd,
+    obj: usize,
+    path: Vec<Vec<f64>>,
+    iterations: usize,
+    phase1_iterations: usize,
+    started: Instant,
+) -> Result<BarrierOutcome, BarrierError> {
+    match end {
         PathEnd::Converged { v, gap, dual } => Ok(BarrierOutcome {
             path,
             objective: v[obj],
@@ -239,10 +252,10 @@ pub fn minimize_limited(
             iterations,
             seconds: started.elapsed().as_secs_f64(),
             gap,
-            phase1_iterations: phase1,
+            phase1_iterations,
             dual,
         }),
-        _ => Err(BarrierError::Stalled("unexpected end of phase II".into())),
+        _ => Err(BarrierError::Stalled("unexpected end of the path".into())),
     }
 }
 
@@ -281,19 +294,7 @@ pub fn finish(
         &mut path,
         Some(f64::INFINITY),
     )?;
-    match end {
-        PathEnd::Converged { v, gap, dual } => Ok(BarrierOutcome {
-            path,
-            objective: v[obj],
-            x: v,
-            iterations,
-            seconds: started.elapsed().as_secs_f64(),
-            gap,
-            phase1_iterations: 0,
-            dual,
-        }),
-        _ => Err(BarrierError::Stalled("unexpected end of the path".into())),
-    }
+    outcome(end, obj, path, iterations, 0, started)
 }
 
 /// Phase I only (module documentation): a strictly feasible point of every
@@ -948,6 +949,22 @@ fn correct(
     }
 }
 
+/// `min v1` over `[[v0, v1], [v1, 1]] ≻ 0`, `1 − v0 > 0` (optimum `v1 = −1`,
+/// at `v0 = 1`): the unit tests' small problem (here and in [`super::pd`]).
+#[cfg(test)]
+pub(crate) fn small_problem() -> Vec<AffineLmi> {
+    vec![
+        AffineLmi {
+            constant: DMatrix::from_row_slice(2, 2, &[0.0, 0.0, 0.0, 1.0]),
+            terms: vec![(0, vec![(0, 0, 1.0)]), (1, vec![(1, 0, 1.0)])],
+        },
+        AffineLmi {
+            constant: DMatrix::from_element(1, 1, 1.0),
+            terms: vec![(0, vec![(0, 0, -1.0)])],
+        },
+    ]
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -958,16 +975,7 @@ mod tests {
     /// the answer is the same to the bit.
     #[test]
     fn deadline_stops_the_path_and_changes_nothing_before_it() {
-        let blocks = vec![
-            AffineLmi {
-                constant: DMatrix::from_row_slice(2, 2, &[0.0, 0.0, 0.0, 1.0]),
-                terms: vec![(0, vec![(0, 0, 1.0)]), (1, vec![(1, 0, 1.0)])],
-            },
-            AffineLmi {
-                constant: DMatrix::from_element(1, 1, 1.0),
-                terms: vec![(0, vec![(0, 0, -1.0)])],
-            },
-        ];
+        let blocks = small_problem();
         let start = [0.5, 0.0];
         let plain = minimize(&blocks, 2, 1, Some(&start), 1e-9).unwrap();
         assert!((plain.objective + 1.0).abs() < 1e-6, "{}", plain.objective);

@@ -97,8 +97,8 @@ pub struct Design {
     pub work_budget: f64,
     /// γ_min(r) of the `centered` default path by the primal–dual method
     /// ([`solver::pd`], certified by the barrier method's last step) instead
-    /// of the barrier path (false: measured 1.3–2.2× faster than b369218 on the
-    /// paper, short of issue 16's 2.5×; docs/performance.md).
+    /// of the barrier path (false: measured 1.04–2.16× faster than b369218 on
+    /// the paper, short of issue 16's 2.5×; docs/performance.md).
     pub primal_dual: bool,
 }
 

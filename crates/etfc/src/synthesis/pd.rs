@@ -457,16 +457,7 @@ mod tests {
     /// feasible phase are strictly feasible, and the barrier method agrees.
     #[test]
     fn small_problem_with_a_known_optimum() {
-        let blocks = vec![
-            AffineLmi {
-                constant: DMatrix::from_row_slice(2, 2, &[0.0, 0.0, 0.0, 1.0]),
-                terms: vec![(0, vec![(0, 0, 1.0)]), (1, vec![(1, 0, 1.0)])],
-            },
-            AffineLmi {
-                constant: DMatrix::from_element(1, 1, 1.0),
-                terms: vec![(0, vec![(0, 0, -1.0)])],
-            },
-        ];
+        let blocks = barrier::small_problem();
         let out = minimize_limited(&blocks, 2, 1, 1e-9, Limits::default()).unwrap();
         assert!(out.gap <= 1e-9, "{}", out.gap);
         assert!(
