@@ -10,10 +10,11 @@
 //! as the analytic center ([`super::center`]). Clarabel ([`super::conic`]) stays
 //! the reference and the fallback.
 //!
-//! Size: over 800 lines (about 890 without the unit tests, a tenth of it this
-//! documentation): phase I, the path, its predictor and corrector and the two
-//! certificates (the duality gap, phase I's infeasibility) read each other's
-//! state; the Newton machinery itself is in [`super::center`].
+//! Size: over 800 lines (about 950 without the unit tests, a tenth of it this
+//! documentation): phase I, the path, its predictor and corrector, its end from
+//! another method's point (`finish`) and the two certificates (the duality gap,
+//! phase I's infeasibility) read each other's state; the Newton machinery itself
+//! is in [`super::center`].
 //!
 //! # Central path
 //!
