@@ -10,10 +10,11 @@
 //! as the analytic center ([`super::center`]). Clarabel ([`super::conic`]) stays
 //! the reference and the fallback.
 //!
-//! Size: over 800 lines (about 890 without the unit tests, a tenth of it this
-//! documentation): phase I, the path, its predictor and corrector and the two
-//! certificates (the duality gap, phase I's infeasibility) read each other's
-//! state; the Newton machinery itself is in [`super::center`].
+//! Size: over 800 lines (about 950 without the unit tests, a tenth of it this
+//! documentation): phase I, the path, its predictor and corrector, its end from
+//! another method's point (`finish`) and the two certificates (the duality gap,
+//! phase I's infeasibility) read each other's state; the Newton machinery itself
+//! is in [`super::center`].
 //!
 //! # Central path
 //!
@@ -221,7 +222,7 @@ pub fn minimize_limited(
         (v, iterations)
     };
     let mut path = Vec::new();
-    match follow(
+    let end = follow(
         &prep,
         obj,
         v1,
@@ -230,7 +231,21 @@ pub fn minimize_limited(
         &limits,
         &mut iterations,
         &mut path,
-    )? {
+        None,
+    )?;
+    outcome(end, obj, path, iterations, phase1, started)
+}
+
+/// The outcome of a path that ended with a certified gap.
+fn outcome(
+    end: PathEnd,
+    obj: usize,
+    path: Vec<Vec<f64>>,
+    iterations: usize,
+    phase1_iterations: usize,
+    started: Instant,
+) -> Result<BarrierOutcome, BarrierError> {
+    match end {
         PathEnd::Converged { v, gap, dual } => Ok(BarrierOutcome {
             path,
             objective: v[obj],
@@ -238,11 +253,49 @@ pub fn minimize_limited(
             iterations,
             seconds: started.elapsed().as_secs_f64(),
             gap,
-            phase1_iterations: phase1,
+            phase1_iterations,
             dual,
         }),
-        _ => Err(BarrierError::Stalled("unexpected end of phase II".into())),
+        _ => Err(BarrierError::Stalled("unexpected end of the path".into())),
     }
+}
+
+/// The end of the central path from a strictly feasible point `v` close to it
+/// near its end (the primal–dual method's, [`crate::synthesis::solver::pd`]): Newton centering at
+/// `τ = τ_stop` until the certified duality gap of the module documentation is
+/// at most `tol·max(1, |v_obj|)`, the same stopping rule and certificate as
+/// [`minimize`]. `path` is empty unless a predictor step was taken.
+pub fn finish(
+    blocks: &[AffineLmi],
+    n_vars: usize,
+    obj: usize,
+    v: Vec<f64>,
+    tol: f64,
+    limits: Limits,
+) -> Result<BarrierOutcome, BarrierError> {
+    let started = Instant::now();
+    let budget = Budget { limits, started };
+    let prep =
+        Prepared::new(blocks, n_vars).map_err(|(b, m)| invalid(format!("block {b}: {m}")))?;
+    if obj >= n_vars || v.len() != n_vars || center::strictly_feasible(blocks, &v).is_err() {
+        return Err(invalid(
+            "the end of the path from an infeasible point".into(),
+        ));
+    }
+    let mut iterations = 0;
+    let mut path = Vec::new();
+    let end = follow(
+        &prep,
+        obj,
+        v,
+        tol,
+        None,
+        &budget,
+        &mut iterations,
+        &mut path,
+        Some(f64::INFINITY),
+    )?;
+    outcome(end, obj, path, iterations, 0, started)
 }
 
 /// Phase I only (module documentation): a strictly feasible point of every
@@ -470,6 +523,7 @@ fn phase_one(
             limits,
             iterations,
             &mut Vec::new(),
+            None,
         )? {
             PathEnd::Reached { v } => return Ok(v),
             PathEnd::Converged { .. } => return Err(BarrierError::NoStrictlyFeasiblePoint),
@@ -591,6 +645,7 @@ fn initial_tau(
 /// Follows the central path of `min v_obj` over `prep`'s blocks from the strictly
 /// feasible `v`. With `phase1`, `obj` is the margin variable `s`: stops as soon
 /// as `s < 0` (and the original blocks are strictly feasible) or `s > 0` is proved.
+/// The first `τ` is `tau0` (at most `τ_stop`) when given, else [`initial_tau`].
 ///
 /// Size: about 90 lines: one Newton iteration of the path (evaluation,
 /// factorization, step, certification), then the certified end, the limits, the
@@ -606,6 +661,7 @@ fn follow(
     limits: &Budget,
     iterations: &mut usize,
     path: &mut Vec<Vec<f64>>,
+    mut tau0: Option<f64>,
 ) -> Result<PathEnd, BarrierError> {
     let n = prep.n;
     let m = prep.total_dim as f64;
@@ -625,7 +681,10 @@ fn follow(
         let target = tol * v[obj].abs().max(1.0);
         let tau_stop = 1.1 * (m + m.sqrt()) / target;
         if tau.is_nan() {
-            tau = initial_tau(&fac, &ev, obj, v[obj], m, tau_stop);
+            tau = match tau0.take() {
+                Some(t) => t.min(tau_stop),
+                None => initial_tau(&fac, &ev, obj, v[obj], m, tau_stop),
+            };
         }
         // Newton step for f_τ.
         let rhs: Vec<f64> = ev
@@ -891,6 +950,22 @@ fn correct(
     }
 }
 
+/// `min v1` over `[[v0, v1], [v1, 1]] ≻ 0`, `1 − v0 > 0` (optimum `v1 = −1`,
+/// at `v0 = 1`): the unit tests' small problem (here and in [`super::pd`]).
+#[cfg(test)]
+pub(crate) fn small_problem() -> Vec<AffineLmi> {
+    vec![
+        AffineLmi {
+            constant: DMatrix::from_row_slice(2, 2, &[0.0, 0.0, 0.0, 1.0]),
+            terms: vec![(0, vec![(0, 0, 1.0)]), (1, vec![(1, 0, 1.0)])],
+        },
+        AffineLmi {
+            constant: DMatrix::from_element(1, 1, 1.0),
+            terms: vec![(0, vec![(0, 0, -1.0)])],
+        },
+    ]
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -901,16 +976,7 @@ mod tests {
     /// the answer is the same to the bit.
     #[test]
     fn deadline_stops_the_path_and_changes_nothing_before_it() {
-        let blocks = vec![
-            AffineLmi {
-                constant: DMatrix::from_row_slice(2, 2, &[0.0, 0.0, 0.0, 1.0]),
-                terms: vec![(0, vec![(0, 0, 1.0)]), (1, vec![(1, 0, 1.0)])],
-            },
-            AffineLmi {
-                constant: DMatrix::from_element(1, 1, 1.0),
-                terms: vec![(0, vec![(0, 0, -1.0)])],
-            },
-        ];
+        let blocks = small_problem();
         let start = [0.5, 0.0];
         let plain = minimize(&blocks, 2, 1, Some(&start), 1e-9).unwrap();
         assert!((plain.objective + 1.0).abs() < 1e-6, "{}", plain.objective);

@@ -100,6 +100,11 @@ pub struct Design {
     /// every machine, under any load; the barrier method's and the center's
     /// Newton steps are bounded by their per-call iteration limits instead.
     pub work_budget: f64,
+    /// γ_min(r) of the `centered` default path by the primal–dual method
+    /// ([`solver::pd`], certified by the barrier method's last step) instead
+    /// of the barrier path (false: measured 1.04–2.16× faster than b369218 on
+    /// the paper, short of issue 16's 2.5×; docs/performance.md).
+    pub primal_dual: bool,
 }
 
 impl Default for Design {
@@ -119,6 +124,7 @@ impl Default for Design {
             time_limit: TIME_LIMIT_SECONDS,
             max_iterations: None,
             work_budget: super::conic::CLARABEL_WORK_BUDGET,
+            primal_dual: false,
         }
     }
 }
