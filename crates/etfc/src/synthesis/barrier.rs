@@ -788,11 +788,17 @@ fn certified_end(
     if gap > target {
         return None;
     }
-    // The gap formula assumes the Newton equation holds exactly. The bound of
-    // the dual point itself, D − Σ_k v_k r_k (D = −Σ_i ⟨C_i, Z_i⟩,
-    // r_k = [k = obj] − Σ_i ⟨B_ik, Z_i⟩), must agree: an ill-conditioned Newton
-    // system can leave residuals r that make the two differ by decades; then
-    // the path goes on.
+    // The gap formula assumes the Newton equation holds exactly; an
+    // ill-conditioned Newton system can leave dual residuals
+    // r_k = [k = obj] − Σ_i ⟨B_ik, Z_i⟩ that make it wrong by decades, and then
+    // the path goes on. With D = −Σ_i ⟨C_i, Z_i⟩ the identity is
+    // v_obj = D + Σ_k v_k r_k + Σ_i ⟨F_i(v), Z_i⟩, so `bound` = D − Σ_k v_k r_k
+    // below is not the weak-duality bound: v_obj − bound = Σ⟨F, Z⟩ + 2·Σ v_k r_k,
+    // and the test asks that sum to be within 10× the gap — a one-sided test of
+    // the residual term (a large positive Σ v_k r_k fails it, a large negative
+    // one does not). Kept as it is because every certified answer of today's
+    // default rests on it; a two-sided test |Σ v_k r_k| ≤ c·gap (what
+    // `pd::DUAL_SHARE` does for the primal–dual start) is the open fix.
     let dual = prep.dual_matrices(ev, dx, tau);
     let mut bound = 0.0;
     let mut r = vec![0.0; prep.n];

@@ -6,7 +6,7 @@
 //!
 //! Every barrier answer is checked on its own, without trusting either solver:
 //! the point is strictly feasible, and the returned dual matrices `Z_i ⪰ 0` with
-//! `Σ_i tr(B_ik Z_i) = [k = t] − r_k` give, by weak duality, `t ≥ D − Σ_k v_k r_k`
+//! `Σ_i tr(B_ik Z_i) = [k = t] − r_k` give, by weak duality, `t ≥ D + Σ_k v_k r_k`
 //! for every feasible `v` (`D = −Σ_i tr(C_i Z_i)`). Clarabel's answer at its
 //! default tolerance (1e-8) is *not* the minimum on these badly scaled problems
 //! (on the paper's it is 1.4 % above it in `t`): the comparisons check that
@@ -94,10 +94,10 @@ struct Certificate {
 }
 
 impl Certificate {
-    /// Lower bound on `v_obj` for a *feasible* point `v`: `D − Σ_k v_k r_k`.
+    /// Lower bound on `v_obj` for a *feasible* point `v`: `D + Σ_k v_k r_k`.
     fn bound_at(&self, v: &[f64]) -> f64 {
         self.dual_objective
-            - v.iter()
+            + v.iter()
                 .zip(&self.residual)
                 .map(|(a, b)| a * b)
                 .sum::<f64>()
@@ -106,7 +106,7 @@ impl Certificate {
     /// Lower bound on `v_obj` at *any* point `v`, feasible or not.
     ///
     /// Expanding `F_i(v) = C_i + Σ_k v_k B_ik` and using the definitions of `D`
-    /// and `r` gives the identity `v_obj = D − Σ_k v_k r_k + Σ_i tr(F_i(v) Z_i)`.
+    /// and `r` gives the identity `v_obj = D + Σ_k v_k r_k + Σ_i tr(F_i(v) Z_i)`.
     /// Weak duality drops the last sum, which is ≥ 0 only when every `F_i(v) ⪰ 0`.
     /// In general, with `Z_i = Σ_j μ_j q_j q_jᵀ` (orthonormal `q_j`),
     /// `tr(F Z) = Σ_j μ_j q_jᵀ F q_j` and `q_jᵀ F q_j ∈ [λmin(F), λmax(F)]`, so
