@@ -17,7 +17,7 @@ use crate::graph::Graph;
 use crate::model::{LpvModel, Scheduling, UnicycleParams, VertexMatrices};
 use crate::simulation::{Disturbance, SimConfig};
 use crate::synthesis::{Design, Objective};
-use crate::text::num;
+use crate::text::given;
 use crate::trigger::TriggerMode;
 use nalgebra::{DMatrix, DVector};
 use serde::Deserialize;
@@ -434,7 +434,7 @@ fn parse_unicycle(ctx: &Ctx<'_>, a: &RawAgent) -> Result<LpvModel> {
         ts: a.ts.unwrap_or(d.ts),
     };
     if !(p.ts > 0.0 && p.ts.is_finite()) {
-        return Err(ctx.err("[agent].ts", format!("must be > 0 (got {})", num(p.ts))));
+        return Err(ctx.err("[agent].ts", format!("must be > 0 (got {})", given(p.ts))));
     }
     LpvModel::unicycle(&p).map_err(|e| agent_error(ctx, e))
 }
@@ -457,7 +457,7 @@ fn parse_lpv(ctx: &Ctx<'_>, a: &RawAgent) -> Result<LpvModel> {
     let ts =
         a.ts.ok_or_else(|| ctx.err("[agent].ts", "missing (sampling time [s])"))?;
     if !(ts > 0.0 && ts.is_finite()) {
-        return Err(ctx.err("[agent].ts", format!("must be > 0 (got {})", num(ts))));
+        return Err(ctx.err("[agent].ts", format!("must be > 0 (got {})", given(ts))));
     }
     let (tmin, tmax) = theta_box(ctx, a)?;
     let nth = tmin.len();
@@ -1052,7 +1052,7 @@ fn parse_run(ctx: &Ctx<'_>, s: &RawSimulation, model: &LpvModel, n: usize) -> Re
     if !(s.t_final.is_finite() && s.t_final > 0.0) {
         return Err(ctx.err(
             "[simulation].t_final",
-            format!("must be > 0 (got {})", num(s.t_final)),
+            format!("must be > 0 (got {})", given(s.t_final)),
         ));
     }
     if s.t_final / model.ts > 1e8 {
@@ -1060,8 +1060,8 @@ fn parse_run(ctx: &Ctx<'_>, s: &RawSimulation, model: &LpvModel, n: usize) -> Re
             "[simulation].t_final",
             format!(
                 "{} s at Ts = {} s is more than 1e8 steps",
-                num(s.t_final),
-                num(model.ts)
+                given(s.t_final),
+                given(model.ts)
             ),
         ));
     }
@@ -1129,7 +1129,7 @@ fn set_references(
         if !(radius.is_finite() && radius >= 0.0) {
             return Err(ctx.err(
                 "[simulation].reference_circle",
-                format!("the radius must be finite and ≥ 0 (got {})", num(radius)),
+                format!("the radius must be finite and ≥ 0 (got {})", given(radius)),
             ));
         }
         if model.ny() < 2 {

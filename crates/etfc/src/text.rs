@@ -27,6 +27,18 @@ pub fn num(x: f64) -> String {
     }
 }
 
+/// A number the user wrote, quoted back in an error: the shortest form that
+/// reads back to the same `f64` (`-0.01`, `20`), and [`sci`] outside
+/// 1e−4 ≤ |x| < 1e15, where that form would be hundreds of digits (1e300).
+pub fn given(x: f64) -> String {
+    let a = x.abs();
+    if x == 0.0 || (a.is_finite() && (1e-4..1e15).contains(&a)) {
+        format!("{x}")
+    } else {
+        sci(x)
+    }
+}
+
 /// `s` with control characters (ESC, CR, LF, …, DEL and the C1 range) escaped
 /// as `\u{1b}`-style sequences, and cut to [`QUOTE_MAX`] characters with an
 /// ellipsis and the full length: safe to print on a terminal or in a report.
