@@ -493,15 +493,12 @@ impl Run<'_> {
         trace(
             stage,
             format_args!(
-                "Clarabel {:?}: {}, {} iterations, work {:.2} [shape {} blocks, Σm³ {:.3e}, Σd² {:.3e}, Σd³ {:.3e}, n {}]",
+                "Clarabel {:?}: {}, {} iterations, work {:.2} ({} blocks, n {})",
                 p.objective,
                 out.status,
                 out.iterations,
                 f64::from(out.iterations) * per_iteration,
                 p.blocks.len(),
-                p.blocks.iter().map(|b| (b.dim() as f64).powi(3)).sum::<f64>(),
-                p.blocks.iter().map(|b| ((b.dim() * (b.dim() + 1) / 2) as f64).powi(2)).sum::<f64>(),
-                p.blocks.iter().map(|b| ((b.dim() * (b.dim() + 1) / 2) as f64).powi(3)).sum::<f64>(),
                 p.n_vars
             ),
             Instant::now() - std::time::Duration::from_secs_f64(out.seconds),
