@@ -134,8 +134,9 @@ pub enum Limit {
     },
     /// The synthesis-wide budget of Clarabel's work
     /// ([`crate::synthesis::Design::work_budget`]): the sum over all
-    /// Clarabel iterations of one synthesis of the size of their KKT
-    /// factorization ([`crate::synthesis::solver::conic::kkt_work`]). Deterministic:
+    /// Clarabel iterations of one synthesis of the entries of their KKT
+    /// system's dense blocks, `(Σ_j d_j² + n²)·10⁻⁶`
+    /// ([`crate::synthesis::solver::conic::kkt_work`]). Deterministic:
     /// it does not depend on the machine or its load.
     Work {
         /// The budget, in the units of [`crate::synthesis::solver::conic::kkt_work`].
