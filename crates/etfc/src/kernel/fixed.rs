@@ -399,7 +399,7 @@ impl Eval<'_> {
         &self,
         x: &[V; NX],
         zeta: &[V; NY],
-        (phi, known): (V, Option<(V, (V, V))>),
+        (phi, known): Heading<V>,
         frame: bool,
     ) -> Option<Measured<V, S, NU, NY>> {
         debug_assert_eq!(S, 1 << NT);
@@ -909,7 +909,7 @@ mod tests {
             }
         };
         for case in 0..cases {
-            let special: [bool; LANES] = std::array::from_fn(|_| rng.next() % 8 == 0);
+            let special: [bool; LANES] = std::array::from_fn(|_| rng.next().is_multiple_of(8));
             let v = |rng: &mut Rng, n| -> [Vec<f64>; LANES] {
                 std::array::from_fn(|l| {
                     // Ordinary lanes scaled so that θ = x₄ is often outside Θ.
@@ -927,7 +927,7 @@ mod tests {
                 }
             });
             let frame = case % 5 != 0;
-            let sent: [bool; LANES] = std::array::from_fn(|_| rng.next() % 2 == 0);
+            let sent: [bool; LANES] = std::array::from_fn(|_| rng.next().is_multiple_of(2));
             let trig_now: [(f64, f64); LANES] = std::array::from_fn(|l| (phi[l] * 0.5).sin_cos());
             let trig_old: [(f64, f64); LANES] = std::array::from_fn(|l| (phi[l] * 0.3).sin_cos());
             let pairs =

@@ -53,9 +53,10 @@ pub(crate) fn trig_of(phi: f64) -> (f64, f64) {
     (c, s)
 }
 
-/// A heading `φ` and, when known, an angle with its pair `(φ', (cos φ', sin φ'))`
-/// that [`trig_known`] reuses if `φ'` is `φ` to the bit.
-pub(crate) type Heading = (f64, Option<(f64, (f64, f64))>);
+/// A heading `φ` (of one agent, or `V`: of a group of lanes) and, when known,
+/// an angle with its pair `(φ', (cos φ', sin φ'))` that [`trig_known`] reuses
+/// if `φ'` is `φ` to the bit.
+pub(crate) type Heading<V = f64> = (V, Option<(V, (V, V))>);
 
 /// `(cos φ, sin φ)`, copied from `known = (φ', (cos φ', sin φ'))` when `φ'`
 /// has the bits of `φ` (the same angle, so the same pair: no `sin_cos` call),

@@ -254,7 +254,7 @@ impl System<'_, '_> {
 ///
 /// Size: about 110 lines: one iteration (residuals, scaling, Schur complement,
 /// the certified end, predictor, centering, corrector, update) reads and writes
-/// the whole iterate; its pieces are [`System`]'s methods and [`start`].
+/// the whole iterate; its pieces are `System`'s methods and `start`.
 pub fn minimize_limited(
     blocks: &[AffineLmi],
     n_vars: usize,

@@ -173,9 +173,13 @@ pub(super) struct Run<'a> {
 /// a time limit are not kept: they depend on the machine.
 #[derive(Default)]
 pub(super) struct Memo {
-    phase_one: Vec<(u64, Result<(Vec<f64>, usize), barrier::BarrierError>)>,
+    phase_one: Vec<(u64, PhaseOneResult)>,
     min_failed: Vec<(u64, barrier::BarrierError)>,
 }
+
+/// Phase I's answer: the strictly feasible point and its Newton steps, or why
+/// there is none.
+type PhaseOneResult = Result<(Vec<f64>, usize), barrier::BarrierError>;
 
 /// A fingerprint of the barrier call's data: every block's constant and
 /// terms, bit by bit, with `n` and `ti` (equal data, equal fingerprint; a
@@ -378,13 +382,7 @@ impl Run<'_> {
 
     /// Phase I from `v = 0` ([`barrier::feasible_point_limited`]) on the
     /// blocks of fingerprint `key`, computed once per run.
-    fn phase_one(
-        &mut self,
-        blocks: &[AffineLmi],
-        n: usize,
-        ti: usize,
-        key: u64,
-    ) -> Result<(Vec<f64>, usize), barrier::BarrierError> {
+    fn phase_one(&mut self, blocks: &[AffineLmi], n: usize, ti: usize, key: u64) -> PhaseOneResult {
         if let Some((_, r)) = self.memo.phase_one.iter().find(|(k, _)| *k == key) {
             return r.clone();
         }
@@ -402,7 +400,7 @@ impl Run<'_> {
         blocks: &[AffineLmi],
         n: usize,
         ti: usize,
-    ) -> Result<(Vec<f64>, usize), barrier::BarrierError> {
+    ) -> PhaseOneResult {
         let t0 = Instant::now();
         let out = self.phase_one(blocks, n, ti, fingerprint(blocks, n, ti));
         // Unbounded directions (a singular Newton system, a stall): retry with
