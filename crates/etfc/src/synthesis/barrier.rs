@@ -110,6 +110,9 @@ pub const TAU_FACTOR: f64 = 10.0;
 pub const MAX_NEWTON: usize = 300;
 /// Newton iterations allowed for one value of `τ`.
 pub const MAX_CENTERING: usize = 60;
+/// A path end's gap is the formula's alone while the dual residual term
+/// `|Σ_k v_k r_k|` is at most this fraction of it ([`BarrierOutcome::gap`]).
+pub const DUAL_SHARE: f64 = 0.1;
 
 /// Outcome of the fast path.
 #[derive(Debug, Clone)]
@@ -123,6 +126,9 @@ pub struct BarrierOutcome {
     /// Wall time, seconds.
     pub seconds: f64,
     /// Certified duality gap at `x`: `objective − gap ≤ optimum ≤ objective`.
+    /// The path's gap formula `(m + ∇φᵀΔv)/τ`, plus the dual residual term
+    /// `|Σ_k v_k r_k|` of the returned [`dual`](Self::dual) when that exceeds
+    /// [`DUAL_SHARE`] of the formula's gap (an ill-conditioned Newton system).
     pub gap: f64,
     /// Newton iterations of phase I (0 when the start was strictly feasible).
     pub phase1_iterations: usize,
@@ -790,15 +796,17 @@ fn certified_end(
     }
     // The gap formula assumes the Newton equation holds exactly; an
     // ill-conditioned Newton system can leave dual residuals
-    // r_k = [k = obj] − Σ_i ⟨B_ik, Z_i⟩ that make it wrong by decades, and then
-    // the path goes on. With D = −Σ_i ⟨C_i, Z_i⟩ the identity is
-    // v_obj = D + Σ_k v_k r_k + Σ_i ⟨F_i(v), Z_i⟩, so `bound` = D − Σ_k v_k r_k
-    // below is not the weak-duality bound: v_obj − bound = Σ⟨F, Z⟩ + 2·Σ v_k r_k,
-    // and the test asks that sum to be within 10× the gap — a one-sided test of
-    // the residual term (a large positive Σ v_k r_k fails it, a large negative
-    // one does not). Kept as it is because every certified answer of today's
-    // default rests on it; a two-sided test |Σ v_k r_k| ≤ c·gap (what
-    // `pd::DUAL_SHARE` does for the primal–dual start) is the open fix.
+    // r_k = [k = obj] − Σ_i ⟨B_ik, Z_i⟩ that make it wrong by decades. With
+    // D = −Σ_i ⟨C_i, Z_i⟩ the identity is
+    // v_obj = D + Σ_k v_k r_k + Σ_i ⟨F_i(v), Z_i⟩, and the lower bound that Z
+    // gives is D + Σ_k x_k r_k at the (unknown) optimum x, not at v: the
+    // residual term Σ_k v_k r_k is the size of what the formula's gap leaves
+    // out. Acceptance: Σ⟨F, Z⟩ + 2·Σ v_k r_k ≤ 10·gap (`v_obj − bound` below,
+    // with `bound` = D − Σ v_k r_k), which rejects a large positive residual
+    // term and lets the path go on; a large negative one (D above v_obj, so D
+    // is no bound) is accepted, as every certified answer of the default rests
+    // on this rule, but the gap reported is then the formula's plus
+    // |Σ v_k r_k| (`honest_gap`), so the claim stays what Z supports.
     let dual = prep.dual_matrices(ev, dx, tau);
     let mut bound = 0.0;
     let mut r = vec![0.0; prep.n];
@@ -818,12 +826,24 @@ fn certified_end(
                 .sum::<f64>();
         }
     }
-    bound -= v.iter().zip(&r).map(|(a, b)| a * b).sum::<f64>();
+    let share = v.iter().zip(&r).map(|(a, b)| a * b).sum::<f64>();
+    bound -= share;
     (v[obj] - bound <= (10.0 * gap).max(10.0 * target)).then(|| PathEnd::Converged {
         v: v.to_vec(),
-        gap,
+        gap: honest_gap(gap, share),
         dual,
     })
+}
+
+/// The gap a path end reports: the formula's `(m + ∇φᵀΔv)/τ`, plus the dual
+/// residual term `|Σ_k v_k r_k|` when that exceeds [`DUAL_SHARE`] of it (then
+/// the formula's gap alone would claim more than the dual point supports).
+fn honest_gap(gap: f64, share: f64) -> f64 {
+    if share.abs() <= DUAL_SHARE * gap {
+        gap
+    } else {
+        gap + share.abs()
+    }
 }
 
 /// The iteration limit, the deadline and the centering limit of [`follow`].

@@ -177,6 +177,15 @@ fn check_answer(blocks: &[AffineLmi], n: usize, obj: usize, out: &BarrierOutcome
         out.objective - bound,
         out.gap
     );
+    // Two-sided: the plain dual objective D itself lies within the reported
+    // gap of the objective (to the factor the acceptance allows), so a dual
+    // residual term Σ_k x_k r_k of either sign is part of the reported gap.
+    assert!(
+        (out.objective - cert.dual_objective).abs() <= 10.0 * out.gap + 1e-12 * scale + rounding,
+        "objective − D = {:e} vs reported gap {:e}",
+        out.objective - cert.dual_objective,
+        out.gap
+    );
     assert!(out.gap <= TOL * scale);
     cert
 }

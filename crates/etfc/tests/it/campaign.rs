@@ -1111,6 +1111,47 @@ fn ci_case(seed: u64) -> Case {
     }
 }
 
+/// The barrier's reported gap on a model whose Newton systems are ill
+/// conditioned (seed 169: nx = 6, nu = ny = 3, the design's γ_min(r) at r =
+/// 0.997, where the dual residual term `Σ_k v_k r_k` is thousands of times the
+/// path's gap formula): the plain dual objective `D = −Σ_i tr(C_i Z_i)` of the
+/// returned `Z_i` lies within the reported gap of the objective on either side,
+/// so the gap claims no more than the dual point supports.
+#[test]
+fn the_barrier_gap_covers_the_dual_residual() {
+    let c = ci_case(169);
+    let d = Design::default();
+    let (l2, ln) = c.graph.lambda2_lambda_n().unwrap();
+    let p = LmiProblem::new(
+        &c.model,
+        &[l2, ln],
+        d.sigma,
+        d.alpha_z,
+        d.beta_z,
+        d.include_disturbance,
+        Some(etfc::synthesis::DEFAULT_DECAY_RATE),
+    );
+    let blocks = p.blocks();
+    let out = barrier::minimize(&blocks, p.n_vars(), p.t_index(), None, BARRIER_TOL)
+        .expect("seed 169's γ_min(r) by the barrier");
+    let (mut dual_objective, mut magnitude) = (0.0, 0.0);
+    for (b, z) in blocks.iter().zip(&out.dual) {
+        dual_objective -= b.constant.dot(z);
+        magnitude += b.constant.dot(z).abs();
+    }
+    let scale = out.objective.abs().max(1.0);
+    let slack = (out.objective - dual_objective).abs();
+    eprintln!(
+        "seed 169: objective {:.12e}, |objective − D| {slack:.3e}, reported gap {:.3e}",
+        out.objective, out.gap
+    );
+    assert!(
+        slack <= 10.0 * out.gap + 1e-12 * (scale + magnitude),
+        "|objective − D| = {slack:e} against the reported gap {:e}",
+        out.gap
+    );
+}
+
 /// The most vertex pairs of a larger (`nx ≤ 6`) model in the CI campaign. The
 /// 16-pair models (`B_u` varying, `nθ = 2`: 32 LMIs) take Clarabel 7–44 s each
 /// (seeds 99, 129, 179, 189 of [`ci_max_nx`]'s seeds, loaded 2-core machine;
