@@ -930,6 +930,12 @@ impl Scenario {
         let ctx = Ctx { src, base };
         let raw: RawScenario = toml::from_str(text).map_err(|e| toml_error(text, src, &e))?;
         let model = parse_model(&ctx, &raw.agent)?;
+        // Inline per-agent rows are counted against `[graph].agents` before
+        // anything of size N (graph, default rows) is built: a wrong count in
+        // a 10^7-agent scenario is an error in milliseconds, not gigabytes.
+        if let Ok(n) = check_graph_keys(&ctx, &raw.graph) {
+            count_inline_rows(&ctx, &raw.simulation, n)?;
+        }
         let graph = parse_graph(&ctx, &raw.graph)?;
         let design = parse_design(&ctx, &raw.design)?;
         let s = &raw.simulation;
@@ -1072,6 +1078,54 @@ fn parse_run(ctx: &Ctx<'_>, s: &RawSimulation, model: &LpvModel, n: usize) -> Re
     Ok(sim)
 }
 
+/// The inline per-agent arrays of `[simulation]` have one row (or number) per
+/// agent (`n`); their values are checked later, by [`check_rows`].
+fn count_inline_rows(ctx: &Ctx<'_>, s: &RawSimulation, n: usize) -> Result<()> {
+    let changes = s.reference_change.iter().enumerate().map(|(c, rc)| {
+        (
+            format!("[[simulation.reference_change]] {}.reference", c + 1),
+            Some(rc.reference.len()),
+        )
+    });
+    let counts = [
+        (
+            "[simulation].reference".to_string(),
+            s.reference.as_ref().map(Vec::len),
+        ),
+        (
+            "[simulation].initial_state".to_string(),
+            s.initial_state.as_ref().map(Vec::len),
+        ),
+    ]
+    .into_iter()
+    .chain(changes);
+    for (key, rows) in counts {
+        if let Some(r) = rows.filter(|&r| r != n) {
+            return Err(row_count_error(ctx, &key, r, n));
+        }
+    }
+    match &s.initial_heading {
+        Some(h) if h.len() != n => Err(heading_error(ctx, h.len(), n)),
+        _ => Ok(()),
+    }
+}
+
+/// `key` has `rows` rows where one per agent (`n`) is expected.
+fn row_count_error(ctx: &Ctx<'_>, key: &str, rows: usize, n: usize) -> Error {
+    ctx.err(
+        key,
+        format!("has {rows} rows, expected one per agent (N = {n})"),
+    )
+}
+
+/// `initial_heading` is not `n` finite numbers (it has `len`).
+fn heading_error(ctx: &Ctx<'_>, len: usize, n: usize) -> Error {
+    ctx.err(
+        "[simulation].initial_heading",
+        format!("expected {n} finite numbers (one per agent), got {len}"),
+    )
+}
+
 /// Rows of `key`: finite, one per agent (`n`), each `width` (`what`) long.
 fn check_rows(
     ctx: &Ctx<'_>,
@@ -1083,10 +1137,7 @@ fn check_rows(
 ) -> Result<()> {
     rows_f64(ctx, key, rows)?;
     if rows.len() != n {
-        return Err(ctx.err(
-            key,
-            format!("has {} rows, expected one per agent (N = {n})", rows.len()),
-        ));
+        return Err(row_count_error(ctx, key, rows.len(), n));
     }
     if let Some((i, r)) = rows.iter().enumerate().find(|(_, r)| r.len() != width) {
         return Err(ctx.err(
@@ -1173,13 +1224,7 @@ fn set_initial_state(
     }
     if let Some(h) = &s.initial_heading {
         if h.len() != n || h.iter().any(|v| !v.is_finite()) {
-            return Err(ctx.err(
-                "[simulation].initial_heading",
-                format!(
-                    "expected {n} finite numbers (one per agent), got {}",
-                    h.len()
-                ),
-            ));
+            return Err(heading_error(ctx, h.len(), n));
         }
         sim.initial_heading = h.clone();
     }

@@ -1869,3 +1869,45 @@ fn extreme_numbers_in_errors_are_short() {
     );
     assert!(m.len() < 300, "{} characters: {m}", m.len());
 }
+
+/// Inline per-agent rows are counted against `[graph].agents` before the graph
+/// is built: with a graph that cannot be built (a missing edge file) the row
+/// count is the error, so a 10^7-agent scenario with three reference rows
+/// allocates nothing of size N before it fails.
+#[test]
+fn inline_row_counts_are_checked_before_the_graph_is_built() {
+    let graph = "kind = \"edges\"\nagents = 10000000\nedges_file = \"no-such-edges.csv\"";
+    for (line, key, got) in [
+        (
+            "reference = [[0.0], [1.0], [2.0]]",
+            "[simulation].reference",
+            "has 3 rows",
+        ),
+        (
+            "initial_state = [[0.0, 0.0]]",
+            "[simulation].initial_state",
+            "has 1 rows",
+        ),
+        (
+            "initial_heading = [0.0, 1.0]",
+            "[simulation].initial_heading",
+            "got 2",
+        ),
+    ] {
+        let text = with(&with(BASE, GRAPH, graph), REF, line);
+        rejected(&text, &[key, got, "10000000"]);
+    }
+    let text = format!(
+        "{}\n[[simulation.reference_change]]\nat = 1.0\nreference = [[1.0]]\n",
+        with(&with(BASE, GRAPH, graph), REF, "")
+    );
+    rejected(
+        &text,
+        &["[[simulation.reference_change]] 1.reference", "has 1 rows"],
+    );
+    // Without the wrong rows the graph is built, and its error is the one given.
+    match parse(&with(&with(BASE, GRAPH, graph), REF, "")) {
+        Err(Error::Io { path, .. }) => assert!(path.contains("no-such-edges.csv"), "{path}"),
+        other => panic!("expected the edge file's error, got {other:?}"),
+    }
+}
