@@ -28,6 +28,7 @@ use etfc::gains::Gains;
 use etfc::scenario::Scenario;
 use etfc::synthesis::{self, Objective, Synthesis};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 /// The commands.
 #[derive(Subcommand, Debug)]
@@ -391,10 +392,28 @@ pub fn catch_interrupt(cmd: &Command) {
     }
     let _ = cmd;
     let _ = ctrlc::set_handler(|| {
+        // An open `--mcap` file is finished by its recorder at the next step
+        // (it owns the file); the grace period covers a run that is between
+        // steps (synthesis, another estimator's set-up), then the process
+        // ends regardless.
+        INTERRUPTED.store(true, Ordering::SeqCst);
+        let until = std::time::Instant::now() + INTERRUPT_GRACE;
+        while OPEN_RECORDINGS.load(Ordering::SeqCst) > 0 && std::time::Instant::now() < until {
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        }
         eprintln!("\ninterrupted");
         std::process::exit(i32::from(EXIT_INTERRUPTED));
     });
 }
+
+/// Set by Ctrl-C / SIGTERM (see [`catch_interrupt`]).
+pub(crate) static INTERRUPTED: AtomicBool = AtomicBool::new(false);
+
+/// `--mcap` files open and not yet finished (`mcap::Recording`).
+pub(crate) static OPEN_RECORDINGS: AtomicUsize = AtomicUsize::new(0);
+
+/// How long Ctrl-C waits for the open `--mcap` files to be finished.
+const INTERRUPT_GRACE: std::time::Duration = std::time::Duration::from_secs(5);
 
 pub(crate) fn input(message: impl Into<String>) -> Failure {
     Failure::input(message)

@@ -51,6 +51,7 @@ mod writer;
 
 pub use agent::{write_agent_recording, AgentView};
 
+use crate::commands;
 use crate::output::CreateError;
 use etfc::estimator::EstimatorKind;
 use etfc::graph::Graph;
@@ -62,6 +63,7 @@ use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::Ordering;
 use writer::{Batch, McapWriter, WriterThread};
 
 /// At most this many agents are drawn in the scene and get a formation-error value.
@@ -124,6 +126,9 @@ pub struct Recording<'a> {
     /// [`writer`]: a later declared run follows it).
     runs: (usize, bool),
     error: Option<String>,
+    /// Whether this recording is counted in [`commands::OPEN_RECORDINGS`]
+    /// (it has a file, not yet closed).
+    counted: bool,
 }
 
 /// A schema: its name (the message's full name), its descriptor set, and its
@@ -225,7 +230,11 @@ impl<'a> Recording<'a> {
             shown,
             runs: (0, false),
             error: None,
+            counted: file.is_some(),
         };
+        if rec.counted {
+            commands::OPEN_RECORDINGS.fetch_add(1, Ordering::SeqCst);
+        }
         rec.events = rec
             .add_channel(&event_schema, "/events")
             .map_err(CreateError::Io)?;
@@ -439,6 +448,15 @@ impl<'a> Recording<'a> {
     /// what is left of the spooled runs), writes the failure record when there
     /// is one, the summary and index.
     fn close(&mut self, failure: Option<&str>) -> Result<Option<PathBuf>, String> {
+        let out = self.close_file(failure);
+        if std::mem::take(&mut self.counted) {
+            commands::OPEN_RECORDINGS.fetch_sub(1, Ordering::SeqCst);
+        }
+        out
+    }
+
+    /// [`Self::close`] without the bookkeeping of open recordings.
+    fn close_file(&mut self, failure: Option<&str>) -> Result<Option<PathBuf>, String> {
         self.flush_batch();
         let w = match (self.writer.take(), self.thread.take()) {
             (Some(w), _) => Some(Ok(w)),
@@ -657,6 +675,14 @@ impl RunRecorder<'_, '_> {
 
 impl Observer for RunRecorder<'_, '_> {
     fn step(&mut self, v: &StepView<'_>) {
+        // Ctrl-C while a file is open (`commands::catch_interrupt`): the file
+        // is finished here, on the thread that owns it, as a recording of a
+        // failed run ([`FAILURE_METADATA`]), and the process ends with 130.
+        if commands::INTERRUPTED.load(Ordering::SeqCst) {
+            let _ = self.rec.close(Some("interrupted (Ctrl-C or SIGTERM)"));
+            eprintln!("\ninterrupted");
+            std::process::exit(i32::from(commands::EXIT_INTERRUPTED));
+        }
         if self.rec.error.is_some() {
             return;
         }

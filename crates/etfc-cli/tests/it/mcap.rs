@@ -602,3 +602,57 @@ fn a_failed_run_leaves_a_finished_recording_that_says_so() {
     );
     assert!(!msgs.contains_key("/ole/metrics") && !msgs.contains_key("/cle/metrics"));
 }
+
+/// Ctrl-C (SIGINT) during a recorded run: the process ends with 130 and the
+/// file is a valid, finished MCAP (summary, index, closing magic) whose
+/// metadata `etfc.failure` says it was interrupted.
+#[cfg(unix)]
+#[test]
+fn an_interrupted_run_leaves_a_finished_recording() {
+    let tmp = Tmp::new("mcap-interrupted");
+    let example = stdout(&run(["scenario", "--example"]));
+    let line = example
+        .lines()
+        .find(|l| l.starts_with("t_final"))
+        .expect("test set-up: the example has t_final");
+    // Long enough that the signal lands during the run (a few seconds of steps).
+    let long = tmp.write("long.toml", &example.replacen(line, "t_final = 20000.0", 1));
+    let f = tmp.path("run.mcap");
+    let child = std::process::Command::new(BIN)
+        .args(["simulate", s(&long), "--mcap", s(&f)])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("etfc starts");
+    // The file exists once the recording is open; then let some steps run.
+    let t0 = std::time::Instant::now();
+    while std::fs::metadata(&f).map_or(true, |m| m.len() == 0) {
+        assert!(t0.elapsed().as_secs() < 60, "the recording never started");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    let killed = std::process::Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .expect("kill runs");
+    assert!(killed.success());
+    let o = child.wait_with_output().expect("etfc ends");
+    assert_eq!(o.status.code(), Some(130), "{}", stderr(&o));
+    let bytes = std::fs::read(&f).expect("the recording");
+    assert!(
+        bytes.ends_with(b"\x89MCAP0\r\n"),
+        "the file is not finished"
+    );
+    assert_time_ordered(&bytes);
+    let summary = mcap::Summary::read(&bytes)
+        .expect("readable summary")
+        .expect("a summary section: the file is finished");
+    let metas: Vec<mcap::records::Metadata> = summary
+        .metadata_indexes
+        .iter()
+        .map(|i| mcap::read::metadata(&bytes, i).unwrap())
+        .collect();
+    let names: Vec<&str> = metas.iter().map(|m| m.name.as_str()).collect();
+    assert_eq!(names, ["etfc", "etfc.failure"]);
+    assert!(metas[1].metadata["error"].contains("interrupted"));
+}
