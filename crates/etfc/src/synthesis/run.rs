@@ -224,6 +224,24 @@ pub(super) fn trace(stage: Stage, what: std::fmt::Arguments<'_>, t0: Instant) {
     }
 }
 
+/// The radius `R` of the ball `‖v‖₂ < R` that phase I's dual excludes when it
+/// claimed infeasibility but fell short of the radius of a proof (its
+/// `BarrierError::Stalled` "phase I's certificate of infeasibility did not pass
+/// its check: it excludes solutions only within ‖v‖₂ < R"); `None` for every
+/// other outcome, or a message this does not read (then nothing is skipped).
+/// `barrier::farkas_radius` checks that dual point on its own (PSD parts,
+/// recomputed from the block data), so no point of the blocks lies in the ball.
+pub(super) fn excluded_radius(e: &barrier::BarrierError) -> Option<f64> {
+    const MARK: &str = "phase I's certificate of infeasibility did not pass its check: it \
+                        excludes solutions only within ‖v‖₂ < ";
+    let barrier::BarrierError::Stalled(m) = e else {
+        return None;
+    };
+    let rest = m.strip_prefix(MARK)?;
+    let r: f64 = rest.split(',').next()?.trim().parse().ok()?;
+    (r.is_finite() && r > 0.0).then_some(r)
+}
+
 /// Whether a barrier result may be reused: everything but a time limit.
 fn reusable<T>(r: &Result<T, barrier::BarrierError>) -> bool {
     !matches!(r, Err(barrier::BarrierError::TimeLimit(_)))
@@ -406,8 +424,15 @@ impl Run<'_> {
         // Unbounded directions (a singular Newton system, a stall): retry with
         // the variables boxed (a point only, never a proof); the default path
         // never gets here. Its answers are checked at the decay rate they were
-        // found at, which `recheck_synthesis` rebuilds from the answer.
+        // found at, which `recheck_synthesis` rebuilds from the answer. Not
+        // when phase I's checked dual already excludes the whole box
+        // (`|v_k| < BOX_BOUND` lies in `‖v‖₂ < BOX_BOUND·√n`): it cannot find
+        // a point there.
+        let box_excluded = |e: &barrier::BarrierError| {
+            excluded_radius(e).is_some_and(|r| r >= barrier::BOX_BOUND * (n as f64).sqrt())
+        };
         let out = match out {
+            Err(e @ barrier::BarrierError::Stalled(_)) if box_excluded(&e) => Err(e),
             Err(barrier::BarrierError::Singular | barrier::BarrierError::Stalled(_))
                 if self.remaining() > 0.0 =>
             {
@@ -452,6 +477,9 @@ impl Run<'_> {
         p: &ConicProblem<'_>,
     ) -> Result<ConicOutcome, StepError> {
         self.out_of_time(stage)?;
+        if let Some(skip) = self.excluded_minimize(stage, p) {
+            return Err(skip);
+        }
         let max_iter = self
             .design
             .max_iterations
@@ -524,6 +552,45 @@ impl Run<'_> {
             _ => {}
         }
         Ok(out)
+    }
+
+    /// A Clarabel minimization (γ_min's fallback) on blocks whose phase I, in
+    /// this run, stalled with a checked dual that excludes every point within
+    /// `‖v‖₂ < R`, `R ≥` [`farkas::FARKAS_RADIUS`]: the radius from which etfc
+    /// calls an LMI infeasible (docs/synthesis.md §3), so the solve is not
+    /// started (its answer could only lie outside that ball). The failure says
+    /// why; the steps after it run as after a failed solve. Max-margin solves,
+    /// whose duals are the Farkas certificates, are never skipped.
+    fn excluded_minimize(&self, stage: Stage, p: &ConicProblem<'_>) -> Option<StepError> {
+        let conic::ConicObjective::Minimize(ti) = p.objective else {
+            return None;
+        };
+        let key = fingerprint(p.blocks, p.n_vars, ti);
+        let (_, Err(e)) = self.memo.phase_one.iter().find(|(k, _)| *k == key)? else {
+            return None;
+        };
+        let r = excluded_radius(e).filter(|&r| r >= farkas::FARKAS_RADIUS)?;
+        trace(
+            stage,
+            format_args!(
+                "Clarabel {:?}: not started, phase I excludes ‖v‖₂ < {r:.2e}",
+                p.objective
+            ),
+            Instant::now(),
+        );
+        Some((
+            SynthesisFailure::Solver {
+                stage,
+                cause: SolverCause::Barrier(e.clone()),
+            },
+            format!(
+                "no {}: phase I's checked dual excludes every solution within ‖v‖₂ < \
+                 {r:.3e} (short of its own proof; from {:.0e} on etfc calls an LMI \
+                 infeasible), so Clarabel was not started",
+                stage.name(),
+                farkas::FARKAS_RADIUS
+            ),
+        ))
     }
 
     /// Books the interior solve of a Farkas certificate

@@ -1076,6 +1076,45 @@ fn a_limited_outcome_does_not_depend_on_the_time_limit() {
     assert_eq!(outcome_text(&timed), outcome_text(&free), "{}", c.name);
 }
 
+/// γ_min's phase I at the default rate can stop short of a proof with a
+/// checked dual that excludes every solution within a radius beyond
+/// `farkas::FARKAS_RADIUS`; then the Clarabel minimization that used to follow
+/// (on CI seeds 3 and 27 it ended in `NumericalError`) and the box retry of
+/// phase I (the box lies inside that ball) are not started. CI seed 27
+/// (undecided) says so in its message; CI seed 3 still gets its proof of the
+/// published LMI (Clarabel's Farkas certificate at r = 1).
+#[test]
+fn a_minimization_inside_an_excluded_ball_is_not_started() {
+    let c = ci_case(27);
+    let out = synthesize(&c.model, &c.graph, &Design::default());
+    let Err(Error::Synthesis { message, .. }) = &out else {
+        panic!("{}: {}", c.name, outcome_text(&out));
+    };
+    assert!(
+        message.contains("phase I's checked dual excludes every solution within")
+            && message.contains("so Clarabel was not started"),
+        "{}: the γ_min fallback was not skipped: {message}",
+        c.name
+    );
+    let c = ci_case(3);
+    let out = synthesize(&c.model, &c.graph, &Design::default());
+    assert!(
+        matches!(
+            &out,
+            Err(Error::Synthesis {
+                failure: SynthesisFailure::Infeasible(InfeasibilityProof::Farkas {
+                    decay_rate: None,
+                    ..
+                }),
+                ..
+            })
+        ),
+        "{}: {}",
+        c.name,
+        outcome_text(&out)
+    );
+}
+
 /// Models of the CI campaign.
 const CI_MODELS: u64 = 200;
 /// The largest state dimension of most of the CI campaign's models (every
