@@ -258,7 +258,7 @@ pub fn problem_size(model: &LpvModel, graph: &Graph, design: &Design) -> Result<
 /// Wall-time budget of one synthesis, seconds: Clarabel gets what is left of it
 /// as its time limit, and no fallback step starts after it
 /// ([`Limit::Time`]). A safety net: the deterministic limits bind first on
-/// every campaign model (Clarabel's work, [`conic::CLARABEL_WORK_BUDGET`];
+/// every CI campaign model (Clarabel's work, [`conic::CLARABEL_WORK_BUDGET`];
 /// iterations, Clarabel 200 per solve, [`barrier::MAX_NEWTON`], 200 Newton
 /// steps for the center).
 pub const TIME_LIMIT_SECONDS: f64 = 20.0;

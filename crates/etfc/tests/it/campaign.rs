@@ -951,6 +951,36 @@ fn closed_loops_of_nx_nu_ny_3_have_a_finite_spectral_radius() {
     }
 }
 
+/// The default work budget before it was calibrated on the larger campaign as
+/// well: enough for every CI model's certificate and proof, not for the larger
+/// campaign's seed 99 (its certificate needs 117.5) nor for CI seed 39's chain.
+const FORMER_WORK_BUDGET: f64 = 60.0;
+
+/// The regression that calibrated the default work budget on the larger
+/// campaign: its seed 99 (`nx 5 nu 3 ny 3 nθ 2`, varying `B_u`, 17 blocks, 455
+/// variables) is feasible, and under a budget of [`FORMER_WORK_BUDGET`] Clarabel's
+/// γ_min fallback at r = 0.997 used it up before the `feasibility` step, whose
+/// one solve (117.5 units) certifies. Now that fallback is not started (phase
+/// I's checked dual excludes ‖v‖₂ < 2.6e8 there) and the default budget leaves
+/// room for the certificate: it passes the campaign's checks (recheck, the
+/// gains file read back, `verify`).
+#[test]
+fn the_default_budget_certifies_larger_seed_99() {
+    let d = Design {
+        time_limit: f64::INFINITY,
+        ..Design::default()
+    };
+    let o = run_case(case(99), &d, &verify_options(), false);
+    assert!(o.problems.is_empty(), "{:?}", o.problems);
+    assert_eq!(
+        o.certified,
+        Some("feasibility"),
+        "{}: {}",
+        o.name,
+        o.error.map_or(String::new(), |e| e.0)
+    );
+}
+
 /// `Design::work_budget` of the campaigns: `ETFC_CAMPAIGN_WORK_BUDGET`, or the
 /// default.
 fn work_budget() -> f64 {
@@ -1047,10 +1077,12 @@ fn outcome_text(r: &Result<Synthesis, Error>) -> String {
 }
 
 /// The deterministic limit binds, not the clock: CI seed 39 (`nx = 6`, 9 LMIs;
-/// undecided, the slowest model of the campaign) ends in `Limit::Work` under
-/// the default design, and with the wall-clock limit removed
+/// undecided, the slowest model of the campaign) ends in `Limit::Work` with a
+/// work budget of [`FORMER_WORK_BUDGET`], and with the wall-clock limit removed
 /// (`time_limit = ∞`) its outcome is the same, message included; seed 1's
-/// certified default answer is the same with or without the time limit.
+/// certified default answer is the same with or without the time limit. (The
+/// default budget stops no CI model: their whole chains fit in it,
+/// docs/synthesis.md §3.)
 #[test]
 fn a_limited_outcome_does_not_depend_on_the_time_limit() {
     let untimed = |d: &Design| Design {
@@ -1058,10 +1090,13 @@ fn a_limited_outcome_does_not_depend_on_the_time_limit() {
         ..d.clone()
     };
     let c = ci_case(39);
-    let d = Design::default();
+    let d = Design {
+        work_budget: FORMER_WORK_BUDGET,
+        ..Design::default()
+    };
     let timed = synthesize(&c.model, &c.graph, &d);
     assert!(
-        matches!(limit_of(&timed), Some(Limit::Work { .. })),
+        matches!(limit_of(&timed), Some(Limit::Work { budget }) if budget == FORMER_WORK_BUDGET),
         "{}: not ended by the work budget: {}",
         c.name,
         outcome_text(&timed)
