@@ -166,12 +166,10 @@ pub fn kkt_work(p: &ConicProblem<'_>) -> f64 {
 /// The default [`crate::synthesis::Design::work_budget`]: the budget of one
 /// synthesis for Clarabel's work, the sum over all its Clarabel iterations
 /// (the interior Farkas certificate's included) of [`kkt_work`]. Chosen from
-/// both campaigns with the budget off (docs/synthesis.md §3): the most a
-/// certificate used is 117.5 (the larger campaign's seed 99) and the most a
-/// proof of infeasibility used 673 (its seed 255, a Farkas certificate at
-/// r = 1 found at the end of the chain), so 1000 keeps both with a margin of
-/// 1.5× over the largest; no model of the CI campaign reaches it (its
-/// undecided used at most 175).
+/// both campaigns with the budget off (docs/synthesis.md §3, "Why 1000", has
+/// the commands and the numbers): about 1.5 times the most that any
+/// certificate or proof of infeasibility used (the larger campaign's proof of
+/// seed 255); no CI model reaches it.
 pub const CLARABEL_WORK_BUDGET: f64 = 1000.0;
 
 /// [`solve_within`] with at most `max_iter` interior-point iterations (then

@@ -956,6 +956,15 @@ fn closed_loops_of_nx_nu_ny_3_have_a_finite_spectral_radius() {
 /// campaign's seed 99 (its certificate needs 117.5) nor for CI seed 39's chain.
 const FORMER_WORK_BUDGET: f64 = 60.0;
 
+/// The work budget of [`a_limited_outcome_does_not_depend_on_the_time_limit`]:
+/// CI seed 39 reaches it in its `feasibility` step after a few seconds of CPU
+/// (its raw γ_min solve uses 1.5, the feasibility step's iterations 1.5 each),
+/// so the default 20-s time limit does not end the timed run first even on a
+/// loaded machine. (With the former default of 60 it did, once, under a load
+/// of 12 with four campaign tests at once: the chain now skips the γ_min solve
+/// that used 30 of it, so reaching 60 takes longer.)
+const LIMITED_BUDGET: f64 = 20.0;
+
 /// The regression that calibrated the default work budget on the larger
 /// campaign: its seed 99 (`nx 5 nu 3 ny 3 nθ 2`, varying `B_u`, 17 blocks, 455
 /// variables) is feasible, and under a budget of [`FORMER_WORK_BUDGET`] Clarabel's
@@ -1078,7 +1087,7 @@ fn outcome_text(r: &Result<Synthesis, Error>) -> String {
 
 /// The deterministic limit binds, not the clock: CI seed 39 (`nx = 6`, 9 LMIs;
 /// undecided, the slowest model of the campaign) ends in `Limit::Work` with a
-/// work budget of [`FORMER_WORK_BUDGET`], and with the wall-clock limit removed
+/// work budget of [`LIMITED_BUDGET`], and with the wall-clock limit removed
 /// (`time_limit = ∞`) its outcome is the same, message included; seed 1's
 /// certified default answer is the same with or without the time limit. (The
 /// default budget stops no CI model: their whole chains fit in it,
@@ -1091,12 +1100,12 @@ fn a_limited_outcome_does_not_depend_on_the_time_limit() {
     };
     let c = ci_case(39);
     let d = Design {
-        work_budget: FORMER_WORK_BUDGET,
+        work_budget: LIMITED_BUDGET,
         ..Design::default()
     };
     let timed = synthesize(&c.model, &c.graph, &d);
     assert!(
-        matches!(limit_of(&timed), Some(Limit::Work { budget }) if budget == FORMER_WORK_BUDGET),
+        matches!(limit_of(&timed), Some(Limit::Work { budget }) if budget == LIMITED_BUDGET),
         "{}: not ended by the work budget: {}",
         c.name,
         outcome_text(&timed)
