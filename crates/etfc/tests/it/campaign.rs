@@ -951,11 +951,6 @@ fn closed_loops_of_nx_nu_ny_3_have_a_finite_spectral_radius() {
     }
 }
 
-/// The default work budget before it was calibrated on the larger campaign as
-/// well: enough for every CI model's certificate and proof, not for the larger
-/// campaign's seed 99 (its certificate needs 117.5) nor for CI seed 39's chain.
-const FORMER_WORK_BUDGET: f64 = 60.0;
-
 /// The work budget of [`a_limited_outcome_does_not_depend_on_the_time_limit`]:
 /// CI seed 39 reaches it in its `feasibility` step after a few seconds of CPU
 /// (its raw γ_min solve uses 1.5, the feasibility step's iterations 1.5 each),
@@ -967,7 +962,7 @@ const LIMITED_BUDGET: f64 = 20.0;
 
 /// The regression that calibrated the default work budget on the larger
 /// campaign: its seed 99 (`nx 5 nu 3 ny 3 nθ 2`, varying `B_u`, 17 blocks, 455
-/// variables) is feasible, and under a budget of [`FORMER_WORK_BUDGET`] Clarabel's
+/// variables) is feasible, and under the former default budget of 60 Clarabel's
 /// γ_min fallback at r = 0.997 used it up before the `feasibility` step, whose
 /// one solve (117.5 units) certifies. Now that fallback is not started (phase
 /// I's checked dual excludes ‖v‖₂ < 2.6e8 there) and the default budget leaves
