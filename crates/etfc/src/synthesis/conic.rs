@@ -166,11 +166,11 @@ pub fn kkt_work(p: &ConicProblem<'_>) -> f64 {
 /// The default [`crate::synthesis::Design::work_budget`]: the budget of one
 /// synthesis for Clarabel's work, the sum over all its Clarabel iterations
 /// (the interior Farkas certificate's included) of [`kkt_work`]. Chosen from
-/// the CI campaign (docs/synthesis.md §6): the most a certified model used
-/// is 52.5 (seed 142) and the most a proof of infeasibility used 32.1 (seed
-/// 96), so 60 loses none of either, and it stops the undecided models, which
-/// used up to 175, at about a third of their work.
-pub const CLARABEL_WORK_BUDGET: f64 = 60.0;
+/// both campaigns with the budget off (docs/synthesis.md §3, "Why 1000", has
+/// the commands and the numbers): about 1.5 times the most that any
+/// certificate or proof of infeasibility used (the larger campaign's proof of
+/// seed 255); no CI model reaches it.
+pub const CLARABEL_WORK_BUDGET: f64 = 1000.0;
 
 /// [`solve_within`] with at most `max_iter` interior-point iterations (then
 /// [`SolverStatus::MaxIterations`]).

@@ -951,6 +951,40 @@ fn closed_loops_of_nx_nu_ny_3_have_a_finite_spectral_radius() {
     }
 }
 
+/// The work budget of [`a_limited_outcome_does_not_depend_on_the_time_limit`]:
+/// CI seed 39 reaches it in its `feasibility` step after a few seconds of CPU
+/// (its raw γ_min solve uses 1.5, the feasibility step's iterations 1.5 each),
+/// so the default 20-s time limit does not end the timed run first even on a
+/// loaded machine. (With the former default of 60 it did, once, under a load
+/// of 12 with four campaign tests at once: the chain now skips the γ_min solve
+/// that used 30 of it, so reaching 60 takes longer.)
+const LIMITED_BUDGET: f64 = 20.0;
+
+/// The regression that calibrated the default work budget on the larger
+/// campaign: its seed 99 (`nx 5 nu 3 ny 3 nθ 2`, varying `B_u`, 17 blocks, 455
+/// variables) is feasible, and under the former default budget of 60 Clarabel's
+/// γ_min fallback at r = 0.997 used it up before the `feasibility` step, whose
+/// one solve (117.5 units) certifies. Now that fallback is not started (phase
+/// I's checked dual excludes ‖v‖₂ < 2.6e8 there) and the default budget leaves
+/// room for the certificate: it passes the campaign's checks (recheck, the
+/// gains file read back, `verify`).
+#[test]
+fn the_default_budget_certifies_larger_seed_99() {
+    let d = Design {
+        time_limit: f64::INFINITY,
+        ..Design::default()
+    };
+    let o = run_case(case(99), &d, &verify_options(), false);
+    assert!(o.problems.is_empty(), "{:?}", o.problems);
+    assert_eq!(
+        o.certified,
+        Some("feasibility"),
+        "{}: {}",
+        o.name,
+        o.error.map_or(String::new(), |e| e.0)
+    );
+}
+
 /// `Design::work_budget` of the campaigns: `ETFC_CAMPAIGN_WORK_BUDGET`, or the
 /// default.
 fn work_budget() -> f64 {
@@ -1047,10 +1081,12 @@ fn outcome_text(r: &Result<Synthesis, Error>) -> String {
 }
 
 /// The deterministic limit binds, not the clock: CI seed 39 (`nx = 6`, 9 LMIs;
-/// undecided, the slowest model of the campaign) ends in `Limit::Work` under
-/// the default design, and with the wall-clock limit removed
+/// undecided, the slowest model of the campaign) ends in `Limit::Work` with a
+/// work budget of [`LIMITED_BUDGET`], and with the wall-clock limit removed
 /// (`time_limit = ∞`) its outcome is the same, message included; seed 1's
-/// certified default answer is the same with or without the time limit.
+/// certified default answer is the same with or without the time limit. (The
+/// default budget stops no CI model: their whole chains fit in it,
+/// docs/synthesis.md §3.)
 #[test]
 fn a_limited_outcome_does_not_depend_on_the_time_limit() {
     let untimed = |d: &Design| Design {
@@ -1058,10 +1094,13 @@ fn a_limited_outcome_does_not_depend_on_the_time_limit() {
         ..d.clone()
     };
     let c = ci_case(39);
-    let d = Design::default();
+    let d = Design {
+        work_budget: LIMITED_BUDGET,
+        ..Design::default()
+    };
     let timed = synthesize(&c.model, &c.graph, &d);
     assert!(
-        matches!(limit_of(&timed), Some(Limit::Work { .. })),
+        matches!(limit_of(&timed), Some(Limit::Work { budget }) if budget == LIMITED_BUDGET),
         "{}: not ended by the work budget: {}",
         c.name,
         outcome_text(&timed)
@@ -1074,6 +1113,45 @@ fn a_limited_outcome_does_not_depend_on_the_time_limit() {
     assert!(timed.is_ok(), "{}: {}", c.name, outcome_text(&timed));
     let free = synthesize(&c.model, &c.graph, &untimed(&d));
     assert_eq!(outcome_text(&timed), outcome_text(&free), "{}", c.name);
+}
+
+/// γ_min's phase I at the default rate can stop short of a proof with a
+/// checked dual that excludes every solution within a radius beyond
+/// `farkas::FARKAS_RADIUS`; then the Clarabel minimization that used to follow
+/// (on CI seeds 3 and 27 it ended in `NumericalError`) and the box retry of
+/// phase I (the box lies inside that ball) are not started. CI seed 27
+/// (undecided) says so in its message; CI seed 3 still gets its proof of the
+/// published LMI (Clarabel's Farkas certificate at r = 1).
+#[test]
+fn a_minimization_inside_an_excluded_ball_is_not_started() {
+    let c = ci_case(27);
+    let out = synthesize(&c.model, &c.graph, &Design::default());
+    let Err(Error::Synthesis { message, .. }) = &out else {
+        panic!("{}: {}", c.name, outcome_text(&out));
+    };
+    assert!(
+        message.contains("phase I's checked dual excludes every solution within")
+            && message.contains("so Clarabel was not started"),
+        "{}: the γ_min fallback was not skipped: {message}",
+        c.name
+    );
+    let c = ci_case(3);
+    let out = synthesize(&c.model, &c.graph, &Design::default());
+    assert!(
+        matches!(
+            &out,
+            Err(Error::Synthesis {
+                failure: SynthesisFailure::Infeasible(InfeasibilityProof::Farkas {
+                    decay_rate: None,
+                    ..
+                }),
+                ..
+            })
+        ),
+        "{}: {}",
+        c.name,
+        outcome_text(&out)
+    );
 }
 
 /// Models of the CI campaign.
