@@ -282,6 +282,16 @@ impl Pattern {
 impl Factor {
     /// Solves `H x = b`.
     pub(crate) fn solve(&self, b: &[f64]) -> Vec<f64> {
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 (checked on the line above).
+            return unsafe { solve_avx2(self, b) };
+        }
+        self.solve_body(b)
+    }
+
+    #[inline(always)]
+    fn solve_body(&self, b: &[f64]) -> Vec<f64> {
         let n = self.n;
         let mut y: Vec<f64> = (0..n).map(|i| b[self.order[i]] * self.scale[i]).collect();
         // L z = y
@@ -334,6 +344,17 @@ impl Factor {
     }
 }
 
+/// [`Factor::solve`] compiled for AVX2: the same operations in the same order
+/// (Rust never contracts `a·b + c` into a fused multiply–add, and AVX2 alone
+/// enables no FMA), so the same bits, with the element-wise loops four wide
+/// instead of two. The kernels [`cholesky_avx2`] and [`assemble_avx2`] are the
+/// same wrappers; each is chosen at run time, so the binary still runs without AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn solve_avx2(f: &Factor, b: &[f64]) -> Vec<f64> {
+    f.solve_body(b)
+}
+
 /// The position ranges of the (ascending) `groups`, adjacent ones merged.
 fn group_ranges(group_end: &[usize], groups: impl Iterator<Item = usize>) -> Vec<(usize, usize)> {
     let mut ranges: Vec<(usize, usize)> = Vec::new();
@@ -352,6 +373,23 @@ fn group_ranges(group_end: &[usize], groups: impl Iterator<Item = usize>) -> Vec
 /// left-looking, column `k` updated by the earlier columns `j` with `L_kj ≠ 0`,
 /// four at a time (one pass over column `k` per four columns).
 fn cholesky_in_place(a: &mut [f64], n: usize, pat: &Pattern) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (checked on the line above).
+        return unsafe { cholesky_avx2(a, n, pat) };
+    }
+    cholesky_body(a, n, pat)
+}
+
+/// [`cholesky_in_place`] compiled for AVX2 (see [`solve_avx2`]).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn cholesky_avx2(a: &mut [f64], n: usize, pat: &Pattern) -> bool {
+    cholesky_body(a, n, pat)
+}
+
+#[inline(always)]
+fn cholesky_body(a: &mut [f64], n: usize, pat: &Pattern) -> bool {
     let mut js: Vec<usize> = Vec::new();
     let mut segs: Vec<(usize, usize)> = Vec::new();
     for k in 0..n {
@@ -442,28 +480,61 @@ fn assemble(
     hess: &mut DMatrix<f64>,
     work: &mut (Vec<f64>, Vec<f64>, Vec<f64>),
 ) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (checked on the line above).
+        return unsafe { assemble_avx2(st, winv, n, grad, hess, work) };
+    }
+    assemble_body(st, winv, n, grad, hess, work)
+}
+
+/// [`assemble`] compiled for AVX2 (see [`solve_avx2`]).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn assemble_avx2(
+    st: &BlockStructure,
+    winv: &DMatrix<f64>,
+    n: usize,
+    grad: &mut [f64],
+    hess: &mut DMatrix<f64>,
+    work: &mut (Vec<f64>, Vec<f64>, Vec<f64>),
+) {
+    assemble_body(st, winv, n, grad, hess, work)
+}
+
+#[inline(always)]
+fn assemble_body(
+    st: &BlockStructure,
+    winv: &DMatrix<f64>,
+    n: usize,
+    grad: &mut [f64],
+    hess: &mut DMatrix<f64>,
+    work: &mut (Vec<f64>, Vec<f64>, Vec<f64>),
+) {
     let m = winv.nrows();
     let (vbuf, mrow, vcol) = (&mut work.0, &mut work.1, &mut work.2);
     let w = winv.as_slice();
     let np = st.pvar.len();
-    // V = W A stored row-major (vt[i·P + π] = V_iπ): column π = Σ u W[:, r].
-    vbuf.clear();
-    vbuf.resize(m * np, 0.0);
-    for p in 0..np {
-        for q in st.pstart[p]..st.pstart[p + 1] {
-            let (r, u) = (st.arow[q], st.acoef[q]);
-            for (i, wr) in w[r * m..r * m + m].iter().enumerate() {
-                vbuf[i * np + p] += u * wr;
-            }
-        }
-        grad[st.pvar[p]] -= 2.0 * vbuf[st.anchor[p] * np + p];
-    }
-    // The same V column-major, for the gathers V[c_r, p] down one column.
+    // V = W A column-major (vcol[π·m + i] = V_iπ): column π = Σ u W[:, r], each
+    // entry summed in the order of the piece's vector (contiguous in `W`).
     vcol.clear();
     vcol.resize(m * np, 0.0);
     for p in 0..np {
+        let vp = &mut vcol[p * m..p * m + m];
+        for q in st.pstart[p]..st.pstart[p + 1] {
+            let (r, u) = (st.arow[q], st.acoef[q]);
+            for (x, wr) in vp.iter_mut().zip(&w[r * m..r * m + m]) {
+                *x += u * wr;
+            }
+        }
+        grad[st.pvar[p]] -= 2.0 * vp[st.anchor[p]];
+    }
+    // The same V row-major (vt[i·P + π] = V_iπ), for the rows of M = Aᵀ W A.
+    vbuf.clear();
+    vbuf.resize(m * np, 0.0);
+    for p in 0..np {
         for i in 0..m {
-            vcol[p * m + i] = vbuf[i * np + p];
+            vbuf[i * np + p] = vcol[p * m + i];
         }
     }
     let vt = &vbuf;
@@ -492,10 +563,9 @@ fn assemble(
             .zip(vcp.iter().zip(mr.iter()))
             .enumerate()
         {
+            // Added even when zero: the sums start at +0 and never become −0
+            // (x + (−x) = +0), so adding ±0 leaves every entry's bits as they are.
             let h = 2.0 * (vp[cr] * vc + mpr * wc[cr]);
-            if h == 0.0 {
-                continue;
-            }
             // Lower triangle only (pieces are sorted by variable, so kr ≥ kp): two
             // distinct pieces of one variable count twice on its diagonal.
             hs[kr + kp * n] += if j != 0 && kr == kp { 2.0 * h } else { h };
