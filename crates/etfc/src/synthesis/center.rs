@@ -1217,6 +1217,53 @@ mod tests {
         }
     }
 
+    /// The AVX2 builds of the assembly, the Cholesky and the solve (chosen at
+    /// run time) give the same bits as the baseline builds of the same code, on
+    /// random blocks of several sizes (on a CPU without AVX2 both calls run the
+    /// baseline build, and the test only checks that it is deterministic).
+    #[test]
+    fn avx2_kernels_give_the_baseline_bits() {
+        for (n, seed) in [(7, 42), (11, 5), (16, 9)] {
+            let blocks = random_blocks(n, seed);
+            let mut st = seed ^ 0x5555;
+            let v: Vec<f64> = (0..n).map(|_| 0.3 * lcg(&mut st)).collect();
+            let prep = Prepared::new(&blocks, n).unwrap();
+            let (mut g1, mut g2) = (vec![0.0; n], vec![0.0; n]);
+            let (mut h1, mut h2) = (DMatrix::zeros(n, n), DMatrix::zeros(n, n));
+            let mut work = (Vec::new(), Vec::new(), Vec::new());
+            for (b, sb) in blocks.iter().zip(&prep.structs) {
+                let w = b.eval(&v).try_inverse().unwrap();
+                let w = (&w + w.transpose()) * 0.5;
+                assemble(sb, &w, n, &mut g1, &mut h1, &mut work);
+                assemble_body(sb, &w, n, &mut g2, &mut h2, &mut work);
+            }
+            let bits = |x: &[f64]| x.iter().map(|y| y.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&g1), bits(&g2));
+            assert_eq!(bits(h1.as_slice()), bits(h2.as_slice()));
+            mirror_lower(&mut h1);
+            let fac = prep.factor(&h1).unwrap();
+            let mut l = fac.l.clone();
+            // The factor again from the same scaled, reordered lower triangle.
+            for j in 0..n {
+                for i in j..n {
+                    l[j * n + i] = h1[(fac.order[i], fac.order[j])] * fac.scale[i] * fac.scale[j];
+                }
+            }
+            assert!(cholesky_body(&mut l, n, &prep.pattern));
+            for j in 0..n {
+                let rows = std::iter::once((j, j + 1)).chain(prep.pattern.column(j));
+                for (r0, r1) in rows {
+                    assert_eq!(
+                        bits(&l[j * n + r0..j * n + r1]),
+                        bits(&fac.l[j * n + r0..j * n + r1])
+                    );
+                }
+            }
+            let rhs: Vec<f64> = (0..n).map(|i| 1.0 - 0.1 * i as f64).collect();
+            assert_eq!(bits(&fac.solve(&rhs)), bits(&fac.solve_body(&rhs)));
+        }
+    }
+
     /// `h(α) = −log(1 + α) − log(1 − α/2)` is minimal at α = 1/2; with `a < 0`
     /// and every `μ ≥ 0` the line search is unbounded.
     #[test]
