@@ -89,7 +89,7 @@ fn stop_idle_blas_threads() {
     unsafe {
         let f = dlsym(std::ptr::null_mut(), c"blas_thread_shutdown_".as_ptr());
         if f != 0 {
-            let shutdown: extern "C" fn() -> std::ffi::c_int = std::mem::transmute(f);
+            let shutdown = std::mem::transmute::<usize, extern "C" fn() -> std::ffi::c_int>(f);
             shutdown();
         }
     }
