@@ -282,45 +282,7 @@ impl Pattern {
 impl Factor {
     /// Solves `H x = b`.
     pub(crate) fn solve(&self, b: &[f64]) -> Vec<f64> {
-        #[cfg(target_arch = "x86_64")]
-        if std::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU has AVX2 (checked on the line above).
-            return unsafe { solve_avx2(self, b) };
-        }
-        self.solve_body(b)
-    }
-
-    #[inline(always)]
-    fn solve_body(&self, b: &[f64]) -> Vec<f64> {
-        let n = self.n;
-        let mut y: Vec<f64> = (0..n).map(|i| b[self.order[i]] * self.scale[i]).collect();
-        // L z = y
-        for j in 0..n {
-            let zj = y[j] / self.l[j * n + j];
-            y[j] = zj;
-            if zj != 0.0 {
-                for (r0, r1) in self.pattern.column(j) {
-                    let col = &self.l[j * n + r0..j * n + r1];
-                    for (yi, lij) in y[r0..r1].iter_mut().zip(col) {
-                        *yi -= lij * zj;
-                    }
-                }
-            }
-        }
-        // Lᵀ x = z
-        for j in (0..n).rev() {
-            let mut s = 0.0;
-            for (r0, r1) in self.pattern.column(j) {
-                let col = &self.l[j * n + r0..j * n + r1];
-                s += col.iter().zip(&y[r0..r1]).map(|(a, b)| a * b).sum::<f64>();
-            }
-            y[j] = (y[j] - s) / self.l[j * n + j];
-        }
-        let mut x = vec![0.0; n];
-        for i in 0..n {
-            x[self.order[i]] = y[i] * self.scale[i];
-        }
-        x
+        solve_wide(self, b)
     }
 
     /// Solves `H x = b` with one step of iterative refinement against `h`.
@@ -344,15 +306,71 @@ impl Factor {
     }
 }
 
-/// [`Factor::solve`] compiled for AVX2: the same operations in the same order
-/// (Rust never contracts `a·b + c` into a fused multiply–add, and AVX2 alone
-/// enables no FMA), so the same bits, with the element-wise loops four wide
-/// instead of two. The kernels [`cholesky_avx2`] and [`assemble_avx2`] are the
-/// same wrappers; each is chosen at run time, so the binary still runs without AVX2.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn solve_avx2(f: &Factor, b: &[f64]) -> Vec<f64> {
-    f.solve_body(b)
+/// Defines `fn $name(args) -> R` that runs `$body(args)` (an `#[inline(always)]`
+/// function) compiled for AVX2 in `$avx2` when the CPU has it, chosen at run
+/// time so that the binary still runs without: the same operations in the same
+/// order (Rust never contracts `a·b + c` into a fused multiply–add, and AVX2
+/// alone enables no FMA), so the same bits, with the element-wise loops four wide
+/// instead of SSE2's two. Used for the Hessian's assembly, its Cholesky and the solves.
+macro_rules! wide {
+    ($(#[$doc:meta])* fn $name:ident / $avx2:ident = $body:ident
+        ($($arg:ident: $ty:ty),* $(,)?) $(-> $ret:ty)?) => {
+        $(#[$doc])*
+        fn $name($($arg: $ty),*) $(-> $ret)? {
+            #[cfg(target_arch = "x86_64")]
+            if std::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2 (checked on the line above).
+                return unsafe { $avx2($($arg),*) };
+            }
+            $body($($arg),*)
+        }
+
+        /// The AVX2 build of the function above.
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2")]
+        unsafe fn $avx2($($arg: $ty),*) $(-> $ret)? {
+            $body($($arg),*)
+        }
+    };
+}
+
+/// [`Factor::solve`]'s body.
+#[inline(always)]
+fn solve_body(f: &Factor, b: &[f64]) -> Vec<f64> {
+    let n = f.n;
+    let mut y: Vec<f64> = (0..n).map(|i| b[f.order[i]] * f.scale[i]).collect();
+    // L z = y
+    for j in 0..n {
+        let zj = y[j] / f.l[j * n + j];
+        y[j] = zj;
+        if zj != 0.0 {
+            for (r0, r1) in f.pattern.column(j) {
+                let col = &f.l[j * n + r0..j * n + r1];
+                for (yi, lij) in y[r0..r1].iter_mut().zip(col) {
+                    *yi -= lij * zj;
+                }
+            }
+        }
+    }
+    // Lᵀ x = z
+    for j in (0..n).rev() {
+        let mut s = 0.0;
+        for (r0, r1) in f.pattern.column(j) {
+            let col = &f.l[j * n + r0..j * n + r1];
+            s += col.iter().zip(&y[r0..r1]).map(|(a, b)| a * b).sum::<f64>();
+        }
+        y[j] = (y[j] - s) / f.l[j * n + j];
+    }
+    let mut x = vec![0.0; n];
+    for i in 0..n {
+        x[f.order[i]] = y[i] * f.scale[i];
+    }
+    x
+}
+
+wide! {
+    /// [`Factor::solve`].
+    fn solve_wide / solve_avx2 = solve_body(f: &Factor, b: &[f64]) -> Vec<f64>
 }
 
 /// The position ranges of the (ascending) `groups`, adjacent ones merged.
@@ -368,24 +386,12 @@ fn group_ranges(group_end: &[usize], groups: impl Iterator<Item = usize>) -> Vec
     ranges
 }
 
-/// In-place Cholesky of the lower triangle of the column-major `n × n` matrix `a`
-/// within the structure `pat` (entries outside it are never read or written):
-/// left-looking, column `k` updated by the earlier columns `j` with `L_kj ≠ 0`,
-/// four at a time (one pass over column `k` per four columns).
-fn cholesky_in_place(a: &mut [f64], n: usize, pat: &Pattern) -> bool {
-    #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU has AVX2 (checked on the line above).
-        return unsafe { cholesky_avx2(a, n, pat) };
-    }
-    cholesky_body(a, n, pat)
-}
-
-/// [`cholesky_in_place`] compiled for AVX2 (see [`solve_avx2`]).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn cholesky_avx2(a: &mut [f64], n: usize, pat: &Pattern) -> bool {
-    cholesky_body(a, n, pat)
+wide! {
+    /// In-place Cholesky of the lower triangle of the column-major `n × n` matrix `a`
+    /// within the structure `pat` (entries outside it are never read or written):
+    /// left-looking, column `k` updated by the earlier columns `j` with `L_kj ≠ 0`,
+    /// four at a time (one pass over column `k` per four columns).
+    fn cholesky_in_place / cholesky_avx2 = cholesky_body(a: &mut [f64], n: usize, pat: &Pattern) -> bool
 }
 
 #[inline(always)]
@@ -470,36 +476,17 @@ fn chol_logdet(f: DMatrix<f64>) -> Option<(f64, nalgebra::Cholesky<f64, nalgebra
     Some((-logdet, ch))
 }
 
-/// Adds block `st`'s contribution to `∇φ = −tr(W B_k)` and `∇²φ = tr(W B_k W B_l)`
-/// for a symmetric `W` (the piece formulas of [`BlockStructure`]).
-fn assemble(
-    st: &BlockStructure,
-    winv: &DMatrix<f64>,
-    n: usize,
-    grad: &mut [f64],
-    hess: &mut DMatrix<f64>,
-    work: &mut (Vec<f64>, Vec<f64>, Vec<f64>),
-) {
-    #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU has AVX2 (checked on the line above).
-        return unsafe { assemble_avx2(st, winv, n, grad, hess, work) };
-    }
-    assemble_body(st, winv, n, grad, hess, work)
-}
-
-/// [`assemble`] compiled for AVX2 (see [`solve_avx2`]).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn assemble_avx2(
-    st: &BlockStructure,
-    winv: &DMatrix<f64>,
-    n: usize,
-    grad: &mut [f64],
-    hess: &mut DMatrix<f64>,
-    work: &mut (Vec<f64>, Vec<f64>, Vec<f64>),
-) {
-    assemble_body(st, winv, n, grad, hess, work)
+wide! {
+    /// Adds block `st`'s contribution to `∇φ = −tr(W B_k)` and `∇²φ = tr(W B_k W B_l)`
+    /// for a symmetric `W` (the piece formulas of [`BlockStructure`]).
+    fn assemble / assemble_avx2 = assemble_body(
+        st: &BlockStructure,
+        winv: &DMatrix<f64>,
+        n: usize,
+        grad: &mut [f64],
+        hess: &mut DMatrix<f64>,
+        work: &mut (Vec<f64>, Vec<f64>, Vec<f64>),
+    )
 }
 
 #[inline(always)]
@@ -1260,7 +1247,7 @@ mod tests {
                 }
             }
             let rhs: Vec<f64> = (0..n).map(|i| 1.0 - 0.1 * i as f64).collect();
-            assert_eq!(bits(&fac.solve(&rhs)), bits(&fac.solve_body(&rhs)));
+            assert_eq!(bits(&fac.solve(&rhs)), bits(&solve_body(&fac, &rhs)));
         }
     }
 
