@@ -282,35 +282,7 @@ impl Pattern {
 impl Factor {
     /// Solves `H x = b`.
     pub(crate) fn solve(&self, b: &[f64]) -> Vec<f64> {
-        let n = self.n;
-        let mut y: Vec<f64> = (0..n).map(|i| b[self.order[i]] * self.scale[i]).collect();
-        // L z = y
-        for j in 0..n {
-            let zj = y[j] / self.l[j * n + j];
-            y[j] = zj;
-            if zj != 0.0 {
-                for (r0, r1) in self.pattern.column(j) {
-                    let col = &self.l[j * n + r0..j * n + r1];
-                    for (yi, lij) in y[r0..r1].iter_mut().zip(col) {
-                        *yi -= lij * zj;
-                    }
-                }
-            }
-        }
-        // Lᵀ x = z
-        for j in (0..n).rev() {
-            let mut s = 0.0;
-            for (r0, r1) in self.pattern.column(j) {
-                let col = &self.l[j * n + r0..j * n + r1];
-                s += col.iter().zip(&y[r0..r1]).map(|(a, b)| a * b).sum::<f64>();
-            }
-            y[j] = (y[j] - s) / self.l[j * n + j];
-        }
-        let mut x = vec![0.0; n];
-        for i in 0..n {
-            x[self.order[i]] = y[i] * self.scale[i];
-        }
-        x
+        solve_wide(self, b)
     }
 
     /// Solves `H x = b` with one step of iterative refinement against `h`.
@@ -334,6 +306,73 @@ impl Factor {
     }
 }
 
+/// Defines `fn $name(args) -> R` that runs `$body(args)` (an `#[inline(always)]`
+/// function) compiled for AVX2 in `$avx2` when the CPU has it, chosen at run
+/// time so that the binary still runs without: the same operations in the same
+/// order (Rust never contracts `a·b + c` into a fused multiply–add, and AVX2
+/// alone enables no FMA), so the same bits, with the element-wise loops four wide
+/// instead of SSE2's two. Used for the Hessian's assembly, its Cholesky and the solves.
+macro_rules! wide {
+    ($(#[$doc:meta])* fn $name:ident / $avx2:ident = $body:ident
+        ($($arg:ident: $ty:ty),* $(,)?) $(-> $ret:ty)?) => {
+        $(#[$doc])*
+        fn $name($($arg: $ty),*) $(-> $ret)? {
+            #[cfg(target_arch = "x86_64")]
+            if std::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2 (checked on the line above).
+                return unsafe { $avx2($($arg),*) };
+            }
+            $body($($arg),*)
+        }
+
+        /// The AVX2 build of the function above.
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2")]
+        unsafe fn $avx2($($arg: $ty),*) $(-> $ret)? {
+            $body($($arg),*)
+        }
+    };
+}
+
+/// [`Factor::solve`]'s body.
+#[inline(always)]
+fn solve_body(f: &Factor, b: &[f64]) -> Vec<f64> {
+    let n = f.n;
+    let mut y: Vec<f64> = (0..n).map(|i| b[f.order[i]] * f.scale[i]).collect();
+    // L z = y
+    for j in 0..n {
+        let zj = y[j] / f.l[j * n + j];
+        y[j] = zj;
+        if zj != 0.0 {
+            for (r0, r1) in f.pattern.column(j) {
+                let col = &f.l[j * n + r0..j * n + r1];
+                for (yi, lij) in y[r0..r1].iter_mut().zip(col) {
+                    *yi -= lij * zj;
+                }
+            }
+        }
+    }
+    // Lᵀ x = z
+    for j in (0..n).rev() {
+        let mut s = 0.0;
+        for (r0, r1) in f.pattern.column(j) {
+            let col = &f.l[j * n + r0..j * n + r1];
+            s += col.iter().zip(&y[r0..r1]).map(|(a, b)| a * b).sum::<f64>();
+        }
+        y[j] = (y[j] - s) / f.l[j * n + j];
+    }
+    let mut x = vec![0.0; n];
+    for i in 0..n {
+        x[f.order[i]] = y[i] * f.scale[i];
+    }
+    x
+}
+
+wide! {
+    /// [`Factor::solve`].
+    fn solve_wide / solve_avx2 = solve_body(f: &Factor, b: &[f64]) -> Vec<f64>
+}
+
 /// The position ranges of the (ascending) `groups`, adjacent ones merged.
 fn group_ranges(group_end: &[usize], groups: impl Iterator<Item = usize>) -> Vec<(usize, usize)> {
     let mut ranges: Vec<(usize, usize)> = Vec::new();
@@ -347,11 +386,16 @@ fn group_ranges(group_end: &[usize], groups: impl Iterator<Item = usize>) -> Vec
     ranges
 }
 
-/// In-place Cholesky of the lower triangle of the column-major `n × n` matrix `a`
-/// within the structure `pat` (entries outside it are never read or written):
-/// left-looking, column `k` updated by the earlier columns `j` with `L_kj ≠ 0`,
-/// four at a time (one pass over column `k` per four columns).
-fn cholesky_in_place(a: &mut [f64], n: usize, pat: &Pattern) -> bool {
+wide! {
+    /// In-place Cholesky of the lower triangle of the column-major `n × n` matrix `a`
+    /// within the structure `pat` (entries outside it are never read or written):
+    /// left-looking, column `k` updated by the earlier columns `j` with `L_kj ≠ 0`,
+    /// four at a time (one pass over column `k` per four columns).
+    fn cholesky_in_place / cholesky_avx2 = cholesky_body(a: &mut [f64], n: usize, pat: &Pattern) -> bool
+}
+
+#[inline(always)]
+fn cholesky_body(a: &mut [f64], n: usize, pat: &Pattern) -> bool {
     let mut js: Vec<usize> = Vec::new();
     let mut segs: Vec<(usize, usize)> = Vec::new();
     for k in 0..n {
@@ -432,9 +476,21 @@ fn chol_logdet(f: DMatrix<f64>) -> Option<(f64, nalgebra::Cholesky<f64, nalgebra
     Some((-logdet, ch))
 }
 
-/// Adds block `st`'s contribution to `∇φ = −tr(W B_k)` and `∇²φ = tr(W B_k W B_l)`
-/// for a symmetric `W` (the piece formulas of [`BlockStructure`]).
-fn assemble(
+wide! {
+    /// Adds block `st`'s contribution to `∇φ = −tr(W B_k)` and `∇²φ = tr(W B_k W B_l)`
+    /// for a symmetric `W` (the piece formulas of [`BlockStructure`]).
+    fn assemble / assemble_avx2 = assemble_body(
+        st: &BlockStructure,
+        winv: &DMatrix<f64>,
+        n: usize,
+        grad: &mut [f64],
+        hess: &mut DMatrix<f64>,
+        work: &mut (Vec<f64>, Vec<f64>, Vec<f64>),
+    )
+}
+
+#[inline(always)]
+fn assemble_body(
     st: &BlockStructure,
     winv: &DMatrix<f64>,
     n: usize,
@@ -446,24 +502,26 @@ fn assemble(
     let (vbuf, mrow, vcol) = (&mut work.0, &mut work.1, &mut work.2);
     let w = winv.as_slice();
     let np = st.pvar.len();
-    // V = W A stored row-major (vt[i·P + π] = V_iπ): column π = Σ u W[:, r].
-    vbuf.clear();
-    vbuf.resize(m * np, 0.0);
-    for p in 0..np {
-        for q in st.pstart[p]..st.pstart[p + 1] {
-            let (r, u) = (st.arow[q], st.acoef[q]);
-            for (i, wr) in w[r * m..r * m + m].iter().enumerate() {
-                vbuf[i * np + p] += u * wr;
-            }
-        }
-        grad[st.pvar[p]] -= 2.0 * vbuf[st.anchor[p] * np + p];
-    }
-    // The same V column-major, for the gathers V[c_r, p] down one column.
+    // V = W A column-major (vcol[π·m + i] = V_iπ): column π = Σ u W[:, r], each
+    // entry summed in the order of the piece's vector (contiguous in `W`).
     vcol.clear();
     vcol.resize(m * np, 0.0);
     for p in 0..np {
+        let vp = &mut vcol[p * m..p * m + m];
+        for q in st.pstart[p]..st.pstart[p + 1] {
+            let (r, u) = (st.arow[q], st.acoef[q]);
+            for (x, wr) in vp.iter_mut().zip(&w[r * m..r * m + m]) {
+                *x += u * wr;
+            }
+        }
+        grad[st.pvar[p]] -= 2.0 * vp[st.anchor[p]];
+    }
+    // The same V row-major (vt[i·P + π] = V_iπ), for the rows of M = Aᵀ W A.
+    vbuf.clear();
+    vbuf.resize(m * np, 0.0);
+    for p in 0..np {
         for i in 0..m {
-            vcol[p * m + i] = vbuf[i * np + p];
+            vbuf[i * np + p] = vcol[p * m + i];
         }
     }
     let vt = &vbuf;
@@ -492,10 +550,9 @@ fn assemble(
             .zip(vcp.iter().zip(mr.iter()))
             .enumerate()
         {
+            // Added even when zero: the sums start at +0 and never become −0
+            // (x + (−x) = +0), so adding ±0 leaves every entry's bits as they are.
             let h = 2.0 * (vp[cr] * vc + mpr * wc[cr]);
-            if h == 0.0 {
-                continue;
-            }
             // Lower triangle only (pieces are sorted by variable, so kr ≥ kp): two
             // distinct pieces of one variable count twice on its diagonal.
             hs[kr + kp * n] += if j != 0 && kr == kp { 2.0 * h } else { h };
@@ -1144,6 +1201,53 @@ mod tests {
             .solve(&nalgebra::DVector::from_vec(rhs));
         for i in 0..n {
             assert!((x[i] - want[i]).abs() <= 1e-10 * (1.0 + want[i].abs()));
+        }
+    }
+
+    /// The AVX2 builds of the assembly, the Cholesky and the solve (chosen at
+    /// run time) give the same bits as the baseline builds of the same code, on
+    /// random blocks of several sizes (on a CPU without AVX2 both calls run the
+    /// baseline build, and the test only checks that it is deterministic).
+    #[test]
+    fn avx2_kernels_give_the_baseline_bits() {
+        for (n, seed) in [(7, 42), (11, 5), (16, 9)] {
+            let blocks = random_blocks(n, seed);
+            let mut st = seed ^ 0x5555;
+            let v: Vec<f64> = (0..n).map(|_| 0.3 * lcg(&mut st)).collect();
+            let prep = Prepared::new(&blocks, n).unwrap();
+            let (mut g1, mut g2) = (vec![0.0; n], vec![0.0; n]);
+            let (mut h1, mut h2) = (DMatrix::zeros(n, n), DMatrix::zeros(n, n));
+            let mut work = (Vec::new(), Vec::new(), Vec::new());
+            for (b, sb) in blocks.iter().zip(&prep.structs) {
+                let w = b.eval(&v).try_inverse().unwrap();
+                let w = (&w + w.transpose()) * 0.5;
+                assemble(sb, &w, n, &mut g1, &mut h1, &mut work);
+                assemble_body(sb, &w, n, &mut g2, &mut h2, &mut work);
+            }
+            let bits = |x: &[f64]| x.iter().map(|y| y.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&g1), bits(&g2));
+            assert_eq!(bits(h1.as_slice()), bits(h2.as_slice()));
+            mirror_lower(&mut h1);
+            let fac = prep.factor(&h1).unwrap();
+            let mut l = fac.l.clone();
+            // The factor again from the same scaled, reordered lower triangle.
+            for j in 0..n {
+                for i in j..n {
+                    l[j * n + i] = h1[(fac.order[i], fac.order[j])] * fac.scale[i] * fac.scale[j];
+                }
+            }
+            assert!(cholesky_body(&mut l, n, &prep.pattern));
+            for j in 0..n {
+                let rows = std::iter::once((j, j + 1)).chain(prep.pattern.column(j));
+                for (r0, r1) in rows {
+                    assert_eq!(
+                        bits(&l[j * n + r0..j * n + r1]),
+                        bits(&fac.l[j * n + r0..j * n + r1])
+                    );
+                }
+            }
+            let rhs: Vec<f64> = (0..n).map(|i| 1.0 - 0.1 * i as f64).collect();
+            assert_eq!(bits(&fac.solve(&rhs)), bits(&solve_body(&fac, &rhs)));
         }
     }
 
