@@ -208,19 +208,6 @@ pub(crate) trait Rows: Copy {
     fn gather<const W: usize>(self, v: &[f64], i0: usize) -> [F4; W];
     /// [`scatter`].
     fn scatter<const W: usize>(self, src: &[F4; W], v: &mut [f64], i0: usize);
-    /// The `(cos, sin)` pairs of the rows `i0 .. i0 + 4` as two lanes.
-    #[inline(always)]
-    fn gather_pairs(self, v: &[(f64, f64)], i0: usize) -> (F4, F4) {
-        let v = &v[i0..i0 + LANES];
-        (F4::from_fn(|l| v[l].0), F4::from_fn(|l| v[l].1))
-    }
-    /// [`Rows::gather_pairs`]' inverse.
-    #[inline(always)]
-    fn scatter_pairs(self, (c, s): (F4, F4), v: &mut [(f64, f64)], i0: usize) {
-        for (l, t) in v[i0..i0 + LANES].iter_mut().enumerate() {
-            *t = (c.0[l], s.0[l]);
-        }
-    }
 }
 
 /// Element by element, on any CPU.
@@ -238,8 +225,7 @@ impl Rows for Portable {
     }
 }
 
-/// With AVX loads, stores and transposes (widths 2, 4 and 8, and the pairs
-/// when `(f64, f64)` is laid out as two consecutive `f64`; others as
+/// With AVX loads, stores and transposes (widths 2, 4 and 8; others as
 /// [`Portable`]). Only code compiled for AVX2 holds one ([`Avx::new`]).
 #[cfg(target_arch = "x86_64")]
 #[derive(Clone, Copy)]
@@ -249,11 +235,6 @@ pub(crate) struct Avx(());
 mod avx {
     use super::{Avx, Rows, F4, LANES};
     use std::arch::x86_64::*;
-
-    /// Whether a `(f64, f64)` is its two fields in order, 16 bytes.
-    const PAIR_FLAT: bool = std::mem::offset_of!((f64, f64), 0) == 0
-        && std::mem::offset_of!((f64, f64), 1) == 8
-        && std::mem::size_of::<(f64, f64)>() == 16;
 
     impl Avx {
         /// # Safety
@@ -345,29 +326,69 @@ mod avx {
                 }
             }
         }
+    }
+}
 
-        #[inline(always)]
-        fn gather_pairs(self, v: &[(f64, f64)], i0: usize) -> (F4, F4) {
-            if !PAIR_FLAT {
-                return super::Portable.gather_pairs(v, i0);
-            }
-            let v = &v[i0..i0 + LANES];
-            // SAFETY: `PAIR_FLAT`: the 4 pairs are 8 consecutive f64.
-            let flat = unsafe { std::slice::from_raw_parts(v.as_ptr().cast::<f64>(), 2 * LANES) };
-            let [c, s] = self.gather::<2>(flat, 0);
-            (c, s)
-        }
+/// The grouped layout ("structure of arrays of four"): agents in groups of
+/// `g`, each group the `w` quantities of its agents one after another, each
+/// quantity `g` lanes wide; entry `q` of agent `i` is at
+/// `(i / g)·g·w + q·g + i mod g`. With `g = 1` it is the agent-major layout;
+/// with `g = LANES` a group of [`F4`] lanes is `w` plain loads ([`load`]).
+#[inline(always)]
+pub(crate) const fn grouped(i: usize, q: usize, w: usize, g: usize) -> usize {
+    (i / g) * g * w + q * g + i % g
+}
 
-        #[inline(always)]
-        fn scatter_pairs(self, (c, s): (F4, F4), v: &mut [(f64, f64)], i0: usize) {
-            if !PAIR_FLAT {
-                return super::Portable.scatter_pairs((c, s), v, i0);
-            }
-            let v = &mut v[i0..i0 + LANES];
-            // SAFETY: as in `gather_pairs`.
-            let flat =
-                unsafe { std::slice::from_raw_parts_mut(v.as_mut_ptr().cast::<f64>(), 2 * LANES) };
-            self.scatter(&[c, s], flat, 0);
+/// The length of a grouped array of `n` agents of width `w`: whole groups.
+#[inline(always)]
+pub(crate) const fn grouped_len(n: usize, w: usize, g: usize) -> usize {
+    n.div_ceil(g) * g * w
+}
+
+/// The agent-major rows `v` (width `w`) in the grouped layout of `g`, the
+/// last group padded with zeros (in huge pages, [`crate::hugepage`]).
+pub(crate) fn to_grouped(v: &[f64], w: usize, g: usize) -> Vec<f64> {
+    let n = v.len() / w;
+    let mut out = crate::hugepage::filled(grouped_len(n, w, g), 0.0);
+    for (i, row) in v.chunks_exact(w).enumerate() {
+        for (q, x) in row.iter().enumerate() {
+            out[grouped(i, q, w, g)] = *x;
         }
+    }
+    out
+}
+
+/// Agent `i`'s row (width `out.len()`) of a grouped array of `g`.
+#[inline(always)]
+pub(crate) fn row_of(v: &[f64], i: usize, g: usize, out: &mut [f64]) {
+    let w = out.len();
+    for (q, o) in out.iter_mut().enumerate() {
+        *o = v[grouped(i, q, w, g)];
+    }
+}
+
+/// [`row_of`]'s inverse: writes agent `i`'s row into a grouped array of `g`.
+#[inline(always)]
+pub(crate) fn set_row(v: &mut [f64], i: usize, g: usize, row: &[f64]) {
+    let w = row.len();
+    for (q, x) in row.iter().enumerate() {
+        v[grouped(i, q, w, g)] = *x;
+    }
+}
+
+/// The `W` quantities of the group that starts at agent `i0` (a multiple of
+/// [`LANES`]) of a grouped array of [`LANES`]: `W` plain loads.
+#[inline(always)]
+pub(crate) fn load<const W: usize>(v: &[f64], i0: usize) -> [F4; W] {
+    let v = &v[i0 * W..(i0 + LANES) * W];
+    std::array::from_fn(|q| F4(v[q * LANES..(q + 1) * LANES].try_into().unwrap()))
+}
+
+/// [`load`]'s inverse: `W` plain stores.
+#[inline(always)]
+pub(crate) fn store<const W: usize>(src: &[F4; W], v: &mut [f64], i0: usize) {
+    let v = &mut v[i0 * W..(i0 + LANES) * W];
+    for (q, s) in src.iter().enumerate() {
+        v[q * LANES..(q + 1) * LANES].copy_from_slice(&s.0);
     }
 }

@@ -2,14 +2,14 @@
 //! pass for the agents `i0 .. i0 + m` of one chunk, on the calling thread or as
 //! one rayon task, reading the shared arrays and writing only the chunk's rows.
 
-use super::net::{Ctx, Est};
+use super::net::{group_of, Ctx, Est};
 use super::{at, at_mut, dim, measure_agent, span};
 use crate::estimator::EstimatorKind;
 use crate::kernel::eval::Shape;
 use crate::kernel::fixed::{PlantFrom, PredictFrom};
 #[cfg(target_arch = "x86_64")]
 use crate::kernel::lanes::Avx;
-use crate::kernel::lanes::{Portable, Rows, F4, LANES};
+use crate::kernel::lanes::{load, row_of, set_row, store, Portable, Rows, F4, LANES};
 use crate::kernel::{
     err2, sq, Eval, Lane, PlantInput, PlantState, PredictInput, PredictOutput, Scratch,
     PREFETCH_AHEAD,
@@ -17,7 +17,7 @@ use crate::kernel::{
 use crate::trigger::violated;
 
 /// What [`measure_chunk`] reads for every agent: the references, the true
-/// `x, ζ, φ, z̃` and the predictions `p̃`.
+/// `x, ζ, φ, z̃` (`x, z̃` in the grouped layout of `g`) and the predictions `p̃`.
 pub(super) struct MeasureIn<'s, 'a> {
     pub(super) c: &'s Ctx<'a>,
     pub(super) r: &'s [f64],
@@ -26,13 +26,16 @@ pub(super) struct MeasureIn<'s, 'a> {
     pub(super) phi: &'s [f64],
     pub(super) ztil: &'s [f64],
     pub(super) p_til: &'s [f64],
+    /// Agents per group of the grouped arrays ([`crate::kernel::lanes::grouped`]).
+    pub(super) g: usize,
 }
 
-/// A chunk of step 1's outputs: `α, u, (cos, sin) φ, y, p` and the blocks.
+/// A chunk of step 1's outputs: `α, u, (cos, sin) φ, y` (grouped), `p` and
+/// the blocks.
 pub(super) type MeasChunk<'m> = (
     &'m mut [f64],
     &'m mut [f64],
-    &'m mut [(f64, f64)],
+    &'m mut [f64],
     &'m mut [f64],
     &'m mut [f64],
     &'m mut [f64],
@@ -51,29 +54,44 @@ pub(super) fn measure_chunk<const NY: usize, const NX: usize, const NU: usize, c
     let bs = 4 * ny;
     let mut sc = Scratch::new(c.model);
     let mut outside = false;
-    for li in 0..tc.len() {
+    let g = rd.g;
+    // The agent's rows of the grouped arrays, copied out and back.
+    let (mut xb, mut zb, mut ab, mut ub, mut yb) = (
+        vec![0.0; nx],
+        vec![0.0; ny],
+        vec![0.0; ns],
+        vec![0.0; nu],
+        vec![0.0; ny],
+    );
+    for li in 0..pc.len() / ny {
         let i = i0 + li;
-        outside |= measure_agent(
+        row_of(rd.x, i, g, &mut xb);
+        row_of(rd.ztil, i, g, &mut zb);
+        let (tr, out) = measure_agent(
             ev,
             &mut sc,
             c.frame,
             at(rd.r, i, ny),
             (
-                at(rd.x, i, nx),
+                &xb,
                 at(rd.zeta, i, ny),
                 (rd.phi[i], None),
-                at(rd.ztil, i, ny),
+                &zb,
                 at(rd.p_til, i, ny),
             ),
             (
-                at_mut(ac, li, ns),
-                at_mut(uc, li, nu),
-                &mut tc[li],
-                at_mut(yc, li, ny),
+                &mut ab,
+                &mut ub,
+                &mut yb,
                 at_mut(pc, li, ny),
                 at_mut(bc, li, bs),
             ),
         );
+        outside |= out;
+        set_row(ac, li, g, &ab);
+        set_row(uc, li, g, &ub);
+        set_row(tc, li, g, &[tr.0, tr.1]);
+        set_row(yc, li, g, &yb);
     }
     outside
 }
@@ -173,18 +191,20 @@ pub(super) struct Shared<'s, 'a> {
     pub(super) est: &'s Est,
 }
 
-/// A chunk of the predictions and event counts: `x̃, ζ̃, φ̃, (cos, sin) φ̃, p̃`, events.
+/// A chunk of the predictions and event counts: `x̃, ζ̃, φ̃, (cos, sin) φ̃, p̃`,
+/// events (`x̃` and the pairs in the grouped layout).
 pub(super) type TildeChunk<'m> = (
     &'m mut [f64],
     &'m mut [f64],
     &'m mut [f64],
-    &'m mut [(f64, f64)],
+    &'m mut [f64],
     &'m mut [f64],
     &'m mut [u64],
 );
 
 /// A chunk of the true states and step-1 outputs: `x, ζ, z̃, φ, α, u,
-/// (cos, sin) φ, y, p` and the Laplacian blocks.
+/// (cos, sin) φ, y, p` and the Laplacian blocks (`x, z̃, α, u`, the pairs and
+/// `y` in the grouped layout).
 pub(super) type OwnChunk<'m> = (
     &'m mut [f64],
     &'m mut [f64],
@@ -192,7 +212,7 @@ pub(super) type OwnChunk<'m> = (
     &'m mut [f64],
     &'m mut [f64],
     &'m mut [f64],
-    &'m mut [(f64, f64)],
+    &'m mut [f64],
     &'m mut [f64],
     &'m mut [f64],
     &'m mut [f64],
@@ -225,12 +245,12 @@ impl Lanes {
     }
 }
 
-/// One agent's rows of a [`TildeChunk`].
+/// One agent's rows of a [`TildeChunk`] (a heading pair: `[cos, sin]`).
 type TildeRow<'m> = (
     &'m mut [f64],
     &'m mut [f64],
     &'m mut f64,
-    &'m mut (f64, f64),
+    &'m mut [f64],
     &'m mut [f64],
     &'m mut u64,
 );
@@ -243,7 +263,7 @@ type OwnRow<'m> = (
     &'m mut f64,
     &'m mut [f64],
     &'m mut [f64],
-    &'m mut (f64, f64),
+    &'m mut [f64],
     &'m mut [f64],
     &'m mut [f64],
     &'m mut [f64],
@@ -295,6 +315,8 @@ fn advance_agent(
     let (cfg, frame, k) = (c.cfg, c.frame, sh.k);
     let cle = c.estimator == EstimatorKind::Cle;
     let sc = &mut scr.sc;
+    let pair = |v: &[f64]| (v[0], v[1]);
+    let trig = pair(tc);
     *ec += u64::from(sent_i);
     if c.predicts_state {
         let xh: &mut [f64] = if c.nx <= 16 {
@@ -315,23 +337,25 @@ fn advance_agent(
             zeta_hat: zh,
             phi_hat,
             lap_hat: lh,
-            sent_trig: sent_i.then_some(*tc),
+            sent_trig: sent_i.then_some(trig),
             k,
         };
+        let mut trig_til = pair(tt);
         let out = PredictOutput {
             x_til: xt,
             zeta_til: zt,
             phi_til: pht,
-            trig_til: tt,
+            trig_til: &mut trig_til,
             p_til: pt,
         };
         ev.predict(cle, cfg.cle_heading, frame, &inp, out, sc);
+        tt.copy_from_slice(&[trig_til.0, trig_til.1]);
     } else {
         pt.copy_from_slice(ph);
     }
     let inp = PlantInput {
         r: ri,
-        trig: *tc,
+        trig,
         y: yc,
         lap_hat: lh,
         alpha: ac,
@@ -350,15 +374,17 @@ fn advance_agent(
     if sh.fuse {
         // A sender's prediction φ̃ = φ + c_φᵀx is its new heading, the
         // same operations on the same values: its pair is reused.
-        let known = c.predicts_state.then_some((*pht, *tt));
-        outside = measure_agent(
+        let known = c.predicts_state.then_some((*pht, pair(tt)));
+        let (tr, out) = measure_agent(
             ev,
             sc,
             frame,
             ri,
             (xc, zc, (*pc, known), ztc, pt),
-            (ac, uc, tc, yc, pp, bc),
+            (ac, uc, yc, pp, bc),
         );
+        tc.copy_from_slice(&[tr.0, tr.1]);
+        outside = out;
     }
     (finite, outside)
 }
@@ -373,18 +399,18 @@ pub(super) fn advance_chunk<const NY: usize, const NX: usize, const NU: usize, c
     own: OwnChunk<'_>,
 ) -> (bool, bool) {
     let unicycle = (NY, NX, NU, NS) == (2, 4, 2, 2) && ev.shape == Shape::U4x2x2x4x1;
+    debug_assert_eq!(unicycle, group_of(NY, NX, NU, NS) == LANES);
     match (unicycle, sh.c.lanes, ev.sparse) {
-        (false, _, _) | (_, Lanes::Off, _) => {
-            advance_scalar::<NY, NX, NU, NS>(sh, ev, i0, til, own)
-        }
+        (false, _, _) => advance_scalar::<NY, NX, NU, NS>(sh, ev, i0, til, own),
+        (true, Lanes::Off, _) => advance_lanes::<false, false, _>(sh, ev, i0, til, own, Portable),
         #[cfg(target_arch = "x86_64")]
         // SAFETY: `Lanes::Avx` is chosen only when the CPU has AVX2 (`Lanes::detect`).
         (true, Lanes::Avx, true) => unsafe { advance_avx::<true>(sh, ev, i0, til, own) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as above.
         (true, Lanes::Avx, false) => unsafe { advance_avx::<false>(sh, ev, i0, til, own) },
-        (true, _, true) => advance_lanes::<true, _>(sh, ev, i0, til, own, Portable),
-        (true, _, false) => advance_lanes::<false, _>(sh, ev, i0, til, own, Portable),
+        (true, _, true) => advance_lanes::<true, true, _>(sh, ev, i0, til, own, Portable),
+        (true, _, false) => advance_lanes::<false, true, _>(sh, ev, i0, til, own, Portable),
     }
 }
 
@@ -401,15 +427,17 @@ unsafe fn advance_avx<const SP: bool>(
 ) -> (bool, bool) {
     // SAFETY: this function runs only on a CPU with AVX2.
     let rows = unsafe { Avx::new() };
-    advance_lanes::<SP, _>(sh, ev, i0, til, own, rows)
+    advance_lanes::<SP, true, _>(sh, ev, i0, til, own, rows)
 }
 
-/// The chunk in groups of four agents in [`F4`] lanes ([`advance_group`]);
-/// a group that one lane would take through another branch (a disturbance,
-/// a non-finite value the masked kernels must not meet) and the last
-/// `m mod 4` agents run by [`advance_agent`].
+/// The chunk in groups of four agents in [`F4`] lanes ([`advance_group`]),
+/// its arrays in the grouped layout of [`LANES`] (so that a group's rows are
+/// plain vector loads and stores); a group that one lane would take through
+/// another branch (a disturbance, a non-finite value the masked kernels must
+/// not meet), every group without `GROUPS` (`Lanes::Off`), and the last
+/// `m mod 4` agents run by [`advance_agent`], on copies of their rows.
 #[inline(always)]
-fn advance_lanes<const SP: bool, R: Rows>(
+fn advance_lanes<const SP: bool, const GROUPS: bool, R: Rows>(
     sh: &Shared<'_, '_>,
     ev: &mut Eval<'_>,
     i0: usize,
@@ -425,8 +453,7 @@ fn advance_lanes<const SP: bool, R: Rows>(
     let (mut finite, mut outside) = (true, false);
     let est = sh.est;
     for l0 in (0..m).step_by(LANES) {
-        let group = l0 + LANES <= m;
-        if group {
+        if GROUPS && l0 + LANES <= m {
             let rows = GroupRows {
                 til: (&mut *xt, &mut *zt, &mut *pht, &mut *tt, &mut *pt, &mut *ec),
                 own: (
@@ -442,28 +469,44 @@ fn advance_lanes<const SP: bool, R: Rows>(
         }
         for li in l0..m.min(l0 + LANES) {
             let i = i0 + li;
+            // The agent's rows of the grouped arrays, copied out and back.
+            let (mut xtl, mut ttl, mut xl, mut ztl) = ([0.0; 4], [0.0; 2], [0.0; 4], [0.0; 2]);
+            let (mut al, mut ul, mut tl, mut yl) = ([0.0; 2], [0.0; 2], [0.0; 2], [0.0; 2]);
+            let grouped: [(&[f64], &mut [f64]); 8] = [
+                (xt, &mut xtl),
+                (tt, &mut ttl),
+                (xc, &mut xl),
+                (ztc, &mut ztl),
+                (ac, &mut al),
+                (uc, &mut ul),
+                (tc, &mut tl),
+                (yc, &mut yl),
+            ];
+            for (v, row) in grouped {
+                row_of(v, li, LANES, row);
+            }
             let (f, o) = advance_agent(
                 sh,
                 ev,
                 &mut scr,
                 i0,
                 (
-                    at_mut(xt, li, 4),
+                    &mut xtl,
                     at_mut(zt, li, 2),
                     &mut pht[li],
-                    &mut tt[li],
+                    &mut ttl,
                     at_mut(pt, li, 2),
                     &mut ec[li],
                 ),
                 (
-                    at_mut(xc, li, 4),
+                    &mut xl,
                     at_mut(zc, li, 2),
-                    at_mut(ztc, li, 2),
+                    &mut ztl,
                     &mut pc[li],
-                    at_mut(ac, li, 2),
-                    at_mut(uc, li, 2),
-                    &mut tc[li],
-                    at_mut(yc, li, 2),
+                    &mut al,
+                    &mut ul,
+                    &mut tl,
+                    &mut yl,
                     at_mut(pp, li, 2),
                     at_mut(bc, li, 8),
                 ),
@@ -477,6 +520,19 @@ fn advance_lanes<const SP: bool, R: Rows>(
                     li,
                 ),
             );
+            let back: [(&mut [f64], &[f64]); 8] = [
+                (xt, &xtl),
+                (tt, &ttl),
+                (xc, &xl),
+                (ztc, &ztl),
+                (ac, &al),
+                (uc, &ul),
+                (tc, &tl),
+                (yc, &yl),
+            ];
+            for (v, row) in back {
+                set_row(v, li, LANES, row);
+            }
             finite &= f;
             outside |= o;
         }
@@ -493,10 +549,12 @@ struct GroupRows<'m> {
 /// Steps 5, 4 and (with `fuse`) step 1 of `k + 1` for the four agents
 /// `i0 + l0 ..` of the chunk in [`F4`] lanes, each lane the operations of
 /// [`advance_agent`]; `None`, with nothing written, when a lane would take
-/// another branch of the scalar kernels (then the caller runs them).
+/// another branch of the scalar kernels (then the caller runs them). The
+/// grouped arrays are read and written by [`load`] and [`store`], the
+/// agent-major ones through `io`.
 ///
-/// Size: about 110 lines: gathers of the rows into lanes, the three kernels,
-/// and the scatter of every row they write, which must all come after the
+/// Size: about 110 lines: loads of the rows into lanes, the three kernels,
+/// and the stores of every row they write, which must all come after the
 /// kernels' last possible `None`.
 #[inline(always)]
 fn advance_group<const SP: bool, R: Rows>(
@@ -519,20 +577,21 @@ fn advance_group<const SP: bool, R: Rows>(
     let sent: [bool; LANES] = est.sent[g0..g0 + LANES].try_into().unwrap();
     let frame = c.frame;
     let lap_hat = io.gather::<2>(&est.lap_hat, g0);
-    let trig = io.gather_pairs(tc, l0);
+    let [tr_c, tr_s] = load::<2>(tc, l0);
+    let trig = (tr_c, tr_s);
     let pick = |a: F4, b: F4| F4::from_fn(|l| if sent[l] { a.0[l] } else { b.0[l] });
     let pred = if c.predicts_state {
-        let (x_now, x_til) = (io.gather::<4>(xc, l0), io.gather::<4>(xt, l0));
+        let (x_now, x_til) = (load::<4>(xc, l0), load::<4>(xt, l0));
         let x_hat: [F4; 4] = std::array::from_fn(|q| pick(x_now[q], x_til[q]));
         let (phi_now, phi_til) = (F4::from_fn(|l| pc[l0 + l]), F4::from_fn(|l| pht[l0 + l]));
-        let trig_til = io.gather_pairs(tt, l0);
+        let [tt_c, tt_s] = load::<2>(tt, l0);
         let from = PredictFrom {
             x_hat: &x_hat,
             zeta_hat: &io.gather::<2>(&est.zeta_hat, g0),
             phi_hat: pick(phi_now, phi_til),
             lap_hat: &lap_hat,
-            est_trig: (pick(trig.0, trig_til.0), pick(trig.1, trig_til.1)),
-            trig_til,
+            est_trig: (pick(trig.0, tt_c), pick(trig.1, tt_s)),
+            trig_til: (tt_c, tt_s),
             k: sh.k,
         };
         let cle = c.estimator == EstimatorKind::Cle;
@@ -545,19 +604,19 @@ fn advance_group<const SP: bool, R: Rows>(
         None => io.gather::<2>(&est.p_hat, g0),
     };
     let r = io.gather::<2>(sh.r, g0);
-    let (alpha, u) = (io.gather::<2>(ac, l0), io.gather::<2>(uc, l0));
+    let (alpha, u) = (load::<2>(ac, l0), load::<2>(uc, l0));
     let inp = PlantFrom::<F4, 4, 2, 2, 4, 2> {
         r: &r,
         trig,
-        y: &io.gather::<2>(yc, l0),
+        y: &load::<2>(yc, l0),
         lap_hat: &lap_hat,
         alpha: &alpha,
         u: &u,
         w: None,
     };
-    let mut x = io.gather::<4>(xc, l0);
+    let mut x = load::<4>(xc, l0);
     let mut zeta = io.gather::<2>(zc, l0);
-    let mut ztil = io.gather::<2>(ztc, l0);
+    let mut ztil = load::<2>(ztc, l0);
     let mut phi = F4::from_fn(|l| pc[l0 + l]);
     let st = (&mut x, &mut zeta, &mut ztil, &mut phi);
     let (az, bz) = (c.lp.alpha_z, c.lp.beta_z);
@@ -576,25 +635,25 @@ fn advance_group<const SP: bool, R: Rows>(
         *e += u64::from(s);
     }
     if let Some(p) = &pred {
-        io.scatter(&p.x_til, xt, l0);
+        store(&p.x_til, xt, l0);
         if let Some(z) = &p.zeta_til {
             io.scatter(z, zt, l0);
         }
         io.scatter(&[p.phi_til], pht, l0);
-        io.scatter_pairs(p.trig_til, tt, l0);
+        store(&[p.trig_til.0, p.trig_til.1], tt, l0);
     }
     io.scatter(&p_til, pt, l0);
-    io.scatter(&x, xc, l0);
+    store(&x, xc, l0);
     io.scatter(&zeta, zc, l0);
-    io.scatter(&ztil, ztc, l0);
+    store(&ztil, ztc, l0);
     io.scatter(&[phi], pc, l0);
     let mut outside = false;
     if let Some((a, uv, tr, y, p, out)) = meas {
         outside = out;
-        io.scatter(&a, ac, l0);
-        io.scatter(&uv, uc, l0);
-        io.scatter_pairs(tr, tc, l0);
-        io.scatter(&y, yc, l0);
+        store(&a, ac, l0);
+        store(&uv, uc, l0);
+        store(&[tr.0, tr.1], tc, l0);
+        store(&y, yc, l0);
         io.scatter(&p, pp, l0);
         let blk: [F4; 8] = [
             r[0] - p_til[0],
@@ -611,7 +670,8 @@ fn advance_group<const SP: bool, R: Rows>(
     Some((finite, outside))
 }
 
-/// [`advance_chunk`] agent by agent. (Over 80 lines: one loop over the 23
+/// [`advance_chunk`] agent by agent, for the shapes whose arrays are
+/// agent-major (groups of one). (Over 80 lines: one loop over the 23
 /// per-agent rows of the chunk, zipped so that no index is bounds-checked.)
 fn advance_scalar<const NY: usize, const NX: usize, const NU: usize, const NS: usize>(
     sh: &Shared<'_, '_>,
@@ -623,6 +683,7 @@ fn advance_scalar<const NY: usize, const NX: usize, const NU: usize, const NS: u
     let c = sh.c;
     let (ny, nx, nu, ns) = (dim(NY, c.ny), dim(NX, c.nx), dim(NU, c.nu), dim(NS, c.ns));
     let bs = 4 * ny;
+    debug_assert_eq!(group_of(NY, NX, NU, NS), 1);
     let mut scr = AgentScratch::new(c);
     let (mut finite, mut outside) = (true, false);
     let m = pc.len();
@@ -631,7 +692,7 @@ fn advance_scalar<const NY: usize, const NX: usize, const NU: usize, const NS: u
         xt.chunks_exact_mut(nx),
         zt.chunks_exact_mut(ny),
         pht.iter_mut(),
-        tt.iter_mut(),
+        tt.chunks_exact_mut(2),
         pt.chunks_exact_mut(ny),
         ec.iter_mut(),
         xc.chunks_exact_mut(nx),
@@ -640,7 +701,7 @@ fn advance_scalar<const NY: usize, const NX: usize, const NU: usize, const NS: u
         pc.iter_mut(),
         ac.chunks_exact_mut(ns),
         uc.chunks_exact_mut(nu),
-        tc.iter_mut(),
+        tc.chunks_exact_mut(2),
         yc.chunks_exact_mut(ny),
         pp.chunks_exact_mut(ny),
         bc.chunks_exact_mut(bs),

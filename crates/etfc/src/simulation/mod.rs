@@ -138,19 +138,19 @@ macro_rules! zpat {
 mod chunks;
 mod net;
 
-/// Step 1's outputs for one agent: convex coordinates, input, heading pair,
-/// own-frame and world outputs, and the agent's Laplacian block.
+/// Step 1's outputs for one agent: convex coordinates, input, own-frame and
+/// world outputs, and the agent's Laplacian block.
 type Meas<'m> = (
     &'m mut [f64],
     &'m mut [f64],
-    &'m mut (f64, f64),
     &'m mut [f64],
     &'m mut [f64],
     &'m mut [f64],
 );
 
 /// Step 1 for one agent ([`Eval::measure_known`]) from `(x, ζ, φ, z̃, p̃)`, and
-/// its block `[r − p̃ | r − p | z̃ | p̃ − p]`; returns whether θ ∉ Θ.
+/// its block `[r − p̃ | r − p | z̃ | p̃ − p]`; returns the heading pair and
+/// whether θ ∉ Θ.
 #[inline(always)]
 fn measure_agent(
     ev: &mut Eval<'_>,
@@ -158,10 +158,9 @@ fn measure_agent(
     frame: bool,
     ri: &[f64],
     (xi, zi, phii, zti, pti): (&[f64], &[f64], Heading, &[f64], &[f64]),
-    (ai, ui, tri, yi, pi, bi): Meas<'_>,
-) -> bool {
+    (ai, ui, yi, pi, bi): Meas<'_>,
+) -> ((f64, f64), bool) {
     let (tr, out) = ev.measure_known(xi, zi, phii, frame, ai, sc, ui, yi, pi);
-    *tri = tr;
     let ny = ri.len();
     let (b0, rest) = bi.split_at_mut(ny);
     let (b1, rest) = rest.split_at_mut(ny);
@@ -172,7 +171,7 @@ fn measure_agent(
         b2[q] = zti[q];
         b3[q] = pti[q] - pi[q];
     }
-    out
+    (tr, out)
 }
 
 /// The exogenous inputs of a run, step by step: the world references (with
@@ -368,11 +367,14 @@ fn run<const NY: usize, const NX: usize, const NU: usize, const NS: usize>(
             };
         // θ^i of the state the step measured (x is updated after the observer).
         if nt > 0 {
-            let nx = net.c.nx;
+            let mut xi = vec![0.0; net.c.nx];
             for (i, th) in theta.chunks_exact_mut(nt).enumerate() {
                 match net.ev.fixed_theta {
                     true => th.copy_from_slice(&net.ev.fixed_buf),
-                    false => model.scheduling_into(&net.truth.x[i * nx..(i + 1) * nx], th),
+                    false => {
+                        net.state_of(i, &mut xi);
+                        model.scheduling_into(&xi, th)
+                    }
                 }
             }
         }

@@ -20,12 +20,25 @@ use crate::estimator::EstimatorKind;
 use crate::gains::Gains;
 use crate::graph::Graph;
 use crate::hugepage::{copied, filled};
+use crate::kernel::lanes::{grouped_len, row_of, to_grouped, LANES};
 use crate::kernel::{err2, rot_world, sq, Eval, Laplacian, PREFETCH_AHEAD};
 use crate::model::LpvModel;
 use crate::trigger::{violated, TriggerMode};
 use rayon::prelude::*;
 
 const NO_ROT: (f64, f64) = (1.0, 0.0);
+
+/// Agents per group of the arrays only step 1 and the advance pass read
+/// (`x, x̃, z̃, α, u, y` and the heading pairs, [`crate::kernel::lanes::grouped`]):
+/// four for the unicycle's dimensions, whose advance pass runs in lanes of
+/// four, else one (agent-major).
+pub(super) const fn group_of(ny: usize, nx: usize, nu: usize, ns: usize) -> usize {
+    if ny == 2 && nx == 4 && nu == 2 && ns == 2 {
+        LANES
+    } else {
+        1
+    }
+}
 
 /// What a run fixes: the model, graph and configuration, the widths, and the
 /// flags that choose a pass's branches.
@@ -61,13 +74,16 @@ pub(super) struct Ctx<'a> {
 /// coordinates, heading `(cos, sin)`, own-frame and world outputs, input, and
 /// per agent the block `[r − p̃ | r − p | z̃ | p̃ − p]` the Laplacian acts on
 /// (one cache line for ny = 2, so that a neighbor costs one access).
+/// `x, z̃, α, u, y` and the pairs `[cos, sin]` are in the grouped layout of
+/// [`group_of`] (read one agent's row with [`Net::state_of`] or
+/// [`crate::kernel::lanes::row_of`]); the rest is agent-major.
 pub(super) struct Truth {
-    pub(super) x: Vec<f64>,
+    x: Vec<f64>,
     pub(super) phi: Vec<f64>,
     pub(super) zeta: Vec<f64>,
-    pub(super) ztil: Vec<f64>,
+    ztil: Vec<f64>,
     alpha: Vec<f64>,
-    trig: Vec<(f64, f64)>,
+    trig: Vec<f64>,
     pub(super) y: Vec<f64>,
     pub(super) p: Vec<f64>,
     u: Vec<f64>,
@@ -77,12 +93,13 @@ pub(super) struct Truth {
 }
 
 /// The estimator's predictions for the current step, `x̃, ζ̃, φ̃, (cos, sin) φ̃,
-/// p̃`, and the events per agent (counted where the predictions are made).
+/// p̃`, and the events per agent (counted where the predictions are made);
+/// `x̃` and the pairs in the grouped layout of [`group_of`].
 struct Pred {
     x_til: Vec<f64>,
     zeta_til: Vec<f64>,
     phi_til: Vec<f64>,
-    trig_til: Vec<(f64, f64)>,
+    trig_til: Vec<f64>,
     p_til: Vec<f64>,
     events: Vec<u64>,
 }
@@ -185,7 +202,7 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
         };
         let zeta = filled(n * ny, 0.0);
         let mut p_til = filled(n * ny, 0.0);
-        let mut trig_til = filled(n, NO_ROT);
+        let mut trig_til = vec![NO_ROT; n];
         let mut alpha_hat = vec![0.0; ns];
         if let Some(th) = cfg.exogenous.as_ref().and_then(|x| x.theta.as_ref()) {
             ev.fixed_theta = true;
@@ -206,11 +223,17 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
         let bs = 4 * ny;
         let blk_buf = filled(n * bs + 8, 0.0);
         let off = (blk_buf.as_ptr() as usize / 8).wrapping_neg() % 8;
+        let g = Self::G;
+        let pairs = |v: &[(f64, f64)]| {
+            let flat: Vec<f64> = v.iter().flat_map(|t| [t.0, t.1]).collect();
+            to_grouped(&flat, 2, g)
+        };
+        let x = to_grouped(&x, nx, g);
         let pred = Pred {
             x_til: copied(&x),
             zeta_til: copied(&zeta),
             phi_til: copied(&phi),
-            trig_til,
+            trig_til: pairs(&trig_til),
             p_til,
             events: filled(n, 0u64),
         };
@@ -238,12 +261,12 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
             x,
             phi,
             zeta,
-            ztil: filled(n * ny, 0.0),
-            alpha: filled(n * ns, 0.0),
-            trig: filled(n, NO_ROT),
-            y: filled(n * ny, 0.0),
+            ztil: filled(grouped_len(n, ny, g), 0.0),
+            alpha: filled(grouped_len(n, ns, g), 0.0),
+            trig: pairs(&vec![NO_ROT; n]),
+            y: filled(grouped_len(n, ny, g), 0.0),
             p: filled(n * ny, 0.0),
-            u: filled(n * nu, 0.0),
+            u: filled(grouped_len(n, nu, g), 0.0),
             blk_buf,
             off,
         };
@@ -262,6 +285,20 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
     /// The events per agent so far.
     pub(super) fn events(&self) -> &[u64] {
         &self.pred.events
+    }
+
+    /// Agents per group of the grouped arrays ([`group_of`]).
+    const G: usize = group_of(
+        dim(NY, usize::MAX),
+        dim(NX, usize::MAX),
+        dim(NU, usize::MAX),
+        dim(NS, usize::MAX),
+    );
+
+    /// Agent `i`'s true state `x^i` (of width `out.len()` = nx), from the
+    /// grouped layout.
+    pub(super) fn state_of(&self, i: usize, out: &mut [f64]) {
+        row_of(&self.truth.x, i, Self::G, out);
     }
 
     /// Step 1 from the true state: scheduling, outputs, input (of step `k`
@@ -299,6 +336,7 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
             phi,
             ztil,
             p_til: &pred.p_til,
+            g: Self::G,
         };
         let step1 = |ev: &mut Eval<'_>,
                      i0,
@@ -315,7 +353,7 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
             (
                 alpha.par_chunks_mut(ns * CHUNK),
                 u.par_chunks_mut(nu * CHUNK),
-                trig.par_chunks_mut(CHUNK),
+                trig.par_chunks_mut(2 * CHUNK),
                 y.par_chunks_mut(ny * CHUNK),
                 p.par_chunks_mut(ny * CHUNK),
                 blk.par_chunks_mut(bs * CHUNK),
@@ -675,7 +713,7 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
                 x_til.par_chunks_mut(nx * CHUNK),
                 zeta_til.par_chunks_mut(ny * CHUNK),
                 phi_til.par_chunks_mut(CHUNK),
-                trig_til.par_chunks_mut(CHUNK),
+                trig_til.par_chunks_mut(2 * CHUNK),
                 p_til.par_chunks_mut(ny * CHUNK),
                 events.par_chunks_mut(CHUNK),
             )
@@ -688,7 +726,7 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
                         phi.par_chunks_mut(CHUNK),
                         alpha.par_chunks_mut(ns * CHUNK),
                         u.par_chunks_mut(nu * CHUNK),
-                        trig.par_chunks_mut(CHUNK),
+                        trig.par_chunks_mut(2 * CHUNK),
                         y.par_chunks_mut(ny * CHUNK),
                         p.par_chunks_mut(ny * CHUNK),
                         blk.par_chunks_mut(bs * CHUNK),
@@ -728,14 +766,13 @@ mod tests {
     /// Every array of a run's state, as bits.
     fn snapshot(net: &Net<'_, 2, 4, 2, 2>) -> Vec<u64> {
         let (t, p, e) = (&net.truth, &net.pred, &net.est);
-        let pairs = |v: &[(f64, f64)]| v.iter().flat_map(|&(a, b)| [a, b]).collect::<Vec<_>>();
         let arrays: [&[f64]; 19] = [
             &t.x,
             &t.phi,
             &t.zeta,
             &t.ztil,
             &t.alpha,
-            &pairs(&t.trig),
+            &t.trig,
             &t.y,
             &t.p,
             &t.u,
@@ -743,7 +780,7 @@ mod tests {
             &p.x_til,
             &p.zeta_til,
             &p.phi_til,
-            &pairs(&p.trig_til),
+            &p.trig_til,
             &p.p_til,
             &e.p_hat,
             &e.zeta_hat,
@@ -869,7 +906,9 @@ mod tests {
                 overflow || sent_mixed > 0,
                 "some group mixes senders and non-senders ({sends} sends)"
             );
-            groups_declined += usize::from(!nets[0].truth.x[36..40].iter().all(|v| v.is_finite()));
+            let mut x9 = [0.0; 4];
+            nets[0].state_of(9, &mut x9);
+            groups_declined += usize::from(!x9.iter().all(|v| v.is_finite()));
         }
         assert!(groups_declined > 0, "agent 9's state overflows");
     }
