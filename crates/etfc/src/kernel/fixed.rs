@@ -78,15 +78,25 @@ const UNICYCLE: Pattern = Pattern {
 
 /// Whether every entry of `v` is finite with `|v_i| ≤ 10^150` (so that a
 /// product of two such entries is finite), in every lane; false for NaN.
+/// (Plain loops, here and in [`finite`]: an iterator adapter may stay a call,
+/// compiled without the caller's AVX, and so may the comparisons in it.)
 #[inline(always)]
 fn bounded<V: Lane>(v: &[V]) -> bool {
-    v.iter().all(|a| a.bounded())
+    let mut ok = true;
+    for a in v {
+        ok &= a.bounded();
+    }
+    ok
 }
 
 /// Whether every entry of `v` is finite, in every lane.
 #[inline(always)]
-fn finite<V: Lane>(v: &[V]) -> bool {
-    v.iter().all(|a| a.finite())
+pub(crate) fn finite<V: Lane>(v: &[V]) -> bool {
+    let mut ok = true;
+    for a in v {
+        ok &= a.finite();
+    }
+    ok
 }
 
 impl Eval<'_> {
@@ -199,7 +209,11 @@ impl Eval<'_> {
     #[inline(always)]
     fn contains_fixed<V: Lane, const NT: usize>(&self, th: &[V; NT]) -> bool {
         let (lo, hi) = (&self.theta_lo[..NT], &self.theta_hi[..NT]);
-        (0..NT).all(|j| th[j].within(lo[j], hi[j]))
+        let mut inside = true;
+        for j in 0..NT {
+            inside &= th[j].within(lo[j], hi[j]);
+        }
+        inside
     }
 
     /// The multilinear coordinates ([`LpvModel::convex_coordinates_into`]).

@@ -181,6 +181,26 @@ impl Lane for F4 {
     }
 }
 
+/// A lane type of four agents that converts from and to [`F4`], its form in
+/// memory: `F4` itself, or [`A4`] (one AVX register) in code compiled for AVX.
+pub(crate) trait Pack: Lane {
+    /// The lanes of `v`.
+    fn from_f4(v: F4) -> Self;
+    /// The lanes as an [`F4`].
+    fn to_f4(self) -> F4;
+}
+
+impl Pack for F4 {
+    #[inline(always)]
+    fn from_f4(v: F4) -> Self {
+        v
+    }
+    #[inline(always)]
+    fn to_f4(self) -> F4 {
+        self
+    }
+}
+
 /// The `W` quantities of lane group rows `i0 .. i0 + 4` of an agent-major
 /// array of width `W`: lane `l` of entry `q` is `v[(i0 + l)·W + q]`.
 #[inline(always)]
@@ -231,10 +251,126 @@ impl Rows for Portable {
 #[derive(Clone, Copy)]
 pub(crate) struct Avx(());
 
+/// Four agents' values of one quantity in one AVX register: [`F4`]'s
+/// arithmetic as single vector instructions (IEEE-754 lane by lane, no FMA),
+/// so that the compiler keeps the lanes in registers instead of rebuilding
+/// them from their scalar parts. Only code compiled for AVX2 and reached
+/// through an [`Avx`] (the advance pass's `advance_avx`) uses one.
+#[cfg(target_arch = "x86_64")]
+#[derive(Clone, Copy)]
+pub(crate) struct A4(std::arch::x86_64::__m256d);
+
 #[cfg(target_arch = "x86_64")]
 mod avx {
-    use super::{Avx, Rows, F4, LANES};
+    use super::{Avx, Lane, Pack, Rows, A4, F4, LANES};
     use std::arch::x86_64::*;
+    use std::ops::{Add, Div, Mul, Neg, Sub};
+
+    // SAFETY (every `unsafe` block of `A4`): an `A4` is made and used only in
+    // code reached through an `Avx`, which exists only on a CPU with AVX2.
+    macro_rules! a4_op {
+        ($tr:ident, $f:ident, $intr:ident) => {
+            impl $tr for A4 {
+                type Output = A4;
+                #[inline(always)]
+                fn $f(self, o: A4) -> A4 {
+                    // SAFETY: see above.
+                    A4(unsafe { $intr(self.0, o.0) })
+                }
+            }
+        };
+    }
+    a4_op!(Add, add, _mm256_add_pd);
+    a4_op!(Sub, sub, _mm256_sub_pd);
+    a4_op!(Mul, mul, _mm256_mul_pd);
+    a4_op!(Div, div, _mm256_div_pd);
+
+    impl Neg for A4 {
+        type Output = A4;
+        #[inline(always)]
+        fn neg(self) -> A4 {
+            // SAFETY: see above. Flipping the sign bit is `-x` (NaN too).
+            A4(unsafe { _mm256_xor_pd(self.0, _mm256_set1_pd(-0.0)) })
+        }
+    }
+
+    /// Whether the comparison mask `m` holds in every lane.
+    #[inline(always)]
+    fn all(m: __m256d) -> bool {
+        // SAFETY: see above.
+        unsafe { _mm256_movemask_pd(m) == 0b1111 }
+    }
+
+    /// `|v|` (the sign bit cleared).
+    #[inline(always)]
+    fn abs(v: __m256d) -> __m256d {
+        // SAFETY: see above.
+        unsafe { _mm256_andnot_pd(_mm256_set1_pd(-0.0), v) }
+    }
+
+    impl Lane for A4 {
+        #[inline(always)]
+        fn splat(v: f64) -> Self {
+            // SAFETY: see above.
+            A4(unsafe { _mm256_set1_pd(v) })
+        }
+        #[inline(always)]
+        fn clamp_to(self, lo: f64, hi: f64) -> Self {
+            // `f64::clamp`: `lo` where `v < lo`, then `hi` where `v > hi`
+            // (NaN compares false and stays NaN; −0 < +0 is false).
+            // SAFETY: see above.
+            unsafe {
+                let (l, h) = (_mm256_set1_pd(lo), _mm256_set1_pd(hi));
+                let v = _mm256_blendv_pd(self.0, l, _mm256_cmp_pd::<_CMP_LT_OQ>(self.0, l));
+                A4(_mm256_blendv_pd(v, h, _mm256_cmp_pd::<_CMP_GT_OQ>(v, h)))
+            }
+        }
+        #[inline(always)]
+        fn within(self, lo: f64, hi: f64) -> bool {
+            // SAFETY: see above.
+            unsafe {
+                let ge = _mm256_cmp_pd::<_CMP_GE_OQ>(self.0, _mm256_set1_pd(lo));
+                let le = _mm256_cmp_pd::<_CMP_LE_OQ>(self.0, _mm256_set1_pd(hi));
+                all(_mm256_and_pd(ge, le))
+            }
+        }
+        #[inline(always)]
+        fn bounded(self) -> bool {
+            // SAFETY: see above.
+            all(unsafe { _mm256_cmp_pd::<_CMP_LE_OQ>(abs(self.0), _mm256_set1_pd(1e150)) })
+        }
+        #[inline(always)]
+        fn finite(self) -> bool {
+            // SAFETY: see above.
+            all(unsafe { _mm256_cmp_pd::<_CMP_LT_OQ>(abs(self.0), _mm256_set1_pd(f64::INFINITY)) })
+        }
+        #[inline(always)]
+        fn trig(self) -> (Self, Self) {
+            let (c, s) = self.to_f4().trig();
+            (A4::from_f4(c), A4::from_f4(s))
+        }
+        #[inline(always)]
+        fn trig_known(self, known: Option<(Self, (Self, Self))>) -> (Self, Self) {
+            let known = known.map(|(a, (c, s))| (a.to_f4(), (c.to_f4(), s.to_f4())));
+            let (c, s) = self.to_f4().trig_known(known);
+            (A4::from_f4(c), A4::from_f4(s))
+        }
+    }
+
+    impl Pack for A4 {
+        #[inline(always)]
+        fn from_f4(v: F4) -> Self {
+            // SAFETY: see above; `v` holds 4 f64.
+            A4(unsafe { _mm256_loadu_pd(v.0.as_ptr()) })
+        }
+        #[inline(always)]
+        fn to_f4(self) -> F4 {
+            let mut a = [0.0; LANES];
+            // SAFETY: see above; `a` holds 4 f64.
+            unsafe { _mm256_storeu_pd(a.as_mut_ptr(), self.0) };
+            F4(a)
+        }
+    }
 
     impl Avx {
         /// # Safety

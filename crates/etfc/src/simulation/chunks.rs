@@ -7,12 +7,11 @@ use super::{at, at_mut, dim, measure_agent, span};
 use crate::estimator::EstimatorKind;
 use crate::kernel::eval::Shape;
 use crate::kernel::fixed::{PlantFrom, PredictFrom};
+use crate::kernel::lanes::{load, row_of, set_row, store, Pack, Portable, Rows, F4, LANES};
 #[cfg(target_arch = "x86_64")]
-use crate::kernel::lanes::Avx;
-use crate::kernel::lanes::{load, row_of, set_row, store, Portable, Rows, F4, LANES};
+use crate::kernel::lanes::{Avx, A4};
 use crate::kernel::{
-    err2, sq, Eval, Lane, PlantInput, PlantState, PredictInput, PredictOutput, Scratch,
-    PREFETCH_AHEAD,
+    err2, sq, Eval, PlantInput, PlantState, PredictInput, PredictOutput, Scratch, PREFETCH_AHEAD,
 };
 use crate::trigger::violated;
 
@@ -402,15 +401,17 @@ pub(super) fn advance_chunk<const NY: usize, const NX: usize, const NU: usize, c
     debug_assert_eq!(unicycle, group_of(NY, NX, NU, NS) == LANES);
     match (unicycle, sh.c.lanes, ev.sparse) {
         (false, _, _) => advance_scalar::<NY, NX, NU, NS>(sh, ev, i0, til, own),
-        (true, Lanes::Off, _) => advance_lanes::<false, false, _>(sh, ev, i0, til, own, Portable),
+        (true, Lanes::Off, _) => {
+            advance_lanes::<false, false, _, F4>(sh, ev, i0, til, own, Portable)
+        }
         #[cfg(target_arch = "x86_64")]
         // SAFETY: `Lanes::Avx` is chosen only when the CPU has AVX2 (`Lanes::detect`).
         (true, Lanes::Avx, true) => unsafe { advance_avx::<true>(sh, ev, i0, til, own) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as above.
         (true, Lanes::Avx, false) => unsafe { advance_avx::<false>(sh, ev, i0, til, own) },
-        (true, _, true) => advance_lanes::<true, true, _>(sh, ev, i0, til, own, Portable),
-        (true, _, false) => advance_lanes::<false, true, _>(sh, ev, i0, til, own, Portable),
+        (true, _, true) => advance_lanes::<true, true, _, F4>(sh, ev, i0, til, own, Portable),
+        (true, _, false) => advance_lanes::<false, true, _, F4>(sh, ev, i0, til, own, Portable),
     }
 }
 
@@ -427,7 +428,7 @@ unsafe fn advance_avx<const SP: bool>(
 ) -> (bool, bool) {
     // SAFETY: this function runs only on a CPU with AVX2.
     let rows = unsafe { Avx::new() };
-    advance_lanes::<SP, true, _>(sh, ev, i0, til, own, rows)
+    advance_lanes::<SP, true, _, A4>(sh, ev, i0, til, own, rows)
 }
 
 /// The chunk in groups of four agents in [`F4`] lanes ([`advance_group`]),
@@ -437,7 +438,7 @@ unsafe fn advance_avx<const SP: bool>(
 /// not meet), every group without `GROUPS` (`Lanes::Off`), and the last
 /// `m mod 4` agents run by [`advance_agent`], on copies of their rows.
 #[inline(always)]
-fn advance_lanes<const SP: bool, const GROUPS: bool, R: Rows>(
+fn advance_lanes<const SP: bool, const GROUPS: bool, R: Rows, V: Pack>(
     sh: &Shared<'_, '_>,
     ev: &mut Eval<'_>,
     i0: usize,
@@ -461,7 +462,7 @@ fn advance_lanes<const SP: bool, const GROUPS: bool, R: Rows>(
                     &mut *yc, &mut *pp, &mut *bc,
                 ),
             };
-            if let Some((f, o)) = advance_group::<SP, R>(sh, ev, i0, l0, rows, rows_io) {
+            if let Some((f, o)) = advance_group::<SP, R, V>(sh, ev, i0, l0, rows, rows_io) {
                 finite &= f;
                 outside |= o;
                 continue;
@@ -557,7 +558,7 @@ struct GroupRows<'m> {
 /// and the stores of every row they write, which must all come after the
 /// kernels' last possible `None`.
 #[inline(always)]
-fn advance_group<const SP: bool, R: Rows>(
+fn advance_group<const SP: bool, R: Rows, V: Pack>(
     sh: &Shared<'_, '_>,
     ev: &Eval<'_>,
     i0: usize,
@@ -576,57 +577,57 @@ fn advance_group<const SP: bool, R: Rows>(
     let (xc, zc, ztc, pc, ac, uc, tc, yc, pp, bc) = rows.own;
     let sent: [bool; LANES] = est.sent[g0..g0 + LANES].try_into().unwrap();
     let frame = c.frame;
-    let lap_hat = io.gather::<2>(&est.lap_hat, g0);
+    let lap_hat = lanes::<V, 2>(io.gather::<2>(&est.lap_hat, g0));
     let [tr_c, tr_s] = load::<2>(tc, l0);
-    let trig = (tr_c, tr_s);
-    let pick = |a: F4, b: F4| F4::from_fn(|l| if sent[l] { a.0[l] } else { b.0[l] });
+    let trig = (V::from_f4(tr_c), V::from_f4(tr_s));
+    let pick = |a: F4, b: F4| V::from_f4(F4::from_fn(|l| if sent[l] { a.0[l] } else { b.0[l] }));
     let pred = if c.predicts_state {
         let (x_now, x_til) = (load::<4>(xc, l0), load::<4>(xt, l0));
-        let x_hat: [F4; 4] = std::array::from_fn(|q| pick(x_now[q], x_til[q]));
+        let x_hat: [V; 4] = std::array::from_fn(|q| pick(x_now[q], x_til[q]));
         let (phi_now, phi_til) = (F4::from_fn(|l| pc[l0 + l]), F4::from_fn(|l| pht[l0 + l]));
         let [tt_c, tt_s] = load::<2>(tt, l0);
         let from = PredictFrom {
             x_hat: &x_hat,
-            zeta_hat: &io.gather::<2>(&est.zeta_hat, g0),
+            zeta_hat: &lanes(io.gather::<2>(&est.zeta_hat, g0)),
             phi_hat: pick(phi_now, phi_til),
             lap_hat: &lap_hat,
-            est_trig: (pick(trig.0, tt_c), pick(trig.1, tt_s)),
-            trig_til: (tt_c, tt_s),
+            est_trig: (pick(tr_c, tt_c), pick(tr_s, tt_s)),
+            trig_til: (V::from_f4(tt_c), V::from_f4(tt_s)),
             k: sh.k,
         };
         let cle = c.estimator == EstimatorKind::Cle;
-        Some(ev.predict_core::<F4, 4, 2, 2, 1, 2, SP>(cle, c.cfg.cle_heading, frame, &from)?)
+        Some(ev.predict_core::<V, 4, 2, 2, 1, 2, SP>(cle, c.cfg.cle_heading, frame, &from)?)
     } else {
         None
     };
     let p_til = match &pred {
         Some(p) => p.p_til,
-        None => io.gather::<2>(&est.p_hat, g0),
+        None => lanes(io.gather::<2>(&est.p_hat, g0)),
     };
-    let r = io.gather::<2>(sh.r, g0);
-    let (alpha, u) = (load::<2>(ac, l0), load::<2>(uc, l0));
-    let inp = PlantFrom::<F4, 4, 2, 2, 4, 2> {
+    let r = lanes::<V, 2>(io.gather::<2>(sh.r, g0));
+    let (alpha, u) = (lanes(load::<2>(ac, l0)), lanes(load::<2>(uc, l0)));
+    let inp = PlantFrom::<V, 4, 2, 2, 4, 2> {
         r: &r,
         trig,
-        y: &load::<2>(yc, l0),
+        y: &lanes(load::<2>(yc, l0)),
         lap_hat: &lap_hat,
         alpha: &alpha,
         u: &u,
         w: None,
     };
-    let mut x = load::<4>(xc, l0);
-    let mut zeta = io.gather::<2>(zc, l0);
-    let mut ztil = load::<2>(ztc, l0);
-    let mut phi = F4::from_fn(|l| pc[l0 + l]);
+    let mut x = lanes::<V, 4>(load::<4>(xc, l0));
+    let mut zeta = lanes::<V, 2>(io.gather::<2>(zc, l0));
+    let mut ztil = lanes::<V, 2>(load::<2>(ztc, l0));
+    let mut phi = V::from_f4(F4::from_fn(|l| pc[l0 + l]));
     let st = (&mut x, &mut zeta, &mut ztil, &mut phi);
     let (az, bz) = (c.lp.alpha_z, c.lp.beta_z);
-    if !ev.plant_core::<F4, 4, 2, 2, 4, 2, SP>(az, bz, frame, &inp, st) {
+    if !ev.plant_core::<V, 4, 2, 2, 4, 2, SP>(az, bz, frame, &inp, st) {
         return None;
     }
-    let finite = x.iter().all(|v| v.finite());
+    let finite = crate::kernel::fixed::finite(&x);
     let meas = if sh.fuse {
         let known = pred.as_ref().map(|p| (p.phi_til, p.trig_til));
-        Some(ev.measure_core::<F4, 4, 2, 2, 1, 2, SP>(&x, &zeta, (phi, known), frame)?)
+        Some(ev.measure_core::<V, 4, 2, 2, 1, 2, SP>(&x, &zeta, (phi, known), frame)?)
     } else {
         None
     };
@@ -635,27 +636,27 @@ fn advance_group<const SP: bool, R: Rows>(
         *e += u64::from(s);
     }
     if let Some(p) = &pred {
-        store(&p.x_til, xt, l0);
-        if let Some(z) = &p.zeta_til {
-            io.scatter(z, zt, l0);
+        store(&mem(p.x_til), xt, l0);
+        if let Some(z) = p.zeta_til {
+            io.scatter(&mem(z), zt, l0);
         }
-        io.scatter(&[p.phi_til], pht, l0);
-        store(&[p.trig_til.0, p.trig_til.1], tt, l0);
+        io.scatter(&mem([p.phi_til]), pht, l0);
+        store(&mem([p.trig_til.0, p.trig_til.1]), tt, l0);
     }
-    io.scatter(&p_til, pt, l0);
-    store(&x, xc, l0);
-    io.scatter(&zeta, zc, l0);
-    store(&ztil, ztc, l0);
-    io.scatter(&[phi], pc, l0);
+    io.scatter(&mem(p_til), pt, l0);
+    store(&mem(x), xc, l0);
+    io.scatter(&mem(zeta), zc, l0);
+    store(&mem(ztil), ztc, l0);
+    io.scatter(&mem([phi]), pc, l0);
     let mut outside = false;
     if let Some((a, uv, tr, y, p, out)) = meas {
         outside = out;
-        store(&a, ac, l0);
-        store(&uv, uc, l0);
-        store(&[tr.0, tr.1], tc, l0);
-        store(&y, yc, l0);
-        io.scatter(&p, pp, l0);
-        let blk: [F4; 8] = [
+        store(&mem(a), ac, l0);
+        store(&mem(uv), uc, l0);
+        store(&mem([tr.0, tr.1]), tc, l0);
+        store(&mem(y), yc, l0);
+        io.scatter(&mem(p), pp, l0);
+        let blk: [V; 8] = [
             r[0] - p_til[0],
             r[1] - p_til[1],
             r[0] - p[0],
@@ -665,9 +666,30 @@ fn advance_group<const SP: bool, R: Rows>(
             p_til[0] - p[0],
             p_til[1] - p[1],
         ];
-        io.scatter(&blk, bc, l0);
+        io.scatter(&mem(blk), bc, l0);
     }
     Some((finite, outside))
+}
+
+/// `W` quantities from their memory form into the lane type `V`.
+#[inline(always)]
+fn lanes<V: Pack, const W: usize>(a: [F4; W]) -> [V; W] {
+    // Plain loops (here and in `mem`): no generic call left compiled without AVX.
+    let mut out = [V::splat(0.0); W];
+    for q in 0..W {
+        out[q] = V::from_f4(a[q]);
+    }
+    out
+}
+
+/// [`lanes`]' inverse.
+#[inline(always)]
+fn mem<V: Pack, const W: usize>(a: [V; W]) -> [F4; W] {
+    let mut out = [F4([0.0; LANES]); W];
+    for q in 0..W {
+        out[q] = a[q].to_f4();
+    }
+    out
 }
 
 /// [`advance_chunk`] agent by agent, for the shapes whose arrays are
