@@ -528,3 +528,104 @@ pub(crate) fn store<const W: usize>(src: &[F4; W], v: &mut [f64], i0: usize) {
         v[q * LANES..(q + 1) * LANES].copy_from_slice(&s.0);
     }
 }
+
+#[cfg(test)]
+mod tests {
+    //! The grouped layout's helpers, and [`A4`]'s arithmetic and tests against
+    //! [`F4`]'s (the scalar operations lane by lane), bit for bit.
+    use super::*;
+
+    const SPECIAL: [f64; 14] = [
+        0.0,
+        -0.0,
+        1e-310,
+        -1e-310,
+        1e200,
+        -1e200,
+        1e150,
+        -1e150,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::NAN,
+        1.0,
+        -1.5,
+        0.3,
+    ];
+
+    #[test]
+    fn grouped_rows_round_trip_and_groups_load_plainly() {
+        for (n, w, g) in [(9, 4, 4), (8, 2, 4), (5, 3, 1), (1, 2, 4)] {
+            let v: Vec<f64> = (0..n * w).map(|k| k as f64).collect();
+            let gv = to_grouped(&v, w, g);
+            assert_eq!(gv.len(), grouped_len(n, w, g));
+            assert!(gv.len() >= n * w && gv.len() % (g * w) == 0);
+            let mut row = vec![0.0; w];
+            let mut back = vec![0.0; gv.len()];
+            for i in 0..n {
+                row_of(&gv, i, g, &mut row);
+                assert_eq!(
+                    row,
+                    v[i * w..(i + 1) * w],
+                    "agent {i} of {n}, w = {w}, g = {g}"
+                );
+                set_row(&mut back, i, g, &row);
+            }
+            assert_eq!(back, gv);
+            if g == LANES && w == 4 {
+                let lanes = load::<4>(&gv, 4);
+                for (q, l) in lanes.iter().enumerate() {
+                    assert_eq!(l.0, std::array::from_fn(|a| v[(4 + a) * w + q]));
+                }
+                let mut again = gv.clone();
+                store(&lanes, &mut again, 4);
+                assert_eq!(again, gv);
+            }
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn a4_is_f4_bit_for_bit() {
+        if !(std::arch::is_x86_feature_detected!("avx")
+            && std::arch::is_x86_feature_detected!("avx2"))
+        {
+            return;
+        }
+        // SAFETY: the CPU has AVX2 (checked above).
+        unsafe { a4_cases() }
+    }
+
+    /// Every pair of special values in every lane position.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx,avx2")]
+    unsafe fn a4_cases() {
+        let same = |a: F4, b: F4| {
+            (0..LANES)
+                .all(|l| a.0[l].to_bits() == b.0[l].to_bits() || a.0[l].is_nan() && b.0[l].is_nan())
+        };
+        let k = SPECIAL.len();
+        for s in 0..k * k {
+            let x = F4::from_fn(|l| SPECIAL[(s + 3 * l) % k]);
+            let y = F4::from_fn(|l| SPECIAL[(s / k + 5 * l) % k]);
+            let (a, b) = (A4::from_f4(x), A4::from_f4(y));
+            assert!(same((a + b).to_f4(), x + y), "{x:?} + {y:?}");
+            assert!(same((a - b).to_f4(), x - y), "{x:?} - {y:?}");
+            assert!(same((a * b).to_f4(), x * y), "{x:?} * {y:?}");
+            assert!(same((a / b).to_f4(), x / y), "{x:?} / {y:?}");
+            assert!(same((-a).to_f4(), -x), "-{x:?}");
+            assert!(same(A4::splat(x.0[1]).to_f4(), F4::splat(x.0[1])));
+            for (lo, hi) in [(-1.0, 1.5), (0.0, 0.0), (-0.0, 1e150)] {
+                assert!(
+                    same(a.clamp_to(lo, hi).to_f4(), x.clamp_to(lo, hi)),
+                    "clamp {x:?}"
+                );
+                assert_eq!(a.within(lo, hi), x.within(lo, hi), "within {x:?}");
+            }
+            assert_eq!(a.bounded(), x.bounded(), "bounded {x:?}");
+            assert_eq!(a.finite(), x.finite(), "finite {x:?}");
+            let (c, sn) = a.trig();
+            let (fc, fs) = x.trig();
+            assert!(same(c.to_f4(), fc) && same(sn.to_f4(), fs), "trig {x:?}");
+        }
+    }
+}

@@ -797,7 +797,9 @@ mod tests {
     /// a tail of one), with senders and non-senders in one group, θ outside Θ
     /// (clamped and extrapolated), a disturbance pulse (its group runs agent
     /// by agent) and an agent whose state overflows (the masked kernels
-    /// decline its group): every lane mode gives the bits of `Lanes::Off`.
+    /// decline its group): every lane mode (`Portable`: `F4` lanes, `Avx`:
+    /// `A4` registers, both on the grouped arrays) gives the bits of
+    /// `Lanes::Off` (agent by agent, on copies of the grouped rows).
     ///
     /// Size: about 110 lines (a test): the six configurations, the nets side by
     /// side and the loop of `super::super::run` over them, compared per step.
