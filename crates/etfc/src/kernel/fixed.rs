@@ -676,7 +676,7 @@ impl Eval<'_> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     //! The compiled kernels (dense and masked) against the generic ones, bit
     //! for bit, on random data with signed zeros, subnormals, huge values,
     //! infinities and NaN (NaN = NaN; its payload is not compared).
@@ -689,6 +689,20 @@ mod tests {
     use crate::model::{UnicycleParams, VertexMatrices};
     use nalgebra::DMatrix;
     use nalgebra::DVector;
+
+    /// Signed zeros, subnormals, huge values, infinities, NaN and one.
+    pub(crate) const SPECIAL: [f64; 10] = [
+        0.0,
+        -0.0,
+        1e-310,
+        -1e-310,
+        1e200,
+        -1e200,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::NAN,
+        1.0,
+    ];
 
     struct Rng(u64);
     impl Rng {
@@ -703,18 +717,6 @@ mod tests {
         }
         /// Mostly ordinary values, sometimes special ones.
         fn value(&mut self) -> f64 {
-            const SPECIAL: [f64; 10] = [
-                0.0,
-                -0.0,
-                1e-310,
-                -1e-310,
-                1e200,
-                -1e200,
-                f64::INFINITY,
-                f64::NEG_INFINITY,
-                f64::NAN,
-                1.0,
-            ];
             match self.next() % 40 {
                 k @ 0..=9 => SPECIAL[k as usize],
                 10 => self.unit() * 1e150,

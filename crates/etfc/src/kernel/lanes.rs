@@ -535,22 +535,16 @@ mod tests {
     //! [`F4`]'s (the scalar operations lane by lane), bit for bit.
     use super::*;
 
-    const SPECIAL: [f64; 14] = [
-        0.0,
-        -0.0,
-        1e-310,
-        -1e-310,
-        1e200,
-        -1e200,
-        1e150,
-        -1e150,
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-        f64::NAN,
-        1.0,
-        -1.5,
-        0.3,
-    ];
+    /// The kernels' special values, and the bounds of `bounded` and a few
+    /// ordinary values.
+    fn special() -> Vec<f64> {
+        let more = [1e150, -1e150, -1.5, 0.3];
+        crate::kernel::fixed::tests::SPECIAL
+            .iter()
+            .chain(&more)
+            .copied()
+            .collect()
+    }
 
     #[test]
     fn grouped_rows_round_trip_and_groups_load_plainly() {
@@ -603,10 +597,11 @@ mod tests {
             (0..LANES)
                 .all(|l| a.0[l].to_bits() == b.0[l].to_bits() || a.0[l].is_nan() && b.0[l].is_nan())
         };
-        let k = SPECIAL.len();
+        let special = special();
+        let k = special.len();
         for s in 0..k * k {
-            let x = F4::from_fn(|l| SPECIAL[(s + 3 * l) % k]);
-            let y = F4::from_fn(|l| SPECIAL[(s / k + 5 * l) % k]);
+            let x = F4::from_fn(|l| special[(s + 3 * l) % k]);
+            let y = F4::from_fn(|l| special[(s / k + 5 * l) % k]);
             let (a, b) = (A4::from_f4(x), A4::from_f4(y));
             assert!(same((a + b).to_f4(), x + y), "{x:?} + {y:?}");
             assert!(same((a - b).to_f4(), x - y), "{x:?} - {y:?}");

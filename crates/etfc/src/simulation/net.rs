@@ -20,7 +20,7 @@ use crate::estimator::EstimatorKind;
 use crate::gains::Gains;
 use crate::graph::Graph;
 use crate::hugepage::{copied, filled};
-use crate::kernel::lanes::{grouped_len, row_of, to_grouped, LANES};
+use crate::kernel::lanes::{grouped_len, row_of, set_row, to_grouped, LANES};
 use crate::kernel::{err2, rot_world, sq, Eval, Laplacian, PREFETCH_AHEAD};
 use crate::model::LpvModel;
 use crate::trigger::{violated, TriggerMode};
@@ -224,16 +224,29 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
         let blk_buf = filled(n * bs + 8, 0.0);
         let off = (blk_buf.as_ptr() as usize / 8).wrapping_neg() % 8;
         let g = Self::G;
-        let pairs = |v: &[(f64, f64)]| {
-            let flat: Vec<f64> = v.iter().flat_map(|t| [t.0, t.1]).collect();
-            to_grouped(&flat, 2, g)
+        // The grouped arrays, each agent-major original dropped at once (peak memory).
+        let pairs = |t: &dyn Fn(usize) -> (f64, f64)| {
+            let mut v = filled(grouped_len(n, 2, g), 0.0);
+            for i in 0..n {
+                set_row(&mut v, i, g, &<[f64; 2]>::from(t(i)));
+            }
+            v
         };
-        let x = to_grouped(&x, nx, g);
+        let trig_til = {
+            let v = pairs(&|i| trig_til[i]);
+            drop(trig_til);
+            v
+        };
+        let x = {
+            let v = to_grouped(&x, nx, g);
+            drop(x);
+            v
+        };
         let pred = Pred {
             x_til: copied(&x),
             zeta_til: copied(&zeta),
             phi_til: copied(&phi),
-            trig_til: pairs(&trig_til),
+            trig_til,
             p_til,
             events: filled(n, 0u64),
         };
@@ -263,7 +276,7 @@ impl<'a, const NY: usize, const NX: usize, const NU: usize, const NS: usize>
             zeta,
             ztil: filled(grouped_len(n, ny, g), 0.0),
             alpha: filled(grouped_len(n, ns, g), 0.0),
-            trig: pairs(&vec![NO_ROT; n]),
+            trig: pairs(&|_| NO_ROT),
             y: filled(grouped_len(n, ny, g), 0.0),
             p: filled(n * ny, 0.0),
             u: filled(grouped_len(n, nu, g), 0.0),
