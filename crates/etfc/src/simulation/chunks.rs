@@ -300,6 +300,10 @@ impl AgentScratch {
 
 /// Steps 5, 4 and (with `fuse`) step 1 of `k + 1` for one agent, by the scalar
 /// kernels; returns (its state finite, θ ∉ Θ at `k + 1`).
+///
+/// Size: about 85 lines: the three kernels' inputs and outputs spelled out
+/// field by field (`PredictInput`, `PlantInput`, the fused step 1), with the
+/// heading pairs copied between their `[cos, sin]` rows and the kernels' tuples.
 #[inline(always)]
 fn advance_agent(
     sh: &Shared<'_, '_>,
@@ -452,7 +456,6 @@ fn advance_lanes<const SP: bool, const GROUPS: bool, R: Rows, V: Pack>(
     let (xc, zc, ztc, pc, ac, uc, tc, yc, pp, bc) = own;
     let m = pc.len();
     let (mut finite, mut outside) = (true, false);
-    let est = sh.est;
     for l0 in (0..m).step_by(LANES) {
         if GROUPS && l0 + LANES <= m {
             let rows = GroupRows {
@@ -469,76 +472,100 @@ fn advance_lanes<const SP: bool, const GROUPS: bool, R: Rows, V: Pack>(
             }
         }
         for li in l0..m.min(l0 + LANES) {
-            let i = i0 + li;
-            // The agent's rows of the grouped arrays, copied out and back.
-            let (mut xtl, mut ttl, mut xl, mut ztl) = ([0.0; 4], [0.0; 2], [0.0; 4], [0.0; 2]);
-            let (mut al, mut ul, mut tl, mut yl) = ([0.0; 2], [0.0; 2], [0.0; 2], [0.0; 2]);
-            let grouped: [(&[f64], &mut [f64]); 8] = [
-                (xt, &mut xtl),
-                (tt, &mut ttl),
-                (xc, &mut xl),
-                (ztc, &mut ztl),
-                (ac, &mut al),
-                (uc, &mut ul),
-                (tc, &mut tl),
-                (yc, &mut yl),
-            ];
-            for (v, row) in grouped {
-                row_of(v, li, LANES, row);
-            }
-            let (f, o) = advance_agent(
-                sh,
-                ev,
-                &mut scr,
-                i0,
-                (
-                    &mut xtl,
-                    at_mut(zt, li, 2),
-                    &mut pht[li],
-                    &mut ttl,
-                    at_mut(pt, li, 2),
-                    &mut ec[li],
+            let rows = GroupRows {
+                til: (&mut *xt, &mut *zt, &mut *pht, &mut *tt, &mut *pt, &mut *ec),
+                own: (
+                    &mut *xc, &mut *zc, &mut *ztc, &mut *pc, &mut *ac, &mut *uc, &mut *tc,
+                    &mut *yc, &mut *pp, &mut *bc,
                 ),
-                (
-                    &mut xl,
-                    at_mut(zc, li, 2),
-                    &mut ztl,
-                    &mut pc[li],
-                    &mut al,
-                    &mut ul,
-                    &mut tl,
-                    &mut yl,
-                    at_mut(pp, li, 2),
-                    at_mut(bc, li, 8),
-                ),
-                (
-                    est.sent[i],
-                    at(&est.lap_hat, i, 2),
-                    at(&est.zeta_hat, i, 2),
-                    at(&est.p_hat, i, 2),
-                    at(sh.r, i, 2),
-                    sh.w_active[i],
-                    li,
-                ),
-            );
-            let back: [(&mut [f64], &[f64]); 8] = [
-                (xt, &xtl),
-                (tt, &ttl),
-                (xc, &xl),
-                (ztc, &ztl),
-                (ac, &al),
-                (uc, &ul),
-                (tc, &tl),
-                (yc, &yl),
-            ];
-            for (v, row) in back {
-                set_row(v, li, LANES, row);
-            }
+            };
+            let (f, o) = advance_grouped_agent(sh, ev, &mut scr, (i0, li), rows);
             finite &= f;
             outside |= o;
         }
     }
     (finite, outside)
+}
+
+/// [`advance_agent`] for agent `i0 + li` of a chunk whose arrays are grouped
+/// by [`LANES`]: its rows of the grouped arrays copied out, and back after.
+#[inline(always)]
+fn advance_grouped_agent(
+    sh: &Shared<'_, '_>,
+    ev: &mut Eval<'_>,
+    scr: &mut AgentScratch,
+    (i0, li): (usize, usize),
+    rows: GroupRows<'_>,
+) -> (bool, bool) {
+    let est = sh.est;
+    let (xt, zt, pht, tt, pt, ec) = rows.til;
+    let (xc, zc, ztc, pc, ac, uc, tc, yc, pp, bc) = rows.own;
+    let i = i0 + li;
+    // The agent's rows of the grouped arrays, copied out and back.
+    let (mut xtl, mut ttl, mut xl, mut ztl) = ([0.0; 4], [0.0; 2], [0.0; 4], [0.0; 2]);
+    let (mut al, mut ul, mut tl, mut yl) = ([0.0; 2], [0.0; 2], [0.0; 2], [0.0; 2]);
+    let grouped: [(&[f64], &mut [f64]); 8] = [
+        (xt, &mut xtl),
+        (tt, &mut ttl),
+        (xc, &mut xl),
+        (ztc, &mut ztl),
+        (ac, &mut al),
+        (uc, &mut ul),
+        (tc, &mut tl),
+        (yc, &mut yl),
+    ];
+    for (v, row) in grouped {
+        row_of(v, li, LANES, row);
+    }
+    let (f, o) = advance_agent(
+        sh,
+        ev,
+        scr,
+        i0,
+        (
+            &mut xtl,
+            at_mut(zt, li, 2),
+            &mut pht[li],
+            &mut ttl,
+            at_mut(pt, li, 2),
+            &mut ec[li],
+        ),
+        (
+            &mut xl,
+            at_mut(zc, li, 2),
+            &mut ztl,
+            &mut pc[li],
+            &mut al,
+            &mut ul,
+            &mut tl,
+            &mut yl,
+            at_mut(pp, li, 2),
+            at_mut(bc, li, 8),
+        ),
+        (
+            est.sent[i],
+            at(&est.lap_hat, i, 2),
+            at(&est.zeta_hat, i, 2),
+            at(&est.p_hat, i, 2),
+            at(sh.r, i, 2),
+            sh.w_active[i],
+            li,
+        ),
+    );
+    let back: [(&mut [f64], &[f64]); 8] = [
+        (xt, &xtl),
+        (tt, &ttl),
+        (xc, &xl),
+        (ztc, &ztl),
+        (ac, &al),
+        (uc, &ul),
+        (tc, &tl),
+        (yc, &yl),
+    ];
+    for (v, row) in back {
+        set_row(v, li, LANES, row);
+    }
+    (f, o)
 }
 
 /// A chunk's arrays, reborrowed for one [`advance_group`].
