@@ -552,7 +552,7 @@ mod tests {
             let v: Vec<f64> = (0..n * w).map(|k| k as f64).collect();
             let gv = to_grouped(&v, w, g);
             assert_eq!(gv.len(), grouped_len(n, w, g));
-            assert!(gv.len() >= n * w && gv.len() % (g * w) == 0);
+            assert!(gv.len() >= n * w && gv.len().is_multiple_of(g * w));
             let mut row = vec![0.0; w];
             let mut back = vec![0.0; gv.len()];
             for i in 0..n {

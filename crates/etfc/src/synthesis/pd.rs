@@ -99,8 +99,9 @@ pub const MAX_ITERATIONS: usize = 60;
 pub const HANDOVER: f64 = 1.5;
 
 /// The dual point of the barrier's last step is accepted only when
-/// `|Σ_k v_k r_k| ≤ DUAL_SHARE·gap` (module documentation).
-pub const DUAL_SHARE: f64 = 0.1;
+/// `|Σ_k v_k r_k| ≤ DUAL_SHARE·gap` (module documentation): the share below
+/// which the barrier's own reported gap is its formula's alone.
+pub const DUAL_SHARE: f64 = barrier::DUAL_SHARE;
 
 /// … and the dual residual is at most this.
 pub const RESIDUAL: f64 = 1e-6;

@@ -1,6 +1,10 @@
 //! The bookkeeping of one synthesis ([`Run`]): its solver calls under the
 //! design's limits, the proofs and messages of failures, and the acceptance of
 //! an answer by the independent check.
+//!
+//! Size: over 800 lines: every solver call of a synthesis goes through here
+//! (limits, the work budget, the memo of phase I, the skips a checked dual
+//! allows), so that the limits are kept in one place.
 
 use super::conic::{self, ConicOutcome, ConicProblem};
 use super::failure::SolverStatus;
@@ -477,9 +481,7 @@ impl Run<'_> {
         p: &ConicProblem<'_>,
     ) -> Result<ConicOutcome, StepError> {
         self.out_of_time(stage)?;
-        if let Some(skip) = self.excluded_minimize(stage, p) {
-            return Err(skip);
-        }
+        self.excluded_minimize(stage, p).map_or(Ok(()), Err)?;
         let max_iter = self
             .design
             .max_iterations
