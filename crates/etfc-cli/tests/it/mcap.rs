@@ -576,17 +576,7 @@ fn a_failed_run_leaves_a_finished_recording_that_says_so() {
     let bytes = std::fs::read(&f).expect("the recording");
     assert_time_ordered(&bytes);
     assert_doctor_clean(&f);
-    let summary = mcap::Summary::read(&bytes)
-        .expect("readable summary")
-        .expect("a summary section: the file is finished");
-    let metas: Vec<mcap::records::Metadata> = summary
-        .metadata_indexes
-        .iter()
-        .map(|i| mcap::read::metadata(&bytes, i).unwrap())
-        .collect();
-    let names: Vec<&str> = metas.iter().map(|m| m.name.as_str()).collect();
-    assert_eq!(names, ["etfc", "etfc.failure"]);
-    let why = &metas[1].metadata["error"];
+    let why = failure_record(&bytes);
     assert!(
         why.contains("simulation diverged") && why.contains("zoh"),
         "{why}"
@@ -601,6 +591,22 @@ fn a_failed_run_leaves_a_finished_recording_that_says_so() {
         "last step {last} s, failed at {t_fail} s"
     );
     assert!(!msgs.contains_key("/ole/metrics") && !msgs.contains_key("/cle/metrics"));
+}
+
+/// The `error` of a finished recording whose metadata records are `etfc` and
+/// `etfc.failure` (asserted).
+fn failure_record(bytes: &[u8]) -> String {
+    let summary = mcap::Summary::read(bytes)
+        .expect("readable summary")
+        .expect("a summary section: the file is finished");
+    let metas: Vec<mcap::records::Metadata> = summary
+        .metadata_indexes
+        .iter()
+        .map(|i| mcap::read::metadata(bytes, i).unwrap())
+        .collect();
+    let names: Vec<&str> = metas.iter().map(|m| m.name.as_str()).collect();
+    assert_eq!(names, ["etfc", "etfc.failure"]);
+    metas[1].metadata["error"].clone()
 }
 
 /// Ctrl-C (SIGINT) during a recorded run: the process ends with 130 and the
@@ -644,15 +650,5 @@ fn an_interrupted_run_leaves_a_finished_recording() {
         "the file is not finished"
     );
     assert_time_ordered(&bytes);
-    let summary = mcap::Summary::read(&bytes)
-        .expect("readable summary")
-        .expect("a summary section: the file is finished");
-    let metas: Vec<mcap::records::Metadata> = summary
-        .metadata_indexes
-        .iter()
-        .map(|i| mcap::read::metadata(&bytes, i).unwrap())
-        .collect();
-    let names: Vec<&str> = metas.iter().map(|m| m.name.as_str()).collect();
-    assert_eq!(names, ["etfc", "etfc.failure"]);
-    assert!(metas[1].metadata["error"].contains("interrupted"));
+    assert!(failure_record(&bytes).contains("interrupted"));
 }
