@@ -779,9 +779,12 @@ fn bench_quick_json_has_the_documented_keys() {
     let o = run(["bench", "--quick", "--json"]);
     assert_code(&o, 0);
     let j: Value = serde_json::from_str(&stdout(&o)).unwrap();
-    assert!(j["synthesis_seconds"].as_f64().unwrap() > 0.0);
-    assert!(j["paper_seconds"].as_f64().unwrap() >= j["synthesis_seconds"].as_f64().unwrap() * 0.5);
+    // Keys and signs only: two wall times measured apart say nothing about each
+    // other on a loaded machine (the paper pipeline includes a synthesis, but
+    // its median can still come out below the synthesis row's).
     for k in [
+        "synthesis_seconds",
+        "paper_seconds",
         "synthesis_min_gamma_seconds",
         "synthesis_feasibility_seconds",
     ] {
