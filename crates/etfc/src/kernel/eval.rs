@@ -43,19 +43,6 @@ pub(crate) struct Eval<'a> {
     pub(super) c_theta_rows: Vec<f64>,
     pub(super) theta_lo: Vec<f64>,
     pub(super) theta_hi: Vec<f64>,
-    /// Per scheduling variable, `1/(θ_max − θ_min)` when that width is a
-    /// power of two ([`exact_reciprocal`]): then `(θ − θ_min)·(1/w)` has the
-    /// bits of `(θ − θ_min)/w`, and the compiled kernels multiply.
-    pub(super) theta_recip: Vec<Option<f64>>,
-}
-
-/// `1/w` when multiplying by it gives the bits of dividing by `w` for every
-/// dividend: `w` a normal power of two (`1/w = 2^−e` is then exact, possibly
-/// subnormal, and `t·2^−e`, `t/2^e` are the same real number, rounded once by
-/// either correctly rounded operation; ±0, ±∞ and NaN alike). `None` otherwise.
-pub(crate) fn exact_reciprocal(w: f64) -> Option<f64> {
-    let normal_power_of_two = w.is_normal() && w > 0.0 && w.to_bits() & ((1u64 << 52) - 1) == 0;
-    normal_power_of_two.then(|| 1.0 / w)
 }
 
 /// The model dimensions with kernels compiled for them (loops over constant
@@ -186,9 +173,6 @@ impl<'a> Eval<'a> {
                 .collect(),
             theta_lo: model.theta_min.clone(),
             theta_hi: model.theta_max.clone(),
-            theta_recip: (model.theta_min.iter().zip(&model.theta_max))
-                .map(|(lo, hi)| exact_reciprocal(hi - lo))
-                .collect(),
             sparse: false,
         };
         ev.sparse = ev.unicycle_pattern();
@@ -574,71 +558,5 @@ impl Eval<'_> {
             *st.phi += self.heading_step(st.x);
         }
         st.x.copy_from_slice(&sc.x_next);
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::exact_reciprocal;
-
-    /// Multiplying by [`exact_reciprocal`]'s `1/w` gives the bits of dividing
-    /// by `w`, for powers of two across the whole exponent range and dividends
-    /// that are ordinary, tiny (results in the subnormals), huge, signed zeros,
-    /// infinities and NaN; and no reciprocal for any other width.
-    #[test]
-    fn power_of_two_reciprocal_divides_bit_for_bit() {
-        let mut dividends = vec![
-            0.0,
-            -0.0,
-            f64::MIN_POSITIVE,
-            -f64::MIN_POSITIVE,
-            5e-324,
-            -5e-324,
-            1e-310,
-            f64::MAX,
-            -f64::MAX,
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-            f64::NAN,
-        ];
-        let mut s = 0x2545_f491_4f6c_dd1d_u64;
-        for _ in 0..4000 {
-            s ^= s << 13;
-            s ^= s >> 7;
-            s ^= s << 17;
-            // Random bit patterns: every exponent, both signs, NaN payloads.
-            dividends.push(f64::from_bits(s));
-            dividends.push((s >> 11) as f64 / (1u64 << 53) as f64 * 4.0 - 2.0);
-        }
-        let mut powers = 0;
-        for e in -1100..=1100 {
-            let w = 2f64.powi(e);
-            let Some(r) = exact_reciprocal(w) else {
-                assert!(!w.is_normal(), "2^{e} is a normal power of two");
-                continue;
-            };
-            powers += 1;
-            for &t in &dividends {
-                let (q, m) = (t / w, t * r);
-                assert!(
-                    q.to_bits() == m.to_bits() || (q.is_nan() && m.is_nan()),
-                    "{t:e} / 2^{e}"
-                );
-            }
-        }
-        assert_eq!(powers, 2046, "every normal power of two");
-        for w in [
-            2.5,
-            3.0,
-            0.75,
-            -2.0,
-            0.0,
-            -0.0,
-            5e-324,
-            f64::INFINITY,
-            f64::NAN,
-        ] {
-            assert_eq!(exact_reciprocal(w), None, "{w:e}");
-        }
     }
 }

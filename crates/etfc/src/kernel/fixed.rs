@@ -230,13 +230,7 @@ impl Eval<'_> {
             if clamp {
                 t = t.clamp_to(lo[j], hi[j]);
             }
-            let d = t - V::splat(lo[j]);
-            // A multiply where it has the division's bits (`exact_reciprocal`):
-            // Θ = [−1, 1] of the unicycle has width 2.
-            up[j] = match self.theta_recip[j] {
-                Some(r) => d * V::splat(r),
-                None => d / V::splat(hi[j] - lo[j]),
-            };
+            up[j] = (t - V::splat(lo[j])) / V::splat(hi[j] - lo[j]);
         }
         let mut alpha = [V::splat(0.0); S];
         for (l, a) in alpha.iter_mut().enumerate() {
