@@ -104,28 +104,73 @@ pub struct LpvModel {
 }
 
 /// Relative tolerance of the PBH rank tests of [`LpvModel::check_stabilizable`]:
-/// after scaling every column, then every row, of the test matrix to unit norm
-/// (which does not change its rank), it counts as rank deficient when its
-/// smallest singular value is at most `PBH_TOL` times its largest. Far above
-/// f64 rounding (~1e−16 relative) and far below any mode that a controller could
-/// use in practice.
+/// after equilibrating the test matrix `M` ([`equilibrate`]: every row, and
+/// every column, to one common norm), it counts as rank deficient when its
+/// smallest singular value is at most `PBH_TOL` times its largest.
+///
+/// Why a relative test after equilibration: the smallest singular value of
+/// `M = [A − μI, B_u]` is the distance (in the 2-norm) from `M` to the nearest
+/// matrix of lower rank, so `σ_min ≤ PBH_TOL·σ_max` says that a relative change
+/// of the data by `PBH_TOL` makes the mode `μ` exactly uncontrollable. But that
+/// distance depends on the units of states, inputs and outputs (a state
+/// scaling `T A T⁻¹`, `T B_u` scales the rows and columns of `M` by diagonals);
+/// the converged equilibration removes them: `D₁ M D₂` has the same equilibrated
+/// form for every positive diagonal `D₁`, `D₂` (Sinkhorn–Knopp's fixed point is
+/// unique for a matrix with total support, as the test matrices of a generic
+/// model have), so the test gives the same answer for a model and its balanced
+/// copy, or the model in other units. One pass of column then row scaling (the
+/// test before) does not: on larger-campaign seed 754 (`C_y` × 1e6) it gave
+/// 2.2e−12 in the model's units and passed in balanced ones; converged, both
+/// give 6.4e−6 (`campaign::the_pbh_tests_do_not_depend_on_the_units`).
+/// `1e−10` is far above f64 rounding (~1e−16 relative, times the SVD's small
+/// dimension factor) and far below any mode that a controller could use: a
+/// mode this close to uncontrollable needs gains of the order of `1/PBH_TOL`
+/// times the data, beyond the radius `10⁸` of a Farkas proof
+/// (docs/synthesis.md §1).
 pub const PBH_TOL: f64 = 1e-10;
 
-/// `Some((σ_min, σ_max))` when `m` (rows ≥ `rank`) does not have rank `rank`
-/// within [`PBH_TOL`], after column then row equilibration.
+/// Sweeps of [`equilibrate`] at most (it converges in a few on the campaign's
+/// models; a pattern without total support need not converge, and the test
+/// then uses the scaling the sweeps reached).
+const EQUILIBRATION_SWEEPS: usize = 100;
+
+/// Scales the rows and columns of `m` by positive factors until every nonzero
+/// row has unit norm and the nonzero columns' norms agree within 0.1 %
+/// (Sinkhorn–Knopp on `|m_ij|²`; at most [`EQUILIBRATION_SWEEPS`] sweeps). The
+/// fixed point does not depend on a prior diagonal scaling of rows or columns,
+/// so neither does a rank decision taken on it. Zero rows and columns stay zero.
+fn equilibrate(m: &mut DMatrix<nalgebra::Complex<f64>>) {
+    for _ in 0..EQUILIBRATION_SWEEPS {
+        for mut c in m.column_iter_mut() {
+            let n = c.norm();
+            if n > 0.0 {
+                c /= nalgebra::Complex::new(n, 0.0);
+            }
+        }
+        for mut r in m.row_iter_mut() {
+            let n = r.norm();
+            if n > 0.0 {
+                r /= nalgebra::Complex::new(n, 0.0);
+            }
+        }
+        let (lo, hi) = m
+            .column_iter()
+            .map(|c| c.norm())
+            .filter(|&n| n > 0.0)
+            .fold((f64::INFINITY, 0.0f64), |(lo, hi), n| {
+                (lo.min(n), hi.max(n))
+            });
+        if !(hi > lo * (1.0 + 1e-3)) {
+            return;
+        }
+    }
+}
+
+/// The PBH rank decision: `Some((σ_min, σ_max))` when `m` (rows ≥ `rank`)
+/// does not have rank `rank` within [`PBH_TOL`], after [`equilibrate`] (the
+/// `rank`-th largest singular value against the largest).
 fn rank_deficiency(mut m: DMatrix<nalgebra::Complex<f64>>, rank: usize) -> Option<(f64, f64)> {
-    for mut c in m.column_iter_mut() {
-        let n = c.norm();
-        if n > 0.0 {
-            c /= nalgebra::Complex::new(n, 0.0);
-        }
-    }
-    for mut r in m.row_iter_mut() {
-        let n = r.norm();
-        if n > 0.0 {
-            r /= nalgebra::Complex::new(n, 0.0);
-        }
-    }
+    equilibrate(&mut m);
     let sv = m.singular_values();
     let hi = sv.iter().copied().fold(0.0, f64::max);
     if sv.len() < rank {
@@ -435,7 +480,7 @@ impl LpvModel {
                         "not stabilizable at vertex {vertex} (θ = {:?}): the PBH test \
                          rank [A − μI, B_u] = nx = {nx} fails at the eigenvalue μ = {:.6}{:+.6}i \
                          (|μ| = {:.6} ≥ 1): smallest/largest singular value {lo:.3e}/{hi:.3e} \
-                         ≤ {PBH_TOL:e} after row/column equilibration. No gains can make this \
+                         ≤ {PBH_TOL:e} after equilibrating rows and columns. No gains can make this \
                          mode decay, so the LMI has no solution: check B_u at that vertex",
                         self.vertex_theta(l),
                         mu.re,
@@ -469,7 +514,7 @@ impl LpvModel {
                     "the outputs cannot be regulated at vertex {vertex} (θ = {:?}): the PBH test \
                      rank [[A − I, B_u], [C_y, 0]] = nx + ny = {} of the integral action (μ = 1) \
                      fails{why}: smallest/largest singular value {lo:.3e}/{hi:.3e} ≤ {PBH_TOL:e} \
-                     after row/column equilibration. The integrator states ζ cannot be \
+                     after equilibrating rows and columns. The integrator states ζ cannot be \
                      stabilized, so the LMI has no solution: check B_u and C_y at that vertex",
                     self.vertex_theta(l),
                     nx + ny

@@ -133,9 +133,12 @@ pub(crate) fn synthesize_warm(
             "λ2 = {l2:e}: the graph is not connected"
         )));
     }
+    // The PBH tests on the model as given: their equilibration makes them
+    // independent of the units (so of the balancing), and the message names
+    // the user's vertex in the user's numbers.
+    model.check_stabilizable()?;
     let balance = Balancing::of(model);
     let balanced = balance.as_ref().map(|b| b.apply(model));
-    balanced.as_ref().unwrap_or(model).check_stabilizable()?;
     if design.sigma * ln * ln >= 1.0 {
         return Err(synthesis_error(
             SynthesisFailure::Infeasible(proof(design, ln, design.effective_decay_rate())),

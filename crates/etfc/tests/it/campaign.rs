@@ -1433,3 +1433,24 @@ fn gains_file_decay_rate_is_read_and_checked() {
         assert!(e.contains("synthesis.decay_rate"), "{bad}: {e}");
     }
 }
+
+/// Seed 754 of the larger campaign (`nx 6 nu 1 ny 1`, `C_y` × 1e6) was refused
+/// by the campaign's PBH test of the integral action at vertex 4 (2.2e−12 after
+/// one pass of column then row scaling, in the model's units) and accepted by
+/// `synthesize`'s (on the balanced model), which then proved the LMI infeasible
+/// at r = 1. One pass of scaling does not remove the units: equilibrated to
+/// convergence, the ratio is 6.4e−6 in both coordinates (far above `PBH_TOL`),
+/// so the model is regulable, and `synthesize`'s proof is the honest answer.
+/// Now one test, unit-independent, runs on the model as given in both places.
+#[test]
+fn the_pbh_tests_do_not_depend_on_the_units() {
+    let c = case(754);
+    assert!(
+        c.model.check_stabilizable().is_ok(),
+        "{}: {:?}",
+        c.name,
+        c.model.check_stabilizable()
+    );
+    let b = etfc::synthesis::Balancing::of(&c.model).expect("seed 754 is balanced");
+    assert!(b.apply(&c.model).check_stabilizable().is_ok(), "{}", c.name);
+}

@@ -11,6 +11,7 @@ mod campaign;
 mod dense_reference;
 mod graph;
 mod honesty;
+mod pbh;
 mod properties;
 mod recording;
 mod scenario;
