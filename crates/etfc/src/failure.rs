@@ -232,6 +232,16 @@ pub enum BarrierError {
     /// The iteration stalled (iteration limits, an unbounded barrier, a
     /// diverging iterate, invalid input, non-finite values).
     Stalled(String),
+    /// Phase I claimed infeasibility, but its dual point, checked on its own,
+    /// excludes solutions only within `‖v‖₂ < radius`, short of the `required`
+    /// radius of a proof (the Newton system was solved inexactly): no point of
+    /// the blocks lies in that ball, and nothing is said outside it.
+    Excluded {
+        /// The radius the checked dual excludes.
+        radius: f64,
+        /// The radius a proof needs (phase I's bound on the objective).
+        required: f64,
+    },
     /// The Newton system (the Hessian) is numerically singular.
     Singular,
     /// The Newton-iteration limit was reached (the limit and where).
@@ -248,6 +258,12 @@ impl std::fmt::Display for BarrierError {
             }
             BarrierError::Infeasible => write!(f, "phase I proved the LMIs infeasible"),
             BarrierError::Stalled(m) => write!(f, "the barrier method stalled: {m}"),
+            BarrierError::Excluded { radius, required } => write!(
+                f,
+                "the barrier method stalled: phase I's certificate of infeasibility did not \
+                 pass its check: it excludes solutions only within ‖v‖₂ < {radius:.3e}, not \
+                 {required:.1e} (the Newton system was solved inexactly)"
+            ),
             BarrierError::Singular => write!(f, "the Newton system is singular"),
             BarrierError::IterationLimit(m) => {
                 write!(f, "the barrier method reached its iteration limit: {m}")

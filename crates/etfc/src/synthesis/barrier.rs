@@ -551,11 +551,10 @@ fn phase_one(
                     if radius >= u_max {
                         return Err(BarrierError::Infeasible);
                     }
-                    return Err(BarrierError::Stalled(format!(
-                        "phase I's certificate of infeasibility did not pass its check: it \
-                         excludes solutions only within ‖v‖₂ < {radius:.3e}, not {u_max:.1e} \
-                         (the Newton system was solved inexactly)"
-                    )));
+                    return Err(BarrierError::Excluded {
+                        radius,
+                        required: u_max,
+                    });
                 }
                 radius = (radius * 1e3).max(10.0 * (implied - v0[obj]));
                 w = v;

@@ -229,21 +229,18 @@ pub(super) fn trace(stage: Stage, what: std::fmt::Arguments<'_>, t0: Instant) {
 }
 
 /// The radius `R` of the ball `‖v‖₂ < R` that phase I's dual excludes when it
-/// claimed infeasibility but fell short of the radius of a proof (its
-/// `BarrierError::Stalled` "phase I's certificate of infeasibility did not pass
-/// its check: it excludes solutions only within ‖v‖₂ < R"); `None` for every
-/// other outcome, or a message this does not read (then nothing is skipped).
-/// `barrier::farkas_radius` checks that dual point on its own (PSD parts,
-/// recomputed from the block data), so no point of the blocks lies in the ball.
+/// claimed infeasibility but fell short of the radius of a proof
+/// ([`barrier::BarrierError::Excluded`]); `None` for every other outcome (then
+/// nothing is skipped). `barrier::farkas_radius` checks that dual point on its
+/// own (PSD parts, recomputed from the block data), so no point of the blocks
+/// lies in the ball.
 pub(super) fn excluded_radius(e: &barrier::BarrierError) -> Option<f64> {
-    const MARK: &str = "phase I's certificate of infeasibility did not pass its check: it \
-                        excludes solutions only within ‖v‖₂ < ";
-    let barrier::BarrierError::Stalled(m) = e else {
-        return None;
-    };
-    let rest = m.strip_prefix(MARK)?;
-    let r: f64 = rest.split(',').next()?.trim().parse().ok()?;
-    (r.is_finite() && r > 0.0).then_some(r)
+    match *e {
+        barrier::BarrierError::Excluded { radius, .. } if radius.is_finite() && radius > 0.0 => {
+            Some(radius)
+        }
+        _ => None,
+    }
 }
 
 /// Whether a barrier result may be reused: everything but a time limit.
@@ -436,10 +433,12 @@ impl Run<'_> {
             excluded_radius(e).is_some_and(|r| r >= barrier::BOX_BOUND * (n as f64).sqrt())
         };
         let out = match out {
-            Err(e @ barrier::BarrierError::Stalled(_)) if box_excluded(&e) => Err(e),
-            Err(barrier::BarrierError::Singular | barrier::BarrierError::Stalled(_))
-                if self.remaining() > 0.0 =>
-            {
+            Err(e @ barrier::BarrierError::Excluded { .. }) if box_excluded(&e) => Err(e),
+            Err(
+                barrier::BarrierError::Singular
+                | barrier::BarrierError::Stalled(_)
+                | barrier::BarrierError::Excluded { .. },
+            ) if self.remaining() > 0.0 => {
                 match barrier::feasible_point_in_box_limited(
                     blocks,
                     n,

@@ -479,6 +479,7 @@ fn unbounded_without_decay_rate_stops() {
     );
     match r {
         Err(BarrierError::Stalled(_))
+        | Err(BarrierError::Excluded { .. })
         | Err(BarrierError::Singular)
         | Err(BarrierError::IterationLimit(_)) => {}
         // Acceptable only with a valid certificate.

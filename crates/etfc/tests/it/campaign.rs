@@ -219,16 +219,18 @@ fn decide(c: &Case, d: &Design) -> (Option<bool>, String) {
     let blocks = p.blocks();
     let phase1 = match barrier::feasible_point(&blocks, p.n_vars(), p.t_index(), BARRIER_TOL) {
         // Unbounded directions: the variable-box retry (a point only).
-        Err(barrier::BarrierError::Singular | barrier::BarrierError::Stalled(_)) => {
-            barrier::feasible_point_in_box(
-                &blocks,
-                p.n_vars(),
-                p.t_index(),
-                BARRIER_TOL,
-                barrier::MAX_NEWTON,
-                barrier::BOX_BOUND,
-            )
-        }
+        Err(
+            barrier::BarrierError::Singular
+            | barrier::BarrierError::Stalled(_)
+            | barrier::BarrierError::Excluded { .. },
+        ) => barrier::feasible_point_in_box(
+            &blocks,
+            p.n_vars(),
+            p.t_index(),
+            BARRIER_TOL,
+            barrier::MAX_NEWTON,
+            barrier::BOX_BOUND,
+        ),
         r => r,
     };
     let cl = conic::solve(&ConicProblem {
