@@ -97,7 +97,11 @@ pub(super) fn centered_chain<'a>(
     };
     tried.push(format!("centered (r = {r0}): {}", last_err.1));
     let mut proven_infeasible = matches!(last_err.0, SynthesisFailure::Infeasible(_));
-    if proven_infeasible && (design.decay_rate.is_some() || design.sigma * run.ln * run.ln >= 1.0) {
+    if proven_infeasible
+        && (design.decay_rate.is_some()
+            || design.sigma * run.ln * run.ln >= 1.0
+            || proves_published(&last_err.0))
+    {
         return Err(last_err);
     }
     // A badly scaled model: from here on in balanced coordinates (balance.rs),
@@ -213,7 +217,7 @@ fn balanced_retry(
             tried.push(format!("centered, balanced (r = {r0}): {}", e.1));
             // Proven infeasible at the default rate only: the decay-rate
             // search (r = 1 first) decides, as on the raw path.
-            if e.0.is_infeasible() && run.design.decay_rate.is_some() {
+            if e.0.is_infeasible() && (run.design.decay_rate.is_some() || proves_published(&e.0)) {
                 return Err(e);
             }
             *last_err = e;
@@ -414,6 +418,23 @@ impl Fallback {
             }
         }
     }
+}
+
+/// Whether `f` proves the published LMI (`r = 1`) infeasible, hence every
+/// decay rate: the chain ends there ([`Run::published_proof`] can find one
+/// while the default rate is being tried).
+fn proves_published(f: &SynthesisFailure) -> bool {
+    use super::InfeasibilityProof as P;
+    matches!(
+        f,
+        SynthesisFailure::Infeasible(
+            P::PhaseOne { decay_rate: None }
+                | P::Farkas {
+                    decay_rate: None,
+                    ..
+                }
+        )
+    )
 }
 
 fn all_failed(last: StepError, tried: &[String]) -> StepError {

@@ -163,6 +163,7 @@ pub(crate) fn synthesize_warm(
         warm,
         work_used: 0.0,
         memo: Default::default(),
+        balanceable: balance.is_some(),
     };
     let out = solve(&mut run, balanced.as_ref(), balance.as_ref())
         .map_err(|(f, m)| limit_error(run.limit_hit, f, m))?;

@@ -168,6 +168,9 @@ pub(super) struct Run<'a> {
     /// Phase-I and γ_min results already computed in this run, so that a step
     /// that needs the same deterministic call again reuses it ([`Memo`]).
     pub(super) memo: Memo,
+    /// Whether the model has a balancing (the chain's later steps then work in
+    /// balanced coordinates).
+    pub(super) balanceable: bool,
 }
 
 /// The deterministic barrier results of one run, by the fingerprint of their
@@ -179,7 +182,14 @@ pub(super) struct Run<'a> {
 pub(super) struct Memo {
     phase_one: Vec<(u64, PhaseOneResult)>,
     min_failed: Vec<(u64, barrier::BarrierError)>,
+    /// The Farkas attempts on the published LMI (`r = 1`): the proof, or none
+    /// with the reason it left in [`Run::unproven`] ([`Run::published_proof`]
+    /// asks before the chain's last step does).
+    farkas_published: Vec<(u64, FarkasMemo)>,
 }
+
+/// One Farkas attempt's answer: the proof, or none and why.
+type FarkasMemo = (Option<StepError>, Option<String>);
 
 /// Phase I's answer: the strictly feasible point and its Newton steps, or why
 /// there is none.
@@ -646,6 +656,12 @@ impl Run<'_> {
                 self.barrier_min(Stage::GammaMin, blocks, n, ti, None),
                 Err(barrier::BarrierError::Infeasible)
             );
+        if !proven && r.is_some_and(|r| r < 1.0) {
+            match self.published_proof(Stage::GammaMin) {
+                Ok(Some(e)) | Err(e) => return e,
+                Ok(None) => {}
+            }
+        }
         if !proven {
             match self.farkas(Stage::GammaMin, blocks, n, r) {
                 Ok(Some(e)) | Err(e) => return e,
@@ -681,6 +697,61 @@ impl Run<'_> {
     /// reports infeasibility) and its dual passes [`farkas::check`], the proof.
     /// `Err` only for a time limit; `Ok(None)` when nothing is proven.
     pub(super) fn farkas(
+        &mut self,
+        stage: Stage,
+        blocks: &[AffineLmi],
+        n: usize,
+        r: Option<f64>,
+    ) -> Result<Option<StepError>, StepError> {
+        if r.is_some() {
+            return self.farkas_solve(stage, blocks, n, r);
+        }
+        // The published LMI's attempt is deterministic: asked again on the
+        // same blocks (after `published_proof`), the same answer and reason.
+        let key = fingerprint(blocks, n, usize::MAX);
+        if let Some((_, (proof, why))) = self.memo.farkas_published.iter().find(|(k, _)| *k == key)
+        {
+            if why.is_some() {
+                self.unproven.clone_from(why);
+            }
+            return Ok(proof.clone());
+        }
+        let before = self.unproven.take();
+        let out = self.farkas_solve(stage, blocks, n, None);
+        let why = self.unproven.clone();
+        if why.is_none() {
+            self.unproven = before;
+        }
+        let proof = out?;
+        self.memo.farkas_published.push((key, (proof.clone(), why)));
+        Ok(proof)
+    }
+
+    /// The published LMI's Farkas proof (`r = 1`, hence every decay rate),
+    /// asked early: when Clarabel's γ_min reports the default rate `r < 1`
+    /// infeasible, before the Farkas check at that rate and the steps after it
+    /// spend Clarabel work that a proof at `r = 1` makes moot (every `r < 1`
+    /// is at least as infeasible: `G + Gᵀ − S/r²` only tightens as `r`
+    /// decreases, `S ≻ 0`). Not asked when only phase I's checked dual
+    /// excludes a ball there: on the CI campaign that cost the certified models
+    /// more than it saved the proven ones (docs/synthesis.md §3). Only for the `centered` chain without a decay rate
+    /// you set, in the coordinates its last step works in (balanced, for a
+    /// model that has a balancing), where its own attempt would ask the same
+    /// (memoized) question. `Ok(None)`: no proof, the chain goes on as before.
+    fn published_proof(&mut self, stage: Stage) -> Result<Option<StepError>, StepError> {
+        let d = self.design;
+        if d.objective != super::Objective::Centered
+            || d.decay_rate.is_some()
+            || (self.balance.is_none() && self.balanceable)
+        {
+            return Ok(None);
+        }
+        let p = self.problem(self.work, None);
+        self.farkas(stage, &p.blocks(), p.n_vars(), None)
+    }
+
+    /// [`Self::farkas`] without the memo.
+    fn farkas_solve(
         &mut self,
         stage: Stage,
         blocks: &[AffineLmi],

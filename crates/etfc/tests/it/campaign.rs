@@ -1140,20 +1140,26 @@ fn a_minimization_inside_an_excluded_ball_is_not_started() {
     let c = ci_case(3);
     let out = synthesize(&c.model, &c.graph, &Design::default());
     assert!(
-        matches!(
-            &out,
-            Err(Error::Synthesis {
-                failure: SynthesisFailure::Infeasible(InfeasibilityProof::Farkas {
-                    decay_rate: None,
-                    ..
-                }),
-                ..
-            })
-        ),
+        proves_published_by_farkas(&out),
         "{}: {}",
         c.name,
         outcome_text(&out)
     );
+}
+
+/// Whether `out` is a checked Farkas proof that the published LMI (r = 1),
+/// hence every decay rate, is infeasible.
+fn proves_published_by_farkas(out: &Result<Synthesis, Error>) -> bool {
+    matches!(
+        out,
+        Err(Error::Synthesis {
+            failure: SynthesisFailure::Infeasible(InfeasibilityProof::Farkas {
+                decay_rate: None,
+                ..
+            }),
+            ..
+        })
+    )
 }
 
 /// Models of the CI campaign.
@@ -1455,4 +1461,29 @@ fn the_pbh_tests_do_not_depend_on_the_units() {
     );
     let b = etfc::synthesis::Balancing::of(&c.model).expect("seed 754 is balanced");
     assert!(b.apply(&c.model).check_stabilizable().is_ok(), "{}", c.name);
+}
+
+/// Larger-campaign seed 255 (`nx 3 nu 3 ny 3 nθ 2`, varying `B_u`, 33
+/// blocks): Clarabel's γ_min claims r = 0.997 infeasible, and the published
+/// LMI's Farkas certificate is asked first (`Run::published_proof`): a proof
+/// for every decay rate, within 322.5 units of Clarabel work. Before, the
+/// check at r = 0.997 (231 units, short of a proof) and the feasibility step
+/// (119) came first and the proof needed 673, so a budget of 400 would have
+/// ended it in `Limit::Work`.
+#[test]
+#[ignore = "about a minute of CPU (two Clarabel solves on 33 blocks); the sequential campaign covers it"]
+fn the_published_proof_is_asked_first_when_clarabel_claims_infeasibility() {
+    let c = case(255);
+    let d = Design {
+        time_limit: f64::INFINITY,
+        work_budget: 400.0,
+        ..Design::default()
+    };
+    let out = synthesize(&c.model, &c.graph, &d);
+    assert!(
+        proves_published_by_farkas(&out),
+        "{}: {}",
+        c.name,
+        outcome_text(&out)
+    );
 }
