@@ -97,11 +97,7 @@ pub(super) fn centered_chain<'a>(
     };
     tried.push(format!("centered (r = {r0}): {}", last_err.1));
     let mut proven_infeasible = matches!(last_err.0, SynthesisFailure::Infeasible(_));
-    if proven_infeasible
-        && (design.decay_rate.is_some()
-            || design.sigma * run.ln * run.ln >= 1.0
-            || proves_published(&last_err.0))
-    {
+    if proven_infeasible && (design.decay_rate.is_some() || ends_chain(run, &last_err.0)) {
         return Err(last_err);
     }
     // A badly scaled model: from here on in balanced coordinates (balance.rs),
@@ -435,6 +431,12 @@ fn proves_published(f: &SynthesisFailure) -> bool {
                 }
         )
     )
+}
+
+/// Whether a proof found by the default path ends the chain: it covers every
+/// decay rate (`σ·λN² ≥ 1`, or [`proves_published`]).
+fn ends_chain(run: &Run<'_>, f: &SynthesisFailure) -> bool {
+    run.design.sigma * run.ln * run.ln >= 1.0 || proves_published(f)
 }
 
 fn all_failed(last: StepError, tried: &[String]) -> StepError {
