@@ -734,10 +734,11 @@ impl Run<'_> {
     /// is at least as infeasible: `G + Gᵀ − S/r²` only tightens as `r`
     /// decreases, `S ≻ 0`). Not asked when only phase I's checked dual
     /// excludes a ball there: on the CI campaign that cost the certified models
-    /// more than it saved the proven ones (docs/synthesis.md §3). Only for the `centered` chain without a decay rate
-    /// you set, in the coordinates its last step works in (balanced, for a
-    /// model that has a balancing), where its own attempt would ask the same
-    /// (memoized) question. `Ok(None)`: no proof, the chain goes on as before.
+    /// more than it saved the proven ones (docs/synthesis.md §3). Only for the
+    /// `centered` chain without a decay rate you set, in the coordinates its
+    /// last step works in (balanced, for a model that has a balancing), where
+    /// its own attempt would ask the same (memoized) question. `Ok(None)`: no
+    /// proof, the chain goes on as before.
     fn published_proof(&mut self, stage: Stage) -> Result<Option<StepError>, StepError> {
         let d = self.design;
         if d.objective != super::Objective::Centered
