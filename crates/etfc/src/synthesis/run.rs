@@ -168,6 +168,9 @@ pub(super) struct Run<'a> {
     /// Phase-I and γ_min results already computed in this run, so that a step
     /// that needs the same deterministic call again reuses it ([`Memo`]).
     pub(super) memo: Memo,
+    /// Whether the model has a balancing (the chain's later steps then work in
+    /// balanced coordinates).
+    pub(super) balanceable: bool,
 }
 
 /// The deterministic barrier results of one run, by the fingerprint of their
@@ -179,7 +182,14 @@ pub(super) struct Run<'a> {
 pub(super) struct Memo {
     phase_one: Vec<(u64, PhaseOneResult)>,
     min_failed: Vec<(u64, barrier::BarrierError)>,
+    /// The Farkas attempts on the published LMI (`r = 1`): the proof, or none
+    /// with the reason it left in [`Run::unproven`] ([`Run::published_proof`]
+    /// asks before the chain's last step does).
+    farkas_published: Vec<(u64, FarkasMemo)>,
 }
+
+/// One Farkas attempt's answer: the proof, or none and why.
+type FarkasMemo = (Option<StepError>, Option<String>);
 
 /// Phase I's answer: the strictly feasible point and its Newton steps, or why
 /// there is none.
@@ -229,21 +239,18 @@ pub(super) fn trace(stage: Stage, what: std::fmt::Arguments<'_>, t0: Instant) {
 }
 
 /// The radius `R` of the ball `‖v‖₂ < R` that phase I's dual excludes when it
-/// claimed infeasibility but fell short of the radius of a proof (its
-/// `BarrierError::Stalled` "phase I's certificate of infeasibility did not pass
-/// its check: it excludes solutions only within ‖v‖₂ < R"); `None` for every
-/// other outcome, or a message this does not read (then nothing is skipped).
-/// `barrier::farkas_radius` checks that dual point on its own (PSD parts,
-/// recomputed from the block data), so no point of the blocks lies in the ball.
+/// claimed infeasibility but fell short of the radius of a proof
+/// ([`barrier::BarrierError::Excluded`]); `None` for every other outcome (then
+/// nothing is skipped). `barrier::farkas_radius` checks that dual point on its
+/// own (PSD parts, recomputed from the block data), so no point of the blocks
+/// lies in the ball.
 pub(super) fn excluded_radius(e: &barrier::BarrierError) -> Option<f64> {
-    const MARK: &str = "phase I's certificate of infeasibility did not pass its check: it \
-                        excludes solutions only within ‖v‖₂ < ";
-    let barrier::BarrierError::Stalled(m) = e else {
-        return None;
-    };
-    let rest = m.strip_prefix(MARK)?;
-    let r: f64 = rest.split(',').next()?.trim().parse().ok()?;
-    (r.is_finite() && r > 0.0).then_some(r)
+    match *e {
+        barrier::BarrierError::Excluded { radius, .. } if radius.is_finite() && radius > 0.0 => {
+            Some(radius)
+        }
+        _ => None,
+    }
 }
 
 /// Whether a barrier result may be reused: everything but a time limit.
@@ -436,10 +443,12 @@ impl Run<'_> {
             excluded_radius(e).is_some_and(|r| r >= barrier::BOX_BOUND * (n as f64).sqrt())
         };
         let out = match out {
-            Err(e @ barrier::BarrierError::Stalled(_)) if box_excluded(&e) => Err(e),
-            Err(barrier::BarrierError::Singular | barrier::BarrierError::Stalled(_))
-                if self.remaining() > 0.0 =>
-            {
+            Err(e @ barrier::BarrierError::Excluded { .. }) if box_excluded(&e) => Err(e),
+            Err(
+                barrier::BarrierError::Singular
+                | barrier::BarrierError::Stalled(_)
+                | barrier::BarrierError::Excluded { .. },
+            ) if self.remaining() > 0.0 => {
                 match barrier::feasible_point_in_box_limited(
                     blocks,
                     n,
@@ -647,6 +656,12 @@ impl Run<'_> {
                 self.barrier_min(Stage::GammaMin, blocks, n, ti, None),
                 Err(barrier::BarrierError::Infeasible)
             );
+        if !proven && r.is_some_and(|r| r < 1.0) {
+            match self.published_proof(Stage::GammaMin) {
+                Ok(Some(e)) | Err(e) => return e,
+                Ok(None) => {}
+            }
+        }
         if !proven {
             match self.farkas(Stage::GammaMin, blocks, n, r) {
                 Ok(Some(e)) | Err(e) => return e,
@@ -682,6 +697,62 @@ impl Run<'_> {
     /// reports infeasibility) and its dual passes [`farkas::check`], the proof.
     /// `Err` only for a time limit; `Ok(None)` when nothing is proven.
     pub(super) fn farkas(
+        &mut self,
+        stage: Stage,
+        blocks: &[AffineLmi],
+        n: usize,
+        r: Option<f64>,
+    ) -> Result<Option<StepError>, StepError> {
+        if r.is_some() {
+            return self.farkas_solve(stage, blocks, n, r);
+        }
+        // The published LMI's attempt is deterministic: asked again on the
+        // same blocks (after `published_proof`), the same answer and reason.
+        let key = fingerprint(blocks, n, usize::MAX);
+        if let Some((_, (proof, why))) = self.memo.farkas_published.iter().find(|(k, _)| *k == key)
+        {
+            if why.is_some() {
+                self.unproven.clone_from(why);
+            }
+            return Ok(proof.clone());
+        }
+        let before = self.unproven.take();
+        let out = self.farkas_solve(stage, blocks, n, None);
+        let why = self.unproven.clone();
+        if why.is_none() {
+            self.unproven = before;
+        }
+        let proof = out?;
+        self.memo.farkas_published.push((key, (proof.clone(), why)));
+        Ok(proof)
+    }
+
+    /// The published LMI's Farkas proof (`r = 1`, hence every decay rate),
+    /// asked early: when Clarabel's γ_min reports the default rate `r < 1`
+    /// infeasible, before the Farkas check at that rate and the steps after it
+    /// spend Clarabel work that a proof at `r = 1` makes moot (every `r < 1`
+    /// is at least as infeasible: `G + Gᵀ − S/r²` only tightens as `r`
+    /// decreases, `S ≻ 0`). Not asked when only phase I's checked dual
+    /// excludes a ball there: on the CI campaign that cost the certified models
+    /// more than it saved the proven ones (docs/synthesis.md §3). Only for the
+    /// `centered` chain without a decay rate you set, in the coordinates its
+    /// last step works in (balanced, for a model that has a balancing), where
+    /// its own attempt would ask the same (memoized) question. `Ok(None)`: no
+    /// proof, the chain goes on as before.
+    fn published_proof(&mut self, stage: Stage) -> Result<Option<StepError>, StepError> {
+        let d = self.design;
+        if d.objective != super::Objective::Centered
+            || d.decay_rate.is_some()
+            || (self.balance.is_none() && self.balanceable)
+        {
+            return Ok(None);
+        }
+        let p = self.problem(self.work, None);
+        self.farkas(stage, &p.blocks(), p.n_vars(), None)
+    }
+
+    /// [`Self::farkas`] without the memo.
+    fn farkas_solve(
         &mut self,
         stage: Stage,
         blocks: &[AffineLmi],

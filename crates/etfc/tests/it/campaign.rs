@@ -219,16 +219,18 @@ fn decide(c: &Case, d: &Design) -> (Option<bool>, String) {
     let blocks = p.blocks();
     let phase1 = match barrier::feasible_point(&blocks, p.n_vars(), p.t_index(), BARRIER_TOL) {
         // Unbounded directions: the variable-box retry (a point only).
-        Err(barrier::BarrierError::Singular | barrier::BarrierError::Stalled(_)) => {
-            barrier::feasible_point_in_box(
-                &blocks,
-                p.n_vars(),
-                p.t_index(),
-                BARRIER_TOL,
-                barrier::MAX_NEWTON,
-                barrier::BOX_BOUND,
-            )
-        }
+        Err(
+            barrier::BarrierError::Singular
+            | barrier::BarrierError::Stalled(_)
+            | barrier::BarrierError::Excluded { .. },
+        ) => barrier::feasible_point_in_box(
+            &blocks,
+            p.n_vars(),
+            p.t_index(),
+            BARRIER_TOL,
+            barrier::MAX_NEWTON,
+            barrier::BOX_BOUND,
+        ),
         r => r,
     };
     let cl = conic::solve(&ConicProblem {
@@ -1138,20 +1140,26 @@ fn a_minimization_inside_an_excluded_ball_is_not_started() {
     let c = ci_case(3);
     let out = synthesize(&c.model, &c.graph, &Design::default());
     assert!(
-        matches!(
-            &out,
-            Err(Error::Synthesis {
-                failure: SynthesisFailure::Infeasible(InfeasibilityProof::Farkas {
-                    decay_rate: None,
-                    ..
-                }),
-                ..
-            })
-        ),
+        proves_published_by_farkas(&out),
         "{}: {}",
         c.name,
         outcome_text(&out)
     );
+}
+
+/// Whether `out` is a checked Farkas proof that the published LMI (r = 1),
+/// hence every decay rate, is infeasible.
+fn proves_published_by_farkas(out: &Result<Synthesis, Error>) -> bool {
+    matches!(
+        out,
+        Err(Error::Synthesis {
+            failure: SynthesisFailure::Infeasible(InfeasibilityProof::Farkas {
+                decay_rate: None,
+                ..
+            }),
+            ..
+        })
+    )
 }
 
 /// Models of the CI campaign.
@@ -1432,4 +1440,50 @@ fn gains_file_decay_rate_is_read_and_checked() {
         .to_string();
         assert!(e.contains("synthesis.decay_rate"), "{bad}: {e}");
     }
+}
+
+/// Seed 754 of the larger campaign (`nx 6 nu 1 ny 1`, `C_y` × 1e6) was refused
+/// by the campaign's PBH test of the integral action at vertex 4 (2.2e−12 after
+/// one pass of column then row scaling, in the model's units) and accepted by
+/// `synthesize`'s (on the balanced model), which then proved the LMI infeasible
+/// at r = 1. One pass of scaling does not remove the units: equilibrated to
+/// convergence, the ratio is 6.4e−6 in both coordinates (far above `PBH_TOL`),
+/// so the model is regulable, and `synthesize`'s proof is the honest answer.
+/// Now one test, unit-independent, runs on the model as given in both places.
+#[test]
+fn the_pbh_tests_do_not_depend_on_the_units() {
+    let c = case(754);
+    assert!(
+        c.model.check_stabilizable().is_ok(),
+        "{}: {:?}",
+        c.name,
+        c.model.check_stabilizable()
+    );
+    let b = etfc::synthesis::Balancing::of(&c.model).expect("seed 754 is balanced");
+    assert!(b.apply(&c.model).check_stabilizable().is_ok(), "{}", c.name);
+}
+
+/// Larger-campaign seed 255 (`nx 3 nu 3 ny 3 nθ 2`, varying `B_u`, 33
+/// blocks): Clarabel's γ_min claims r = 0.997 infeasible, and the published
+/// LMI's Farkas certificate is asked first (`Run::published_proof`): a proof
+/// for every decay rate, within 322.5 units of Clarabel work. Before, the
+/// check at r = 0.997 (231 units, short of a proof) and the feasibility step
+/// (119) came first and the proof needed 673, so a budget of 400 would have
+/// ended it in `Limit::Work`.
+#[test]
+#[ignore = "about a minute of CPU (two Clarabel solves on 33 blocks); the sequential campaign covers it"]
+fn the_published_proof_is_asked_first_when_clarabel_claims_infeasibility() {
+    let c = case(255);
+    let d = Design {
+        time_limit: f64::INFINITY,
+        work_budget: 400.0,
+        ..Design::default()
+    };
+    let out = synthesize(&c.model, &c.graph, &d);
+    assert!(
+        proves_published_by_farkas(&out),
+        "{}: {}",
+        c.name,
+        outcome_text(&out)
+    );
 }
