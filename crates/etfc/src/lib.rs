@@ -35,6 +35,7 @@ pub mod metrics;
 pub mod model;
 pub mod ops;
 pub(crate) mod prefetch;
+pub(crate) mod prescan;
 pub(crate) mod rng;
 pub mod scenario;
 pub mod simulation;

@@ -11,6 +11,9 @@
 //!   synthesis (the LMI's Newton system and the conic fallback's dense cone
 //!   blocks, estimated by [`crate::ops::synthesis_estimate`]) must fit in [`memory_budget`]: half the memory the machine reports
 //!   available, at most [`DEFAULT_MEMORY_BUDGET`]; `ETFC_MAX_MEMORY_MB` sets it.
+//! - **the TOML parse** of a scenario: estimated from its tokens and values
+//!   (what the scan of `crate::prescan` leaves to the parser) against the same
+//!   [`memory_budget`], before `toml` builds anything.
 
 use crate::error::{Error, Result};
 use std::io::Read;

@@ -15,6 +15,7 @@ use crate::error::{Error, Result};
 use crate::estimator::{CleHeading, EstimatorKind};
 use crate::graph::Graph;
 use crate::model::{LpvModel, Scheduling, UnicycleParams, VertexMatrices};
+use crate::prescan;
 use crate::simulation::{Disturbance, SimConfig};
 use crate::synthesis::{Design, Objective};
 use crate::text::given;
@@ -183,6 +184,12 @@ struct RawSimulation {
     initial_heading: Option<Vec<f64>>,
     #[serde(default)]
     reference_change: Vec<RawReferenceChange>,
+    /// `reference_file`, read before the graph is built (its rows counted).
+    #[serde(skip)]
+    reference_read: Option<crate::arrays::Array>,
+    /// `initial_state_file`, read before the graph is built.
+    #[serde(skip)]
+    initial_state_read: Option<crate::arrays::Array>,
 }
 
 impl Default for RawSimulation {
@@ -200,6 +207,8 @@ impl Default for RawSimulation {
             initial_state_file: None,
             initial_heading: None,
             reference_change: vec![],
+            reference_read: None,
+            initial_state_read: None,
         }
     }
 }
@@ -250,20 +259,28 @@ impl Ctx<'_> {
         })
     }
 
-    /// Rows of a key given inline or as a file (not both).
+    /// Rows of a key given inline (taken) or as a file (not both); `read`
+    /// is the file if it was read already (by [`read_row_files`]).
     fn rows_of(
         &self,
         key: &str,
-        inline: &Option<Vec<Vec<f64>>>,
+        inline: &mut Option<Vec<Vec<f64>>>,
         file: &Option<String>,
+        read: Option<crate::arrays::Array>,
     ) -> Result<Option<Vec<Vec<f64>>>> {
-        match (inline, file) {
+        match (inline.take(), file) {
             (Some(_), Some(_)) => Err(self.err(
                 &format!("{key}_file"),
                 format!("give either {key} or {key}_file, not both"),
             )),
-            (Some(r), None) => Ok(Some(r.clone())),
-            (None, Some(f)) => Ok(Some(self.array(&format!("{key}_file"), f)?.into_rows())),
+            (Some(r), None) => Ok(Some(r)),
+            (None, Some(f)) => {
+                let a = match read {
+                    Some(a) => a,
+                    None => self.array(&format!("{key}_file"), f)?,
+                };
+                Ok(Some(a.into_rows()))
+            }
             (None, None) => Ok(None),
         }
     }
@@ -928,17 +945,20 @@ impl Scenario {
     /// The sections are read in file order; each step names the keys it checks.
     fn parse(text: &str, src: &str, base: Option<&std::path::Path>) -> Result<Scenario> {
         let ctx = Ctx { src, base };
-        let raw: RawScenario = toml::from_str(text).map_err(|e| toml_error(text, src, &e))?;
+        let (mut raw, taken) = parse_toml(text, src)?;
         let model = parse_model(&ctx, &raw.agent)?;
-        // Inline per-agent rows are counted against `[graph].agents` before
-        // anything of size N (graph, default rows) is built: a wrong count in
-        // a 10^7-agent scenario is an error in milliseconds, not gigabytes.
+        // Per-agent rows, inline or in files, are counted against
+        // `[graph].agents` before anything of size N (graph, default rows) is
+        // built: a wrong count in a 10^7-agent scenario is an error in
+        // milliseconds, not gigabytes.
         if let Ok(n) = check_graph_keys(&ctx, &raw.graph) {
-            count_inline_rows(&ctx, &raw.simulation, n)?;
+            count_inline_rows(&ctx, &raw.simulation, &taken, n)?;
+            read_row_files(&ctx, &mut raw.simulation, n)?;
         }
+        taken.fill(&mut raw.simulation);
         let graph = parse_graph(&ctx, &raw.graph)?;
         let design = parse_design(&ctx, &raw.design)?;
-        let s = &raw.simulation;
+        let s = &mut raw.simulation;
         let estimators = parse_estimators(&ctx, s, &graph)?;
         let n = graph.n();
         let mut sim = parse_run(&ctx, s, &model, n)?;
@@ -969,6 +989,78 @@ impl Scenario {
             estimators,
         })
     }
+}
+
+/// The per-agent arrays the scan took out of the text (empty when it took
+/// nothing).
+struct Taken(prescan::Prescan);
+
+impl Taken {
+    /// Puts the taken rows where `toml` parsed their empty placeholders.
+    fn fill(self, s: &mut RawSimulation) {
+        let t = self.0;
+        if let Some(r) = t.reference {
+            s.reference = Some(r.into_rows());
+        }
+        if let Some(r) = t.initial_state {
+            s.initial_state = Some(r.into_rows());
+        }
+        if let Some(h) = t.initial_heading {
+            s.initial_heading = Some(h);
+        }
+        for (rc, rows) in s.reference_change.iter_mut().zip(t.changes) {
+            if let Some(r) = rows {
+                rc.reference = r.into_rows();
+            }
+        }
+    }
+
+    /// Whether every taken array has its placeholder, an empty array, in
+    /// what `toml` parsed (a layout the scan misread has not).
+    fn placed(&self, s: &RawSimulation) -> bool {
+        let t = &self.0;
+        let empty = |v: &Option<Vec<Vec<f64>>>| v.as_ref().is_some_and(Vec::is_empty);
+        (t.reference.is_none() || empty(&s.reference))
+            && (t.initial_state.is_none() || empty(&s.initial_state))
+            && (t.initial_heading.is_none()
+                || s.initial_heading.as_ref().is_some_and(Vec::is_empty))
+            && (t.changes.iter().all(Option::is_none)
+                || (t.changes.len() == s.reference_change.len()
+                    && t.changes
+                        .iter()
+                        .zip(&s.reference_change)
+                        .all(|(c, rc)| c.is_none() || rc.reference.is_empty())))
+    }
+}
+
+/// The TOML parse: the scan of [`prescan`] first (the per-agent arrays taken
+/// out in memory proportional to their numbers), then the estimate of what
+/// parsing the rest takes checked against [`crate::limits::memory_budget`],
+/// then `toml` on the rest.
+fn parse_toml(text: &str, src: &str) -> Result<(RawScenario, Taken)> {
+    let mut pre = prescan::scan(text);
+    crate::limits::check_memory(
+        &format!(
+            "{src}: parsing its {} of TOML",
+            crate::limits::human_bytes(text.len() as f64)
+        ),
+        pre.parse_bytes,
+        "per-agent rows belong in reference_file / initial_state_file (CSV or .npy, read in \
+         memory proportional to the data), long edge lists in [graph].edges_file",
+    )?;
+    let Some(rest) = pre.text.take() else {
+        let raw = toml::from_str(text).map_err(|e| toml_error(text, src, &e))?;
+        return Ok((raw, Taken(pre)));
+    };
+    let raw: RawScenario = toml::from_str(&rest).map_err(|e| toml_error(&rest, src, &e))?;
+    drop(rest);
+    let taken = Taken(pre);
+    if taken.placed(&raw.simulation) {
+        return Ok((raw, taken));
+    }
+    // Not where the scan thought: `toml` reads the whole text.
+    let raw = toml::from_str(text).map_err(|e| toml_error(text, src, &e))?;
+    Ok((raw, Taken(prescan::Prescan::default())))
 }
 
 /// `[design]`, validated.
@@ -1078,23 +1170,27 @@ fn parse_run(ctx: &Ctx<'_>, s: &RawSimulation, model: &LpvModel, n: usize) -> Re
     Ok(sim)
 }
 
-/// The inline per-agent arrays of `[simulation]` have one row (or number) per
-/// agent (`n`); their values are checked later, by [`check_rows`].
-fn count_inline_rows(ctx: &Ctx<'_>, s: &RawSimulation, n: usize) -> Result<()> {
+/// The inline per-agent arrays of `[simulation]` (parsed, or `taken` out of
+/// the text by the scan) have one row (or number) per agent (`n`); their
+/// values are checked later, by [`check_rows`].
+fn count_inline_rows(ctx: &Ctx<'_>, s: &RawSimulation, taken: &Taken, n: usize) -> Result<()> {
+    let t = &taken.0;
     let changes = s.reference_change.iter().enumerate().map(|(c, rc)| {
+        let rows = t.changes.get(c).and_then(Option::as_ref);
         (
             format!("[[simulation.reference_change]] {}.reference", c + 1),
-            Some(rc.reference.len()),
+            Some(rows.map_or(rc.reference.len(), prescan::Rows::len)),
         )
     });
     let counts = [
         (
             "[simulation].reference".to_string(),
-            s.reference.as_ref().map(Vec::len),
+            (t.reference.as_ref().map(prescan::Rows::len)).or(s.reference.as_ref().map(Vec::len)),
         ),
         (
             "[simulation].initial_state".to_string(),
-            s.initial_state.as_ref().map(Vec::len),
+            (t.initial_state.as_ref().map(prescan::Rows::len))
+                .or(s.initial_state.as_ref().map(Vec::len)),
         ),
     ]
     .into_iter()
@@ -1104,10 +1200,43 @@ fn count_inline_rows(ctx: &Ctx<'_>, s: &RawSimulation, n: usize) -> Result<()> {
             return Err(row_count_error(ctx, &key, r, n));
         }
     }
-    match &s.initial_heading {
+    let heading = t.initial_heading.as_ref().or(s.initial_heading.as_ref());
+    match heading {
         Some(h) if h.len() != n => Err(heading_error(ctx, h.len(), n)),
         _ => Ok(()),
     }
+}
+
+/// `reference_file` and `initial_state_file` (when given alone), read and
+/// their rows counted against `n` before the graph is built, with the
+/// message of the inline rows; the arrays are kept for [`set_references`]
+/// and [`set_initial_state`]. The input limit caps each read.
+fn read_row_files(ctx: &Ctx<'_>, s: &mut RawSimulation, n: usize) -> Result<()> {
+    let files = [
+        (
+            "[simulation].reference",
+            s.reference.is_none(),
+            &s.reference_file,
+            &mut s.reference_read,
+        ),
+        (
+            "[simulation].initial_state",
+            s.initial_state.is_none(),
+            &s.initial_state_file,
+            &mut s.initial_state_read,
+        ),
+    ];
+    for (key, alone, file, read) in files {
+        let Some(f) = file.as_deref().filter(|_| alone) else {
+            continue;
+        };
+        let a = ctx.array(&format!("{key}_file"), f)?;
+        if a.rows != n {
+            return Err(row_count_error(ctx, key, a.rows, n));
+        }
+        *read = Some(a);
+    }
+    Ok(())
 }
 
 /// `key` has `rows` rows where one per agent (`n`) is expected.
@@ -1155,23 +1284,30 @@ fn check_rows(
 /// `reference` / `reference_file`, or `reference_circle`.
 fn set_references(
     ctx: &Ctx<'_>,
-    s: &RawSimulation,
+    s: &mut RawSimulation,
     model: &LpvModel,
     n: usize,
     sim: &mut SimConfig,
 ) -> Result<()> {
-    // A file replaces the default rows: free them first, so that the peak
-    // memory is the file's rows, not both.
-    if s.reference_file.is_some() {
+    // Given rows replace the default rows: free them first, so that the peak
+    // memory is the given rows, not both.
+    let rows_given = s.reference.is_some() || s.reference_file.is_some();
+    if rows_given {
         sim.references = Vec::new();
     }
-    let reference = ctx.rows_of("[simulation].reference", &s.reference, &s.reference_file)?;
+    let read = s.reference_read.take();
+    let reference = ctx.rows_of(
+        "[simulation].reference",
+        &mut s.reference,
+        &s.reference_file,
+        read,
+    )?;
     if let Some(r) = reference {
         check_rows(ctx, "[simulation].reference", &r, n, model.ny(), "ny")?;
         sim.references = r;
     }
     if let Some(radius) = s.reference_circle {
-        if s.reference.is_some() || s.reference_file.is_some() {
+        if rows_given {
             return Err(ctx.err(
                 "[simulation].reference_circle",
                 "give either reference or reference_circle, not both",
@@ -1204,19 +1340,22 @@ fn set_references(
 /// `initial_state` / `initial_state_file` and `initial_heading`.
 fn set_initial_state(
     ctx: &Ctx<'_>,
-    s: &RawSimulation,
+    s: &mut RawSimulation,
     model: &LpvModel,
     n: usize,
     sim: &mut SimConfig,
 ) -> Result<()> {
-    // As for the references: the default rows are freed before a file is read.
-    if s.initial_state_file.is_some() {
+    // As for the references: the default rows are freed before given ones
+    // are kept.
+    if s.initial_state.is_some() || s.initial_state_file.is_some() {
         sim.initial_state = Vec::new();
     }
+    let read = s.initial_state_read.take();
     let initial = ctx.rows_of(
         "[simulation].initial_state",
-        &s.initial_state,
+        &mut s.initial_state,
         &s.initial_state_file,
+        read,
     )?;
     if let Some(x0) = initial {
         check_rows(ctx, "[simulation].initial_state", &x0, n, model.nx(), "nx")?;
@@ -1234,12 +1373,12 @@ fn set_initial_state(
 /// `[[simulation.reference_change]]`: new references from time `at` on.
 fn set_reference_changes(
     ctx: &Ctx<'_>,
-    s: &RawSimulation,
+    s: &mut RawSimulation,
     model: &LpvModel,
     n: usize,
     sim: &mut SimConfig,
 ) -> Result<()> {
-    for (c, rc) in s.reference_change.iter().enumerate() {
+    for (c, rc) in s.reference_change.iter_mut().enumerate() {
         let key = format!("[[simulation.reference_change]] {}", c + 1);
         if !(rc.at.is_finite() && rc.at >= 0.0 && rc.at <= s.t_final) {
             return Err(ctx.err(
@@ -1255,7 +1394,8 @@ fn set_reference_changes(
             model.ny(),
             "ny",
         )?;
-        sim.reference_changes.push((rc.at, rc.reference.clone()));
+        sim.reference_changes
+            .push((rc.at, std::mem::take(&mut rc.reference)));
     }
     Ok(())
 }

@@ -206,6 +206,61 @@ fn size_limits_are_checked_before_allocation() {
     );
 }
 
+/// The TOML parse's memory (docs/scenario.md, "Size limits"): a long inline
+/// array that the scan leaves to `toml` (an edge list) is refused when the
+/// estimate of its parse is over the memory budget, naming the file, its size,
+/// the estimate and the fix; the per-agent rows are taken out by the scan and
+/// cost no parse: a wrong count among 10^5 of them is the row-count error,
+/// and a right count loads, under the same budget.
+#[test]
+fn the_toml_parse_is_bounded_by_the_memory_budget() {
+    let t = Tmp::new("parse-memory");
+    let budget = [("ETFC_MAX_MEMORY_MB", "20")];
+    let n = 100_000;
+    // A star: agent 1 and each other one.
+    let edges: Vec<String> = (2..=n).map(|i| format!("[1, {i}]")).collect();
+    let text = graph_scenario(&format!(
+        "kind = \"edges\"\nagents = {n}\nedges = [{}]",
+        edges.join(", ")
+    ));
+    let p = t.write("edges.toml", &text);
+    let o = run_env(["check", s(&p)], &budget, None);
+    assert_bad_input(
+        &o,
+        &[
+            "edges.toml: parsing its 1.",
+            "MB of TOML needs about",
+            "ETFC_MAX_MEMORY_MB",
+            "reference_file",
+            "edges_file",
+        ],
+    );
+    let json = run_env(["check", s(&p), "--json"], &budget, None);
+    assert!(
+        stdout(&json).contains("\"over-limit\""),
+        "{}",
+        stdout(&json)
+    );
+    // Without the budget it loads: the estimate, not the file, was refused.
+    assert_code(&run(["check", s(&p)]), 0);
+
+    let rows: Vec<String> = (0..n).map(|i| format!("[{i}.5, -0.25]")).collect();
+    let rows = rows.join(",\n");
+    let wrong = format!(
+        "{}[simulation]\nreference = [\n{rows}\n]\n",
+        graph_scenario("kind = \"ring\"\nagents = 3")
+    );
+    let p = t.write("wrong.toml", &wrong);
+    assert_bad_input(
+        &run_env(["check", s(&p)], &budget, None),
+        &["[simulation].reference: has 100000 rows, expected one per agent (N = 3)"],
+    );
+    let right = wrong.replacen("agents = 3", &format!("agents = {n}"), 1);
+    let p = t.write("right.toml", &right);
+    let o = run_env(["check", s(&p)], &budget, None);
+    assert_code(&o, 0);
+}
+
 #[test]
 fn quoted_input_is_cut_and_escaped() {
     let t = Tmp::new("quote");

@@ -1911,3 +1911,97 @@ fn inline_row_counts_are_checked_before_the_graph_is_built() {
         other => panic!("expected the edge file's error, got {other:?}"),
     }
 }
+
+/// `reference_file` and `initial_state_file` rows are counted before the
+/// graph is built too, with the message of the inline rows: a wrong count in
+/// a 10^7-agent scenario is an error before its graph (here an edge file that
+/// does not exist, which would be the error if the graph came first).
+#[test]
+fn row_files_are_counted_before_the_graph_is_built() {
+    let dir = std::env::temp_dir().join(format!("etfc-row-files-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let rows = dir.join("rows.csv");
+    std::fs::write(&rows, "x\n0.0\n1.0\n2.0\n").unwrap();
+    let graph = "kind = \"edges\"\nagents = 10000000\nedges_file = \"no-such-edges.csv\"";
+    for key in ["reference", "initial_state"] {
+        let line = format!("{key}_file = \"rows.csv\"");
+        let text = with(&with(BASE, GRAPH, graph), REF, &line);
+        let p = dir.join(format!("{key}.toml"));
+        std::fs::write(&p, &text).unwrap();
+        match Scenario::from_file(&p) {
+            Err(Error::Scenario(m)) => {
+                let want = format!(
+                    "[simulation].{key}: has 3 rows, expected one per agent (N = 10000000)"
+                );
+                assert!(m.contains(&want), "{m}");
+            }
+            other => panic!("expected the row count of {key}_file, got {other:?}"),
+        }
+    }
+    // A right count: the graph is built next, and its error is the one given.
+    let text = with(
+        &with(BASE, GRAPH, graph),
+        REF,
+        "reference_file = \"rows.csv\"",
+    )
+    .replace("agents = 10000000", "agents = 3");
+    let p = dir.join("three.toml");
+    std::fs::write(&p, text).unwrap();
+    match Scenario::from_file(&p) {
+        Err(Error::Io { path, .. }) => assert!(path.contains("no-such-edges.csv"), "{path}"),
+        other => panic!("expected the edge file's error, got {other:?}"),
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Long inline per-agent arrays are read by the scan before the TOML parse
+/// (docs/scenario.md, "Size limits"): the scenario is the same, to the bit,
+/// as when `toml` parses them (here forced by a form the scan leaves alone:
+/// dotted keys at the top level), for every number form TOML has.
+#[test]
+fn scanned_rows_are_the_rows_toml_parses() {
+    let refs = "[[1.5], [-0.25e-3], [+1_000], [0x1F]]";
+    let x0 = "[[-0.0, 5e300], [1e-320, 0o17], [7, -8], [9.0, 0b101]]";
+    let heading = "[0.5, 1, 2e-3, -3]";
+    let head = BASE.split("[graph]").next().unwrap();
+    let scanned = format!(
+        "{head}[graph]\n{GRAPH}\n[simulation]\n# rows\nreference = [\n  {}, # c\n]\n\
+         initial_state = {x0}\ninitial_heading = {heading}\n",
+        &refs[1..refs.len() - 1]
+    );
+    let parsed = format!(
+        "simulation.reference = {refs}\nsimulation.initial_state = {x0}\n\
+         simulation.initial_heading = {heading}\n{head}[graph]\n{GRAPH}\n"
+    );
+    let (a, b) = (parse(&scanned).unwrap(), parse(&parsed).unwrap());
+    let bits =
+        |rows: &[Vec<f64>]| -> Vec<u64> { rows.iter().flatten().map(|x| x.to_bits()).collect() };
+    assert_eq!(bits(&a.sim.references), bits(&b.sim.references));
+    assert_eq!(bits(&a.sim.initial_state), bits(&b.sim.initial_state));
+    assert_eq!(
+        a.sim
+            .initial_heading
+            .iter()
+            .map(|x| x.to_bits())
+            .collect::<Vec<_>>(),
+        b.sim
+            .initial_heading
+            .iter()
+            .map(|x| x.to_bits())
+            .collect::<Vec<_>>()
+    );
+    assert_eq!(a.sim.references[3], vec![31.0]);
+    assert_eq!(a.sim.initial_state[1], vec![1e-320, 15.0]);
+    // A wrong count in scanned rows has the message of parsed ones.
+    let short = |t: &str| {
+        parse(&t.replacen(", [0x1F]", "", 1))
+            .unwrap_err()
+            .to_string()
+    };
+    let (ea, eb) = (short(&scanned), short(&parsed));
+    assert!(
+        ea.contains("[simulation].reference: has 3 rows, expected one per agent (N = 4)"),
+        "{ea}"
+    );
+    assert_eq!(ea, eb);
+}
