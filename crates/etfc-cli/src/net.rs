@@ -48,6 +48,7 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::collections::VecDeque;
 use std::path::PathBuf;
+use std::sync::atomic::Ordering as AtomicOrdering;
 use std::sync::{mpsc, Arc, Condvar, Mutex};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use zenoh::qos::CongestionControl;
@@ -467,11 +468,14 @@ impl Inbox {
                 return Some(ev);
             }
             let now = Instant::now();
-            if t <= now {
+            // Ctrl-C or SIGTERM ends every wait within 0.1 s (the agent's
+            // recording is then finished as interrupted, `commands/agent.rs`).
+            if t <= now || crate::commands::INTERRUPTED.load(AtomicOrdering::SeqCst) {
                 return None;
             }
             s.reader_waits = true;
-            s = self.arrived.wait_timeout(s, t - now).expect("inbox").0;
+            let slice = (t - now).min(Duration::from_millis(100));
+            s = self.arrived.wait_timeout(s, slice).expect("inbox").0;
             s.reader_waits = false;
         }
     }
@@ -578,6 +582,7 @@ pub fn run_agent(a: &AgentArgs) -> Result<AgentReport, Failure> {
                 &crate::ros2::Pose::planar(&rec.p, rec.phi),
             )?;
         }
+        crate::mcap::record_agent_step(&rec);
         net.report.records.push(rec);
     }
     net.report.events = agent.events();
@@ -929,7 +934,8 @@ fn handshake(
         if let Some(at) = net.go {
             return Ok(at);
         }
-        if Instant::now() > deadline {
+        // Ctrl-C ends the start-up too (`next_until` no longer waits).
+        if Instant::now() > deadline || crate::commands::INTERRUPTED.load(AtomicOrdering::SeqCst) {
             let missing: Vec<String> = (0..n)
                 .filter(|&j| {
                     if coordinator {

@@ -98,6 +98,13 @@ impl AgentArgs {
     }
 }
 
+/// This process's open agent recording ([`crate::mcap::AGENT_RECORDING`]).
+fn recording() -> std::sync::MutexGuard<'static, Option<crate::mcap::AgentRecording>> {
+    crate::mcap::AGENT_RECORDING
+        .lock()
+        .unwrap_or_else(|p| p.into_inner())
+}
+
 /// A supervised agent exits as soon as its launcher goes away (stdin closes).
 fn exit_when_stdin_closes() {
     std::thread::spawn(|| {
@@ -161,6 +168,19 @@ fn cmd_agent(
         Some(p) => read_gains(p, &sc)?.gains,
         None => synth(&sc, false)?.gains,
     };
+    if let (Some((p, text)), Some(file)) = (&mcap, mcap_file) {
+        // The agent's own view, written step by step (docs/visualize.md).
+        let view = crate::mcap::AgentView {
+            id: id - 1,
+            estimator: est,
+            ts: sc.model.ts,
+            name: &sc.name,
+            scenario_text: text,
+            reference: &sc.sim.references[id - 1],
+        };
+        let rec = crate::mcap::AgentRecording::open(file, p, &view).map_err(failed)?;
+        *recording() = Some(rec);
+    }
     let args = crate::net::AgentArgs {
         scenario: sc,
         gains,
@@ -170,21 +190,19 @@ fn cmd_agent(
         mode,
         timeout,
     };
-    let report = crate::net::run_agent(&args)?;
-    if let (Some((p, text)), Some(file)) = (&mcap, mcap_file) {
-        // The agent's own view, from what it recorded (docs/visualize.md).
-        let sc = &args.scenario;
-        let view = crate::mcap::AgentView {
-            id: id - 1,
-            estimator: est,
-            ts: sc.model.ts,
-            name: &sc.name,
-            scenario_text: text,
-            reference: &sc.sim.references[id - 1],
-            records: &report.records,
-        };
-        crate::mcap::write_agent_recording(file, p, &view).map_err(failed)?;
+    let run = crate::net::run_agent(&args);
+    if let Some(rec) = recording().take() {
+        match &run {
+            Ok(_) => rec.finish().map_err(failed)?,
+            Err(_) if super::INTERRUPTED.load(std::sync::atomic::Ordering::SeqCst) => {
+                let _ = rec.abandon(super::INTERRUPTED_WHY);
+                eprintln!("\ninterrupted");
+                std::process::exit(i32::from(super::EXIT_INTERRUPTED));
+            }
+            Err(f) => rec.abandon(&f.message).map_err(failed)?,
+        }
     }
+    let report = run?;
     let text = serde_json::to_string(&report).expect("json");
     match out {
         Some(p) => {

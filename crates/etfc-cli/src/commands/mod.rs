@@ -379,15 +379,13 @@ pub(crate) fn create_failure(e: output::CreateError) -> Failure {
 }
 
 /// Ctrl-C (and SIGTERM) end the process with exit code 130, the shell's
-/// convention for SIGINT; progress bars are cleared first. `launch` and
-/// `agent` and `router` install their own handlers (they stop their processes
-/// or sessions first).
+/// convention for SIGINT; progress bars are cleared first. An open `--mcap`
+/// file (`simulate`'s `mcap::Recording`, `agent`'s `mcap::AgentRecording`) is
+/// finished first, as interrupted ([`INTERRUPTED_WHY`]). `launch` and `router`
+/// install their own handlers (they stop their processes or sessions first).
 pub fn catch_interrupt(cmd: &Command) {
     #[cfg(feature = "net")]
-    if matches!(
-        cmd,
-        Command::Launch { .. } | Command::Agent { .. } | Command::Router { .. }
-    ) {
+    if matches!(cmd, Command::Launch { .. } | Command::Router { .. }) {
         return;
     }
     let _ = cmd;
@@ -405,6 +403,10 @@ pub fn catch_interrupt(cmd: &Command) {
         std::process::exit(i32::from(EXIT_INTERRUPTED));
     });
 }
+
+/// The `error` of the `etfc.failure` record of a recording finished on
+/// Ctrl-C or SIGTERM.
+pub(crate) const INTERRUPTED_WHY: &str = "interrupted (Ctrl-C or SIGTERM)";
 
 /// Set by Ctrl-C / SIGTERM (see [`catch_interrupt`]).
 pub(crate) static INTERRUPTED: AtomicBool = AtomicBool::new(false);

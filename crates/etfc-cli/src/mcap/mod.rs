@@ -42,14 +42,14 @@
 //!
 //! The same channels go to a live view ([`crate::live`]) when one is given;
 //! messages no viewer subscribed to are not encoded when there is no file.
-//! [`write_agent_recording`] writes `etfc agent --mcap`: one agent's own view.
+//! [`AgentRecording`] writes `etfc agent --mcap`: one agent's own view, step by step.
 
 mod agent;
 pub mod proto;
 mod scene;
 mod writer;
 
-pub use agent::{write_agent_recording, AgentView};
+pub use agent::{record_agent_step, AgentRecording, AgentView, AGENT_RECORDING};
 
 use crate::commands;
 use crate::output::CreateError;
@@ -679,7 +679,7 @@ impl Observer for RunRecorder<'_, '_> {
         // is finished here, on the thread that owns it, as a recording of a
         // failed run ([`FAILURE_METADATA`]), and the process ends with 130.
         if commands::INTERRUPTED.load(Ordering::SeqCst) {
-            let _ = self.rec.close(Some("interrupted (Ctrl-C or SIGTERM)"));
+            let _ = self.rec.close(Some(commands::INTERRUPTED_WHY));
             eprintln!("\ninterrupted");
             std::process::exit(i32::from(commands::EXIT_INTERRUPTED));
         }

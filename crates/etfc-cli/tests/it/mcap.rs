@@ -456,11 +456,61 @@ fn launch_records_every_estimator_in_time_order() {
     }
 }
 
+/// `n` agent processes of `sc` in lockstep (run `run`), each connected to
+/// the ones before it; agent 2 records its own view into `f`.
+fn agent_network(
+    sc: &std::path::Path,
+    n: usize,
+    estimator: &str,
+    run: &str,
+    f: &std::path::Path,
+) -> Vec<std::process::Child> {
+    use std::process::{Command, Stdio};
+    let ports: Vec<u16> = (0..n).map(|_| free_port()).collect();
+    (0..n)
+        .map(|i| {
+            let mut c = Command::new(BIN);
+            c.arg("agent")
+                .args(["--scenario", s(sc), "--estimator", estimator])
+                .args(["--id", &(i + 1).to_string(), "--run", run])
+                .args(["--listen", &format!("tcp/127.0.0.1:{}", ports[i])])
+                .args(["--timeout", "60"]);
+            for p in &ports[..i] {
+                c.args(["--connect", &format!("tcp/127.0.0.1:{p}")]);
+            }
+            if i == 1 {
+                c.args(["--mcap", s(f)]);
+            }
+            c.stdin(Stdio::null())
+                .stdout(Stdio::piped())
+                .stderr(Stdio::piped())
+                .spawn()
+                .unwrap()
+        })
+        .collect()
+}
+
+/// Waits until `f` exists and is not empty (its recording is open), lets
+/// `ms` milliseconds of the run pass, then sends SIGINT to `child`.
+#[cfg(unix)]
+fn interrupt_once_recording(child: &std::process::Child, f: &std::path::Path, ms: u64) {
+    let t0 = std::time::Instant::now();
+    while std::fs::metadata(f).map_or(true, |m| m.len() == 0) {
+        assert!(t0.elapsed().as_secs() < 60, "the recording never started");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(ms));
+    let killed = std::process::Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .expect("kill runs");
+    assert!(killed.success());
+}
+
 /// `etfc agent --mcap FILE`: three agent processes; agent 2 records its own
 /// view, which holds its recorded poses, trigger terms and events.
 #[test]
 fn an_agent_records_its_own_view() {
-    use std::process::{Command, Stdio};
     let tmp = Tmp::new("mcap-agent");
     let text = stdout(&run(["scenario", "--example"]))
         .replacen("t_final = 10.0", "t_final = 0.5", 1)
@@ -468,29 +518,7 @@ fn an_agent_records_its_own_view() {
         .replacen("to = 4.5", "to = 0.3", 1);
     let sc = tmp.write("short.toml", &text);
     let f = tmp.path("agent2.mcap");
-    let ports: Vec<u16> = (0..3).map(|_| free_port()).collect();
-    let mut children = Vec::new();
-    for i in 0..3 {
-        let mut c = Command::new(BIN);
-        c.arg("agent")
-            .args(["--scenario", s(&sc), "--estimator", "ole"])
-            .args(["--id", &(i + 1).to_string(), "--run", "mcapagent"])
-            .args(["--listen", &format!("tcp/127.0.0.1:{}", ports[i])])
-            .args(["--timeout", "30"]);
-        for p in &ports[..i] {
-            c.args(["--connect", &format!("tcp/127.0.0.1:{p}")]);
-        }
-        if i == 1 {
-            c.args(["--mcap", s(&f)]);
-        }
-        children.push(
-            c.stdin(Stdio::null())
-                .stdout(Stdio::piped())
-                .stderr(Stdio::piped())
-                .spawn()
-                .unwrap(),
-        );
-    }
+    let children = agent_network(&sc, 3, "ole", "mcapagent", &f);
     let outs: Vec<_> = children
         .into_iter()
         .map(|c| c.wait_with_output().unwrap())
@@ -631,24 +659,66 @@ fn an_interrupted_run_leaves_a_finished_recording() {
         .spawn()
         .expect("etfc starts");
     // The file exists once the recording is open; then let some steps run.
-    let t0 = std::time::Instant::now();
-    while std::fs::metadata(&f).map_or(true, |m| m.len() == 0) {
-        assert!(t0.elapsed().as_secs() < 60, "the recording never started");
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    }
-    std::thread::sleep(std::time::Duration::from_millis(500));
-    let killed = std::process::Command::new("kill")
-        .args(["-INT", &child.id().to_string()])
-        .status()
-        .expect("kill runs");
-    assert!(killed.success());
+    interrupt_once_recording(&child, &f, 500);
     let o = child.wait_with_output().expect("etfc ends");
-    assert_eq!(o.status.code(), Some(130), "{}", stderr(&o));
-    let bytes = std::fs::read(&f).expect("the recording");
+    assert_interrupted(&o, &f);
+}
+
+/// `o` ended with 130 and its recording `f` is a finished MCAP whose
+/// `etfc.failure` says it was interrupted; the file's bytes.
+fn assert_interrupted(o: &std::process::Output, f: &std::path::Path) -> Vec<u8> {
+    assert_eq!(o.status.code(), Some(130), "{}", stderr(o));
+    let bytes = std::fs::read(f).expect("the recording");
     assert!(
         bytes.ends_with(b"\x89MCAP0\r\n"),
         "the file is not finished"
     );
     assert_time_ordered(&bytes);
-    assert!(failure_record(&bytes).contains("interrupted"));
+    assert_eq!(failure_record(&bytes), "interrupted (Ctrl-C or SIGTERM)");
+    bytes
+}
+
+/// Ctrl-C (SIGINT) to an `etfc agent --mcap` of a two-agent network, during
+/// the run or while it waits for its peer: exit 130, and its own recording is
+/// a valid, finished MCAP with `etfc.failure` = interrupted, holding the
+/// steps it ran, numbered from 0 without gaps.
+#[cfg(unix)]
+#[test]
+fn an_interrupted_agent_leaves_a_finished_recording() {
+    let tmp = Tmp::new("mcap-agent-interrupted");
+    let example = stdout(&run(["scenario", "--example"]));
+    let text = example
+        .replacen("t_final = 10.0", "t_final = 20000.0", 1)
+        .replacen("agents = 3", "agents = 2", 1)
+        .replacen(
+            "reference = [[1.0, 0.0], [0.0, 0.5], [0.5, -0.5]]",
+            "reference = [[1.0, 0.0], [0.0, 0.5]]",
+            1,
+        );
+    assert!(text.contains("agents = 2") && text.contains("20000.0"));
+    let sc = tmp.write("long.toml", &text);
+    let f = tmp.path("agent2.mcap");
+    let mut children = agent_network(&sc, 2, "zoh", "mcapint", &f).into_iter();
+    let mut first = children.next().unwrap();
+    let second = children.next().unwrap();
+    // The file exists once the recording is open (before the handshake);
+    // then let the network start and run some steps.
+    interrupt_once_recording(&second, &f, 2000);
+    let o = second.wait_with_output().unwrap();
+    let _ = first.kill();
+    let _ = first.wait();
+    let bytes = assert_interrupted(&o, &f);
+    assert_doctor_clean(&f);
+    let by_topic = messages(&bytes);
+    assert_eq!(by_topic["/agent_2/reference"].len(), 1);
+    let poses = by_topic.get("/agent_2/pose").map_or(&[][..], Vec::as_slice);
+    let steps = by_topic
+        .get("/agent_2/trigger")
+        .map_or(&[][..], Vec::as_slice);
+    assert_eq!(poses.len(), steps.len());
+    for (k, (t, st)) in steps.iter().enumerate() {
+        // (proto3 JSON leaves out a zero `k`)
+        assert_eq!(st["k"].as_u64().unwrap_or(0), k as u64, "step {k}");
+        assert_eq!(*t, (k as f64 * 0.01 * 1e9).round() as u64);
+    }
 }
