@@ -70,31 +70,6 @@ fn default_sigpipe() {
     }
 }
 
-/// Stops the worker threads OpenBLAS starts when it is loaded: each spins
-/// (`sched_yield`) for about 2²⁸ cycles waiting for work, on every core, and
-/// the library only calls OpenBLAS single-threaded (`synthesis::conic` sets one
-/// thread before Clarabel's first call, which starts them again), so until then
-/// they only burn CPU: `etfc synthesize scenarios/paper.toml` took 40–55 ms of
-/// task-clock with them and 27–28 ms with `OPENBLAS_NUM_THREADS=1` (2-core EPYC;
-/// docs/performance.md, "Synthesis speed"). Looked up by name: an OpenBLAS
-/// without the pthread server (serial, OpenMP) is left alone.
-#[cfg(target_os = "linux")]
-fn stop_idle_blas_threads() {
-    extern "C" {
-        fn dlsym(handle: *mut std::ffi::c_void, symbol: *const std::ffi::c_char) -> usize;
-    }
-    // SAFETY: dlsym with RTLD_DEFAULT (null) and a NUL-terminated name; the symbol,
-    // when present, is OpenBLAS' `int blas_thread_shutdown_(void)` (its fork
-    // handler), which joins the idle workers; a later multi-threaded call restarts them.
-    unsafe {
-        let f = dlsym(std::ptr::null_mut(), c"blas_thread_shutdown_".as_ptr());
-        if f != 0 {
-            let shutdown = std::mem::transmute::<usize, extern "C" fn() -> std::ffi::c_int>(f);
-            shutdown();
-        }
-    }
-}
-
 /// `etfc help [COMMAND]` (and `etfc help --help`).
 fn print_help(command: Option<&str>) -> ExitCode {
     use clap::CommandFactory;
@@ -124,8 +99,8 @@ fn print_help(command: Option<&str>) -> ExitCode {
 fn main() -> ExitCode {
     #[cfg(unix)]
     default_sigpipe();
-    #[cfg(target_os = "linux")]
-    stop_idle_blas_threads();
+    // OpenBLAS's idle workers spin until stopped (`etfc::blas`).
+    etfc::blas::stop_idle_threads();
     let cli = match Cli::try_parse() {
         Ok(c) => c,
         Err(e) => {

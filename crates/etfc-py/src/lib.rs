@@ -831,6 +831,9 @@ fn paper_table() -> Vec<(&'static str, f64, u64, f64)> {
 #[pymodule]
 #[pyo3(name = "_native")]
 fn etfc_native(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    // OpenBLAS's workers, started when the module's libraries were loaded,
+    // would spin idle on every core (docs/python.md).
+    etfc::blas::stop_idle_threads();
     let py = m.py();
     m.add_class::<Scenario>()?;
     m.add_class::<Gains>()?;

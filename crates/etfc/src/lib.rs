@@ -19,6 +19,7 @@
 
 pub mod agent;
 pub(crate) mod arrays;
+pub mod blas;
 pub mod certificate;
 pub mod config;
 pub mod error;
