@@ -19,6 +19,7 @@
 
 pub mod agent;
 pub(crate) mod arrays;
+pub mod blas;
 pub mod certificate;
 pub mod config;
 pub mod error;
@@ -35,6 +36,7 @@ pub mod metrics;
 pub mod model;
 pub mod ops;
 pub(crate) mod prefetch;
+pub(crate) mod prescan;
 pub(crate) mod rng;
 pub mod scenario;
 pub mod simulation;
