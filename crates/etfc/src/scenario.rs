@@ -1033,6 +1033,33 @@ impl Taken {
     }
 }
 
+/// `toml`'s message `msg` quotes the line of byte `at` of the text it parsed,
+/// `parsed`; where the scan blanked an array on that line, the user's line of
+/// `original` is quoted instead (blanking keeps every byte offset).
+fn unblank(msg: String, parsed: &str, original: &str, at: usize) -> String {
+    match (line_at(parsed, at), line_at(original, at)) {
+        (Some(p), Some(o)) if p != o && !p.trim().is_empty() => {
+            msg.replacen(&format!(" | {p}"), &format!(" | {o}"), 1)
+        }
+        _ => msg,
+    }
+}
+
+/// The line of `t` that holds byte `at` (without its newline).
+fn line_at(t: &str, at: usize) -> Option<&str> {
+    let at = at.min(t.len());
+    let b = t.as_bytes();
+    let start = b[..at]
+        .iter()
+        .rposition(|&c| c == b'\n')
+        .map_or(0, |i| i + 1);
+    let end = b[at..]
+        .iter()
+        .position(|&c| c == b'\n')
+        .map_or(t.len(), |i| at + i);
+    t.get(start..end)
+}
+
 /// The TOML parse: the scan of [`prescan`] first (the per-agent arrays taken
 /// out in memory proportional to their numbers), then the estimate of what
 /// parsing the rest takes checked against [`crate::limits::memory_budget`],
@@ -1052,7 +1079,12 @@ fn parse_toml(text: &str, src: &str) -> Result<(RawScenario, Taken)> {
         let raw = toml::from_str(text).map_err(|e| toml_error(text, src, &e))?;
         return Ok((raw, Taken(pre)));
     };
-    let raw: RawScenario = toml::from_str(&rest).map_err(|e| toml_error(&rest, src, &e))?;
+    let raw: RawScenario = toml::from_str(&rest).map_err(|e| {
+        let Error::Scenario(m) = toml_error(&rest, src, &e) else {
+            unreachable!("toml_error gives Error::Scenario")
+        };
+        Error::Scenario(unblank(m, &rest, text, e.span().map_or(0, |sp| sp.start)))
+    })?;
     drop(rest);
     let taken = Taken(pre);
     if taken.placed(&raw.simulation) {

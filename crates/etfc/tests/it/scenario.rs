@@ -615,6 +615,11 @@ fn empty_file_and_syntax_errors() {
     rejected_at(&text, "ts = =", &["TOML parse error"]);
     let text = base_with("ts = 0.1", "ts = 0.1\nts = 0.2");
     rejected_at(&text, "ts = 0.2", &["duplicate key"]);
+    // The pre-scan blanks the per-agent arrays before `toml` parses the rest;
+    // an error on such a line still quotes the line as the user wrote it.
+    let text = base_with(REF, &format!("{REF}\n{REF}"));
+    let msg = rejected(&text, &["duplicate key", &format!(" | {REF}")]);
+    assert!(!msg.contains("[     "), "the blanked line is quoted: {msg}");
 }
 
 // ───────────────────────────── unknown names ─────────────────────────────
