@@ -79,12 +79,18 @@ pub fn human_bytes(bytes: f64) -> String {
 pub fn check_memory(what: &str, bytes: f64, fix: &str) -> Result<()> {
     let budget = memory_budget();
     if bytes > budget as f64 {
+        let whence = if env_mb("ETFC_MAX_MEMORY_MB").is_some() {
+            "set by ETFC_MAX_MEMORY_MB".to_string()
+        } else {
+            format!(
+                "half the available memory, at most {}; set ETFC_MAX_MEMORY_MB to change it",
+                human_bytes(DEFAULT_MEMORY_BUDGET as f64)
+            )
+        };
         return Err(Error::Limit(format!(
-            "{what} needs about {} of memory, more than the limit of {} (half the available \
-             memory, at most {}; set ETFC_MAX_MEMORY_MB to change it); {fix}",
+            "{what} needs about {} of memory, more than the limit of {} ({whence}); {fix}",
             human_bytes(bytes),
             human_bytes(budget as f64),
-            human_bytes(DEFAULT_MEMORY_BUDGET as f64)
         )));
     }
     Ok(())

@@ -230,7 +230,7 @@ fn the_toml_parse_is_bounded_by_the_memory_budget() {
         &[
             "edges.toml: parsing its 1.",
             "MB of TOML needs about",
-            "ETFC_MAX_MEMORY_MB",
+            "limit of 21.0 MB (set by ETFC_MAX_MEMORY_MB)",
             "reference_file",
             "edges_file",
         ],
