@@ -104,7 +104,7 @@ pub struct LpvModel {
 }
 
 /// Relative tolerance of the PBH rank tests of [`LpvModel::check_stabilizable`]:
-/// after equilibrating the test matrix `M` ([`equilibrate`]: every row, and
+/// after equilibrating the test matrix `M` (Sinkhorn–Knopp: every row, and
 /// every column, to one common norm), it counts as rank deficient when its
 /// smallest singular value is at most `PBH_TOL` times its largest.
 ///
