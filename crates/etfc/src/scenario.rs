@@ -1195,6 +1195,15 @@ fn parse_run(ctx: &Ctx<'_>, s: &RawSimulation, model: &LpvModel, n: usize) -> Re
             ),
         ));
     }
+    // The per-agent rows (references, initial states, headings), before they
+    // are built: two row vectors per agent (24 B each, one allocation of at
+    // least 16 B of overhead each) and their numbers.
+    let row_bytes = 2.0 * (24.0 + 16.0) + 8.0 * (model.nx() + model.ny() + 1) as f64;
+    crate::limits::check_memory(
+        &format!("[simulation]: the per-agent rows of {n} agents"),
+        n as f64 * row_bytes,
+        "use fewer agents",
+    )?;
     let mut sim = SimConfig::new(n, model, s.t_final);
     sim.trigger = trigger;
     sim.cle_heading = cle_heading;

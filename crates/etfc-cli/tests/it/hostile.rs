@@ -361,3 +361,24 @@ fn small_items() {
     assert!(stdout(&o).contains("--gains"));
     assert!(stdout(&run(["--help"])).contains("Event-triggered"));
 }
+
+/// The per-agent rows (references, initial states) are charged to the memory
+/// budget before they are built: a ring of 10^6 agents needs about 136 MB of
+/// them, refused under a 100 MiB budget, accepted under the default one.
+#[test]
+fn the_per_agent_rows_are_charged_to_the_memory_budget() {
+    let t = Tmp::new("row-memory");
+    let p = t.write(
+        "ring.toml",
+        &graph_scenario("kind = \"ring\"\nagents = 1000000"),
+    );
+    let o = run_env(["check", s(&p)], &[("ETFC_MAX_MEMORY_MB", "100")], None);
+    assert_bad_input(
+        &o,
+        &[
+            "the per-agent rows of 1000000 agents",
+            "set by ETFC_MAX_MEMORY_MB",
+        ],
+    );
+    assert_code(&run(["check", s(&p)]), 0);
+}
